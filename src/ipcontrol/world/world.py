@@ -1,0 +1,189 @@
+"""A compiled task world: one MuJoCo model instance plus the names of its parts.
+
+The plant and the controller's model are two :class:`World` instances built from the
+same :class:`WorldDescription` (:meth:`World.instance`), so a model error can be
+applied to one and not the other (DESIGN.md, thesis §6.3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.world import props as P
+from ipcontrol.world.humanoid import ACTUATED_JOINTS, SOLE_LENGTH_M, SOLE_WIDTH_M
+from ipcontrol.world.worlds import PhysicsOptions, WorldDescription, world_xml
+
+BODY_ALIASES: dict[str, str] = {
+    "pelvis": "pelvis",
+    "torso": "torso",
+    "chest": "torso",
+    "head": "head",
+    "board": "board",
+    "plank": "board",
+    "roller": "roller",
+}
+"""Short names accepted wherever a body is named (e.g. ``--push roller:50:2:0.2``)."""
+
+
+@dataclass(frozen=True)
+class PropState:
+    """State of the task prop, in the world frame.
+
+    Attributes:
+        board_angle: rotation of the plank about the world y axis [rad]
+            (positive lowers its +x end); 0 on ``stand``.
+        board_rate: its rate [rad/s].
+        roller_x: lateral position of the roller axis [m] (``bongo`` only, else 0).
+        roller_xdot: its velocity [m/s].
+        roller_on_board: position of the roller axis along the plank, in the plank
+            frame [m] (``bongo`` only).
+        board_lowest_z: height of the plank's lowest corner above the floor [m].
+    """
+
+    board_angle: float
+    board_rate: float
+    roller_x: float
+    roller_xdot: float
+    roller_on_board: float
+    board_lowest_z: float
+
+
+class World:
+    """A compiled task world.
+
+    Attributes:
+        description: the MJCF and stance this instance was compiled from.
+        model: the MuJoCo model (owned by this instance; safe to modify).
+        task, plant: names of the task and plant fidelity.
+    """
+
+    def __init__(self, description: WorldDescription) -> None:
+        self.description = description
+        self.task = description.task
+        self.plant = description.plant
+        self.model = mujoco.MjModel.from_xml_string(description.xml)
+        m = self.model
+        self.actuated_joints: tuple[str, ...] = ACTUATED_JOINTS
+        self.actuated_dofs = np.array([m.jnt_dofadr[m.joint(n).id] for n in ACTUATED_JOINTS], dtype=int)
+        self.actuated_qpos = np.array([m.jnt_qposadr[m.joint(n).id] for n in ACTUATED_JOINTS], dtype=int)
+        self.torque_limits = np.array([m.actuator(n).ctrlrange[1] for n in ACTUATED_JOINTS])
+        self.has_board = self.task in ("seesaw", "bongo")
+        self.has_roller = self.task == "bongo"
+        self._board_body = m.body("board").id if self.has_board else -1
+        self._roller_body = m.body("roller").id if self.has_roller else -1
+        self._board_geom_ids = [
+            g for g in range(m.ngeom) if m.geom_bodyid[g] == self._board_body and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX
+        ]
+        self.sole_sites = {side: m.site(f"{side}_sole").id for side in ("left", "right")}
+        self.sole_bodies = {side: m.body(f"{side}_sole").id for side in ("left", "right")}
+        self.sole_half_size = (SOLE_LENGTH_M / 2, SOLE_WIDTH_M / 2)
+
+    # ------------------------------------------------------------------ building
+    @classmethod
+    def load(cls, task: str, plant: str = "ideal", physics: PhysicsOptions | None = None) -> World:
+        """Build a task world (see :data:`ipcontrol.world.TASKS` and ``PLANTS``)."""
+        return cls(world_xml(task, plant, physics))
+
+    def instance(self) -> World:
+        """A second, independent model instance from the same description."""
+        return World(self.description)
+
+    @property
+    def nq(self) -> int:
+        return int(self.model.nq)
+
+    @property
+    def nv(self) -> int:
+        return int(self.model.nv)
+
+    @property
+    def nu(self) -> int:
+        return int(self.model.nu)
+
+    def stance_qpos(self) -> np.ndarray:
+        """The stance configuration (all coordinates) [m, rad, quaternion]."""
+        m = self.model
+        qpos = m.qpos0.copy()
+        for j in range(m.njnt):
+            value = self.description.stance_qpos[m.joint(j).name]
+            adr = m.jnt_qposadr[j]
+            qpos[adr : adr + len(value)] = value
+        return qpos
+
+    def stance_joint_angles(self) -> np.ndarray:
+        """Actuated joint angles of the stance, in :attr:`actuated_joints` order [rad]."""
+        return self.stance_qpos()[self.actuated_qpos]
+
+    def new_data(self) -> mujoco.MjData:
+        """A fresh MjData at the stance, with kinematics computed."""
+        data = mujoco.MjData(self.model)
+        data.qpos[:] = self.stance_qpos()
+        mujoco.mj_forward(self.model, data)
+        return data
+
+    # ------------------------------------------------------------------ names
+    def body_id(self, name: str) -> int:
+        """Resolve a body name or alias (:data:`BODY_ALIASES`) to a body id."""
+        target = BODY_ALIASES.get(name, name)
+        bid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, target)
+        if bid <= 0:
+            raise InvalidChoice("body", name, self.body_names())
+        return int(bid)
+
+    def body_names(self) -> list[str]:
+        """Valid body names and aliases in this world."""
+        names = [self.model.body(b).name for b in range(1, self.model.nbody)]
+        aliases = [a for a, t in BODY_ALIASES.items() if t in names and a not in names]
+        return sorted(set(names) | set(aliases))
+
+    # ------------------------------------------------------------------ model errors
+    def scale_masses(self, factors: np.ndarray) -> None:
+        """Scale each body's mass and inertia by ``factors[body_id]`` (in place).
+
+        Used on the controller's model instance only, to apply the model errors of
+        §6.3 (every link mass perturbed by a uniform factor)."""
+        factors = np.asarray(factors, dtype=float)
+        if factors.shape != (self.model.nbody,) or not np.all(np.isfinite(factors)) or np.any(factors <= 0):
+            raise InvalidValue(f"mass factors must be {self.model.nbody} positive finite numbers")
+        self.model.body_mass[:] *= factors
+        self.model.body_inertia[:] *= factors[:, None]
+
+    def humanoid_body_ids(self) -> np.ndarray:
+        """Ids of the humanoid's bodies (pelvis subtree)."""
+        pelvis = self.model.body("pelvis").id
+        return np.array([b for b in range(self.model.nbody) if self.model.body_rootid[b] == pelvis], dtype=int)
+
+    # ------------------------------------------------------------------ props
+    def prop_state(self, data: mujoco.MjData) -> PropState:
+        """Board and roller state read from ``data`` (kinematics must be current)."""
+        if not self.has_board:
+            return PropState(0.0, 0.0, 0.0, 0.0, 0.0, np.inf)
+        bmat = data.xmat[self._board_body].reshape(3, 3)
+        angle = float(np.arctan2(-bmat[2, 0], bmat[0, 0]))
+        omega = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, data, mujoco.mjtObj.mjOBJ_BODY, self._board_body, omega, 0)
+        rate = float(omega[1])
+        lowest = np.inf
+        for g in self._board_geom_ids:
+            half = self.model.geom_size[g]
+            gmat = data.geom_xmat[g].reshape(3, 3)
+            # lowest corner of an oriented box: centre z minus sum of |R[2,k]| * half_k
+            lowest = min(lowest, float(data.geom_xpos[g][2] - np.abs(gmat[2]) @ half))
+        roller_x = roller_xdot = on_board = 0.0
+        if self.has_roller:
+            rpos = data.xpos[self._roller_body]
+            roller_x = float(rpos[0])
+            vel = np.zeros(6)
+            mujoco.mj_objectVelocity(self.model, data, mujoco.mjtObj.mjOBJ_BODY, self._roller_body, vel, 0)
+            roller_xdot = float(vel[3])
+            on_board = float((bmat.T @ (rpos - data.xpos[self._board_body]))[0])
+        return PropState(angle, rate, roller_x, roller_xdot, on_board, lowest)
+
+    @property
+    def board_half_length(self) -> float:
+        """Half the plank's length [m]."""
+        return P.BOARD_LENGTH_M / 2 if self.has_roller else P.SEESAW_LENGTH_M / 2
