@@ -81,6 +81,24 @@ class World:
         self.sole_sites = {side: m.site(f"{side}_sole").id for side in ("left", "right")}
         self.sole_bodies = {side: m.body(f"{side}_sole").id for side in ("left", "right")}
         self.sole_half_size = (SOLE_LENGTH_M / 2, SOLE_WIDTH_M / 2)
+        self.support_body = self._board_body if self.has_board else 0
+        self.sole_in_support = self._stance_soles()
+        self._prop_joints = {
+            j: (int(m.jnt_qposadr[m.joint(j).id]), int(m.jnt_dofadr[m.joint(j).id]))
+            for j in ("roller_x", "roller_spin", "board_tilt", "board_slide", "roller_free", "board_free")
+            if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) >= 0
+        }
+
+    def _stance_soles(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Each sole site's pose in its support body's frame at the stance."""
+        data = mujoco.MjData(self.model)
+        data.qpos[:] = self.stance_qpos()
+        mujoco.mj_kinematics(self.model, data)
+        hp, hm = data.xpos[self.support_body], data.xmat[self.support_body].reshape(3, 3)
+        out = {}
+        for side, sid in self.sole_sites.items():
+            out[side] = (hm.T @ (data.site_xpos[sid] - hp), hm.T @ data.site_xmat[sid].reshape(3, 3))
+        return out
 
     # ------------------------------------------------------------------ building
     @classmethod
@@ -182,6 +200,55 @@ class World:
             roller_xdot = float(vel[3])
             on_board = float((bmat.T @ (rpos - data.xpos[self._board_body]))[0])
         return PropState(angle, rate, roller_x, roller_xdot, on_board, lowest)
+
+    def set_prop_coordinates(
+        self,
+        qpos: np.ndarray,
+        qvel: np.ndarray,
+        roller_x: float = 0.0,
+        roller_xdot: float = 0.0,
+        board_angle: float = 0.0,
+        board_rate: float = 0.0,
+    ) -> None:
+        """Write the prop's generalized coordinates for a rolling-without-slip state.
+
+        The bongo-board is described by the roller's lateral position x and the
+        plank's tilt θ; rolling without slip fixes the rest (roller spin φ = x/R,
+        plank slide s = x − Rθ).  Works for both plants (planar joints in ``ideal``,
+        free bodies in ``contact``).  On the seesaw only ``board_angle``/``rate``
+        matter."""
+        pj = self._prop_joints
+        if self.task == "seesaw":
+            qa, da = pj["board_tilt"]
+            qpos[qa], qvel[da] = board_angle, board_rate
+            return
+        if not self.has_roller:
+            return
+        R = P.ROLLER_RADIUS_M
+        x, xd, th, thd = roller_x, roller_xdot, board_angle, board_rate
+        s, sd = x - R * th, xd - R * thd
+        if self.plant == "ideal":
+            for name, q, v in (
+                ("roller_x", x, xd),
+                ("roller_spin", x / R, xd / R),
+                ("board_tilt", th, thd),
+                ("board_slide", s, sd),
+            ):
+                qa, da = pj[name]
+                qpos[qa], qvel[da] = q, v
+            return
+        t = np.array([np.cos(th), 0.0, -np.sin(th)])
+        n = np.array([np.sin(th), 0.0, np.cos(th)])
+        centre = np.array([x, 0.0, R])
+        qa, da = pj["roller_free"]
+        qpos[qa : qa + 3] = centre
+        qpos[qa + 3 : qa + 7] = (np.cos(x / R / 2), 0.0, np.sin(x / R / 2), 0.0)
+        qvel[da : da + 6] = (xd, 0.0, 0.0, 0.0, xd / R, 0.0)
+        qa, da = pj["board_free"]
+        qpos[qa : qa + 3] = centre + s * t + R * n
+        qpos[qa + 3 : qa + 7] = (np.cos(th / 2), 0.0, np.sin(th / 2), 0.0)
+        lin = np.array([xd, 0.0, 0.0]) + sd * t - s * thd * n + R * thd * t
+        qvel[da : da + 6] = (*lin, 0.0, thd, 0.0)
 
     @property
     def board_half_length(self) -> float:

@@ -1,0 +1,112 @@
+"""Gravity compensation plus stiff joint PD about the stance: the "stiff PD-servo"
+of thesis §6.1.1, and the first controller of the library.
+
+τ = Kp (q_ref − q) − Kd q̇ + τ_g, where τ_g cancels gravity and velocity-product
+forces at the actuated joints with the task's contact constraints taking the load
+on the unactuated coordinates (floating base, props): the minimum-norm solution of
+Sᵀτ_g + Jcᵀλ = bias(q, q̇) in the least-squares sense over the unactuated rows
+(§3.2 eq. 3.1 with q̈ = 0).  Kp_i = ``kp_per_limit`` × (torque limit of joint i);
+Kd_i = 2 ζ sqrt(Kp_i M_ii) from the inertia matrix at the stance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ipcontrol.dynamics import DynamicsState
+from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.estimation.kinematic import EstimatedState
+from ipcontrol.policies.base import ControllerContext
+from ipcontrol.world.world import World
+
+
+@dataclass(frozen=True)
+class PDGains:
+    """Options of :class:`JointPDController` (``controller_options`` keys).
+
+    Attributes:
+        kp_per_limit: stiffness per unit of torque limit [1/rad].
+        damping_ratio: ζ of each joint's PD loop about its own inertia.
+        gravity_compensation: add the constrained gravity compensation torques.
+    """
+
+    kp_per_limit: float = 6.0
+    damping_ratio: float = 1.0
+    gravity_compensation: bool = True
+
+
+def gravity_compensation(state: DynamicsState, unactuated_weight: float = 1e6) -> np.ndarray:
+    """Minimum-norm joint torques that hold the current state against the bias
+    forces, with the contact constraints carrying the unactuated rows [N·m].
+
+    Solves min |τ|² + w |unactuated residual|² over (τ, λ) for
+    Sᵀτ + Jcᵀλ = bias (MuJoCo's sign convention: M q̈ + bias = Sᵀτ + Jcᵀλ)."""
+    S = state.S  # (nv, nu) generalized force of unit actuator inputs
+    Jc = state.Jc
+    nu, nc = S.shape[1], Jc.shape[0]
+    A = np.hstack([S, Jc.T])
+    row_w = np.ones(A.shape[0])
+    row_w[state.unactuated_dofs] = np.sqrt(unactuated_weight)
+    # regularise τ (unit weight) and λ (tiny weight) to pick the minimum-norm torques
+    reg = np.concatenate([np.ones(nu), 1e-6 * np.ones(nc)])
+    lhs = np.vstack([A * row_w[:, None], np.diag(reg)])
+    rhs = np.concatenate([state.bias * row_w, np.zeros(nu + nc)])
+    sol = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
+    return sol[:nu]
+
+
+class JointPDController:
+    """Joint PD servo about the stance with constrained gravity compensation.
+
+    Args:
+        world: the controller's model instance.
+        gains: controller options.
+    """
+
+    name = "pd"
+
+    def __init__(self, world: World, gains: PDGains | None = None) -> None:
+        self.world = world
+        self.gains = gains or PDGains()
+        g = self.gains
+        if not np.isfinite(g.kp_per_limit) or g.kp_per_limit < 0:
+            raise InvalidValue(f"kp_per_limit must be a finite non-negative number, got {g.kp_per_limit!r}")
+        if not np.isfinite(g.damping_ratio) or g.damping_ratio < 0:
+            raise InvalidValue(f"damping_ratio must be a finite non-negative number, got {g.damping_ratio!r}")
+        self.data = mujoco.MjData(world.model)
+        self.q_ref = world.stance_joint_angles()
+        self.kp = g.kp_per_limit * world.torque_limits
+        stance = DynamicsState.compute(world, self.data, world.stance_qpos(), np.zeros(world.nv))
+        m_diag = np.diag(stance.M)[world.actuated_dofs]
+        self.kd = 2.0 * g.damping_ratio * np.sqrt(self.kp * m_diag)
+        self._last_gravity_norm = 0.0
+        self._last_error_norm = 0.0
+
+    @classmethod
+    def from_context(cls, context: ControllerContext) -> JointPDController:
+        opts = dict(context.config.controller_options)
+        valid = tuple(PDGains.__dataclass_fields__)
+        for key in opts:
+            if key not in valid:
+                raise InvalidChoice("pd controller option", key, valid)
+        return cls(context.world, PDGains(**opts))
+
+    def compute(self, state: EstimatedState) -> np.ndarray:
+        w = self.world
+        q = state.qpos[w.actuated_qpos]
+        v = state.qvel[w.actuated_dofs]
+        err = self.q_ref - q
+        tau = self.kp * err - self.kd * v
+        if self.gains.gravity_compensation:
+            dyn = DynamicsState.compute(w, self.data, state.qpos, state.qvel)
+            tau_g = gravity_compensation(dyn)
+            tau = tau + tau_g
+            self._last_gravity_norm = float(np.linalg.norm(tau_g))
+        self._last_error_norm = float(np.linalg.norm(err))
+        return tau
+
+    def internals(self) -> dict[str, float]:
+        return {"pose_error_norm": self._last_error_norm, "gravity_torque_norm": self._last_gravity_norm}

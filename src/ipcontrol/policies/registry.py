@@ -1,0 +1,37 @@
+"""Controller registry: name → factory.  Errors list the valid names."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from ipcontrol.errors import InvalidChoice
+from ipcontrol.policies.base import Controller, ControllerContext
+from ipcontrol.policies.pd import JointPDController
+
+_FACTORIES: dict[str, Callable[[ControllerContext], Controller]] = {
+    "pd": JointPDController.from_context,
+}
+_DESCRIPTIONS: dict[str, str] = {
+    "pd": "gravity compensation plus stiff joint PD servo about the stance (thesis §6.1.1)",
+}
+
+
+def controller_names() -> tuple[str, ...]:
+    """Names accepted by :func:`make_controller` (and ``--controller``)."""
+    return tuple(_FACTORIES)
+
+
+def controller_description(name: str) -> str:
+    """One-line description of a controller."""
+    return _DESCRIPTIONS[name]
+
+
+def make_controller(name: str, context: ControllerContext) -> Controller:
+    """Build the controller ``name`` for ``context``.
+
+    Raises:
+        InvalidChoice: unknown name (the message lists the valid ones).
+    """
+    if name not in _FACTORIES:
+        raise InvalidChoice("controller", name, controller_names())
+    return _FACTORIES[name](context)

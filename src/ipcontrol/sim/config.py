@@ -1,0 +1,285 @@
+"""Trial configuration: everything needed to re-run a trial exactly.
+
+A :class:`TrialConfig` is plain data.  :func:`default_config` returns a fresh one;
+:meth:`TrialConfig.to_dict` / :func:`config_from_dict` round-trip it through TOML
+(``config.toml`` next to every trial's results).  Validation happens in
+:meth:`TrialConfig.validate` and raises :class:`~ipcontrol.errors.InvalidValue` or
+:class:`~ipcontrol.errors.InvalidChoice` naming the bad value and the valid choices.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.world.worlds import PLANTS, TASKS, PhysicsOptions
+
+SIGNAL_UNITS: dict[str, str] = {
+    "joint_pos": "rad",
+    "joint_vel": "rad/s",
+    "joint_torque": "N·m",
+    "foot_force": "N",
+    "foot_moment": "N·m",
+    "imu_orientation": "rad",
+    "imu_gyro": "rad/s",
+    "imu_accel": "m/s²",
+    "board_orientation": "rad",
+    "board_gyro": "rad/s",
+    "plate_force": "N",
+    "plate_cop": "m",
+}
+"""Sensor signal groups (each in one unit) that take noise, bias, scale errors and
+delays; noise and bias are given in the group's unit."""
+SIGNALS: tuple[str, ...] = tuple(SIGNAL_UNITS)
+"""Names of the sensor signal groups."""
+
+ESTIMATORS: tuple[str, ...] = ("sensors", "truth")
+"""``sensors``: the state is reconstructed from the (imperfect) sensors;
+``truth``: the controller sees the simulator's state (through the same delays)."""
+
+
+@dataclass(frozen=True)
+class Push:
+    """A force on a named body over a time window.
+
+    Attributes:
+        target: body name or alias (``roller``, ``board``, ``pelvis``, ``torso``).
+        force_n: signed lateral force (world x, the robot's right is +) [N].
+        start_s: start time [s].
+        duration_s: duration [s].
+    """
+
+    target: str
+    force_n: float
+    start_s: float
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class SignalNoise:
+    """Imperfections of one sensor signal group.
+
+    Attributes:
+        noise_std: white-noise standard deviation, in the signal's units.
+        bias: constant offset added to every channel, in the signal's units.
+        scale_error_std: per-channel multiplicative error ~ N(0, std) (dimensionless).
+        delay_ms: transport delay [ms], rounded to whole control ticks.
+    """
+
+    noise_std: float = 0.0
+    bias: float = 0.0
+    scale_error_std: float = 0.0
+    delay_ms: float = 0.0
+
+
+def realistic_signals() -> dict[str, SignalNoise]:
+    """Default sensor noise levels: small, of the order of the hardware's (§1.1, §5).
+
+    Encoders ±0.1 mrad, rates 5 mrad/s, load cells 0.5 N·m, foot load cells 2 N and
+    0.2 N·m, IMU orientation 1 mrad and rate 2 mrad/s, force plate 2 N and 0.5 mm.
+    """
+    return {
+        "joint_pos": SignalNoise(noise_std=1e-4),
+        "joint_vel": SignalNoise(noise_std=5e-3),
+        "joint_torque": SignalNoise(noise_std=0.5),
+        "foot_force": SignalNoise(noise_std=2.0),
+        "foot_moment": SignalNoise(noise_std=0.2),
+        "imu_orientation": SignalNoise(noise_std=1e-3),
+        "imu_gyro": SignalNoise(noise_std=2e-3),
+        "imu_accel": SignalNoise(noise_std=0.05),
+        "board_orientation": SignalNoise(noise_std=1e-3),
+        "board_gyro": SignalNoise(noise_std=2e-3),
+        "plate_force": SignalNoise(noise_std=2.0),
+        "plate_cop": SignalNoise(noise_std=5e-4),
+    }
+
+
+@dataclass(frozen=True)
+class FailureThresholds:
+    """When a trial counts as failed.
+
+    Attributes:
+        min_normal_force_n: a foot whose normal force falls below this has lifted [N].
+        cop_margin_m: a foot whose CoP comes closer than this to its sole edge (or
+            beyond it) has rolled [m] (negative: allow slightly outside).
+        friction_coefficient: tangential/normal force ratio beyond which a welded foot
+            would slip (ideal plant).
+        foot_slip_m: contact plant: sole displacement relative to its support [m].
+        foot_lift_m: contact plant: sole lift off its support [m].
+        pelvis_min_height_m: pelvis height above the floor below which the robot fell [m].
+        roller_min_normal_force_n: ideal bongo: the rolling constraints need at least
+            this compressive load [N].
+        board_floor_clearance_m: the plank touches the floor below this clearance [m].
+    """
+
+    min_normal_force_n: float = 20.0
+    cop_margin_m: float = 0.0
+    friction_coefficient: float = 1.0
+    foot_slip_m: float = 0.02
+    foot_lift_m: float = 0.01
+    pelvis_min_height_m: float = 0.5
+    roller_min_normal_force_n: float = 20.0
+    board_floor_clearance_m: float = 0.001
+
+
+@dataclass(frozen=True)
+class TrialConfig:
+    """One trial.
+
+    Attributes:
+        task: task world (:data:`~ipcontrol.world.TASKS`).
+        plant: plant fidelity (:data:`~ipcontrol.world.PLANTS`).
+        controller: controller name (see :func:`ipcontrol.policies.controller_names`).
+        duration_s: simulated time [s].
+        seed: seed for every random draw in the trial (noise, model errors).
+        control_rate_hz: control loop rate [Hz].
+        pushes: external pushes.
+        umbilical_n: constant lateral force at the pelvis (§1, §6.1.3) [N].
+        mass_error: every link mass of the controller's model scaled by a seeded
+            uniform factor in [1 - mass_error, 1 + mass_error].
+        com_offset_m: lateral offset added to the controller's CoM estimate [m].
+        joint_zero_offset_std_rad: per-joint encoder zero-offset error ~ N(0, std) [rad].
+        signals: imperfections per sensor signal group (:data:`SIGNALS`); groups
+            not listed are perfect.  Default: :func:`realistic_signals`.
+        estimator: state estimator (:data:`ESTIMATORS`).
+        physics: numerical settings of the plant.
+        failure: failure thresholds.
+        controller_options: free-form options passed to the controller.
+    """
+
+    task: str = "bongo"
+    plant: str = "ideal"
+    controller: str = "pd"
+    duration_s: float = 10.0
+    seed: int = 0
+    control_rate_hz: float = 1000.0
+    pushes: tuple[Push, ...] = ()
+    umbilical_n: float = 0.0
+    mass_error: float = 0.0
+    com_offset_m: float = 0.0
+    joint_zero_offset_std_rad: float = 0.0
+    signals: dict[str, SignalNoise] = field(default_factory=realistic_signals)
+    estimator: str = "sensors"
+    physics: PhysicsOptions = field(default_factory=PhysicsOptions)
+    failure: FailureThresholds = field(default_factory=FailureThresholds)
+    controller_options: dict[str, Any] = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ checks
+    def validate(self, controllers: tuple[str, ...] | None = None) -> TrialConfig:
+        """Check every field; returns ``self`` so calls can chain."""
+        if self.task not in TASKS:
+            raise InvalidChoice("task", self.task, TASKS)
+        if self.plant not in PLANTS:
+            raise InvalidChoice("plant", self.plant, PLANTS)
+        if controllers is not None and self.controller not in controllers:
+            raise InvalidChoice("controller", self.controller, controllers)
+        if self.estimator not in ESTIMATORS:
+            raise InvalidChoice("estimator", self.estimator, ESTIMATORS)
+        _positive("duration_s", self.duration_s, upper=3600.0)
+        _positive("control_rate_hz", self.control_rate_hz, upper=10000.0)
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise InvalidValue(f"seed must be a non-negative integer, got {self.seed!r}")
+        _finite("umbilical_n", self.umbilical_n, -500.0, 500.0)
+        _finite("mass_error", self.mass_error, 0.0, 0.9)
+        _finite("com_offset_m", self.com_offset_m, -0.2, 0.2)
+        _finite("joint_zero_offset_std_rad", self.joint_zero_offset_std_rad, 0.0, 0.2)
+        for p in self.pushes:
+            _finite(f"push force for {p.target!r}", p.force_n, -5000.0, 5000.0)
+            _finite(f"push start for {p.target!r}", p.start_s, 0.0, 3600.0)
+            _finite(f"push duration for {p.target!r}", p.duration_s, 0.0, 3600.0)
+        for name, noise in self.signals.items():
+            if name not in SIGNALS:
+                raise InvalidChoice("signal", name, SIGNALS)
+            _finite(f"{name} delay_ms", noise.delay_ms, 0.0, 1000.0)
+            _finite(f"{name} noise_std", noise.noise_std, 0.0, 1e6)
+            _finite(f"{name} scale_error_std", noise.scale_error_std, 0.0, 1.0)
+            _finite(f"{name} bias", noise.bias, -1e6, 1e6)
+        dt = self.physics.timestep
+        _positive("physics.timestep", dt, upper=0.01)
+        ratio = (1.0 / self.control_rate_hz) / dt
+        if abs(ratio - round(ratio)) > 1e-6:
+            raise InvalidValue(
+                f"control period {1.0 / self.control_rate_hz} s is not a whole number of physics steps of {dt} s"
+            )
+        return self
+
+    @property
+    def control_dt(self) -> float:
+        """Control period [s]."""
+        return 1.0 / self.control_rate_hz
+
+    def signal(self, name: str) -> SignalNoise:
+        """Imperfections of one signal group (defaults: perfect)."""
+        return self.signals.get(name, SignalNoise())
+
+    def to_dict(self) -> dict[str, Any]:
+        """A TOML-friendly dict (no ``None``; tuples become lists)."""
+        return _plain(dataclasses.asdict(self))
+
+    def replace(self, **changes: Any) -> TrialConfig:
+        """A copy with fields replaced."""
+        return dataclasses.replace(self, **changes)
+
+
+def default_config(task: str = "bongo", **overrides: Any) -> TrialConfig:
+    """A fresh default configuration for ``task``; keyword overrides by field name."""
+    return TrialConfig(task=task, **overrides)
+
+
+def config_from_dict(data: dict[str, Any]) -> TrialConfig:
+    """Rebuild a :class:`TrialConfig` from :meth:`TrialConfig.to_dict` output.
+
+    Raises:
+        InvalidChoice: an unknown key (the message lists the valid keys).
+    """
+    data = dict(data)
+    _check_keys("config", data, TrialConfig)
+    if "pushes" in data:
+        data["pushes"] = tuple(Push(**_checked("push", p, Push)) for p in data["pushes"])
+    if "signals" in data:
+        data["signals"] = {k: SignalNoise(**_checked("signal", v, SignalNoise)) for k, v in data["signals"].items()}
+    if "physics" in data:
+        phys = _checked("physics", data["physics"], PhysicsOptions)
+        for key in ("contact_solref", "equality_solref", "solimp"):
+            if key in phys:
+                phys[key] = tuple(phys[key])
+        data["physics"] = PhysicsOptions(**phys)
+    if "failure" in data:
+        data["failure"] = FailureThresholds(**_checked("failure", data["failure"], FailureThresholds))
+    return TrialConfig(**data)
+
+
+# ---------------------------------------------------------------------- helpers
+def _plain(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _plain(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, list | tuple):
+        return [_plain(v) for v in obj]
+    return obj
+
+
+def _check_keys(kind: str, data: dict[str, Any], cls: type) -> None:
+    valid = tuple(f.name for f in dataclasses.fields(cls))
+    for key in data:
+        if key not in valid:
+            raise InvalidChoice(f"{kind} key", key, valid)
+
+
+def _checked(kind: str, data: Any, cls: type) -> dict[str, Any]:
+    if not isinstance(data, dict):
+        raise InvalidValue(f"{kind} entry must be a table, got {data!r}")
+    _check_keys(kind, data, cls)
+    return dict(data)
+
+
+def _finite(name: str, value: float, lo: float, hi: float) -> None:
+    if not isinstance(value, int | float) or not math.isfinite(value) or not lo <= value <= hi:
+        raise InvalidValue(f"{name} must be a finite number in [{lo:g}, {hi:g}], got {value!r}")
+
+
+def _positive(name: str, value: float, upper: float) -> None:
+    if not isinstance(value, int | float) or not math.isfinite(value) or not 0 < value <= upper:
+        raise InvalidValue(f"{name} must be a finite number in (0, {upper:g}], got {value!r}")

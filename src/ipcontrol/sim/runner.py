@@ -1,0 +1,211 @@
+"""The trial loop: sensors → estimator → controller → plant, at the control rate.
+
+Per control tick (1 kHz by default):
+
+1. the plant refreshes its derived quantities at the current state;
+2. the sensors are read and corrupted (noise, bias, scale, delay, zero offsets);
+3. the estimator rebuilds the controller's view of the state; the controller
+   returns joint torques (this is the timed "control tick");
+4. the failure detector checks the true state; the tick is recorded;
+5. the plant applies the torques for one control period (physics sub-steps).
+
+Everything random is drawn from generators seeded by ``config.seed`` (one stream per
+purpose), so the same config gives the same trace bit for bit.
+"""
+
+from __future__ import annotations
+
+import time as _time
+
+import numpy as np
+from tqdm import tqdm
+
+from ipcontrol.errors import SimulationError
+from ipcontrol.estimation.kinematic import EstimatedState, KinematicEstimator
+from ipcontrol.policies.base import ControllerContext
+from ipcontrol.policies.registry import controller_names, make_controller
+from ipcontrol.sim.config import TrialConfig
+from ipcontrol.sim.failures import FailureDetector, foot_status
+from ipcontrol.sim.plant import Plant
+from ipcontrol.sim.result import TrialResult
+from ipcontrol.sim.sensors import Measurement, SensorSuite
+from ipcontrol.sim.trace import TraceRecorder
+from ipcontrol.world.world import World
+from ipcontrol.world.worlds import world_xml
+
+_SIDES = ("left", "right")
+
+
+def build_worlds(config: TrialConfig, rng: np.random.Generator) -> tuple[World, World, np.ndarray]:
+    """The plant's world and the controller's (with the configured mass errors).
+
+    Returns:
+        (plant world, controller world, mass factors applied to the controller's bodies)."""
+    plant_world = World(world_xml(config.task, config.plant, config.physics))
+    controller_world = plant_world.instance()
+    factors = np.ones(controller_world.model.nbody)
+    if config.mass_error > 0:
+        ids = controller_world.humanoid_body_ids()
+        factors[ids] = rng.uniform(1 - config.mass_error, 1 + config.mass_error, size=len(ids))
+        controller_world.scale_masses(factors)
+    return plant_world, controller_world, factors
+
+
+def _columns(world: World, internals: list[str]) -> list[str]:
+    joints = world.actuated_joints
+    names = ["time"]
+    names += [f"q.{j}" for j in joints] + [f"v.{j}" for j in joints] + [f"tau.{j}" for j in joints]
+    names += [f"qpos.{i}" for i in range(world.nq)]
+    names += ["board.angle", "board.rate", "roller.x", "roller.xdot", "roller.on_board", "board.lowest_z"]
+    names += ["com.x", "com.y", "com.z"]
+    for s in _SIDES:
+        names += [f"cop.{s}.x", f"cop.{s}.y", f"cop_margin.{s}", f"force.{s}.z", f"slip.{s}", f"lift.{s}", f"tilt.{s}"]
+    names += ["push.x", "plate.force_z", "plate.cop_x"]
+    names += [f"sensor.joint_pos.{j}" for j in joints]
+    names += [f"sensor.joint_vel.{j}" for j in joints]
+    names += [f"sensor.joint_torque.{j}" for j in joints]
+    for s in _SIDES:
+        names += [f"sensor.foot_force.{s}.{a}" for a in "xyz"]
+    for s in _SIDES:
+        names += [f"sensor.foot_moment.{s}.{a}" for a in "xyz"]
+    names += [f"sensor.imu_quat.{a}" for a in "wxyz"] + [f"sensor.imu_gyro.{a}" for a in "xyz"]
+    names += [f"sensor.imu_accel.{a}" for a in "xyz"]
+    names += [f"sensor.board_quat.{a}" for a in "wxyz"] + [f"sensor.board_gyro.{a}" for a in "xyz"]
+    names += ["sensor.plate_force_z", "sensor.plate_cop.x", "sensor.plate_cop.y"]
+    names += ["ctrl.tick_us"] + [f"ctrl.{k}" for k in internals]
+    return names
+
+
+def _measurement_row(meas: Measurement) -> list[np.ndarray]:
+    return [
+        meas.joint_pos,
+        meas.joint_vel,
+        meas.joint_torque,
+        meas.foot_force.ravel(),
+        meas.foot_moment.ravel(),
+        meas.imu_quat,
+        meas.imu_gyro,
+        meas.imu_accel,
+        meas.board_quat,
+        meas.board_gyro,
+        np.array([meas.plate_force_z, meas.plate_cop[0], meas.plate_cop[1]]),
+    ]
+
+
+def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
+    """Run one trial and return its config, trace and summary.
+
+    Args:
+        config: the trial (validated here).
+        progress: draw a progress bar on stderr.
+
+    Raises:
+        InvalidValue, InvalidChoice: a bad configuration.
+    """
+    config.validate(controller_names())
+    seeds = np.random.SeedSequence(config.seed).spawn(3)
+    model_rng, sensor_rng, _spare = (np.random.default_rng(s) for s in seeds)
+    plant_world, ctrl_world, mass_factors = build_worlds(config, model_rng)
+    plant = Plant(plant_world, config)
+    sensors = SensorSuite(plant_world, config, sensor_rng)
+    estimator = KinematicEstimator(ctrl_world) if config.estimator == "sensors" else None
+    context = ControllerContext(
+        world=ctrl_world, config=config, com_offset=np.array([config.com_offset_m, 0.0, 0.0])
+    )
+    controller = make_controller(config.controller, context)
+    detector = FailureDetector(plant_world, config.failure)
+    state = EstimatedState(0.0, np.zeros(ctrl_world.nq), np.zeros(ctrl_world.nv), None)
+
+    n_ticks = int(round(config.duration_s * config.control_rate_hz))
+    internal_keys = list(controller.internals())
+    recorder = TraceRecorder(_columns(plant_world, internal_keys), n_ticks + 1)
+    d = plant.data
+    pelvis = plant_world.body_id("pelvis")
+    pushed = {plant_world.body_id(p.target) for p in config.pushes}
+    push_body = next(iter(pushed)) if len(pushed) == 1 else pelvis
+    tick_ns = np.zeros(n_ticks + 1)
+    failure: str | None = None
+    failure_time: float | None = None
+    bar = tqdm(total=n_ticks, disable=not progress, unit="tick", desc=f"{config.task}/{config.controller}", leave=False)
+    wall0 = _time.perf_counter()
+    k = 0
+    for k in range(n_ticks + 1):
+        plant.refresh()
+        meas = sensors.read(d)
+        t0 = _time.perf_counter_ns()
+        if estimator is not None:
+            estimator.estimate(meas, state)
+        else:
+            state.time, state.measurement = float(d.time), meas
+            state.qpos[:], state.qvel[:] = d.qpos, d.qvel
+        tau = np.asarray(controller.compute(state), dtype=float)
+        tick_ns[k] = _time.perf_counter_ns() - t0
+        if tau.shape != (plant_world.nu,):
+            raise SimulationError(f"controller {config.controller!r} returned torques of shape {tau.shape}")
+        forces, moments = sensors.true_foot_wrenches(d)
+        feet = foot_status(plant_world, d, forces, moments)
+        prop = plant_world.prop_state(d)
+        plate_fz, plate_cop = sensors.true_plate(d)
+        cops = []
+        for i, s in enumerate(_SIDES):
+            sid = plant_world.sole_sites[s]
+            world_cop = d.site_xpos[sid] + d.site_xmat[sid].reshape(3, 3) @ np.array([*feet.cop[i], 0.0])
+            cops.append(
+                [world_cop[0], world_cop[1], feet.cop_margin[i], feet.normal_force[i], feet.slip[i], feet.lift[i], feet.tilt[i]]
+            )
+        internals = controller.internals()
+        row = np.concatenate(
+            [
+                [d.time],
+                d.qpos[plant_world.actuated_qpos],
+                d.qvel[plant_world.actuated_dofs],
+                np.clip(tau, -plant_world.torque_limits, plant_world.torque_limits),
+                d.qpos,
+                [prop.board_angle, prop.board_rate, prop.roller_x, prop.roller_xdot, prop.roller_on_board, prop.board_lowest_z],
+                d.subtree_com[pelvis],
+                np.ravel(cops),
+                [plant.disturbances.lateral_force(float(d.time), push_body), plate_fz, plate_cop[0]],
+                *_measurement_row(meas),
+                [tick_ns[k] * 1e-3],
+                [internals[key] for key in internal_keys],
+            ]
+        )
+        recorder.record(row)
+        failure = detector.check(d, feet, prop, plate_fz, plant.unstable())
+        if failure is None and not np.all(np.isfinite(tau)):
+            failure = "non_finite_state"
+        if failure is not None:
+            failure_time = float(d.time)
+            break
+        if k == n_ticks:
+            break
+        plant.step(tau)
+        if k % 100 == 0:
+            bar.update(min(100, n_ticks - bar.n))
+    bar.close()
+    wall = _time.perf_counter() - wall0
+    trace = recorder.trace()
+    ticks_us = tick_ns[: k + 1] * 1e-3
+    sim_time = float(trace["time"][-1]) if len(trace) else 0.0
+    summary = {
+        "task": config.task,
+        "controller": config.controller,
+        "plant": config.plant,
+        "seed": config.seed,
+        "duration_s": config.duration_s,
+        "simulated_s": sim_time,
+        "balanced": failure is None,
+        "failure": failure,
+        "failure_time_s": failure_time,
+        "max_abs_board_angle_rad": float(np.max(np.abs(trace["board.angle"]))),
+        "max_abs_roller_x_m": float(np.max(np.abs(trace["roller.x"]))),
+        "max_abs_com_x_m": float(np.max(np.abs(trace["com.x"]))),
+        "min_cop_margin_m": float(min(np.min(trace["cop_margin.left"]), np.min(trace["cop_margin.right"]))),
+        "control_tick_us_median": float(np.median(ticks_us)),
+        "control_tick_us_p99": float(np.percentile(ticks_us, 99)),
+        "realtime_factor": sim_time / wall if wall > 0 else float("inf"),
+        "wall_s": wall,
+        "mass_factors_min": float(mass_factors.min()),
+        "mass_factors_max": float(mass_factors.max()),
+    }
+    return TrialResult(config=config, trace=trace, summary=summary)
