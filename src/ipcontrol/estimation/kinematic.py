@@ -19,12 +19,15 @@ comparisons.  Both write into a preallocated :class:`EstimatedState`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
-from ipcontrol.sim.sensors import Measurement
 from ipcontrol.world.world import World
+
+if TYPE_CHECKING:  # the sensors live in the simulation layer, which imports this one
+    from ipcontrol.sim.sensors import Measurement
 
 
 @dataclass

@@ -72,7 +72,9 @@ def _columns(world: World, internals: list[str]) -> list[str]:
     names += [f"sensor.imu_accel.{a}" for a in "xyz"]
     names += [f"sensor.board_quat.{a}" for a in "wxyz"] + [f"sensor.board_gyro.{a}" for a in "xyz"]
     names += ["sensor.plate_force_z", "sensor.plate_cop.x", "sensor.plate_cop.y"]
-    names += ["ctrl.tick_us"] + [f"ctrl.{k}" for k in internals]
+    # wall-clock tick times stay out of the trace so that traces are bit-for-bit
+    # repeatable; the summary reports their median and p99.
+    names += [f"ctrl.{k}" for k in internals]
     return names
 
 
@@ -166,7 +168,6 @@ def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
                 np.ravel(cops),
                 [plant.disturbances.lateral_force(float(d.time), push_body), plate_fz, plate_cop[0]],
                 *_measurement_row(meas),
-                [tick_ns[k] * 1e-3],
                 [internals[key] for key in internal_keys],
             ]
         )
