@@ -7,13 +7,15 @@ never against the plant."""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from ipcontrol.estimation.kinematic import EstimatedState
-from ipcontrol.sim.config import TrialConfig
 from ipcontrol.world.world import World
+
+if TYPE_CHECKING:  # the simulation layer imports the policies
+    from ipcontrol.sim.config import TrialConfig
 
 
 @dataclass(frozen=True)

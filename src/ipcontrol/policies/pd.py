@@ -13,10 +13,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
-from ipcontrol.dynamics import DynamicsState
+from ipcontrol.dynamics import DynamicsModel, DynamicsState
 from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.policies.base import ControllerContext
@@ -33,29 +32,34 @@ class PDGains:
         gravity_compensation: add the constrained gravity compensation torques.
     """
 
-    kp_per_limit: float = 6.0
+    kp_per_limit: float = 2.0
     damping_ratio: float = 1.0
     gravity_compensation: bool = True
 
 
-def gravity_compensation(state: DynamicsState, unactuated_weight: float = 1e6) -> np.ndarray:
+def gravity_compensation(
+    state: DynamicsState, unactuated_dofs: np.ndarray, unactuated_weight: float = 1e6
+) -> np.ndarray:
     """Minimum-norm joint torques that hold the current state against the bias
     forces, with the contact constraints carrying the unactuated rows [N·m].
 
-    Solves min |τ|² + w |unactuated residual|² over (τ, λ) for
-    Sᵀτ + Jcᵀλ = bias (MuJoCo's sign convention: M q̈ + bias = Sᵀτ + Jcᵀλ)."""
-    S = state.S  # (nv, nu) generalized force of unit actuator inputs
-    Jc = state.Jc
-    nu, nc = S.shape[1], Jc.shape[0]
-    A = np.hstack([S, Jc.T])
-    row_w = np.ones(A.shape[0])
-    row_w[state.unactuated_dofs] = np.sqrt(unactuated_weight)
-    # regularise τ (unit weight) and λ (tiny weight) to pick the minimum-norm torques
-    reg = np.concatenate([np.ones(nu), 1e-6 * np.ones(nc)])
-    lhs = np.vstack([A * row_w[:, None], np.diag(reg)])
-    rhs = np.concatenate([state.bias * row_w, np.zeros(nu + nc)])
-    sol = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
-    return sol[:nu]
+    With MuJoCo's sign convention (M q̈ + bias = Sᵀτ + Jcᵀλ) and q̈ = 0, the
+    actuated rows give τ = bias_a − Jc_aᵀλ and the unactuated rows must satisfy
+    Jc_uᵀλ = bias_u.  We minimise |τ|² + w |bias_u − Jc_uᵀλ|² over λ (a small
+    normal-equation solve in the constraint space), so the unactuated rows hold in
+    the least-squares sense even where the constraint set cannot carry them all.
+    Assumes one actuator per actuated joint (S is a selection)."""
+    S = state.actuation
+    act = np.flatnonzero(np.any(S != 0.0, axis=1))
+    Jc = state.jc
+    Ja, Ju = Jc[:, act], Jc[:, unactuated_dofs]
+    ga, gu = state.bias[act], state.bias[unactuated_dofs]
+    w = unactuated_weight
+    lhs = Ja @ Ja.T + w * (Ju @ Ju.T) + 1e-9 * np.eye(Jc.shape[0])
+    lam = np.linalg.solve(lhs, Ja @ ga + w * (Ju @ gu))
+    tau_joint = ga - Ja.T @ lam
+    # map joint-space torques to actuator inputs (S restricted to the actuated rows)
+    return np.linalg.solve(S[act], tau_joint)
 
 
 class JointPDController:
@@ -76,11 +80,12 @@ class JointPDController:
             raise InvalidValue(f"kp_per_limit must be a finite non-negative number, got {g.kp_per_limit!r}")
         if not np.isfinite(g.damping_ratio) or g.damping_ratio < 0:
             raise InvalidValue(f"damping_ratio must be a finite non-negative number, got {g.damping_ratio!r}")
-        self.data = mujoco.MjData(world.model)
+        self.dynamics = DynamicsModel(world)
+        self.unactuated = np.setdiff1d(np.arange(world.nv), world.actuated_dofs)
         self.q_ref = world.stance_joint_angles()
         self.kp = g.kp_per_limit * world.torque_limits
-        stance = DynamicsState.compute(world, self.data, world.stance_qpos(), np.zeros(world.nv))
-        m_diag = np.diag(stance.M)[world.actuated_dofs]
+        stance = self.dynamics.state(world.stance_qpos(), np.zeros(world.nv))
+        m_diag = np.diag(stance.mass_matrix)[world.actuated_dofs]
         self.kd = 2.0 * g.damping_ratio * np.sqrt(self.kp * m_diag)
         self._last_gravity_norm = 0.0
         self._last_error_norm = 0.0
@@ -101,8 +106,8 @@ class JointPDController:
         err = self.q_ref - q
         tau = self.kp * err - self.kd * v
         if self.gains.gravity_compensation:
-            dyn = DynamicsState.compute(w, self.data, state.qpos, state.qvel)
-            tau_g = gravity_compensation(dyn)
+            dyn = self.dynamics.state(state.qpos, state.qvel, state.time)
+            tau_g = gravity_compensation(dyn, self.unactuated)
             tau = tau + tau_g
             self._last_gravity_norm = float(np.linalg.norm(tau_g))
         self._last_error_norm = float(np.linalg.norm(err))
