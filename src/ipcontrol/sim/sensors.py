@@ -130,6 +130,7 @@ class SensorSuite:
         self._board = (_adr(m, "board_quat"), _adr(m, "board_gyro")) if world.has_board else None
         self._plate = (_adr(m, "plate_force"), _adr(m, "plate_torque")) if world.has_roller else None
         self._plate_site = m.site("roller_contact" if world.plant == "ideal" else "force_plate").id if self._plate else -1
+        self._plate_origin = np.array([0.0, 0.0, P.FORCE_PLATE_PROUD_M])
         self._plate_period = 1.0 / P.FORCE_PLATE_RATE_HZ
         self._plate_next = 0.0
         self._plate_hold = (0.0, np.zeros(2))
@@ -185,8 +186,8 @@ class SensorSuite:
         f = rot @ data.sensordata[fa]
         t = rot @ data.sensordata[ta]
         p = data.site_xpos[self._plate_site]
-        # wrench about the plate-surface origin (0, 0, 0); CoP on the plane z = 0
-        t0 = t + np.cross(p, f)
+        # wrench about the centre of the plate's top face; CoP on that plane
+        t0 = t + np.cross(p - self._plate_origin, f)
         fz = float(f[2])
         if abs(fz) < 1e-6:
             return 0.0, np.zeros(2)

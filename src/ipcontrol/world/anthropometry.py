@@ -49,7 +49,7 @@ class Segment:
 DE_LEVA_MALE: dict[str, Segment] = {
     s.name: s
     for s in (
-        Segment("head", 242.9, 6.94, 59.76, 36.2, 37.6, 31.2),
+        Segment("head", 242.9, 6.94, 50.02, 30.3, 31.5, 26.1),  # vertex to C7
         Segment("upper_trunk", 170.7, 15.96, 29.99, 71.6, 45.4, 65.9),
         Segment("middle_trunk", 215.5, 16.33, 45.02, 48.2, 38.3, 46.8),
         Segment("lower_trunk", 145.7, 11.17, 61.15, 61.5, 55.1, 58.7),

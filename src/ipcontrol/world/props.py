@@ -39,7 +39,10 @@ STRIP_HEIGHT_M = 0.038
 PINE_DENSITY = 500.0
 BONGO_FOOT_SPACING_M = 0.50
 FORCE_PLATE_SIZE_M = (0.50, 0.50, 0.04)
-"""AMTI AccuSway force plate, flush with the floor [m]."""
+"""AMTI AccuSway force plate (top area 0.5 x 0.5 m) [m]."""
+FORCE_PLATE_PROUD_M = 0.001
+"""Height of the plate's top above the surrounding floor [m]: the plate is mounted
+almost flush, so a roller that rolls off it drops 1 mm onto the floor."""
 FORCE_PLATE_RATE_HZ = 200.0
 """Rate at which the force plate is processed by the control system (§6.2) [Hz]."""
 

@@ -239,7 +239,7 @@ class World:
             return
         t = np.array([np.cos(th), 0.0, -np.sin(th)])
         n = np.array([np.sin(th), 0.0, np.cos(th)])
-        centre = np.array([x, 0.0, R])
+        centre = np.array([x, 0.0, P.FORCE_PLATE_PROUD_M + R])
         qa, da = pj["roller_free"]
         qpos[qa : qa + 3] = centre
         qpos[qa + 3 : qa + 7] = (np.cos(x / R / 2), 0.0, np.sin(x / R / 2), 0.0)

@@ -121,7 +121,7 @@ def _surface_height(task: str) -> float:
         return 0.0
     if task == "seesaw":
         return P.SEESAW_PIVOT_HEIGHT_M + P.SEESAW_THICKNESS_M / 2
-    return 2 * P.ROLLER_RADIUS_M + P.BOARD_THICKNESS_M
+    return P.FORCE_PLATE_PROUD_M + 2 * P.ROLLER_RADIUS_M + P.BOARD_THICKNESS_M
 
 
 def _foot_spacing(task: str) -> float:
@@ -158,12 +158,13 @@ def _bongo_xml(plant: str, physics: PhysicsOptions) -> tuple[str, str]:
     r_i = P.roller_inertia()
     bm, bcom, bI = P.board_inertial()
     px, py, pz = P.FORCE_PLATE_SIZE_M
+    h = P.FORCE_PLATE_PROUD_M
     board_geoms = "\n".join(
         f'        <geom name="{n}" class="prop" type="box" pos="{_fmt(c)}" size="{_fmt(hs)}" rgba="0.8 0.65 0.45 1"/>'
         for n, c, hs, _ in P.board_geoms()
     )
     plate = f"""
-    <body name="force_plate" pos="0 0 0">
+    <body name="force_plate" pos="0 0 {h:.9g}">
       <geom name="force_plate" class="prop" type="box" pos="0 0 {-pz / 2:.6g}" size="{px / 2:.6g} {py / 2:.6g} {pz / 2:.6g}"
             rgba="0.3 0.35 0.45 1"/>
       <site name="force_plate" pos="0 0 0" size="0.01"/>
@@ -186,7 +187,7 @@ def _bongo_xml(plant: str, physics: PhysicsOptions) -> tuple[str, str]:
         # stays tangent to the roller by construction; the two rolling constraints are
         # fixed-tendon equalities (x = R*phi and s = R*(phi - theta)).
         body = f"""{plate}
-    <body name="bongo_carriage" pos="0 0 {R:.9g}">
+    <body name="bongo_carriage" pos="0 0 {h + R:.9g}">
       <joint name="roller_x" type="slide" axis="1 0 0" damping="0" limited="false"/>
       <inertial pos="0 0 0" mass="1e-6" diaginertia="1e-9 1e-9 1e-9"/>
       <site name="roller_contact" pos="0 0 {-R:.9g}" size="0.005"/>
@@ -213,12 +214,12 @@ def _bongo_xml(plant: str, physics: PhysicsOptions) -> tuple[str, str]:
     <torque name="plate_torque" site="roller_contact"/>"""
     else:
         body = f"""{plate}
-    <body name="roller" pos="0 0 {R:.9g}">
+    <body name="roller" pos="0 0 {h + R:.9g}">
       <freejoint name="roller_free"/>
       {roller_inertial}
       {roller_geom}
     </body>
-    <body name="board" pos="0 0 {2 * R:.9g}">
+    <body name="board" pos="0 0 {h + 2 * R:.9g}">
       <freejoint name="board_free"/>
       {board_inertial}
 {board_geoms}
@@ -297,8 +298,6 @@ def _assemble(
     prop_contacts = 'contype="1" conaffinity="1"' if plant == "contact" else 'contype="0" conaffinity="0"'
     limited = "true" if physics.joint_limits else "false"
     excludes = ""
-    if task == "bongo" and plant == "contact":
-        excludes = '\n  <contact>\n    <exclude body1="world" body2="roller"/>\n  </contact>'
     equality_block = f"\n  <equality>{equalities}\n  </equality>" if equalities else ""
     floor_contacts = 'contype="1" conaffinity="1"' if plant == "contact" else 'contype="0" conaffinity="0"'
     sr, si = _fmt(physics.contact_solref), _fmt(physics.solimp)

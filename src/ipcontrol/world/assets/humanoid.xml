@@ -28,7 +28,7 @@
         <geom name="torso" type="box" pos="0 0 0.177461" size="0.1 0.15 0.177461"/>
         <site name="imu" pos="0.08 0 0.274922" size="0.015"/>
         <body name="head" pos="0 0 0.354922">
-          <inertial pos="0 0 0.089827" mass="6.3848" fullinertia="0.0416929 0.0449801 0.0309709 0 0 0"/>
+          <inertial pos="0 0 0.111569" mass="6.3848" fullinertia="0.0292099 0.0315694 0.0216733 0 0 0"/>
           <joint name="neck_yaw" axis="0 0 1" range="-1.2 1.2"/>
           <joint name="neck_roll" axis="1 0 0" range="-0.5 0.5"/>
           <joint name="neck_pitch" axis="0 1 0" range="-0.6 0.8"/>
