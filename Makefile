@@ -17,7 +17,7 @@ $(STAMP): requirements.lock pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(VENV)/bin/ipcontrol run bongo --out $(DEMO_OUT)
+	$(VENV)/bin/ipcontrol run bongo --out $(DEMO_OUT) --overwrite
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks

@@ -128,7 +128,9 @@ def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
     tick_ns = np.zeros(n_ticks + 1)
     failure: str | None = None
     failure_time: float | None = None
-    bar = tqdm(total=n_ticks, disable=not progress, unit="tick", desc=f"{config.task}/{config.controller}", leave=False)
+    bar = tqdm(
+        total=n_ticks, disable=not progress, unit="tick", desc=f"{config.task}/{config.controller}", leave=False, delay=2
+    )
     wall0 = _time.perf_counter()
     k = 0
     for k in range(n_ticks + 1):

@@ -1,0 +1,515 @@
+"""The ``ipcontrol`` command line (see docs/cli.md).
+
+Commands:
+
+``ipcontrol run TASK [options]``
+    Simulate one trial and write its folder: ``config.toml``, ``trace.parquet``,
+    ``summary.json``, ``plots/*.png`` and, with ``--video``, ``video.mp4``.
+``ipcontrol view TASK [--plant P]``
+    Open MuJoCo's interactive viewer on a task world.
+
+Exit status: 0 success (whether or not the robot kept its balance: the outcome is in
+``summary.json``); 2 bad input or an environment that cannot do what was asked (no
+display, no offscreen OpenGL) -- one line on stderr, nothing written; 130 interrupted
+(nothing written); 1 an unexpected internal error (a traceback).
+
+Everything is validated -- options, the ``--config`` file, push targets against the
+world's bodies, the output folder, offscreen rendering for ``--video`` -- before the
+trial runs, and the output folder is only touched once every file is complete.
+
+This module imports nothing heavy at import time: MuJoCo's OpenGL backend
+(``MUJOCO_GL``) must be chosen before ``mujoco`` is first imported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, NoReturn
+
+if TYPE_CHECKING:
+    from ipcontrol.sim.config import Push, TrialConfig
+    from ipcontrol.sim.result import TrialResult
+
+EXIT_OK = 0
+EXIT_INTERNAL = 1
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+PROGRESS_MIN_DURATION_S = 2.0
+"""Trials at least this long (simulated; the loop runs at about real time) get a
+progress bar, when stderr is a terminal."""
+
+RunTrial = Callable[..., "TrialResult"]
+
+
+class UsageError(Exception):
+    """Bad command line input: reported as one line on stderr, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports an error as one line (raised, not printed + exit)."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f"{self.prog}: error: {message} (see '{self.prog} --help')")
+
+
+def _one_line(text: object) -> str:
+    return " ".join(str(text).split())
+
+
+# ---------------------------------------------------------------------- option types
+def _number(what: str) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            return float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+
+    parse.__name__ = what
+    return parse
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return value
+
+
+def _push(text: str) -> Push:
+    from ipcontrol.sim.config import Push
+
+    parts = text.split(":")
+    if len(parts) != 4 or not parts[0].strip():
+        raise argparse.ArgumentTypeError(
+            f"expected TARGET:FORCE_N:START_S:DURATION_S (e.g. roller:50:2:0.2), got {text!r}"
+        )
+    values = []
+    for label, part in zip(("FORCE_N", "START_S", "DURATION_S"), parts[1:], strict=True):
+        try:
+            values.append(float(part))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{label} in {text!r} is not a number: {part!r}") from None
+    return Push(parts[0].strip(), values[0], values[1], values[2])
+
+
+def _delay(text: str) -> tuple[str, float]:
+    from ipcontrol.errors import InvalidChoice
+    from ipcontrol.sim.config import SIGNALS
+
+    name, sep, ms = text.partition("=")
+    name = name.strip()
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"expected SIGNAL=MS (e.g. {SIGNALS[0]}=5), got {text!r}")
+    if name not in SIGNALS:
+        raise argparse.ArgumentTypeError(str(InvalidChoice("signal", name, SIGNALS)))
+    try:
+        return name, float(ms)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"delay in {text!r} is not a number of milliseconds: {ms!r}") from None
+
+
+# ---------------------------------------------------------------------- parser
+def _text(*paragraphs: str) -> str:
+    """Paragraphs wrapped to 79 columns, blank lines between them."""
+    import textwrap
+
+    return "\n\n".join(textwrap.fill(p, 79) for p in paragraphs)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (imports the task, plant and signal names)."""
+    from ipcontrol import __version__
+    from ipcontrol.sim.config import ESTIMATORS, SIGNALS, TrialConfig
+    from ipcontrol.world.world import BODY_ALIASES
+    from ipcontrol.world.worlds import PLANTS, TASKS
+
+    d = TrialConfig()
+    controllers = ", ".join(_controller_names())
+    fmt = argparse.RawDescriptionHelpFormatter
+    parser = _Parser(
+        prog="ipcontrol",
+        description=_text(
+            "Informed Priority Control for a simulated force-controlled humanoid "
+            "(after S. O. Anderson, CMU-RI-TR-13-14)."
+        ),
+        epilog=_text(
+            "Run 'ipcontrol COMMAND --help' for a command's options.",
+            "Exit status: 0 success, 2 bad input or unusable environment (one line on stderr, nothing "
+            "written), 130 interrupted, 1 internal error.",
+        ),
+        formatter_class=fmt,
+        allow_abbrev=False,
+    )
+    parser.add_argument("--version", action="version", version=f"ipcontrol {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    run = sub.add_parser(
+        "run",
+        help="simulate one trial and write its results folder",
+        description=_text(
+            "Simulate one trial and write config.toml, trace.parquet, summary.json and "
+            "plots/*.png (and video.mp4 with --video) into the output folder, then print a summary."
+        ),
+        epilog=_text(
+            "Without --config every unset option takes the default shown; with --config FILE the file's "
+            "values are the defaults and the options given override them (--push and --delay replace "
+            "the file's pushes / set that signal's delay).",
+            "Output folder: created if missing. If it exists and is not empty the command is refused "
+            "unless --overwrite, which replaces the trial's own files (config.toml, trace.parquet, "
+            "summary.json, plots/, video.mp4) and leaves other files alone. Files are written to a "
+            "staging folder first and moved into place only when all are complete.",
+            "Exit status: 0 the trial ran (balanced or not; see summary.json), 2 bad input / unusable "
+            "environment (one line on stderr, nothing written), 130 interrupted, 1 internal error.",
+        ),
+        formatter_class=fmt,
+        allow_abbrev=False,
+    )
+    run.add_argument(
+        "task",
+        nargs="?",
+        metavar="TASK",
+        help=f"task world: {', '.join(TASKS)} (optional with --config: taken from the file)",
+    )
+    run.add_argument(
+        "--config",
+        metavar="FILE",
+        help="re-run a written config.toml (or a trial folder holding one) exactly; other options override it",
+    )
+    run.add_argument("--controller", metavar="NAME", help=f"controller: {controllers} (default: {d.controller})")
+    run.add_argument("--plant", metavar="PLANT", help=f"plant fidelity: {', '.join(PLANTS)} (default: {d.plant})")
+    run.add_argument(
+        "--duration",
+        metavar="S",
+        type=_number("a number of seconds"),
+        help=f"simulated time [s], in (0, 3600] (default: {d.duration_s:g})",
+    )
+    run.add_argument(
+        "--seed",
+        metavar="N",
+        type=_seed,
+        help=f"seed of every random draw (sensor noise, model errors), a non-negative integer (default: {d.seed})",
+    )
+    run.add_argument(
+        "--push",
+        metavar="TARGET:FORCE_N:START_S:DURATION_S",
+        type=_push,
+        action="append",
+        help="push a body (repeatable): TARGET a body name or alias "
+        f"({', '.join(sorted(BODY_ALIASES))}), FORCE_N the signed lateral force [N] (world x, the robot's "
+        "right is +, |F| <= 5000), START_S its start [s], DURATION_S its duration [s]; e.g. roller:50:2:0.2",
+    )
+    run.add_argument(
+        "--umbilical",
+        metavar="N",
+        type=_number("a force in newtons"),
+        help=f"constant lateral force at the pelvis [N], in [-500, 500] (default: {d.umbilical_n:g})",
+    )
+    run.add_argument(
+        "--mass-error",
+        metavar="FRACTION",
+        type=_number("a fraction"),
+        help="controller model error: every link mass scaled by a seeded uniform factor in "
+        f"[1-FRACTION, 1+FRACTION], FRACTION in [0, 0.9] (default: {d.mass_error:g})",
+    )
+    run.add_argument(
+        "--com-offset",
+        metavar="M",
+        type=_number("a distance in metres"),
+        help=f"lateral offset added to the controller's CoM estimate [m], in [-0.2, 0.2] (default: {d.com_offset_m:g})",
+    )
+    run.add_argument(
+        "--delay",
+        metavar="SIGNAL=MS",
+        type=_delay,
+        action="append",
+        help=f"transport delay of a sensor signal [ms], in [0, 1000], rounded to control ticks (repeatable); "
+        f"SIGNAL one of {', '.join(SIGNALS)}; e.g. {SIGNALS[0]}=5",
+    )
+    run.add_argument(
+        "--estimator",
+        metavar="NAME",
+        help=f"state estimator: {', '.join(ESTIMATORS)} (default: {d.estimator})",
+    )
+    run.add_argument(
+        "--out",
+        metavar="DIR",
+        help="output folder (default: runs/<task>-<controller>-<plant>-seed<N> in the current directory)",
+    )
+    run.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="allow a non-empty output folder: replace its trial files (other files are kept)",
+    )
+    run.add_argument(
+        "--video",
+        action="store_true",
+        help="also render video.mp4 offscreen (640x360, 30 fps, camera 'front'; needs EGL or OSMesa)",
+    )
+    run.add_argument("--no-plots", action="store_true", help="do not write plots/*.png")
+    run.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress bar and no summary: print only the output folder",
+    )
+    run.set_defaults(handler=_cmd_run)
+
+    view = sub.add_parser(
+        "view",
+        help="open MuJoCo's interactive viewer on a task world",
+        description=_text(
+            "Open MuJoCo's interactive viewer on a task world at its stance. The humanoid is "
+            "unactuated there (no controller), so it sags once the simulation is unpaused.",
+            "Needs a display (DISPLAY or WAYLAND_DISPLAY); without one the command prints one line "
+            "and exits with status 2.",
+        ),
+        formatter_class=fmt,
+        allow_abbrev=False,
+    )
+    view.add_argument("task", metavar="TASK", help=f"task world: {', '.join(TASKS)}")
+    view.add_argument(
+        "--plant", metavar="PLANT", default="ideal", help=f"plant fidelity: {', '.join(PLANTS)} (default: ideal)"
+    )
+    view.set_defaults(handler=_cmd_view)
+    return parser
+
+
+def _controller_names() -> tuple[str, ...]:
+    from ipcontrol.policies.registry import controller_names
+
+    return tuple(controller_names())
+
+
+# ---------------------------------------------------------------------- run: configuration
+def _override(config: TrialConfig, option: str, **changes: Any) -> TrialConfig:
+    """Apply one option's changes and validate, naming the option in any error."""
+    from ipcontrol.errors import InvalidChoice, InvalidValue
+
+    new = config.replace(**changes)
+    try:
+        new.validate()
+    except InvalidChoice:
+        raise
+    except InvalidValue as err:
+        raise InvalidValue(f"{option}: {_one_line(err)}") from None
+    return new
+
+
+def resolve_config(args: argparse.Namespace) -> TrialConfig:
+    """The trial configuration from the parsed ``run`` options (validated; no world loaded)."""
+    import dataclasses
+
+    from ipcontrol.errors import InvalidChoice
+    from ipcontrol.experiments.io import read_config
+    from ipcontrol.sim.config import SignalNoise, default_config
+    from ipcontrol.world.worlds import TASKS
+
+    base = read_config(args.config) if args.config else None
+    task = args.task if args.task is not None else (base.task if base is not None else None)
+    if task is None:
+        raise UsageError(f"ipcontrol run: error: give a TASK ({', '.join(TASKS)}) or --config FILE")
+    if task not in TASKS:
+        raise InvalidChoice("task", task, TASKS)
+    config = base.replace(task=task) if base is not None else default_config(task)
+    simple = (
+        ("--plant", "plant", args.plant),
+        ("--controller", "controller", args.controller),
+        ("--estimator", "estimator", args.estimator),
+        ("--duration", "duration_s", args.duration),
+        ("--seed", "seed", args.seed),
+        ("--umbilical", "umbilical_n", args.umbilical),
+        ("--mass-error", "mass_error", args.mass_error),
+        ("--com-offset", "com_offset_m", args.com_offset),
+    )
+    for option, field, value in simple:
+        if value is not None:
+            config = _override(config, option, **{field: value})
+    if args.push:
+        config = _override(config, "--push", pushes=tuple(args.push))
+    for name, ms in args.delay or ():
+        signals = dict(config.signals)
+        signals[name] = dataclasses.replace(signals.get(name, SignalNoise()), delay_ms=ms)
+        config = _override(config, f"--delay {name}={ms:g}", signals=signals)
+    return config.validate(_controller_names())
+
+
+def check_world(config: TrialConfig, video: bool) -> None:
+    """Load the trial's world: checks the physics options, every push target and (for
+    ``video``) that an offscreen renderer can be created."""
+    from ipcontrol.errors import InvalidValue, IPControlError
+    from ipcontrol.experiments.io import with_source
+    from ipcontrol.world.world import World
+
+    try:
+        world = World.load(config.task, config.plant, config.physics)
+    except IPControlError:
+        raise
+    except (ValueError, TypeError) as err:  # MuJoCo rejected the compiled physics options
+        raise InvalidValue(f"physics options rejected by MuJoCo: {_one_line(err)}") from None
+    for push in config.pushes:
+        try:
+            world.body_id(push.target)  # InvalidChoice lists the world's bodies and aliases
+        except IPControlError as err:
+            raise with_source(err, f"push target in {config.task}") from None
+    if video:
+        from ipcontrol.reports.video import check_rendering
+
+        check_rendering(world)
+
+
+# ---------------------------------------------------------------------- run: output
+def _fmt(value: Any, spec: str, unit: str = "") -> str:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return "n/a"
+    return f"{value:{spec}}{unit}"
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """A compact, human-readable summary (three lines)."""
+    import math
+
+    from ipcontrol.reports.figures import title_of
+
+    g = summary.get
+    angle = g("max_abs_board_angle_rad")
+    deg = f" ({math.degrees(angle):.2f}°)" if isinstance(angle, int | float) and math.isfinite(angle) else ""
+    head = title_of(summary)
+    if g("duration_s") is not None:
+        head += f" after {_fmt(g('duration_s'), '.3f', ' s')}"
+    motion = (
+        f"  max |board angle| {_fmt(angle, '.4f', ' rad')}{deg}"
+        f"   max |roller x| {_fmt(g('max_abs_roller_x_m'), '.4f', ' m')}"
+        f"   max |CoM x| {_fmt(g('max_abs_com_x_m'), '.4f', ' m')}"
+    )
+    timing = (
+        f"  min CoP margin {_fmt(g('min_cop_margin_m'), '.4f', ' m')}"
+        f"   control tick median {_fmt(g('control_tick_us_median'), '.0f', ' µs')}"
+        f", p99 {_fmt(g('control_tick_us_p99'), '.0f', ' µs')}"
+        f"   realtime factor {_fmt(g('realtime_factor'), '.2f')}"
+    )
+    return "\n".join((head, motion, timing))
+
+
+def _cmd_run(args: argparse.Namespace, run_trial: RunTrial | None = None) -> int:
+    from ipcontrol.experiments.output import check_out_dir, default_out_dir, save_trial
+
+    config = resolve_config(args)
+    check_world(config, args.video)
+    out = Path(args.out) if args.out else default_out_dir(config)
+    check_out_dir(out, args.overwrite)
+    if run_trial is None:
+        from ipcontrol.sim.runner import run_trial as default_run_trial
+
+        run_trial = default_run_trial
+    progress = not args.quiet and sys.stderr.isatty() and config.duration_s >= PROGRESS_MIN_DURATION_S
+    result = run_trial(config, progress=progress)
+    try:
+        files = save_trial(
+            result, out, plots=not args.no_plots, video=args.video, overwrite=args.overwrite, progress=progress
+        )
+    except OSError as err:  # full disk, permissions: nothing was moved into the folder
+        from ipcontrol.errors import InvalidValue
+
+        where = f" {err.filename!r}" if err.filename else ""
+        raise InvalidValue(f"cannot write the trial into {str(out)!r}:{where} {err.strerror or err}") from None
+    if args.quiet:
+        print(out)
+    else:
+        print(format_summary(dict(result.summary)))
+        names = [str(f.relative_to(out)) for f in files]
+        print(f"wrote {out}{os.sep}: {', '.join(names)}")
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------- view
+def has_display(environ: Mapping[str, str] | None = None) -> bool:
+    """Whether a graphical display is reachable (always assumed on macOS and Windows)."""
+    env = os.environ if environ is None else environ
+    if sys.platform == "darwin" or sys.platform.startswith("win"):
+        return True
+    return bool(env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"))
+
+
+def _launch_viewer(model: Any, data: Any) -> None:
+    import mujoco.viewer
+
+    mujoco.viewer.launch(model, data)
+
+
+def _cmd_view(args: argparse.Namespace, launch: Callable[[Any, Any], None] | None = None) -> int:
+    from ipcontrol.errors import InvalidChoice
+    from ipcontrol.world.world import World
+    from ipcontrol.world.worlds import PLANTS, TASKS
+
+    if args.task not in TASKS:
+        raise InvalidChoice("task", args.task, TASKS)
+    if args.plant not in PLANTS:
+        raise InvalidChoice("plant", args.plant, PLANTS)
+    if not has_display():
+        raise UsageError(
+            "ipcontrol view: error: no display (neither DISPLAY nor WAYLAND_DISPLAY is set); run it in a "
+            "graphical session, or use 'ipcontrol run --video' for an offscreen rendering"
+        )
+    world = World.load(args.task, args.plant)
+    try:
+        (launch or _launch_viewer)(world.model, world.new_data())
+    except Exception as err:  # GLFW / display failures surface as assorted exceptions
+        raise UsageError(f"ipcontrol view: error: cannot open the viewer: {_one_line(err)}") from None
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------- entry point
+def _command_of(argv: Sequence[str]) -> str | None:
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
+def main(argv: Sequence[str] | None = None, *, run_trial: RunTrial | None = None) -> int:
+    """Run the command line; returns the exit status.
+
+    Args:
+        argv: the arguments (default ``sys.argv[1:]``).
+        run_trial: replaces :func:`ipcontrol.sim.run_trial` (tests).
+    """
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    if _command_of(args_list) != "view":  # the viewer uses GLFW; everything else renders offscreen
+        from ipcontrol.reports.gl import configure_gl_backend
+
+        configure_gl_backend()
+    from ipcontrol.errors import IPControlError
+
+    args: argparse.Namespace | None = None
+    try:
+        parser = build_parser()
+        try:
+            args = parser.parse_args(args_list)
+        except SystemExit as done:  # --help, --version
+            return int(done.code or 0) if not isinstance(done.code, str) else EXIT_USAGE
+        if args.handler is _cmd_run:
+            return _cmd_run(args, run_trial=run_trial)
+        return int(args.handler(args))
+    except UsageError as err:
+        _error(str(err))
+        return EXIT_USAGE
+    except IPControlError as err:
+        command = getattr(args, "command", None)
+        _error(f"ipcontrol{' ' + command if command else ''}: error: {err}")
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        command = getattr(args, "command", None)
+        _error("ipcontrol: interrupted" + ("; nothing was written" if command == "run" else ""))
+        return EXIT_INTERRUPTED
+
+
+def _error(message: str) -> None:
+    print(_one_line(message), file=sys.stderr)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

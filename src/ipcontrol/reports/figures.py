@@ -1,0 +1,192 @@
+"""What the trial plots show, computed from a trace without drawing anything.
+
+:func:`trial_figures` picks the series to plot from a :class:`~ipcontrol.sim.Trace`
+(skipping columns the trace does not have) and reduces long series to a min/max
+envelope, so :mod:`ipcontrol.reports.plots` only has to draw them.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ipcontrol.sim.trace import Trace
+
+MAX_POINTS = 4000
+"""Longest series drawn as is; longer ones are reduced to a min/max envelope."""
+
+
+@dataclass(frozen=True)
+class Series:
+    """One line: ``y`` against ``x`` (already scaled to the panel's units)."""
+
+    label: str
+    x: np.ndarray
+    y: np.ndarray
+
+
+@dataclass(frozen=True)
+class Panel:
+    """One set of axes."""
+
+    ylabel: str
+    series: tuple[Series, ...]
+    hlines: tuple[float, ...] = ()
+    legend: bool = True
+
+
+@dataclass(frozen=True)
+class FigureSpec:
+    """One PNG file (``<name>.png``): panels stacked over a shared time axis."""
+
+    name: str
+    title: str
+    panels: tuple[Panel, ...]
+    markers: tuple[tuple[float, str], ...] = field(default=())  # (time [s], label) vertical lines
+
+
+def decimate(x: np.ndarray, y: np.ndarray, max_points: int = MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """Reduce a series to at most ``max_points`` points keeping each bucket's min and max."""
+    n = len(x)
+    if n <= max_points:
+        return x, y
+    buckets = max(max_points // 2, 1)
+    edges = np.linspace(0, n, buckets + 1).astype(int)
+    xs: list[float] = []
+    ys: list[float] = []
+    for a, b in itertools.pairwise(edges.tolist()):
+        if b <= a:
+            continue
+        seg = y[a:b]
+        if np.all(np.isnan(seg)):
+            xs.append(float(x[a]))
+            ys.append(math.nan)
+            continue
+        i, j = int(np.nanargmin(seg)), int(np.nanargmax(seg))
+        for k in sorted({i, j}):
+            xs.append(float(x[a + k]))
+            ys.append(float(seg[k]))
+    return np.asarray(xs), np.asarray(ys)
+
+
+def _series(trace: Trace, column: str, label: str, scale: float = 1.0, relative: bool = False) -> Series | None:
+    """``column`` against time, times ``scale`` (minus its first value if ``relative``)."""
+    if column not in trace or "time" not in trace or len(trace) == 0:
+        return None
+    y = np.asarray(trace[column], float)
+    if relative:
+        y = y - y[0]
+    x, y = decimate(np.asarray(trace["time"], float), y * scale)
+    return Series(label, x, y)
+
+
+def _panel(
+    ylabel: str, items: list[Series | None], hlines: tuple[float, ...] = (), legend: bool = True
+) -> Panel | None:
+    series = tuple(s for s in items if s is not None)
+    return Panel(ylabel, series, hlines, legend) if series else None
+
+
+def _figure(
+    name: str, title: str, panels: list[Panel | None], markers: tuple[tuple[float, str], ...]
+) -> FigureSpec | None:
+    kept = tuple(p for p in panels if p is not None)
+    return FigureSpec(name, title, kept, markers) if kept else None
+
+
+def _joint_groups(names: list[str]) -> list[tuple[str, list[str]]]:
+    groups: dict[str, list[str]] = {"left leg": [], "right leg": [], "arms": [], "torso and neck": []}
+    legs = ("hip", "knee", "ankle")
+    for n in names:
+        if n.startswith(("left_", "right_")) and any(k in n for k in legs):
+            groups["left leg" if n.startswith("left_") else "right leg"].append(n)
+        elif n.startswith(("left_", "right_")):
+            groups["arms"].append(n)
+        else:
+            groups["torso and neck"].append(n)
+    return [(g, members) for g, members in groups.items() if members]
+
+
+def title_of(summary: Mapping[str, Any]) -> str:
+    """``bongo · pd · ideal · seed 0 — balanced`` (or ``failed: foot_rolled at 1.23 s``)."""
+    parts = [str(summary[k]) for k in ("task", "controller", "plant") if summary.get(k) is not None]
+    if summary.get("seed") is not None:
+        parts.append(f"seed {summary['seed']}")
+    head = " · ".join(parts) or "trial"
+    return f"{head} — {outcome_of(summary)}"
+
+
+def outcome_of(summary: Mapping[str, Any]) -> str:
+    """``balanced`` or ``failed: <reason> at <t> s``."""
+    if summary.get("balanced", summary.get("failure") is None):
+        return "balanced"
+    reason = summary.get("failure") or "failure"
+    t = summary.get("failure_time_s")
+    return f"failed: {reason}" + (f" at {float(t):.3f} s" if isinstance(t, int | float) else "")
+
+
+def trial_figures(trace: Trace, summary: Mapping[str, Any]) -> list[FigureSpec]:
+    """The figures of a trial: board, positions, cop, torques (those the trace supports)."""
+    title = title_of(summary)
+    markers: tuple[tuple[float, str], ...] = ()
+    t_fail = summary.get("failure_time_s")
+    if isinstance(t_fail, int | float) and math.isfinite(t_fail):
+        markers = ((float(t_fail), str(summary.get("failure") or "failure")),)
+    deg = 180.0 / math.pi
+    figs = [
+        _figure(
+            "board",
+            title,
+            [
+                _panel("board angle [deg]", [_series(trace, "board.angle", "board angle", deg)], legend=False),
+                _panel("board rate [deg/s]", [_series(trace, "board.rate", "board rate", deg)], legend=False),
+            ],
+            markers,
+        ),
+        _figure(
+            "positions",
+            title,
+            [
+                _panel(
+                    "lateral x [m]",
+                    [_series(trace, "roller.x", "roller x"), _series(trace, "com.x", "CoM x")],
+                ),
+                _panel("roller velocity [m/s]", [_series(trace, "roller.xdot", "roller ẋ")], legend=False),
+                _panel("CoM fore-aft y [m]", [_series(trace, "com.y", "CoM y")], legend=False),
+                _panel(
+                    "CoM height change [mm]",
+                    [_series(trace, "com.z", "CoM z - z(0)", 1000.0, relative=True)],
+                    legend=False,
+                ),
+            ],
+            markers,
+        ),
+        _figure(
+            "cop",
+            title,
+            [
+                _panel(
+                    "CoP margin [m]",
+                    [_series(trace, "cop_margin.left", "left foot"), _series(trace, "cop_margin.right", "right foot")],
+                    hlines=(0.0,),
+                ),
+                _panel(
+                    "normal force [N]",
+                    [_series(trace, "force.left.z", "left foot"), _series(trace, "force.right.z", "right foot")],
+                ),
+            ],
+            markers,
+        ),
+    ]
+    joint_names, _ = trace.group("tau")
+    torque_panels: list[Panel | None] = [
+        _panel(f"{group} torque [N·m]", [_series(trace, f"tau.{j}", j) for j in members])
+        for group, members in _joint_groups(joint_names)
+    ]
+    figs.append(_figure("torques", title, torque_panels, markers))
+    return [f for f in figs if f is not None]
