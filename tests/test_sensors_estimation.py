@@ -39,7 +39,9 @@ def test_delay_shifts_by_whole_ticks_and_bias_scale_apply() -> None:
     config = TrialConfig(
         task="stand", signals={"joint_pos": SignalNoise(delay_ms=5.0, bias=0.01), "joint_torque": SignalNoise()}
     )
-    clean = _run(world, SensorSuite(world, TrialConfig(task="stand", signals=PERFECT), np.random.default_rng(0)), 40, 50)
+    clean = _run(
+        world, SensorSuite(world, TrialConfig(task="stand", signals=PERFECT), np.random.default_rng(0)), 40, 50
+    )
     late = _run(world, SensorSuite(world, config, np.random.default_rng(0)), 40, 50)
     for k in range(5, 40):
         np.testing.assert_allclose(late[k][2].joint_pos, clean[k - 5][2].joint_pos + 0.01, atol=1e-12)

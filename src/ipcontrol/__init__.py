@@ -5,9 +5,9 @@ Architectures for Force-Controlled Humanoids Performing Dynamic Tasks"
 
 from importlib.metadata import PackageNotFoundError, version
 
-from ipcontrol.errors import IPControlError as IPControlError
 from ipcontrol.errors import InvalidChoice as InvalidChoice
 from ipcontrol.errors import InvalidValue as InvalidValue
+from ipcontrol.errors import IPControlError as IPControlError
 from ipcontrol.errors import SimulationError as SimulationError
 
 try:

@@ -79,9 +79,9 @@ class KinematicEstimator:
         if not w.has_board:
             return 0.0, 0.0, 0.0, 0.0
         bq = meas.board_quat
-        mat = np.zeros(9)
-        mujoco.mju_quat2Mat(mat, bq)
-        mat = mat.reshape(3, 3)
+        flat = np.zeros(9)
+        mujoco.mju_quat2Mat(flat, bq)
+        mat = flat.reshape(3, 3)
         angle = float(np.arctan2(-mat[2, 0], mat[0, 0]))
         rate = float((mat @ meas.board_gyro)[1])
         if not w.has_roller:

@@ -102,7 +102,8 @@ class FailureDetector:
             if abs(prop.roller_on_board) > w.board_half_length:
                 return "roller_left_board"
             if w.plant == "ideal" and (
-                plate_force_z < th.roller_min_normal_force_n or self._board_normal_load(data) < th.roller_min_normal_force_n
+                plate_force_z < th.roller_min_normal_force_n
+                or self._board_normal_load(data) < th.roller_min_normal_force_n
             ):
                 return "roller_unloaded"
         if w.plant == "ideal":

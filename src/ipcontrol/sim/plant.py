@@ -59,7 +59,7 @@ class Plant:
         self.model = world.model
         self.data = world.new_data()
         ratio = config.control_dt / self.model.opt.timestep
-        self.substeps = int(round(ratio))
+        self.substeps = round(ratio)
         if self.substeps < 1:
             raise InvalidValue(f"physics timestep {self.model.opt.timestep} s exceeds the control period")
         self.disturbances = Disturbances(world, config.pushes, config.umbilical_n)

@@ -111,14 +111,12 @@ def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
     plant = Plant(plant_world, config)
     sensors = SensorSuite(plant_world, config, sensor_rng)
     estimator = KinematicEstimator(ctrl_world) if config.estimator == "sensors" else None
-    context = ControllerContext(
-        world=ctrl_world, config=config, com_offset=np.array([config.com_offset_m, 0.0, 0.0])
-    )
+    context = ControllerContext(world=ctrl_world, config=config, com_offset=np.array([config.com_offset_m, 0.0, 0.0]))
     controller = make_controller(config.controller, context)
     detector = FailureDetector(plant_world, config.failure)
     state = EstimatedState(0.0, np.zeros(ctrl_world.nq), np.zeros(ctrl_world.nv), None)
 
-    n_ticks = int(round(config.duration_s * config.control_rate_hz))
+    n_ticks = round(config.duration_s * config.control_rate_hz)
     internal_keys = list(controller.internals())
     recorder = TraceRecorder(_columns(plant_world, internal_keys), n_ticks + 1)
     d = plant.data
@@ -129,7 +127,12 @@ def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
     failure: str | None = None
     failure_time: float | None = None
     bar = tqdm(
-        total=n_ticks, disable=not progress, unit="tick", desc=f"{config.task}/{config.controller}", leave=False, delay=2
+        total=n_ticks,
+        disable=not progress,
+        unit="tick",
+        desc=f"{config.task}/{config.controller}",
+        leave=False,
+        delay=2,
     )
     wall0 = _time.perf_counter()
     k = 0
@@ -155,7 +158,15 @@ def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
             sid = plant_world.sole_sites[s]
             world_cop = d.site_xpos[sid] + d.site_xmat[sid].reshape(3, 3) @ np.array([*feet.cop[i], 0.0])
             cops.append(
-                [world_cop[0], world_cop[1], feet.cop_margin[i], feet.normal_force[i], feet.slip[i], feet.lift[i], feet.tilt[i]]
+                [
+                    world_cop[0],
+                    world_cop[1],
+                    feet.cop_margin[i],
+                    feet.normal_force[i],
+                    feet.slip[i],
+                    feet.lift[i],
+                    feet.tilt[i],
+                ]
             )
         internals = controller.internals()
         row = np.concatenate(
@@ -165,7 +176,14 @@ def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
                 d.qvel[plant_world.actuated_dofs],
                 np.clip(tau, -plant_world.torque_limits, plant_world.torque_limits),
                 d.qpos,
-                [prop.board_angle, prop.board_rate, prop.roller_x, prop.roller_xdot, prop.roller_on_board, prop.board_lowest_z],
+                [
+                    prop.board_angle,
+                    prop.board_rate,
+                    prop.roller_x,
+                    prop.roller_xdot,
+                    prop.roller_on_board,
+                    prop.board_lowest_z,
+                ],
                 d.subtree_com[pelvis],
                 np.ravel(cops),
                 [plant.disturbances.lateral_force(float(d.time), push_body), plate_fz, plate_cop[0]],

@@ -129,18 +129,22 @@ class SensorSuite:
         self._imu = (_adr(m, "imu_quat"), _adr(m, "imu_gyro"), _adr(m, "imu_accel"))
         self._board = (_adr(m, "board_quat"), _adr(m, "board_gyro")) if world.has_board else None
         self._plate = (_adr(m, "plate_force"), _adr(m, "plate_torque")) if world.has_roller else None
-        self._plate_site = m.site("roller_contact" if world.plant == "ideal" else "force_plate").id if self._plate else -1
+        self._plate_site = (
+            m.site("roller_contact" if world.plant == "ideal" else "force_plate").id if self._plate else -1
+        )
         self._plate_origin = np.array([0.0, 0.0, P.FORCE_PLATE_PROUD_M])
         self._plate_period = 1.0 / P.FORCE_PLATE_RATE_HZ
         self._plate_next = 0.0
         self._plate_hold = (0.0, np.zeros(2))
 
         def ticks(name: str) -> int:
-            return int(round(config.signal(name).delay_ms * 1e-3 / self.dt))
+            return round(config.signal(name).delay_ms * 1e-3 / self.dt)
 
         nj = len(joints)
         self.zero_offsets = (
-            config.joint_zero_offset_std_rad * rng.standard_normal(nj) if config.joint_zero_offset_std_rad else np.zeros(nj)
+            config.joint_zero_offset_std_rad * rng.standard_normal(nj)
+            if config.joint_zero_offset_std_rad
+            else np.zeros(nj)
         )
         widths = {
             "joint_pos": nj,

@@ -140,8 +140,8 @@ def _fmt(v: np.ndarray | tuple[float, ...] | list[float]) -> str:
 
 def _combine(parts: list[tuple[float, np.ndarray, np.ndarray]]) -> tuple[float, np.ndarray, np.ndarray]:
     """Combine point bodies ``(mass, com, inertia_3x3_about_own_com)`` into one."""
-    m = sum(p[0] for p in parts)
-    com = sum(p[0] * p[1] for p in parts) / m
+    m = float(sum(p[0] for p in parts))
+    com = np.sum([p[0] * p[1] for p in parts], axis=0) / m
     inertia = np.zeros((3, 3))
     for mi, ci, ii in parts:
         r = ci - com
@@ -213,12 +213,16 @@ def humanoid_xml(stature_m: float = STATURE_M, mass_kg: float = MASS_KG) -> str:
     fc = np.array([heel_x + foot.com_from_proximal, 0.0, -ANKLE_HEIGHT_M / 2])
     f_sag, f_tr, f_long = foot.inertia_diag
     fi = np.diag([f_long, f_tr, f_sag]) * (fm / foot.mass)
-    sole_i = SOLE_MASS_KG / 12 * np.diag(
-        [
-            SOLE_WIDTH_M**2 + SOLE_THICKNESS_M**2,
-            SOLE_LENGTH_M**2 + SOLE_THICKNESS_M**2,
-            SOLE_LENGTH_M**2 + SOLE_WIDTH_M**2,
-        ]
+    sole_i = (
+        SOLE_MASS_KG
+        / 12
+        * np.diag(
+            [
+                SOLE_WIDTH_M**2 + SOLE_THICKNESS_M**2,
+                SOLE_LENGTH_M**2 + SOLE_THICKNESS_M**2,
+                SOLE_LENGTH_M**2 + SOLE_WIDTH_M**2,
+            ]
+        )
     )
 
     def arm(side: str) -> str:

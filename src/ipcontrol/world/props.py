@@ -18,9 +18,9 @@ SEESAW_THICKNESS_M = 0.03
 SEESAW_MASS_KG = 5.2
 SEESAW_HALF_RANGE_RAD = math.radians(10.0)
 SEESAW_FOOT_SPACING_M = 0.66
-SEESAW_PIVOT_HEIGHT_M = (SEESAW_LENGTH_M / 2) * math.sin(SEESAW_HALF_RANGE_RAD) + (
-    SEESAW_THICKNESS_M / 2
-) * math.cos(SEESAW_HALF_RANGE_RAD)
+SEESAW_PIVOT_HEIGHT_M = (SEESAW_LENGTH_M / 2) * math.sin(SEESAW_HALF_RANGE_RAD) + (SEESAW_THICKNESS_M / 2) * math.cos(
+    SEESAW_HALF_RANGE_RAD
+)
 """Height of the pivot axis (the plank's centre) so that each end touches the floor
 exactly at the 10° limit [m]."""
 

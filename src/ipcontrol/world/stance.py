@@ -73,7 +73,9 @@ def _joint_angles(spec: StanceSpec, roll: float, hip: float) -> dict[str, float]
     return out
 
 
-def _fk(model: mujoco.MjModel, data: mujoco.MjData, joints: dict[str, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _fk(
+    model: mujoco.MjModel, data: mujoco.MjData, joints: dict[str, float]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     data.qpos[:] = model.qpos0
     data.qpos[0:3] = 0.0
     data.qpos[3:7] = (1.0, 0.0, 0.0, 0.0)

@@ -76,7 +76,9 @@ class World:
         self._board_body = m.body("board").id if self.has_board else -1
         self._roller_body = m.body("roller").id if self.has_roller else -1
         self._board_geom_ids = [
-            g for g in range(m.ngeom) if m.geom_bodyid[g] == self._board_body and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX
+            g
+            for g in range(m.ngeom)
+            if m.geom_bodyid[g] == self._board_body and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX
         ]
         self.sole_sites = {side: m.site(f"{side}_sole").id for side in ("left", "right")}
         self.sole_bodies = {side: m.body(f"{side}_sole").id for side in ("left", "right")}

@@ -287,9 +287,7 @@ def _assemble(
             anchor_sites.setdefault(host, []).append(
                 f'<site name="{side}_sole_anchor" pos="{_fmt(pos)}" quat="{_fmt(quat)}" size="0.008" rgba="1 0 0 0.5"/>'
             )
-            equalities += (
-                f'\n    <weld name="{side}_foot" site1="{side}_sole" site2="{side}_sole_anchor" solref="{sr}" solimp="{si}"/>'
-            )
+            equalities += f'\n    <weld name="{side}_foot" site1="{side}_sole" site2="{side}_sole_anchor" solref="{sr}" solimp="{si}"/>'
     world_sites = "\n    ".join(anchor_sites.get("world", []))
     if "board" in anchor_sites:
         marker = '<site name="board_top"'
