@@ -25,6 +25,7 @@ from ipcontrol.world.humanoid import (
     joint_specs,
     shipped_humanoid_xml,
 )
+from ipcontrol.world.worlds import CONTACT_PRELOAD_M
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 WORLDS = [(t, p) for t in TASKS for p in PLANTS]
@@ -164,7 +165,7 @@ def test_stance_satisfies_the_constraints(world: World) -> None:
     else:
         assert d.ncon >= 8  # four corners per sole (plus the roller's contacts)
         for i in range(d.ncon):
-            assert abs(d.contact[i].dist) < GEOM_TOL_M
+            assert abs(d.contact[i].dist) < GEOM_TOL_M + CONTACT_PRELOAD_M
     qpos = world.stance_qpos()
     m = world.model
     for j in range(m.njnt):
@@ -173,18 +174,20 @@ def test_stance_satisfies_the_constraints(world: World) -> None:
             assert m.jnt_range[j][0] <= q <= m.jnt_range[j][1], m.joint(j).name
 
 
-def _support_height(task: str) -> float:
+def _support_height(task: str, plant: str) -> float:
     if task == "stand":
         return 0.0
     if task == "seesaw":
         return props.SEESAW_PIVOT_HEIGHT_M + props.SEESAW_THICKNESS_M / 2
-    return props.FORCE_PLATE_PROUD_M + 2 * props.ROLLER_RADIUS_M + props.BOARD_THICKNESS_M
+    # contact plant: roller, plank and soles each start CONTACT_PRELOAD_M into their support
+    preload = 3 * CONTACT_PRELOAD_M if plant == "contact" else 0.0
+    return props.FORCE_PLATE_PROUD_M + 2 * props.ROLLER_RADIUS_M + props.BOARD_THICKNESS_M - preload
 
 
 def test_soles_flat_on_their_surface(world: World) -> None:
     d = world.new_data()
     spacing = {"stand": 0.20, "seesaw": props.SEESAW_FOOT_SPACING_M, "bongo": props.BONGO_FOOT_SPACING_M}[world.task]
-    z = _support_height(world.task)
+    z = _support_height(world.task, world.plant)
     centres = {}
     for side, sid in world.sole_sites.items():
         centres[side] = d.site_xpos[sid].copy()

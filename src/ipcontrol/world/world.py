@@ -15,7 +15,7 @@ import numpy as np
 from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.world import props as P
 from ipcontrol.world.humanoid import ACTUATED_JOINTS, SOLE_LENGTH_M, SOLE_WIDTH_M
-from ipcontrol.world.worlds import PhysicsOptions, WorldDescription, world_xml
+from ipcontrol.world.worlds import CONTACT_PRELOAD_M, PhysicsOptions, WorldDescription, world_xml
 
 BODY_ALIASES: dict[str, str] = {
     "pelvis": "pelvis",
@@ -241,13 +241,13 @@ class World:
             return
         t = np.array([np.cos(th), 0.0, -np.sin(th)])
         n = np.array([np.sin(th), 0.0, np.cos(th)])
-        centre = np.array([x, 0.0, P.FORCE_PLATE_PROUD_M + R])
+        centre = np.array([x, 0.0, P.FORCE_PLATE_PROUD_M + R - CONTACT_PRELOAD_M])
         qa, da = pj["roller_free"]
         qpos[qa : qa + 3] = centre
         qpos[qa + 3 : qa + 7] = (np.cos(x / R / 2), 0.0, np.sin(x / R / 2), 0.0)
         qvel[da : da + 6] = (xd, 0.0, 0.0, 0.0, xd / R, 0.0)
         qa, da = pj["board_free"]
-        qpos[qa : qa + 3] = centre + s * t + R * n
+        qpos[qa : qa + 3] = centre + s * t + (R - CONTACT_PRELOAD_M) * n
         qpos[qa + 3 : qa + 7] = (np.cos(th / 2), 0.0, np.sin(th / 2), 0.0)
         lin = np.array([xd, 0.0, 0.0]) + sd * t - s * thd * n + R * thd * t
         qvel[da : da + 6] = (*lin, 0.0, thd, 0.0)

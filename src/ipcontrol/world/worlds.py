@@ -39,6 +39,11 @@ TASKS: tuple[str, ...] = ("stand", "seesaw", "bongo")
 PLANTS: tuple[str, ...] = ("ideal", "contact")
 """The plant fidelities."""
 
+CONTACT_PRELOAD_M = 1e-5
+"""Contact plant, bongo: the roller and plank start this far into their supports, so
+the first step finds the roller's two end contacts instead of a single tangent one
+with an ill-defined normal [m]."""
+
 ROBOT_YAW_QUAT = (math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4))
 """The robot faces world +y, so its right-hand side is world +x (the lateral axis)."""
 
@@ -116,12 +121,13 @@ def _fmt(v: object) -> str:
     return " ".join(f"{float(x):.9g}" for x in v)  # type: ignore[attr-defined]
 
 
-def _surface_height(task: str) -> float:
+def _surface_height(task: str, plant: str) -> float:
     if task == "stand":
         return 0.0
     if task == "seesaw":
         return P.SEESAW_PIVOT_HEIGHT_M + P.SEESAW_THICKNESS_M / 2
-    return P.FORCE_PLATE_PROUD_M + 2 * P.ROLLER_RADIUS_M + P.BOARD_THICKNESS_M
+    preload = 3 * CONTACT_PRELOAD_M if plant == "contact" else 0.0
+    return P.FORCE_PLATE_PROUD_M + 2 * P.ROLLER_RADIUS_M + P.BOARD_THICKNESS_M - preload
 
 
 def _foot_spacing(task: str) -> float:
@@ -139,7 +145,7 @@ def _seesaw_xml(plant: str, physics: PhysicsOptions) -> tuple[str, str]:
             rgba="0.4 0.3 0.2 1" contype="0" conaffinity="0"/>
     </body>
     <body name="board" pos="0 0 {h:.9g}">
-      <joint name="board_tilt" type="hinge" axis="0 1 0" range="{-rng:.9g} {rng:.9g}" damping="0.05"/>
+      <joint name="board_tilt" type="hinge" axis="0 1 0" range="{-rng:.9g} {rng:.9g}" damping="0.05" limited="true"/>
       <inertial pos="0 0 0" mass="{P.SEESAW_MASS_KG}" diaginertia="{ixx:.6g} {iyy:.6g} {izz:.6g}"/>
       <geom name="board" class="prop" type="box" size="{L / 2:.6g} {W / 2:.6g} {T / 2:.6g}" rgba="0.75 0.6 0.4 1"/>
       <site name="board_imu" pos="0 0.1 {-T / 2:.6g}" size="0.01"/>
@@ -214,12 +220,12 @@ def _bongo_xml(plant: str, physics: PhysicsOptions) -> tuple[str, str]:
     <torque name="plate_torque" site="roller_contact"/>"""
     else:
         body = f"""{plate}
-    <body name="roller" pos="0 0 {h + R:.9g}">
+    <body name="roller" pos="0 0 {h + R - CONTACT_PRELOAD_M:.9g}">
       <freejoint name="roller_free"/>
       {roller_inertial}
       {roller_geom}
     </body>
-    <body name="board" pos="0 0 {h + 2 * R:.9g}">
+    <body name="board" pos="0 0 {h + 2 * R - 2 * CONTACT_PRELOAD_M:.9g}">
       <freejoint name="board_free"/>
       {board_inertial}
 {board_geoms}
@@ -263,7 +269,7 @@ def _assemble(
     anchors: dict[str, tuple[np.ndarray, np.ndarray]] | None,
 ) -> str:
     humanoid, actuators, sensors = _humanoid_parts(physics)
-    z = _surface_height(task)
+    z = _surface_height(task, plant)
     pelvis_pos = (0.0, -stance.sole_centre_left[0], z + stance.pelvis_height)
     humanoid = re.sub(
         r'<body name="pelvis" pos="[^"]*">',
