@@ -204,7 +204,6 @@ class DynamicsState:
     com: FloatArray
     com_vel: FloatArray
     com_jacobian: FloatArray
-    com_jdot_v: FloatArray
     system_com: FloatArray
     system_com_vel: FloatArray
     system_com_jacobian: FloatArray
@@ -219,6 +218,19 @@ class DynamicsState:
     potential_energy: float
     gravity: FloatArray
     holonomic: NDArray[np.bool_] = field(repr=False)
+    _model: DynamicsModel | None = field(default=None, repr=False, compare=False)
+    _cache: dict[str, FloatArray] = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def com_jdot_v(self) -> FloatArray:
+        """``J̇_com·v`` (3,) [m/s²]: the CoM acceleration is
+        ``com_jacobian @ q̈ + com_jdot_v``.  Computed on first use (it costs one
+        ``mj_jacDot`` per body), then cached with the state."""
+        if "com_jdot_v" not in self._cache:
+            if self._model is None:
+                raise InvalidValue("this DynamicsState was built without its model; com_jdot_v is unavailable")
+            self._cache["com_jdot_v"] = _ro(self._model.com_jdot_v(self.qpos, self.qvel))
+        return self._cache["com_jdot_v"]
 
     # ------------------------------------------------------------------ shapes
     @property
@@ -492,6 +504,7 @@ class DynamicsModel:
         if self.constraints.nv != self.model.nv:
             raise InvalidValue(f"constraint set has nv={self.constraints.nv}, the world nv={self.model.nv}")
         self.data = mujoco.MjData(self.model)
+        self._lazy_data = mujoco.MjData(self.model)
         m = self.model
         self.pelvis = int(m.body("pelvis").id)
         self.humanoid_bodies = world.humanoid_body_ids()
@@ -543,28 +556,11 @@ class DynamicsModel:
         humanoid_mass = float(m.body_subtreemass[self.pelvis])
         system_mass = float(m.body_subtreemass[0])
 
-        # Centroidal momentum matrix of the humanoid from its bodies' Jacobians:
-        # Σ_b [m_b Jp_b ; m_b (c_b - c) x Jp_b + I_b Jr_b], all at the bodies' CoMs.
-        bodies = self.humanoid_bodies
-        jp_all = np.zeros((len(bodies), 3, nv))
-        jr_all = np.zeros((len(bodies), 3, nv))
-        jdot = np.zeros((3, nv))
-        com_jdot_v = np.zeros(3)
-        for k, b in enumerate(bodies):
-            mujoco.mj_jac(m, d, jp_all[k], jr_all[k], d.xipos[b], int(b))
-            mujoco.mj_jacDot(m, d, jdot, None, d.xipos[b], int(b))
-            com_jdot_v += m.body_mass[b] * (jdot @ qvel)
-        com_jdot_v /= humanoid_mass
-        masses = m.body_mass[bodies]
-        R_all = d.ximat[bodies].reshape(-1, 3, 3)
-        inertia_world = np.einsum("kij,kj,klj->kil", R_all, m.body_inertia[bodies], R_all)
-        r = d.xipos[bodies] - com
-        skew = np.zeros((len(bodies), 3, 3))
-        skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -r[:, 2], r[:, 1], -r[:, 0]
-        skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = r[:, 2], -r[:, 1], r[:, 0]
-        A = np.zeros((6, nv))
-        A[:3] = np.einsum("k,kin->in", masses, jp_all)
-        A[3:] = np.einsum("k,kij,kjn->in", masses, skew, jp_all) + np.einsum("kij,kjn->in", inertia_world, jr_all)
+        # Centroidal momentum matrix of the humanoid: linear rows m·J_com, angular
+        # rows MuJoCo's subtree angular-momentum matrix about the subtree CoM.
+        A = np.empty((6, nv))
+        A[:3] = humanoid_mass * com_jac
+        mujoco.mj_angmomMat(m, d, A[3:], self.pelvis)
 
         g = np.array(m.opt.gravity, dtype=float)
         potential = -float(np.sum(m.body_mass[self._moving_bodies] * (d.xipos[self._moving_bodies] @ g)))
@@ -596,7 +592,6 @@ class DynamicsModel:
             com=_ro(com),
             com_vel=_ro(com_jac @ qvel),
             com_jacobian=_ro(com_jac),
-            com_jdot_v=_ro(com_jdot_v),
             system_com=_ro(d.subtree_com[0]),
             system_com_vel=_ro(sys_jac @ qvel),
             system_com_jacobian=_ro(sys_jac),
@@ -611,4 +606,21 @@ class DynamicsModel:
             potential_energy=potential,
             gravity=_ro(g),
             holonomic=self.constraints.holonomic,
+            _model=self,
         )
+
+    def com_jdot_v(self, qpos: FloatArray, qvel: FloatArray) -> FloatArray:
+        """``J̇_com·v`` of the humanoid at ``(qpos, qvel)`` [m/s²] (a second scratch
+        MjData, so a state's lazy evaluation never disturbs the main one)."""
+        m = self.model
+        d = self._lazy_data
+        d.qpos[:] = qpos
+        d.qvel[:] = qvel
+        mujoco.mj_fwdPosition(m, d)
+        mujoco.mj_fwdVelocity(m, d)
+        jdot = np.zeros((3, m.nv))
+        out = np.zeros(3)
+        for b in self.humanoid_bodies:
+            mujoco.mj_jacDot(m, d, jdot, None, d.xipos[b], int(b))
+            out += m.body_mass[b] * (jdot @ qvel)
+        return out / float(m.body_subtreemass[self.pelvis])
