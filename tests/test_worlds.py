@@ -314,3 +314,18 @@ def test_unknown_body_lists_the_valid_names() -> None:
     with pytest.raises(InvalidChoice) as info:
         stand.body_id("roller")
     assert "roller" not in str(info.value).split("valid choices:")[1]
+
+
+@pytest.mark.parametrize("plant", PLANTS)
+@pytest.mark.parametrize("task", ["seesaw", "bongo"])
+def test_locked_board_removes_the_prop_dofs(task: str, plant: str) -> None:
+    from ipcontrol.dynamics import DynamicsModel
+    from ipcontrol.world import PhysicsOptions, world_xml
+
+    world = World(world_xml(task, plant, PhysicsOptions(board_locked=True)))
+    assert world.nv == 40  # the humanoid alone
+    assert world.model.ntendon == 0
+    state = DynamicsModel(world).state(world.stance_qpos(), np.zeros(world.nv))
+    assert state.nc == 12  # the two feet on the (now static) plank
+    prop = world.prop_state(world.new_data())
+    assert prop.board_angle == pytest.approx(0.0, abs=1e-12)

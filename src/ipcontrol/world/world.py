@@ -220,6 +220,8 @@ class World:
         free bodies in ``contact``).  On the seesaw only ``board_angle``/``rate``
         matter."""
         pj = self._prop_joints
+        if not pj:  # the board is locked (or there is no prop)
+            return
         if self.task == "seesaw":
             qa, da = pj["board_tilt"]
             qpos[qa], qvel[da] = board_angle, board_rate

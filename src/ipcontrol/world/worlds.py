@@ -64,6 +64,9 @@ class PhysicsOptions:
         noslip_iterations: MuJoCo no-slip post-processing iterations (contact plant).
         integrator: MuJoCo integrator name.
         joint_limits: keep the humanoid's joint limits active.
+        board_locked: fix the plank (and roller) to the world: the props keep their
+            geometry and sensors but lose their degrees of freedom ("board locked"
+            experiments of §4.6 and §6.4).
     """
 
     timestep: float = 0.0005
@@ -76,6 +79,7 @@ class PhysicsOptions:
     noslip_iterations: int = 4
     integrator: str = "implicitfast"
     joint_limits: bool = True
+    board_locked: bool = False
 
 
 @dataclass(frozen=True)
@@ -282,8 +286,11 @@ def _assemble(
         prop_body, prop_sensors = _seesaw_xml(plant, physics)
     elif task == "bongo":
         prop_body, prop_sensors = _bongo_xml(plant, physics)
+    if physics.board_locked:
+        prop_body = re.sub(r"\n\s*<(free)?joint [^>]*/>", "", prop_body)
+        prop_sensors = re.sub(r"\n\s*<jointpos [^>]*/>", "", prop_sensors)
     tendons, equalities = "", ""
-    if task == "bongo" and plant == "ideal":
+    if task == "bongo" and plant == "ideal" and not physics.board_locked:
         tendons, equalities = _rolling_constraints(physics)
     anchor_sites: dict[str, list[str]] = {}
     if anchors is not None:
