@@ -223,7 +223,8 @@ class ConstraintSet:
             target = float(m.tendon_length0[ten] + m.eq_data[eq, 0])
             tendons.append((m.eq(eq).name or m.tendon(ten).name, _readonly(row), target))
         rolling: tuple[int, int] | None = None
-        if world.has_roller and world.plant == "contact":
+        roller_moves = world.has_roller and int(m.body_dofnum[m.body("roller").id]) > 0
+        if roller_moves and world.plant == "contact":  # not when the board is locked
             rolling = (m.body("roller").id, m.body("board").id)
         qpos_of_dof = np.full(m.nv, -1, dtype=int)
         for j in range(m.njnt):
