@@ -117,3 +117,33 @@ def test_bad_configs_name_the_value_and_choices(changes: dict, message: str) -> 
 def test_unknown_push_target_lists_bodies() -> None:
     with pytest.raises(InvalidChoice, match=r"unknown body 'wing'; valid choices: .*roller"):
         run_trial(TrialConfig(task="bongo", duration_s=0.01, pushes=(Push("wing", 1.0, 0.0, 0.1),)))
+
+
+@pytest.mark.parametrize("plant", ["ideal", "contact"])
+def test_initial_board_angle_puts_the_seesaw_end_on_the_floor(plant: str) -> None:
+    import mujoco
+
+    world = World.load("seesaw", plant)
+    qpos = world.stance_qpos_at(board_angle=-0.1745)
+    data = world.new_data()
+    data.qpos[:] = qpos
+    mujoco.mj_forward(world.model, data)
+    prop = world.prop_state(data)
+    assert prop.board_angle == pytest.approx(-0.1745)
+    assert prop.board_lowest_z == pytest.approx(0.0, abs=2e-4)  # the end touches the floor
+    for side, sid in world.sole_sites.items():  # the soles kept their places on the plank
+        hp, hm = data.xpos[world.support_body], data.xmat[world.support_body].reshape(3, 3)
+        np.testing.assert_allclose(hm.T @ (data.site_xpos[sid] - hp), world.sole_in_support[side][0], atol=1e-9)
+    result = run_trial(TrialConfig(task="seesaw", plant=plant, duration_s=0.05, initial_board_angle_rad=-0.1745))
+    assert result.trace["board.angle"][0] == pytest.approx(-0.1745)
+
+
+def test_deterministic_zero_offsets_and_their_validation() -> None:
+    config = TrialConfig(task="stand", duration_s=0.01, signals={}, joint_zero_offsets_rad={"left_ankle_roll": 0.02})
+    result = run_trial(config)
+    offset = result.trace["sensor.joint_pos.left_ankle_roll"] - result.trace["q.left_ankle_roll"]
+    np.testing.assert_allclose(offset, 0.02, atol=1e-12)
+    with pytest.raises(InvalidChoice, match=r"unknown joint 'left_ankle'; valid choices: torso_yaw"):
+        run_trial(config.replace(joint_zero_offsets_rad={"left_ankle": 0.02}))
+    with pytest.raises(InvalidValue, match="need a task with a board"):
+        run_trial(config.replace(initial_board_angle_rad=0.1))

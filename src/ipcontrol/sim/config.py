@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.world.humanoid import ACTUATED_JOINTS
 from ipcontrol.world.worlds import PLANTS, TASKS, PhysicsOptions
 
 SIGNAL_UNITS: dict[str, str] = {
@@ -142,6 +143,12 @@ class TrialConfig:
             uniform factor in [1 - mass_error, 1 + mass_error].
         com_offset_m: lateral offset added to the controller's CoM estimate [m].
         joint_zero_offset_std_rad: per-joint encoder zero-offset error ~ N(0, std) [rad].
+        joint_zero_offsets_rad: deterministic encoder zero offsets by joint name
+            [rad], added to the random ones (e.g. the 0.02 rad ankle error of §6.1.3).
+        initial_board_angle_rad: plank tilt at the start [rad] (seesaw: ±0.1745 puts
+            one end on the floor, as the thesis's trials began); the humanoid is
+            re-posed so that its soles keep their places on the plank.
+        initial_roller_x_m: roller position at the start (bongo) [m].
         signals: imperfections per sensor signal group (:data:`SIGNALS`); groups
             not listed are perfect.  Default: :func:`realistic_signals`.
         estimator: state estimator (:data:`ESTIMATORS`).
@@ -161,6 +168,9 @@ class TrialConfig:
     mass_error: float = 0.0
     com_offset_m: float = 0.0
     joint_zero_offset_std_rad: float = 0.0
+    joint_zero_offsets_rad: dict[str, float] = field(default_factory=dict)
+    initial_board_angle_rad: float = 0.0
+    initial_roller_x_m: float = 0.0
     signals: dict[str, SignalNoise] = field(default_factory=realistic_signals)
     estimator: str = "sensors"
     physics: PhysicsOptions = field(default_factory=PhysicsOptions)
@@ -186,6 +196,16 @@ class TrialConfig:
         _finite("mass_error", self.mass_error, 0.0, 0.9)
         _finite("com_offset_m", self.com_offset_m, -0.2, 0.2)
         _finite("joint_zero_offset_std_rad", self.joint_zero_offset_std_rad, 0.0, 0.2)
+        for joint, offset in self.joint_zero_offsets_rad.items():
+            if joint not in ACTUATED_JOINTS:
+                raise InvalidChoice("joint", joint, ACTUATED_JOINTS)
+            _finite(f"zero offset of {joint}", offset, -0.5, 0.5)
+        _finite("initial_board_angle_rad", self.initial_board_angle_rad, -0.6, 0.6)
+        _finite("initial_roller_x_m", self.initial_roller_x_m, -0.3, 0.3)
+        if self.task == "stand" and (self.initial_board_angle_rad or self.initial_roller_x_m):
+            raise InvalidValue(
+                "initial_board_angle_rad and initial_roller_x_m need a task with a board (seesaw, bongo)"
+            )
         for p in self.pushes:
             _finite(f"push force for {p.target!r}", p.force_n, -5000.0, 5000.0)
             _finite(f"push start for {p.target!r}", p.start_s, 0.0, 3600.0)

@@ -58,6 +58,9 @@ class Plant:
         self.world = world
         self.model = world.model
         self.data = world.new_data()
+        if config.initial_board_angle_rad or config.initial_roller_x_m:
+            self.data.qpos[:] = world.stance_qpos_at(config.initial_board_angle_rad, config.initial_roller_x_m)
+            mujoco.mj_forward(self.model, self.data)
         ratio = config.control_dt / self.model.opt.timestep
         self.substeps = round(ratio)
         if self.substeps < 1:

@@ -146,6 +146,8 @@ class SensorSuite:
             if config.joint_zero_offset_std_rad
             else np.zeros(nj)
         )
+        for joint, offset in config.joint_zero_offsets_rad.items():
+            self.zero_offsets[joints.index(joint)] += offset
         widths = {
             "joint_pos": nj,
             "joint_vel": nj,

@@ -134,6 +134,60 @@ class World:
             qpos[adr : adr + len(value)] = value
         return qpos
 
+    def stance_qpos_at(
+        self, board_angle: float = 0.0, roller_x: float = 0.0, tol: float = 1e-10, max_iter: int = 30
+    ) -> np.ndarray:
+        """The stance with the prop moved: the plank tilted by ``board_angle`` [rad]
+        (and on the bongo-board the roller at ``roller_x`` [m], rolling without slip),
+        the humanoid re-posed so that each sole keeps its stance pose on the plank.
+
+        Gauss-Newton on the humanoid's coordinates only (the prop stays where it was
+        put), minimum-norm steps weighted to keep the pelvis upright.
+
+        Raises:
+            InvalidValue: the feet cannot reach their places on the plank.
+        """
+        m = self.model
+        data = mujoco.MjData(m)
+        qpos = self.stance_qpos()
+        qvel = np.zeros(m.nv)
+        self.set_prop_coordinates(qpos, qvel, roller_x=roller_x, board_angle=board_angle)
+        humanoid = np.array(
+            [dof for dof in range(m.nv) if m.body_rootid[m.dof_bodyid[dof]] == m.body("pelvis").id], dtype=int
+        )
+        root_dof = int(m.jnt_dofadr[m.joint("root").id])
+        weight = np.ones(len(humanoid))
+        weight[np.isin(humanoid, np.arange(root_dof + 3, root_dof + 6))] = 10.0  # keep the pelvis upright
+        jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        err = np.inf
+        for _ in range(max_iter):
+            data.qpos[:] = qpos
+            mujoco.mj_kinematics(m, data)
+            mujoco.mj_comPos(m, data)
+            hp, hm = data.xpos[self.support_body], data.xmat[self.support_body].reshape(3, 3)
+            rows, res = [], []
+            for side, sid in self.sole_sites.items():
+                p0, r0 = self.sole_in_support[side]
+                target_p, target_r = hp + hm @ p0, hm @ r0
+                mujoco.mj_jacSite(m, data, jacp, jacr, sid)
+                rot_err = np.zeros(3)
+                q_have, q_want = np.zeros(4), np.zeros(4)
+                mujoco.mju_mat2Quat(q_have, data.site_xmat[sid])
+                mujoco.mju_mat2Quat(q_want, target_r.ravel())
+                mujoco.mju_subQuat(rot_err, q_want, q_have)  # body-frame rotation error
+                rows += [jacp[:, humanoid].copy(), jacr[:, humanoid].copy()]
+                res += [target_p - data.site_xpos[sid], data.site_xmat[sid].reshape(3, 3) @ rot_err]
+            J, r = np.vstack(rows), np.concatenate(res)
+            err = float(np.max(np.abs(r)))
+            if err < tol:
+                return qpos
+            Jw = J / weight
+            step = (Jw.T @ np.linalg.solve(Jw @ Jw.T + 1e-12 * np.eye(len(r)), r)) / weight
+            dq = np.zeros(m.nv)
+            dq[humanoid] = step
+            mujoco.mj_integratePos(m, qpos, dq, 1.0)
+        raise InvalidValue(f"the feet cannot reach the plank at board angle {board_angle} rad (residual {err:.3g})")
+
     def stance_joint_angles(self) -> np.ndarray:
         """Actuated joint angles of the stance, in :attr:`actuated_joints` order [rad]."""
         return self.stance_qpos()[self.actuated_qpos]
