@@ -339,8 +339,8 @@ def _assemble(
   </asset>
   <worldbody>
     <geom name="floor" type="plane" size="6 6 0.1" material="grid" {floor_contacts}/>
-    <light pos="0 -2 4" dir="0 0.4 -1" diffuse="0.8 0.8 0.8"/>
-    <camera name="front" pos="0 -3.6 1.0" xyaxes="1 0 0 0 0.12 1"/>
+    <light pos="0 2 4" dir="0 -0.4 -1" diffuse="0.8 0.8 0.8"/>
+    <camera name="front" pos="0 3.6 1.0" xyaxes="-1 0 0 0 -0.12 1"/>
     {world_sites}
 {humanoid}
 {prop_body}
