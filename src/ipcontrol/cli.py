@@ -117,6 +117,19 @@ def _delay(text: str) -> tuple[str, float]:
 
 
 # ---------------------------------------------------------------------- parser
+def _joint_offset(text: str) -> tuple[str, float]:
+    """``JOINT=RAD`` for ``--zero-offset``."""
+    from ipcontrol.errors import InvalidChoice
+    from ipcontrol.world.humanoid import ACTUATED_JOINTS
+
+    joint, sep, value = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected JOINT=RAD, got {text!r}")
+    if joint not in ACTUATED_JOINTS:
+        raise argparse.ArgumentTypeError(str(InvalidChoice("joint", joint, ACTUATED_JOINTS)))
+    return joint, _number("an angle in radians")(value)
+
+
 def _text(*paragraphs: str) -> str:
     """Paragraphs wrapped to 79 columns, blank lines between them."""
     import textwrap
@@ -234,6 +247,21 @@ def build_parser() -> argparse.ArgumentParser:
         f"SIGNAL one of {', '.join(SIGNALS)}; e.g. {SIGNALS[0]}=5",
     )
     run.add_argument(
+        "--initial-board-angle",
+        metavar="RAD",
+        type=_number("an angle in radians"),
+        help="plank tilt at the start [rad], in [-0.6, 0.6] (seesaw: -0.1745 puts its -x end on the floor); "
+        f"the robot is re-posed so its soles keep their places (default: {d.initial_board_angle_rad:g})",
+    )
+    run.add_argument(
+        "--zero-offset",
+        metavar="JOINT=RAD",
+        type=_joint_offset,
+        action="append",
+        help="encoder zero-offset error of one joint [rad], in [-0.5, 0.5] (repeatable); "
+        "e.g. left_ankle_roll=0.02 (§6.1.3)",
+    )
+    run.add_argument(
         "--estimator",
         metavar="NAME",
         help=f"state estimator: {', '.join(ESTIMATORS)} (default: {d.estimator})",
@@ -327,12 +355,17 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
         ("--umbilical", "umbilical_n", args.umbilical),
         ("--mass-error", "mass_error", args.mass_error),
         ("--com-offset", "com_offset_m", args.com_offset),
+        ("--initial-board-angle", "initial_board_angle_rad", args.initial_board_angle),
     )
     for option, field, value in simple:
         if value is not None:
             config = _override(config, option, **{field: value})
     if args.push:
         config = _override(config, "--push", pushes=tuple(args.push))
+    if args.zero_offset:
+        offsets = dict(config.joint_zero_offsets_rad)
+        offsets.update(dict(args.zero_offset))
+        config = _override(config, "--zero-offset", joint_zero_offsets_rad=offsets)
     for name, ms in args.delay or ():
         signals = dict(config.signals)
         signals[name] = dataclasses.replace(signals.get(name, SignalNoise()), delay_ms=ms)
@@ -505,6 +538,10 @@ def main(argv: Sequence[str] | None = None, *, run_trial: RunTrial | None = None
         command = getattr(args, "command", None)
         _error("ipcontrol: interrupted" + ("; nothing was written" if command == "run" else ""))
         return EXIT_INTERRUPTED
+    except BrokenPipeError:  # e.g. `ipcontrol run ... | head -1`: the files are already written
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
 
 
 def _error(message: str) -> None:

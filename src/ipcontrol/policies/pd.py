@@ -30,11 +30,14 @@ class PDGains:
         kp_per_limit: stiffness per unit of torque limit [1/rad].
         damping_ratio: ζ of each joint's PD loop about its own inertia.
         gravity_compensation: add the constrained gravity compensation torques.
+        reference: ``"initial"`` holds the joint angles measured at the first tick
+            (the pose the trial starts in); ``"stance"`` holds the world's stance.
     """
 
     kp_per_limit: float = 2.0
     damping_ratio: float = 1.0
     gravity_compensation: bool = True
+    reference: str = "initial"
 
 
 def gravity_compensation(
@@ -80,6 +83,9 @@ class JointPDController:
             raise InvalidValue(f"kp_per_limit must be a finite non-negative number, got {g.kp_per_limit!r}")
         if not np.isfinite(g.damping_ratio) or g.damping_ratio < 0:
             raise InvalidValue(f"damping_ratio must be a finite non-negative number, got {g.damping_ratio!r}")
+        if g.reference not in ("initial", "stance"):
+            raise InvalidChoice("pd reference", g.reference, ("initial", "stance"))
+        self._hold_first = g.reference == "initial"
         self.dynamics = DynamicsModel(world)
         self.unactuated = np.setdiff1d(np.arange(world.nv), world.actuated_dofs)
         self.q_ref = world.stance_joint_angles()
@@ -103,6 +109,9 @@ class JointPDController:
         w = self.world
         q = state.qpos[w.actuated_qpos]
         v = state.qvel[w.actuated_dofs]
+        if self._hold_first:
+            self.q_ref = q.copy()
+            self._hold_first = False
         err = self.q_ref - q
         tau = self.kp * err - self.kd * v
         if self.gains.gravity_compensation:

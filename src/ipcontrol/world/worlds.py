@@ -149,7 +149,8 @@ def _seesaw_xml(plant: str, physics: PhysicsOptions) -> tuple[str, str]:
             rgba="0.4 0.3 0.2 1" contype="0" conaffinity="0"/>
     </body>
     <body name="board" pos="0 0 {h:.9g}">
-      <joint name="board_tilt" type="hinge" axis="0 1 0" range="{-rng:.9g} {rng:.9g}" damping="0.05" limited="true"/>
+      <joint name="board_tilt" type="hinge" axis="0 1 0" range="{-rng:.9g} {rng:.9g}" damping="0.05" limited="true"
+             solreflimit="{_fmt(physics.equality_solref)}" solimplimit="{_fmt(physics.solimp)}"/>
       <inertial pos="0 0 0" mass="{P.SEESAW_MASS_KG}" diaginertia="{ixx:.6g} {iyy:.6g} {izz:.6g}"/>
       <geom name="board" class="prop" type="box" size="{L / 2:.6g} {W / 2:.6g} {T / 2:.6g}" rgba="0.75 0.6 0.4 1"/>
       <site name="board_imu" pos="0 0.1 {-T / 2:.6g}" size="0.01"/>
