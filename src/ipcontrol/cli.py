@@ -306,7 +306,44 @@ def build_parser() -> argparse.ArgumentParser:
         "--plant", metavar="PLANT", default="ideal", help=f"plant fidelity: {', '.join(PLANTS)} (default: ideal)"
     )
     view.set_defaults(handler=_cmd_view)
+
+    reproduce = sub.add_parser(
+        "reproduce",
+        help="regenerate a thesis result (long experiments; see docs/reproduction.md)",
+        description=_text(
+            "Run a named reproduction experiment: its trials, results.json and figures go into the "
+            "output folder, and a table is printed. docs/reproduction.md cites these commands.",
+        ),
+        formatter_class=fmt,
+        allow_abbrev=False,
+    )
+    reproduce.add_argument("name", nargs="?", metavar="NAME", help="experiment name (see --list)")
+    reproduce.add_argument("--list", action="store_true", help="list the experiments and exit")
+    reproduce.add_argument(
+        "--out", metavar="DIR", help="output folder (default: runs/reproduce/<NAME> in the current directory)"
+    )
+    reproduce.add_argument(
+        "--quick", action="store_true", help="a short version (seconds, not minutes) for smoke tests"
+    )
+    reproduce.set_defaults(handler=_cmd_reproduce)
     return parser
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from ipcontrol.experiments.reproduce import experiments, get_experiment, run_experiment
+
+    if args.list or not args.name:
+        for exp in experiments().values():
+            print(f"{exp.name:<20} {exp.thesis:<14} {exp.description}")
+        return 0
+    exp = get_experiment(args.name)
+    out = Path(args.out) if args.out else Path("runs") / "reproduce" / exp.name
+    _, table = run_experiment(exp.name, out, quick=args.quick)
+    print(table)
+    print(f"wrote {out / 'results.json'}")
+    return 0
 
 
 def _controller_names() -> tuple[str, ...]:

@@ -1,0 +1,168 @@
+"""Named reproduction experiments: ``ipcontrol reproduce NAME``.
+
+Each experiment regenerates one thesis result (or one of our own checks) from
+scratch: it runs its trials, writes ``results.json`` (and any figures) into an
+output folder, and returns a short human-readable table.  ``docs/reproduction.md``
+cites these commands next to the numbers they produced.
+
+Experiments register themselves with :func:`experiment`; modules that define them
+are listed in :data:`EXPERIMENT_MODULES` and imported on first use.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ipcontrol.errors import InvalidChoice
+
+EXPERIMENT_MODULES: tuple[str, ...] = ("ipcontrol.experiments.reproduce",)
+"""Modules whose import registers experiments."""
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A registered experiment.
+
+    Attributes:
+        name: command-line name.
+        thesis: the section or figure it reproduces.
+        description: one line.
+        run: ``run(out_dir, quick) -> (results, table)``; ``quick`` shortens it (tests).
+    """
+
+    name: str
+    thesis: str
+    description: str
+    run: Callable[[Path, bool], tuple[dict[str, Any], str]]
+
+
+_REGISTRY: dict[str, Experiment] = {}
+
+
+def experiment(name: str, thesis: str, description: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Decorator registering ``fn(out_dir, quick)`` as experiment ``name``."""
+
+    def wrap(
+        fn: Callable[[Path, bool], tuple[dict[str, Any], str]],
+    ) -> Callable[[Path, bool], tuple[dict[str, Any], str]]:
+        _REGISTRY[name] = Experiment(name, thesis, description, fn)
+        return fn
+
+    return wrap
+
+
+def experiments() -> dict[str, Experiment]:
+    """All registered experiments, by name."""
+    for module in EXPERIMENT_MODULES:
+        importlib.import_module(module)
+    return dict(sorted(_REGISTRY.items()))
+
+
+def get_experiment(name: str) -> Experiment:
+    """Look up an experiment; the error lists the valid names."""
+    table = experiments()
+    if name not in table:
+        raise InvalidChoice("experiment", name, tuple(table))
+    return table[name]
+
+
+def run_experiment(name: str, out_dir: Path, quick: bool = False) -> tuple[dict[str, Any], str]:
+    """Run ``name``, writing ``results.json`` into ``out_dir``; returns (results, table)."""
+    exp = get_experiment(name)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results, table = exp.run(out_dir, quick)
+    payload = {"experiment": name, "thesis": exp.thesis, "quick": quick, **results}
+    tmp = out_dir / "results.json.tmp"
+    tmp.write_text(json.dumps(payload, indent=2, default=_jsonable) + "\n")
+    tmp.replace(out_dir / "results.json")
+    return results, table
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+# ---------------------------------------------------------------------- foundation
+@experiment("umbilical", "§6.1.3", "CoP displacement produced by a lateral umbilical force (stand, PD)")
+def _umbilical(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
+    from ipcontrol.sim import TrialConfig, run_trial
+
+    forces = (10.0, 25.0, 40.0) if not quick else (25.0,)
+    rows = []
+    for force in forces:
+        for plant in ("ideal", "contact"):
+            res = run_trial(
+                TrialConfig(task="stand", plant=plant, duration_s=2.0 if not quick else 0.3, umbilical_n=force)
+            )
+            t = res.trace
+            fl, fr = t["force.left.z"], t["force.right.z"]
+            cop = (t["cop.left.x"] * fl + t["cop.right.x"] * fr) / (fl + fr)
+            k = slice(max(0, len(t) - 200), len(t))
+            com_h = float(t["com.z"][0])
+            rows.append(
+                {
+                    "umbilical_n": force,
+                    "plant": plant,
+                    "balanced": res.summary["balanced"],
+                    "failure": res.summary["failure"],
+                    "failure_time_s": res.summary["failure_time_s"],
+                    "cop_minus_com_x_m": float(np.mean(cop[k] - t["com.x"][k])),
+                    "static_estimate_m": force * com_h / (92.0 * 9.81),
+                }
+            )
+    lines = ["umbilical [N]  plant    balanced  CoP-CoM [cm]  F·h/W [cm]  failure"]
+    for r in rows:
+        lines.append(
+            f"{r['umbilical_n']:>12.0f}  {r['plant']:<7}  {r['balanced']!s:<8}  {100 * r['cop_minus_com_x_m']:>12.2f}"
+            f"  {100 * r['static_estimate_m']:>10.2f}  {r['failure'] or '-'}"
+        )
+    return {"rows": rows}, "\n".join(lines)
+
+
+@experiment("pd-balance", "§1.1, §6.1.1", "the stiff joint PD: stand through a 30 N push; bongo falls")
+def _pd_balance(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
+    from ipcontrol.sim import Push, TrialConfig, run_trial
+
+    duration = 10.0 if not quick else 0.5
+    seeds = range(5) if not quick else range(1)
+    rows = []
+    for plant in ("ideal", "contact"):
+        for seed in seeds:
+            stand = run_trial(
+                TrialConfig(
+                    task="stand",
+                    plant=plant,
+                    seed=seed,
+                    duration_s=duration,
+                    pushes=(Push("pelvis", 30.0, 0.2 if quick else 2.0, 0.2),),
+                )
+            )
+            bongo = run_trial(TrialConfig(task="bongo", plant=plant, seed=seed, duration_s=duration))
+            for name, res in (("stand+30N", stand), ("bongo", bongo)):
+                s = res.summary
+                rows.append(
+                    {
+                        "trial": name,
+                        "plant": plant,
+                        "seed": seed,
+                        **{k: s[k] for k in ("balanced", "failure", "failure_time_s", "max_abs_board_angle_rad")},
+                    }
+                )
+    lines = ["trial      plant    seed  balanced  failure               at [s]"]
+    for r in rows:
+        at = f"{r['failure_time_s']:.3f}" if r["failure_time_s"] is not None else "-"
+        lines.append(
+            f"{r['trial']:<10} {r['plant']:<7}  {r['seed']:>4}  {r['balanced']!s:<8}  {r['failure'] or '-':<20}  {at}"
+        )
+    return {"rows": rows}, "\n".join(lines)
