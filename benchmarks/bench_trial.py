@@ -10,41 +10,15 @@ per-tick timer (``summary.json``'s ``control_tick_us_*``).
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
-import os
-import platform
-import sys
 from pathlib import Path
 from typing import Any
 
-import mujoco
-import numpy as np
-
+from ipcontrol.experiments.machine import machine_info
 from ipcontrol.policies import controller_names
 from ipcontrol.sim import TrialConfig, run_trial
 
 RESULTS = Path(__file__).parent / "results" / "trial.json"
-
-
-def machine_info() -> dict[str, Any]:
-    cpu = platform.processor()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {
-        "platform": platform.platform(),
-        "cpu": cpu,
-        "cpu_count": os.cpu_count(),
-        "python": sys.version.split()[0],
-        "mujoco": mujoco.__version__,
-        "numpy": np.__version__,
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-    }
 
 
 def bench(task: str, plant: str, controller: str, duration: float) -> dict[str, Any]:

@@ -19,11 +19,7 @@ Run: ``.venv/bin/python benchmarks/bench_world.py`` (writes
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
-import os
-import platform
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -31,6 +27,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from ipcontrol.experiments.machine import machine_info
 from ipcontrol.world import PLANTS, TASKS, World
 
 RESULTS = Path(__file__).resolve().parent / "results" / "world.json"
@@ -158,24 +155,6 @@ def bench_dynamics_state(task: str, plant: str, ticks: int, warmup: int) -> dict
     out = _stats(samples)
     out.update(task=task, plant=plant, per_tick_budget_fraction=out["mean_us"] * 1e-6 / TICK_S)
     return out
-
-
-def machine_info() -> dict[str, Any]:
-    cpu = platform.processor()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return {
-        "platform": platform.platform(),
-        "cpu": cpu,
-        "cpu_count": os.cpu_count(),
-        "python": sys.version.split()[0],
-        "mujoco": mujoco.__version__,
-        "numpy": np.__version__,
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-    }
 
 
 def main(argv: list[str] | None = None) -> int:
