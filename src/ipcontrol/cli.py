@@ -116,6 +116,21 @@ def _delay(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(f"delay in {text!r} is not a number of milliseconds: {ms!r}") from None
 
 
+def _controller_option(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` for ``--controller-option``; VALUE is read as a TOML value (number,
+    true/false, [list], "string"), a bare word as a string."""
+    import tomllib
+
+    key, sep, value = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. Ks=0.5), got {text!r}")
+    try:
+        return key, tomllib.loads(f"v = {value.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        return key, value.strip()
+
+
 # ---------------------------------------------------------------------- parser
 def _joint_offset(text: str) -> tuple[str, float]:
     """``JOINT=RAD`` for ``--zero-offset``."""
@@ -262,6 +277,23 @@ def build_parser() -> argparse.ArgumentParser:
         "e.g. left_ankle_roll=0.02 (§6.1.3)",
     )
     run.add_argument(
+        "--controller-option",
+        metavar="KEY=VALUE",
+        type=_controller_option,
+        action="append",
+        help="set one option of the controller (repeatable; TOML value), e.g. Ks=0.5 or "
+        "action_basis=board_tilt for --controller base (keys: docs/base_policy.md)",
+    )
+    run.add_argument(
+        "--disable-adaptation",
+        metavar="NAME",
+        action="append",
+        help="mixing controller: switch off one model adaptation of thesis §5.4 (repeatable); NAME one of "
+        "rhs_offset, inertia_offset, offdiag_scale, contact_integrator, com_offset, com_error_model, com_kalman. "
+        "'run seesaw --controller mixing' runs scenario S1 of §6.1 (umbilical, ankle offset, mass error, "
+        "plank on its left stop, desired CoM shifted to its mirror image) unless --config is given",
+    )
+    run.add_argument(
         "--estimator",
         metavar="NAME",
         help=f"state estimator: {', '.join(ESTIMATORS)} (default: {d.estimator})",
@@ -306,6 +338,22 @@ def build_parser() -> argparse.ArgumentParser:
         "--plant", metavar="PLANT", default="ideal", help=f"plant fidelity: {', '.join(PLANTS)} (default: ideal)"
     )
     view.set_defaults(handler=_cmd_view)
+
+    from ipcontrol.models.command import configure_parser as configure_model_parser
+
+    model = sub.add_parser(
+        "model",
+        help="build a reduced linear model of a task and print A, B and its modes",
+        description=_text(
+            "Build a reduced linear model (thesis §3.6.1) of a task world closed by a base policy: "
+            "features of the state, an action basis in full-model actions, an interval. Prints A, B, "
+            "the eigenvalues and eigenvectors (or one JSON object with --json). Defaults: the fixed-body "
+            "bongo-board model with the board_tilt action (Table 3.2).",
+        ),
+        formatter_class=fmt,
+        allow_abbrev=False,
+    )
+    configure_model_parser(model)
 
     reproduce = sub.add_parser(
         "reproduce",
@@ -399,6 +447,26 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
             config = _override(config, option, **{field: value})
     if args.push:
         config = _override(config, "--push", pushes=tuple(args.push))
+    if config.controller == "mixing" and config.task == "seesaw" and base is None:
+        from ipcontrol.experiments.seesaw import s1_defaults
+
+        config = s1_defaults(config)
+    if getattr(args, "controller_option", None):
+        opts = dict(config.controller_options)
+        opts.update(dict(args.controller_option))
+        config = config.replace(controller_options=opts)
+        if config.controller == "base":
+            from ipcontrol.policies.base_pose.policy import BasePolicyOptions
+
+            BasePolicyOptions.from_dict(opts).validate()
+    if getattr(args, "disable_adaptation", None):
+        from ipcontrol.adaptation import check_adaptation_names
+
+        if config.controller != "mixing":
+            raise UsageError("ipcontrol run: error: --disable-adaptation needs --controller mixing")
+        opts = dict(config.controller_options)
+        opts["disable_adaptation"] = list(check_adaptation_names(args.disable_adaptation))
+        config = config.replace(controller_options=opts)
     if args.zero_offset:
         offsets = dict(config.joint_zero_offsets_rad)
         offsets.update(dict(args.zero_offset))

@@ -95,6 +95,22 @@ class JointPDController:
         self.kd = 2.0 * g.damping_ratio * np.sqrt(self.kp * m_diag)
         self._last_gravity_norm = 0.0
         self._last_error_norm = 0.0
+        self._command = np.zeros(len(self.q_ref))
+
+    command_kind = "pose"
+    """The command is a joint-pose displacement added to the reference [rad]."""
+
+    @property
+    def command(self) -> np.ndarray:
+        """The current pose command: displacement of ``q_ref`` [rad] (zeros by default)."""
+        return self._command.copy()
+
+    def set_command(self, delta_q: np.ndarray) -> None:
+        """Set the pose command: the servo tracks ``q_ref + delta_q`` [rad] (actuated-joint order)."""
+        delta = np.asarray(delta_q, dtype=float)
+        if delta.shape != self._command.shape or not np.all(np.isfinite(delta)):
+            raise InvalidValue(f"pose command must be {self._command.shape[0]} finite numbers [rad], got {delta.shape}")
+        self._command = delta.copy()
 
     @classmethod
     def from_context(cls, context: ControllerContext) -> JointPDController:
@@ -112,7 +128,7 @@ class JointPDController:
         if self._hold_first:
             self.q_ref = q.copy()
             self._hold_first = False
-        err = self.q_ref - q
+        err = self.q_ref + self._command - q
         tau = self.kp * err - self.kd * v
         if self.gains.gravity_compensation:
             dyn = self.dynamics.state(state.qpos, state.qvel, state.time)

@@ -6,13 +6,19 @@ from collections.abc import Callable
 
 from ipcontrol.errors import InvalidChoice
 from ipcontrol.policies.base import Controller, ControllerContext
+from ipcontrol.policies.base_pose.policy import BasePosePolicy
+from ipcontrol.policies.mixing import MixingController
 from ipcontrol.policies.pd import JointPDController
 
 _FACTORIES: dict[str, Callable[[ControllerContext], Controller]] = {
     "pd": JointPDController.from_context,
+    "base": BasePosePolicy.from_context,
+    "mixing": MixingController.from_context,
 }
 _DESCRIPTIONS: dict[str, str] = {
     "pd": "gravity compensation plus stiff joint PD servo about the stance (thesis §6.1.1)",
+    "base": "base pose policy: modal PD, minimum-variance gravity compensation, CoP-constrained QP (thesis §4.6-4.9)",
+    "mixing": "Policy Mixing: lumped-mass balance, posture PD, contact load in one [q̈, λ, τ] solve (§4.3-4.4, §5.4)",
 }
 
 

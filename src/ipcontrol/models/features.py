@@ -1,0 +1,300 @@
+"""Features R(x): named scalar functions of the full state (thesis §3.6.1, Table 3.1).
+
+A :class:`Feature` reads a :class:`FeatureContext` -- one MjData with kinematics,
+centre of mass and body velocities computed at the state -- and returns a number.
+Built-ins (:func:`builtin_features`):
+
+- ``com.x``, ``com.y``, ``com.z``: the humanoid's centre of mass (world frame: x
+  lateral, y forward, z up) [m]; ``com.x_rate`` ... its velocity [m/s];
+- ``roller.x``, ``roller.x_rate``: the roller's lateral position [m] and velocity;
+- ``board.angle``, ``board.angle_rate``: the plank's tilt about world y [rad, rad/s];
+- ``com_rel_roller.x``, ``com_rel_roller.x_rate``: lateral CoM relative to the roller;
+- ``torso.inclination``: lateral lean of the torso's z axis from vertical [rad];
+- ``pendulum.angle``: lean of the line from the plank's centre to the CoM [rad];
+- ``joint.<name>``, ``joint.<name>_rate``: any actuated joint angle [rad] and rate.
+
+Every position feature has a ``_rate``; where no closed form is given the rate is the
+exact directional derivative ``d/dh R(q ⊕ h v)`` by a centred difference.  Add your
+own with :meth:`Feature.position` (its rate comes with it)::
+
+    knee = Feature.position("left_knee_height", lambda ctx: float(ctx.data.xpos[ctx.body("left_shin")][2]))
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.systems.base import FloatArray, SystemState
+from ipcontrol.systems.fingerprint import combine
+from ipcontrol.world.world import World
+
+
+class FeatureContext:
+    """Kinematics of one state for feature functions (computed once per state).
+
+    Attributes:
+        world, model, data: the model and its scratch data at the state.
+    """
+
+    def __init__(self, world: World, data: mujoco.MjData, velocities: bool = True) -> None:
+        self.world = world
+        self.model = world.model
+        self.data = data
+        self._pelvis = world.model.body("pelvis").id
+        m, d = self.model, data
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        if velocities:
+            mujoco.mj_comVel(m, d)
+            mujoco.mj_subtreeVel(m, d)
+
+    def body(self, name: str) -> int:
+        """A body id by name or alias."""
+        return self.world.body_id(name)
+
+    @property
+    def com(self) -> FloatArray:
+        """Humanoid centre of mass [m]."""
+        return np.asarray(self.data.subtree_com[self._pelvis])
+
+    @property
+    def com_vel(self) -> FloatArray:
+        """Its velocity [m/s]."""
+        return np.asarray(self.data.subtree_linvel[self._pelvis])
+
+    def prop(self) -> tuple[float, float, float, float]:
+        """(board angle, board rate, roller x, roller x rate)."""
+        p = self.world.prop_state(self.data)
+        return p.board_angle, p.board_rate, p.roller_x, p.roller_xdot
+
+
+FeatureFunction = Callable[[FeatureContext], float]
+
+
+@dataclass(frozen=True)
+class Feature:
+    """A named scalar function of the full state.
+
+    Attributes:
+        name: unique name (used in model outputs and on the command line).
+        fn: ``fn(ctx) -> float``; None for a rate computed from ``rate_of``.
+        unit: unit of the value.
+        description: one line.
+        rate_of: for a rate feature without a closed form: the position function
+            whose directional derivative along the velocity it is.
+    """
+
+    name: str
+    fn: FeatureFunction | None
+    unit: str = ""
+    description: str = ""
+    rate_of: FeatureFunction | None = field(default=None, repr=False)
+
+    @property
+    def is_rate(self) -> bool:
+        return self.name.endswith("_rate")
+
+    @staticmethod
+    def position(
+        name: str, fn: FeatureFunction, unit: str = "", description: str = "", rate: FeatureFunction | None = None
+    ) -> tuple[Feature, Feature]:
+        """A position feature and its rate (closed form ``rate`` or a directional derivative)."""
+        pos = Feature(name, fn, unit, description)
+        r_unit = f"{unit}/s" if unit else "1/s"
+        r = Feature(f"{name}_rate", rate, r_unit, f"rate of {name}", rate_of=None if rate else fn)
+        return pos, r
+
+    def digest(self) -> str:
+        """Hash of the feature's name and code (so an edited feature invalidates caches)."""
+        parts: list[str | bytes] = [self.name, self.unit]
+        for f in (self.fn, self.rate_of):
+            code = getattr(f, "__code__", None)
+            if code is not None:
+                parts += [code.co_code, repr(code.co_consts)]
+        return combine(*parts)
+
+
+def _torso_inclination(ctx: FeatureContext) -> float:
+    R = ctx.data.xmat[ctx.body("torso")].reshape(3, 3)
+    return float(np.arctan2(R[0, 2], R[2, 2]))
+
+
+def _pendulum_angle(ctx: FeatureContext) -> float:
+    b = ctx.data.xpos[ctx.body("board")] if ctx.world.has_board else np.zeros(3)
+    c = ctx.com
+    return float(np.arctan2(c[0] - b[0], c[2] - b[2]))
+
+
+def _com_component(k: int) -> FeatureFunction:
+    return lambda c: float(c.com[k])
+
+
+def _com_vel_component(k: int) -> FeatureFunction:
+    return lambda c: float(c.com_vel[k])
+
+
+def _qpos_entry(adr: int) -> FeatureFunction:
+    return lambda c: float(c.data.qpos[adr])
+
+
+def _qvel_entry(adr: int) -> FeatureFunction:
+    return lambda c: float(c.data.qvel[adr])
+
+
+def builtin_features(world: World) -> dict[str, Feature]:
+    """The built-in features available in ``world`` (props only where they exist)."""
+    out: list[Feature] = []
+    for k, axis in enumerate("xyz"):
+        out += Feature.position(
+            f"com.{axis}",
+            _com_component(k),
+            "m",
+            f"humanoid centre of mass, world {axis}",
+            rate=_com_vel_component(k),
+        )
+    if world.has_roller:
+        out += Feature.position(
+            "roller.x", lambda c: c.prop()[2], "m", "roller axis, lateral", rate=lambda c: c.prop()[3]
+        )
+        out += Feature.position(
+            "com_rel_roller.x",
+            lambda c: float(c.com[0]) - c.prop()[2],
+            "m",
+            "lateral CoM relative to the roller",
+            rate=lambda c: float(c.com_vel[0]) - c.prop()[3],
+        )
+    if world.has_board:
+        out += Feature.position(
+            "board.angle", lambda c: c.prop()[0], "rad", "plank tilt about world y", rate=lambda c: c.prop()[1]
+        )
+        out += Feature.position("pendulum.angle", _pendulum_angle, "rad", "lean of plank-centre→CoM from vertical")
+    out += Feature.position("torso.inclination", _torso_inclination, "rad", "lateral lean of the torso")
+    m = world.model
+    for name in world.actuated_joints:
+        qa, da = int(m.jnt_qposadr[m.joint(name).id]), int(m.jnt_dofadr[m.joint(name).id])
+        out += Feature.position(
+            f"joint.{name}",
+            _qpos_entry(qa),
+            "rad",
+            f"joint angle {name}",
+            rate=_qvel_entry(da),
+        )
+    return {f.name: f for f in out}
+
+
+FEATURE_SETS: dict[str, tuple[str, ...]] = {
+    "fixed_body": ("roller.x", "com_rel_roller.x", "roller.x_rate", "com_rel_roller.x_rate"),
+    "free_body": (
+        "roller.x",
+        "board.angle",
+        "com.x",
+        "torso.inclination",
+        "roller.x_rate",
+        "board.angle_rate",
+        "com.x_rate",
+        "torso.inclination_rate",
+    ),
+    "two_link": (
+        "roller.x",
+        "board.angle",
+        "pendulum.angle",
+        "roller.x_rate",
+        "board.angle_rate",
+        "pendulum.angle_rate",
+    ),
+}
+"""The three bongo-board reduced models of thesis Table 3.1 (Fig. 3.4), as feature sets
+on the same full model: fixed body (roller and CoM relative to the roller), free body
+(roller, board angle, CoM and body rotation -- the torso's inclination), 2-link
+pendulum (roller, board angle, pendulum angle from the plank's centre to the CoM)."""
+
+
+def feature_choices(world: World) -> tuple[str, ...]:
+    """Names accepted by :func:`resolve_features` (sets, then non-joint features, then joints)."""
+    names = [n for n in builtin_features(world) if not n.startswith("joint.")]
+    sets = [s for s in FEATURE_SETS if all(n in names for n in FEATURE_SETS[s])]
+    return (*sets, *names, "joint.<actuated joint>", "joint.<actuated joint>_rate")
+
+
+def resolve_features(world: World, spec: Iterable[str | Feature]) -> tuple[Feature, ...]:
+    """Features from names, feature-set names (:data:`FEATURE_SETS`) or Feature objects.
+
+    Raises:
+        InvalidChoice: an unknown name (the message lists the valid ones).
+        InvalidValue: no features, or a name given twice.
+    """
+    table = builtin_features(world)
+    out: list[Feature] = []
+    for item in spec:
+        if isinstance(item, Feature):
+            out.append(item)
+        elif item in FEATURE_SETS and all(n in table for n in FEATURE_SETS[item]):
+            out += [table[n] for n in FEATURE_SETS[item]]
+        elif item in table:
+            out.append(table[item])
+        else:
+            raise InvalidChoice(f"feature (task {world.task})", item, feature_choices(world))
+    if not out:
+        raise InvalidValue("at least one feature is needed")
+    names = [f.name for f in out]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InvalidValue(f"feature(s) given twice: {', '.join(dup)}")
+    return tuple(out)
+
+
+class FeatureMap:
+    """R(x): evaluates a tuple of features on system states (its own MjData).
+
+    Args:
+        world: the model the states belong to.
+        features: the features, in output order.
+        rate_step: step h of the directional derivative for rates without closed form.
+    """
+
+    def __init__(self, world: World, features: Sequence[Feature], rate_step: float = 1e-6) -> None:
+        self.world = world
+        self.features = tuple(features)
+        self.names = tuple(f.name for f in self.features)
+        self._data = mujoco.MjData(world.model)
+        self._aux = mujoco.MjData(world.model)
+        self._h = float(rate_step)
+
+    def __len__(self) -> int:
+        return len(self.features)
+
+    def digest(self) -> str:
+        return combine("features", *(f.digest() for f in self.features))
+
+    def __call__(self, state: SystemState) -> FloatArray:
+        m, d = self.world.model, self._data
+        d.qpos[:] = state.qpos
+        d.qvel[:] = state.qvel
+        ctx = FeatureContext(self.world, d)
+        out = np.empty(len(self.features))
+        for i, f in enumerate(self.features):
+            if f.fn is not None:
+                out[i] = f.fn(ctx)
+            elif f.rate_of is not None:
+                out[i] = self._directional(f.rate_of, state)
+            else:  # pragma: no cover - constructor contract
+                raise InvalidValue(f"feature {f.name!r} has neither a function nor a position function")
+        if not np.all(np.isfinite(out)):
+            bad = [n for n, v in zip(self.names, out, strict=True) if not np.isfinite(v)]
+            raise InvalidValue(f"feature(s) {', '.join(bad)} are not finite at this state")
+        del m
+        return out
+
+    def _directional(self, fn: FeatureFunction, state: SystemState) -> float:
+        m, a, h = self.world.model, self._aux, self._h
+        vals = []
+        for sign in (1.0, -1.0):
+            a.qpos[:] = state.qpos
+            mujoco.mj_integratePos(m, a.qpos, state.qvel, sign * h)
+            vals.append(fn(FeatureContext(self.world, a, velocities=False)))
+        return float((vals[0] - vals[1]) / (2 * h))

@@ -1,0 +1,180 @@
+"""Pose inflation of the base policy (thesis §4.6) and the board-tilt action basis.
+
+``inflate(a)`` turns a task action ``a`` (k,) into a full pose: the linear part
+``q_ref ⊕ U a`` (``U``: nv x k full-model pose displacements in MuJoCo's tangent
+space, ``⊕`` = ``mj_integratePos``) violates the nonlinear foot constraints at second
+order, so a kinematic correction is added: poses near span(U) that satisfy the
+constraints are precomputed on a grid of actions (each linear pose projected onto the
+holonomic constraints by :func:`ipcontrol.dynamics.project_position`, the closest pose
+in the inertia metric), their offsets from the linear poses stored, and at run time
+the offset at ``a`` is interpolated by locally weighted (linear) regression with a
+Gaussian kernel [Atkeson et al. 1997].
+
+:func:`board_tilt_basis` builds the action the thesis used on the bongo-board
+(Fig. 3.6: "board rotation without significant mass displacement") directly: the
+least-inertia displacement (min δqᵀMδq) that satisfies the constraints, tilts the
+plank by one radian and moves neither the roller nor the humanoid's lateral CoM.
+(The model-reduction issue builds the eigenmode version in ``ipcontrol.models``;
+this local one is what the base policy's experiments use until then.)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from ipcontrol.dynamics import DynamicsModel, project_position
+from ipcontrol.errors import InvalidValue
+from ipcontrol.world.world import World
+from ipcontrol.world.worlds import world_xml
+
+FloatArray = NDArray[np.float64]
+
+
+def complete_displacement(world: World, qpos: FloatArray, joint_displacement: FloatArray) -> FloatArray:
+    """A full tangent displacement (nv,) with the given actuated-joint part that keeps
+    the constraints at first order (``Jc δq = 0``), with the least unactuated motion
+    in the inertia metric among those (least squares on the unactuated coordinates)."""
+    dyn = DynamicsModel(world)
+    st = dyn.state(qpos, np.zeros(world.nv))
+    a = world.actuated_dofs
+    u = np.setdiff1d(np.arange(world.nv), a)
+    dq = np.zeros(world.nv)
+    dq[a] = joint_displacement
+    if u.size:
+        Ju = st.jc[:, u]
+        dq[u] = np.linalg.lstsq(Ju, -st.jc[:, a] @ dq[a], rcond=None)[0]
+    return dq
+
+
+def board_tilt_basis(world: World) -> FloatArray:
+    """The board-tilt action (nv x 1) for ``world`` (``bongo``; locked or free board).
+
+    Computed on the free-board ideal bongo model at the stance: minimise δqᵀ M δq
+    subject to ``Jc δq = 0``, plank tilt δθ = 1 rad, roller δx = 0 and humanoid
+    lateral CoM δx = 0.  For a locked-board world the joint part is kept and the
+    floating base completed by :func:`complete_displacement`.
+
+    Raises:
+        InvalidValue: ``world`` is not the bongo-board.
+    """
+    if world.task != "bongo":
+        raise InvalidValue(f"the board_tilt action exists on the bongo task only, not {world.task!r}")
+    phys = dataclasses.replace(world.description.physics, board_locked=False)
+    free = World(world_xml("bongo", "ideal", phys))
+    dyn = DynamicsModel(free)
+    q0 = free.stance_qpos()
+    st = dyn.state(q0, np.zeros(free.nv))
+    m = free.model
+    tilt = int(m.jnt_dofadr[m.joint("board_tilt").id])
+    roller = int(m.jnt_dofadr[m.joint("roller_x").id])
+    rows = [st.jc, np.eye(free.nv)[[tilt, roller]], st.com_jacobian[[0]]]
+    C = np.vstack(rows)
+    d = np.zeros(C.shape[0])
+    d[st.nc] = 1.0
+    n = free.nv
+    K = np.block([[st.mass_matrix, C.T], [C, -1e-12 * np.eye(C.shape[0])]])
+    dq = np.linalg.solve(K, np.concatenate([np.zeros(n), d]))[:n]
+    if world.nv == free.nv:
+        return dq[:, None]
+    joint_part = dq[free.actuated_dofs]
+    return complete_displacement(world, world.stance_qpos(), joint_part)[:, None]
+
+
+class PoseInflation:
+    """``inflate(a)``: the linear basis plus the LWR kinematic correction (module docstring).
+
+    Args:
+        dynamics: the controller's dynamics model (its world's constraints).
+        q_ref: reference pose (nq,).
+        basis: U (nv x k), full-model pose displacements per unit action.
+        extent: the correction grid covers ``[-extent, extent]`` per action axis.
+        points_per_axis: grid points per axis (odd, so the reference is on it).
+        bandwidth: Gaussian kernel width in action units (default: half a grid spacing).
+        correct: precompute and apply the kinematic correction (else linear only).
+
+    Raises:
+        InvalidValue: bad shapes or non-finite values, or a grid pose that cannot be
+            projected onto the constraints.
+    """
+
+    def __init__(
+        self,
+        dynamics: DynamicsModel,
+        q_ref: FloatArray,
+        basis: FloatArray,
+        extent: float = 0.1,
+        points_per_axis: int = 13,
+        bandwidth: float | None = None,
+        correct: bool = True,
+    ) -> None:
+        world = dynamics.world
+        U = np.asarray(basis, dtype=float)
+        if U.ndim != 2 or U.shape[0] != world.nv or not np.all(np.isfinite(U)):
+            raise InvalidValue(f"action basis must be a finite (nv={world.nv} x k) array, got shape {U.shape}")
+        if not np.isfinite(extent) or extent <= 0 or points_per_axis < 3:
+            raise InvalidValue(f"inflation grid needs extent > 0 and >= 3 points, got {extent!r}, {points_per_axis!r}")
+        self.dynamics = dynamics
+        self.model = world.model
+        self.q_ref = np.array(q_ref, dtype=float)
+        self.U = U
+        self.k = U.shape[1]
+        self.correct = correct
+        axis = np.linspace(-extent, extent, points_per_axis)
+        self.bandwidth = float(bandwidth) if bandwidth is not None else 0.5 * float(axis[1] - axis[0])
+        self.grid = np.array(list(itertools.product(axis, repeat=self.k)), dtype=float)
+        self.offsets = np.zeros((len(self.grid), world.nv))
+        if correct:
+            for i, a in enumerate(self.grid):
+                q_lin = self.linear(a)
+                try:
+                    q_ok = project_position(dynamics, q_lin, tol=1e-10, max_iter=30)
+                except Exception as exc:
+                    raise InvalidValue(
+                        f"inflation grid pose a={a} cannot be made constraint-satisfying: {exc}"
+                    ) from exc
+                mujoco.mj_differentiatePos(self.model, self.offsets[i], 1.0, q_lin, q_ok)
+        self._lwr0 = self._lwr(np.zeros(self.k)) if correct else np.zeros(world.nv)
+        self._last_a: FloatArray | None = None
+        self._last_q: FloatArray | None = None
+
+    def linear(self, a: FloatArray) -> FloatArray:
+        """``q_ref ⊕ U a`` (nq,)."""
+        q = self.q_ref.copy()
+        mujoco.mj_integratePos(self.model, q, self.U @ np.asarray(a, dtype=float), 1.0)
+        return q
+
+    def correction(self, a: FloatArray) -> FloatArray:
+        """The LWR-interpolated tangent offset (nv,) at ``a``, less its value at 0
+        (the reference pose satisfies the constraints, so ``inflate(0) = q_ref``)."""
+        if not self.correct:
+            return np.zeros(self.U.shape[0])
+        return self._lwr(np.asarray(a, dtype=float)) - self._lwr0
+
+    def _lwr(self, a: FloatArray) -> FloatArray:
+        X = self.grid - a
+        w = np.exp(-0.5 * np.sum(X * X, axis=1) / self.bandwidth**2)
+        Phi = np.hstack([np.ones((len(X), 1)), X])
+        PhW = Phi.T * w
+        beta = np.linalg.solve(PhW @ Phi + 1e-12 * np.eye(self.k + 1), PhW @ self.offsets)
+        return beta[0]  # type: ignore[no-any-return]
+
+    def inflate(self, a: FloatArray) -> FloatArray:
+        """The full pose (nq,) for action ``a`` (cached for repeated ``a``)."""
+        a = np.asarray(a, dtype=float).reshape(self.k)
+        if self._last_a is not None and self._last_q is not None and np.array_equal(a, self._last_a):
+            return self._last_q
+        q = self.q_ref.copy()
+        mujoco.mj_integratePos(self.model, q, self.U @ a + self.correction(a), 1.0)
+        self._last_a, self._last_q = a.copy(), q
+        return q
+
+    def constraint_residual(self, qpos: FloatArray) -> float:
+        """Largest holonomic constraint violation at ``qpos`` [m, rad]."""
+        st = self.dynamics.state(qpos, np.zeros(self.U.shape[0]))
+        r = st.constraints.residual[st.holonomic]
+        return float(np.max(np.abs(r))) if r.size else 0.0

@@ -1,0 +1,374 @@
+"""The base pose policy ``P_b(x, a) = −K (x − inflate(a)) + G(x)``, then the output QP
+(thesis §4.6–4.9).
+
+Per control tick:
+
+1. one :class:`~ipcontrol.dynamics.DynamicsState` of the controller's model;
+2. the desired pose ``inflate(a)`` for the current command ``a`` (:class:`PoseInflation`;
+   ``q_ref`` when there is no action basis);
+3. ``τ_d = −Kp (q − q_des) − Kd q̇ + G(x)`` on the actuated joints (modal gains,
+   :mod:`.modal_gains`; gravity compensation, :mod:`.gravity`);
+4. the torques closest to ``τ_d`` that keep both CoPs inside their soles and every
+   torque within its limit (:class:`OutputQP`).
+
+Commands: :meth:`BasePosePolicy.set_command` (for a cascade), or a step schedule in the
+options (``command`` before ``command_step_time_s``, ``command_step`` after) for
+step-response experiments.
+
+Safe fallbacks (never a NaN torque): a non-finite state estimate, a failed dynamics
+evaluation or a failed QP make the tick return the last good torques (or the
+unconstrained torques clipped to the limits when the QP alone failed), logged on the
+``ipcontrol.policies.base_pose`` logger and counted in the ``fallbacks`` internal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ipcontrol.dynamics import DynamicsModel, DynamicsState
+from ipcontrol.errors import InvalidChoice, InvalidValue, IPControlError
+from ipcontrol.estimation.kinematic import EstimatedState
+from ipcontrol.models.modes import modal_decomposition
+from ipcontrol.policies.base import ControllerContext
+from ipcontrol.policies.base_pose.gravity import GRAVITY_METHODS, GravityCompensator, TorqueErrorModel
+from ipcontrol.policies.base_pose.inflation import PoseInflation, board_tilt_basis
+from ipcontrol.policies.base_pose.modal_gains import FeedbackGains, GainOptions, design_gains
+from ipcontrol.policies.base_pose.output_qp import (
+    QP_SOLVERS,
+    OutputQP,
+    OutputQPResult,
+    acceleration_metric,
+    constraint_force_map,
+    cop_constraints,
+)
+from ipcontrol.world.world import World
+
+FloatArray = NDArray[np.float64]
+
+log = logging.getLogger("ipcontrol.policies.base_pose")
+
+ACTION_BASES: tuple[str, ...] = ("none", "board_tilt")
+"""Named action bases the ``base`` controller can build from its options."""
+
+QP_METRICS: tuple[str, ...] = ("acceleration", "torque")
+"""Norms of the output QP's torque correction."""
+
+_QP_STATUS = {"unconstrained": 0.0, "solved": 1.0, "fallback": 2.0, "off": -1.0}
+
+
+@dataclass(frozen=True)
+class BasePolicyOptions:
+    """Options of the ``base`` controller (the ``controller_options`` keys).
+
+    Gains (see :class:`GainOptions`): ``design``, ``Kp``, ``Ks``, ``stiffness_per_kp``,
+    ``soft_modes``, ``soft_scale``, ``heavy_modes``, ``heavy_damping_scale``,
+    ``null_inertia``, ``lqr_q_vel``.
+
+    Attributes:
+        gravity: gravity-compensation method (:data:`GRAVITY_METHODS`).
+        gravity_support: add the CoP rows (``gravity_cop_margin_m``,
+            ``gravity_min_normal_force_n``) to the gravity QP (see
+            :class:`GravityCompensator`).
+        gravity_cop_margin_m: CoP margin of the gravity torques [m].
+        gravity_min_normal_force_n: least normal force per foot of the gravity torques [N].
+        output_qp: enforce the CoP and torque-limit constraints (§4.9).
+        qp_solver: :data:`QP_SOLVERS`.
+        qp_metric: ``"acceleration"`` (torque changes weighed by the joint
+            accelerations they cause) or ``"torque"`` (plain torque distance).
+        cop_margin_m: CoP distance kept from the sole edges [m].
+        min_normal_force_n: least normal force per foot [N].
+        action_basis: :data:`ACTION_BASES` (a basis can also be passed to the constructor).
+        command: the action before the step (k values; default zeros).
+        command_step: the action from ``command_step_time_s`` on (default: ``command``).
+        command_step_time_s: time of the step [s].
+        inflation_correction: apply the LWR kinematic correction (§4.6).
+        inflation_extent: half-width of the correction grid, in action units.
+        reference_qpos: reference pose (nq values; default: the stance).
+    """
+
+    design: str = "modal"
+    Kp: float = 10.0
+    Ks: float = 1.0
+    stiffness_per_kp: float = 10.0
+    soft_modes: int = 5
+    soft_scale: float = 0.5
+    heavy_modes: int = 3
+    heavy_damping_scale: float = 1.25
+    null_inertia: float | None = None
+    lqr_q_vel: float = 0.0
+    gravity: str = "min_variance"
+    gravity_support: bool = True
+    gravity_cop_margin_m: float = 0.03
+    gravity_min_normal_force_n: float = 100.0
+    output_qp: bool = True
+    qp_solver: str = "daqp"
+    qp_metric: str = "acceleration"
+    cop_margin_m: float = 0.02
+    min_normal_force_n: float = 100.0
+    action_basis: str = "none"
+    command: tuple[float, ...] = ()
+    command_step: tuple[float, ...] | None = None
+    command_step_time_s: float = math.inf
+    inflation_correction: bool = True
+    inflation_extent: float = 0.15
+    reference_qpos: tuple[float, ...] | None = None
+
+    @classmethod
+    def from_dict(cls, opts: dict[str, Any]) -> BasePolicyOptions:
+        """From ``controller_options`` (unknown keys raise, listing the valid ones)."""
+        valid = tuple(f.name for f in dataclasses.fields(cls))
+        for key in opts:
+            if key not in valid:
+                raise InvalidChoice("base controller option", key, valid)
+        clean = dict(opts)
+        for key in ("command", "command_step", "reference_qpos"):
+            if clean.get(key) is not None:
+                value = clean[key]
+                clean[key] = tuple(float(x) for x in (value if isinstance(value, list | tuple) else [value]))
+        return cls(**clean)
+
+    @property
+    def gains(self) -> GainOptions:
+        names = {f.name for f in dataclasses.fields(GainOptions)}
+        return GainOptions(**{k: v for k, v in dataclasses.asdict(self).items() if k in names})
+
+    def validate(self) -> BasePolicyOptions:
+        self.gains.validate()
+        if self.gravity not in GRAVITY_METHODS:
+            raise InvalidChoice("gravity compensation method", self.gravity, GRAVITY_METHODS)
+        if self.qp_solver not in QP_SOLVERS:
+            raise InvalidChoice("QP solver", self.qp_solver, QP_SOLVERS)
+        if self.qp_metric not in QP_METRICS:
+            raise InvalidChoice("QP metric", self.qp_metric, QP_METRICS)
+        if self.action_basis not in ACTION_BASES:
+            raise InvalidChoice("action basis", self.action_basis, ACTION_BASES)
+        for name in (
+            "cop_margin_m",
+            "min_normal_force_n",
+            "gravity_cop_margin_m",
+            "gravity_min_normal_force_n",
+            "inflation_extent",
+        ):
+            value = getattr(self, name)
+            if not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
+                raise InvalidValue(f"base controller option {name} must be a finite number >= 0, got {value!r}")
+        t = self.command_step_time_s
+        if not isinstance(t, int | float) or math.isnan(t) or t < 0:
+            raise InvalidValue(f"command_step_time_s must be >= 0 (inf: no step), got {t!r}")
+        for key in ("command", "command_step", "reference_qpos"):
+            value = getattr(self, key)
+            if value is not None and not all(math.isfinite(x) for x in value):
+                raise InvalidValue(f"base controller option {key} must be finite numbers, got {value!r}")
+        return self
+
+
+class BasePosePolicy:
+    """The base pose policy (module docstring).
+
+    Args:
+        world: the controller's model instance.
+        options: the options (validated here).
+        basis: action basis U (nv x k) of full-model pose displacements; overrides
+            ``options.action_basis``.
+        correction: learned at-rest torque-error model added to G (§5.4.2).
+
+    Raises:
+        InvalidValue: bad gains, a reference pose that violates the constraints, or
+            a reference state at which the output constraints are infeasible.
+        InvalidChoice: an unknown option value.
+    """
+
+    name = "base"
+
+    def __init__(
+        self,
+        world: World,
+        options: BasePolicyOptions | None = None,
+        basis: FloatArray | None = None,
+        correction: TorqueErrorModel | None = None,
+    ) -> None:
+        self.world = world
+        self.options = opt = (options or BasePolicyOptions()).validate()
+        self.dynamics = DynamicsModel(world)
+        nv, nu = world.nv, world.nu
+        q_ref = world.stance_qpos() if opt.reference_qpos is None else np.array(opt.reference_qpos, dtype=float)
+        if q_ref.shape != (world.nq,):
+            raise InvalidValue(f"reference_qpos must have nq={world.nq} values, got {q_ref.shape[0]}")
+        ref = self.dynamics.state(q_ref, np.zeros(nv))
+        resid = ref.constraints.residual[ref.holonomic]
+        worst = float(np.max(np.abs(resid))) if resid.size else 0.0
+        if worst > 1e-6:
+            row = ref.constraint_names[int(np.flatnonzero(ref.holonomic)[np.argmax(np.abs(resid))])]
+            raise InvalidValue(
+                f"the reference pose violates the constraints by {worst:.3g} (row {row!r}); "
+                "give a pose whose feet are on their supports (e.g. project it with ipcontrol.dynamics.project_position)"
+            )
+        self.q_ref = q_ref
+        self.reference = ref
+        self.unactuated = np.setdiff1d(np.arange(nv), world.actuated_dofs)
+        self.modes = modal_decomposition(ref)
+        self.gains: FeedbackGains = design_gains(self.modes, opt.gains)
+        support = (
+            (world.sole_half_size, opt.gravity_cop_margin_m, opt.gravity_min_normal_force_n)
+            if opt.gravity_support
+            else None
+        )
+        self.gravity = GravityCompensator(ref, self.unactuated, opt.gravity, correction=correction, support=support)
+        hessian = acceleration_metric(self.modes.forward) if opt.qp_metric == "acceleration" else None
+        self.qp = OutputQP(world.torque_limits, opt.qp_solver, hessian=hessian) if opt.output_qp else None
+
+        if basis is None and opt.action_basis == "board_tilt":
+            basis = board_tilt_basis(world)
+        self.basis = None if basis is None else np.asarray(basis, dtype=float)
+        k = 0 if self.basis is None else self.basis.shape[1]
+        self.inflation = (
+            None
+            if self.basis is None
+            else PoseInflation(
+                self.dynamics,
+                q_ref,
+                self.basis,
+                extent=max(opt.inflation_extent, 1e-3),
+                correct=opt.inflation_correction,
+            )
+        )
+        cmd = np.zeros(k) if not opt.command else np.array(opt.command, dtype=float)
+        step = cmd if opt.command_step is None else np.array(opt.command_step, dtype=float)
+        if cmd.shape != (k,) or step.shape != (k,):
+            raise InvalidValue(f"command and command_step need {k} values (the action basis has {k} columns)")
+        self._command = cmd
+        self._command_step = step
+        self._override: FloatArray | None = None
+        q_des = self._desired_joints(cmd)
+        self._basis_joints = None if self.basis is None else self.basis[world.actuated_dofs]
+
+        # configuration-time feasibility of the output constraints at the reference
+        tau_g = self.gravity(ref)
+        if self.qp is not None:
+            cons = cop_constraints(ref, world.sole_half_size, opt.cop_margin_m, opt.min_normal_force_n)
+            bad = np.flatnonzero(cons.G @ tau_g > cons.h + 1e-9)
+            if bad.size or np.any(np.abs(tau_g) > world.torque_limits):
+                names = ", ".join(cons.names[i] for i in bad) or "torque limits"
+                raise InvalidValue(
+                    f"the output QP is infeasible at the reference pose: the gravity torques violate {names}; "
+                    f"lower cop_margin_m ({opt.cop_margin_m}) or min_normal_force_n ({opt.min_normal_force_n}), "
+                    "or choose a reference pose with its weight over both feet"
+                )
+        self._last_tau = np.clip(tau_g, -world.torque_limits, world.torque_limits)
+        self._q_des = q_des
+        self._fallbacks = 0
+        self._int = {
+            "command": 0.0,
+            "pose_displacement": 0.0,
+            "pose_error_norm": 0.0,
+            "gravity_torque_norm": float(np.linalg.norm(tau_g)),
+            "qp_status": -1.0,
+            "qp_active": 0.0,
+            "qp_correction_norm": 0.0,
+            "cop_margin_pred.left": 0.0,
+            "cop_margin_pred.right": 0.0,
+            "fallbacks": 0.0,
+        }
+        del nu
+
+    @classmethod
+    def from_context(cls, context: ControllerContext) -> BasePosePolicy:
+        return cls(context.world, BasePolicyOptions.from_dict(dict(context.config.controller_options)))
+
+    # ------------------------------------------------------------------ commands
+    def set_command(self, a: FloatArray | None) -> None:
+        """Set the action ``a`` (k,) directly (overrides the step schedule); ``None``
+        returns to the schedule."""
+        if a is None:
+            self._override = None
+            return
+        arr = np.asarray(a, dtype=float).reshape(-1)
+        if arr.shape != self._command.shape or not np.all(np.isfinite(arr)):
+            raise InvalidValue(f"command must be {self._command.shape[0]} finite values, got {a!r}")
+        self._override = arr
+
+    def command_at(self, time: float) -> FloatArray:
+        """The action in force at ``time`` [s]."""
+        if self._override is not None:
+            return self._override
+        return self._command_step if time >= self.options.command_step_time_s else self._command
+
+    def _desired_joints(self, a: FloatArray) -> FloatArray:
+        if self.inflation is None:
+            return self.q_ref[self.world.actuated_qpos]
+        return self.inflation.inflate(a)[self.world.actuated_qpos]
+
+    def pose_displacement(self, joint_angles: FloatArray) -> float:
+        """Joint displacement from the reference projected on the first action axis
+        (``Uⱼᵀ(q − q_ref)/|Uⱼ|²``, the ordinate of thesis Fig. 6.15), 0 without a basis."""
+        if self._basis_joints is None:
+            return 0.0
+        u = self._basis_joints[:, 0]
+        return float(u @ (np.asarray(joint_angles) - self.q_ref[self.world.actuated_qpos]) / (u @ u))
+
+    # ------------------------------------------------------------------ the tick
+    def torques(self, st: DynamicsState, a: FloatArray) -> tuple[FloatArray, OutputQPResult | None, FloatArray]:
+        """``(final τ, QP result, unconstrained τ_d)`` at a dynamics state (no fallbacks)."""
+        w = self.world
+        q_des = self._desired_joints(a)
+        self._q_des = q_des
+        err = st.qpos[w.actuated_qpos] - q_des
+        v = st.qvel[w.actuated_dofs]
+        tau_g = self.gravity(st)
+        tau_d = -self.gains.kp @ err - self.gains.kd @ v + tau_g
+        self._int["pose_error_norm"] = float(np.linalg.norm(err))
+        self._int["gravity_torque_norm"] = float(np.linalg.norm(tau_g))
+        if self.qp is None:
+            return np.clip(tau_d, -w.torque_limits, w.torque_limits), None, tau_d
+        fmap = constraint_force_map(st)
+        cons = cop_constraints(st, w.sole_half_size, self.options.cop_margin_m, self.options.min_normal_force_n, fmap)
+        res = self.qp.solve(tau_d, cons)
+        lam = fmap[0] @ res.tau + fmap[1]
+        hx, hy = w.sole_half_size
+        for side in ("left", "right"):
+            sl = st.foot_rows[side]
+            R = st.sole_mat[side]
+            f, m = R.T @ lam[sl][:3], R.T @ lam[sl][3:]
+            # CoP in the sole frame (−m_y/f_z, m_x/f_z); −inf margin when the foot is unloaded
+            margin = min(hx - abs(m[1] / f[2]), hy - abs(m[0] / f[2])) if f[2] > 0 else -np.inf
+            self._int[f"cop_margin_pred.{side}"] = float(margin)
+        return res.tau, res, tau_d
+
+    def compute(self, state: EstimatedState) -> np.ndarray:
+        a = self.command_at(state.time)
+        self._int["command"] = float(a[0]) if a.size else 0.0
+        try:
+            st = self.dynamics.state(state.qpos, state.qvel, state.time)
+            tau, res, _ = self.torques(st, a)
+        except (IPControlError, np.linalg.LinAlgError, FloatingPointError) as exc:
+            return self._fallback(f"{type(exc).__name__}: {exc}")
+        self._int["pose_displacement"] = self.pose_displacement(state.qpos[self.world.actuated_qpos])
+        if res is not None:
+            self._int["qp_status"] = _QP_STATUS[res.status]
+            self._int["qp_active"] = float(res.n_active)
+            self._int["qp_correction_norm"] = res.correction_norm
+            if res.status == "fallback":
+                self._fallbacks += 1
+                self._int["fallbacks"] = float(self._fallbacks)
+        if not np.all(np.isfinite(tau)):
+            return self._fallback("non-finite torques")
+        self._last_tau = tau
+        return tau
+
+    def _fallback(self, why: str) -> np.ndarray:
+        self._fallbacks += 1
+        self._int["fallbacks"] = float(self._fallbacks)
+        self._int["qp_status"] = _QP_STATUS["fallback"]
+        if self._fallbacks <= 10 or self._fallbacks % 1000 == 0:
+            log.warning("base policy fallback #%d (%s): holding the last good torques", self._fallbacks, why)
+        return self._last_tau.copy()
+
+    def internals(self) -> dict[str, float]:
+        return dict(self._int)

@@ -1,0 +1,575 @@
+"""The Policy Mixing controller (thesis §4.3–4.4) with the model adaptations of §5.4.
+
+Per tick: the dynamics state of the controller's model → the adapted model (inertia
+modification, RHS offset, contact-force integrator; CoM offset, linear CoM error
+model, Kalman filter) → each sub-policy's rows → one solve over x = [q̈, λ, τ]
+(``qr`` or ``qp``) → torques.  The first ``settle_s`` seconds run the stance PD
+controller (the thesis starts from an initial stance controller) while the at-rest
+offsets are measured; then the mixer takes over.  A failed or non-finite solve
+falls back to the stance PD torques and is counted (``ctrl.fallbacks``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ipcontrol.adaptation import (
+    ContactForceIntegrator,
+    InertiaModification,
+    LinearCoMErrorModel,
+    RHSOffset,
+    check_adaptation_names,
+    tune_kalman_response,
+)
+from ipcontrol.adaptation.simplified import CoMOffset
+from ipcontrol.dynamics import DynamicsModel, DynamicsState
+from ipcontrol.errors import InvalidChoice, InvalidValue, IPControlError
+from ipcontrol.estimation.kinematic import EstimatedState, KinematicEstimator
+from ipcontrol.policies.base import ControllerContext
+from ipcontrol.policies.mixing.jdot import jdot_v_finite_difference
+from ipcontrol.policies.mixing.problem import Layout, MixingProblem, dynamics_rows, foot_inequalities
+from ipcontrol.policies.mixing.solve import MixingSolution, QPSolver, check_mode, solve_qr
+from ipcontrol.policies.mixing.subpolicies import (
+    SIDES,
+    BoardMotion,
+    BodyPosture,
+    LumpedMassBalance,
+    MixingTick,
+    StaticContactLoad,
+    check_gain,
+    check_weight,
+    joint_indices,
+    mirror_map,
+)
+from ipcontrol.policies.pd import JointPDController
+from ipcontrol.world.props import SEESAW_HALF_RANGE_RAD
+from ipcontrol.world.world import World
+
+FloatArray = NDArray[np.float64]
+
+SUB_POLICIES: tuple[str, ...] = ("balance", "posture", "contact", "board")
+"""Names of the sub-policies (keys of ``MixingOptions.weights``)."""
+COM_TARGETS: tuple[str, ...] = ("hold", "shift")
+"""``hold``: the CoM at the start; ``shift``: S1, moved slowly to its mirror image
+about the pivot (x → -x), with hysteresis once the plank has tipped."""
+
+
+@dataclass(frozen=True)
+class MixingOptions:
+    """Options of :class:`MixingController` (``controller_options`` keys).
+
+    Attributes:
+        solve_mode: ``qr`` (§4.3.3) or ``qp``.
+        dynamics_weight: weight of the dynamics and constraint rows in ``qr``.
+        weights: weight per sub-policy (:data:`SUB_POLICIES`), finite and >= 0.
+        balance_mode: ``cop`` or ``load``.
+        balance_kp, balance_kd: CoM feedback [1/s²], [1/s].
+        support_margin_m: CoP kept this far inside the support box [m].
+        posture_joints: joint names of the posture policy (None: all 34).
+        posture_kp, posture_kd: [1/s²], [1/s] (acceleration mode) or N·m/rad (torque).
+        posture_mode: ``acceleration`` or ``torque``.
+        posture_reference: ``auto`` (mirror on the seesaw, else fixed), ``fixed``, ``mirror``.
+        contact_axis, contact_mode, contact_value: the static contact load policy.
+        settle_s: stance-PD phase at the start, when the at-rest offsets are measured [s].
+        blend_s: after it, the torques blend linearly from the stance PD's to the mixer's [s].
+        disable_adaptation: adaptation names switched off (:data:`ipcontrol.adaptation.ADAPTATIONS`).
+        inertia_offset: diagonal inertia offset [kg·m²/rad] (thesis: 3).
+        offdiag_scale: off-diagonal inertia scale in [0, 1].
+        contact_gain: C_λ per tick (thesis: 0.01 to 0.001 at 1 kHz).
+        kalman_response_s: response time of the Kalman model-error estimate [s].
+        com_error_model: ``[[e11, e12], [e21, e22], [b1, b2]]`` fitted offline, or None (identity).
+        com_target: :data:`COM_TARGETS`.
+        com_shift_start_s, com_shift_duration_s: the S1 ramp [s].
+        com_shift_to_m: S1 end point of the desired CoM x [m] (None: mirror of the start).
+        hysteresis_m: extra desired-CoM shift once the plank has tipped (S1) [m].
+        jdot: ``analytic`` (DynamicsState.jdot_v) or ``finite_difference`` (§4.4.4).
+        free_board_weights: weights that replace ``weights`` while the plank is off
+            its stops (seesaw; empty: no change), and for ``free_board_hold_s`` [s]
+            after it lands on one.
+        board_kp, board_kd: the plank-motion row's gains [1/s²], [1/s] (seesaw).
+        torque_slew_nm_per_s: limit on each torque's rate of change [N·m/s] (0: none).
+        injected_joint_zero_offsets: a *simulated calibration error*: radians added to
+            the named joints' encoder readings before the controller's own state
+            estimate (the thesis's 0.02 rad ankle zero-offset, §6.1.3).
+    """
+
+    solve_mode: str = "qr"
+    dynamics_weight: float = 1e4
+    weights: dict[str, float] = field(
+        default_factory=lambda: {"balance": 30.0, "posture": 1.0, "contact": 3.0, "board": 10.0}
+    )
+    balance_mode: str = "cop"
+    balance_kp: float = 12.0
+    balance_kd: float = 6.0
+    support_margin_m: float = 0.02
+    posture_joints: tuple[str, ...] | None = None
+    posture_kp: float = 100.0
+    posture_kd: float = 20.0
+    posture_mode: str = "acceleration"
+    posture_reference: str = "auto"
+    contact_axis: str = "x"
+    contact_mode: str = "each"
+    contact_value: float = 0.0
+    settle_s: float = 0.2
+    blend_s: float = 0.0
+    disable_adaptation: tuple[str, ...] = ()
+    inertia_offset: float = 3.0
+    offdiag_scale: float = 1.0
+    contact_gain: float = 0.002
+    kalman_response_s: float = 0.5
+    com_error_model: tuple[tuple[float, float], ...] | None = None
+    com_target: str = "hold"
+    com_shift_start_s: float = 1.0
+    com_shift_duration_s: float = 6.0
+    com_shift_to_m: float | None = None
+    hysteresis_m: float = 0.02
+    jdot: str = "analytic"
+    torque_slew_nm_per_s: float = 0.0
+    board_kp: float = 4.0
+    free_board_weights: dict[str, float] = field(default_factory=dict)
+    free_board_hold_s: float = 0.3
+    board_kd: float = 4.0
+    injected_joint_zero_offsets: dict[str, float] = field(default_factory=dict)
+
+    def validate(self, world: World) -> MixingOptions:
+        check_mode(self.solve_mode)
+        check_gain("dynamics_weight", self.dynamics_weight)
+        for name, w in (*self.weights.items(), *self.free_board_weights.items()):
+            if name not in SUB_POLICIES:
+                raise InvalidChoice("sub-policy", name, SUB_POLICIES)
+            check_weight(name, w)
+        for key in (
+            "balance_kp",
+            "balance_kd",
+            "posture_kp",
+            "posture_kd",
+            "settle_s",
+            "blend_s",
+            "contact_gain",
+            "hysteresis_m",
+            "torque_slew_nm_per_s",
+            "board_kp",
+            "board_kd",
+        ):
+            check_gain(key, getattr(self, key))
+        if self.posture_reference not in ("auto", "fixed", "mirror"):
+            raise InvalidChoice("posture reference", self.posture_reference, ("auto", "fixed", "mirror"))
+        if self.com_target not in COM_TARGETS:
+            raise InvalidChoice("com target", self.com_target, COM_TARGETS)
+        if self.jdot not in ("analytic", "finite_difference"):
+            raise InvalidChoice("jdot", self.jdot, ("analytic", "finite_difference"))
+        check_adaptation_names(self.disable_adaptation)
+        joint_indices(world, self.posture_joints)
+        joint_indices(world, list(self.injected_joint_zero_offsets))
+        for name, v in self.injected_joint_zero_offsets.items():
+            if not math.isfinite(v) or abs(v) > 0.2:
+                raise InvalidValue(f"injected zero offset of {name!r} must be finite and within ±0.2 rad, got {v!r}")
+        if not math.isfinite(self.kalman_response_s) or not 0 < self.kalman_response_s <= 5:
+            raise InvalidValue(f"kalman_response_s must be in (0, 5], got {self.kalman_response_s!r}")
+        return self
+
+
+class MixingController:
+    """Policy Mixing control (§4.3–4.4) with model adaptation (§5.4).
+
+    Args:
+        world: the controller's model instance.
+        options: see :class:`MixingOptions`.
+        control_dt: control period [s].
+    """
+
+    name = "mixing"
+
+    def __init__(self, world: World, options: MixingOptions | None = None, control_dt: float = 0.001) -> None:
+        self.world = world
+        self.options = (options or MixingOptions()).validate(world)
+        o = self.options
+        self.dt = control_dt
+        self.dynamics = DynamicsModel(world)
+        self.stance_pd = JointPDController(world)
+        self.enabled = {a: a not in o.disable_adaptation for a in _all_adaptations()}
+        m = world.model
+        self.act_dofs = np.asarray(world.actuated_dofs, dtype=int)
+        humanoid = [d for d in range(m.nv) if m.body_rootid[m.dof_bodyid[d]] == m.body("pelvis").id]
+        self.humanoid_dofs = np.array(humanoid, dtype=int)
+        self.board_dof = (
+            int(m.jnt_dofadr[m.joint("board_tilt").id])
+            if world.task == "seesaw" and _has_joint(m, "board_tilt")
+            else -1
+        )
+        # the plank's end stop: the hinge limit (ideal plant) or the floor under its end
+        # (contact plant, whose hinge range is wider), whichever comes first
+        self.board_limit = (
+            min(float(m.jnt_range[m.joint("board_tilt").id][1]), SEESAW_HALF_RANGE_RAD)
+            if self.board_dof >= 0
+            else math.inf
+        )
+        self.board_qadr = int(m.jnt_qposadr[m.joint("board_tilt").id]) if self.board_dof >= 0 else -1
+        self.nc_feet = self.dynamics.constraints.n
+        self.layout = Layout(m.nv, self.nc_feet + (1 if self.board_dof >= 0 else 0), m.nu)
+        self.foot_cols = dict(self.dynamics.constraints.foot_rows)
+        self.rhs = RHSOffset(m.nv, self.humanoid_dofs)
+        self.inertia = InertiaModification(
+            o.inertia_offset if self.enabled["inertia_offset"] else 0.0,
+            o.offdiag_scale if self.enabled["offdiag_scale"] else 1.0,
+            self.act_dofs,
+        )
+        self.integrator = ContactForceIntegrator(o.contact_gain, dofs=self.humanoid_dofs)
+        self.com_offset = CoMOffset()
+        if o.com_error_model is not None and self.enabled["com_error_model"]:
+            E = np.array(o.com_error_model, dtype=float)
+            if E.shape != (3, 2) or not np.all(np.isfinite(E)):
+                raise InvalidValue(
+                    f"com_error_model must be [[e11, e12], [e21, e22], [b1, b2]], got {o.com_error_model!r}"
+                )
+            self.com_model = LinearCoMErrorModel(E[:2], E[2])
+        else:
+            self.com_model = LinearCoMErrorModel.identity()
+        stance = self.dynamics.state(world.stance_qpos(), np.zeros(m.nv))
+        self.kalman = tune_kalman_response(
+            control_dt, float(stance.com[2] - stance.support_plane[0][2]), o.kalman_response_s
+        )
+        self.qp = QPSolver()
+        self.mirror = mirror_map(world)
+        self._estimator = KinematicEstimator(world) if o.injected_joint_zero_offsets else None
+        self._offsets = np.zeros(m.nu)
+        for name, v in o.injected_joint_zero_offsets.items():
+            self._offsets[list(world.actuated_joints).index(name)] = v
+        self._est = EstimatedState(0.0, np.zeros(m.nq), np.zeros(m.nv), None)
+        w = dict({"balance": 30.0, "posture": 1.0, "contact": 3.0, "board": 10.0})
+        w.update(o.weights)
+        self.balance = LumpedMassBalance(
+            w["balance"], o.balance_mode, o.balance_kp, o.balance_kd, o.support_margin_m, target=self._com_target
+        )
+        ref = o.posture_reference if o.posture_reference != "auto" else ("mirror" if self.board_dof >= 0 else "fixed")
+        joints = joint_indices(world, o.posture_joints)
+        self.posture = BodyPosture(
+            w["posture"],
+            joints,
+            np.full(len(joints), o.posture_kp),
+            np.full(len(joints), o.posture_kd),
+            o.posture_mode,
+            ref,
+            world.stance_joint_angles(),
+            0.0,
+            self.mirror,
+            self.act_dofs,
+        )
+        self.contact = StaticContactLoad(w["contact"], o.contact_axis, o.contact_mode, o.contact_value)
+        self.board = BoardMotion(
+            w["board"],
+            o.board_kp,
+            o.board_kd,
+            board_dof=self.board_dof,
+            limit=self.board_limit if self.board_dof >= 0 else 0.0,
+        )
+        self.policies = (self.balance, self.posture, self.contact, self.board)
+        self._switched = False
+        self._free_until = -math.inf
+        self._tau_prev: FloatArray | None = None
+        self._com0 = np.zeros(2)
+        self._last: MixingSolution | None = None
+        self._last_problem: MixingProblem | None = None
+        self._fallbacks = 0
+        self._stop = 0.0
+        self._internals = dict.fromkeys(_INTERNAL_KEYS, 0.0)
+        names = list(world.actuated_joints)
+        self._report_joints = {n: names.index(n) for n in ("left_ankle_pitch", "left_ankle_roll") if n in names}
+
+    @classmethod
+    def from_context(cls, context: ControllerContext) -> MixingController:
+        opts = dict(context.config.controller_options)
+        valid = tuple(f.name for f in dataclasses.fields(MixingOptions))
+        for key in opts:
+            if key not in valid:
+                raise InvalidChoice("mixing controller option", key, valid)
+        for key in ("disable_adaptation", "posture_joints"):
+            if key in opts and opts[key] is not None:
+                opts[key] = tuple(opts[key])
+        if "com_error_model" in opts and opts["com_error_model"] is not None:
+            opts["com_error_model"] = tuple(tuple(r) for r in opts["com_error_model"])
+        return cls(context.world, MixingOptions(**opts), context.config.control_dt)
+
+    # ------------------------------------------------------------------ helpers
+    def _com_target(self, tick: MixingTick) -> FloatArray:
+        o = self.options
+        c0 = self._com0
+        if o.com_target == "hold":
+            return c0
+        c1x = -c0[0] if o.com_shift_to_m is None else o.com_shift_to_m
+        s = np.clip((tick.time - o.com_shift_start_s) / max(o.com_shift_duration_s, 1e-9), 0.0, 1.0)
+        s = s * s * (3 - 2 * s)
+        x = c0[0] + (c1x - c0[0]) * s
+        direction = math.copysign(1.0, c1x - c0[0]) if c1x != c0[0] else 0.0
+        if direction and tick.board_angle * direction > 0.5 * self.board_limit:
+            x += direction * o.hysteresis_m
+        return np.array([x, c0[1]])
+
+    def _observed_lambda(self, state: EstimatedState, dyn: DynamicsState) -> FloatArray | None:
+        meas = state.measurement
+        if meas is None:
+            return None
+        lam = np.zeros(self.layout.nc)
+        for i, side in enumerate(SIDES):
+            R = dyn.sole_mat[side]
+            cols = self.foot_cols[side]
+            lam[cols.start : cols.start + 3] = R @ meas.foot_force[i]
+            lam[cols.start + 3 : cols.stop] = R @ meas.foot_moment[i]
+        return lam
+
+    def _state(self, state: EstimatedState) -> EstimatedState:
+        if self._estimator is None or state.measurement is None:
+            return state
+        meas = dataclasses.replace(state.measurement, joint_pos=state.measurement.joint_pos + self._offsets)
+        return self._estimator.estimate(meas, self._est)
+
+    # ------------------------------------------------------------------ the tick
+    def compute(self, state: EstimatedState) -> np.ndarray:
+        state = self._state(state)
+        o = self.options
+        dyn = self.dynamics.state(state.qpos, state.qvel, state.time)
+        lam_obs = self._observed_lambda(state, dyn)
+        board = float(state.qpos[self.board_qadr]) if self.board_qadr >= 0 else 0.0
+        com_model = self.com_model.apply(dyn.com[:2])
+        if state.time < o.settle_s:
+            tau = self.stance_pd.compute(state)
+            if state.time >= 0.5 * o.settle_s:
+                tau_obs = state.measurement.joint_torque if state.measurement is not None else tau
+                lam = lam_obs[: self.nc_feet] if lam_obs is not None else dyn.forward(tau).lam
+                self.rhs.add_sample(dyn, tau_obs, lam)
+                cop = dyn.center_of_pressure(lam)
+                if np.all(np.isfinite(cop)):
+                    self.com_offset.add_sample(com_model, cop[:2])
+            self._internals["phase"] = 0.0
+            self._tau_prev = np.asarray(tau, dtype=float).copy()
+            return tau
+        if not self._switched:
+            self._switch(state, dyn, board)
+        e_com = self.com_offset.offset if self.enabled["com_offset"] else np.zeros(2)
+        com_xy = com_model + e_com
+        com_vel = dyn.com_vel[:2].copy()
+        cop_obs = dyn.center_of_pressure(lam_obs[: self.nc_feet]) if lam_obs is not None else None
+        if self.enabled["com_kalman"] and cop_obs is not None and np.all(np.isfinite(cop_obs)):
+            self.kalman.update(com_xy, com_vel, cop_obs[:2])
+            com_xy, com_vel = self.kalman.com, self.kalman.com_vel
+        if self.enabled["contact_integrator"] and lam_obs is not None and self._last is not None:
+            lam_exp = self._last.lam.copy()
+            obs = lam_obs.copy()
+            obs[self.nc_feet :] = lam_exp[self.nc_feet :]
+            self.integrator.update(obs, lam_exp)
+        problem = self.build_problem(dyn, state, com_xy, com_vel, board)
+        try:
+            sol = self._solve(problem)
+            if self._stop and sol.lam[-1] * -math.copysign(1.0, board) < 0:
+                # the end stop would have to pull the plank: it leaves the stop
+                problem = self.build_problem(dyn, state, com_xy, com_vel, board, stop=False)
+                sol = self._solve(problem)
+            tau = sol.tau
+            if not np.all(np.isfinite(tau)):
+                raise FloatingPointError("non-finite torques")
+            self._last = sol
+        except (IPControlError, FloatingPointError, np.linalg.LinAlgError):
+            self._fallbacks += 1
+            tau = self.stance_pd.compute(state)
+            sol = None
+        self._last_problem = problem
+        if o.blend_s > 0 and state.time < o.settle_s + o.blend_s:
+            beta = (state.time - o.settle_s) / o.blend_s
+            tau = beta * tau + (1 - beta) * self.stance_pd.compute(state)
+        tau = np.clip(tau, -self.world.torque_limits, self.world.torque_limits)
+        if o.torque_slew_nm_per_s > 0 and self._tau_prev is not None:
+            step = o.torque_slew_nm_per_s * self.dt
+            tau = self._tau_prev + np.clip(tau - self._tau_prev, -step, step)
+        self._tau_prev = tau.copy()
+        self._record(dyn, sol, com_xy, board)
+        return tau
+
+    def internals(self) -> dict[str, float]:
+        return dict(self._internals)
+
+    @property
+    def last_solution(self) -> MixingSolution | None:
+        """The last successful solve (None before the mixer takes over)."""
+        return self._last
+
+    @property
+    def last_problem(self) -> MixingProblem | None:
+        return self._last_problem
+
+    def _solve(self, problem: MixingProblem) -> MixingSolution:
+        if self.options.solve_mode == "qp":
+            return self.qp.solve(problem)
+        return solve_qr(problem, self.options.dynamics_weight)
+
+    def _switch(self, state: EstimatedState, dyn: DynamicsState, board: float) -> None:
+        self._switched = True
+        self.posture.q_init = state.qpos[self.world.actuated_qpos].copy()
+        self.posture.board_init = board
+        com_xy = self.com_model.apply(dyn.com[:2]) + (self.com_offset.offset if self.enabled["com_offset"] else 0.0)
+        self._com0 = com_xy.copy()
+        self.kalman.reset(com_xy, dyn.com_vel[:2])
+
+    def adapted_bias(self, dyn: DynamicsState) -> FloatArray:
+        """``c`` with the RHS offset and the contact-force integrator's correction."""
+        c = np.array(dyn.bias)
+        if self.enabled["rhs_offset"]:
+            c += self.rhs.correction
+        if self.enabled["contact_integrator"]:
+            lam_dim = np.zeros(self.layout.nc)
+            if self.integrator.integral.shape == (self.layout.nc,):
+                lam_dim = self.integrator.integral
+            c += self._jc(dyn).T @ lam_dim
+        return c
+
+    def _jc(self, dyn: DynamicsState) -> FloatArray:
+        if self.board_dof < 0:
+            return dyn.jc
+        row = np.zeros((1, dyn.nv))
+        row[0, self.board_dof] = 1.0
+        return np.vstack([dyn.jc, row])
+
+    def build_problem(
+        self,
+        dyn: DynamicsState,
+        state: EstimatedState,
+        com_xy: FloatArray,
+        com_vel: FloatArray,
+        board: float,
+        stop: bool | None = None,
+    ) -> MixingProblem:
+        """The mixing problem at this tick (inspectable; :meth:`compute` solves it).
+
+        On the seesaw the plank's end stop is one more constraint row, ``q̈_board = 0``,
+        while the plank rests on it (``stop`` None: when it is within 4 mrad of its
+        limit and not moving away), else ``λ_stop = 0``."""
+        o = self.options
+        L = self.layout
+        jc = self._jc(dyn)
+        if o.jdot == "finite_difference":
+            jdot = jdot_v_finite_difference(self.dynamics, dyn.qpos, dyn.qvel)
+        else:
+            jdot = np.array(dyn.jdot_v)
+        if self.board_dof >= 0:
+            jdot = np.concatenate([jdot, [0.0]])
+        M = self.inertia.apply(dyn.mass_matrix)
+        A, b = dynamics_rows(L, M, self.adapted_bias(dyn), dyn.passive, dyn.actuation, jc, jdot)
+        if self.board_dof >= 0:
+            rate = float(state.qvel[self.board_dof])
+            at_stop = abs(board) >= self.board_limit - 0.004 and rate * math.copysign(1.0, board) > -0.02
+            if stop is not None:
+                at_stop = at_stop and stop
+            self._stop = 1.0 if at_stop else 0.0
+            if not at_stop:  # the end stop carries no load: λ_stop = 0 instead of q̈_board = 0
+                A[-1] = 0.0
+                A[-1, L.lam.stop - 1] = 1.0
+                b[-1] = 0.0
+        tick = MixingTick(
+            state=dyn,
+            layout=L,
+            foot_cols=self.foot_cols,
+            com_xy=np.asarray(com_xy, dtype=float),
+            com_vel_xy=np.asarray(com_vel, dtype=float),
+            com_height=float(dyn.com[2] - dyn.support_plane[0][2]),
+            board_angle=board,
+            time=state.time,
+            joint_pos=state.qpos[self.world.actuated_qpos],
+            joint_vel=state.qvel[self.world.actuated_dofs],
+        )
+        rows = tuple(p.rows(tick) for p in self.policies)
+        if self.board_dof >= 0 and o.free_board_weights:
+            if not self._stop:
+                self._free_until = state.time + o.free_board_hold_s
+            if state.time <= self._free_until:
+                rows = tuple(
+                    r._replace(weight=o.free_board_weights.get(r.name, r.weight) if r.weight > 0 else 0.0) for r in rows
+                )
+        if o.solve_mode == "qp":
+            G, h = foot_inequalities(
+                L,
+                self.foot_cols,
+                dict(dyn.sole_mat),
+                self.world.sole_half_size,
+                torque_limits=self.world.torque_limits,
+            )
+        else:
+            G, h = np.zeros((0, L.n)), np.zeros(0)
+        return MixingProblem(L, (A, b), (("dynamics", L.nv), ("constraints", L.nc)), rows, (G, h))
+
+    def _record(self, dyn: DynamicsState, sol: MixingSolution | None, com_xy: FloatArray, board: float) -> None:
+        r = self._internals
+        r["phase"] = 1.0
+        r["fallbacks"] = float(self._fallbacks)
+        r["board_stop"] = self._stop
+        r["alpha"] = self.posture.last_alpha
+        r["com_des.x"], r["com_des.y"] = (float(v) for v in self.balance.last_com_des[:2])
+        r["com_est.x"], r["com_est.y"] = (float(v) for v in com_xy[:2])
+        r["cop_des.x"], r["cop_des.y"] = (float(v) for v in self.balance.last_cop_des[:2])
+        r["kf.error.x"], r["kf.error.y"] = (float(v) for v in self.kalman.error)
+        r["rhs_offset.norm"] = float(np.linalg.norm(self.rhs.correction))
+        r["lam_int.norm"] = float(np.linalg.norm(self.integrator.integral)) if self.integrator.integral.size else 0.0
+        if sol is None:
+            return
+        r["dyn_residual"] = sol.dynamics_residual
+        eb = sol.action_errors["balance"]
+        if len(eb) == 2:
+            r["err.balance.x"], r["err.balance.y"] = float(eb[0]), float(eb[1])
+        else:
+            r["err.balance.x"], r["err.balance.y"] = float(eb[3]), float(eb[4])
+        ep = sol.action_errors["posture"]
+        jl = list(self.posture.joints)
+        for name, j in self._report_joints.items():
+            if j in jl:
+                e = float(ep[jl.index(j)])
+                r[f"err.posture.{name}"] = e
+                dof = self.act_dofs[j]
+                r[f"err.posture_torque.{name}"] = (
+                    e * float(dyn.mass_matrix[dof, dof]) if self.posture.mode == "acceleration" else e
+                )
+        ec = sol.action_errors["contact"]
+        r["err.contact.left"] = float(ec[0])
+
+
+_INTERNAL_KEYS = (
+    "phase",
+    "fallbacks",
+    "board_stop",
+    "alpha",
+    "com_des.x",
+    "com_des.y",
+    "com_est.x",
+    "com_est.y",
+    "cop_des.x",
+    "cop_des.y",
+    "kf.error.x",
+    "kf.error.y",
+    "rhs_offset.norm",
+    "lam_int.norm",
+    "dyn_residual",
+    "err.balance.x",
+    "err.balance.y",
+    "err.posture.left_ankle_pitch",
+    "err.posture.left_ankle_roll",
+    "err.posture_torque.left_ankle_pitch",
+    "err.posture_torque.left_ankle_roll",
+    "err.contact.left",
+)
+
+
+def _all_adaptations() -> tuple[str, ...]:
+    from ipcontrol.adaptation import ADAPTATIONS
+
+    return ADAPTATIONS
+
+
+def _has_joint(model: Any, name: str) -> bool:
+    try:
+        model.joint(name)
+    except KeyError:
+        return False
+    return True

@@ -1,0 +1,114 @@
+"""linearize(): centred differences over an interval, projected offsets (thesis §3.5)."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+import scipy.linalg
+
+from ipcontrol.errors import InvalidValue
+from ipcontrol.models.linearize import linearize, linearize_continuous
+from ipcontrol.systems import PlantSystem, SystemState, pd_closed_loop
+from ipcontrol.world import World
+
+FD_AGREEMENT = 1e-7
+"""Largest |A − A_mujoco|, |B − B_mujoco| allowed on the unconstrained case."""
+
+
+@pytest.fixture(scope="module")
+def free_humanoid() -> tuple[PlantSystem, SystemState, np.ndarray]:
+    """The stand world's contact plant with the humanoid lifted 1 m: no contacts, no
+    equality constraints -- the plain MuJoCo transition."""
+    world = World.load("stand", "contact")
+    m = world.model
+    plant = PlantSystem(world, control_dt=float(m.opt.timestep), project=False)
+    rng = np.random.default_rng(0)
+    q = world.stance_qpos()
+    q[2] += 1.0
+    x = SystemState(q, 0.1 * rng.normal(size=m.nv))
+    u = 5.0 * rng.normal(size=m.nu)
+    return plant, x, u
+
+
+def test_agrees_with_mujoco_transition_fd_on_an_unconstrained_case(free_humanoid) -> None:
+    plant, x, u = free_humanoid
+    m = plant.model
+    lm = linearize(plant, x, u, interval=float(m.opt.timestep), eps=1e-6, constraints=False)
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:], d.ctrl[:] = x.qpos, x.qvel, u
+    mujoco.mj_forward(m, d)
+    A = np.zeros((2 * m.nv, 2 * m.nv))
+    B = np.zeros((2 * m.nv, m.nu))
+    mujoco.mjd_transitionFD(m, d, 1e-6, True, A, B, None, None)
+    assert np.max(np.abs(lm.A - A)) < FD_AGREEMENT
+    assert np.max(np.abs(lm.B - B)) < FD_AGREEMENT
+    assert lm.interval == pytest.approx(m.opt.timestep)
+    assert lm.rollouts == 2 * (2 * m.nv + m.nu) + 1
+
+
+def test_continuous_variant_is_the_generator_of_the_discrete_one(free_humanoid) -> None:
+    plant, x, u = free_humanoid
+    h = float(plant.model.opt.timestep)
+    lc = linearize_continuous(plant, x, u, constraints=False)
+    ld = linearize(plant, x, u, interval=h, eps=1e-6, constraints=False)
+    assert lc.continuous and not ld.continuous
+    # A_d = exp(A_c h) + O(h²) (the implicit damping of 'implicitfast' is the O(h²) part)
+    err = np.linalg.norm(ld.A - scipy.linalg.expm(lc.A * h)) / np.linalg.norm(ld.A - np.eye(ld.A.shape[0]))
+    assert err < 0.05
+    nv = plant.model.nv
+    np.testing.assert_allclose(lc.A[:nv, nv:], np.eye(nv), atol=1e-8)  # d(position)/dt = velocity
+
+
+def test_constrained_offsets_are_projected_and_predict_the_nonlinear_step() -> None:
+    world = World.load("bongo", "ideal")
+    plant = PlantSystem(world)
+    x = plant.reference_state()
+    u = plant.reference_input()
+    lm = linearize(plant, x, u, interval=0.01, eps=1e-5)
+    N = plant.constraint_tangent_basis(x)
+    # the linearized equality constraints annihilate the constraint manifold's tangent space
+    nv = world.nv
+    ceq_pos = lm.C_eq_x[: int(np.sum(["pos." in n for n in lm.eq_names]))]
+    assert np.max(np.abs(ceq_pos @ N)) < 1e-6
+    assert lm.C_in_x.shape[0] == len(lm.ineq_names) > 0
+    # a small admissible offset: linear prediction vs the nonlinear step
+    rng = np.random.default_rng(4)
+    dx = N @ rng.normal(size=N.shape[1]) * 1e-3
+    x0 = plant.project(plant.displace(x, dx))
+    dx = plant.difference(x0, x)
+    y = plant.step(x0, u, 0.01)
+    pred = lm.A @ dx
+    err = plant.difference(y, lm.x_next) - pred
+    assert np.linalg.norm(err) < 0.02 * np.linalg.norm(pred)
+    assert nv == 44
+    # the bongo-board on a torque-holding plant falls: the discrete model has an unstable mode
+    assert any(not m.stable for m in lm.modes())
+
+
+def test_a_closed_loop_linearizes_through_its_policy() -> None:
+    world = World.load("stand", "ideal")
+    loop = pd_closed_loop(world)
+    lm = linearize(loop, interval=0.01, eps=1e-5, constraints=False)
+    assert lm.B.shape == (2 * world.nv, world.nu)
+    # commanding the left knee moves mostly the left knee after 10 ms
+    k = world.actuated_joints.index("left_knee")
+    dof = int(world.actuated_dofs[k])
+    col = np.abs(lm.B[: world.nv, k])
+    assert np.argmax(col) == dof
+
+
+def test_bad_references_are_rejected() -> None:
+    world = World.load("stand", "ideal")
+    plant = PlantSystem(world)
+    x = plant.reference_state()
+    off = plant.displace(x, np.r_[np.full(world.nv, 0.01), np.zeros(world.nv)])
+    with pytest.raises(InvalidValue, match=r"violates the constraints by .* system.project"):
+        linearize(plant, off, interval=0.01)
+    bad = SystemState(x.qpos, np.full(world.nv, np.nan))
+    with pytest.raises(InvalidValue, match="non-finite"):
+        linearize(plant, bad, interval=0.01)
+    with pytest.raises(InvalidValue, match="u_ref must have shape"):
+        linearize(plant, x, np.zeros(3), interval=0.01)
+    with pytest.raises(InvalidValue, match="eps"):
+        linearize(plant, x, interval=0.01, eps=-1.0)

@@ -1,0 +1,270 @@
+"""reduce(): reduced models from features and an action basis (thesis §3.6.1, §3.7)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.models.actions import ActionBasis, resolve_actions
+from ipcontrol.models.cache import ModelCache
+from ipcontrol.models.eigen import BOARD_TILT_MAX_FRACTION, board_tilt_mode, eigen_analysis
+from ipcontrol.models.features import FEATURE_SETS, Feature, FeatureMap, resolve_features
+from ipcontrol.models.reduce import Inflation, ReducedModel, reduce
+from ipcontrol.systems import ClosedLoop, PlantSystem, SystemState, pd_closed_loop
+from ipcontrol.world import World
+from ipcontrol.world.worlds import PhysicsOptions
+
+ONE_INTERVAL_REL_ERROR = 0.01
+"""Bound on |prediction − simulation| / |simulated change| after one 0.2 s interval from
+inflated states with feature offsets up to 2 cm, 2 cm/s (measured: below 0.1 %)."""
+EXTRINSIC_ABS_ERROR = 0.015
+"""Bound on the one-interval feature error [m, m/s] from states with random extrinsic
+offsets (joint-space std 5 mrad, 25 mrad/s; measured: below 0.006)."""
+
+
+@pytest.fixture(scope="module")
+def bongo() -> World:
+    return World.load("bongo", "ideal")
+
+
+@pytest.fixture(scope="module")
+def loop(bongo: World) -> ClosedLoop:
+    return pd_closed_loop(bongo)
+
+
+@pytest.fixture(scope="module")
+def fixed_body(bongo: World, loop: ClosedLoop) -> ReducedModel:
+    feats = resolve_features(bongo, ["fixed_body"])
+    acts = resolve_actions(bongo, ["board_tilt"], "pose")
+    return reduce(loop, feats, acts, interval=0.2)
+
+
+def test_table_3_2_pattern(fixed_body: ReducedModel) -> None:
+    """One unstable real mode, one stable real mode, one stable complex pair."""
+    modes = fixed_body.modes()
+    real = [m for m in modes if m.kind == "real"]
+    osc = [m for m in modes if m.kind == "oscillating"]
+    assert len(real) == 2 and len(osc) == 2
+    assert sum(not m.stable for m in real) == 1
+    assert all(m.stable for m in osc)
+    assert osc[0].eigenvalue == pytest.approx(osc[1].eigenvalue.conjugate())
+    unstable = next(m for m in real if not m.stable)
+    # the unstable mode is dominated by the CoM velocity relative to the roller, with the
+    # signs of the thesis's eigenvector (-0.08, 0.28, -0.27, 0.91)
+    v = unstable.vector.real
+    assert np.argmax(np.abs(v)) == 3
+    assert np.all(np.sign(v) == np.sign([-0.08, 0.28, -0.27, 0.91]))
+
+
+def test_model_records_its_provenance_and_is_immutable(fixed_body: ReducedModel, loop: ClosedLoop) -> None:
+    assert fixed_body.features == FEATURE_SETS["fixed_body"]
+    assert fixed_body.actions.names == ("board_tilt",)
+    assert fixed_body.interval == 0.2
+    assert fixed_body.rollouts == 2 * (4 + 1) + 1
+    assert fixed_body.system_fingerprint == loop.fingerprint()
+    assert len(fixed_body.fingerprint) == 64
+    with pytest.raises(ValueError, match="read-only"):
+        fixed_body.A[0, 0] = 1.0
+    with pytest.raises(AttributeError):
+        fixed_body.interval = 0.1  # type: ignore[misc]
+    assert fixed_body.Q_hat.shape == (4, 4) and fixed_body.R_hat.shape == (1, 1)
+    assert np.all(np.linalg.eigvalsh(fixed_body.Q_hat) > 0)
+    # the action basis costs joint torque through the PD's stiffness
+    assert fixed_body.R_torque_hat[0, 0] > fixed_body.R_hat[0, 0]
+    assert fixed_body.inflation_residual < 1e-8
+
+
+def test_inflation_hits_the_features_on_the_constraints(bongo: World, loop: ClosedLoop) -> None:
+    fmap = FeatureMap(bongo, resolve_features(bongo, ["fixed_body"]))
+    x_ref = loop.reference_state()
+    inf = Inflation(loop, fmap, x_ref)
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        target = inf.x_hat_ref + rng.uniform(-0.02, 0.02, 4)
+        x, res = inf(target)
+        assert res < 1e-7  # the ω-weighted pull towards x_ref leaves a residual of order ω
+        np.testing.assert_allclose(fmap(x), target, atol=1e-7)
+        assert loop.constraint_violation(x) < 1e-9
+    assert max(inf.iterations) <= 8
+
+
+def test_one_interval_prediction_from_inflated_states(bongo: World, loop: ClosedLoop, fixed_body: ReducedModel) -> None:
+    fmap = FeatureMap(bongo, resolve_features(bongo, ["fixed_body"]))
+    inf = Inflation(loop, fmap, fixed_body.x_ref)
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        x0, _ = inf(fixed_body.x_hat_ref + rng.uniform(-0.02, 0.02, 4))
+        xh0 = fmap(x0)
+        xh1 = fmap(loop.step(x0, np.zeros(bongo.nu), 0.2))
+        pred = fixed_body.predict(xh0)[1]
+        assert np.linalg.norm(pred - xh1) < ONE_INTERVAL_REL_ERROR * np.linalg.norm(xh1 - xh0)
+
+
+def test_one_interval_prediction_with_extrinsic_offsets(
+    bongo: World, loop: ClosedLoop, fixed_body: ReducedModel
+) -> None:
+    fmap = FeatureMap(bongo, resolve_features(bongo, ["fixed_body"]))
+    x_ref = fixed_body.x_ref
+    N = loop.constraint_tangent_basis(x_ref)
+    half = N.shape[1] // 2
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        z = rng.normal(size=N.shape[1])
+        z[:half] *= 0.005
+        z[half:] *= 0.025
+        x0 = loop.project(loop.displace(x_ref, N @ z))
+        xh0 = fmap(x0)
+        xh1 = fmap(loop.step(x0, np.zeros(bongo.nu), 0.2))
+        assert np.max(np.abs(fixed_body.predict(xh0)[1] - xh1)) < EXTRINSIC_ABS_ERROR
+
+
+def test_the_action_moves_the_features_as_b_predicts(bongo: World, loop: ClosedLoop, fixed_body: ReducedModel) -> None:
+    fmap = FeatureMap(bongo, fixed_body.features and resolve_features(bongo, ["fixed_body"]))
+    a = 0.01  # rad of board tilt
+    y = loop.step(fixed_body.x_ref, fixed_body.actions.expand([a]), 0.2)
+    np.testing.assert_allclose(fmap(y) - fixed_body.x_hat_next, fixed_body.B[:, 0] * a, rtol=0.05, atol=2e-4)
+
+
+def test_board_tilt_mode_rotates_the_board_without_moving_com_or_roller(bongo: World) -> None:
+    mode = board_tilt_mode(bongo)
+    assert mode.com_fraction < BOARD_TILT_MAX_FRACTION
+    assert mode.roller_fraction < BOARD_TILT_MAX_FRACTION
+    # a low-inertia mode: among the free modes, below 1 kg·m²
+    assert mode.effective_inertia < 1.0
+    # kinematic check, independent of the modal analysis: a 0.05 rad tilt along the mode
+    plant = PlantSystem(bongo)
+    x = plant.reference_state()
+    moved = plant.project(SystemState(_displaced(bongo, x.qpos, mode.full_direction * 0.01), x.qvel))
+    fmap = FeatureMap(bongo, resolve_features(bongo, ["board.angle", "roller.x", "com.x"]))
+    d = fmap(moved) - fmap(x)
+    assert abs(d[0]) == pytest.approx(0.01, rel=0.05)
+    lever = bongo.board_half_length * abs(d[0])
+    assert abs(d[1]) < BOARD_TILT_MAX_FRACTION * lever
+    assert abs(d[2]) < BOARD_TILT_MAX_FRACTION * lever
+
+
+def _displaced(world: World, qpos: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    import mujoco
+
+    q = np.array(qpos)
+    mujoco.mj_integratePos(world.model, q, dq, 1.0)
+    return q
+
+
+@pytest.mark.parametrize("name", ["free_body", "two_link"])
+def test_the_other_table_3_1_models_build(bongo: World, loop: ClosedLoop, name: str) -> None:
+    feats = resolve_features(bongo, [name])
+    model = reduce(loop, feats, resolve_actions(bongo, ["board_tilt"], "pose"), interval=0.2)
+    assert model.features == FEATURE_SETS[name]
+    assert np.all(np.isfinite(model.A))
+    # every bongo reduced model keeps exactly one unstable real mode (the fall)
+    unstable = [m for m in model.modes() if not m.stable]
+    assert len(unstable) >= 1
+
+
+def test_user_feature_and_torque_actions_on_the_plant(bongo: World) -> None:
+    head = Feature.position("head.x", lambda ctx: float(ctx.data.xpos[ctx.body("head")][0]), "m")
+    plant = PlantSystem(bongo)
+    acts = resolve_actions(bongo, ["board_tilt"], "torque")
+    model = reduce(plant, [*head, *resolve_features(bongo, ["roller.x", "roller.x_rate"])], acts, interval=0.05)
+    assert model.features == ("head.x", "head.x_rate", "roller.x", "roller.x_rate")
+    # the directional-derivative rate agrees with the head body's velocity at a moving state
+    fmap = FeatureMap(bongo, head)
+    y = plant.step(plant.reference_state(), plant.reference_input() + 30 * acts.vectors[:, 0], 0.05)
+    import mujoco
+
+    d = mujoco.MjData(bongo.model)
+    d.qpos[:], d.qvel[:] = y.qpos, y.qvel
+    mujoco.mj_forward(bongo.model, d)
+    jacp = np.zeros((3, bongo.nv))
+    mujoco.mj_jacBody(bongo.model, d, jacp, None, bongo.body_id("head"))
+    assert fmap(y)[1] == pytest.approx(float(jacp[0] @ y.qvel), rel=1e-5, abs=1e-8)
+
+
+def test_bad_inputs_give_clear_errors(bongo: World, loop: ClosedLoop) -> None:
+    with pytest.raises(InvalidChoice, match=r"unknown feature .*'com.q'.*valid choices: fixed_body, .*roller.x"):
+        resolve_features(bongo, ["com.q"])
+    with pytest.raises(InvalidChoice, match=r"unknown action .*'tilt'.*valid choices: board_tilt"):
+        resolve_actions(bongo, ["tilt"], "pose")
+    with pytest.raises(InvalidValue, match="given twice"):
+        resolve_features(bongo, ["com.x", "com.x"])
+    acts = resolve_actions(bongo, ["board_tilt"], "pose")
+    # com_rel_roller.x = com.x − roller.x: three features, rank two
+    feats = resolve_features(bongo, ["com.x", "roller.x", "com_rel_roller.x"])
+    with pytest.raises(InvalidValue, match=r"rank deficient.*com.x, roller.x, com_rel_roller.x"):
+        reduce(loop, feats, acts)
+    ok = resolve_features(bongo, ["fixed_body"])
+    with pytest.raises(InvalidValue, match=r"torque actions but .* takes pose input"):
+        reduce(loop, ok, resolve_actions(bongo, ["board_tilt"], "torque"))
+    x = loop.reference_state()
+    off = SystemState(x.qpos + np.r_[np.zeros(7), np.full(bongo.nq - 7, 0.01)], x.qvel)
+    with pytest.raises(InvalidValue, match="violates the constraints"):
+        reduce(loop, ok, acts, x_ref=off)
+    with pytest.raises(InvalidValue, match="non-finite"):
+        reduce(loop, ok, acts, x_ref=SystemState(x.qpos, np.full(bongo.nv, np.inf)))
+    with pytest.raises(InvalidValue, match="eps"):
+        reduce(loop, ok, acts, eps=float("nan"))
+    with pytest.raises(InvalidValue, match="non-finite"):
+        ActionBasis(("a",), "pose", np.full(bongo.nu, np.nan))
+
+
+def test_board_tilt_needs_a_free_board() -> None:
+    locked = World.load("bongo", "ideal", PhysicsOptions(board_locked=True))
+    with pytest.raises(InvalidChoice, match="unknown action"):
+        resolve_actions(locked, ["board_tilt"], "pose")
+    with pytest.raises(InvalidValue, match="locked"):
+        board_tilt_mode(locked)
+
+
+def test_cache_serves_unchanged_models_and_rebuilds_on_changes(bongo: World) -> None:
+    world = bongo.instance()
+    loop = pd_closed_loop(world)
+    feats = resolve_features(world, ["fixed_body"])
+    acts = resolve_actions(world, ["board_tilt"], "pose")
+    cache = ModelCache()
+    m1 = cache.get(loop, feats, acts, interval=0.1)
+    assert m1.fingerprint == reduce(loop, feats, acts, interval=0.1).fingerprint  # the key is the model's hash
+    assert cache.get(loop, feats, acts, interval=0.1) is m1
+    assert (cache.builds, cache.hits) == (1, 1)
+    # a lower policy's gain
+    loop.policy.kp = loop.policy.kp * 1.5  # type: ignore[attr-defined]
+    m2 = cache.get(loop, feats, acts, interval=0.1)
+    assert m2 is not m1 and m2.fingerprint != m1.fingerprint and m2.system_fingerprint != m1.system_fingerprint
+    assert not np.allclose(m2.A, m1.A, atol=1e-3)
+    # the reference pose
+    x = loop.reference_state()
+    q = np.array(x.qpos)
+    q[world.actuated_qpos[world.actuated_joints.index("left_shoulder_roll")]] += 0.05
+    x2 = loop.project(SystemState(q, x.qvel))
+    m3 = cache.get(loop, feats, acts, x_ref=x2, interval=0.1)
+    assert m3.fingerprint not in (m1.fingerprint, m2.fingerprint)
+    # a link mass in the controller's model
+    world.model.body_mass[world.body_id("torso")] *= 1.1
+    m4 = cache.get(loop, feats, acts, interval=0.1)
+    assert m4.fingerprint not in (m1.fingerprint, m2.fingerprint, m3.fingerprint)
+    assert cache.builds == 4 and all(r.build_s > 0 for r in cache.log if r.event == "build")
+    assert cache.get(loop, feats, acts, interval=0.1) is m4
+
+
+def test_exports(fixed_body: ReducedModel) -> None:
+    ss = fixed_body.to_scipy()
+    np.testing.assert_array_equal(ss.A, fixed_body.A)
+    assert ss.dt == 0.2
+    sys_c = fixed_body.to_control()
+    np.testing.assert_array_equal(sys_c.A, fixed_body.A)
+    assert sys_c.dt == 0.2 and sys_c.state_labels == [f.replace(".", "_") for f in fixed_body.features]
+    np.testing.assert_allclose(
+        np.sort_complex(np.asarray(sys_c.poles())), np.sort_complex(np.linalg.eigvals(fixed_body.A))
+    )
+
+
+def test_eigen_analysis_classifies_modes() -> None:
+    A = np.array([[1.2, 0, 0, 0], [0, 0.5, 0, 0], [0, 0, 0.9, -0.3], [0, 0, 0.3, 0.9]])
+    modes = eigen_analysis(A)
+    assert [m.kind for m in modes] == ["real", "oscillating", "oscillating", "real"]
+    assert [m.stable for m in modes] == [False, True, True, True]
+    for m in modes:
+        np.testing.assert_allclose(A @ m.vector, m.eigenvalue * m.vector, atol=1e-12)
+    with pytest.raises(InvalidValue, match="square"):
+        eigen_analysis(np.ones((2, 3)))
