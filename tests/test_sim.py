@@ -147,3 +147,17 @@ def test_deterministic_zero_offsets_and_their_validation() -> None:
         run_trial(config.replace(joint_zero_offsets_rad={"left_ankle": 0.02}))
     with pytest.raises(InvalidValue, match="need a task with a board"):
         run_trial(config.replace(initial_board_angle_rad=0.1))
+
+
+def test_vertical_push_off_centre_applies_its_moment() -> None:
+    world = World.load("seesaw", "ideal")
+    data = world.new_data()
+    board = world.body_id("board")
+    dist = Disturbances(world, (Push("board", -100.0, 0.0, 1.0, axis="z", offset_m=0.4),), umbilical_n=0.0)
+    dist.apply(data, 0.5)
+    np.testing.assert_allclose(data.xfrc_applied[board, :3], [0.0, 0.0, -100.0])
+    # r × F with r = 0.4 x̂ (plank level) and F = −100 ẑ: a moment of +40 N·m about y,
+    # which lowers the plank's +x end (positive board angle)
+    np.testing.assert_allclose(data.xfrc_applied[board, 3:], [0.0, 40.0, 0.0], atol=1e-9)
+    with pytest.raises(InvalidChoice, match="unknown push axis 'w'; valid choices: x, y, z"):
+        TrialConfig(task="seesaw", pushes=(Push("board", 1.0, 0.0, 1.0, axis="w"),)).validate()

@@ -84,20 +84,29 @@ def _seed(text: str) -> int:
 
 
 def _push(text: str) -> Push:
-    from ipcontrol.sim.config import Push
+    from ipcontrol.sim.config import PUSH_AXES, Push
 
     parts = text.split(":")
-    if len(parts) != 4 or not parts[0].strip():
+    if not 4 <= len(parts) <= 6 or not parts[0].strip():
         raise argparse.ArgumentTypeError(
-            f"expected TARGET:FORCE_N:START_S:DURATION_S (e.g. roller:50:2:0.2), got {text!r}"
+            f"expected TARGET:FORCE_N:START_S:DURATION_S[:AXIS[:OFFSET_M]] (e.g. roller:50:2:0.2), got {text!r}"
         )
     values = []
-    for label, part in zip(("FORCE_N", "START_S", "DURATION_S"), parts[1:], strict=True):
+    for label, part in zip(("FORCE_N", "START_S", "DURATION_S"), parts[1:4], strict=True):
         try:
             values.append(float(part))
         except ValueError:
             raise argparse.ArgumentTypeError(f"{label} in {text!r} is not a number: {part!r}") from None
-    return Push(parts[0].strip(), values[0], values[1], values[2])
+    axis = parts[4].strip() if len(parts) > 4 else "x"
+    if axis not in PUSH_AXES:
+        raise argparse.ArgumentTypeError(f"AXIS in {text!r} must be one of {', '.join(PUSH_AXES)}, got {axis!r}")
+    offset = 0.0
+    if len(parts) > 5:
+        try:
+            offset = float(parts[5])
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"OFFSET_M in {text!r} is not a number: {parts[5]!r}") from None
+    return Push(parts[0].strip(), values[0], values[1], values[2], axis, offset)
 
 
 def _delay(text: str) -> tuple[str, float]:
@@ -227,12 +236,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument(
         "--push",
-        metavar="TARGET:FORCE_N:START_S:DURATION_S",
+        metavar="TARGET:FORCE_N:START_S:DURATION_S[:AXIS[:OFFSET_M]]",
         type=_push,
         action="append",
         help="push a body (repeatable): TARGET a body name or alias "
-        f"({', '.join(sorted(BODY_ALIASES))}), FORCE_N the signed lateral force [N] (world x, the robot's "
-        "right is +, |F| <= 5000), START_S its start [s], DURATION_S its duration [s]; e.g. roller:50:2:0.2",
+        f"({', '.join(sorted(BODY_ALIASES))}), FORCE_N the signed force [N] (|F| <= 5000) along AXIS "
+        "(x lateral, the robot's right is +, the default; y forward; z up), START_S its start [s], "
+        "DURATION_S its duration [s], OFFSET_M the point of application along the body's x axis from its "
+        "centre of mass [m] (default 0); e.g. roller:50:2:0.2, or board:-100:2:1.5:z:0.4 to press the "
+        "seesaw's +x end down",
     )
     run.add_argument(
         "--umbilical",

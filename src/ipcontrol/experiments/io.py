@@ -134,7 +134,7 @@ def _check_shape(data: dict[str, Any], source: str) -> None:
         pushes = data["pushes"]
         if not isinstance(pushes, list) or not all(isinstance(p, dict) for p in pushes):
             raise InvalidValue(f"{source}: pushes must be an array of tables ([[pushes]]), got {pushes!r}")
-        required = [f.name for f in dataclasses.fields(Push)]
+        required = [f.name for f in dataclasses.fields(Push) if f.default is dataclasses.MISSING]
         for i, push in enumerate(pushes, 1):
             missing = [k for k in required if k not in push]
             if missing:

@@ -51,6 +51,10 @@ UMBILICAL_N = 40.0
 ANKLE_ZERO_OFFSET_RAD = 0.02
 MASS_ERROR = 0.1
 START_ANGLE_RAD = -0.1745
+PLANK_PUSH_N = 120.0
+"""S2/S3: downward push on the plank's raised end [N]."""
+PLANK_PUSH_OFFSET_M = 0.4
+"""S2/S3: where it presses, from the plank's centre along its long axis [m]."""
 ABLATED: tuple[str, ...] = ("rhs_offset", "com_offset", "inertia_offset", "contact_integrator", "com_kalman")
 """The adaptations S4 removes in turn (those the thesis names, §6.1.2)."""
 
@@ -107,10 +111,11 @@ def scenario_config(
         opts.update(S1_OPTIONS)
         duration = 10.0
     elif scenario in ("S2", "S3"):
-        # the plank push of §6.1.2 needs a vertical force on the plank's end; Push is
-        # lateral only, so the disturbance here is a lateral push on the plank body.
-        hold = 1.5 if scenario == "S2" else 0.1
-        pushes = (Push("board", 150.0, 2.0, hold),)
+        # §6.1.2: the experimenter pressed the plank's raised (+x) end down, so the
+        # plank tipped to its other stop; S2 holds it there for a while, S3 lets go
+        # at once and the plank returns to its left stop.
+        hold = 1.5 if scenario == "S2" else 0.3
+        pushes = (Push("board", -PLANK_PUSH_N, 2.0, hold, axis="z", offset_m=PLANK_PUSH_OFFSET_M),)
         duration = 6.0
     else:  # S4 / S5: hold the CoM on the stop; S4 perturbed adds a pelvis push
         duration = 6.0

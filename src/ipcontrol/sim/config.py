@@ -37,6 +37,9 @@ delays; noise and bias are given in the group's unit."""
 SIGNALS: tuple[str, ...] = tuple(SIGNAL_UNITS)
 """Names of the sensor signal groups."""
 
+PUSH_AXES: tuple[str, ...] = ("x", "y", "z")
+"""World axes a push can act along."""
+
 ESTIMATORS: tuple[str, ...] = ("sensors", "truth")
 """``sensors``: the state is reconstructed from the (imperfect) sensors;
 ``truth``: the controller sees the simulator's state (through the same delays)."""
@@ -48,15 +51,22 @@ class Push:
 
     Attributes:
         target: body name or alias (``roller``, ``board``, ``pelvis``, ``torso``).
-        force_n: signed lateral force (world x, the robot's right is +) [N].
+        force_n: signed force along ``axis`` [N] (default: lateral, world x, the
+            robot's right is +).
         start_s: start time [s].
         duration_s: duration [s].
+        axis: world axis of the force: ``x`` (lateral), ``y`` (forward), ``z`` (up).
+        offset_m: point of application along the body's own x axis from its centre
+            of mass [m] (e.g. ``board`` with axis ``z`` and offset 0.4: a vertical
+            push on the plank's +x end, as in the seesaw trials of §6.1.2).
     """
 
     target: str
     force_n: float
     start_s: float
     duration_s: float
+    axis: str = "x"
+    offset_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -210,6 +220,9 @@ class TrialConfig:
             _finite(f"push force for {p.target!r}", p.force_n, -5000.0, 5000.0)
             _finite(f"push start for {p.target!r}", p.start_s, 0.0, 3600.0)
             _finite(f"push duration for {p.target!r}", p.duration_s, 0.0, 3600.0)
+            if p.axis not in PUSH_AXES:
+                raise InvalidChoice("push axis", p.axis, PUSH_AXES)
+            _finite(f"push offset for {p.target!r}", p.offset_m, -2.0, 2.0)
         for name, noise in self.signals.items():
             if name not in SIGNALS:
                 raise InvalidChoice("signal", name, SIGNALS)

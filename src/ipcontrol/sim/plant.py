@@ -19,12 +19,13 @@ class Disturbances:
     """External forces: pushes on named bodies over time windows, and the umbilical
     (a constant lateral force at the pelvis, thesis §1 and §6.1.3).
 
-    Forces are lateral (world x, the robot's right is +), applied at each body's
-    centre of mass through ``xfrc_applied``."""
+    Forces act along a world axis (default lateral, world x, the robot's right is +),
+    through ``xfrc_applied`` at each body's centre of mass, plus the moment of a
+    push applied off the centre of mass (``Push.offset_m`` along the body's x axis)."""
 
     def __init__(self, world: World, pushes: tuple[Push, ...], umbilical_n: float) -> None:
         self.world = world
-        self._pushes = [(world.body_id(p.target), p) for p in pushes]
+        self._pushes = [(world.body_id(p.target), p, "xyz".index(p.axis)) for p in pushes]
         self._pelvis = world.body_id("pelvis")
         self._umbilical = float(umbilical_n)
 
@@ -33,14 +34,20 @@ class Disturbances:
         xfrc = data.xfrc_applied
         xfrc[:] = 0.0
         xfrc[self._pelvis, 0] += self._umbilical
-        for bid, p in self._pushes:
+        for bid, p, axis in self._pushes:
             if p.start_s <= time < p.start_s + p.duration_s:
-                xfrc[bid, 0] += p.force_n
+                force = np.zeros(3)
+                force[axis] = p.force_n
+                xfrc[bid, :3] += force
+                if p.offset_m:
+                    arm = data.xmat[bid].reshape(3, 3)[:, 0] * p.offset_m
+                    xfrc[bid, 3:] += np.cross(arm, force)
 
     def lateral_force(self, time: float, body: int) -> float:
-        """Total applied lateral force on ``body`` at ``time`` [N] (for the trace)."""
+        """Total applied force on ``body`` at ``time``, summed over the pushes' axes
+        [N] (for the trace)."""
         f = self._umbilical if body == self._pelvis else 0.0
-        for bid, p in self._pushes:
+        for bid, p, _ in self._pushes:
             if bid == body and p.start_s <= time < p.start_s + p.duration_s:
                 f += p.force_n
         return f
