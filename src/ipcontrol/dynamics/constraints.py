@@ -46,7 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ipcontrol.errors import InvalidValue
-from ipcontrol.world.props import ROLLER_RADIUS_M
+from ipcontrol.world.props import FORCE_PLATE_PROUD_M, ROLLER_RADIUS_M
 from ipcontrol.world.world import World
 
 FloatArray = NDArray[np.float64]
@@ -347,7 +347,8 @@ class ConstraintSet:
         roller_mat = data.xmat[roller].reshape(3, 3)
         axis = roller_mat[:, 1]  # roller axis (its body y; the cylinder's zaxis is 0 1 0)
 
-        # roller on the floor (plane z = 0, the force plate's top): contact at c - R z.
+        # roller on the force plate (its top, the plane z = FORCE_PLATE_PROUD_M):
+        # contact at c - R z.
         p = c - R * z
         jp, jr, ap, ar = self._point_rows(model, data, v, roller, p, c_dot)
         J[0:3] = jp
@@ -356,7 +357,7 @@ class ConstraintSet:
         J[4] = jr[2]
         a[3] = ar[0]
         a[4] = ar[2]
-        r[2] = c[2] - R
+        r[2] = c[2] - R - FORCE_PLATE_PROUD_M
         r[3] = axis[2]
         r[4] = -axis[0]
 

@@ -169,6 +169,11 @@ class BasePolicyOptions:
         return self
 
 
+REFERENCE_TOLERANCE_M = 1e-4
+"""Largest constraint violation accepted in a reference pose [m, rad]: 0.1 mm, well
+above the contact plant's 10 µm start-up preload and far below a misplaced foot."""
+
+
 class BasePosePolicy:
     """The base pose policy (module docstring).
 
@@ -204,7 +209,7 @@ class BasePosePolicy:
         ref = self.dynamics.state(q_ref, np.zeros(nv))
         resid = ref.constraints.residual[ref.holonomic]
         worst = float(np.max(np.abs(resid))) if resid.size else 0.0
-        if worst > 1e-6:
+        if worst > REFERENCE_TOLERANCE_M:
             row = ref.constraint_names[int(np.flatnonzero(ref.holonomic)[np.argmax(np.abs(resid))])]
             raise InvalidValue(
                 f"the reference pose violates the constraints by {worst:.3g} (row {row!r}); "
