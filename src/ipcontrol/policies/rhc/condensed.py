@@ -1,0 +1,226 @@
+"""The condensed receding-horizon QP (thesis §4.10, eqs. 4.2–4.5).
+
+Node ``k = 0 … N−1`` of the horizon applies ``u_k`` over one interval with its affine model
+``x_{k+1} = A_k x_k + B_k u_k + c_k`` (:class:`~ipcontrol.policies.rhc.model.NodeModel`,
+``c_k = x_next − A_k x_ref``).  Stacking ``X = [x_1 … x_N]`` and ``U = [u_0 … u_{N−1}]``:
+
+    X = Φ x_0 + G U + d                                  (eq. 4.4: G is the thesis's 𝐁)
+
+with ``G`` block lower-triangular, ``G[k, j] = A_k ⋯ A_{j+1} B_j``.  Along a trajectory
+``(X_old, U_old)`` of a nonlinear model, linearized per node, ``X_new = X_old + G ΔU``, so
+the same matrices give the SQP sub-problem of eq. 4.5 (solved directly in ``U_new``).
+
+The cost (eq. 4.2 with the penalties of §4.10 and the decay of §6.2.1), with node weights
+``w_k = decay^k`` on ``u_k`` and ``x_{k+1}``::
+
+    J = Σ_k w_k [ (x_{k+1} − x*)ᵀ Q_k (x_{k+1} − x*) + u_kᵀ R u_k
+                  + ρ_x (x_{k+1} − x_k)ᵀ Q (x_{k+1} − x_k) + ρ_u (u_k − u_{k−1})ᵀ R (u_k − u_{k−1}) ]
+
+with ``Q_k = Q`` except ``Q_{N−1} = terminal_weight · Q``, ``x_0`` the current state and
+``u_{−1}`` the last applied action.  In ``U`` alone: ``J = ½ Uᵀ H U + fᵀ U + const`` with
+``f = L_x x_0 + L_u u_{−1} + f_0`` — ``H``, ``L_x``, ``L_u``, ``f_0`` depend only on the node
+models, so a single linear model builds them once.  Constraints: ``|u_k| ≤ ū`` (simple
+bounds) and ``|x_{k+1} − x*| ≤ x̄`` for the features with a finite bound (rows of ``G``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ipcontrol.policies.rhc.model import NodeModel
+
+FloatArray = np.ndarray
+
+
+@dataclass(frozen=True)
+class CostSpec:
+    """The cost and bounds of one horizon (weights before stacking).
+
+    Attributes:
+        Q: (n, n) state cost; R: (m, m) action cost.
+        decay: per-node factor of future costs, in (0, 1].
+        terminal_weight: multiplier of ``Q`` on the last state.
+        state_rate_weight, action_rate_weight: ρ_x, ρ_u (scaled by ``Q``, ``R``).
+        x_target: (n,) the state the cost pulls towards (``x*``).
+        state_bound: (n,) ``|x − x*|`` bounds (inf: none).
+        action_bound: (m,) ``|u|`` bounds (inf: none).
+    """
+
+    Q: FloatArray
+    R: FloatArray
+    decay: float
+    terminal_weight: float
+    state_rate_weight: float
+    action_rate_weight: float
+    x_target: FloatArray
+    state_bound: FloatArray
+    action_bound: FloatArray
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """``X = Φ x_0 + G U + d`` (stacked, ``X`` of length ``N n``)."""
+
+    Phi: FloatArray  # (N n, n)
+    G: FloatArray  # (N n, N m)
+    d: FloatArray  # (N n,)
+
+
+def predict_matrices(models: Sequence[NodeModel]) -> Prediction:
+    """Φ, G (eq. 4.4) and d from one node model per node (time-varying allowed)."""
+    N = len(models)
+    n, m = models[0].n, models[0].m
+    Phi = np.zeros((N * n, n))
+    G = np.zeros((N * n, N * m))
+    d = np.zeros(N * n)
+    prev = np.zeros((n, 1 + n + N * m))  # [d | Φ | G] of the previous node
+    prev[:, 1 : 1 + n] = np.eye(n)
+    blocks = np.empty((N * n, 1 + n + N * m))
+    for k, mod in enumerate(models):
+        cur = blocks[k * n : (k + 1) * n]
+        w = 1 + n + k * m  # only the columns that can be nonzero
+        np.matmul(mod.A, prev[:, :w], out=cur[:, :w])
+        cur[:, 0] += mod.x_next - mod.A @ mod.x_ref
+        cur[:, w : w + m] = mod.B
+        cur[:, w + m :] = 0.0
+        prev = cur
+    d[:] = blocks[:, 0]
+    Phi[:] = blocks[:, 1 : 1 + n]
+    G[:] = blocks[:, 1 + n :]
+    return Prediction(Phi, G, d)
+
+
+def node_weights(N: int, decay: float) -> FloatArray:
+    """``w_k = decay^k``, k = 0 … N−1."""
+    return decay ** np.arange(N, dtype=float)
+
+
+@dataclass(frozen=True)
+class CondensedQP:
+    """``min ½ Uᵀ H U + fᵀ U`` s.t. ``|U| ≤ ū``, ``lo ≤ G_s U ≤ hi`` — the QP in ``U`` only.
+
+    ``f = L_x x_0 + L_u u_prev + f_0``; state-bound rows ``lo = lo_0 − Φ_s x_0`` (resp. hi).
+    """
+
+    H: FloatArray
+    L_x: FloatArray
+    L_u: FloatArray
+    f_0: FloatArray
+    prediction: Prediction
+    G_s: FloatArray  # (rows, N m) state-bound rows of G (node-major)
+    Phi_s: FloatArray
+    lo_0: FloatArray
+    hi_0: FloatArray
+    u_lo: FloatArray  # (N m,)
+    u_hi: FloatArray
+    rows_per_node: int
+
+    def linear_term(self, x0: FloatArray, u_prev: FloatArray) -> FloatArray:
+        return self.L_x @ x0 + self.L_u @ u_prev + self.f_0
+
+    def state_rows(self, x0: FloatArray) -> tuple[FloatArray, FloatArray]:
+        shift = self.Phi_s @ x0
+        return self.lo_0 - shift, self.hi_0 - shift
+
+    def states(self, x0: FloatArray, U: FloatArray) -> FloatArray:
+        """Stacked predicted states ``[x_1 … x_N]`` (N n,)."""
+        p = self.prediction
+        return p.Phi @ x0 + p.G @ U + p.d
+
+
+@dataclass(frozen=True)
+class StackedCost:
+    """The parts of the condensed QP that depend only on the cost and the horizon (built
+    once per controller; the node models enter only through ``Φ``, ``G``, ``d``)."""
+
+    Px: FloatArray  # (N n, N n) state-side quadratic form
+    Pu: FloatArray  # (N m, N m) action-side quadratic form
+    Sx0: FloatArray  # (N n, n): the x_0 coupling of the state-rate penalty
+    Su0: FloatArray  # (N m, m): the u_{-1} coupling of the action-rate penalty
+    WxXt: FloatArray  # (N n,)
+    rows: np.ndarray  # state-bound rows of X
+    lo_t: FloatArray  # (Xt − x̄)[rows]
+    hi_t: FloatArray
+    u_hi: FloatArray  # (N m,)
+    rows_per_node: int
+
+
+def stack_cost(cost: CostSpec, N: int) -> StackedCost:
+    """:class:`StackedCost` of ``cost`` over ``N`` nodes."""
+    n, m = cost.Q.shape[0], cost.R.shape[0]
+    w = node_weights(N, cost.decay)
+    wq = w.copy()
+    wq[-1] *= cost.terminal_weight
+    Wx = np.kron(np.diag(wq), cost.Q)
+    Wu = np.kron(np.diag(w), cost.R)
+    # consecutive differences: D X − E x0 (states), D U − E u_prev (actions)
+    Dn = np.eye(N * n) - np.eye(N * n, k=-n)
+    Dm = np.eye(N * m) - np.eye(N * m, k=-m)
+    Wdx = cost.state_rate_weight * np.kron(np.diag(w), cost.Q)
+    Wdu = cost.action_rate_weight * np.kron(np.diag(w), cost.R)
+    En = np.zeros((N * n, n))
+    En[:n] = np.eye(n)
+    Em = np.zeros((N * m, m))
+    Em[:m] = np.eye(m)
+    Xt = np.tile(cost.x_target, N)
+    bounded = np.flatnonzero(np.isfinite(cost.state_bound))
+    rows = (np.arange(N)[:, None] * n + bounded[None, :]).ravel()
+    sb = np.tile(cost.state_bound, N)[rows]
+    u_hi = np.tile(np.where(np.isfinite(cost.action_bound), cost.action_bound, 1e30), N)
+    return StackedCost(
+        Px=Wx + Dn.T @ Wdx @ Dn,
+        Pu=Wu + Dm.T @ Wdu @ Dm,
+        Sx0=Dn.T @ Wdx @ En,
+        Su0=Dm.T @ Wdu @ Em,
+        WxXt=Wx @ Xt,
+        rows=rows,
+        lo_t=Xt[rows] - sb,
+        hi_t=Xt[rows] + sb,
+        u_hi=u_hi,
+        rows_per_node=len(bounded),
+    )
+
+
+def condense(models: Sequence[NodeModel], cost: CostSpec, stacked: StackedCost | None = None) -> CondensedQP:
+    """Build the condensed QP (eq. 4.5) of the horizon ``models`` under ``cost``
+    (``stacked``: :func:`stack_cost` of ``cost``, to reuse across calls)."""
+    sc = stack_cost(cost, len(models)) if stacked is None else stacked
+    pred = predict_matrices(models)
+    G, Phi, d = pred.G, pred.Phi, pred.d
+    GtPx = G.T @ sc.Px
+    H = 2.0 * (GtPx @ G + sc.Pu)
+    H = 0.5 * (H + H.T)
+    rows = sc.rows
+    return CondensedQP(
+        H=H,
+        L_x=2.0 * (GtPx @ Phi - G.T @ sc.Sx0),
+        L_u=-2.0 * sc.Su0,
+        f_0=2.0 * (GtPx @ d - G.T @ sc.WxXt),
+        prediction=pred,
+        G_s=np.ascontiguousarray(G[rows]),
+        Phi_s=np.ascontiguousarray(Phi[rows]),
+        lo_0=sc.lo_t - d[rows],
+        hi_0=sc.hi_t - d[rows],
+        u_lo=-sc.u_hi,
+        u_hi=sc.u_hi,
+        rows_per_node=sc.rows_per_node,
+    )
+
+
+def horizon_cost(x0: FloatArray, X: FloatArray, U: FloatArray, u_prev: FloatArray, cost: CostSpec) -> float:
+    """The cost ``J`` of states ``X`` (N, n) and actions ``U`` (N, m) from ``x_0`` (eq. 4.2)."""
+    N = U.shape[0]
+    w = node_weights(N, cost.decay)
+    wq = w.copy()
+    wq[-1] *= cost.terminal_weight
+    e = X - cost.x_target
+    dx = np.diff(np.vstack([x0, X]), axis=0)
+    du = np.diff(np.vstack([u_prev, U]), axis=0)
+    qe = ((e @ cost.Q) * e).sum(axis=1)
+    ru = ((U @ cost.R) * U).sum(axis=1)
+    qd = ((dx @ cost.Q) * dx).sum(axis=1)
+    rd = ((du @ cost.R) * du).sum(axis=1)
+    return float(wq @ qe + w @ ru + cost.state_rate_weight * (w @ qd) + cost.action_rate_weight * (w @ rd))

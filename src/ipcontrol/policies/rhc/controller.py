@@ -1,0 +1,406 @@
+"""The receding-horizon task policy (thesis §4.10, §6.2.1): SQP over the condensed QP.
+
+One :meth:`RecedingHorizonController.solve` per call: warm start from the previous plan
+shifted by one node (or by ``elapsed`` seconds when called every control tick), the
+nonlinear rollout of eq. 4.3, per-node linearization, the condensed QP of eqs. 4.4–4.5
+(:mod:`~ipcontrol.policies.rhc.condensed`) solved with daqp (warm-started from the shifted
+active set), repeated until the plan moves less than ``tolerance`` or ``max_iterations``.
+
+With a single :class:`NodeModel` (or one per node, fixed) the QP is exact and built once;
+each call then costs two small matrix-vector products and one daqp solve.
+
+Failures never raise: an infeasible QP holds the previous plan's next action
+(``infeasible_held``), a solver or model error likewise (``solver_failed_held``, with the
+reason in :attr:`RHCSolution.message`); an SQP that has not converged returns its best
+iterate (``max_iterations``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ipcontrol.errors import InvalidValue
+from ipcontrol.policies.rhc.condensed import CondensedQP, CostSpec, condense, horizon_cost, stack_cost
+from ipcontrol.policies.rhc.model import NodeModel
+
+FloatArray = np.ndarray
+ModelFn = Callable[[np.ndarray, np.ndarray], NodeModel]
+
+STATUSES: tuple[str, ...] = ("optimal", "max_iterations", "infeasible_held", "solver_failed_held")
+_DAQP_INFEASIBLE = -1
+_ACTIVE, _LOWER = 1, 2  # daqp constraint-state bits
+_BIG = 1e30
+
+
+@dataclass(frozen=True)
+class RHCOptions:
+    """Options of the receding-horizon controller.
+
+    Attributes:
+        horizon: nodes N (10–17 in the thesis).
+        node_dt: node spacing [s]; the node models must cover this interval (the controller
+            uses it only to convert ``elapsed`` into a plan shift).
+        state_weight: diag of Q, one per feature (None: identity).
+        action_weight: diag of R (a scalar applies to every action).
+        state_rate_weight: ρ_x, penalty on consecutive-state differences (scaled by Q).
+        action_rate_weight: ρ_u, penalty on consecutive-action differences (scaled by R);
+            the first difference is taken from the last applied action.
+        decay: factor per node on future costs (§6.2.1), in (0, 1].
+        terminal_weight: multiplier of Q on the last node's state.
+        state_bound: ``|x − x_target|`` per feature (None: none; inf entries: none).
+        action_bound: ``|u|`` bound (scalar or per action; inf: none).
+        max_iterations: SQP iterations (a fixed linear model always uses 1).
+        tolerance: SQP convergence, largest change of the plan between iterations.
+    """
+
+    horizon: int = 12
+    node_dt: float = 0.2
+    state_weight: tuple[float, ...] | None = None
+    action_weight: float | tuple[float, ...] = 1.0
+    state_rate_weight: float = 0.0
+    action_rate_weight: float = 0.1
+    decay: float = 0.9
+    terminal_weight: float = 10.0
+    state_bound: tuple[float, ...] | None = None
+    action_bound: float | tuple[float, ...] = 0.1
+    max_iterations: int = 3
+    tolerance: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.horizon, (int, np.integer)) or self.horizon < 1:
+            raise InvalidValue(f"RHCOptions.horizon must be an integer >= 1 (nodes); got {self.horizon!r}")
+        if not self.node_dt > 0:
+            raise InvalidValue(f"RHCOptions.node_dt must be > 0 [s]; got {self.node_dt!r}")
+        if not 0 < self.decay <= 1:
+            raise InvalidValue(f"RHCOptions.decay must be in (0, 1]; got {self.decay!r}")
+        for name in ("state_rate_weight", "action_rate_weight", "terminal_weight"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise InvalidValue(f"RHCOptions.{name} must be finite and >= 0; got {v!r}")
+        if not isinstance(self.max_iterations, (int, np.integer)) or self.max_iterations < 1:
+            raise InvalidValue(f"RHCOptions.max_iterations must be an integer >= 1; got {self.max_iterations!r}")
+        if not self.tolerance > 0:
+            raise InvalidValue(f"RHCOptions.tolerance must be > 0; got {self.tolerance!r}")
+
+
+@dataclass(frozen=True)
+class RHCSolution:
+    """One solve.
+
+    Attributes:
+        u0: (m,) the action to apply now.
+        U: (N, m) planned actions; X: (N+1, n) predicted states (X[0] = the given state).
+        status: one of :data:`STATUSES`.
+        iterations: QP solves (SQP iterations).
+        solve_us: wall time of the call [µs].
+        cost: J of (X, U) (eq. 4.2 with penalties and decay); nan when held without a model.
+        message: why an action was held ("" otherwise).
+    """
+
+    u0: FloatArray
+    U: FloatArray
+    X: FloatArray
+    status: str
+    iterations: int
+    solve_us: float
+    cost: float
+    message: str = field(default="")
+
+    @property
+    def held(self) -> bool:
+        return self.status.endswith("_held")
+
+
+def _vector(value: float | Sequence[float], size: int, name: str) -> FloatArray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(size, float(arr))
+    if arr.shape != (size,):
+        raise InvalidValue(f"RHCOptions.{name} needs {size} entries (or one scalar); got {value!r}")
+    return arr
+
+
+class RecedingHorizonController:
+    """SQP receding-horizon controller over node models (thesis §4.10).
+
+    Args:
+        model: one :class:`NodeModel` (a single linear model), a sequence of ``horizon``
+            node models (a fixed time-varying horizon), or a callable ``(x, u) -> NodeModel``
+            evaluated at every node of every SQP iteration (relinearization, LWR blending);
+            the callable's model must predict ``F(x, u)`` at the point it was asked about.
+        options: :class:`RHCOptions`.
+        x_target: the state the cost pulls towards (default: the single model's
+            ``x_ref``, else zeros).
+        state_cost, action_cost: full Q (n, n) and R (m, m) overriding the diagonal
+            weights of ``options`` (e.g. a reduced model's ``Q_hat``, ``R_hat``).
+        n_state, n_action: dimensions for a callable model (inferred from the model
+            at ``(x_target or 0, 0)`` when omitted).
+    """
+
+    def __init__(
+        self,
+        model: NodeModel | Sequence[NodeModel] | ModelFn,
+        options: RHCOptions = RHCOptions(),
+        x_target: np.ndarray | None = None,
+        *,
+        state_cost: np.ndarray | None = None,
+        action_cost: np.ndarray | None = None,
+        n_state: int | None = None,
+        n_action: int | None = None,
+    ) -> None:
+        self.options = options
+        N = options.horizon
+        self._model_fn: ModelFn | None = None
+        self._fixed: list[NodeModel] | None = None
+        if isinstance(model, NodeModel):
+            self._fixed = [model] * N
+            probe = model
+        elif isinstance(model, Sequence) and not isinstance(model, (str, bytes)):
+            models = list(model)
+            if len(models) != N or not all(isinstance(mm, NodeModel) for mm in models):
+                raise InvalidValue(f"a sequence model needs exactly horizon={N} NodeModels; got {len(models)} items")
+            self._fixed = models
+            probe = models[0]
+        elif callable(model):
+            self._model_fn = model
+            if n_state is None or n_action is None:
+                x0 = np.zeros(n_state or 0) if x_target is None else np.asarray(x_target, dtype=float)
+                probe = model(x0, np.zeros(n_action or 1))
+            else:
+                probe = None  # type: ignore[assignment]
+        else:
+            raise InvalidValue(
+                f"model must be a NodeModel, a sequence of NodeModels or a callable (x, u) -> NodeModel; "
+                f"got {type(model).__name__}"
+            )
+        n = probe.n if probe is not None else int(n_state)  # type: ignore[arg-type]
+        m = probe.m if probe is not None else int(n_action)  # type: ignore[arg-type]
+        if self._fixed is not None and any((mm.n, mm.m) != (n, m) for mm in self._fixed):
+            raise InvalidValue(f"all node models must have the same (n, m) = ({n}, {m})")
+        self.n, self.m = n, m
+        if x_target is None:
+            xt = model.x_ref.copy() if isinstance(model, NodeModel) else np.zeros(n)
+        else:
+            xt = np.asarray(x_target, dtype=float)
+            if xt.shape != (n,) or not np.all(np.isfinite(xt)):
+                raise InvalidValue(f"x_target must be a finite vector of {n} entries; got {x_target!r}")
+        Q = (
+            np.diag(_vector(1.0 if options.state_weight is None else options.state_weight, n, "state_weight"))
+            if state_cost is None
+            else np.asarray(state_cost, dtype=float)
+        )
+        R = (
+            np.diag(_vector(options.action_weight, m, "action_weight"))
+            if action_cost is None
+            else np.asarray(action_cost, dtype=float)
+        )
+        if Q.shape != (n, n) or R.shape != (m, m):
+            raise InvalidValue(f"state_cost must be ({n}, {n}) and action_cost ({m}, {m}); got {Q.shape}, {R.shape}")
+        if np.any(np.linalg.eigvalsh(0.5 * (Q + Q.T)) < -1e-12):
+            raise InvalidValue("the state cost Q must be positive semidefinite")
+        if np.any(np.linalg.eigvalsh(0.5 * (R + R.T)) <= 0):
+            raise InvalidValue("the action cost R must be positive definite (choose action_weight > 0)")
+        sb = np.full(n, np.inf) if options.state_bound is None else _vector(options.state_bound, n, "state_bound")
+        ab = _vector(options.action_bound, m, "action_bound")
+        if np.any(sb <= 0) or np.any(ab <= 0):
+            raise InvalidValue(f"bounds must be > 0 (inf: none); got state_bound={sb}, action_bound={ab}")
+        self.cost = CostSpec(
+            Q=0.5 * (Q + Q.T),
+            R=0.5 * (R + R.T),
+            decay=float(options.decay),
+            terminal_weight=float(options.terminal_weight),
+            state_rate_weight=float(options.state_rate_weight),
+            action_rate_weight=float(options.action_rate_weight),
+            x_target=xt,
+            state_bound=sb,
+            action_bound=ab,
+        )
+        self._stacked = stack_cost(self.cost, N)
+        self._qp: CondensedQP | None = (
+            condense(self._fixed, self.cost, self._stacked) if self._fixed is not None else None
+        )
+        self._n_simple = N * m
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget the previous plan, action and active set (cold start)."""
+        self._U = np.zeros((self.options.horizon, self.m))
+        self._u_applied = np.zeros(self.m)
+        self._sense: np.ndarray | None = None
+        self._has_plan = False
+        self.last: RHCSolution | None = None
+
+    @property
+    def x_target(self) -> FloatArray:
+        return self.cost.x_target
+
+    @property
+    def is_linear(self) -> bool:
+        """True for a fixed model (one QP per call)."""
+        return self._qp is not None
+
+    # ------------------------------------------------------------------ helpers
+    def _shifted(self, elapsed: float | None) -> FloatArray:
+        """The previous plan advanced by one node (or by ``elapsed`` [s])."""
+        U = self._U
+        if not self._has_plan:
+            return U.copy()
+        s = 1.0 if elapsed is None else max(0.0, float(elapsed) / self.options.node_dt)
+        if s == 1.0:
+            return np.vstack([U[1:], U[-1:]])
+        k = np.arange(U.shape[0]) + s
+        lo = np.minimum(np.floor(k).astype(int), U.shape[0] - 1)
+        hi = np.minimum(lo + 1, U.shape[0] - 1)
+        a = (k - np.floor(k))[:, None]
+        return (1 - a) * U[lo] + a * U[hi]
+
+    def _shifted_sense(self, rows: int, elapsed: float | None) -> np.ndarray | None:
+        if self._sense is None or self._sense.shape[0] != rows:
+            return None
+        if elapsed is not None and elapsed < 0.5 * self.options.node_dt:
+            return self._sense.copy()
+        m, r = self.m, self._qp.rows_per_node if self._qp is not None else 0
+        s = self._sense
+        simple = np.concatenate([s[m : self._n_simple], s[self._n_simple - m : self._n_simple]])
+        state = s[self._n_simple :]
+        if r:
+            state = np.concatenate([state[r:], state[-r:]])
+        return np.concatenate([simple, state]).astype(np.int32)
+
+    def _qp_solve(
+        self, qp: CondensedQP, x0: FloatArray, sense: np.ndarray | None
+    ) -> tuple[FloatArray | None, int, np.ndarray | None]:
+        """daqp on the condensed QP; (U or None, exitflag, active-set sense)."""
+        import daqp
+
+        f = qp.linear_term(x0, self._u_applied)
+        lo_s, hi_s = qp.state_rows(x0)
+        bu = np.concatenate([qp.u_hi, hi_s])
+        bl = np.concatenate([qp.u_lo, lo_s])
+        rows = bu.shape[0]
+        warm = sense is not None
+        sense_in = sense if warm else np.zeros(rows, dtype=np.int32)
+        U, _fval, flag, info = daqp.solve(qp.H, f, qp.G_s, bu, bl, sense_in)
+        if flag < 1 and warm:  # a stale active set must not cause a failure: retry cold
+            U, _fval, flag, info = daqp.solve(qp.H, f, qp.G_s, bu, bl, np.zeros(rows, dtype=np.int32))
+        if flag < 1:
+            return None, int(flag), None
+        lam = np.asarray(info["lam"], dtype=float)[:rows]
+        new_sense = np.where(lam != 0, _ACTIVE, 0) | np.where(lam < 0, _LOWER, 0)
+        return np.asarray(U, dtype=float), int(flag), new_sense.astype(np.int32)
+
+    def _rollout(self, x0: FloatArray, U: FloatArray) -> tuple[FloatArray, list[NodeModel]]:
+        """Eq. 4.3 with the node models (and the models met along the way)."""
+        N = U.shape[0]
+        X = np.empty((N + 1, self.n))
+        X[0] = x0
+        models: list[NodeModel] = []
+        for k in range(N):
+            mod = self._fixed[k] if self._fixed is not None else self._model_fn(X[k], U[k])  # type: ignore[misc]
+            models.append(mod)
+            X[k + 1] = mod.x_next + mod.A @ (X[k] - mod.x_ref) + mod.B @ U[k]
+        return X, models
+
+    def _held(self, x0: FloatArray, status: str, message: str, t0: float, iterations: int) -> RHCSolution:
+        U = np.clip(self._pending_shift, -self.cost.action_bound, self.cost.action_bound)
+        try:
+            X, _ = self._rollout(x0, U) if np.all(np.isfinite(x0)) else (np.full((U.shape[0] + 1, self.n), np.nan), [])
+            cost = horizon_cost(x0, X[1:], U, self._u_applied, self.cost)
+        except Exception:
+            X, cost = np.full((U.shape[0] + 1, self.n), np.nan), float("nan")
+        self._U = U
+        self._sense = None
+        self._u_applied = U[0].copy()
+        sol = RHCSolution(U[0].copy(), U, X, status, iterations, (time.perf_counter() - t0) * 1e6, float(cost), message)
+        self.last = sol
+        return sol
+
+    def _accept(self, x0: FloatArray, X: FloatArray, U: FloatArray, status: str, it: int, t0: float) -> RHCSolution:
+        ab = self.cost.action_bound
+        U = np.minimum(np.maximum(U, -ab), ab)  # remove the solver's 1e-12-level bound violations
+        self._U = U
+        self._has_plan = True
+        self._u_applied = U[0].copy()
+        cost = horizon_cost(x0, X[1:], U, self._pending_uprev, self.cost)
+        sol = RHCSolution(U[0].copy(), U, X, status, it, (time.perf_counter() - t0) * 1e6, cost)
+        self.last = sol
+        return sol
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, x: np.ndarray, elapsed: float | None = None) -> RHCSolution:
+        """Plan from the state ``x`` (n,) and return the action to apply now.
+
+        Args:
+            x: current reduced state (feature coordinates, absolute).
+            elapsed: seconds since the previous call, for the warm start (None: one node,
+                ``node_dt``; a controller that re-plans every tick passes its tick).
+
+        Never raises on a bad state, an infeasible QP or a failing model: see the statuses.
+        """
+        t0 = time.perf_counter()
+        self._pending_shift = self._shifted(elapsed)
+        self._pending_uprev = self._u_applied.copy()
+        x0 = np.asarray(x, dtype=float).reshape(-1)
+        if x0.shape != (self.n,) or not np.all(np.isfinite(x0)):
+            return self._held(x0, "solver_failed_held", f"bad state {x!r} (need {self.n} finite entries)", t0, 0)
+        try:
+            if self._qp is not None:
+                return self._solve_fixed(x0, elapsed, t0)
+            return self._solve_sqp(x0, t0)
+        except Exception as exc:
+            return self._held(x0, "solver_failed_held", f"{type(exc).__name__}: {exc}", t0, 0)
+
+    def _solve_fixed(self, x0: FloatArray, elapsed: float | None, t0: float) -> RHCSolution:
+        qp = self._qp
+        assert qp is not None
+        rows = self._n_simple + qp.G_s.shape[0]
+        U, flag, sense = self._qp_solve(qp, x0, self._shifted_sense(rows, elapsed))
+        if U is None:
+            status = "infeasible_held" if flag == _DAQP_INFEASIBLE else "solver_failed_held"
+            return self._held(x0, status, f"daqp exit flag {flag}", t0, 1)
+        self._sense = sense
+        Um = U.reshape(-1, self.m)
+        X = np.vstack([x0, qp.states(x0, U).reshape(-1, self.n)])
+        return self._accept(x0, X, Um, "optimal", 1, t0)
+
+    def _solve_sqp(self, x0: FloatArray, t0: float) -> RHCSolution:
+        opts = self.options
+        ab = self.cost.action_bound
+        U = np.clip(self._pending_shift, -ab, ab)
+        best: tuple[float, FloatArray, FloatArray] | None = None
+        converged = False
+        it = 0
+        X, models = self._rollout(x0, U)
+        while it < opts.max_iterations:
+            qp = condense(models, self.cost, self._stacked)
+            Unew, flag, _ = self._qp_solve(qp, x0, None)
+            it += 1
+            if Unew is None:
+                if best is not None:
+                    break  # keep the best iterate found so far
+                status = "infeasible_held" if flag == _DAQP_INFEASIBLE else "solver_failed_held"
+                return self._held(x0, status, f"daqp exit flag {flag} at SQP iteration {it}", t0, it)
+            Unew = Unew.reshape(-1, self.m)
+            step = float(np.max(np.abs(Unew - U)))
+            U = Unew
+            X, models = self._rollout(x0, U)
+            c = horizon_cost(x0, X[1:], U, self._pending_uprev, self.cost)
+            if self._state_ok(X) and (best is None or c < best[0]):
+                best = (c, X, U)
+            if step < opts.tolerance:
+                converged = True
+                break
+        if converged:
+            return self._accept(x0, X, U, "optimal", it, t0)
+        if best is not None:
+            return self._accept(x0, best[1], best[2], "max_iterations", it, t0)
+        return self._accept(x0, X, U, "max_iterations", it, t0)
+
+    def _state_ok(self, X: FloatArray) -> bool:
+        sb = self.cost.state_bound
+        return bool(np.all(np.abs(X[1:] - self.cost.x_target) <= sb * (1 + 1e-6) + 1e-9))
