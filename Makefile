@@ -17,7 +17,7 @@ $(STAMP): requirements.lock pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/ipcontrol run bongo --out $(DEMO_OUT) --overwrite
+	$(VENV)/bin/ipcontrol run bongo --controller rhc --out $(DEMO_OUT) --overwrite
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks

@@ -24,6 +24,7 @@ This module imports nothing heavy at import time: MuJoCo's OpenGL backend
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -138,6 +139,24 @@ def _controller_option(text: str) -> tuple[str, Any]:
         return key, tomllib.loads(f"v = {value.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         return key, value.strip()
+
+
+def _gain_scale(text: str) -> dict[str, float]:
+    """``kp=X,kd=Y`` (either or both) for ``--gain-scale``."""
+    out: dict[str, float] = {}
+    for part in text.split(","):
+        key, sep, value = part.partition("=")
+        key = key.strip().lower()
+        if not sep or key not in ("kp", "kd"):
+            raise argparse.ArgumentTypeError(f"expected kp=X,kd=Y (keys kp, kd), got {text!r}")
+        try:
+            v = float(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"gain scale {key} is not a number: {value!r}") from None
+        if not (math.isfinite(v) and v > 0):
+            raise argparse.ArgumentTypeError(f"gain scale {key} must be a positive number, got {value!r}")
+        out[key] = v
+    return out
 
 
 # ---------------------------------------------------------------------- parser
@@ -258,6 +277,40 @@ def build_parser() -> argparse.ArgumentParser:
         type=_number("a fraction"),
         help="controller model error: every link mass scaled by a seeded uniform factor in "
         f"[1-FRACTION, 1+FRACTION], FRACTION in [0, 0.9] (default: {d.mass_error:g})",
+    )
+    run.add_argument(
+        "--mass-error-scope",
+        choices=("models", "controller"),
+        default=None,
+        help="who sees --mass-error: models (only the model building of a model-building controller, rhc: "
+        "the models handed to the task policy) or controller (its whole model) (default: models)",
+    )
+    run.add_argument(
+        "--gain-scale",
+        metavar="kp=X,kd=Y",
+        type=_gain_scale,
+        default=None,
+        help="rhc: scale the base policy's stiffness by X and damping by Y (the task model is rebuilt)",
+    )
+    run.add_argument("--horizon", metavar="N", type=int, default=None, help="rhc: receding-horizon nodes (default 12)")
+    run.add_argument(
+        "--node-dt",
+        metavar="S",
+        type=_number("a time in seconds"),
+        default=None,
+        help="rhc: node spacing [s] (default 0.2)",
+    )
+    run.add_argument(
+        "--model",
+        choices=("linear", "relinearize", "library"),
+        default=None,
+        help="rhc: task-policy model (default linear; relinearize and library are not implemented yet)",
+    )
+    run.add_argument(
+        "--reduced-model",
+        choices=("fixed-body", "free-body", "two-link"),
+        default=None,
+        help="rhc: reduced model (feature set of thesis Table 3.1) (default fixed-body)",
     )
     run.add_argument(
         "--com-offset",
@@ -471,6 +524,27 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
             from ipcontrol.policies.base_pose.policy import BasePolicyOptions
 
             BasePolicyOptions.from_dict(opts).validate()
+    if getattr(args, "mass_error_scope", None):
+        config = _override(config, "--mass-error-scope", mass_error_scope=args.mass_error_scope)
+    rhc_flags = {
+        "gain_scale_kp": (getattr(args, "gain_scale", None) or {}).get("kp"),
+        "gain_scale_kd": (getattr(args, "gain_scale", None) or {}).get("kd"),
+        "horizon": getattr(args, "horizon", None),
+        "node_dt": getattr(args, "node_dt", None),
+        "model": getattr(args, "model", None),
+        "reduced_model": getattr(args, "reduced_model", None),
+    }
+    if any(v is not None for v in rhc_flags.values()):
+        if config.controller != "rhc":
+            raise UsageError(
+                "ipcontrol run: error: --gain-scale, --horizon, --node-dt, --model, --reduced-model need --controller rhc"
+            )
+        from ipcontrol.cascade.bongo import BongoOptions
+
+        opts = dict(config.controller_options)
+        opts.update({k: v for k, v in rhc_flags.items() if v is not None})
+        BongoOptions.from_dict(opts)
+        config = config.replace(controller_options=opts)
     if getattr(args, "disable_adaptation", None):
         from ipcontrol.adaptation import check_adaptation_names
 

@@ -18,6 +18,9 @@ from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.world.humanoid import ACTUATED_JOINTS
 from ipcontrol.world.worlds import PLANTS, TASKS, PhysicsOptions
 
+MASS_ERROR_SCOPES: tuple[str, ...] = ("models", "controller")
+"""Who sees the perturbed link masses of ``mass_error`` (see :class:`TrialConfig`)."""
+
 SIGNAL_UNITS: dict[str, str] = {
     "joint_pos": "rad",
     "joint_vel": "rad/s",
@@ -151,6 +154,11 @@ class TrialConfig:
         umbilical_n: constant lateral force at the pelvis (§1, §6.1.3) [N].
         mass_error: every link mass of the controller's model scaled by a seeded
             uniform factor in [1 - mass_error, 1 + mass_error].
+        mass_error_scope: who sees the perturbed masses (:data:`MASS_ERROR_SCOPES`):
+            ``"models"`` (default) -- only the model building of a controller that
+            builds models (``rhc``: the models handed to the task policy; the base
+            policy's own model is unchanged); for controllers that build no models
+            this is their whole model; ``"controller"`` -- the whole controller's model.
         com_offset_m: lateral offset added to the controller's CoM estimate [m].
         joint_zero_offset_std_rad: per-joint encoder zero-offset error ~ N(0, std) [rad].
         joint_zero_offsets_rad: deterministic encoder zero offsets by joint name
@@ -176,6 +184,7 @@ class TrialConfig:
     pushes: tuple[Push, ...] = ()
     umbilical_n: float = 0.0
     mass_error: float = 0.0
+    mass_error_scope: str = "models"
     com_offset_m: float = 0.0
     joint_zero_offset_std_rad: float = 0.0
     joint_zero_offsets_rad: dict[str, float] = field(default_factory=dict)
@@ -205,6 +214,8 @@ class TrialConfig:
         _finite("umbilical_n", self.umbilical_n, -500.0, 500.0)
         _finite("mass_error", self.mass_error, 0.0, 0.9)
         _finite("com_offset_m", self.com_offset_m, -0.2, 0.2)
+        if self.mass_error_scope not in MASS_ERROR_SCOPES:
+            raise InvalidChoice("mass error scope", self.mass_error_scope, MASS_ERROR_SCOPES)
         _finite("joint_zero_offset_std_rad", self.joint_zero_offset_std_rad, 0.0, 0.2)
         for joint, offset in self.joint_zero_offsets_rad.items():
             if joint not in ACTUATED_JOINTS:

@@ -43,12 +43,42 @@ def build_worlds(config: TrialConfig, rng: np.random.Generator) -> tuple[World, 
         (plant world, controller world, mass factors applied to the controller's bodies)."""
     plant_world = World(world_xml(config.task, config.plant, config.physics))
     controller_world = plant_world.instance()
-    factors = np.ones(controller_world.model.nbody)
-    if config.mass_error > 0:
-        ids = controller_world.humanoid_body_ids()
-        factors[ids] = rng.uniform(1 - config.mass_error, 1 + config.mass_error, size=len(ids))
+    factors = _mass_factors(config, controller_world, rng)
+    models_only = config.mass_error_scope == "models" and config.controller in MODELS_SCOPE_CONTROLLERS
+    if config.mass_error > 0 and not models_only:
         controller_world.scale_masses(factors)
     return plant_world, controller_world, factors
+
+
+MODELS_SCOPE_CONTROLLERS = frozenset({"rhc"})
+"""Controllers that build models of themselves: with ``mass_error_scope="models"`` their
+running model is exact and :func:`model_world_for` gives their model building the
+perturbed masses."""
+
+
+def _mass_factors(config: TrialConfig, world: World, rng: np.random.Generator) -> np.ndarray:
+    factors = np.ones(world.model.nbody)
+    if config.mass_error > 0:
+        ids = world.humanoid_body_ids()
+        factors[ids] = rng.uniform(1 - config.mass_error, 1 + config.mass_error, size=len(ids))
+    return factors
+
+
+def model_error_rng(config: TrialConfig) -> np.random.Generator:
+    """The generator :func:`run_trial` draws the mass errors from (seeded by ``config.seed``)."""
+    return np.random.default_rng(np.random.SeedSequence(config.seed).spawn(3)[0])
+
+
+def model_world_for(context: ControllerContext) -> World:
+    """The world a model-building controller builds its models on: a fresh instance of
+    the trial's description with the trial's mass errors (the same factors
+    :func:`run_trial` draws), in either scope -- with ``"models"`` only this world
+    carries them, with ``"controller"`` the controller's world does as well."""
+    world = context.world.instance()
+    cfg = context.config
+    if cfg.mass_error > 0:
+        world.scale_masses(_mass_factors(cfg, world, model_error_rng(cfg)))
+    return world
 
 
 def _columns(world: World, internals: list[str]) -> list[str]:

@@ -1,0 +1,197 @@
+"""The bongo-board experiments of thesis §6.3 with the ``rhc`` controller (IPC cascade).
+
+Items (data-producing functions; plots are separate):
+
+``a``  Fig. 6.4: 10 s with a 50 N, 0.2 s lateral push on the roller at t = 2 s and a
+       1 cm offset in the estimated CoM; and each alone (and a 2 mm offset).
+``b``  Fig. 6.5: the base policy's stiffness and damping each doubled and halved
+       (4 runs); the task model is rebuilt by the cascade, nothing else changes.
+``c``  Fig. 6.6: 20 trials, every link mass perturbed by a seeded uniform factor within
+       ±25 %, seen by the model building only (``mass_error_scope="models"``), then
+       the same 20 seeds with the whole controller's model perturbed.
+``d``  Table 3.1: each of the three reduced models (fixed-body, free-body, two-link).
+``e``  items a-d on the ``contact`` plant (c with 5 seeds per scope to bound run time).
+
+Run ``python -m ipcontrol.experiments.bongo a|b|c|d|e [--plant ideal] [--jobs 2]``;
+results go to ``benchmarks/results/bongo_<item>_<plant>.json`` and figures to
+``docs/figures/bongo_<item>_<plant>.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from ipcontrol.errors import InvalidChoice
+from ipcontrol.sim.config import Push, TrialConfig
+
+ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e")
+PUSH = Push("roller", 50.0, 2.0, 0.2)
+GAIN_SCALES: tuple[tuple[str, float, float], ...] = (
+    ("kp x2", 2.0, 1.0),
+    ("kp x0.5", 0.5, 1.0),
+    ("kd x2", 1.0, 2.0),
+    ("kd x0.5", 1.0, 0.5),
+)
+MC_SEEDS: tuple[int, ...] = tuple(range(100, 120))
+
+
+def config(plant: str = "ideal", seed: int = 0, duration_s: float = 10.0, **changes: Any) -> TrialConfig:
+    """The ``rhc`` trial on the bongo-board (free board and roller)."""
+    opts = changes.pop("controller_options", {})
+    return TrialConfig(
+        task="bongo",
+        plant=plant,
+        controller="rhc",
+        duration_s=duration_s,
+        seed=seed,
+        controller_options=opts,
+        **changes,
+    )
+
+
+def item_configs(item: str, plant: str = "ideal") -> list[tuple[str, TrialConfig]]:
+    """The labelled trials of one item."""
+    if item == "a":
+        return [
+            ("push 50 N + 1 cm CoM offset", config(plant, 0, pushes=(PUSH,), com_offset_m=0.01)),
+            ("push 50 N only", config(plant, 0, pushes=(PUSH,))),
+            ("1 cm CoM offset only", config(plant, 0, com_offset_m=0.01)),
+            ("2 mm CoM offset only", config(plant, 0, com_offset_m=0.002)),
+        ]
+    if item == "b":
+        out = [("nominal", config(plant, 0))]
+        for label, kp, kd in GAIN_SCALES:
+            out.append((label, config(plant, 0, controller_options={"gain_scale_kp": kp, "gain_scale_kd": kd})))
+        return out
+    if item == "c":
+        seeds = MC_SEEDS if plant == "ideal" else MC_SEEDS[:5]
+        out = []
+        for scope in ("models", "controller"):
+            for s in seeds:
+                out.append((f"{scope} seed {s}", config(plant, s, mass_error=0.25, mass_error_scope=scope)))
+        return out
+    if item == "d":
+        return [
+            (m, config(plant, 0, controller_options={"reduced_model": m}))
+            for m in ("fixed-body", "free-body", "two-link")
+        ]
+    raise InvalidChoice("bongo experiment item", item, ITEMS)
+
+
+def _run(job: tuple[str, TrialConfig]) -> dict[str, Any]:
+    from ipcontrol.sim.runner import run_trial
+
+    label, cfg = job
+    t0 = time.perf_counter()
+    try:
+        res = run_trial(cfg)
+    except Exception as exc:  # a configuration that cannot be built is a result too
+        return {"label": label, "seed": cfg.seed, "error": f"{type(exc).__name__}: {exc}", "balanced": False}
+    tr = res.trace
+    step = 20  # 50 Hz series
+    return {
+        "label": label,
+        "seed": cfg.seed,
+        "summary": res.summary,
+        "balanced": bool(res.summary["balanced"]),
+        "wall_s": time.perf_counter() - t0,
+        "series": {
+            k: tr[k][::step].tolist() for k in ("time", "board.angle", "roller.x", "com.x", "ctrl.u0") if k in tr
+        },
+    }
+
+
+def run_item(item: str, plant: str = "ideal", jobs: int = 2) -> dict[str, Any]:
+    """Run one item; returns its JSON-ready result."""
+    if item == "e":
+        return {f"{sub}": run_item(sub, "contact", jobs) for sub in ("a", "b", "c", "d")}
+    runs = item_configs(item, plant)
+    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
+        results = list(pool.map(_run, runs))
+    out: dict[str, Any] = {"item": item, "plant": plant, "runs": results}
+    out["balanced"] = sum(r["balanced"] for r in results)
+    out["trials"] = len(results)
+    if item == "c":
+        thin(out, 5)  # 10 Hz series for the 20-trial sets (file size)
+        for scope in ("models", "controller"):
+            rs = [r for r in results if r["label"].startswith(scope)]
+            out[f"failures_{scope}"] = [r["seed"] for r in rs if not r["balanced"]]
+    return out
+
+
+def thin(result: dict[str, Any], every: int) -> None:
+    """Keep every ``every``-th sample of each run's series (in place)."""
+    for r in result["runs"]:
+        if "series" in r:
+            r["series"] = {k: v[::every] for k, v in r["series"].items()}
+
+
+def plot_item(result: dict[str, Any], path: Path) -> None:
+    """Figure of one item's runs (board angle and roller position)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for r in result["runs"]:
+        if "series" not in r:
+            continue
+        s = r["series"]
+        lw = 0.6 if result["item"] == "c" else 1.2
+        lab = None if result["item"] == "c" else r["label"] + ("" if r["balanced"] else " (fell)")
+        axes[0].plot(s["time"], s["board.angle"], lw=lw, label=lab)
+        axes[1].plot(s["time"], s["roller.x"], lw=lw, label=lab)
+    axes[0].set_ylabel("board angle [rad]")
+    axes[1].set_ylabel("roller x [m]")
+    axes[1].set_xlabel("time [s]")
+    title = {
+        "a": "Fig. 6.4: 50 N roller push at 2 s + 1 cm CoM-estimate offset",
+        "b": "Fig. 6.5: base-policy gains doubled / halved (models rebuilt)",
+        "c": "Fig. 6.6: link masses ±25 % (all trials)",
+        "d": "Table 3.1: the three reduced models",
+    }[result["item"]]
+    axes[0].set_title(f"{title} ({result['plant']} plant; {result['balanced']}/{result['trials']} balanced)")
+    if result["item"] != "c":
+        axes[1].legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m ipcontrol.experiments.bongo", description=__doc__.split("\n")[0])
+    parser.add_argument("item", choices=ITEMS)
+    parser.add_argument("--plant", default="ideal", choices=("ideal", "contact"))
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
+    parser.add_argument("--figures", type=Path, default=Path("docs/figures"))
+    args = parser.parse_args(argv)
+    t0 = time.perf_counter()
+    result = run_item(args.item, args.plant, args.jobs)
+    subs = result.items() if args.item == "e" else [(args.item, result)]
+    for sub, res in subs:
+        plant = res["plant"]
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / f"bongo_{sub}_{plant}.json").write_text(json.dumps(res, indent=1, default=float))
+        plot_item(res, args.figures / f"bongo_{sub}_{plant}.png")
+        extra = ""
+        if sub == "c":
+            extra = (
+                f"; failures (models scope) {res['failures_models']}, (controller scope) {res['failures_controller']}"
+            )
+        print(f"bongo {sub} ({plant}): {res['balanced']}/{res['trials']} balanced{extra}")
+    print(f"done in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

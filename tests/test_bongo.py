@@ -1,0 +1,169 @@
+"""The bongo-board controller ``rhc`` (thesis §4.6, §6.2.1, §6.3): the humanoid
+balances on the free bongo-board (ideal plant), with its task model rebuilt after a
+gain change; the reference pose; options, CLI flags and the mass-error scope."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+
+from ipcontrol import cli
+from ipcontrol.cascade.bongo import BongoOptions, BongoRHCController, balanced_reference
+from ipcontrol.dynamics import DynamicsModel
+from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.models import FeatureMap, resolve_features
+from ipcontrol.policies.base import ControllerContext
+from ipcontrol.sim.config import TrialConfig
+from ipcontrol.sim.runner import build_worlds, model_error_rng, model_world_for, run_trial
+from ipcontrol.systems.base import SystemState
+from ipcontrol.world import World
+
+
+def com_rel_roller(world: World, qpos: np.ndarray) -> float:
+    fmap = FeatureMap(world, resolve_features(world, ["com_rel_roller.x"]))
+    return float(fmap(SystemState(qpos, np.zeros(world.nv)))[0])
+
+
+def test_balanced_reference_puts_the_com_over_the_roller_close_to_the_stance() -> None:
+    world = World.load("bongo", "ideal")
+    factors = np.ones(world.model.nbody)
+    ids = world.humanoid_body_ids()
+    factors[ids] = np.random.default_rng(7).uniform(0.75, 1.25, size=len(ids))
+    world.scale_masses(factors)  # the stance is no longer balanced in this model
+    q0 = world.stance_qpos()
+    assert abs(com_rel_roller(world, q0)) > 1e-3
+    q = balanced_reference(world)
+    assert abs(com_rel_roller(world, q)) < 1e-6
+    st = DynamicsModel(world).state(q, np.zeros(world.nv))
+    assert np.max(np.abs(st.constraints.residual[st.holonomic])) < 1e-6  # feet on the board, rolling
+    dq = np.linalg.norm(q[world.actuated_qpos] - q0[world.actuated_qpos])
+    assert 0 < dq < 0.1  # a small re-pose, not another posture
+
+
+def test_options_are_checked_with_the_valid_choices() -> None:
+    with pytest.raises(InvalidChoice, match="horizon"):
+        BongoOptions.from_dict({"horizn": 12})
+    with pytest.raises(InvalidValue, match="not implemented yet; implemented: linear"):
+        BongoOptions(model="library").validate()
+    with pytest.raises(InvalidChoice, match="fixed-body, free-body, two-link"):
+        BongoOptions(reduced_model="tiny").validate()
+    with pytest.raises(InvalidValue, match="node_dt"):
+        BongoOptions(node_dt=-0.2).validate()
+
+
+def test_gain_scales_map_to_stiffness_and_damping() -> None:
+    b = BongoOptions(gain_scale_kp=2.0, gain_scale_kd=0.5).base_options(None)
+    assert b.Kp == pytest.approx(20.0)
+    # modal damping is Ks·2√(k m): damping ×0.5 with stiffness ×2 means Ks × 0.5/√2
+    assert b.Ks == pytest.approx(0.5 / math.sqrt(2.0))
+    assert b.action_basis == "board_tilt"
+
+
+def _balance(seed: int, duration: float = 10.0, **options: object) -> dict[str, Any]:
+    cfg = TrialConfig(
+        task="bongo", plant="ideal", controller="rhc", duration_s=duration, seed=seed, controller_options=dict(options)
+    )
+    return run_trial(cfg).summary
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_balances_on_the_bongo_board_for_10_s(seed: int) -> None:
+    s = _balance(seed)
+    assert s["balanced"], s
+    assert s["simulated_s"] == pytest.approx(10.0)
+    assert s["max_abs_roller_x_m"] < 0.03  # it balances, it does not just survive
+    assert s["max_abs_board_angle_rad"] < 0.05
+
+
+@pytest.mark.slow
+def test_a_gain_change_rebuilds_the_task_model_and_still_balances() -> None:
+    world = World.load("bongo", "ideal")
+    c = BongoRHCController(world)
+    before = c.model
+    events = c.set_gain_scale(2.0, 1.0)
+    assert [(e.level, e.event) for e in events] == [(1, "build")]
+    assert 0 < events[0].build_s < 10
+    assert c.model is not before and not np.allclose(c.model.B, before.B, rtol=0.02)
+    assert c.cascade.base.options.Kp == pytest.approx(2.0 * 10.0)
+    s = _balance(3, 10.0, gain_scale_kp=2.0)
+    assert s["balanced"], s
+
+
+def test_mass_error_scope_models_leaves_the_running_model_exact() -> None:
+    base = TrialConfig(task="bongo", controller="rhc", seed=5, mass_error=0.25, duration_s=1.0)
+    for scope in ("models", "controller"):
+        cfg = base.replace(mass_error_scope=scope)
+        plant, ctrl, factors = build_worlds(cfg, model_error_rng(cfg))
+        ctx = ControllerContext(world=ctrl, config=cfg, com_offset=np.zeros(3))
+        mw = model_world_for(ctx)
+        expected = plant.model.body_mass * factors
+        assert np.allclose(mw.model.body_mass, expected)
+        assert not np.allclose(expected, plant.model.body_mass)
+        running = plant.model.body_mass if scope == "models" else expected
+        assert np.allclose(ctrl.model.body_mass, running)
+    with pytest.raises(InvalidChoice, match="models, controller"):
+        base.replace(mass_error_scope="plant").validate()
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragment"),
+    [
+        (["run", "bongo", "--gain-scale", "kp=2"], "need --controller rhc"),
+        (["run", "bongo", "--controller", "rhc", "--model", "library"], "not implemented yet"),
+        (["run", "bongo", "--controller", "rhc", "--gain-scale", "kp=-1"], "positive"),
+        (["run", "bongo", "--controller", "rhc", "--gain-scale", "ki=2"], "kp=X,kd=Y"),
+        (["run", "bongo", "--controller", "rhc", "--horizon", "0"], "horizon"),
+    ],
+)
+def test_cli_flags_reject_bad_input_in_one_line(
+    capsys: pytest.CaptureFixture[str], tmp_path: object, argv: list[str], fragment: str
+) -> None:
+    calls: list[object] = []
+    assert cli.main([*argv, "--out", str(tmp_path)], run_trial=lambda *a, **k: calls.append(a)) == 2  # type: ignore[arg-type, func-returns-value]
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and fragment in err, err
+    assert calls == []
+
+
+def test_cli_flags_fill_the_controller_options(tmp_path: object) -> None:
+    seen: list[TrialConfig] = []
+
+    def fake(config: TrialConfig, *, progress: bool = False) -> object:
+        seen.append(config)
+        raise SystemExit(0)
+
+    argv = [
+        "run",
+        "bongo",
+        "--controller",
+        "rhc",
+        "--gain-scale",
+        "kp=2,kd=0.5",
+        "--horizon",
+        "15",
+        "--node-dt",
+        "0.25",
+        "--reduced-model",
+        "free-body",
+        "--mass-error",
+        "0.1",
+        "--mass-error-scope",
+        "controller",
+        "--out",
+        str(tmp_path),
+    ]
+    with pytest.raises(SystemExit):
+        cli.main(argv, run_trial=fake)  # type: ignore[arg-type]
+    opts = seen[0].controller_options
+    assert opts == {
+        "gain_scale_kp": 2.0,
+        "gain_scale_kd": 0.5,
+        "horizon": 15,
+        "node_dt": 0.25,
+        "reduced_model": "free-body",
+    }
+    assert seen[0].mass_error_scope == "controller"
