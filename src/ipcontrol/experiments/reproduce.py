@@ -166,3 +166,52 @@ def _pd_balance(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
             f"{r['trial']:<10} {r['plant']:<7}  {r['seed']:>4}  {r['balanced']!s:<8}  {r['failure'] or '-':<20}  {at}"
         )
     return {"rows": rows}, "\n".join(lines)
+
+
+# ---------------------------------------------------------------------- delegations
+def _delegate(module: str, argv: list[str]) -> Callable[[Path, bool], tuple[dict[str, Any], str]]:
+    """An experiment that runs ``module.main(argv + output folders)``; the files it
+    writes into the output folder are listed as its results."""
+
+    def run(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
+        main = importlib.import_module(module).main
+        before = set(out_dir.rglob("*"))
+        status = main([*argv_for(out_dir)])
+        written = sorted(str(p.relative_to(out_dir)) for p in set(out_dir.rglob("*")) - before if p.is_file())
+        table = "\n".join([f"{module} {' '.join(argv)}: exit status {status}", *(f"  wrote {w}" for w in written)])
+        return {"module": module, "argv": argv, "exit_status": status, "files": written}, table
+
+    def argv_for(out_dir: Path) -> list[str]:
+        out = str(out_dir)
+        if module.endswith(".bongo"):
+            return [*argv, "--out", out, "--figures", out]
+        if module.endswith(".seesaw"):
+            return [*argv, "--results", out, "--figures", out]
+        return [*argv, "--out", out]
+
+    return run
+
+
+_BONGO_ITEMS = {
+    "a": ("§6.3, Fig. 6.4", "rhc on the bongo-board: 50 N roller push with a 1 cm CoM-estimate offset"),
+    "b": ("§6.3, Fig. 6.5", "rhc: base-policy stiffness and damping doubled and halved, models rebuilt"),
+    "c": ("§6.3, Fig. 6.6", "rhc: 20 trials with every link mass perturbed within ±25 %"),
+    "d": ("§3.7, Table 3.1", "rhc with each of the three reduced models"),
+    "e": ("§6.3 (contact)", "items a–d on the contact plant"),
+}
+for _item, (_thesis, _text) in _BONGO_ITEMS.items():
+    experiment(f"bongo-{_item}", _thesis, _text)(_delegate("ipcontrol.experiments.bongo", [_item]))
+
+_SEESAW = {
+    "S1": ("§6.1.2", "mixing on the seesaw: the desired CoM crosses the pivot, the plank tips over"),
+    "S2": ("§6.1.2", "mixing: a press on the plank's end, held"),
+    "S3": ("§6.1.2", "mixing: a press on the plank's end, released at once"),
+    "S4": ("§6.1.2", "mixing: each model adaptation removed in turn (ablation table)"),
+    "S5": ("§6.1.3, Fig. 6.1", "mixing: policy dominance, desired vs achieved action per sub-policy"),
+}
+for _name, (_thesis, _text) in _SEESAW.items():
+    experiment(f"seesaw-{_name}", _thesis, _text)(_delegate("ipcontrol.experiments.seesaw", [_name]))
+
+experiment("base-step-response", "§6.4, Figs. 6.15–6.17", "base pose policy: board-tilt step over a (Kp, Ks) grid")(
+    _delegate("ipcontrol.experiments.step_response", [])
+)
