@@ -21,8 +21,9 @@ linearized at the start of the interval from the *unprojected* offsets, so
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -147,6 +148,78 @@ def _constraints_fd(
     return Cex, Ceu, c0.eq, Cix, Ciu, c0.ineq, c0.eq_names, c0.ineq_names
 
 
+def _centred_jacobians(
+    system: System,
+    x_ref: SystemState,
+    u: FloatArray,
+    eps: float,
+    project: bool,
+    response: Callable[[SystemState, FloatArray], FloatArray],
+) -> tuple[FloatArray, FloatArray]:
+    """Centred differences of ``response(x, u)`` in the tangent coordinates of x
+    (offsets projected onto the constraints when ``project``) and in u.
+
+    For a projected offset the column is the change per unit of the *requested*
+    offset: dividing by the actual offset's norm would be wrong."""
+    if not (np.isfinite(eps) and eps > 0):
+        raise InvalidValue(f"eps must be a positive number, got {eps!r}")
+    n, m = system.tangent_size, system.input_size
+    A, B = np.zeros((n, n)), np.zeros((n, m))
+    for i in range(n):
+        e = np.zeros(n)
+        e[i] = eps
+        xp, xm = system.displace(x_ref, e), system.displace(x_ref, -e)
+        if project:
+            xp, xm = system.project(xp), system.project(xm)
+        A[:, i] = (response(xp, u) - response(xm, u)) / (2 * eps)
+    for j in range(m):
+        e = np.zeros(m)
+        e[j] = eps
+        B[:, j] = (response(x_ref, u + e) - response(x_ref, u - e)) / (2 * eps)
+    return A, B
+
+
+def _linear_model(
+    system: System,
+    A: FloatArray,
+    B: FloatArray,
+    x_ref: SystemState,
+    u: FloatArray,
+    eps: float,
+    constraints: bool,
+    kind: str,
+    settings: tuple[object, ...],
+    t0: float,
+    **variant: Any,
+) -> LinearModel:
+    """Assemble a :class:`LinearModel` (shared by the discrete and continuous forms);
+    ``settings`` enter the fingerprint, ``variant`` the form-specific fields."""
+    n, m = system.tangent_size, system.input_size
+    cons = _constraints_fd(system, x_ref, u, eps, n) if constraints else _no_constraints(n, m)
+    fp = combine(kind, system.fingerprint(), x_ref.digest_bytes(), u.tobytes(), repr(settings))
+    return LinearModel(
+        A=_ro(A),
+        B=_ro(B),
+        x_ref=x_ref,
+        u_ref=_ro(u),
+        C_eq_x=_ro(cons[0]),
+        C_eq_u=_ro(cons[1]),
+        eq_ref=_ro(cons[2]),
+        C_in_x=_ro(cons[3]),
+        C_in_u=_ro(cons[4]),
+        ineq_ref=_ro(cons[5]),
+        eq_names=cons[6],
+        ineq_names=cons[7],
+        eps=float(eps),
+        system_name=system.name,
+        system_fingerprint=system.fingerprint(),
+        fingerprint=fp,
+        build_s=time.perf_counter() - t0,
+        rollouts=2 * (n + m) + 1,
+        **variant,
+    )
+
+
 def linearize(
     system: System,
     x_ref: SystemState | None = None,
@@ -174,52 +247,26 @@ def linearize(
     t0 = time.perf_counter()
     x_ref = system.reference_state() if x_ref is None else x_ref
     u = check_reference(system, x_ref, system.reference_input() if u_ref is None else u_ref, tol)
-    if not (np.isfinite(eps) and eps > 0):
-        raise InvalidValue(f"eps must be a positive number, got {eps!r}")
-    n, m = system.tangent_size, system.input_size
     x_next = system.step(x_ref, u, interval)
-    A, B = np.zeros((n, n)), np.zeros((n, m))
-    for i in range(n):
-        e = np.zeros(n)
-        e[i] = eps
-        xp, xm = system.displace(x_ref, e), system.displace(x_ref, -e)
-        if project:
-            xp, xm = system.project(xp), system.project(xm)
-        A[:, i] = (
-            system.difference(system.step(xp, u, interval), x_next)
-            - system.difference(system.step(xm, u, interval), x_next)
-        ) / (2 * eps)
-    for j in range(m):
-        e = np.zeros(m)
-        e[j] = eps
-        B[:, j] = (
-            system.difference(system.step(x_ref, u + e, interval), x_next)
-            - system.difference(system.step(x_ref, u - e, interval), x_next)
-        ) / (2 * eps)
-    cons = _constraints_fd(system, x_ref, u, eps, n) if constraints else _no_constraints(n, m)
-    fp = combine("linearize", system.fingerprint(), x_ref.digest_bytes(), u.tobytes(), repr((interval, eps, project)))
-    return LinearModel(
-        A=_ro(A),
-        B=_ro(B),
-        x_ref=x_ref,
-        u_ref=_ro(u),
+
+    def response(x: SystemState, uu: FloatArray) -> FloatArray:
+        return system.difference(system.step(x, uu, interval), x_next)
+
+    A, B = _centred_jacobians(system, x_ref, u, eps, project, response)
+    return _linear_model(
+        system,
+        A,
+        B,
+        x_ref,
+        u,
+        eps,
+        constraints,
+        "linearize",
+        (interval, eps, project),
+        t0,
         x_next=x_next,
         xdot_ref=None,
         interval=float(interval),
-        C_eq_x=_ro(cons[0]),
-        C_eq_u=_ro(cons[1]),
-        eq_ref=_ro(cons[2]),
-        C_in_x=_ro(cons[3]),
-        C_in_u=_ro(cons[4]),
-        ineq_ref=_ro(cons[5]),
-        eq_names=cons[6],
-        ineq_names=cons[7],
-        eps=float(eps),
-        system_name=system.name,
-        system_fingerprint=system.fingerprint(),
-        fingerprint=fp,
-        build_s=time.perf_counter() - t0,
-        rollouts=2 * (n + m) + 1,
     )
 
 
@@ -244,44 +291,19 @@ def linearize_continuous(
     t0 = time.perf_counter()
     x_ref = system.reference_state() if x_ref is None else x_ref
     u = check_reference(system, x_ref, system.reference_input() if u_ref is None else u_ref, tol)
-    n, m = system.tangent_size, system.input_size
-    A, B = np.zeros((n, n)), np.zeros((n, m))
-    for i in range(n):
-        e = np.zeros(n)
-        e[i] = eps
-        xp, xm = system.displace(x_ref, e), system.displace(x_ref, -e)
-        if project:
-            xp, xm = system.project(xp), system.project(xm)
-        # the position part of F is the velocity, expressed at each offset state;
-        # dividing by the *actual* offset norm would be wrong for projected offsets,
-        # so the column is the change of F per unit of the requested offset.
-        A[:, i] = (system.derivative(xp, u) - system.derivative(xm, u)) / (2 * eps)
-    for j in range(m):
-        e = np.zeros(m)
-        e[j] = eps
-        B[:, j] = (system.derivative(x_ref, u + e) - system.derivative(x_ref, u - e)) / (2 * eps)
-    cons = _constraints_fd(system, x_ref, u, eps, n) if constraints else _no_constraints(n, m)
-    fp = combine("linearize_continuous", system.fingerprint(), x_ref.digest_bytes(), u.tobytes(), repr((eps, project)))
-    return LinearModel(
-        A=_ro(A),
-        B=_ro(B),
-        x_ref=x_ref,
-        u_ref=_ro(u),
+    A, B = _centred_jacobians(system, x_ref, u, eps, project, system.derivative)
+    return _linear_model(
+        system,
+        A,
+        B,
+        x_ref,
+        u,
+        eps,
+        constraints,
+        "linearize_continuous",
+        (eps, project),
+        t0,
         x_next=None,
         xdot_ref=_ro(system.derivative(x_ref, u)),
         interval=0.0,
-        C_eq_x=_ro(cons[0]),
-        C_eq_u=_ro(cons[1]),
-        eq_ref=_ro(cons[2]),
-        C_in_x=_ro(cons[3]),
-        C_in_u=_ro(cons[4]),
-        ineq_ref=_ro(cons[5]),
-        eq_names=cons[6],
-        ineq_names=cons[7],
-        eps=float(eps),
-        system_name=system.name,
-        system_fingerprint=system.fingerprint(),
-        fingerprint=fp,
-        build_s=time.perf_counter() - t0,
-        rollouts=2 * (n + m) + 1,
     )
