@@ -215,3 +215,11 @@ for _name, (_thesis, _text) in _SEESAW.items():
 experiment("base-step-response", "§6.4, Figs. 6.15–6.17", "base pose policy: board-tilt step over a (Kp, Ks) grid")(
     _delegate("ipcontrol.experiments.step_response", [])
 )
+experiment(
+    "base-ks-task-sweep", "§6.4, Figs. 6.16–6.17", "rhc on the bongo-board: Ks sweep at Kp = 10 with the task policy"
+)(_delegate("ipcontrol.experiments.ks_task_sweep", []))
+experiment(
+    "base-ks-task-sweep-delay",
+    "§6.4, Figs. 6.16–6.17, 6.20",
+    "the same Ks sweep with a 20 ms joint-velocity delay",
+)(_delegate("ipcontrol.experiments.ks_task_sweep", ["--joint-vel-delay-ms", "20"]))
