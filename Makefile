@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 DEMO_OUT ?= runs/demo
 
-.PHONY: venv demo test lint bench clean
+.PHONY: venv demo test lint bench bench-tsid clean
 
 $(STAMP): requirements.lock pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +33,12 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench_world.py
 	$(PY) benchmarks/bench_trial.py
+
+# TSID vs our mixing step (issue 6): builds .venv-tsid on first use (a C++ build,
+# ~10 min), then alternates the two benchmarks.  Not part of `make test` or CI.
+bench-tsid: $(STAMP)
+	bash benchmarks/tsid/setup_env.sh
+	$(PY) benchmarks/tsid/compare.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

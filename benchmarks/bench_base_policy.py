@@ -1,17 +1,31 @@
 """The base pose policy's whole control tick on the 34-joint model (issue 4's speed goal:
 ≤ 100 µs median on one core).
 
-One tick = :meth:`BasePosePolicy.compute`: the dynamics state of the controller's model
-(``DynamicsModel.state``), the pose command and inflation, the modal PD, the
-minimum-variance gravity QP (daqp) and the output QP (daqp; skipped when the
-unconstrained torques are feasible).  States: the stance perturbed by a slow random
-walk of the joint angles (±0.02 rad scale) and random joint rates, so the tick sees
-fresh inputs and the output QP is active on part of them.  Besides the whole tick, its
-parts are timed separately on the same states.
+One tick = :meth:`BasePosePolicy.compute`: the dynamics of the controller's model, the
+pose command and inflation, the modal PD, the minimum-variance gravity QP and the
+output QP (skipped when the unconstrained torques are feasible).  Three
+implementations of the same tick are timed on the same states:
+
+``compiled``   the lean path with its arithmetic in numba kernels (the default when
+               numba is installed);
+``numpy``      the lean path in NumPy/LAPACK calls (``accelerate=False``);
+``reference``  the straightforward computation (``fast=False``: the full
+               ``DynamicsState``, the 18-24-variable gravity QP with equality rows,
+               the (nc x nu) force map and the 34-variable output QP).
+
+States: the stance perturbed by a slow random walk of the joint angles (±0.02 rad
+scale) and random joint rates, so the tick sees fresh inputs and the output QP is
+active on most of them.  Besides the whole tick, its parts are timed separately on the
+same states (fast path: lean dynamics, gravity QP, output QP with its wrench map;
+reference path: ``DynamicsState``, gravity QP, CoP rows, output QP).
 
 Run: ``.venv/bin/python benchmarks/bench_base_policy.py`` (writes
-``benchmarks/results/base_policy.json``; about a minute).  Single-threaded BLAS;
-warm-up before timing; median and p99 per configuration.
+``benchmarks/results/base_policy.json``; about two minutes).  Each configuration times
+``--repeats`` passes over the same states (default 3): the median and p99 are over all
+passes, the per-pass medians show how much the machine's load moved them.  BLAS and numba are pinned
+to one thread (``OPENBLAS_NUM_THREADS=1`` etc., set below before NumPy loads); warm-up
+before timing; median and p99 per configuration.  Timings on a shared machine carry
+the other processes' load (recorded as the load average).
 """
 
 from __future__ import annotations
@@ -20,6 +34,8 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import argparse
 import json
@@ -31,7 +47,14 @@ import numpy as np
 
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.experiments.machine import machine_info
-from ipcontrol.policies.base_pose import BasePolicyOptions, BasePosePolicy, constraint_force_map, cop_constraints
+from ipcontrol.policies.base_pose import (
+    BasePolicyOptions,
+    BasePosePolicy,
+    _kernels,
+    constraint_force_map,
+    cop_constraints,
+)
+from ipcontrol.policies.base_pose.output_qp import WrenchRows, sole_wrench_selector, wrench_map
 from ipcontrol.world import World
 from ipcontrol.world.worlds import PhysicsOptions, world_xml
 
@@ -59,30 +82,83 @@ def _states(world: World, n: int, seed: int) -> list[EstimatedState]:
     return out
 
 
-def bench(task: str, locked: bool, n: int, warmup: int, options: dict[str, Any]) -> dict[str, Any]:
-    world = World(world_xml(task, "ideal", PhysicsOptions(board_locked=locked)))
+def _policy(world: World, task: str, path: str, options: dict[str, Any]) -> BasePosePolicy:
     extra = {"action_basis": "board_tilt", "command": [0.01]} if task == "bongo" else {}
-    policy = BasePosePolicy(world, BasePolicyOptions.from_dict({**extra, **options}))
-    states = _states(world, n + warmup, seed=7)
-    for s in states[:warmup]:
-        policy.compute(s)
-    tick, status = [], []
-    for s in states[warmup:]:
+    opts = BasePolicyOptions.from_dict({**extra, **options})
+    if path == "reference":
+        return BasePosePolicy(world, opts, fast=False)
+    return BasePosePolicy(world, opts, accelerate=path == "compiled")
+
+
+def _parts_fast(policy: BasePosePolicy, states: list[EstimatedState]) -> dict[str, list[int]]:
+    """The fast tick's parts, in the order :meth:`BasePosePolicy._torques_compiled` /
+    ``_torques_fast`` run them."""
+    parts: dict[str, list[int]] = {"lean_dynamics": [], "gravity_qp": [], "output_qp": []}
+    qp = policy.qp
+    for s in states:
+        a = policy.command_at(s.time)
         t0 = time.perf_counter_ns()
-        tau = policy.compute(s)
-        tick.append(time.perf_counter_ns() - t0)
-        status.append(policy.internals()["qp_status"])
-        if not np.all(np.isfinite(tau)):
-            raise RuntimeError("non-finite torques")
+        ls = policy.lean.state(s.qpos, s.qvel, s.time)
+        t1 = time.perf_counter_ns()
+        err = ls.qpos[policy._aq] - policy._desired_joints(a)
+        vel = ls.qvel[policy._ad]
+        if policy.accelerate:
+            tau_p, P, z, sel = policy.gravity.solve_lean_compiled(ls)
+            t2 = time.perf_counter_ns()
+            if qp is not None:
+                ad = policy._ad
+                assert isinstance(ad, slice)
+                out = _kernels.output_prep(
+                    tau_p,
+                    P,
+                    z,
+                    policy._zeros_nu,
+                    err,
+                    vel,
+                    policy._nkp,
+                    policy._kd,
+                    ls.jc,
+                    ls.mass_solve(ls.jc),
+                    ls.passive,
+                    ls.bias,
+                    ls.jdot_v,
+                    sel,
+                    ad.start,
+                    ad.stop - ad.start,
+                    policy._lim,
+                    policy._out_rows,
+                    policy._out_bound,
+                    qp._Hinv,
+                )
+                _tg, td, omega, w0, w_d, viol, excess, OH, P6, A6, _ok = out
+                rows = WrenchRows(omega, w0, policy._out_rows, policy._out_bound, policy._row_names)
+                qp.solve_prepared(td, rows, w_d, viol, excess, OH, P6, A6)
+        else:
+            sel = sole_wrench_selector(ls)
+            tau_g, _ = policy.gravity.solve_lean(ls, sel)
+            t2 = time.perf_counter_ns()
+            if qp is not None:
+                td = policy._nkp @ err - policy.gains.kd @ vel + tau_g
+                omega, w0 = wrench_map(ls, sel, policy._ad)
+                qp.solve_wrench(td, WrenchRows(omega, w0, policy._out_rows, policy._out_bound, policy._row_names))
+        t3 = time.perf_counter_ns()
+        parts["lean_dynamics"].append(t1 - t0)
+        parts["gravity_qp"].append(t2 - t1)
+        parts["output_qp"].append(t3 - t2)
+    return parts
+
+
+def _parts_reference(policy: BasePosePolicy, world: World, states: list[EstimatedState]) -> dict[str, list[int]]:
     parts: dict[str, list[int]] = {"dynamics_state": [], "gravity_qp": [], "cop_rows": [], "output_qp": []}
-    for s in states[warmup:]:
+    opt = policy.options
+    for s in states:
         t0 = time.perf_counter_ns()
         st = policy.dynamics.state(s.qpos, s.qvel, s.time)
         t1 = time.perf_counter_ns()
         tau_g = policy.gravity(st)
         t2 = time.perf_counter_ns()
         fmap = constraint_force_map(st)
-        cons = cop_constraints(st, world.sole_half_size, 0.02, 100.0, fmap)
+        cons = cop_constraints(st, world.sole_half_size, opt.cop_margin_m, opt.min_normal_force_n, fmap)
         t3 = time.perf_counter_ns()
         if policy.qp is not None:
             err = s.qpos[world.actuated_qpos] - policy.q_ref[world.actuated_qpos]
@@ -95,15 +171,48 @@ def bench(task: str, locked: bool, n: int, warmup: int, options: dict[str, Any])
             ("output_qp", t3, t4),
         ):
             parts[key].append(b - a)
+    return parts
+
+
+def bench(
+    task: str, locked: bool, path: str, n: int, warmup: int, options: dict[str, Any], repeats: int = 1
+) -> dict[str, Any]:
+    world = World(world_xml(task, "ideal", PhysicsOptions(board_locked=locked)))
+    policy = _policy(world, task, path, options)
+    states = _states(world, n + warmup, seed=7)
+    for s in states[:warmup]:
+        policy.compute(s)
+    tick: list[int] = []
+    status: list[float] = []
+    repeat_medians = []
+    for _ in range(repeats):  # the same states again: the spread shows the machine's load
+        run = []
+        for s in states[warmup:]:
+            t0 = time.perf_counter_ns()
+            tau = policy.compute(s)
+            run.append(time.perf_counter_ns() - t0)
+            status.append(policy.internals()["qp_status"])
+            if not np.all(np.isfinite(tau)):
+                raise RuntimeError("non-finite torques")
+        tick += run
+        repeat_medians.append(float(np.median(run)) * 1e-3)
+    parts = (
+        _parts_reference(policy, world, states[warmup:])
+        if path == "reference"
+        else _parts_fast(policy, states[warmup:])
+    )
     st_arr = np.asarray(status)
     return {
         "task": task,
         "board_locked": locked,
+        "path": path,
         "options": options,
         "tick": _stats(tick),
+        "tick_median_per_repeat_us": repeat_medians,
         "qp_active_fraction": float(np.mean(st_arr == 1.0)),
         "fallback_fraction": float(np.mean(st_arr == 2.0)),
         "parts": {k: _stats(v) for k, v in parts.items()},
+        "load_average_1min": os.getloadavg()[0],
     }
 
 
@@ -111,19 +220,32 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ticks", type=int, default=3000)
     parser.add_argument("--warmup", type=int, default=300)
+    parser.add_argument("--repeats", type=int, default=3, help="timing passes over the same states")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
-    rows = [bench(task, locked, args.ticks, args.warmup, {}) for task, locked in CASES]
-    rows.append(bench("stand", False, args.ticks, args.warmup, {"output_qp": False, "gravity_support": False}))
-    doc = {"goal_median_us": 100.0, "machine": machine_info(), "results": rows}
+    paths = (("compiled",) if _kernels.AVAILABLE else ()) + ("numpy", "reference")
+    rows = [
+        bench(task, locked, path, args.ticks, args.warmup, {}, args.repeats) for task, locked in CASES for path in paths
+    ]
+    no_qp = {"output_qp": False, "gravity_support": False}
+    rows += [bench("stand", False, path, args.ticks, args.warmup, no_qp, args.repeats) for path in paths]
+    doc = {
+        "goal_median_us": 100.0,
+        "threads": {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "NUMBA_NUM_THREADS")},
+        "numba": _kernels.AVAILABLE,
+        "machine": machine_info(),
+        "results": rows,
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(doc, indent=1))
     for r in rows:
         t = r["tick"]
         parts = ", ".join(f"{k} {v['median_us']:.0f}" for k, v in r["parts"].items())
         print(
-            f"{r['task']:5s} locked={r['board_locked']!s:5s} {r['options']}: tick median {t['median_us']:.0f} µs, "
-            f"p99 {t['p99_us']:.0f} µs (QP active {100 * r['qp_active_fraction']:.0f} %); parts [µs]: {parts}"
+            f"{r['task']:5s} locked={r['board_locked']!s:5s} {r['path']:9s} {r['options']}: tick median "
+            f"{t['median_us']:.0f} µs (passes {', '.join(f'{x:.0f}' for x in r['tick_median_per_repeat_us'])}), "
+            f"p99 {t['p99_us']:.0f} µs (QP active {100 * r['qp_active_fraction']:.0f} %, "
+            f"load {r['load_average_1min']:.1f}); parts [µs]: {parts}"
         )
     return 0
 

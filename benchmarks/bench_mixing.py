@@ -4,26 +4,30 @@ solve modes, against a TSID-style whole-body QP on the same model.
 Timed per tick, at seeded states near the seesaw stance (plank on its stop) and the
 ``stand`` stance:
 
-``mixing.qr``     build the problem (dynamics rows, sub-policy rows) and solve it by
-                  weighted least squares / QR (§4.3.3) -- x = [q̈, λ, τ], 87 unknowns;
-``mixing.qr_elim`` the same with τ eliminated through the actuated dynamics rows
-                  (53 unknowns in the QR);
-``mixing.qp``     the same with the dynamics as equalities and the CoP, friction and
-                  torque-limit inequalities, DAQP;
-``tsid_style``    the formulation of TSID's ``InverseDynamicsFormulationAccForce``
-                  (x = [q̈, λ], the dynamics' unactuated rows and the contact
-                  constraints as equalities, CoM and posture tasks as weighted costs,
-                  contact wrench cones as inequalities, τ recovered from the actuated
-                  rows), solved by DAQP.  TSID itself (C++, needs a source build against
-                  pinocchio 3 / ``pin==4.0.0``) was not built in this environment --
-                  see docs/policy_mixing.md -- so this documented equivalent stands in
-                  for "TSID's whole-body QP step": same problem class and size, same
-                  solver class (TSID's default, eiquadprog, is also a dense active-set
-                  method).
-``state``         the shared per-tick ``DynamicsState`` (not part of either solve).
+``mixing.qr``          build the problem (dynamics rows, sub-policy rows) and solve the
+                       weighted least squares (§4.3.3) by the fast path the controller
+                       uses (``solve_qr`` default ``method="kkt"``: τ eliminated, the
+                       heavy rows kept through a regularized KKT system, one 74 × 74
+                       LU factorization);
+``mixing.qr_householder``  the same problem by the thesis's stacked QR (``dgeqrf``),
+                       x = [q̈, λ, τ], 87/88 unknowns -- the reference;
+``mixing.qr_householder_elim``  the stacked QR with τ substituted (53/54 unknowns);
+``mixing.qp``          the dynamics as equalities and the CoP, friction and torque-limit
+                       inequalities, DAQP, posed over [q̈, λ] (τ eliminated, the default);
+``mixing.qp_full``     the same QP over the full x (88 unknowns);
+``tsid_style``         the formulation of TSID's ``InverseDynamicsFormulationAccForce``
+                       on our model (x = [q̈, λ], the dynamics' unactuated rows and the
+                       contact constraints as equalities, CoM and posture tasks as
+                       weighted costs, contact wrench cones as inequalities, τ recovered
+                       from the actuated rows), solved by DAQP -- a stand-in kept beside
+                       TSID itself (``benchmarks/bench_tsid.py``, run by ``make bench-tsid``);
+``solve.*``            the solve alone of each mode, on problems built beforehand;
+``state``              the shared per-tick ``DynamicsState`` (not part of any of the above;
+                       TSID's step includes its equivalent, ``computeAllTerms``).
 
-Warm-up, then ``--ticks`` timed calls each; median and p99 in µs.  Run
-``.venv/bin/python benchmarks/bench_mixing.py`` (writes
+Warm-up, then ``--ticks`` timed calls each, the modes interleaved in ``--rounds`` rounds
+(a shared machine's load drifts; each round times every mode once); median and p99 in
+µs over all rounds.  Run ``.venv/bin/python benchmarks/bench_mixing.py`` (writes
 ``benchmarks/results/mixing.json``).
 """
 
@@ -107,7 +111,7 @@ def tsid_style_step(ctrl: MixingController, dyn: Any, com_acc_des: np.ndarray, q
     return tau_gen[ctrl.act_dofs]  # type: ignore[no-any-return]
 
 
-def _time(fn: Callable[[int], Any], n: int, warmup: int) -> dict[str, float]:
+def _time(fn: Callable[[int], Any], n: int, warmup: int) -> np.ndarray:
     for i in range(warmup):
         fn(i)
     ts = np.empty(n)
@@ -115,51 +119,88 @@ def _time(fn: Callable[[int], Any], n: int, warmup: int) -> dict[str, float]:
         t0 = time.perf_counter_ns()
         fn(i)
         ts[i] = (time.perf_counter_ns() - t0) * 1e-3
-    return {"median_us": float(np.median(ts)), "p99_us": float(np.percentile(ts, 99)), "mean_us": float(ts.mean())}
+    return ts
 
 
-def bench(task: str, ticks: int, warmup: int) -> dict[str, Any]:
+def _stats(ts: np.ndarray) -> dict[str, float]:
+    return {
+        "median_us": float(np.median(ts)),
+        "p90_us": float(np.percentile(ts, 90)),
+        "p99_us": float(np.percentile(ts, 99)),
+        "mean_us": float(ts.mean()),
+    }
+
+
+MODES: dict[str, tuple[str, dict[str, Any]]] = {
+    "qr": ("qr", {}),
+    "qr_householder": ("qr", {"method": "householder", "eliminate_torques": False}),
+    "qr_householder_elim": ("qr", {"method": "householder", "eliminate_torques": True}),
+    "qp": ("qp", {"eliminate_torques": True}),
+    "qp_full": ("qp", {"eliminate_torques": False}),
+}
+
+
+def bench(task: str, ticks: int, warmup: int, rounds: int = 3) -> dict[str, Any]:
     world = World.load(task, "ideal")
     board = -0.1745 if task == "seesaw" else 0.0
     states = _states(world, 64, board)
     out: dict[str, Any] = {"task": task, "nv": world.nv, "nu": world.nu}
-    for mode in ("qr", "qr_elim", "qp"):
-        ctrl = MixingController(world, MixingOptions(solve_mode="qp" if mode == "qp" else "qr"))
+    steps: dict[str, Callable[[int], Any]] = {}
+    unknowns: dict[str, int] = {}
+    for name, (mode, kw) in MODES.items():
+        ctrl = MixingController(world, MixingOptions(solve_mode=mode))
         q0, v0 = states[0]
         ctrl._switch(EstimatedState(0.0, q0, v0, None), ctrl.dynamics.state(q0, v0), board)
         dyns = [ctrl.dynamics.state(q, v) for q, v in states]
         ests = [EstimatedState(1.0, q, v, None) for q, v in states]
-        qp = QPSolver()
+        if mode == "qp":
+            qp = QPSolver(eliminate_torques=kw["eliminate_torques"])
+
+            def solve(problem: Any, qp: QPSolver = qp) -> Any:
+                return qp.solve(problem)
+        else:
+
+            def solve(problem: Any, kw: dict[str, Any] = kw) -> Any:
+                return solve_qr(problem, **kw)
 
         def step(
             i: int,
             ctrl: MixingController = ctrl,
             dyns: list = dyns,
             ests: list = ests,
-            mode: str = mode,
-            qp: QPSolver = qp,
+            solve: Callable[[Any], Any] = solve,
         ) -> np.ndarray:
             k = i % len(dyns)
             d = dyns[k]
             problem = ctrl.build_problem(d, ests[k], d.com[:2], d.com_vel[:2], board)
-            sol = qp.solve(problem) if mode == "qp" else solve_qr(problem, eliminate_torques=mode == "qr")
-            return sol.tau
+            return solve(problem).tau  # type: ignore[no-any-return]
 
-        out[f"mixing.{mode}"] = _time(step, ticks, warmup)
-        out[f"mixing.{mode}"]["unknowns"] = ctrl.layout.n - (ctrl.layout.nu if mode == "qr_elim" else 0)
+        steps[f"mixing.{name}"] = step
+        # the solve alone, on problems built beforehand
+        problems = [ctrl.build_problem(d, e, d.com[:2], d.com_vel[:2], board) for d, e in zip(dyns, ests, strict=True)]
+        steps[f"solve.{name}"] = lambda i, solve=solve, problems=problems: solve(problems[i % len(problems)])
+        eliminated = name == "qr" or name.endswith("_elim") or name == "qp"
+        unknowns[f"mixing.{name}"] = ctrl.layout.n - (ctrl.layout.nu if eliminated else 0)
     ctrl = MixingController(world)
     dyns = [ctrl.dynamics.state(q, v) for q, v in states]
     for d in dyns:
         _ = d.com_jdot_v  # lazy, computed once per state (as a tick would)
     rng = np.random.default_rng(1)
     post = [0.5 * rng.standard_normal(world.nu) for _ in dyns]
-    out["tsid_style"] = _time(
-        lambda i: tsid_style_step(ctrl, dyns[i % len(dyns)], np.array([0.1, 0.0, 0.0]), post[i % len(post)]),
-        ticks,
-        warmup,
+    steps["tsid_style"] = lambda i: tsid_style_step(
+        ctrl, dyns[i % len(dyns)], np.array([0.1, 0.0, 0.0]), post[i % len(post)]
     )
-    out["tsid_style"]["unknowns"] = world.nv + dyns[0].nc
-    out["state"] = _time(lambda i: ctrl.dynamics.state(*states[i % len(states)]), ticks, warmup)
+    unknowns["tsid_style"] = world.nv + dyns[0].nc
+    steps["state"] = lambda i: ctrl.dynamics.state(*states[i % len(states)])
+    samples: dict[str, list[np.ndarray]] = {k: [] for k in steps}
+    for _ in range(rounds):
+        for name, fn in steps.items():
+            samples[name].append(_time(fn, max(ticks // rounds, 1), warmup))
+    for name, parts in samples.items():
+        out[name] = _stats(np.concatenate(parts))
+        out[name]["round_medians_us"] = [float(np.median(p)) for p in parts]
+        if name in unknowns:
+            out[name]["unknowns"] = unknowns[name]
     return out
 
 
@@ -167,17 +208,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--ticks", type=int, default=2000)
     parser.add_argument("--warmup", type=int, default=200)
+    parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
     results = {
         "machine": machine_info(),
         "ticks": args.ticks,
-        "tasks": [bench(t, args.ticks, args.warmup) for t in ("seesaw", "stand")],
+        "rounds": args.rounds,
+        "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
+        "load_average": list(os.getloadavg()),
+        "tasks": [bench(t, args.ticks, args.warmup, args.rounds) for t in ("seesaw", "stand")],
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2) + "\n")
     for t in results["tasks"]:
         print(t["task"], {k: (round(v["median_us"]), round(v["p99_us"])) for k, v in t.items() if isinstance(v, dict)})
+    print("load average", results["load_average"])
 
 
 if __name__ == "__main__":

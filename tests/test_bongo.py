@@ -14,10 +14,14 @@ from ipcontrol import cli
 from ipcontrol.cascade.bongo import BongoOptions, BongoRHCController, balanced_reference
 from ipcontrol.dynamics import DynamicsModel
 from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.models import FeatureMap, resolve_features
+from ipcontrol.models.cache import ModelCache
+from ipcontrol.models.reduce import Inflation
 from ipcontrol.policies.base import ControllerContext
 from ipcontrol.sim.config import TrialConfig
 from ipcontrol.sim.runner import build_worlds, model_error_rng, model_world_for, run_trial
+from ipcontrol.systems import PlantSystem
 from ipcontrol.systems.base import SystemState
 from ipcontrol.world import World
 
@@ -46,8 +50,10 @@ def test_balanced_reference_puts_the_com_over_the_roller_close_to_the_stance() -
 def test_options_are_checked_with_the_valid_choices() -> None:
     with pytest.raises(InvalidChoice, match="horizon"):
         BongoOptions.from_dict({"horizn": 12})
-    with pytest.raises(InvalidValue, match="not implemented yet; implemented: linear"):
-        BongoOptions(model="library").validate()
+    with pytest.raises(InvalidChoice, match="linear, relinearize, library"):
+        BongoOptions(model="lwr").validate()
+    with pytest.raises(InvalidChoice, match="com_bias, none"):
+        BongoOptions(observer="kalman").validate()
     with pytest.raises(InvalidChoice, match="fixed-body, free-body, two-link"):
         BongoOptions(reduced_model="tiny").validate()
     with pytest.raises(InvalidValue, match="node_dt"):
@@ -113,7 +119,7 @@ def test_mass_error_scope_models_leaves_the_running_model_exact() -> None:
     ("argv", "fragment"),
     [
         (["run", "bongo", "--gain-scale", "kp=2"], "need --controller rhc"),
-        (["run", "bongo", "--controller", "rhc", "--model", "library"], "not implemented yet"),
+        (["run", "bongo", "--controller", "rhc", "--model", "lwr"], "invalid choice"),
         (["run", "bongo", "--controller", "rhc", "--gain-scale", "kp=-1"], "positive"),
         (["run", "bongo", "--controller", "rhc", "--gain-scale", "ki=2"], "kp=X,kd=Y"),
         (["run", "bongo", "--controller", "rhc", "--horizon", "0"], "horizon"),
@@ -167,3 +173,35 @@ def test_cli_flags_fill_the_controller_options(tmp_path: object) -> None:
         "reduced_model": "free-body",
     }
     assert seen[0].mass_error_scope == "controller"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["relinearize", "library"])
+def test_nonlinear_task_models_run_control_ticks_with_finite_torques(kind: str) -> None:
+    """``--model relinearize|library``: the SQP over the node-model callable runs in the
+    control loop; from a state 4 cm off the reference (outside the reference cell, in
+    the library's span) the relinearization builds a model and the plan differs from the
+    single linear model's."""
+    world = World.load("bongo", "ideal")
+    cache = ModelCache()
+    c = BongoRHCController(world, BongoOptions(model=kind), cache=cache)
+    lin = BongoRHCController(world, BongoOptions(), cache=cache)
+    assert not c.task.solver.is_linear and lin.task.solver.is_linear
+    if kind == "library":
+        assert len(c.nonlinear) == 5 and c.nonlinear_stats.builds == 4
+    system = PlantSystem(world)
+    off = np.zeros(c.model.n_states)
+    off[0] = 0.04  # the roller 4 cm to the side, the body carried along (inflated state)
+    x, res = Inflation(system, c.task.fmap, system.reference_state())(c.task.x_target + off)
+    assert res < 1e-6
+    state = EstimatedState(0.0, np.array(x.qpos), np.array(x.qvel), None)
+    for k in range(3):
+        state.time = 0.001 * k
+        tau = c.compute(state)
+        assert tau.shape == (world.nu,) and np.all(np.isfinite(tau))
+        assert c.task.solution.status in ("optimal", "max_iterations"), c.task.solution
+    u_lin = [lin.compute(state) for _ in range(3)]
+    assert np.all(np.isfinite(u_lin))
+    if kind == "relinearize":
+        assert c.nonlinear_stats.builds >= 1
+    assert not np.allclose(c.task.solution.U, lin.task.solution.U, atol=1e-6)

@@ -304,7 +304,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--model",
         choices=("linear", "relinearize", "library"),
         default=None,
-        help="rhc: task-policy model (default linear; relinearize and library are not implemented yet)",
+        help="rhc: task-policy model: linear (default), relinearize (SQP over relinearizations at the predicted "
+        "states), library (SQP over an LWR library of models at several roller/board states)",
     )
     run.add_argument(
         "--reduced-model",

@@ -12,13 +12,18 @@ A two-level :class:`~ipcontrol.cascade.Cascade`:
   command, built once at configuration time through the model cache.
 
 Per tick the task policy evaluates the features on the controller's estimate (plus
-the configured CoM-estimate offset), solves its horizon every ``solve_every`` ticks
-(default 1: every tick, warm-started) and sets ``u0`` as the base policy's command.
+the configured CoM-estimate offset), passes them through the offset-free CoM-bias
+observer (:mod:`ipcontrol.policies.rhc.observer`; ``observer="none"``: a 30 ms
+low-pass), solves its horizon every ``solve_every`` ticks (default 1: every tick,
+warm-started) and sets ``u0`` as the base policy's command.  The task model is the
+single linear model (default) or, with ``model="relinearize"|"library"``, a node-model
+callable for SQP (:mod:`ipcontrol.cascade.bongo_models`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -37,15 +42,39 @@ from ipcontrol.systems import PlantSystem
 from ipcontrol.systems.base import SystemState
 from ipcontrol.world.world import World
 
+LOG = logging.getLogger(__name__)
+
 REDUCED_MODELS: dict[str, str] = {"fixed-body": "fixed_body", "free-body": "free_body", "two-link": "two_link"}
 """``--reduced-model`` choices → feature sets (thesis Table 3.1)."""
-MODEL_KINDS: tuple[str, ...] = ("linear",)
-"""Task-model variants implemented (``relinearize`` and ``library`` are not yet)."""
-MODEL_KINDS_PLANNED: tuple[str, ...] = ("relinearize", "library")
+MODEL_KINDS: tuple[str, ...] = ("linear", "relinearize", "library")
+"""Task-model variants: the single linear model; SQP over relinearizations at the
+predicted states (:class:`~ipcontrol.cascade.bongo_models.GridRelinearization`); SQP over
+the LWR library (:func:`~ipcontrol.cascade.bongo_models.build_library`)."""
+LIBRARY_OFFSETS: dict[str, tuple[float, ...]] = {"roller.x": (-0.03, 0.03), "pose.board_tilt": (-0.1, 0.1)}
+"""``model="library"``: the library's models are linearized at the reference and at
+these offsets of the named features (board/roller states, §3.6.2)."""
 
 STATE_SCALES: dict[str, float] = {"m": 0.05, "rad": 0.05, "m/s": 0.2, "rad/s": 0.2}
 """Default characteristic size of a feature by its unit (the CoM-relative position,
 tighter, gets 0.02 m and its rate 0.1 m/s)."""
+OBSERVERS: tuple[str, ...] = ("com_bias", "none")
+"""``observer`` choices: offset-free CoM-bias Kalman filter, or none."""
+BIAS_FEATURES: tuple[str, ...] = ("com_rel_roller.x", "com.x", "pendulum.angle")
+"""The feature that carries the CoM-estimate bias (the first of these in the model)."""
+OBSERVER_MEASUREMENT: dict[str, float] = {
+    "m": 1e-3,
+    "rad": 1e-3,
+    "cmd": 1e-3,
+    "m/s": 0.03,
+    "rad/s": 0.03,
+    "cmd/s": 0.03,
+}
+"""Measurement noise std per feature unit (the estimator's rate noise is ≈ 0.03 m/s)."""
+OBSERVER_PROCESS: dict[str, float] = {"m": 1e-3, "rad": 1e-3, "cmd": 1e-3, "m/s": 0.05, "rad/s": 0.05, "cmd/s": 0.05}
+"""Process noise std per feature unit [unit/√s] (model error of the reduced model)."""
+OBSERVER_INITIAL: dict[str, float] = {"m": 0.05, "rad": 0.05, "cmd": 0.05, "m/s": 0.1, "rad/s": 0.1, "cmd/s": 0.1}
+"""Prior spread of the state at the first tick about the model's reference (the bias: 2 cm)."""
+OBSERVER_INITIAL_BIAS = 0.02
 _STATUS_CODE = {"optimal": 0.0, "max_iterations": 1.0, "infeasible_held": 2.0, "solver_failed_held": 3.0}
 
 
@@ -57,13 +86,33 @@ class BongoOptions:
         horizon: RHC nodes.
         node_dt: node spacing = reduced-model interval [s].
         model: task-model variant (:data:`MODEL_KINDS`).
+        sqp_iterations: SQP iterations per solve for ``relinearize``/``library``.
+        relinearize_cell: ``relinearize``: grid cell size as a multiple of each
+            feature's state scale (relinearization points are snapped to the grid).
         reduced_model: feature set (:data:`REDUCED_MODELS`).
         gain_scale_kp, gain_scale_kd: factors on the base policy's stiffness and damping.
         solve_every: ticks between RHC solves (the command is held between).
-        com_bias_time_s: time constant [s] of the CoM-estimate bias estimator (0: off,
-            our addition): the bias is the low-passed CoM-relative feature, and it is
-            subtracted from it -- balanced, the true CoM cannot stay off the roller, so
-            the long-run mean of its estimate is the estimate's error.
+        com_bias_time_s: time constant [s] of the low-pass CoM-estimate bias estimator
+            (0: off; superseded by ``observer``): the bias is the low-passed CoM-relative
+            feature, and it is subtracted from it.
+        model_anchor: ``"target"`` (default): the linear task model is used as a
+            deviation model about the target state (its ``A``, ``B``; ``x_ref = x_next
+            = x_target``); ``"model"``: with its own linearization point and one-node
+            drift ``x̂_next − x̂_ref`` (equal to the target and zero on the nominal model;
+            with ``--mass-error`` the model world's reference is not at rest: seed 100
+            drifts 1.3 cm/s in roller rate over one node).
+        observer: ``"com_bias"`` (default): offset-free estimation -- a Kalman filter on
+            the task model augmented with a constant bias on the CoM feature
+            (:class:`~ipcontrol.policies.rhc.observer.BiasObserver`; docs/rhc.md) gives
+            the RHC the bias-corrected state, replacing ``feature_filter_s``;
+            ``"none"``: the low-passed features as measured.  A task model without a
+            continuous equivalent (a real eigenvalue ``<= -1e-3`` per node, e.g. -1.22 on
+            the contact plant with kd ×2) runs without the observer (logged warning;
+            trace ``ctrl.observer_active`` = 0).
+        observer_bias_noise: the bias random walk [feature units/√s] (larger: faster,
+            noisier bias estimate after the start transient).
+        observer_process_scale: factor on the default per-unit process noise
+            (:data:`OBSERVER_PROCESS`).
         pose_state: add the body's pose along the command axis and its rate
             (:func:`pose_features`) to the reduced model's features.
         feature_filter_s: time constant of the first-order low-pass on the estimated
@@ -80,12 +129,18 @@ class BongoOptions:
     horizon: int = 12
     node_dt: float = 0.2
     model: str = "linear"
+    sqp_iterations: int = 2
+    relinearize_cell: float = 0.5
     reduced_model: str = "fixed-body"
     gain_scale_kp: float = 1.0
     gain_scale_kd: float = 1.0
     solve_every: int = 1
     feature_filter_s: float = 0.03
     com_bias_time_s: float = 0.0
+    model_anchor: str = "target"
+    observer: str = "com_bias"
+    observer_bias_noise: float = 0.001
+    observer_process_scale: float = 1.0
     pose_state: bool = True
     action_bound: float = 0.1
     state_scale: tuple[float, ...] | None = None
@@ -105,21 +160,31 @@ class BongoOptions:
         return cls(**opts).validate()
 
     def validate(self) -> BongoOptions:
-        if self.model in MODEL_KINDS_PLANNED:
-            raise InvalidValue(
-                f"rhc model {self.model!r} is not implemented yet; implemented: {', '.join(MODEL_KINDS)}"
-            )
         if self.model not in MODEL_KINDS:
-            raise InvalidChoice("rhc model", self.model, MODEL_KINDS + MODEL_KINDS_PLANNED)
+            raise InvalidChoice("rhc model", self.model, MODEL_KINDS)
+        if not (isinstance(self.sqp_iterations, int) and 1 <= self.sqp_iterations <= 20):
+            raise InvalidValue(f"sqp_iterations must be an integer in [1, 20], got {self.sqp_iterations!r}")
         if self.reduced_model not in REDUCED_MODELS:
             raise InvalidChoice("reduced model", self.reduced_model, tuple(REDUCED_MODELS))
+        if self.model_anchor not in ("target", "model"):
+            raise InvalidChoice("rhc model_anchor", self.model_anchor, ("target", "model"))
+        if self.observer not in OBSERVERS:
+            raise InvalidChoice("rhc observer", self.observer, OBSERVERS)
         if self.reference not in ("balanced", "stance"):
             raise InvalidChoice("rhc reference", self.reference, ("balanced", "stance"))
         if not (isinstance(self.horizon, int) and 1 <= self.horizon <= 100):
             raise InvalidValue(f"horizon must be an integer in [1, 100] nodes, got {self.horizon!r}")
         if not (isinstance(self.solve_every, int) and self.solve_every >= 1):
             raise InvalidValue(f"solve_every must be an integer >= 1, got {self.solve_every!r}")
-        for name in ("node_dt", "gain_scale_kp", "gain_scale_kd", "action_bound"):
+        for name in (
+            "node_dt",
+            "gain_scale_kp",
+            "gain_scale_kd",
+            "action_bound",
+            "observer_bias_noise",
+            "observer_process_scale",
+            "relinearize_cell",
+        ):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise InvalidValue(f"rhc option {name} must be a positive number, got {v!r}")
@@ -222,7 +287,9 @@ def state_weights(model: ReducedModel, options: BongoOptions) -> tuple[float, ..
 
 
 def _solver(node_model: Any, options: BongoOptions, x_target: np.ndarray, q_diag: tuple[float, ...]) -> Any:
-    from ipcontrol.policies.rhc import RecedingHorizonController, RHCOptions
+    from ipcontrol.policies.rhc import NodeModel, RecedingHorizonController, RHCOptions
+
+    linear = isinstance(node_model, NodeModel)
 
     opts = RHCOptions(
         state_weight=q_diag,
@@ -233,9 +300,41 @@ def _solver(node_model: Any, options: BongoOptions, x_target: np.ndarray, q_diag
         decay=options.decay,
         terminal_weight=options.terminal_weight,
         action_bound=options.action_bound,
-        max_iterations=1,
+        max_iterations=1 if linear else options.sqp_iterations,
     )
-    return RecedingHorizonController(node_model, opts, x_target=x_target)
+    if linear:
+        return RecedingHorizonController(node_model, opts, x_target=x_target)
+    return RecedingHorizonController(node_model, opts, x_target=x_target, n_state=len(q_diag), n_action=1)
+
+
+def _anchored_model(model: ReducedModel, x_target: np.ndarray) -> Any:
+    """The reduced model's ``A``, ``B`` as a deviation model about the target state
+    (``x_ref = x_next = x_target``): model errors change the predicted dynamics, not
+    the equilibrium the features are measured against (thesis §6.3)."""
+    from ipcontrol.policies.rhc import NodeModel
+
+    return NodeModel(model.A, model.B, np.asarray(x_target, dtype=float), np.asarray(x_target, dtype=float))
+
+
+def _observer(model: ReducedModel, node_model: Any, options: BongoOptions, control_dt: float) -> Any:
+    """The offset-free CoM-bias observer of the task model (``options.observer``)."""
+    from ipcontrol.policies.rhc.observer import BiasObserver, ObserverNoise
+
+    idx = [i for i, f in enumerate(model.features) if f in BIAS_FEATURES]
+    if not idx:
+        raise InvalidValue(
+            f"rhc observer {options.observer!r} needs one of the features {', '.join(BIAS_FEATURES)}; "
+            f"the model has {', '.join(model.features)} (use observer=none)"
+        )
+    first = min(idx, key=lambda i: BIAS_FEATURES.index(model.features[i]))
+    units = model.feature_units
+    noise = ObserverNoise(
+        measurement=tuple(OBSERVER_MEASUREMENT.get(u, 1e-3) for u in units),
+        process=tuple(options.observer_process_scale * OBSERVER_PROCESS.get(u, 1e-3) for u in units),
+        bias=options.observer_bias_noise,
+    )
+    initial = (*(OBSERVER_INITIAL.get(u, 0.05) for u in units), OBSERVER_INITIAL_BIAS)
+    return BiasObserver(node_model, model.interval, control_dt, [first], noise, initial_std=initial)
 
 
 class TaskPolicy:
@@ -253,6 +352,8 @@ class TaskPolicy:
             feature names).
         target_qpos: the pose (at rest) whose features the cost pulls towards
             (default: the model's linearization state).
+        node_model: the RHC's model (default: the single linear ``model``; a callable
+            ``(x, u) -> NodeModel`` for ``relinearize``/``library``).
     """
 
     name = "rhc_task"
@@ -266,6 +367,7 @@ class TaskPolicy:
         control_dt: float = 0.001,
         features: tuple[str | Feature, ...] | None = None,
         target_qpos: np.ndarray | None = None,
+        node_model: Any = None,
     ) -> None:
         self.model = model
         self.options = options
@@ -278,7 +380,13 @@ class TaskPolicy:
             if target_qpos is None
             else self.fmap(SystemState(np.asarray(target_qpos, dtype=float), np.zeros(world.nv)))
         )
-        self.solver = _solver(_node_model(model), options, self.x_target, state_weights(model, options))
+        if node_model is not None:
+            self.node_model = node_model
+        elif options.model_anchor == "target":
+            self.node_model = _anchored_model(model, self.x_target)
+        else:
+            self.node_model = _node_model(model)
+        self.solver = _solver(self.node_model, options, self.x_target, state_weights(model, options))
         self.command = np.zeros(model.n_actions)
         self.solution: Any = None
         self._tick = 0
@@ -296,10 +404,23 @@ class TaskPolicy:
         self._com = com[0] if com else -1
         self._started = False
         self.x_hat = np.array(self.x_target)
+        linear = self.node_model if node_model is None else _node_model(model)
+        self.observer: Any = None
+        self.observer_error = ""
+        if options.observer != "none":
+            try:
+                self.observer = _observer(model, linear, options, control_dt)
+            except InvalidValue as exc:  # e.g. no continuous model: run with the low-pass
+                if "no continuous model" not in str(exc):
+                    raise
+                self.observer_error = str(exc)
+                LOG.warning("rhc observer off (the 30 ms feature low-pass instead): %s", exc)
 
     def features(self, state: EstimatedState) -> np.ndarray:
-        """x̂ = R(estimate) + CoM-estimate offset (unfiltered)."""
-        return self.fmap(SystemState(state.qpos, state.qvel)) + self.offset
+        """x̂ = R(estimate) + CoM-estimate offset (unfiltered).  R reads the tick's
+        shared kinematics (``state.kinematics``, computed by the estimator) when they
+        are those of this state, else computes them (:meth:`FeatureMap.at`)."""
+        return self.fmap.at(state) + self.offset
 
     def internal_state(self) -> np.ndarray:
         """The feature filter's state: part of this level's closed-loop state (Fig. 4.5)
@@ -311,13 +432,18 @@ class TaskPolicy:
 
     def compute(self, state: EstimatedState) -> np.ndarray:
         raw = self.features(state)
-        if self._beta > 0:
+        if self.observer is not None:
+            est = self.observer.update(raw, self.command)  # the command applied since the last tick
+            self.x_hat, self.bias, self._started = est.x, float(est.d[0]), True
+        elif self._beta > 0:
             if not self._started:
                 self.bias = 0.0
             self.bias += self._beta * (float(raw[self._com]) - self.bias)
             raw = raw.copy()
             raw[self._com] -= self.bias
-        if not self._started:
+        if self.observer is not None:
+            pass
+        elif not self._started:
             self.x_hat, self._started = raw, True
         else:
             self.x_hat = self.x_hat + self._alpha * (raw - self.x_hat)
@@ -364,6 +490,8 @@ class BongoRHCController:
         # equilibrium of the model it describes (thesis §6.2.1, §6.3)
         self.model_reference_qpos = self._reference(self.model_world)
         self.cache = cache if cache is not None else ModelCache()
+        self.nonlinear: Any = None
+        self.nonlinear_stats: Any = None
         self.com_offset_x = float(com_offset_x)
         self.cascade = Cascade(
             world,
@@ -401,9 +529,38 @@ class BongoRHCController:
 
         def make(w: World, m: ReducedModel | None) -> TaskPolicy:
             assert m is not None
-            return TaskPolicy(w, m, opt, self.com_offset_x, features=feats, target_qpos=self.reference_qpos)
+            node_model = self._nonlinear_model(opt, m, feats) if opt.model != "linear" else None
+            return TaskPolicy(
+                w, m, opt, self.com_offset_x, features=feats, target_qpos=self.reference_qpos, node_model=node_model
+            )
 
         return Level("rhc", make, spec)
+
+    def _nonlinear_model(self, opt: BongoOptions, model: ReducedModel, feats: tuple[str | Feature, ...]) -> Any:
+        """The ``relinearize``/``library`` node-model callable, on the model-building
+        closed loop (the base policy on the model world, as the cascade reduces it)."""
+        from ipcontrol.cascade import bongo_models as bm
+        from ipcontrol.models.actions import resolve_actions
+        from ipcontrol.policies.rhc import library_model
+        from ipcontrol.systems import ClosedLoop
+
+        mw = self.model_world
+        system = ClosedLoop(PlantSystem(mw, 0.001), BasePosePolicy(mw, opt.base_options(self.model_reference_qpos)))
+        fmap = FeatureMap(mw, resolve_features(mw, list(feats)))
+        acts = resolve_actions(mw, ["command.0"], system.input_kind, system.input_size)
+        scales = np.array([1.0 / math.sqrt(q) for q in state_weights(model, opt)])
+        if opt.model == "relinearize":
+            self.nonlinear = bm.GridRelinearization(
+                system, fmap, acts, opt.node_dt, model, opt.relinearize_cell * scales, cache=self.cache
+            )
+            self.nonlinear_stats = self.nonlinear.stats
+            return self.nonlinear
+        offsets = {model.features.index(f): o for f, o in LIBRARY_OFFSETS.items() if f in model.features}
+        points = bm.library_points(model, offsets)
+        self.nonlinear, self.nonlinear_stats = bm.build_library(
+            system, fmap, acts, opt.node_dt, model, points, scales, cache=self.cache
+        )
+        return library_model(self.nonlinear)
 
     @classmethod
     def from_context(cls, context: Any) -> BongoRHCController:
@@ -444,7 +601,10 @@ class BongoRHCController:
         self._int["rhc_status"] = _STATUS_CODE.get(sol.status, 9.0) if sol is not None else -1.0
         self._int["rhc_iterations"] = float(sol.iterations) if sol is not None else 0.0
         self._int["rhc_cost"] = float(sol.cost) if sol is not None else 0.0
+        self._int["rhc_solve_us"] = float(sol.solve_us) if sol is not None else 0.0
+        self._int["model_builds"] = float(self.nonlinear_stats.builds) if self.nonlinear_stats is not None else 0.0
         self._int["com_bias"] = float(task.bias)
+        self._int["observer_active"] = 1.0 if getattr(task, "observer", None) is not None else 0.0
         base = self.cascade.base.internals()
         self._int["base_qp_status"] = float(base["qp_status"])
         self._int["base_fallbacks"] = float(base["fallbacks"])

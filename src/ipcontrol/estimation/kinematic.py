@@ -14,6 +14,11 @@ controller's model from one :class:`~ipcontrol.sim.sensors.Measurement`:
 
 :class:`TruthEstimator` hands the controller the simulator's own state, for
 comparisons.  Both write into a preallocated :class:`EstimatedState`.
+
+The kinematics of the estimator's last pass are kept: :attr:`EstimatedState.kinematics`
+is the tick's :class:`~ipcontrol.estimation.kinematics.StateKinematics` (positions,
+centre of mass and body velocities at exactly the estimate), which the task features
+read instead of recomputing them.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
+from ipcontrol.estimation.kinematics import StateKinematics
 from ipcontrol.world.world import World
 
 if TYPE_CHECKING:  # the sensors live in the simulation layer, which imports this one
@@ -39,12 +45,26 @@ class EstimatedState:
         qpos: generalized positions in the controller model's coordinates.
         qvel: generalized velocities.
         measurement: the measurement it was built from (``None`` for truth).
+        kinematics: the tick's shared kinematics at this state (set by the
+            estimator; ``None`` when nobody computed them).  Read them through
+            :meth:`StateKinematics.matches` (e.g. :meth:`FeatureMap.at
+            <ipcontrol.models.features.FeatureMap.at>`), which checks that they
+            describe exactly ``(qpos, qvel)``.
     """
 
     time: float
     qpos: np.ndarray
     qvel: np.ndarray
     measurement: Measurement | None
+    kinematics: StateKinematics | None = None
+
+
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """``index`` as a slice when it is a contiguous ascending range (cheaper to index with)."""
+    idx = np.asarray(index, dtype=int)
+    if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+        return slice(int(idx[0]), int(idx[0]) + idx.size)
+    return idx
 
 
 class KinematicEstimator:
@@ -58,7 +78,8 @@ class KinematicEstimator:
 
     def __init__(self, world: World, roller_velocity_cutoff_hz: float = 10.0) -> None:
         self.world = world
-        self.data = mujoco.MjData(world.model)
+        self.kinematics = StateKinematics(world)
+        self.data = self.kinematics.data
         m = world.model
         self._root_q = int(m.jnt_qposadr[m.joint("root").id])
         self._root_v = int(m.jnt_dofadr[m.joint("root").id])
@@ -69,6 +90,41 @@ class KinematicEstimator:
         self._roller_xdot = 0.0
         self._jacp = np.zeros((3, m.nv))
         self._jacr = np.zeros((3, m.nv))
+        self._aq = _as_slice(world.actuated_qpos)
+        self._av = _as_slice(world.actuated_dofs)
+        self._q0_root = self._q0.copy()  # the stance with the pelvis at the origin, unrotated
+        self._q0_root[self._root_q : self._root_q + 7] = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+        self._soles = [
+            (int(sid), np.asarray(world.sole_in_support[side][0], dtype=float))
+            for side, sid in world.sole_sites.items()
+        ]
+        self._flat = np.zeros(9)
+        self._quats = np.zeros((3, 4))
+        self._pelvis = int(m.jnt_bodyid[m.joint("root").id])
+        self._closed_form = self._free_root_blocks()
+
+    def _free_root_blocks(self) -> bool:
+        """Whether the root's Jacobian blocks have the free joint's closed form:
+        translational columns = identity at every site, rotational columns = the
+        pelvis frame's axes (its ``xmat``).  Then the angular velocity is
+        ``R_pelvisᵀ·(...)`` and the least-squares linear velocity over the soles is
+        their mean -- the exact solutions of the systems ``np.linalg.solve`` and
+        ``lstsq`` solve in general (which differ from them by rounding only)."""
+        m, d = self.world.model, mujoco.MjData(self.world.model)
+        m_type = m.jnt_type[m.joint("root").id]
+        if m_type != mujoco.mjtJoint.mjJNT_FREE:
+            return False
+        d.qpos[:] = self._q0
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        rv = self._root_v
+        jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_jacBody(m, d, None, jacr, self._torso)
+        ok = bool(np.array_equal(jacr[:, rv + 3 : rv + 6], d.xmat[self._pelvis].reshape(3, 3)))
+        for sid, _ in self._soles:
+            mujoco.mj_jacSite(m, d, jacp, None, sid)
+            ok = ok and bool(np.array_equal(jacp[:, rv : rv + 3], np.eye(3)))
+        return ok
 
     def reset(self) -> None:
         self._roller_prev = None
@@ -78,9 +134,8 @@ class KinematicEstimator:
         w = self.world
         if not w.has_board:
             return 0.0, 0.0, 0.0, 0.0
-        bq = meas.board_quat
-        flat = np.zeros(9)
-        mujoco.mju_quat2Mat(flat, bq)
+        flat = self._flat
+        mujoco.mju_quat2Mat(flat, meas.board_quat)
         mat = flat.reshape(3, 3)
         angle = float(np.arctan2(-mat[2, 0], mat[0, 0]))
         rate = float((mat @ meas.board_gyro)[1])
@@ -100,64 +155,77 @@ class KinematicEstimator:
         return x, self._roller_xdot, angle, rate
 
     def estimate(self, meas: Measurement, out: EstimatedState) -> EstimatedState:
-        """Fill ``out`` with the state reconstructed from ``meas``."""
+        """Fill ``out`` with the state reconstructed from ``meas`` (and
+        ``out.kinematics`` with the kinematics at it)."""
         w, m, d = self.world, self.world.model, self.data
-        qpos, qvel = out.qpos, out.qvel
-        qpos[:] = self._q0
+        self.kinematics.invalidate()
+        # built in place on the kinematics' MjData, copied to ``out`` at the end
+        qpos, qvel = d.qpos, d.qvel
+        qpos[:] = self._q0_root
         qvel[:] = 0.0
-        qpos[w.actuated_qpos] = meas.joint_pos
-        qvel[w.actuated_dofs] = meas.joint_vel
+        qpos[self._aq] = meas.joint_pos
+        qvel[self._av] = meas.joint_vel
         x, xd, th, thd = self._prop(meas)
         w.set_prop_coordinates(qpos, qvel, x, xd, th, thd)
         rq, rv = self._root_q, self._root_v
         # 1) orientation: torso orientation = pelvis orientation * trunk rotation
-        qpos[rq : rq + 3] = 0.0
-        qpos[rq + 3 : rq + 7] = (1.0, 0.0, 0.0, 0.0)
-        d.qpos[:] = qpos
+        #    (kinematics with the pelvis at the origin, unrotated)
         mujoco.mj_kinematics(m, d)
-        trunk = d.xquat[self._torso].copy()  # torso orientation relative to pelvis
-        inv = np.zeros(4)
+        trunk, inv, pelvis = self._quats
+        trunk[:] = d.xquat[self._torso]  # torso orientation relative to pelvis
         mujoco.mju_negQuat(inv, trunk)
-        pelvis = np.zeros(4)
         mujoco.mju_mulQuat(pelvis, meas.imu_quat, inv)
         mujoco.mju_normalize4(pelvis)
         qpos[rq + 3 : rq + 7] = pelvis
         # 2) position: soles where the stance put them on their (estimated) support
-        d.qpos[:] = qpos
         mujoco.mj_kinematics(m, d)
         hp, hm = d.xpos[w.support_body], d.xmat[w.support_body].reshape(3, 3)
         shift = np.zeros(3)
-        for side, sid in w.sole_sites.items():
-            target = hp + hm @ w.sole_in_support[side][0]
+        for sid, p_support in self._soles:
+            target = hp + hm @ p_support
             shift += target - d.site_xpos[sid]
-        qpos[rq : rq + 3] = shift / len(w.sole_sites)
+        qpos[rq : rq + 3] = shift / len(self._soles)
         # 3) velocities: gyro through the torso Jacobian; soles move with the support
-        d.qpos[:] = qpos
-        d.qvel[:] = qvel
+        #    (the root's velocity is still zero here)
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         jacp, jacr = self._jacp, self._jacr
         mujoco.mj_jacBody(m, d, None, jacr, self._torso)
         omega_world = d.xmat[self._torso].reshape(3, 3) @ meas.imu_gyro
         ang = slice(rv + 3, rv + 6)
-        rest = jacr @ qvel - jacr[:, ang] @ qvel[ang]
-        qvel[ang] = np.linalg.solve(jacr[:, ang], omega_world - rest)
         lin = slice(rv, rv + 3)
-        rows, rhs = [], []
-        for sid in w.sole_sites.values():
-            mujoco.mj_jacSite(m, d, jacp, None, sid)
-            sole_vel = jacp @ qvel - jacp[:, lin] @ qvel[lin]
-            support_vel = np.zeros(3)
-            if w.support_body:
-                mujoco.mj_jac(m, d, jacp, None, d.site_xpos[sid], w.support_body)
-                support_vel = jacp @ qvel
+        if self._closed_form:
+            # jacr[:, ang] is the pelvis rotation R: its inverse is Rᵀ
+            qvel[ang] = d.xmat[self._pelvis].reshape(3, 3).T @ (omega_world - jacr @ qvel)
+            # jacp[:, lin] is the identity for every sole: least squares = the mean
+            total = np.zeros(3)
+            for sid, _ in self._soles:
                 mujoco.mj_jacSite(m, d, jacp, None, sid)
-            rows.append(jacp[:, lin].copy())
-            rhs.append(support_vel - sole_vel)
-        A, b = np.vstack(rows), np.concatenate(rhs)
-        qvel[lin] = np.linalg.lstsq(A, b, rcond=None)[0]
+                total -= jacp @ qvel
+                if w.support_body:
+                    mujoco.mj_jac(m, d, jacp, None, d.site_xpos[sid], w.support_body)
+                    total += jacp @ qvel
+            qvel[lin] = total / len(self._soles)
+        else:
+            rest = jacr @ qvel - jacr[:, ang] @ qvel[ang]
+            qvel[ang] = np.linalg.solve(jacr[:, ang], omega_world - rest)
+            rows, rhs = [], []
+            for sid, _ in self._soles:
+                mujoco.mj_jacSite(m, d, jacp, None, sid)
+                sole_vel = jacp @ qvel - jacp[:, lin] @ qvel[lin]
+                support_vel = np.zeros(3)
+                if w.support_body:
+                    mujoco.mj_jac(m, d, jacp, None, d.site_xpos[sid], w.support_body)
+                    support_vel = jacp @ qvel
+                    mujoco.mj_jacSite(m, d, jacp, None, sid)
+                rows.append(jacp[:, lin].copy())
+                rhs.append(support_vel - sole_vel)
+            qvel[lin] = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
+        out.qpos[:] = qpos
+        out.qvel[:] = qvel
         out.time = meas.time
         out.measurement = meas
+        out.kinematics = self.kinematics.finish(qvel)
         return out
 
 
@@ -169,4 +237,5 @@ class TruthEstimator:
         out.qpos[:] = qpos
         out.qvel[:] = qvel
         out.measurement = None
+        out.kinematics = None
         return out

@@ -3,7 +3,9 @@
 Items (data-producing functions; plots are separate):
 
 ``a``  Fig. 6.4: 10 s with a 50 N, 0.2 s lateral push on the roller at t = 2 s and a
-       1 cm offset in the estimated CoM; and each alone (and a 2 mm offset).
+       1 cm offset in the estimated CoM (seeds 0-2), the offset alone (seeds 0-2), a
+       -1 cm offset with the push, the push alone, and the push + 1 cm without the
+       offset-free observer (``observer=none``).
 ``b``  Fig. 6.5: the base policy's stiffness and damping each doubled and halved
        (4 runs); the task model is rebuilt by the cascade, nothing else changes.
 ``c``  Fig. 6.6: 20 trials, every link mass perturbed by a seeded uniform factor within
@@ -11,6 +13,8 @@ Items (data-producing functions; plots are separate):
        the same 20 seeds with the whole controller's model perturbed.
 ``d``  Table 3.1: each of the three reduced models (fixed-body, free-body, two-link).
 ``e``  items a-d on the ``contact`` plant (c with 5 seeds per scope to bound run time).
+``f``  the task-model variants (``model`` = linear, relinearize, library; §4.10, §3.6.2):
+       nominal and push + 1 cm offset, seed 0, with the RHC solve time per tick.
 
 Run ``python -m ipcontrol.experiments.bongo a|b|c|d|e [--plant ideal] [--jobs 2]``;
 results go to ``benchmarks/results/bongo_<item>_<plant>.json`` and figures to
@@ -28,10 +32,13 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ipcontrol.errors import InvalidChoice
 from ipcontrol.sim.config import Push, TrialConfig
 
-ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e")
+ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e", "f")
+MODEL_KINDS: tuple[str, ...] = ("linear", "relinearize", "library")
 PUSH = Push("roller", 50.0, 2.0, 0.2)
 GAIN_SCALES: tuple[tuple[str, float, float], ...] = (
     ("kp x2", 2.0, 1.0),
@@ -40,6 +47,7 @@ GAIN_SCALES: tuple[tuple[str, float, float], ...] = (
     ("kd x0.5", 1.0, 0.5),
 )
 MC_SEEDS: tuple[int, ...] = tuple(range(100, 120))
+A_SEEDS: tuple[int, ...] = (0, 1, 2)
 
 
 def config(plant: str = "ideal", seed: int = 0, duration_s: float = 10.0, **changes: Any) -> TrialConfig:
@@ -59,12 +67,20 @@ def config(plant: str = "ideal", seed: int = 0, duration_s: float = 10.0, **chan
 def item_configs(item: str, plant: str = "ideal") -> list[tuple[str, TrialConfig]]:
     """The labelled trials of one item."""
     if item == "a":
-        return [
-            ("push 50 N + 1 cm CoM offset", config(plant, 0, pushes=(PUSH,), com_offset_m=0.01)),
-            ("push 50 N only", config(plant, 0, pushes=(PUSH,))),
-            ("1 cm CoM offset only", config(plant, 0, com_offset_m=0.01)),
-            ("2 mm CoM offset only", config(plant, 0, com_offset_m=0.002)),
-        ]
+        out = []
+        for s in A_SEEDS:
+            out.append((f"push 50 N + 1 cm CoM offset, seed {s}", config(plant, s, pushes=(PUSH,), com_offset_m=0.01)))
+            out.append((f"1 cm CoM offset only, seed {s}", config(plant, s, com_offset_m=0.01)))
+        out.append(("push 50 N + -1 cm CoM offset, seed 0", config(plant, 0, pushes=(PUSH,), com_offset_m=-0.01)))
+        out.append(("push 50 N only, seed 0", config(plant, 0, pushes=(PUSH,))))
+        none = {"observer": "none"}
+        out.append(
+            (
+                "push 50 N + 1 cm, no observer, seed 0",
+                config(plant, 0, pushes=(PUSH,), com_offset_m=0.01, controller_options=none),
+            )
+        )
+        return out
     if item == "b":
         out = [("nominal", config(plant, 0))]
         for label, kp, kd in GAIN_SCALES:
@@ -82,6 +98,15 @@ def item_configs(item: str, plant: str = "ideal") -> list[tuple[str, TrialConfig
             (m, config(plant, 0, controller_options={"reduced_model": m}))
             for m in ("fixed-body", "free-body", "two-link")
         ]
+    if item == "f":
+        out = []
+        for kind in MODEL_KINDS:
+            opts = {"model": kind}
+            out.append((f"{kind}, nominal", config(plant, 0, controller_options=opts)))
+            out.append(
+                (f"{kind}, push + 1 cm", config(plant, 0, pushes=(PUSH,), com_offset_m=0.01, controller_options=opts))
+            )
+        return out
     raise InvalidChoice("bongo experiment item", item, ITEMS)
 
 
@@ -96,7 +121,18 @@ def _run(job: tuple[str, TrialConfig]) -> dict[str, Any]:
         return {"label": label, "seed": cfg.seed, "error": f"{type(exc).__name__}: {exc}", "balanced": False}
     tr = res.trace
     step = 20  # 50 Hz series
+    timing = {}
+    if "ctrl.rhc_solve_us" in tr:
+        us = tr["ctrl.rhc_solve_us"]
+        timing = {
+            "rhc_solve_us_median": float(np.median(us)),
+            "rhc_solve_us_p99": float(np.percentile(us, 99)),
+            "rhc_solve_us_max": float(np.max(us)),
+        }
+    if "ctrl.model_builds" in tr:
+        timing["model_builds"] = float(tr["ctrl.model_builds"][-1])
     return {
+        **timing,
         "label": label,
         "seed": cfg.seed,
         "summary": res.summary,
@@ -157,6 +193,7 @@ def plot_item(result: dict[str, Any], path: Path) -> None:
         "b": "Fig. 6.5: base-policy gains doubled / halved (models rebuilt)",
         "c": "Fig. 6.6: link masses ±25 % (all trials)",
         "d": "Table 3.1: the three reduced models",
+        "f": "task-model variants: linear, relinearize, library",
     }[result["item"]]
     axes[0].set_title(f"{title} ({result['plant']} plant; {result['balanced']}/{result['trials']} balanced)")
     if result["item"] != "c":

@@ -36,14 +36,51 @@ from ipcontrol.errors import InvalidChoice
 from ipcontrol.sim.config import Push, TrialConfig, default_config
 
 SCENARIOS: tuple[str, ...] = ("S1", "S2", "S3", "S4", "S5")
+PLANK_OPTIONS: dict[str, Any] = {
+    # the plank off its stops (docs/policy_mixing.md, "The plank"): the plank row asks
+    # for the acceleration the balance policy's CoP gives it; the lateral CoP carries
+    # the plank to the stop the desired CoM is over with a PD (ω = 8 rad/s, ζ = 1)
+    # aimed 8 mrad past the stop
+    "board_mode": "cop",
+    "transit_kp": 64.0,
+    "transit_kd": 16.0,
+    "transit_overshoot_rad": 0.008,
+    "weights": {"balance": 30.0, "posture": 5.0, "contact": 3.0, "board": 30.0},
+    # the +3 kg·m²/rad inertia offset makes the solver's model of a free, light plank
+    # wrong by an order of magnitude (at release: 4.5 rad/s² planned, 70 rad/s² got)
+    "inertia_offset": 0.0,
+}
+"""Controller options of the scenarios in which the plank leaves its stop (S1-S3)."""
 S1_OPTIONS: dict[str, Any] = {
+    **PLANK_OPTIONS,
     "com_target": "shift",
-    # while the plank is off its stops (and 0.5 s after it lands): keep each foot's
-    # CoP centred (contact load) and let the plank move (no lumped-mass row), torque
-    # rate limited; found by hand on seed 0 (docs/reproduction.md)
-    "free_board_weights": {"balance": 0.0, "contact": 100.0, "board": 30.0, "posture": 1.0},
-    "free_board_hold_s": 0.5,
-    "torque_slew_nm_per_s": 3000.0,
+    # the desired CoM comes to rest 3 mm short of the pivot after 4 s, then creeps over
+    # it at 1 cm/s: its momentum at the pivot would go into the light plank
+    "com_shift_duration_s": 4.0,
+    "com_cross_speed_m_s": 0.01,
+}
+"""S1: the desired CoM moved to its mirror image about the pivot (§6.1.2)."""
+S23_COM_M = -0.02
+"""S2/S3: the desired CoM is first moved to 2 cm left of the pivot (over 3 s) [m]."""
+S23_OPTIONS: dict[str, Any] = {
+    **PLANK_OPTIONS,
+    "com_target": "shift",
+    "com_shift_to_m": S23_COM_M,
+    "com_shift_duration_s": 3.0,
+    "hysteresis_m": 0.0,
+    # the plank pressed onto the other stop is held there by the push, which the
+    # controller does not know: keep it a stop while it is seen not to move
+    "stop_release": "measured",
+    # the push moves the plank for longer than S1's transit: keep the CoM policy on
+    # (LIPM CoP with plank-rate damping instead of the transit PD), a stiffer posture,
+    # and come down on a stop at 0.03 rad/s (the ideal plant's hinge limit and welded
+    # feet turn even a 0.1 rad/s landing into an impulse that puts a sole's CoP
+    # outside it for a tick); a plank faster than 0.05 rad/s is not resting on a stop
+    "transit_kp": 0.0,
+    "plank_damping": 25.0,
+    "weights": {"balance": 30.0, "posture": 20.0, "contact": 3.0, "board": 30.0},
+    "land_rate_rad_s": 0.03,
+    "stop_engage_rate_rad_s": 0.05,
 }
 S5_DURATION_S = 4.0
 """S5 analyses the S1 trial up to here (the CoM has moved 11 cm; the plank tips at ≈ 4.45 s)."""
@@ -51,10 +88,18 @@ UMBILICAL_N = 40.0
 ANKLE_ZERO_OFFSET_RAD = 0.02
 MASS_ERROR = 0.1
 START_ANGLE_RAD = -0.1745
-PLANK_PUSH_N = 120.0
-"""S2/S3: downward push on the plank's raised end [N]."""
+PLANK_PUSH_N = 55.0
+"""S2/S3: downward push on the plank's raised (+x) end [N]: with the CoP 2 cm left of
+the pivot the robot holds the plank on its stop with W·0.02 = 18 N·m; 55 N at 0.4 m
+is 22 N·m, 1.2 times that, so the plank tips to the other stop (slowly: the 4 N·m
+excess gives the 0.65 kg·m² plank ≈ 6 rad/s²)."""
 PLANK_PUSH_OFFSET_M = 0.4
 """S2/S3: where it presses, from the plank's centre along its long axis [m]."""
+PLANK_PUSH_START_S = 5.0
+PLANK_PUSH_HOLD_S = {"S2": 1.5, "S3": 0.9}
+"""S2 presses for 1.5 s (the plank reaches the other stop after ≈ 1.2 s and is held
+there); S3 lets go after 0.9 s, with the plank moving, ≈ 0.06 rad off its stop
+(measured on S2, ideal plant: the plank creeps off the stop for ≈ 0.7 s first)."""
 ABLATED: tuple[str, ...] = ("rhs_offset", "com_offset", "inertia_offset", "contact_integrator", "com_kalman")
 """The adaptations S4 removes in turn (those the thesis names, §6.1.2)."""
 
@@ -78,13 +123,28 @@ def hardware_troubles(config: TrialConfig) -> TrialConfig:
 
 
 def s1_defaults(config: TrialConfig) -> TrialConfig:
-    """S1 as the default of ``ipcontrol run seesaw --controller mixing``: the
-    hardware troubles and, unless the options say otherwise, ``com_target=shift``."""
+    """The defaults of ``ipcontrol run seesaw --controller mixing``: the hardware
+    troubles and, unless the options say otherwise, S1's options -- or S2/S3's
+    (desired CoM held 2 cm left of the pivot) when a push acts on the plank
+    (``--push board:…``)."""
     config = hardware_troubles(config)
     opts = dict(config.controller_options)
-    for key, value in S1_OPTIONS.items():
+    pushed = any(p.target == "board" for p in config.pushes)
+    for key, value in (S23_OPTIONS if pushed else S1_OPTIONS).items():
         opts.setdefault(key, value)
     return config.replace(controller_options=opts)
+
+
+def plank_push(scenario: str) -> Push:
+    """The S2/S3 push: :data:`PLANK_PUSH_N` down on the plank's raised end."""
+    return Push(
+        "board",
+        -PLANK_PUSH_N,
+        PLANK_PUSH_START_S,
+        PLANK_PUSH_HOLD_S[scenario],
+        axis="z",
+        offset_m=PLANK_PUSH_OFFSET_M,
+    )
 
 
 def scenario_config(
@@ -111,12 +171,14 @@ def scenario_config(
         opts.update(S1_OPTIONS)
         duration = 10.0
     elif scenario in ("S2", "S3"):
-        # §6.1.2: the experimenter pressed the plank's raised (+x) end down, so the
-        # plank tipped to its other stop; S2 holds it there for a while, S3 lets go
-        # at once and the plank returns to its left stop.
-        hold = 1.5 if scenario == "S2" else 0.3
-        pushes = (Push("board", -PLANK_PUSH_N, 2.0, hold, axis="z", offset_m=PLANK_PUSH_OFFSET_M),)
-        duration = 6.0
+        # §6.1.2: the experimenter pushed the plank so that it moved; S2 held it in
+        # place for a while, S3 let it return to the left at once.  Here the robot
+        # first shifts its weight to 2 cm left of the pivot, then the plank's raised
+        # end is pressed down (PLANK_PUSH_N) until it reaches the other stop (S3) or
+        # for 1.5 s (S2); the robot's weight brings it back.
+        opts.update(S23_OPTIONS)
+        pushes = (plank_push(scenario),)
+        duration = 9.0
     else:  # S4 / S5: hold the CoM on the stop; S4 perturbed adds a pelvis push
         duration = 6.0
         if perturbed:
@@ -144,6 +206,10 @@ class ScenarioOutcome:
     fallbacks: int
     kf_error_x_final_m: float
     control_tick_us_median: float
+    seed: int = 0
+    max_abs_board_rate_rad_s: float = 0.0
+    board_excursion_rad: float = 0.0
+    first_cross_time_s: float | None = None
 
 
 def run_scenario(
@@ -155,6 +221,8 @@ def run_scenario(
     r = run_trial(config)
     t = r.trace
     angle = np.asarray(t["board.angle"])
+    time = np.asarray(t["time"])
+    crossed = np.nonzero(angle * config.initial_board_angle_rad < 0)[0]
     out = ScenarioOutcome(
         scenario=scenario,
         plant=config.plant,
@@ -169,6 +237,10 @@ def run_scenario(
         fallbacks=int(np.asarray(t["ctrl.fallbacks"])[-1]),
         kf_error_x_final_m=float(np.asarray(t["ctrl.kf.error.x"])[-1]),
         control_tick_us_median=float(r.summary["control_tick_us_median"]),
+        seed=config.seed,
+        max_abs_board_rate_rad_s=float(np.max(np.abs(np.asarray(t["board.rate"])))),
+        board_excursion_rad=float(np.max(np.abs(angle - config.initial_board_angle_rad))),
+        first_cross_time_s=float(time[crossed[0]]) if crossed.size else None,
     )
     return out, t
 
@@ -205,6 +277,10 @@ def dominance(trace: Any) -> dict[str, dict[str, float]]:
     return out
 
 
+_W: dict[str, float] = S1_OPTIONS["weights"]
+"""The weights of the S1 trial S5 analyses."""
+
+
 def plot_dominance(trace: Any, path: Path) -> Path:
     """Fig. 6.1 analogue: the three action errors over the trial."""
     import matplotlib
@@ -217,9 +293,12 @@ def plot_dominance(trace: Any, path: Path) -> Path:
     for ax, (key, label) in zip(
         axes,
         (
-            ("ctrl.err.balance.y", "lumped mass: moment about\ndesired CoP [N·m] (w=30)"),
-            ("ctrl.err.contact.left", "contact load: left foot\nmoment about sole x [N·m] (w=3)"),
-            ("ctrl.err.posture_torque.left_ankle_roll", "posture: left ankle roll\n(as torque) [N·m] (w=1)"),
+            ("ctrl.err.balance.y", f"lumped mass: moment about\ndesired CoP [N·m] (w={_W['balance']:g})"),
+            ("ctrl.err.contact.left", f"contact load: left foot\nmoment about sole x [N·m] (w={_W['contact']:g})"),
+            (
+                "ctrl.err.posture_torque.left_ankle_roll",
+                f"posture: left ankle roll\n(as torque) [N·m] (w={_W['posture']:g})",
+            ),
         ),
         strict=True,
     ):
@@ -246,9 +325,14 @@ def plot_trial(trace: Any, path: Path, title: str) -> Path:
     fig, axes = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
     axes[0].plot(time, np.asarray(trace["board.angle"]))
     axes[0].set_ylabel("plank angle [rad]")
-    for key, label in (("com.x", "true"), ("ctrl.com_est.x", "estimated"), ("ctrl.com_des.x", "desired")):
+    for key, label in (
+        ("com.x", "CoM true"),
+        ("ctrl.com_est.x", "CoM estimated"),
+        ("ctrl.com_des.x", "CoM desired"),
+        ("ctrl.cop_des.x", "CoP desired"),
+    ):
         axes[1].plot(time, np.asarray(trace[key]), label=label)
-    axes[1].set_ylabel("CoM x [m]")
+    axes[1].set_ylabel("lateral x [m]\n(pivot at 0)")
     axes[1].legend(fontsize=8)
     axes[2].plot(time, np.asarray(trace["ctrl.kf.error.x"]), label="Kalman model error x")
     axes[2].plot(time, np.asarray(trace["ctrl.lam_int.norm"]) / 100.0, label="|C_λ Σλ_err| / 100")
@@ -268,30 +352,36 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m ipcontrol.experiments.seesaw", description=__doc__.split("\n")[0])
     parser.add_argument("scenario", choices=SCENARIOS)
     parser.add_argument("--plant", default="ideal")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=None, help="one seed (default: --seeds)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds to run (default 0 1 2)")
     parser.add_argument("--duration", type=float, default=None)
     parser.add_argument("--results", default="benchmarks/results")
     parser.add_argument("--figures", default="docs/figures")
     args = parser.parse_args(argv)
+    seeds = [args.seed] if args.seed is not None else list(args.seeds)
     results, figures = Path(args.results), Path(args.figures)
     results.mkdir(parents=True, exist_ok=True)
     name = f"{args.scenario}_{args.plant}"
-    payload: dict[str, Any]
+    payload: dict[str, Any] = {"scenario": args.scenario, "plant": args.plant, "seeds": seeds}
     if args.scenario == "S4":
-        rows = ablation_table(args.plant, args.seed, args.duration)
-        payload = {"scenario": "S4", "adaptations": list(ADAPTATIONS), "rows": [r.__dict__ for r in rows]}
-    else:
-        if args.scenario == "S5":  # Fig. 6.1: the S1 trial without disturbance, until before the plank tips
-            cfg = scenario_config("S1", args.plant, seed=args.seed, duration_s=args.duration or S5_DURATION_S)
-        else:
-            cfg = scenario_config(args.scenario, args.plant, seed=args.seed, duration_s=args.duration)
+        rows = [r for seed in seeds for r in ablation_table(args.plant, seed, args.duration)]
+        payload.update(adaptations=list(ADAPTATIONS), rows=[r.__dict__ for r in rows])
+    elif args.scenario == "S5":  # Fig. 6.1: the S1 trial without disturbance, until before the plank tips
+        cfg = scenario_config("S1", args.plant, seed=seeds[0], duration_s=args.duration or S5_DURATION_S)
         outcome, trace = run_scenario(cfg, args.scenario)
-        payload = {"scenario": args.scenario, "outcome": outcome.__dict__}
-        if args.scenario == "S5":
-            payload["dominance"] = dominance(trace)
-            plot_dominance(trace, figures / f"mixing_S5_{args.plant}.png")
-        else:
-            plot_trial(trace, figures / f"mixing_{name}.png", f"{args.scenario} on the {args.plant} plant")
+        payload.update(seeds=seeds[:1], outcome=outcome.__dict__, dominance=dominance(trace))
+        plot_dominance(trace, figures / f"mixing_S5_{args.plant}.png")
+    else:
+        outcomes = []
+        for i, seed in enumerate(seeds):
+            cfg = scenario_config(args.scenario, args.plant, seed=seed, duration_s=args.duration)
+            outcome, trace = run_scenario(cfg, args.scenario)
+            outcomes.append(outcome.__dict__)
+            if i == 0:
+                plot_trial(
+                    trace, figures / f"mixing_{name}.png", f"{args.scenario} on the {args.plant} plant (seed {seed})"
+                )
+        payload.update(outcomes=outcomes, balanced=sum(bool(o["balanced"]) for o in outcomes))
     (results / f"seesaw_{name}.json").write_text(json.dumps(payload, indent=2, default=str) + "\n")
     print(json.dumps(payload, indent=2, default=str))
     return 0

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import mujoco
 import numpy as np
@@ -37,21 +38,40 @@ from ipcontrol.world.world import World
 class FeatureContext:
     """Kinematics of one state for feature functions (computed once per state).
 
+    Args:
+        world: the model the state belongs to.
+        data: an ``MjData`` at the state (``qpos``, ``qvel`` set).
+        velocities: also compute body velocities (``mj_comVel``, ``mj_subtreeVel``).
+        computed: the kinematics (and, with ``velocities``, the velocities) are already
+            on ``data`` -- e.g. the tick's shared
+            :class:`~ipcontrol.estimation.kinematics.StateKinematics` -- and are only read.
+        ids: :func:`body_ids` of ``world`` (looked up when omitted).
+
     Attributes:
-        world, model, data: the model and its scratch data at the state.
+        world, model, data: the model and its data at the state.
     """
 
-    def __init__(self, world: World, data: mujoco.MjData, velocities: bool = True) -> None:
+    def __init__(
+        self,
+        world: World,
+        data: mujoco.MjData,
+        velocities: bool = True,
+        computed: bool = False,
+        ids: tuple[int, int, int] | None = None,
+    ) -> None:
         self.world = world
         self.model = world.model
         self.data = data
-        self._pelvis = world.model.body("pelvis").id
-        m, d = self.model, data
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        if velocities:
-            mujoco.mj_comVel(m, d)
-            mujoco.mj_subtreeVel(m, d)
+        self._ids = body_ids(world) if ids is None else ids
+        self._pelvis = self._ids[0]
+        self._prop: tuple[float, float, float, float] | None = None
+        if not computed:
+            m, d = self.model, data
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            if velocities:
+                mujoco.mj_comVel(m, d)
+                mujoco.mj_subtreeVel(m, d)
 
     def body(self, name: str) -> int:
         """A body id by name or alias."""
@@ -68,9 +88,41 @@ class FeatureContext:
         return np.asarray(self.data.subtree_linvel[self._pelvis])
 
     def prop(self) -> tuple[float, float, float, float]:
-        """(board angle, board rate, roller x, roller x rate)."""
-        p = self.world.prop_state(self.data)
-        return p.board_angle, p.board_rate, p.roller_x, p.roller_xdot
+        """(board angle, board rate, roller x, roller x rate), evaluated once per context.
+
+        The same numbers as :meth:`World.prop_state <ipcontrol.world.World.prop_state>`
+        (the same expressions; ``tests/test_features_shared.py`` checks them bit for bit),
+        without its geometry checks (lowest plank corner, roller position on the plank)."""
+        if self._prop is None:
+            self._prop = _prop_values(self.world, self.data, self._ids)
+        return self._prop
+
+
+def body_ids(world: World) -> tuple[int, int, int]:
+    """(pelvis, board, roller) body ids of ``world`` (-1 where absent): what a
+    :class:`FeatureContext` reads; pass them in to save the lookups per state."""
+    m = world.model
+    return (
+        int(m.body("pelvis").id),
+        int(m.body("board").id) if world.has_board else -1,
+        int(m.body("roller").id) if world.has_roller else -1,
+    )
+
+
+def _prop_values(world: World, data: mujoco.MjData, ids: tuple[int, int, int]) -> tuple[float, float, float, float]:
+    if not world.has_board:
+        return 0.0, 0.0, 0.0, 0.0
+    _, board, roller = ids
+    bmat = data.xmat[board].reshape(3, 3)
+    angle = float(np.arctan2(-bmat[2, 0], bmat[0, 0]))
+    vel = np.zeros(6)
+    mujoco.mj_objectVelocity(world.model, data, mujoco.mjtObj.mjOBJ_BODY, board, vel, 0)
+    rate = float(vel[1])
+    if not world.has_roller:
+        return angle, rate, 0.0, 0.0
+    roller_x = float(data.xpos[roller][0])
+    mujoco.mj_objectVelocity(world.model, data, mujoco.mjtObj.mjOBJ_BODY, roller, vel, 0)
+    return angle, rate, roller_x, float(vel[3])
 
 
 FeatureFunction = Callable[[FeatureContext], float]
@@ -255,6 +307,12 @@ class FeatureMap:
         world: the model the states belong to.
         features: the features, in output order.
         rate_step: step h of the directional derivative for rates without closed form.
+
+    ``fmap(state)`` computes the kinematics of ``state`` on the map's own data;
+    :meth:`at` reads them from the tick's shared
+    :class:`~ipcontrol.estimation.kinematics.StateKinematics` when the state carries
+    fresh ones (the same numbers, bit for bit), and :meth:`evaluate` reads any
+    context whose kinematics are already computed.
     """
 
     def __init__(self, world: World, features: Sequence[Feature], rate_step: float = 1e-6) -> None:
@@ -264,6 +322,7 @@ class FeatureMap:
         self._data = mujoco.MjData(world.model)
         self._aux = mujoco.MjData(world.model)
         self._h = float(rate_step)
+        self._ids = body_ids(world)
 
     def __len__(self) -> int:
         return len(self.features)
@@ -272,29 +331,58 @@ class FeatureMap:
         return combine("features", *(f.digest() for f in self.features))
 
     def __call__(self, state: SystemState) -> FloatArray:
-        m, d = self.world.model, self._data
+        d = self._data
         d.qpos[:] = state.qpos
         d.qvel[:] = state.qvel
-        ctx = FeatureContext(self.world, d)
+        return self.evaluate(FeatureContext(self.world, d, ids=self._ids), state.qpos, state.qvel)
+
+    def at(self, state: _HasState) -> FloatArray:
+        """R at ``state`` (anything with ``qpos`` and ``qvel``, e.g. an
+        :class:`~ipcontrol.estimation.kinematic.EstimatedState`).
+
+        Reads ``state.kinematics`` (the tick's shared kinematics) when it holds
+        exactly this state of this map's model; otherwise computes them like
+        ``fmap(state)``."""
+        kin = getattr(state, "kinematics", None)
+        if kin is not None and kin.matches(self.world.model, state.qpos, state.qvel):
+            ctx = FeatureContext(self.world, kin.data, computed=True, ids=self._ids)
+            return self.evaluate(ctx, state.qpos, state.qvel)
+        d = self._data
+        d.qpos[:] = state.qpos
+        d.qvel[:] = state.qvel
+        return self.evaluate(FeatureContext(self.world, d, ids=self._ids), state.qpos, state.qvel)
+
+    def evaluate(self, ctx: FeatureContext, qpos: FloatArray, qvel: FloatArray) -> FloatArray:
+        """R from a context whose kinematics (and velocities) are computed at
+        ``(qpos, qvel)`` -- the state is needed again only by rates without a closed
+        form (directional derivatives on the map's second MjData).
+
+        Raises:
+            InvalidValue: a feature is not finite at the state (the message names it).
+        """
         out = np.empty(len(self.features))
         for i, f in enumerate(self.features):
             if f.fn is not None:
                 out[i] = f.fn(ctx)
             elif f.rate_of is not None:
-                out[i] = self._directional(f.rate_of, state)
+                out[i] = self._directional(f.rate_of, qpos, qvel)
             else:  # pragma: no cover - constructor contract
                 raise InvalidValue(f"feature {f.name!r} has neither a function nor a position function")
-        if not np.all(np.isfinite(out)):
+        if not np.isfinite(out).all():
             bad = [n for n, v in zip(self.names, out, strict=True) if not np.isfinite(v)]
             raise InvalidValue(f"feature(s) {', '.join(bad)} are not finite at this state")
-        del m
         return out
 
-    def _directional(self, fn: FeatureFunction, state: SystemState) -> float:
+    def _directional(self, fn: FeatureFunction, qpos: FloatArray, qvel: FloatArray) -> float:
         m, a, h = self.world.model, self._aux, self._h
         vals = []
         for sign in (1.0, -1.0):
-            a.qpos[:] = state.qpos
-            mujoco.mj_integratePos(m, a.qpos, state.qvel, sign * h)
-            vals.append(fn(FeatureContext(self.world, a, velocities=False)))
+            a.qpos[:] = qpos
+            mujoco.mj_integratePos(m, a.qpos, qvel, sign * h)
+            vals.append(fn(FeatureContext(self.world, a, velocities=False, ids=self._ids)))
         return float((vals[0] - vals[1]) / (2 * h))
+
+
+class _HasState(Protocol):
+    qpos: FloatArray
+    qvel: FloatArray

@@ -30,6 +30,7 @@ import numpy as np
 from ipcontrol.errors import InvalidValue
 from ipcontrol.systems.base import FloatArray, System, SystemState
 from ipcontrol.systems.fingerprint import combine
+from ipcontrol.systems.parallel import step_many
 
 if TYPE_CHECKING:
     from ipcontrol.models.eigen import Mode
@@ -155,9 +156,14 @@ def _centred_jacobians(
     eps: float,
     project: bool,
     response: Callable[[SystemState, FloatArray], FloatArray],
+    batch: Callable[[list[tuple[SystemState, FloatArray]]], list[FloatArray]] | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Centred differences of ``response(x, u)`` in the tangent coordinates of x
     (offsets projected onto the constraints when ``project``) and in u.
+
+    ``batch`` evaluates the responses of many (state, input) pairs at once (e.g. the
+    rollouts in parallel, :func:`~ipcontrol.systems.parallel.step_many`); the
+    default evaluates ``response`` on each in turn.
 
     For a projected offset the column is the change per unit of the *requested*
     offset: dividing by the actual offset's norm would be wrong."""
@@ -165,17 +171,23 @@ def _centred_jacobians(
         raise InvalidValue(f"eps must be a positive number, got {eps!r}")
     n, m = system.tangent_size, system.input_size
     A, B = np.zeros((n, n)), np.zeros((n, m))
+    jobs: list[tuple[SystemState, FloatArray]] = []
     for i in range(n):
         e = np.zeros(n)
         e[i] = eps
         xp, xm = system.displace(x_ref, e), system.displace(x_ref, -e)
         if project:
             xp, xm = system.project(xp), system.project(xm)
-        A[:, i] = (response(xp, u) - response(xm, u)) / (2 * eps)
+        jobs += [(xp, u), (xm, u)]
     for j in range(m):
         e = np.zeros(m)
         e[j] = eps
-        B[:, j] = (response(x_ref, u + e) - response(x_ref, u - e)) / (2 * eps)
+        jobs += [(x_ref, u + e), (x_ref, u - e)]
+    out = batch(jobs) if batch is not None else [response(x, uu) for x, uu in jobs]
+    for i in range(n):
+        A[:, i] = (out[2 * i] - out[2 * i + 1]) / (2 * eps)
+    for j in range(m):
+        B[:, j] = (out[2 * n + 2 * j] - out[2 * n + 2 * j + 1]) / (2 * eps)
     return A, B
 
 
@@ -229,6 +241,7 @@ def linearize(
     project: bool = True,
     constraints: bool = True,
     tol: float = 1e-6,
+    workers: int | None = None,
 ) -> LinearModel:
     """Discrete-time A, B of ``system`` over ``interval`` [s] by centred differences.
 
@@ -243,6 +256,9 @@ def linearize(
         project: correct each state offset onto the constraints (minimum norm).
         constraints: also linearize the equality and inequality constraints.
         tol: constraint violation allowed at ``x_ref``.
+        workers: processes for the ``2 (n + m) + 1`` independent rollouts
+            (:func:`~ipcontrol.systems.parallel.step_many`; default: one per CPU,
+            ``IPCONTROL_WORKERS``; 1: serial).  The model does not depend on it.
     """
     t0 = time.perf_counter()
     x_ref = system.reference_state() if x_ref is None else x_ref
@@ -252,7 +268,10 @@ def linearize(
     def response(x: SystemState, uu: FloatArray) -> FloatArray:
         return system.difference(system.step(x, uu, interval), x_next)
 
-    A, B = _centred_jacobians(system, x_ref, u, eps, project, response)
+    def batch(jobs: list[tuple[SystemState, FloatArray]]) -> list[FloatArray]:
+        return [system.difference(s, x_next) for s in step_many(system, jobs, interval, workers)]
+
+    A, B = _centred_jacobians(system, x_ref, u, eps, project, response, batch)
     return _linear_model(
         system,
         A,

@@ -38,6 +38,7 @@ from ipcontrol.models.features import Feature, FeatureMap
 from ipcontrol.models.linearize import LinearModel, check_reference
 from ipcontrol.systems.base import FloatArray, System, SystemState
 from ipcontrol.systems.fingerprint import combine
+from ipcontrol.systems.parallel import step_many
 
 
 def _ro(a: object) -> FloatArray:
@@ -321,6 +322,7 @@ def reduce(
     Q: FloatArray | None = None,
     R: FloatArray | None = None,
     tol: float = 1e-6,
+    workers: int | None = None,
 ) -> ReducedModel:
     """Build the reduced linear model of ``system`` (see the module docstring).
 
@@ -337,6 +339,9 @@ def reduce(
         omega: ω of the inflation.
         Q: full-model state cost (tangent_size square; default identity).
         R: full-model input cost (input_size square; default identity).
+        workers: processes for the ``2 (n̂ + k) + 1`` independent rollouts
+            (:func:`~ipcontrol.systems.parallel.step_many`; default: one per CPU,
+            ``IPCONTROL_WORKERS``; 1: serial).  The model does not depend on it.
 
     Raises:
         InvalidValue: non-finite or mis-shaped inputs, a reference off the
@@ -365,14 +370,15 @@ def reduce(
 
     infl = Inflation(system, fmap, x_ref, omega=omega)
     xh_ref = infl.x_hat_ref
-    x_next = system.step(x_ref, u0, interval)
-    xh_next = fmap(x_next)
     A, B = np.zeros((n, n)), np.zeros((n, k))
     J_inf = np.zeros((nt, n))
     c0 = system.constraints(x_ref, u0)
     ne, ni = c0.eq.shape[0], c0.ineq.shape[0]
     Cex, Cix, Ceu, Ciu = np.zeros((ne, n)), np.zeros((ni, n)), np.zeros((ne, k)), np.zeros((ni, k))
     worst = 0.0
+    # the start states and inputs of every rollout: the reference, each feature offset
+    # inflated (±), each action offset (±) -- independent, so run together (step_many)
+    jobs: list[tuple[SystemState, FloatArray]] = [(x_ref, u0)]
     for i in range(n):
         off = np.zeros(n)
         off[i] = e_x[i]
@@ -384,7 +390,7 @@ def reduce(
                 f"inflation of feature {fmap.names[i]!r} ± {e_x[i]:g} did not converge "
                 f"(residual {max(rp, rm):.3g}); try a smaller eps"
             )
-        A[:, i] = (fmap(system.step(xp, u0, interval)) - fmap(system.step(xm, u0, interval))) / (2 * e_x[i])
+        jobs += [(xp, u0), (xm, u0)]
         J_inf[:, i] = (system.difference(xp, x_ref) - system.difference(xm, x_ref)) / (2 * e_x[i])
         cp, cm = system.constraints(xp, u0), system.constraints(xm, u0)
         Cex[:, i] = (cp.eq - cm.eq) / (2 * e_x[i])
@@ -392,13 +398,17 @@ def reduce(
     T = np.zeros((system.world.nu, k))
     for j in range(k):
         du = actions.vectors[:, j] * e_u[j]
-        B[:, j] = (fmap(system.step(x_ref, u0 + du, interval)) - fmap(system.step(x_ref, u0 - du, interval))) / (
-            2 * e_u[j]
-        )
+        jobs += [(x_ref, u0 + du), (x_ref, u0 - du)]
         cp, cm = system.constraints(x_ref, u0 + du), system.constraints(x_ref, u0 - du)
         Ceu[:, j] = (cp.eq - cm.eq) / (2 * e_u[j])
         Ciu[:, j] = (cp.ineq - cm.ineq) / (2 * e_u[j])
         T[:, j] = (_torque_of(system, x_ref, u0 + du) - _torque_of(system, x_ref, u0 - du)) / (2 * e_u[j])
+    ends = [fmap(s) for s in step_many(system, jobs, interval, workers)]
+    xh_next = ends[0]
+    for i in range(n):
+        A[:, i] = (ends[1 + 2 * i] - ends[2 + 2 * i]) / (2 * e_x[i])
+    for j in range(k):
+        B[:, j] = (ends[1 + 2 * n + 2 * j] - ends[2 + 2 * n + 2 * j]) / (2 * e_u[j])
     U = actions.vectors
     units = tuple(f.unit for f in fmap.features)
     return ReducedModel(

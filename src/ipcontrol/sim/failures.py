@@ -44,25 +44,37 @@ class FootStatus:
     tilt: np.ndarray
 
 
+def _minimum(a: float, b: float) -> float:
+    """``np.minimum`` of two floats (NaN if either is NaN)."""
+    return a if (a != a or a < b) else b
+
+
 def foot_status(world: World, data: mujoco.MjData, forces: np.ndarray, moments: np.ndarray) -> FootStatus:
-    """Evaluate both feet from their ground wrenches (sole frame) and the geometry."""
+    """Evaluate both feet from their ground wrenches (sole frame) and the geometry.
+
+    Computed foot by foot in scalars (the same IEEE operations as the vectorized
+    form, without the per-call overhead of two-element arrays;
+    ``tests/test_sim_fast_paths.py`` checks it against that form bit for bit)."""
     hx, hy = world.sole_half_size
-    normal = forces[:, 2].copy()
-    safe = np.where(np.abs(normal) > 1e-9, normal, 1e-9)
-    cop = np.column_stack([-moments[:, 1] / safe, moments[:, 0] / safe])
-    margin = np.minimum(hx - np.abs(cop[:, 0]), hy - np.abs(cop[:, 1]))
-    tangential = np.hypot(forces[:, 0], forces[:, 1]) / np.maximum(np.abs(safe), 1e-9)
-    hp, hm = data.xpos[world.support_body], data.xmat[world.support_body].reshape(3, 3)
-    slip, lift, tilt = np.zeros(2), np.zeros(2), np.zeros(2)
+    vals = np.empty((6, 2))  # normal force, CoP margin, tangential ratio, slip, lift, tilt
+    cop = np.empty((2, 2))
+    vals[0] = forces[:, 2]
+    vals[2] = np.hypot(forces[:, 0], forces[:, 1])
+    hp, hmT = data.xpos[world.support_body], data.xmat[world.support_body].reshape(3, 3).T
     for i, (side, sid) in enumerate(world.sole_sites.items()):
+        n = float(forces[i, 2])
+        safe = n if abs(n) > 1e-9 else 1e-9
+        cx, cy = -float(moments[i, 1]) / safe, float(moments[i, 0]) / safe
+        cop[i, 0], cop[i, 1] = cx, cy
+        vals[1, i] = _minimum(hx - abs(cx), hy - abs(cy))
+        vals[2, i] = vals[2, i] / max(abs(safe), 1e-9)
         p0, r0 = world.sole_in_support[side]
-        p = hm.T @ (data.site_xpos[sid] - hp)
-        r = hm.T @ data.site_xmat[sid].reshape(3, 3)
-        slip[i] = float(np.hypot(*(p - p0)[:2]))
-        lift[i] = float((p - p0)[2])
-        cos = np.clip((np.trace(r0.T @ r) - 1.0) / 2.0, -1.0, 1.0)
-        tilt[i] = float(np.arccos(cos))
-    return FootStatus(normal, cop, margin, tangential, slip, lift, tilt)
+        dp = hmT @ (data.site_xpos[sid] - hp) - p0
+        r = hmT @ data.site_xmat[sid].reshape(3, 3)
+        vals[3, i] = np.hypot(dp[0], dp[1])
+        vals[4, i] = dp[2]
+        vals[5, i] = np.arccos(min(max((np.trace(r0.T @ r) - 1.0) / 2.0, -1.0), 1.0))
+    return FootStatus(vals[0], cop, vals[1], vals[2], vals[3], vals[4], vals[5])
 
 
 class FailureDetector:
@@ -90,7 +102,7 @@ class FailureDetector:
     ) -> str | None:
         """The first failure reason that applies now, or ``None``."""
         th, w = self.th, self.world
-        if not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel)) and np.all(np.isfinite(data.ctrl))):
+        if not (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all() and np.isfinite(data.ctrl).all()):
             return "non_finite_state"
         if unstable:
             return "simulator_unstable"
@@ -107,18 +119,18 @@ class FailureDetector:
             ):
                 return "roller_unloaded"
         if w.plant == "ideal":
-            if np.any(feet.normal_force < th.min_normal_force_n):
+            if (feet.normal_force < th.min_normal_force_n).any():
                 return "foot_lifted"
-            if np.any(feet.cop_margin < th.cop_margin_m):
+            if (feet.cop_margin < th.cop_margin_m).any():
                 return "foot_rolled"
-            if np.any(feet.tangential_ratio > th.friction_coefficient):
+            if (feet.tangential_ratio > th.friction_coefficient).any():
                 return "foot_slipped"
         else:
-            if np.any(feet.lift > th.foot_lift_m):
+            if (feet.lift > th.foot_lift_m).any():
                 return "foot_lifted"
-            if np.any(feet.tilt > self.tilt_limit):
+            if (feet.tilt > self.tilt_limit).any():
                 return "foot_rolled"
-            if np.any(feet.slip > th.foot_slip_m):
+            if (feet.slip > th.foot_slip_m).any():
                 return "foot_slipped"
         return None
 

@@ -108,20 +108,56 @@ def _columns(world: World, internals: list[str]) -> list[str]:
     return names
 
 
-def _measurement_row(meas: Measurement) -> list[np.ndarray]:
-    return [
-        meas.joint_pos,
-        meas.joint_vel,
-        meas.joint_torque,
-        meas.foot_force.ravel(),
-        meas.foot_moment.ravel(),
-        meas.imu_quat,
-        meas.imu_gyro,
-        meas.imu_accel,
-        meas.board_quat,
-        meas.board_gyro,
-        np.array([meas.plate_force_z, meas.plate_cop[0], meas.plate_cop[1]]),
-    ]
+class _RowLayout:
+    """Where each group of a tick's values goes in the trace row (the order of
+    :func:`_columns`); the loop writes straight into the recorder's preallocated row
+    instead of concatenating a new one per tick."""
+
+    def __init__(self, world: World, n_internals: int) -> None:
+        nj, nq = len(world.actuated_joints), world.nq
+        sizes = [
+            ("time", 1),
+            ("q", nj),
+            ("v", nj),
+            ("tau", nj),
+            ("qpos", nq),
+            ("prop", 6),
+            ("com", 3),
+            ("cops", 2 * 7),
+            ("push", 3),
+            ("joint_pos", nj),
+            ("joint_vel", nj),
+            ("joint_torque", nj),
+            ("foot_force", 6),
+            ("foot_moment", 6),
+            ("imu_quat", 4),
+            ("imu_gyro", 3),
+            ("imu_accel", 3),
+            ("board_quat", 4),
+            ("board_gyro", 3),
+            ("plate", 3),
+            ("internals", n_internals),
+        ]
+        self.slices: dict[str, slice] = {}
+        n = 0
+        for name, size in sizes:
+            self.slices[name] = slice(n, n + size)
+            n += size
+        self.width = n
+
+    def write_measurement(self, row: np.ndarray, meas: Measurement) -> None:
+        sl = self.slices
+        row[sl["joint_pos"]] = meas.joint_pos
+        row[sl["joint_vel"]] = meas.joint_vel
+        row[sl["joint_torque"]] = meas.joint_torque
+        row[sl["foot_force"]] = meas.foot_force.ravel()
+        row[sl["foot_moment"]] = meas.foot_moment.ravel()
+        row[sl["imu_quat"]] = meas.imu_quat
+        row[sl["imu_gyro"]] = meas.imu_gyro
+        row[sl["imu_accel"]] = meas.imu_accel
+        row[sl["board_quat"]] = meas.board_quat
+        row[sl["board_gyro"]] = meas.board_gyro
+        row[sl["plate"]] = (meas.plate_force_z, meas.plate_cop[0], meas.plate_cop[1])
 
 
 def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
@@ -149,10 +185,18 @@ def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
     n_ticks = round(config.duration_s * config.control_rate_hz)
     internal_keys = list(controller.internals())
     recorder = TraceRecorder(_columns(plant_world, internal_keys), n_ticks + 1)
+    layout = _RowLayout(plant_world, len(internal_keys))
+    if layout.width != len(recorder.names):  # pragma: no cover - _columns and _RowLayout disagree
+        raise SimulationError(f"trace row layout has {layout.width} values for {len(recorder.names)} columns")
+    sl = layout.slices
     d = plant.data
     pelvis = plant_world.body_id("pelvis")
     pushed = {plant_world.body_id(p.target) for p in config.pushes}
     push_body = next(iter(pushed)) if len(pushed) == 1 else pelvis
+    aq, av = np.asarray(plant_world.actuated_qpos), np.asarray(plant_world.actuated_dofs)
+    lo, hi = -plant_world.torque_limits, plant_world.torque_limits
+    soles = [plant_world.sole_sites[s] for s in _SIDES]
+    cops = np.empty((2, 7))
     tick_ns = np.zeros(n_ticks + 1)
     failure: str | None = None
     failure_time: float | None = None
@@ -179,51 +223,44 @@ def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
         tick_ns[k] = _time.perf_counter_ns() - t0
         if tau.shape != (plant_world.nu,):
             raise SimulationError(f"controller {config.controller!r} returned torques of shape {tau.shape}")
-        forces, moments = sensors.true_foot_wrenches(d)
-        feet = foot_status(plant_world, d, forces, moments)
+        truth = sensors.last_truth
+        assert truth is not None
+        feet = foot_status(plant_world, d, truth.foot_force, truth.foot_moment)
         prop = plant_world.prop_state(d)
-        plate_fz, plate_cop = sensors.true_plate(d)
-        cops = []
-        for i, s in enumerate(_SIDES):
-            sid = plant_world.sole_sites[s]
+        plate_fz, plate_cop = truth.plate_force_z, truth.plate_cop
+        for i, sid in enumerate(soles):
             world_cop = d.site_xpos[sid] + d.site_xmat[sid].reshape(3, 3) @ np.array([*feet.cop[i], 0.0])
-            cops.append(
-                [
-                    world_cop[0],
-                    world_cop[1],
-                    feet.cop_margin[i],
-                    feet.normal_force[i],
-                    feet.slip[i],
-                    feet.lift[i],
-                    feet.tilt[i],
-                ]
+            cops[i] = (
+                world_cop[0],
+                world_cop[1],
+                feet.cop_margin[i],
+                feet.normal_force[i],
+                feet.slip[i],
+                feet.lift[i],
+                feet.tilt[i],
             )
         internals = controller.internals()
-        row = np.concatenate(
-            [
-                [d.time],
-                d.qpos[plant_world.actuated_qpos],
-                d.qvel[plant_world.actuated_dofs],
-                np.clip(tau, -plant_world.torque_limits, plant_world.torque_limits),
-                d.qpos,
-                [
-                    prop.board_angle,
-                    prop.board_rate,
-                    prop.roller_x,
-                    prop.roller_xdot,
-                    prop.roller_on_board,
-                    prop.board_lowest_z,
-                ],
-                d.subtree_com[pelvis],
-                np.ravel(cops),
-                [plant.disturbances.lateral_force(float(d.time), push_body), plate_fz, plate_cop[0]],
-                *_measurement_row(meas),
-                [internals[key] for key in internal_keys],
-            ]
+        row = recorder.next_row()
+        row[0] = d.time
+        row[sl["q"]] = d.qpos[aq]
+        row[sl["v"]] = d.qvel[av]
+        np.clip(tau, lo, hi, out=row[sl["tau"]])
+        row[sl["qpos"]] = d.qpos
+        row[sl["prop"]] = (
+            prop.board_angle,
+            prop.board_rate,
+            prop.roller_x,
+            prop.roller_xdot,
+            prop.roller_on_board,
+            prop.board_lowest_z,
         )
-        recorder.record(row)
+        row[sl["com"]] = d.subtree_com[pelvis]
+        row[sl["cops"]] = cops.ravel()
+        row[sl["push"]] = (plant.disturbances.lateral_force(float(d.time), push_body), plate_fz, plate_cop[0])
+        layout.write_measurement(row, meas)
+        row[sl["internals"]] = [internals[key] for key in internal_keys]
         failure = detector.check(d, feet, prop, plate_fz, plant.unstable())
-        if failure is None and not np.all(np.isfinite(tau)):
+        if failure is None and not np.isfinite(tau).all():
             failure = "non_finite_state"
         if failure is not None:
             failure_time = float(d.time)

@@ -25,6 +25,7 @@ repeatable.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -69,6 +70,26 @@ class Measurement:
     plate_cop: np.ndarray
 
 
+@dataclass(frozen=True)
+class TrueLoads:
+    """The true loads of one tick, before any sensor error (for traces and failure
+    checks; the controller never sees them).
+
+    Attributes:
+        time: time of the tick [s].
+        foot_force, foot_moment: (2, 3) ground wrench on each sole (left, right),
+            sole frame [N, N·m] (:meth:`SensorSuite.true_foot_wrenches`).
+        plate_force_z: vertical load on the force plate [N] (0 without a plate).
+        plate_cop: its centre of pressure, world x and y [m].
+    """
+
+    time: float
+    foot_force: np.ndarray
+    foot_moment: np.ndarray
+    plate_force_z: float
+    plate_cop: np.ndarray
+
+
 def _adr(model: mujoco.MjModel, name: str) -> slice:
     sid = model.sensor(name).id
     a, n = int(model.sensor_adr[sid]), int(model.sensor_dim[sid])
@@ -78,7 +99,7 @@ def _adr(model: mujoco.MjModel, name: str) -> slice:
 def _rotate_quat(quat: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
     """Pre-multiply ``quat`` by the rotation ``rotvec`` (world frame) [rad]."""
     dq = np.zeros(4)
-    angle = float(np.linalg.norm(rotvec))
+    angle = math.sqrt(float(rotvec.dot(rotvec)))  # np.linalg.norm's own formula, without its overhead
     if angle == 0.0:
         return quat.copy()
     mujoco.mju_axisAngle2Quat(dq, rotvec / angle, angle)
@@ -88,21 +109,19 @@ def _rotate_quat(quat: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
 
 
 class _Channel:
-    """Noise, bias, scale and delay for one signal group of fixed width."""
+    """Bias, scale and delay for one signal group of fixed width (its white noise is
+    drawn with the tick's others, :meth:`SensorSuite.read`)."""
 
     def __init__(self, spec: SignalNoise, width: int, delay_ticks: int, rng: np.random.Generator) -> None:
         self.spec = spec
-        self.rng = rng
+        self.width = width
         self.scale = 1.0 + spec.scale_error_std * rng.standard_normal(width) if spec.scale_error_std else np.ones(width)
+        self.delay_ticks = delay_ticks
         self.buffer: deque[np.ndarray] = deque(maxlen=delay_ticks + 1)
 
-    def corrupt(self, value: np.ndarray) -> np.ndarray:
-        out = value * self.scale + self.spec.bias
-        if self.spec.noise_std:
-            out = out + self.spec.noise_std * self.rng.standard_normal(value.shape)
-        return out
-
     def delayed(self, value: np.ndarray) -> np.ndarray:
+        if self.delay_ticks == 0:
+            return value
         self.buffer.append(value)
         return self.buffer[0]
 
@@ -166,6 +185,60 @@ class SensorSuite:
             k: deque(maxlen=ticks(k) + 1) for k in ("imu_orientation", "board_orientation")
         }
         self.rng = rng
+        self._sole_sites = [world.sole_sites[s] for s in ("left", "right")]
+        self.last_truth: TrueLoads | None = None
+        self._layout()
+
+    _LINEAR = ("joint_pos", "joint_vel", "joint_torque", "foot_force", "foot_moment", "imu_gyro", "imu_accel")
+    _PLATE = ("plate_force", "plate_cop")
+
+    def _layout(self) -> None:
+        """The per-tick arithmetic as whole-vector operations (same numbers as group by
+        group): every linear group's true values side by side in one vector, its
+        ``value·scale + bias`` in one step, the white noise of every group (and of the
+        two orientations) drawn in one ``standard_normal`` call in the groups' read
+        order and added where a group has noise."""
+        groups = list(self._LINEAR) + (["board_gyro"] if self._board is not None else []) + list(self._PLATE)
+        order = [*self._LINEAR, "imu_orientation"]
+        order += ["board_gyro", "board_orientation"] if self._board is not None else []
+        order += list(self._PLATE)
+        self._slices: dict[str, slice] = {}
+        n = 0
+        for g in groups:
+            self._slices[g] = slice(n, n + self._ch[g].width)
+            n += self._ch[g].width
+        self._width = n
+        self._scale = np.concatenate([self._ch[g].scale for g in groups])
+        self._bias = np.concatenate([np.full(self._ch[g].width, float(self._ch[g].spec.bias)) for g in groups])
+        noisy: list[int] = []
+        draw: list[int] = []
+        std: list[float] = []
+        self._quat_draws: dict[str, slice] = {}
+        z = 0
+        for g in order:
+            spec = self._ch[g].spec if g in self._ch else self._quat_noise[g]
+            width = self._ch[g].width if g in self._ch else 3
+            if not spec.noise_std:
+                continue
+            if g in self._ch:
+                sl = self._slices[g]
+                noisy += range(sl.start, sl.stop)
+                draw += range(z, z + width)
+                std += [float(spec.noise_std)] * width
+            else:
+                self._quat_draws[g] = slice(z, z + width)
+            z += width
+        self._n_draws = z
+        self._noisy = np.array(noisy, dtype=np.intp)
+        self._draw = np.array(draw, dtype=np.intp)
+        self._std = np.array(std, dtype=float)
+        s = self._slices
+        self._sensor_idx = np.concatenate([self._q, self._v, self._tau])
+        self._joint_span = slice(s["joint_pos"].start, s["joint_torque"].stop)
+        imu = [self._imu[1], self._imu[2]] + ([self._board[1]] if self._board is not None else [])
+        self._imu_idx = np.concatenate([np.arange(a.start, a.stop) for a in imu])
+        self._imu_span = slice(s["imu_gyro"].start, s["imu_gyro"].start + self._imu_idx.size)
+        self._delayed = [g for g in groups if self._ch[g].delay_ticks > 0]
 
     # ------------------------------------------------------------------ truth
     def true_foot_wrenches(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
@@ -176,11 +249,11 @@ class SensorSuite:
         (the sole plate's inertia is neglected)."""
         forces = np.zeros((2, 3))
         moments = np.zeros((2, 3))
+        sd = data.sensordata
         for i, (fa, ta) in enumerate(self._sole):
-            site = self.world.sole_sites[("left", "right")[i]]
-            rot = data.site_xmat[site].reshape(3, 3)
-            forces[i] = -data.sensordata[fa] - rot.T @ self._sole_weight
-            moments[i] = -data.sensordata[ta]
+            rot = data.site_xmat[self._sole_sites[i]].reshape(3, 3)
+            forces[i] = -sd[fa] - rot.T @ self._sole_weight
+            moments[i] = -sd[ta]
         return forces, moments
 
     def true_plate(self, data: mujoco.MjData) -> tuple[float, np.ndarray]:
@@ -193,65 +266,80 @@ class SensorSuite:
         t = rot @ data.sensordata[ta]
         p = data.site_xpos[self._plate_site]
         # wrench about the centre of the plate's top face; CoP on that plane
-        t0 = t + np.cross(p - self._plate_origin, f)
-        fz = float(f[2])
+        # (t + r x f, the cross product written out: np.cross costs ≈ 20 µs per call)
+        o = self._plate_origin
+        r0, r1, r2 = float(p[0] - o[0]), float(p[1] - o[1]), float(p[2] - o[2])
+        f0, f1, f2 = float(f[0]), float(f[1]), float(f[2])
+        t0x = float(t[0]) + (r1 * f2 - r2 * f1)
+        t0y = float(t[1]) + (r2 * f0 - r0 * f2)
+        fz = f2
         if abs(fz) < 1e-6:
             return 0.0, np.zeros(2)
         # the sensor reports the force on the sensed body; the plate carries its
         # negative, which leaves the CoP unchanged.
-        return abs(fz), np.array([-t0[1] / fz, t0[0] / fz])
+        return abs(fz), np.array([-t0y / fz, t0x / fz])
 
     # ------------------------------------------------------------------ tick
     def read(self, data: mujoco.MjData) -> Measurement:
-        """Read every sensor at the current state (sensors must be current)."""
+        """Read every sensor at the current state (sensors must be current).
+
+        The true loads it reads (foot wrenches, force plate) are kept in
+        :attr:`last_truth` for the trial's trace and failure checks."""
         sd = data.sensordata
-        ch = self._ch
-        jp = ch["joint_pos"].delayed(ch["joint_pos"].corrupt(sd[self._q]) + self.zero_offsets)
-        jv = ch["joint_vel"].delayed(ch["joint_vel"].corrupt(sd[self._v]))
-        jt = ch["joint_torque"].delayed(ch["joint_torque"].corrupt(sd[self._tau]))
+        sl = self._slices
+        z = self.rng.standard_normal(self._n_draws) if self._n_draws else None
         ff, fm = self.true_foot_wrenches(data)
-        foot_force = ch["foot_force"].delayed(ch["foot_force"].corrupt(ff.ravel())).reshape(2, 3)
-        foot_moment = ch["foot_moment"].delayed(ch["foot_moment"].corrupt(fm.ravel())).reshape(2, 3)
-        qa, ga, aa = self._imu
-        gyro = ch["imu_gyro"].delayed(ch["imu_gyro"].corrupt(sd[ga].copy()))
-        accel = ch["imu_accel"].delayed(ch["imu_accel"].corrupt(sd[aa].copy()))
-        imu_quat = self._quat("imu_orientation", sd[qa])
-        if self._board is not None:
-            bq, bg = self._board
-            board_gyro = ch["board_gyro"].delayed(ch["board_gyro"].corrupt(sd[bg].copy()))
-            board_quat = self._quat("board_orientation", sd[bq])
-        else:
-            board_gyro, board_quat = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
+        plate = self.true_plate(data)
+        self.last_truth = TrueLoads(float(data.time), ff, fm, plate[0], plate[1])
         if data.time + 1e-12 >= self._plate_next:
-            fz, cop = self.true_plate(data)
-            self._plate_hold = (fz, cop)
+            self._plate_hold = plate
             self._plate_next += self._plate_period
         fz, cop = self._plate_hold
-        plate_fz = ch["plate_force"].delayed(ch["plate_force"].corrupt(np.array([fz])))
-        plate_cop = ch["plate_cop"].delayed(ch["plate_cop"].corrupt(cop))
+        raw = np.empty(self._width)
+        raw[self._joint_span] = sd[self._sensor_idx]
+        raw[sl["foot_force"]] = ff.ravel()
+        raw[sl["foot_moment"]] = fm.ravel()
+        raw[self._imu_span] = sd[self._imu_idx]
+        raw[sl["plate_force"]] = fz
+        raw[sl["plate_cop"]] = cop
+        out = raw * self._scale + self._bias
+        if z is not None and self._noisy.size:
+            out[self._noisy] += self._std * z[self._draw]
+        out[sl["joint_pos"]] += self.zero_offsets
+        groups = {g: out[s] for g, s in sl.items()}
+        for g in self._delayed:
+            groups[g] = self._ch[g].delayed(groups[g])
+        qa = self._imu[0]
+        imu_quat = self._quat("imu_orientation", sd[qa], z)
+        if self._board is not None:
+            board_gyro = groups["board_gyro"]
+            board_quat = self._quat("board_orientation", sd[self._board[0]], z)
+        else:
+            board_gyro, board_quat = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
         return Measurement(
             time=float(data.time),
-            joint_pos=jp,
-            joint_vel=jv,
-            joint_torque=jt,
-            foot_force=foot_force,
-            foot_moment=foot_moment,
+            joint_pos=groups["joint_pos"],
+            joint_vel=groups["joint_vel"],
+            joint_torque=groups["joint_torque"],
+            foot_force=groups["foot_force"].reshape(2, 3),
+            foot_moment=groups["foot_moment"].reshape(2, 3),
             imu_quat=imu_quat,
-            imu_gyro=gyro,
-            imu_accel=accel,
+            imu_gyro=groups["imu_gyro"],
+            imu_accel=groups["imu_accel"],
             board_quat=board_quat,
             board_gyro=board_gyro,
-            plate_force_z=float(plate_fz[0]),
-            plate_cop=plate_cop,
+            plate_force_z=float(groups["plate_force"][0]),
+            plate_cop=groups["plate_cop"],
         )
 
-    def _quat(self, group: str, quat: np.ndarray) -> np.ndarray:
+    def _quat(self, group: str, quat: np.ndarray, draws: np.ndarray | None = None) -> np.ndarray:
         spec = self._quat_noise[group]
         q = quat.copy()
         if spec.bias:
             q = _rotate_quat(q, np.array([0.0, spec.bias, 0.0]))
         if spec.noise_std:
-            q = _rotate_quat(q, spec.noise_std * self.rng.standard_normal(3))
+            z = self.rng.standard_normal(3) if draws is None else draws[self._quat_draws[group]]
+            q = _rotate_quat(q, spec.noise_std * z)
         buf = self._quat_buffers[group]
         buf.append(q)
         return buf[0]

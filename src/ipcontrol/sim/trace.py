@@ -68,10 +68,16 @@ class TraceRecorder:
 
     def record(self, values: np.ndarray) -> None:
         """Append one row (``len(values) == len(names)``)."""
+        self.next_row()[:] = values
+
+    def next_row(self) -> np.ndarray:
+        """Append one row and return it (a writable view into the buffer, NaN until
+        written; write every value in place before the next call)."""
         if self._n >= self._buffer.shape[0]:
             self._buffer = np.vstack([self._buffer, np.full_like(self._buffer, np.nan)])
-        self._buffer[self._n] = values
+        row = self._buffer[self._n]
         self._n += 1
+        return row
 
     def trace(self) -> Trace:
         data = self._buffer[: self._n]

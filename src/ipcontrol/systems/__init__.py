@@ -14,4 +14,5 @@ from ipcontrol.systems.closed_loop import CommandPolicy as CommandPolicy
 from ipcontrol.systems.closed_loop import pd_closed_loop as pd_closed_loop
 from ipcontrol.systems.fingerprint import model_fingerprint as model_fingerprint
 from ipcontrol.systems.fingerprint import object_fingerprint as object_fingerprint
+from ipcontrol.systems.parallel import step_many as step_many
 from ipcontrol.systems.plant import PlantSystem as PlantSystem

@@ -24,9 +24,13 @@ from ipcontrol.policies.base_pose.output_qp import QP_SOLVERS as QP_SOLVERS
 from ipcontrol.policies.base_pose.output_qp import CopConstraints as CopConstraints
 from ipcontrol.policies.base_pose.output_qp import OutputQP as OutputQP
 from ipcontrol.policies.base_pose.output_qp import OutputQPResult as OutputQPResult
+from ipcontrol.policies.base_pose.output_qp import WrenchRows as WrenchRows
 from ipcontrol.policies.base_pose.output_qp import acceleration_metric as acceleration_metric
 from ipcontrol.policies.base_pose.output_qp import constraint_force_map as constraint_force_map
 from ipcontrol.policies.base_pose.output_qp import cop_constraints as cop_constraints
+from ipcontrol.policies.base_pose.output_qp import cop_wrench_rows as cop_wrench_rows
+from ipcontrol.policies.base_pose.output_qp import sole_wrench_selector as sole_wrench_selector
+from ipcontrol.policies.base_pose.output_qp import wrench_map as wrench_map
 from ipcontrol.policies.base_pose.policy import ACTION_BASES as ACTION_BASES
 from ipcontrol.policies.base_pose.policy import BasePolicyOptions as BasePolicyOptions
 from ipcontrol.policies.base_pose.policy import BasePosePolicy as BasePosePolicy

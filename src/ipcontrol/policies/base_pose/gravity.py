@@ -32,14 +32,21 @@ on the bongo-board instead of 58), and tests check both give the same torques.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Any
 
+import daqp
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import lapack
 
 from ipcontrol.dynamics import DynamicsState
-from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.dynamics.lean import LeanState
+from ipcontrol.errors import InvalidChoice, InvalidValue, SimulationError
 from ipcontrol.models.modes import constrained_forward_dynamics
+from ipcontrol.policies.base_pose import _kernels
+from ipcontrol.policies.base_pose.output_qp import cop_wrench_rows, sole_wrench_selector
 
 FloatArray = NDArray[np.float64]
 
@@ -47,8 +54,12 @@ GRAVITY_METHODS: tuple[str, ...] = ("min_variance", "min_norm", "none")
 """Redundancy resolutions of :class:`GravityCompensator` (``none``: no compensation)."""
 
 _REG = 1e-10
-"""Relative Tikhonov regularisation of the KKT solves (primal on λ and q̈_u, dual on
-redundant equality rows); its effect on the torques is below 1e-6 N·m (tested)."""
+"""Relative Tikhonov regularisation of the reference KKT solves (primal on λ and q̈_u,
+dual on redundant equality rows).  Its effect on the torques, measured against an
+exact (SVD null-space, unregularised) solution: up to 3e-5 N·m on ``stand`` and
+1.7e-4 N·m on the locked bongo-board (tests/test_base_fast.py); the per-tick path
+(:meth:`GravityCompensator.solve_lean`) needs no regularisation and agrees with the
+exact solution to < 1e-8 N·m."""
 
 
 @dataclass(frozen=True)
@@ -144,6 +155,13 @@ def solve_gravity_qp(
     )
 
 
+def _as_slice(idx: NDArray[np.int_]) -> slice | NDArray[np.int_]:
+    """``idx`` as a slice when it is a contiguous increasing range (cheaper indexing)."""
+    if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+        return slice(int(idx[0]), int(idx[0]) + int(idx.size))
+    return idx
+
+
 class GravityCompensator:
     """Per-tick gravity compensation ``G(x)`` of the base policy (§4.8).
 
@@ -208,6 +226,7 @@ class GravityCompensator:
         self._Sa_inv = np.linalg.inv(Sa)
         self._Sa_identity = bool(np.array_equal(Sa, np.eye(nu)))
         self.weights = self._weights(reference, method, variance_rows)
+        self._lean_setup(reference)
 
     @staticmethod
     def _weights(reference: DynamicsState, method: str, rows: str) -> FloatArray:
@@ -312,6 +331,175 @@ class GravityCompensator:
             self.support_failures += 1
             return None
         return np.asarray(x, dtype=float)
+
+    # ------------------------------------------------------------------ lean per-tick path
+    def _lean_setup(self, reference: DynamicsState) -> None:
+        """Constants of :meth:`solve_lean` (index sets, the rank of ``Jc_u``, CoP rows)."""
+        a, u = self.actuated, self.unactuated
+        self._a_sel = _as_slice(a)
+        self._u_sel = _as_slice(u)
+        Ju = reference.jc[:, u]
+        nun = Ju.shape[1]
+        if nun:
+            diag = np.abs(np.diag(lapack.dgeqp3(np.array(Ju))[0]))
+            self._rank = int(np.sum(diag > 1e-9 * max(float(diag[0]), 1e-300)))
+        else:
+            self._rank = 0
+        self._w_col = self.weights[:, None]
+        self._u_idx = np.ascontiguousarray(u, dtype=np.int64)
+        self._ws: tuple[Any, ...] | None = None
+        self._sense = np.zeros(10, dtype=np.int32)
+        self._lower = np.full(10, -1e30)
+        self._cop_rows, self._cop_bound = np.zeros((10, 6)), np.zeros(10)
+        if self.support is not None:
+            (hx, hy), margin, fmin = self.support
+            self._cop_rows, self._cop_bound = cop_wrench_rows(hx - margin, hy - margin, fmin)
+
+    def solve_lean(self, state: LeanState, wrench_selector: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+        """The same QP as :meth:`solve`, on a :class:`~ipcontrol.dynamics.lean.LeanState`,
+        by the null-space method; returns ``(τ, λ)`` (``τ`` without the learned correction).
+
+        With ``q̈_a = 0`` the unactuated rows give ``q̈_u = M_uu⁻¹ (Jc_uᵀ λ − c_u)`` and the
+        constraint rows ``Jc_u q̈_u = a_c``.  A rank-revealing QR of ``Jc_u`` (``Q = [Q₁ N]``,
+        ``Q₁`` spanning its range) splits ``λ = Q₁ α + N z``: ``α`` (and with it ``q̈_u``) is
+        fixed by the projected constraint rows ``(Ĵ M_uu⁻¹ Ĵᵀ) α = Q₁ᵀ a_c + Ĵ M_uu⁻¹ c_u``
+        (``Ĵ = Q₁ᵀ Jc_u``; the projection is the least-squares-consistent part of ``a_c``,
+        as in :meth:`solve`), and ``z`` -- the internal wrench between the supports, which
+        moves nothing -- is the only freedom: ``τ = τ_p − Jc_aᵀ N z``.  The cost
+        ``τᵀWτ`` is then a k-variable QP (k = 6 on ``stand``, 5 on the free bongo-board),
+        with the CoP rows on ``λ`` as its inequalities (daqp) or solved in closed form
+        without them.
+
+        Args:
+            state: the tick's lean state.
+            wrench_selector: the (6 x nc) map from λ to the soles' ``(m_x, m_y, f_z)``
+                (:func:`~ipcontrol.policies.base_pose.output_qp.sole_wrench_selector`);
+                computed here when not given.
+
+        Raises:
+            SimulationError: ``M_uu`` or the projected constraint matrix is singular.
+        """
+        nu = self.weights.shape[0]
+        if self.method == "none":
+            return np.zeros(nu), np.zeros(state.nc)
+        u = self._u_sel
+        a = self._a_sel
+        M, c, J = state.mass_matrix, state.bias, state.jc
+        nc = J.shape[0]
+        r = self._rank
+        Ja = J[:, a]
+        if self.unactuated.size:
+            Ju = J[:, u]
+            Mu = M[u]
+            cu = c[u]
+            qr, _piv, tq, _work, info = lapack.dgeqp3(Ju)
+            Qf = np.zeros((nc, nc), order="F")
+            Qf[:, : self.unactuated.size] = qr
+            Q, _work, info2 = lapack.dorgqr(Qf, tq)
+            Q1 = Q[:, :r]
+            N = Q[:, r:]
+            L, info3 = lapack.dpotrf(Mu[:, u], lower=1, clean=1)
+            if info or info2 or info3:
+                raise SimulationError(
+                    f"gravity compensation: factorization failed at t={state.time:.6g} s "
+                    f"(Jc_u QR info {info}/{info2}, M_uu Cholesky info {info3})"
+                )
+            X, _ = lapack.dtrtrs(L, Ju.T @ Q1, lower=1)
+            y, _ = lapack.dtrtrs(L, cu, lower=1)
+            _, alpha, info4 = lapack.dposv(X.T @ X, X.T @ y - state.jdot_v @ Q1, lower=1)
+            if info4:
+                raise SimulationError(
+                    f"gravity compensation: the projected constraint matrix is singular at t={state.time:.6g} s"
+                )
+            qdd_u, _ = lapack.dtrtrs(L, X @ alpha - y, lower=1, trans=1)
+            lam_p = Q1 @ alpha
+            tau_p = c[a] + qdd_u @ Mu[:, a] - lam_p @ Ja
+        else:  # no unactuated coordinates: λ is all internal
+            N = np.eye(nc)
+            lam_p = np.zeros(nc)
+            tau_p = c[a].copy()
+        if N.shape[1] == 0:
+            return tau_p, lam_p
+        P = Ja.T @ N
+        WP = P * self._w_col
+        H = P.T @ WP
+        g = WP.T @ tau_p  # min ½ zᵀHz − gᵀz  ⇔  min (τ_p − P z)ᵀ W (τ_p − P z)
+        z = None
+        if self.support is not None:
+            Rsel = sole_wrench_selector(state) if wrench_selector is None else wrench_selector
+            A = self._cop_rows @ (Rsel @ N)
+            b = self._cop_bound - self._cop_rows @ (Rsel @ lam_p)
+            x, _f, flag, _info = daqp.solve(H, -g, A, b, self._lower, self._sense)
+            if flag >= 1 and math.isfinite(float(x @ x)):
+                z = np.asarray(x, dtype=float)
+            else:
+                self.support_failures += 1
+        if z is None:
+            _, z, info5 = lapack.dposv(H, g, lower=1)
+            if info5:
+                raise SimulationError(f"gravity compensation: singular internal-wrench cost at t={state.time:.6g} s")
+        return tau_p - P @ z, lam_p + N @ z
+
+    def solve_lean_compiled(self, state: LeanState) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """:meth:`solve_lean` with the reduction in one compiled kernel
+        (:func:`~ipcontrol.policies.base_pose._kernels.gravity_prep`); returns
+        ``(τ_p, P, z, selector)`` with ``τ = τ_p − P z`` (the arrays are workspace
+        buffers, overwritten by the next call).  Needs numba and contiguous actuated dofs."""
+        a = self._a_sel
+        if not isinstance(a, slice):
+            raise InvalidValue("the compiled gravity kernel needs contiguous actuated dofs; use solve_lean")
+        ws = self._ws
+        if ws is None or ws[0] != state.nc:
+            nc, k, na = state.nc, state.nc - self._rank, a.stop - a.start
+            starts = np.array([state.foot_rows[side].start for side in ("left", "right")], dtype=np.int64)
+            ws = self._ws = (
+                nc,
+                starts,
+                np.empty((k, k)),
+                np.empty(k),
+                np.empty((10, k)),
+                np.empty(10),
+                np.empty(na),
+                np.empty((na, k)),
+                np.empty(k),
+                np.empty((6, nc)),
+            )
+        starts, H, g, A, b, tau_p, P, z, sel = ws[1:]
+        free_ok, ok = _kernels.gravity_prep(
+            state.mass_matrix,
+            state.bias,
+            state.jc,
+            state.jdot_v,
+            self._u_idx,
+            a.start,
+            a.stop - a.start,
+            self._rank,
+            self.weights,
+            state.sole_mat,
+            starts,
+            self._cop_rows,
+            self._cop_bound,
+            H,
+            g,
+            A,
+            b,
+            tau_p,
+            P,
+            z,
+            sel,
+        )
+        if not ok:
+            raise SimulationError(
+                f"gravity compensation: a factorization failed at t={state.time:.6g} s (M_uu, the projected "
+                "constraint matrix or the internal-wrench cost is singular)"
+            )
+        if self.support is not None and z.shape[0] and not free_ok:
+            x, _f, flag, _info = daqp.solve(H, -g, A, b, self._lower, self._sense)
+            if flag >= 1 and math.isfinite(float(x @ x)):
+                z = x
+            else:
+                self.support_failures += 1
+        return tau_p, P, z, sel
 
     def __call__(self, state: DynamicsState) -> FloatArray:
         """Gravity-compensation torques at ``state`` [N·m] (plus the learned correction)."""

@@ -14,8 +14,16 @@ Gaussian kernel [Atkeson et al. 1997].
 (Fig. 3.6: "board rotation without significant mass displacement") directly: the
 least-inertia displacement (min δqᵀMδq) that satisfies the constraints, tilts the
 plank by one radian and moves neither the roller nor the humanoid's lateral CoM.
-(The model-reduction issue builds the eigenmode version in ``ipcontrol.models``;
-this local one is what the base policy's experiments use until then.)
+
+It is *not* the same vector as the ``board_tilt`` action of ``ipcontrol.models``
+(:func:`ipcontrol.models.eigen.board_tilt_mode`: the free mode of ``F`` with the
+largest board acceleration among those that move CoM and roller by < 5 %), so it is
+kept: at the free-board stance the two joint displacements per radian of tilt have
+norms 5.34 and 8.43 rad and cosine 0.47; the mode moves the roller by 2.4 % and the
+lateral CoM by 0.3 % of the plank end's motion, this basis by 0 (by construction).
+The eigenmode exists only with the board free, while this basis is also defined for
+the locked board (its joint part, base completed); the cascade, the base policy's
+experiments and their committed results all use this one.
 """
 
 from __future__ import annotations
@@ -141,6 +149,7 @@ class PoseInflation:
         self._lwr0 = self._lwr(np.zeros(self.k)) if correct else np.zeros(world.nv)
         self._last_a: FloatArray | None = None
         self._last_q: FloatArray | None = None
+        self._last_key = b""
 
     def linear(self, a: FloatArray) -> FloatArray:
         """``q_ref ⊕ U a`` (nq,)."""
@@ -166,11 +175,12 @@ class PoseInflation:
     def inflate(self, a: FloatArray) -> FloatArray:
         """The full pose (nq,) for action ``a`` (cached for repeated ``a``)."""
         a = np.asarray(a, dtype=float).reshape(self.k)
-        if self._last_a is not None and self._last_q is not None and np.array_equal(a, self._last_a):
+        key = a.tobytes()
+        if self._last_q is not None and key == self._last_key:
             return self._last_q
         q = self.q_ref.copy()
         mujoco.mj_integratePos(self.model, q, self.U @ a + self.correction(a), 1.0)
-        self._last_a, self._last_q = a.copy(), q
+        self._last_a, self._last_q, self._last_key = a.copy(), q, key
         return q
 
     def constraint_residual(self, qpos: FloatArray) -> float:

@@ -35,14 +35,19 @@ logger (rate-limited); the caller counts fallbacks.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from typing import Any
 
+import daqp
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import lapack
 
 from ipcontrol.dynamics import SIDES, DynamicsState
-from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.dynamics.lean import LeanState
+from ipcontrol.errors import InvalidChoice, InvalidValue, SimulationError
+from ipcontrol.policies.base_pose import _kernels
 
 FloatArray = NDArray[np.float64]
 
@@ -149,14 +154,122 @@ class OutputQPResult:
         status: ``"unconstrained"`` (τ_d was feasible), ``"solved"`` or ``"fallback"``.
         n_active: number of active rows and bounds at the solution.
         correction_norm: ``|τ − τ_d|`` [N·m].
-        min_margin: smallest ``h − G τ`` of the CoP rows (scaled by the row norm) [m·N-ish].
+        constraints: the rows the answer was checked against.
     """
 
     tau: FloatArray
     status: str
     n_active: int
     correction_norm: float
-    min_margin: float
+    constraints: CopConstraints | WrenchRows = field(repr=False)
+
+    @property
+    def min_margin(self) -> float:
+        """Smallest ``h − G τ`` of the CoP rows, each scaled by its row norm (a
+        diagnostic, computed on first use: the control tick does not need it)."""
+        rows = self.constraints.as_cop_constraints() if isinstance(self.constraints, WrenchRows) else self.constraints
+        return _min_margin(rows, self.tau)
+
+
+@dataclass(frozen=True)
+class WrenchRows:
+    """The output constraints in wrench form (the fast path): ``C w ≤ d`` on the soles'
+    ``w = (m_x, m_y, f_z)`` per foot (sole frames), with ``w = Ω τ + w₀``.
+
+    ``G = C Ω`` and ``h = d − C w₀`` are the :class:`CopConstraints` of the same rows
+    (:meth:`as_cop_constraints`).
+
+    Attributes:
+        omega: Ω (6 x nu) [N·m, N per N·m of torque].
+        w0: w₀ (6,) [N·m, N].
+        rows: C (10 x 6), constant.
+        bound: d (10,) [N].
+        names: the row names (as :func:`cop_constraints`).
+    """
+
+    omega: FloatArray
+    w0: FloatArray
+    rows: FloatArray
+    bound: FloatArray
+    names: tuple[str, ...]
+
+    def wrench(self, tau: FloatArray) -> FloatArray:
+        """``w = Ω τ + w₀`` (6,)."""
+        return self.omega @ tau + self.w0  # type: ignore[no-any-return]
+
+    def as_cop_constraints(self) -> CopConstraints:
+        return CopConstraints(self.rows @ self.omega, self.bound - self.rows @ self.w0, self.names)
+
+
+def cop_row_names() -> tuple[str, ...]:
+    """Names of the ten CoP rows, in the order of :func:`cop_constraints`."""
+    parts = ("cop_x_max", "cop_x_min", "cop_y_max", "cop_y_min", "normal_force_min")
+    return tuple(f"{side}.{p}" for side in SIDES for p in parts)
+
+
+def cop_wrench_rows(hx: float, hy: float, min_normal_force_n: float) -> tuple[FloatArray, FloatArray]:
+    """The CoP rows of :func:`cop_constraints` on the soles' wrench
+    ``w = (m_x, m_y, f_z)`` per foot (sole frame): ``(C (10 x 6), d (10,))`` with
+    ``C w ≤ d``, for the half sizes already shrunk by the margin [m]."""
+    foot = np.array([[0.0, -1.0, -hx], [0.0, 1.0, -hx], [1.0, 0.0, -hy], [-1.0, 0.0, -hy], [0.0, 0.0, -1.0]])
+    C = np.zeros((10, 6))
+    C[:5, :3] = foot
+    C[5:, 3:] = foot
+    d = np.zeros(10)
+    d[4] = d[9] = -min_normal_force_n
+    return C, d
+
+
+_SEL_ROWS = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3, 4, 4, 4, 5, 5, 5])
+
+
+def sole_wrench_selector(state: LeanState | DynamicsState) -> FloatArray:
+    """The (6 x nc) map from the constraint forces λ to each sole's wrench
+    ``(m_x, m_y, f_z)`` in its sole frame (left then right): ``m_sole = Rᵀ m``,
+    ``f_sole = Rᵀ f`` of the foot's six rows."""
+    nc = state.jc.shape[0]
+    rows = state.foot_rows
+    key = (nc, rows["left"].start, rows["right"].start)
+    cols = _SEL_COLS.get(key)
+    if cols is None:
+        idx: list[int] = []
+        for side in SIDES:
+            s = rows[side].start
+            idx += [s + 3, s + 4, s + 5, s + 3, s + 4, s + 5, s, s + 1, s + 2]
+        cols = _SEL_COLS[key] = np.array(idx)
+    mats = np.array([state.sole_mat[side] for side in SIDES]) if isinstance(state, DynamicsState) else state.sole_mat
+    out = np.zeros((6, nc))
+    out[_SEL_ROWS, cols] = mats.transpose(0, 2, 1).ravel()
+    return out
+
+
+_SEL_COLS: dict[tuple[int, int, int], NDArray[np.int_]] = {}
+
+
+def wrench_map(
+    state: LeanState, selector: FloatArray, actuated: slice | NDArray[np.int_]
+) -> tuple[FloatArray, FloatArray]:
+    """``(Ω, w₀)``: the soles' wrench ``w = selector·λ(τ) = Ω τ + w₀`` through the KKT
+    forward dynamics (:func:`constraint_force_map` projected on the six sole-wrench
+    components, without forming Λ): with ``Y = M⁻¹ Jcᵀ`` (``mj_solveM`` on MuJoCo's
+    factor) and ``D = Jc Y``, ``Z = D⁻¹ selectorᵀ``, ``Ω = −Zᵀ Yᵀ S`` and
+    ``w₀ = Zᵀ (−J̇c v − Yᵀ (f_passive − c))`` (``S`` selects the actuated dofs).
+
+    Raises:
+        SimulationError: ``Jc M⁻¹ Jcᵀ`` is singular.
+    """
+    J = state.jc
+    Yt = state.mass_solve(J)
+    D = J @ Yt.T
+    L, info = lapack.dpotrf(D, lower=1, clean=0)
+    if info:
+        raise SimulationError(
+            f"the constraint Jacobian is rank deficient at t={state.time:.6g} s (Jc M⁻¹ Jcᵀ is singular)"
+        )
+    Z, _ = lapack.dpotrs(L, selector.T, lower=1)
+    omega = -(Z.T @ Yt[:, actuated])
+    w0 = Z.T @ (-state.jdot_v - Yt @ (state.passive - state.bias))
+    return omega, w0
 
 
 class OutputQP:
@@ -192,6 +305,14 @@ class OutputQP:
         if float(np.min(np.linalg.eigvalsh(H))) <= 0:
             raise InvalidValue("QP hessian must be positive definite")
         self._H = H
+        Hinv = np.linalg.inv(H)
+        self._Hinv = 0.5 * (Hinv + Hinv.T)
+        self.use_kernels = _kernels.AVAILABLE
+        """Finish the six-variable QP with the compiled kernel (numba) when available."""
+        self._lim_max = max(1.0, float(np.max(lim)))
+        self._zeros6 = np.zeros(6)
+        self._lower6 = np.full(10, -1e30)
+        self._sense6 = np.zeros(10, dtype=np.int32)
         self._sense: NDArray[np.int32] | None = None
         self._x_prev: FloatArray | None = None
         self._prox: Any = None
@@ -211,7 +332,7 @@ class OutputQP:
             return self._fallback(td, constraints, "non-finite QP data")
         if np.all(np.abs(td) <= lim) and np.all(G @ td <= h):
             self._sense = None
-            return OutputQPResult(td.copy(), "unconstrained", 0, 0.0, _min_margin(constraints, td))
+            return OutputQPResult(td.copy(), "unconstrained", 0, 0.0, constraints)
         try:
             x, n_active, ok = self._daqp(td, G, h) if self.solver == "daqp" else self._proxsuite(td, G, h)
         except Exception as exc:  # solver-internal errors become a logged fallback
@@ -223,7 +344,75 @@ class OutputQP:
             return self._fallback(td, constraints, f"{self.solver} returned an infeasible point (violation {viol:.3g})")
         x = np.clip(x, -lim, lim)
         self._x_prev = x
-        return OutputQPResult(x, "solved", n_active, float(np.linalg.norm(x - td)), _min_margin(constraints, x))
+        return OutputQPResult(x, "solved", n_active, float(np.linalg.norm(x - td)), constraints)
+
+    def solve_wrench(self, tau_des: FloatArray, rows: WrenchRows) -> tuple[OutputQPResult, FloatArray]:
+        """The same QP as :meth:`solve` with the CoP rows in wrench form (the fast path);
+        returns the result and the soles' wrench ``w = Ω τ + w₀`` at its torques.
+
+        The CoP rows see ``τ`` only through the six wrench components ``w``, so the QP
+        without the torque bounds is solved exactly in six variables: a correction
+        ``δ = τ − τ_d`` that changes the wrench by ``s = Ω δ`` costs at least
+        ``½ sᵀ (Ω H⁻¹ Ωᵀ)⁻¹ s``, reached by ``δ = H⁻¹ Ωᵀ ν`` with ``s = Ω H⁻¹ Ωᵀ ν``, so
+        ``min ½ νᵀ P ν  s.t.  C (w_d + P ν) ≤ d``, ``P = Ω H⁻¹ Ωᵀ`` (daqp, 6 variables,
+        10 rows).  If that answer also satisfies the torque bounds it is the answer of
+        the full QP (it solves a relaxation and is feasible); otherwise the full QP of
+        :meth:`solve` runs on ``G = C Ω``, ``h = d − C w₀``.
+        """
+        td = np.asarray(tau_des, dtype=float)
+        w_d = rows.omega @ td + rows.w0
+        viol = rows.rows @ w_d - rows.bound
+        excess = float((np.abs(td) - self.limits).max())
+        return self.solve_prepared(td, rows, w_d, viol, excess)
+
+    def solve_prepared(
+        self,
+        td: FloatArray,
+        rows: WrenchRows,
+        w_d: FloatArray,
+        viol: FloatArray,
+        excess: float,
+        OH: FloatArray | None = None,
+        P: FloatArray | None = None,
+        A: FloatArray | None = None,
+    ) -> tuple[OutputQPResult, FloatArray]:
+        """:meth:`solve_wrench` from its precomputed pieces (the compiled tick computes
+        them in one kernel): ``w_d = Ω τ_d + w₀``, ``viol = C w_d − d``,
+        ``excess = max(|τ_d| − τ_max)`` and optionally ``OH = Ω H⁻¹``, ``P = OH Ωᵀ``,
+        ``A = C P``."""
+        lim = self.limits
+        C, d = rows.rows, rows.bound
+        if not math.isfinite(excess + float(viol @ viol)):
+            return self._fallback(td, rows.as_cop_constraints(), "non-finite QP data"), rows.wrench(np.zeros(self.nu))
+        if excess <= 0.0 and float(viol.max()) <= 0.0:
+            self._sense = None
+            return OutputQPResult(td.copy(), "unconstrained", 0, 0.0, rows), w_d
+        if excess <= 0.0:
+            if OH is None or P is None or A is None or OH.shape[0] == 0:
+                OH = rows.omega @ self._Hinv
+                P = OH @ rows.omega.T
+                A = C @ P
+            nu_, _f, flag, _info = daqp.solve(P, self._zeros6, A, -viol, self._lower6, self._sense6)
+            if flag >= 1:
+                if self.use_kernels:
+                    x, w, within, n_active, dxn = _kernels.output_finish(
+                        td, nu_, OH, rows.omega, rows.w0, lim, C, d, self._lim_max
+                    )
+                else:
+                    x = td + nu_ @ OH
+                    within = float((np.abs(x) - lim).max()) <= 0.0
+                    w = rows.omega @ x + rows.w0
+                    # active rows as OutputQP._daqp counts them (tolerance relative to the bounds)
+                    tol = 1e-9 * max(self._lim_max, float(np.abs(d - C @ rows.w0).max()))
+                    n_active = int(np.count_nonzero(C @ w >= d - tol)) + int(np.count_nonzero(np.abs(x) >= lim - tol))
+                    dx = x - td
+                    dxn = math.sqrt(float(dx @ dx))
+                if within and math.isfinite(dxn):
+                    self._sense = None
+                    self._x_prev = x
+                    return OutputQPResult(x, "solved", int(n_active), float(dxn), rows), w
+        res = self.solve(td, rows.as_cop_constraints())
+        return res, rows.wrench(res.tau)
 
     # ------------------------------------------------------------------ solvers
     def _daqp(self, td: FloatArray, G: FloatArray, h: FloatArray) -> tuple[FloatArray, int, bool]:
@@ -286,7 +475,7 @@ class OutputQP:
             log.warning(
                 "output QP fallback #%d (%s): sending the unconstrained torques clipped to limits", self._warned, why
             )
-        return OutputQPResult(tau, "fallback", 0, float(np.linalg.norm(tau - safe)), _min_margin(constraints, tau))
+        return OutputQPResult(tau, "fallback", 0, float(np.linalg.norm(tau - safe)), constraints)
 
 
 def _min_margin(constraints: CopConstraints, tau: FloatArray) -> float:

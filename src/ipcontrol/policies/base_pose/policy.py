@@ -33,10 +33,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ipcontrol.dynamics import DynamicsModel, DynamicsState
-from ipcontrol.errors import InvalidChoice, InvalidValue, IPControlError
+from ipcontrol.dynamics.lean import LeanDynamics, LeanState
+from ipcontrol.errors import InvalidChoice, InvalidValue, IPControlError, SimulationError
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.models.modes import modal_decomposition
 from ipcontrol.policies.base import ControllerContext
+from ipcontrol.policies.base_pose import _kernels
 from ipcontrol.policies.base_pose.gravity import GRAVITY_METHODS, GravityCompensator, TorqueErrorModel
 from ipcontrol.policies.base_pose.inflation import PoseInflation, board_tilt_basis
 from ipcontrol.policies.base_pose.modal_gains import FeedbackGains, GainOptions, design_gains
@@ -44,9 +46,14 @@ from ipcontrol.policies.base_pose.output_qp import (
     QP_SOLVERS,
     OutputQP,
     OutputQPResult,
+    WrenchRows,
     acceleration_metric,
     constraint_force_map,
     cop_constraints,
+    cop_row_names,
+    cop_wrench_rows,
+    sole_wrench_selector,
+    wrench_map,
 )
 from ipcontrol.world.world import World
 
@@ -64,12 +71,14 @@ _QP_STATUS = {"unconstrained": 0.0, "solved": 1.0, "fallback": 2.0, "off": -1.0}
 
 
 @dataclass(frozen=True)
-class BasePolicyOptions:
+class BasePolicyOptions(GainOptions):
     """Options of the ``base`` controller (the ``controller_options`` keys).
 
-    Gains (see :class:`GainOptions`): ``design``, ``Kp``, ``Ks``, ``stiffness_per_kp``,
+    The gain fields are inherited from :class:`GainOptions`, their single definition
+    (defaults, meaning, validation): ``design``, ``Kp``, ``Ks``, ``stiffness_per_kp``,
     ``soft_modes``, ``soft_scale``, ``heavy_modes``, ``heavy_damping_scale``,
-    ``null_inertia``, ``lqr_q_vel``.
+    ``null_inertia``, ``lqr_q_vel``; :attr:`gains` returns them as a plain
+    :class:`GainOptions`.
 
     Attributes:
         gravity: gravity-compensation method (:data:`GRAVITY_METHODS`).
@@ -93,16 +102,6 @@ class BasePolicyOptions:
         reference_qpos: reference pose (nq values; default: the stance).
     """
 
-    design: str = "modal"
-    Kp: float = 10.0
-    Ks: float = 1.0
-    stiffness_per_kp: float = 10.0
-    soft_modes: int = 5
-    soft_scale: float = 0.5
-    heavy_modes: int = 3
-    heavy_damping_scale: float = 1.25
-    null_inertia: float | None = None
-    lqr_q_vel: float = 0.0
     gravity: str = "min_variance"
     gravity_support: bool = True
     gravity_cop_margin_m: float = 0.03
@@ -136,11 +135,11 @@ class BasePolicyOptions:
 
     @property
     def gains(self) -> GainOptions:
-        names = {f.name for f in dataclasses.fields(GainOptions)}
-        return GainOptions(**{k: v for k, v in dataclasses.asdict(self).items() if k in names})
+        """The gain fields as a :class:`GainOptions`."""
+        return GainOptions(**{f.name: getattr(self, f.name) for f in dataclasses.fields(GainOptions)})
 
     def validate(self) -> BasePolicyOptions:
-        self.gains.validate()
+        super().validate()
         if self.gravity not in GRAVITY_METHODS:
             raise InvalidChoice("gravity compensation method", self.gravity, GRAVITY_METHODS)
         if self.qp_solver not in QP_SOLVERS:
@@ -183,6 +182,18 @@ class BasePosePolicy:
         basis: action basis U (nv x k) of full-model pose displacements; overrides
             ``options.action_basis``.
         correction: learned at-rest torque-error model added to G (§5.4.2).
+        fast: compute each tick on the lean path (:class:`~ipcontrol.dynamics.lean.LeanDynamics`,
+            null-space gravity QP, six-variable wrench-space output QP); ``False`` runs the
+            straightforward reference computation (:class:`DynamicsState`,
+            :meth:`GravityCompensator.solve`, :func:`cop_constraints`, :meth:`OutputQP.solve`).
+            Both give the same torques (tested); the reference is ≈ 7× slower than the
+            compiled lean path and ≈ 4.5× slower than its NumPy version.
+        accelerate: on the lean path, run its arithmetic in the compiled kernels of
+            :mod:`._kernels` (numba); ``None``: when numba is installed.  ``True``
+            without numba raises :class:`InvalidValue`.
+
+    The :attr:`last_state` property gives the latest tick's lean state (kinematics
+    for reuse).
 
     Raises:
         InvalidValue: bad gains, a reference pose that violates the constraints, or
@@ -198,6 +209,8 @@ class BasePosePolicy:
         options: BasePolicyOptions | None = None,
         basis: FloatArray | None = None,
         correction: TorqueErrorModel | None = None,
+        fast: bool = True,
+        accelerate: bool | None = None,
     ) -> None:
         self.world = world
         self.options = opt = (options or BasePolicyOptions()).validate()
@@ -268,6 +281,38 @@ class BasePosePolicy:
                 )
         self._last_tau = np.clip(tau_g, -world.torque_limits, world.torque_limits)
         self._q_des = q_des
+        # ---- the lean per-tick path (same mathematics; see _torques_fast)
+        self.fast = bool(fast) and self.gravity._Sa_identity
+        self.lean = LeanDynamics(self.dynamics)
+        self._last_state: LeanState | None = None
+        aq = np.asarray(world.actuated_qpos)
+        self._aq: slice | NDArray[np.int_] = (
+            slice(int(aq[0]), int(aq[0]) + aq.size) if np.array_equal(aq, np.arange(aq[0], aq[0] + aq.size)) else aq
+        )
+        self._ad = self.gravity._a_sel
+        self._gains_for: FeedbackGains | None = None
+        self._nkp = -self.gains.kp
+        self._kd = np.ascontiguousarray(self.gains.kd)
+        if accelerate and not _kernels.AVAILABLE:
+            raise InvalidValue("accelerate=True needs numba (pip install numba); accelerate=None uses it when present")
+        self.accelerate = (
+            self.fast
+            and (_kernels.AVAILABLE if accelerate is None else bool(accelerate))
+            and isinstance(self._ad, slice)
+            and self.gravity.method != "none"
+        )
+        if self.qp is not None:
+            self.qp.use_kernels = self.accelerate
+        self._zeros_nu = np.zeros(nu)
+        self._lim = np.ascontiguousarray(world.torque_limits, dtype=float)
+        hx, hy = world.sole_half_size
+        m = opt.cop_margin_m
+        self._out_rows, self._out_bound = cop_wrench_rows(hx - m, hy - m, opt.min_normal_force_n)
+        self._row_names = cop_row_names()
+        self._u_disp = None
+        if self._basis_joints is not None:
+            u0 = self._basis_joints[:, 0]
+            self._u_disp = u0 / float(u0 @ u0)
         self._fallbacks = 0
         self._int = {
             "command": 0.0,
@@ -286,6 +331,16 @@ class BasePosePolicy:
     @classmethod
     def from_context(cls, context: ControllerContext) -> BasePosePolicy:
         return cls(context.world, BasePolicyOptions.from_dict(dict(context.config.controller_options)))
+
+    @property
+    def last_state(self) -> LeanState | None:
+        """The :class:`~ipcontrol.dynamics.lean.LeanState` of the latest fast tick
+        (``None`` before the first one and on the reference path).  Its ``data`` holds
+        that tick's kinematics (``mj_kinematics``, ``mj_comPos``, ``mj_comVel``, ``qM``)
+        for reuse, e.g. by feature evaluation, until the next tick
+        (``require_current()`` checks).  A property, so that the policy's fingerprint
+        (its public configuration) does not depend on the last state."""
+        return self._last_state
 
     # ------------------------------------------------------------------ commands
     def set_command(self, a: FloatArray | None) -> None:
@@ -313,10 +368,9 @@ class BasePosePolicy:
     def pose_displacement(self, joint_angles: FloatArray) -> float:
         """Joint displacement from the reference projected on the first action axis
         (``Uⱼᵀ(q − q_ref)/|Uⱼ|²``, the ordinate of thesis Fig. 6.15), 0 without a basis."""
-        if self._basis_joints is None:
+        if self._u_disp is None:
             return 0.0
-        u = self._basis_joints[:, 0]
-        return float(u @ (np.asarray(joint_angles) - self.q_ref[self.world.actuated_qpos]) / (u @ u))
+        return float(self._u_disp @ (np.asarray(joint_angles) - self.q_ref[self._aq]))
 
     # ------------------------------------------------------------------ the tick
     def torques(self, st: DynamicsState, a: FloatArray) -> tuple[FloatArray, OutputQPResult | None, FloatArray]:
@@ -346,15 +400,114 @@ class BasePosePolicy:
             self._int[f"cop_margin_pred.{side}"] = float(margin)
         return res.tau, res, tau_d
 
+    def _torques_fast(self, ls: LeanState, a: FloatArray) -> tuple[FloatArray, OutputQPResult | None]:
+        """:meth:`torques` on the lean path: the same quantities, computed with
+        :meth:`GravityCompensator.solve_lean`, :func:`wrench_map` and
+        :meth:`OutputQP.solve_wrench`."""
+        w = self.world
+        if self.gains is not self._gains_for:
+            self._nkp = -self.gains.kp
+            self._gains_for = self.gains
+        q_des = self._desired_joints(a)
+        self._q_des = q_des
+        err = ls.qpos[self._aq] - q_des
+        vel = ls.qvel[self._ad]
+        selector = sole_wrench_selector(ls)
+        tau_g, _ = self.gravity.solve_lean(ls, selector)
+        corr = self.gravity.correction
+        if corr is not None:
+            tau_g = tau_g + corr.predict(ls.qpos[corr.qpos_index])
+        tau_d = self._nkp @ err - self.gains.kd @ vel + tau_g
+        self._int["pose_error_norm"] = math.sqrt(float(err @ err))
+        self._int["gravity_torque_norm"] = math.sqrt(float(tau_g @ tau_g))
+        if self.qp is None:
+            return np.clip(tau_d, -w.torque_limits, w.torque_limits), None
+        omega, w0 = wrench_map(ls, selector, self._ad)
+        rows = WrenchRows(omega, w0, self._out_rows, self._out_bound, self._row_names)
+        res, wf = self.qp.solve_wrench(tau_d, rows)
+        self._cop_margins(wf)
+        return res.tau, res
+
+    def _torques_compiled(self, ls: LeanState, a: FloatArray) -> tuple[FloatArray, OutputQPResult | None]:
+        """:meth:`_torques_fast` with its arithmetic in the compiled kernels (numba)."""
+        w = self.world
+        if self.gains is not self._gains_for:
+            self._nkp = -self.gains.kp
+            self._kd = np.ascontiguousarray(self.gains.kd)
+            self._gains_for = self.gains
+        q_des = self._desired_joints(a)
+        self._q_des = q_des
+        err = ls.qpos[self._aq] - q_des
+        ad = self._ad
+        if not isinstance(ad, slice):  # excluded by the constructor (accelerate needs contiguous dofs)
+            raise InvalidValue("the compiled tick needs contiguous actuated dofs")
+        vel = ls.qvel[ad]
+        tau_p, P, z, selector = self.gravity.solve_lean_compiled(ls)
+        corr_model = self.gravity.correction
+        corr = self._zeros_nu if corr_model is None else corr_model.predict(ls.qpos[corr_model.qpos_index])
+        self._int["pose_error_norm"] = math.sqrt(float(err @ err))
+        if self.qp is None:
+            tau_g = tau_p - P @ z + corr
+            self._int["gravity_torque_norm"] = math.sqrt(float(tau_g @ tau_g))
+            tau_d = self._nkp @ err - self._kd @ vel + tau_g
+            return np.clip(tau_d, -w.torque_limits, w.torque_limits), None
+        qp = self.qp
+        tau_g, tau_d, omega, w0, w_d, viol, excess, OH, P6, A6, ok = _kernels.output_prep(
+            tau_p,
+            P,
+            z,
+            corr,
+            err,
+            vel,
+            self._nkp,
+            self._kd,
+            ls.jc,
+            ls.mass_solve(ls.jc),
+            ls.passive,
+            ls.bias,
+            ls.jdot_v,
+            selector,
+            ad.start,
+            ad.stop - ad.start,
+            self._lim,
+            self._out_rows,
+            self._out_bound,
+            qp._Hinv,
+        )
+        if not ok:
+            raise SimulationError(
+                f"the constraint Jacobian is rank deficient at t={ls.time:.6g} s (Jc M⁻¹ Jcᵀ is singular)"
+            )
+        self._int["gravity_torque_norm"] = math.sqrt(float(tau_g @ tau_g))
+        rows = WrenchRows(omega, w0, self._out_rows, self._out_bound, self._row_names)
+        res, wf = qp.solve_prepared(tau_d, rows, w_d, viol, excess, OH, P6, A6)
+        self._cop_margins(wf)
+        return res.tau, res
+
+    def _cop_margins(self, wf: FloatArray) -> None:
+        """The predicted CoP margins (internals) from the soles' final wrench."""
+        hx, hy = self.world.sole_half_size
+        mx_l, my_l, fz_l, mx_r, my_r, fz_r = wf.tolist()
+        # CoP in the sole frame (−m_y/f_z, m_x/f_z); −inf margin when the foot is unloaded
+        self._int["cop_margin_pred.left"] = min(hx - abs(my_l / fz_l), hy - abs(mx_l / fz_l)) if fz_l > 0 else -math.inf
+        self._int["cop_margin_pred.right"] = (
+            min(hx - abs(my_r / fz_r), hy - abs(mx_r / fz_r)) if fz_r > 0 else -math.inf
+        )
+
     def compute(self, state: EstimatedState) -> np.ndarray:
         a = self.command_at(state.time)
         self._int["command"] = float(a[0]) if a.size else 0.0
         try:
-            st = self.dynamics.state(state.qpos, state.qvel, state.time)
-            tau, res, _ = self.torques(st, a)
+            if self.fast:
+                ls = self.lean.state(state.qpos, state.qvel, state.time)
+                self._last_state = ls
+                tau, res = self._torques_compiled(ls, a) if self.accelerate else self._torques_fast(ls, a)
+            else:
+                st = self.dynamics.state(state.qpos, state.qvel, state.time)
+                tau, res, _ = self.torques(st, a)
         except (IPControlError, np.linalg.LinAlgError, FloatingPointError) as exc:
             return self._fallback(f"{type(exc).__name__}: {exc}")
-        self._int["pose_displacement"] = self.pose_displacement(state.qpos[self.world.actuated_qpos])
+        self._int["pose_displacement"] = self.pose_displacement(state.qpos[self._aq])
         if res is not None:
             self._int["qp_status"] = _QP_STATUS[res.status]
             self._int["qp_active"] = float(res.n_active)
@@ -362,7 +515,7 @@ class BasePosePolicy:
             if res.status == "fallback":
                 self._fallbacks += 1
                 self._int["fallbacks"] = float(self._fallbacks)
-        if not np.all(np.isfinite(tau)):
+        if not math.isfinite(float(tau @ tau)):
             return self._fallback("non-finite torques")
         self._last_tau = tau
         return tau

@@ -88,11 +88,53 @@ class MixingOptions:
         com_shift_start_s, com_shift_duration_s: the S1 ramp [s].
         com_shift_to_m: S1 end point of the desired CoM x [m] (None: mirror of the start).
         hysteresis_m: extra desired-CoM shift once the plank has tipped (S1) [m].
+        com_cross_speed_m_s, com_cross_offset_m, com_settle_s: S1 on the seesaw, see
+            :meth:`MixingController._com_target` (speed 0: one smooth shift).
         jdot: ``analytic`` (DynamicsState.jdot_v) or ``finite_difference`` (§4.4.4).
         free_board_weights: weights that replace ``weights`` while the plank is off
             its stops (seesaw; empty: no change), and for ``free_board_hold_s`` [s]
             after it lands on one.
         board_kp, board_kd: the plank-motion row's gains [1/s²], [1/s] (seesaw).
+        board_mode: the plank row's desired acceleration: ``pd`` (towards the stop on
+            the CoM's side, ``board_kp``/``board_kd``) or ``cop`` (the acceleration the
+            balance policy's desired CoP gives the plank, consistent with it).
+        plank_damping: seesaw, plank off its stops: the balance policy's lateral CoP
+            moves by ``-(I/W) · plank_damping · θ̇`` [1/s] (0: off).
+        pivot_margin_m: seesaw, plank on the stop the desired CoM is on: the lateral
+            CoP is kept this far on the stop's side of the pivot [m].
+        transit_margin_m: seesaw, plank off its stops: the lateral CoP is kept this far
+            on the side of the pivot the desired CoM is on [m] (without ``transit_kp``).
+        transit_kp, transit_kd: seesaw, plank off its stops: the lateral CoP gives the
+            plank a PD acceleration towards just past the stop the desired CoM is over
+            [1/s²], [1/s] (0: the LIPM CoP with ``plank_damping`` instead).
+        transit_overshoot_rad: how far past the stop that point is [rad] (it sets the
+            landing speed, ≈ transit_kd · overshoot / e for a critically damped PD).
+        posture_follow_rate: the mirrored posture reference's motion with the plank is
+            fed forward (rate and, in acceleration mode, the plank's acceleration).
+        kalman_hold_free_plank: seesaw: while the plank is off its stops the Kalman
+            filter's model-error estimate is held (the CoP steers the plank then and
+            is no observation of the CoM).
+        land_blend_s: seesaw: after the plank lands, the lateral CoP is handed back
+            from the transit plan to the CoM policy over this time [s].
+        stop_release: seesaw: when the end-stop row is dropped: ``model`` (also as soon
+            as the solved stop load would have to pull) or ``measured`` (only once the
+            plank is seen to leave the stop: a plank held there by a hand stays a
+            stop in the model).
+        stop_engage_rate_rad_s: seesaw: the plank counts as resting on a stop only
+            while slower than this [rad/s] (a plank coming down on it stays free, so the
+            transit plan can slow it).
+        land_rate_rad_s: seesaw: the transit plan brings the plank down on the stop
+            at this rate over its last 0.03 rad (0: off).
+        plank_observer_gain: seesaw: an online adaptation of the plank's row while it is
+            off its stops: ``τ_ext += g · I (θ̈_measured - θ̈_planned)`` per tick, the
+            external moment (a hand on the plank) the model lacks, added to the plank's
+            row and to the plank row's desired acceleration (0: off; reset on a stop).
+        orientation_weight: weight of the lumped-mass policy's key-body orientation
+            rows (the pelvis, §4.4.1's θ): ``ω̇ = kp e - kd ω`` towards its orientation at
+            the switch, 100 s⁻², 20 s⁻¹ [rad/s²] (0: no such rows).
+        posture_shift: seesaw: the posture reference also follows the desired CoM
+            (a pose with the CoM over the pivot, found by IK at the switch; see
+            :class:`~ipcontrol.policies.mixing.subpolicies.BodyPosture`).
         torque_slew_nm_per_s: limit on each torque's rate of change [N·m/s] (0: none).
         injected_joint_zero_offsets: a *simulated calibration error*: radians added to
             the named joints' encoder readings before the controller's own state
@@ -129,12 +171,31 @@ class MixingOptions:
     com_shift_duration_s: float = 6.0
     com_shift_to_m: float | None = None
     hysteresis_m: float = 0.02
+    com_cross_speed_m_s: float = 0.0
+    com_cross_offset_m: float = 0.003
+    com_settle_s: float = 2.0
     jdot: str = "analytic"
     torque_slew_nm_per_s: float = 0.0
     board_kp: float = 4.0
     free_board_weights: dict[str, float] = field(default_factory=dict)
     free_board_hold_s: float = 0.3
     board_kd: float = 4.0
+    plank_damping: float = 0.0
+    board_mode: str = "pd"
+    pivot_margin_m: float = 0.005
+    transit_margin_m: float = 0.002
+    transit_kp: float = 0.0
+    transit_kd: float = 0.0
+    transit_overshoot_rad: float = 0.02
+    posture_follow_rate: bool = True
+    posture_shift: bool = True
+    kalman_hold_free_plank: bool = True
+    land_blend_s: float = 0.3
+    stop_release: str = "model"
+    stop_engage_rate_rad_s: float = math.inf
+    land_rate_rad_s: float = 0.0
+    plank_observer_gain: float = 0.0
+    orientation_weight: float = 0.0
     injected_joint_zero_offsets: dict[str, float] = field(default_factory=dict)
 
     def validate(self, world: World) -> MixingOptions:
@@ -153,15 +214,34 @@ class MixingOptions:
             "blend_s",
             "contact_gain",
             "hysteresis_m",
+            "com_cross_speed_m_s",
+            "com_cross_offset_m",
+            "com_settle_s",
             "torque_slew_nm_per_s",
             "board_kp",
             "board_kd",
+            "plank_damping",
+            "pivot_margin_m",
+            "transit_margin_m",
+            "transit_kp",
+            "transit_kd",
+            "transit_overshoot_rad",
+            "land_blend_s",
+            "land_rate_rad_s",
+            "plank_observer_gain",
+            "orientation_weight",
         ):
             check_gain(key, getattr(self, key))
         if self.posture_reference not in ("auto", "fixed", "mirror"):
             raise InvalidChoice("posture reference", self.posture_reference, ("auto", "fixed", "mirror"))
         if self.com_target not in COM_TARGETS:
             raise InvalidChoice("com target", self.com_target, COM_TARGETS)
+        if not self.stop_engage_rate_rad_s > 0:
+            raise InvalidValue(f"stop_engage_rate_rad_s must be > 0, got {self.stop_engage_rate_rad_s!r}")
+        if self.stop_release not in ("model", "measured"):
+            raise InvalidChoice("stop release", self.stop_release, ("model", "measured"))
+        if self.board_mode not in ("pd", "cop"):
+            raise InvalidChoice("board mode", self.board_mode, ("pd", "cop"))
         if self.jdot not in ("analytic", "finite_difference"):
             raise InvalidChoice("jdot", self.jdot, ("analytic", "finite_difference"))
         check_adaptation_names(self.disable_adaptation)
@@ -244,8 +324,29 @@ class MixingController:
         self._est = EstimatedState(0.0, np.zeros(m.nq), np.zeros(m.nv), None)
         w = dict({"balance": 30.0, "posture": 1.0, "contact": 3.0, "board": 10.0})
         w.update(o.weights)
+        self.pivot_x, self.plank_inertia = _plank_pivot_and_inertia(world) if self.board_dof >= 0 else (0.0, 0.0)
+        weight_n = float(np.linalg.norm(stance.gravity)) * float(stance.humanoid_mass)
         self.balance = LumpedMassBalance(
-            w["balance"], o.balance_mode, o.balance_kp, o.balance_kd, o.support_margin_m, target=self._com_target
+            w["balance"],
+            o.balance_mode,
+            o.balance_kp,
+            o.balance_kd,
+            o.support_margin_m,
+            target=self._com_target,
+            plank_gain=self.plank_inertia / weight_n,
+            plank_damping=o.plank_damping,
+            pivot_x=self.pivot_x,
+            pivot_margin=o.pivot_margin_m,
+            transit_margin=o.transit_margin_m,
+            transit_kp=o.transit_kp,
+            transit_kd=o.transit_kd,
+            transit_overshoot=o.transit_overshoot_rad,
+            plank_limit=self.board_limit if self.board_dof >= 0 else 0.0,
+            land_blend=o.land_blend_s,
+            land_rate=o.land_rate_rad_s,
+            orientation_scale=o.orientation_weight / max(w["balance"], 1e-9) if w["balance"] > 0 else 0.0,
+            root_dof=int(m.jnt_dofadr[m.joint("root").id]),
+            root_qadr=int(m.jnt_qposadr[m.joint("root").id]),
         )
         ref = o.posture_reference if o.posture_reference != "auto" else ("mirror" if self.board_dof >= 0 else "fixed")
         joints = joint_indices(world, o.posture_joints)
@@ -260,6 +361,8 @@ class MixingController:
             0.0,
             self.mirror,
             self.act_dofs,
+            follow_rate=o.posture_follow_rate,
+            board_dof=self.board_dof,
         )
         self.contact = StaticContactLoad(w["contact"], o.contact_axis, o.contact_mode, o.contact_value)
         self.board = BoardMotion(
@@ -268,9 +371,23 @@ class MixingController:
             o.board_kd,
             board_dof=self.board_dof,
             limit=self.board_limit if self.board_dof >= 0 else 0.0,
+            pivot_x=self.pivot_x,
+            cop=(
+                lambda: (
+                    float(self.balance.last_cop_des[0])
+                    + self._plank_ext * self.balance.plank_gain / max(self.plank_inertia, 1e-9)
+                )
+            )
+            if o.board_mode == "cop"
+            else None,
+            plank_gain=self.balance.plank_gain,
         )
         self.policies = (self.balance, self.posture, self.contact, self.board)
         self._switched = False
+        self._tipped_at: tuple[float, float] | None = None
+        self._plank_ext = 0.0
+        self._plank_rate_prev: float | None = None
+        self._last_target_x = 0.0
         self._free_until = -math.inf
         self._tau_prev: FloatArray | None = None
         self._com0 = np.zeros(2)
@@ -298,17 +415,42 @@ class MixingController:
 
     # ------------------------------------------------------------------ helpers
     def _com_target(self, tick: MixingTick) -> FloatArray:
+        """The desired CoM.  ``shift`` (S1) on the seesaw: (a) a smooth shift from the
+        start to ``com_cross_offset_m`` short of the pivot over ``com_shift_duration_s``,
+        arriving at rest; (b) then across the pivot at ``com_cross_speed_m_s`` until the
+        plank has tipped (past half way to the other stop); (c) then a smooth shift to
+        the end point plus the hysteresis over ``com_settle_s``.  The CoM has to reach
+        the pivot slowly: its momentum there goes into the light plank.  Without a
+        plank (or with ``com_cross_speed_m_s`` = 0) one smooth shift to the end."""
         o = self.options
         c0 = self._com0
         if o.com_target == "hold":
             return c0
         c1x = -c0[0] if o.com_shift_to_m is None else o.com_shift_to_m
-        s = np.clip((tick.time - o.com_shift_start_s) / max(o.com_shift_duration_s, 1e-9), 0.0, 1.0)
-        s = s * s * (3 - 2 * s)
-        x = c0[0] + (c1x - c0[0]) * s
         direction = math.copysign(1.0, c1x - c0[0]) if c1x != c0[0] else 0.0
-        if direction and tick.board_angle * direction > 0.5 * self.board_limit:
-            x += direction * o.hysteresis_m
+        tipped = bool(direction) and tick.board_angle * direction > 0.5 * self.board_limit
+        t = tick.time - o.com_shift_start_s
+        if self.board_dof < 0 or o.com_cross_speed_m_s <= 0 or not direction:
+            s = float(np.clip(t / max(o.com_shift_duration_s, 1e-9), 0.0, 1.0))
+            x = c0[0] + (c1x - c0[0]) * s * s * (3 - 2 * s)
+            if tipped:
+                x += direction * o.hysteresis_m
+            return np.array([x, c0[1]])
+        if tipped and self._tipped_at is None:
+            self._tipped_at = (tick.time, self._last_target_x)
+        if self._tipped_at is not None:
+            t_tip, x_tip = self._tipped_at
+            s = float(np.clip((tick.time - t_tip) / max(o.com_settle_s, 1e-9), 0.0, 1.0))
+            x = x_tip + (c1x + direction * o.hysteresis_m - x_tip) * s * s * (3 - 2 * s)
+        else:
+            xa = self.pivot_x - direction * o.com_cross_offset_m
+            s = float(np.clip(t / max(o.com_shift_duration_s, 1e-9), 0.0, 1.0))
+            x = c0[0] + (xa - c0[0]) * s * s * (3 - 2 * s)
+            if t > o.com_shift_duration_s:
+                x = xa + direction * o.com_cross_speed_m_s * (t - o.com_shift_duration_s)
+                if (x - c1x) * direction > 0:
+                    x = c1x
+        self._last_target_x = x
         return np.array([x, c0[1]])
 
     def _observed_lambda(self, state: EstimatedState, dyn: DynamicsState) -> FloatArray | None:
@@ -356,17 +498,24 @@ class MixingController:
         com_vel = dyn.com_vel[:2].copy()
         cop_obs = dyn.center_of_pressure(lam_obs[: self.nc_feet]) if lam_obs is not None else None
         if self.enabled["com_kalman"] and cop_obs is not None and np.all(np.isfinite(cop_obs)):
-            self.kalman.update(com_xy, com_vel, cop_obs[:2])
+            if self.board_dof >= 0 and o.kalman_hold_free_plank and not self._stop:
+                # plank off its stops: the CoP is steering the plank, not following the
+                # CoM, so it is no observation of the CoM; hold the model-error estimate
+                err = self.kalman.error
+                self.kalman.reset(com_xy, com_vel, err)
+            else:
+                self.kalman.update(com_xy, com_vel, cop_obs[:2])
             com_xy, com_vel = self.kalman.com, self.kalman.com_vel
         if self.enabled["contact_integrator"] and lam_obs is not None and self._last is not None:
             lam_exp = self._last.lam.copy()
             obs = lam_obs.copy()
             obs[self.nc_feet :] = lam_exp[self.nc_feet :]
             self.integrator.update(obs, lam_exp)
+        self._update_plank_observer(state)
         problem = self.build_problem(dyn, state, com_xy, com_vel, board)
         try:
             sol = self._solve(problem)
-            if self._stop and sol.lam[-1] * -math.copysign(1.0, board) < 0:
+            if o.stop_release == "model" and self._stop and sol.lam[-1] * -math.copysign(1.0, board) < 0:
                 # the end stop would have to pull the plank: it leaves the stop
                 problem = self.build_problem(dyn, state, com_xy, com_vel, board, stop=False)
                 sol = self._solve(problem)
@@ -389,6 +538,23 @@ class MixingController:
         self._tau_prev = tau.copy()
         self._record(dyn, sol, com_xy, board)
         return tau
+
+    def _update_plank_observer(self, state: EstimatedState) -> None:
+        """The plank-moment observer (``plank_observer_gain``): while the plank is free,
+        the measured plank acceleration minus the one the last solve planned, times the
+        plank's inertia, integrated with the gain; zero while it rests on a stop."""
+        gain = self.options.plank_observer_gain
+        if self.board_dof < 0 or gain <= 0:
+            return
+        rate = float(state.qvel[self.board_dof])
+        prev, self._plank_rate_prev = self._plank_rate_prev, rate
+        if self._stop or prev is None or self._last is None:
+            self._plank_ext = 0.0
+            return
+        measured = (rate - prev) / self.dt
+        planned = float(self._last.qacc[self.board_dof])
+        self._plank_ext += gain * self.plank_inertia * (measured - planned)
+        self._plank_ext = float(np.clip(self._plank_ext, -200.0, 200.0))
 
     def internals(self) -> dict[str, float]:
         return dict(self._internals)
@@ -414,10 +580,22 @@ class MixingController:
         com_xy = self.com_model.apply(dyn.com[:2]) + (self.com_offset.offset if self.enabled["com_offset"] else 0.0)
         self._com0 = com_xy.copy()
         self.kalman.reset(com_xy, dyn.com_vel[:2])
+        qa = self.balance.root_qadr
+        self.balance.orientation_ref = np.array(state.qpos[qa + 3 : qa + 7], dtype=float)
+        if self.posture.reference == "mirror" and self.options.posture_shift and abs(self.pivot_x - com_xy[0]) > 0.01:
+            try:
+                shifted = com_shift_pose(self.world, state.qpos, self.pivot_x - float(com_xy[0]))
+                self.posture.shift_pose = shifted[self.world.actuated_qpos]
+            except InvalidValue:
+                self.posture.shift_pose = None
+            c0, span = float(com_xy[0]), self.pivot_x - float(com_xy[0])
+            self.posture.shift = lambda tick: float(np.clip((self.balance.last_com_des[0] - c0) / span, -0.5, 2.5))
 
     def adapted_bias(self, dyn: DynamicsState) -> FloatArray:
         """``c`` with the RHS offset and the contact-force integrator's correction."""
         c = np.array(dyn.bias)
+        if self.board_dof >= 0 and self._plank_ext and not self._stop:
+            c[self.board_dof] -= self._plank_ext
         if self.enabled["rhs_offset"]:
             c += self.rhs.correction
         if self.enabled["contact_integrator"]:
@@ -461,7 +639,11 @@ class MixingController:
         A, b = dynamics_rows(L, M, self.adapted_bias(dyn), dyn.passive, dyn.actuation, jc, jdot)
         if self.board_dof >= 0:
             rate = float(state.qvel[self.board_dof])
-            at_stop = abs(board) >= self.board_limit - 0.004 and rate * math.copysign(1.0, board) > -0.02
+            at_stop = (
+                abs(board) >= self.board_limit - 0.004
+                and rate * math.copysign(1.0, board) > -0.02
+                and abs(rate) < o.stop_engage_rate_rad_s
+            )
             if stop is not None:
                 at_stop = at_stop and stop
             self._stop = 1.0 if at_stop else 0.0
@@ -480,6 +662,8 @@ class MixingController:
             time=state.time,
             joint_pos=state.qpos[self.world.actuated_qpos],
             joint_vel=state.qvel[self.world.actuated_dofs],
+            board_rate=float(state.qvel[self.board_dof]) if self.board_dof >= 0 else 0.0,
+            board_side=int(math.copysign(1.0, board)) if self._stop else 0,
         )
         rows = tuple(p.rows(tick) for p in self.policies)
         if self.board_dof >= 0 and o.free_board_weights:
@@ -506,6 +690,8 @@ class MixingController:
         r["phase"] = 1.0
         r["fallbacks"] = float(self._fallbacks)
         r["board_stop"] = self._stop
+        r["pivot_rule"] = float(self.balance.last_pivot_rule)
+        r["plank_ext"] = self._plank_ext
         r["alpha"] = self.posture.last_alpha
         r["com_des.x"], r["com_des.y"] = (float(v) for v in self.balance.last_com_des[:2])
         r["com_est.x"], r["com_est.y"] = (float(v) for v in com_xy[:2])
@@ -517,7 +703,7 @@ class MixingController:
             return
         r["dyn_residual"] = sol.dynamics_residual
         eb = sol.action_errors["balance"]
-        if len(eb) == 2:
+        if self.balance.mode == "cop":
             r["err.balance.x"], r["err.balance.y"] = float(eb[0]), float(eb[1])
         else:
             r["err.balance.x"], r["err.balance.y"] = float(eb[3]), float(eb[4])
@@ -558,6 +744,8 @@ _INTERNAL_KEYS = (
     "err.posture_torque.left_ankle_pitch",
     "err.posture_torque.left_ankle_roll",
     "err.contact.left",
+    "pivot_rule",
+    "plank_ext",
 )
 
 
@@ -565,6 +753,113 @@ def _all_adaptations() -> tuple[str, ...]:
     from ipcontrol.adaptation import ADAPTATIONS
 
     return ADAPTATIONS
+
+
+def com_shift_pose(world: World, qpos: FloatArray, dx: float, iterations: int = 40) -> FloatArray:
+    """``qpos`` re-posed so that the humanoid's CoM moves by ``dx`` [m] along world x,
+    both soles, the pelvis orientation and the upper body kept (minimum-norm
+    Gauss-Newton on the pelvis and leg coordinates, the prop fixed).  Returns the
+    full qpos.
+
+    Raises:
+        InvalidValue: no such pose within the iterations (residual > 1e-6).
+    """
+    import mujoco
+
+    m = world.model
+    d = mujoco.MjData(m)
+    q = np.array(qpos, dtype=float)
+    d.qpos[:] = q
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    pelvis = m.body("pelvis").id
+    root = int(m.jnt_dofadr[m.joint("root").id])
+    legs = [
+        int(m.jnt_dofadr[m.joint(n).id]) for n in world.actuated_joints if any(k in n for k in ("hip", "knee", "ankle"))
+    ]
+    var = np.array(list(range(root, root + 6)) + legs, dtype=int)
+    soles = {
+        side: (np.array(d.site_xpos[sid]), np.array(d.site_xmat[sid]).reshape(3, 3))
+        for side, sid in world.sole_sites.items()
+    }
+    pelvis_rot = np.array(d.xmat[pelvis]).reshape(3, 3)
+    com_target = np.array(d.subtree_com[pelvis]) + np.array([dx, 0.0, 0.0])
+    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    jcom = np.zeros((3, m.nv))
+    err = np.inf
+    for _ in range(iterations):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        rows, res = [], []
+        for side, sid in world.sole_sites.items():
+            p0, r0 = soles[side]
+            mujoco.mj_jacSite(m, d, jacp, jacr, sid)
+            rot_err = _rotation_error(r0, np.array(d.site_xmat[sid]).reshape(3, 3))
+            rows += [jacp[:, var].copy(), jacr[:, var].copy()]
+            res += [p0 - d.site_xpos[sid], rot_err]
+        mujoco.mj_jacBody(m, d, jacp, jacr, pelvis)
+        rows.append(jacr[:, var].copy())
+        res.append(_rotation_error(pelvis_rot, np.array(d.xmat[pelvis]).reshape(3, 3)))
+        mujoco.mj_jacSubtreeCom(m, d, jcom, pelvis)
+        rows.append(jcom[:2, var].copy())
+        res.append(com_target[:2] - d.subtree_com[pelvis][:2])
+        J, r = np.vstack(rows), np.concatenate(res)
+        err = float(np.max(np.abs(r)))
+        if err < 1e-9:
+            break
+        step = np.linalg.lstsq(J, r, rcond=None)[0]
+        dq = np.zeros(m.nv)
+        dq[var] = step
+        mujoco.mj_integratePos(m, q, dq, 1.0)
+    if err > 1e-6:
+        raise InvalidValue(f"no pose with the CoM moved by {dx!r} m (residual {err:.3g})")
+    return q
+
+
+def _rotation_error(want: FloatArray, have: FloatArray) -> FloatArray:
+    """World-frame rotation vector taking ``have`` to ``want`` (3x3 matrices)."""
+    import mujoco
+
+    qw, qh = np.zeros(4), np.zeros(4)
+    mujoco.mju_mat2Quat(qw, want.ravel())
+    mujoco.mju_mat2Quat(qh, have.ravel())
+    e = np.zeros(3)
+    mujoco.mju_subQuat(e, qw, qh)  # in the frame of ``have``
+    return have @ e  # type: ignore[no-any-return]
+
+
+def _plank_pivot_and_inertia(world: World) -> tuple[float, float]:
+    """The seesaw pivot's world x [m] and the plank's effective inertia about it
+    [kg·m²]: the plank's own (its mass-matrix entry) plus the feet and soles, which
+    rotate with it while they are on it (point masses at their centres of mass)."""
+    import mujoco
+
+    m = world.model
+    d = world.new_data()
+    d.qpos[:] = world.stance_qpos()
+    mujoco.mj_forward(m, d)
+    jid = m.joint("board_tilt").id
+    anchor = np.array(d.xanchor[jid])
+    dof = int(m.jnt_dofadr[jid])
+    full = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, full)
+    inertia = float(full[dof, dof])
+    for side in ("left", "right"):
+        for body in (f"{side}_foot", f"{side}_sole"):
+            if _has_body(m, body):
+                b = m.body(body).id
+                r = np.array(d.xipos[b]) - anchor
+                inertia += float(m.body_mass[b]) * float(r[0] ** 2 + r[2] ** 2)
+    return float(anchor[0]), inertia
+
+
+def _has_body(model: Any, name: str) -> bool:
+    try:
+        model.body(name)
+    except KeyError:
+        return False
+    return True
 
 
 def _has_joint(model: Any, name: str) -> bool:

@@ -117,12 +117,15 @@ def dynamics_rows(
         raise InvalidValue(
             f"shapes do not match the layout {layout}: M {mass_matrix.shape}, Jc {jc.shape}, S {actuation.shape}"
         )
-    A = np.zeros((nv + nc, layout.n))
-    A[:nv, layout.qacc] = mass_matrix
-    A[:nv, layout.lam] = -jc.T
-    A[:nv, layout.tau] = -actuation
-    A[nv:, layout.qacc] = jc
-    b = np.concatenate([passive - bias, -jdot_v])
+    r = nv + nc
+    A = np.zeros((r, r + nu))
+    A[:nv, :nv] = mass_matrix
+    np.negative(jc.T, out=A[:nv, nv:r])
+    np.negative(actuation, out=A[:nv, r:])
+    A[nv:, :nv] = jc
+    b = np.empty(r)
+    np.subtract(passive, bias, out=b[:nv])
+    np.negative(jdot_v, out=b[nv:])
     return A, b
 
 
@@ -145,37 +148,37 @@ def foot_inequalities(
     moment about the sole site); ``sole_mat`` the sole frames (columns x, y, z)."""
     hx, hy = half_size
     ax, ay = max(hx - cop_margin, 0.0), max(hy - cop_margin, 0.0)
-    rows, rhs = [], []
-    for side, cols in foot_cols.items():
-        R = sole_mat[side]
-        fx, fy, fz = R.T  # rows: sole-frame force components from world force
-        mx, my = R.T[0], R.T[1]
+    mu = friction
+    # per foot, 9 rows: f_z >= f_min, then for s = +1, -1: s m_x <= ay f_z, s m_y <= ax f_z,
+    # s f_x <= μ f_z, s f_y <= μ f_z; the sole-frame components are R.T @ (world vector)
+    force_coef = np.array(
+        [
+            [0.0, 0.0, -1.0],
+            [0.0, 0.0, -ay],
+            [0.0, 0.0, -ax],
+            [1.0, 0.0, -mu],
+            [0.0, 1.0, -mu],
+            [0.0, 0.0, -ay],
+            [0.0, 0.0, -ax],
+            [-1.0, 0.0, -mu],
+            [0.0, -1.0, -mu],
+        ]
+    )
+    moment_coef = np.zeros((9, 3))
+    moment_coef[[1, 2, 5, 6], [0, 1, 0, 1]] = (1.0, 1.0, -1.0, -1.0)
+    nf = 9 * len(foot_cols)
+    nt = 2 * layout.nu if torque_limits is not None else 0
+    G = np.zeros((nf + nt, layout.n))
+    h = np.zeros(nf + nt)
+    for k, (side, cols) in enumerate(foot_cols.items()):
+        Rt = np.asarray(sole_mat[side]).T
         lam0 = layout.nv + cols.start
-
-        def row(force: FloatArray, moment: FloatArray, lam0: int = lam0) -> FloatArray:
-            r = np.zeros(layout.n)
-            r[lam0 : lam0 + 3] = force
-            r[lam0 + 3 : lam0 + 6] = moment
-            return r
-
-        z3 = np.zeros(3)
-        rows.append(row(-fz, z3))
-        rhs.append(-min_normal_force)
-        for s in (1.0, -1.0):
-            rows.append(row(-ay * fz, s * mx))  # s m_x - ay f_z <= 0
-            rhs.append(0.0)
-            rows.append(row(-ax * fz, s * my))
-            rhs.append(0.0)
-            rows.append(row(s * fx - friction * fz, z3))
-            rhs.append(0.0)
-            rows.append(row(s * fy - friction * fz, z3))
-            rhs.append(0.0)
-    G = np.array(rows)
-    h = np.array(rhs)
+        G[9 * k : 9 * k + 9, lam0 : lam0 + 3] = force_coef @ Rt
+        G[9 * k : 9 * k + 9, lam0 + 3 : lam0 + 6] = moment_coef @ Rt
+        h[9 * k] = -min_normal_force
     if torque_limits is not None:
-        T = np.zeros((2 * layout.nu, layout.n))
-        T[: layout.nu, layout.tau] = np.eye(layout.nu)
-        T[layout.nu :, layout.tau] = -np.eye(layout.nu)
-        G = np.vstack([G, T])
-        h = np.concatenate([h, torque_limits, torque_limits])
+        i = np.arange(layout.nu)
+        G[nf + i, layout.tau.start + i] = 1.0
+        G[nf + layout.nu + i, layout.tau.start + i] = -1.0
+        h[nf:] = np.concatenate([torque_limits, torque_limits])
     return G, h

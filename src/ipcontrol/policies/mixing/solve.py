@@ -12,10 +12,15 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from ipcontrol.errors import InvalidChoice, SimulationError
+from ipcontrol.policies.mixing.fast import reduce_torques, solve_kkt, torque_rows
 from ipcontrol.policies.mixing.problem import MixingProblem
 
 FloatArray = NDArray[np.float64]
 _dgeqrf = scipy.linalg.lapack.dgeqrf
+
+QR_METHODS: tuple[str, ...] = ("kkt", "householder")
+"""How :func:`solve_qr` finds the weighted least-squares optimum: ``kkt`` (fast path,
+default), ``householder`` (the thesis's stacked QR, the reference)."""
 
 SOLVE_MODES: tuple[str, ...] = ("qr", "qp")
 """``qr``: weighted least squares, dynamics rows weighted by ``dynamics_weight``
@@ -81,31 +86,48 @@ def _finish(problem: MixingProblem, x: FloatArray, mode: str, iterations: int) -
     )
 
 
-def _torque_rows(problem: MixingProblem) -> FloatArray | None:
+def _torque_rows(problem: MixingProblem) -> NDArray[np.intp] | None:
     """Indices of the equality rows ``... - τ_j = b`` (one per torque, in torque order)
     when S is a selection of actuated dofs, else None."""
-    A, _ = problem.equality
-    T = A[:, problem.layout.tau]
-    nz = T != 0.0
-    if not (np.all(nz.sum(axis=0) == 1) and np.all(nz.sum(axis=1) <= 1)):
-        return None
-    rows = np.argmax(nz, axis=0)
-    if not np.all(T[rows, np.arange(T.shape[1])] == -1.0):
-        return None
-    return rows
+    return torque_rows(problem)
 
 
-def solve_qr(problem: MixingProblem, dynamics_weight: float = 1e4, eliminate_torques: bool = False) -> MixingSolution:
-    """Weighted least squares ``min Σ w² |J x - U|² + w_d² |A_eq x - b_eq|² + ρ² |x|²`` by
-    a QR decomposition of the stacked rows (§4.3.3).
+def solve_qr(
+    problem: MixingProblem,
+    dynamics_weight: float = 1e4,
+    eliminate_torques: bool | None = None,
+    method: str | None = None,
+) -> MixingSolution:
+    """Weighted least squares ``min Σ w² |J x - U|² + w_d² |A_eq x - b_eq|² + ρ² |x|²`` (§4.3.3).
 
-    With ``eliminate_torques`` (and S a selection of the actuated dofs, as here) the
-    actuated dynamics rows are satisfied exactly by substituting
-    ``τ = M_a q̈ - Jc_aᵀ λ - rhs_a`` into every other row -- the limit of an infinite
-    weight on those rows -- and the QR runs over [q̈, λ] only (53 instead of 87
-    unknowns on the seesaw); the unactuated dynamics and constraint rows keep the
-    weight ``dynamics_weight``.  (Not the default: on this model the smaller QR is
-    outweighed by the substitution's cost, ``benchmarks/bench_mixing.py``.)"""
+    ``method`` (:data:`QR_METHODS`):
+
+    * ``householder`` -- the thesis's way and the reference: a QR decomposition
+      (LAPACK ``dgeqrf``) of all the stacked weighted rows, 87 unknowns on the seesaw.
+      With ``eliminate_torques`` (S a selection of the actuated dofs, as here) the
+      actuated dynamics rows are satisfied exactly by substituting
+      ``τ = M_a q̈ - Jc_aᵀ λ - rhs_a`` into every other row (the limit of an infinite
+      weight on those rows) and the QR runs over [q̈, λ] only (53 unknowns).
+    * ``kkt`` (the default) -- the same optimum with τ eliminated and the remaining
+      heavily weighted rows kept, with their finite weight, through a regularized KKT
+      system over [q̈, λ] and 20 multipliers, one LU factorization
+      (:mod:`~ipcontrol.policies.mixing.fast`); equal to the ``householder`` solution to
+      ≈ 1e-8 relative (``tests/test_mixing_solve.py``).  Falls back to ``householder``
+      when S is not a selection.
+
+    Passing ``eliminate_torques`` (True or False) without a method selects
+    ``householder``, as before the fast path existed.
+
+    Raises:
+        InvalidChoice: an unknown method."""
+    if method is None:
+        method = "kkt" if eliminate_torques is None else "householder"
+    if method not in QR_METHODS:
+        raise InvalidChoice("QR solve method", method, QR_METHODS)
+    if method == "kkt":
+        x = solve_kkt(problem, dynamics_weight)
+        if x is not None:
+            return _finish(problem, x, "qr", 0)
     rows = _torque_rows(problem) if eliminate_torques else None
     if rows is None:
         A, b = _stack(problem, dynamics_weight)
@@ -154,20 +176,50 @@ class QPSolver:
     equalities and ``G x <= h``.  (ProxQP was tried first: on these problems it
     reported spurious primal infeasibility and, with some settings, crashed.)
 
+    With ``eliminate_torques`` (default; S a selection of the actuated dofs) the
+    actuated dynamics rows -- equalities here -- give τ = T y - t0 exactly, so the QP
+    is posed over y = [q̈, λ] only (54 instead of 88 unknowns on the seesaw), the
+    torque limits becoming rows on y; the optimum is the same
+    (``tests/test_mixing_solve.py``).
+
     Args:
         eps: primal feasibility tolerance.
         max_iter: iteration limit.
+        eliminate_torques: pose the QP over [q̈, λ] (falls back to the full x when S
+            is not a selection).
     """
 
-    def __init__(self, eps: float = 1e-8, max_iter: int = 1000) -> None:
+    def __init__(self, eps: float = 1e-8, max_iter: int = 1000, eliminate_torques: bool = True) -> None:
         self.eps = eps
         self.max_iter = max_iter
+        self.eliminate_torques = eliminate_torques
 
     def solve(self, problem: MixingProblem) -> MixingSolution:
-        from ctypes import c_int
+        r = reduce_torques(problem, None) if self.eliminate_torques else None
+        if r is None:
+            return self._solve_full(problem)
+        L = problem.layout
+        nr = L.nv + L.nc
+        rho2 = problem.regularization**2
+        H = r.B.T @ r.B
+        H += rho2 * (r.T.T @ r.T)
+        H.flat[:: nr + 1] += rho2
+        g = -(r.B.T @ r.u + rho2 * (r.T.T @ r.t0))
+        G, h = problem.inequality
+        Gt = G[:, L.tau]
+        with_tau = np.flatnonzero(Gt.any(axis=1))
+        Gy = G[:, :nr].copy()
+        hy = h.copy()
+        if len(with_tau):
+            Gy[with_tau] += Gt[with_tau] @ r.T
+            hy[with_tau] += Gt[with_tau] @ r.t0
+        y, iters = self._daqp(problem, H, g, r.C, r.d, Gy, hy)
+        x = np.empty(L.n)
+        x[:nr] = y
+        x[nr:] = r.T @ y - r.t0
+        return _finish(problem, x, "qp", iters)
 
-        import daqp
-
+    def _solve_full(self, problem: MixingProblem) -> MixingSolution:
         n = problem.layout.n
         H = problem.regularization**2 * np.eye(n)
         g = np.zeros(n)
@@ -178,6 +230,23 @@ class QPSolver:
                 g -= w2 * (p.jacobian.T @ p.desired)
         A, b = problem.equality
         G, h = problem.inequality
+        x, iters = self._daqp(problem, H, g, A, b, G, h)
+        return _finish(problem, x, "qp", iters)
+
+    def _daqp(
+        self,
+        problem: MixingProblem,
+        H: FloatArray,
+        g: FloatArray,
+        A: FloatArray,
+        b: FloatArray,
+        G: FloatArray,
+        h: FloatArray,
+    ) -> tuple[FloatArray, int]:
+        from ctypes import c_int
+
+        import daqp
+
         C = np.vstack([A, G])
         upper = np.concatenate([b, h])
         lower = np.concatenate([b, np.full(len(h), -1e30)])
@@ -186,7 +255,7 @@ class QPSolver:
         if flag != 1:
             raise NoSolutionFound(problem, f"daqp exit flag {flag}")
         iters = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
-        return _finish(problem, np.asarray(x, dtype=float), "qp", iters)
+        return np.asarray(x, dtype=float), iters
 
 
 def check_mode(mode: str) -> str:

@@ -11,6 +11,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
@@ -50,6 +51,9 @@ class MixingTick:
         board_angle: plank tilt [rad] (0 without a plank).
         time: [s].
         joint_pos, joint_vel: actuated joint angles [rad] and rates [rad/s].
+        board_rate: plank tilt rate [rad/s] (0 without a plank).
+        board_side: -1 / +1 while the plank rests on its left / right end stop, 0 while
+            it is free (or without a plank).
     """
 
     state: DynamicsState
@@ -63,6 +67,8 @@ class MixingTick:
     joint_pos: FloatArray
     joint_vel: FloatArray
     notes: dict[str, float] = field(default_factory=dict)
+    board_rate: float = 0.0
+    board_side: int = 0
 
 
 def _plane_tangents(normal: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -104,12 +110,36 @@ class LumpedMassBalance:
     components tangent to the support plane [N·m] (eq. in §4.4.1).
     ``load``: U_err = [Σf - m(a - g); Σ m + (p_i - c) × f_i] [N, N·m].
 
+    On the seesaw (``plank_gain`` > 0) the lateral (x) CoP is planned relative to the
+    plank's pivot, because the plank's angular acceleration is set by it: a robot of
+    weight W whose CoP lies p from the pivot gives the plank (effective inertia I)
+    ``θ̈ = W p / I`` (≈ 1400 rad/s² per metre here).  Two rules follow (the reduced
+    lumped-mass seesaw model of Fig. 4.2):
+
+    * while the plank rests on an end stop and the desired CoM is on that stop's side
+      of the pivot, the CoP is kept at least ``pivot_margin`` on that side, so that
+      the stop stays loaded (the support region of a plank on its stop is the part of
+      the soles on the stop's side);
+    * while the plank is off its stops, the CoP is moved by ``-plank_gain ·
+      plank_damping · θ̇`` (``plank_gain`` = I / W [m·s²/rad]), a plank-rate damping
+      that bounds the plank's speed while the CoM crosses the pivot (a millimetre of
+      CoP per 0.1 rad/s; the CoM barely notices), but kept at least
+      ``transit_margin`` on the side of the pivot the desired CoM is on: once the
+      plank has left its stop it is carried over to the other one instead of being
+      rocked back (the LIPM CoP that accelerates the CoM towards its target lies
+      behind the CoM, i.e. back across the pivot while the CoM is near it -- the
+      rocking the thesis saw on the hardware, §6.1.2).
+
     Args:
         weight: w >= 0.
         mode: ``cop`` or ``load``.
         kp, kd: [1/s²], [1/s].
         support_margin: [m].
         target: the desired CoM (horizontal) as a function of the tick.
+        plank_gain: I / W of the seesaw plank [m·s²/rad] (0: no plank).
+        plank_damping: [1/s], see above.
+        pivot_x: the pivot's world x [m].
+        pivot_margin, transit_margin: [m], see above.
     """
 
     weight: float = 100.0
@@ -118,9 +148,31 @@ class LumpedMassBalance:
     kd: float = 8.0
     support_margin: float = 0.02
     target: Callable[[MixingTick], FloatArray] | None = None
+    plank_gain: float = 0.0
+    plank_damping: float = 0.0
+    pivot_x: float = 0.0
+    pivot_margin: float = 0.005
+    transit_margin: float = 0.002
+    transit_kp: float = 0.0
+    transit_kd: float = 0.0
+    transit_overshoot: float = 0.02
+    transit_cop_max: float = 0.01
+    plank_limit: float = 0.1745
+    land_blend: float = 0.0
+    land_rate: float = 0.0
+    land_zone: float = 0.03
+    orientation_scale: float = 0.0
+    orientation_kp: float = 100.0
+    orientation_kd: float = 20.0
+    orientation_ref: FloatArray | None = None
+    root_dof: int = -1
+    root_qadr: int = -1
     name: str = "balance"
     last_cop_des: FloatArray = field(default_factory=lambda: np.zeros(3))
     last_com_des: FloatArray = field(default_factory=lambda: np.zeros(2))
+    last_pivot_rule: int = 0
+    _free_cop: float | None = None
+    _landed_at: float | None = None
 
     def __post_init__(self) -> None:
         check_weight(self.name, self.weight)
@@ -129,6 +181,10 @@ class LumpedMassBalance:
         check_gain("balance kp", self.kp)
         check_gain("balance kd", self.kd)
         check_gain("balance support_margin", self.support_margin)
+        check_gain("balance plank_gain", self.plank_gain)
+        check_gain("balance plank_damping", self.plank_damping)
+        check_gain("balance pivot_margin", self.pivot_margin)
+        check_gain("balance transit_margin", self.transit_margin)
 
     def rows(self, tick: MixingTick) -> ActionRows:
         st = tick.state
@@ -140,7 +196,80 @@ class LumpedMassBalance:
         corners = st.support_corners[:, :2]  # the box of the support polygon = the box of its corners
         lo = corners.min(axis=0) + self.support_margin
         hi = corners.max(axis=0) - self.support_margin
-        cop = np.clip(cop, lo, np.maximum(hi, lo))
+        hi = np.maximum(hi, lo)
+        self.last_pivot_rule = 0
+        if self.plank_gain > 0:
+            side = tick.board_side
+            if side != 0 and side * (float(c_des[0]) - self.pivot_x) > 0:
+                # resting on the stop the desired CoM is on: keep the stop loaded
+                edge = self.pivot_x + side * self.pivot_margin
+                if side > 0:
+                    lo = np.array([max(lo[0], min(edge, hi[0])), lo[1]])
+                else:
+                    hi = np.array([min(hi[0], max(edge, lo[0])), hi[1]])
+                self.last_pivot_rule = side
+            elif side == 0:
+                cop = cop.copy()
+                target = int(np.sign(float(c_des[0]) - self.pivot_x))
+                if self.transit_kp > 0 and target:
+                    # carry the plank to the target stop: the CoP that gives it a PD
+                    # acceleration towards a point just past the stop (the CoM is left
+                    # to drift; it cannot be steered without turning the plank)
+                    goal = target * (self.plank_limit + self.transit_overshoot)
+                    acc = self.transit_kp * (goal - tick.board_angle) - self.transit_kd * tick.board_rate
+                    to_go = target * (target * self.plank_limit - tick.board_angle)
+                    if self.land_rate > 0 and to_go < self.land_zone:
+                        # the last land_zone rad: come down on the stop at land_rate
+                        acc = -self.transit_kd * (tick.board_rate - target * self.land_rate)
+                    # within transit_cop_max of the pivot, widened to reach the CoM (a CoM
+                    # far from the pivot is not left to fall for the plank's sake)
+                    c = float(tick.com_xy[0])
+                    cop[0] = float(
+                        np.clip(
+                            self.pivot_x + self.plank_gain * acc,
+                            min(self.pivot_x - self.transit_cop_max, c),
+                            max(self.pivot_x + self.transit_cop_max, c),
+                        )
+                    )
+                    self.last_pivot_rule = 3 * target
+                else:
+                    cop[0] -= self.plank_gain * self.plank_damping * tick.board_rate
+                # the stop the plank is heading for (it may be pushed to the other one)
+                heading = int(np.sign(tick.board_rate)) if abs(tick.board_rate) > 0.02 else target
+                to_go = heading * (heading * self.plank_limit - tick.board_angle) if heading else math.inf
+                landing = self.land_rate > 0 and to_go < self.land_zone
+                if landing and self.transit_kp <= 0:
+                    # the last land_zone rad: come down on the stop at land_rate
+                    acc = -max(self.transit_kd, 16.0) * (tick.board_rate - heading * self.land_rate)
+                    cop[0] = self.pivot_x + float(
+                        np.clip(self.plank_gain * acc, -self.transit_cop_max, self.transit_cop_max)
+                    )
+                    self.last_pivot_rule = 4 * heading
+                elif target and self.transit_kp <= 0:
+                    # the plank is on its way to the stop the desired CoM is over: keep
+                    # it going (no CoP back across the pivot, which would rock it back)
+                    edge = self.pivot_x + target * self.transit_margin
+                    if target > 0:
+                        lo = np.array([max(lo[0], min(edge, hi[0])), lo[1]])
+                    else:
+                        hi = np.array([min(hi[0], max(edge, lo[0])), hi[1]])
+                    self.last_pivot_rule = 2 * target
+        cop = np.clip(cop, lo, hi)
+        if self.plank_gain > 0 and self.land_blend > 0:
+            # after the plank lands on a stop, hand the lateral CoP back from the transit
+            # plan to the CoM policy over land_blend seconds (no step in the load split)
+            if tick.board_side == 0:
+                self._free_cop = float(cop[0])
+                self._landed_at = None
+            elif self._free_cop is not None:
+                if self._landed_at is None:
+                    self._landed_at = tick.time
+                beta = (tick.time - self._landed_at) / self.land_blend
+                if beta >= 1.0:
+                    self._free_cop = None
+                else:
+                    cop = cop.copy()
+                    cop[0] = float(np.clip((1 - beta) * self._free_cop + beta * cop[0], lo[0], hi[0]))
         a = (tick.com_xy - cop) * g / tick.com_height  # the acceleration the clipped CoP gives
         o, n = st.support_plane
         # the CoP point on the support plane
@@ -151,12 +280,26 @@ class LumpedMassBalance:
         if self.mode == "cop":
             tx, ty = _plane_tangents(n)
             J = np.vstack([tx @ W[3:], ty @ W[3:]])
-            return ActionRows(self.name, J, np.zeros(2), self.weight, "N·m")
-        com3 = np.array([tick.com_xy[0], tick.com_xy[1], st.com[2]])
-        Wc = wrench_about(tick, com3)
-        m = st.humanoid_mass
-        force = m * (np.array([a[0], a[1], 0.0]) - st.gravity)
-        return ActionRows(self.name, Wc, np.concatenate([force, np.zeros(3)]), self.weight, "N, N·m")
+            U = np.zeros(2)
+        else:
+            com3 = np.array([tick.com_xy[0], tick.com_xy[1], st.com[2]])
+            J = wrench_about(tick, com3)
+            m = st.humanoid_mass
+            force = m * (np.array([a[0], a[1], 0.0]) - st.gravity)
+            U = np.concatenate([force, np.zeros(3)])
+        if self.orientation_scale > 0 and self.root_dof >= 0 and self.orientation_ref is not None:
+            # the key body's orientation (§4.4.1's θ; the pelvis, whose angular
+            # acceleration in its own frame is q̈ of the free joint's last three dofs)
+            qa = self.root_qadr
+            err = np.zeros(3)
+            mujoco.mju_subQuat(err, self.orientation_ref, np.asarray(st.qpos[qa + 3 : qa + 7], dtype=float))
+            omega = np.asarray(st.qvel[self.root_dof + 3 : self.root_dof + 6], dtype=float)
+            Jo = np.zeros((3, tick.layout.n))
+            Jo[:, tick.layout.qacc.start + self.root_dof + 3 : tick.layout.qacc.start + self.root_dof + 6] = np.eye(3)
+            uo = self.orientation_kp * err - self.orientation_kd * omega
+            J = np.vstack([J, self.orientation_scale * Jo])
+            U = np.concatenate([U, self.orientation_scale * uo])
+        return ActionRows(self.name, J, U, self.weight, "N·m" if self.mode == "cop" else "N, N·m")
 
 
 def mirror_map(world: World) -> tuple[np.ndarray, np.ndarray]:
@@ -200,7 +343,24 @@ class BodyPosture:
     initial pose and its mirror image by the plank angle:
     ``q_des = (1 - α) q_init + α mirror(q_init)``, ``α = clip((θ - θ_init) / (-2 θ_init), 0, 1)``
     (so α = 0 at the initial angle and 1 at its inverse; the thesis prints the
-    weights the other way round, which would start at the mirror image).
+    weights the other way round, which would start at the mirror image).  With
+    ``follow_rate`` the reference's motion with the plank is fed forward: the
+    damping acts on ``q̇ - (dq_des/dθ) θ̇`` and, in acceleration mode, the rows ask
+    for ``q̈ - (dq_des/dθ) θ̈ = U_des`` with θ̈ the plank's acceleration in x
+    (``board_dof``), so that the joints follow the plank whatever acceleration the
+    mixer gives it (else a plank at 1 rad/s would be resisted by the damping of
+    every joint that has to follow it, and the body would tilt with the plank).
+
+    With ``shift_pose`` (the initial pose re-posed, feet and pelvis orientation kept,
+    so that the CoM is over the pivot) and ``shift(tick)`` (the desired CoM as a
+    fraction: 0 at the initial CoM, 1 over the pivot, 2 at its mirror image), the
+    pose on the initial stop is ``q_init + shift (shift_pose - q_init)`` and the
+    one on the other stop the mirror image of the pose for ``2 - shift``, so the
+    reference has its CoM near the desired CoM while the CoM is moved on a resting
+    plank too (S1), not only as the plank turns.  Without it a CoM shift over
+    the stop is made by whatever joints the mixer finds (in S1 the knee of the
+    raised leg bent 0.47 rad from its reference) and, once the stop row is dropped,
+    the free plank is used to shave those posture errors.
 
     Args:
         joints: actuated joint indices the policy acts on.
@@ -217,6 +377,10 @@ class BodyPosture:
     board_init: float = 0.0
     mirror: tuple[np.ndarray, np.ndarray] | None = None
     actuated_dofs: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    follow_rate: bool = True
+    board_dof: int = -1
+    shift_pose: FloatArray | None = None
+    shift: Callable[[MixingTick], float] | None = None
     name: str = "posture"
     last_alpha: float = 0.0
 
@@ -227,24 +391,53 @@ class BodyPosture:
         if self.reference not in ("fixed", "mirror"):
             raise InvalidChoice("posture reference", self.reference, ("fixed", "mirror"))
 
-    def reference_pose(self, board_angle: float) -> FloatArray:
-        """q_des (all actuated joints) at plank angle ``board_angle`` [rad]."""
-        if self.reference == "fixed" or self.mirror is None or abs(self.board_init) < 1e-3:
+    def _ends(self, shift: float) -> tuple[FloatArray, FloatArray]:
+        """The reference on the initial stop and on the other one, for a desired-CoM
+        fraction ``shift`` (0: the initial CoM, 1: over the pivot, 2: its mirror)."""
+        idx, sgn = self.mirror  # type: ignore[misc]
+        q0 = self.q_init
+        if self.shift_pose is None or shift == 0.0:
+            return q0, sgn * q0[idx]
+        dq = self.shift_pose - q0
+        left = q0 + shift * dq
+        right_src = q0 + (2.0 - shift) * dq
+        return left, sgn * right_src[idx]
+
+    def _mirrored(self) -> bool:
+        return self.reference != "fixed" and self.mirror is not None and abs(self.board_init) >= 1e-3
+
+    def reference_pose(self, board_angle: float, shift: float = 0.0) -> FloatArray:
+        """q_des (all actuated joints) at plank angle ``board_angle`` [rad] (and with
+        ``shift_pose``, desired-CoM fraction ``shift``, see :meth:`rows`)."""
+        if not self._mirrored():
             self.last_alpha = 0.0
             return self.q_init
-        idx, sgn = self.mirror
         alpha = float(np.clip((board_angle - self.board_init) / (-2.0 * self.board_init), 0.0, 1.0))
         self.last_alpha = alpha
-        return (1 - alpha) * self.q_init + alpha * (sgn * self.q_init[idx])  # type: ignore[no-any-return]
+        left, right = self._ends(shift)
+        return (1 - alpha) * left + alpha * right  # type: ignore[no-any-return]
+
+    def reference_slope(self, shift: float = 0.0) -> FloatArray:
+        """dq_des/dθ [rad/rad]: how the mirrored reference moves with the plank (zero
+        for a fixed reference)."""
+        if not self._mirrored():
+            return np.zeros_like(self.q_init)
+        left, right = self._ends(shift)
+        return (right - left) / (-2.0 * self.board_init)  # type: ignore[no-any-return]
 
     def rows(self, tick: MixingTick) -> ActionRows:
-        q_des = self.reference_pose(tick.board_angle)
+        shift = float(self.shift(tick)) if self.shift is not None and self.shift_pose is not None else 0.0
+        q_des = self.reference_pose(tick.board_angle, shift)
         j = self.joints
-        u = -self.kp * (tick.joint_pos[j] - q_des[j]) - self.kd * tick.joint_vel[j]
+        slope = self.reference_slope(shift) if self.follow_rate else np.zeros(len(q_des))
+        u = -self.kp * (tick.joint_pos[j] - q_des[j]) - self.kd * (tick.joint_vel[j] - slope[j] * tick.board_rate)
         L = tick.layout
         J = np.zeros((len(j), L.n))
         if self.mode == "acceleration":
             J[np.arange(len(j)), L.qacc.start + self.actuated_dofs[j]] = 1.0
+            if self.board_dof >= 0 and self.follow_rate:
+                # q̈_j - (dq_des/dθ)_j θ̈: follow whatever acceleration the plank gets
+                J[:, L.qacc.start + self.board_dof] = -slope[j]
             units = "rad/s²"
         else:
             J[np.arange(len(j)), L.tau.start + j] = 1.0
@@ -318,7 +511,15 @@ class BoardMotion:
     light (I ≈ 0.37 kg·m²) and a centimetre of CoP offset from the pivot gives it
     ≈ 25 rad/s²; this row asks for ``θ̈ = -kp (θ - θ_target) - kd θ̇`` with the target
     the stop on the side of the estimated CoM, so the mixer moves the CoP to carry
-    the plank over at a controlled rate.  U_err = q̈_board - θ̈_des [rad/s²]."""
+    the plank over at a controlled rate.  U_err = q̈_board - θ̈_des [rad/s²].
+
+    With ``cop`` (a function returning the balance policy's desired lateral CoP of
+    this tick) and ``plank_gain`` = I / W the row instead asks for the plank
+    acceleration that CoP gives, ``θ̈_des = (p_x - pivot) / plank_gain``: it agrees
+    with the balance row, and keeps the mixer from using the free plank as one
+    more degree of freedom for the low-weight posture rows (without it, the
+    solution jumps when the stop row is dropped: the plank is accelerated and the
+    robot pushed up to shave the posture errors)."""
 
     weight: float = 10.0
     kp: float = 30.0
@@ -326,6 +527,8 @@ class BoardMotion:
     board_dof: int = -1
     limit: float = 0.1745
     pivot_x: float = 0.0
+    cop: Callable[[], float] | None = None
+    plank_gain: float = 0.0
     name: str = "board"
     last_target: float = 0.0
 
@@ -342,6 +545,9 @@ class BoardMotion:
         self.last_target = target
         rate = float(tick.state.qvel[self.board_dof])
         J[0, L.qacc.start + self.board_dof] = 1.0
-        u = -self.kp * (tick.board_angle - target) - self.kd * rate
+        if self.cop is not None and self.plank_gain > 0:
+            u = (self.cop() - self.pivot_x) / self.plank_gain
+        else:
+            u = -self.kp * (tick.board_angle - target) - self.kd * rate
         weight = self.weight
         return ActionRows(self.name, J, np.array([u]), weight, "rad/s²")

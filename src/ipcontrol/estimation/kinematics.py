@@ -1,0 +1,99 @@
+"""The per-tick shared kinematics: MuJoCo's kinematic quantities of one state,
+computed once per control tick and read by everyone who needs them.
+
+The estimator already runs MuJoCo's kinematics at the state it reconstructs (it needs
+the sole positions and Jacobians); :class:`StateKinematics` keeps that computation
+and hands it on through :attr:`EstimatedState.kinematics
+<ipcontrol.estimation.kinematic.EstimatedState.kinematics>`, so the task policy's
+features (:meth:`ipcontrol.models.features.FeatureMap.at`) do not run a second
+kinematics pass on the same state.
+
+What is computed on :attr:`StateKinematics.data` (stage ``"velocity"``):
+``mj_kinematics`` (body, geom and site poses), ``mj_comPos`` (subtree centres of mass,
+``cdof``, ``cinert``), ``mj_comVel`` (``cvel``) and ``mj_subtreeVel``
+(``subtree_linvel``, ``subtree_angmom``) -- not the mass matrix, collisions or
+constraints (MuJoCo's ``mj_fwdPosition``).
+
+Freshness: the object records the exact bytes of the ``(qpos, qvel)`` it was computed
+at.  :meth:`StateKinematics.matches` is true only for the same model object and a
+bit-identical state, so a consumer never reads kinematics of another state (e.g. an
+estimate modified after it was produced); on a mismatch the consumer computes its
+own.  Consumers only read ``data``: writing to it would corrupt the others' view.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from ipcontrol.world.world import World
+
+STAGE_VELOCITY = "velocity"
+"""Kinematics, CoM and body velocities (see the module docstring)."""
+
+
+class StateKinematics:
+    """MuJoCo kinematics of one state of ``world``'s model on a private ``MjData``.
+
+    Args:
+        world: the model instance the states belong to (the controller's model).
+
+    Attributes:
+        world, model: the model.
+        data: the ``MjData`` holding the kinematics (read-only for consumers).
+        stage: what is computed (``"velocity"``: see the module docstring).
+    """
+
+    stage = STAGE_VELOCITY
+
+    def __init__(self, world: World) -> None:
+        self.world = world
+        self.model = world.model
+        self.data = mujoco.MjData(world.model)
+        self._qpos_key: bytes | None = None
+        self._qvel_key: bytes | None = None
+
+    # ------------------------------------------------------------------ producers
+    def compute(self, qpos: NDArray[np.float64], qvel: NDArray[np.float64]) -> StateKinematics:
+        """Compute everything at ``(qpos, qvel)`` from scratch; returns ``self``."""
+        m, d = self.model, self.data
+        self.invalidate()
+        d.qpos[:] = qpos
+        d.qvel[:] = qvel
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        return self.finish(qvel)
+
+    def finish(self, qvel: NDArray[np.float64]) -> StateKinematics:
+        """Complete a computation whose positions are already on :attr:`data`.
+
+        For a producer that ran ``mj_kinematics`` and ``mj_comPos`` itself at
+        ``data.qpos`` (the estimator's last pass): sets ``qvel``, computes the
+        velocities and stamps the state; returns ``self``."""
+        m, d = self.model, self.data
+        d.qvel[:] = qvel
+        mujoco.mj_comVel(m, d)
+        mujoco.mj_subtreeVel(m, d)
+        self._qpos_key = d.qpos.tobytes()
+        self._qvel_key = d.qvel.tobytes()
+        return self
+
+    def invalidate(self) -> None:
+        """Mark the data as not describing any state (while a producer rewrites it)."""
+        self._qpos_key = self._qvel_key = None
+
+    # ------------------------------------------------------------------ consumers
+    @property
+    def valid(self) -> bool:
+        """Whether the data holds a completed computation."""
+        return self._qpos_key is not None
+
+    def matches(self, model: mujoco.MjModel, qpos: NDArray[np.float64], qvel: NDArray[np.float64]) -> bool:
+        """True when the data holds the kinematics of exactly ``(qpos, qvel)`` of ``model``."""
+        return (
+            self._qpos_key is not None
+            and model is self.model
+            and np.asarray(qpos, dtype=np.float64).tobytes() == self._qpos_key
+            and np.asarray(qvel, dtype=np.float64).tobytes() == self._qvel_key
+        )

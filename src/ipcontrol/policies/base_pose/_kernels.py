@@ -1,0 +1,336 @@
+"""Compiled kernels of the base policy's lean tick (optional: numba).
+
+The same arithmetic as the NumPy lean path (:meth:`GravityCompensator.solve_lean`,
+:func:`~ipcontrol.policies.base_pose.output_qp.wrench_map`,
+:meth:`OutputQP.solve_wrench`), fused into three compiled functions so one tick makes
+three calls instead of ≈ 100 small NumPy/LAPACK calls (each ≈ 1 µs of Python
+overhead on matrices of 6-40 rows).  The two small QPs stay with daqp, between the
+kernels.  Dense linear algebra is written out (pivoted Householder QR, Cholesky,
+triangular solves): the matrices are at most 14 x 40.
+
+``numba`` is optional: without it :data:`AVAILABLE` is False and the policy runs the
+NumPy lean path.  Compiled code is cached next to this file (``cache=True``), so only
+the first import on a machine pays the compilation (≈ 10 s).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+_numba: Any
+try:  # pragma: no cover - exercised when numba is installed
+    import numba as _numba
+except ImportError:  # pragma: no cover
+    _numba = None
+
+AVAILABLE: bool = _numba is not None
+"""Whether numba is installed (the compiled kernels are used by default then)."""
+
+
+def _njit(fn: Any) -> Any:
+    if _numba is None:
+        return fn
+    return _numba.njit(cache=True, fastmath=False, error_model="numpy")(fn)
+
+
+@_njit
+def _chol(A: Any) -> Any:
+    """Lower Cholesky factor of the SPD matrix A; NaN diagonal on failure."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            L[j, j] = np.nan
+            return L
+        d = np.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / d
+    return L
+
+
+@_njit
+def _fwd(L: Any, B: Any) -> Any:
+    """L⁻¹ B (B: n x m)."""
+    n, m = B.shape
+    X = B.copy()
+    for c in range(m):
+        for i in range(n):
+            t = X[i, c]
+            for k in range(i):
+                t -= L[i, k] * X[k, c]
+            X[i, c] = t / L[i, i]
+    return X
+
+
+@_njit
+def _bwd(L: Any, B: Any) -> Any:
+    """L⁻ᵀ B (B: n x m)."""
+    n, m = B.shape
+    X = B.copy()
+    for c in range(m):
+        for i in range(n - 1, -1, -1):
+            t = X[i, c]
+            for k in range(i + 1, n):
+                t -= L[k, i] * X[k, c]
+            X[i, c] = t / L[i, i]
+    return X
+
+
+@_njit
+def _qr_q(A: Any, rank: int) -> Any:
+    """Full orthogonal Q (m x m) of a Householder QR of A with column pivoting, after
+    ``rank`` steps: Q[:, :rank] spans range(A), Q[:, rank:] its orthogonal complement."""
+    m, n = A.shape
+    R = A.copy()
+    Q = np.eye(m)
+    v = np.empty(m)
+    for j in range(rank):
+        best, p = -1.0, j
+        for col in range(j, n):
+            s = 0.0
+            for i in range(j, m):
+                s += R[i, col] * R[i, col]
+            if s > best:
+                best, p = s, col
+        if p != j:
+            for i in range(m):
+                t = R[i, j]
+                R[i, j] = R[i, p]
+                R[i, p] = t
+        nrm = np.sqrt(best)
+        if nrm == 0.0:
+            continue
+        alpha = -nrm if R[j, j] >= 0.0 else nrm
+        vv = 0.0
+        for i in range(j, m):
+            v[i] = R[i, j]
+        v[j] -= alpha
+        for i in range(j, m):
+            vv += v[i] * v[i]
+        if vv == 0.0:
+            continue
+        f = 2.0 / vv
+        for col in range(j, n):
+            s = 0.0
+            for i in range(j, m):
+                s += v[i] * R[i, col]
+            s *= f
+            for i in range(j, m):
+                R[i, col] -= s * v[i]
+        for i in range(m):
+            s = 0.0
+            for k in range(j, m):
+                s += Q[i, k] * v[k]
+            s *= f
+            for k in range(j, m):
+                Q[i, k] -= s * v[k]
+    return Q
+
+
+@_njit
+def selector(sole_mat: Any, starts: Any, nc: int) -> Any:
+    """The (6 x nc) map from λ to the soles' ``(m_x, m_y, f_z)`` (sole frames), as
+    :func:`~ipcontrol.policies.base_pose.output_qp.sole_wrench_selector`."""
+    out = np.zeros((6, nc))
+    for f in range(2):
+        s = starts[f]
+        for k in range(3):
+            out[3 * f, s + 3 + k] = sole_mat[f, k, 0]
+            out[3 * f + 1, s + 3 + k] = sole_mat[f, k, 1]
+            out[3 * f + 2, s + k] = sole_mat[f, k, 2]
+    return out
+
+
+@_njit
+def gravity_prep(
+    M: Any,
+    c: Any,
+    J: Any,
+    jdot_v: Any,
+    u_idx: Any,
+    a0: int,
+    na: int,
+    rank: int,
+    w: Any,
+    sole_mat: Any,
+    starts: Any,
+    C: Any,
+    d: Any,
+    out_H: Any,
+    out_g: Any,
+    out_A: Any,
+    out_b: Any,
+    out_tau_p: Any,
+    out_P: Any,
+    out_z: Any,
+    out_sel: Any,
+) -> Any:
+    """The null-space reduction of :meth:`GravityCompensator.solve_lean`.
+
+    Writes into the ``out_*`` buffers: the internal-wrench QP
+    ``min ½ zᵀHz − gᵀz  s.t.  A z ≤ b`` (CoP rows; ``λ = λ_p + N z``),
+    ``τ = τ_p − P z``, its unconstrained minimiser ``z`` and the sole-wrench selector;
+    returns ``(free_ok, ok)``: whether ``z`` satisfies the rows (then it is the QP's
+    answer) and False when a factorization failed."""
+    nc = J.shape[0]
+    sel = selector(sole_mat, starts, nc)
+    out_sel[:] = sel
+    nun = u_idx.shape[0]
+    Ja = np.ascontiguousarray(J[:, a0 : a0 + na])
+    ok = True
+    if nun > 0:
+        Ju = np.empty((nc, nun))
+        for i in range(nc):
+            for j in range(nun):
+                Ju[i, j] = J[i, u_idx[j]]
+        Muu = np.empty((nun, nun))
+        Mua = np.empty((nun, na))
+        cu = np.empty((nun, 1))
+        for i in range(nun):
+            cu[i, 0] = c[u_idx[i]]
+            for j in range(nun):
+                Muu[i, j] = M[u_idx[i], u_idx[j]]
+            for j in range(na):
+                Mua[i, j] = M[u_idx[i], a0 + j]
+        Q = _qr_q(Ju, rank)
+        Q1 = np.ascontiguousarray(Q[:, :rank])
+        N = np.ascontiguousarray(Q[:, rank:])
+        L = _chol(Muu)
+        if not np.isfinite(L[nun - 1, nun - 1]):
+            ok = False
+        X = _fwd(L, np.ascontiguousarray(Ju.T) @ Q1)
+        y = _fwd(L, cu)
+        S = X.T @ X
+        rhs = X.T @ y - (jdot_v @ Q1).reshape(rank, 1)
+        Ls = _chol(S)
+        if rank > 0 and not np.isfinite(Ls[rank - 1, rank - 1]):
+            ok = False
+        alpha = _bwd(Ls, _fwd(Ls, rhs))
+        qdd = np.ascontiguousarray(_bwd(L, X @ alpha - y)[:, 0])
+        lam_p = Q1 @ np.ascontiguousarray(alpha[:, 0])
+        tau_p = c[a0 : a0 + na] + qdd @ Mua - lam_p @ Ja
+    else:
+        N = np.eye(nc)
+        lam_p = np.zeros(nc)
+        tau_p = c[a0 : a0 + na].copy()
+    k = N.shape[1]
+    P = Ja.T @ N
+    WP = np.empty((na, k))
+    for i in range(na):
+        for j in range(k):
+            WP[i, j] = w[i] * P[i, j]
+    H = P.T @ WP
+    g = WP.T @ tau_p
+    A = C @ (sel @ N)
+    b = d - C @ (sel @ lam_p)
+    z_free = np.zeros(k)
+    if k > 0:
+        Lh = _chol(H)
+        if not np.isfinite(Lh[k - 1, k - 1]):
+            ok = False
+        z_free = np.ascontiguousarray(_bwd(Lh, _fwd(Lh, g.reshape(k, 1)))[:, 0])
+    r = A @ z_free - b
+    free_ok = True
+    for i in range(r.shape[0]):
+        if not r[i] <= 0.0:
+            free_ok = False
+    out_H[:] = H
+    out_g[:] = g
+    out_A[:] = A
+    out_b[:] = b
+    out_tau_p[:] = tau_p
+    out_P[:] = P
+    out_z[:] = z_free
+    return free_ok, ok
+
+
+@_njit
+def output_prep(
+    tau_p: Any,
+    P: Any,
+    z: Any,
+    corr: Any,
+    err: Any,
+    vel: Any,
+    nKp: Any,
+    Kd: Any,
+    J: Any,
+    Yt: Any,
+    passive: Any,
+    bias: Any,
+    jdot_v: Any,
+    sel: Any,
+    a0: int,
+    na: int,
+    lim: Any,
+    C: Any,
+    d: Any,
+    Hinv: Any,
+) -> Any:
+    """Gravity torques, ``τ_d``, the wrench map and the feasibility check of
+    :meth:`OutputQP.solve_wrench`.
+
+    Returns ``(tau_g, tau_d, omega, w0, w_d, viol, excess, OH, P6, A6, ok)`` with
+    ``excess = max(|τ_d| − τ_max)``, ``viol = C w_d − d`` and, for the six-variable
+    QP, ``OH = Ω H⁻¹``, ``P6 = Ω H⁻¹ Ωᵀ`` and its rows ``A6 = C P6``."""
+    tau_g = tau_p - P @ z + corr
+    tau_d = nKp @ err - Kd @ vel + tau_g
+    D = J @ Yt.T
+    L = _chol(D)
+    nc = J.shape[0]
+    ok = bool(np.isfinite(L[nc - 1, nc - 1]))
+    Z = _bwd(L, _fwd(L, np.ascontiguousarray(sel.T)))
+    Ya = np.ascontiguousarray(Yt[:, a0 : a0 + na])
+    omega = -(Z.T @ Ya)
+    w0 = Z.T @ (-jdot_v - Yt @ (passive - bias))
+    w_d = omega @ tau_d + w0
+    viol = C @ w_d - d
+    excess = -np.inf
+    for i in range(na):
+        e = abs(tau_d[i]) - lim[i]
+        if e > excess:
+            excess = e
+    if excess <= 0.0 and viol.max() <= 0.0:  # feasible: the six-variable QP is not needed
+        return tau_g, tau_d, omega, w0, w_d, viol, excess, np.zeros((0, na)), np.zeros((0, 0)), np.zeros((0, 0)), ok
+    OH = omega @ Hinv
+    P6 = OH @ omega.T
+    return tau_g, tau_d, omega, w0, w_d, viol, excess, OH, P6, C @ P6, ok
+
+
+@_njit
+def output_finish(tau_d: Any, nu: Any, OH: Any, omega: Any, w0: Any, lim: Any, C: Any, d: Any, lim_max: float) -> Any:
+    """``x = τ_d + OHᵀ ν``, its wrench, whether it is within the torque bounds, the
+    number of active rows and bounds (tolerance as :meth:`OutputQP._daqp`) and
+    ``|x − τ_d|``."""
+    x = tau_d + nu @ OH
+    n = x.shape[0]
+    within = True
+    for i in range(n):
+        if abs(x[i]) > lim[i]:
+            within = False
+    w = omega @ x + w0
+    h = d - C @ w0
+    tol = lim_max
+    for i in range(h.shape[0]):
+        if abs(h[i]) > tol:
+            tol = abs(h[i])
+    tol *= 1e-9
+    cw = C @ w
+    n_active = 0
+    for i in range(cw.shape[0]):
+        if cw[i] >= d[i] - tol:
+            n_active += 1
+    for i in range(n):
+        if abs(x[i]) >= lim[i] - tol:
+            n_active += 1
+    dx = x - tau_d
+    return x, w, within, n_active, np.sqrt(dx @ dx)

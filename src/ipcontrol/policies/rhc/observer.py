@@ -1,0 +1,232 @@
+"""Offset-free estimation for the receding-horizon policy: a steady-state Kalman filter
+on the reduced model augmented with constant measurement-bias states.
+
+The idea is the standard offset-free MPC construction (Muske & Badgwell 2002,
+"Disturbance modeling for offset-free linear model predictive control", J. Process
+Control 12; Pannocchia & Rawlings 2003, AIChE J. 49): augment the plant model with a
+constant disturbance ``d`` (here: a bias on chosen measured features, ``y = x + E d``),
+estimate ``(x, d)`` with an observer, and give the controller the disturbance-corrected
+state.  With an output bias the corrected equilibrium is the nominal one, so the
+controller's target is unchanged; what the controller sees is ``x̂ = y − E d̂`` filtered
+through the model.  It is the thesis's §5.4.2 Kalman filter "with the difference
+between the observed center of mass and the true center of mass treated as an
+additional state, assumed constant except for process noise", applied to the reduced
+model of the base-policy loop rather than to the single-mass model.
+
+The reduced model is discrete over one node (0.2 s); the filter runs every control tick
+(1 ms), so the node model ``x' = x_next + A (x − x_ref) + B u`` is converted to the
+continuous affine model it samples (the matrix logarithm of the augmented transition
+``[[A, B, c], [0, I, 0], [0, 0, 1]]``, zero-order hold on ``u``) and re-sampled at the
+tick.  The steady-state gain comes from the discrete algebraic Riccati equation for the
+stated noise levels (:class:`ObserverNoise`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sl
+
+from ipcontrol.errors import InvalidValue
+from ipcontrol.policies.rhc.model import NodeModel
+
+FloatArray = np.ndarray
+
+
+@dataclass(frozen=True)
+class ObserverNoise:
+    """Noise levels that set the steady-state gain (standard deviations).
+
+    Attributes:
+        measurement: per feature, of one measurement (feature units).
+        process: per feature, of the model's one-tick prediction error, per √s
+            (feature units / √s; multiplied by √dt for one tick).
+        bias: of the bias random walk, per √s (feature units / √s): larger values make
+            the bias estimate faster and noisier.
+    """
+
+    measurement: tuple[float, ...]
+    process: tuple[float, ...]
+    bias: float
+
+    def validate(self, n: int) -> ObserverNoise:
+        for name in ("measurement", "process"):
+            v = getattr(self, name)
+            if len(v) != n or not all(math.isfinite(x) and x > 0 for x in v):
+                raise InvalidValue(f"ObserverNoise.{name} needs {n} positive numbers, got {v!r}")
+        if not (math.isfinite(self.bias) and self.bias > 0):
+            raise InvalidValue(f"ObserverNoise.bias must be a positive number, got {self.bias!r}")
+        return self
+
+
+def continuous_from_node(
+    model: NodeModel, interval: float, min_eigenvalue: float = 1e-3
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``(Ac, Bc, gc)`` of ``δẋ = Ac δx + Bc u + gc`` (``δx = x − x_ref``) whose
+    zero-order-hold sampling over ``interval`` is the node model.
+
+    A real eigenvalue of ``A`` in ``(−min_eigenvalue, min_eigenvalue)`` (a mode that
+    dies within one node; round-off can make it slightly negative, e.g. the heavily
+    damped pose mode with the base policy's damping doubled) is set to
+    ``min_eigenvalue`` first (a continuous rate of ``ln(min_eigenvalue)/interval``,
+    −35 s⁻¹ at 0.2 s); the sampling then reproduces ``A`` to within that.
+
+    Raises:
+        InvalidValue: the node model has no real logarithm (a real eigenvalue
+            ``<= −min_eigenvalue``, or a complex logarithm).
+    """
+    n, m = model.n, model.m
+    A = np.array(model.A)
+    ev, V = np.linalg.eig(A)
+    real = np.abs(ev.imag) < 1e-12
+    if np.any(real & (ev.real <= -min_eigenvalue)):
+        raise InvalidValue(f"the node model has a real eigenvalue <= 0 ({ev.real.min():.3g}); no continuous model")
+    dead = real & (ev.real < min_eigenvalue)
+    if np.any(dead):  # modes that die within one node (|λ| < min_eigenvalue, round-off may make λ < 0)
+        ev = np.where(dead, min_eigenvalue, ev)
+        A = np.real(V @ np.diag(ev) @ np.linalg.inv(V))
+    M = np.eye(n + m + 1)
+    M[:n, :n] = A
+    M[:n, n : n + m] = model.B
+    M[:n, n + m] = model.x_next - model.x_ref
+    L = sl.logm(M)
+    if np.max(np.abs(np.imag(L))) > 1e-8:
+        raise InvalidValue("the node model's matrix logarithm is not real; no continuous model")
+    L = np.real(L) / interval
+    return L[:n, :n], L[:n, n : n + m], L[:n, n + m]
+
+
+@dataclass(frozen=True)
+class ObserverStep:
+    """One observer update: the corrected state estimate and the bias estimate."""
+
+    x: FloatArray
+    d: FloatArray
+
+
+class BiasObserver:
+    """Steady-state Kalman filter on the node model augmented with measurement biases.
+
+    Model per tick ``dt`` (δx = x − x_ref)::
+
+        δx' = F δx + G u + g + w,     d' = d + w_d,     y = x + E d + v
+
+    with ``E`` the unit columns of the biased features.
+
+    Args:
+        model: the node model (absolute feature coordinates).
+        interval: its node interval [s].
+        dt: the observer's tick [s].
+        bias_features: indices of the features whose measurement carries a constant bias.
+        noise: :class:`ObserverNoise` (sets the gain).
+
+    Attributes:
+        F, G, g: the per-tick model; K: the steady-state gain ((n+b) × n);
+        bias_time_s: time constant of the slowest estimation-error mode [s] (the time
+            in which the bias estimate closes 63 % of a step in the true bias).
+    """
+
+    def __init__(
+        self,
+        model: NodeModel,
+        interval: float,
+        dt: float,
+        bias_features: Sequence[int],
+        noise: ObserverNoise,
+        initial_std: Sequence[float] | None = None,
+        transient_s: float = 2.0,
+    ) -> None:
+        n, m = model.n, model.m
+        self.n, self.m = n, m
+        if not (dt > 0 and interval > 0):
+            raise InvalidValue(f"dt and interval must be > 0 [s], got {dt!r}, {interval!r}")
+        idx = [int(i) for i in bias_features]
+        if not idx or len(set(idx)) != len(idx) or not all(0 <= i < n for i in idx):
+            raise InvalidValue(f"bias_features must be distinct feature indices in [0, {n - 1}], got {bias_features!r}")
+        self.noise = noise.validate(n)
+        self.bias_features = tuple(idx)
+        self.x_ref = np.array(model.x_ref)
+        self.dt = float(dt)
+        Ac, Bc, gc = continuous_from_node(model, interval)
+        S = np.zeros((n + m + 1, n + m + 1))
+        S[:n, :n], S[:n, n : n + m], S[:n, n + m] = Ac, Bc, gc
+        E = sl.expm(S * dt)
+        self.F, self.G, self.g = E[:n, :n], E[:n, n : n + m], E[:n, n + m]
+        b = len(idx)
+        self.E = np.zeros((n, b))
+        self.E[idx, range(b)] = 1.0
+        Fa = np.block([[self.F, np.zeros((n, b))], [np.zeros((b, n)), np.eye(b)]])
+        H = np.hstack([np.eye(n), self.E])
+        Qw = np.diag(np.concatenate([np.square(noise.process) * dt, np.full(b, noise.bias**2 * dt)]))
+        Rv = np.diag(np.square(noise.measurement))
+        P = sl.solve_discrete_are(Fa.T, H.T, Qw, Rv)
+        self.K = P @ H.T @ np.linalg.inv(H @ P @ H.T + Rv)
+        self._H = H
+        self._Fa = Fa
+        self._Ga = np.vstack([self.G, np.zeros((b, m))])
+        self._ga = np.concatenate([self.g, np.zeros(b)])
+        IKH = np.eye(n + b) - self.K @ H
+        self._M, self._N, self._c = IKH @ Fa, IKH @ self._Ga, IKH @ self._ga
+        # the time-varying gains of the start transient do not depend on the data:
+        # precomputed from the prior (the Riccati recursion), then the steady-state gain
+        self.gains: list[FloatArray] = []
+        if initial_std is not None:
+            s0 = np.asarray(initial_std, dtype=float)
+            if s0.shape != (n + b,) or not np.all(np.isfinite(s0)) or np.any(s0 <= 0):
+                raise InvalidValue(
+                    f"initial_std needs {n + b} positive numbers (features, then biases), got {initial_std!r}"
+                )
+            Pk = np.diag(s0**2)
+            for _ in range(max(1, round(transient_s / dt))):
+                Kk = Pk @ H.T @ np.linalg.inv(H @ Pk @ H.T + Rv)
+                self.gains.append(Kk)
+                Pk = Fa @ (Pk - Kk @ H @ Pk) @ Fa.T + Qw
+        err = (np.eye(n + b) - self.K @ H) @ Fa  # estimation-error transition per tick
+        rho = float(np.max(np.abs(np.linalg.eigvals(err))))
+        if not rho < 1:
+            raise InvalidValue(f"the observer is not stable (error spectral radius {rho:.6f})")
+        self.bias_time_s = -dt / math.log(rho)
+        self._z: FloatArray | None = None
+        self._k = 0
+
+    def reset(self) -> None:
+        self._z = None
+        self._k = 0
+
+    @property
+    def started(self) -> bool:
+        return self._z is not None
+
+    def update(self, y: FloatArray, u_prev: FloatArray) -> ObserverStep:
+        """Predict one tick with the command applied since the last call, correct with
+        the measurement ``y``; the first call starts from ``x̂ = y`` and ``d̂ = 0``."""
+        y = np.asarray(y, dtype=float)
+        n = self.n
+        dy = y - self.x_ref
+        if self._z is None:
+            self._k = 0
+            if not self.gains:
+                z = np.concatenate([dy, np.zeros(len(self.bias_features))])
+                self._z = z
+                return ObserverStep(self.x_ref + z[:n], z[n:].copy())
+            z = np.zeros(self._H.shape[1])  # the prior: x = x_ref, d = 0 (spreads: initial_std)
+        elif self._k >= len(self.gains):  # steady state: z' = M z + N u + K Δy + c
+            z = self._M @ self._z + self._N @ np.asarray(u_prev, dtype=float) + self.K @ dy + self._c
+            self._z = z
+            return ObserverStep(self.x_ref + z[:n], z[n:].copy())
+        else:
+            z = self._Fa @ self._z + self._Ga @ np.asarray(u_prev, dtype=float) + self._ga
+        K = self.gains[self._k] if self._k < len(self.gains) else self.K
+        self._k += 1
+        z = z + K @ (dy - self._H @ z)
+        self._z = z
+        return ObserverStep(self.x_ref + z[:n], z[n:].copy())
+
+    def internal_state(self) -> FloatArray:
+        return np.zeros(self.n + len(self.bias_features)) if self._z is None else self._z.copy()
+
+    def set_internal_state(self, z: FloatArray) -> None:
+        self._z = np.array(z, dtype=float)

@@ -1,0 +1,217 @@
+"""The mixing solve's fast paths against their references, over seeded states on
+``stand`` and ``seesaw``: the regularized-KKT least squares against the thesis's
+stacked Householder QR and an SVD least-squares solve; the τ-eliminated QP against
+the QP over the full x; the vectorized rows against plain reference constructions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ipcontrol.errors import InvalidChoice
+from ipcontrol.estimation.kinematic import EstimatedState
+from ipcontrol.policies.mixing import MixingController, MixingOptions, MixingProblem, QPSolver, solve_qr
+from ipcontrol.policies.mixing.fast import solve_kkt, torque_rows
+from ipcontrol.policies.mixing.problem import Layout, dynamics_rows, foot_inequalities
+from ipcontrol.world import World
+
+KKT_RTOL = 1e-7
+"""Agreement of the KKT path with the references, relative to each block's largest
+entry (measured worst 2.4e-8; the reduced normal matrix's condition number is
+≈ (w_max |J| / ρ)² ≈ 1e9-1e10)."""
+
+SEEDS = (0, 1, 2, 3)
+CASES = [("stand", 0.0), ("seesaw", -0.1745), ("seesaw", 0.0)]  # seesaw: plank on its stop, and free
+
+
+def _problems(task: str, board: float, options: MixingOptions, com_shift: float = 0.01) -> list[MixingProblem]:
+    world = World.load(task, "ideal")
+    ctrl = MixingController(world, options)
+    base = world.stance_qpos_at(board) if board else world.stance_qpos()
+    out = []
+    for seed in SEEDS:
+        rng = np.random.default_rng(seed)
+        q = base.copy()
+        q[world.actuated_qpos] += 0.02 * rng.standard_normal(world.nu)
+        v = np.zeros(world.nv)
+        v[world.actuated_dofs] = 0.1 * rng.standard_normal(world.nu)
+        est = EstimatedState(1.0, q, v, None)
+        if seed == SEEDS[0]:
+            ctrl._switch(est, ctrl.dynamics.state(q, v), board)
+        dyn = ctrl.dynamics.state(q, v, 1.0)
+        com = dyn.com[:2] + np.array([com_shift, 0.0])
+        out.append(ctrl.build_problem(dyn, est, com, dyn.com_vel[:2], board))
+    return out
+
+
+def _svd_reference(problem: MixingProblem, wd: float = 1e4) -> np.ndarray:
+    A, b = problem.equality
+    rows, rhs = [wd * A], [wd * b]
+    for p in problem.policies:
+        rows.append(p.weight * p.jacobian)
+        rhs.append(p.weight * p.desired)
+    rows.append(problem.regularization * np.eye(problem.layout.n))
+    rhs.append(np.zeros(problem.layout.n))
+    return np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
+
+
+def _assert_blocks_close(x: np.ndarray, ref: np.ndarray, layout: Layout, rtol: float) -> None:
+    for name, sl in (("qacc", layout.qacc), ("lam", layout.lam), ("tau", layout.tau)):
+        scale = float(np.max(np.abs(ref[sl])))
+        err = float(np.max(np.abs(x[sl] - ref[sl])))
+        assert err <= rtol * scale, f"{name}: max error {err:.3g} > {rtol} x {scale:.3g}"
+
+
+@pytest.mark.parametrize(("task", "board"), CASES)
+@pytest.mark.parametrize("posture_mode", ["acceleration", "torque"])
+def test_kkt_path_equals_the_householder_qr_and_svd(task: str, board: float, posture_mode: str) -> None:
+    for problem in _problems(task, board, MixingOptions(posture_mode=posture_mode)):
+        fast = solve_qr(problem)  # the default: the KKT path
+        ref = solve_qr(problem, method="householder")  # the thesis's stacked QR over 87/88 unknowns
+        svd = _svd_reference(problem)
+        _assert_blocks_close(fast.x, ref.x, problem.layout, KKT_RTOL)
+        _assert_blocks_close(fast.x, svd, problem.layout, KKT_RTOL)
+        _assert_blocks_close(ref.x, svd, problem.layout, 1e-8)  # the reference itself
+        # the weighted rows' residual is O(policy / w_d²) in both (≈ 1e-7 N here): rounding-level
+        assert fast.dynamics_residual <= 10.0 * ref.dynamics_residual + 1e-6
+        for name, err in fast.action_errors.items():
+            assert np.allclose(
+                err, ref.action_errors[name], atol=1e-6 * max(1.0, np.max(np.abs(ref.action_errors[name])))
+            )
+
+
+def test_kkt_path_keeps_the_finite_dynamics_weight(stand: World) -> None:
+    """The KKT path is the weighted optimum, not the equality-constrained limit: with a
+    low dynamics weight it follows the householder QR at that weight, and both move away
+    from the default weight's solution by far more than the tolerance."""
+    problem = _problems("stand", 0.0, MixingOptions())[0]
+    lo_fast = solve_qr(problem, dynamics_weight=30.0)
+    lo_ref = solve_qr(problem, dynamics_weight=30.0, method="householder")
+    hi_ref = solve_qr(problem, method="householder")
+    _assert_blocks_close(lo_fast.x, lo_ref.x, problem.layout, KKT_RTOL)
+    assert np.max(np.abs(lo_ref.tau - hi_ref.tau)) > 1e3 * KKT_RTOL * np.max(np.abs(hi_ref.tau))
+
+
+@pytest.fixture(scope="module")
+def stand() -> World:
+    return World.load("stand", "ideal")
+
+
+def test_kkt_falls_back_when_torques_are_not_a_selection() -> None:
+    problem = _problems("stand", 0.0, MixingOptions())[0]
+    A, b = problem.equality
+    A2 = A.copy()
+    L = problem.layout
+    A2[:, L.tau] *= 2.0  # S = 2 x selection: the τ rows are no longer "- τ_j"
+    bent = MixingProblem(L, (A2, b), problem.equality_names, problem.policies, problem.inequality)
+    assert torque_rows(bent) is None and solve_kkt(bent) is None
+    fast = solve_qr(bent)
+    ref = solve_qr(bent, method="householder")
+    assert np.array_equal(fast.x, ref.x)
+    assert torque_rows(problem) is not None  # the cache is re-derived for the original structure
+
+
+def test_unknown_qr_method_names_the_choices() -> None:
+    problem = _problems("stand", 0.0, MixingOptions())[0]
+    with pytest.raises(InvalidChoice, match="householder"):
+        solve_qr(problem, method="cholesky")
+
+
+@pytest.mark.parametrize(("task", "board"), CASES)
+@pytest.mark.parametrize("com_shift", [0.0, 0.5])
+def test_qp_with_torques_eliminated_equals_the_full_qp(task: str, board: float, com_shift: float) -> None:
+    """com_shift 0.5 m puts the desired CoM far outside the feet: CoP and friction
+    constraints bind (checked), so the eliminated torque-limit rows are exercised."""
+    binding = 0
+    for problem in _problems(task, board, MixingOptions(solve_mode="qp"), com_shift):
+        fast = QPSolver().solve(problem)
+        ref = QPSolver(eliminate_torques=False).solve(problem)
+        _assert_blocks_close(fast.x, ref.x, problem.layout, 1e-6)
+        G, h = problem.inequality
+        assert np.all(G @ fast.x <= h + 1e-6)
+        assert np.max(np.abs(problem.dynamics_residual(fast.x))) < 1e-6
+        binding += int(np.sum(G @ ref.x > h - 1e-7))
+    if com_shift and task == "stand":
+        assert binding > 0
+
+
+def _foot_inequalities_reference(layout, foot_cols, sole_mat, half_size, torque_limits, fmin=10.0, margin=0.01, mu=0.8):
+    """Row by row, from the constraint definitions in the sole frame."""
+    hx, hy = half_size
+    rows, rhs = [], []
+    for side, cols in foot_cols.items():
+        R = sole_mat[side]
+        c = layout.nv + cols.start
+        for coef_f, coef_m, r in (
+            ((0, 0, -1), (0, 0, 0), -fmin),  # -f_z <= -f_min
+            ((0, 0, -(hy - margin)), (1, 0, 0), 0.0),  # m_x <= (hy - margin) f_z
+            ((0, 0, -(hx - margin)), (0, 1, 0), 0.0),
+            ((1, 0, -mu), (0, 0, 0), 0.0),  # f_x <= μ f_z
+            ((0, 1, -mu), (0, 0, 0), 0.0),
+            ((0, 0, -(hy - margin)), (-1, 0, 0), 0.0),  # -m_x <= ...
+            ((0, 0, -(hx - margin)), (0, -1, 0), 0.0),
+            ((-1, 0, -mu), (0, 0, 0), 0.0),
+            ((0, -1, -mu), (0, 0, 0), 0.0),
+        ):
+            row = np.zeros(layout.n)
+            # a sole-frame component k of a world vector w is R[:, k] @ w
+            row[c : c + 3] = R @ np.array(coef_f, dtype=float)
+            row[c + 3 : c + 6] = R @ np.array(coef_m, dtype=float)
+            rows.append(row)
+            rhs.append(r)
+    for s in (1.0, -1.0):
+        for j in range(layout.nu):
+            row = np.zeros(layout.n)
+            row[layout.tau.start + j] = s
+            rows.append(row)
+            rhs.append(torque_limits[j])
+    return np.array(rows), np.array(rhs)
+
+
+def test_foot_inequalities_match_the_row_by_row_definition() -> None:
+    rng = np.random.default_rng(3)
+    L = Layout(41, 13, 34)
+    cols = {"left": slice(0, 6), "right": slice(6, 12)}
+    for _ in range(3):
+        sole = {s: np.linalg.qr(rng.standard_normal((3, 3)))[0] for s in cols}
+        limits = rng.uniform(10.0, 200.0, L.nu)
+        G, h = foot_inequalities(L, cols, sole, (0.11, 0.05), torque_limits=limits)
+        Gr, hr = _foot_inequalities_reference(L, cols, sole, (0.11, 0.05), limits)
+        assert np.allclose(G, Gr, atol=1e-14) and np.allclose(h, hr)
+        G0, _ = foot_inequalities(L, cols, sole, (0.11, 0.05))
+        assert G0.shape == (18, L.n) and np.array_equal(G0, G[:18])
+
+
+def test_dynamics_rows_match_the_block_definition() -> None:
+    rng = np.random.default_rng(4)
+    L = Layout(10, 4, 6)
+    M, jc = rng.standard_normal((10, 10)), rng.standard_normal((4, 10))
+    S = np.zeros((10, 6))
+    S[4:, :] = np.eye(6)
+    c, fp, jd = rng.standard_normal(10), rng.standard_normal(10), rng.standard_normal(4)
+    A, b = dynamics_rows(L, M, c, fp, S, jc, jd)
+    assert np.array_equal(A, np.block([[M, -jc.T, -S], [jc, np.zeros((4, 4)), np.zeros((4, 6))]]))
+    assert np.array_equal(b, np.concatenate([fp - c, -jd]))
+
+
+def test_closed_loop_with_the_kkt_path_follows_the_householder_qr(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The controller's tick uses ``solve_qr``'s default (the KKT path); a trial with the
+    thesis's QR swapped in gives the same torques (same seed, same sensor noise) over
+    the first 100 ms of mixing.  (Later the trials drift apart: this closed loop
+    amplifies rounding-level differences -- the Householder QR with and without τ
+    substituted, 1e-10 apart per tick, also reach 0.5 N·m apart by 0.45 s.)"""
+    import ipcontrol.policies.mixing.controller as mod
+    from ipcontrol.sim import TrialConfig, run_trial
+
+    config = TrialConfig(task="stand", controller="mixing", duration_s=0.35)
+    fast = run_trial(config)
+    monkeypatch.setattr(mod, "solve_qr", lambda p, w=1e4: solve_qr(p, w, method="householder"))
+    ref = run_trial(config)
+    names = [f"tau.{j}" for j in World.load("stand", "ideal").actuated_joints]
+    t = np.asarray(ref.trace["time"])
+    window = (t >= 0.2) & (t <= 0.3)  # the mixer takes over at settle_s = 0.2 s
+    tau_fast = np.column_stack([fast.trace[n] for n in names])[window]
+    tau_ref = np.column_stack([ref.trace[n] for n in names])[window]
+    assert len(tau_ref) > 90
+    assert np.max(np.abs(tau_fast - tau_ref)) <= 1e-6 * np.max(np.abs(tau_ref))
+    assert np.asarray(fast.trace["ctrl.fallbacks"])[-1] == 0

@@ -1,0 +1,167 @@
+"""The offset-free CoM-bias observer of the receding-horizon policy
+(``ipcontrol.policies.rhc.observer``), on the linear task model of the ``rhc``
+controller: the continuous model it samples, the bias estimate's convergence, and the
+closed loop (RHC + observer) recovering from a 1 cm CoM-estimate offset from rest,
+which the same RHC without the observer does not survive."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg
+import scipy.signal
+
+from ipcontrol.cascade.bongo import BongoOptions, _solver
+from ipcontrol.errors import InvalidValue
+from ipcontrol.policies.rhc import NodeModel
+from ipcontrol.policies.rhc.observer import BiasObserver, ObserverNoise, continuous_from_node
+
+# the rhc controller's nominal task model (ideal plant, base pose policy, fixed-body
+# features + the pose along the board_tilt axis and its rate; 0.2 s), as built by
+# BongoRHCController(World.load("bongo", "ideal")).model
+TASK_A = np.array(
+    [
+        [0.65848940032628, -0.14173778778857, 0.17251320813601, -0.00869085377891, 0.24591599705063, 0.00857818862733],
+        [0.27411855712176, 1.27422933203896, 0.02345349510837, 0.21719891662682, -0.19084347868986, -0.00714390367655],
+        [-3.18500983153285, -1.41350449490179, 0.64556658823422, -0.13756580779701, 2.05192362063130, 0.08096344896039],
+        [2.60692761569530, 2.81237549935104, 0.29374782118916, 1.26860398427887, -1.64796928910441, -0.06732418637473],
+        [-0.00144930770920, 0.00057535012708, 0.00034167674536, -0.00009394461004, 0.47743510916134, 0.02322809127633],
+        [
+            -0.00991660261422,
+            0.00075069226459,
+            0.00057207315133,
+            -0.00011702425663,
+            -2.35192923044286,
+            -0.09999192850290,
+        ],
+    ]
+)
+TASK_B = np.array(
+    [
+        [0.05722421447643],
+        [-0.04954248534490],
+        [0.75121717372462],
+        [-0.61162314676232],
+        [0.52211512103942],
+        [2.35270918439762],
+    ]
+)
+COM = 1  # com_rel_roller.x
+MEAS = (1e-3, 1e-3, 0.03, 0.03, 1e-3, 0.03)
+PROC = (1e-3, 1e-3, 0.05, 0.05, 1e-3, 0.05)
+INITIAL = (0.05, 0.05, 0.1, 0.1, 0.05, 0.1, 0.02)
+WEIGHTS = (1 / 0.05**2, 1 / 0.02**2, 1 / 0.2**2, 1 / 0.1**2, 1 / 0.2**2, 1.0)
+
+
+def _model() -> NodeModel:
+    return NodeModel(TASK_A, TASK_B, np.zeros(6), np.zeros(6))
+
+
+def _observer(bias_noise: float = 0.001) -> BiasObserver:
+    return BiasObserver(_model(), 0.2, 0.001, [COM], ObserverNoise(MEAS, PROC, bias_noise), initial_std=INITIAL)
+
+
+def test_continuous_model_samples_back_to_the_node_model() -> None:
+    rng = np.random.default_rng(3)
+    x_ref, x_next = rng.normal(size=6) * 0.01, rng.normal(size=6) * 0.01
+    nm = NodeModel(TASK_A, TASK_B, x_ref, x_next)
+    Ac, Bc, gc = continuous_from_node(nm, 0.2)
+    # independent reference: scipy's zero-order-hold discretisation (the affine term as a
+    # second, constant input)
+    Ad, Bd, *_ = scipy.signal.cont2discrete((Ac, np.hstack([Bc, gc[:, None]]), np.eye(6), np.zeros((6, 2))), 0.2)
+    np.testing.assert_allclose(Ad, TASK_A, atol=1e-9)
+    np.testing.assert_allclose(Bd[:, :1], TASK_B, atol=1e-9)
+    np.testing.assert_allclose(Bd[:, 1], x_next - x_ref, atol=1e-9)
+    # physically meaningful: the position rows are the rates
+    np.testing.assert_allclose(Ac[0, 2], 1.0, atol=0.02)
+    np.testing.assert_allclose(Ac[1, 3], 1.0, atol=0.02)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_bias_estimate_converges_to_the_injected_offset(seed: int) -> None:
+    """At rest with a 1 cm bias on the CoM measurement (and the realistic noise): the
+    estimate is within 3 mm after 1 s and within 1 mm on average over 5-10 s (the
+    start transient, documented in docs/rhc.md); the state estimate is bias-free."""
+    ob = _observer()
+    rng = np.random.default_rng(seed)
+    bias = np.zeros(6)
+    bias[COM] = 0.01
+    d, x = [], []
+    for _ in range(10_000):
+        s = ob.update(bias + rng.standard_normal(6) * MEAS, np.zeros(1))
+        d.append(float(s.d[0]))
+        x.append(s.x[COM])
+    assert abs(d[999] - 0.01) < 3e-3, d[999]
+    assert abs(np.mean(d[5000:]) - 0.01) < 1e-3
+    assert abs(np.mean(x[5000:])) < 1e-3  # the corrected CoM estimate: over the roller
+
+
+def test_without_motion_nothing_is_taken_for_bias() -> None:
+    """The observer does not invent a bias: a true 1 cm CoM displacement (the model's
+    own response, no measurement bias) is tracked as state."""
+    ob = _observer()
+    x = np.zeros(6)
+    x[COM] = 0.01
+    for _ in range(300):  # 0.3 s of the free (unstable) response
+        s = ob.update(x, np.zeros(1))
+        x = ob.F @ x + ob.g
+    assert abs(s.d[0]) < 2e-3
+    np.testing.assert_allclose(s.x[COM], x[COM], atol=2e-3)
+
+
+def _closed_loop(observer: bool, bias: float, seed: int, seconds: float = 10.0) -> tuple[bool, np.ndarray]:
+    rhc = _solver(_model(), BongoOptions(), np.zeros(6), WEIGHTS)
+    ob = _observer()
+    rng = np.random.default_rng(seed)
+    alpha = 1 - np.exp(-1 / 30)  # the 30 ms feature low-pass used without the observer
+    b = np.zeros(6)
+    b[COM] = bias
+    x, u, xh = np.zeros(6), np.zeros(1), None
+    for _ in range(int(seconds * 1000)):
+        y = x + b + rng.standard_normal(6) * MEAS
+        if observer:
+            xh = ob.update(y, u).x
+        elif xh is None:
+            xh = y
+        else:
+            xh = xh + alpha * (y - xh)
+        u = rhc.solve(xh, elapsed=0.001).u0
+        x = ob.F @ x + ob.G @ u + ob.g
+        if abs(x[0]) > 0.3:
+            return False, x
+    return True, x
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_closed_loop_is_offset_free_on_the_linear_model(seed: int) -> None:
+    """1 cm CoM-estimate offset from rest: the RHC with the observer recovers and holds
+    the true CoM over the roller; the RHC on the low-passed measurement diverges."""
+    ok, x = _closed_loop(True, 0.01, seed)
+    assert ok
+    assert abs(x[COM]) < 5e-3 and abs(x[0]) < 0.05  # noise-driven wander only
+    ok_without, _ = _closed_loop(False, 0.01, seed)
+    assert not ok_without
+
+
+def test_a_mode_that_dies_within_one_node_is_clamped() -> None:
+    """Doubling the base policy's damping gives the pose mode λ ≈ −7e-5 per node
+    (round-off of a mode that is gone within 0.2 s): it becomes λ = 1e-3, the rest of
+    the model is sampled back exactly."""
+    A = np.diag([1.87, 0.5, -6.56e-5])
+    nm = NodeModel(A, np.ones((3, 1)), np.zeros(3), np.zeros(3))
+    Ac, _, _ = continuous_from_node(nm, 0.2)
+    Ad = scipy.linalg.expm(Ac * 0.2)
+    np.testing.assert_allclose(np.diag(Ad), [1.87, 0.5, 1e-3], atol=1e-9)
+    assert Ac[2, 2] == pytest.approx(np.log(1e-3) / 0.2)
+
+
+def test_bad_arguments_name_the_value() -> None:
+    with pytest.raises(InvalidValue, match="bias_features"):
+        BiasObserver(_model(), 0.2, 0.001, [7], ObserverNoise(MEAS, PROC, 0.001))
+    with pytest.raises(InvalidValue, match="measurement needs 6"):
+        BiasObserver(_model(), 0.2, 0.001, [1], ObserverNoise(MEAS[:3], PROC, 0.001))
+    with pytest.raises(InvalidValue, match="initial_std needs 7"):
+        BiasObserver(_model(), 0.2, 0.001, [1], ObserverNoise(MEAS, PROC, 0.001), initial_std=(1.0,))
+    flip = NodeModel(-np.eye(2), np.ones((2, 1)), np.zeros(2), np.zeros(2))
+    with pytest.raises(InvalidValue, match="no continuous model"):
+        continuous_from_node(flip, 0.2)

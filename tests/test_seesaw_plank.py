@@ -1,0 +1,192 @@
+"""The seesaw plank in the Policy Mixing controller (thesis §4.4, §6.1): the pieces
+that let the plank leave its stop and land on the other one -- the CoM-shift pose,
+the posture reference that follows the plank, the balance policy's pivot rules --
+each against an independent reference, and a short piece of S1 around the release."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from ipcontrol.cli import build_parser, resolve_config
+from ipcontrol.dynamics import DynamicsModel
+from ipcontrol.estimation.kinematic import EstimatedState
+from ipcontrol.experiments.seesaw import (
+    PLANK_PUSH_N,
+    PLANK_PUSH_OFFSET_M,
+    S1_OPTIONS,
+    S23_COM_M,
+    S23_OPTIONS,
+    plank_push,
+    run_scenario,
+    scenario_config,
+)
+from ipcontrol.policies.mixing import MixingController, MixingOptions
+from ipcontrol.policies.mixing.controller import com_shift_pose
+from ipcontrol.policies.mixing.subpolicies import MixingTick
+from ipcontrol.world import World
+
+START = -0.1745
+
+
+@pytest.fixture(scope="module")
+def seesaw() -> World:
+    return World.load("seesaw", "ideal")
+
+
+def _site_poses(world: World, qpos: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    d = mujoco.MjData(world.model)
+    d.qpos[:] = qpos
+    mujoco.mj_kinematics(world.model, d)
+    return {s: (d.site_xpos[i].copy(), d.site_xmat[i].reshape(3, 3).copy()) for s, i in world.sole_sites.items()}
+
+
+def test_com_shift_pose_moves_the_com_and_keeps_the_feet(seesaw: World) -> None:
+    q = seesaw.stance_qpos_at(START)
+    dyn = DynamicsModel(seesaw)
+    upper = [i for i, n in enumerate(seesaw.actuated_joints) if not any(k in n for k in ("hip", "knee", "ankle"))]
+    for dx in (0.05, 0.153):
+        full = com_shift_pose(seesaw, q, dx)
+        # only the pelvis and the legs move; the soles stay where they were
+        assert np.allclose(full[seesaw.actuated_qpos][upper], q[seesaw.actuated_qpos][upper])
+        before, after = _site_poses(seesaw, q), _site_poses(seesaw, full)
+        for side in before:
+            assert np.allclose(before[side][0], after[side][0], atol=1e-6)
+            assert np.allclose(before[side][1], after[side][1], atol=1e-6)
+        # the CoM measured by the dynamics model (its own subtree CoM computation)
+        c0 = dyn.state(q, np.zeros(seesaw.nv)).com
+        c1 = dyn.state(full, np.zeros(seesaw.nv)).com
+        assert c1[0] - c0[0] == pytest.approx(dx, abs=1e-5)
+        assert c1[1] == pytest.approx(c0[1], abs=1e-5)
+        assert abs(c1[0] - c0[0]) > 0.04  # it did move (the test cannot pass on the input)
+
+
+def _controller(world: World, **options: object) -> tuple[MixingController, np.ndarray]:
+    ctrl = MixingController(world, MixingOptions(**options))  # type: ignore[arg-type]
+    q = world.stance_qpos_at(START)
+    v = np.zeros(world.nv)
+    est = EstimatedState(0.3, q, v, None)
+    ctrl._switch(est, ctrl.dynamics.state(q, v), START)
+    return ctrl, q
+
+
+def test_posture_slope_is_the_derivative_of_the_reference(seesaw: World) -> None:
+    ctrl, _ = _controller(seesaw, com_target="shift")
+    p = ctrl.posture
+    assert p.shift_pose is not None
+    for shift in (0.0, 0.6, 1.0, 1.7):
+        for theta in (-0.12, 0.0, 0.1):
+            h = 1e-6
+            numeric = (p.reference_pose(theta + h, shift) - p.reference_pose(theta - h, shift)) / (2 * h)
+            assert np.allclose(p.reference_slope(shift), numeric, atol=1e-6)
+    # the ends: the initial pose, the CoM-over-pivot pose, and the mirror image
+    idx, sign = ctrl.mirror
+    assert np.allclose(p.reference_pose(START, 0.0), p.q_init)
+    assert np.allclose(p.reference_pose(START, 1.0), p.shift_pose)
+    assert np.allclose(p.reference_pose(-START, 2.0), sign * p.q_init[idx])
+
+
+def _tick(ctrl: MixingController, q: np.ndarray, com_x: float, side: int, angle: float, rate: float) -> MixingTick:
+    dyn = ctrl.dynamics.state(q, np.zeros(ctrl.world.nv), 1.0)
+    return MixingTick(
+        state=dyn,
+        layout=ctrl.layout,
+        foot_cols=ctrl.foot_cols,
+        com_xy=np.array([com_x, 0.0]),
+        com_vel_xy=np.zeros(2),
+        com_height=0.86,
+        board_angle=angle,
+        time=1.0,
+        joint_pos=q[ctrl.world.actuated_qpos],
+        joint_vel=np.zeros(ctrl.world.nu),
+        board_rate=rate,
+        board_side=side,
+    )
+
+
+def test_balance_keeps_the_stop_loaded_and_carries_the_plank_over(seesaw: World) -> None:
+    ctrl, q = _controller(seesaw, transit_kp=64.0, transit_kd=16.0, transit_overshoot_rad=0.008, land_rate_rad_s=0.03)
+    bal = ctrl.balance
+    # the plank's effective inertia: its own (0.37 kg·m²) plus the feet; I/W in m·s²/rad
+    assert 0.37 < ctrl.plank_inertia < 0.8
+    assert bal.plank_gain == pytest.approx(ctrl.plank_inertia / (9.81 * 92.0), rel=0.02)
+    # on the left stop with the desired CoM left of the pivot: the LIPM CoP for a CoM
+    # estimate just right of the pivot is held at the margin on the stop's side
+    bal.target = lambda tick: np.array([-0.05, 0.0])
+    bal.rows(_tick(ctrl, q, 0.003, -1, START, 0.0))
+    assert bal.last_cop_des[0] == pytest.approx(bal.pivot_x - bal.pivot_margin, abs=1e-9)
+    # the desired CoM on the other side: no pivot rule on the stop (the LIPM CoP)
+    bal.target = lambda tick: np.array([0.05, 0.0])
+    bal.rows(_tick(ctrl, q, 0.003, -1, START, 0.0))
+    assert bal.last_pivot_rule == 0
+    # free plank, at rest at the start: the CoP is the PD's, W p / I = kp (goal - θ)
+    bal.rows(_tick(ctrl, q, 0.0, 0, START, 0.0))
+    acc = 64.0 * (0.1745 + 0.008 - START)
+    assert bal.last_cop_des[0] - bal.pivot_x == pytest.approx(min(bal.plank_gain * acc, 0.01), rel=1e-6)
+    # moving fast half way: it brakes (CoP behind the pivot)
+    bal.rows(_tick(ctrl, q, 0.0, 0, 0.0, 1.5))
+    assert bal.last_cop_des[0] < bal.pivot_x
+    # in the last 0.03 rad: a plank at the landing rate gets no acceleration
+    bal.rows(_tick(ctrl, q, 0.0, 0, 0.16, 0.03))
+    assert bal.last_cop_des[0] == pytest.approx(bal.pivot_x, abs=1e-9)
+
+
+def test_s23_push_tips_the_plank_from_the_statics(seesaw: World) -> None:
+    """The S2/S3 press on the raised end must beat the robot's own moment about the
+    pivot (its weight times the CoP's 2 cm offset), but only just."""
+    weight = 9.81 * DynamicsModel(seesaw).state(seesaw.stance_qpos(), np.zeros(seesaw.nv)).humanoid_mass
+    holding = weight * abs(S23_COM_M)
+    pressing = PLANK_PUSH_N * PLANK_PUSH_OFFSET_M
+    assert 1.05 * holding < pressing < 1.5 * holding
+    push = plank_push("S2")
+    assert push.target == "board" and push.axis == "z" and push.force_n < 0 and push.offset_m > 0
+    assert plank_push("S3").duration_s < push.duration_s
+
+
+def test_cli_board_push_selects_the_s2_s3_options() -> None:
+    base = ["run", "seesaw", "--controller", "mixing"]
+    s1 = resolve_config(build_parser().parse_args(base))
+    assert s1.controller_options["com_cross_speed_m_s"] == S1_OPTIONS["com_cross_speed_m_s"]
+    pushed = resolve_config(build_parser().parse_args([*base, "--push", "board:-55:5:1.5:z:0.4"]))
+    assert pushed.controller_options["com_shift_to_m"] == S23_OPTIONS["com_shift_to_m"]
+    assert pushed.controller_options["stop_release"] == "measured"
+    assert pushed.pushes[0].force_n == -55.0
+
+
+def test_s1_release_piece_lands_on_the_other_stop() -> None:
+    """A fast S1 (the desired CoM at the pivot after 1.5 s instead of 4 s): the plank
+    leaves its stop, is carried over and comes down on the other stop slowly, and the
+    robot stays up (ideal plant, umbilical, ankle offsets, mass error, seed 0)."""
+    cfg = scenario_config("S1", "ideal", duration_s=3.6)
+    opts = dict(cfg.controller_options, com_shift_start_s=0.4, com_shift_duration_s=1.5)
+    outcome, trace = run_scenario(cfg.replace(controller_options=opts), "S1")
+    assert outcome.balanced, outcome
+    assert outcome.tipped, outcome
+    angle, rate = np.asarray(trace["board.angle"]), np.asarray(trace["board.rate"])
+    landed = np.nonzero(angle > 0.1745 - 0.002)[0]
+    assert landed.size
+    assert abs(rate[landed[0] - 5]) < 0.1  # came down slowly
+    assert outcome.max_abs_board_rate_rad_s < 1.5
+
+
+def test_key_body_orientation_rows_ask_to_turn_the_pelvis_back(seesaw: World) -> None:
+    """§4.4.1's key-body orientation as optional rows of the lumped-mass policy: with
+    the pelvis turned by 0.05 rad about y from its orientation at the switch, the rows
+    ask for kp·0.05 rad/s² back about that axis (and nothing without them)."""
+    ctrl, q = _controller(seesaw, orientation_weight=15.0)
+    bal = ctrl.balance
+    assert bal.orientation_scale == pytest.approx(15.0 / 30.0)
+    qa = bal.root_qadr
+    turned = q.copy()
+    quat = np.zeros(4)
+    mujoco.mju_axisAngle2Quat(quat, np.array([0.0, 1.0, 0.0]), 0.05)
+    res = np.zeros(4)
+    mujoco.mju_mulQuat(res, q[qa + 3 : qa + 7], quat)  # turned in the pelvis frame
+    turned[qa + 3 : qa + 7] = res
+    rows = bal.rows(_tick(ctrl, turned, -0.05, -1, START, 0.0))
+    assert rows.jacobian.shape[0] == 5
+    want = bal.orientation_scale * bal.orientation_kp * np.array([0.0, -0.05, 0.0])
+    assert np.allclose(rows.desired[2:], want, atol=1e-6)
+    plain, _ = _controller(seesaw)
+    assert plain.balance.rows(_tick(plain, turned, -0.05, -1, START, 0.0)).jacobian.shape[0] == 2
