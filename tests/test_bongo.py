@@ -184,7 +184,8 @@ def test_nonlinear_task_models_run_control_ticks_with_finite_torques(kind: str) 
     single linear model's."""
     world = World.load("bongo", "ideal")
     cache = ModelCache()
-    c = BongoRHCController(world, BongoOptions(model=kind), cache=cache)
+    # coarse cells and one SQP iteration keep the relinearizations (≈ 2 s each) few
+    c = BongoRHCController(world, BongoOptions(model=kind, relinearize_cell=1.0, sqp_iterations=1), cache=cache)
     lin = BongoRHCController(world, BongoOptions(), cache=cache)
     assert not c.task.solver.is_linear and lin.task.solver.is_linear
     if kind == "library":
