@@ -14,7 +14,12 @@ import scipy.signal
 from ipcontrol.cascade.bongo import BongoOptions, _solver
 from ipcontrol.errors import InvalidValue
 from ipcontrol.policies.rhc import NodeModel
-from ipcontrol.policies.rhc.observer import BiasObserver, ObserverNoise, continuous_from_node
+from ipcontrol.policies.rhc.observer import (
+    BiasObserver,
+    ObserverNoise,
+    continuous_from_node,
+    disturbance_observability_rank,
+)
 
 # the rhc controller's nominal task model (ideal plant, base pose policy, fixed-body
 # features + the pose along the board_tilt axis and its rate; 0.2 s), as built by
@@ -165,3 +170,97 @@ def test_bad_arguments_name_the_value() -> None:
     flip = NodeModel(-np.eye(2), np.ones((2, 1)), np.zeros(2), np.zeros(2))
     with pytest.raises(InvalidValue, match="no continuous model"):
         continuous_from_node(flip, 0.2)
+
+
+# ---------------------------------------------------------------- input disturbance
+
+
+def _input_observer() -> BiasObserver:
+    noise = ObserverNoise(MEAS, PROC, 0.001, input=0.01)
+    return BiasObserver(_model(), 0.2, 0.001, [COM], noise, initial_std=(*INITIAL, 0.05), input_disturbance=True)
+
+
+def test_augmented_pair_is_observable_and_a_degenerate_one_is_refused() -> None:
+    """The offset-free detectability rank (independent check: the Kalman observability
+    matrix of the augmented per-tick pair has full rank), and an input disturbance that
+    cannot be told from the CoM bias is refused with the rank in the message."""
+    ob = _input_observer()
+    rank, need = disturbance_observability_rank(ob.F, ob.G, ob.E, True)
+    assert (rank, need) == (8, 8)
+    na = 8
+    Fa, H = ob._Fa, ob._H
+    O = np.vstack([H @ np.linalg.matrix_power(Fa, k) for k in range(na)])
+    assert np.linalg.matrix_rank(O, tol=1e-12 * np.abs(O).max()) == na
+    # G d_u moving only the biased feature, at rest: (F − I) E ∝ G makes them indistinguishable
+    A = np.diag([0.5, 1.2])
+    B = ((A - np.eye(2)) @ np.array([[0.0], [1.0]])).reshape(2, 1)
+    flat = NodeModel(A, B, np.zeros(2), np.zeros(2))
+    with pytest.raises(InvalidValue, match="not observable: rank 3 < 4"):
+        BiasObserver(
+            flat, 0.2, 0.2, [1], ObserverNoise((1e-3,) * 2, (1e-3,) * 2, 1e-3, input=0.01), input_disturbance=True
+        )
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_input_disturbance_estimate_converges_to_the_injected_one(seed: int) -> None:
+    """The plant sees u + 0.03 and the CoM measurement carries a 5 mm bias; the plant is
+    held near rest by an LQR that knows the disturbance (the observer is told only the
+    command u): both are identified to within 10 %."""
+    ob = _input_observer()
+    K = _lqr_tick(ob)
+    rng = np.random.default_rng(seed)
+    b = np.zeros(6)
+    b[COM] = 0.005
+    x = np.zeros(6)
+    x[0] = 0.01
+    du, dd = [], []
+    for _ in range(6000):
+        u = -K @ x - 0.03
+        s = ob.update(x + b + rng.standard_normal(6) * MEAS, u)
+        du.append(float(s.d_u[0]))
+        dd.append(float(s.d[0]))
+        x = ob.F @ x + ob.G @ (u + 0.03) + ob.g
+    assert abs(np.mean(du[4000:]) - 0.03) < 3e-3, np.mean(du[4000:])
+    assert abs(np.mean(dd[4000:]) - 0.005) < 5e-4, np.mean(dd[4000:])
+
+
+def _lqr_tick(ob: BiasObserver) -> np.ndarray:
+    P = scipy.linalg.solve_discrete_are(ob.F, ob.G, np.diag(WEIGHTS) * 1e-3, np.eye(1) * 1e-2)
+    return np.linalg.solve(np.eye(1) * 1e-2 + ob.G.T @ P @ ob.G, ob.G.T @ P @ ob.F)
+
+
+def _closed_loop_input(
+    with_input: bool, seed: int, d_true: float = 0.03, seconds: float = 10.0
+) -> tuple[bool, np.ndarray]:
+    rhc = _solver(_model(), BongoOptions(), np.zeros(6), WEIGHTS)
+    ob = _input_observer() if with_input else _observer()
+    rng = np.random.default_rng(seed)
+    b = np.zeros(6)
+    b[COM] = 0.005
+    x, u = np.zeros(6), np.zeros(1)
+    late = []
+    steps = int(seconds * 1000)
+    for k in range(steps):
+        s = ob.update(x + b + rng.standard_normal(6) * MEAS, u)
+        u = rhc.solve(s.x, elapsed=0.001, action_offset=s.d_u if with_input else None).u0
+        x = ob.F @ x + ob.G @ (u + d_true) + ob.g
+        if abs(x[0]) > 0.3:
+            return False, x
+        if k >= steps // 2:
+            late.append(x.copy())
+    return True, np.mean(late, axis=0)  # the mean true state over the second half
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_closed_loop_is_offset_free_with_an_input_disturbance(seed: int) -> None:
+    """A constant input disturbance (0.03, 30 % of the action bound) and a 5 mm CoM
+    bias: the RHC planning for the disturbance-corrected command holds the true state at
+    the target (the CoM over the roller, the roller still); the CoM-bias observer alone
+    takes the input error for a CoM bias and the true CoM ends off the roller."""
+    ok, x = _closed_loop_input(True, seed)
+    print("with input disturbance: mean true state over 5-10 s", x)
+    assert ok
+    assert abs(x[COM]) < 1e-3 and abs(x[0]) < 0.01, x
+    ok2, x2 = _closed_loop_input(False, seed)
+    print("CoM bias only:", ok2, x2)
+    assert not ok2 or abs(x2[COM]) > 2e-3, x2

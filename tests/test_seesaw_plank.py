@@ -190,3 +190,39 @@ def test_key_body_orientation_rows_ask_to_turn_the_pelvis_back(seesaw: World) ->
     assert np.allclose(rows.desired[2:], want, atol=1e-6)
     plain, _ = _controller(seesaw)
     assert plain.balance.rows(_tick(plain, turned, -0.05, -1, START, 0.0)).jacobian.shape[0] == 2
+
+
+def test_s23_scenarios_are_a_hand_that_holds_or_lets_go() -> None:
+    """S2/S3 (§6.1.2): a hand pushes the plank up off its stop, half way, and holds it
+    (S2) or lets go as soon as it is there (S3); the plank is not simply pushed."""
+    s2, s3 = scenario_config("S2"), scenario_config("S3")
+    assert not s2.pushes and not s3.pushes
+    (h2,), (h3,) = s2.holds, s3.holds
+    assert h2.target == h3.target == "board"
+    assert START < h2.angle_rad < 0.0 and h2.angle_rad == h3.angle_rad
+    assert h2.hold_s > 1.0 and h3.hold_s == 0.0
+    assert s2.controller_options["hand_detect_nm"] > 0
+    parsed = resolve_config(
+        build_parser().parse_args(["run", "seesaw", "--controller", "mixing", "--hold", "board:-0.09:5:0.5:1.5"])
+    )
+    assert parsed.holds == (h2,)
+    assert parsed.controller_options["hand_detect_nm"] == S23_OPTIONS["hand_detect_nm"]
+
+
+def test_held_plank_is_seen_and_let_go() -> None:
+    """S3 up to 7 s (ideal plant, seed 0; the hand at 5 s moves the plank half way up
+    in 0.5 s and lets go at once): the controller's held-plank detector says held while
+    the hand moves the plank and not once the plank is back on its stop; the robot
+    stays up and the plank comes back to its stop.  (A faster variant -- the CoM
+    shifted in 1 s, the hand at 1.5 s -- fails: a foot rolls.)"""
+    out, trace = run_scenario(scenario_config("S3", seed=0, duration_s=7.0), "S3")
+    time = np.asarray(trace["time"])
+    held = np.asarray(trace["ctrl.held"])
+    moving = (time > 5.15) & (time < 5.45)
+    # held for most of the push (it may drop out while the hand's load passes through
+    # zero with the plank moving)
+    assert held[moving].mean() > 0.75
+    assert held[time > 6.6].max() == 0.0
+    assert out.balanced, out
+    assert out.board_excursion_rad > 0.06
+    assert out.final_board_angle_rad == pytest.approx(START, abs=0.005)

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
 if TYPE_CHECKING:
-    from ipcontrol.sim.config import Push, TrialConfig
+    from ipcontrol.sim.config import Hold, Push, TrialConfig
     from ipcontrol.sim.result import TrialResult
 
 EXIT_OK = 0
@@ -108,6 +108,23 @@ def _push(text: str) -> Push:
         except ValueError:
             raise argparse.ArgumentTypeError(f"OFFSET_M in {text!r} is not a number: {parts[5]!r}") from None
     return Push(parts[0].strip(), values[0], values[1], values[2], axis, offset)
+
+
+def _hold(text: str) -> Hold:
+    from ipcontrol.sim.config import Hold
+
+    parts = text.split(":")
+    if len(parts) != 5 or not parts[0].strip():
+        raise argparse.ArgumentTypeError(
+            f"expected TARGET:ANGLE_RAD:START_S:MOVE_S:HOLD_S (e.g. board:-0.09:5:0.5:1.5), got {text!r}"
+        )
+    values = []
+    for label, part in zip(("ANGLE_RAD", "START_S", "MOVE_S", "HOLD_S"), parts[1:], strict=True):
+        try:
+            values.append(float(part))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{label} in {text!r} is not a number: {part!r}") from None
+    return Hold(parts[0].strip(), values[0], values[1], values[2], values[3])
 
 
 def _delay(text: str) -> tuple[str, float]:
@@ -262,8 +279,18 @@ def build_parser() -> argparse.ArgumentParser:
         f"({', '.join(sorted(BODY_ALIASES))}), FORCE_N the signed force [N] (|F| <= 5000) along AXIS "
         "(x lateral, the robot's right is +, the default; y forward; z up), START_S its start [s], "
         "DURATION_S its duration [s], OFFSET_M the point of application along the body's x axis from its "
-        "centre of mass [m] (default 0); e.g. roller:50:2:0.2, or board:-100:2:1.5:z:0.4 to press the "
+        "centre of mass [m] (default 0); e.g. roller:50:2:0.2, or board:-55:5:1.5:z:0.4 to press the "
         "seesaw's +x end down",
+    )
+    run.add_argument(
+        "--hold",
+        metavar="TARGET:ANGLE_RAD:START_S:MOVE_S:HOLD_S",
+        type=_hold,
+        action="append",
+        help="a hand on the seesaw's plank (repeatable; TARGET board or plank): from START_S it moves "
+        "the plank to ANGLE_RAD in MOVE_S seconds, holds it there for HOLD_S seconds and lets go "
+        "(a servo of 3000 N·m/rad, 150 N·m·s/rad, at most 300 N at 0.4 m from the pivot); e.g. "
+        "board:-0.09:5:0.5:1.5 (S2) or board:-0.09:5:0.5:0 (S3)",
     )
     run.add_argument(
         "--umbilical",
@@ -513,6 +540,8 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
             config = _override(config, option, **{field: value})
     if args.push:
         config = _override(config, "--push", pushes=tuple(args.push))
+    if getattr(args, "hold", None):
+        config = _override(config, "--hold", holds=tuple(args.hold))
     if config.controller == "mixing" and config.task == "seesaw" and base is None:
         from ipcontrol.experiments.seesaw import s1_defaults
 

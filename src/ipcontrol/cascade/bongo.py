@@ -57,8 +57,14 @@ these offsets of the named features (board/roller states, §3.6.2)."""
 STATE_SCALES: dict[str, float] = {"m": 0.05, "rad": 0.05, "m/s": 0.2, "rad/s": 0.2}
 """Default characteristic size of a feature by its unit (the CoM-relative position,
 tighter, gets 0.02 m and its rate 0.1 m/s)."""
-OBSERVERS: tuple[str, ...] = ("com_bias", "none")
-"""``observer`` choices: offset-free CoM-bias Kalman filter, or none."""
+ROLLER_SCALE = 0.02
+"""State scale of the roller position [m] (was the 0.05 of its unit): with action weight
+25 (was 400) the design chosen by the linear robustness screen on mass-error draws
+200-219 (docs/rhc.md), not on the §6.3 trial seeds."""
+OBSERVERS: tuple[str, ...] = ("com_bias", "com_bias_input", "none")
+"""``observer`` choices: offset-free CoM-bias Kalman filter; the same with an input
+disturbance state as well (the RHC then plans for the disturbance-corrected command);
+none."""
 BIAS_FEATURES: tuple[str, ...] = ("com_rel_roller.x", "com.x", "pendulum.angle")
 """The feature that carries the CoM-estimate bias (the first of these in the model)."""
 OBSERVER_MEASUREMENT: dict[str, float] = {
@@ -75,6 +81,8 @@ OBSERVER_PROCESS: dict[str, float] = {"m": 1e-3, "rad": 1e-3, "cmd": 1e-3, "m/s"
 OBSERVER_INITIAL: dict[str, float] = {"m": 0.05, "rad": 0.05, "cmd": 0.05, "m/s": 0.1, "rad/s": 0.1, "cmd/s": 0.1}
 """Prior spread of the state at the first tick about the model's reference (the bias: 2 cm)."""
 OBSERVER_INITIAL_BIAS = 0.02
+OBSERVER_INITIAL_INPUT = 0.05
+"""Prior spread of the input disturbance [command units] (``observer="com_bias_input"``)."""
 _STATUS_CODE = {"optimal": 0.0, "max_iterations": 1.0, "infeasible_held": 2.0, "solver_failed_held": 3.0}
 
 
@@ -101,16 +109,22 @@ class BongoOptions:
             drift ``x̂_next − x̂_ref`` (equal to the target and zero on the nominal model;
             with ``--mass-error`` the model world's reference is not at rest: seed 100
             drifts 1.3 cm/s in roller rate over one node).
-        observer: ``"com_bias"`` (default): offset-free estimation -- a Kalman filter on
-            the task model augmented with a constant bias on the CoM feature
+        observer: ``"com_bias_input"`` (default): offset-free estimation -- a Kalman
+            filter on the task model augmented with a constant bias on the CoM feature
+            and a constant input disturbance
             (:class:`~ipcontrol.policies.rhc.observer.BiasObserver`; docs/rhc.md) gives
-            the RHC the bias-corrected state, replacing ``feature_filter_s``;
+            the RHC the bias-corrected state (replacing ``feature_filter_s``) and the
+            disturbance it plans the command for; ``"com_bias"``: the CoM bias only;
             ``"none"``: the low-passed features as measured.  A task model without a
             continuous equivalent (a real eigenvalue ``<= -1e-3`` per node, e.g. -1.22 on
             the contact plant with kd ×2) runs without the observer (logged warning;
             trace ``ctrl.observer_active`` = 0).
         observer_bias_noise: the bias random walk [feature units/√s] (larger: faster,
             noisier bias estimate after the start transient).
+        observer_input_noise: ``observer="com_bias_input"``: the input-disturbance
+            random walk [command units/√s].  ``com_bias_input`` (the default) adds the
+            input-disturbance state with ``model="linear"``; with ``relinearize`` /
+            ``library`` the CoM-bias observer alone runs.
         observer_process_scale: factor on the default per-unit process noise
             (:data:`OBSERVER_PROCESS`).
         pose_state: add the body's pose along the command axis and its rate
@@ -138,13 +152,14 @@ class BongoOptions:
     feature_filter_s: float = 0.03
     com_bias_time_s: float = 0.0
     model_anchor: str = "target"
-    observer: str = "com_bias"
+    observer: str = "com_bias_input"
     observer_bias_noise: float = 0.001
+    observer_input_noise: float = 0.01
     observer_process_scale: float = 1.0
     pose_state: bool = True
     action_bound: float = 0.1
     state_scale: tuple[float, ...] | None = None
-    action_weight: float = 400.0
+    action_weight: float = 25.0
     action_rate_weight: float = 0.1
     decay: float = 0.9
     terminal_weight: float = 10.0
@@ -182,6 +197,7 @@ class BongoOptions:
             "gain_scale_kd",
             "action_bound",
             "observer_bias_noise",
+            "observer_input_noise",
             "observer_process_scale",
             "relinearize_cell",
         ):
@@ -281,6 +297,8 @@ def state_weights(model: ReducedModel, options: BongoOptions) -> tuple[float, ..
                 scales.append(1.0 if name.endswith("_rate") else 0.2)
             elif name.startswith("com_rel_roller"):
                 scales.append(0.1 if name.endswith("_rate") else 0.02)
+            elif name == "roller.x":
+                scales.append(ROLLER_SCALE)
             else:
                 scales.append(STATE_SCALES.get(unit, 0.1))
     return tuple(1.0 / s**2 for s in scales)
@@ -328,13 +346,21 @@ def _observer(model: ReducedModel, node_model: Any, options: BongoOptions, contr
         )
     first = min(idx, key=lambda i: BIAS_FEATURES.index(model.features[i]))
     units = model.feature_units
+    # the RHC takes the input disturbance on a single linear model only (the SQP path of
+    # relinearize/library plans without it): there the CoM-bias observer alone runs
+    with_input = options.observer == "com_bias_input" and options.model == "linear"
     noise = ObserverNoise(
         measurement=tuple(OBSERVER_MEASUREMENT.get(u, 1e-3) for u in units),
         process=tuple(options.observer_process_scale * OBSERVER_PROCESS.get(u, 1e-3) for u in units),
         bias=options.observer_bias_noise,
+        input=options.observer_input_noise if with_input else None,
     )
-    initial = (*(OBSERVER_INITIAL.get(u, 0.05) for u in units), OBSERVER_INITIAL_BIAS)
-    return BiasObserver(node_model, model.interval, control_dt, [first], noise, initial_std=initial)
+    initial: tuple[float, ...] = (*(OBSERVER_INITIAL.get(u, 0.05) for u in units), OBSERVER_INITIAL_BIAS)
+    if with_input:
+        initial = (*initial, *([OBSERVER_INITIAL_INPUT] * model.n_actions))
+    return BiasObserver(
+        node_model, model.interval, control_dt, [first], noise, initial_std=initial, input_disturbance=with_input
+    )
 
 
 class TaskPolicy:
@@ -396,6 +422,7 @@ class TaskPolicy:
         tb = options.com_bias_time_s
         self._beta = 0.0 if tb <= 0 else 1.0 - math.exp(-control_dt / tb)
         self.bias = 0.0
+        self.input_disturbance = np.zeros(model.n_actions)
         com = [i for i, f in enumerate(model.features) if f in ("com_rel_roller.x", "com.x")]
         if self._beta > 0 and not com:
             raise InvalidValue(
@@ -435,6 +462,8 @@ class TaskPolicy:
         if self.observer is not None:
             est = self.observer.update(raw, self.command)  # the command applied since the last tick
             self.x_hat, self.bias, self._started = est.x, float(est.d[0]), True
+            if est.d_u.size:
+                self.input_disturbance = est.d_u
         elif self._beta > 0:
             if not self._started:
                 self.bias = 0.0
@@ -448,7 +477,8 @@ class TaskPolicy:
         else:
             self.x_hat = self.x_hat + self._alpha * (raw - self.x_hat)
         if self._tick % self.options.solve_every == 0:
-            self.solution = self.solver.solve(self.x_hat, elapsed=self._elapsed)
+            off = self.input_disturbance if self.observer is not None and self.observer.n_input else None
+            self.solution = self.solver.solve(self.x_hat, elapsed=self._elapsed, action_offset=off)
             self.command = np.asarray(self.solution.u0, dtype=float)
         self._tick += 1
         return self.command
@@ -604,6 +634,7 @@ class BongoRHCController:
         self._int["rhc_solve_us"] = float(sol.solve_us) if sol is not None else 0.0
         self._int["model_builds"] = float(self.nonlinear_stats.builds) if self.nonlinear_stats is not None else 0.0
         self._int["com_bias"] = float(task.bias)
+        self._int["input_disturbance"] = float(task.input_disturbance[0])
         self._int["observer_active"] = 1.0 if getattr(task, "observer", None) is not None else 0.0
         base = self.cascade.base.internals()
         self._int["base_qp_status"] = float(base["qp_status"])

@@ -10,13 +10,22 @@ Items (data-producing functions; plots are separate):
        (4 runs); the task model is rebuilt by the cascade, nothing else changes.
 ``c``  Fig. 6.6: 20 trials, every link mass perturbed by a seeded uniform factor within
        ±25 %, seen by the model building only (``mass_error_scope="models"``), then
-       the same 20 seeds with the whole controller's model perturbed.
+       the same 20 seeds with the whole controller's model perturbed, with the CoM-bias
+       observer alone (``observer=com_bias``), then both again with the default
+       input-disturbance observer (``observer=com_bias_input``; ideal plant only).
 ``d``  Table 3.1: each of the three reduced models (fixed-body, free-body, two-link).
 ``e``  items a-d on the ``contact`` plant (c with 5 seeds per scope to bound run time).
 ``f``  the task-model variants (``model`` = linear, relinearize, library; §4.10, §3.6.2):
        nominal and push + 1 cm offset, seed 0, with the RHC solve time per tick.
 
-Run ``python -m ipcontrol.experiments.bongo a|b|c|d|e [--plant ideal] [--jobs 2]``;
+``r``  the linear robustness screen of the task policy (no simulation): for mass-error
+       draws (seeds 200-219, on which the default costs were chosen, and the §6.3 trial
+       seeds 100-119) the task model built on the perturbed model world, the RHC and
+       observer designed on it, closed around the nominal task model
+       (:func:`ipcontrol.policies.rhc.robustness.closed_loop_spectrum`): the growth
+       rate of the dominant mode per seed, for the previous and the current costs.
+
+Run ``python -m ipcontrol.experiments.bongo a|b|c|d|e|f|r [--plant ideal] [--jobs 2]``;
 results go to ``benchmarks/results/bongo_<item>_<plant>.json`` and figures to
 ``docs/figures/bongo_<item>_<plant>.png``.
 """
@@ -37,7 +46,7 @@ import numpy as np
 from ipcontrol.errors import InvalidChoice
 from ipcontrol.sim.config import Push, TrialConfig
 
-ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e", "f")
+ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e", "f", "r")
 MODEL_KINDS: tuple[str, ...] = ("linear", "relinearize", "library")
 PUSH = Push("roller", 50.0, 2.0, 0.2)
 GAIN_SCALES: tuple[tuple[str, float, float], ...] = (
@@ -89,9 +98,16 @@ def item_configs(item: str, plant: str = "ideal") -> list[tuple[str, TrialConfig
     if item == "c":
         seeds = MC_SEEDS if plant == "ideal" else MC_SEEDS[:5]
         out = []
+        bias = {"observer": "com_bias"}  # the CoM-bias observer alone (the default until the input state)
         for scope in ("models", "controller"):
             for s in seeds:
-                out.append((f"{scope} seed {s}", config(plant, s, mass_error=0.25, mass_error_scope=scope)))
+                cfg = config(plant, s, mass_error=0.25, mass_error_scope=scope, controller_options=bias)
+                out.append((f"{scope} seed {s}", cfg))
+        inp = {"observer": "com_bias_input"}  # the default
+        for scope in ("models", "controller") if plant == "ideal" else ():
+            for s in seeds:
+                cfg = config(plant, s, mass_error=0.25, mass_error_scope=scope, controller_options=inp)
+                out.append((f"input {scope} seed {s}", cfg))
         return out
     if item == "d":
         return [
@@ -108,6 +124,56 @@ def item_configs(item: str, plant: str = "ideal") -> list[tuple[str, TrialConfig
             )
         return out
     raise InvalidChoice("bongo experiment item", item, ITEMS)
+
+
+SCREEN_SEEDS: dict[str, tuple[int, ...]] = {"tuning": tuple(range(200, 220)), "trials": MC_SEEDS}
+SCREEN_DESIGNS: dict[str, dict[str, Any]] = {
+    "previous (action weight 400, roller scale 5 cm)": {"action_weight": 400.0, "roller_scale": 0.05},
+    "current (action weight 25, roller scale 2 cm)": {},
+}
+
+
+def robustness_screen(plant: str = "ideal") -> dict[str, Any]:
+    """Item ``r`` (module docstring)."""
+    from ipcontrol.cascade import bongo as cb
+    from ipcontrol.policies.rhc import NodeModel
+    from ipcontrol.policies.rhc.robustness import closed_loop_spectrum
+    from ipcontrol.sim.runner import _mass_factors, model_error_rng
+    from ipcontrol.world import World
+
+    world = World.load("bongo", plant)
+    nominal = cb.BongoRHCController(world, cb.BongoOptions())
+    zero = np.zeros(nominal.model.n_states)
+    true = cb._observer(
+        nominal.model, NodeModel(nominal.model.A, nominal.model.B, zero, zero), cb.BongoOptions(), 0.001
+    )
+    models = {}
+    for group, seeds in SCREEN_SEEDS.items():
+        for s in seeds:
+            cfg = config(plant, s, mass_error=0.25, mass_error_scope="models")
+            mw = world.instance()
+            mw.scale_masses(_mass_factors(cfg, mw, model_error_rng(cfg)))
+            m = cb.BongoRHCController(world, cb.BongoOptions(), model_world=mw, cache=nominal.cache).model
+            models[(group, s)] = m
+    out: dict[str, Any] = {"item": "r", "plant": plant, "designs": {}}
+    for name, design in SCREEN_DESIGNS.items():
+        for observer in ("com_bias", "com_bias_input"):
+            kw = {k: v for k, v in design.items() if k != "roller_scale"}
+            opts = cb.BongoOptions(observer=observer, **kw)
+            rows: dict[str, dict[int, dict[str, float]]] = {}
+            for (group, s), m in models.items():
+                nm = NodeModel(m.A, m.B, zero, zero)
+                w = list(cb.state_weights(m, opts))
+                if "roller_scale" in design:
+                    w[m.features.index("roller.x")] = 1.0 / design["roller_scale"] ** 2
+                rhc = cb._solver(nm, opts, zero, tuple(w))
+                spec = closed_loop_spectrum(rhc, cb._observer(m, nm, opts, 0.001), true.F, true.G)
+                rows.setdefault(group, {})[s] = {"growth_per_s": spec.growth_per_s, "frequency_hz": spec.frequency_hz}
+            out["designs"][f"{name}, observer={observer}"] = {
+                g: {"unstable": [s for s, r in rs.items() if r["growth_per_s"] > 0], "seeds": rs}
+                for g, rs in rows.items()
+            }
+    return out
 
 
 def _run(job: tuple[str, TrialConfig]) -> dict[str, Any]:
@@ -156,9 +222,10 @@ def run_item(item: str, plant: str = "ideal", jobs: int = 2) -> dict[str, Any]:
     out["trials"] = len(results)
     if item == "c":
         thin(out, 5)  # 10 Hz series for the 20-trial sets (file size)
-        for scope in ("models", "controller"):
-            rs = [r for r in results if r["label"].startswith(scope)]
-            out[f"failures_{scope}"] = [r["seed"] for r in rs if not r["balanced"]]
+        for scope in ("models", "controller", "input models", "input controller"):
+            rs = [r for r in results if r["label"].startswith(scope + " seed")]
+            if rs:
+                out[f"failures_{scope.replace(' ', '_')}"] = [r["seed"] for r in rs if not r["balanced"]]
     return out
 
 
@@ -213,6 +280,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--figures", type=Path, default=Path("docs/figures"))
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
+    if args.item == "r":
+        res = robustness_screen(args.plant)
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / f"bongo_r_{args.plant}.json").write_text(json.dumps(res, indent=1, default=float))
+        for name, groups in res["designs"].items():
+            print(name, {g: v["unstable"] for g, v in groups.items()})
+        return 0
     result = run_item(args.item, args.plant, args.jobs)
     subs = result.items() if args.item == "e" else [(args.item, result)]
     for sub, res in subs:
@@ -222,9 +296,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         plot_item(res, args.figures / f"bongo_{sub}_{plant}.png")
         extra = ""
         if sub == "c":
-            extra = (
-                f"; failures (models scope) {res['failures_models']}, (controller scope) {res['failures_controller']}"
-            )
+            extra = "; failures " + ", ".join(f"{k[9:]} {v}" for k, v in res.items() if k.startswith("failures_"))
         print(f"bongo {sub} ({plant}): {res['balanced']}/{res['trials']} balanced{extra}")
     print(f"done in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     return 0

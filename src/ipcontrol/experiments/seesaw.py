@@ -4,7 +4,8 @@ Scenarios (data-producing functions; plots are separate):
 
 ``S1``  the desired CoM moves slowly to its mirror image about the pivot; the plank
         should tip to the other stop (§6.1.2), with hysteresis in the desired CoM.
-``S2``  a push that holds the plank, ``S3`` a push released at once (§6.1.2).
+``S2``  a hand pushes the plank up off its stop and holds it there, ``S3`` the same
+        push let go at once (§6.1.2).
 ``S4``  ablations: each adaptation of §5.4 removed in turn, unperturbed and perturbed.
 ``S5``  policy dominance (Fig. 6.1): each sub-policy's desired minus achieved action.
 
@@ -33,7 +34,7 @@ import numpy as np
 
 from ipcontrol.adaptation import ADAPTATIONS, check_adaptation_names
 from ipcontrol.errors import InvalidChoice
-from ipcontrol.sim.config import Push, TrialConfig, default_config
+from ipcontrol.sim.config import Hold, Push, TrialConfig, default_config
 
 SCENARIOS: tuple[str, ...] = ("S1", "S2", "S3", "S4", "S5")
 PLANK_OPTIONS: dict[str, Any] = {
@@ -68,28 +69,51 @@ S23_OPTIONS: dict[str, Any] = {
     "com_shift_to_m": S23_COM_M,
     "com_shift_duration_s": 3.0,
     "hysteresis_m": 0.0,
-    # the plank pressed onto the other stop is held there by the push, which the
-    # controller does not know: keep it a stop while it is seen not to move
+    # a plank pressed onto a stop by a hand stays a stop while it is seen not to move
     "stop_release": "measured",
-    # the push moves the plank for longer than S1's transit: keep the CoM policy on
-    # (LIPM CoP with plank-rate damping instead of the transit PD), a stiffer posture,
-    # and come down on a stop at 0.03 rad/s (the ideal plant's hinge limit and welded
+    # the hand (docs/policy_mixing.md, "A hand on the plank"): a plank moved by a
+    # moment that neither the feet nor its weight explain (> 4 N·m) is held -- a
+    # constraint in the model, no pivot rules, the desired CoM brought to 5 mm from
+    # the pivot at 3 cm/s (so that a release starts slowly); it is let go once that
+    # moment is below 2 N·m and the plank moves (> 0.05 rad/s)
+    "hand_detect_nm": 4.0,
+    "hand_release_rate_rad_s": 0.05,
+    "held_com_speed_m_s": 0.03,
+    "held_com_margin_m": 0.005,
+    # back on its stop the CoP keeps the CoM's capture point 2 cm short of the pivot
+    # rule's edge (else the CoM's return overshoots the pivot and lifts the plank)
+    "capture_gain": 3.0,
+    "capture_margin_m": 0.02,
+    # the Kalman filter's CoP observation is corrected by the CoM acceleration's share
+    # of CoM - CoP (measured foot forces minus their 2 s mean): after the plank comes
+    # back the CoM moves fast and the plain CoP pulled the model-error estimate 3 cm
+    # away from the umbilical's offset
+    "kalman_dynamic_cop_s": 2.0,
+    # come down on a stop at 0.03 rad/s (the ideal plant's hinge limit and welded
     # feet turn even a 0.1 rad/s landing into an impulse that puts a sole's CoP
     # outside it for a tick); a plank faster than 0.05 rad/s is not resting on a stop
-    "transit_kp": 0.0,
-    "plank_damping": 25.0,
-    "weights": {"balance": 30.0, "posture": 20.0, "contact": 3.0, "board": 30.0},
     "land_rate_rad_s": 0.03,
     "stop_engage_rate_rad_s": 0.05,
 }
+"""S2/S3: the desired CoM held 2 cm left of the pivot, the plank carried back to its
+stop by S1's transit plan, plus the held-plank logic."""
 S5_DURATION_S = 4.0
 """S5 analyses the S1 trial up to here (the CoM has moved 11 cm; the plank tips at ≈ 4.45 s)."""
 UMBILICAL_N = 40.0
 ANKLE_ZERO_OFFSET_RAD = 0.02
 MASS_ERROR = 0.1
 START_ANGLE_RAD = -0.1745
+PLANK_HOLD_ANGLE_RAD = -0.09
+"""S2/S3: the hand pushes the plank's raised end down from the left stop (−0.1745 rad)
+to here, about half its travel [rad]."""
+PLANK_HOLD_START_S = 5.0
+PLANK_HOLD_MOVE_S = 0.5
+"""S2/S3: the hand moves the plank there in 0.5 s [s]."""
+PLANK_HOLD_S = {"S2": 1.5, "S3": 0.0}
+"""S2 holds it there for 1.5 s; S3 lets go as soon as it is there (§6.1.2)."""
 PLANK_PUSH_N = 55.0
-"""S2/S3: downward push on the plank's raised (+x) end [N]: with the CoP 2 cm left of
+"""The constant-force press of an earlier S2/S3 (``--push board:-55:5:1.5:z:0.4``;
+no longer the scenarios' disturbance): downward push on the plank's raised (+x) end [N]: with the CoP 2 cm left of
 the pivot the robot holds the plank on its stop with W·0.02 = 18 N·m; 55 N at 0.4 m
 is 22 N·m, 1.2 times that, so the plank tips to the other stop (slowly: the 4 N·m
 excess gives the 0.65 kg·m² plank ≈ 6 rad/s²)."""
@@ -129,14 +153,22 @@ def s1_defaults(config: TrialConfig) -> TrialConfig:
     (``--push board:…``)."""
     config = hardware_troubles(config)
     opts = dict(config.controller_options)
-    pushed = any(p.target == "board" for p in config.pushes)
+    pushed = any(p.target in ("board", "plank") for p in config.pushes) or bool(config.holds)
     for key, value in (S23_OPTIONS if pushed else S1_OPTIONS).items():
         opts.setdefault(key, value)
     return config.replace(controller_options=opts)
 
 
+def plank_hold(scenario: str) -> Hold:
+    """The S2/S3 hand: the plank's raised end pushed down to :data:`PLANK_HOLD_ANGLE_RAD`
+    and held there for :data:`PLANK_HOLD_S` (a servo of 3000 N·m/rad, 150 N·m·s/rad,
+    at most 300 N at 0.4 m from the pivot: :class:`~ipcontrol.sim.config.Hold`)."""
+    return Hold("board", PLANK_HOLD_ANGLE_RAD, PLANK_HOLD_START_S, PLANK_HOLD_MOVE_S, PLANK_HOLD_S[scenario])
+
+
 def plank_push(scenario: str) -> Push:
-    """The S2/S3 push: :data:`PLANK_PUSH_N` down on the plank's raised end."""
+    """The earlier constant-force S2/S3 press: :data:`PLANK_PUSH_N` down on the
+    plank's raised end."""
     return Push(
         "board",
         -PLANK_PUSH_N,
@@ -167,24 +199,31 @@ def scenario_config(
     check_adaptation_names(disable)
     opts: dict[str, Any] = {"disable_adaptation": list(disable), "solve_mode": solve_mode}
     pushes: tuple[Push, ...] = ()
+    holds: tuple[Hold, ...] = ()
     if scenario == "S1":
         opts.update(S1_OPTIONS)
         duration = 10.0
     elif scenario in ("S2", "S3"):
         # §6.1.2: the experimenter pushed the plank so that it moved; S2 held it in
         # place for a while, S3 let it return to the left at once.  Here the robot
-        # first shifts its weight to 2 cm left of the pivot, then the plank's raised
-        # end is pressed down (PLANK_PUSH_N) until it reaches the other stop (S3) or
-        # for 1.5 s (S2); the robot's weight brings it back.
+        # first shifts its weight to 2 cm left of the pivot, then a hand pushes the
+        # plank's raised end down, half way (plank_hold), and holds it there for
+        # 1.5 s (S2) or lets go at once (S3); the robot's weight brings it back.
         opts.update(S23_OPTIONS)
-        pushes = (plank_push(scenario),)
+        holds = (plank_hold(scenario),)
         duration = 9.0
     else:  # S4 / S5: hold the CoM on the stop; S4 perturbed adds a pelvis push
         duration = 6.0
         if perturbed:
             pushes = (Push("pelvis", 80.0, 3.0, 0.3),)
     base = default_config(
-        "seesaw", plant=plant, seed=seed, duration_s=duration_s or duration, pushes=pushes, controller_options=opts
+        "seesaw",
+        plant=plant,
+        seed=seed,
+        duration_s=duration_s or duration,
+        pushes=pushes,
+        holds=holds,
+        controller_options=opts,
     )
     return hardware_troubles(base)
 

@@ -73,6 +73,52 @@ class Push:
 
 
 @dataclass(frozen=True)
+class Hold:
+    """A hand on the seesaw's plank that moves it to an angle, holds it there and lets
+    go (thesis §6.1.2: the experimenter "forced it to remain in place for a period of
+    time" or "immediately allowed it to return").
+
+    The hand is a position servo, not a constant force: from ``start_s`` its target
+    angle moves smoothly (smoothstep) from the plank's angle at ``start_s`` to
+    ``angle_rad`` over ``move_s``, stays there for ``hold_s``, and then the hand lets
+    go.  While it acts it presses vertically on the plank at ``offset_m`` along the
+    plank's x axis with the force whose moment about the pivot is
+    ``-stiffness (θ - θ_target) - damping θ̇``, limited to ``max_force_n`` either way
+    (a hand's strength).
+
+    Attributes:
+        target: the plank (``board``/``plank``; a world with a seesaw plank).
+        angle_rad: the angle the hand moves the plank to and holds it at [rad].
+        start_s: when the hand takes hold [s].
+        move_s: how long it takes to move the plank there [s] (> 0).
+        hold_s: how long it holds it there before letting go [s] (0: at once).
+        stiffness_nm_per_rad: the servo's stiffness about the pivot [N·m/rad].
+        damping_nms_per_rad: its damping [N·m·s/rad].
+        max_force_n: the largest force the hand applies [N].
+        offset_m: where it presses, along the plank's x axis from its centre [m].
+    """
+
+    target: str
+    angle_rad: float
+    start_s: float
+    move_s: float
+    hold_s: float
+    stiffness_nm_per_rad: float = 3000.0
+    damping_nms_per_rad: float = 150.0
+    max_force_n: float = 300.0
+    offset_m: float = 0.4
+
+    @property
+    def end_s(self) -> float:
+        """When the hand lets go [s]."""
+        return self.start_s + self.move_s + self.hold_s
+
+
+HOLD_TARGETS: tuple[str, ...] = ("board", "plank")
+"""Bodies a :class:`Hold` can act on."""
+
+
+@dataclass(frozen=True)
 class SignalNoise:
     """Imperfections of one sensor signal group.
 
@@ -151,6 +197,7 @@ class TrialConfig:
         seed: seed for every random draw in the trial (noise, model errors).
         control_rate_hz: control loop rate [Hz].
         pushes: external pushes.
+        holds: hands that move the seesaw's plank and hold it (:class:`Hold`).
         umbilical_n: constant lateral force at the pelvis (§1, §6.1.3) [N].
         mass_error: every link mass of the controller's model scaled by a seeded
             uniform factor in [1 - mass_error, 1 + mass_error].
@@ -182,6 +229,7 @@ class TrialConfig:
     seed: int = 0
     control_rate_hz: float = 1000.0
     pushes: tuple[Push, ...] = ()
+    holds: tuple[Hold, ...] = ()
     umbilical_n: float = 0.0
     mass_error: float = 0.0
     mass_error_scope: str = "models"
@@ -234,6 +282,21 @@ class TrialConfig:
             if p.axis not in PUSH_AXES:
                 raise InvalidChoice("push axis", p.axis, PUSH_AXES)
             _finite(f"push offset for {p.target!r}", p.offset_m, -2.0, 2.0)
+        for h in self.holds:
+            if h.target not in HOLD_TARGETS:
+                raise InvalidChoice("hold target", h.target, HOLD_TARGETS)
+            if self.task != "seesaw":
+                raise InvalidValue(f"a hold acts on the seesaw's plank; task {self.task!r} has none (valid: seesaw)")
+            _finite("hold angle_rad", h.angle_rad, -0.6, 0.6)
+            _finite("hold start_s", h.start_s, 0.0, 3600.0)
+            _positive("hold move_s", h.move_s, upper=3600.0)
+            _finite("hold hold_s", h.hold_s, 0.0, 3600.0)
+            _positive("hold stiffness_nm_per_rad", h.stiffness_nm_per_rad, upper=1e6)
+            _finite("hold damping_nms_per_rad", h.damping_nms_per_rad, 0.0, 1e5)
+            _positive("hold max_force_n", h.max_force_n, upper=5000.0)
+            _finite("hold offset_m", h.offset_m, -2.0, 2.0)
+            if abs(h.offset_m) < 0.05:
+                raise InvalidValue(f"hold offset_m must be at least 0.05 m from the pivot, got {h.offset_m!r}")
         for name, noise in self.signals.items():
             if name not in SIGNALS:
                 raise InvalidChoice("signal", name, SIGNALS)
@@ -283,6 +346,8 @@ def config_from_dict(data: dict[str, Any]) -> TrialConfig:
     _check_keys("config", data, TrialConfig)
     if "pushes" in data:
         data["pushes"] = tuple(Push(**_checked("push", p, Push)) for p in data["pushes"])
+    if "holds" in data:
+        data["holds"] = tuple(Hold(**_checked("hold", h, Hold)) for h in data["holds"])
     if "signals" in data:
         data["signals"] = {k: SignalNoise(**_checked("signal", v, SignalNoise)) for k, v in data["signals"].items()}
     if "physics" in data:

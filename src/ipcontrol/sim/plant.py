@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from ipcontrol.errors import InvalidValue
-from ipcontrol.sim.config import Push, TrialConfig
+from ipcontrol.sim.config import Hold, Push, TrialConfig
 from ipcontrol.world.world import World
 
 
@@ -23,13 +23,47 @@ class Disturbances:
 
     Forces act along a world axis (default lateral, world x, the robot's right is +),
     through ``xfrc_applied`` at each body's centre of mass, plus the moment of a
-    push applied off the centre of mass (``Push.offset_m`` along the body's x axis)."""
+    push applied off the centre of mass (``Push.offset_m`` along the body's x axis).
 
-    def __init__(self, world: World, pushes: tuple[Push, ...], umbilical_n: float) -> None:
+    A :class:`~ipcontrol.sim.config.Hold` is a hand on the plank: a vertical force at
+    ``Hold.offset_m`` along the plank whose moment about the pivot servos the plank's
+    angle to the hand's target (state-dependent, read from ``data`` at each call)."""
+
+    def __init__(
+        self, world: World, pushes: tuple[Push, ...], umbilical_n: float, holds: tuple[Hold, ...] = ()
+    ) -> None:
         self.world = world
         self._pushes = [(world.body_id(p.target), p, "xyz".index(p.axis)) for p in pushes]
         self._pelvis = world.body_id("pelvis")
         self._umbilical = float(umbilical_n)
+        self._holds = [(world.body_id(h.target), h) for h in holds]
+        self._hold_from: dict[int, float] = {}  # the plank's angle when each hand took hold
+        self.hold_force_n = 0.0
+        """The hands' total vertical force at the last :meth:`apply` [N] (for the trace)."""
+
+    @staticmethod
+    def hold_target(hold: Hold, time: float, angle_at_start: float) -> float:
+        """The hand's target plank angle at ``time`` [rad] (smoothstep from the angle at
+        ``hold.start_s`` to ``hold.angle_rad`` over ``hold.move_s``, then held)."""
+        s = min(max((time - hold.start_s) / hold.move_s, 0.0), 1.0)
+        return angle_at_start + (hold.angle_rad - angle_at_start) * s * s * (3.0 - 2.0 * s)
+
+    def _apply_holds(self, data: mujoco.MjData, time: float) -> None:
+        self.hold_force_n = 0.0
+        for i, (bid, h) in enumerate(self._holds):
+            if not h.start_s <= time < h.end_s:
+                continue
+            prop = self.world.prop_state(data)
+            start = self._hold_from.setdefault(i, prop.board_angle)
+            moment = -h.stiffness_nm_per_rad * (prop.board_angle - self.hold_target(h, time, start))
+            moment -= h.damping_nms_per_rad * prop.board_rate
+            arm = data.xmat[bid].reshape(3, 3)[:, 0] * h.offset_m
+            # a vertical force F at arm has the moment -arm_x F about y
+            fz = float(np.clip(-moment / arm[0], -h.max_force_n, h.max_force_n))
+            force = np.array([0.0, 0.0, fz])
+            data.xfrc_applied[bid, :3] += force
+            data.xfrc_applied[bid, 3:] += np.cross(arm, force)
+            self.hold_force_n += fz
 
     def apply(self, data: mujoco.MjData, time: float) -> None:
         """Write the forces active at ``time`` [s] into ``data.xfrc_applied``."""
@@ -44,6 +78,8 @@ class Disturbances:
                 if p.offset_m:
                     arm = data.xmat[bid].reshape(3, 3)[:, 0] * p.offset_m
                     xfrc[bid, 3:] += np.cross(arm, force)
+        if self._holds:
+            self._apply_holds(data, time)
 
     def lateral_force(self, time: float, body: int) -> float:
         """Total applied force on ``body`` at ``time``, summed over the pushes' axes
@@ -94,7 +130,7 @@ class Plant:
         self.substeps = round(ratio)
         if self.substeps < 1:
             raise InvalidValue(f"physics timestep {self.model.opt.timestep} s exceeds the control period")
-        self.disturbances = Disturbances(world, config.pushes, config.umbilical_n)
+        self.disturbances = Disturbances(world, config.pushes, config.umbilical_n, config.holds)
         self._lo = -world.torque_limits
         self._hi = world.torque_limits
         self._integrate = _integrator(self.model)

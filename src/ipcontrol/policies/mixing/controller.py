@@ -136,6 +136,22 @@ class MixingOptions:
             (a pose with the CoM over the pivot, found by IK at the switch; see
             :class:`~ipcontrol.policies.mixing.subpolicies.BodyPosture`).
         torque_slew_nm_per_s: limit on each torque's rate of change [N·m/s] (0: none).
+        hand_detect_nm: seesaw: the plank counts as *held* by an outside agent (a hand,
+            §6.1.2 S2/S3) while the moment on it that neither the feet nor its own
+            weight explain -- ``I θ̈ + c - f_p - (Jcᵀ λ_obs)_plank``, from the measured
+            plank acceleration and foot loads, low-passed over ``hand_filter_s`` [s]
+            -- exceeds this [N·m] (it is let go below half of it once the plank moves
+            faster than ``hand_release_rate_rad_s`` [rad/s]; 0: off).  A held
+            plank is a constraint in the model (``q̈_plank = 0``, its load the hand's
+            moment), the balance policy's pivot rules are off and the desired CoM
+            moves to the pivot at ``held_com_speed_m_s`` [m/s] (0: it does not; see
+            ``_com_target``).
+        capture_gain, capture_margin_m: seesaw, plank on the stop the desired CoM is
+            on: the CoP also keeps the CoM's capture point ``capture_margin_m`` on the
+            stop's side of the pivot rule's edge (``LumpedMassBalance``; 0: off).
+        kalman_dynamic_cop_s: the Kalman filter's CoP observation is corrected by the
+            CoM acceleration's share of CoM - CoP, from the measured foot forces minus
+            their mean over this time constant [s] (0: off, the CoP as is).
         injected_joint_zero_offsets: a *simulated calibration error*: radians added to
             the named joints' encoder readings before the controller's own state
             estimate (the thesis's 0.02 rad ankle zero-offset, §6.1.3).
@@ -196,6 +212,14 @@ class MixingOptions:
     land_rate_rad_s: float = 0.0
     plank_observer_gain: float = 0.0
     orientation_weight: float = 0.0
+    hand_detect_nm: float = 0.0
+    hand_filter_s: float = 0.03
+    held_com_speed_m_s: float = 0.0
+    hand_release_rate_rad_s: float = 0.0
+    held_com_margin_m: float = 0.01
+    capture_gain: float = 0.0
+    capture_margin_m: float = 0.01
+    kalman_dynamic_cop_s: float = 0.0
     injected_joint_zero_offsets: dict[str, float] = field(default_factory=dict)
 
     def validate(self, world: World) -> MixingOptions:
@@ -229,6 +253,14 @@ class MixingOptions:
             "land_blend_s",
             "land_rate_rad_s",
             "plank_observer_gain",
+            "hand_detect_nm",
+            "hand_filter_s",
+            "held_com_speed_m_s",
+            "hand_release_rate_rad_s",
+            "held_com_margin_m",
+            "capture_gain",
+            "capture_margin_m",
+            "kalman_dynamic_cop_s",
             "orientation_weight",
         ):
             check_gain(key, getattr(self, key))
@@ -344,6 +376,8 @@ class MixingController:
             plank_limit=self.board_limit if self.board_dof >= 0 else 0.0,
             land_blend=o.land_blend_s,
             land_rate=o.land_rate_rad_s,
+            capture_gain=o.capture_gain,
+            capture_margin=o.capture_margin_m,
             orientation_scale=o.orientation_weight / max(w["balance"], 1e-9) if w["balance"] > 0 else 0.0,
             root_dof=int(m.jnt_dofadr[m.joint("root").id]),
             root_qadr=int(m.jnt_qposadr[m.joint("root").id]),
@@ -387,6 +421,11 @@ class MixingController:
         self._tipped_at: tuple[float, float] | None = None
         self._plank_ext = 0.0
         self._plank_rate_prev: float | None = None
+        self._held = False
+        self._held_x: float | None = None
+        self._force_mean: FloatArray | None = None
+        self._hand = 0.0
+        self._hand_rate_prev: float | None = None
         self._last_target_x = 0.0
         self._free_until = -math.inf
         self._tau_prev: FloatArray | None = None
@@ -415,6 +454,27 @@ class MixingController:
 
     # ------------------------------------------------------------------ helpers
     def _com_target(self, tick: MixingTick) -> FloatArray:
+        """The desired CoM of :meth:`_com_target_nominal`; while a hand holds the plank
+        (``hand_detect_nm``) it moves towards the pivot, to ``held_com_margin_m`` on its
+        side of it, at ``held_com_speed_m_s`` (a plank let go there starts slowly; a
+        little load stays on the hand, so that it is still seen) and afterwards back at
+        ``com_cross_speed_m_s`` (or the same speed)."""
+        target = self._com_target_nominal(tick)
+        o = self.options
+        if o.hand_detect_nm <= 0 or o.held_com_speed_m_s <= 0 or self.board_dof < 0:
+            return target
+        if self._held_x is None and not self._held:
+            return target
+        nominal = float(target[0])
+        side = math.copysign(1.0, nominal - self.pivot_x)
+        goal = self.pivot_x + side * min(o.held_com_margin_m, abs(nominal - self.pivot_x)) if self._held else nominal
+        x = float(target[0]) if self._held_x is None else self._held_x
+        speed = o.held_com_speed_m_s if self._held else (o.com_cross_speed_m_s or o.held_com_speed_m_s)
+        x += float(np.clip(goal - x, -speed * self.dt, speed * self.dt))
+        self._held_x = None if (not self._held and x == goal) else x
+        return np.array([x, target[1]])
+
+    def _com_target_nominal(self, tick: MixingTick) -> FloatArray:
         """The desired CoM.  ``shift`` (S1) on the seesaw: (a) a smooth shift from the
         start to ``com_cross_offset_m`` short of the pivot over ``com_shift_duration_s``,
         arriving at rest; (b) then across the pivot at ``com_cross_speed_m_s`` until the
@@ -497,6 +557,9 @@ class MixingController:
         com_xy = com_model + e_com
         com_vel = dyn.com_vel[:2].copy()
         cop_obs = dyn.center_of_pressure(lam_obs[: self.nc_feet]) if lam_obs is not None else None
+        if cop_obs is not None and lam_obs is not None and o.kalman_dynamic_cop_s > 0:
+            cop_obs = cop_obs.copy()
+            cop_obs[:2] += self._dynamic_cop(dyn, lam_obs)
         if self.enabled["com_kalman"] and cop_obs is not None and np.all(np.isfinite(cop_obs)):
             if self.board_dof >= 0 and o.kalman_hold_free_plank and not self._stop:
                 # plank off its stops: the CoP is steering the plank, not following the
@@ -512,10 +575,16 @@ class MixingController:
             obs[self.nc_feet :] = lam_exp[self.nc_feet :]
             self.integrator.update(obs, lam_exp)
         self._update_plank_observer(state)
+        self._update_hand(state, dyn, lam_obs)
         problem = self.build_problem(dyn, state, com_xy, com_vel, board)
         try:
             sol = self._solve(problem)
-            if o.stop_release == "model" and self._stop and sol.lam[-1] * -math.copysign(1.0, board) < 0:
+            if (
+                o.stop_release == "model"
+                and self._stop
+                and not self._held
+                and sol.lam[-1] * -math.copysign(1.0, board) < 0
+            ):
                 # the end stop would have to pull the plank: it leaves the stop
                 problem = self.build_problem(dyn, state, com_xy, com_vel, board, stop=False)
                 sol = self._solve(problem)
@@ -556,6 +625,55 @@ class MixingController:
         self._plank_ext += gain * self.plank_inertia * (measured - planned)
         self._plank_ext = float(np.clip(self._plank_ext, -200.0, 200.0))
 
+    def _dynamic_cop(self, dyn: DynamicsState, lam_obs: FloatArray) -> FloatArray:
+        """``kalman_dynamic_cop_s``: the part of CoM - CoP that the CoM's acceleration
+        makes (linear inverted pendulum: x = p + h ẍ / g = p + h ΔF_xy / F_z), from the
+        measured foot forces minus their slow mean (the umbilical's static share
+        stays in the model-error estimate, as in §6.1.3) [m]."""
+        f = np.zeros(3)
+        for side in SIDES:
+            c = self.foot_cols[side]
+            f += lam_obs[c.start : c.start + 3]
+        if self._force_mean is None:
+            self._force_mean = f[:2].copy()
+        self._force_mean += min(1.0, self.dt / self.options.kalman_dynamic_cop_s) * (f[:2] - self._force_mean)
+        if abs(f[2]) < 1.0:
+            return np.zeros(2)
+        h = float(dyn.com[2] - dyn.support_plane[0][2])
+        return np.asarray(h * (f[:2] - self._force_mean) / f[2], dtype=float)
+
+    def _update_hand(self, state: EstimatedState, dyn: DynamicsState, lam_obs: FloatArray | None) -> None:
+        """The held-plank detector (``hand_detect_nm``): the plank's equation of motion
+        with the measured plank acceleration and foot loads leaves the moment of an
+        outside agent (and, on a stop, the stop's, so it is judged only off the stops
+        or while already held, when the model's constraint load is added back)."""
+        o = self.options
+        if self.board_dof < 0 or o.hand_detect_nm <= 0 or lam_obs is None:
+            return
+        b = self.board_dof
+        rate = float(state.qvel[b])
+        prev, self._hand_rate_prev = self._hand_rate_prev, rate
+        if prev is None:
+            return
+        acc = (rate - prev) / self.dt
+        lam = lam_obs.copy()
+        lam[self.nc_feet :] = 0.0
+        raw = float(dyn.mass_matrix[b, b]) * acc + float(dyn.bias[b] - dyn.passive[b])
+        raw -= float(self._jc(dyn)[:, b] @ lam)
+        board = float(state.qpos[self.board_qadr])
+        on_stop = abs(board) >= self.board_limit - 0.004 and rate * math.copysign(1.0, board) > -0.02
+        if on_stop:
+            # the stop's load is not told apart from a hand's there; a plank held on
+            # its stop is the stop's row in the model anyway
+            raw, self._held = 0.0, False
+        self._hand += min(1.0, self.dt / max(o.hand_filter_s, 1e-9)) * (raw - self._hand)
+        if not self._held and abs(self._hand) > o.hand_detect_nm and not on_stop:
+            self._held = True
+        elif self._held and abs(self._hand) < 0.5 * o.hand_detect_nm and abs(rate) >= o.hand_release_rate_rad_s:
+            # let go: nothing pushes and the plank moves (a plank at rest with no load on
+            # the hand is the same as a held one)
+            self._held = False
+
     def internals(self) -> dict[str, float]:
         return dict(self._internals)
 
@@ -589,7 +707,7 @@ class MixingController:
             except InvalidValue:
                 self.posture.shift_pose = None
             c0, span = float(com_xy[0]), self.pivot_x - float(com_xy[0])
-            self.posture.shift = lambda tick: float(np.clip((self.balance.last_com_des[0] - c0) / span, -0.5, 2.5))
+            self.posture.shift = lambda tick: min(max(float((self.balance.last_com_des[0] - c0) / span), -0.5), 2.5)
 
     def adapted_bias(self, dyn: DynamicsState) -> FloatArray:
         """``c`` with the RHS offset and the contact-force integrator's correction."""
@@ -608,9 +726,16 @@ class MixingController:
     def _jc(self, dyn: DynamicsState) -> FloatArray:
         if self.board_dof < 0:
             return dyn.jc
-        row = np.zeros((1, dyn.nv))
-        row[0, self.board_dof] = 1.0
-        return np.vstack([dyn.jc, row])
+        cached = getattr(self, "_jc_cache", None)
+        if cached is not None and cached[0] is dyn:  # the same state: built once per tick
+            return cached[1]  # type: ignore[no-any-return]
+        nc = dyn.jc.shape[0]
+        jc = np.zeros((nc + 1, dyn.nv))
+        jc[:nc] = dyn.jc
+        jc[nc, self.board_dof] = 1.0
+        jc.flags.writeable = False
+        self._jc_cache = (dyn, jc)  # holds dyn, so its id is not reused while cached
+        return jc
 
     def build_problem(
         self,
@@ -632,7 +757,7 @@ class MixingController:
         if o.jdot == "finite_difference":
             jdot = jdot_v_finite_difference(self.dynamics, dyn.qpos, dyn.qvel)
         else:
-            jdot = np.array(dyn.jdot_v)
+            jdot = dyn.jdot_v
         if self.board_dof >= 0:
             jdot = np.concatenate([jdot, [0.0]])
         M = self.inertia.apply(dyn.mass_matrix)
@@ -646,24 +771,28 @@ class MixingController:
             )
             if stop is not None:
                 at_stop = at_stop and stop
+            at_stop = at_stop or self._held
             self._stop = 1.0 if at_stop else 0.0
             if not at_stop:  # the end stop carries no load: λ_stop = 0 instead of q̈_board = 0
                 A[-1] = 0.0
                 A[-1, L.lam.stop - 1] = 1.0
                 b[-1] = 0.0
+        plane = dyn.support_plane
         tick = MixingTick(
             state=dyn,
             layout=L,
             foot_cols=self.foot_cols,
             com_xy=np.asarray(com_xy, dtype=float),
             com_vel_xy=np.asarray(com_vel, dtype=float),
-            com_height=float(dyn.com[2] - dyn.support_plane[0][2]),
+            com_height=float(dyn.com[2] - plane[0][2]),
             board_angle=board,
             time=state.time,
             joint_pos=state.qpos[self.world.actuated_qpos],
             joint_vel=state.qvel[self.world.actuated_dofs],
             board_rate=float(state.qvel[self.board_dof]) if self.board_dof >= 0 else 0.0,
-            board_side=int(math.copysign(1.0, board)) if self._stop else 0,
+            board_side=int(math.copysign(1.0, board)) if self._stop and not self._held else 0,
+            board_held=self._held,
+            support_plane=plane,
         )
         rows = tuple(p.rows(tick) for p in self.policies)
         if self.board_dof >= 0 and o.free_board_weights:
@@ -692,6 +821,8 @@ class MixingController:
         r["board_stop"] = self._stop
         r["pivot_rule"] = float(self.balance.last_pivot_rule)
         r["plank_ext"] = self._plank_ext
+        r["hand"] = self._hand
+        r["held"] = float(self._held)
         r["alpha"] = self.posture.last_alpha
         r["com_des.x"], r["com_des.y"] = (float(v) for v in self.balance.last_com_des[:2])
         r["com_est.x"], r["com_est.y"] = (float(v) for v in com_xy[:2])
@@ -746,6 +877,8 @@ _INTERNAL_KEYS = (
     "err.contact.left",
     "pivot_rule",
     "plank_ext",
+    "hand",
+    "held",
 )
 
 

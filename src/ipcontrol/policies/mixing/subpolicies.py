@@ -54,6 +54,10 @@ class MixingTick:
         board_rate: plank tilt rate [rad/s] (0 without a plank).
         board_side: -1 / +1 while the plank rests on its left / right end stop, 0 while
             it is free (or without a plank).
+        board_held: the plank is held by an outside agent (a hand): it does not answer
+            the CoP, so the balance policy's pivot rules are off (plain LIPM CoP).
+        support_plane: the state's support plane, computed once per tick by the
+            builder (None: read from ``state``; see :meth:`plane`).
     """
 
     state: DynamicsState
@@ -69,6 +73,13 @@ class MixingTick:
     notes: dict[str, float] = field(default_factory=dict)
     board_rate: float = 0.0
     board_side: int = 0
+    support_plane: tuple[FloatArray, FloatArray] | None = None
+    board_held: bool = False
+
+    def plane(self) -> tuple[FloatArray, FloatArray]:
+        """The support plane (point, unit normal): ``support_plane`` when the builder
+        passed it (computed once per tick), else the state's."""
+        return self.support_plane if self.support_plane is not None else self.state.support_plane
 
 
 def _plane_tangents(normal: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -81,8 +92,21 @@ def _plane_tangents(normal: FloatArray) -> tuple[FloatArray, FloatArray]:
     return tx, ty
 
 
+def _plane_tangent_rows(normal: FloatArray) -> FloatArray:
+    """[t_x; t_y] of :func:`_plane_tangents` as a 2 x 3 array, in scalar arithmetic
+    (the same values to rounding; a few numpy calls fewer per tick)."""
+    n0, n1, n2 = normal.tolist()
+    y0, y1, y2 = -n1 * n0, 1.0 - n1 * n1, -n1 * n2
+    s = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+    y0, y1, y2 = y0 / s, y1 / s, y2 / s
+    return np.array([[y1 * n2 - y2 * n1, y2 * n0 - y0 * n2, y0 * n1 - y1 * n0], [y0, y1, y2]])
+
+
 def _skew(v: FloatArray) -> FloatArray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+_EYE3 = np.eye(3)
 
 
 def wrench_about(tick: MixingTick, point: FloatArray) -> FloatArray:
@@ -90,9 +114,26 @@ def wrench_about(tick: MixingTick, point: FloatArray) -> FloatArray:
     J = np.zeros((6, tick.layout.n))
     for side in SIDES:
         c = tick.layout.nv + tick.foot_cols[side].start
-        J[:3, c : c + 3] = np.eye(3)
+        J[:3, c : c + 3] = _EYE3
         J[3:, c : c + 3] = _skew(tick.state.sole_pos[side] - point)
-        J[3:, c + 3 : c + 6] = np.eye(3)
+        J[3:, c + 3 : c + 6] = _EYE3
+    return J
+
+
+def moment_rows_about(tick: MixingTick, point: FloatArray, directions: FloatArray) -> FloatArray:
+    """Rows (k x n): the components along ``directions`` (k x 3) of the total foot
+    moment about ``point`` -- ``directions @ wrench_about(tick, point)[3:]`` without
+    forming the 6 x n wrench rows (one skew product per foot)."""
+    J = np.zeros((len(directions), tick.layout.n))
+    dirs = directions.tolist()
+    q0, q1, q2 = point.tolist()
+    for side in SIDES:
+        c = tick.layout.nv + tick.foot_cols[side].start
+        s0, s1, s2 = tick.state.sole_pos[side].tolist()
+        r0, r1, r2 = s0 - q0, s1 - q1, s2 - q2
+        # d @ skew(r) = d × r
+        J[:, c : c + 3] = [[d1 * r2 - d2 * r1, d2 * r0 - d0 * r2, d0 * r1 - d1 * r0] for d0, d1, d2 in dirs]
+        J[:, c + 3 : c + 6] = directions
     return J
 
 
@@ -140,6 +181,10 @@ class LumpedMassBalance:
         plank_damping: [1/s], see above.
         pivot_x: the pivot's world x [m].
         pivot_margin, transit_margin: [m], see above.
+        capture_gain, capture_margin: on a stop, the CoP is also kept so that the
+            CoM's capture point stays ``capture_margin`` [m] on the stop's side of the
+            pivot rule's edge, approached no faster than ``capture_gain`` [-] times
+            ω times its distance (0: off).
     """
 
     weight: float = 100.0
@@ -161,6 +206,8 @@ class LumpedMassBalance:
     land_blend: float = 0.0
     land_rate: float = 0.0
     land_zone: float = 0.03
+    capture_gain: float = 0.0
+    capture_margin: float = 0.01
     orientation_scale: float = 0.0
     orientation_kp: float = 100.0
     orientation_kd: float = 20.0
@@ -188,7 +235,8 @@ class LumpedMassBalance:
 
     def rows(self, tick: MixingTick) -> ActionRows:
         st = tick.state
-        g = float(np.linalg.norm(st.gravity))
+        gv = st.gravity
+        g = math.sqrt(float(gv @ gv))
         c_des = self.target(tick) if self.target is not None else tick.com_xy
         self.last_com_des = np.asarray(c_des, dtype=float).copy()
         a = -self.kp * (tick.com_xy - c_des) - self.kd * tick.com_vel_xy
@@ -198,7 +246,7 @@ class LumpedMassBalance:
         hi = corners.max(axis=0) - self.support_margin
         hi = np.maximum(hi, lo)
         self.last_pivot_rule = 0
-        if self.plank_gain > 0:
+        if self.plank_gain > 0 and not tick.board_held:
             side = tick.board_side
             if side != 0 and side * (float(c_des[0]) - self.pivot_x) > 0:
                 # resting on the stop the desired CoM is on: keep the stop loaded
@@ -208,6 +256,17 @@ class LumpedMassBalance:
                 else:
                     hi = np.array([min(hi[0], max(edge, lo[0])), hi[1]])
                 self.last_pivot_rule = side
+                if self.capture_gain > 0:
+                    # keep the capture point ξ = c + ċ/ω on the stop's side of the edge
+                    # (by capture_margin): the CoP is never so far from ξ that ξ reaches
+                    # it, d(dist)/dt ≥ -capture_gain·ω·dist, since beyond it no CoP the
+                    # rule allows stops the CoM before it tips the plank
+                    omega = math.sqrt(g / max(tick.com_height, 1e-6))
+                    xi = float(tick.com_xy[0]) + float(tick.com_vel_xy[0]) / omega
+                    dist = side * (xi - (edge + side * self.capture_margin))
+                    if side * (float(cop[0]) - xi) > self.capture_gain * dist:
+                        cop = cop.copy()
+                        cop[0] = xi + side * self.capture_gain * dist
             elif side == 0:
                 cop = cop.copy()
                 target = int(np.sign(float(c_des[0]) - self.pivot_x))
@@ -270,18 +329,20 @@ class LumpedMassBalance:
                 else:
                     cop = cop.copy()
                     cop[0] = float(np.clip((1 - beta) * self._free_cop + beta * cop[0], lo[0], hi[0]))
-        a = (tick.com_xy - cop) * g / tick.com_height  # the acceleration the clipped CoP gives
-        o, n = st.support_plane
-        # the CoP point on the support plane
-        z = o[2] - (n[0] * (cop[0] - o[0]) + n[1] * (cop[1] - o[1])) / n[2]
-        point = np.array([cop[0], cop[1], z])
+        o, n = tick.plane()
+        # the CoP point on the support plane (in Python floats: the same IEEE arithmetic
+        # as on numpy scalars, without their per-operation overhead)
+        o0, o1, o2 = o.tolist()
+        n0, n1, n2 = n.tolist()
+        p0, p1 = float(cop[0]), float(cop[1])
+        z = o2 - (n0 * (p0 - o0) + n1 * (p1 - o1)) / n2
+        point = np.array([p0, p1, z])
         self.last_cop_des = point
-        W = wrench_about(tick, point)
         if self.mode == "cop":
-            tx, ty = _plane_tangents(n)
-            J = np.vstack([tx @ W[3:], ty @ W[3:]])
+            J = moment_rows_about(tick, point, _plane_tangent_rows(n))
             U = np.zeros(2)
         else:
+            a = (tick.com_xy - cop) * g / tick.com_height  # the acceleration the clipped CoP gives
             com3 = np.array([tick.com_xy[0], tick.com_xy[1], st.com[2]])
             J = wrench_about(tick, com3)
             m = st.humanoid_mass
@@ -293,10 +354,10 @@ class LumpedMassBalance:
             qa = self.root_qadr
             err = np.zeros(3)
             mujoco.mju_subQuat(err, self.orientation_ref, np.asarray(st.qpos[qa + 3 : qa + 7], dtype=float))
-            omega = np.asarray(st.qvel[self.root_dof + 3 : self.root_dof + 6], dtype=float)
+            pelvis_rate = np.asarray(st.qvel[self.root_dof + 3 : self.root_dof + 6], dtype=float)
             Jo = np.zeros((3, tick.layout.n))
             Jo[:, tick.layout.qacc.start + self.root_dof + 3 : tick.layout.qacc.start + self.root_dof + 6] = np.eye(3)
-            uo = self.orientation_kp * err - self.orientation_kd * omega
+            uo = self.orientation_kp * err - self.orientation_kd * pelvis_rate
             J = np.vstack([J, self.orientation_scale * Jo])
             U = np.concatenate([U, self.orientation_scale * uo])
         return ActionRows(self.name, J, U, self.weight, "N·m" if self.mode == "cop" else "N, N·m")
@@ -383,6 +444,7 @@ class BodyPosture:
     shift: Callable[[MixingTick], float] | None = None
     name: str = "posture"
     last_alpha: float = 0.0
+    _template: tuple[tuple[object, ...], FloatArray] | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         check_weight(self.name, self.weight)
@@ -412,7 +474,8 @@ class BodyPosture:
         if not self._mirrored():
             self.last_alpha = 0.0
             return self.q_init
-        alpha = float(np.clip((board_angle - self.board_init) / (-2.0 * self.board_init), 0.0, 1.0))
+        # clip to [0, 1] (min/max: np.clip's overhead on a scalar is ~3 µs a tick)
+        alpha = min(max(float((board_angle - self.board_init) / (-2.0 * self.board_init)), 0.0), 1.0)
         self.last_alpha = alpha
         left, right = self._ends(shift)
         return (1 - alpha) * left + alpha * right  # type: ignore[no-any-return]
@@ -432,17 +495,30 @@ class BodyPosture:
         slope = self.reference_slope(shift) if self.follow_rate else np.zeros(len(q_des))
         u = -self.kp * (tick.joint_pos[j] - q_des[j]) - self.kd * (tick.joint_vel[j] - slope[j] * tick.board_rate)
         L = tick.layout
-        J = np.zeros((len(j), L.n))
+        J = self._selection(L).copy()
         if self.mode == "acceleration":
-            J[np.arange(len(j)), L.qacc.start + self.actuated_dofs[j]] = 1.0
             if self.board_dof >= 0 and self.follow_rate:
                 # q̈_j - (dq_des/dθ)_j θ̈: follow whatever acceleration the plank gets
                 J[:, L.qacc.start + self.board_dof] = -slope[j]
             units = "rad/s²"
         else:
-            J[np.arange(len(j)), L.tau.start + j] = 1.0
             units = "N·m"
         return ActionRows(self.name, J, u, self.weight, units)
+
+    def _selection(self, L: Layout) -> FloatArray:
+        """The constant part of the rows' Jacobian -- the selection of q̈_j (or τ_j) --
+        built once per layout, joint set and mode (the rows copy it)."""
+        j = self.joints
+        key = (L, self.mode, j.tobytes(), self.actuated_dofs.tobytes())
+        if self._template is None or self._template[0] != key:
+            J = np.zeros((len(j), L.n))
+            if self.mode == "acceleration":
+                J[np.arange(len(j)), L.qacc.start + self.actuated_dofs[j]] = 1.0
+            else:
+                J[np.arange(len(j)), L.tau.start + j] = 1.0
+            J.flags.writeable = False
+            self._template = (key, J)
+        return self._template[1]
 
 
 @dataclass
@@ -475,17 +551,13 @@ class StaticContactLoad:
     def rows(self, tick: MixingTick) -> ActionRows:
         k = "xyz".index(self.axis)
         L = tick.layout
-        per = {}
-        for side in SIDES:
-            r = np.zeros(L.n)
+        J = np.zeros((2, L.n))  # row i: foot SIDES[i]'s moment about its sole axis k
+        for i, side in enumerate(SIDES):
             c = L.nv + tick.foot_cols[side].start + 3
-            r[c : c + 3] = tick.state.sole_mat[side][:, k]
-            per[side] = r
+            J[i, c : c + 3] = tick.state.sole_mat[side][:, k]
         if self.mode == "each":
-            return ActionRows(
-                self.name, np.vstack([per["left"], per["right"]]), np.full(2, self.value), self.weight, "N·m"
-            )
-        return ActionRows(self.name, (per["left"] - per["right"])[None, :], np.array([self.value]), self.weight, "N·m")
+            return ActionRows(self.name, J, np.full(2, self.value), self.weight, "N·m")
+        return ActionRows(self.name, (J[0] - J[1])[None, :], np.array([self.value]), self.weight, "N·m")
 
 
 def joint_indices(world: World, names: Sequence[str] | None) -> np.ndarray:

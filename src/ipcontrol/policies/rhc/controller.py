@@ -231,6 +231,7 @@ class RecedingHorizonController:
         """Forget the previous plan, action and active set (cold start)."""
         self._U = np.zeros((self.options.horizon, self.m))
         self._u_applied = np.zeros(self.m)
+        self._offset = np.zeros(self.m)
         self._sense: np.ndarray | None = None
         self._has_plan = False
         self.last: RHCSolution | None = None
@@ -278,10 +279,11 @@ class RecedingHorizonController:
         """daqp on the condensed QP; (U or None, exitflag, active-set sense)."""
         import daqp
 
-        f = qp.linear_term(x0, self._u_applied)
+        off = np.tile(self._offset, qp.u_hi.shape[0] // self.m)
+        f = qp.linear_term(x0, self._u_applied + self._offset)
         lo_s, hi_s = qp.state_rows(x0)
-        bu = np.concatenate([qp.u_hi, hi_s])
-        bl = np.concatenate([qp.u_lo, lo_s])
+        bu = np.concatenate([qp.u_hi + off, hi_s])
+        bl = np.concatenate([qp.u_lo + off, lo_s])
         rows = bu.shape[0]
         warm = sense is not None
         sense_in = sense if warm else np.zeros(rows, dtype=np.int32)
@@ -326,19 +328,27 @@ class RecedingHorizonController:
         self._U = U
         self._has_plan = True
         self._u_applied = U[0].copy()
-        cost = horizon_cost(x0, X[1:], U, self._pending_uprev, self.cost)
+        cost = horizon_cost(x0, X[1:], U + self._offset, self._pending_uprev + self._offset, self.cost)
         sol = RHCSolution(U[0].copy(), U, X, status, it, (time.perf_counter() - t0) * 1e6, cost)
         self.last = sol
         return sol
 
     # ------------------------------------------------------------------ solve
-    def solve(self, x: np.ndarray, elapsed: float | None = None) -> RHCSolution:
+    def solve(
+        self, x: np.ndarray, elapsed: float | None = None, action_offset: np.ndarray | None = None
+    ) -> RHCSolution:
         """Plan from the state ``x`` (n,) and return the action to apply now.
 
         Args:
             x: current reduced state (feature coordinates, absolute).
             elapsed: seconds since the previous call, for the warm start (None: one node,
                 ``node_dt``; a controller that re-plans every tick passes its tick).
+            action_offset: (m,) a constant input disturbance ``d`` (the plant sees
+                ``u + d``; an offset-free observer's estimate), fixed models only.  The
+                plan is made in ``v = u + d`` (the model's own input, cost ``R v²``:
+                the steady-state target is ``u = −d``, the target calculation of
+                offset-free MPC) with the bounds ``|u| ≤ ū``; the returned plan and
+                ``u0`` are in ``u``, ``cost`` is the cost in ``v``.
 
         Never raises on a bad state, an infeasible QP or a failing model: see the statuses.
         """
@@ -348,6 +358,12 @@ class RecedingHorizonController:
         x0 = np.asarray(x, dtype=float).reshape(-1)
         if x0.shape != (self.n,) or not np.all(np.isfinite(x0)):
             return self._held(x0, "solver_failed_held", f"bad state {x!r} (need {self.n} finite entries)", t0, 0)
+        off = np.zeros(self.m) if action_offset is None else np.asarray(action_offset, dtype=float).reshape(-1)
+        if off.shape != (self.m,) or not np.all(np.isfinite(off)):
+            return self._held(x0, "solver_failed_held", f"bad action_offset {action_offset!r} (need {self.m})", t0, 0)
+        if self._qp is None and np.any(off != 0):
+            return self._held(x0, "solver_failed_held", "action_offset needs a fixed (linear) model", t0, 0)
+        self._offset = off
         try:
             if self._qp is not None:
                 return self._solve_fixed(x0, elapsed, t0)
@@ -364,8 +380,8 @@ class RecedingHorizonController:
             status = "infeasible_held" if flag == _DAQP_INFEASIBLE else "solver_failed_held"
             return self._held(x0, status, f"daqp exit flag {flag}", t0, 1)
         self._sense = sense
-        Um = U.reshape(-1, self.m)
         X = np.vstack([x0, qp.states(x0, U).reshape(-1, self.n)])
+        Um = U.reshape(-1, self.m) - self._offset
         return self._accept(x0, X, Um, "optimal", 1, t0)
 
     def _solve_sqp(self, x0: FloatArray, t0: float) -> RHCSolution:

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sl
@@ -46,11 +46,15 @@ class ObserverNoise:
             (feature units / √s; multiplied by √dt for one tick).
         bias: of the bias random walk, per √s (feature units / √s): larger values make
             the bias estimate faster and noisier.
+        input: of the input-disturbance random walk, per √s (action units / √s), for
+            an observer with ``input_disturbance=True`` (required there, ignored
+            otherwise).
     """
 
     measurement: tuple[float, ...]
     process: tuple[float, ...]
     bias: float
+    input: float | None = None
 
     def validate(self, n: int) -> ObserverNoise:
         for name in ("measurement", "process"):
@@ -59,6 +63,8 @@ class ObserverNoise:
                 raise InvalidValue(f"ObserverNoise.{name} needs {n} positive numbers, got {v!r}")
         if not (math.isfinite(self.bias) and self.bias > 0):
             raise InvalidValue(f"ObserverNoise.bias must be a positive number, got {self.bias!r}")
+        if self.input is not None and not (math.isfinite(self.input) and self.input > 0):
+            raise InvalidValue(f"ObserverNoise.input must be a positive number or None, got {self.input!r}")
         return self
 
 
@@ -101,20 +107,47 @@ def continuous_from_node(
 
 @dataclass(frozen=True)
 class ObserverStep:
-    """One observer update: the corrected state estimate and the bias estimate."""
+    """One observer update: the corrected state estimate, the measurement-bias
+    estimate and the input-disturbance estimate (empty without one)."""
 
     x: FloatArray
     d: FloatArray
+    d_u: FloatArray = field(default_factory=lambda: np.zeros(0))
+
+
+def disturbance_observability_rank(
+    F: FloatArray, G: FloatArray, E: FloatArray, input_disturbance: bool
+) -> tuple[int, int]:
+    """``(rank, needed)`` of the offset-free detectability test for the constant
+    disturbances (Pannocchia & Rawlings 2003, Prop. 1; all states measured, ``C = I``)::
+
+        rank [[F − I, 0, G_d], [I, E, 0]] = n + n_d
+
+    with ``G_d = G`` for an input disturbance (none: the column block is empty).  With
+    ``(F, I)`` observable this is the condition for the augmented pair to be observable
+    (the disturbance modes sit at eigenvalue 1)."""
+    n = F.shape[0]
+    b = E.shape[1]
+    Gd = G if input_disturbance else np.zeros((n, 0))
+    top = np.hstack([F - np.eye(n), np.zeros((n, b)), Gd])
+    bot = np.hstack([np.eye(n), E, np.zeros((n, Gd.shape[1]))])
+    M = np.vstack([top, bot])
+    return int(np.linalg.matrix_rank(M)), n + b + Gd.shape[1]
 
 
 class BiasObserver:
-    """Steady-state Kalman filter on the node model augmented with measurement biases.
+    """Steady-state Kalman filter on the node model augmented with measurement biases
+    and, optionally, a constant input disturbance.
 
     Model per tick ``dt`` (δx = x − x_ref)::
 
-        δx' = F δx + G u + g + w,     d' = d + w_d,     y = x + E d + v
+        δx' = F δx + G (u + d_u) + g + w,   d' = d + w_d,   d_u' = d_u + w_u,
+        y = x + E d + v
 
-    with ``E`` the unit columns of the biased features.
+    with ``E`` the unit columns of the biased features; ``d_u`` (one per action) only
+    with ``input_disturbance=True`` -- an error on the input side (e.g. a wrong gravity
+    compensation in the loop beneath, which moves the pose as a command offset
+    would).  The augmented pair must pass :func:`disturbance_observability_rank`.
 
     Args:
         model: the node model (absolute feature coordinates).
@@ -122,6 +155,9 @@ class BiasObserver:
         dt: the observer's tick [s].
         bias_features: indices of the features whose measurement carries a constant bias.
         noise: :class:`ObserverNoise` (sets the gain).
+        initial_std: prior spreads (features, then biases, then input disturbances).
+        transient_s: length of the precomputed time-varying start transient [s].
+        input_disturbance: add the input-disturbance states (``noise.input`` needed).
 
     Attributes:
         F, G, g: the per-tick model; K: the steady-state gain ((n+b) × n);
@@ -138,6 +174,7 @@ class BiasObserver:
         noise: ObserverNoise,
         initial_std: Sequence[float] | None = None,
         transient_s: float = 2.0,
+        input_disturbance: bool = False,
     ) -> None:
         n, m = model.n, model.m
         self.n, self.m = n, m
@@ -158,33 +195,50 @@ class BiasObserver:
         b = len(idx)
         self.E = np.zeros((n, b))
         self.E[idx, range(b)] = 1.0
-        Fa = np.block([[self.F, np.zeros((n, b))], [np.zeros((b, n)), np.eye(b)]])
-        H = np.hstack([np.eye(n), self.E])
-        Qw = np.diag(np.concatenate([np.square(noise.process) * dt, np.full(b, noise.bias**2 * dt)]))
+        self.n_bias = b
+        self.n_input = mu = m if input_disturbance else 0
+        if input_disturbance and noise.input is None:
+            raise InvalidValue("input_disturbance=True needs ObserverNoise.input (the disturbance random walk)")
+        rank, need = disturbance_observability_rank(self.F, self.G, self.E, input_disturbance)
+        if rank < need:
+            raise InvalidValue(
+                f"the disturbances are not observable: rank {rank} < {need} "
+                f"(bias features {self.bias_features}, input disturbance {input_disturbance})"
+            )
+        na = n + b + mu
+        Fa = np.eye(na)
+        Fa[:n, :n] = self.F
+        Fa[:n, n + b :] = self.G if mu else np.zeros((n, 0))
+        H = np.hstack([np.eye(n), self.E, np.zeros((n, mu))])
+        walk = [np.square(noise.process) * dt, np.full(b, noise.bias**2 * dt)]
+        if mu:
+            walk.append(np.full(mu, float(noise.input) ** 2 * dt))  # type: ignore[arg-type]
+        Qw = np.diag(np.concatenate(walk))
         Rv = np.diag(np.square(noise.measurement))
         P = sl.solve_discrete_are(Fa.T, H.T, Qw, Rv)
         self.K = P @ H.T @ np.linalg.inv(H @ P @ H.T + Rv)
         self._H = H
         self._Fa = Fa
-        self._Ga = np.vstack([self.G, np.zeros((b, m))])
-        self._ga = np.concatenate([self.g, np.zeros(b)])
-        IKH = np.eye(n + b) - self.K @ H
+        self._Ga = np.vstack([self.G, np.zeros((b + mu, m))])
+        self._ga = np.concatenate([self.g, np.zeros(b + mu)])
+        IKH = np.eye(na) - self.K @ H
         self._M, self._N, self._c = IKH @ Fa, IKH @ self._Ga, IKH @ self._ga
         # the time-varying gains of the start transient do not depend on the data:
         # precomputed from the prior (the Riccati recursion), then the steady-state gain
         self.gains: list[FloatArray] = []
         if initial_std is not None:
             s0 = np.asarray(initial_std, dtype=float)
-            if s0.shape != (n + b,) or not np.all(np.isfinite(s0)) or np.any(s0 <= 0):
+            if s0.shape != (na,) or not np.all(np.isfinite(s0)) or np.any(s0 <= 0):
                 raise InvalidValue(
-                    f"initial_std needs {n + b} positive numbers (features, then biases), got {initial_std!r}"
+                    f"initial_std needs {na} positive numbers (features, then biases"
+                    f"{', then input disturbances' if mu else ''}), got {initial_std!r}"
                 )
             Pk = np.diag(s0**2)
             for _ in range(max(1, round(transient_s / dt))):
                 Kk = Pk @ H.T @ np.linalg.inv(H @ Pk @ H.T + Rv)
                 self.gains.append(Kk)
                 Pk = Fa @ (Pk - Kk @ H @ Pk) @ Fa.T + Qw
-        err = (np.eye(n + b) - self.K @ H) @ Fa  # estimation-error transition per tick
+        err = (np.eye(na) - self.K @ H) @ Fa  # estimation-error transition per tick
         rho = float(np.max(np.abs(np.linalg.eigvals(err))))
         if not rho < 1:
             raise InvalidValue(f"the observer is not stable (error spectral radius {rho:.6f})")
@@ -204,29 +258,32 @@ class BiasObserver:
         """Predict one tick with the command applied since the last call, correct with
         the measurement ``y``; the first call starts from ``x̂ = y`` and ``d̂ = 0``."""
         y = np.asarray(y, dtype=float)
-        n = self.n
         dy = y - self.x_ref
         if self._z is None:
             self._k = 0
             if not self.gains:
-                z = np.concatenate([dy, np.zeros(len(self.bias_features))])
+                z = np.concatenate([dy, np.zeros(self.n_bias + self.n_input)])
                 self._z = z
-                return ObserverStep(self.x_ref + z[:n], z[n:].copy())
+                return self._step(z)
             z = np.zeros(self._H.shape[1])  # the prior: x = x_ref, d = 0 (spreads: initial_std)
         elif self._k >= len(self.gains):  # steady state: z' = M z + N u + K Δy + c
             z = self._M @ self._z + self._N @ np.asarray(u_prev, dtype=float) + self.K @ dy + self._c
             self._z = z
-            return ObserverStep(self.x_ref + z[:n], z[n:].copy())
+            return self._step(z)
         else:
             z = self._Fa @ self._z + self._Ga @ np.asarray(u_prev, dtype=float) + self._ga
         K = self.gains[self._k] if self._k < len(self.gains) else self.K
         self._k += 1
         z = z + K @ (dy - self._H @ z)
         self._z = z
-        return ObserverStep(self.x_ref + z[:n], z[n:].copy())
+        return self._step(z)
+
+    def _step(self, z: FloatArray) -> ObserverStep:
+        n, b = self.n, self.n_bias
+        return ObserverStep(self.x_ref + z[:n], z[n : n + b].copy(), z[n + b :].copy())
 
     def internal_state(self) -> FloatArray:
-        return np.zeros(self.n + len(self.bias_features)) if self._z is None else self._z.copy()
+        return np.zeros(self.n + self.n_bias + self.n_input) if self._z is None else self._z.copy()
 
     def set_internal_state(self, z: FloatArray) -> None:
         self._z = np.array(z, dtype=float)
