@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from ipcontrol.errors import InvalidChoice
+from ipcontrol.experiments.io import save_figure
 from ipcontrol.sim.config import Push, TrialConfig
 
 ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e", "f", "r")
@@ -266,9 +267,7 @@ def plot_item(result: dict[str, Any], path: Path) -> None:
     if result["item"] != "c":
         axes[1].legend(fontsize=8)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -264,3 +264,16 @@ def read_summary(path: str | os.PathLike[str]) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise InvalidValue(f"{str(p)!r}: expected a JSON object, got {type(data).__name__}")
     return data
+
+
+def save_figure(fig: Any, path: str | os.PathLike[str], dpi: int = 110) -> Path:
+    """Write a matplotlib figure (format from the suffix; parent folders created) through
+    :func:`atomic_path`, so a failed write leaves the old file intact, then close it."""
+    import matplotlib.pyplot as plt
+
+    dest = Path(path)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(dest) as tmp:
+        fig.savefig(tmp, format=dest.suffix.lstrip(".") or "png", dpi=dpi)
+    plt.close(fig)
+    return dest

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ipcontrol.experiments.io import save_figure
 from ipcontrol.sim import TrialConfig, run_trial
 from ipcontrol.sim.config import SignalNoise
 
@@ -171,11 +172,7 @@ def plot_ks_task_sweep(traces: list[KsTrace], path: str | Path) -> Path:
     axes[1][0].set_ylabel("board_tilt [rad]")
     axes[1][0].legend(fontsize=7)
     fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -34,6 +34,7 @@ import numpy as np
 
 from ipcontrol.adaptation import ADAPTATIONS, check_adaptation_names
 from ipcontrol.errors import InvalidChoice
+from ipcontrol.experiments.io import save_figure
 from ipcontrol.sim.config import Hold, Push, TrialConfig, default_config
 
 SCENARIOS: tuple[str, ...] = ("S1", "S2", "S3", "S4", "S5")
@@ -347,9 +348,7 @@ def plot_dominance(trace: Any, path: Path) -> Path:
     axes[-1].set_xlabel("time [s]")
     fig.suptitle("Policy dominance (cf. thesis Fig. 6.1): desired minus achieved action")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 
@@ -381,9 +380,7 @@ def plot_trial(trace: Any, path: Path, title: str) -> Path:
         ax.grid(alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 

@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ipcontrol.dynamics import DynamicsModel, project_position, project_velocity
+from ipcontrol.experiments.io import save_figure
 from ipcontrol.policies.base_pose.policy import BasePolicyOptions, BasePosePolicy
 from ipcontrol.sim import TrialConfig, run_trial
 from ipcontrol.sim.config import SignalNoise
@@ -314,11 +315,7 @@ def plot_step_grid(responses: list[StepResponse], path: str | Path) -> Path:
     axes[0][0].set_ylabel("pose displacement along board_tilt [rad]")
     axes[0][-1].legend(fontsize=7)
     fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, path)
 
 
 def plot_ks_sweep(responses: list[StepResponse], path: str | Path) -> Path:
@@ -345,11 +342,7 @@ def plot_ks_sweep(responses: list[StepResponse], path: str | Path) -> Path:
         ax.set_ylabel("board_tilt action [rad]")
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:
