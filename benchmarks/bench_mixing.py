@@ -23,7 +23,22 @@ Timed per tick, at seeded states near the seesaw stance (plank on its stop) and 
                        TSID itself (``benchmarks/bench_tsid.py``, run by ``make bench-tsid``);
 ``solve.*``            the solve alone of each mode, on problems built beforehand;
 ``state``              the shared per-tick ``DynamicsState`` (not part of any of the above;
-                       TSID's step includes its equivalent, ``computeAllTerms``).
+                       TSID's step includes its equivalent, ``computeAllTerms``);
+``lean_state``         the controller's per-tick dynamics on its fast path
+                       (``MixingDynamics``: the lean MuJoCo stages, CoM Jacobian);
+``step.qr``, ``step.qp``  **the whole step** as the controller runs it after the settle
+                       phase (``MixingOptions(fast=True)``, the default): the tick's
+                       dynamics from (q, v), the problem, the solve -- (q, v) → τ, the
+                       counterpart of TSID's ``computeProblemData`` + ``solve``;
+``step_reference.qr``  the same on the reference path (``fast=False``: the full
+                       ``DynamicsState``, the NumPy KKT solve instead of the compiled
+                       kernel).
+
+With ``--only-step`` only the ``step.*`` entries are timed (also against an older
+source tree, for back-to-back A/B runs: ``--ab OLD_SRC`` alternates this script on
+``OLD_SRC`` (``PYTHONPATH``) and on the working tree and writes
+``benchmarks/results/mixing_lean_ab.json``; on a tree without the fast path
+``step.qr`` is that tree's whole step, ``DynamicsState`` + build + solve).
 
 Warm-up, then ``--ticks`` timed calls each, the modes interleaved in ``--rounds`` rounds
 (a shared machine's load drifts; each round times every mode once); median and p99 in
@@ -42,6 +57,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
+import dataclasses
 import json
 import time
 from collections.abc import Callable
@@ -51,6 +67,7 @@ from typing import Any
 
 import numpy as np
 
+import ipcontrol
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.experiments.machine import machine_info
 from ipcontrol.policies.mixing import MixingController, MixingOptions, QPSolver, solve_qr
@@ -140,13 +157,49 @@ MODES: dict[str, tuple[str, dict[str, Any]]] = {
 }
 
 
-def bench(task: str, ticks: int, warmup: int, rounds: int = 3) -> dict[str, Any]:
+def _whole_steps(world: World, states: list, board: float) -> dict[str, Callable[[int], Any]]:
+    """``step.*``: (q, v) → τ as the controller's tick computes it after the settle
+    phase (dynamics, problem, solve)."""
+    import ipcontrol.policies.mixing.fast as fast_module
+
+    steps: dict[str, Callable[[int], Any]] = {}
+    variants = [("step.qr", "qr", True), ("step.qp", "qp", True), ("step_reference.qr", "qr", False)]
+    fields = {f.name for f in dataclasses.fields(MixingOptions)}
+    for name, mode, fast in variants:
+        if not fast and "fast" not in fields:
+            continue  # an older tree: its step.qr is its reference path already
+        opts: dict[str, Any] = {"solve_mode": mode, **({"fast": fast} if "fast" in fields else {})}
+        ctrl = MixingController(world, MixingOptions(**opts))
+        q0, v0 = states[0]
+        ctrl._switch(EstimatedState(0.0, q0, v0, None), ctrl.dynamics.state(q0, v0), board)
+        ests = [EstimatedState(1.0, q, v, None) for q, v in states]
+        tick = getattr(ctrl, "lean", None) or ctrl.dynamics
+        compiled = getattr(fast_module, "USE_COMPILED", False) and fast
+
+        def step(
+            i: int, ctrl: MixingController = ctrl, tick: Any = tick, ests: list = ests, compiled: bool = compiled
+        ) -> np.ndarray:
+            e = ests[i % len(ests)]
+            if hasattr(fast_module, "USE_COMPILED"):
+                fast_module.USE_COMPILED = compiled
+            d = tick.state(e.qpos, e.qvel, e.time)
+            problem = ctrl.build_problem(d, e, d.com[:2], d.com_vel[:2], board)
+            return ctrl._solve(problem).tau  # type: ignore[no-any-return]
+
+        steps[name] = step
+    return steps
+
+
+def bench(task: str, ticks: int, warmup: int, rounds: int = 3, only_step: bool = False) -> dict[str, Any]:
     world = World.load(task, "ideal")
     board = -0.1745 if task == "seesaw" else 0.0
     states = _states(world, 64, board)
     out: dict[str, Any] = {"task": task, "nv": world.nv, "nu": world.nu}
     steps: dict[str, Callable[[int], Any]] = {}
     unknowns: dict[str, int] = {}
+    if only_step:
+        steps.update(_whole_steps(world, states, board))
+        return _run_rounds(out, steps, unknowns, ticks, warmup, rounds)
     for name, (mode, kw) in MODES.items():
         ctrl = MixingController(world, MixingOptions(solve_mode=mode))
         q0, v0 = states[0]
@@ -192,10 +245,32 @@ def bench(task: str, ticks: int, warmup: int, rounds: int = 3) -> dict[str, Any]
     )
     unknowns["tsid_style"] = world.nv + dyns[0].nc
     steps["state"] = lambda i: ctrl.dynamics.state(*states[i % len(states)])
+    lean = getattr(ctrl, "lean", None)
+    if lean is not None:
+        steps["lean_state"] = lambda i: lean.state(*states[i % len(states)])
+    steps.update(_whole_steps(world, states, board))
+    return _run_rounds(out, steps, unknowns, ticks, warmup, rounds)
+
+
+def _run_rounds(
+    out: dict[str, Any],
+    steps: dict[str, Callable[[int], Any]],
+    unknowns: dict[str, int],
+    ticks: int,
+    warmup: int,
+    rounds: int,
+) -> dict[str, Any]:
+    import ipcontrol.policies.mixing.fast as fast_module
+
+    default = getattr(fast_module, "USE_COMPILED", None)
     samples: dict[str, list[np.ndarray]] = {k: [] for k in steps}
     for _ in range(rounds):
         for name, fn in steps.items():
+            if default is not None:
+                fast_module.USE_COMPILED = default  # (step_reference switches it off per call)
             samples[name].append(_time(fn, max(ticks // rounds, 1), warmup))
+    if default is not None:
+        fast_module.USE_COMPILED = default
     for name, parts in samples.items():
         out[name] = _stats(np.concatenate(parts))
         out[name]["round_medians_us"] = [float(np.median(p)) for p in parts]
@@ -210,20 +285,64 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=200)
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--only-step", action="store_true", help="time the whole-step entries only")
+    parser.add_argument("--ab", type=Path, default=None, help="OLD_SRC: A/B of the whole step against that tree")
+    parser.add_argument("--ab-rounds", type=int, default=3)
     args = parser.parse_args()
+    if args.ab is not None:
+        ab(args.ab, args.ab_rounds, args.ticks)
+        return
     results = {
         "machine": machine_info(),
         "ticks": args.ticks,
         "rounds": args.rounds,
         "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
         "load_average": list(os.getloadavg()),
-        "tasks": [bench(t, args.ticks, args.warmup, args.rounds) for t in ("seesaw", "stand")],
+        "tasks": [bench(t, args.ticks, args.warmup, args.rounds, args.only_step) for t in ("seesaw", "stand")],
+        "ipcontrol": str(Path(ipcontrol.__file__).resolve().parent),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2) + "\n")
     for t in results["tasks"]:
         print(t["task"], {k: (round(v["median_us"]), round(v["p99_us"])) for k, v in t.items() if isinstance(v, dict)})
     print("load average", results["load_average"])
+
+
+def ab(old_src: Path, rounds: int, ticks: int) -> None:
+    """Back-to-back A/B of the whole step: this script with ``--only-step`` on
+    ``old_src`` (first on ``PYTHONPATH``) and on the working tree, alternated."""
+    import subprocess
+    import sys
+
+    runs: dict[str, list[dict[str, Any]]] = {"old": [], "new": []}
+    for r in range(rounds):
+        for label in ("old", "new"):
+            tmp = Path(f"/tmp/ipcontrol_mixing_ab_{label}{r}.json")
+            env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+            if label == "old":
+                env["PYTHONPATH"] = str(old_src.resolve())
+            cmd = [sys.executable, __file__, "--only-step", "--ticks", str(ticks), "--rounds", "1", "--out", str(tmp)]
+            subprocess.run(cmd, check=True, env=env)
+            res = json.loads(tmp.read_text())
+            runs[label].append(
+                {
+                    "ipcontrol": res["ipcontrol"],
+                    "load_average": res["load_average"],
+                    **{
+                        t["task"]: {k: v["median_us"] for k, v in t.items() if isinstance(v, dict)}
+                        for t in res["tasks"]
+                    },
+                }
+            )
+    summary = {
+        f"{label} {task} step.qr median_us (per round)": [rd[task]["step.qr"] for rd in runs[label]]
+        for label in ("old", "new")
+        for task in ("stand", "seesaw")
+    }
+    out = {"old_src": str(old_src), "rounds": rounds, "ticks": ticks, "runs": runs, "summary": summary}
+    path = RESULTS.parent / "mixing_lean_ab.json"
+    path.write_text(json.dumps(out, indent=2) + "\n")
+    print(json.dumps(summary, indent=2))
 
 
 if __name__ == "__main__":

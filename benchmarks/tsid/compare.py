@@ -8,7 +8,11 @@ Two comparisons, both per control tick, median and p99 over all rounds:
   excluded: our ``mixing.qr`` (and ``mixing.qp``) on ``stand`` vs TSID's
   ``computeProblemData`` + ``solve`` minus its ``computeAllTerms``
   (``tsid.step - tsid.dynamics``, medians);
-* **whole step** -- with the dynamics: ``state + mixing.qr`` vs ``tsid.step``.
+* **whole step** -- with the dynamics, (q, v) → τ: our ``step.qr`` (the controller's
+  tick after the settle phase: lean dynamics, problem, compiled KKT solve; and
+  ``step.qp``) vs ``tsid.step``; also the previous sum ``state + mixing.qr`` (the full
+  ``DynamicsState`` and the problem built on it) and ``step_reference.qr`` (the
+  ``fast=False`` path).  The goal is met when ``step.qr`` (stand) ≤ ``tsid.step``.
 
 ``stand`` is the comparable task (a humanoid standing on two flat feet; 40 dofs,
 34 actuated, 12 contact rows vs Talos's 38 dofs, 32 actuated, 2 × 4 contact points).
@@ -40,6 +44,10 @@ MIXING_KEYS = (
     "solve.qp",
     "tsid_style",
     "state",
+    "lean_state",
+    "step.qr",
+    "step.qp",
+    "step_reference.qr",
 )
 TSID_KEYS = ("tsid.step", "tsid.dynamics", "tsid.solve")
 
@@ -85,6 +93,7 @@ def main() -> None:
         rounds.append(
             {
                 "load_average": mix.get("load_average"),
+                "load_average_after_tsid": list(os.getloadavg()),
                 "stand": {k: {m: stand[k][m] for m in ("median_us", "p90_us", "p99_us")} for k in MIXING_KEYS},
                 "seesaw": {k: {m: seesaw[k][m] for m in ("median_us", "p90_us", "p99_us")} for k in MIXING_KEYS},
                 "tsid": {k: {m: tsid["talos"][k][m] for m in ("median_us", "p90_us", "p99_us")} for k in TSID_KEYS},
@@ -100,6 +109,7 @@ def main() -> None:
     tsid_step = med(("tsid", "tsid.step"))
     tsid_dyn = med(("tsid", "tsid.dynamics"))
     state = med(("stand", "state"))
+    step = med(("stand", "step.qr"))
     summary = {
         "solve_step_us": {
             "mixing.qr (stand)": ours_solve,
@@ -122,9 +132,31 @@ def main() -> None:
             "tsid.dynamics (Talos)": med(("tsid", "tsid.dynamics"), "p90_us"),
         },
         "p99_note": "p99 on this shared 2-core machine (load average 3-7) is dominated by preemption (ms-scale outliers)",
-        "whole_step_us": {"state + mixing.qr (stand)": state + ours_solve, "tsid.step (Talos)": tsid_step},
+        "whole_step_us": {
+            "step.qr (stand; lean dynamics + build + solve, the controller's tick)": step,
+            "step.qr (seesaw)": med(("seesaw", "step.qr")),
+            "step.qp (stand)": med(("stand", "step.qp")),
+            "step.qp (seesaw)": med(("seesaw", "step.qp")),
+            "step_reference.qr (stand; fast=False)": med(("stand", "step_reference.qr")),
+            "state + mixing.qr (stand; DynamicsState + build + solve, timed apart)": state + ours_solve,
+            "lean_state (stand)": med(("stand", "lean_state")),
+            "tsid.step (Talos)": tsid_step,
+        },
+        "whole_step_p90_us": {
+            "step.qr (stand)": med(("stand", "step.qr"), "p90_us"),
+            "step.qr (seesaw)": med(("seesaw", "step.qr"), "p90_us"),
+            "step.qp (stand)": med(("stand", "step.qp"), "p90_us"),
+            "tsid.step (Talos)": med(("tsid", "tsid.step"), "p90_us"),
+        },
+        "whole_step_p99_us": {
+            "step.qr (stand)": med(("stand", "step.qr"), "p99_us"),
+            "step.qp (stand)": med(("stand", "step.qp"), "p99_us"),
+            "tsid.step (Talos)": med(("tsid", "tsid.step"), "p99_us"),
+        },
         "goal_solve_step_met": ours_solve <= tsid_step - tsid_dyn,
-        "goal_whole_step_met": state + ours_solve <= tsid_step,
+        "goal_whole_step_met": step <= tsid_step,
+        "goal_whole_step_met_seesaw": med(("seesaw", "step.qr")) <= tsid_step,
+        "load_average_per_round": [rd["load_average"] for rd in rounds],
         "note": "medians over rounds of each round's median; same machine, benchmarks alternated",
     }
     out = {"rounds": rounds, "summary": summary, "python": sys.version.split()[0]}

@@ -6,6 +6,8 @@ from ipcontrol.policies.mixing.controller import SUB_POLICIES as SUB_POLICIES
 from ipcontrol.policies.mixing.controller import MixingController as MixingController
 from ipcontrol.policies.mixing.controller import MixingOptions as MixingOptions
 from ipcontrol.policies.mixing.jdot import jdot_v_finite_difference as jdot_v_finite_difference
+from ipcontrol.policies.mixing.lean_tick import MixingDynamics as MixingDynamics
+from ipcontrol.policies.mixing.lean_tick import MixingTickState as MixingTickState
 from ipcontrol.policies.mixing.problem import ActionRows as ActionRows
 from ipcontrol.policies.mixing.problem import Layout as Layout
 from ipcontrol.policies.mixing.problem import MixingProblem as MixingProblem

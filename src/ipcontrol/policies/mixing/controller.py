@@ -33,6 +33,7 @@ from ipcontrol.errors import InvalidChoice, InvalidValue, IPControlError
 from ipcontrol.estimation.kinematic import EstimatedState, KinematicEstimator
 from ipcontrol.policies.base import ControllerContext
 from ipcontrol.policies.mixing.jdot import jdot_v_finite_difference
+from ipcontrol.policies.mixing.lean_tick import MixingDynamics, TickDynamics
 from ipcontrol.policies.mixing.problem import Layout, MixingProblem, dynamics_rows, foot_inequalities
 from ipcontrol.policies.mixing.solve import MixingSolution, QPSolver, check_mode, solve_qr
 from ipcontrol.policies.mixing.subpolicies import (
@@ -155,6 +156,10 @@ class MixingOptions:
         injected_joint_zero_offsets: a *simulated calibration error*: radians added to
             the named joints' encoder readings before the controller's own state
             estimate (the thesis's 0.02 rad ankle zero-offset, §6.1.3).
+        fast: after the settle phase, compute each tick's dynamics on the lean path
+            (:class:`~ipcontrol.policies.mixing.lean_tick.MixingDynamics`, the same
+            values as :class:`DynamicsState` to rounding, ≈ 25 instead of ≈ 115 µs);
+            False: the full :class:`DynamicsState` every tick (the reference).
     """
 
     solve_mode: str = "qr"
@@ -221,6 +226,7 @@ class MixingOptions:
     capture_margin_m: float = 0.01
     kalman_dynamic_cop_s: float = 0.0
     injected_joint_zero_offsets: dict[str, float] = field(default_factory=dict)
+    fast: bool = True
 
     def validate(self, world: World) -> MixingOptions:
         check_mode(self.solve_mode)
@@ -304,6 +310,7 @@ class MixingController:
         o = self.options
         self.dt = control_dt
         self.dynamics = DynamicsModel(world)
+        self.lean = MixingDynamics(self.dynamics) if o.fast else None
         self.stance_pd = JointPDController(world)
         self.enabled = {a: a not in o.disable_adaptation for a in _all_adaptations()}
         m = world.model
@@ -326,6 +333,19 @@ class MixingController:
         self.nc_feet = self.dynamics.constraints.n
         self.layout = Layout(m.nv, self.nc_feet + (1 if self.board_dof >= 0 else 0), m.nu)
         self.foot_cols = dict(self.dynamics.constraints.foot_rows)
+        # S a selection of dofs (joint motors): the dynamics row of each torque, handed
+        # to the solvers with every problem (they need not re-detect it per tick)
+        S = np.asarray(self.dynamics.actuation)
+        nz = S != 0.0
+        self._torque_rows: NDArray[np.intp] | None = None
+        self._row_index: tuple[Layout, NDArray[np.intp], NDArray[np.intp]] | None = None
+        G0, h0 = np.zeros((0, self.layout.n)), np.zeros(0)
+        G0.flags.writeable = h0.flags.writeable = False
+        self._no_inequalities = (G0, h0)  # QR mode: no G x <= h (empty, shared, read-only)
+        if np.all(nz.sum(axis=0) == 1) and np.all(nz.sum(axis=1) <= 1):
+            rows = np.argmax(nz, axis=0).astype(np.intp)
+            if np.all(S[rows, np.arange(S.shape[1])] == 1.0):
+                self._torque_rows = rows
         self.rhs = RHSOffset(m.nv, self.humanoid_dofs)
         self.inertia = InertiaModification(
             o.inertia_offset if self.enabled["inertia_offset"] else 0.0,
@@ -513,7 +533,7 @@ class MixingController:
         self._last_target_x = x
         return np.array([x, c0[1]])
 
-    def _observed_lambda(self, state: EstimatedState, dyn: DynamicsState) -> FloatArray | None:
+    def _observed_lambda(self, state: EstimatedState, dyn: TickDynamics) -> FloatArray | None:
         meas = state.measurement
         if meas is None:
             return None
@@ -535,7 +555,11 @@ class MixingController:
     def compute(self, state: EstimatedState) -> np.ndarray:
         state = self._state(state)
         o = self.options
-        dyn = self.dynamics.state(state.qpos, state.qvel, state.time)
+        dyn: TickDynamics
+        if self.lean is not None and state.time >= o.settle_s:
+            dyn = self.lean.state(state.qpos, state.qvel, state.time)
+        else:
+            dyn = self.dynamics.state(state.qpos, state.qvel, state.time)
         lam_obs = self._observed_lambda(state, dyn)
         board = float(state.qpos[self.board_qadr]) if self.board_qadr >= 0 else 0.0
         com_model = self.com_model.apply(dyn.com[:2])
@@ -543,6 +567,7 @@ class MixingController:
             tau = self.stance_pd.compute(state)
             if state.time >= 0.5 * o.settle_s:
                 tau_obs = state.measurement.joint_torque if state.measurement is not None else tau
+                assert isinstance(dyn, DynamicsState)
                 lam = lam_obs[: self.nc_feet] if lam_obs is not None else dyn.forward(tau).lam
                 self.rhs.add_sample(dyn, tau_obs, lam)
                 cop = dyn.center_of_pressure(lam)
@@ -625,7 +650,7 @@ class MixingController:
         self._plank_ext += gain * self.plank_inertia * (measured - planned)
         self._plank_ext = float(np.clip(self._plank_ext, -200.0, 200.0))
 
-    def _dynamic_cop(self, dyn: DynamicsState, lam_obs: FloatArray) -> FloatArray:
+    def _dynamic_cop(self, dyn: TickDynamics, lam_obs: FloatArray) -> FloatArray:
         """``kalman_dynamic_cop_s``: the part of CoM - CoP that the CoM's acceleration
         makes (linear inverted pendulum: x = p + h ẍ / g = p + h ΔF_xy / F_z), from the
         measured foot forces minus their slow mean (the umbilical's static share
@@ -642,7 +667,7 @@ class MixingController:
         h = float(dyn.com[2] - dyn.support_plane[0][2])
         return np.asarray(h * (f[:2] - self._force_mean) / f[2], dtype=float)
 
-    def _update_hand(self, state: EstimatedState, dyn: DynamicsState, lam_obs: FloatArray | None) -> None:
+    def _update_hand(self, state: EstimatedState, dyn: TickDynamics, lam_obs: FloatArray | None) -> None:
         """The held-plank detector (``hand_detect_nm``): the plank's equation of motion
         with the measured plank acceleration and foot loads leaves the moment of an
         outside agent (and, on a stop, the stop's, so it is judged only off the stops
@@ -691,7 +716,7 @@ class MixingController:
             return self.qp.solve(problem)
         return solve_qr(problem, self.options.dynamics_weight)
 
-    def _switch(self, state: EstimatedState, dyn: DynamicsState, board: float) -> None:
+    def _switch(self, state: EstimatedState, dyn: TickDynamics, board: float) -> None:
         self._switched = True
         self.posture.q_init = state.qpos[self.world.actuated_qpos].copy()
         self.posture.board_init = board
@@ -709,7 +734,7 @@ class MixingController:
             c0, span = float(com_xy[0]), self.pivot_x - float(com_xy[0])
             self.posture.shift = lambda tick: min(max(float((self.balance.last_com_des[0] - c0) / span), -0.5), 2.5)
 
-    def adapted_bias(self, dyn: DynamicsState) -> FloatArray:
+    def adapted_bias(self, dyn: TickDynamics) -> FloatArray:
         """``c`` with the RHS offset and the contact-force integrator's correction."""
         c = np.array(dyn.bias)
         if self.board_dof >= 0 and self._plank_ext and not self._stop:
@@ -723,7 +748,7 @@ class MixingController:
             c += self._jc(dyn).T @ lam_dim
         return c
 
-    def _jc(self, dyn: DynamicsState) -> FloatArray:
+    def _jc(self, dyn: TickDynamics) -> FloatArray:
         if self.board_dof < 0:
             return dyn.jc
         cached = getattr(self, "_jc_cache", None)
@@ -737,9 +762,35 @@ class MixingController:
         self._jc_cache = (dyn, jc)  # holds dyn, so its id is not reused while cached
         return jc
 
+    def _dynamics_rows(self, dyn: TickDynamics, jc: FloatArray, jdot: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """:func:`dynamics_rows` with the inertia offset and the adapted bias, written
+        straight into the rows (S a selection, off-diagonal scale 1: the general
+        path is ``InertiaModification.apply`` + ``dynamics_rows``)."""
+        L = self.layout
+        nv, r = L.nv, L.nv + L.nc
+        idx = self._row_index
+        if idx is None or idx[0] != L:
+            n = r + L.nu
+            act = self.inertia.dofs
+            tr = np.asarray(self._torque_rows)
+            idx = self._row_index = (L, act * n + act, tr * n + r + np.arange(L.nu))
+        _, diag, tau = idx
+        A = np.zeros((r, r + L.nu))
+        A[:nv, :nv] = dyn.mass_matrix
+        Af = A.reshape(-1)
+        if self.inertia.diagonal_offset:
+            Af[diag] += self.inertia.diagonal_offset
+        np.negative(jc.T, out=A[:nv, nv:r])
+        Af[tau] = -1.0
+        A[nv:, :nv] = jc
+        b = np.empty(r)
+        np.subtract(dyn.passive, self.adapted_bias(dyn), out=b[:nv])
+        np.negative(jdot, out=b[nv:])
+        return A, b
+
     def build_problem(
         self,
-        dyn: DynamicsState,
+        dyn: TickDynamics,
         state: EstimatedState,
         com_xy: FloatArray,
         com_vel: FloatArray,
@@ -760,8 +811,11 @@ class MixingController:
             jdot = dyn.jdot_v
         if self.board_dof >= 0:
             jdot = np.concatenate([jdot, [0.0]])
-        M = self.inertia.apply(dyn.mass_matrix)
-        A, b = dynamics_rows(L, M, self.adapted_bias(dyn), dyn.passive, dyn.actuation, jc, jdot)
+        if self._torque_rows is not None and self.inertia.offdiag_scale == 1.0:
+            A, b = self._dynamics_rows(dyn, jc, jdot)
+        else:
+            M = self.inertia.apply(dyn.mass_matrix)
+            A, b = dynamics_rows(L, M, self.adapted_bias(dyn), dyn.passive, dyn.actuation, jc, jdot)
         if self.board_dof >= 0:
             rate = float(state.qvel[self.board_dof])
             at_stop = (
@@ -811,10 +865,12 @@ class MixingController:
                 torque_limits=self.world.torque_limits,
             )
         else:
-            G, h = np.zeros((0, L.n)), np.zeros(0)
-        return MixingProblem(L, (A, b), (("dynamics", L.nv), ("constraints", L.nc)), rows, (G, h))
+            G, h = self._no_inequalities
+        return MixingProblem(
+            L, (A, b), (("dynamics", L.nv), ("constraints", L.nc)), rows, (G, h), torque_rows=self._torque_rows
+        )
 
-    def _record(self, dyn: DynamicsState, sol: MixingSolution | None, com_xy: FloatArray, board: float) -> None:
+    def _record(self, dyn: TickDynamics, sol: MixingSolution | None, com_xy: FloatArray, board: float) -> None:
         r = self._internals
         r["phase"] = 1.0
         r["fallbacks"] = float(self._fallbacks)

@@ -32,6 +32,12 @@ only ≈ 2e-7 accurate, H's condition being ≈ 1e9-1e10; the symmetric indefini
 ``dsysv`` was as accurate as ``dgesv`` and 25 % slower.)  :func:`solve_kkt` is
 checked against the stacked QR and an SVD least-squares reference on seeded states
 (``tests/test_mixing_solve.py``).
+
+Per tick the arithmetic runs in one compiled call when numba is installed
+(:func:`ipcontrol.policies.mixing._kernels.kkt_solve`, :data:`USE_COMPILED`; else the
+NumPy version below, with preallocated buffers), and the τ rows come with the problem
+(:attr:`MixingProblem.torque_rows`, the controller checks S once) instead of being
+re-detected (``tests/test_mixing_lean.py`` compares the two versions).
 """
 
 from __future__ import annotations
@@ -44,11 +50,17 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from ipcontrol.errors import SimulationError
+from ipcontrol.policies.mixing import _kernels
 from ipcontrol.policies.mixing.problem import Layout, MixingProblem
 
 FloatArray = NDArray[np.float64]
 
 _dgesv = scipy.linalg.lapack.dgesv
+
+USE_COMPILED: bool = _kernels.AVAILABLE
+"""Run :func:`solve_kkt`'s arithmetic in the compiled kernel
+(:func:`ipcontrol.policies.mixing._kernels.kkt_solve`) when numba is installed; False:
+its NumPy version (the same operations; tests compare the two)."""
 
 
 class _Structure:
@@ -78,6 +90,12 @@ def torque_rows(problem: MixingProblem) -> NDArray[np.intp] | None:
     L = problem.layout
     A, _ = problem.equality
     s = _cache.get(L)
+    given = problem.torque_rows
+    if given is not None:
+        # the builder's own structure (it checked once that S is a selection)
+        if s is None or s.n_eq != A.shape[0] or (s.rows is not given and not np.array_equal(s.rows, given)):
+            _cache[L] = _Structure(L, given, A.shape[0])
+        return given
     if s is not None and s.matches(A):
         return s.rows
     T = A[:, L.tau]
@@ -160,10 +178,110 @@ def normal_matrix(r: Reduced, rho: float, out: FloatArray | None = None) -> tupl
     return H, g
 
 
+class _Workspace:
+    """Buffers of :func:`solve_kkt` for one problem shape (refilled every solve)."""
+
+    def __init__(self, nr: int, k: int, nu: int, m: int) -> None:
+        self.Z = np.empty((k + nu, nr))  # [w_i J_i,y ; ρ_e T]
+        self.z = np.empty(k + nu)  # [w_i U_i ; ρ_e t0]
+        n = nr + m
+        self.K = K = np.zeros((n, n))  # [H Cᵀ; C -I/w_d²]
+        self.rhs = np.empty(n)
+        self.T = np.empty((nu, nr))
+        step = (n + 1) * K.itemsize
+        # strided views of K's diagonal (H's part, the multipliers' part) and C's block
+        self.h_diag = np.lib.stride_tricks.as_strided(K, shape=(nr,), strides=(step,))
+        self.m_diag = np.lib.stride_tricks.as_strided(K[nr:, nr:], shape=(m,), strides=(step,))
+        self.H = K[:nr, :nr]
+        self.C = K[nr:, :nr]
+        self.Ct = K[:nr, nr:]
+        self.M0 = K[nr:, nr:]
+
+
+_workspaces: dict[tuple[int, int, int, int], _Workspace] = {}
+
+
 def solve_kkt(problem: MixingProblem, dynamics_weight: float = 1e4) -> FloatArray | None:
     """x minimizing the weighted least squares of ``solve_qr`` (see the module
     docstring), or None when the equality rows do not have the τ-selection structure
     (the caller then uses the stacked QR)."""
+    out = solve_kkt_residual(problem, dynamics_weight)
+    return None if out is None else out[0]
+
+
+def solve_kkt_residual(problem: MixingProblem, dynamics_weight: float = 1e4) -> tuple[FloatArray, float | None] | None:
+    """:func:`solve_kkt`'s x and, from the compiled kernel, the dynamics residual
+    ``max |A x - b|`` (None: not computed).
+
+    The weighted rows over y and ``ρ_e T`` are written into one preallocated buffer
+    Z, so H = ZᵀZ + ρ² I and g = Zᵀz are one product each, and the KKT matrix is
+    refilled in place (no per-tick concatenation)."""
+    rows = torque_rows(problem)
+    if rows is None:
+        return None
+    L = problem.layout
+    nr = L.nv + L.nc
+    active = [p for p in problem.policies if p.weight > 0]
+    for p in active:
+        if p.acts_on_torque or (p.acts_on_torque is None and p.jacobian[:, nr:].any()):
+            x = _solve_kkt_reduced(problem, dynamics_weight)  # a sub-policy acts on τ
+            return None if x is None else (x, None)
+    keep = _cache[L].keep
+    A, b = problem.equality
+    rho = problem.regularization
+    wd2 = dynamics_weight * dynamics_weight
+    kappa = wd2 / (wd2 + rho * rho)
+    rho_e = math.sqrt(wd2 * rho * rho / (wd2 + rho * rho))
+    if USE_COMPILED and active:
+        Js = tuple(np.ascontiguousarray(p.jacobian, dtype=float) for p in active)
+        Us = tuple(np.ascontiguousarray(p.desired, dtype=float) for p in active)
+        w = np.array([p.weight for p in active])
+        try:
+            x, res = _kernels.kkt_solve(Js, Us, w, A, b, rows, keep, rho, rho_e, kappa, wd2)
+            return x, float(res)
+        except np.linalg.LinAlgError as exc:
+            raise SimulationError(f"the mixing KKT system is singular ({exc})") from exc
+    k = sum(len(p.desired) for p in active)
+    m = len(keep)
+    key = (nr, k, L.nu, m)
+    ws = _workspaces.get(key)
+    if ws is None:
+        ws = _workspaces[key] = _Workspace(nr, k, L.nu, m)
+    Z, z, K, rhs = ws.Z, ws.z, ws.K, ws.rhs
+    r = 0
+    for p in active:
+        kk = len(p.desired)
+        np.multiply(p.jacobian[:, :nr], p.weight, out=Z[r : r + kk])
+        np.multiply(p.desired, p.weight, out=z[r : r + kk])
+        r += kk
+    Ay = A[:, :nr]
+    T = np.take(Ay, rows, axis=0, out=ws.T)
+    t0 = b[rows]
+    np.multiply(T, rho_e, out=Z[r:])
+    np.multiply(t0, rho_e, out=z[r:])
+    np.matmul(Z.T, Z, out=ws.H)
+    ws.h_diag += rho * rho
+    C = np.take(Ay, keep, axis=0, out=ws.C)
+    ws.Ct[...] = C.T
+    ws.M0[...] = 0.0  # (dgesv overwrites K with its LU factors)
+    ws.m_diag[...] = -1.0 / wd2
+    np.matmul(Z.T, z, out=rhs[:nr])
+    rhs[nr:] = b[keep]
+    # LU with partial pivoting; K is symmetric, so K.T is the Fortran-ordered K
+    _lu, _piv, sol, info = _dgesv(K.T, rhs, overwrite_a=1, overwrite_b=1)
+    if info != 0:
+        raise SimulationError(f"the mixing KKT system is singular (LAPACK dgesv info={info})")
+    x = np.empty(L.n)
+    y = x[:nr]
+    y[:] = sol[:nr]
+    np.matmul(T, y, out=x[nr:])
+    x[nr:] -= t0
+    x[nr:] *= kappa
+    return x, None
+
+
+def _solve_kkt_reduced(problem: MixingProblem, dynamics_weight: float) -> FloatArray | None:
+    """:func:`solve_kkt` through :func:`reduce_torques` (also when a sub-policy acts on τ)."""
     r = reduce_torques(problem, dynamics_weight)
     if r is None:
         return None

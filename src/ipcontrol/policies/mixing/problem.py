@@ -60,6 +60,8 @@ class ActionRows(NamedTuple):
         desired: U_des (k,).
         weight: w >= 0 (rows are multiplied by w, so the cost is Σ w² |U_err|²).
         units: the unit of the action error (for reports).
+        acts_on_torque: whether ``jacobian`` has non-zero τ columns, when the
+            sub-policy knows (None: the solvers look).
     """
 
     name: str
@@ -67,6 +69,7 @@ class ActionRows(NamedTuple):
     desired: FloatArray
     weight: float
     units: str = ""
+    acts_on_torque: bool | None = None
 
     def error(self, x: FloatArray) -> FloatArray:
         """``U_err`` at x."""
@@ -84,6 +87,9 @@ class MixingProblem:
         policies: the weighted sub-policy rows.
         inequality: ``G x <= h`` (QP mode only; empty arrays if none).
         regularization: weight of the small ``|x|`` rows that make the solution unique.
+        torque_rows: the equality rows ``... - τ_j = b_j``, one per torque in torque
+            order, when the builder knows S is a selection of dofs (the controller
+            checks it once); None: the solvers detect the structure themselves.
     """
 
     layout: Layout
@@ -92,6 +98,7 @@ class MixingProblem:
     policies: tuple[ActionRows, ...]
     inequality: tuple[FloatArray, FloatArray]
     regularization: float = 1e-3
+    torque_rows: NDArray[np.intp] | None = None
 
     def action_errors(self, x: FloatArray) -> dict[str, FloatArray]:
         """Each sub-policy's ``U_err`` at x."""

@@ -5,6 +5,7 @@ programming problem")."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping
 from typing import NamedTuple
 
 import numpy as np
@@ -12,8 +13,8 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from ipcontrol.errors import InvalidChoice, SimulationError
-from ipcontrol.policies.mixing.fast import reduce_torques, solve_kkt, torque_rows
-from ipcontrol.policies.mixing.problem import MixingProblem
+from ipcontrol.policies.mixing.fast import reduce_torques, solve_kkt_residual, torque_rows
+from ipcontrol.policies.mixing.problem import ActionRows, MixingProblem
 
 FloatArray = NDArray[np.float64]
 _dgeqrf = scipy.linalg.lapack.dgeqrf
@@ -27,6 +28,35 @@ SOLVE_MODES: tuple[str, ...] = ("qr", "qp")
 (§4.3.3); ``qp``: dynamics as equalities, CoP/friction/torque limits as inequalities."""
 
 
+class ActionErrors(Mapping[str, FloatArray]):
+    """Each sub-policy's ``U_err = J x - U`` at a solution, by name; each is computed
+    on first access and kept (the controller's trace reads three of them a tick)."""
+
+    __slots__ = ("_done", "_policies", "_x")
+
+    def __init__(self, policies: tuple[ActionRows, ...], x: FloatArray) -> None:
+        self._policies = policies
+        self._x = x
+        self._done: dict[str, FloatArray] = {}
+
+    def __getitem__(self, name: str) -> FloatArray:
+        out = self._done.get(name)
+        if out is None:
+            for p in self._policies:
+                if p.name == name:
+                    out = self._done[name] = p.error(self._x)
+                    break
+            else:
+                raise KeyError(name)
+        return out
+
+    def __iter__(self) -> Iterator[str]:
+        return iter([p.name for p in self._policies])
+
+    def __len__(self) -> int:
+        return len(self._policies)
+
+
 class MixingSolution(NamedTuple):
     """The solved x = [q̈, λ, τ] and how well it satisfies each part.
 
@@ -35,7 +65,7 @@ class MixingSolution(NamedTuple):
         qacc, lam, tau: its blocks.
         mode: the solve mode.
         dynamics_residual: ``A_eq x - b_eq`` (max abs) [N, N·m, m/s²].
-        action_errors: each sub-policy's ``U_err``.
+        action_errors: each sub-policy's ``U_err`` (:class:`ActionErrors`, computed on access).
         iterations: solver iterations (QP; 0 for QR).
     """
 
@@ -45,7 +75,7 @@ class MixingSolution(NamedTuple):
     tau: FloatArray
     mode: str
     dynamics_residual: float
-    action_errors: dict[str, FloatArray]
+    action_errors: Mapping[str, FloatArray]
     iterations: int
 
 
@@ -72,16 +102,20 @@ def _stack(problem: MixingProblem, dynamics_weight: float) -> tuple[FloatArray, 
     return np.vstack(blocks), np.concatenate(rhs)
 
 
-def _finish(problem: MixingProblem, x: FloatArray, mode: str, iterations: int) -> MixingSolution:
+def _finish(
+    problem: MixingProblem, x: FloatArray, mode: str, iterations: int, residual: float | None = None
+) -> MixingSolution:
     L = problem.layout
+    if residual is None:
+        residual = float(np.max(np.abs(problem.dynamics_residual(x)))) if len(problem.equality[1]) else 0.0
     return MixingSolution(
         x=x,
         qacc=x[L.qacc],
         lam=x[L.lam],
         tau=x[L.tau],
         mode=mode,
-        dynamics_residual=float(np.max(np.abs(problem.dynamics_residual(x)))) if len(problem.equality[1]) else 0.0,
-        action_errors=problem.action_errors(x),
+        dynamics_residual=residual,
+        action_errors=ActionErrors(problem.policies, x),
         iterations=iterations,
     )
 
@@ -125,9 +159,9 @@ def solve_qr(
     if method not in QR_METHODS:
         raise InvalidChoice("QR solve method", method, QR_METHODS)
     if method == "kkt":
-        x = solve_kkt(problem, dynamics_weight)
-        if x is not None:
-            return _finish(problem, x, "qr", 0)
+        out = solve_kkt_residual(problem, dynamics_weight)
+        if out is not None:
+            return _finish(problem, out[0], "qr", 0, out[1])
     rows = _torque_rows(problem) if eliminate_torques else None
     if rows is None:
         A, b = _stack(problem, dynamics_weight)

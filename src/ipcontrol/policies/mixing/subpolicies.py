@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 
 from ipcontrol.dynamics import DynamicsState
 from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.policies.mixing.lean_tick import MixingTickState
 from ipcontrol.policies.mixing.problem import ActionRows, Layout
 from ipcontrol.world.world import World
 
@@ -60,7 +61,7 @@ class MixingTick:
             builder (None: read from ``state``; see :meth:`plane`).
     """
 
-    state: DynamicsState
+    state: DynamicsState | MixingTickState
     layout: Layout
     foot_cols: dict[str, slice]
     com_xy: FloatArray
@@ -100,6 +101,11 @@ def _plane_tangent_rows(normal: FloatArray) -> FloatArray:
     s = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
     y0, y1, y2 = y0 / s, y1 / s, y2 / s
     return np.array([[y1 * n2 - y2 * n1, y2 * n0 - y0 * n2, y0 * n1 - y1 * n0], [y0, y1, y2]])
+
+
+def _sign(x: float) -> int:
+    """``int(np.sign(x))`` for a float (0 for NaN)."""
+    return (x > 0) - (x < 0)
 
 
 def _skew(v: FloatArray) -> FloatArray:
@@ -235,26 +241,34 @@ class LumpedMassBalance:
 
     def rows(self, tick: MixingTick) -> ActionRows:
         st = tick.state
-        gv = st.gravity
-        g = math.sqrt(float(gv @ gv))
+        g0, g1, g2 = st.gravity.tolist()
+        g = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
         c_des = self.target(tick) if self.target is not None else tick.com_xy
-        self.last_com_des = np.asarray(c_des, dtype=float).copy()
-        a = -self.kp * (tick.com_xy - c_des) - self.kd * tick.com_vel_xy
-        cop = tick.com_xy - (tick.com_height / g) * a
+        self.last_com_des = np.array(c_des, dtype=float)
+        # a = -kp (c - c_des) - kd ċ and the LIPM CoP c - (h/g) a, in Python floats (the
+        # same IEEE arithmetic as numpy's on these 2-vectors, without its per-call cost)
+        (cx, cy), (dx, dy), (vx, vy) = tick.com_xy.tolist(), self.last_com_des.tolist(), tick.com_vel_xy.tolist()
+        kp, kd, hg = self.kp, self.kd, tick.com_height / g
+        a0, a1 = -kp * (cx - dx) - kd * vx, -kp * (cy - dy) - kd * vy
+        # the planning below in Python floats (the same IEEE arithmetic as on numpy
+        # scalars and 2-vectors, without their per-operation cost)
+        cop0, cop1 = cx - hg * a0, cy - hg * a1
         corners = st.support_corners[:, :2]  # the box of the support polygon = the box of its corners
-        lo = corners.min(axis=0) + self.support_margin
-        hi = corners.max(axis=0) - self.support_margin
-        hi = np.maximum(hi, lo)
+        (m0, m1), (x0, x1) = corners.min(axis=0).tolist(), corners.max(axis=0).tolist()
+        sm = self.support_margin
+        lo0, lo1 = m0 + sm, m1 + sm
+        hi0, hi1 = max(x0 - sm, lo0), max(x1 - sm, lo1)
         self.last_pivot_rule = 0
+        px = self.pivot_x
         if self.plank_gain > 0 and not tick.board_held:
             side = tick.board_side
-            if side != 0 and side * (float(c_des[0]) - self.pivot_x) > 0:
+            if side != 0 and side * (dx - px) > 0:
                 # resting on the stop the desired CoM is on: keep the stop loaded
-                edge = self.pivot_x + side * self.pivot_margin
+                edge = px + side * self.pivot_margin
                 if side > 0:
-                    lo = np.array([max(lo[0], min(edge, hi[0])), lo[1]])
+                    lo0 = max(lo0, min(edge, hi0))
                 else:
-                    hi = np.array([min(hi[0], max(edge, lo[0])), hi[1]])
+                    hi0 = min(hi0, max(edge, lo0))
                 self.last_pivot_rule = side
                 if self.capture_gain > 0:
                     # keep the capture point ξ = c + ċ/ω on the stop's side of the edge
@@ -262,63 +276,57 @@ class LumpedMassBalance:
                     # it, d(dist)/dt ≥ -capture_gain·ω·dist, since beyond it no CoP the
                     # rule allows stops the CoM before it tips the plank
                     omega = math.sqrt(g / max(tick.com_height, 1e-6))
-                    xi = float(tick.com_xy[0]) + float(tick.com_vel_xy[0]) / omega
+                    xi = cx + vx / omega
                     dist = side * (xi - (edge + side * self.capture_margin))
-                    if side * (float(cop[0]) - xi) > self.capture_gain * dist:
-                        cop = cop.copy()
-                        cop[0] = xi + side * self.capture_gain * dist
+                    if side * (cop0 - xi) > self.capture_gain * dist:
+                        cop0 = xi + side * self.capture_gain * dist
             elif side == 0:
-                cop = cop.copy()
-                target = int(np.sign(float(c_des[0]) - self.pivot_x))
+                target = _sign(dx - px)
+                rate = tick.board_rate
                 if self.transit_kp > 0 and target:
                     # carry the plank to the target stop: the CoP that gives it a PD
                     # acceleration towards a point just past the stop (the CoM is left
                     # to drift; it cannot be steered without turning the plank)
                     goal = target * (self.plank_limit + self.transit_overshoot)
-                    acc = self.transit_kp * (goal - tick.board_angle) - self.transit_kd * tick.board_rate
+                    acc = self.transit_kp * (goal - tick.board_angle) - self.transit_kd * rate
                     to_go = target * (target * self.plank_limit - tick.board_angle)
                     if self.land_rate > 0 and to_go < self.land_zone:
                         # the last land_zone rad: come down on the stop at land_rate
-                        acc = -self.transit_kd * (tick.board_rate - target * self.land_rate)
+                        acc = -self.transit_kd * (rate - target * self.land_rate)
                     # within transit_cop_max of the pivot, widened to reach the CoM (a CoM
                     # far from the pivot is not left to fall for the plank's sake)
-                    c = float(tick.com_xy[0])
-                    cop[0] = float(
-                        np.clip(
-                            self.pivot_x + self.plank_gain * acc,
-                            min(self.pivot_x - self.transit_cop_max, c),
-                            max(self.pivot_x + self.transit_cop_max, c),
-                        )
+                    cop0 = min(
+                        max(px + self.plank_gain * acc, min(px - self.transit_cop_max, cx)),
+                        max(px + self.transit_cop_max, cx),
                     )
                     self.last_pivot_rule = 3 * target
                 else:
-                    cop[0] -= self.plank_gain * self.plank_damping * tick.board_rate
+                    cop0 -= self.plank_gain * self.plank_damping * rate
                 # the stop the plank is heading for (it may be pushed to the other one)
-                heading = int(np.sign(tick.board_rate)) if abs(tick.board_rate) > 0.02 else target
+                heading = _sign(rate) if abs(rate) > 0.02 else target
                 to_go = heading * (heading * self.plank_limit - tick.board_angle) if heading else math.inf
                 landing = self.land_rate > 0 and to_go < self.land_zone
                 if landing and self.transit_kp <= 0:
                     # the last land_zone rad: come down on the stop at land_rate
-                    acc = -max(self.transit_kd, 16.0) * (tick.board_rate - heading * self.land_rate)
-                    cop[0] = self.pivot_x + float(
-                        np.clip(self.plank_gain * acc, -self.transit_cop_max, self.transit_cop_max)
-                    )
+                    acc = -max(self.transit_kd, 16.0) * (rate - heading * self.land_rate)
+                    cop0 = px + min(max(self.plank_gain * acc, -self.transit_cop_max), self.transit_cop_max)
                     self.last_pivot_rule = 4 * heading
                 elif target and self.transit_kp <= 0:
                     # the plank is on its way to the stop the desired CoM is over: keep
                     # it going (no CoP back across the pivot, which would rock it back)
-                    edge = self.pivot_x + target * self.transit_margin
+                    edge = px + target * self.transit_margin
                     if target > 0:
-                        lo = np.array([max(lo[0], min(edge, hi[0])), lo[1]])
+                        lo0 = max(lo0, min(edge, hi0))
                     else:
-                        hi = np.array([min(hi[0], max(edge, lo[0])), hi[1]])
+                        hi0 = min(hi0, max(edge, lo0))
                     self.last_pivot_rule = 2 * target
-        cop = np.clip(cop, lo, hi)
+        # clipped into the box (np.clip: minimum(maximum(cop, lo), hi))
+        cop0, cop1 = min(max(cop0, lo0), hi0), min(max(cop1, lo1), hi1)
         if self.plank_gain > 0 and self.land_blend > 0:
             # after the plank lands on a stop, hand the lateral CoP back from the transit
             # plan to the CoM policy over land_blend seconds (no step in the load split)
             if tick.board_side == 0:
-                self._free_cop = float(cop[0])
+                self._free_cop = cop0
                 self._landed_at = None
             elif self._free_cop is not None:
                 if self._landed_at is None:
@@ -327,8 +335,8 @@ class LumpedMassBalance:
                 if beta >= 1.0:
                     self._free_cop = None
                 else:
-                    cop = cop.copy()
-                    cop[0] = float(np.clip((1 - beta) * self._free_cop + beta * cop[0], lo[0], hi[0]))
+                    cop0 = min(max((1 - beta) * self._free_cop + beta * cop0, lo0), hi0)
+        cop = np.array([cop0, cop1])
         o, n = tick.plane()
         # the CoP point on the support plane (in Python floats: the same IEEE arithmetic
         # as on numpy scalars, without their per-operation overhead)
@@ -360,7 +368,7 @@ class LumpedMassBalance:
             uo = self.orientation_kp * err - self.orientation_kd * pelvis_rate
             J = np.vstack([J, self.orientation_scale * Jo])
             U = np.concatenate([U, self.orientation_scale * uo])
-        return ActionRows(self.name, J, U, self.weight, "N·m" if self.mode == "cop" else "N, N·m")
+        return ActionRows(self.name, J, U, self.weight, "N·m" if self.mode == "cop" else "N, N·m", False)
 
 
 def mirror_map(world: World) -> tuple[np.ndarray, np.ndarray]:
@@ -445,6 +453,7 @@ class BodyPosture:
     name: str = "posture"
     last_alpha: float = 0.0
     _template: tuple[tuple[object, ...], FloatArray] | None = field(default=None, repr=False, compare=False)
+    _all: tuple[np.ndarray, int, bool] | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         check_weight(self.name, self.weight)
@@ -490,20 +499,53 @@ class BodyPosture:
 
     def rows(self, tick: MixingTick) -> ActionRows:
         shift = float(self.shift(tick)) if self.shift is not None and self.shift_pose is not None else 0.0
-        q_des = self.reference_pose(tick.board_angle, shift)
         j = self.joints
-        slope = self.reference_slope(shift) if self.follow_rate else np.zeros(len(q_des))
-        u = -self.kp * (tick.joint_pos[j] - q_des[j]) - self.kd * (tick.joint_vel[j] - slope[j] * tick.board_rate)
         L = tick.layout
         J = self._selection(L).copy()
+        if not self._mirrored():
+            # a fixed reference: q_des = q_init, dq_des/dθ = 0 (the same values as the
+            # general formula below, with fewer array operations)
+            self.last_alpha = 0.0
+            q0 = self.q_init
+            if self._all_joints(len(q0)):
+                u = -self.kp * (tick.joint_pos - q0) - self.kd * tick.joint_vel
+            else:
+                u = -self.kp * (tick.joint_pos[j] - q0[j]) - self.kd * tick.joint_vel[j]
+            return ActionRows(
+                self.name, J, u, self.weight, "rad/s²" if self.mode == "acceleration" else "N·m", self.mode == "torque"
+            )
+        # reference_pose and reference_slope with the two ends computed once
+        alpha = min(max(float((tick.board_angle - self.board_init) / (-2.0 * self.board_init)), 0.0), 1.0)
+        self.last_alpha = alpha
+        left, right = self._ends(shift)
+        q_des = (1 - alpha) * left + alpha * right
+        slope = (right - left) / (-2.0 * self.board_init) if self.follow_rate else np.zeros(len(q_des))
+        if self._all_joints(len(q_des)):  # (j = all joints in order: no fancy indexing)
+            u = -self.kp * (tick.joint_pos - q_des) - self.kd * (tick.joint_vel - slope * tick.board_rate)
+            if self.mode == "acceleration" and self.board_dof >= 0 and self.follow_rate:
+                J[:, L.qacc.start + self.board_dof] = -slope
+                return ActionRows(self.name, J, u, self.weight, "rad/s²", False)
+            slope_j = slope
+        else:
+            u = -self.kp * (tick.joint_pos[j] - q_des[j]) - self.kd * (tick.joint_vel[j] - slope[j] * tick.board_rate)
+            slope_j = slope[j]
         if self.mode == "acceleration":
             if self.board_dof >= 0 and self.follow_rate:
                 # q̈_j - (dq_des/dθ)_j θ̈: follow whatever acceleration the plank gets
-                J[:, L.qacc.start + self.board_dof] = -slope[j]
+                J[:, L.qacc.start + self.board_dof] = -slope_j
             units = "rad/s²"
         else:
             units = "N·m"
-        return ActionRows(self.name, J, u, self.weight, units)
+        return ActionRows(self.name, J, u, self.weight, units, self.mode == "torque")
+
+    def _all_joints(self, n: int) -> bool:
+        """Whether ``joints`` is 0, 1, ..., n-1 (all actuated joints in order; cached
+        per joints array)."""
+        j = self.joints
+        cached = self._all
+        if cached is None or cached[0] is not j or cached[1] != n:
+            cached = self._all = (j, n, len(j) == n and bool(np.array_equal(j, np.arange(n))))
+        return cached[2]
 
     def _selection(self, L: Layout) -> FloatArray:
         """The constant part of the rows' Jacobian -- the selection of q̈_j (or τ_j) --
@@ -556,8 +598,8 @@ class StaticContactLoad:
             c = L.nv + tick.foot_cols[side].start + 3
             J[i, c : c + 3] = tick.state.sole_mat[side][:, k]
         if self.mode == "each":
-            return ActionRows(self.name, J, np.full(2, self.value), self.weight, "N·m")
-        return ActionRows(self.name, (J[0] - J[1])[None, :], np.array([self.value]), self.weight, "N·m")
+            return ActionRows(self.name, J, np.full(2, self.value), self.weight, "N·m", False)
+        return ActionRows(self.name, (J[0] - J[1])[None, :], np.array([self.value]), self.weight, "N·m", False)
 
 
 def joint_indices(world: World, names: Sequence[str] | None) -> np.ndarray:
@@ -622,4 +664,4 @@ class BoardMotion:
         else:
             u = -self.kp * (tick.board_angle - target) - self.kd * rate
         weight = self.weight
-        return ActionRows(self.name, J, np.array([u]), weight, "rad/s²")
+        return ActionRows(self.name, J, np.array([u]), weight, "rad/s²", False)
