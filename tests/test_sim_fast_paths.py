@@ -4,7 +4,8 @@
   draws per tick) against the group-by-group computation it replaced;
 - ``Plant.step`` right after ``Plant.refresh`` (the first physics step reuses the
   refreshed position and velocity stages) against ``mj_step``;
-- the trial's trace row (written in place) against the trace's own meaning.
+- the trial's trace row (written in place) against the trace's own meaning, and its
+  measurement columns (one concatenation) against the group-by-group writes.
 """
 
 from __future__ import annotations
@@ -281,3 +282,40 @@ def test_plant_reports_simulator_warnings() -> None:
     plant.data.qvel[0] = np.nan
     plant.step(np.zeros(plant.world.nu))
     assert plant.unstable()
+
+
+def test_measurement_row_write_equals_group_by_group() -> None:
+    from ipcontrol.sim.runner import _RowLayout
+
+    world = World.load("bongo", "ideal")
+    sensors = SensorSuite(world, TrialConfig(task="bongo"), np.random.default_rng(4))
+    layout = _RowLayout(world, 3)
+    data = world.new_data()
+    for q, v, t in _states(world, 4, 9):
+        data.qpos[:], data.qvel[:], data.time = q, v, t
+        mujoco.mj_forward(world.model, data)
+        meas = sensors.read(data)
+        fast, ref = np.full(layout.width, np.nan), np.full(layout.width, np.nan)
+        layout.write_measurement(fast, meas)
+        layout.write_measurement_by_group(ref, meas)
+        np.testing.assert_array_equal(fast, ref)  # the same values, the other columns untouched (NaN)
+        assert np.isfinite(fast[layout.measurement]).all()
+
+
+def test_noise_blocks_continue_the_stream_across_blocks() -> None:
+    """Readings drawn from blocks equal one ``standard_normal`` call per tick, also
+    across a block boundary (a small block forces several)."""
+    world = World.load("stand", "ideal")
+    config = TrialConfig(task="stand")
+    blocked = SensorSuite(world, config, np.random.default_rng(5))
+    blocked.NOISE_BLOCK_TICKS = 3
+    per_tick = SensorSuite(world, config, np.random.default_rng(5))
+    per_tick.NOISE_BLOCK_TICKS = 1
+    data = world.new_data()
+    for q, v, t in _states(world, 8, 2):
+        data.qpos[:], data.qvel[:], data.time = q, v, t
+        mujoco.mj_forward(world.model, data)
+        a, b = blocked.read(data), per_tick.read(data)
+        np.testing.assert_array_equal(a.joint_vel, b.joint_vel)
+        np.testing.assert_array_equal(a.imu_quat, b.imu_quat)
+        np.testing.assert_array_equal(a.foot_force, b.foot_force)

@@ -102,6 +102,16 @@ class KinematicEstimator:
         self._quats = np.zeros((3, 4))
         self._pelvis = int(m.jnt_bodyid[m.joint("root").id])
         self._closed_form = self._free_root_blocks()
+        # persistent views of the per-tick inputs and outputs on the kinematics' MjData
+        # (MjData's attributes make a new array wrapper on every access)
+        d = self.data
+        self._qpos, self._qvel = d.qpos, d.qvel
+        self._torso_xquat = d.xquat[self._torso]
+        self._torso_xmat = d.xmat[self._torso].reshape(3, 3)
+        self._pelvis_xmat = d.xmat[self._pelvis].reshape(3, 3)
+        self._support_xpos = d.xpos[world.support_body]
+        self._support_xmat = d.xmat[world.support_body].reshape(3, 3)
+        self._sole_xpos = [d.site_xpos[sid] for sid, _ in self._soles]
 
     def _free_root_blocks(self) -> bool:
         """Whether the root's Jacobian blocks have the free joint's closed form:
@@ -160,7 +170,7 @@ class KinematicEstimator:
         w, m, d = self.world, self.world.model, self.data
         self.kinematics.invalidate()
         # built in place on the kinematics' MjData, copied to ``out`` at the end
-        qpos, qvel = d.qpos, d.qvel
+        qpos, qvel = self._qpos, self._qvel
         qpos[:] = self._q0_root
         qvel[:] = 0.0
         qpos[self._aq] = meas.joint_pos
@@ -172,18 +182,18 @@ class KinematicEstimator:
         #    (kinematics with the pelvis at the origin, unrotated)
         mujoco.mj_kinematics(m, d)
         trunk, inv, pelvis = self._quats
-        trunk[:] = d.xquat[self._torso]  # torso orientation relative to pelvis
+        trunk[:] = self._torso_xquat  # torso orientation relative to pelvis
         mujoco.mju_negQuat(inv, trunk)
         mujoco.mju_mulQuat(pelvis, meas.imu_quat, inv)
         mujoco.mju_normalize4(pelvis)
         qpos[rq + 3 : rq + 7] = pelvis
         # 2) position: soles where the stance put them on their (estimated) support
         mujoco.mj_kinematics(m, d)
-        hp, hm = d.xpos[w.support_body], d.xmat[w.support_body].reshape(3, 3)
+        hp, hm = self._support_xpos, self._support_xmat
         shift = np.zeros(3)
-        for sid, p_support in self._soles:
+        for (_sid, p_support), site_xpos in zip(self._soles, self._sole_xpos, strict=True):
             target = hp + hm @ p_support
-            shift += target - d.site_xpos[sid]
+            shift += target - site_xpos
         qpos[rq : rq + 3] = shift / len(self._soles)
         # 3) velocities: gyro through the torso Jacobian; soles move with the support
         #    (the root's velocity is still zero here)
@@ -191,19 +201,20 @@ class KinematicEstimator:
         mujoco.mj_comPos(m, d)
         jacp, jacr = self._jacp, self._jacr
         mujoco.mj_jacBody(m, d, None, jacr, self._torso)
-        omega_world = d.xmat[self._torso].reshape(3, 3) @ meas.imu_gyro
+        omega_world = self._torso_xmat @ meas.imu_gyro
         ang = slice(rv + 3, rv + 6)
         lin = slice(rv, rv + 3)
         if self._closed_form:
             # jacr[:, ang] is the pelvis rotation R: its inverse is Rᵀ
-            qvel[ang] = d.xmat[self._pelvis].reshape(3, 3).T @ (omega_world - jacr @ qvel)
+            qvel[ang] = self._pelvis_xmat.T @ (omega_world - jacr @ qvel)
             # jacp[:, lin] is the identity for every sole: least squares = the mean
             total = np.zeros(3)
-            for sid, _ in self._soles:
+            support = w.support_body
+            for (sid, _), site_xpos in zip(self._soles, self._sole_xpos, strict=True):
                 mujoco.mj_jacSite(m, d, jacp, None, sid)
                 total -= jacp @ qvel
-                if w.support_body:
-                    mujoco.mj_jac(m, d, jacp, None, d.site_xpos[sid], w.support_body)
+                if support:
+                    mujoco.mj_jac(m, d, jacp, None, site_xpos, support)
                     total += jacp @ qvel
             qvel[lin] = total / len(self._soles)
         else:

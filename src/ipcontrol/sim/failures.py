@@ -77,6 +77,16 @@ def foot_status(world: World, data: mujoco.MjData, forces: np.ndarray, moments: 
     return FootStatus(vals[0], cop, vals[1], vals[2], vals[3], vals[4], vals[5])
 
 
+def _below(values: np.ndarray, limit: float) -> bool:
+    """``(values < limit).any()``."""
+    return any(v < limit for v in values.tolist())
+
+
+def _above(values: np.ndarray, limit: float) -> bool:
+    """``(values > limit).any()``."""
+    return any(v > limit for v in values.tolist())
+
+
 class FailureDetector:
     """Checks the failure conditions every control tick.
 
@@ -118,19 +128,21 @@ class FailureDetector:
                 or self._board_normal_load(data) < th.roller_min_normal_force_n
             ):
                 return "roller_unloaded"
+        # per-foot comparisons on Python floats: ``(a < t).any()`` for two feet, NaN
+        # comparing False as in NumPy, without two array operations per check
         if w.plant == "ideal":
-            if (feet.normal_force < th.min_normal_force_n).any():
+            if _below(feet.normal_force, th.min_normal_force_n):
                 return "foot_lifted"
-            if (feet.cop_margin < th.cop_margin_m).any():
+            if _below(feet.cop_margin, th.cop_margin_m):
                 return "foot_rolled"
-            if (feet.tangential_ratio > th.friction_coefficient).any():
+            if _above(feet.tangential_ratio, th.friction_coefficient):
                 return "foot_slipped"
         else:
-            if (feet.lift > th.foot_lift_m).any():
+            if _above(feet.lift, th.foot_lift_m):
                 return "foot_lifted"
-            if (feet.tilt > self.tilt_limit).any():
+            if _above(feet.tilt, self.tilt_limit):
                 return "foot_rolled"
-            if (feet.slip > th.foot_slip_m).any():
+            if _above(feet.slip, th.foot_slip_m):
                 return "foot_slipped"
         return None
 

@@ -6,7 +6,9 @@ Per control tick (1 kHz by default):
 2. the sensors are read and corrupted (noise, bias, scale, delay, zero offsets);
 3. the estimator rebuilds the controller's view of the state; the controller
    returns joint torques (this is the timed "control tick");
-4. the failure detector checks the true state; the tick is recorded;
+4. the failure detector checks the true state; the tick is recorded (foot status, sole
+   CoPs and prop state from the compiled monitors of :mod:`ipcontrol.sim._monitor`,
+   written straight into the trace row);
 5. the plant applies the torques for one control period (physics sub-steps).
 
 Everything random is drawn from generators seeded by ``config.seed`` (one stream per
@@ -24,8 +26,9 @@ from ipcontrol.errors import SimulationError
 from ipcontrol.estimation.kinematic import EstimatedState, KinematicEstimator
 from ipcontrol.policies.base import ControllerContext
 from ipcontrol.policies.registry import controller_names, make_controller
+from ipcontrol.sim._monitor import FootMonitor, PropMonitor
 from ipcontrol.sim.config import TrialConfig
-from ipcontrol.sim.failures import FailureDetector, foot_status
+from ipcontrol.sim.failures import FailureDetector
 from ipcontrol.sim.plant import Plant
 from ipcontrol.sim.result import TrialResult
 from ipcontrol.sim.sensors import Measurement, SensorSuite
@@ -145,7 +148,31 @@ class _RowLayout:
             n += size
         self.width = n
 
+        self.measurement = slice(self.slices["joint_pos"].start, self.slices["plate"].stop)
+        """The measurement's columns (:meth:`write_measurement`), contiguous."""
+
     def write_measurement(self, row: np.ndarray, meas: Measurement) -> None:
+        """The tick's sensor readings into their columns: one ``np.concatenate``
+        straight into the row (the same values as group-by-group assignments)."""
+        np.concatenate(
+            (
+                meas.joint_pos,
+                meas.joint_vel,
+                meas.joint_torque,
+                meas.foot_force.ravel(),
+                meas.foot_moment.ravel(),
+                meas.imu_quat,
+                meas.imu_gyro,
+                meas.imu_accel,
+                meas.board_quat,
+                meas.board_gyro,
+                (meas.plate_force_z, meas.plate_cop[0], meas.plate_cop[1]),
+            ),
+            out=row[self.measurement],
+        )
+
+    def write_measurement_by_group(self, row: np.ndarray, meas: Measurement) -> None:
+        """:meth:`write_measurement` group by group (the reference it is tested against)."""
         sl = self.slices
         row[sl["joint_pos"]] = meas.joint_pos
         row[sl["joint_vel"]] = meas.joint_vel
@@ -195,8 +222,10 @@ def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
     push_body = next(iter(pushed)) if len(pushed) == 1 else pelvis
     aq, av = np.asarray(plant_world.actuated_qpos), np.asarray(plant_world.actuated_dofs)
     lo, hi = -plant_world.torque_limits, plant_world.torque_limits
-    soles = [plant_world.sole_sites[s] for s in _SIDES]
-    cops = np.empty((2, 7))
+    monitor, props = FootMonitor(plant_world), PropMonitor(plant_world)
+    sl_q, sl_v, sl_tau, sl_qpos = sl["q"], sl["v"], sl["tau"], sl["qpos"]
+    sl_prop, sl_com, sl_cops, sl_push, sl_int = sl["prop"], sl["com"], sl["cops"], sl["push"], sl["internals"]
+    com, qpos, qvel = d.subtree_com[pelvis], d.qpos, d.qvel  # live views
     tick_ns = np.zeros(n_ticks + 1)
     failure: str | None = None
     failure_time: float | None = None
@@ -225,45 +254,28 @@ def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
             raise SimulationError(f"controller {config.controller!r} returned torques of shape {tau.shape}")
         truth = sensors.last_truth
         assert truth is not None
-        feet = foot_status(plant_world, d, truth.foot_force, truth.foot_moment)
-        prop = plant_world.prop_state(d)
-        plate_fz, plate_cop = truth.plate_force_z, truth.plate_cop
-        for i, sid in enumerate(soles):
-            world_cop = d.site_xpos[sid] + d.site_xmat[sid].reshape(3, 3) @ np.array([*feet.cop[i], 0.0])
-            cops[i] = (
-                world_cop[0],
-                world_cop[1],
-                feet.cop_margin[i],
-                feet.normal_force[i],
-                feet.slip[i],
-                feet.lift[i],
-                feet.tilt[i],
-            )
-        internals = controller.internals()
         row = recorder.next_row()
-        row[0] = d.time
-        row[sl["q"]] = d.qpos[aq]
-        row[sl["v"]] = d.qvel[av]
-        np.clip(tau, lo, hi, out=row[sl["tau"]])
-        row[sl["qpos"]] = d.qpos
-        row[sl["prop"]] = (
-            prop.board_angle,
-            prop.board_rate,
-            prop.roller_x,
-            prop.roller_xdot,
-            prop.roller_on_board,
-            prop.board_lowest_z,
-        )
-        row[sl["com"]] = d.subtree_com[pelvis]
-        row[sl["cops"]] = cops.ravel()
-        row[sl["push"]] = (plant.disturbances.lateral_force(float(d.time), push_body), plate_fz, plate_cop[0])
+        # foot status and the per-sole trace columns (world CoP, margin, force, slip,
+        # lift, tilt) in one call, written straight into the row
+        feet = monitor.status(d, truth.foot_force, truth.foot_moment, row[sl_cops].reshape(2, 7))
+        prop = props.state(d, row[sl_prop])  # the prop columns written in place too
+        plate_fz, plate_cop = truth.plate_force_z, truth.plate_cop
+        internals = controller.internals()
+        now = float(d.time)
+        row[0] = now
+        np.take(qpos, aq, out=row[sl_q])
+        np.take(qvel, av, out=row[sl_v])
+        np.clip(tau, lo, hi, out=row[sl_tau])
+        row[sl_qpos] = qpos
+        row[sl_com] = com
+        row[sl_push] = (plant.disturbances.lateral_force(now, push_body), plate_fz, plate_cop[0])
         layout.write_measurement(row, meas)
-        row[sl["internals"]] = [internals[key] for key in internal_keys]
+        row[sl_int] = [internals[key] for key in internal_keys]
         failure = detector.check(d, feet, prop, plate_fz, plant.unstable())
         if failure is None and not np.isfinite(tau).all():
             failure = "non_finite_state"
         if failure is not None:
-            failure_time = float(d.time)
+            failure_time = now
             break
         if k == n_ticks:
             break

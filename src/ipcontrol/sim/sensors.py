@@ -126,6 +126,17 @@ class _Channel:
         return self.buffer[0]
 
 
+class _DataViews:
+    """Views of the arrays of one ``MjData`` that the sensors read each tick."""
+
+    def __init__(self, data: mujoco.MjData, sole_sites: list[int], plate_site: int) -> None:
+        self.data = data
+        self.sensordata = data.sensordata
+        self.sole_xmat = [data.site_xmat[s].reshape(3, 3) for s in sole_sites]
+        self.plate_xmat = data.site_xmat[plate_site].reshape(3, 3) if plate_site >= 0 else np.eye(3)
+        self.plate_xpos = data.site_xpos[plate_site] if plate_site >= 0 else np.zeros(3)
+
+
 class SensorSuite:
     """Reads the plant's sensors each control tick and applies the configured errors.
 
@@ -187,6 +198,7 @@ class SensorSuite:
         self.rng = rng
         self._sole_sites = [world.sole_sites[s] for s in ("left", "right")]
         self.last_truth: TrueLoads | None = None
+        self._data_views: _DataViews | None = None
         self._layout()
 
     _LINEAR = ("joint_pos", "joint_vel", "joint_torque", "foot_force", "foot_moment", "imu_gyro", "imu_accel")
@@ -239,6 +251,23 @@ class SensorSuite:
         self._imu_idx = np.concatenate([np.arange(a.start, a.stop) for a in imu])
         self._imu_span = slice(s["imu_gyro"].start, s["imu_gyro"].start + self._imu_idx.size)
         self._delayed = [g for g in groups if self._ch[g].delay_ticks > 0]
+        self._block = np.empty((0, self._n_draws))
+        self._block_next = 0
+
+    NOISE_BLOCK_TICKS = 256
+    """Ticks of white noise drawn per ``standard_normal`` call.  The generator fills a
+    (ticks x draws) block in the same order as one call per tick, so the readings are
+    the same bit for bit (``tests/test_sim_fast_paths.py``); the generator is only
+    ahead of them by the rest of the block."""
+
+    def _draws(self) -> np.ndarray:
+        """This tick's white-noise draws (a row of the current block)."""
+        if self._block_next >= self._block.shape[0]:
+            self._block = self.rng.standard_normal((self.NOISE_BLOCK_TICKS, self._n_draws))
+            self._block_next = 0
+        z = self._block[self._block_next]
+        self._block_next += 1
+        return z
 
     # ------------------------------------------------------------------ truth
     def true_foot_wrenches(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
@@ -249,22 +278,31 @@ class SensorSuite:
         (the sole plate's inertia is neglected)."""
         forces = np.zeros((2, 3))
         moments = np.zeros((2, 3))
-        sd = data.sensordata
+        v = self._views(data)
+        sd = v.sensordata
         for i, (fa, ta) in enumerate(self._sole):
-            rot = data.site_xmat[self._sole_sites[i]].reshape(3, 3)
-            forces[i] = -sd[fa] - rot.T @ self._sole_weight
+            forces[i] = -sd[fa] - v.sole_xmat[i].T @ self._sole_weight
             moments[i] = -sd[ta]
         return forces, moments
+
+    def _views(self, data: mujoco.MjData) -> _DataViews:
+        """Persistent views of ``data``'s arrays this suite reads (rebuilt for another
+        ``data``; MjData's attributes make a new array wrapper on every access)."""
+        v = self._data_views
+        if v is None or v.data is not data:
+            v = self._data_views = _DataViews(data, self._sole_sites, self._plate_site)
+        return v
 
     def true_plate(self, data: mujoco.MjData) -> tuple[float, np.ndarray]:
         """Vertical load [N] and CoP (world x, y) [m] on the force plate."""
         if self._plate is None:
             return 0.0, np.zeros(2)
         fa, ta = self._plate
-        rot = data.site_xmat[self._plate_site].reshape(3, 3)
-        f = rot @ data.sensordata[fa]
-        t = rot @ data.sensordata[ta]
-        p = data.site_xpos[self._plate_site]
+        v = self._views(data)
+        rot = v.plate_xmat
+        f = rot @ v.sensordata[fa]
+        t = rot @ v.sensordata[ta]
+        p = v.plate_xpos
         # wrench about the centre of the plate's top face; CoP on that plane
         # (t + r x f, the cross product written out: np.cross costs ≈ 20 µs per call)
         o = self._plate_origin
@@ -285,9 +323,9 @@ class SensorSuite:
 
         The true loads it reads (foot wrenches, force plate) are kept in
         :attr:`last_truth` for the trial's trace and failure checks."""
-        sd = data.sensordata
+        sd = self._views(data).sensordata
         sl = self._slices
-        z = self.rng.standard_normal(self._n_draws) if self._n_draws else None
+        z = self._draws() if self._n_draws else None
         ff, fm = self.true_foot_wrenches(data)
         plate = self.true_plate(data)
         self.last_truth = TrueLoads(float(data.time), ff, fm, plate[0], plate[1])
