@@ -17,7 +17,12 @@ States: the stance perturbed by a slow random walk of the joint angles (±0.02 r
 scale) and random joint rates, so the tick sees fresh inputs and the output QP is
 active on most of them.  Besides the whole tick, its parts are timed separately on the
 same states (fast path: lean dynamics, gravity QP, output QP with its wrench map;
-reference path: ``DynamicsState``, gravity QP, CoP rows, output QP).
+reference path: ``DynamicsState``, gravity QP, CoP rows, output QP).  The bongo-board
+rows use a fixed command (0.01, inflated once, cached); the "moving" rows (free board)
+set a new command every tick (a seeded random walk within |a| ≤ 0.1, as the cascade's
+task policy does), so the pose inflation runs every tick; ``--moving-only`` runs just
+those (e.g. on another source tree via ``PYTHONPATH=OLD/src`` →
+``base_policy_moving_before.json``).
 
 Run: ``.venv/bin/python benchmarks/bench_base_policy.py`` (writes
 ``benchmarks/results/base_policy.json``; about two minutes).  Each configuration times
@@ -90,17 +95,30 @@ def _policy(world: World, task: str, path: str, options: dict[str, Any]) -> Base
     return BasePosePolicy(world, opts, accelerate=path == "compiled")
 
 
-def _parts_fast(policy: BasePosePolicy, states: list[EstimatedState]) -> dict[str, list[int]]:
+def _commands(n: int, seed: int) -> np.ndarray:
+    """A seeded random walk of the one-axis command within the task policy's bound
+    |a| ≤ 0.1 (a new value every tick, as the cascade's task policy sends)."""
+    rng = np.random.default_rng(seed)
+    return np.clip(np.cumsum(0.005 * rng.standard_normal(n)), -0.1, 0.1)
+
+
+def _parts_fast(
+    policy: BasePosePolicy, states: list[EstimatedState], commands: np.ndarray | None = None
+) -> dict[str, list[int]]:
     """The fast tick's parts, in the order :meth:`BasePosePolicy._torques_compiled` /
-    ``_torques_fast`` run them."""
-    parts: dict[str, list[int]] = {"lean_dynamics": [], "gravity_qp": [], "output_qp": []}
+    ``_torques_fast`` run them (``commands``: one per state, set before each)."""
+    parts: dict[str, list[int]] = {"lean_dynamics": [], "inflation": [], "gravity_qp": [], "output_qp": []}
     qp = policy.qp
-    for s in states:
+    for i, s in enumerate(states):
+        if commands is not None:
+            policy.set_command(commands[i : i + 1])
         a = policy.command_at(s.time)
         t0 = time.perf_counter_ns()
         ls = policy.lean.state(s.qpos, s.qvel, s.time)
         t1 = time.perf_counter_ns()
-        err = ls.qpos[policy._aq] - policy._desired_joints(a)
+        q_des = policy._desired_joints(a)
+        t1b = time.perf_counter_ns()
+        err = ls.qpos[policy._aq] - q_des
         vel = ls.qvel[policy._ad]
         if policy.accelerate:
             tau_p, P, z, sel = policy.gravity.solve_lean_compiled(ls)
@@ -143,7 +161,8 @@ def _parts_fast(policy: BasePosePolicy, states: list[EstimatedState]) -> dict[st
                 qp.solve_wrench(td, WrenchRows(omega, w0, policy._out_rows, policy._out_bound, policy._row_names))
         t3 = time.perf_counter_ns()
         parts["lean_dynamics"].append(t1 - t0)
-        parts["gravity_qp"].append(t2 - t1)
+        parts["inflation"].append(t1b - t1)
+        parts["gravity_qp"].append(t2 - t1b)
         parts["output_qp"].append(t3 - t2)
     return parts
 
@@ -175,19 +194,34 @@ def _parts_reference(policy: BasePosePolicy, world: World, states: list[Estimate
 
 
 def bench(
-    task: str, locked: bool, path: str, n: int, warmup: int, options: dict[str, Any], repeats: int = 1
+    task: str,
+    locked: bool,
+    path: str,
+    n: int,
+    warmup: int,
+    options: dict[str, Any],
+    repeats: int = 1,
+    moving: bool = False,
 ) -> dict[str, Any]:
+    """One configuration; ``moving``: a new command every tick (:func:`_commands`,
+    set by ``set_command`` outside the timed call), so the pose inflation runs every
+    tick as in the cascade, instead of the fixed command 0.01 (inflated once)."""
     world = World(world_xml(task, "ideal", PhysicsOptions(board_locked=locked)))
     policy = _policy(world, task, path, options)
     states = _states(world, n + warmup, seed=7)
-    for s in states[:warmup]:
+    commands = _commands(n + warmup, seed=11) if moving else None
+    for i, s in enumerate(states[:warmup]):
+        if commands is not None:
+            policy.set_command(commands[i : i + 1])
         policy.compute(s)
     tick: list[int] = []
     status: list[float] = []
     repeat_medians = []
     for _ in range(repeats):  # the same states again: the spread shows the machine's load
         run = []
-        for s in states[warmup:]:
+        for i, s in enumerate(states[warmup:], start=warmup):
+            if commands is not None:
+                policy.set_command(commands[i : i + 1])
             t0 = time.perf_counter_ns()
             tau = policy.compute(s)
             run.append(time.perf_counter_ns() - t0)
@@ -199,7 +233,7 @@ def bench(
     parts = (
         _parts_reference(policy, world, states[warmup:])
         if path == "reference"
-        else _parts_fast(policy, states[warmup:])
+        else _parts_fast(policy, states[warmup:], None if commands is None else commands[warmup:])
     )
     st_arr = np.asarray(status)
     return {
@@ -207,6 +241,7 @@ def bench(
         "board_locked": locked,
         "path": path,
         "options": options,
+        "command": "moving" if moving else "fixed",
         "tick": _stats(tick),
         "tick_median_per_repeat_us": repeat_medians,
         "qp_active_fraction": float(np.mean(st_arr == 1.0)),
@@ -222,13 +257,21 @@ def main() -> int:
     parser.add_argument("--warmup", type=int, default=300)
     parser.add_argument("--repeats", type=int, default=3, help="timing passes over the same states")
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument(
+        "--moving-only", action="store_true", help="only the free-board rows with a new command every tick"
+    )
     args = parser.parse_args()
     paths = (("compiled",) if _kernels.AVAILABLE else ()) + ("numpy", "reference")
-    rows = [
-        bench(task, locked, path, args.ticks, args.warmup, {}, args.repeats) for task, locked in CASES for path in paths
-    ]
-    no_qp = {"output_qp": False, "gravity_support": False}
-    rows += [bench("stand", False, path, args.ticks, args.warmup, no_qp, args.repeats) for path in paths]
+    rows = []
+    if not args.moving_only:
+        rows += [
+            bench(task, locked, path, args.ticks, args.warmup, {}, args.repeats)
+            for task, locked in CASES
+            for path in paths
+        ]
+        no_qp = {"output_qp": False, "gravity_support": False}
+        rows += [bench("stand", False, path, args.ticks, args.warmup, no_qp, args.repeats) for path in paths]
+    rows += [bench("bongo", False, path, args.ticks, args.warmup, {}, args.repeats, moving=True) for path in paths]
     doc = {
         "goal_median_us": 100.0,
         "threads": {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "NUMBA_NUM_THREADS")},
@@ -242,7 +285,7 @@ def main() -> int:
         t = r["tick"]
         parts = ", ".join(f"{k} {v['median_us']:.0f}" for k, v in r["parts"].items())
         print(
-            f"{r['task']:5s} locked={r['board_locked']!s:5s} {r['path']:9s} {r['options']}: tick median "
+            f"{r['task']:5s} locked={r['board_locked']!s:5s} {r['path']:9s} {r['command']:6s} {r['options']}: tick median "
             f"{t['median_us']:.0f} µs (passes {', '.join(f'{x:.0f}' for x in r['tick_median_per_repeat_us'])}), "
             f"p99 {t['p99_us']:.0f} µs (QP active {100 * r['qp_active_fraction']:.0f} %, "
             f"load {r['load_average_1min']:.1f}); parts [µs]: {parts}"

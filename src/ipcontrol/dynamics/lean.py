@@ -25,12 +25,17 @@ raise :class:`StaleStateError` once a later tick has been computed, so a consume
 (e.g. feature evaluation reusing the base policy's kinematics) can never read another
 tick's data by mistake.  :meth:`LeanState.full` gives the complete
 :class:`DynamicsState` at the same ``(q, v, t)`` when something else is needed.
+
+Shared kinematics: given the estimator's
+:class:`~ipcontrol.estimation.kinematics.StateKinematics` of the same state,
+:meth:`LeanDynamics.state` runs only the remaining stages, on that ``MjData`` (the same
+values bit for bit; the state then also goes stale when the estimator rewrites it).
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -40,7 +45,36 @@ from ipcontrol.dynamics.constraints import SIDES, ConstraintSet
 from ipcontrol.dynamics.state import DynamicsModel, DynamicsState, StaleStateError
 from ipcontrol.errors import InvalidValue
 
+if TYPE_CHECKING:
+    from ipcontrol.estimation.kinematics import StateKinematics
+
 FloatArray = NDArray[np.float64]
+
+_numba: Any
+try:  # pragma: no cover - exercised when numba is installed
+    import numba as _numba
+except ImportError:  # pragma: no cover
+    _numba = None
+
+
+def _moving_support_rows(J: Any, Js: Any, Jd: Any, Jds: Any, v: Any, rows: Any) -> Any:
+    """``Jc = J − Js`` and ``J̇c·v`` of feet on a moving support (the arithmetic of
+    :meth:`LeanDynamics._feet_rows`, one compiled call when numba is installed)."""
+    Jc = J - Js
+    jdot_v = (Jd - Jds) @ v
+    sv = Js @ v
+    jv = Jc @ v
+    for r in rows:
+        wx, wy, wz = sv[r + 3], sv[r + 4], sv[r + 5]
+        rx, ry, rz = jv[r], jv[r + 1], jv[r + 2]
+        jdot_v[r] -= wy * rz - wz * ry
+        jdot_v[r + 1] -= wz * rx - wx * rz
+        jdot_v[r + 2] -= wx * ry - wy * rx
+    return Jc, jdot_v
+
+
+if _numba is not None:  # pragma: no branch
+    _moving_support_rows = _numba.njit(cache=True, fastmath=False, error_model="numpy")(_moving_support_rows)
 
 
 class LeanState(NamedTuple):
@@ -62,6 +96,10 @@ class LeanState(NamedTuple):
         foot_rows: the rows of each foot in ``jc``.
         tick: serial number of this tick in its :class:`LeanDynamics`.
         source: the :class:`LeanDynamics` that computed it.
+        mjdata: the ``MjData`` it was computed on (``None``: ``source.data``).
+        kinematics: the estimator's shared kinematics it was computed on (``None``:
+            its own), and ``stamp`` their state stamp then (the state goes stale when
+            the estimator rewrites them).
     """
 
     time: float
@@ -77,6 +115,9 @@ class LeanState(NamedTuple):
     foot_rows: dict[str, slice]
     tick: int
     source: LeanDynamics
+    mjdata: mujoco.MjData | None = None
+    kinematics: StateKinematics | None = None
+    stamp: bytes | None = None
 
     @property
     def nv(self) -> int:
@@ -87,8 +128,9 @@ class LeanState(NamedTuple):
         return int(self.jc.shape[0])
 
     def is_current(self) -> bool:
-        """Whether no later tick has been computed by the same :class:`LeanDynamics`."""
-        return self.source.tick == self.tick
+        """Whether no later tick has been computed by the same :class:`LeanDynamics`
+        (and, on shared kinematics, the estimator has not rewritten them since)."""
+        return self.source.tick == self.tick and (self.kinematics is None or self.kinematics.stamp is self.stamp)
 
     def require_current(self) -> None:
         """Raise :class:`StaleStateError` unless :meth:`is_current`."""
@@ -97,6 +139,11 @@ class LeanState(NamedTuple):
                 f"LeanState of tick {self.tick} (t={self.time:.6g} s) is stale: tick {self.source.tick} has been "
                 "computed since; its MjData and mass-matrix factor belong to the newer tick"
             )
+        if self.kinematics is not None and self.kinematics.stamp is not self.stamp:
+            raise StaleStateError(
+                f"LeanState of tick {self.tick} (t={self.time:.6g} s) is stale: the shared kinematics it was "
+                "computed on have been rewritten (a new estimate)"
+            )
 
     @property
     def data(self) -> mujoco.MjData:
@@ -104,21 +151,22 @@ class LeanState(NamedTuple):
         ``cvel``, ``qM`` and its factor, ``qfrc_bias``) are this tick's: read-only for
         consumers, valid until the next tick (checked)."""
         self.require_current()
-        return self.source.data
+        return self.source.data if self.mjdata is None else self.mjdata
 
     def mass_solve(self, rows: FloatArray) -> FloatArray:
         """``M⁻¹ x`` for each row ``x`` of ``rows`` (k x nv, or one vector (nv,)) with
         MuJoCo's sparse factorization of this tick's M (``mj_solveM``)."""
         src = self.source
-        if src.tick != self.tick:
+        if src.tick != self.tick or self.kinematics is not None:
             self.require_current()
+        d = src.data if self.mjdata is None else self.mjdata
         if rows.ndim == 2 and rows.flags.c_contiguous and rows.dtype == np.float64:
             out = np.empty(rows.shape)
-            mujoco.mj_solveM(src.model, src.data, out, rows)
+            mujoco.mj_solveM(src.model, d, out, rows)
             return out
         x = np.ascontiguousarray(rows, dtype=float)
         out = np.empty_like(x)
-        mujoco.mj_solveM(src.model, src.data, out.reshape(-1, x.shape[-1]), x.reshape(-1, x.shape[-1]))
+        mujoco.mj_solveM(src.model, d, out.reshape(-1, x.shape[-1]), x.reshape(-1, x.shape[-1]))
         return out
 
     def full(self) -> DynamicsState:
@@ -172,30 +220,10 @@ class LeanDynamics:
         self._Jd = np.zeros_like(self._J)
         self._Js = np.zeros_like(self._J)
         self._Jds = np.zeros_like(self._J)
-        self._sole_calls = [
-            (
-                body,
-                d.site_xpos[site],
-                self._J[r : r + 3],
-                self._J[r + 3 : r + 6],
-                self._Jd[r : r + 3],
-                self._Jd[r + 3 : r + 6],
-            )
-            for body, site, _support, r in self._feet
-        ]
-        self._support_calls = [
-            (
-                support,
-                d.site_xpos[site],
-                self._Js[r : r + 3],
-                self._Js[r + 3 : r + 6],
-                self._Jds[r : r + 3],
-                self._Jds[r + 3 : r + 6],
-            )
-            for _body, site, support, r in self._feet
-            if support != 0
-        ]
+        self._sole_calls, self._support_calls = self._calls(d)
+        self._shared: tuple[mujoco.MjData, Any] | None = None  # the estimator's data and its views
         self._support_rows = [r for _body, _site, support, r in self._feet if support != 0]
+        self._support_rows_arr = np.array(self._support_rows, dtype=np.int64)
         # mj_passive alone reproduces qfrc_passive when no passive force depends on the
         # tendon or actuator stages skipped here; otherwise run MuJoCo's full stages.
         self._lean_stages = not (
@@ -206,8 +234,51 @@ class LeanDynamics:
             or np.any(m.body_gravcomp != 0)
         )
 
-    def state(self, qpos: FloatArray, qvel: FloatArray, time: float = 0.0) -> LeanState:
+    def _calls(self, d: mujoco.MjData) -> tuple[list[Any], list[Any]]:
+        """The ``mj_jac``/``mj_jacDot`` arguments of the sole and support rows on ``d``
+        (views of ``d``'s site positions and of the Jacobian buffers)."""
+        sole = [
+            (
+                body,
+                d.site_xpos[site],
+                self._J[r : r + 3],
+                self._J[r + 3 : r + 6],
+                self._Jd[r : r + 3],
+                self._Jd[r + 3 : r + 6],
+            )
+            for body, site, _support, r in self._feet
+        ]
+        support = [
+            (
+                sup,
+                d.site_xpos[site],
+                self._Js[r : r + 3],
+                self._Js[r + 3 : r + 6],
+                self._Jds[r : r + 3],
+                self._Jds[r + 3 : r + 6],
+            )
+            for _body, site, sup, r in self._feet
+            if sup != 0
+        ]
+        return sole, support
+
+    def state(
+        self, qpos: FloatArray, qvel: FloatArray, time: float = 0.0, kinematics: StateKinematics | None = None
+    ) -> LeanState:
         """The lean state at ``(qpos, qvel)`` (a new tick; earlier states become stale).
+
+        ``kinematics``: the estimator's shared kinematics of this tick
+        (:attr:`EstimatedState.kinematics <ipcontrol.estimation.kinematic.EstimatedState.kinematics>`).
+        When they hold exactly ``(qpos, qvel)`` of this model (and only the lean stages
+        are needed), the mass-matrix, passive and bias stages run on *their* ``MjData``
+        after its ``mj_kinematics``/``mj_comPos``/``mj_comVel`` instead of repeating
+        those on this object's own data: the same MuJoCo calls on the same inputs, the
+        same values bit for bit (``tests/test_lean_shared.py``), one ``MjData``
+        touched per tick instead of two.  It adds ``qM``, its factor, ``crb``,
+        ``qfrc_passive`` and ``qfrc_bias`` to that data and changes none of its
+        kinematic quantities.  The state then also goes stale when the estimator
+        rewrites the kinematics.  Otherwise (``None``, another state, the full stages
+        needed) this object's own data is used.
 
         Raises:
             InvalidValue: wrong shapes or non-finite values.
@@ -220,6 +291,8 @@ class LeanDynamics:
         if not math.isfinite(float(q @ q) + float(v @ v)):
             raise InvalidValue("qpos and qvel must be finite")
         self.tick += 1
+        if kinematics is not None and self._lean_stages and kinematics.matches(m, q, v):
+            return self._state_shared(q, v, float(time), kinematics)
         d.time = time
         self._qpos[:] = q
         self._qvel[:] = v
@@ -240,7 +313,7 @@ class LeanDynamics:
             cv = self.constraints.evaluate(m, d)
             J, jdot_v = cv.jacobian, cv.jdot_v
         else:
-            J, jdot_v = self._feet_rows(v)
+            J, jdot_v = self._feet_rows(v, self._sole_calls, self._support_calls)
         return LeanState(
             float(time),
             q,
@@ -257,30 +330,63 @@ class LeanDynamics:
             self,
         )
 
-    def _feet_rows(self, v: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``Jc`` and ``J̇c·v`` of the foot rows (plus the constant tendon rows); the
-        same construction as :meth:`ConstraintSet._foot`."""
-        m, d = self.model, self.data
+    def _state_shared(self, q: FloatArray, v: FloatArray, time: float, kin: StateKinematics) -> LeanState:
+        """:meth:`state` on the estimator's data (its kinematics already at ``(q, v)``)."""
+        m, d = self.model, kin.data
+        if self._shared is None or self._shared[0] is not d:
+            self._shared = (d, self._calls(d))
+        sole_calls, support_calls = self._shared[1]
+        mujoco.mj_crb(m, d)
+        mujoco.mj_factorM(m, d)
+        mujoco.mj_passive(m, d)
+        bias = np.empty(self._vshape)
+        mujoco.mj_rne(m, d, 0, bias)
+        d.qfrc_bias[:] = bias
+        M = np.empty(self._mshape)
+        mujoco.mj_fullM(m, d, M)
+        if self._generic:
+            cv = self.constraints.evaluate(m, d)
+            J, jdot_v = cv.jacobian, cv.jdot_v
+        else:
+            J, jdot_v = self._feet_rows(v, sole_calls, support_calls, d)
+        return LeanState(
+            time,
+            q,
+            v,
+            M,
+            bias,
+            d.qfrc_passive.copy(),
+            J,
+            jdot_v,
+            d.site_xpos[self._sites],
+            d.site_xmat[self._sites].reshape(-1, 3, 3),
+            self.foot_rows,
+            self.tick,
+            self,
+            d,
+            kin,
+            kin.stamp,
+        )
+
+    def _feet_rows(
+        self, v: FloatArray, sole_calls: list[Any], support_calls: list[Any], d: mujoco.MjData | None = None
+    ) -> tuple[FloatArray, FloatArray]:
+        """``Jc`` and ``J̇c·v`` of the foot rows (plus the constant tendon rows) on ``d``
+        (default: the own data); the same construction as :meth:`ConstraintSet._foot`."""
+        m = self.model
+        if d is None:
+            d = self.data
         jac, jacdot = mujoco.mj_jac, mujoco.mj_jacDot
-        for body, p, jp, jr, dp, dr in self._sole_calls:
+        for body, p, jp, jr, dp, dr in sole_calls:
             jac(m, d, jp, jr, p, body)
             jacdot(m, d, dp, dr, p, body)
         if not self._moving_support:
             return self._J.copy(), self._Jd @ v
-        for body, p, jp, jr, dp, dr in self._support_calls:
+        for body, p, jp, jr, dp, dr in support_calls:
             jac(m, d, jp, jr, p, body)
             jacdot(m, d, dp, dr, p, body)
-        J = self._J - self._Js
-        jdot_v = (self._Jd - self._Jds) @ v
         # The support's material point under the sole moves with the sole point: its
         # jacp(p)·v changes by ω_support × (ṗ − v_support(p)), and ṗ − v_support(p) is
         # the foot rows' relative velocity (jp_sole − jp_support)·v.
-        sv = (self._Js @ v).tolist()
-        jv = (J @ v).tolist()
-        for r in self._support_rows:
-            wx, wy, wz = sv[r + 3 : r + 6]
-            rx, ry, rz = jv[r : r + 3]
-            jdot_v[r] -= wy * rz - wz * ry
-            jdot_v[r + 1] -= wz * rx - wx * rz
-            jdot_v[r + 2] -= wx * ry - wy * rx
+        J, jdot_v = _moving_support_rows(self._J, self._Js, self._Jd, self._Jds, v, self._support_rows_arr)
         return J, jdot_v

@@ -19,6 +19,9 @@ at.  :meth:`StateKinematics.matches` is true only for the same model object and 
 bit-identical state, so a consumer never reads kinematics of another state (e.g. an
 estimate modified after it was produced); on a mismatch the consumer computes its
 own.  Consumers only read ``data``: writing to it would corrupt the others' view.
+The one exception: the base policy's :class:`~ipcontrol.dynamics.lean.LeanDynamics`
+adds the mass matrix, its factor, ``crb``, ``qfrc_passive`` and ``qfrc_bias`` at the
+same state (MuJoCo stages that change none of the kinematic quantities above).
 """
 
 from __future__ import annotations
@@ -84,6 +87,13 @@ class StateKinematics:
         self._qpos_key = self._qvel_key = None
 
     # ------------------------------------------------------------------ consumers
+    @property
+    def stamp(self) -> bytes | None:
+        """An identity token of the current computation (``None`` while invalid): a
+        new object after every :meth:`finish`, so ``stamp is earlier_stamp`` tells a
+        consumer that kept derived data that the kinematics have not been rewritten."""
+        return self._qpos_key
+
     @property
     def valid(self) -> bool:
         """Whether the data holds a completed computation."""

@@ -334,3 +334,38 @@ def output_finish(tau_d: Any, nu: Any, OH: Any, omega: Any, w0: Any, lim: Any, C
             n_active += 1
     dx = x - tau_d
     return x, w, within, n_active, np.sqrt(dx @ dx)
+
+
+@_njit
+def lwr1_joints(a: float, gx: Any, inv2h2: float, off: Any, qref: Any, u: Any, c0: Any) -> Any:
+    """The one-action pose inflation on the joints (:meth:`PoseInflation.joints`):
+    ``q_ref + u a + β₀(a) − c₀``, ``β₀`` the intercept of the Gaussian-weighted linear
+    fit of the grid offsets ``off`` (n x nj) at ``a`` (the 2 x 2 normal equations,
+    regularised by 1e-12 as :meth:`PoseInflation._lwr`)."""
+    n = gx.shape[0]
+    nj = off.shape[1]
+    w = np.empty(n)
+    wx = np.empty(n)
+    s0 = 1e-12
+    s1 = 0.0
+    s2 = 1e-12
+    for i in range(n):
+        x = gx[i] - a
+        wi = np.exp(-x * x * inv2h2)
+        w[i] = wi
+        wx[i] = wi * x
+        s0 += wi
+        s1 += wi * x
+        s2 += wi * x * x
+    det = s0 * s2 - s1 * s1
+    ca = s2 / det
+    cb = -s1 / det
+    out = np.empty(nj)
+    for j in range(nj):
+        t0 = 0.0
+        t1 = 0.0
+        for i in range(n):
+            t0 += w[i] * off[i, j]
+            t1 += wx[i] * off[i, j]
+        out[j] = qref[j] + u[j] * a + (ca * t0 + cb * t1 - c0[j])
+    return out

@@ -9,6 +9,9 @@ holonomic constraints by :func:`ipcontrol.dynamics.project_position`, the closes
 in the inertia metric), their offsets from the linear poses stored, and at run time
 the offset at ``a`` is interpolated by locally weighted (linear) regression with a
 Gaussian kernel [Atkeson et al. 1997].
+The per-tick form :meth:`PoseInflation.joints` gives the same fit on the actuated
+joints only, in closed form for one action axis (a compiled kernel when numba is
+installed): the cascade's task policy sends a new command every tick.
 
 :func:`board_tilt_basis` builds the action the thesis used on the bongo-board
 (Fig. 3.6: "board rotation without significant mass displacement") directly: the
@@ -30,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 
 import mujoco
 import numpy as np
@@ -37,6 +41,7 @@ from numpy.typing import NDArray
 
 from ipcontrol.dynamics import DynamicsModel, project_position
 from ipcontrol.errors import InvalidValue
+from ipcontrol.policies.base_pose import _kernels
 from ipcontrol.world.world import World
 from ipcontrol.world.worlds import world_xml
 
@@ -150,6 +155,22 @@ class PoseInflation:
         self._last_a: FloatArray | None = None
         self._last_q: FloatArray | None = None
         self._last_key = b""
+        # the per-tick form (``joints``): one action and hinge/slide joints only, where
+        # ``⊕`` on the joints is an addition and the LWR a 2 x 2 closed form
+        dofs = np.asarray(world.actuated_dofs, dtype=int)
+        self._joint_qpos = np.asarray(world.actuated_qpos, dtype=int)
+        jtypes = self.model.jnt_type[self.model.dof_jntid[dofs]]
+        simple = (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)
+        self._closed_form = self.k == 1 and bool(np.all(np.isin(jtypes, simple)))
+        self._gx = np.ascontiguousarray(self.grid[:, 0]) if self.k == 1 else np.zeros(0)
+        self._inv2h2 = 0.5 / self.bandwidth**2
+        self._off_j = np.ascontiguousarray(self.offsets[:, dofs] if correct else np.zeros((len(self.grid), dofs.size)))
+        self._qref_j = np.ascontiguousarray(self.q_ref[self._joint_qpos])
+        self._u_j = np.ascontiguousarray(U[dofs, 0]) if self.k == 1 else np.zeros(0)
+        self._c0_j = np.ascontiguousarray(self._lwr0[dofs])
+        self._last_aj = math.nan
+        self._last_qj = self._qref_j.copy()
+        self.compiled = _kernels.AVAILABLE
 
     def linear(self, a: FloatArray) -> FloatArray:
         """``q_ref ⊕ U a`` (nq,)."""
@@ -182,6 +203,39 @@ class PoseInflation:
         mujoco.mj_integratePos(self.model, q, self.U @ a + self.correction(a), 1.0)
         self._last_a, self._last_q, self._last_key = a.copy(), q, key
         return q
+
+    def joints(self, a: FloatArray) -> FloatArray:
+        """``inflate(a)`` on the actuated joints (nu,), the per-tick form.
+
+        With one action axis and hinge/slide joints (the board-tilt basis) the LWR's
+        normal equations are 2 x 2 and solved in closed form (a compiled kernel when
+        numba is installed, else NumPy): the same fit as :meth:`inflate`, to rounding
+        (``tests/test_base_inflation.py``: ≤ 1e-12 rad over the command range), at
+        ≈ 1 µs instead of ≈ 30 µs.  Otherwise ``inflate(a)[actuated_qpos]``.
+        The result is fresh (or the previous one for the same ``a``): do not write it."""
+        if not self._closed_form:
+            return self.inflate(a)[self._joint_qpos]
+        x = float(a[0])
+        if x == self._last_aj:
+            return self._last_qj
+        if self.compiled:
+            q = _kernels.lwr1_joints(x, self._gx, self._inv2h2, self._off_j, self._qref_j, self._u_j, self._c0_j)
+        else:
+            q = self._joints_numpy(x)
+        self._last_aj, self._last_qj = x, q
+        return q  # type: ignore[no-any-return]
+
+    def _joints_numpy(self, a: float) -> FloatArray:
+        """:meth:`joints` in NumPy (the kernel's arithmetic)."""
+        X = self._gx - a
+        w = np.exp(-(X * X) * self._inv2h2)
+        wx = w * X
+        s0 = float(w.sum()) + 1e-12
+        s1 = float(wx.sum())
+        s2 = float(wx @ X) + 1e-12
+        det = s0 * s2 - s1 * s1
+        beta0 = (s2 / det) * (w @ self._off_j) - (s1 / det) * (wx @ self._off_j)
+        return self._qref_j + self._u_j * a + (beta0 - self._c0_j)  # type: ignore[no-any-return]
 
     def constraint_residual(self, qpos: FloatArray) -> float:
         """Largest holonomic constraint violation at ``qpos`` [m, rad]."""

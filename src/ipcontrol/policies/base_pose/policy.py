@@ -264,7 +264,7 @@ class BasePosePolicy:
         self._command = cmd
         self._command_step = step
         self._override: FloatArray | None = None
-        q_des = self._desired_joints(cmd)
+        q_des = self._desired_joints(cmd, exact=True)
         self._basis_joints = None if self.basis is None else self.basis[world.actuated_dofs]
 
         # configuration-time feasibility of the output constraints at the reference
@@ -303,6 +303,8 @@ class BasePosePolicy:
         )
         if self.qp is not None:
             self.qp.use_kernels = self.accelerate
+        if self.inflation is not None:
+            self.inflation.compiled = self.accelerate
         self._zeros_nu = np.zeros(nu)
         self._lim = np.ascontiguousarray(world.torque_limits, dtype=float)
         hx, hy = world.sole_half_size
@@ -360,10 +362,15 @@ class BasePosePolicy:
             return self._override
         return self._command_step if time >= self.options.command_step_time_s else self._command
 
-    def _desired_joints(self, a: FloatArray) -> FloatArray:
+    def _desired_joints(self, a: FloatArray, exact: bool = False) -> FloatArray:
+        """The desired joint angles for action ``a``: ``inflate(a)`` on the joints
+        (``exact``: through the full-pose :meth:`PoseInflation.inflate`, the reference
+        path; else :meth:`PoseInflation.joints`, the same values to rounding)."""
         if self.inflation is None:
             return self.q_ref[self.world.actuated_qpos]
-        return self.inflation.inflate(a)[self.world.actuated_qpos]
+        if exact:
+            return self.inflation.inflate(a)[self.world.actuated_qpos]
+        return self.inflation.joints(a)
 
     def pose_displacement(self, joint_angles: FloatArray) -> float:
         """Joint displacement from the reference projected on the first action axis
@@ -376,7 +383,7 @@ class BasePosePolicy:
     def torques(self, st: DynamicsState, a: FloatArray) -> tuple[FloatArray, OutputQPResult | None, FloatArray]:
         """``(final τ, QP result, unconstrained τ_d)`` at a dynamics state (no fallbacks)."""
         w = self.world
-        q_des = self._desired_joints(a)
+        q_des = self._desired_joints(a, exact=True)
         self._q_des = q_des
         err = st.qpos[w.actuated_qpos] - q_des
         v = st.qvel[w.actuated_dofs]
@@ -499,7 +506,7 @@ class BasePosePolicy:
         self._int["command"] = float(a[0]) if a.size else 0.0
         try:
             if self.fast:
-                ls = self.lean.state(state.qpos, state.qvel, state.time)
+                ls = self.lean.state(state.qpos, state.qvel, state.time, state.kinematics)
                 self._last_state = ls
                 tau, res = self._torques_compiled(ls, a) if self.accelerate else self._torques_fast(ls, a)
             else:
