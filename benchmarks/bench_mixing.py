@@ -30,6 +30,13 @@ Timed per tick, at seeded states near the seesaw stance (plank on its stop) and 
                        phase (``MixingOptions(fast=True)``, the default): the tick's
                        dynamics from (q, v), the problem, the solve -- (q, v) → τ, the
                        counterpart of TSID's ``computeProblemData`` + ``solve``;
+``step.qp_daqp``       ``step.qp`` with ``qp_method="daqp"`` (DAQP on every tick, the
+                       reference; ``step.qp`` is the default ``equality_first``: the
+                       equality-constrained optimum, DAQP only when it violates a row);
+``step.qp_binding``, ``step.qp_daqp_binding``  the same two with the CoM estimate
+                       0.5 m off (the desired CoM far away: on ``stand`` CoP, friction
+                       and torque-limit rows bind every tick and ``equality_first``
+                       falls back to DAQP, warm-started from the previous tick);
 ``step_reference.qr``  the same on the reference path (``fast=False``: the full
                        ``DynamicsState``, the NumPy KKT solve instead of the compiled
                        kernel).
@@ -37,7 +44,7 @@ Timed per tick, at seeded states near the seesaw stance (plank on its stop) and 
 With ``--only-step`` only the ``step.*`` entries are timed (also against an older
 source tree, for back-to-back A/B runs: ``--ab OLD_SRC`` alternates this script on
 ``OLD_SRC`` (``PYTHONPATH``) and on the working tree and writes
-``benchmarks/results/mixing_lean_ab.json``; on a tree without the fast path
+``benchmarks/results/mixing_lean_ab.json``, or ``--ab-out``; on a tree without the fast path
 ``step.qr`` is that tree's whole step, ``DynamicsState`` + build + solve).
 
 Warm-up, then ``--ticks`` timed calls each, the modes interleaved in ``--rounds`` rounds
@@ -163,27 +170,46 @@ def _whole_steps(world: World, states: list, board: float) -> dict[str, Callable
     import ipcontrol.policies.mixing.fast as fast_module
 
     steps: dict[str, Callable[[int], Any]] = {}
-    variants = [("step.qr", "qr", True), ("step.qp", "qp", True), ("step_reference.qr", "qr", False)]
+    # (name, mode, fast path, QP method, CoM estimate offset along x [m])
+    variants: list[tuple[str, str, bool, str | None, float]] = [
+        ("step.qr", "qr", True, None, 0.0),
+        ("step.qp", "qp", True, None, 0.0),
+        ("step_reference.qr", "qr", False, None, 0.0),
+        ("step.qp_daqp", "qp", True, "daqp", 0.0),
+        ("step.qp_binding", "qp", True, None, 0.5),
+        ("step.qp_daqp_binding", "qp", True, "daqp", 0.5),
+    ]
     fields = {f.name for f in dataclasses.fields(MixingOptions)}
-    for name, mode, fast in variants:
+    for name, mode, fast, qp_method, shift in variants:
         if not fast and "fast" not in fields:
             continue  # an older tree: its step.qr is its reference path already
+        if (qp_method is not None or shift) and "qp_method" not in fields:
+            continue  # an older tree: one QP method (DAQP), timed as step.qp
         opts: dict[str, Any] = {"solve_mode": mode, **({"fast": fast} if "fast" in fields else {})}
+        if qp_method is not None:
+            opts["qp_method"] = qp_method
         ctrl = MixingController(world, MixingOptions(**opts))
         q0, v0 = states[0]
         ctrl._switch(EstimatedState(0.0, q0, v0, None), ctrl.dynamics.state(q0, v0), board)
         ests = [EstimatedState(1.0, q, v, None) for q, v in states]
         tick = getattr(ctrl, "lean", None) or ctrl.dynamics
         compiled = getattr(fast_module, "USE_COMPILED", False) and fast
+        com_offset = np.array([shift, 0.0])
 
         def step(
-            i: int, ctrl: MixingController = ctrl, tick: Any = tick, ests: list = ests, compiled: bool = compiled
+            i: int,
+            ctrl: MixingController = ctrl,
+            tick: Any = tick,
+            ests: list = ests,
+            compiled: bool = compiled,
+            offset: np.ndarray = com_offset,
         ) -> np.ndarray:
             e = ests[i % len(ests)]
             if hasattr(fast_module, "USE_COMPILED"):
                 fast_module.USE_COMPILED = compiled
             d = tick.state(e.qpos, e.qvel, e.time)
-            problem = ctrl.build_problem(d, e, d.com[:2], d.com_vel[:2], board)
+            # (offset: the CoM estimate 0.5 m off -- the desired CoM is far, CoP rows bind)
+            problem = ctrl.build_problem(d, e, d.com[:2] + offset, d.com_vel[:2], board)
             return ctrl._solve(problem).tau  # type: ignore[no-any-return]
 
         steps[name] = step
@@ -288,9 +314,12 @@ def main() -> None:
     parser.add_argument("--only-step", action="store_true", help="time the whole-step entries only")
     parser.add_argument("--ab", type=Path, default=None, help="OLD_SRC: A/B of the whole step against that tree")
     parser.add_argument("--ab-rounds", type=int, default=3)
+    parser.add_argument(
+        "--ab-out", type=Path, default=RESULTS.parent / "mixing_lean_ab.json", help="where --ab writes its JSON"
+    )
     args = parser.parse_args()
     if args.ab is not None:
-        ab(args.ab, args.ab_rounds, args.ticks)
+        ab(args.ab, args.ab_rounds, args.ticks, args.ab_out)
         return
     results = {
         "machine": machine_info(),
@@ -308,7 +337,7 @@ def main() -> None:
     print("load average", results["load_average"])
 
 
-def ab(old_src: Path, rounds: int, ticks: int) -> None:
+def ab(old_src: Path, rounds: int, ticks: int, path: Path = RESULTS.parent / "mixing_lean_ab.json") -> None:
     """Back-to-back A/B of the whole step: this script with ``--only-step`` on
     ``old_src`` (first on ``PYTHONPATH``) and on the working tree, alternated."""
     import subprocess
@@ -335,12 +364,12 @@ def ab(old_src: Path, rounds: int, ticks: int) -> None:
                 }
             )
     summary = {
-        f"{label} {task} step.qr median_us (per round)": [rd[task]["step.qr"] for rd in runs[label]]
+        f"{label} {task} {entry} median_us (per round)": [rd[task][entry] for rd in runs[label]]
         for label in ("old", "new")
         for task in ("stand", "seesaw")
+        for entry in ("step.qr", "step.qp")
     }
     out = {"old_src": str(old_src), "rounds": rounds, "ticks": ticks, "runs": runs, "summary": summary}
-    path = RESULTS.parent / "mixing_lean_ab.json"
     path.write_text(json.dumps(out, indent=2) + "\n")
     print(json.dumps(summary, indent=2))
 

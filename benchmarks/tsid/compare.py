@@ -10,7 +10,9 @@ Two comparisons, both per control tick, median and p99 over all rounds:
   (``tsid.step - tsid.dynamics``, medians);
 * **whole step** -- with the dynamics, (q, v) → τ: our ``step.qr`` (the controller's
   tick after the settle phase: lean dynamics, problem, compiled KKT solve; and
-  ``step.qp``) vs ``tsid.step``; also the previous sum ``state + mixing.qr`` (the full
+  ``step.qp``, the QP mode's default ``equality_first``, with ``step.qp_daqp``, DAQP
+  every tick, and ``step.qp_binding`` / ``step.qp_daqp_binding``, the desired CoM
+  0.5 m away so that inequality rows bind) vs ``tsid.step``; also the previous sum ``state + mixing.qr`` (the full
   ``DynamicsState`` and the problem built on it) and ``step_reference.qr`` (the
   ``fast=False`` path).  The goal is met when ``step.qr`` (stand) ≤ ``tsid.step``.
 
@@ -48,6 +50,9 @@ MIXING_KEYS = (
     "step.qr",
     "step.qp",
     "step_reference.qr",
+    "step.qp_daqp",
+    "step.qp_binding",
+    "step.qp_daqp_binding",
 )
 TSID_KEYS = ("tsid.step", "tsid.dynamics", "tsid.solve")
 
@@ -137,6 +142,12 @@ def main() -> None:
             "step.qr (seesaw)": med(("seesaw", "step.qr")),
             "step.qp (stand)": med(("stand", "step.qp")),
             "step.qp (seesaw)": med(("seesaw", "step.qp")),
+            "step.qp_daqp (stand; DAQP every tick, the previous QP mode)": med(("stand", "step.qp_daqp")),
+            "step.qp_daqp (seesaw)": med(("seesaw", "step.qp_daqp")),
+            "step.qp_binding (stand; CoM estimate 0.5 m off, rows bind, DAQP fallback)": med(
+                ("stand", "step.qp_binding")
+            ),
+            "step.qp_daqp_binding (stand)": med(("stand", "step.qp_daqp_binding")),
             "step_reference.qr (stand; fast=False)": med(("stand", "step_reference.qr")),
             "state + mixing.qr (stand; DynamicsState + build + solve, timed apart)": state + ours_solve,
             "lean_state (stand)": med(("stand", "lean_state")),
@@ -146,6 +157,7 @@ def main() -> None:
             "step.qr (stand)": med(("stand", "step.qr"), "p90_us"),
             "step.qr (seesaw)": med(("seesaw", "step.qr"), "p90_us"),
             "step.qp (stand)": med(("stand", "step.qp"), "p90_us"),
+            "step.qp (seesaw)": med(("seesaw", "step.qp"), "p90_us"),
             "tsid.step (Talos)": med(("tsid", "tsid.step"), "p90_us"),
         },
         "whole_step_p99_us": {
@@ -156,6 +168,9 @@ def main() -> None:
         "goal_solve_step_met": ours_solve <= tsid_step - tsid_dyn,
         "goal_whole_step_met": step <= tsid_step,
         "goal_whole_step_met_seesaw": med(("seesaw", "step.qr")) <= tsid_step,
+        "goal_whole_step_qp_met": med(("stand", "step.qp")) <= tsid_step,
+        "goal_whole_step_qp_met_seesaw": med(("seesaw", "step.qp")) <= tsid_step,
+        "goal_whole_step_qp_binding_met": med(("stand", "step.qp_binding")) <= tsid_step,
         "load_average_per_round": [rd["load_average"] for rd in rounds],
         "note": "medians over rounds of each round's median; same machine, benchmarks alternated",
     }

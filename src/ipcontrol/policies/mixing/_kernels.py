@@ -118,3 +118,85 @@ def kkt_solve(
         if v > res:
             res = v
     return x, res
+
+
+@_njit
+def posture_mirror_rows(
+    q0: Any,
+    dq: Any,
+    m0: Any,
+    mdq: Any,
+    shift: float,
+    has_shift: bool,
+    alpha: float,
+    board_init: float,
+    follow: bool,
+    kp: Any,
+    kd: Any,
+    jp: Any,
+    jv: Any,
+    rate: float,
+) -> Any:  # pragma: no cover - compiled
+    """The mirrored posture rows' desired action and reference slope, all joints
+    (``subpolicies.BodyPosture.rows``), element by element in the same operations and
+    order as the NumPy expressions there (bit for bit; ``tests/test_mixing_qp_fast.py``):
+    left = q0 + s dq, right = m0 + (2 - s) mdq (m0, mdq the mirror images of q0, dq),
+    q_des = (1 - α) left + α right, slope = (right - left) / (-2 θ_init) (0 without
+    ``follow``), u = -kp (q - q_des) - kd (q̇ - slope θ̇)."""
+    n = q0.shape[0]
+    u = np.empty(n)
+    slope = np.empty(n)
+    den = -2.0 * board_init
+    a1 = 1 - alpha
+    s2 = 2.0 - shift
+    for i in range(n):
+        if has_shift:
+            left = q0[i] + shift * dq[i]
+            right = m0[i] + s2 * mdq[i]
+        else:
+            left = q0[i]
+            right = m0[i]
+        qd = a1 * left + alpha * right
+        s = (right - left) / den if follow else 0.0
+        slope[i] = s
+        u[i] = -kp[i] * (jp[i] - qd) - kd[i] * (jv[i] - s * rate)
+    return u, slope
+
+
+@_njit
+def foot_rows(G0: Any, coef: Any, R: Any, r0: Any, c0: Any) -> Any:  # pragma: no cover - compiled
+    """A copy of the template ``G0`` with each foot k's two 9 × 3 blocks (``R``: a
+    tuple of the soles' 3 × 3 frames)
+    (rows r0[k]..+9, λ columns c0[k]..+6) set to ``coef[0] @ R[k].T`` (force) and
+    ``coef[1] @ R[k].T`` (moment) (``problem.FootInequalities``)."""
+    G = G0.copy()
+    for k in range(len(R)):
+        Rk = R[k]
+        for blk in range(2):
+            for r in range(9):
+                for c in range(3):
+                    v = 0.0
+                    for j in range(3):
+                        v += coef[blk, r, j] * Rk[c, j]
+                    G[r0[k] + r, c0[k] + 3 * blk + c] = v
+    return G
+
+
+@_njit
+def max_violation(G: Any, x: Any, h: Any) -> float:  # pragma: no cover - compiled
+    """``max(G x - h)`` (-inf without rows; NaN if x has a non-finite entry or a row
+    is NaN); G x by BLAS (``dgemv``)."""
+    for c in range(x.shape[0]):
+        if not np.isfinite(x[c]):
+            return np.nan
+    out = -np.inf
+    if G.shape[0] == 0:
+        return out
+    r = np.dot(G, x)
+    for i in range(r.shape[0]):
+        v = r[i] - h[i]
+        if v != v:
+            return v
+        if v > out:
+            out = v
+    return out

@@ -34,8 +34,8 @@ from ipcontrol.estimation.kinematic import EstimatedState, KinematicEstimator
 from ipcontrol.policies.base import ControllerContext
 from ipcontrol.policies.mixing.jdot import jdot_v_finite_difference
 from ipcontrol.policies.mixing.lean_tick import MixingDynamics, TickDynamics
-from ipcontrol.policies.mixing.problem import Layout, MixingProblem, dynamics_rows, foot_inequalities
-from ipcontrol.policies.mixing.solve import MixingSolution, QPSolver, check_mode, solve_qr
+from ipcontrol.policies.mixing.problem import FootInequalities, Layout, MixingProblem, dynamics_rows
+from ipcontrol.policies.mixing.solve import QP_METHODS, MixingSolution, QPSolver, check_mode, solve_qr
 from ipcontrol.policies.mixing.subpolicies import (
     SIDES,
     BoardMotion,
@@ -160,6 +160,9 @@ class MixingOptions:
             (:class:`~ipcontrol.policies.mixing.lean_tick.MixingDynamics`, the same
             values as :class:`DynamicsState` to rounding, ≈ 25 instead of ≈ 115 µs);
             False: the full :class:`DynamicsState` every tick (the reference).
+        qp_method: how the ``qp`` mode solves (:data:`~ipcontrol.policies.mixing.solve.QP_METHODS`):
+            ``equality_first`` (default: the equality-constrained optimum when it
+            violates no inequality, else DAQP) or ``daqp`` (every tick, the reference).
     """
 
     solve_mode: str = "qr"
@@ -227,9 +230,12 @@ class MixingOptions:
     kalman_dynamic_cop_s: float = 0.0
     injected_joint_zero_offsets: dict[str, float] = field(default_factory=dict)
     fast: bool = True
+    qp_method: str = "equality_first"
 
     def validate(self, world: World) -> MixingOptions:
         check_mode(self.solve_mode)
+        if self.qp_method not in QP_METHODS:
+            raise InvalidChoice("QP solve method", self.qp_method, QP_METHODS)
         check_gain("dynamics_weight", self.dynamics_weight)
         for name, w in (*self.weights.items(), *self.free_board_weights.items()):
             if name not in SUB_POLICIES:
@@ -367,7 +373,11 @@ class MixingController:
         self.kalman = tune_kalman_response(
             control_dt, float(stance.com[2] - stance.support_plane[0][2]), o.kalman_response_s
         )
-        self.qp = QPSolver()
+        self.qp = QPSolver(method=o.qp_method)
+        # the QP mode's G x <= h, its per-controller constants built once
+        self._foot_inequalities = FootInequalities(
+            self.layout, self.foot_cols, self.world.sole_half_size, torque_limits=self.world.torque_limits
+        )
         self.mirror = mirror_map(world)
         self._estimator = KinematicEstimator(world) if o.injected_joint_zero_offsets else None
         self._offsets = np.zeros(m.nu)
@@ -785,7 +795,9 @@ class MixingController:
         A[nv:, :nv] = jc
         b = np.empty(r)
         np.subtract(dyn.passive, self.adapted_bias(dyn), out=b[:nv])
-        np.negative(jdot, out=b[nv:])
+        nj = len(jdot)
+        np.negative(jdot, out=b[nv : nv + nj])
+        b[nv + nj :] = 0.0  # the plank's end-stop row (J̇·v = 0), when jdot lacks it
         return A, b
 
     def build_problem(
@@ -809,11 +821,11 @@ class MixingController:
             jdot = jdot_v_finite_difference(self.dynamics, dyn.qpos, dyn.qvel)
         else:
             jdot = dyn.jdot_v
-        if self.board_dof >= 0:
-            jdot = np.concatenate([jdot, [0.0]])
         if self._torque_rows is not None and self.inertia.offdiag_scale == 1.0:
-            A, b = self._dynamics_rows(dyn, jc, jdot)
+            A, b = self._dynamics_rows(dyn, jc, jdot)  # (the end-stop row's J̇·v = 0 written there)
         else:
+            if self.board_dof >= 0:
+                jdot = np.concatenate([jdot, [0.0]])
             M = self.inertia.apply(dyn.mass_matrix)
             A, b = dynamics_rows(L, M, self.adapted_bias(dyn), dyn.passive, dyn.actuation, jc, jdot)
         if self.board_dof >= 0:
@@ -857,13 +869,7 @@ class MixingController:
                     r._replace(weight=o.free_board_weights.get(r.name, r.weight) if r.weight > 0 else 0.0) for r in rows
                 )
         if o.solve_mode == "qp":
-            G, h = foot_inequalities(
-                L,
-                self.foot_cols,
-                dict(dyn.sole_mat),
-                self.world.sole_half_size,
-                torque_limits=self.world.torque_limits,
-            )
+            G, h = self._foot_inequalities(dict(dyn.sole_mat))
         else:
             G, h = self._no_inequalities
         return MixingProblem(

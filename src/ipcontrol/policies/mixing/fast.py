@@ -51,7 +51,7 @@ from numpy.typing import NDArray
 
 from ipcontrol.errors import SimulationError
 from ipcontrol.policies.mixing import _kernels
-from ipcontrol.policies.mixing.problem import Layout, MixingProblem
+from ipcontrol.policies.mixing.problem import ActionRows, Layout, MixingProblem
 
 FloatArray = NDArray[np.float64]
 
@@ -226,12 +226,48 @@ def solve_kkt_residual(problem: MixingProblem, dynamics_weight: float = 1e4) -> 
         if p.acts_on_torque or (p.acts_on_torque is None and p.jacobian[:, nr:].any()):
             x = _solve_kkt_reduced(problem, dynamics_weight)  # a sub-policy acts on τ
             return None if x is None else (x, None)
-    keep = _cache[L].keep
-    A, b = problem.equality
     rho = problem.regularization
     wd2 = dynamics_weight * dynamics_weight
     kappa = wd2 / (wd2 + rho * rho)
     rho_e = math.sqrt(wd2 * rho * rho / (wd2 + rho * rho))
+    return _kkt(problem, rows, active, rho_e, kappa, wd2)
+
+
+def solve_equality_constrained(problem: MixingProblem) -> tuple[FloatArray, float | None] | None:
+    """x of the QP mode's cost with the dynamics and constraint rows as *exact*
+    equalities and no inequality -- ``min |B y - u|² + ρ² |T y - t0|² + ρ² |y|²``
+    s.t. ``C y = d``, τ = T y - t0 (the QP over [q̈, λ] of ``QPSolver``, its
+    inequalities dropped) -- and the dynamics residual (None: not computed).
+
+    The same regularized KKT system as :func:`solve_kkt_residual` in the limit
+    w_d → ∞: the multipliers' block ``-I/w_d²`` is 0 (LU with partial pivoting
+    handles the saddle point), κ = 1, ρ_e = ρ.  None when the equality rows lack the
+    τ-selection structure or a sub-policy acts on τ (the caller then runs DAQP)."""
+    rows = torque_rows(problem)
+    if rows is None:
+        return None
+    nr = problem.layout.nv + problem.layout.nc
+    active = [p for p in problem.policies if p.weight > 0]
+    for p in active:
+        if p.acts_on_torque or (p.acts_on_torque is None and p.jacobian[:, nr:].any()):
+            return None
+    return _kkt(problem, rows, active, problem.regularization, 1.0, math.inf)
+
+
+def _kkt(
+    problem: MixingProblem,
+    rows: NDArray[np.intp],
+    active: list[ActionRows],
+    rho_e: float,
+    kappa: float,
+    wd2: float,
+) -> tuple[FloatArray, float | None]:
+    """The regularized KKT solve (no sub-policy acting on τ); wd2 = ∞: exact equalities."""
+    L = problem.layout
+    nr = L.nv + L.nc
+    keep = _cache[L].keep
+    A, b = problem.equality
+    rho = problem.regularization
     if USE_COMPILED and active:
         Js = tuple(np.ascontiguousarray(p.jacobian, dtype=float) for p in active)
         Us = tuple(np.ascontiguousarray(p.desired, dtype=float) for p in active)

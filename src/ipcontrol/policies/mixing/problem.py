@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ipcontrol.errors import InvalidValue
+from ipcontrol.policies.mixing import _kernels
 
 FloatArray = NDArray[np.float64]
 
@@ -153,26 +154,7 @@ def foot_inequalities(
 
     ``foot_cols`` gives each foot's 6 columns of λ (force then moment, world frame,
     moment about the sole site); ``sole_mat`` the sole frames (columns x, y, z)."""
-    hx, hy = half_size
-    ax, ay = max(hx - cop_margin, 0.0), max(hy - cop_margin, 0.0)
-    mu = friction
-    # per foot, 9 rows: f_z >= f_min, then for s = +1, -1: s m_x <= ay f_z, s m_y <= ax f_z,
-    # s f_x <= μ f_z, s f_y <= μ f_z; the sole-frame components are R.T @ (world vector)
-    force_coef = np.array(
-        [
-            [0.0, 0.0, -1.0],
-            [0.0, 0.0, -ay],
-            [0.0, 0.0, -ax],
-            [1.0, 0.0, -mu],
-            [0.0, 1.0, -mu],
-            [0.0, 0.0, -ay],
-            [0.0, 0.0, -ax],
-            [-1.0, 0.0, -mu],
-            [0.0, -1.0, -mu],
-        ]
-    )
-    moment_coef = np.zeros((9, 3))
-    moment_coef[[1, 2, 5, 6], [0, 1, 0, 1]] = (1.0, 1.0, -1.0, -1.0)
+    force_coef, moment_coef = _foot_coefficients(half_size, cop_margin, friction)
     nf = 9 * len(foot_cols)
     nt = 2 * layout.nu if torque_limits is not None else 0
     G = np.zeros((nf + nt, layout.n))
@@ -189,3 +171,86 @@ def foot_inequalities(
         G[nf + layout.nu + i, layout.tau.start + i] = -1.0
         h[nf:] = np.concatenate([torque_limits, torque_limits])
     return G, h
+
+
+def _foot_coefficients(
+    half_size: tuple[float, float], cop_margin: float, friction: float
+) -> tuple[FloatArray, FloatArray]:
+    """Per foot, the 9 rows' coefficients on the sole-frame force and moment:
+    ``f_z >= f_min``, then for s = +1, -1: ``s m_x <= ay f_z``, ``s m_y <= ax f_z``,
+    ``s f_x <= μ f_z``, ``s f_y <= μ f_z``; the sole-frame components are R.T @ (world vector)."""
+    hx, hy = half_size
+    ax, ay = max(hx - cop_margin, 0.0), max(hy - cop_margin, 0.0)
+    mu = friction
+    force_coef = np.array(
+        [
+            [0.0, 0.0, -1.0],
+            [0.0, 0.0, -ay],
+            [0.0, 0.0, -ax],
+            [1.0, 0.0, -mu],
+            [0.0, 1.0, -mu],
+            [0.0, 0.0, -ay],
+            [0.0, 0.0, -ax],
+            [-1.0, 0.0, -mu],
+            [0.0, -1.0, -mu],
+        ]
+    )
+    moment_coef = np.zeros((9, 3))
+    moment_coef[[1, 2, 5, 6], [0, 1, 0, 1]] = (1.0, 1.0, -1.0, -1.0)
+    return force_coef, moment_coef
+
+
+class FootInequalities:
+    """:func:`foot_inequalities` with what is constant per controller precomputed:
+    the torque-limit rows, h and the coefficients are built once, so a tick only
+    copies the template and writes each foot's two 9 × 3 blocks (the sole frames
+    change).  Equal to :func:`foot_inequalities` bit for bit
+    (``tests/test_mixing_qp_fast.py``).  The h returned is shared and read-only."""
+
+    def __init__(
+        self,
+        layout: Layout,
+        foot_cols: dict[str, slice],
+        half_size: tuple[float, float],
+        *,
+        min_normal_force: float = 10.0,
+        cop_margin: float = 0.01,
+        friction: float = 0.8,
+        torque_limits: FloatArray | None = None,
+    ) -> None:
+        eye = {side: np.eye(3) for side in foot_cols}
+        G, h = foot_inequalities(
+            layout,
+            foot_cols,
+            eye,
+            half_size,
+            min_normal_force=min_normal_force,
+            cop_margin=cop_margin,
+            friction=friction,
+            torque_limits=torque_limits,
+        )
+        self.sides = tuple(foot_cols)
+        # (row, first λ column) of each foot's blocks; the template with them zeroed
+        self._blocks = tuple((9 * k, layout.nv + cols.start) for k, cols in enumerate(foot_cols.values()))
+        for r, c in self._blocks:
+            G[r : r + 9, c : c + 6] = 0.0
+        self._G0 = G
+        h.flags.writeable = False
+        self.h = h
+        fc, mc = _foot_coefficients(half_size, cop_margin, friction)
+        self._coef = np.stack([fc, mc])  # (2, 9, 3)
+        self._r0 = np.array([r for r, _ in self._blocks], dtype=np.intp)
+        self._c0 = np.array([c for _, c in self._blocks], dtype=np.intp)
+
+    def __call__(self, sole_mat: dict[str, FloatArray]) -> tuple[FloatArray, FloatArray]:
+        """(G, h) for the soles' frames ``sole_mat`` (columns x, y, z, world frame)."""
+        if _kernels.AVAILABLE:
+            R = tuple([np.ascontiguousarray(sole_mat[side], dtype=float) for side in self.sides])
+            return _kernels.foot_rows(self._G0, self._coef, R, self._r0, self._c0), self.h
+        G = self._G0.copy()
+        coef = self._coef
+        for side, (r, c) in zip(self.sides, self._blocks, strict=True):
+            blk = np.matmul(coef, np.asarray(sole_mat[side]).T)
+            G[r : r + 9, c : c + 3] = blk[0]
+            G[r : r + 9, c + 3 : c + 6] = blk[1]
+        return G, self.h

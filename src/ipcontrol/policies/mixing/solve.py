@@ -13,7 +13,8 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from ipcontrol.errors import InvalidChoice, SimulationError
-from ipcontrol.policies.mixing.fast import reduce_torques, solve_kkt_residual, torque_rows
+from ipcontrol.policies.mixing import _kernels
+from ipcontrol.policies.mixing.fast import reduce_torques, solve_equality_constrained, solve_kkt_residual, torque_rows
 from ipcontrol.policies.mixing.problem import ActionRows, MixingProblem
 
 FloatArray = NDArray[np.float64]
@@ -22,6 +23,11 @@ _dgeqrf = scipy.linalg.lapack.dgeqrf
 QR_METHODS: tuple[str, ...] = ("kkt", "householder")
 """How :func:`solve_qr` finds the weighted least-squares optimum: ``kkt`` (fast path,
 default), ``householder`` (the thesis's stacked QR, the reference)."""
+
+QP_METHODS: tuple[str, ...] = ("equality_first", "daqp")
+"""How :class:`QPSolver` finds the QP optimum: ``equality_first`` (default: the
+equality-constrained optimum, returned when it satisfies every inequality, else
+DAQP), ``daqp`` (DAQP on every tick, the reference)."""
 
 SOLVE_MODES: tuple[str, ...] = ("qr", "qp")
 """``qr``: weighted least squares, dynamics rows weighted by ``dynamics_weight``
@@ -216,19 +222,78 @@ class QPSolver:
     torque limits becoming rows on y; the optimum is the same
     (``tests/test_mixing_solve.py``).
 
+    ``method`` (:data:`QP_METHODS`):
+
+    * ``equality_first`` (default) -- what a dual (Goldfarb–Idnani) active-set method
+      does first: the optimum with the equalities only
+      (:func:`~ipcontrol.policies.mixing.fast.solve_equality_constrained`, the QR
+      mode's compiled KKT kernel with the heavy rows made exact), then every
+      inequality is checked at it; if none is violated by more than ``eps`` that
+      point *is* the QP's optimum (the problem is strictly convex) and is returned
+      (``iterations`` 0).  Otherwise, or when the equality rows lack the τ-selection
+      structure or a sub-policy acts on τ, DAQP solves the QP.  With ``sticky``
+      (default) a solver whose last DAQP solve ended with an inequality active goes
+      to DAQP directly until a DAQP optimum has none active again (consecutive ticks
+      are alike: a binding phase then costs one DAQP solve a tick, not an equality
+      solve plus DAQP; the optimum is the same either way).
+    * ``daqp`` -- DAQP on every tick (the reference).
+
+    With ``warm_start`` (off by default) DAQP starts from the inequality rows active
+    at the previous DAQP solve of this solver (DAQP's ``sense`` flag 1), when the
+    problem has the same number of rows.  Measured on ``stand`` with the desired CoM
+    0.5 m away (every tick binding): no faster (184 µs either way) and more
+    iterations (median 11 instead of 8: the remembered set has to be partly undone),
+    hence off.  ``tests/test_mixing_qp_fast.py`` checks both methods and both starts
+    against a cold DAQP solve.  :attr:`last_path` says which path the
+    last solve took (``"equality"`` or ``"daqp"``).
+
     Args:
-        eps: primal feasibility tolerance.
+        eps: primal feasibility tolerance (DAQP's, and the equality-first check's).
         max_iter: iteration limit.
         eliminate_torques: pose the QP over [q̈, λ] (falls back to the full x when S
-            is not a selection).
+            is not a selection; ``False`` also disables ``equality_first``).
+        method: one of :data:`QP_METHODS`.
+        warm_start: start DAQP from the previous solve's active set (off by default).
+        sticky: after a binding DAQP solve, skip the equality attempt until DAQP's
+            optimum is interior again.
+
+    Raises:
+        InvalidChoice: an unknown method.
     """
 
-    def __init__(self, eps: float = 1e-8, max_iter: int = 1000, eliminate_torques: bool = True) -> None:
+    def __init__(
+        self,
+        eps: float = 1e-8,
+        max_iter: int = 1000,
+        eliminate_torques: bool = True,
+        method: str = "equality_first",
+        warm_start: bool = False,
+        sticky: bool = True,
+    ) -> None:
+        if method not in QP_METHODS:
+            raise InvalidChoice("QP solve method", method, QP_METHODS)
         self.eps = eps
         self.max_iter = max_iter
         self.eliminate_torques = eliminate_torques
+        self.method = method
+        self.warm_start = warm_start
+        self.sticky = sticky
+        self._binding = False  # the last DAQP optimum had an inequality active
+        self.last_path = ""
+        self._active: NDArray[np.bool_] | None = None  # the last DAQP solve's active inequality rows
+        self._active_shape = (0, 0)
 
     def solve(self, problem: MixingProblem) -> MixingSolution:
+        if self.method == "equality_first" and self.eliminate_torques and not (self.sticky and self._binding):
+            out = solve_equality_constrained(problem)
+            if out is not None:
+                x, residual = out
+                G, h = problem.inequality
+                # (a NaN anywhere fails the check and goes to DAQP)
+                if not len(h) or _max_violation(G, x, h) <= self.eps:
+                    self.last_path = "equality"
+                    return _finish(problem, x, "qp", 0, residual)
+        self.last_path = "daqp"
         r = reduce_torques(problem, None) if self.eliminate_torques else None
         if r is None:
             return self._solve_full(problem)
@@ -284,12 +349,35 @@ class QPSolver:
         C = np.vstack([A, G])
         upper = np.concatenate([b, h])
         lower = np.concatenate([b, np.full(len(h), -1e30)])
-        sense = np.concatenate([np.full(len(b), 5), np.zeros(len(h))]).astype(c_int)  # 5: equality
+        sense = np.zeros(len(b) + len(h), dtype=c_int)
+        sense[: len(b)] = 5  # 5: equality
+        shape = (len(b), len(h))
+        if self.warm_start and self._active is not None and self._active_shape == shape:
+            sense[len(b) :][self._active] = 1  # 1: active at the start (warm start)
         x, _, flag, info = daqp.solve(H, g, C, upper, lower, sense, primal_tol=self.eps, iter_limit=self.max_iter)
         if flag != 1:
+            self._active = None
+            self._binding = False
             raise NoSolutionFound(problem, f"daqp exit flag {flag}")
         iters = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
+        lam = info.get("lam") if isinstance(info, dict) else None
+        if lam is not None and len(lam) == len(b) + len(h):
+            self._active = np.asarray(lam)[len(b) :] != 0.0
+            self._active_shape = shape
+            self._binding = bool(self._active.any())
+        else:
+            self._active = None
+            self._binding = False
         return np.asarray(x, dtype=float), iters
+
+
+def _max_violation(G: FloatArray, x: FloatArray, h: FloatArray) -> float:
+    """``max(G x - h)`` (NaN if x is not finite or any row is NaN): compiled when
+    numba is installed."""
+    if _kernels.AVAILABLE:
+        return float(_kernels.max_violation(G, x, h))
+    r = G @ x - h
+    return float("nan") if not np.all(np.isfinite(x)) or np.isnan(r).any() else float(np.max(r))
 
 
 def check_mode(mode: str) -> str:

@@ -17,11 +17,17 @@ from numpy.typing import NDArray
 
 from ipcontrol.dynamics import DynamicsState
 from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.policies.mixing import _kernels
 from ipcontrol.policies.mixing.lean_tick import MixingTickState
 from ipcontrol.policies.mixing.problem import ActionRows, Layout
 from ipcontrol.world.world import World
 
 FloatArray = NDArray[np.float64]
+
+USE_COMPILED_POSTURE: bool = _kernels.AVAILABLE
+"""Compute the mirrored posture rows (all joints) in one compiled call
+(:func:`ipcontrol.policies.mixing._kernels.posture_mirror_rows`) when numba is
+installed; False: the NumPy expressions (bit for bit the same; tests compare)."""
 SIDES = ("left", "right")
 
 
@@ -454,6 +460,9 @@ class BodyPosture:
     last_alpha: float = 0.0
     _template: tuple[tuple[object, ...], FloatArray] | None = field(default=None, repr=False, compare=False)
     _all: tuple[np.ndarray, int, bool] | None = field(default=None, repr=False, compare=False)
+    _mirror_cache: tuple[tuple[object, ...], tuple[FloatArray, FloatArray, FloatArray, FloatArray]] | None = field(
+        default=None, repr=False, compare=False
+    )
 
     def __post_init__(self) -> None:
         check_weight(self.name, self.weight)
@@ -517,6 +526,31 @@ class BodyPosture:
         # reference_pose and reference_slope with the two ends computed once
         alpha = min(max(float((tick.board_angle - self.board_init) / (-2.0 * self.board_init)), 0.0), 1.0)
         self.last_alpha = alpha
+        if USE_COMPILED_POSTURE and self._all_joints(len(self.q_init)):
+            # one compiled call with the mirror images precomputed (bit for bit the
+            # NumPy expressions below: a mirror only permutes and flips signs)
+            q0, dq, m0, mdq = self._mirror_parts()
+            u, slope = _kernels.posture_mirror_rows(
+                q0,
+                dq,
+                m0,
+                mdq,
+                shift,
+                self.shift_pose is not None and shift != 0.0,
+                alpha,
+                self.board_init,
+                self.follow_rate,
+                self.kp,
+                self.kd,
+                tick.joint_pos,
+                tick.joint_vel,
+                tick.board_rate,
+            )
+            if self.mode == "acceleration":
+                if self.board_dof >= 0 and self.follow_rate:
+                    J[:, L.qacc.start + self.board_dof] = -slope
+                return ActionRows(self.name, J, u, self.weight, "rad/s²", False)
+            return ActionRows(self.name, J, u, self.weight, "N·m", True)
         left, right = self._ends(shift)
         q_des = (1 - alpha) * left + alpha * right
         slope = (right - left) / (-2.0 * self.board_init) if self.follow_rate else np.zeros(len(q_des))
@@ -537,6 +571,26 @@ class BodyPosture:
         else:
             units = "N·m"
         return ActionRows(self.name, J, u, self.weight, units, self.mode == "torque")
+
+    def _mirror_parts(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """(q0, dq, mirror(q0), mirror(dq)) with dq = shift_pose - q_init (zeros
+        without a shift pose; the kernel then ignores them), rebuilt when q_init,
+        shift_pose or the mirror is replaced (the controller replaces them at the
+        switch and never writes into them; the cache holds them, so identity is safe)."""
+        sp = self.shift_pose
+        cached = self._mirror_cache
+        if (
+            cached is None
+            or cached[0][0] is not self.q_init
+            or cached[0][1] is not sp
+            or cached[0][2] is not self.mirror
+        ):
+            idx, sgn = self.mirror  # type: ignore[misc]
+            q0 = np.ascontiguousarray(self.q_init, dtype=float)
+            dq = np.zeros_like(q0) if sp is None else np.asarray(sp - q0, dtype=float)
+            parts = (q0, dq, sgn * q0[idx], sgn * dq[idx])
+            cached = self._mirror_cache = ((self.q_init, sp, self.mirror), parts)
+        return cached[1]
 
     def _all_joints(self, n: int) -> bool:
         """Whether ``joints`` is 0, 1, ..., n-1 (all actuated joints in order; cached
