@@ -56,6 +56,7 @@ _PARTS = (
     ("ipcontrol.policies.rhc.controller", "RecedingHorizonController.solve", "task RHC solve"),
     ("ipcontrol.policies.base_pose.policy", "BasePosePolicy.compute", "base pose policy"),
     ("ipcontrol.policies.base_pose.inflation", "PoseInflation.inflate", "base pose inflation (new command)"),
+    ("ipcontrol.policies.base_pose.inflation", "PoseInflation.joints", "base pose inflation, joints (per tick)"),
     ("ipcontrol.dynamics.lean", "LeanDynamics.state", "base lean dynamics state"),
     ("ipcontrol.cascade.bongo", "BongoRHCController._fill_internals", "controller internals"),
     ("ipcontrol.sim._monitor", "FootMonitor.status", "foot status + trace CoPs (trace, failures)"),
@@ -64,7 +65,7 @@ _PARTS = (
 )
 
 _PURE = (
-    ("ipcontrol.policies.base_pose.inflation", "PoseInflation._lwr", "base pose inflation LWR"),
+    ("ipcontrol.policies.base_pose._kernels", "lwr1_joints", "base pose inflation (closed-form LWR kernel)"),
     ("ipcontrol.cascade.bongo", "TaskPolicy.features", "task features"),
     ("ipcontrol.sim._monitor", "FootMonitor.status", "foot status + trace CoPs"),
     ("ipcontrol.sim._monitor", "PropMonitor.state", "prop state"),

@@ -186,13 +186,10 @@ def test_nonlinear_task_models_run_control_ticks_with_finite_torques(kind: str) 
     single linear model's."""
     world = World.load("bongo", "ideal")
     cache = ModelCache()
-    # coarse cells and one SQP iteration keep the relinearizations (≈ 2 s each) few
-    # the costs before the §6.3 robustness retune (roller scale 5 cm, action weight 400):
-    # with the current ones (roller 2 cm, so 2 cm relinearization cells) the relinearized
-    # SQP from this state meets a daqp failure (exit -5) in its first tick -- not yet
-    # investigated, see docs/cascade.md
-    old = {"action_weight": 400.0, "state_scale": (0.05, 0.02, 0.2, 0.1, 0.2, 1.0)}
-    c = BongoRHCController(world, BongoOptions(model=kind, relinearize_cell=1.0, sqp_iterations=1, **old), cache=cache)
+    # coarse cells and one SQP iteration keep the relinearizations (≈ 1 s each) few; the
+    # current default costs (the daqp exit -5 they once met here came from physically
+    # meaningless far cells, now rejected: tests/test_bongo_models.py)
+    c = BongoRHCController(world, BongoOptions(model=kind, relinearize_cell=1.0, sqp_iterations=1), cache=cache)
     lin = BongoRHCController(world, BongoOptions(), cache=cache)
     assert not c.task.solver.is_linear and lin.task.solver.is_linear
     if kind == "library":
@@ -212,6 +209,8 @@ def test_nonlinear_task_models_run_control_ticks_with_finite_torques(kind: str) 
     assert np.all(np.isfinite(u_lin))
     if kind == "relinearize":
         assert c.nonlinear_stats.builds >= 1
+        radius = [float(np.max(np.abs(np.linalg.eigvals(m.A)))) for m in c.nonlinear.models.values()]
+        assert max(radius) <= c.nonlinear.max_radius
     assert not np.allclose(c.task.solution.U, lin.task.solution.U, atol=1e-6)
 
 

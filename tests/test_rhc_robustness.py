@@ -59,3 +59,64 @@ def test_spectrum_predicts_the_simulated_loop(scale: float, with_input: bool) ->
     else:  # unstable: the simulated loop grows at the predicted rate
         assert spec.growth_per_s > 0.1
         assert sim == pytest.approx(spec.growth_per_s, abs=0.06 + 0.15 * abs(spec.growth_per_s))
+
+
+def test_roller_scale_option_sets_the_roller_weight_and_names_bad_values() -> None:
+    from types import SimpleNamespace
+
+    from ipcontrol.cascade.bongo import state_weights
+    from ipcontrol.errors import InvalidValue
+
+    feats = ("roller.x", "com_rel_roller.x", "roller.x_rate", "com_rel_roller.x_rate")
+    model = SimpleNamespace(features=feats, feature_units=("m", "m", "m/s", "m/s"), n_states=4)
+    w = state_weights(model, BongoOptions.from_dict({"roller_scale": 0.005}))  # type: ignore[arg-type]
+    assert w[0] == pytest.approx(1 / 0.005**2)
+    assert w[1:] == pytest.approx((1 / 0.02**2, 1 / 0.2**2, 1 / 0.1**2))
+    with pytest.raises(InvalidValue, match="roller_scale"):
+        BongoOptions(roller_scale=0.0).validate()
+
+
+def test_a_tighter_roller_scale_widens_the_linear_margin_on_an_independent_draw() -> None:
+    """Independent tuning draw 228 (not a §6.3 trial seed): the task model built on its
+    mass-perturbed model world, the controller designed on it and closed around the
+    nominal task model.  With roller scale 5 cm and 2 cm (the default) the loop grows;
+    with 1 cm (design ``roller1cm`` of item ``c``) it decays.  (In the full simulation
+    that design did not reduce the §6.3 failures: docs/rhc.md.)"""
+    from ipcontrol.cascade import bongo as cb
+    from ipcontrol.experiments.bongo import config
+    from ipcontrol.sim.runner import _mass_factors, model_error_rng
+    from ipcontrol.world import World
+
+    world = World.load("bongo", "ideal")
+    nominal = cb.BongoRHCController(world)
+    cfg = config("ideal", 228, mass_error=0.25, mass_error_scope="models")
+    mw = world.instance()
+    mw.scale_masses(_mass_factors(cfg, mw, model_error_rng(cfg)))
+    m = cb.BongoRHCController(world, model_world=mw, cache=nominal.cache).model
+    zero = np.zeros(m.n_states)
+    true = cb._observer(nominal.model, NodeModel(nominal.model.A, nominal.model.B, zero, zero), BongoOptions(), 0.001)
+    growth = {}
+    for scale in (0.05, 0.02, 0.01):
+        opts = BongoOptions(roller_scale=scale)
+        nm = NodeModel(m.A, m.B, zero, zero)
+        rhc = _solver(nm, opts, zero, cb.state_weights(m, opts))
+        growth[scale] = closed_loop_spectrum(rhc, cb._observer(m, nm, opts, 0.001), true.F, true.G).growth_per_s
+    print(growth)
+    assert growth[0.05] > 0.1 and growth[0.02] > 0.0
+    assert growth[0.01] < -0.03
+
+
+def test_controller_scope_plant_without_mass_error_is_the_cascade_task_model() -> None:
+    """The screen's controller-scope true loop, built directly (plant closed by a base
+    policy on a copy of the world, features evaluated on that copy), equals the task
+    model the cascade builds when there is no mass error."""
+    from ipcontrol.cascade.bongo import BongoRHCController
+    from ipcontrol.experiments.bongo import controller_scope_plant
+    from ipcontrol.world import World
+
+    world = World.load("bongo", "ideal")
+    cascade_model = BongoRHCController(world).model
+    direct = controller_scope_plant(world, 0, mass_error=0.0)
+    assert direct.features == cascade_model.features
+    np.testing.assert_allclose(direct.A, cascade_model.A, atol=1e-6)
+    np.testing.assert_allclose(direct.B, cascade_model.B, atol=1e-6)

@@ -61,6 +61,13 @@ ROLLER_SCALE = 0.02
 """State scale of the roller position [m] (was the 0.05 of its unit): with action weight
 25 (was 400) the design chosen by the linear robustness screen on mass-error draws
 200-219 (docs/rhc.md), not on the §6.3 trial seeds."""
+BOARD_STATES: tuple[str, ...] = ("auto", "on", "off")
+"""``board_state``: add the board angle to a feature set that lacks it (the fixed-body
+model).  ``auto``: on the ``contact`` plant only, where the board is held to the roller
+by friction contacts, not a rolling constraint, so roller and CoM positions do not fix
+the board's angle; without it the contact plant's fixed-body task model has two unstable
+real modes (2.35, 1.23 per node) instead of the ideal plant's one (docs/reproduction.md
+row (e)).  The ideal plant's models are unchanged."""
 OBSERVERS: tuple[str, ...] = ("com_bias", "com_bias_input", "none")
 """``observer`` choices: offset-free CoM-bias Kalman filter; the same with an input
 disturbance state as well (the RHC then plans for the disturbance-corrected command);
@@ -129,6 +136,8 @@ class BongoOptions:
             (:data:`OBSERVER_PROCESS`).
         pose_state: add the body's pose along the command axis and its rate
             (:func:`pose_features`) to the reduced model's features.
+        board_state: :data:`BOARD_STATES`: add ``board.angle`` to a feature set without
+            it (``auto``: on the contact plant; :func:`board_angle_state`).
         feature_filter_s: time constant of the first-order low-pass on the estimated
             features [s] (0: none).  The estimator's rate noise (≈ 0.03 m/s with the
             realistic sensor defaults) otherwise drives the action to its bounds.
@@ -136,6 +145,8 @@ class BongoOptions:
         state_scale: per-feature characteristic size; the state cost is ``1/scale²``
             (default: :data:`STATE_SCALES` by feature unit).
         action_weight, action_rate_weight, decay, terminal_weight: RHC costs.
+        roller_scale: state scale of ``roller.x`` [m] when ``state_scale`` is not given
+            (default :data:`ROLLER_SCALE`; docs/rhc.md, robustness to mass errors).
         reference: ``"balanced"`` (CoM over the roller, :func:`balanced_reference`) or ``"stance"``.
         base: base-policy options (``BasePolicyOptions`` keys; ``action_basis`` is board_tilt).
     """
@@ -157,12 +168,14 @@ class BongoOptions:
     observer_input_noise: float = 0.01
     observer_process_scale: float = 1.0
     pose_state: bool = True
+    board_state: str = "auto"
     action_bound: float = 0.1
     state_scale: tuple[float, ...] | None = None
     action_weight: float = 25.0
     action_rate_weight: float = 0.1
     decay: float = 0.9
     terminal_weight: float = 10.0
+    roller_scale: float = ROLLER_SCALE
     reference: str = "balanced"
     base: dict[str, Any] = field(default_factory=dict)
 
@@ -187,6 +200,8 @@ class BongoOptions:
             raise InvalidChoice("rhc observer", self.observer, OBSERVERS)
         if self.reference not in ("balanced", "stance"):
             raise InvalidChoice("rhc reference", self.reference, ("balanced", "stance"))
+        if self.board_state not in BOARD_STATES:
+            raise InvalidChoice("rhc board_state", self.board_state, BOARD_STATES)
         if not (isinstance(self.horizon, int) and 1 <= self.horizon <= 100):
             raise InvalidValue(f"horizon must be an integer in [1, 100] nodes, got {self.horizon!r}")
         if not (isinstance(self.solve_every, int) and self.solve_every >= 1):
@@ -200,6 +215,7 @@ class BongoOptions:
             "observer_input_noise",
             "observer_process_scale",
             "relinearize_cell",
+            "roller_scale",
         ):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
@@ -252,6 +268,16 @@ def balanced_reference(world: World, tol: float = 1e-7) -> np.ndarray:
     return np.array(x.qpos)
 
 
+def board_angle_state(world: World, options: BongoOptions) -> bool:
+    """Whether the task model gets the ``board.angle`` feature (``options.board_state``):
+    never twice (the free-body and two-link sets have it)."""
+    mode = options.board_state
+    if mode == "off" or (mode == "auto" and world.plant != "contact"):
+        return False
+    names = [f.name for f in resolve_features(world, [REDUCED_MODELS[options.reduced_model]])]
+    return "board.angle" not in names
+
+
 def pose_features(world: World, basis: np.ndarray, q_ref: np.ndarray) -> tuple[Feature, Feature]:
     """The body's pose along the base policy's action axis and its rate.
 
@@ -298,7 +324,7 @@ def state_weights(model: ReducedModel, options: BongoOptions) -> tuple[float, ..
             elif name.startswith("com_rel_roller"):
                 scales.append(0.1 if name.endswith("_rate") else 0.02)
             elif name == "roller.x":
-                scales.append(ROLLER_SCALE)
+                scales.append(options.roller_scale)
             else:
                 scales.append(STATE_SCALES.get(unit, 0.1))
     return tuple(1.0 / s**2 for s in scales)
@@ -530,6 +556,7 @@ class BongoRHCController:
             cache=self.cache,
         )
         self._int: dict[str, float] = {}
+        self._internals_stale = False
         self._fill_internals()
 
     def _reference(self, world: World) -> np.ndarray:
@@ -548,6 +575,8 @@ class BongoRHCController:
 
     def _task_level(self, opt: BongoOptions) -> Level:
         feats: tuple[str | Feature, ...] = (REDUCED_MODELS[opt.reduced_model],)
+        if board_angle_state(self.world, opt):
+            feats = (*feats, "board.angle")
         if opt.pose_state:
             feats = (*feats, *pose_features(self.world, board_tilt_basis(self.world), self.reference_qpos))
         spec = ModelSpec(
@@ -619,7 +648,7 @@ class BongoRHCController:
     # ------------------------------------------------------------------ the tick
     def compute(self, state: EstimatedState) -> np.ndarray:
         tau = self.cascade.compute(state)
-        self._fill_internals()
+        self._internals_stale = True  # gathered when asked for (:meth:`internals`)
         return tau
 
     def _fill_internals(self) -> None:
@@ -633,6 +662,7 @@ class BongoRHCController:
         self._int["rhc_cost"] = float(sol.cost) if sol is not None else 0.0
         self._int["rhc_solve_us"] = float(sol.solve_us) if sol is not None else 0.0
         self._int["model_builds"] = float(self.nonlinear_stats.builds) if self.nonlinear_stats is not None else 0.0
+        self._int["model_failures"] = float(self.nonlinear_stats.failures) if self.nonlinear_stats is not None else 0.0
         self._int["com_bias"] = float(task.bias)
         self._int["input_disturbance"] = float(task.input_disturbance[0])
         self._int["observer_active"] = 1.0 if getattr(task, "observer", None) is not None else 0.0
@@ -641,4 +671,9 @@ class BongoRHCController:
         self._int["base_fallbacks"] = float(base["fallbacks"])
 
     def internals(self) -> dict[str, float]:
+        """The diagnostics of the last tick (gathered here, not in :meth:`compute`: the
+        same values, read from the levels' state after the last tick)."""
+        if self._internals_stale:
+            self._fill_internals()
+            self._internals_stale = False
         return dict(self._int)

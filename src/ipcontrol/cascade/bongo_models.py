@@ -8,12 +8,14 @@ reduces for the linear model:
 - :class:`GridRelinearization` (thesis §4.10: "linearizing the dynamics about each
   predicted future state"): the reduced model relinearized, through
   :class:`~ipcontrol.models.Relinearizer` and its cache, at the full state inflated
-  from the predicted reduced state.  A relinearization is a reduction (≈ 2 s: 15
+  from the predicted reduced state.  A relinearization is a reduction (≈ 0.6 s: 15
   closed-loop rollouts of one node), so the predicted states are snapped to a grid of
   cells (``cell`` per feature) and each cell's model is built once, when the plan first
   enters it; within a cell the node model is that cell's linearization (a piecewise
   affine model).  ``max_models`` bounds the builds; past it the nearest built cell is
-  used.
+  used.  The cells are confined to a box about the reference and a cell model whose
+  spectral radius is far above the reference's is rejected (the cause of the daqp
+  exit −5 of the first version: docs/rhc.md, "Nonlinear task models").
 - :func:`build_library` (§3.6.2): an LWR :class:`~ipcontrol.models.ModelLibrary` of
   reduced models linearized at the reference and at offsets of the roller position and
   of the body's pose along the command axis, blended by
@@ -40,7 +42,8 @@ from ipcontrol.systems.base import System
 
 @dataclass
 class BuildStats:
-    """Models built by a nonlinear task model (count and wall time [s])."""
+    """Models built by a nonlinear task model: ``builds`` accepted, ``failures`` failed or
+    rejected; ``build_s`` and ``times`` [s] cover both."""
 
     builds: int = 0
     build_s: float = 0.0
@@ -51,6 +54,18 @@ class BuildStats:
 class GridRelinearization:
     """Relinearization of the task model at the grid cell of the asked-about state.
 
+    The cells are confined to a box of ``span`` cells either side of the reference per
+    feature: a state outside it (an open-loop rollout of the unstable task model leaves
+    any region quickly) gets the model of the nearest cell inside the box — the affine
+    model extrapolated, as the single linear model is everywhere.  A built model is
+    accepted only if its largest eigenvalue modulus is at most ``max_radius_ratio`` times
+    the reference model's: past the region where the model-building loop stays upright
+    (the CoM ≈ 25 cm off the roller) the inflated state is physically meaningless and its
+    "linearization" grows ×770–2800 per node, which made the condensed QP's Hessian
+    numerically indefinite (cond > 1e16, daqp exit −5).  A rejected cell or a failed
+    inflation falls back to the nearest accepted cell (``stats.failures``); such
+    fallbacks do not count towards ``max_models``.
+
     Args:
         system: the model-building closed loop (its input: the task command).
         fmap: the task features; actions: the command basis; interval: node [s].
@@ -58,6 +73,10 @@ class GridRelinearization:
         cell: per-feature cell size (feature units).
         cache: model cache (shared with the cascade).
         max_models: most cells built; further cells use the nearest built one.
+        span: cells either side of the reference per feature (one integer or one per
+            feature).
+        max_radius_ratio: the largest accepted ratio of a cell model's spectral radius
+            to the reference model's.
     """
 
     def __init__(
@@ -70,46 +89,90 @@ class GridRelinearization:
         cell: Sequence[float] | np.ndarray,
         cache: ModelCache | None = None,
         max_models: int = 64,
+        span: int | Sequence[int] = 6,
+        max_radius_ratio: float = 1.5,
     ) -> None:
+        n = base.n_states
         self.cell = np.asarray(cell, dtype=float)
-        if self.cell.shape != (base.n_states,) or not np.all(np.isfinite(self.cell)) or np.any(self.cell <= 0):
-            raise InvalidValue(f"cell needs {base.n_states} positive sizes, got {cell!r}")
+        if self.cell.shape != (n,) or not np.all(np.isfinite(self.cell)) or np.any(self.cell <= 0):
+            raise InvalidValue(f"cell needs {n} positive sizes, got {cell!r}")
+        sp = np.broadcast_to(np.asarray(span), (n,)) if np.ndim(span) == 0 else np.asarray(span)
+        if sp.shape != (n,) or not all(float(s).is_integer() and s >= 0 for s in sp):
+            raise InvalidValue(f"span needs one or {n} integers >= 0 (cells either side), got {span!r}")
+        self.span = sp.astype(int)
+        if not (np.isfinite(max_radius_ratio) and max_radius_ratio >= 1.0):
+            raise InvalidValue(f"max_radius_ratio must be a number >= 1, got {max_radius_ratio!r}")
+        if not (isinstance(max_models, (int, np.integer)) and max_models >= 1):
+            raise InvalidValue(f"max_models must be an integer >= 1, got {max_models!r}")
         self.origin = np.array(base.x_hat_ref, dtype=float)
         self.relinearizer = Relinearizer(system, list(fmap.features), actions, interval, cache=cache)
         self.inflation = Inflation(system, fmap, base.x_ref, tol=1e-9, max_iter=30)
         self.max_models = int(max_models)
-        self.models: dict[tuple[int, ...], NodeModel] = {(0,) * base.n_states: NodeModel.from_reduced(base)}
+        self.base_radius = spectral_radius(base.A)
+        self.max_radius = float(max_radius_ratio) * self.base_radius
+        self.models: dict[tuple[int, ...], NodeModel] = {(0,) * n: NodeModel.from_reduced(base)}
+        """The accepted cell models (built at the cell centre)."""
+        self.aliases: dict[tuple[int, ...], tuple[int, ...]] = {}
+        """Cells whose build failed or was rejected → the accepted cell used instead."""
+        self.rejected: dict[tuple[int, ...], str] = {}
+        """Why each failed cell failed."""
         self.stats = BuildStats()
 
     def key(self, x: np.ndarray) -> tuple[int, ...]:
-        return tuple(int(k) for k in np.round((np.asarray(x, dtype=float) - self.origin) / self.cell))
+        """The cell of ``x`` (clipped to the box of ``span`` cells)."""
+        k = np.round((np.asarray(x, dtype=float) - self.origin) / self.cell)
+        k = np.clip(np.nan_to_num(k, nan=0.0), -self.span, self.span)
+        return tuple(int(v) for v in k)
+
+    def _nearest(self, k: tuple[int, ...]) -> tuple[int, ...]:
+        keys = np.array(list(self.models))
+        near = keys[int(np.argmin(np.sum((keys - np.array(k)) ** 2, axis=1)))]
+        return tuple(int(v) for v in near)
 
     def __call__(self, x: np.ndarray, u: np.ndarray) -> NodeModel:
         k = self.key(x)
         hit = self.models.get(k)
         if hit is not None:
             return hit
+        alias = self.aliases.get(k)
+        if alias is not None:
+            return self.models[alias]
         if len(self.models) >= self.max_models:
-            keys = np.array(list(self.models))
-            near = keys[int(np.argmin(np.sum((keys - np.array(k)) ** 2, axis=1)))]
-            return self.models[tuple(int(v) for v in near)]
+            return self.models[self._nearest(k)]
+        return self.build(k)
+
+    def build(self, k: tuple[int, ...]) -> NodeModel:
+        """Build (or reject) the model of cell ``k``; returns the model used for it."""
         t0 = time.perf_counter()
         try:
             state, res = self.inflation(self.origin + np.array(k) * self.cell)
             if res > 1e-4:
                 raise InvalidValue(f"inflation residual {res:.3g} at cell {k}")
             nm = NodeModel.from_reduced(self.relinearizer.model_at(state))
-        except Exception:
+            rho = spectral_radius(nm.A)
+            if rho > self.max_radius:
+                raise InvalidValue(
+                    f"cell {k}: spectral radius {rho:.4g} > {self.max_radius:.4g} "
+                    f"(max_radius_ratio × the reference's {self.base_radius:.4g})"
+                )
+        except Exception as exc:  # a cell that cannot be built is not an error of the loop
             self.stats.failures += 1
-            keys = np.array(list(self.models))
-            near = keys[int(np.argmin(np.sum((keys - np.array(k)) ** 2, axis=1)))]
-            nm = self.models[tuple(int(v) for v in near)]
+            self.rejected[k] = f"{type(exc).__name__}: {exc}"
+            near = self._nearest(k)
+            self.aliases[k] = near
+            nm = self.models[near]
+        else:
+            self.stats.builds += 1
+            self.models[k] = nm
         dt = time.perf_counter() - t0
-        self.stats.builds += 1
         self.stats.build_s += dt
         self.stats.times.append(dt)
-        self.models[k] = nm
         return nm
+
+
+def spectral_radius(A: np.ndarray) -> float:
+    """Largest eigenvalue modulus of ``A``."""
+    return float(np.max(np.abs(np.linalg.eigvals(np.asarray(A, dtype=float)))))
 
 
 def library_points(base: ReducedModel, offsets: Mapping[int, Sequence[float]]) -> list[np.ndarray]:

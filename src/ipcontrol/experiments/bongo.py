@@ -13,17 +13,25 @@ Items (data-producing functions; plots are separate):
        the same 20 seeds with the whole controller's model perturbed, with the CoM-bias
        observer alone (``observer=com_bias``), then both again with the default
        input-disturbance observer (``observer=com_bias_input``; ideal plant only).
+       ``c --design NAME [--seeds tune|trials]``: one candidate design
+       (:data:`C_DESIGNS`) in both scopes with the default observer, on the
+       independent tuning draws 200-219 or on the trial seeds 100-119
+       (``bongo_c_<plant>_<design>_<seeds>.json``).
 ``d``  Table 3.1: each of the three reduced models (fixed-body, free-body, two-link).
-``e``  items a-d on the ``contact`` plant (c with 5 seeds per scope to bound run time).
+``e``  items a-d on the ``contact`` plant (c with 5 seeds per scope to bound run time),
+       with the contact plant's default ``board_state="auto"`` (the board angle in the
+       fixed-body task model).
 ``f``  the task-model variants (``model`` = linear, relinearize, library; §4.10, §3.6.2):
-       nominal and push + 1 cm offset, seed 0, with the RHC solve time per tick.
+       nominal and push + 1 cm offset, seeds 0-2, with the RHC solve time per tick and
+       the relinearization's cell builds and rejected cells.
 
 ``r``  the linear robustness screen of the task policy (no simulation): for mass-error
-       draws (seeds 200-219, on which the default costs were chosen, and the §6.3 trial
-       seeds 100-119) the task model built on the perturbed model world, the RHC and
-       observer designed on it, closed around the nominal task model
-       (:func:`ipcontrol.policies.rhc.robustness.closed_loop_spectrum`): the growth
-       rate of the dominant mode per seed, for the previous and the current costs.
+       draws (tuning seeds 200-239, on which designs are chosen, validation seeds
+       240-299, and the §6.3 trial seeds 100-119) the task model built on the
+       perturbed model world, the RHC and observer designed on it, closed around the
+       nominal task model (:func:`ipcontrol.policies.rhc.robustness.closed_loop_spectrum`):
+       the growth rate of the dominant mode per seed, for each design of
+       :data:`SCREEN_DESIGNS`.
 
 Run ``python -m ipcontrol.experiments.bongo a|b|c|d|e|f|r [--plant ideal] [--jobs 2]``;
 results go to ``benchmarks/results/bongo_<item>_<plant>.json`` and figures to
@@ -57,6 +65,20 @@ GAIN_SCALES: tuple[tuple[str, float, float], ...] = (
     ("kd x0.5", 1.0, 0.5),
 )
 MC_SEEDS: tuple[int, ...] = tuple(range(100, 120))
+TUNE_SEEDS: tuple[int, ...] = tuple(range(200, 220))
+"""Independent mass-error draws on which designs are chosen (never the trial seeds)."""
+C_SEED_SETS: dict[str, tuple[int, ...]] = {"trials": MC_SEEDS, "tune": TUNE_SEEDS}
+C_DESIGNS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "roller1cm": {"roller_scale": 0.01},
+    "roller1cm_decay1": {"roller_scale": 0.01, "decay": 1.0},
+    "roller1cm_bias3": {"roller_scale": 0.01, "observer_bias_noise": 0.003},
+    "bias3": {"observer_bias_noise": 0.003},
+    "robust_observer": {"roller_scale": 0.01, "observer_process_scale": 0.5, "observer_bias_noise": 0.003},
+    "no_observer": {"observer": "none"},
+}
+"""Candidate designs for item ``c`` (``--design NAME``: controller options on top of the
+defaults), chosen by the screen on independent draws (docs/rhc.md)."""
 A_SEEDS: tuple[int, ...] = (0, 1, 2)
 
 
@@ -72,6 +94,23 @@ def config(plant: str = "ideal", seed: int = 0, duration_s: float = 10.0, **chan
         controller_options=opts,
         **changes,
     )
+
+
+def design_configs(
+    design: str, seed_set: str = "trials", plant: str = "ideal", scopes: Sequence[str] = ("models", "controller")
+) -> list[tuple[str, TrialConfig]]:
+    """Item ``c`` for one candidate design (:data:`C_DESIGNS`) on one seed set
+    (:data:`C_SEED_SETS`): both scopes (or ``scopes``), 20 seeds each."""
+    if design not in C_DESIGNS:
+        raise InvalidChoice("item c design", design, tuple(C_DESIGNS))
+    if seed_set not in C_SEED_SETS:
+        raise InvalidChoice("item c seed set", seed_set, tuple(C_SEED_SETS))
+    opts = C_DESIGNS[design]
+    return [
+        (f"{scope} seed {s}", config(plant, s, mass_error=0.25, mass_error_scope=scope, controller_options=dict(opts)))
+        for scope in scopes
+        for s in C_SEED_SETS[seed_set]
+    ]
 
 
 def item_configs(item: str, plant: str = "ideal") -> list[tuple[str, TrialConfig]]:
@@ -119,23 +158,73 @@ def item_configs(item: str, plant: str = "ideal") -> list[tuple[str, TrialConfig
         out = []
         for kind in MODEL_KINDS:
             opts = {"model": kind}
-            out.append((f"{kind}, nominal", config(plant, 0, controller_options=opts)))
-            out.append(
-                (f"{kind}, push + 1 cm", config(plant, 0, pushes=(PUSH,), com_offset_m=0.01, controller_options=opts))
-            )
+            for s in A_SEEDS:
+                out.append((f"{kind}, nominal, seed {s}", config(plant, s, controller_options=opts)))
+                push = config(plant, s, pushes=(PUSH,), com_offset_m=0.01, controller_options=opts)
+                out.append((f"{kind}, push + 1 cm, seed {s}", push))
         return out
     raise InvalidChoice("bongo experiment item", item, ITEMS)
 
 
-SCREEN_SEEDS: dict[str, tuple[int, ...]] = {"tuning": tuple(range(200, 220)), "trials": MC_SEEDS}
+SCREEN_SEEDS: dict[str, tuple[int, ...]] = {
+    "tuning": tuple(range(200, 240)),
+    "validation": tuple(range(240, 300)),
+    "trials": MC_SEEDS,
+}
+"""Item ``r``: designs are chosen on ``tuning``, checked on ``validation`` (both
+independent of the §6.3 trial seeds) and reported on ``trials``."""
 SCREEN_DESIGNS: dict[str, dict[str, Any]] = {
     "previous (action weight 400, roller scale 5 cm)": {"action_weight": 400.0, "roller_scale": 0.05},
-    "current (action weight 25, roller scale 2 cm)": {},
+    "session 2 (action weight 25, roller scale 2 cm)": {"roller_scale": 0.02},
+    # (the screen closes the loop with the observer: designs without one are left out)
+    **{f"design {k}": v for k, v in C_DESIGNS.items() if k != "default" and "observer" not in v},
 }
 
 
+SCREEN_MARGIN = -0.1
+"""Growth rate [1/s] above which a seed is flagged: on the trial seeds the loops of every
+seed that failed in the simulation (either scope) grew faster than this, not all > 0."""
+
+
+def controller_scope_plant(world: Any, seed: int, options: Any = None, mass_error: float = 0.25) -> Any:
+    """The reduced model of the *true* loop beneath the task policy in the controller
+    scope of ``seed``: the plant ``world`` closed by the base policy built on the
+    mass-perturbed world (about that world's balanced reference), with the features as
+    the controller evaluates them (on the perturbed world: its CoM estimate)."""
+    from ipcontrol.cascade import bongo as cb
+    from ipcontrol.models.actions import resolve_actions
+    from ipcontrol.models.features import Feature, FeatureMap, resolve_features
+    from ipcontrol.models.reduce import reduce
+    from ipcontrol.policies.base_pose.inflation import board_tilt_basis
+    from ipcontrol.policies.base_pose.policy import BasePosePolicy
+    from ipcontrol.sim.runner import _mass_factors, model_error_rng
+    from ipcontrol.systems import ClosedLoop, PlantSystem
+    from ipcontrol.systems.base import SystemState
+
+    opts = options or cb.BongoOptions()
+    cfg = config(world.plant, seed, mass_error=mass_error, mass_error_scope="controller")
+    wc = world.instance()
+    wc.scale_masses(_mass_factors(cfg, wc, model_error_rng(cfg)))
+    ref = cb.balanced_reference(wc)
+    system = ClosedLoop(PlantSystem(world, 0.001), BasePosePolicy(wc, opts.base_options(ref)))
+    names: list[Any] = [cb.REDUCED_MODELS[opts.reduced_model], *cb.pose_features(wc, board_tilt_basis(wc), ref)]
+    estimated = FeatureMap(wc, resolve_features(wc, names))
+
+    def on_controller_model(i: int) -> Any:
+        return lambda ctx: float(estimated(SystemState(np.array(ctx.data.qpos), np.array(ctx.data.qvel)))[i])
+
+    feats = [
+        Feature(f.name, on_controller_model(i), f.unit, f"{f.name} (controller estimate)")
+        for i, f in enumerate(estimated.features)
+    ]
+    acts = resolve_actions(world, ["command.0"], system.input_kind, system.input_size)
+    x_ref = system.project(SystemState(np.array(ref), np.zeros(world.nv), system.reference_state().internal))
+    return reduce(system, feats, acts, x_ref, interval=opts.node_dt, workers=1)
+
+
 def robustness_screen(plant: str = "ideal") -> dict[str, Any]:
-    """Item ``r`` (module docstring)."""
+    """Item ``r`` (module docstring): per design and seed group, the dominant growth rate
+    [1/s] of the linearised loop, the unstable seeds, the largest growth."""
     from ipcontrol.cascade import bongo as cb
     from ipcontrol.policies.rhc import NodeModel
     from ipcontrol.policies.rhc.robustness import closed_loop_spectrum
@@ -156,24 +245,33 @@ def robustness_screen(plant: str = "ideal") -> dict[str, Any]:
             mw.scale_masses(_mass_factors(cfg, mw, model_error_rng(cfg)))
             m = cb.BongoRHCController(world, cb.BongoOptions(), model_world=mw, cache=nominal.cache).model
             models[(group, s)] = m
-    out: dict[str, Any] = {"item": "r", "plant": plant, "designs": {}}
+    # the controller scope's true loop: the nominal plant closed by the base policy built
+    # on the perturbed world, its features as the controller estimates them (tuning seeds)
+    plants = {("controller tuning", s): controller_scope_plant(world, s) for s in SCREEN_SEEDS["tuning"]}
+    for _, s in plants:
+        models[("controller tuning", s)] = models[("tuning", s)]
+    out: dict[str, Any] = {"item": "r", "plant": plant, "observer": "com_bias_input", "designs": {}}
     for name, design in SCREEN_DESIGNS.items():
-        for observer in ("com_bias", "com_bias_input"):
-            kw = {k: v for k, v in design.items() if k != "roller_scale"}
-            opts = cb.BongoOptions(observer=observer, **kw)
-            rows: dict[str, dict[int, dict[str, float]]] = {}
-            for (group, s), m in models.items():
-                nm = NodeModel(m.A, m.B, zero, zero)
-                w = list(cb.state_weights(m, opts))
-                if "roller_scale" in design:
-                    w[m.features.index("roller.x")] = 1.0 / design["roller_scale"] ** 2
-                rhc = cb._solver(nm, opts, zero, tuple(w))
-                spec = closed_loop_spectrum(rhc, cb._observer(m, nm, opts, 0.001), true.F, true.G)
-                rows.setdefault(group, {})[s] = {"growth_per_s": spec.growth_per_s, "frequency_hz": spec.frequency_hz}
-            out["designs"][f"{name}, observer={observer}"] = {
-                g: {"unstable": [s for s, r in rs.items() if r["growth_per_s"] > 0], "seeds": rs}
-                for g, rs in rows.items()
+        opts = cb.BongoOptions(**design)
+        rows: dict[str, dict[int, dict[str, float]]] = {}
+        for (group, s), m in models.items():
+            nm = NodeModel(m.A, m.B, zero, zero)
+            rhc = cb._solver(nm, opts, zero, cb.state_weights(m, opts))
+            loop = true
+            if (group, s) in plants:
+                pm = plants[(group, s)]
+                loop = cb._observer(pm, NodeModel(pm.A, pm.B, zero, zero), cb.BongoOptions(), 0.001)
+            spec = closed_loop_spectrum(rhc, cb._observer(m, nm, opts, 0.001), loop.F, loop.G)
+            rows.setdefault(group, {})[s] = {"growth_per_s": spec.growth_per_s, "frequency_hz": spec.frequency_hz}
+        out["designs"][name] = {
+            g: {
+                "unstable": [s for s, r in rs.items() if r["growth_per_s"] > 0],
+                f"growth_above_{SCREEN_MARGIN}": [s for s, r in rs.items() if r["growth_per_s"] > SCREEN_MARGIN],
+                "max_growth_per_s": max(r["growth_per_s"] for r in rs.values()),
+                "seeds": rs,
             }
+            for g, rs in rows.items()
+        }
     return out
 
 
@@ -198,6 +296,8 @@ def _run(job: tuple[str, TrialConfig]) -> dict[str, Any]:
         }
     if "ctrl.model_builds" in tr:
         timing["model_builds"] = float(tr["ctrl.model_builds"][-1])
+    if "ctrl.model_failures" in tr:
+        timing["model_failures"] = float(tr["ctrl.model_failures"][-1])
     return {
         **timing,
         "label": label,
@@ -211,14 +311,28 @@ def _run(job: tuple[str, TrialConfig]) -> dict[str, Any]:
     }
 
 
-def run_item(item: str, plant: str = "ideal", jobs: int = 2) -> dict[str, Any]:
-    """Run one item; returns its JSON-ready result."""
+def run_item(
+    item: str,
+    plant: str = "ideal",
+    jobs: int = 2,
+    design: str | None = None,
+    seed_set: str = "trials",
+    scopes: Sequence[str] = ("models", "controller"),
+) -> dict[str, Any]:
+    """Run one item; returns its JSON-ready result (item ``c`` with ``design``: that
+    candidate on ``seed_set``, :func:`design_configs`)."""
     if item == "e":
         return {f"{sub}": run_item(sub, "contact", jobs) for sub in ("a", "b", "c", "d")}
-    runs = item_configs(item, plant)
+    runs = (
+        design_configs(design, seed_set, plant, scopes)
+        if item == "c" and design is not None
+        else item_configs(item, plant)
+    )
     with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
         results = list(pool.map(_run, runs))
     out: dict[str, Any] = {"item": item, "plant": plant, "runs": results}
+    if item == "c" and design is not None:
+        out.update(design=design, options=C_DESIGNS[design], seed_set=seed_set)
     out["balanced"] = sum(r["balanced"] for r in results)
     out["trials"] = len(results)
     if item == "c":
@@ -275,6 +389,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("item", choices=ITEMS)
     parser.add_argument("--plant", default="ideal", choices=("ideal", "contact"))
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--design", choices=tuple(C_DESIGNS), help="item c: one candidate design (both scopes)")
+    parser.add_argument("--scope", choices=("models", "controller"), help="item c --design: one scope only")
+    parser.add_argument("--seeds", default="trials", choices=tuple(C_SEED_SETS), help="item c --design: seed set")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     parser.add_argument("--figures", type=Path, default=Path("docs/figures"))
     args = parser.parse_args(argv)
@@ -284,15 +401,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / f"bongo_r_{args.plant}.json").write_text(json.dumps(res, indent=1, default=float))
         for name, groups in res["designs"].items():
-            print(name, {g: v["unstable"] for g, v in groups.items()})
+            print(name, {g: (v["unstable"], round(v["max_growth_per_s"], 3)) for g, v in groups.items()})
         return 0
-    result = run_item(args.item, args.plant, args.jobs)
+    scopes = (args.scope,) if args.scope else ("models", "controller")
+    result = run_item(args.item, args.plant, args.jobs, args.design, args.seeds, scopes)
     subs = result.items() if args.item == "e" else [(args.item, result)]
     for sub, res in subs:
         plant = res["plant"]
         args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / f"bongo_{sub}_{plant}.json").write_text(json.dumps(res, indent=1, default=float))
-        plot_item(res, args.figures / f"bongo_{sub}_{plant}.png")
+        stem = f"bongo_{sub}_{plant}" + (f"_{args.design}_{args.seeds}" if args.design else "")
+        stem += f"_{args.scope}" if args.design and args.scope else ""
+        (args.out / f"{stem}.json").write_text(json.dumps(res, indent=1, default=float))
+        plot_item(res, args.figures / f"{stem}.png")
         extra = ""
         if sub == "c":
             extra = "; failures " + ", ".join(f"{k[9:]} {v}" for k, v in res.items() if k.startswith("failures_"))

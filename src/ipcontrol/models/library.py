@@ -110,6 +110,7 @@ class ModelLibrary:
             raise InvalidValue(f"threshold must be a positive number, got {threshold!r}")
         self.threshold = float(threshold)
         self.models: list[ReducedModel] = []
+        self._stack: tuple[FloatArray, FloatArray] | None = None
         for m in models:
             self.add(m)
 
@@ -122,12 +123,25 @@ class ModelLibrary:
         if self.models and model.features != self.models[0].features:
             raise InvalidValue(f"model features {model.features} differ from the library's {self.models[0].features}")
         self.models.append(model)
+        self._stack = None
+
+    def _stacked(self) -> tuple[FloatArray, FloatArray]:
+        """``(x̂_ref (K, n), M (K, n·(n+k+1)))`` with ``M_k = [A_k | B_k | x̂_next,k − A_k x̂_ref,k]``
+        flattened: the local predictor is ``M_k [x̂; û; 1]``, linear in the weights (rebuilt
+        after :meth:`add`; the models are immutable)."""
+        if self._stack is None or self._stack[0].shape[0] != len(self.models):
+            ms = self.models
+            refs = np.array([m.x_hat_ref for m in ms], dtype=float)
+            M = np.array([np.hstack([m.A, m.B, (m.x_hat_next - m.A @ m.x_hat_ref)[:, None]]) for m in ms], dtype=float)
+            self._stack = (refs, M.reshape(len(ms), -1))
+        return self._stack
 
     def weights(self, x_hat: FloatArray) -> FloatArray:
         if not self.models:
             raise InvalidValue("the model library is empty")
         x = np.asarray(x_hat, dtype=float)
-        d2 = np.array([float(np.sum(((x - m.x_hat_ref) / self.scale) ** 2)) for m in self.models])
+        d = (x - self._stacked()[0]) / self.scale
+        d2 = np.einsum("ki,ki->k", d, d)
         if np.any(d2 < 1e-24):
             w = (d2 < 1e-24).astype(float)
         else:
@@ -141,12 +155,11 @@ class ModelLibrary:
         x = np.asarray(x_hat, dtype=float)
         k = self.models[0].n_actions
         u = np.zeros(k) if u_hat is None else np.asarray(u_hat, dtype=float)
-        A = sum(wi * m.A for wi, m in zip(w, self.models, strict=True))
-        B = sum(wi * m.B for wi, m in zip(w, self.models, strict=True))
-        pred = sum(
-            wi * (m.x_hat_next + m.A @ (x - m.x_hat_ref) + m.B @ u) for wi, m in zip(w, self.models, strict=True)
-        )
-        return Blend(np.asarray(A), np.asarray(B), np.asarray(pred), w)
+        n = x.shape[0]
+        Mw = (w @ self._stacked()[1]).reshape(n, n + k + 1)  # the blend of [A | B | c]
+        A, B = Mw[:, :n], Mw[:, n : n + k]
+        # Σ w_k (x̂_next,k + A_k (x̂ − x̂_ref,k) + B_k û) = A x̂ + B û + Σ w_k c_k (weights sum to 1)
+        return Blend(A, B, A @ x + B @ u + Mw[:, -1], w)
 
     def predict(self, x_hat: FloatArray, u_hat: FloatArray | None = None, steps: int = 1) -> FloatArray:
         """Blended rollout of ``steps`` intervals; (steps+1, n̂), row 0 = x_hat."""

@@ -27,12 +27,23 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from ipcontrol.policies.rhc.model import NodeModel
 
 FloatArray = np.ndarray
+
+_numba: Any
+try:  # pragma: no cover - exercised when numba is installed
+    import numba as _numba
+except ImportError:  # pragma: no cover
+    _numba = None
+
+COMPILED: bool = _numba is not None
+"""Whether the compiled per-tick cost (:func:`trajectory_cost_compiled`) is available
+(numba installed)."""
 
 
 @dataclass(frozen=True)
@@ -210,17 +221,214 @@ def condense(models: Sequence[NodeModel], cost: CostSpec, stacked: StackedCost |
     )
 
 
-def horizon_cost(x0: FloatArray, X: FloatArray, U: FloatArray, u_prev: FloatArray, cost: CostSpec) -> float:
-    """The cost ``J`` of states ``X`` (N, n) and actions ``U`` (N, m) from ``x_0`` (eq. 4.2)."""
-    N = U.shape[0]
+def cost_weights(N: int, cost: CostSpec) -> tuple[FloatArray, FloatArray]:
+    """The node weights of :func:`horizon_cost`: ``w_k`` on the actions and rates, and
+    ``w_k`` with the terminal weight on the last state."""
     w = node_weights(N, cost.decay)
     wq = w.copy()
     wq[-1] *= cost.terminal_weight
-    e = X - cost.x_target
-    dx = np.diff(np.vstack([x0, X]), axis=0)
-    du = np.diff(np.vstack([u_prev, U]), axis=0)
+    return w, wq
+
+
+def horizon_cost(x0: FloatArray, X: FloatArray, U: FloatArray, u_prev: FloatArray, cost: CostSpec) -> float:
+    """The cost ``J`` of states ``X`` (N, n) and actions ``U`` (N, m) from ``x_0`` (eq. 4.2)."""
+    N = U.shape[0]
+    w, wq = cost_weights(N, cost)
+    return trajectory_cost(np.vstack([x0, X]), U, u_prev, cost, w, wq)
+
+
+def trajectory_cost(
+    X: FloatArray, U: FloatArray, u_prev: FloatArray, cost: CostSpec, w: FloatArray, wq: FloatArray
+) -> float:
+    """:func:`horizon_cost` of the trajectory ``X`` (N+1, n) *with* ``x_0`` as its first
+    row, with the node weights given (:func:`cost_weights`): the same operations, without
+    re-stacking ``x_0`` and re-computing the weights (the per-tick path of a fixed model)."""
+    e = X[1:] - cost.x_target
+    dx = X[1:] - X[:-1]  # np.diff's own subtraction
+    du = np.empty(U.shape)
+    np.subtract(U[:1], u_prev, out=du[:1])
+    np.subtract(U[1:], U[:-1], out=du[1:])
     qe = ((e @ cost.Q) * e).sum(axis=1)
     ru = ((U @ cost.R) * U).sum(axis=1)
     qd = ((dx @ cost.Q) * dx).sum(axis=1)
     rd = ((du @ cost.R) * du).sum(axis=1)
     return float(wq @ qe + w @ ru + cost.state_rate_weight * (w @ qd) + cost.action_rate_weight * (w @ rd))
+
+
+def _trajectory_cost_loops(
+    X: Any, U: Any, u_prev: Any, offset: Any, Q: Any, R: Any, xt: Any, w: Any, wq: Any, srw: float, arw: float
+) -> float:
+    """:func:`trajectory_cost` of the plan ``U + offset`` (previous action
+    ``u_prev + offset``) written out in loops (compiled by numba)."""
+    N, n = U.shape[0], X.shape[1]
+    m = U.shape[1]
+    total_qe = 0.0
+    total_ru = 0.0
+    total_qd = 0.0
+    total_rd = 0.0
+    e = np.empty(n)
+    dx = np.empty(n)
+    v = np.empty(m)
+    du = np.empty(m)
+    for k in range(N):
+        for i in range(n):
+            e[i] = X[k + 1, i] - xt[i]
+            dx[i] = X[k + 1, i] - X[k, i]
+        for j in range(m):
+            v[j] = U[k, j] + offset[j]
+            prev = (U[k - 1, j] + offset[j]) if k > 0 else (u_prev[j] + offset[j])
+            du[j] = v[j] - prev
+        qe = 0.0
+        qd = 0.0
+        for i in range(n):
+            se = 0.0
+            sd = 0.0
+            for j in range(n):
+                se += e[j] * Q[j, i]
+                sd += dx[j] * Q[j, i]
+            qe += se * e[i]
+            qd += sd * dx[i]
+        ru = 0.0
+        rd = 0.0
+        for i in range(m):
+            su = 0.0
+            sr = 0.0
+            for j in range(m):
+                su += v[j] * R[j, i]
+                sr += du[j] * R[j, i]
+            ru += su * v[i]
+            rd += sr * du[i]
+        total_qe += wq[k] * qe
+        total_ru += w[k] * ru
+        total_qd += w[k] * qd
+        total_rd += w[k] * rd
+    return total_qe + total_ru + srw * total_qd + arw * total_rd
+
+
+_cost_kernel: Any = (
+    _numba.njit(cache=True, fastmath=False, error_model="numpy")(_trajectory_cost_loops) if _numba is not None else None
+)
+
+
+def trajectory_cost_compiled(
+    X: FloatArray,
+    U: FloatArray,
+    u_prev: FloatArray,
+    offset: FloatArray,
+    cost: CostSpec,
+    w: FloatArray,
+    wq: FloatArray,
+) -> float:
+    """``trajectory_cost(X, U + offset, u_prev + offset, cost, w, wq)`` in one compiled
+    call (≈ 1 µs instead of ≈ 25 small NumPy operations).  Equal to round-off (the sums
+    run in another order than NumPy's: ``tests/test_rhc_fast_paths.py``); only the
+    logged cost comes from it, nothing the controller acts on.  Without numba: the
+    NumPy :func:`trajectory_cost`."""
+    if _cost_kernel is None:  # pragma: no cover - numba missing
+        return trajectory_cost(X, U + offset, u_prev + offset, cost, w, wq)
+    return float(
+        _cost_kernel(
+            X,
+            U,
+            u_prev,
+            offset,
+            cost.Q,
+            cost.R,
+            cost.x_target,
+            w,
+            wq,
+            float(cost.state_rate_weight),
+            float(cost.action_rate_weight),
+        )
+    )
+
+
+def _plan_loops(
+    U_qp: Any,
+    x0: Any,
+    Phi: Any,
+    G: Any,
+    d: Any,
+    offset: Any,
+    bound: Any,
+    u_prev: Any,
+    Q: Any,
+    R: Any,
+    xt: Any,
+    w: Any,
+    wq: Any,
+    srw: float,
+    arw: float,
+    X: Any,
+    U: Any,
+) -> float:
+    """The fixed model's plan from the QP's solution ``U_qp`` (N m,) in ``v = u + d``:
+    ``U = clip(U_qp − offset, ±bound)`` (N, m; elementwise, the same values as NumPy's),
+    the predicted states ``X = [x_0; Φ x_0 + G U_qp + d]`` (N+1, n) and its cost
+    (:func:`_trajectory_cost_loops`), in one compiled call."""
+    N, m = U.shape[0], U.shape[1]
+    n = X.shape[1]
+    for k in range(N):
+        for j in range(m):
+            u = U_qp[k * m + j] - offset[j]
+            U[k, j] = u if u != u else min(max(u, -bound[j]), bound[j])  # NaN passes, as in NumPy
+    for i in range(n):
+        X[0, i] = x0[i]
+    for r in range(N * n):
+        s = 0.0
+        for c in range(n):
+            s += Phi[r, c] * x0[c]
+        t = 0.0
+        for c in range(N * m):
+            t += G[r, c] * U_qp[c]
+        X[1 + r // n, r % n] = s + t + d[r]
+    return _cost_kernel(X, U, u_prev, offset, Q, R, xt, w, wq, srw, arw)  # type: ignore[no-any-return]
+
+
+_plan_kernel: Any = (
+    _numba.njit(cache=True, fastmath=False, error_model="numpy")(_plan_loops) if _numba is not None else None
+)
+
+
+def fixed_plan(
+    qp: CondensedQP,
+    U_qp: FloatArray,
+    x0: FloatArray,
+    offset: FloatArray,
+    u_prev: FloatArray,
+    cost: CostSpec,
+    w: FloatArray,
+    wq: FloatArray,
+) -> tuple[FloatArray, FloatArray, float] | None:
+    """``(U, X, J)`` of a fixed model's QP solution ``U_qp`` in one compiled call
+    (:func:`_plan_loops`): the plan ``U`` bit for bit as
+    ``clip(U_qp.reshape(N, m) − offset, ±action_bound)``; the predicted states ``X``
+    and the cost ``J`` equal to round-off (``tests/test_rhc_fast_paths.py``).  ``None``
+    without numba (the caller takes the NumPy path)."""
+    if _plan_kernel is None:  # pragma: no cover - numba missing
+        return None
+    m = offset.shape[0]
+    N = U_qp.shape[0] // m
+    X = np.empty((N + 1, x0.shape[0]))
+    U = np.empty((N, m))
+    p = qp.prediction
+    J = _plan_kernel(
+        U_qp,
+        x0,
+        p.Phi,
+        p.G,
+        p.d,
+        offset,
+        cost.action_bound,
+        u_prev,
+        cost.Q,
+        cost.R,
+        cost.x_target,
+        w,
+        wq,
+        float(cost.state_rate_weight),
+        float(cost.action_rate_weight),
+        X,
+        U,
+    )
+    return U, X, float(J)

@@ -12,7 +12,8 @@ each call then costs two small matrix-vector products and one daqp solve.
 Failures never raise: an infeasible QP holds the previous plan's next action
 (``infeasible_held``), a solver or model error likewise (``solver_failed_held``, with the
 reason in :attr:`RHCSolution.message`); an SQP that has not converged returns its best
-iterate (``max_iterations``).
+iterate (``max_iterations``; when a later iteration's QP failed, the reason is in
+:attr:`RHCSolution.message`).
 """
 
 from __future__ import annotations
@@ -24,7 +25,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ipcontrol.errors import InvalidValue
-from ipcontrol.policies.rhc.condensed import CondensedQP, CostSpec, condense, horizon_cost, stack_cost
+from ipcontrol.policies.rhc.condensed import (
+    CondensedQP,
+    CostSpec,
+    condense,
+    cost_weights,
+    fixed_plan,
+    horizon_cost,
+    stack_cost,
+    trajectory_cost_compiled,
+)
 from ipcontrol.policies.rhc.model import NodeModel
 
 FloatArray = np.ndarray
@@ -98,7 +108,8 @@ class RHCSolution:
         iterations: QP solves (SQP iterations).
         solve_us: wall time of the call [µs].
         cost: J of (X, U) (eq. 4.2 with penalties and decay); nan when held without a model.
-        message: why an action was held ("" otherwise).
+        message: why an action was held, or why the SQP stopped at its best iterate
+            ("" otherwise).
     """
 
     u0: FloatArray
@@ -224,6 +235,8 @@ class RecedingHorizonController:
             condense(self._fixed, self.cost, self._stacked) if self._fixed is not None else None
         )
         self._n_simple = N * m
+        self._w, self._wq = cost_weights(N, self.cost)
+        self._shift_cache: dict[float, tuple[np.ndarray, np.ndarray, FloatArray, FloatArray]] = {}
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -234,6 +247,8 @@ class RecedingHorizonController:
         self._offset = np.zeros(self.m)
         self._sense: np.ndarray | None = None
         self._has_plan = False
+        self._pending_plan: tuple[FloatArray, bool, float | None] = (self._U, False, None)
+        self._pending_shift_value: FloatArray | None = None
         self.last: RHCSolution | None = None
 
     @property
@@ -248,17 +263,33 @@ class RecedingHorizonController:
     # ------------------------------------------------------------------ helpers
     def _shifted(self, elapsed: float | None) -> FloatArray:
         """The previous plan advanced by one node (or by ``elapsed`` [s])."""
-        U = self._U
-        if not self._has_plan:
+        return self._shift_plan(self._U, self._has_plan, elapsed)
+
+    def _shift_plan(self, U: FloatArray, has_plan: bool, elapsed: float | None) -> FloatArray:
+        if not has_plan:
             return U.copy()
         s = 1.0 if elapsed is None else max(0.0, float(elapsed) / self.options.node_dt)
         if s == 1.0:
             return np.vstack([U[1:], U[-1:]])
-        k = np.arange(U.shape[0]) + s
-        lo = np.minimum(np.floor(k).astype(int), U.shape[0] - 1)
-        hi = np.minimum(lo + 1, U.shape[0] - 1)
-        a = (k - np.floor(k))[:, None]
-        return (1 - a) * U[lo] + a * U[hi]
+        cached = self._shift_cache.get(s)
+        if cached is None or cached[0].shape[0] != U.shape[0]:
+            # the interpolation depends on the shift only (one per controller in practice)
+            k = np.arange(U.shape[0]) + s
+            lo = np.minimum(np.floor(k).astype(int), U.shape[0] - 1)
+            hi = np.minimum(lo + 1, U.shape[0] - 1)
+            a = (k - np.floor(k))[:, None]
+            cached = (lo, hi, a, 1 - a)
+            self._shift_cache[s] = cached
+        lo, hi, a, b = cached
+        return b * U[lo] + a * U[hi]
+
+    @property
+    def _pending_shift(self) -> FloatArray:
+        """The plan of the call in progress shifted for its warm start (computed when
+        first needed: the fixed-model path needs it only when it holds an action)."""
+        if self._pending_shift_value is None:
+            self._pending_shift_value = self._shift_plan(*self._pending_plan)
+        return self._pending_shift_value
 
     def _shifted_sense(self, rows: int, elapsed: float | None) -> np.ndarray | None:
         if self._sense is None or self._sense.shape[0] != rows:
@@ -279,11 +310,18 @@ class RecedingHorizonController:
         """daqp on the condensed QP; (U or None, exitflag, active-set sense)."""
         import daqp
 
-        off = np.tile(self._offset, qp.u_hi.shape[0] // self.m)
+        m = self.m
         f = qp.linear_term(x0, self._u_applied + self._offset)
-        lo_s, hi_s = qp.state_rows(x0)
-        bu = np.concatenate([qp.u_hi + off, hi_s])
-        bl = np.concatenate([qp.u_lo + off, lo_s])
+        if m == 1:  # the offset broadcast over the nodes: np.tile's values, without the copy
+            bu_u, bl_u = qp.u_hi + self._offset, qp.u_lo + self._offset
+        else:
+            bu_u = (qp.u_hi.reshape(-1, m) + self._offset).reshape(-1)
+            bl_u = (qp.u_lo.reshape(-1, m) + self._offset).reshape(-1)
+        if qp.G_s.shape[0]:
+            lo_s, hi_s = qp.state_rows(x0)
+            bu, bl = np.concatenate([bu_u, hi_s]), np.concatenate([bl_u, lo_s])
+        else:  # no state bounds: the simple bounds alone
+            bu, bl = bu_u, bl_u
         rows = bu.shape[0]
         warm = sense is not None
         sense_in = sense if warm else np.zeros(rows, dtype=np.int32)
@@ -293,8 +331,10 @@ class RecedingHorizonController:
         if flag < 1:
             return None, int(flag), None
         lam = np.asarray(info["lam"], dtype=float)[:rows]
-        new_sense = np.where(lam != 0, _ACTIVE, 0) | np.where(lam < 0, _LOWER, 0)
-        return np.asarray(U, dtype=float), int(flag), new_sense.astype(np.int32)
+        new_sense = np.zeros(rows, dtype=np.int32)
+        new_sense[lam != 0] = _ACTIVE
+        new_sense[lam < 0] = _ACTIVE | _LOWER
+        return np.asarray(U, dtype=float), int(flag), new_sense
 
     def _rollout(self, x0: FloatArray, U: FloatArray) -> tuple[FloatArray, list[NodeModel]]:
         """Eq. 4.3 with the node models (and the models met along the way)."""
@@ -322,14 +362,19 @@ class RecedingHorizonController:
         self.last = sol
         return sol
 
-    def _accept(self, x0: FloatArray, X: FloatArray, U: FloatArray, status: str, it: int, t0: float) -> RHCSolution:
+    def _accept(
+        self, x0: FloatArray, X: FloatArray, U: FloatArray, status: str, it: int, t0: float, message: str = ""
+    ) -> RHCSolution:
         ab = self.cost.action_bound
         U = np.minimum(np.maximum(U, -ab), ab)  # remove the solver's 1e-12-level bound violations
         self._U = U
         self._has_plan = True
         self._u_applied = U[0].copy()
-        cost = horizon_cost(x0, X[1:], U + self._offset, self._pending_uprev + self._offset, self.cost)
-        sol = RHCSolution(U[0].copy(), U, X, status, it, (time.perf_counter() - t0) * 1e6, cost)
+        if X.shape[0] == U.shape[0] + 1 and U.shape[0] == self._w.shape[0]:
+            cost = trajectory_cost_compiled(X, U, self._pending_uprev, self._offset, self.cost, self._w, self._wq)
+        else:  # pragma: no cover - every plan has the horizon's length
+            cost = horizon_cost(x0, X[1:], U + self._offset, self._pending_uprev + self._offset, self.cost)
+        sol = RHCSolution(U[0].copy(), U, X, status, it, (time.perf_counter() - t0) * 1e6, cost, message)
         self.last = sol
         return sol
 
@@ -353,13 +398,14 @@ class RecedingHorizonController:
         Never raises on a bad state, an infeasible QP or a failing model: see the statuses.
         """
         t0 = time.perf_counter()
-        self._pending_shift = self._shifted(elapsed)
+        self._pending_plan = (self._U, self._has_plan, elapsed)
+        self._pending_shift_value = None
         self._pending_uprev = self._u_applied.copy()
         x0 = np.asarray(x, dtype=float).reshape(-1)
-        if x0.shape != (self.n,) or not np.all(np.isfinite(x0)):
+        if x0.shape != (self.n,) or not np.isfinite(x0).all():
             return self._held(x0, "solver_failed_held", f"bad state {x!r} (need {self.n} finite entries)", t0, 0)
         off = np.zeros(self.m) if action_offset is None else np.asarray(action_offset, dtype=float).reshape(-1)
-        if off.shape != (self.m,) or not np.all(np.isfinite(off)):
+        if off.shape != (self.m,) or not np.isfinite(off).all():
             return self._held(x0, "solver_failed_held", f"bad action_offset {action_offset!r} (need {self.m})", t0, 0)
         if self._qp is None and np.any(off != 0):
             return self._held(x0, "solver_failed_held", "action_offset needs a fixed (linear) model", t0, 0)
@@ -380,7 +426,18 @@ class RecedingHorizonController:
             status = "infeasible_held" if flag == _DAQP_INFEASIBLE else "solver_failed_held"
             return self._held(x0, status, f"daqp exit flag {flag}", t0, 1)
         self._sense = sense
-        X = np.vstack([x0, qp.states(x0, U).reshape(-1, self.n)])
+        plan = fixed_plan(qp, U, x0, self._offset, self._pending_uprev, self.cost, self._w, self._wq)
+        if plan is not None:  # compiled: the same plan, its prediction and cost to round-off
+            Uc, Xc, cost = plan
+            self._U = Uc
+            self._has_plan = True
+            self._u_applied = Uc[0].copy()
+            sol = RHCSolution(Uc[0].copy(), Uc, Xc, "optimal", 1, (time.perf_counter() - t0) * 1e6, cost)
+            self.last = sol
+            return sol
+        X = np.empty((U.shape[0] // self.m + 1, self.n))
+        X[0] = x0
+        X[1:] = qp.states(x0, U).reshape(-1, self.n)
         Um = U.reshape(-1, self.m) - self._offset
         return self._accept(x0, X, Um, "optimal", 1, t0)
 
@@ -391,6 +448,7 @@ class RecedingHorizonController:
         best: tuple[float, FloatArray, FloatArray] | None = None
         converged = False
         it = 0
+        failed = ""
         X, models = self._rollout(x0, U)
         while it < opts.max_iterations:
             qp = condense(models, self.cost, self._stacked)
@@ -398,6 +456,7 @@ class RecedingHorizonController:
             it += 1
             if Unew is None:
                 if best is not None:
+                    failed = f"daqp exit flag {flag} at SQP iteration {it}: best iterate kept"
                     break  # keep the best iterate found so far
                 status = "infeasible_held" if flag == _DAQP_INFEASIBLE else "solver_failed_held"
                 return self._held(x0, status, f"daqp exit flag {flag} at SQP iteration {it}", t0, it)
@@ -414,7 +473,7 @@ class RecedingHorizonController:
         if converged:
             return self._accept(x0, X, U, "optimal", it, t0)
         if best is not None:
-            return self._accept(x0, best[1], best[2], "max_iterations", it, t0)
+            return self._accept(x0, best[1], best[2], "max_iterations", it, t0, failed)
         return self._accept(x0, X, U, "max_iterations", it, t0)
 
     def _state_ok(self, X: FloatArray) -> bool:
