@@ -234,6 +234,9 @@ def ab(src: Path, case: str, duration: float, rounds: int) -> dict[str, Any]:
         "rounds": rounds,
         "before_src": str(src),
         "median": medians,
+        "load_average_1min_before": {
+            label: [r["load_average_1min_before"] for r in rows] for label, rows in runs.items()
+        },
         "runs": runs,
     }
 

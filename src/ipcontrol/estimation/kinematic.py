@@ -112,6 +112,16 @@ class KinematicEstimator:
         self._support_xpos = d.xpos[world.support_body]
         self._support_xmat = d.xmat[world.support_body].reshape(3, 3)
         self._sole_xpos = [d.site_xpos[sid] for sid, _ in self._soles]
+        # the per-tick loops' operands, looked up once
+        self._flat_mat = self._flat.reshape(3, 3)
+        self._shift_terms = [(p, x) for (_sid, p), x in zip(self._soles, self._sole_xpos, strict=True)]
+        self._vel_terms = [(sid, x) for (sid, _), x in zip(self._soles, self._sole_xpos, strict=True)]
+        self._n_soles = len(self._soles)
+        rq, rv = self._root_q, self._root_v
+        self._root_pos, self._root_quat = slice(rq, rq + 3), slice(rq + 3, rq + 7)
+        self._lin, self._ang = slice(rv, rv + 3), slice(rv + 3, rv + 6)
+        self._has_board, self._has_roller = bool(world.has_board), bool(world.has_roller)
+        self._alpha_rate = 2 * np.pi * self._cutoff
 
     def _free_root_blocks(self) -> bool:
         """Whether the root's Jacobian blocks have the free joint's closed form:
@@ -141,15 +151,14 @@ class KinematicEstimator:
         self._roller_xdot = 0.0
 
     def _prop(self, meas: Measurement) -> tuple[float, float, float, float]:
-        w = self.world
-        if not w.has_board:
+        if not self._has_board:
             return 0.0, 0.0, 0.0, 0.0
         flat = self._flat
         mujoco.mju_quat2Mat(flat, meas.board_quat)
-        mat = flat.reshape(3, 3)
-        angle = float(np.arctan2(-mat[2, 0], mat[0, 0]))
+        mat = self._flat_mat
+        angle = float(np.arctan2(-flat[6], flat[0]))
         rate = float((mat @ meas.board_gyro)[1])
-        if not w.has_roller:
+        if not self._has_roller:
             return 0.0, 0.0, angle, rate
         x = float(meas.plate_cop[0])
         if self._roller_prev is not None:
@@ -157,7 +166,7 @@ class KinematicEstimator:
             dt = meas.time - t0
             if dt > 0 and x != x0:
                 raw = (x - x0) / dt
-                alpha = 1.0 - np.exp(-2 * np.pi * self._cutoff * dt)
+                alpha = 1.0 - np.exp(-self._alpha_rate * dt)
                 self._roller_xdot += alpha * (raw - self._roller_xdot)
                 self._roller_prev = (meas.time, x)
         else:
@@ -177,7 +186,6 @@ class KinematicEstimator:
         qvel[self._av] = meas.joint_vel
         x, xd, th, thd = self._prop(meas)
         w.set_prop_coordinates(qpos, qvel, x, xd, th, thd)
-        rq, rv = self._root_q, self._root_v
         # 1) orientation: torso orientation = pelvis orientation * trunk rotation
         #    (kinematics with the pelvis at the origin, unrotated)
         mujoco.mj_kinematics(m, d)
@@ -186,15 +194,15 @@ class KinematicEstimator:
         mujoco.mju_negQuat(inv, trunk)
         mujoco.mju_mulQuat(pelvis, meas.imu_quat, inv)
         mujoco.mju_normalize4(pelvis)
-        qpos[rq + 3 : rq + 7] = pelvis
+        qpos[self._root_quat] = pelvis
         # 2) position: soles where the stance put them on their (estimated) support
         mujoco.mj_kinematics(m, d)
         hp, hm = self._support_xpos, self._support_xmat
         shift = np.zeros(3)
-        for (_sid, p_support), site_xpos in zip(self._soles, self._sole_xpos, strict=True):
+        for p_support, site_xpos in self._shift_terms:
             target = hp + hm @ p_support
             shift += target - site_xpos
-        qpos[rq : rq + 3] = shift / len(self._soles)
+        qpos[self._root_pos] = shift / self._n_soles
         # 3) velocities: gyro through the torso Jacobian; soles move with the support
         #    (the root's velocity is still zero here)
         mujoco.mj_kinematics(m, d)
@@ -202,21 +210,20 @@ class KinematicEstimator:
         jacp, jacr = self._jacp, self._jacr
         mujoco.mj_jacBody(m, d, None, jacr, self._torso)
         omega_world = self._torso_xmat @ meas.imu_gyro
-        ang = slice(rv + 3, rv + 6)
-        lin = slice(rv, rv + 3)
+        ang, lin = self._ang, self._lin
         if self._closed_form:
             # jacr[:, ang] is the pelvis rotation R: its inverse is Rᵀ
             qvel[ang] = self._pelvis_xmat.T @ (omega_world - jacr @ qvel)
             # jacp[:, lin] is the identity for every sole: least squares = the mean
             total = np.zeros(3)
             support = w.support_body
-            for (sid, _), site_xpos in zip(self._soles, self._sole_xpos, strict=True):
+            for sid, site_xpos in self._vel_terms:
                 mujoco.mj_jacSite(m, d, jacp, None, sid)
                 total -= jacp @ qvel
                 if support:
                     mujoco.mj_jac(m, d, jacp, None, site_xpos, support)
                     total += jacp @ qvel
-            qvel[lin] = total / len(self._soles)
+            qvel[lin] = total / self._n_soles
         else:
             rest = jacr @ qvel - jacr[:, ang] @ qvel[ang]
             qvel[ang] = np.linalg.solve(jacr[:, ang], omega_world - rest)

@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -35,6 +36,12 @@ import numpy as np
 from ipcontrol.sim.config import SignalNoise, TrialConfig
 from ipcontrol.world import props as P
 from ipcontrol.world.world import World
+
+_numba: Any
+try:  # pragma: no cover - exercised when numba is installed
+    import numba as _numba
+except ImportError:  # pragma: no cover
+    _numba = None
 
 
 @dataclass(frozen=True)
@@ -108,6 +115,74 @@ def _rotate_quat(quat: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
     return out
 
 
+def _read_loops(
+    sd: Any,
+    sensor_idx: Any,
+    imu_idx: Any,
+    soles: Any,
+    site_xmat: Any,
+    weight: Any,
+    scale: Any,
+    bias: Any,
+    noisy: Any,
+    draw: Any,
+    std: Any,
+    z: Any,
+    zero_offsets: Any,
+    starts: Any,
+    fz: float,
+    cop0: float,
+    cop1: float,
+    out: Any,
+    ff: Any,
+    fm: Any,
+) -> None:
+    """One tick of :meth:`SensorSuite.read`'s arithmetic, element by element in the
+    order of its NumPy path (so the same numbers bit for bit): the soles' ground
+    wrenches into ``ff``/``fm`` (2, 3), every linear group's raw value into ``out``,
+    then ``value·scale + bias``, the white noise and the joint zero offsets.
+
+    ``soles`` is (2, 3): force address, torque address, site id per sole; ``starts``
+    the starts of joint_pos (the three joint groups side by side), foot_force,
+    foot_moment, the IMU rates, plate_force and plate_cop in ``out``.  The sole
+    weight's rotation ``R_siteᵀ·w`` is summed in the order r = 0, 1, 2 (``w`` has
+    zeros in x and y, so any summation order gives the same value)."""
+    j0, f0, m0, i0, p0, c0 = starts[0], starts[1], starts[2], starts[3], starts[4], starts[5]
+    for k in range(sensor_idx.shape[0]):
+        out[j0 + k] = sd[sensor_idx[k]]
+    for i in range(2):
+        fa = soles[i, 0]
+        ta = soles[i, 1]
+        xm = site_xmat[soles[i, 2]]
+        for c in range(3):
+            rw = xm[c] * weight[0] + xm[3 + c] * weight[1] + xm[6 + c] * weight[2]
+            f = -sd[fa + c] - rw
+            m = -sd[ta + c]
+            ff[i, c] = f
+            fm[i, c] = m
+            out[f0 + 3 * i + c] = f
+            out[m0 + 3 * i + c] = m
+    for k in range(imu_idx.shape[0]):
+        out[i0 + k] = sd[imu_idx[k]]
+    out[p0] = fz
+    out[c0] = cop0
+    out[c0 + 1] = cop1
+    for k in range(out.shape[0]):
+        out[k] = out[k] * scale[k] + bias[k]
+    for k in range(noisy.shape[0]):
+        out[noisy[k]] = out[noisy[k]] + std[k] * z[draw[k]]
+    for k in range(zero_offsets.shape[0]):
+        out[j0 + k] = out[j0 + k] + zero_offsets[k]
+
+
+_read_kernel: Any = (
+    _numba.njit(cache=True, fastmath=False, error_model="numpy")(_read_loops) if _numba is not None else None
+)
+
+COMPILED: bool = _read_kernel is not None
+"""Whether :meth:`SensorSuite.read` uses its compiled kernel (numba installed)."""
+
+
 class _Channel:
     """Bias, scale and delay for one signal group of fixed width (its white noise is
     drawn with the tick's others, :meth:`SensorSuite.read`)."""
@@ -132,6 +207,7 @@ class _DataViews:
     def __init__(self, data: mujoco.MjData, sole_sites: list[int], plate_site: int) -> None:
         self.data = data
         self.sensordata = data.sensordata
+        self.site_xmat = data.site_xmat
         self.sole_xmat = [data.site_xmat[s].reshape(3, 3) for s in sole_sites]
         self.plate_xmat = data.site_xmat[plate_site].reshape(3, 3) if plate_site >= 0 else np.eye(3)
         self.plate_xpos = data.site_xpos[plate_site] if plate_site >= 0 else np.zeros(3)
@@ -144,10 +220,14 @@ class SensorSuite:
         world: the plant's world (readings come from its MuJoCo sensors).
         config: trial configuration (signal imperfections, zero offsets).
         rng: the trial's generator for sensor draws.
+        compiled: do the per-tick arithmetic in one numba kernel when numba is
+            installed (:func:`_read_loops`; the same numbers as the NumPy path, bit
+            for bit: ``tests/test_sensors_kernel.py``).
     """
 
-    def __init__(self, world: World, config: TrialConfig, rng: np.random.Generator) -> None:
+    def __init__(self, world: World, config: TrialConfig, rng: np.random.Generator, compiled: bool = True) -> None:
         m = world.model
+        self.compiled = bool(compiled) and COMPILED
         self.world = world
         self.dt = config.control_dt
         joints = world.actuated_joints
@@ -253,6 +333,36 @@ class SensorSuite:
         self._delayed = [g for g in groups if self._ch[g].delay_ticks > 0]
         self._block = np.empty((0, self._n_draws))
         self._block_next = 0
+        # the kernel's inputs (:func:`_read_loops`)
+        self._k_soles = np.array(
+            [[fa.start, ta.start, site] for (fa, ta), site in zip(self._sole, self._sole_sites, strict=True)],
+            dtype=np.intp,
+        )
+        self._k_starts = np.array(
+            [
+                self._joint_span.start,
+                s["foot_force"].start,
+                s["foot_moment"].start,
+                self._imu_span.start,
+                s["plate_force"].start,
+                s["plate_cop"].start,
+            ],
+            dtype=np.intp,
+        )
+        self._k_sensor_idx = np.ascontiguousarray(self._sensor_idx, dtype=np.intp)
+        self._k_imu_idx = np.ascontiguousarray(self._imu_idx, dtype=np.intp)
+        self._k_no_draws = np.zeros(0)
+        # the orientation biases' constant rotations (what ``_rotate_quat`` builds from them)
+        self._quat_bias: dict[str, np.ndarray | None] = {}
+        for g, spec in self._quat_noise.items():
+            dq = None
+            if spec.bias:
+                rotvec = np.array([0.0, spec.bias, 0.0])
+                angle = math.sqrt(float(rotvec.dot(rotvec)))
+                dq = np.zeros(4)
+                mujoco.mju_axisAngle2Quat(dq, rotvec / angle, angle)
+            self._quat_bias[g] = dq
+        self._quat_scratch = np.zeros(4)
 
     NOISE_BLOCK_TICKS = 256
     """Ticks of white noise drawn per ``standard_normal`` call.  The generator fills a
@@ -323,27 +433,61 @@ class SensorSuite:
 
         The true loads it reads (foot wrenches, force plate) are kept in
         :attr:`last_truth` for the trial's trace and failure checks."""
-        sd = self._views(data).sensordata
+        views = self._views(data)
+        sd = views.sensordata
         sl = self._slices
         z = self._draws() if self._n_draws else None
-        ff, fm = self.true_foot_wrenches(data)
-        plate = self.true_plate(data)
-        self.last_truth = TrueLoads(float(data.time), ff, fm, plate[0], plate[1])
-        if data.time + 1e-12 >= self._plate_next:
-            self._plate_hold = plate
-            self._plate_next += self._plate_period
-        fz, cop = self._plate_hold
-        raw = np.empty(self._width)
-        raw[self._joint_span] = sd[self._sensor_idx]
-        raw[sl["foot_force"]] = ff.ravel()
-        raw[sl["foot_moment"]] = fm.ravel()
-        raw[self._imu_span] = sd[self._imu_idx]
-        raw[sl["plate_force"]] = fz
-        raw[sl["plate_cop"]] = cop
-        out = raw * self._scale + self._bias
-        if z is not None and self._noisy.size:
-            out[self._noisy] += self._std * z[self._draw]
-        out[sl["joint_pos"]] += self.zero_offsets
+        time = float(data.time)
+        if self.compiled:
+            ff, fm = np.empty((2, 3)), np.empty((2, 3))
+            plate = self.true_plate(data) if self._plate is not None else (0.0, np.zeros(2))
+            if time + 1e-12 >= self._plate_next:
+                self._plate_hold = plate
+                self._plate_next += self._plate_period
+            fz, cop = self._plate_hold
+            out = np.empty(self._width)
+            _read_kernel(
+                sd,
+                self._k_sensor_idx,
+                self._k_imu_idx,
+                self._k_soles,
+                views.site_xmat,
+                self._sole_weight,
+                self._scale,
+                self._bias,
+                self._noisy,
+                self._draw,
+                self._std,
+                self._k_no_draws if z is None else z,
+                self.zero_offsets,
+                self._k_starts,
+                float(fz),
+                float(cop[0]),
+                float(cop[1]),
+                out,
+                ff,
+                fm,
+            )
+            self.last_truth = TrueLoads(time, ff, fm, plate[0], plate[1])
+        else:
+            ff, fm = self.true_foot_wrenches(data)
+            plate = self.true_plate(data)
+            self.last_truth = TrueLoads(time, ff, fm, plate[0], plate[1])
+            if time + 1e-12 >= self._plate_next:
+                self._plate_hold = plate
+                self._plate_next += self._plate_period
+            fz, cop = self._plate_hold
+            raw = np.empty(self._width)
+            raw[self._joint_span] = sd[self._sensor_idx]
+            raw[sl["foot_force"]] = ff.ravel()
+            raw[sl["foot_moment"]] = fm.ravel()
+            raw[self._imu_span] = sd[self._imu_idx]
+            raw[sl["plate_force"]] = fz
+            raw[sl["plate_cop"]] = cop
+            out = raw * self._scale + self._bias
+            if z is not None and self._noisy.size:
+                out[self._noisy] += self._std * z[self._draw]
+            out[sl["joint_pos"]] += self.zero_offsets
         groups = {g: out[s] for g, s in sl.items()}
         for g in self._delayed:
             groups[g] = self._ch[g].delayed(groups[g])
@@ -355,7 +499,7 @@ class SensorSuite:
         else:
             board_gyro, board_quat = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
         return Measurement(
-            time=float(data.time),
+            time=time,
             joint_pos=groups["joint_pos"],
             joint_vel=groups["joint_vel"],
             joint_torque=groups["joint_torque"],
@@ -371,13 +515,31 @@ class SensorSuite:
         )
 
     def _quat(self, group: str, quat: np.ndarray, draws: np.ndarray | None = None) -> np.ndarray:
+        """``quat`` with the group's bias and noise rotations (:func:`_rotate_quat`'s
+        arithmetic: the bias rotation built once, the noise rotation in a scratch
+        quaternion) and delay; a new array every tick."""
         spec = self._quat_noise[group]
-        q = quat.copy()
-        if spec.bias:
-            q = _rotate_quat(q, np.array([0.0, spec.bias, 0.0]))
+        dq = self._quat_bias[group]
+        q = quat
+        if dq is not None:
+            q = np.zeros(4)
+            mujoco.mju_mulQuat(q, dq, quat)
         if spec.noise_std:
             z = self.rng.standard_normal(3) if draws is None else draws[self._quat_draws[group]]
-            q = _rotate_quat(q, spec.noise_std * z)
+            rotvec = spec.noise_std * z
+            angle = math.sqrt(float(rotvec.dot(rotvec)))
+            if angle == 0.0:
+                q = q.copy()
+            else:
+                scratch = self._quat_scratch
+                mujoco.mju_axisAngle2Quat(scratch, rotvec / angle, angle)
+                rotated = np.zeros(4)
+                mujoco.mju_mulQuat(rotated, scratch, q)
+                q = rotated
+        elif dq is None:
+            q = quat.copy()
         buf = self._quat_buffers[group]
+        if buf.maxlen == 1:
+            return q
         buf.append(q)
         return buf[0]
