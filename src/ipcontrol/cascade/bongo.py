@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -90,6 +91,8 @@ OBSERVER_INITIAL: dict[str, float] = {"m": 0.05, "rad": 0.05, "cmd": 0.05, "m/s"
 OBSERVER_INITIAL_BIAS = 0.02
 OBSERVER_INITIAL_INPUT = 0.05
 """Prior spread of the input disturbance [command units] (``observer="com_bias_input"``)."""
+SCENARIO_FEEDBACK: tuple[str, ...] = ("lqr", "open")
+"""``scenario_feedback`` choices (:class:`~ipcontrol.policies.rhc.scenario.ScenarioRHC`)."""
 _STATUS_CODE = {"optimal": 0.0, "max_iterations": 1.0, "infeasible_held": 2.0, "solver_failed_held": 3.0}
 
 
@@ -148,6 +151,19 @@ class BongoOptions:
         roller_scale: state scale of ``roller.x`` [m] when ``state_scale`` is not given
             (default :data:`ROLLER_SCALE`; docs/rhc.md, robustness to mass errors).
         reference: ``"balanced"`` (CoM over the roller, :func:`balanced_reference`) or ``"stance"``.
+        scenarios: ``K`` scenario models (0: off, the default; ``model="linear"`` only):
+            the RHC plans one action sequence minimizing the summed horizon cost of the
+            nominal task model and ``K`` task models built on copies of the controller's
+            own model world with its link masses perturbed again by
+            ±``scenario_mass_error`` (:mod:`ipcontrol.policies.rhc.scenario`, drawn with
+            ``scenario_seed``, never the trial's draw); the observer stays on the nominal
+            model.  Each scenario costs one model build (≈ 1-2 s) at configuration time.
+        scenario_seed: the design seed of the scenario draws.
+        scenario_feedback: ``"lqr"`` (default): every model's prediction is
+            pre-stabilised by the nominal task model's LQR gain (the plan's decision is
+            a common offset on ``u = −K x``); ``"open"``: one open-loop action sequence
+            for every model (measured unstable on the bongo-board, docs/rhc.md).
+        scenario_mass_error: the relative size of the scenario mass perturbations.
         base: base-policy options (``BasePolicyOptions`` keys; ``action_basis`` is board_tilt).
     """
 
@@ -177,6 +193,10 @@ class BongoOptions:
     terminal_weight: float = 10.0
     roller_scale: float = ROLLER_SCALE
     reference: str = "balanced"
+    scenarios: int = 0
+    scenario_seed: int = 0
+    scenario_mass_error: float = 0.25
+    scenario_feedback: str = "lqr"
     base: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -226,6 +246,19 @@ class BongoOptions:
                 raise InvalidValue(f"rhc option {name} must be a finite number >= 0, got {v!r}")
         if not (isinstance(self.decay, int | float) and 0 < self.decay <= 1):
             raise InvalidValue(f"rhc option decay must be in (0, 1], got {self.decay!r}")
+        if not (isinstance(self.scenarios, int) and not isinstance(self.scenarios, bool) and 0 <= self.scenarios <= 32):
+            raise InvalidValue(f"rhc option scenarios must be an integer in [0, 32] (0: off), got {self.scenarios!r}")
+        if self.scenarios and self.model != "linear":
+            raise InvalidValue(f"rhc option scenarios needs model='linear' (one QP per tick), got model={self.model!r}")
+        if not (
+            isinstance(self.scenario_seed, int) and not isinstance(self.scenario_seed, bool) and self.scenario_seed >= 0
+        ):
+            raise InvalidValue(f"rhc option scenario_seed must be an integer >= 0, got {self.scenario_seed!r}")
+        if self.scenario_feedback not in SCENARIO_FEEDBACK:
+            raise InvalidChoice("rhc scenario_feedback", self.scenario_feedback, SCENARIO_FEEDBACK)
+        v = self.scenario_mass_error
+        if not (isinstance(v, int | float) and 0 < v < 1):
+            raise InvalidValue(f"rhc option scenario_mass_error must be in (0, 1), got {v!r}")
         if "action_basis" in self.base and self.base["action_basis"] != "board_tilt":
             raise InvalidValue("the rhc controller's base policy uses the board_tilt basis")
         return self
@@ -330,7 +363,13 @@ def state_weights(model: ReducedModel, options: BongoOptions) -> tuple[float, ..
     return tuple(1.0 / s**2 for s in scales)
 
 
-def _solver(node_model: Any, options: BongoOptions, x_target: np.ndarray, q_diag: tuple[float, ...]) -> Any:
+def _solver(
+    node_model: Any,
+    options: BongoOptions,
+    x_target: np.ndarray,
+    q_diag: tuple[float, ...],
+    scenario_models: tuple[Any, ...] = (),
+) -> Any:
     from ipcontrol.policies.rhc import NodeModel, RecedingHorizonController, RHCOptions
 
     linear = isinstance(node_model, NodeModel)
@@ -346,6 +385,13 @@ def _solver(node_model: Any, options: BongoOptions, x_target: np.ndarray, q_diag
         action_bound=options.action_bound,
         max_iterations=1 if linear else options.sqp_iterations,
     )
+    if linear and scenario_models:
+        from ipcontrol.policies.rhc.scenario import ScenarioRHC, lqr_gain
+
+        K = None
+        if options.scenario_feedback == "lqr":
+            K = lqr_gain(node_model, np.diag(q_diag), options.action_weight * np.eye(node_model.m))
+        return ScenarioRHC([node_model, *scenario_models], opts, x_target=x_target, feedback=K)
     if linear:
         return RecedingHorizonController(node_model, opts, x_target=x_target)
     return RecedingHorizonController(node_model, opts, x_target=x_target, n_state=len(q_diag), n_action=1)
@@ -406,6 +452,8 @@ class TaskPolicy:
             (default: the model's linearization state).
         node_model: the RHC's model (default: the single linear ``model``; a callable
             ``(x, u) -> NodeModel`` for ``relinearize``/``library``).
+        scenario_models: reduced models of the scenario worlds (``options.scenarios``;
+            the plan minimizes the summed cost, :class:`~ipcontrol.policies.rhc.scenario.ScenarioRHC`).
     """
 
     name = "rhc_task"
@@ -420,6 +468,7 @@ class TaskPolicy:
         features: tuple[str | Feature, ...] | None = None,
         target_qpos: np.ndarray | None = None,
         node_model: Any = None,
+        scenario_models: tuple[ReducedModel, ...] = (),
     ) -> None:
         self.model = model
         self.options = options
@@ -438,7 +487,16 @@ class TaskPolicy:
             self.node_model = _anchored_model(model, self.x_target)
         else:
             self.node_model = _node_model(model)
-        self.solver = _solver(self.node_model, options, self.x_target, state_weights(model, options))
+        for sm in scenario_models:
+            if sm.features != model.features:
+                raise InvalidValue(
+                    f"scenario model features {sm.features} differ from the task model's {model.features}"
+                )
+        anchor = _anchored_model if options.model_anchor == "target" else (lambda m, _x: _node_model(m))
+        self.scenario_node_models = tuple(anchor(sm, self.x_target) for sm in scenario_models)
+        self.solver = _solver(
+            self.node_model, options, self.x_target, state_weights(model, options), self.scenario_node_models
+        )
         self.command = np.zeros(model.n_actions)
         self.solution: Any = None
         self._tick = 0
@@ -548,6 +606,7 @@ class BongoRHCController:
         self.cache = cache if cache is not None else ModelCache()
         self.nonlinear: Any = None
         self.nonlinear_stats: Any = None
+        self.scenario_build_s = 0.0
         self.com_offset_x = float(com_offset_x)
         self.cascade = Cascade(
             world,
@@ -589,11 +648,42 @@ class BongoRHCController:
         def make(w: World, m: ReducedModel | None) -> TaskPolicy:
             assert m is not None
             node_model = self._nonlinear_model(opt, m, feats) if opt.model != "linear" else None
+            scenarios = self._scenario_models(opt, feats) if opt.scenarios else ()
             return TaskPolicy(
-                w, m, opt, self.com_offset_x, features=feats, target_qpos=self.reference_qpos, node_model=node_model
+                w,
+                m,
+                opt,
+                self.com_offset_x,
+                features=feats,
+                target_qpos=self.reference_qpos,
+                node_model=node_model,
+                scenario_models=scenarios,
             )
 
         return Level("rhc", make, spec)
+
+    def _scenario_models(self, opt: BongoOptions, feats: tuple[str | Feature, ...]) -> tuple[ReducedModel, ...]:
+        """The task models of ``opt.scenarios`` scenario worlds (copies of the model world
+        with its masses perturbed again, :func:`~ipcontrol.policies.rhc.scenario.scenario_worlds`),
+        each reduced as the cascade reduces the nominal one: the base policy on that
+        world about its own balanced reference, the same features, actions and interval."""
+        from ipcontrol.models.actions import resolve_actions
+        from ipcontrol.policies.rhc.scenario import scenario_worlds
+        from ipcontrol.systems import ClosedLoop
+
+        t0 = time.perf_counter()
+        out = []
+        for w in scenario_worlds(self.model_world, opt.scenarios, opt.scenario_mass_error, opt.scenario_seed):
+            ref = self._reference(w)
+            system = ClosedLoop(PlantSystem(w, 0.001), BasePosePolicy(w, opt.base_options(ref)))
+            acts = resolve_actions(w, ["command.0"], system.input_kind, system.input_size)
+            x_ref = system.project(SystemState(np.array(ref), np.zeros(w.nv), system.reference_state().internal))
+            out.append(
+                self.cache.get(system, resolve_features(w, list(feats)), acts, x_ref=x_ref, interval=opt.node_dt)
+            )
+        self.scenario_build_s = time.perf_counter() - t0
+        LOG.info("rhc: built %d scenario task models in %.2f s", len(out), self.scenario_build_s)
+        return tuple(out)
 
     def _nonlinear_model(self, opt: BongoOptions, model: ReducedModel, feats: tuple[str | Feature, ...]) -> Any:
         """The ``relinearize``/``library`` node-model callable, on the model-building

@@ -76,6 +76,9 @@ C_DESIGNS: dict[str, dict[str, Any]] = {
     "bias3": {"observer_bias_noise": 0.003},
     "robust_observer": {"roller_scale": 0.01, "observer_process_scale": 0.5, "observer_bias_noise": 0.003},
     "no_observer": {"observer": "none"},
+    "scenario6_open": {"scenarios": 6, "scenario_seed": 0, "scenario_feedback": "open"},
+    "scenario6": {"scenarios": 6, "scenario_seed": 0},
+    "scenario6_10pct": {"scenarios": 6, "scenario_seed": 0, "scenario_mass_error": 0.1},
 }
 """Candidate designs for item ``c`` (``--design NAME``: controller options on top of the
 defaults), chosen by the screen on independent draws (docs/rhc.md)."""
