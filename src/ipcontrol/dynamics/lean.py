@@ -41,6 +41,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from ipcontrol import _compiled
 from ipcontrol.dynamics.constraints import SIDES, ConstraintSet
 from ipcontrol.dynamics.state import DynamicsModel, DynamicsState, StaleStateError
 from ipcontrol.errors import InvalidValue
@@ -50,11 +51,7 @@ if TYPE_CHECKING:
 
 FloatArray = NDArray[np.float64]
 
-_numba: Any
-try:  # pragma: no cover - exercised when numba is installed
-    import numba as _numba
-except ImportError:  # pragma: no cover
-    _numba = None
+_numba: Any = _compiled._numba
 
 
 def _moving_support_rows(J: Any, Js: Any, Jd: Any, Jds: Any, v: Any, rows: Any) -> Any:
@@ -74,7 +71,7 @@ def _moving_support_rows(J: Any, Js: Any, Jd: Any, Jds: Any, v: Any, rows: Any) 
 
 
 if _numba is not None:  # pragma: no branch
-    _moving_support_rows = _numba.njit(cache=True, fastmath=False, error_model="numpy")(_moving_support_rows)
+    _moving_support_rows = _compiled.njit(_moving_support_rows)
 
 
 class LeanState(NamedTuple):

@@ -19,14 +19,11 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from ipcontrol import _compiled
 from ipcontrol.sim.failures import FootStatus, foot_status
 from ipcontrol.world.world import PropState, World
 
-_numba: Any
-try:  # pragma: no cover - exercised when numba is installed
-    import numba as _numba
-except ImportError:  # pragma: no cover
-    _numba = None
+_numba: Any = _compiled._numba
 
 COMPILED: bool = _numba is not None
 """Whether the compiled monitor is available (numba installed)."""
@@ -138,9 +135,7 @@ def _prop_loops(
     out[4] = bm[0] * (rp[0] - bp[0]) + bm[3] * (rp[1] - bp[1]) + bm[6] * (rp[2] - bp[2])
 
 
-_prop_kernel: Any = (
-    _numba.njit(cache=True, fastmath=False, error_model="numpy")(_prop_loops) if _numba is not None else None
-)
+_prop_kernel: Any = _compiled.njit(_prop_loops) if _numba is not None else None
 
 
 class PropMonitor:
@@ -205,7 +200,7 @@ class PropMonitor:
         return PropState(*out.tolist())
 
 
-_kernel: Any = _numba.njit(cache=True, fastmath=False, error_model="numpy")(_feet_loops) if _numba is not None else None
+_kernel: Any = _compiled.njit(_feet_loops) if _numba is not None else None
 
 
 class FootMonitor:

@@ -33,15 +33,12 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from ipcontrol import _compiled
 from ipcontrol.sim.config import SignalNoise, TrialConfig
 from ipcontrol.world import props as P
 from ipcontrol.world.world import World
 
-_numba: Any
-try:  # pragma: no cover - exercised when numba is installed
-    import numba as _numba
-except ImportError:  # pragma: no cover
-    _numba = None
+_numba: Any = _compiled._numba
 
 
 @dataclass(frozen=True)
@@ -175,9 +172,7 @@ def _read_loops(
         out[j0 + k] = out[j0 + k] + zero_offsets[k]
 
 
-_read_kernel: Any = (
-    _numba.njit(cache=True, fastmath=False, error_model="numpy")(_read_loops) if _numba is not None else None
-)
+_read_kernel: Any = _compiled.njit(_read_loops) if _numba is not None else None
 
 COMPILED: bool = _read_kernel is not None
 """Whether :meth:`SensorSuite.read` uses its compiled kernel (numba installed)."""

@@ -19,20 +19,15 @@ from typing import Any
 
 import numpy as np
 
-_numba: Any
-try:  # pragma: no cover - exercised when numba is installed
-    import numba as _numba
-except ImportError:  # pragma: no cover
-    _numba = None
+from ipcontrol import _compiled
+
+_numba: Any = _compiled._numba
 
 AVAILABLE: bool = _numba is not None
 """Whether numba is installed (the compiled kernels are used by default then)."""
 
 
-def _njit(fn: Any) -> Any:
-    if _numba is None:
-        return fn
-    return _numba.njit(cache=True, fastmath=False, error_model="numpy")(fn)
+_njit = _compiled.njit
 
 
 @_njit

@@ -32,16 +32,13 @@ from typing import Any
 
 import numpy as np
 
+from ipcontrol import _compiled
 from ipcontrol.errors import InvalidValue
 from ipcontrol.policies.rhc.model import NodeModel
 
 FloatArray = np.ndarray
 
-_numba: Any
-try:  # pragma: no cover - exercised when numba is installed
-    import numba as _numba
-except ImportError:  # pragma: no cover
-    _numba = None
+_numba: Any = _compiled._numba
 
 COMPILED: bool = _numba is not None
 """Whether the compiled per-tick cost (:func:`trajectory_cost_compiled`) is available
@@ -307,9 +304,7 @@ def _trajectory_cost_loops(
     return total_qe + total_ru + srw * total_qd + arw * total_rd
 
 
-_cost_kernel: Any = (
-    _numba.njit(cache=True, fastmath=False, error_model="numpy")(_trajectory_cost_loops) if _numba is not None else None
-)
+_cost_kernel: Any = _compiled.njit(_trajectory_cost_loops) if _numba is not None else None
 
 
 def trajectory_cost_compiled(
@@ -387,9 +382,7 @@ def _plan_loops(
     return _cost_kernel(X, U, u_prev, offset, Q, R, xt, w, wq, srw, arw)  # type: ignore[no-any-return]
 
 
-_plan_kernel: Any = (
-    _numba.njit(cache=True, fastmath=False, error_model="numpy")(_plan_loops) if _numba is not None else None
-)
+_plan_kernel: Any = _compiled.njit(_plan_loops) if _numba is not None else None
 
 
 def fixed_plan(
