@@ -164,6 +164,14 @@ class BongoOptions:
             a common offset on ``u = −K x``); ``"open"``: one open-loop action sequence
             for every model (measured unstable on the bongo-board, docs/rhc.md).
         scenario_mass_error: the relative size of the scenario mass perturbations.
+        adapt_roller_column: estimate a correction ``δ`` to ``A``'s ``roller.x`` column
+            in the CoM-relative rows online and plan with the corrected model
+            (:mod:`ipcontrol.policies.rhc.adaptation`; ``model="linear"``, an observer,
+            no scenarios; default off).  ``adapt_forgetting``: RLS forgetting per node;
+            ``adapt_prior``: ridge weight towards 0 [m² · nodes]; ``adapt_max``: clip of
+            ``|δ|``; ``adapt_threshold``: re-condense the QP when ``δ`` moved more than this
+            since the last re-condense (at most once per node); ``adapt_start_s``: no
+            estimate before this time (the observer's start transient).
         base: base-policy options (``BasePolicyOptions`` keys; ``action_basis`` is board_tilt).
     """
 
@@ -197,6 +205,12 @@ class BongoOptions:
     scenario_seed: int = 0
     scenario_mass_error: float = 0.25
     scenario_feedback: str = "lqr"
+    adapt_roller_column: bool = False
+    adapt_forgetting: float = 0.98
+    adapt_prior: float = 1e-4
+    adapt_max: float = 1.0
+    adapt_threshold: float = 0.01
+    adapt_start_s: float = 2.0
     base: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -259,6 +273,25 @@ class BongoOptions:
         v = self.scenario_mass_error
         if not (isinstance(v, int | float) and 0 < v < 1):
             raise InvalidValue(f"rhc option scenario_mass_error must be in (0, 1), got {v!r}")
+        if not isinstance(self.adapt_roller_column, bool):
+            raise InvalidValue(
+                f"rhc option adapt_roller_column must be true or false, got {self.adapt_roller_column!r}"
+            )
+        if self.adapt_roller_column and (self.model != "linear" or self.observer == "none" or self.scenarios):
+            raise InvalidValue(
+                "rhc option adapt_roller_column needs model='linear', an observer (com_bias or com_bias_input) and "
+                f"scenarios=0; got model={self.model!r}, observer={self.observer!r}, scenarios={self.scenarios!r}"
+            )
+        if not (isinstance(self.adapt_forgetting, int | float) and 0 < self.adapt_forgetting <= 1):
+            raise InvalidValue(f"rhc option adapt_forgetting must be in (0, 1], got {self.adapt_forgetting!r}")
+        for name in ("adapt_prior", "adapt_max"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise InvalidValue(f"rhc option {name} must be a positive number, got {v!r}")
+        for name in ("adapt_threshold", "adapt_start_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise InvalidValue(f"rhc option {name} must be a finite number >= 0, got {v!r}")
         if "action_basis" in self.base and self.base["action_basis"] != "board_tilt":
             raise InvalidValue("the rhc controller's base policy uses the board_tilt basis")
         return self
@@ -526,6 +559,28 @@ class TaskPolicy:
                     raise
                 self.observer_error = str(exc)
                 LOG.warning("rhc observer off (the 30 ms feature low-pass instead): %s", exc)
+        self.adapter: Any = None
+        self.adapt_delta = np.zeros(0)
+        self.adapt_recondense_s: list[float] = []
+        if options.adapt_roller_column and self.observer is not None:
+            from ipcontrol.policies.rhc.adaptation import RollerColumnEstimator
+
+            if "roller.x" not in model.features:
+                raise InvalidValue(f"adapt_roller_column needs the roller.x feature; the model has {model.features}")
+            self._adapt_rows = tuple(i for i, f in enumerate(model.features) if f.startswith("com"))
+            self._adapt_column = model.features.index("roller.x")
+            self._adapt_base = self.node_model
+            self.adapt_delta = np.zeros(len(self._adapt_rows))
+            self.adapter = RollerColumnEstimator.from_observer(
+                self.observer,
+                self._adapt_rows,
+                self._adapt_column,
+                max(1, round(options.node_dt / control_dt)),
+                forgetting=options.adapt_forgetting,
+                prior=options.adapt_prior,
+                max_delta=options.adapt_max,
+                start_tick=round(options.adapt_start_s / control_dt),
+            )
 
     def features(self, state: EstimatedState) -> np.ndarray:
         """x̂ = R(estimate) + CoM-estimate offset (unfiltered).  R reads the tick's
@@ -564,8 +619,24 @@ class TaskPolicy:
             off = self.input_disturbance if self.observer is not None and self.observer.n_input else None
             self.solution = self.solver.solve(self.x_hat, elapsed=self._elapsed, action_offset=off)
             self.command = np.asarray(self.solution.u0, dtype=float)
+        if self.adapter is not None:
+            self._adapt()
         self._tick += 1
         return self.command
+
+    def _adapt(self) -> None:
+        """Feed the column estimator; re-condense with the corrected model when its
+        estimate moved more than ``adapt_threshold`` (at most once per node)."""
+        from ipcontrol.policies.rhc.adaptation import corrected_model, recondense
+
+        est = self.adapter.update(self.x_hat, self.command + self.input_disturbance)
+        if est is None or np.max(np.abs(est.delta - self.adapt_delta)) <= self.options.adapt_threshold:
+            return
+        t0 = time.perf_counter()
+        self.node_model = corrected_model(self._adapt_base, self._adapt_rows, self._adapt_column, est.delta)
+        recondense(self.solver, self.node_model)
+        self.adapt_delta = est.delta
+        self.adapt_recondense_s.append(time.perf_counter() - t0)
 
     def set_command(self, a: np.ndarray) -> None:  # the top level takes no command
         raise InvalidValue("the rhc task policy is the top of its cascade and takes no command")
@@ -756,6 +827,8 @@ class BongoRHCController:
         self._int["com_bias"] = float(task.bias)
         self._int["input_disturbance"] = float(task.input_disturbance[0])
         self._int["observer_active"] = 1.0 if getattr(task, "observer", None) is not None else 0.0
+        for i, v in enumerate(getattr(task, "adapt_delta", ())):
+            self._int[f"adapt_delta.{i}"] = float(v)
         base = self.cascade.base.internals()
         self._int["base_qp_status"] = float(base["qp_status"])
         self._int["base_fallbacks"] = float(base["fallbacks"])

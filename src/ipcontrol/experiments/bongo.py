@@ -79,6 +79,7 @@ C_DESIGNS: dict[str, dict[str, Any]] = {
     "scenario6_open": {"scenarios": 6, "scenario_seed": 0, "scenario_feedback": "open"},
     "scenario6": {"scenarios": 6, "scenario_seed": 0},
     "scenario6_10pct": {"scenarios": 6, "scenario_seed": 0, "scenario_mass_error": 0.1},
+    "adapt_column": {"adapt_roller_column": True, "adapt_prior": 1e-3, "adapt_forgetting": 1.0},
 }
 """Candidate designs for item ``c`` (``--design NAME``: controller options on top of the
 defaults), chosen by the screen on independent draws (docs/rhc.md)."""
