@@ -14,6 +14,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from _mixing_cases import seeded_problems
 from ipcontrol.errors import InvalidChoice
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.policies.mixing import MixingController, MixingOptions, MixingProblem, QPSolver
@@ -29,23 +30,7 @@ tolerance is 1e-8; the reduced Hessian's condition number is ≈ 1e9-1e10)."""
 
 
 def _problems(task: str, board: float, com_shift: float, options: MixingOptions | None = None) -> list[MixingProblem]:
-    world = World.load(task, "ideal")
-    ctrl = MixingController(world, options or MixingOptions(solve_mode="qp"))
-    base = world.stance_qpos_at(board) if board else world.stance_qpos()
-    out = []
-    for seed in SEEDS:
-        rng = np.random.default_rng(seed)
-        q = base.copy()
-        q[world.actuated_qpos] += 0.02 * rng.standard_normal(world.nu)
-        v = np.zeros(world.nv)
-        v[world.actuated_dofs] = 0.1 * rng.standard_normal(world.nu)
-        est = EstimatedState(1.0, q, v, None)
-        if seed == SEEDS[0]:
-            ctrl._switch(est, ctrl.dynamics.state(q, v), board)
-        dyn = ctrl.dynamics.state(q, v, 1.0)
-        com = dyn.com[:2] + np.array([com_shift, 0.0])
-        out.append(ctrl.build_problem(dyn, est, com, dyn.com_vel[:2], board))
-    return out
+    return seeded_problems(task, board, options or MixingOptions(solve_mode="qp"), com_shift, SEEDS)
 
 
 def _assert_close(x: np.ndarray, ref: np.ndarray, problem: MixingProblem) -> None:

@@ -8,9 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _mixing_cases import seeded_problems
 from ipcontrol.errors import InvalidChoice
-from ipcontrol.estimation.kinematic import EstimatedState
-from ipcontrol.policies.mixing import MixingController, MixingOptions, MixingProblem, QPSolver, solve_qr
+from ipcontrol.policies.mixing import MixingOptions, MixingProblem, QPSolver, solve_qr
 from ipcontrol.policies.mixing.fast import solve_kkt, torque_rows
 from ipcontrol.policies.mixing.problem import Layout, dynamics_rows, foot_inequalities
 from ipcontrol.world import World
@@ -25,23 +25,7 @@ CASES = [("stand", 0.0), ("seesaw", -0.1745), ("seesaw", 0.0)]  # seesaw: plank 
 
 
 def _problems(task: str, board: float, options: MixingOptions, com_shift: float = 0.01) -> list[MixingProblem]:
-    world = World.load(task, "ideal")
-    ctrl = MixingController(world, options)
-    base = world.stance_qpos_at(board) if board else world.stance_qpos()
-    out = []
-    for seed in SEEDS:
-        rng = np.random.default_rng(seed)
-        q = base.copy()
-        q[world.actuated_qpos] += 0.02 * rng.standard_normal(world.nu)
-        v = np.zeros(world.nv)
-        v[world.actuated_dofs] = 0.1 * rng.standard_normal(world.nu)
-        est = EstimatedState(1.0, q, v, None)
-        if seed == SEEDS[0]:
-            ctrl._switch(est, ctrl.dynamics.state(q, v), board)
-        dyn = ctrl.dynamics.state(q, v, 1.0)
-        com = dyn.com[:2] + np.array([com_shift, 0.0])
-        out.append(ctrl.build_problem(dyn, est, com, dyn.com_vel[:2], board))
-    return out
+    return seeded_problems(task, board, options, com_shift, SEEDS)
 
 
 def _svd_reference(problem: MixingProblem, wd: float = 1e4) -> np.ndarray:
