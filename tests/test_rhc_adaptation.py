@@ -30,24 +30,38 @@ def _per_tick(model: NodeModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _run(
-    delta: np.ndarray, noise: float, seed: int, nodes: int = 60, prior: float = 1e-8
+    delta: np.ndarray,
+    noise: float,
+    seed: int,
+    nodes: int = 60,
+    prior: float = 1e-8,
+    kick: tuple[int, np.ndarray] | None = None,
+    drift: np.ndarray | None = None,
+    **kw: object,
 ) -> tuple[RollerColumnEstimator, float, list[float]]:
     """The estimator on the model (TASK_A, TASK_B), the plant with ``A[ROWS, COLUMN] += delta``;
     the command held over each node (a stabilising LQR gain of the model plus a random
-    excitation); measurement noise ``noise`` on every state each tick."""
+    excitation); measurement noise ``noise`` on every state each tick; ``kick = (node,
+    dx)``: an external disturbance adds ``dx`` to the state in the middle of that node
+    (a push: no column error explains it); ``drift``: a constant the plant adds to the
+    state each tick that the model lacks (a constant residual)."""
     model = NodeModel(TASK_A, TASK_B, np.zeros(6), np.zeros(6))
     plant = corrected_model(model, ROWS, COLUMN, delta)
     F, G, g = _per_tick(model)
     Fp, Gp, gp = _per_tick(plant)
+    if drift is not None:
+        gp = gp + drift
     P = scipy.linalg.solve_discrete_are(TASK_A, TASK_B, np.diag(WEIGHTS), 25.0 * np.eye(1))
     K = np.linalg.solve(25.0 + TASK_B.T @ P @ TASK_B, TASK_B.T @ P @ TASK_A)
-    est = RollerColumnEstimator(F, G, g, np.zeros(6), ROWS, COLUMN, TICKS, forgetting=1.0, prior=prior)
+    est = RollerColumnEstimator(F, G, g, np.zeros(6), ROWS, COLUMN, TICKS, forgetting=1.0, prior=prior, **kw)  # type: ignore[arg-type]
     rng = np.random.default_rng(seed)
     x = np.zeros(6)
     phis = []
-    for _ in range(nodes):
+    for node in range(nodes):
         u = -K @ x + rng.normal(0.0, 0.03, 1)
-        for _ in range(TICKS):
+        for tick in range(TICKS):
+            if kick is not None and node == kick[0] and tick == TICKS // 2:
+                x = x + kick[1]
             y = x + rng.normal(0.0, noise, 6) if noise else x
             r = est.update(y, u)
             if r is not None:
@@ -73,6 +87,75 @@ def test_estimate_converges_within_the_noise_bound(seed: int) -> None:
     for i, row in enumerate(ROWS):
         sr = sigma * np.sqrt(1.0 + float(TASK_A[row] @ TASK_A[row]))
         assert abs(est.delta[i] - delta[i]) < 4.0 * sr / np.sqrt(S), (i, est.delta, S)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_gate_leaves_a_push_out_of_the_fit(seed: int) -> None:
+    """A push (a state jump no column error explains) early on, while the prior still
+    dominates: the plain fit jumps (as on the bongo-board, docs/rhc.md "Session 4"); with
+    the gate exactly that node is rejected and the estimate is the one without the push.
+    Over a long run the gated estimate stays within the noise bound of the truth, and the
+    gate never locks itself out (it does not use the current estimate)."""
+    delta, sigma = np.array([-0.02, -0.2]), 1e-4
+    # the residual scale per row of the undisturbed loop (as adapt_scale is measured)
+    scale = [sigma * np.sqrt(1.0 + float(TASK_A[r] @ TASK_A[r])) for r in ROWS]
+    kick = (2, np.array([0.0, 0.02, 0.0, 0.1, 0.0, 0.0]))
+    early = {"nodes": 4, "prior": 1e-3}
+    clean, _, _ = _run(delta, sigma, seed, **early)  # type: ignore[arg-type]
+    pushed, _, _ = _run(delta, sigma, seed, kick=kick, **early)  # type: ignore[arg-type]
+    gated, _, _ = _run(delta, sigma, seed, kick=kick, gate=5.0, scale=scale, **early)  # type: ignore[arg-type]
+    assert np.max(np.abs(pushed.delta - clean.delta)) > 0.02  # the push corrupts the plain fit
+    assert np.max(np.abs(gated.delta - clean.delta)) < 0.005
+    assert (gated.rejected, pushed.rejected, clean.rejected) == (1, 0, 0)
+    # long runs: a push later on, and the same gate without a push
+    _, S, _ = _run(delta, sigma, seed)
+    late, _, _ = _run(delta, sigma, seed, kick=(20, kick[1]), gate=5.0, scale=scale)
+    quiet, _, _ = _run(delta, sigma, seed, gate=5.0, scale=scale)
+    assert (late.rejected, quiet.rejected) == (1, 0)
+    for i, sc in enumerate(scale):
+        assert abs(late.delta[i] - delta[i]) < 4.0 * sc / np.sqrt(S), (late.delta, delta)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_intercept_keeps_a_constant_residual_out_of_the_column(seed: int) -> None:
+    """A constant the model lacks (here a drift of the CoM-relative rate) biases the
+    plain fit of δ; fitted alongside δ as a per-row constant it does not."""
+    delta, sigma = np.array([-0.02, -0.2]), 1e-4
+    drift = np.zeros(6)
+    drift[3] = 5e-5  # m/s per tick: 1 cm/s per node
+    ref, _, _ = _run(delta, sigma, seed)
+    plain, _, _ = _run(delta, sigma, seed, drift=drift)
+    fitted, _, _ = _run(delta, sigma, seed, drift=drift, intercept=True)
+    assert abs(plain.delta[1] - delta[1]) > 0.1  # biased by half its size or more
+    assert abs(fitted.delta[1] - delta[1]) < 0.01, (fitted.delta, delta)
+    assert fitted.offset[1] == pytest.approx(200 * 5e-5, rel=0.15)  # the drift over one node
+    # no drift: the intercept fit equals the plain one to the noise bound
+    both, _, _ = _run(delta, sigma, seed, intercept=True)
+    assert np.all(np.abs(both.delta - ref.delta) < 0.01)
+
+
+def test_holdoff_leaves_out_the_nodes_after_a_rejection() -> None:
+    delta, sigma = np.array([-0.02, -0.2]), 1e-4
+    scale = [sigma * np.sqrt(1.0 + float(TASK_A[r] @ TASK_A[r])) for r in ROWS]
+    kick = (20, np.array([0.0, 0.02, 0.0, 0.1, 0.0, 0.0]))
+    one, _, _ = _run(delta, sigma, 0, kick=kick, gate=5.0, scale=scale)
+    held, _, _ = _run(delta, sigma, 0, kick=kick, gate=5.0, scale=scale, holdoff=2)
+    assert (one.rejected, held.rejected) == (1, 1)
+    assert held.nodes == one.nodes - 2
+
+
+def test_gate_errors() -> None:
+    F, G = np.eye(2), np.zeros((2, 1))
+    with pytest.raises(InvalidValue, match="residual scale"):
+        RollerColumnEstimator(F, G, np.zeros(2), np.zeros(2), (1,), 0, 1, gate=5.0)
+    with pytest.raises(InvalidValue, match="one per row"):
+        RollerColumnEstimator(F, G, np.zeros(2), np.zeros(2), (1,), 0, 1, gate=5.0, scale=[1.0, 2.0])
+    with pytest.raises(InvalidValue, match="gate must be"):
+        RollerColumnEstimator(F, G, np.zeros(2), np.zeros(2), (1,), 0, 1, gate=0.0, scale=[1.0])
+    with pytest.raises(InvalidValue, match="adapt_scale"):
+        BongoOptions.from_dict({"adapt_scale": [0.0, 1.0]})
+    with pytest.raises(InvalidValue, match="adapt_gate"):
+        BongoOptions.from_dict({"adapt_gate": -1.0})
 
 
 def test_no_model_error_gives_no_correction_and_the_unadapted_plan() -> None:
@@ -120,5 +203,28 @@ def test_clip_and_option_errors() -> None:
         BongoOptions.from_dict({"adapt_forgetting": 0.0})
     with pytest.raises(InvalidValue, match="adapt_prior"):
         BongoOptions.from_dict({"adapt_prior": -1.0})
-    with pytest.raises(InvalidValue, match="true or false"):
+    with pytest.raises(InvalidValue, match="true, false or auto"):
         BongoOptions.from_dict({"adapt_roller_column": 1})
+    with pytest.raises(InvalidValue, match="true, false or auto"):
+        BongoOptions.from_dict({"adapt_roller_column": "sometimes"})
+
+
+@pytest.mark.parametrize(
+    ("options", "on"),
+    [
+        ({}, False),  # the default: off
+        ({"adapt_roller_column": "auto"}, True),  # the fixed-body linear model, input-disturbance observer
+        ({"adapt_roller_column": "auto", "observer": "com_bias"}, True),
+        ({"adapt_roller_column": "auto", "observer": "none"}, False),
+        ({"adapt_roller_column": "auto", "model": "relinearize", "observer": "com_bias"}, False),
+        ({"adapt_roller_column": "auto", "model": "library", "observer": "com_bias"}, False),
+        ({"adapt_roller_column": "auto", "reduced_model": "free-body"}, False),
+        ({"adapt_roller_column": "auto", "reduced_model": "two-link"}, False),
+        ({"adapt_roller_column": "auto", "scenarios": 2}, False),
+        ({"adapt_roller_column": True, "reduced_model": "free-body"}, True),
+    ],
+)
+def test_auto_resolution(options: dict, on: bool) -> None:
+    """``adapt_roller_column="auto"`` is on exactly for the configuration the adaptation
+    was chosen on, and never raises for the others."""
+    assert BongoOptions.from_dict(options).adapts_roller_column() is on

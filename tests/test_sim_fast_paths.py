@@ -194,7 +194,7 @@ def test_plant_step_after_refresh_equals_mj_step(plant_kind: str) -> None:
     for k in range(40):
         fast.refresh()
         ref.refresh()
-        for name in ("qpos", "qvel", "qacc", "sensordata", "xfrc_applied", "efc_force"):
+        for name in ("qpos", "qvel", "qacc", "sensordata", "xfrc_applied", "efc_force", "qacc_warmstart", "act"):
             np.testing.assert_array_equal(getattr(fast.data, name), getattr(ref.data, name), err_msg=f"{name} @ {k}")
         tau = ref.data.qfrc_bias[world.actuated_dofs] + 5.0 * rng.standard_normal(world.nu)
         fast.step(tau)

@@ -166,12 +166,21 @@ class BongoOptions:
         scenario_mass_error: the relative size of the scenario mass perturbations.
         adapt_roller_column: estimate a correction ``δ`` to ``A``'s ``roller.x`` column
             in the CoM-relative rows online and plan with the corrected model
-            (:mod:`ipcontrol.policies.rhc.adaptation`; ``model="linear"``, an observer,
-            no scenarios; default off).  ``adapt_forgetting``: RLS forgetting per node;
+            (:mod:`ipcontrol.policies.rhc.adaptation`): ``True`` (needs ``model="linear"``,
+            an observer, no scenarios), ``False`` (default), or ``"auto"``: on exactly
+            where it was designed -- the fixed-body linear task model with an observer
+            and no scenarios -- and off otherwise (:meth:`adapts_roller_column`).  ``adapt_forgetting``: RLS forgetting per node;
             ``adapt_prior``: ridge weight towards 0 [m² · nodes]; ``adapt_max``: clip of
             ``|δ|``; ``adapt_threshold``: re-condense the QP when ``δ`` moved more than this
             since the last re-condense (at most once per node); ``adapt_start_s``: no
             estimate before this time (the observer's start transient).
+            ``adapt_gate``: a node whose residual exceeds ``adapt_max·|φ| + adapt_gate ×
+            adapt_scale`` in a CoM row (no column error within the clip explains it;
+            ``adapt_scale``: residual scale per row [m, m/s] of undisturbed trials) is
+            left out of the estimate -- a push, not a model error (``inf``: no gate),
+            and so are the ``adapt_holdoff`` nodes after it (the observer's transient).
+            ``adapt_intercept``: fit a constant residual per row alongside δ (not a
+            column error; not used by the plan).
         base: base-policy options (``BasePolicyOptions`` keys; ``action_basis`` is board_tilt).
     """
 
@@ -205,10 +214,14 @@ class BongoOptions:
     scenario_seed: int = 0
     scenario_mass_error: float = 0.25
     scenario_feedback: str = "lqr"
-    adapt_roller_column: bool = False
-    adapt_forgetting: float = 0.98
-    adapt_prior: float = 1e-4
+    adapt_roller_column: bool | str = False
+    adapt_forgetting: float = 1.0
+    adapt_prior: float = 1e-3
     adapt_max: float = 1.0
+    adapt_gate: float = float("inf")
+    adapt_scale: tuple[float, ...] = (0.0015, 0.010)
+    adapt_holdoff: int = 0
+    adapt_intercept: bool = False
     adapt_threshold: float = 0.01
     adapt_start_s: float = 2.0
     base: dict[str, Any] = field(default_factory=dict)
@@ -273,17 +286,36 @@ class BongoOptions:
         v = self.scenario_mass_error
         if not (isinstance(v, int | float) and 0 < v < 1):
             raise InvalidValue(f"rhc option scenario_mass_error must be in (0, 1), got {v!r}")
-        if not isinstance(self.adapt_roller_column, bool):
+        if not (isinstance(self.adapt_roller_column, bool) or self.adapt_roller_column == "auto"):
             raise InvalidValue(
-                f"rhc option adapt_roller_column must be true or false, got {self.adapt_roller_column!r}"
+                f"rhc option adapt_roller_column must be true, false or auto, got {self.adapt_roller_column!r}"
             )
-        if self.adapt_roller_column and (self.model != "linear" or self.observer == "none" or self.scenarios):
+        if self.adapt_roller_column is True and (self.model != "linear" or self.observer == "none" or self.scenarios):
             raise InvalidValue(
                 "rhc option adapt_roller_column needs model='linear', an observer (com_bias or com_bias_input) and "
                 f"scenarios=0; got model={self.model!r}, observer={self.observer!r}, scenarios={self.scenarios!r}"
             )
         if not (isinstance(self.adapt_forgetting, int | float) and 0 < self.adapt_forgetting <= 1):
             raise InvalidValue(f"rhc option adapt_forgetting must be in (0, 1], got {self.adapt_forgetting!r}")
+        if not (isinstance(self.adapt_gate, int | float) and self.adapt_gate > 0):
+            raise InvalidValue(
+                f"rhc option adapt_gate must be a positive number (inf: no gate), got {self.adapt_gate!r}"
+            )
+        sc = self.adapt_scale
+        if not (
+            isinstance(sc, list | tuple)
+            and sc
+            and all(isinstance(v, int | float) and math.isfinite(v) and v > 0 for v in sc)
+        ):
+            raise InvalidValue(
+                f"rhc option adapt_scale must be a list of positive numbers (one per CoM row), got {sc!r}"
+            )
+        if not (
+            isinstance(self.adapt_holdoff, int) and not isinstance(self.adapt_holdoff, bool) and self.adapt_holdoff >= 0
+        ):
+            raise InvalidValue(f"rhc option adapt_holdoff must be an integer >= 0 (nodes), got {self.adapt_holdoff!r}")
+        if not isinstance(self.adapt_intercept, bool):
+            raise InvalidValue(f"rhc option adapt_intercept must be true or false, got {self.adapt_intercept!r}")
         for name in ("adapt_prior", "adapt_max"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
@@ -295,6 +327,20 @@ class BongoOptions:
         if "action_basis" in self.base and self.base["action_basis"] != "board_tilt":
             raise InvalidValue("the rhc controller's base policy uses the board_tilt basis")
         return self
+
+    def adapts_roller_column(self) -> bool:
+        """Whether the task policy adapts ``A``'s roller column: ``adapt_roller_column``
+        itself when a bool; ``"auto"``: on for the fixed-body reduced model with
+        ``model="linear"``, an observer and no scenarios (the configuration it was
+        chosen on, docs/rhc.md "Session 3c"), off for every other configuration."""
+        if isinstance(self.adapt_roller_column, bool):
+            return self.adapt_roller_column
+        return (
+            self.reduced_model == "fixed-body"
+            and self.model == "linear"
+            and self.observer != "none"
+            and not self.scenarios
+        )
 
     def base_options(self, reference_qpos: np.ndarray | None) -> BasePolicyOptions:
         """The base policy's options with the gain scales applied.
@@ -562,12 +608,14 @@ class TaskPolicy:
         self.adapter: Any = None
         self.adapt_delta = np.zeros(0)
         self.adapt_recondense_s: list[float] = []
-        if options.adapt_roller_column and self.observer is not None:
+        if options.adapts_roller_column() and self.observer is not None:
             from ipcontrol.policies.rhc.adaptation import RollerColumnEstimator
 
             if "roller.x" not in model.features:
                 raise InvalidValue(f"adapt_roller_column needs the roller.x feature; the model has {model.features}")
             self._adapt_rows = tuple(i for i, f in enumerate(model.features) if f.startswith("com"))
+            if not self._adapt_rows:
+                raise InvalidValue(f"adapt_roller_column needs a CoM feature (com...); the model has {model.features}")
             self._adapt_column = model.features.index("roller.x")
             self._adapt_base = self.node_model
             self.adapt_delta = np.zeros(len(self._adapt_rows))
@@ -579,6 +627,10 @@ class TaskPolicy:
                 forgetting=options.adapt_forgetting,
                 prior=options.adapt_prior,
                 max_delta=options.adapt_max,
+                gate=options.adapt_gate,
+                scale=options.adapt_scale,
+                holdoff=options.adapt_holdoff,
+                intercept=options.adapt_intercept,
                 start_tick=round(options.adapt_start_s / control_dt),
             )
 
@@ -829,6 +881,8 @@ class BongoRHCController:
         self._int["observer_active"] = 1.0 if getattr(task, "observer", None) is not None else 0.0
         for i, v in enumerate(getattr(task, "adapt_delta", ())):
             self._int[f"adapt_delta.{i}"] = float(v)
+        if getattr(task, "adapter", None) is not None:
+            self._int["adapt_rejected"] = float(task.adapter.rejected)
         base = self.cascade.base.internals()
         self._int["base_qp_status"] = float(base["qp_status"])
         self._int["base_fallbacks"] = float(base["fallbacks"])

@@ -17,6 +17,10 @@ Items (data-producing functions; plots are separate):
        (:data:`C_DESIGNS`) in both scopes with the default observer, on the
        independent tuning draws 200-219 or on the trial seeds 100-119
        (``bongo_c_<plant>_<design>_<seeds>.json``).
+       ``a|b|d --design NAME``: the item with that design's options on every run
+       (``bongo_<item>_<plant>_<design>.json``); ``a [--design NAME] --seeds tune``: the
+       push runs (push + 1 cm, push alone, push - 1 cm) on the tuning seeds 10-12, on
+       which a design's push response is judged (``..._tune.json``).
 ``d``  Table 3.1: each of the three reduced models (fixed-body, free-body, two-link).
 ``e``  items a-d on the ``contact`` plant (c with 5 seeds per scope to bound run time),
        with the contact plant's default ``board_state="auto"`` (the board angle in the
@@ -80,10 +84,31 @@ C_DESIGNS: dict[str, dict[str, Any]] = {
     "scenario6": {"scenarios": 6, "scenario_seed": 0},
     "scenario6_10pct": {"scenarios": 6, "scenario_seed": 0, "scenario_mass_error": 0.1},
     "adapt_column": {"adapt_roller_column": True, "adapt_prior": 1e-3, "adapt_forgetting": 1.0},
+    # the defaults before session 4 (no roller-column adaptation; then adapt_prior 1e-4, forgetting 0.98)
+    "fixed_model": {"adapt_roller_column": False},
+    # session 4: the adaptation with the disturbance gate (a push is left out of the fit)
+    "adapt_gated": {"adapt_roller_column": "auto", "adapt_gate": 5.0},
+    # ... with one node held off after a rejected one and a constant residual in the fit
+    "adapt_robust": {
+        "adapt_roller_column": "auto",
+        "adapt_gate": 5.0,
+        "adapt_holdoff": 1,
+        "adapt_intercept": True,
+    },
+    # ... held off for 2 s (10 nodes) after a rejected node: the push's swing left out
+    "adapt_quiet": {
+        "adapt_roller_column": "auto",
+        "adapt_gate": 5.0,
+        "adapt_holdoff": 10,
+        "adapt_intercept": True,
+    },
 }
 """Candidate designs for item ``c`` (``--design NAME``: controller options on top of the
 defaults), chosen by the screen on independent draws (docs/rhc.md)."""
 A_SEEDS: tuple[int, ...] = (0, 1, 2)
+A_TUNE_SEEDS: tuple[int, ...] = (10, 11, 12)
+"""Item ``a --seeds tune``: independent noise seeds on which a design's push response is
+judged (push + 1 cm, push alone, push − 1 cm each; never the trial seeds 0-2)."""
 
 
 def config(plant: str = "ideal", seed: int = 0, duration_s: float = 10.0, **changes: Any) -> TrialConfig:
@@ -100,6 +125,14 @@ def config(plant: str = "ideal", seed: int = 0, duration_s: float = 10.0, **chan
     )
 
 
+def with_options(cfg: TrialConfig, options: dict[str, Any]) -> TrialConfig:
+    """``cfg`` with ``options`` on top of its controller options (a run's own options,
+    e.g. ``observer=none``, are kept where the design does not name them)."""
+    import dataclasses
+
+    return dataclasses.replace(cfg, controller_options={**dict(cfg.controller_options or {}), **options})
+
+
 def design_configs(
     design: str, seed_set: str = "trials", plant: str = "ideal", scopes: Sequence[str] = ("models", "controller")
 ) -> list[tuple[str, TrialConfig]]:
@@ -114,6 +147,15 @@ def design_configs(
         (f"{scope} seed {s}", config(plant, s, mass_error=0.25, mass_error_scope=scope, controller_options=dict(opts)))
         for scope in scopes
         for s in C_SEED_SETS[seed_set]
+    ]
+
+
+def push_tuning_configs(plant: str = "ideal") -> list[tuple[str, TrialConfig]]:
+    """Item ``a --seeds tune`` (:data:`A_TUNE_SEEDS`)."""
+    return [
+        (f"push 50 N + {off * 100:g} cm CoM offset, seed {s}", config(plant, s, pushes=(PUSH,), com_offset_m=off))
+        for s in A_TUNE_SEEDS
+        for off in (0.01, 0.0, -0.01)
     ]
 
 
@@ -327,16 +369,23 @@ def run_item(
     candidate on ``seed_set``, :func:`design_configs`)."""
     if item == "e":
         return {f"{sub}": run_item(sub, "contact", jobs) for sub in ("a", "b", "c", "d")}
-    runs = (
-        design_configs(design, seed_set, plant, scopes)
-        if item == "c" and design is not None
-        else item_configs(item, plant)
-    )
+    if item == "c" and design is not None:
+        runs = design_configs(design, seed_set, plant, scopes)
+    else:
+        runs = push_tuning_configs(plant) if item == "a" and seed_set == "tune" else item_configs(item, plant)
+        if design is not None:  # items a, b, d: the design's options on top of each run's
+            if design not in C_DESIGNS:
+                raise InvalidChoice("design", design, tuple(C_DESIGNS))
+            runs = [(label, with_options(cfg, C_DESIGNS[design])) for label, cfg in runs]
     with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
         results = list(pool.map(_run, runs))
     out: dict[str, Any] = {"item": item, "plant": plant, "runs": results}
     if item == "c" and design is not None:
         out.update(design=design, options=C_DESIGNS[design], seed_set=seed_set)
+    elif design is not None:
+        out.update(design=design, options=C_DESIGNS[design])
+    if item == "a" and seed_set == "tune":
+        out.update(seed_set="tune")
     out["balanced"] = sum(r["balanced"] for r in results)
     out["trials"] = len(results)
     if item == "c":
@@ -393,9 +442,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("item", choices=ITEMS)
     parser.add_argument("--plant", default="ideal", choices=("ideal", "contact"))
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--design", choices=tuple(C_DESIGNS), help="item c: one candidate design (both scopes)")
+    parser.add_argument(
+        "--design",
+        choices=tuple(C_DESIGNS),
+        help="a candidate design: item c on --seeds (both scopes), items a, b, d with its options on every run",
+    )
     parser.add_argument("--scope", choices=("models", "controller"), help="item c --design: one scope only")
-    parser.add_argument("--seeds", default="trials", choices=tuple(C_SEED_SETS), help="item c --design: seed set")
+    parser.add_argument(
+        "--seeds",
+        default="trials",
+        choices=tuple(C_SEED_SETS),
+        help="item c --design: seed set; item a: tune = the push runs on the tuning seeds 10-12",
+    )
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     parser.add_argument("--figures", type=Path, default=Path("docs/figures"))
     args = parser.parse_args(argv)
@@ -413,7 +471,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     for sub, res in subs:
         plant = res["plant"]
         args.out.mkdir(parents=True, exist_ok=True)
-        stem = f"bongo_{sub}_{plant}" + (f"_{args.design}_{args.seeds}" if args.design else "")
+        if args.design and sub == "c":
+            stem = f"bongo_{sub}_{plant}_{args.design}_{args.seeds}"
+        else:
+            stem = f"bongo_{sub}_{plant}" + (f"_{args.design}" if args.design else "")
+            stem += "_tune" if sub == "a" and args.seeds == "tune" else ""
         stem += f"_{args.scope}" if args.design and args.scope else ""
         (args.out / f"{stem}.json").write_text(json.dumps(res, indent=1, default=float))
         plot_item(res, args.figures / f"{stem}.png")

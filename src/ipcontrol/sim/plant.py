@@ -91,6 +91,8 @@ class Disturbances:
         return f
 
 
+_STAGE_NONE = mujoco.mjtStage.mjSTAGE_NONE
+_STAGE_VEL = mujoco.mjtStage.mjSTAGE_VEL
 _BADQPOS = int(mujoco.mjtWarning.mjWARN_BADQPOS)
 _BADQVEL = int(mujoco.mjtWarning.mjWARN_BADQVEL)
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
@@ -159,8 +161,10 @@ class Plant:
         :meth:`refresh` computed at the same state: it re-applies the external
         forces, recomputes only the force-dependent stage (``mj_forwardSkip`` from
         ``mjSTAGE_VEL``) and integrates -- the same computation as ``mj_step``
-        (``tests/test_sim_plant.py`` checks the trajectories bit for bit), ≈ 15 µs
-        less per tick."""
+        (``tests/test_sim_fast_paths.py`` checks the trajectories bit for bit), ≈ 15 µs
+        less per tick.  No sub-step evaluates the sensors: nothing reads them before the
+        next :meth:`refresh` recomputes them at the new state (MuJoCo's sensors do not
+        feed back into the dynamics), ≈ 2 µs less per sub-step."""
         d, m = self.data, self.model
         np.clip(torque, self._lo, self._hi, out=d.ctrl)
         first = 0
@@ -171,15 +175,23 @@ class Plant:
             mujoco.mj_checkPos(m, d)
             mujoco.mj_checkVel(m, d)
             if self._reset_count() == self._refreshed[3]:  # the checks left the state alone
-                mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)
+                mujoco.mj_forwardSkip(m, d, _STAGE_VEL, 1)
             else:  # pragma: no cover - a state MuJoCo reset (bad qpos/qvel)
-                mujoco.mj_forward(m, d)
+                mujoco.mj_forwardSkip(m, d, _STAGE_NONE, 1)
             mujoco.mj_checkAcc(m, d)
             self._integrate(m, d)
         self._refreshed = None
+        integrate = self._integrate
         for _ in range(first, self.substeps):
             self.disturbances.apply(d, float(d.time))
-            mujoco.mj_step(m, d)
+            if integrate is None:
+                mujoco.mj_step(m, d)
+            else:  # mj_step without the sensor stage
+                mujoco.mj_checkPos(m, d)
+                mujoco.mj_checkVel(m, d)
+                mujoco.mj_forwardSkip(m, d, _STAGE_NONE, 1)
+                mujoco.mj_checkAcc(m, d)
+                integrate(m, d)
 
     def _unchanged_since_refresh(self) -> bool:
         assert self._refreshed is not None

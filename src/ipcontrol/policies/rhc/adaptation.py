@@ -18,6 +18,15 @@ held over the node and an error in exactly that column of the node ``A``).  Each
 ridge prior ``ρ`` towards 0::
 
     S ← λ S + φ²,   T ← λ T + φ r,   δ = clip(T / (S + ρ), ±δ_max)
+
+An external disturbance (a push) is not a column error, but it enters the residual all
+the same: one 50 N push at the start of a node moved δ to 20 times its plausible size and
+toppled the robot (docs/rhc.md, "Session 4").  So a node whose residual no column error
+within the clip can explain, ``|r_i| > δ_max·|φ| + gate·σ_i`` in any adapted row (``σ``:
+the per-row residual scale of an undisturbed trial), is left out of the fit and counted
+in ``rejected``.  The test does not use the current estimate: a gate on the a-priori
+error ``r − δ·φ`` locks itself out once δ is wrong (every informative node is then
+rejected; ``tests/test_rhc_adaptation.py``).
 """
 
 from __future__ import annotations
@@ -60,6 +69,16 @@ class RollerColumnEstimator:
         prior: ``ρ`` > 0, the ridge weight [column units² · nodes].
         max_delta: clip ``|δ|`` to this.
         start_tick: ticks before the first node (observer start transient).
+        gate: reject a node whose residual exceeds ``max_delta·|φ| + gate·scale`` in
+            a row (``inf``: no gate).
+        scale: (len(rows),) the residual scale ``σ`` per adapted row (needed with a
+            finite ``gate``).
+        holdoff: nodes left out after a rejected one (the observer's own transient
+            after a disturbance).
+        intercept: fit ``r ≈ δ φ + c`` per row, with a constant ``c`` that is not a
+            column error and is not used by the plan (an unmodelled constant residual,
+            which the plain fit attributes to δ with the sign of φ).
+        intercept_prior: ridge weight on ``c`` [nodes].
     """
 
     def __init__(
@@ -75,6 +94,11 @@ class RollerColumnEstimator:
         prior: float = 1e-4,
         max_delta: float = 0.5,
         start_tick: int = 0,
+        gate: float = float("inf"),
+        scale: Sequence[float] | None = None,
+        holdoff: int = 0,
+        intercept: bool = False,
+        intercept_prior: float = 1e-6,
     ) -> None:
         self.F, self.G = np.asarray(F, dtype=float), np.asarray(G, dtype=float)
         self.g = np.asarray(g, dtype=float)
@@ -97,6 +121,26 @@ class RollerColumnEstimator:
             float(max_delta),
         )
         self.start_tick = int(start_tick)
+        if not gate > 0:
+            raise InvalidValue(f"gate must be > 0, got {gate!r}")
+        self.gate = float(gate)
+        if scale is None and np.isfinite(self.gate):
+            raise InvalidValue("a finite gate needs the residual scale of each adapted row")
+        self.scale = np.ones(len(self.rows)) if scale is None else np.asarray(scale, dtype=float).reshape(-1)
+        if self.scale.shape != (len(self.rows),) or not np.all(self.scale > 0):
+            raise InvalidValue(f"scale must be {len(self.rows)} positive numbers (one per row), got {scale!r}")
+        self.rejected = 0
+        if not (isinstance(holdoff, int) and holdoff >= 0):
+            raise InvalidValue(f"holdoff must be an integer >= 0, got {holdoff!r}")
+        if not intercept_prior > 0:
+            raise InvalidValue(f"intercept_prior must be > 0, got {intercept_prior!r}")
+        self.holdoff, self.intercept = holdoff, bool(intercept)
+        self._skip = 0
+        self.offset = np.zeros(len(self.rows))  # c, with intercept=True
+        # normal equations over the regressor (φ, 1) (the second only with the intercept)
+        self._H = np.zeros((2, 2))
+        self._HT = np.zeros((2, len(self.rows)))
+        self._ridge = np.diag([self.prior, float(intercept_prior)])
         self.delta = np.zeros(len(self.rows))
         self._S = 0.0
         self._T = np.zeros(len(self.rows))
@@ -125,10 +169,24 @@ class RollerColumnEstimator:
         if self._z is not None and (t - self.start_tick) % self.node_ticks == 0:
             r = (dx - self._z)[list(self.rows)]
             phi = self._phi
-            self._S = self.lam * self._S + phi * phi
-            self._T = self.lam * self._T + phi * r
-            self.delta = np.clip(self._T / (self._S + self.prior), -self.max_delta, self.max_delta)
-            self.nodes += 1
+            if self._skip > 0:  # held off after a disturbance
+                self._skip -= 1
+            elif np.all(np.abs(r) <= self.max_delta * abs(phi) + self.gate * self.scale):
+                if self.intercept:
+                    z = np.array([phi, 1.0])
+                    self._H = self.lam * self._H + np.outer(z, z)
+                    self._HT = self.lam * self._HT + np.outer(z, r)
+                    theta = np.linalg.solve(self._H + self._ridge, self._HT)
+                    self.delta = np.clip(theta[0], -self.max_delta, self.max_delta)
+                    self.offset = theta[1]
+                else:
+                    self._S = self.lam * self._S + phi * phi
+                    self._T = self.lam * self._T + phi * r
+                    self.delta = np.clip(self._T / (self._S + self.prior), -self.max_delta, self.max_delta)
+                self.nodes += 1
+            else:  # not explained by a column error: a disturbance
+                self.rejected += 1
+                self._skip = self.holdoff
             out = ColumnEstimate(self.delta.copy(), phi, r, self.nodes)
         if (t - self.start_tick) % self.node_ticks == 0:
             self._z = dx.copy()
