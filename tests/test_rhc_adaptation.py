@@ -228,3 +228,30 @@ def test_auto_resolution(options: dict, on: bool) -> None:
     """``adapt_roller_column="auto"`` is on exactly for the configuration the adaptation
     was chosen on, and never raises for the others."""
     assert BongoOptions.from_dict(options).adapts_roller_column() is on
+
+
+def test_roller_column_factor_scales_exactly_those_entries() -> None:
+    """``roller_column_factor`` (the sensitivity option of docs/rhc.md "Session 4")."""
+    import dataclasses
+
+    from ipcontrol.cascade.bongo import scale_roller_column
+
+    feats = ("roller.x", "com_rel_roller.x", "roller.x_rate", "com_rel_roller.x_rate")
+    A = np.arange(16.0).reshape(4, 4) + 1.0
+
+    @dataclasses.dataclass(frozen=True)
+    class _M:
+        A: np.ndarray
+        features: tuple[str, ...]
+
+    out = scale_roller_column(_M(A, feats), 0.9)  # type: ignore[arg-type]
+    expected = A.copy()
+    expected[[1, 3], 0] *= 0.9
+    np.testing.assert_array_equal(out.A, expected)
+    np.testing.assert_array_equal(A, np.arange(16.0).reshape(4, 4) + 1.0)  # the input is untouched
+    with pytest.raises(InvalidValue, match="CoM feature"):
+        scale_roller_column(_M(A, ("roller.x", "a", "b", "c")), 0.9)  # type: ignore[arg-type]
+    with pytest.raises(InvalidValue, match="roller_column_factor must be a positive"):
+        BongoOptions.from_dict({"roller_column_factor": 0.0})
+    with pytest.raises(InvalidValue, match="needs model='linear'"):
+        BongoOptions.from_dict({"roller_column_factor": 0.9, "model": "library", "observer": "com_bias"})

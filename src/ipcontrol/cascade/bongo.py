@@ -181,6 +181,10 @@ class BongoOptions:
             and so are the ``adapt_holdoff`` nodes after it (the observer's transient).
             ``adapt_intercept``: fit a constant residual per row alongside δ (not a
             column error; not used by the plan).
+        roller_column_factor: the task model's ``roller.x`` column in the CoM-relative
+            rows is multiplied by this before planning and estimation (1: the model as
+            built; < 1 plans with a weaker dependence of the CoM on the roller, a
+            deliberately conservative model, docs/rhc.md "Session 4"; ``model="linear"``).
         base: base-policy options (``BasePolicyOptions`` keys; ``action_basis`` is board_tilt).
     """
 
@@ -221,6 +225,7 @@ class BongoOptions:
     adapt_gate: float = float("inf")
     adapt_scale: tuple[float, ...] = (0.0015, 0.010)
     adapt_holdoff: int = 0
+    roller_column_factor: float = 1.0
     adapt_intercept: bool = False
     adapt_threshold: float = 0.01
     adapt_start_s: float = 2.0
@@ -314,6 +319,11 @@ class BongoOptions:
             isinstance(self.adapt_holdoff, int) and not isinstance(self.adapt_holdoff, bool) and self.adapt_holdoff >= 0
         ):
             raise InvalidValue(f"rhc option adapt_holdoff must be an integer >= 0 (nodes), got {self.adapt_holdoff!r}")
+        v = self.roller_column_factor
+        if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+            raise InvalidValue(f"rhc option roller_column_factor must be a positive number, got {v!r}")
+        if v != 1.0 and self.model != "linear":
+            raise InvalidValue(f"rhc option roller_column_factor needs model='linear', got model={self.model!r}")
         if not isinstance(self.adapt_intercept, bool):
             raise InvalidValue(f"rhc option adapt_intercept must be true or false, got {self.adapt_intercept!r}")
         for name in ("adapt_prior", "adapt_max"):
@@ -412,6 +422,20 @@ def pose_features(world: World, basis: np.ndarray, q_ref: np.ndarray) -> tuple[F
         return float(w @ ctx.data.qvel[va])
 
     return Feature.position("pose.board_tilt", pos, "cmd", "body pose along the board_tilt command axis", rate)
+
+
+def scale_roller_column(model: ReducedModel, factor: float) -> ReducedModel:
+    """``model`` with ``A[com rows, roller.x] *= factor`` (the rows of the features
+    named ``com...``).  The mass-error column errors of the §6.3 draws lie along this
+    direction: ``A_plant − A_model ≈ ε · A[com rows, roller.x]`` (docs/rhc.md, "Session 4")."""
+    if "roller.x" not in model.features:
+        raise InvalidValue(f"roller_column_factor needs the roller.x feature; the model has {model.features}")
+    rows = [i for i, f in enumerate(model.features) if f.startswith("com")]
+    if not rows:
+        raise InvalidValue(f"roller_column_factor needs a CoM feature (com...); the model has {model.features}")
+    A = np.array(model.A, dtype=float)
+    A[rows, model.features.index("roller.x")] *= factor
+    return dataclasses.replace(model, A=A)
 
 
 def _node_model(model: ReducedModel) -> Any:
@@ -770,6 +794,8 @@ class BongoRHCController:
 
         def make(w: World, m: ReducedModel | None) -> TaskPolicy:
             assert m is not None
+            if opt.roller_column_factor != 1.0:
+                m = scale_roller_column(m, opt.roller_column_factor)
             node_model = self._nonlinear_model(opt, m, feats) if opt.model != "linear" else None
             scenarios = self._scenario_models(opt, feats) if opt.scenarios else ()
             return TaskPolicy(
