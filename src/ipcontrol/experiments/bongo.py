@@ -29,6 +29,12 @@ Items (data-producing functions; plots are separate):
        nominal and push + 1 cm offset, seeds 0-2, with the RHC solve time per tick and
        the relinearization's cell builds and rejected cells.
 
+``g``  the model-building rollouts themselves: for each base-policy gain scale of item
+       ``b`` and each task feature, the closed loop (plant + base policy) from the
+       reference displaced by ± 1 mm (one unit × 1e-3) along the feature's inflation
+       direction, over one node: peak speed and base-policy fallbacks -- where a task
+       model comes out broken, whether its rollouts were (``bongo_g_<plant>.json``).
+
 ``r``  the linear robustness screen of the task policy (no simulation): for mass-error
        draws (tuning seeds 200-239, on which designs are chosen, validation seeds
        240-299, and the §6.3 trial seeds 100-119) the task model built on the
@@ -59,7 +65,7 @@ from ipcontrol.errors import InvalidChoice
 from ipcontrol.experiments.io import save_figure
 from ipcontrol.sim.config import Push, TrialConfig
 
-ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e", "f", "r")
+ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e", "f", "g", "r")
 MODEL_KINDS: tuple[str, ...] = ("linear", "relinearize", "library")
 PUSH = Push("roller", 50.0, 2.0, 0.2)
 GAIN_SCALES: tuple[tuple[str, float, float], ...] = (
@@ -268,6 +274,40 @@ def controller_scope_plant(world: Any, seed: int, options: Any = None, mass_erro
     return reduce(system, feats, acts, x_ref, interval=opts.node_dt, workers=1)
 
 
+def rollout_check(plant: str = "ideal", eps: float = 1e-3) -> dict[str, Any]:
+    """Item ``g`` (module docstring)."""
+    from ipcontrol.cascade import bongo as cb
+    from ipcontrol.policies.base_pose.policy import BasePosePolicy
+    from ipcontrol.systems import ClosedLoop, PlantSystem
+    from ipcontrol.systems.base import SystemState
+    from ipcontrol.world import World
+
+    world = World.load("bongo", plant)
+    cases = [("nominal", 1.0, 1.0), *GAIN_SCALES]
+    out: dict[str, Any] = {"item": "g", "plant": plant, "eps": eps, "cases": {}}
+    for label, kp, kd in cases:
+        opts = cb.BongoOptions(gain_scale_kp=kp, gain_scale_kd=kd)
+        ctrl = cb.BongoRHCController(world, opts)
+        model, ref = ctrl.model, ctrl.model_reference_qpos
+        rows: dict[str, Any] = {"spectral_radius": float(np.abs(np.linalg.eigvals(model.A)).max()), "features": {}}
+        for j, name in enumerate(model.features):
+            runs = []
+            for sign in (1.0, -1.0):
+                policy = BasePosePolicy(ctrl.model_world, opts.base_options(ref))
+                system = ClosedLoop(PlantSystem(world, 0.001), policy)
+                x0 = system.project(SystemState(np.array(ref), np.zeros(world.nv), system.reference_state().internal))
+                x = system.project(system.displace(x0, sign * eps * model.inflation_jacobian[:, j]))
+                u = system.reference_input()
+                peak = 0.0
+                for _ in range(round(opts.node_dt / 0.001)):
+                    x = system.step(x, u, 0.001)
+                    peak = max(peak, float(np.abs(x.qvel).max()))
+                runs.append({"sign": sign, "peak_speed": peak, "fallbacks": int(policy.internals()["fallbacks"])})
+            rows["features"][name] = runs
+        out["cases"][label] = rows
+    return out
+
+
 def robustness_screen(plant: str = "ideal") -> dict[str, Any]:
     """Item ``r`` (module docstring): per design and seed group, the dominant growth rate
     [1/s] of the linearised loop, the unstable seeds, the largest growth."""
@@ -458,6 +498,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--figures", type=Path, default=Path("docs/figures"))
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
+    if args.item == "g":
+        res = rollout_check(args.plant)
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / f"bongo_g_{args.plant}.json").write_text(json.dumps(res, indent=1, default=float))
+        for label, rows in res["cases"].items():
+            worst = max(rows["features"].items(), key=lambda kv: max(r["peak_speed"] for r in kv[1]))
+            peak = max(r["peak_speed"] for r in worst[1])
+            falls = sum(r["fallbacks"] for rs in rows["features"].values() for r in rs)
+            print(
+                f"{label}: spectral radius {rows['spectral_radius']:.3g}; "
+                f"peak speed {peak:.3g} ({worst[0]}); fallbacks {falls}"
+            )
+        return 0
     if args.item == "r":
         res = robustness_screen(args.plant)
         args.out.mkdir(parents=True, exist_ok=True)
