@@ -77,7 +77,9 @@ GAIN_SCALES: tuple[tuple[str, float, float], ...] = (
 MC_SEEDS: tuple[int, ...] = tuple(range(100, 120))
 TUNE_SEEDS: tuple[int, ...] = tuple(range(200, 220))
 """Independent mass-error draws on which designs are chosen (never the trial seeds)."""
-C_SEED_SETS: dict[str, tuple[int, ...]] = {"trials": MC_SEEDS, "tune": TUNE_SEEDS}
+TUNE2_SEEDS: tuple[int, ...] = tuple(range(220, 240))
+"""Further independent draws (the linear screen's second half of its tuning seeds)."""
+C_SEED_SETS: dict[str, tuple[int, ...]] = {"trials": MC_SEEDS, "tune": TUNE_SEEDS, "tune2": TUNE2_SEEDS}
 C_DESIGNS: dict[str, dict[str, Any]] = {
     "default": {},
     "roller1cm": {"roller_scale": 0.01},
