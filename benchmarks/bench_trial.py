@@ -60,6 +60,8 @@ _PARTS = (
     ("ipcontrol.dynamics.lean", "LeanDynamics.state", "base lean dynamics state"),
     ("ipcontrol.policies.base_pose.gravity", "GravityCompensator.solve_lean_compiled", "base gravity compensation"),
     ("ipcontrol.policies.base_pose._kernels", "output_prep", "base output-QP preparation (kernel)"),
+    ("ipcontrol.policies.base_pose._kernels", "base_tick_into", "base gravity + output-QP preparation (one kernel)"),
+    ("ipcontrol.dynamics.lean", "LeanState.mass_solve", "base M⁻¹ Jcᵀ (mj_solveM)"),
     ("ipcontrol.policies.base_pose.output_qp", "OutputQP.solve_prepared", "base output QP solve"),
     ("ipcontrol.policies.base_pose.policy", "BasePosePolicy._desired_joints", "base desired joints"),
     ("ipcontrol.policies.base_pose.policy", "BasePosePolicy.pose_displacement", "base pose displacement"),
@@ -67,6 +69,7 @@ _PARTS = (
     ("ipcontrol.sim._monitor", "FootMonitor.status", "foot status + trace CoPs (trace, failures)"),
     ("ipcontrol.sim._monitor", "PropMonitor.state", "prop state (trace, failures)"),
     ("ipcontrol.sim.failures", "FailureDetector.check", "failure checks"),
+    ("ipcontrol.sim._monitor", "TickMonitor.check", "foot status + prop state + failure checks (one call)"),
 )
 
 _PURE = (

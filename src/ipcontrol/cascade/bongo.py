@@ -762,6 +762,9 @@ class BongoRHCController:
             cache=self.cache,
         )
         self._int: dict[str, float] = {}
+        self._keys: list[str] = []
+        self._keys_for: Any = None
+        self._vals: list[float] = []
         self._internals_stale = False
         self._fill_internals()
 
@@ -891,27 +894,49 @@ class BongoRHCController:
         return tau
 
     def _fill_internals(self) -> None:
+        """Gather the last tick's diagnostics into one list of floats (the values of
+        :meth:`internals`, in the order of its keys; the keys are built again only
+        when the task policy or the number of values changes)."""
         task = self.cascade.policies[-1]
         sol = task.solution
-        for name, v in zip(task.model.features, task.x_hat, strict=True):
-            self._int[f"x.{name}"] = float(v)
-        self._int["u0"] = float(task.command[0])
-        self._int["rhc_status"] = _STATUS_CODE.get(sol.status, 9.0) if sol is not None else -1.0
-        self._int["rhc_iterations"] = float(sol.iterations) if sol is not None else 0.0
-        self._int["rhc_cost"] = float(sol.cost) if sol is not None else 0.0
-        self._int["rhc_solve_us"] = float(sol.solve_us) if sol is not None else 0.0
-        self._int["model_builds"] = float(self.nonlinear_stats.builds) if self.nonlinear_stats is not None else 0.0
-        self._int["model_failures"] = float(self.nonlinear_stats.failures) if self.nonlinear_stats is not None else 0.0
-        self._int["com_bias"] = float(task.bias)
-        self._int["input_disturbance"] = float(task.input_disturbance[0])
-        self._int["observer_active"] = 1.0 if getattr(task, "observer", None) is not None else 0.0
-        for i, v in enumerate(getattr(task, "adapt_delta", ())):
-            self._int[f"adapt_delta.{i}"] = float(v)
-        if getattr(task, "adapter", None) is not None:
-            self._int["adapt_rejected"] = float(task.adapter.rejected)
-        base = self.cascade.base.internals()
-        self._int["base_qp_status"] = float(base["qp_status"])
-        self._int["base_fallbacks"] = float(base["fallbacks"])
+        adapt = getattr(task, "adapt_delta", ())
+        adapter = getattr(task, "adapter", None)
+        x_hat = task.x_hat
+        if len(x_hat) != len(task.model.features):
+            raise ValueError(f"the task state has {len(x_hat)} values for the features {task.model.features}")
+        stats = self.nonlinear_stats
+        vals = x_hat.tolist()  # Python floats: float(v) of each
+        if sol is None:
+            vals += [float(task.command[0]), -1.0, 0.0, 0.0, 0.0]
+        else:
+            vals += [
+                float(task.command[0]),
+                _STATUS_CODE.get(sol.status, 9.0),
+                float(sol.iterations),
+                float(sol.cost),
+                float(sol.solve_us),
+            ]
+        vals += [float(stats.builds), float(stats.failures)] if stats is not None else [0.0, 0.0]
+        vals += [
+            float(task.bias),
+            float(task.input_disturbance[0]),
+            1.0 if getattr(task, "observer", None) is not None else 0.0,
+        ]
+        if len(adapt):
+            vals += [float(v) for v in adapt]
+        if adapter is not None:
+            vals.append(float(adapter.rejected))
+        base = self.cascade.base
+        vals += [float(base.internal("qp_status")), float(base.internal("fallbacks"))]
+        if task is not self._keys_for or len(vals) != len(self._keys):
+            keys = [f"x.{name}" for name in task.model.features]
+            keys += ["u0", "rhc_status", "rhc_iterations", "rhc_cost", "rhc_solve_us", "model_builds"]
+            keys += ["model_failures", "com_bias", "input_disturbance", "observer_active"]
+            keys += [f"adapt_delta.{i}" for i in range(len(adapt))]
+            keys += ["adapt_rejected"] if adapter is not None else []
+            keys += ["base_qp_status", "base_fallbacks"]
+            self._keys, self._keys_for = keys, task
+        self._vals = vals
 
     def internals(self) -> dict[str, float]:
         """The diagnostics of the last tick (gathered here, not in :meth:`compute`: the
@@ -919,4 +944,14 @@ class BongoRHCController:
         if self._internals_stale:
             self._fill_internals()
             self._internals_stale = False
+        self._int.update(zip(self._keys, self._vals, strict=True))
         return dict(self._int)
+
+    def internals_into(self, out: np.ndarray) -> None:
+        """Write :meth:`internals`' values, in its key order, into ``out`` (e.g. the
+        trace row's controller columns), without building the dictionary.  Valid while
+        the keys are those :meth:`internals` returned (the runner checks once)."""
+        if self._internals_stale:
+            self._fill_internals()
+            self._internals_stale = False
+        out[:] = self._vals

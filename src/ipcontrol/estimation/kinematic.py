@@ -24,11 +24,12 @@ read instead of recomputing them.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
 
+from ipcontrol import _compiled
 from ipcontrol.estimation.kinematics import StateKinematics
 from ipcontrol.world.world import World
 
@@ -59,6 +60,75 @@ class EstimatedState:
     kinematics: StateKinematics | None = None
 
 
+def _root_position_loops(qpos: Any, r0: int, hp: Any, hm: Any, p_support: Any, site_xpos: Any, sites: Any) -> None:
+    """Step 2 of :meth:`KinematicEstimator.estimate` (the closed form): the root
+    position that puts the soles where the stance put them on their support, the mean
+    of ``hp + hm p − x_site`` over the soles -- the NumPy code's operations in its
+    order (``hm @ p`` a ``np.dot``, which calls the same BLAS routine)."""
+    n = sites.shape[0]
+    shift = np.zeros(3)
+    for i in range(n):
+        target = hp + np.dot(hm, p_support[i])
+        shift += target - site_xpos[sites[i]]
+    pos = shift / n
+    for k in range(3):
+        qpos[r0 + k] = pos[k]
+
+
+def _root_velocity_loops(
+    qvel: Any,
+    lin0: int,
+    ang0: int,
+    torso_xmat: Any,
+    gyro: Any,
+    pelvis_xmat: Any,
+    jacr: Any,
+    jac_sole: Any,
+    jac_support: Any,
+    has_support: bool,
+) -> None:
+    """Step 3 of :meth:`KinematicEstimator.estimate` (the closed form): the pelvis
+    angular velocity ``R_pelvisᵀ (R_torso ω_gyro − J_r q̇)``, then the linear velocity,
+    the mean over the soles of ``J_support q̇ − J_sole q̇`` -- the NumPy code's
+    operations in its order (the mat-vecs ``np.dot``, the same BLAS routine)."""
+    omega_world = np.dot(torso_xmat, gyro)
+    ang = np.dot(pelvis_xmat.T, omega_world - np.dot(jacr, qvel))
+    for k in range(3):
+        qvel[ang0 + k] = ang[k]
+    n = jac_sole.shape[0]
+    total = np.zeros(3)
+    for i in range(n):
+        total -= np.dot(jac_sole[i], qvel)
+        if has_support:
+            total += np.dot(jac_support[i], qvel)
+    lin = total / n
+    for k in range(3):
+        qvel[lin0 + k] = lin[k]
+
+
+def _reset_loops(qpos: Any, qvel: Any, q0: Any, aq: Any, joint_pos: Any, av: Any, joint_vel: Any) -> bool:
+    """Step 0 of :meth:`KinematicEstimator.estimate`: ``qpos = q0``, ``qvel = 0``, then
+    the encoders into the actuated joints (the contiguous ranges ``aq``, ``av``:
+    start, stop); False (nothing written) when the sizes disagree."""
+    aq0, av0 = aq[0], av[0]
+    if joint_pos.shape[0] != aq[1] - aq0 or joint_vel.shape[0] != av[1] - av0 or q0.shape[0] != qpos.shape[0]:
+        return False
+    for i in range(qpos.shape[0]):
+        qpos[i] = q0[i]
+    for i in range(qvel.shape[0]):
+        qvel[i] = 0.0
+    for i in range(joint_pos.shape[0]):
+        qpos[aq0 + i] = joint_pos[i]
+    for i in range(joint_vel.shape[0]):
+        qvel[av0 + i] = joint_vel[i]
+    return True
+
+
+_reset_kernel: Any = _compiled.njit_or_none(_reset_loops)
+_position_kernel: Any = _compiled.njit_or_none(_root_position_loops)
+_velocity_kernel: Any = _compiled.njit_or_none(_root_velocity_loops)
+
+
 def _as_slice(index: np.ndarray) -> slice | np.ndarray:
     """``index`` as a slice when it is a contiguous ascending range (cheaper to index with)."""
     idx = np.asarray(index, dtype=int)
@@ -74,9 +144,14 @@ class KinematicEstimator:
         world: the controller's model instance (its MjData is private to this object).
         roller_velocity_cutoff_hz: first-order low-pass cutoff on the differentiated
             force-plate CoP [Hz].
+        compiled: with the closed form, run the reset, the root position and the
+            root velocity steps in three compiled calls (numba; the same operations in
+            the same order, the mat-vecs through the same BLAS routine: bit for bit the
+            NumPy code, ``tests/test_estimation_fast.py``,
+            ``tests/test_trial_fast_session4.py``); without numba the NumPy code.
     """
 
-    def __init__(self, world: World, roller_velocity_cutoff_hz: float = 10.0) -> None:
+    def __init__(self, world: World, roller_velocity_cutoff_hz: float = 10.0, compiled: bool = True) -> None:
         self.world = world
         self.kinematics = StateKinematics(world)
         self.data = self.kinematics.data
@@ -122,6 +197,24 @@ class KinematicEstimator:
         self._lin, self._ang = slice(rv, rv + 3), slice(rv + 3, rv + 6)
         self._has_board, self._has_roller = bool(world.has_board), bool(world.has_roller)
         self._alpha_rate = 2 * np.pi * self._cutoff
+        # the compiled steps' operands: the sole sites, their stance positions on the
+        # support and one Jacobian buffer per sole and term
+        self.compiled = bool(compiled) and _position_kernel is not None and self._closed_form
+        self._sites = np.array([sid for sid, _ in self._soles], dtype=np.int64)
+        self._p_support = np.array([p for _, p in self._soles], dtype=float).reshape(-1, 3)
+        self._site_xpos = d.site_xpos
+        self._jac_sole = np.zeros((self._n_soles, 3, m.nv))
+        self._jac_support = np.zeros((self._n_soles, 3, m.nv))
+        self._jac_terms = [
+            (sid, x, self._jac_sole[i], self._jac_support[i]) for i, (sid, x) in enumerate(self._vel_terms)
+        ]
+        self._support = int(world.support_body)
+        contiguous = isinstance(self._aq, slice) and isinstance(self._av, slice)
+        self._reset = _reset_kernel if self.compiled and contiguous else None
+        self._ranges = tuple(
+            np.array([sl.start, sl.stop] if isinstance(sl, slice) else [0, 0], dtype=np.int64)
+            for sl in (self._aq, self._av)
+        )
 
     def _free_root_blocks(self) -> bool:
         """Whether the root's Jacobian blocks have the free joint's closed form:
@@ -180,10 +273,19 @@ class KinematicEstimator:
         self.kinematics.invalidate()
         # built in place on the kinematics' MjData, copied to ``out`` at the end
         qpos, qvel = self._qpos, self._qvel
-        qpos[:] = self._q0_root
-        qvel[:] = 0.0
-        qpos[self._aq] = meas.joint_pos
-        qvel[self._av] = meas.joint_vel
+        if self._reset is not None:
+            if not self._reset(
+                qpos, qvel, self._q0_root, self._ranges[0], meas.joint_pos, self._ranges[1], meas.joint_vel
+            ):
+                raise ValueError(
+                    f"the measurement has {len(meas.joint_pos)} joint positions and {len(meas.joint_vel)} "
+                    f"velocities; the model actuates {self._ranges[0][1] - self._ranges[0][0]} joints"
+                )
+        else:
+            qpos[:] = self._q0_root
+            qvel[:] = 0.0
+            qpos[self._aq] = meas.joint_pos
+            qvel[self._av] = meas.joint_vel
         x, xd, th, thd = self._prop(meas)
         w.set_prop_coordinates(qpos, qvel, x, xd, th, thd)
         # 1) orientation: torso orientation = pelvis orientation * trunk rotation
@@ -198,19 +300,46 @@ class KinematicEstimator:
         # 2) position: soles where the stance put them on their (estimated) support
         mujoco.mj_kinematics(m, d)
         hp, hm = self._support_xpos, self._support_xmat
-        shift = np.zeros(3)
-        for p_support, site_xpos in self._shift_terms:
-            target = hp + hm @ p_support
-            shift += target - site_xpos
-        qpos[self._root_pos] = shift / self._n_soles
+        if self.compiled:
+            _position_kernel(qpos, self._root_pos.start, hp, hm, self._p_support, self._site_xpos, self._sites)
+        else:
+            shift = np.zeros(3)
+            for p_support, site_xpos in self._shift_terms:
+                target = hp + hm @ p_support
+                shift += target - site_xpos
+            qpos[self._root_pos] = shift / self._n_soles
         # 3) velocities: gyro through the torso Jacobian; soles move with the support
         #    (the root's velocity is still zero here)
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         jacp, jacr = self._jacp, self._jacr
         mujoco.mj_jacBody(m, d, None, jacr, self._torso)
-        omega_world = self._torso_xmat @ meas.imu_gyro
         ang, lin = self._ang, self._lin
+        if self.compiled:
+            support = self._support
+            for sid, site_xpos, j_sole, j_support in self._jac_terms:
+                mujoco.mj_jacSite(m, d, j_sole, None, sid)
+                if support:
+                    mujoco.mj_jac(m, d, j_support, None, site_xpos, support)
+            _velocity_kernel(
+                qvel,
+                lin.start,
+                ang.start,
+                self._torso_xmat,
+                meas.imu_gyro,
+                self._pelvis_xmat,
+                jacr,
+                self._jac_sole,
+                self._jac_support,
+                bool(support),
+            )
+            out.qpos[:] = qpos
+            out.qvel[:] = qvel
+            out.time = meas.time
+            out.measurement = meas
+            out.kinematics = self.kinematics.finish(qvel)
+            return out
+        omega_world = self._torso_xmat @ meas.imu_gyro
         if self._closed_form:
             # jacr[:, ang] is the pelvis rotation R: its inverse is Rᵀ
             qvel[ang] = self._pelvis_xmat.T @ (omega_world - jacr @ qvel)

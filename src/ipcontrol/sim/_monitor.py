@@ -10,6 +10,12 @@ values equal :func:`foot_status`'s to round-off, not bit for bit
 never the plant or the controller.  The sole tilt's ``arccos`` stays NumPy's (one call
 for both feet).  Without numba the monitor calls :func:`foot_status` and the NumPy
 CoP transform.
+
+:class:`TickMonitor` is what the trial loop calls: both monitors' kernels and the
+failure detector's tests in one compiled call on persistent views of the plant's
+``MjData``; :func:`write_state_row` and the measurement copy write the rest of the
+trace row's per-tick columns in one compiled call each (copies and comparisons only:
+bit for bit the NumPy code, ``tests/test_trial_fast_session4.py``).
 """
 
 from __future__ import annotations
@@ -271,3 +277,368 @@ class FootMonitor:
         vals[5] = tilt
         out[:, 6] = tilt
         return FootStatus(vals[0], cop, vals[1], vals[2], vals[3], vals[4], vals[5])
+
+
+# failure reasons of the compiled tick check, by code (0: none; the contact plant's
+# foot checks stay in Python: they read the sole tilt, NumPy's ``arccos``)
+_TICK_REASONS: tuple[str | None, ...] = (
+    None,
+    "non_finite_state",
+    "simulator_unstable",
+    "pelvis_low",
+    "board_touched_floor",
+    "roller_left_board",
+    "roller_unloaded",
+    "foot_lifted",
+    "foot_rolled",
+    "foot_slipped",
+)
+
+
+def _tick_loops(
+    forces: Any,
+    moments: Any,
+    plate_fz: float,
+    unstable: bool,
+    qpos: Any,
+    qvel: Any,
+    ctrl: Any,
+    xpos: Any,
+    xmat: Any,
+    site_xpos: Any,
+    site_xmat: Any,
+    cvel: Any,
+    subtree_com: Any,
+    geom_xpos: Any,
+    geom_xmat: Any,
+    cfrc_int: Any,
+    ip: Any,
+    fp: Any,
+    p0: Any,
+    r0: Any,
+    geoms: Any,
+    half: Any,
+    vals: Any,
+    cop: Any,
+    block: Any,
+    prop: Any,
+) -> int:
+    """:func:`_feet_loops`, :func:`_prop_loops` and :meth:`FailureDetector.check`'s
+    tests in one call; returns the failure code (:data:`_TICK_REASONS`).
+
+    ``ip``: sole sites (2), support, board, roller, roller root, pelvis, has roller,
+    ideal plant; ``fp``: sole half sizes (2), then the thresholds: pelvis height, board
+    clearance, board half length, roller load, foot load, CoP margin, friction."""
+    _kernel(forces, moments, site_xpos, site_xmat, xpos, xmat, ip[0:2], ip[2], p0, r0, fp[0], fp[1], vals, cop, block)
+    _prop_kernel(xpos, xmat, cvel, subtree_com, geom_xpos, geom_xmat, ip[3], ip[4], ip[5], geoms, half, prop)
+    for arr in (qpos, qvel, ctrl):
+        for i in range(arr.shape[0]):
+            if not np.isfinite(arr[i]):
+                return 1
+    if unstable:
+        return 2
+    if xpos[ip[6], 2] < fp[2]:
+        return 3
+    ideal = ip[8] != 0
+    if ip[7] != 0:
+        if prop[5] < fp[3]:
+            return 4
+        if abs(prop[4]) > fp[4]:
+            return 5
+        if ideal:
+            b = ip[3]
+            load = cfrc_int[b, 3] * xmat[b, 2] + cfrc_int[b, 4] * xmat[b, 5] + cfrc_int[b, 5] * xmat[b, 8]
+            if plate_fz < fp[5] or load < fp[5]:
+                return 6
+    if ideal:
+        if vals[0, 0] < fp[6] or vals[0, 1] < fp[6]:
+            return 7
+        if vals[1, 0] < fp[7] or vals[1, 1] < fp[7]:
+            return 8
+        if vals[2, 0] > fp[8] or vals[2, 1] > fp[8]:
+            return 9
+    return 0
+
+
+_tick_kernel: Any = _compiled.njit(_tick_loops) if _numba is not None else None
+
+
+class TickMonitor:
+    """The trial loop's per-tick monitoring of one plant: foot status and sole CoPs
+    (:class:`FootMonitor`), prop state (:class:`PropMonitor`) and the failure checks
+    (:meth:`FailureDetector.check <ipcontrol.sim.failures.FailureDetector.check>`) in
+    one compiled call on persistent views of the plant's ``MjData`` -- the same
+    arithmetic as the two monitors' kernels (the trace columns bit for bit theirs) and
+    the same tests in the same order as the detector (the plank's normal load is
+    written out, so it equals the detector's to round-off;
+    ``tests/test_trial_fast_session4.py``).  Without numba, or without a board, it
+    calls the monitors and the detector.
+
+    Args:
+        world: the plant's world.
+        detector: the trial's failure detector (its thresholds).
+        data: the plant's ``MjData`` (the views are taken once).
+        compiled: use the kernel when available.
+    """
+
+    def __init__(self, world: World, detector: Any, data: mujoco.MjData, compiled: bool = True) -> None:
+        self.world, self.detector, self.data = world, detector, data
+        self.feet = FootMonitor(world, compiled)
+        self.props = PropMonitor(world, compiled)
+        self.compiled = bool(compiled) and _tick_kernel is not None and self.feet.compiled and self.props.compiled
+        if not self.compiled:
+            return
+        th, f, p = detector.th, self.feet, self.props
+        pelvis = world.body_id("pelvis")
+        self._ip = np.array(
+            [
+                *f._sites,
+                f._support,
+                p._board,
+                p._roller,
+                p._root,
+                pelvis,
+                int(bool(world.has_roller)),
+                int(world.plant == "ideal"),
+            ],
+            dtype=np.int64,
+        )
+        self._fp = np.array(
+            [
+                f._hx,
+                f._hy,
+                th.pelvis_min_height_m,
+                th.board_floor_clearance_m,
+                world.board_half_length,
+                th.roller_min_normal_force_n,
+                th.min_normal_force_n,
+                th.cop_margin_m,
+                th.friction_coefficient,
+            ],
+            dtype=float,
+        )
+        d = data
+        self._views = (
+            d.qpos,
+            d.qvel,
+            d.ctrl,
+            d.xpos,
+            d.xmat,
+            d.site_xpos,
+            d.site_xmat,
+            d.cvel,
+            d.subtree_com,
+            d.geom_xpos,
+            d.geom_xmat,
+            d.cfrc_int,
+        )
+        self._vals = np.empty((6, 2))
+        self._cop = np.empty((2, 2))
+        self._ideal = world.plant == "ideal"
+
+    def check(
+        self,
+        forces: np.ndarray,
+        moments: np.ndarray,
+        plate_force_z: float,
+        unstable: bool,
+        block: np.ndarray,
+        prop_out: np.ndarray,
+    ) -> str | None:
+        """Write the tick's per-sole trace columns into ``block`` (2, 7) and the prop
+        state into ``prop_out`` (6,), and return the first failure reason that applies
+        (``None``: none) -- what :meth:`FootMonitor.status`, :meth:`PropMonitor.state`
+        and :meth:`FailureDetector.check` give together."""
+        if not self.compiled:
+            feet = self.feet.status(self.data, forces, moments, block)
+            prop = self.props.state(self.data, prop_out)
+            return self.detector.check(self.data, feet, prop, plate_force_z, unstable)  # type: ignore[no-any-return]
+        vals = self._vals
+        code = _tick_kernel(
+            forces,
+            moments,
+            float(plate_force_z),
+            bool(unstable),
+            *self._views,
+            self._ip,
+            self._fp,
+            self.feet._p0,
+            self.feet._r0,
+            self.props._geoms,
+            self.props._half,
+            vals,
+            self._cop,
+            block,
+            prop_out,
+        )
+        tilt = np.arccos(vals[5])
+        vals[5] = tilt
+        block[:, 6] = tilt
+        if code or self._ideal:
+            return _TICK_REASONS[code]
+        # the contact plant's foot checks, as FailureDetector.check
+        th = self.detector.th
+        if vals[4, 0] > th.foot_lift_m or vals[4, 1] > th.foot_lift_m:
+            return "foot_lifted"
+        lim = self.detector.tilt_limit
+        if tilt[0] > lim or tilt[1] > lim:
+            return "foot_rolled"
+        if vals[3, 0] > th.foot_slip_m or vals[3, 1] > th.foot_slip_m:
+            return "foot_slipped"
+        return None
+
+
+def _state_row_loops(
+    row: Any,
+    now: float,
+    qpos: Any,
+    qvel: Any,
+    aq: Any,
+    av: Any,
+    tau: Any,
+    lo: Any,
+    hi: Any,
+    com: Any,
+    push: float,
+    plate_fz: float,
+    plate_cop_x: float,
+    at: Any,
+) -> bool:
+    """The trace row's state columns (:func:`write_state_row`); returns whether every
+    torque is finite."""
+    q0, v0, t0, p0, c0, u0 = at[0], at[1], at[2], at[3], at[4], at[5]
+    n = row.shape[0]
+    if (
+        q0 + aq.shape[0] > n
+        or v0 + av.shape[0] > n
+        or t0 + tau.shape[0] > n
+        or p0 + qpos.shape[0] > n
+        or c0 + 3 > n
+        or u0 + 3 > n
+        or lo.shape[0] < tau.shape[0]
+        or hi.shape[0] < tau.shape[0]
+        or com.shape[0] < 3
+    ):
+        raise ValueError("write_state_row: the row is too short for its column offsets, or lo/hi for tau")
+    row[0] = now
+    for i in range(aq.shape[0]):
+        row[q0 + i] = qpos[aq[i]]
+    for i in range(av.shape[0]):
+        row[v0 + i] = qvel[av[i]]
+    finite = True
+    for i in range(tau.shape[0]):
+        x = tau[i]
+        if not np.isfinite(x):
+            finite = False
+        # np.clip's arithmetic: max(x, lo) then min(·, hi), a NaN kept
+        y = x if (x != x or x > lo[i]) else lo[i]
+        row[t0 + i] = y if (y != y or y < hi[i]) else hi[i]
+    for i in range(qpos.shape[0]):
+        row[p0 + i] = qpos[i]
+    for i in range(3):
+        row[c0 + i] = com[i]
+    row[u0] = push
+    row[u0 + 1] = plate_fz
+    row[u0 + 2] = plate_cop_x
+    return finite
+
+
+_row_kernel: Any = _compiled.njit(_state_row_loops) if _numba is not None else None
+
+
+def write_state_row(
+    row: np.ndarray,
+    now: float,
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    aq: np.ndarray,
+    av: np.ndarray,
+    tau: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    com: np.ndarray,
+    push: float,
+    plate_fz: float,
+    plate_cop_x: float,
+    at: np.ndarray,
+    compiled: bool = True,
+) -> bool:
+    """Write a tick's state columns into the trace row: ``row[0] = now``, the actuated
+    joints' positions ``qpos[aq]`` and velocities ``qvel[av]``, the torques clipped to
+    ``[lo, hi]`` (``np.clip``'s values, NaN kept), ``qpos``, the CoM and ``(push,
+    plate_fz, plate_cop_x)``, at the column offsets ``at`` (q, v, tau, qpos, com,
+    push); returns ``np.isfinite(tau).all()``.  One compiled call when numba is
+    installed (the same values bit for bit: copies and comparisons only), else NumPy."""
+    if compiled and _row_kernel is not None:
+        return bool(_row_kernel(row, now, qpos, qvel, aq, av, tau, lo, hi, com, push, plate_fz, plate_cop_x, at))
+    q0, v0, t0, p0, c0, u0 = (int(x) for x in at)
+    row[0] = now
+    np.take(qpos, aq, out=row[q0 : q0 + len(aq)])
+    np.take(qvel, av, out=row[v0 : v0 + len(av)])
+    np.clip(tau, lo, hi, out=row[t0 : t0 + len(tau)])
+    row[p0 : p0 + len(qpos)] = qpos
+    row[c0 : c0 + 3] = com
+    row[u0 : u0 + 3] = (push, plate_fz, plate_cop_x)
+    return bool(np.isfinite(tau).all())
+
+
+def _copy_into(row: Any, n: int, a: Any) -> int:
+    """``row[n : n + a.size] = a.ravel()`` (C order); returns the next column."""
+    for i in range(a.shape[0]):
+        row[n + i] = a[i]
+    return n + a.shape[0]
+
+
+def _copy2_into(row: Any, n: int, a: Any) -> int:
+    """:func:`_copy_into` for a 2-D ``a``."""
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            row[n] = a[i, j]
+            n += 1
+    return n
+
+
+def _measurement_loops(
+    row: Any,
+    n: int,
+    stop: int,
+    joint_pos: Any,
+    joint_vel: Any,
+    joint_torque: Any,
+    foot_force: Any,
+    foot_moment: Any,
+    imu_quat: Any,
+    imu_gyro: Any,
+    imu_accel: Any,
+    board_quat: Any,
+    board_gyro: Any,
+    plate_fz: float,
+    plate_cop: Any,
+) -> int:
+    """The measurement's trace columns ``n:stop`` (the order of
+    ``_RowLayout.write_measurement``); returns ``stop``, or -1 (nothing written) when
+    the readings' sizes do not fill exactly those columns."""
+    size = joint_pos.size + joint_vel.size + joint_torque.size + foot_force.size + foot_moment.size
+    size += imu_quat.size + imu_gyro.size + imu_accel.size + board_quat.size + board_gyro.size + 3
+    if n + size != stop or stop > row.shape[0] or plate_cop.size < 2:
+        return -1
+    n = _copy_into(row, n, joint_pos)
+    n = _copy_into(row, n, joint_vel)
+    n = _copy_into(row, n, joint_torque)
+    n = _copy2_into(row, n, foot_force)
+    n = _copy2_into(row, n, foot_moment)
+    n = _copy_into(row, n, imu_quat)
+    n = _copy_into(row, n, imu_gyro)
+    n = _copy_into(row, n, imu_accel)
+    n = _copy_into(row, n, board_quat)
+    n = _copy_into(row, n, board_gyro)
+    row[n] = plate_fz
+    row[n + 1] = plate_cop[0]
+    row[n + 2] = plate_cop[1]
+    return n + 3
+
+
+if _numba is not None:
+    _copy_into = _compiled.njit(_copy_into)
+    _copy2_into = _compiled.njit(_copy2_into)
+_measurement_kernel: Any = _compiled.njit(_measurement_loops) if _numba is not None else None

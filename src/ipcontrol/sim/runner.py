@@ -6,9 +6,10 @@ Per control tick (1 kHz by default):
 2. the sensors are read and corrupted (noise, bias, scale, delay, zero offsets);
 3. the estimator rebuilds the controller's view of the state; the controller
    returns joint torques (this is the timed "control tick");
-4. the failure detector checks the true state; the tick is recorded (foot status, sole
-   CoPs and prop state from the compiled monitors of :mod:`ipcontrol.sim._monitor`,
-   written straight into the trace row);
+4. the failure conditions are checked on the true state and the tick is recorded
+   (foot status, sole CoPs, prop state and the failure checks in one compiled call,
+   :class:`~ipcontrol.sim._monitor.TickMonitor`, written straight into the trace row;
+   the controller's diagnostics through its ``internals_into`` when it has one);
 5. the plant applies the torques for one control period (physics sub-steps).
 
 Everything random is drawn from generators seeded by ``config.seed`` (one stream per
@@ -18,6 +19,8 @@ purpose), so the same config gives the same trace bit for bit.
 from __future__ import annotations
 
 import time as _time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -26,7 +29,7 @@ from ipcontrol.errors import SimulationError
 from ipcontrol.estimation.kinematic import EstimatedState, KinematicEstimator
 from ipcontrol.policies.base import ControllerContext
 from ipcontrol.policies.registry import controller_names, make_controller
-from ipcontrol.sim._monitor import FootMonitor, PropMonitor
+from ipcontrol.sim._monitor import TickMonitor, _measurement_kernel, write_state_row
 from ipcontrol.sim.config import TrialConfig
 from ipcontrol.sim.failures import FailureDetector
 from ipcontrol.sim.plant import Plant
@@ -152,8 +155,33 @@ class _RowLayout:
         """The measurement's columns (:meth:`write_measurement`), contiguous."""
 
     def write_measurement(self, row: np.ndarray, meas: Measurement) -> None:
-        """The tick's sensor readings into their columns: one ``np.concatenate``
-        straight into the row (the same values as group-by-group assignments)."""
+        """The tick's sensor readings into their columns: one compiled call of copies
+        (numba), else one ``np.concatenate`` straight into the row (the same values as
+        group-by-group assignments)."""
+        sl = self.measurement
+        if _measurement_kernel is not None:
+            end = _measurement_kernel(
+                row,
+                sl.start,
+                sl.stop,
+                meas.joint_pos,
+                meas.joint_vel,
+                meas.joint_torque,
+                meas.foot_force,
+                meas.foot_moment,
+                meas.imu_quat,
+                meas.imu_gyro,
+                meas.imu_accel,
+                meas.board_quat,
+                meas.board_gyro,
+                float(meas.plate_force_z),
+                meas.plate_cop,
+            )
+            if end != sl.stop:
+                raise SimulationError(
+                    f"the measurement does not fit its trace columns {sl.start}..{sl.stop} (sensor arrays of other sizes)"
+                )
+            return
         np.concatenate(
             (
                 meas.joint_pos,
@@ -187,6 +215,24 @@ class _RowLayout:
         row[sl["plate"]] = (meas.plate_force_z, meas.plate_cop[0], meas.plate_cop[1])
 
 
+def _internals_writer(controller: Any, keys: list[str]) -> Callable[[np.ndarray], None] | None:
+    """The controller's ``internals_into(out)`` (optional: it writes the values of
+    ``internals()`` in that dictionary's key order into ``out`` without building the
+    dictionary), when it gives the same values as ``internals()`` for ``keys`` now;
+    else None (the runner reads ``internals()``)."""
+    write = getattr(controller, "internals_into", None)
+    if write is None:
+        return None
+    current = controller.internals()
+    if list(current) != keys:
+        return None
+    probe = np.full(len(keys), np.nan)
+    write(probe)
+    if not np.array_equal(probe, np.array([current[k] for k in keys], dtype=float), equal_nan=True):
+        return None
+    return write  # type: ignore[no-any-return]
+
+
 def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
     """Run one trial and return its config, trace and summary.
 
@@ -211,6 +257,7 @@ def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
 
     n_ticks = round(config.duration_s * config.control_rate_hz)
     internal_keys = list(controller.internals())
+    write_internals = _internals_writer(controller, internal_keys)
     recorder = TraceRecorder(_columns(plant_world, internal_keys), n_ticks + 1)
     layout = _RowLayout(plant_world, len(internal_keys))
     if layout.width != len(recorder.names):  # pragma: no cover - _columns and _RowLayout disagree
@@ -222,9 +269,9 @@ def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
     push_body = next(iter(pushed)) if len(pushed) == 1 else pelvis
     aq, av = np.asarray(plant_world.actuated_qpos), np.asarray(plant_world.actuated_dofs)
     lo, hi = -plant_world.torque_limits, plant_world.torque_limits
-    monitor, props = FootMonitor(plant_world), PropMonitor(plant_world)
-    sl_q, sl_v, sl_tau, sl_qpos = sl["q"], sl["v"], sl["tau"], sl["qpos"]
-    sl_prop, sl_com, sl_cops, sl_push, sl_int = sl["prop"], sl["com"], sl["cops"], sl["push"], sl["internals"]
+    monitor = TickMonitor(plant_world, detector, d)
+    sl_prop, sl_cops, sl_int = sl["prop"], sl["cops"], sl["internals"]
+    at = np.array([sl[g].start for g in ("q", "v", "tau", "qpos", "com", "push")], dtype=np.int64)
     com, qpos, qvel = d.subtree_com[pelvis], d.qpos, d.qvel  # live views
     tick_ns = np.zeros(n_ticks + 1)
     failure: str | None = None
@@ -255,24 +302,24 @@ def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
         truth = sensors.last_truth
         assert truth is not None
         row = recorder.next_row()
-        # foot status and the per-sole trace columns (world CoP, margin, force, slip,
-        # lift, tilt) in one call, written straight into the row
-        feet = monitor.status(d, truth.foot_force, truth.foot_moment, row[sl_cops].reshape(2, 7))
-        prop = props.state(d, row[sl_prop])  # the prop columns written in place too
         plate_fz, plate_cop = truth.plate_force_z, truth.plate_cop
-        internals = controller.internals()
+        # foot status, the per-sole trace columns (world CoP, margin, force, slip, lift,
+        # tilt), the prop columns and the failure checks in one call, written straight
+        # into the row
+        failure = monitor.check(
+            truth.foot_force, truth.foot_moment, plate_fz, plant.unstable(), row[sl_cops].reshape(2, 7), row[sl_prop]
+        )
         now = float(d.time)
-        row[0] = now
-        np.take(qpos, aq, out=row[sl_q])
-        np.take(qvel, av, out=row[sl_v])
-        np.clip(tau, lo, hi, out=row[sl_tau])
-        row[sl_qpos] = qpos
-        row[sl_com] = com
-        row[sl_push] = (plant.disturbances.lateral_force(now, push_body), plate_fz, plate_cop[0])
+        push = plant.disturbances.lateral_force(now, push_body)
+        # time, joints, clipped torques, qpos, CoM and the push columns in one call
+        finite = write_state_row(row, now, qpos, qvel, aq, av, tau, lo, hi, com, push, plate_fz, plate_cop[0], at)
         layout.write_measurement(row, meas)
-        row[sl_int] = [internals[key] for key in internal_keys]
-        failure = detector.check(d, feet, prop, plate_fz, plant.unstable())
-        if failure is None and not np.isfinite(tau).all():
+        if write_internals is not None:
+            write_internals(row[sl_int])
+        else:
+            internals = controller.internals()
+            row[sl_int] = [internals[key] for key in internal_keys]
+        if failure is None and not finite:
             failure = "non_finite_state"
         if failure is not None:
             failure_time = now

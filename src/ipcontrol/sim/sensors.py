@@ -174,6 +174,29 @@ def _read_loops(
 
 _read_kernel: Any = _compiled.njit(_read_loops) if _numba is not None else None
 
+
+def _plate_loops(sd: Any, fa: int, ta: int, rot: Any, p: Any, o: Any, out: Any) -> None:
+    """:meth:`SensorSuite.true_plate` in one call: ``out = (load, CoP x, CoP y)`` --
+    its operations in its order (the two rotations ``np.dot``, the same BLAS routine
+    as its ``@``), so the same values bit for bit."""
+    f = np.dot(rot, sd[fa : fa + 3])
+    t = np.dot(rot, sd[ta : ta + 3])
+    r0, r1, r2 = p[0] - o[0], p[1] - o[1], p[2] - o[2]
+    f0, f1, f2 = f[0], f[1], f[2]
+    t0x = t[0] + (r1 * f2 - r2 * f1)
+    t0y = t[1] + (r2 * f0 - r0 * f2)
+    if abs(f2) < 1e-6:
+        out[0] = 0.0
+        out[1] = 0.0
+        out[2] = 0.0
+        return
+    out[0] = abs(f2)
+    out[1] = -t0y / f2
+    out[2] = t0x / f2
+
+
+_plate_kernel: Any = _compiled.njit(_plate_loops) if _numba is not None else None
+
 COMPILED: bool = _read_kernel is not None
 """Whether :meth:`SensorSuite.read` uses its compiled kernel (numba installed)."""
 
@@ -241,6 +264,7 @@ class SensorSuite:
         self._plate_period = 1.0 / P.FORCE_PLATE_RATE_HZ
         self._plate_next = 0.0
         self._plate_hold = (0.0, np.zeros(2))
+        self._plate_out = np.zeros(3)  # the compiled true_plate's output
 
         def ticks(name: str) -> int:
             return round(config.signal(name).delay_ms * 1e-3 / self.dt)
@@ -435,7 +459,20 @@ class SensorSuite:
         time = float(data.time)
         if self.compiled:
             ff, fm = np.empty((2, 3)), np.empty((2, 3))
-            plate = self.true_plate(data) if self._plate is not None else (0.0, np.zeros(2))
+            if self._plate is not None:
+                pk = self._plate_out
+                _plate_kernel(
+                    sd,
+                    self._plate[0].start,
+                    self._plate[1].start,
+                    views.plate_xmat,
+                    views.plate_xpos,
+                    self._plate_origin,
+                    pk,
+                )
+                plate = (float(pk[0]), pk[1:].copy())
+            else:
+                plate = (0.0, np.zeros(2))
             if time + 1e-12 >= self._plate_next:
                 self._plate_hold = plate
                 self._plate_next += self._plate_period

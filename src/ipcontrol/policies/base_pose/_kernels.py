@@ -249,6 +249,54 @@ def gravity_prep(
 
 
 @_njit
+def _output_core(
+    tau_p: Any,
+    P: Any,
+    z: Any,
+    corr: Any,
+    err: Any,
+    vel: Any,
+    nKp: Any,
+    Kd: Any,
+    J: Any,
+    Yt: Any,
+    passive: Any,
+    bias: Any,
+    jdot_v: Any,
+    sel: Any,
+    a0: int,
+    na: int,
+    lim: Any,
+    C: Any,
+    d: Any,
+    Hinv: Any,
+) -> Any:
+    """The computation of :func:`output_prep` and :func:`output_prep_into`."""
+    tau_g = tau_p - P @ z + corr
+    tau_d = nKp @ err - Kd @ vel + tau_g
+    D = J @ Yt.T
+    L = _chol(D)
+    nc = J.shape[0]
+    ok = bool(np.isfinite(L[nc - 1, nc - 1]))
+    Z = _bwd(L, _fwd(L, np.ascontiguousarray(sel.T)))
+    Ya = np.ascontiguousarray(Yt[:, a0 : a0 + na])
+    omega = -(Z.T @ Ya)
+    w0 = Z.T @ (-jdot_v - Yt @ (passive - bias))
+    w_d = omega @ tau_d + w0
+    viol = C @ w_d - d
+    excess = -np.inf
+    for i in range(na):
+        e = abs(tau_d[i]) - lim[i]
+        if e > excess:
+            excess = e
+    if excess <= 0.0 and viol.max() <= 0.0:  # feasible: the six-variable QP is not needed
+        return tau_g, tau_d, omega, w0, w_d, viol, excess, np.zeros((0, na)), np.zeros((0, 0)), np.zeros((0, 0)), ok
+    OH = omega @ Hinv
+    P6 = OH @ omega.T
+    return tau_g, tau_d, omega, w0, w_d, viol, excess, OH, P6, C @ P6, ok
+
+
+@_njit
 def output_prep(
     tau_p: Any,
     P: Any,
@@ -276,29 +324,71 @@ def output_prep(
 
     Returns ``(tau_g, tau_d, omega, w0, w_d, viol, excess, OH, P6, A6, ok)`` with
     ``excess = max(|τ_d| − τ_max)``, ``viol = C w_d − d`` and, for the six-variable
-    QP, ``OH = Ω H⁻¹``, ``P6 = Ω H⁻¹ Ωᵀ`` and its rows ``A6 = C P6``."""
-    tau_g = tau_p - P @ z + corr
-    tau_d = nKp @ err - Kd @ vel + tau_g
-    D = J @ Yt.T
-    L = _chol(D)
-    nc = J.shape[0]
-    ok = bool(np.isfinite(L[nc - 1, nc - 1]))
-    Z = _bwd(L, _fwd(L, np.ascontiguousarray(sel.T)))
-    Ya = np.ascontiguousarray(Yt[:, a0 : a0 + na])
-    omega = -(Z.T @ Ya)
-    w0 = Z.T @ (-jdot_v - Yt @ (passive - bias))
-    w_d = omega @ tau_d + w0
-    viol = C @ w_d - d
-    excess = -np.inf
-    for i in range(na):
-        e = abs(tau_d[i]) - lim[i]
-        if e > excess:
-            excess = e
-    if excess <= 0.0 and viol.max() <= 0.0:  # feasible: the six-variable QP is not needed
-        return tau_g, tau_d, omega, w0, w_d, viol, excess, np.zeros((0, na)), np.zeros((0, 0)), np.zeros((0, 0)), ok
-    OH = omega @ Hinv
-    P6 = OH @ omega.T
-    return tau_g, tau_d, omega, w0, w_d, viol, excess, OH, P6, C @ P6, ok
+    QP, ``OH = Ω H⁻¹``, ``P6 = Ω H⁻¹ Ωᵀ`` and its rows ``A6 = C P6`` (empty when
+    ``τ_d`` is feasible)."""
+    return _output_core(
+        tau_p, P, z, corr, err, vel, nKp, Kd, J, Yt, passive, bias, jdot_v, sel, a0, na, lim, C, d, Hinv
+    )
+
+
+@_njit
+def output_prep_into(
+    tau_p: Any,
+    P: Any,
+    z: Any,
+    corr: Any,
+    err: Any,
+    vel: Any,
+    nKp: Any,
+    Kd: Any,
+    J: Any,
+    Yt: Any,
+    passive: Any,
+    bias: Any,
+    jdot_v: Any,
+    sel: Any,
+    a0: int,
+    na: int,
+    lim: Any,
+    C: Any,
+    d: Any,
+    Hinv: Any,
+    out_tau_d: Any,
+    out_omega: Any,
+    out_w0: Any,
+    out_w_d: Any,
+    work_viol: Any,
+    work_OH: Any,
+    work_P6: Any,
+    work_A6: Any,
+) -> Any:
+    """:func:`output_prep` (the same computation) with its arrays written into the
+    ``out_*``/``work_*`` buffers instead of returned -- a compiled function's returned
+    arrays each cost a Python object; returns ``(τ_gᵀτ_g, excess, six, ok, violᵀviol,
+    max(viol))``, ``six``: whether ``OH``, ``P6``, ``A6`` were computed (``τ_d`` not
+    feasible); the maximum is NaN when a row is (as ``ndarray.max``)."""
+    tau_g, tau_d, omega, w0, w_d, viol, excess, OH, P6, A6, ok = _output_core(
+        tau_p, P, z, corr, err, vel, nKp, Kd, J, Yt, passive, bias, jdot_v, sel, a0, na, lim, C, d, Hinv
+    )
+    out_tau_d[:] = tau_d
+    out_omega[:] = omega
+    out_w0[:] = w0
+    out_w_d[:] = w_d
+    work_viol[:] = viol
+    six = OH.shape[0] > 0
+    if six:
+        work_OH[:] = OH
+        work_P6[:] = P6
+        work_A6[:] = A6
+    vmax = -np.inf
+    for i in range(viol.shape[0]):
+        x = viol[i]
+        if x != x:
+            vmax = x
+            break
+        if x > vmax:
+            vmax = x
+    return np.dot(tau_g, tau_g), excess, six, ok, np.dot(viol, viol), vmax
 
 
 @_njit
@@ -364,3 +454,108 @@ def lwr1_joints(a: float, gx: Any, inv2h2: float, off: Any, qref: Any, u: Any, c
             t1 += wx[i] * off[i, j]
         out[j] = qref[j] + u[j] * a + (ca * t0 + cb * t1 - c0[j])
     return out
+
+
+@_njit
+def base_tick_into(
+    M: Any,
+    c: Any,
+    J: Any,
+    jdot_v: Any,
+    u_idx: Any,
+    a0: int,
+    na: int,
+    rank: int,
+    w: Any,
+    sole_mat: Any,
+    starts: Any,
+    Cg: Any,
+    dg: Any,
+    g_H: Any,
+    g_g: Any,
+    g_A: Any,
+    g_b: Any,
+    g_tau_p: Any,
+    g_P: Any,
+    g_z: Any,
+    g_sel: Any,
+    support_qp: bool,
+    qpos: Any,
+    aq0: int,
+    q_des: Any,
+    u_disp: Any,
+    q_ref_j: Any,
+    qvel: Any,
+    corr: Any,
+    nKp: Any,
+    Kd: Any,
+    Yt: Any,
+    passive: Any,
+    bias: Any,
+    lim: Any,
+    C: Any,
+    d: Any,
+    Hinv: Any,
+    out_tau_d: Any,
+    out_omega: Any,
+    out_w0: Any,
+    out_w_d: Any,
+    work_viol: Any,
+    work_OH: Any,
+    work_P6: Any,
+    work_A6: Any,
+) -> Any:
+    """One compiled tick of the base policy's torques: :func:`gravity_prep` (into the
+    ``g_*`` buffers), the pose error ``q[aq0:aq0+na] − q_des`` and, unless the gravity
+    kernel failed or its free minimiser violates the CoP rows (``support_qp``: the
+    internal-wrench QP is then solved with daqp outside, and :func:`output_prep_into`
+    called after it), :func:`output_prep_into` with the velocities ``q̇[a0:a0+na]`` --
+    the same kernels, so the same values as the three separate calls -- and the pose
+    displacement ``u_dispᵀ (q[aq0:aq0+na] − q_ref_j)`` (0 for an empty ``u_disp``).
+
+    Returns ``(gravity ok, done, errᵀerr, τ_gᵀτ_g, excess, six, output ok, violᵀviol,
+    max(viol), pose displacement)``."""
+    free_ok, g_ok = gravity_prep(
+        M, c, J, jdot_v, u_idx, a0, na, rank, w, sole_mat, starts, Cg, dg, g_H, g_g, g_A, g_b, g_tau_p, g_P, g_z, g_sel
+    )
+    err = np.empty(na)
+    for i in range(na):
+        err[i] = qpos[aq0 + i] - q_des[i]
+    ee = np.dot(err, err)
+    pdisp = 0.0
+    if u_disp.shape[0] > 0:
+        pdisp = np.dot(u_disp, qpos[aq0 : aq0 + na] - q_ref_j)
+    if not g_ok or (support_qp and g_z.shape[0] > 0 and not free_ok):
+        return g_ok, False, ee, 0.0, 0.0, False, True, 0.0, 0.0, pdisp
+    vel = qvel[a0 : a0 + na]
+    gg, excess, six, o_ok, vv, vmax = output_prep_into(
+        g_tau_p,
+        g_P,
+        g_z,
+        corr,
+        err,
+        vel,
+        nKp,
+        Kd,
+        J,
+        Yt,
+        passive,
+        bias,
+        jdot_v,
+        g_sel,
+        a0,
+        na,
+        lim,
+        C,
+        d,
+        Hinv,
+        out_tau_d,
+        out_omega,
+        out_w0,
+        out_w_d,
+        work_viol,
+        work_OH,
+        work_P6,
+        work_A6,
+    )
+    return g_ok, True, ee, gg, excess, six, o_ok, vv, vmax, pdisp

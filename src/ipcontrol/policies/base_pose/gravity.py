@@ -445,26 +445,9 @@ class GravityCompensator:
         (:func:`~ipcontrol.policies.base_pose._kernels.gravity_prep`); returns
         ``(τ_p, P, z, selector)`` with ``τ = τ_p − P z`` (the arrays are workspace
         buffers, overwritten by the next call).  Needs numba and contiguous actuated dofs."""
-        a = self._a_sel
-        if not isinstance(a, slice):
-            raise InvalidValue("the compiled gravity kernel needs contiguous actuated dofs; use solve_lean")
-        ws = self._ws
-        if ws is None or ws[0] != state.nc:
-            nc, k, na = state.nc, state.nc - self._rank, a.stop - a.start
-            starts = np.array([state.foot_rows[side].start for side in ("left", "right")], dtype=np.int64)
-            ws = self._ws = (
-                nc,
-                starts,
-                np.empty((k, k)),
-                np.empty(k),
-                np.empty((10, k)),
-                np.empty(10),
-                np.empty(na),
-                np.empty((na, k)),
-                np.empty(k),
-                np.empty((6, nc)),
-            )
-        starts, H, g, A, b, tau_p, P, z, sel = ws[1:]
+        a = self.compiled_slice()
+        ws = self.compiled_workspace(state)
+        starts, H, g, A, b, tau_p, P, z, sel = ws
         free_ok, ok = _kernels.gravity_prep(
             state.mass_matrix,
             state.bias,
@@ -489,17 +472,62 @@ class GravityCompensator:
             sel,
         )
         if not ok:
-            raise SimulationError(
-                f"gravity compensation: a factorization failed at t={state.time:.6g} s (M_uu, the projected "
-                "constraint matrix or the internal-wrench cost is singular)"
-            )
-        if self.support is not None and z.shape[0] and not free_ok:
-            x, _f, flag, _info = daqp.solve(H, -g, A, b, self._lower, self._sense)
-            if flag >= 1 and math.isfinite(float(x @ x)):
-                z = x
-            else:
-                self.support_failures += 1
+            raise self.factorization_error(state)
+        if self.needs_support_qp(z, free_ok):
+            z = self.support_qp(ws)
         return tau_p, P, z, sel
+
+    def compiled_slice(self) -> slice:
+        """The actuated dofs as a slice (the compiled kernels need them contiguous)."""
+        a = self._a_sel
+        if not isinstance(a, slice):
+            raise InvalidValue("the compiled gravity kernel needs contiguous actuated dofs; use solve_lean")
+        return a
+
+    def compiled_workspace(self, state: LeanState) -> tuple[Any, ...]:
+        """The compiled kernel's buffers for ``state``'s constraint count:
+        ``(starts, H, g, A, b, τ_p, P, z, selector)`` (made once per count)."""
+        ws = self._ws
+        if ws is None or ws[0] != state.nc:
+            a = self.compiled_slice()
+            nc, k, na = state.nc, state.nc - self._rank, a.stop - a.start
+            starts = np.array([state.foot_rows[side].start for side in ("left", "right")], dtype=np.int64)
+            ws = self._ws = (
+                nc,
+                starts,
+                np.empty((k, k)),
+                np.empty(k),
+                np.empty((10, k)),
+                np.empty(10),
+                np.empty(na),
+                np.empty((na, k)),
+                np.empty(k),
+                np.empty((6, nc)),
+            )
+        return ws[1:]  # type: ignore[no-any-return]
+
+    def needs_support_qp(self, z: FloatArray, free_ok: bool) -> bool:
+        """Whether the kernel's unconstrained minimiser ``z`` violates the CoP rows, so
+        that the internal-wrench QP must be solved (:meth:`support_qp`)."""
+        return self.support is not None and bool(z.shape[0]) and not free_ok
+
+    def support_qp(self, ws: tuple[Any, ...]) -> FloatArray:
+        """The internal-wrench QP on the kernel's ``H, g, A, b`` (``ws``:
+        :meth:`compiled_workspace`); its answer, or the kernel's ``z`` when daqp fails
+        (counted in :attr:`support_failures`)."""
+        _starts, H, g, A, b, _tau_p, _P, z, _sel = ws
+        x, _f, flag, _info = daqp.solve(H, -g, A, b, self._lower, self._sense)
+        if flag >= 1 and math.isfinite(float(x @ x)):
+            return x  # type: ignore[no-any-return]
+        self.support_failures += 1
+        return z
+
+    def factorization_error(self, state: LeanState) -> SimulationError:
+        """The error of a failed factorization in the compiled kernel."""
+        return SimulationError(
+            f"gravity compensation: a factorization failed at t={state.time:.6g} s (M_uu, the projected "
+            "constraint matrix or the internal-wrench cost is singular)"
+        )
 
     def __call__(self, state: DynamicsState) -> FloatArray:
         """Gravity-compensation torques at ``state`` [N·m] (plus the learned correction)."""

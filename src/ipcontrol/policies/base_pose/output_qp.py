@@ -375,16 +375,21 @@ class OutputQP:
         OH: FloatArray | None = None,
         P: FloatArray | None = None,
         A: FloatArray | None = None,
+        *,
+        viol_sq: float | None = None,
+        viol_max: float | None = None,
     ) -> tuple[OutputQPResult, FloatArray]:
         """:meth:`solve_wrench` from its precomputed pieces (the compiled tick computes
         them in one kernel): ``w_d = Ω τ_d + w₀``, ``viol = C w_d − d``,
         ``excess = max(|τ_d| − τ_max)`` and optionally ``OH = Ω H⁻¹``, ``P = OH Ωᵀ``,
-        ``A = C P``."""
+        ``A = C P``, ``viol_sq = violᵀviol`` and ``viol_max = max(viol)`` (NaN if any
+        is NaN)."""
         lim = self.limits
         C, d = rows.rows, rows.bound
-        if not math.isfinite(excess + float(viol @ viol)):
+        vv = float(viol @ viol) if viol_sq is None else viol_sq
+        if not math.isfinite(excess + vv):
             return self._fallback(td, rows.as_cop_constraints(), "non-finite QP data"), rows.wrench(np.zeros(self.nu))
-        if excess <= 0.0 and float(viol.max()) <= 0.0:
+        if excess <= 0.0 and (float(viol.max()) if viol_max is None else viol_max) <= 0.0:
             self._sense = None
             return OutputQPResult(td.copy(), "unconstrained", 0, 0.0, rows), w_d
         if excess <= 0.0:

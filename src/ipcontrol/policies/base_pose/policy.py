@@ -306,6 +306,9 @@ class BasePosePolicy:
         if self.inflation is not None:
             self.inflation.compiled = self.accelerate
         self._zeros_nu = np.zeros(nu)
+        self._zeros_0 = np.zeros(0)
+        self._pose_displacement: float | None = None  # this tick's, from the one-call compiled tick
+        self._out_ws: tuple[FloatArray, ...] | None = None  # the compiled tick's workspace
         self._lim = np.ascontiguousarray(world.torque_limits, dtype=float)
         hx, hy = world.sole_half_size
         m = opt.cop_margin_m
@@ -352,7 +355,8 @@ class BasePosePolicy:
             self._override = None
             return
         arr = np.asarray(a, dtype=float).reshape(-1)
-        if arr.shape != self._command.shape or not np.all(np.isfinite(arr)):
+        # finiteness on Python floats (the cascade sets a command every tick)
+        if arr.shape != self._command.shape or not all(map(math.isfinite, arr.tolist())):
             raise InvalidValue(f"command must be {self._command.shape[0]} finite values, got {a!r}")
         self._override = arr
 
@@ -436,30 +440,147 @@ class BasePosePolicy:
         return res.tau, res
 
     def _torques_compiled(self, ls: LeanState, a: FloatArray) -> tuple[FloatArray, OutputQPResult | None]:
-        """:meth:`_torques_fast` with its arithmetic in the compiled kernels (numba)."""
-        w = self.world
+        """:meth:`_torques_fast` with its arithmetic in the compiled kernels (numba):
+        with the output QP and contiguous joints one call,
+        :func:`~._kernels.base_tick_into` (gravity, pose error, output preparation;
+        the internal-wrench QP, when the gravity torques need it, between two calls)."""
         if self.gains is not self._gains_for:
             self._nkp = -self.gains.kp
             self._kd = np.ascontiguousarray(self.gains.kd)
             self._gains_for = self.gains
         q_des = self._desired_joints(a)
         self._q_des = q_des
-        err = ls.qpos[self._aq] - q_des
         ad = self._ad
         if not isinstance(ad, slice):  # excluded by the constructor (accelerate needs contiguous dofs)
             raise InvalidValue("the compiled tick needs contiguous actuated dofs")
-        vel = ls.qvel[ad]
-        tau_p, P, z, selector = self.gravity.solve_lean_compiled(ls)
         corr_model = self.gravity.correction
         corr = self._zeros_nu if corr_model is None else corr_model.predict(ls.qpos[corr_model.qpos_index])
+        qp = self.qp
+        if qp is None or not isinstance(self._aq, slice):
+            return self._torques_compiled_steps(ls, q_des, corr)
+        grav = self.gravity
+        gws = grav.compiled_workspace(ls)
+        starts, H, g, A, b, tau_p, P, z, selector = gws
+        na = ad.stop - ad.start
+        ws = self._out_ws
+        if ws is None or ws[1].shape[1] != na:
+            ws = self._out_ws = (np.empty(10), np.empty((6, na)), np.empty((6, 6)), np.empty((10, 6)))
+        viol, OH, P6, A6 = ws
+        # fresh arrays for what leaves the tick (the torques, the result's wrench rows)
+        tau_d, omega, w0, w_d = np.empty(na), np.empty((6, na)), np.empty(6), np.empty(6)
+        Yt = ls.mass_solve(ls.jc)
+        u_disp = self._zeros_0 if self._u_disp is None else self._u_disp
+        g_ok, done, ee, gg, excess, six, ok, vv, vmax, pdisp = _kernels.base_tick_into(
+            ls.mass_matrix,
+            ls.bias,
+            ls.jc,
+            ls.jdot_v,
+            grav._u_idx,
+            ad.start,
+            na,
+            grav._rank,
+            grav.weights,
+            ls.sole_mat,
+            starts,
+            grav._cop_rows,
+            grav._cop_bound,
+            H,
+            g,
+            A,
+            b,
+            tau_p,
+            P,
+            z,
+            selector,
+            grav.support is not None,
+            ls.qpos,
+            self._aq.start,
+            q_des,
+            u_disp,
+            self.q_ref[self._aq],
+            ls.qvel,
+            corr,
+            self._nkp,
+            self._kd,
+            Yt,
+            ls.passive,
+            ls.bias,
+            self._lim,
+            self._out_rows,
+            self._out_bound,
+            qp._Hinv,
+            tau_d,
+            omega,
+            w0,
+            w_d,
+            viol,
+            OH,
+            P6,
+            A6,
+        )
+        if not g_ok:
+            raise grav.factorization_error(ls)
+        self._int["pose_error_norm"] = math.sqrt(ee)
+        self._pose_displacement = pdisp  # of ls.qpos, a copy of the estimate's: compute() uses it
+        if not done:  # the gravity torques need the internal-wrench QP: solve it, then prepare
+            z = grav.support_qp(gws)
+            gg, excess, six, ok, vv, vmax = _kernels.output_prep_into(
+                tau_p,
+                P,
+                z,
+                corr,
+                ls.qpos[self._aq] - q_des,
+                ls.qvel[ad],
+                self._nkp,
+                self._kd,
+                ls.jc,
+                Yt,
+                ls.passive,
+                ls.bias,
+                ls.jdot_v,
+                selector,
+                ad.start,
+                na,
+                self._lim,
+                self._out_rows,
+                self._out_bound,
+                qp._Hinv,
+                tau_d,
+                omega,
+                w0,
+                w_d,
+                viol,
+                OH,
+                P6,
+                A6,
+            )
+        return self._finish_compiled(ls, qp, ok, gg, tau_d, omega, w0, w_d, viol, excess, six, OH, P6, A6, vv, vmax)
+
+    def _torques_compiled_steps(
+        self, ls: LeanState, q_des: FloatArray, corr: FloatArray
+    ) -> tuple[FloatArray, OutputQPResult | None]:
+        """:meth:`_torques_compiled` in separate calls (gravity, then the output
+        preparation): without the output QP, or with non-contiguous joints."""
+        w = self.world
+        ad = self._ad
+        assert isinstance(ad, slice)
+        err = ls.qpos[self._aq] - q_des
+        vel = ls.qvel[ad]
+        tau_p, P, z, selector = self.gravity.solve_lean_compiled(ls)
         self._int["pose_error_norm"] = math.sqrt(float(err @ err))
-        if self.qp is None:
+        qp = self.qp
+        if qp is None:
             tau_g = tau_p - P @ z + corr
             self._int["gravity_torque_norm"] = math.sqrt(float(tau_g @ tau_g))
             tau_d = self._nkp @ err - self._kd @ vel + tau_g
             return np.clip(tau_d, -w.torque_limits, w.torque_limits), None
-        qp = self.qp
-        tau_g, tau_d, omega, w0, w_d, viol, excess, OH, P6, A6, ok = _kernels.output_prep(
+        na = ad.stop - ad.start
+        ws = self._out_ws
+        if ws is None or ws[1].shape[1] != na:
+            ws = self._out_ws = (np.empty(10), np.empty((6, na)), np.empty((6, 6)), np.empty((10, 6)))
+        viol, OH, P6, A6 = ws
+        tau_d, omega, w0, w_d = np.empty(na), np.empty((6, na)), np.empty(6), np.empty(6)
+        gg, excess, six, ok, vv, vmax = _kernels.output_prep_into(
             tau_p,
             P,
             z,
@@ -475,19 +596,52 @@ class BasePosePolicy:
             ls.jdot_v,
             selector,
             ad.start,
-            ad.stop - ad.start,
+            na,
             self._lim,
             self._out_rows,
             self._out_bound,
             qp._Hinv,
+            tau_d,
+            omega,
+            w0,
+            w_d,
+            viol,
+            OH,
+            P6,
+            A6,
         )
+        return self._finish_compiled(ls, qp, ok, gg, tau_d, omega, w0, w_d, viol, excess, six, OH, P6, A6, vv, vmax)
+
+    def _finish_compiled(
+        self,
+        ls: LeanState,
+        qp: OutputQP,
+        ok: bool,
+        gg: float,
+        tau_d: FloatArray,
+        omega: FloatArray,
+        w0: FloatArray,
+        w_d: FloatArray,
+        viol: FloatArray,
+        excess: float,
+        six: bool,
+        OH: FloatArray,
+        P6: FloatArray,
+        A6: FloatArray,
+        viol_sq: float,
+        viol_max: float,
+    ) -> tuple[FloatArray, OutputQPResult]:
+        """The output QP from the compiled preparation, and the predicted CoP margins."""
         if not ok:
             raise SimulationError(
                 f"the constraint Jacobian is rank deficient at t={ls.time:.6g} s (Jc M⁻¹ Jcᵀ is singular)"
             )
-        self._int["gravity_torque_norm"] = math.sqrt(float(tau_g @ tau_g))
+        self._int["gravity_torque_norm"] = math.sqrt(gg)
         rows = WrenchRows(omega, w0, self._out_rows, self._out_bound, self._row_names)
-        res, wf = qp.solve_prepared(tau_d, rows, w_d, viol, excess, OH, P6, A6)
+        if six:
+            res, wf = qp.solve_prepared(tau_d, rows, w_d, viol, excess, OH, P6, A6, viol_sq=viol_sq, viol_max=viol_max)
+        else:
+            res, wf = qp.solve_prepared(tau_d, rows, w_d, viol, excess, viol_sq=viol_sq, viol_max=viol_max)
         self._cop_margins(wf)
         return res.tau, res
 
@@ -504,6 +658,7 @@ class BasePosePolicy:
     def compute(self, state: EstimatedState) -> np.ndarray:
         a = self.command_at(state.time)
         self._int["command"] = float(a[0]) if a.size else 0.0
+        self._pose_displacement = None
         try:
             if self.fast:
                 ls = self.lean.state(state.qpos, state.qvel, state.time, state.kinematics)
@@ -514,7 +669,8 @@ class BasePosePolicy:
                 tau, res, _ = self.torques(st, a)
         except (IPControlError, np.linalg.LinAlgError, FloatingPointError) as exc:
             return self._fallback(f"{type(exc).__name__}: {exc}")
-        self._int["pose_displacement"] = self.pose_displacement(state.qpos[self._aq])
+        pd = self._pose_displacement
+        self._int["pose_displacement"] = self.pose_displacement(state.qpos[self._aq]) if pd is None else pd
         if res is not None:
             self._int["qp_status"] = _QP_STATUS[res.status]
             self._int["qp_active"] = float(res.n_active)
@@ -537,3 +693,7 @@ class BasePosePolicy:
 
     def internals(self) -> dict[str, float]:
         return dict(self._int)
+
+    def internal(self, key: str) -> float:
+        """One value of :meth:`internals` (without copying the dictionary)."""
+        return self._int[key]
