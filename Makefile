@@ -1,5 +1,8 @@
 # Two entry points: `make demo` and `make test`.  Both create or refresh .venv from
-# requirements.lock first (only python3 and make are needed on a fresh clone).
+# requirements.lock first (only python3 and make are needed on a fresh clone), then
+# run the demo trial once without output: numba compiles its kernels on first call into
+# an on-disk cache, and without this the first `make demo` on a fresh clone would time
+# ≈ 5 s of compilation inside its loop (real-time factor 1.1 instead of ≈ 2.4).
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -12,6 +15,8 @@ $(STAMP): requirements.lock pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.lock
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	@echo "compiling the numba kernels once (the demo trial, no output; ~30 s) ..."
+	$(VENV)/bin/ipcontrol run bongo --controller rhc --out $(VENV)/warmup --overwrite --quiet --no-plots > /dev/null
 	touch $(STAMP)
 
 venv: $(STAMP)
