@@ -109,7 +109,8 @@ def _columns(world: World, internals: list[str]) -> list[str]:
     names += [f"sensor.board_quat.{a}" for a in "wxyz"] + [f"sensor.board_gyro.{a}" for a in "xyz"]
     names += ["sensor.plate_force_z", "sensor.plate_cop.x", "sensor.plate_cop.y"]
     # wall-clock tick times stay out of the trace so that traces are bit-for-bit
-    # repeatable; the summary reports their median and p99.
+    # repeatable; the summary reports their median and p99.  (A controller's own
+    # timing diagnostics are internals and do appear: ``ctrl.rhc_solve_us``.)
     names += [f"ctrl.{k}" for k in internals]
     return names
 
