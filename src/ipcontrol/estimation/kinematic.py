@@ -333,41 +333,36 @@ class KinematicEstimator:
                 self._jac_support,
                 bool(support),
             )
-            out.qpos[:] = qpos
-            out.qvel[:] = qvel
-            out.time = meas.time
-            out.measurement = meas
-            out.kinematics = self.kinematics.finish(qvel)
-            return out
-        omega_world = self._torso_xmat @ meas.imu_gyro
-        if self._closed_form:
-            # jacr[:, ang] is the pelvis rotation R: its inverse is Rᵀ
-            qvel[ang] = self._pelvis_xmat.T @ (omega_world - jacr @ qvel)
-            # jacp[:, lin] is the identity for every sole: least squares = the mean
-            total = np.zeros(3)
-            support = w.support_body
-            for sid, site_xpos in self._vel_terms:
-                mujoco.mj_jacSite(m, d, jacp, None, sid)
-                total -= jacp @ qvel
-                if support:
-                    mujoco.mj_jac(m, d, jacp, None, site_xpos, support)
-                    total += jacp @ qvel
-            qvel[lin] = total / self._n_soles
         else:
-            rest = jacr @ qvel - jacr[:, ang] @ qvel[ang]
-            qvel[ang] = np.linalg.solve(jacr[:, ang], omega_world - rest)
-            rows, rhs = [], []
-            for sid, _ in self._soles:
-                mujoco.mj_jacSite(m, d, jacp, None, sid)
-                sole_vel = jacp @ qvel - jacp[:, lin] @ qvel[lin]
-                support_vel = np.zeros(3)
-                if w.support_body:
-                    mujoco.mj_jac(m, d, jacp, None, d.site_xpos[sid], w.support_body)
-                    support_vel = jacp @ qvel
+            omega_world = self._torso_xmat @ meas.imu_gyro
+            if self._closed_form:
+                # jacr[:, ang] is the pelvis rotation R: its inverse is Rᵀ
+                qvel[ang] = self._pelvis_xmat.T @ (omega_world - jacr @ qvel)
+                # jacp[:, lin] is the identity for every sole: least squares = the mean
+                total = np.zeros(3)
+                support = w.support_body
+                for sid, site_xpos in self._vel_terms:
                     mujoco.mj_jacSite(m, d, jacp, None, sid)
-                rows.append(jacp[:, lin].copy())
-                rhs.append(support_vel - sole_vel)
-            qvel[lin] = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
+                    total -= jacp @ qvel
+                    if support:
+                        mujoco.mj_jac(m, d, jacp, None, site_xpos, support)
+                        total += jacp @ qvel
+                qvel[lin] = total / self._n_soles
+            else:
+                rest = jacr @ qvel - jacr[:, ang] @ qvel[ang]
+                qvel[ang] = np.linalg.solve(jacr[:, ang], omega_world - rest)
+                rows, rhs = [], []
+                for sid, _ in self._soles:
+                    mujoco.mj_jacSite(m, d, jacp, None, sid)
+                    sole_vel = jacp @ qvel - jacp[:, lin] @ qvel[lin]
+                    support_vel = np.zeros(3)
+                    if w.support_body:
+                        mujoco.mj_jac(m, d, jacp, None, d.site_xpos[sid], w.support_body)
+                        support_vel = jacp @ qvel
+                        mujoco.mj_jacSite(m, d, jacp, None, sid)
+                    rows.append(jacp[:, lin].copy())
+                    rhs.append(support_vel - sole_vel)
+                qvel[lin] = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
         out.qpos[:] = qpos
         out.qvel[:] = qvel
         out.time = meas.time
