@@ -169,3 +169,21 @@ def test_the_contact_plant_balances_with_the_board_angle_state_and_falls_without
     assert on["balanced"] and on["max_abs_roller_x_m"] < 0.02, on
     off = run_trial(config("contact", 0, 5.0, controller_options={"board_state": "off"})).summary
     assert not off["balanced"] and off["failure_time_s"] < 5.0, off
+
+
+def test_a_model_from_blown_up_rollouts_is_reported(caplog: pytest.LogCaptureFixture) -> None:
+    """kd x2 on the contact plant: the model-building loop blows up (docs/reproduction.md
+    row e, item g), the observer refuses the model, and the warning says why and how to
+    check the rollouts."""
+    import logging
+
+    from ipcontrol.cascade.bongo import BongoOptions, BongoRHCController
+    from ipcontrol.world.world import World
+
+    with caplog.at_level(logging.WARNING, logger="ipcontrol"):
+        ctrl = BongoRHCController(World.load("bongo", "contact"), BongoOptions(gain_scale_kd=2.0))
+    assert ctrl.cascade.top.observer is None
+    text = " ".join(r.getMessage() for r in caplog.records if "rhc observer off" in r.getMessage())
+    assert "spectral radius" in text and "experiments.bongo g" in text
+    radius = float(text.split("spectral radius is ")[1].split()[0])
+    assert radius > 10  # far beyond the ≈ 1.9 of a sound model

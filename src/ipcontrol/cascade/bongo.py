@@ -628,7 +628,13 @@ class TaskPolicy:
                 if "no continuous model" not in str(exc):
                     raise
                 self.observer_error = str(exc)
-                LOG.warning("rhc observer off (the 30 ms feature low-pass instead): %s", exc)
+                LOG.warning(
+                    "rhc observer off (the 30 ms feature low-pass instead): %s; the task model's spectral radius "
+                    "is %.3g per node -- a task model like this usually comes from model-building rollouts that "
+                    "blew up (check them: python -m ipcontrol.experiments.bongo g --plant PLANT)",
+                    exc,
+                    float(np.abs(np.linalg.eigvals(linear.A)).max()),
+                )
         self.adapter: Any = None
         self.adapt_delta = np.zeros(0)
         self.adapt_recondense_s: list[float] = []
