@@ -499,6 +499,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     parser.add_argument("--figures", type=Path, default=Path("docs/figures"))
     args = parser.parse_args(argv)
+    if (
+        args.seeds != "trials"
+        and not (args.item == "c" and args.design)
+        and not (args.item == "a" and args.seeds == "tune")
+    ):
+        parser.error(
+            f"--seeds {args.seeds} applies to item c with --design and to item a (tune), not to item {args.item}"
+        )
     t0 = time.perf_counter()
     if args.item == "g":
         res = rollout_check(args.plant)
