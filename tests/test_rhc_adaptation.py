@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -255,3 +257,37 @@ def test_roller_column_factor_scales_exactly_those_entries() -> None:
         BongoOptions.from_dict({"roller_column_factor": 0.0})
     with pytest.raises(InvalidValue, match="needs model='linear'"):
         BongoOptions.from_dict({"roller_column_factor": 0.9, "model": "library", "observer": "com_bias"})
+
+
+def test_mass_bias_factors(tmp_path: Path) -> None:
+    """``model_mass_bias``: factors ``1 + Δε β/|β|²`` on the named bodies, 1 elsewhere,
+    so that the first-order change of ε, ``β · (f − 1)``, is exactly ``Δε``."""
+    import json
+
+    from ipcontrol.cascade.bongo import mass_bias_factors
+    from ipcontrol.world.world import World
+
+    world = World.load("bongo", "ideal")
+    path = tmp_path / "direction.json"
+    path.write_text(json.dumps({"direction": {"torso": 0.2, "pelvis": -0.1, "head": 0.05}}))
+    opts = BongoOptions.from_dict({"model_mass_bias": 0.04, "model_mass_direction": str(path)})
+    f = mass_bias_factors(world, opts)
+    beta = np.zeros(world.model.nbody)
+    for name, v in (("torso", 0.2), ("pelvis", -0.1), ("head", 0.05)):
+        beta[world.model.body(name).id] = v
+    assert float(beta @ (f - 1.0)) == pytest.approx(0.04, rel=1e-12)
+    others = np.ones(world.model.nbody, dtype=bool)
+    others[[world.model.body(n).id for n in ("torso", "pelvis", "head")]] = False
+    assert np.all(f[others] == 1.0)
+    with pytest.raises(InvalidValue, match="needs model_mass_direction"):
+        BongoOptions.from_dict({"model_mass_bias": 0.04})
+    with pytest.raises(InvalidValue, match=r"model_mass_bias must be a number in \(-0.5, 0.5\)"):
+        BongoOptions.from_dict({"model_mass_bias": 0.9, "model_mass_direction": str(path)})
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"direction": {"no_such_body": 1.0}}))
+    with pytest.raises(InvalidValue, match="no_such_body"):
+        mass_bias_factors(world, BongoOptions.from_dict({"model_mass_bias": 0.04, "model_mass_direction": str(bad)}))
+    with pytest.raises(InvalidValue, match="not a readable"):
+        mass_bias_factors(
+            world, BongoOptions.from_dict({"model_mass_bias": 0.04, "model_mass_direction": str(tmp_path) + "/none"})
+        )

@@ -185,6 +185,13 @@ class BongoOptions:
             rows is multiplied by this before planning and estimation (1: the model as
             built; < 1 plans with a weaker dependence of the CoM on the roller, a
             deliberately conservative model, docs/rhc.md "Session 4"; ``model="linear"``).
+        model_mass_bias: shift the task model's link masses (only the world the models
+            are built on) along ``model_mass_direction`` so that the model's relative
+            roller-column error moves by this much (``Δε``; > 0: a model whose column is
+            smaller than the plant's, the side the loop tolerates, docs/rhc.md
+            "Session 4"); 0: no shift.  ``model_mass_direction``: a JSON file with a
+            ``direction`` (body name → ∂ε/∂(factor − 1)) as ``python -m
+            ipcontrol.experiments.bongo m`` writes it.
         base: base-policy options (``BasePolicyOptions`` keys; ``action_basis`` is board_tilt).
     """
 
@@ -226,6 +233,8 @@ class BongoOptions:
     adapt_scale: tuple[float, ...] = (0.0015, 0.010)
     adapt_holdoff: int = 0
     roller_column_factor: float = 1.0
+    model_mass_bias: float = 0.0
+    model_mass_direction: str | None = None
     adapt_intercept: bool = False
     adapt_threshold: float = 0.01
     adapt_start_s: float = 2.0
@@ -319,6 +328,14 @@ class BongoOptions:
             isinstance(self.adapt_holdoff, int) and not isinstance(self.adapt_holdoff, bool) and self.adapt_holdoff >= 0
         ):
             raise InvalidValue(f"rhc option adapt_holdoff must be an integer >= 0 (nodes), got {self.adapt_holdoff!r}")
+        b = self.model_mass_bias
+        if not (isinstance(b, int | float) and math.isfinite(b) and abs(b) < 0.5):
+            raise InvalidValue(f"rhc option model_mass_bias must be a number in (-0.5, 0.5), got {b!r}")
+        if b and not isinstance(self.model_mass_direction, str):
+            raise InvalidValue(
+                "rhc option model_mass_bias needs model_mass_direction, the path of a JSON file written by "
+                f"`python -m ipcontrol.experiments.bongo m`; got {self.model_mass_direction!r}"
+            )
         v = self.roller_column_factor
         if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
             raise InvalidValue(f"rhc option roller_column_factor must be a positive number, got {v!r}")
@@ -422,6 +439,33 @@ def pose_features(world: World, basis: np.ndarray, q_ref: np.ndarray) -> tuple[F
         return float(w @ ctx.data.qvel[va])
 
     return Feature.position("pose.board_tilt", pos, "cmd", "body pose along the board_tilt command axis", rate)
+
+
+def mass_bias_factors(world: World, options: BongoOptions) -> np.ndarray:
+    """Per-body mass factors ``1 + Δε · β / |β|²`` (``β``: the direction file's
+    ``∂ε/∂f``, the minimum-norm change of the factors that moves ε by ``Δε`` to first
+    order); bodies the file does not name keep factor 1."""
+    import json
+    from pathlib import Path
+
+    path = Path(str(options.model_mass_direction))
+    try:
+        direction = json.loads(path.read_text())["direction"]
+    except (OSError, ValueError, KeyError) as exc:
+        raise InvalidValue(f"model_mass_direction {str(path)!r} is not a readable mass-direction JSON: {exc}") from None
+    beta = np.zeros(world.model.nbody)
+    for name, value in direction.items():
+        try:
+            beta[world.model.body(name).id] = float(value)
+        except KeyError:
+            raise InvalidValue(f"model_mass_direction names body {name!r}, which the world lacks") from None
+    norm2 = float(beta @ beta)
+    if not norm2 > 0:
+        raise InvalidValue(f"model_mass_direction {str(path)!r} is all zero")
+    factors = 1.0 + options.model_mass_bias * beta / norm2
+    if np.any(factors <= 0):
+        raise InvalidValue(f"model_mass_bias {options.model_mass_bias} makes a mass factor non-positive")
+    return factors
 
 
 def scale_roller_column(model: ReducedModel, factor: float) -> ReducedModel:
@@ -751,6 +795,8 @@ class BongoRHCController:
         self.world = world
         self.options = opt = (options or BongoOptions()).validate()
         self.model_world = world.instance() if model_world is None else model_world
+        if opt.model_mass_bias:
+            self.model_world.scale_masses(mass_bias_factors(self.model_world, opt))
         self.reference_qpos = self._reference(world)
         # the model building finds its own reference pose on its own (possibly
         # mass-perturbed) model, so that the task model is linearized at an

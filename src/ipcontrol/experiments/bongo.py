@@ -35,6 +35,12 @@ Items (data-producing functions; plots are separate):
        direction, over one node: peak speed and base-policy fallbacks -- where a task
        model comes out broken, whether its rollouts were (``bongo_g_<plant>.json``).
 
+``m``  the direction in link-mass space that moves the task model's roller column: over
+       the tuning draws 200-239 (never the trial seeds), the relative column error
+       ``ε = (A_plant − A_model)[com_rel_roller.x_rate, roller.x] / A[...]`` of each
+       draw's task model, regressed (ridge) on its mass factors − 1
+       (``bongo_mass_direction_<plant>.json``; ``model_mass_bias`` in docs/rhc.md).
+
 ``r``  the linear robustness screen of the task policy (no simulation): for mass-error
        draws (tuning seeds 200-239, on which designs are chosen, validation seeds
        240-299, and the §6.3 trial seeds 100-119) the task model built on the
@@ -65,7 +71,7 @@ from ipcontrol.errors import InvalidChoice
 from ipcontrol.experiments.io import save_figure
 from ipcontrol.sim.config import Push, TrialConfig
 
-ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e", "f", "g", "r")
+ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e", "f", "g", "m", "r")
 MODEL_KINDS: tuple[str, ...] = ("linear", "relinearize", "library")
 PUSH = Push("roller", 50.0, 2.0, 0.2)
 GAIN_SCALES: tuple[tuple[str, float, float], ...] = (
@@ -102,6 +108,11 @@ C_DESIGNS: dict[str, dict[str, Any]] = {
         "adapt_gate": 5.0,
         "adapt_holdoff": 1,
         "adapt_intercept": True,
+    },
+    # session 4: the task model's masses shifted so that its column error moves by +0.04
+    "mass_bias4": {
+        "model_mass_bias": 0.04,
+        "model_mass_direction": "benchmarks/results/bongo_mass_direction_ideal.json",
     },
     # ... held off for 2 s (10 nodes) after a rejected node: the push's swing left out
     "adapt_quiet": {
@@ -274,6 +285,42 @@ def controller_scope_plant(world: Any, seed: int, options: Any = None, mass_erro
     acts = resolve_actions(world, ["command.0"], system.input_kind, system.input_size)
     x_ref = system.project(SystemState(np.array(ref), np.zeros(world.nv), system.reference_state().internal))
     return reduce(system, feats, acts, x_ref, interval=opts.node_dt, workers=1)
+
+
+def mass_direction(plant: str = "ideal", ridge: float = 1e-3) -> dict[str, Any]:
+    """Item ``m`` (module docstring)."""
+    from ipcontrol.cascade import bongo as cb
+    from ipcontrol.sim.runner import _mass_factors, model_error_rng
+    from ipcontrol.world import World
+
+    world = World.load("bongo", plant)
+    opts = cb.BongoOptions(adapt_roller_column=False)
+    nominal = cb.BongoRHCController(world, opts)
+    A0 = nominal.model.A
+    row = nominal.model.features.index("com_rel_roller.x_rate")
+    col = nominal.model.features.index("roller.x")
+    X, eps = [], []
+    for s in SCREEN_SEEDS["tuning"]:
+        cfg = config(plant, s, mass_error=0.25, mass_error_scope="models")
+        mw = world.instance()
+        f = _mass_factors(cfg, mw, model_error_rng(cfg))
+        mw.scale_masses(f)
+        m = cb.BongoRHCController(world, opts, model_world=mw, cache=nominal.cache).model
+        X.append(f - 1.0)
+        eps.append(float((A0[row, col] - m.A[row, col]) / A0[row, col]))
+    Xa, e = np.array(X), np.array(eps)
+    beta = np.linalg.solve(Xa.T @ Xa + ridge * np.eye(Xa.shape[1]), Xa.T @ e)
+    fit = Xa @ beta
+    names = [world.model.body(i).name for i in range(world.model.nbody)]
+    return {
+        "item": "m",
+        "plant": plant,
+        "seeds": list(SCREEN_SEEDS["tuning"]),
+        "ridge": ridge,
+        "epsilon": dict(zip(map(str, SCREEN_SEEDS["tuning"]), eps, strict=True)),
+        "r2": float(1.0 - np.sum((e - fit) ** 2) / np.sum((e - e.mean()) ** 2)),
+        "direction": {n: float(b) for n, b in zip(names, beta, strict=True)},
+    }
 
 
 def rollout_check(plant: str = "ideal", eps: float = 1e-3) -> dict[str, Any]:
@@ -508,6 +555,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"--seeds {args.seeds} applies to item c with --design and to item a (tune), not to item {args.item}"
         )
     t0 = time.perf_counter()
+    if args.item == "m":
+        res = mass_direction(args.plant)
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / f"bongo_mass_direction_{args.plant}.json").write_text(json.dumps(res, indent=1))
+        top = sorted(res["direction"].items(), key=lambda kv: -abs(kv[1]))[:5]
+        print(f"R² {res['r2']:.4f}; largest: " + ", ".join(f"{k} {v:+.3f}" for k, v in top))
+        return 0
     if args.item == "g":
         res = rollout_check(args.plant)
         args.out.mkdir(parents=True, exist_ok=True)
