@@ -279,8 +279,15 @@ def test_mass_bias_factors(tmp_path: Path) -> None:
     others = np.ones(world.model.nbody, dtype=bool)
     others[[world.model.body(n).id for n in ("torso", "pelvis", "head")]] = False
     assert np.all(f[others] == 1.0)
+    g = mass_bias_factors(world, opts, -0.08)  # an explicit shift (the ε scenarios)
+    assert float(beta @ (g - 1.0)) == pytest.approx(-0.08, rel=1e-12)
     with pytest.raises(InvalidValue, match="needs model_mass_direction"):
         BongoOptions.from_dict({"model_mass_bias": 0.04})
+    with pytest.raises(InvalidValue, match="scenario_epsilon needs scenarios=2"):
+        BongoOptions.from_dict({"scenario_epsilon": 0.08, "scenarios": 3, "model_mass_direction": str(path)})
+    with pytest.raises(InvalidValue, match="scenario_epsilon needs scenarios=2"):
+        BongoOptions.from_dict({"scenario_epsilon": 0.08, "scenarios": 2})
+    BongoOptions.from_dict({"scenario_epsilon": 0.08, "scenarios": 2, "model_mass_direction": str(path)})
     with pytest.raises(InvalidValue, match=r"model_mass_bias must be a number in \(-0.5, 0.5\)"):
         BongoOptions.from_dict({"model_mass_bias": 0.9, "model_mass_direction": str(path)})
     bad = tmp_path / "bad.json"

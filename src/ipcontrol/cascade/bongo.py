@@ -164,6 +164,9 @@ class BongoOptions:
             a common offset on ``u = −K x``); ``"open"``: one open-loop action sequence
             for every model (measured unstable on the bongo-board, docs/rhc.md).
         scenario_mass_error: the relative size of the scenario mass perturbations.
+        scenario_epsilon: instead of random draws, the two scenarios (``scenarios=2``)
+            are the model world shifted along ``model_mass_direction`` so that the
+            column error moves by ±this (docs/rhc.md "Session 4").
         adapt_roller_column: estimate a correction ``δ`` to ``A``'s ``roller.x`` column
             in the CoM-relative rows online and plan with the corrected model
             (:mod:`ipcontrol.policies.rhc.adaptation`): ``True`` (needs ``model="linear"``,
@@ -234,6 +237,7 @@ class BongoOptions:
     adapt_holdoff: int = 0
     roller_column_factor: float = 1.0
     model_mass_bias: float = 0.0
+    scenario_epsilon: float = 0.0
     model_mass_direction: str | None = None
     adapt_intercept: bool = False
     adapt_threshold: float = 0.01
@@ -328,10 +332,19 @@ class BongoOptions:
             isinstance(self.adapt_holdoff, int) and not isinstance(self.adapt_holdoff, bool) and self.adapt_holdoff >= 0
         ):
             raise InvalidValue(f"rhc option adapt_holdoff must be an integer >= 0 (nodes), got {self.adapt_holdoff!r}")
+        e = self.scenario_epsilon
+        if not (isinstance(e, int | float) and math.isfinite(e) and 0 <= e < 0.5):
+            raise InvalidValue(f"rhc option scenario_epsilon must be a number in [0, 0.5), got {e!r}")
+        if e and (self.scenarios != 2 or not isinstance(self.model_mass_direction, str)):
+            raise InvalidValue(
+                "rhc option scenario_epsilon needs scenarios=2 and model_mass_direction (the two scenario models are "
+                f"the task model's world shifted by ±scenario_epsilon along it); got scenarios={self.scenarios!r}, "
+                f"model_mass_direction={self.model_mass_direction!r}"
+            )
         b = self.model_mass_bias
         if not (isinstance(b, int | float) and math.isfinite(b) and abs(b) < 0.5):
             raise InvalidValue(f"rhc option model_mass_bias must be a number in (-0.5, 0.5), got {b!r}")
-        if b and not isinstance(self.model_mass_direction, str):
+        if b and not isinstance(self.model_mass_direction, str):  # (checked again for scenario_epsilon above)
             raise InvalidValue(
                 "rhc option model_mass_bias needs model_mass_direction, the path of a JSON file written by "
                 f"`python -m ipcontrol.experiments.bongo m`; got {self.model_mass_direction!r}"
@@ -441,7 +454,7 @@ def pose_features(world: World, basis: np.ndarray, q_ref: np.ndarray) -> tuple[F
     return Feature.position("pose.board_tilt", pos, "cmd", "body pose along the board_tilt command axis", rate)
 
 
-def mass_bias_factors(world: World, options: BongoOptions) -> np.ndarray:
+def mass_bias_factors(world: World, options: BongoOptions, delta: float | None = None) -> np.ndarray:
     """Per-body mass factors ``1 + Δε · β / |β|²`` (``β``: the direction file's
     ``∂ε/∂f``, the minimum-norm change of the factors that moves ε by ``Δε`` to first
     order); bodies the file does not name keep factor 1."""
@@ -462,9 +475,10 @@ def mass_bias_factors(world: World, options: BongoOptions) -> np.ndarray:
     norm2 = float(beta @ beta)
     if not norm2 > 0:
         raise InvalidValue(f"model_mass_direction {str(path)!r} is all zero")
-    factors = 1.0 + options.model_mass_bias * beta / norm2
+    d = options.model_mass_bias if delta is None else delta
+    factors = 1.0 + d * beta / norm2
     if np.any(factors <= 0):
-        raise InvalidValue(f"model_mass_bias {options.model_mass_bias} makes a mass factor non-positive")
+        raise InvalidValue(f"a mass shift of {d} along model_mass_direction makes a mass factor non-positive")
     return factors
 
 
@@ -877,7 +891,17 @@ class BongoRHCController:
 
         t0 = time.perf_counter()
         out = []
-        for w in scenario_worlds(self.model_world, opt.scenarios, opt.scenario_mass_error, opt.scenario_seed):
+        if opt.scenario_epsilon:  # the model world shifted both ways along ε's mass direction
+            worlds = []
+            for sign in (1.0, -1.0):
+                w = self.model_world.instance()
+                w.model.body_mass[:] = self.model_world.model.body_mass
+                w.model.body_inertia[:] = self.model_world.model.body_inertia
+                w.scale_masses(mass_bias_factors(w, opt, sign * opt.scenario_epsilon))
+                worlds.append(w)
+        else:
+            worlds = scenario_worlds(self.model_world, opt.scenarios, opt.scenario_mass_error, opt.scenario_seed)
+        for w in worlds:
             ref = self._reference(w)
             system = ClosedLoop(PlantSystem(w, 0.001), BasePosePolicy(w, opt.base_options(ref)))
             acts = resolve_actions(w, ["command.0"], system.input_kind, system.input_size)

@@ -114,6 +114,12 @@ C_DESIGNS: dict[str, dict[str, Any]] = {
         "model_mass_bias": 0.04,
         "model_mass_direction": "benchmarks/results/bongo_mass_direction_ideal.json",
     },
+    # session 4: a two-scenario plan over the task model shifted by ε = ±0.08 along its mass direction
+    "scenario_eps8": {
+        "scenarios": 2,
+        "scenario_epsilon": 0.08,
+        "model_mass_direction": "benchmarks/results/bongo_mass_direction_ideal.json",
+    },
     # ... held off for 2 s (10 nodes) after a rejected node: the push's swing left out
     "adapt_quiet": {
         "adapt_roller_column": "auto",
