@@ -344,7 +344,7 @@ class BongoOptions:
         b = self.model_mass_bias
         if not (isinstance(b, int | float) and math.isfinite(b) and abs(b) < 0.5):
             raise InvalidValue(f"rhc option model_mass_bias must be a number in (-0.5, 0.5), got {b!r}")
-        if b and not isinstance(self.model_mass_direction, str):  # (checked again for scenario_epsilon above)
+        if b and not isinstance(self.model_mass_direction, str):
             raise InvalidValue(
                 "rhc option model_mass_bias needs model_mass_direction, the path of a JSON file written by "
                 f"`python -m ipcontrol.experiments.bongo m`; got {self.model_mass_direction!r}"
@@ -790,7 +790,8 @@ class BongoRHCController:
         options: the options.
         com_offset_x: CoM-estimate offset [m].
         model_world: the world the task model is built on (default: an instance of
-            ``world``; ``--mass-error-scope models`` passes the mass-perturbed one).
+            ``world``; ``--mass-error-scope models`` passes the mass-perturbed one);
+            ``options.model_mass_bias`` scales its masses in place.
         cache: model cache (share it to reuse models across controllers).
     """
 
