@@ -524,35 +524,9 @@ class BasePosePolicy:
         self._pose_displacement = pdisp  # of ls.qpos, a copy of the estimate's: compute() uses it
         if not done:  # the gravity torques need the internal-wrench QP: solve it, then prepare
             z = grav.support_qp(gws)
-            gg, excess, six, ok, vv, vmax = _kernels.output_prep_into(
-                tau_p,
-                P,
-                z,
-                corr,
-                ls.qpos[self._aq] - q_des,
-                ls.qvel[ad],
-                self._nkp,
-                self._kd,
-                ls.jc,
-                Yt,
-                ls.passive,
-                ls.bias,
-                ls.jdot_v,
-                selector,
-                ad.start,
-                na,
-                self._lim,
-                self._out_rows,
-                self._out_bound,
-                qp._Hinv,
-                tau_d,
-                omega,
-                w0,
-                w_d,
-                viol,
-                OH,
-                P6,
-                A6,
+            bufs = (tau_d, omega, w0, w_d, viol, OH, P6, A6)
+            gg, excess, six, ok, vv, vmax = self._output_prep_into(
+                ls, qp, tau_p, P, z, corr, ls.qpos[self._aq] - q_des, ls.qvel[ad], Yt, selector, bufs
             )
         return self._finish_compiled(ls, qp, ok, gg, tau_d, omega, w0, w_d, viol, excess, six, OH, P6, A6, vv, vmax)
 
@@ -580,7 +554,31 @@ class BasePosePolicy:
             ws = self._out_ws = (np.empty(10), np.empty((6, na)), np.empty((6, 6)), np.empty((10, 6)))
         viol, OH, P6, A6 = ws
         tau_d, omega, w0, w_d = np.empty(na), np.empty((6, na)), np.empty(6), np.empty(6)
-        gg, excess, six, ok, vv, vmax = _kernels.output_prep_into(
+        bufs = (tau_d, omega, w0, w_d, viol, OH, P6, A6)
+        gg, excess, six, ok, vv, vmax = self._output_prep_into(
+            ls, qp, tau_p, P, z, corr, err, vel, ls.mass_solve(ls.jc), selector, bufs
+        )
+        return self._finish_compiled(ls, qp, ok, gg, tau_d, omega, w0, w_d, viol, excess, six, OH, P6, A6, vv, vmax)
+
+    def _output_prep_into(
+        self,
+        ls: LeanState,
+        qp: OutputQP,
+        tau_p: FloatArray,
+        P: FloatArray,
+        z: FloatArray,
+        corr: FloatArray,
+        err: FloatArray,
+        vel: FloatArray,
+        Yt: FloatArray,
+        selector: FloatArray,
+        bufs: tuple[FloatArray, ...],
+    ) -> tuple[Any, ...]:
+        """:func:`_kernels.output_prep_into` with this policy's gains, limits and output
+        rows (``bufs``: ``tau_d, omega, w0, w_d, viol, OH, P6, A6``, written in place)."""
+        ad = self._ad
+        assert isinstance(ad, slice)
+        return _kernels.output_prep_into(  # type: ignore[no-any-return]
             tau_p,
             P,
             z,
@@ -590,27 +588,19 @@ class BasePosePolicy:
             self._nkp,
             self._kd,
             ls.jc,
-            ls.mass_solve(ls.jc),
+            Yt,
             ls.passive,
             ls.bias,
             ls.jdot_v,
             selector,
             ad.start,
-            na,
+            ad.stop - ad.start,
             self._lim,
             self._out_rows,
             self._out_bound,
             qp._Hinv,
-            tau_d,
-            omega,
-            w0,
-            w_d,
-            viol,
-            OH,
-            P6,
-            A6,
+            *bufs,
         )
-        return self._finish_compiled(ls, qp, ok, gg, tau_d, omega, w0, w_d, viol, excess, six, OH, P6, A6, vv, vmax)
 
     def _finish_compiled(
         self,
