@@ -10,6 +10,7 @@ solutions must equal the old ones bit for bit too.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -155,6 +156,7 @@ def test_fixed_path_equals_the_old_code(
         action_bound=0.2,
     )
     new = RecedingHorizonController(model, opts)
+    new.interior = False  # daqp on every call (the interior fast path: the next test)
     old = _OldFixedPath(model, opts)
     rng = np.random.default_rng(7)
     x = model.x_ref.copy()
@@ -183,6 +185,79 @@ def test_fixed_path_equals_the_old_code(
         assert (sa is None) == (sb is None) and (sa is None or np.array_equal(sa, sb)), k
         assert sa is None or sa.dtype == np.int32
     assert "optimal" in statuses and "solver_failed_held" in statuses
+
+
+@pytest.mark.skipif(not COMPILED, reason="numba not installed")
+@pytest.mark.parametrize(("n", "m", "state_bound", "offset", "elapsed"), CASES)
+def test_interior_fast_path_equals_daqp(
+    n: int, m: int, state_bound: float | None, offset: float, elapsed: float | None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With no bound active the controller skips daqp (the unconstrained minimiser,
+    :func:`~ipcontrol.policies.rhc.condensed.interior_solution`): the same statuses and
+    active sets as daqp on every call, the plan equal to round-off; both branches are
+    taken (states near the reference: no bound active; far off: bounds bind)."""
+    from ipcontrol.policies.rhc import controller as ctl
+
+    taken = {"interior": 0, "daqp": 0}
+    real = ctl.interior_solution
+
+    def counted(*args: object) -> np.ndarray | None:
+        U = real(*args)  # type: ignore[arg-type]
+        taken["interior" if U is not None else "daqp"] += 1
+        return U
+
+    monkeypatch.setattr(ctl, "interior_solution", counted)
+    model = _model(n, m, seed=n * 10 + m)
+    q = tuple(float(x) for x in np.linspace(1.0, 4.0, n))
+    opts = RHCOptions(
+        horizon=10,
+        state_weight=q,
+        action_weight=2.0,
+        action_rate_weight=0.3,
+        state_rate_weight=0.1,
+        state_bound=None if state_bound is None else (state_bound,) * n,
+        action_bound=0.2,
+    )
+    fast, ref = RecedingHorizonController(model, opts), RecedingHorizonController(model, opts)
+    ref.interior = False
+    rng = np.random.default_rng(11)
+    for k in range(200):
+        spread = 3.0 if k % 25 == 24 else 0.002
+        x = model.x_ref + spread * rng.standard_normal(n)
+        off = np.full(m, offset * np.sin(0.1 * k))
+        a = fast.solve(x, elapsed=elapsed, action_offset=off)
+        b = ref.solve(x, elapsed=elapsed, action_offset=off)
+        assert a.status == b.status and a.iterations == b.iterations, k
+        np.testing.assert_allclose(a.U, b.U, rtol=1e-9, atol=1e-12, err_msg=f"tick {k}")
+        np.testing.assert_allclose(a.X, b.X, rtol=1e-9, atol=1e-12, err_msg=f"tick {k}")
+        sa, sb = fast._sense, ref._sense
+        assert (sa is None) == (sb is None) and (sa is None or np.array_equal(sa, sb)), k
+    assert taken["interior"] > 50 and taken["daqp"] > 0, taken
+
+
+def test_interior_solution_is_the_unconstrained_minimiser() -> None:
+    """Independent check: ``H U = −f`` and the bound test, against NumPy's solve, on a
+    QP whose minimiser is inside its bounds and on one with a bound moved across it."""
+    from ipcontrol.policies.rhc.condensed import interior_solution
+
+    if not COMPILED:
+        pytest.skip("numba not installed")
+    model = _model(4, 1, seed=5)
+    opts = RHCOptions(horizon=8, state_weight=(1.0, 2.0, 1.0, 0.5), action_weight=3.0, action_bound=0.5)
+    rhc = RecedingHorizonController(model, opts)
+    qp = rhc._qp
+    assert qp is not None
+    L = np.linalg.cholesky(qp.H)
+    x0 = model.x_ref + 0.001
+    up, off = np.array([0.01]), np.array([0.002])
+    U = interior_solution(qp, L, x0, up, off)
+    want = np.linalg.solve(qp.H, -qp.linear_term(x0, up))
+    assert U is not None
+    np.testing.assert_allclose(U, want, rtol=1e-10, atol=1e-14)
+    i = int(np.argmax(np.abs(want)))
+    bound = abs(want[i]) - 1e-6 - (off[0] if want[i] > 0 else -off[0])
+    tight = dataclasses.replace(qp, u_hi=np.full_like(qp.u_hi, bound), u_lo=np.full_like(qp.u_lo, -bound))
+    assert interior_solution(tight, L, x0, up, off) is None
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -228,6 +303,7 @@ def test_numpy_path_without_numba_is_the_old_code_bit_for_bit(monkeypatch: pytes
 
     monkeypatch.setattr(condensed, "_plan_kernel", None)
     monkeypatch.setattr(condensed, "_cost_kernel", None)
+    monkeypatch.setattr(condensed, "_interior_kernel", None)
     model = _model(6, 1, seed=3)
     opts = RHCOptions(horizon=12, state_weight=(1.0, 2.0, 3.0, 1.0, 0.5, 0.2), action_weight=5.0, action_bound=0.1)
     new, old = RecedingHorizonController(model, opts), _OldFixedPath(model, opts)

@@ -429,6 +429,89 @@ def fixed_plan(
     return U, X, float(J)
 
 
+def _interior_loops(
+    L: Any,
+    L_x: Any,
+    L_u: Any,
+    f_0: Any,
+    x0: Any,
+    u_prev: Any,
+    u_lo: Any,
+    u_hi: Any,
+    offset: Any,
+    G_s: Any,
+    Phi_s: Any,
+    lo_0: Any,
+    hi_0: Any,
+    U: Any,
+) -> bool:
+    """The unconstrained minimiser ``U = −H⁻¹ f`` of the condensed QP (``L``: the lower
+    Cholesky factor of ``H``; ``f = L_x x_0 + L_u u_prev + f_0``) into ``U``, and whether
+    it lies strictly inside every bound: ``u_lo + d < U < u_hi + d`` (``d`` = ``offset``
+    per node) and ``lo_0 − Φ_s x_0 < G_s U < hi_0 − Φ_s x_0``.  A convex QP whose
+    unconstrained minimiser is feasible has it as its solution, with no active
+    constraint (:meth:`CondensedQP.interior_solution`)."""
+    nU = U.shape[0]
+    n = x0.shape[0]
+    m = offset.shape[0]
+    mu = u_prev.shape[0]
+    y = np.empty(nU)
+    for i in range(nU):  # forward: L y = −f
+        s = 0.0
+        for c in range(n):
+            s += L_x[i, c] * x0[c]
+        for c in range(mu):
+            s += L_u[i, c] * u_prev[c]
+        t = -(s + f_0[i])
+        for k in range(i):
+            t -= L[i, k] * y[k]
+        y[i] = t / L[i, i]
+    for i in range(nU - 1, -1, -1):  # backward: Lᵀ U = y
+        t = y[i]
+        for k in range(i + 1, nU):
+            t -= L[k, i] * U[k]
+        U[i] = t / L[i, i]
+    for i in range(nU):
+        d = offset[i % m]
+        if not (u_lo[i] + d < U[i] < u_hi[i] + d):
+            return False
+    for r in range(G_s.shape[0]):
+        shift = 0.0
+        for c in range(n):
+            shift += Phi_s[r, c] * x0[c]
+        g = 0.0
+        for c in range(nU):
+            g += G_s[r, c] * U[c]
+        if not (lo_0[r] - shift < g < hi_0[r] - shift):
+            return False
+    return True
+
+
+_interior_kernel: Any = _compiled.njit(_interior_loops) if _numba is not None else None
+
+
+def interior_solution(
+    qp: CondensedQP, chol: FloatArray, x0: FloatArray, u_prev: FloatArray, offset: FloatArray
+) -> FloatArray | None:
+    """The QP's solution when no constraint is active, else None (the caller then runs
+    the active-set solver).
+
+    ``chol``: the lower Cholesky factor of ``qp.H``; ``u_prev``: the previous action in
+    the QP's variable (``u_{−1} + d``); ``offset``: ``d`` (m,), which shifts the action
+    bounds as in :meth:`RecedingHorizonController.solve`.  The unconstrained minimiser
+    of a convex QP that satisfies every bound strictly is the QP's solution with every
+    multiplier zero, so daqp would return it too, to round-off (its own factorisation of
+    ``H``; ``tests/test_rhc_fast_paths.py``).  While balancing, ≈ 97 % of ticks have no
+    active bound.  One compiled call; None without numba."""
+    if _interior_kernel is None:  # pragma: no cover - numba missing
+        return None
+    U = np.empty(qp.H.shape[0])
+    inside = _interior_kernel(
+        chol, qp.L_x, qp.L_u, qp.f_0, x0, u_prev, qp.u_lo, qp.u_hi, offset, qp.G_s, qp.Phi_s, qp.lo_0, qp.hi_0, U
+    )
+    return U if inside else None
+
+
 def sum_condensed(qps: Sequence[CondensedQP]) -> CondensedQP:
     """The condensed QP of the *summed* cost of several models' horizons over one plan
     ``U`` (the scenario plan, :mod:`~ipcontrol.policies.rhc.scenario`).

@@ -32,6 +32,7 @@ from ipcontrol.policies.rhc.condensed import (
     cost_weights,
     fixed_plan,
     horizon_cost,
+    interior_solution,
     stack_cost,
     trajectory_cost_compiled,
 )
@@ -237,6 +238,11 @@ class RecedingHorizonController:
         self._n_simple = N * m
         self._w, self._wq = cost_weights(N, self.cost)
         self._shift_cache: dict[float, tuple[np.ndarray, np.ndarray, FloatArray, FloatArray]] = {}
+        self._chol: tuple[CondensedQP, FloatArray | None] | None = None
+        self.interior = True
+        """Skip daqp when the QP's unconstrained minimiser satisfies every bound strictly
+        (:func:`~ipcontrol.policies.rhc.condensed.interior_solution`; the same solution
+        to round-off); False: daqp on every call."""
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -421,7 +427,15 @@ class RecedingHorizonController:
         qp = self._qp
         assert qp is not None
         rows = self._n_simple + qp.G_s.shape[0]
-        U, flag, sense = self._qp_solve(qp, x0, self._shifted_sense(rows, elapsed))
+        chol = self._cholesky(qp) if self.interior else None
+        U: FloatArray | None = None
+        if chol is not None:
+            U = interior_solution(qp, chol, x0, self._u_applied + self._offset, self._offset)
+        sense: np.ndarray | None
+        if U is not None:  # no bound active: daqp would return this minimiser, every multiplier zero
+            flag, sense = 1, np.zeros(rows, dtype=np.int32)
+        else:
+            U, flag, sense = self._qp_solve(qp, x0, self._shifted_sense(rows, elapsed))
         if U is None:
             status = "infeasible_held" if flag == _DAQP_INFEASIBLE else "solver_failed_held"
             return self._held(x0, status, f"daqp exit flag {flag}", t0, 1)
@@ -440,6 +454,18 @@ class RecedingHorizonController:
         X[1:] = qp.states(x0, U).reshape(-1, self.n)
         Um = U.reshape(-1, self.m) - self._offset
         return self._accept(x0, X, Um, "optimal", 1, t0)
+
+    def _cholesky(self, qp: CondensedQP) -> FloatArray | None:
+        """The lower Cholesky factor of ``qp.H``, computed once per QP (the fixed model's
+        QP is replaced when the model is re-condensed); None if ``H`` is not positive
+        definite (daqp then solves every call)."""
+        if self._chol is None or self._chol[0] is not qp:
+            try:
+                L: FloatArray | None = np.linalg.cholesky(qp.H)
+            except np.linalg.LinAlgError:
+                L = None
+            self._chol = (qp, L)
+        return self._chol[1]
 
     def _solve_sqp(self, x0: FloatArray, t0: float) -> RHCSolution:
         opts = self.options
