@@ -193,20 +193,20 @@ def test_interior_fast_path_equals_daqp(
     n: int, m: int, state_bound: float | None, offset: float, elapsed: float | None, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """With no bound active the controller skips daqp (the unconstrained minimiser,
-    :func:`~ipcontrol.policies.rhc.condensed.interior_solution`): the same statuses and
+    :func:`~ipcontrol.policies.rhc.condensed.interior_plan`): the same statuses and
     active sets as daqp on every call, the plan equal to round-off; both branches are
     taken (states near the reference: no bound active; far off: bounds bind)."""
     from ipcontrol.policies.rhc import controller as ctl
 
     taken = {"interior": 0, "daqp": 0}
-    real = ctl.interior_solution
+    real = ctl.interior_plan
 
-    def counted(*args: object) -> np.ndarray | None:
-        U = real(*args)  # type: ignore[arg-type]
-        taken["interior" if U is not None else "daqp"] += 1
-        return U
+    def counted(*args: object) -> tuple[np.ndarray, np.ndarray, float] | None:
+        plan = real(*args)  # type: ignore[arg-type]
+        taken["interior" if plan is not None else "daqp"] += 1
+        return plan
 
-    monkeypatch.setattr(ctl, "interior_solution", counted)
+    monkeypatch.setattr(ctl, "interior_plan", counted)
     model = _model(n, m, seed=n * 10 + m)
     q = tuple(float(x) for x in np.linspace(1.0, 4.0, n))
     opts = RHCOptions(
@@ -304,6 +304,7 @@ def test_numpy_path_without_numba_is_the_old_code_bit_for_bit(monkeypatch: pytes
     monkeypatch.setattr(condensed, "_plan_kernel", None)
     monkeypatch.setattr(condensed, "_cost_kernel", None)
     monkeypatch.setattr(condensed, "_interior_kernel", None)
+    monkeypatch.setattr(condensed, "_interior_plan_kernel", None)
     model = _model(6, 1, seed=3)
     opts = RHCOptions(horizon=12, state_weight=(1.0, 2.0, 3.0, 1.0, 0.5, 0.2), action_weight=5.0, action_bound=0.1)
     new, old = RecedingHorizonController(model, opts), _OldFixedPath(model, opts)

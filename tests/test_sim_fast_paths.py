@@ -20,7 +20,7 @@ import pytest
 from ipcontrol.sim import Push, TrialConfig, run_trial
 from ipcontrol.sim.config import SignalNoise
 from ipcontrol.sim.failures import foot_status
-from ipcontrol.sim.plant import Plant
+from ipcontrol.sim.plant import Disturbances, Plant
 from ipcontrol.sim.sensors import SensorSuite, _rotate_quat
 from ipcontrol.world import World
 
@@ -319,3 +319,27 @@ def test_noise_blocks_continue_the_stream_across_blocks() -> None:
         np.testing.assert_array_equal(a.joint_vel, b.joint_vel)
         np.testing.assert_array_equal(a.imu_quat, b.imu_quat)
         np.testing.assert_array_equal(a.foot_force, b.foot_force)
+
+
+def test_disturbances_skip_rewriting_unchanged_forces() -> None:
+    """State-independent forces (the umbilical, pushes at the centre of mass) are left in
+    ``xfrc_applied`` while the same pushes are active: bit for bit the forces of a
+    rewrite at every call, across push starts and ends and a second data."""
+    world = World.load("bongo", "ideal")
+    pushes = (Push("roller", 50.0, 0.010, 0.020), Push("pelvis", -30.0, 0.020, 0.005, axis="y"))
+    fast = Disturbances(world, pushes, 12.0)
+    ref = Disturbances(world, pushes, 12.0)
+    ref._state_dependent = True  # the reference rewrites at every call
+    assert not fast._state_dependent
+    da, db, dr = world.new_data(), world.new_data(), world.new_data()
+    skipped = 0
+    for k in range(80):
+        t = 0.0005 * k
+        data = da if k % 7 else db  # another data is written afresh
+        before = data.xfrc_applied.copy()
+        fast.apply(data, t)
+        ref.apply(dr, t)
+        skipped += int(np.array_equal(before, data.xfrc_applied) and fast._written is not None)
+        np.testing.assert_array_equal(data.xfrc_applied, dr.xfrc_applied, err_msg=f"t = {t}")
+    assert skipped > 40
+    assert Disturbances(world, (Push("pelvis", 1.0, 0.0, 1.0, offset_m=0.1),), 0.0)._state_dependent

@@ -40,6 +40,10 @@ class Disturbances:
         self._hold_from: dict[int, float] = {}  # the plank's angle when each hand took hold
         self.hold_force_n = 0.0
         """The hands' total vertical force at the last :meth:`apply` [N] (for the trace)."""
+        # forces that depend on the state (holds, off-centre pushes) are recomputed at
+        # every call; otherwise the forces only change when the set of active pushes does
+        self._state_dependent = bool(holds) or any(p.offset_m for p in pushes)
+        self._written: tuple[int, tuple[bool, ...]] | None = None  # (id(data), active pushes) last written
 
     @staticmethod
     def hold_target(hold: Hold, time: float, angle_at_start: float) -> float:
@@ -66,7 +70,17 @@ class Disturbances:
             self.hold_force_n += fz
 
     def apply(self, data: mujoco.MjData, time: float) -> None:
-        """Write the forces active at ``time`` [s] into ``data.xfrc_applied``."""
+        """Write the forces active at ``time`` [s] into ``data.xfrc_applied``.
+
+        ``xfrc_applied`` belongs to this object: when the forces do not depend on the
+        state and the same pushes are active as at the last call on the same data, the
+        array already holds these values and is left as it is (the same values bit for
+        bit; ``tests/test_sim_fast_paths.py``)."""
+        if not self._state_dependent:
+            key = (id(data), tuple(p.start_s <= time < p.start_s + p.duration_s for _, p, _ in self._pushes))
+            if key == self._written:
+                return
+            self._written = key
         xfrc = data.xfrc_applied
         xfrc[:] = 0.0
         xfrc[self._pelvis, 0] += self._umbilical
@@ -166,7 +180,7 @@ class Plant:
         next :meth:`refresh` recomputes them at the new state (MuJoCo's sensors do not
         feed back into the dynamics), ≈ 2 µs less per sub-step."""
         d, m = self.data, self.model
-        np.clip(torque, self._lo, self._hi, out=d.ctrl)
+        np.minimum(np.maximum(torque, self._lo, out=d.ctrl), self._hi, out=d.ctrl)  # np.clip's values
         first = 0
         if self._integrate is not None and self._refreshed is not None and self._unchanged_since_refresh():
             first = 1

@@ -512,6 +512,105 @@ def interior_solution(
     return U if inside else None
 
 
+def _interior_plan_loops(
+    L: Any,
+    qp_L_x: Any,
+    qp_L_u: Any,
+    qp_f_0: Any,
+    x0: Any,
+    u_prev_v: Any,
+    u_lo: Any,
+    u_hi: Any,
+    offset: Any,
+    G_s: Any,
+    Phi_s: Any,
+    lo_0: Any,
+    hi_0: Any,
+    Phi: Any,
+    G: Any,
+    d: Any,
+    bound: Any,
+    u_prev: Any,
+    Q: Any,
+    R: Any,
+    xt: Any,
+    w: Any,
+    wq: Any,
+    srw: float,
+    arw: float,
+    U_qp: Any,
+    X: Any,
+    U: Any,
+) -> Any:
+    """:func:`_interior_loops` and, when its minimiser is inside the bounds,
+    :func:`_plan_loops` on it -- the two kernels of :func:`interior_solution` and
+    :func:`fixed_plan` in one compiled call.  Returns ``(inside, J)`` (J = 0 when not
+    inside: the caller then runs daqp)."""
+    inside = _interior_kernel(L, qp_L_x, qp_L_u, qp_f_0, x0, u_prev_v, u_lo, u_hi, offset, G_s, Phi_s, lo_0, hi_0, U_qp)
+    if not inside:
+        return False, 0.0
+    J = _plan_kernel(U_qp, x0, Phi, G, d, offset, bound, u_prev, Q, R, xt, w, wq, srw, arw, X, U)
+    return True, J
+
+
+_interior_plan_kernel: Any = _compiled.njit(_interior_plan_loops) if _numba is not None else None
+
+
+def interior_plan(
+    qp: CondensedQP,
+    chol: FloatArray,
+    x0: FloatArray,
+    offset: FloatArray,
+    u_prev: FloatArray,
+    cost: CostSpec,
+    w: FloatArray,
+    wq: FloatArray,
+) -> tuple[FloatArray, FloatArray, float] | None:
+    """``fixed_plan(qp, interior_solution(qp, chol, x0, u_prev + offset, offset), ...)``
+    in one compiled call: the plan ``(U, X, J)`` of the QP's unconstrained minimiser
+    when no bound is active (the same kernels, so the same values), else None (also
+    without numba)."""
+    if _interior_plan_kernel is None:  # pragma: no cover - numba missing
+        return None
+    m = offset.shape[0]
+    n_u = qp.H.shape[0]
+    U_qp = np.empty(n_u)
+    X = np.empty((n_u // m + 1, x0.shape[0]))
+    U = np.empty((n_u // m, m))
+    p = qp.prediction
+    inside, J = _interior_plan_kernel(
+        chol,
+        qp.L_x,
+        qp.L_u,
+        qp.f_0,
+        x0,
+        u_prev + offset,
+        qp.u_lo,
+        qp.u_hi,
+        offset,
+        qp.G_s,
+        qp.Phi_s,
+        qp.lo_0,
+        qp.hi_0,
+        p.Phi,
+        p.G,
+        p.d,
+        cost.action_bound,
+        u_prev,
+        cost.Q,
+        cost.R,
+        cost.x_target,
+        w,
+        wq,
+        float(cost.state_rate_weight),
+        float(cost.action_rate_weight),
+        U_qp,
+        X,
+        U,
+    )
+    return (U, X, float(J)) if inside else None
+
+
 def sum_condensed(qps: Sequence[CondensedQP]) -> CondensedQP:
     """The condensed QP of the *summed* cost of several models' horizons over one plan
     ``U`` (the scenario plan, :mod:`~ipcontrol.policies.rhc.scenario`).

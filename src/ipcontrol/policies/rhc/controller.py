@@ -32,7 +32,7 @@ from ipcontrol.policies.rhc.condensed import (
     cost_weights,
     fixed_plan,
     horizon_cost,
-    interior_solution,
+    interior_plan,
     stack_cost,
     trajectory_cost_compiled,
 )
@@ -241,8 +241,8 @@ class RecedingHorizonController:
         self._chol: tuple[CondensedQP, FloatArray | None] | None = None
         self.interior = True
         """Skip daqp when the QP's unconstrained minimiser satisfies every bound strictly
-        (:func:`~ipcontrol.policies.rhc.condensed.interior_solution`; the same solution
-        to round-off); False: daqp on every call."""
+        (:func:`~ipcontrol.policies.rhc.condensed.interior_plan`; the same solution to
+        round-off); False: daqp on every call."""
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -428,14 +428,18 @@ class RecedingHorizonController:
         assert qp is not None
         rows = self._n_simple + qp.G_s.shape[0]
         chol = self._cholesky(qp) if self.interior else None
-        U: FloatArray | None = None
-        if chol is not None:
-            U = interior_solution(qp, chol, x0, self._u_applied + self._offset, self._offset)
-        sense: np.ndarray | None
-        if U is not None:  # no bound active: daqp would return this minimiser, every multiplier zero
-            flag, sense = 1, np.zeros(rows, dtype=np.int32)
-        else:
-            U, flag, sense = self._qp_solve(qp, x0, self._shifted_sense(rows, elapsed))
+        if chol is not None:  # no bound active: daqp would return this minimiser, every multiplier zero
+            fast = interior_plan(qp, chol, x0, self._offset, self._pending_uprev, self.cost, self._w, self._wq)
+            if fast is not None:
+                Uc, Xc, cost = fast
+                self._sense = np.zeros(rows, dtype=np.int32)
+                self._U = Uc
+                self._has_plan = True
+                self._u_applied = Uc[0].copy()
+                sol = RHCSolution(Uc[0].copy(), Uc, Xc, "optimal", 1, (time.perf_counter() - t0) * 1e6, cost)
+                self.last = sol
+                return sol
+        U, flag, sense = self._qp_solve(qp, x0, self._shifted_sense(rows, elapsed))
         if U is None:
             status = "infeasible_held" if flag == _DAQP_INFEASIBLE else "solver_failed_held"
             return self._held(x0, status, f"daqp exit flag {flag}", t0, 1)
