@@ -264,3 +264,28 @@ def test_closed_loop_is_offset_free_with_an_input_disturbance(seed: int) -> None
     ok2, x2 = _closed_loop_input(False, seed)
     print("CoM bias only:", ok2, x2)
     assert not ok2 or abs(x2[COM]) > 2e-3, x2
+
+
+@pytest.mark.parametrize("input_disturbance", [False, True])
+def test_compiled_steady_update_equals_the_numpy_matvecs(input_disturbance: bool) -> None:
+    """The steady-state update as one compiled call against the NumPy mat-vecs it
+    replaces: equal to round-off over 3000 ticks (through the transient's end at 2 s),
+    fed the same measurements and commands."""
+    from ipcontrol.policies.rhc import observer as obs
+
+    if obs._steady_kernel is None:
+        pytest.skip("numba not installed")
+    fast, ref = (_input_observer() if input_disturbance else _observer() for _ in range(2))
+    ref.compiled = False
+    rng = np.random.default_rng(4)
+    x = np.zeros(6)
+    steady = 0
+    for _ in range(3000):
+        y, u = x + rng.standard_normal(6) * MEAS, 0.01 * rng.standard_normal(1)
+        a, b = fast.update(y, u), ref.update(y, u)
+        np.testing.assert_allclose(a.x, b.x, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(a.d, b.d, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(a.d_u, b.d_u, rtol=1e-12, atol=1e-15)
+        steady += int(fast._k >= len(fast.gains))
+        x = 0.999 * x + 0.001 * rng.standard_normal(6)
+    assert steady > 900  # the compiled branch ran

@@ -30,10 +30,35 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sl
 
+from ipcontrol import _compiled
 from ipcontrol.errors import InvalidValue
 from ipcontrol.policies.rhc.model import NodeModel
 
 FloatArray = np.ndarray
+
+
+def _steady_loops(
+    M: FloatArray, N: FloatArray, K: FloatArray, c: FloatArray, z: FloatArray, u: FloatArray, dy: FloatArray
+) -> FloatArray:
+    """``M z + N u + K Δy + c`` written out (compiled by numba): the steady-state update
+    of :meth:`BiasObserver.update` in one call instead of four mat-vecs and three sums."""
+    na = z.shape[0]
+    out = np.empty(na)
+    for i in range(na):
+        s = 0.0
+        for j in range(na):
+            s += M[i, j] * z[j]
+        t = 0.0
+        for j in range(u.shape[0]):
+            t += N[i, j] * u[j]
+        r = 0.0
+        for j in range(dy.shape[0]):
+            r += K[i, j] * dy[j]
+        out[i] = s + t + r + c[i]
+    return out
+
+
+_steady_kernel = _compiled.njit_or_none(_steady_loops)
 
 
 @dataclass(frozen=True)
@@ -245,6 +270,9 @@ class BiasObserver:
         self.bias_time_s = -dt / math.log(rho)
         self._z: FloatArray | None = None
         self._k = 0
+        self.compiled = True
+        """Run the steady-state update as one compiled call (numba; equal to the NumPy
+        mat-vecs to round-off, ``tests/test_rhc_observer.py``); False: NumPy."""
 
     def reset(self) -> None:
         self._z = None
@@ -267,7 +295,11 @@ class BiasObserver:
                 return self._step(z)
             z = np.zeros(self._H.shape[1])  # the prior: x = x_ref, d = 0 (spreads: initial_std)
         elif self._k >= len(self.gains):  # steady state: z' = M z + N u + K Δy + c
-            z = self._M @ self._z + self._N @ np.asarray(u_prev, dtype=float) + self.K @ dy + self._c
+            u = np.asarray(u_prev, dtype=float)
+            if _steady_kernel is not None and self.compiled:  # the same sum, to round-off
+                z = _steady_kernel(self._M, self._N, self.K, self._c, self._z, u, dy)
+            else:
+                z = self._M @ self._z + self._N @ u + self.K @ dy + self._c
             self._z = z
             return self._step(z)
         else:
