@@ -108,3 +108,24 @@ def test_closed_form_velocities_equal_least_squares(task: str) -> None:
         b = general.estimate(meas, EstimatedState(0.0, np.zeros(world.nq), np.zeros(world.nv), None))
         np.testing.assert_array_equal(a.qpos, b.qpos)
         np.testing.assert_allclose(a.qvel, b.qvel, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_a_feature_that_is_not_finite_is_named(bad: float) -> None:
+    """The finiteness check (compiled when numba is there) names the bad feature."""
+    from ipcontrol.errors import InvalidValue
+    from ipcontrol.models.features import Feature
+    from ipcontrol.world import World
+
+    world = World.load("bongo", "ideal")
+    table = builtin_features(world)
+    broken = Feature("broken", lambda c: bad, "m", "always bad")
+    fmap = FeatureMap(world, [table["roller.x"], broken])
+    data = world.new_data()
+    data.qpos[:] = world.stance_qpos()
+    mujoco.mj_forward(world.model, data)
+    ctx = FeatureContext(world, data, computed=True)
+    with pytest.raises(InvalidValue, match="broken"):
+        fmap.evaluate(ctx, data.qpos, data.qvel)
+    ok = FeatureMap(world, [table["roller.x"]])
+    assert np.isfinite(ok.evaluate(ctx, data.qpos, data.qvel)).all()

@@ -22,6 +22,7 @@ own with :meth:`Feature.position` (its rate comes with it)::
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -29,6 +30,7 @@ from typing import Protocol
 import mujoco
 import numpy as np
 
+from ipcontrol import _compiled
 from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.systems.base import FloatArray, SystemState
 from ipcontrol.systems.fingerprint import combine
@@ -113,16 +115,30 @@ def _prop_values(world: World, data: mujoco.MjData, ids: tuple[int, int, int]) -
     if not world.has_board:
         return 0.0, 0.0, 0.0, 0.0
     _, board, roller = ids
-    bmat = data.xmat[board].reshape(3, 3)
-    angle = float(np.arctan2(-bmat[2, 0], bmat[0, 0]))
-    vel = np.zeros(6)
-    mujoco.mj_objectVelocity(world.model, data, mujoco.mjtObj.mjOBJ_BODY, board, vel, 0)
+    bmat = data.xmat[board]  # row-major 3 x 3: [6] = R[2, 0], [0] = R[0, 0]
+    angle = float(np.arctan2(-bmat[6], bmat[0]))
+    vel = np.empty(6)
+    mujoco.mj_objectVelocity(world.model, data, _OBJ_BODY, board, vel, 0)
     rate = float(vel[1])
     if not world.has_roller:
         return angle, rate, 0.0, 0.0
-    roller_x = float(data.xpos[roller][0])
-    mujoco.mj_objectVelocity(world.model, data, mujoco.mjtObj.mjOBJ_BODY, roller, vel, 0)
+    roller_x = float(data.xpos[roller, 0])
+    mujoco.mj_objectVelocity(world.model, data, _OBJ_BODY, roller, vel, 0)
     return angle, rate, roller_x, float(vel[3])
+
+
+_OBJ_BODY = mujoco.mjtObj.mjOBJ_BODY
+
+
+def _all_finite_loops(x: FloatArray) -> bool:
+    """``np.isfinite(x).all()`` for a 1-D array, as one compiled call."""
+    for i in range(x.shape[0]):  # noqa: SIM110 - a loop numba compiles
+        if not math.isfinite(x[i]):
+            return False
+    return True
+
+
+_all_finite = _compiled.njit_or_none(_all_finite_loops)
 
 
 FeatureFunction = Callable[[FeatureContext], float]
@@ -368,7 +384,7 @@ class FeatureMap:
                 out[i] = self._directional(f.rate_of, qpos, qvel)
             else:  # pragma: no cover - constructor contract
                 raise InvalidValue(f"feature {f.name!r} has neither a function nor a position function")
-        if not np.isfinite(out).all():
+        if not (_all_finite(out) if _all_finite is not None else np.isfinite(out).all()):
             bad = [n for n, v in zip(self.names, out, strict=True) if not np.isfinite(v)]
             raise InvalidValue(f"feature(s) {', '.join(bad)} are not finite at this state")
         return out
