@@ -72,7 +72,7 @@ class _ReferenceEstimator(KinematicEstimator):
         # 1) orientation: torso orientation = pelvis orientation * trunk rotation
         #    (kinematics with the pelvis at the origin, unrotated)
         mujoco.mj_kinematics(m, d)
-        trunk, inv, pelvis = self._quats
+        trunk, inv, pelvis = np.zeros((3, 4))  # the estimator's scratch rows of the time
         trunk[:] = self._torso_xquat  # torso orientation relative to pelvis
         mujoco.mju_negQuat(inv, trunk)
         mujoco.mju_mulQuat(pelvis, meas.imu_quat, inv)

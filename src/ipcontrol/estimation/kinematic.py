@@ -174,13 +174,13 @@ class KinematicEstimator:
             for side, sid in world.sole_sites.items()
         ]
         self._flat = np.zeros(9)
-        self._quats = np.zeros((3, 4))
+        self._inv_trunk = np.zeros(4)
         self._pelvis = int(m.jnt_bodyid[m.joint("root").id])
         self._closed_form = self._free_root_blocks()
         # persistent views of the per-tick inputs and outputs on the kinematics' MjData
         # (MjData's attributes make a new array wrapper on every access)
         d = self.data
-        self._qpos, self._qvel = d.qpos, d.qvel
+        self._qpos, self._qvel = self.kinematics.qpos, self.kinematics.qvel
         self._torso_xquat = d.xquat[self._torso]
         self._torso_xmat = d.xmat[self._torso].reshape(3, 3)
         self._pelvis_xmat = d.xmat[self._pelvis].reshape(3, 3)
@@ -195,6 +195,7 @@ class KinematicEstimator:
         rq, rv = self._root_q, self._root_v
         self._root_pos, self._root_quat = slice(rq, rq + 3), slice(rq + 3, rq + 7)
         self._lin, self._ang = slice(rv, rv + 3), slice(rv + 3, rv + 6)
+        self._qpos_root_quat = self._qpos[self._root_quat]
         self._has_board, self._has_roller = bool(world.has_board), bool(world.has_roller)
         self._alpha_rate = 2 * np.pi * self._cutoff
         # the compiled steps' operands: the sole sites, their stance positions on the
@@ -289,14 +290,13 @@ class KinematicEstimator:
         x, xd, th, thd = self._prop(meas)
         w.set_prop_coordinates(qpos, qvel, x, xd, th, thd)
         # 1) orientation: torso orientation = pelvis orientation * trunk rotation
-        #    (kinematics with the pelvis at the origin, unrotated)
+        #    (kinematics with the pelvis at the origin, unrotated: the torso's ``xquat``
+        #    is the trunk rotation; the pelvis orientation is built in place in ``qpos``)
         mujoco.mj_kinematics(m, d)
-        trunk, inv, pelvis = self._quats
-        trunk[:] = self._torso_xquat  # torso orientation relative to pelvis
-        mujoco.mju_negQuat(inv, trunk)
+        inv, pelvis = self._inv_trunk, self._qpos_root_quat
+        mujoco.mju_negQuat(inv, self._torso_xquat)
         mujoco.mju_mulQuat(pelvis, meas.imu_quat, inv)
         mujoco.mju_normalize4(pelvis)
-        qpos[self._root_quat] = pelvis
         # 2) position: soles where the stance put them on their (estimated) support
         mujoco.mj_kinematics(m, d)
         hp, hm = self._support_xpos, self._support_xmat

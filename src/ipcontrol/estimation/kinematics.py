@@ -46,6 +46,8 @@ class StateKinematics:
         world, model: the model.
         data: the ``MjData`` holding the kinematics (read-only for consumers).
         stage: what is computed (``"velocity"``: see the module docstring).
+        qpos, qvel: persistent views of ``data.qpos`` and ``data.qvel`` (MjData's
+            attributes make a new array wrapper on every access).
     """
 
     stage = STAGE_VELOCITY
@@ -54,6 +56,7 @@ class StateKinematics:
         self.world = world
         self.model = world.model
         self.data = mujoco.MjData(world.model)
+        self.qpos, self.qvel = self.data.qpos, self.data.qvel
         self._qpos_key: bytes | None = None
         self._qvel_key: bytes | None = None
 
@@ -72,14 +75,16 @@ class StateKinematics:
         """Complete a computation whose positions are already on :attr:`data`.
 
         For a producer that ran ``mj_kinematics`` and ``mj_comPos`` itself at
-        ``data.qpos`` (the estimator's last pass): sets ``qvel``, computes the
-        velocities and stamps the state; returns ``self``."""
+        ``data.qpos`` (the estimator's last pass): sets ``qvel`` (nothing to copy
+        when ``qvel`` is :attr:`qvel` itself, as the estimator passes it), computes
+        the velocities and stamps the state; returns ``self``."""
         m, d = self.model, self.data
-        d.qvel[:] = qvel
+        if qvel is not self.qvel:
+            self.qvel[:] = qvel
         mujoco.mj_comVel(m, d)
         mujoco.mj_subtreeVel(m, d)
-        self._qpos_key = d.qpos.tobytes()
-        self._qvel_key = d.qvel.tobytes()
+        self._qpos_key = self.qpos.tobytes()
+        self._qvel_key = self.qvel.tobytes()
         return self
 
     def invalidate(self) -> None:

@@ -197,8 +197,110 @@ def _plate_loops(sd: Any, fa: int, ta: int, rot: Any, p: Any, o: Any, out: Any) 
 
 _plate_kernel: Any = _compiled.njit(_plate_loops) if _numba is not None else None
 
+
+def _noise_rotation_loops(std: Any, z: Any, z0: Any, out: Any) -> bool:
+    """The white-noise rotations of the orientation groups in one call: row ``g`` of
+    ``out`` (groups, 4) is the quaternion of the rotation vector ``std[g]·z[z0[g]:z0[g]
+    + 3]`` (rows where ``std[g]`` is zero are not written).  The arithmetic of
+    :meth:`SensorSuite._quat`'s NumPy code and ``mju_axisAngle2Quat`` (its C source
+    written out: ``cos``/``sin`` of half the angle, the axis times the sine) in their
+    order, the angle's ``rotvec·rotvec`` a ``np.dot`` (the BLAS routine of NumPy's
+    ``dot``): the same values bit for bit (``tests/test_trial_fast_session5_a.py``).
+    False when an angle is exactly zero (the caller then takes the NumPy path)."""
+    for g in range(std.shape[0]):
+        if std[g] == 0.0:
+            continue
+        rotvec = std[g] * z[z0[g] : z0[g] + 3]
+        angle = math.sqrt(np.dot(rotvec, rotvec))
+        if angle == 0.0:
+            return False
+        s = math.sin(angle * 0.5)
+        out[g, 0] = math.cos(angle * 0.5)
+        out[g, 1] = (rotvec[0] / angle) * s
+        out[g, 2] = (rotvec[1] / angle) * s
+        out[g, 3] = (rotvec[2] / angle) * s
+    return True
+
+
+_noise_rotation_kernel: Any = _compiled.njit(_noise_rotation_loops) if _numba is not None else None
+
+
+def _tick_loops(
+    sd: Any,
+    plate: Any,
+    plate_xmat: Any,
+    plate_xpos: Any,
+    plate_origin: Any,
+    hold: Any,
+    time: float,
+    period: float,
+    truth: Any,
+    sensor_idx: Any,
+    imu_idx: Any,
+    soles: Any,
+    site_xmat: Any,
+    weight: Any,
+    scale: Any,
+    bias: Any,
+    noisy: Any,
+    draw: Any,
+    std: Any,
+    z: Any,
+    zero_offsets: Any,
+    starts: Any,
+    out: Any,
+    ff: Any,
+    fm: Any,
+    quat_std: Any,
+    quat_z0: Any,
+    quat_rot: Any,
+) -> bool:
+    """:meth:`SensorSuite.read`'s compiled arithmetic in one call, in its order: the
+    true plate load and CoP into ``truth`` (:func:`_plate_loops`; zeros where
+    ``plate`` = (force address, torque address) is (-1, -1): no plate), the plate's
+    zero-order hold ``hold`` = (next sample time, load, CoP x, CoP y) -- the NumPy
+    path's ``_plate_next`` and ``_plate_hold``, the same comparison and sum --, then
+    :func:`_read_loops` and :func:`_noise_rotation_loops` (returns its flag)."""
+    if plate[0] >= 0:
+        _plate_kernel(sd, plate[0], plate[1], plate_xmat, plate_xpos, plate_origin, truth)
+    else:
+        truth[0] = 0.0
+        truth[1] = 0.0
+        truth[2] = 0.0
+    if time + 1e-12 >= hold[0]:
+        hold[1] = truth[0]
+        hold[2] = truth[1]
+        hold[3] = truth[2]
+        hold[0] += period
+    _read_kernel(
+        sd,
+        sensor_idx,
+        imu_idx,
+        soles,
+        site_xmat,
+        weight,
+        scale,
+        bias,
+        noisy,
+        draw,
+        std,
+        z,
+        zero_offsets,
+        starts,
+        hold[1],
+        hold[2],
+        hold[3],
+        out,
+        ff,
+        fm,
+    )
+    return _noise_rotation_kernel(quat_std, z, quat_z0, quat_rot)  # type: ignore[no-any-return]
+
+
+_tick_kernel: Any = _compiled.njit(_tick_loops) if _numba is not None else None
+
 COMPILED: bool = _read_kernel is not None
-"""Whether :meth:`SensorSuite.read` uses its compiled kernel (numba installed)."""
+"""Whether :meth:`SensorSuite.read` uses its compiled kernels (numba installed)."""
 
 
 class _Channel:
@@ -222,13 +324,14 @@ class _Channel:
 class _DataViews:
     """Views of the arrays of one ``MjData`` that the sensors read each tick."""
 
-    def __init__(self, data: mujoco.MjData, sole_sites: list[int], plate_site: int) -> None:
+    def __init__(self, data: mujoco.MjData, sole_sites: list[int], plate_site: int, quats: list[slice]) -> None:
         self.data = data
         self.sensordata = data.sensordata
         self.site_xmat = data.site_xmat
         self.sole_xmat = [data.site_xmat[s].reshape(3, 3) for s in sole_sites]
         self.plate_xmat = data.site_xmat[plate_site].reshape(3, 3) if plate_site >= 0 else np.eye(3)
         self.plate_xpos = data.site_xpos[plate_site] if plate_site >= 0 else np.zeros(3)
+        self.quats = [self.sensordata[sl] for sl in quats]
 
 
 class SensorSuite:
@@ -239,8 +342,10 @@ class SensorSuite:
         config: trial configuration (signal imperfections, zero offsets).
         rng: the trial's generator for sensor draws.
         compiled: do the per-tick arithmetic in one numba kernel when numba is
-            installed (:func:`_read_loops`; the same numbers as the NumPy path, bit
-            for bit: ``tests/test_sensors_kernel.py``).
+            installed (:func:`_tick_loops`: the plate, :func:`_read_loops` and the
+            orientations' noise rotations; the same numbers as the NumPy path, bit
+            for bit: ``tests/test_sensors_kernel.py``,
+            ``tests/test_trial_fast_session5_a.py``).
     """
 
     def __init__(self, world: World, config: TrialConfig, rng: np.random.Generator, compiled: bool = True) -> None:
@@ -264,7 +369,12 @@ class SensorSuite:
         self._plate_period = 1.0 / P.FORCE_PLATE_RATE_HZ
         self._plate_next = 0.0
         self._plate_hold = (0.0, np.zeros(2))
-        self._plate_out = np.zeros(3)  # the compiled true_plate's output
+        # the compiled path's plate: force and torque addresses ((-1, -1): no plate) and
+        # its zero-order hold (next sample time, load, CoP x, CoP y) (:func:`_tick_loops`)
+        self._k_plate = np.array(
+            [self._plate[0].start, self._plate[1].start] if self._plate else [-1, -1], dtype=np.intp
+        )
+        self._k_plate_hold = np.zeros(4)
 
         def ticks(name: str) -> int:
             return round(config.signal(name).delay_ms * 1e-3 / self.dt)
@@ -382,6 +492,19 @@ class SensorSuite:
                 mujoco.mju_axisAngle2Quat(dq, rotvec / angle, angle)
             self._quat_bias[g] = dq
         self._quat_scratch = np.zeros(4)
+        # the noise rotations' kernel inputs (:func:`_noise_rotation_loops`) and, per
+        # orientation group, its bias rotation and delay line
+        quats = ["imu_orientation"] + (["board_orientation"] if self._board is not None else [])
+        self._quat_slices = [self._imu[0]] + ([self._board[0]] if self._board is not None else [])
+        self._k_quat_std = np.array([float(self._quat_noise[g].noise_std or 0.0) for g in quats])
+        self._k_quat_z0 = np.array(
+            [self._quat_draws[g].start if g in self._quat_draws else 0 for g in quats], dtype=np.intp
+        )
+        self._k_quat_rot = np.zeros((len(quats), 4))
+        self._quat_steps = [
+            (self._quat_bias[g], self._k_quat_rot[i] if self._k_quat_std[i] else None, self._quat_buffers[g])
+            for i, g in enumerate(quats)
+        ]
 
     NOISE_BLOCK_TICKS = 256
     """Ticks of white noise drawn per ``standard_normal`` call.  The generator fills a
@@ -419,7 +542,7 @@ class SensorSuite:
         ``data``; MjData's attributes make a new array wrapper on every access)."""
         v = self._data_views
         if v is None or v.data is not data:
-            v = self._data_views = _DataViews(data, self._sole_sites, self._plate_site)
+            v = self._data_views = _DataViews(data, self._sole_sites, self._plate_site, self._quat_slices)
         return v
 
     def true_plate(self, data: mujoco.MjData) -> tuple[float, np.ndarray]:
@@ -457,29 +580,20 @@ class SensorSuite:
         sl = self._slices
         z = self._draws() if self._n_draws else None
         time = float(data.time)
+        rotations = False
         if self.compiled:
-            ff, fm = np.empty((2, 3)), np.empty((2, 3))
-            if self._plate is not None:
-                pk = self._plate_out
-                _plate_kernel(
-                    sd,
-                    self._plate[0].start,
-                    self._plate[1].start,
-                    views.plate_xmat,
-                    views.plate_xpos,
-                    self._plate_origin,
-                    pk,
-                )
-                plate = (float(pk[0]), pk[1:].copy())
-            else:
-                plate = (0.0, np.zeros(2))
-            if time + 1e-12 >= self._plate_next:
-                self._plate_hold = plate
-                self._plate_next += self._plate_period
-            fz, cop = self._plate_hold
+            ff, fm, truth = np.empty((2, 3)), np.empty((2, 3)), np.empty(3)
             out = np.empty(self._width)
-            _read_kernel(
+            rotations = _tick_kernel(
                 sd,
+                self._k_plate,
+                views.plate_xmat,
+                views.plate_xpos,
+                self._plate_origin,
+                self._k_plate_hold,
+                time,
+                self._plate_period,
+                truth,
                 self._k_sensor_idx,
                 self._k_imu_idx,
                 self._k_soles,
@@ -493,14 +607,14 @@ class SensorSuite:
                 self._k_no_draws if z is None else z,
                 self.zero_offsets,
                 self._k_starts,
-                float(fz),
-                float(cop[0]),
-                float(cop[1]),
                 out,
                 ff,
                 fm,
+                self._k_quat_std,
+                self._k_quat_z0,
+                self._k_quat_rot,
             )
-            self.last_truth = TrueLoads(time, ff, fm, plate[0], plate[1])
+            self.last_truth = TrueLoads(time, ff, fm, float(truth[0]), truth[1:])
         else:
             ff, fm = self.true_foot_wrenches(data)
             plate = self.true_plate(data)
@@ -523,13 +637,8 @@ class SensorSuite:
         groups = {g: out[s] for g, s in sl.items()}
         for g in self._delayed:
             groups[g] = self._ch[g].delayed(groups[g])
-        qa = self._imu[0]
-        imu_quat = self._quat("imu_orientation", sd[qa], z)
-        if self._board is not None:
-            board_gyro = groups["board_gyro"]
-            board_quat = self._quat("board_orientation", sd[self._board[0]], z)
-        else:
-            board_gyro, board_quat = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
+        imu_quat, board_quat = self._orientations(views, z, rotations)
+        board_gyro = groups["board_gyro"] if self._board is not None else np.zeros(3)
         return Measurement(
             time=time,
             joint_pos=groups["joint_pos"],
@@ -545,6 +654,38 @@ class SensorSuite:
             plate_force_z=float(groups["plate_force"][0]),
             plate_cop=groups["plate_cop"],
         )
+
+    def _orientations(self, views: _DataViews, z: np.ndarray | None, rotations: bool) -> tuple[np.ndarray, np.ndarray]:
+        """The IMU's and the plank's orientations (identity without a plank) with
+        their errors, a new array per group every tick: with ``rotations`` (the
+        compiled path: :func:`_tick_loops` put the tick's noise rotations in
+        ``_k_quat_rot``), MuJoCo's ``mju_mulQuat`` with them here (the operations of
+        :meth:`_quat`, so the same values bit for bit); else :meth:`_quat` per group."""
+        if not rotations:
+            sd = views.sensordata
+            imu_quat = self._quat("imu_orientation", sd[self._imu[0]], z)
+            if self._board is None:
+                return imu_quat, np.array([1.0, 0.0, 0.0, 0.0])
+            return imu_quat, self._quat("board_orientation", sd[self._board[0]], z)
+        out = []
+        for quat, (dq, noise, buf) in zip(views.quats, self._quat_steps, strict=True):
+            q = quat
+            if dq is not None:
+                q = np.empty(4)
+                mujoco.mju_mulQuat(q, dq, quat)
+            if noise is not None:
+                rotated = np.empty(4)
+                mujoco.mju_mulQuat(rotated, noise, q)
+                q = rotated
+            elif dq is None:
+                q = quat.copy()
+            if buf.maxlen != 1:
+                buf.append(q)
+                q = buf[0]
+            out.append(q)
+        if self._board is None:
+            return out[0], np.array([1.0, 0.0, 0.0, 0.0])
+        return out[0], out[1]
 
     def _quat(self, group: str, quat: np.ndarray, draws: np.ndarray | None = None) -> np.ndarray:
         """``quat`` with the group's bias and noise rotations (:func:`_rotate_quat`'s

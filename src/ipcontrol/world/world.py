@@ -90,6 +90,9 @@ class World:
             for j in ("roller_x", "roller_spin", "board_tilt", "board_slide", "roller_free", "board_free")
             if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) >= 0
         }
+        # the ideal bongo-board's four (qpos, dof) addresses, in set_prop_coordinates' order
+        planar = ("roller_x", "roller_spin", "board_tilt", "board_slide")
+        self._planar_prop = tuple(self._prop_joints[j] for j in planar) if set(planar) <= set(self._prop_joints) else ()
 
     def _stance_soles(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Each sole site's pose in its support body's frame at the stance."""
@@ -286,14 +289,11 @@ class World:
         x, xd, th, thd = roller_x, roller_xdot, board_angle, board_rate
         s, sd = x - R * th, xd - R * thd
         if self.plant == "ideal":
-            for name, q, v in (
-                ("roller_x", x, xd),
-                ("roller_spin", x / R, xd / R),
-                ("board_tilt", th, thd),
-                ("board_slide", s, sd),
-            ):
-                qa, da = pj[name]
-                qpos[qa], qvel[da] = q, v
+            (qx, dx), (qs, ds), (qt, dt), (ql, dl) = self._planar_prop
+            qpos[qx], qvel[dx] = x, xd
+            qpos[qs], qvel[ds] = x / R, xd / R
+            qpos[qt], qvel[dt] = th, thd
+            qpos[ql], qvel[dl] = s, sd
             return
         t = np.array([np.cos(th), 0.0, -np.sin(th)])
         n = np.array([np.sin(th), 0.0, np.cos(th)])
