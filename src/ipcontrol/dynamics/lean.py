@@ -52,6 +52,7 @@ if TYPE_CHECKING:
 FloatArray = NDArray[np.float64]
 
 _numba: Any = _compiled._numba
+_F64 = np.dtype(np.float64)
 
 
 def _moving_support_rows(J: Any, Js: Any, Jd: Any, Jds: Any, v: Any, rows: Any) -> Any:
@@ -70,8 +71,16 @@ def _moving_support_rows(J: Any, Js: Any, Jd: Any, Jds: Any, v: Any, rows: Any) 
     return Jc, jdot_v
 
 
+def _finite_state(q: Any, v: Any) -> bool:
+    """Whether ``qᵀq + vᵀv`` is finite (every entry finite and no overflow): the input
+    check of :meth:`LeanDynamics.state`, one compiled call when numba is installed
+    (a check only: no value computed here leaves it)."""
+    return math.isfinite(float(q @ q) + float(v @ v))
+
+
 if _numba is not None:  # pragma: no branch
     _moving_support_rows = _compiled.njit(_moving_support_rows)
+    _finite_state = _compiled.njit(_finite_state)
 
 
 class LeanState(NamedTuple):
@@ -153,11 +162,13 @@ class LeanState(NamedTuple):
     def mass_solve(self, rows: FloatArray) -> FloatArray:
         """``M⁻¹ x`` for each row ``x`` of ``rows`` (k x nv, or one vector (nv,)) with
         MuJoCo's sparse factorization of this tick's M (``mj_solveM``)."""
-        src = self.source
-        if src.tick != self.tick or self.kinematics is not None:
+        src, kin = self.source, self.kinematics
+        if src.tick != self.tick or (kin is not None and kin.stamp is not self.stamp):
             self.require_current()
         d = src.data if self.mjdata is None else self.mjdata
-        if rows.ndim == 2 and rows.flags.c_contiguous and rows.dtype == np.float64:
+        # the fast path: a C-contiguous native float64 matrix (``is``: NumPy's float64
+        # dtype singleton; any other dtype object takes the converting path below)
+        if rows.ndim == 2 and rows.dtype is _F64 and rows.flags.c_contiguous:
             out = np.empty(rows.shape)
             mujoco.mj_solveM(src.model, d, out, rows)
             return out
@@ -211,14 +222,16 @@ class LeanDynamics:
         d = self.data
         self._qpos, self._qvel = d.qpos, d.qvel
         self._bias, self._passive = d.qfrc_bias, d.qfrc_passive
-        self._site_xpos, self._site_xmat = d.site_xpos, d.site_xmat
+        self._site_xpos, self._site_xmat = d.site_xpos, d.site_xmat.reshape(-1, 3, 3)
         self._qshape, self._vshape, self._mshape = (m.nq,), (m.nv,), (m.nv, m.nv)
         self._J = self._const_rows.copy()
         self._Jd = np.zeros_like(self._J)
         self._Js = np.zeros_like(self._J)
         self._Jds = np.zeros_like(self._J)
         self._sole_calls, self._support_calls = self._calls(d)
-        self._shared: tuple[mujoco.MjData, Any] | None = None  # the estimator's data and its views
+        # the estimator's data, and its views: the mj_jac/mj_jacDot arguments,
+        # qfrc_bias, qfrc_passive, site_xpos and site_xmat as (nsite, 3, 3)
+        self._shared: tuple[mujoco.MjData, Any, FloatArray, FloatArray, FloatArray, FloatArray] | None = None
         self._support_rows = [r for _body, _site, support, r in self._feet if support != 0]
         self._support_rows_arr = np.array(self._support_rows, dtype=np.int64)
         # mj_passive alone reproduces qfrc_passive when no passive force depends on the
@@ -285,7 +298,7 @@ class LeanDynamics:
         v = np.array(qvel, dtype=float)
         if q.shape != self._qshape or v.shape != self._vshape:
             raise InvalidValue(f"expected qpos {self._qshape} and qvel {self._vshape}, got {q.shape}, {v.shape}")
-        if not math.isfinite(float(q @ q) + float(v @ v)):
+        if not _finite_state(q, v):
             raise InvalidValue("qpos and qvel must be finite")
         self.tick += 1
         if kinematics is not None and self._lean_stages and kinematics.matches(m, q, v):
@@ -320,8 +333,8 @@ class LeanDynamics:
             self._passive.copy(),
             J,
             jdot_v,
-            self._site_xpos[self._sites],
-            self._site_xmat[self._sites].reshape(-1, 3, 3),
+            self._site_xpos.take(self._sites, 0),
+            self._site_xmat.take(self._sites, 0),
             self.foot_rows,
             self.tick,
             self,
@@ -330,15 +343,23 @@ class LeanDynamics:
     def _state_shared(self, q: FloatArray, v: FloatArray, time: float, kin: StateKinematics) -> LeanState:
         """:meth:`state` on the estimator's data (its kinematics already at ``(q, v)``)."""
         m, d = self.model, kin.data
-        if self._shared is None or self._shared[0] is not d:
-            self._shared = (d, self._calls(d))
-        sole_calls, support_calls = self._shared[1]
+        shared = self._shared
+        if shared is None or shared[0] is not d:
+            shared = self._shared = (
+                d,
+                self._calls(d),
+                d.qfrc_bias,
+                d.qfrc_passive,
+                d.site_xpos,
+                d.site_xmat.reshape(-1, 3, 3),
+            )
+        _d, (sole_calls, support_calls), d_bias, d_passive, site_xpos, site_xmat = shared
         mujoco.mj_crb(m, d)
         mujoco.mj_factorM(m, d)
         mujoco.mj_passive(m, d)
         bias = np.empty(self._vshape)
         mujoco.mj_rne(m, d, 0, bias)
-        d.qfrc_bias[:] = bias
+        d_bias[:] = bias
         M = np.empty(self._mshape)
         mujoco.mj_fullM(m, d, M)
         if self._generic:
@@ -352,11 +373,11 @@ class LeanDynamics:
             v,
             M,
             bias,
-            d.qfrc_passive.copy(),
+            d_passive.copy(),
             J,
             jdot_v,
-            d.site_xpos[self._sites],
-            d.site_xmat[self._sites].reshape(-1, 3, 3),
+            site_xpos.take(self._sites, 0),
+            site_xmat.take(self._sites, 0),
             self.foot_rows,
             self.tick,
             self,

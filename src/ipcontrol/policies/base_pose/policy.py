@@ -289,6 +289,7 @@ class BasePosePolicy:
         self._aq: slice | NDArray[np.int_] = (
             slice(int(aq[0]), int(aq[0]) + aq.size) if np.array_equal(aq, np.arange(aq[0], aq[0] + aq.size)) else aq
         )
+        self._q_ref_aq = self.q_ref[self._aq]  # the reference joints (a view for contiguous joints)
         self._ad = self.gravity._a_sel
         self._gains_for: FeedbackGains | None = None
         self._nkp = -self.gains.kp
@@ -497,7 +498,7 @@ class BasePosePolicy:
             self._aq.start,
             q_des,
             u_disp,
-            self.q_ref[self._aq],
+            self._q_ref_aq,
             ls.qvel,
             corr,
             self._nkp,
@@ -668,7 +669,7 @@ class BasePosePolicy:
             if res.status == "fallback":
                 self._fallbacks += 1
                 self._int["fallbacks"] = float(self._fallbacks)
-        if not math.isfinite(float(tau @ tau)):
+        if not math.isfinite(tau.dot(tau)):
             return self._fallback("non-finite torques")
         self._last_tau = tau
         return tau
