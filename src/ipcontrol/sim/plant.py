@@ -77,7 +77,10 @@ class Disturbances:
         array already holds these values and is left as it is (the same values bit for
         bit; ``tests/test_sim_fast_paths.py``)."""
         if not self._state_dependent:
-            key = (id(data), tuple(p.start_s <= time < p.start_s + p.duration_s for _, p, _ in self._pushes))
+            active = (
+                tuple(p.start_s <= time < p.start_s + p.duration_s for _, p, _ in self._pushes) if self._pushes else ()
+            )
+            key = (id(data), active)
             if key == self._written:
                 return
             self._written = key
@@ -152,6 +155,7 @@ class Plant:
         self._integrate = _integrator(self.model)
         self._refreshed: tuple[float, bytes, bytes, int] | None = None
         self._warnings = self.data.warning.number  # a live view of MuJoCo's warning counters
+        self._qpos, self._qvel = self.data.qpos, self.data.qvel  # live views, made once
 
     def _reset_count(self) -> int:
         """MuJoCo's count of bad-state resets (``mj_checkPos``/``mj_checkVel`` warnings)."""
@@ -164,7 +168,7 @@ class Plant:
         d = self.data
         self.disturbances.apply(d, float(d.time))
         mujoco.mj_forward(self.model, d)
-        self._refreshed = (float(d.time), d.qpos.tobytes(), d.qvel.tobytes(), self._reset_count())
+        self._refreshed = (float(d.time), self._qpos.tobytes(), self._qvel.tobytes(), self._reset_count())
 
     def step(self, torque: np.ndarray) -> None:
         """Apply joint torques [N·m] (clipped to the actuator limits) for one control
@@ -211,7 +215,7 @@ class Plant:
         assert self._refreshed is not None
         d = self.data
         t, q, v, _ = self._refreshed
-        return float(d.time) == t and d.qpos.tobytes() == q and d.qvel.tobytes() == v
+        return float(d.time) == t and self._qpos.tobytes() == q and self._qvel.tobytes() == v
 
     def unstable(self) -> bool:
         """Whether MuJoCo flagged a numerical problem during the last steps."""

@@ -275,6 +275,7 @@ def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
     at = np.array([sl[g].start for g in ("q", "v", "tau", "qpos", "com", "push")], dtype=np.int64)
     com, qpos, qvel = d.subtree_com[pelvis], d.qpos, d.qvel  # live views
     tick_ns = np.zeros(n_ticks + 1)
+    tau_shape = (plant_world.nu,)
     failure: str | None = None
     failure_time: float | None = None
     bar = tqdm(
@@ -298,7 +299,7 @@ def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
             state.qpos[:], state.qvel[:] = d.qpos, d.qvel
         tau = np.asarray(controller.compute(state), dtype=float)
         tick_ns[k] = _time.perf_counter_ns() - t0
-        if tau.shape != (plant_world.nu,):
+        if tau.shape != tau_shape:
             raise SimulationError(f"controller {config.controller!r} returned torques of shape {tau.shape}")
         truth = sensors.last_truth
         assert truth is not None
