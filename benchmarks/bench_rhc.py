@@ -11,7 +11,9 @@ built here.  Closed loop: the plant is the node model itself plus seeded process
 are active on part of the calls.  Cases: horizon 10 and 17; 1 and 2 actions; warm (shifted
 active set) and cold (reset before every call); with and without state bounds; and the SQP
 path (a callable model, 3 iterations at most) to show the per-iteration cost of
-re-condensing.
+re-condensing; and, as the reference, the warm-started linear cases with daqp on every
+call (``interior=False``: without the interior fast path, which skips daqp when no bound
+is active; ``calls_without_daqp`` counts the calls that took it).
 
 Run: ``.venv/bin/python benchmarks/bench_rhc.py`` (writes ``benchmarks/results/rhc.json``;
 about half a minute).  Single-threaded BLAS.
@@ -47,7 +49,9 @@ B1 = np.array([[0.057224214479945336], [-0.04954248534855786], [0.75121717375136
 B2 = np.hstack([B1, np.array([[0.043], [0.057], [0.60], [0.75]])])
 
 
-def run_case(horizon: int, m: int, warm: bool, bounded: bool, sqp: bool, calls: int, warmup: int) -> dict[str, Any]:
+def run_case(
+    horizon: int, m: int, warm: bool, bounded: bool, sqp: bool, calls: int, warmup: int, interior: bool = True
+) -> dict[str, Any]:
     B = B1 if m == 1 else B2
     model = NodeModel(A, B, np.zeros(4), np.zeros(4))
     opts = RHCOptions(
@@ -58,11 +62,14 @@ def run_case(horizon: int, m: int, warm: bool, bounded: bool, sqp: bool, calls: 
         max_iterations=3,
     )
     ctrl = RecedingHorizonController((lambda x, u: model) if sqp else model, opts, np.zeros(4), n_state=4, n_action=m)
+    ctrl.interior = interior
     rng = np.random.default_rng(0)
     noise = np.array([0.002, 0.002, 0.005, 0.005])
     x = np.zeros(4)
     times, statuses, iters, n_sat = [], {}, [], 0
     for i in range(warmup + calls):
+        if i == warmup:
+            skipped0 = ctrl.interior_solves
         if not warm:
             ctrl.reset()
         t0 = time.perf_counter()
@@ -89,6 +96,8 @@ def run_case(horizon: int, m: int, warm: bool, bounded: bool, sqp: bool, calls: 
         "mean_iterations": float(np.mean(iters)),
         "calls_with_saturated_plan": n_sat,
         "statuses": statuses,
+        "interior_path": interior,
+        "calls_without_daqp": ctrl.interior_solves - skipped0,
     }
 
 
@@ -104,12 +113,16 @@ def main() -> None:
             for bounded in (False, True):
                 for warm in (True, False):
                     results.append(run_case(horizon, m, warm, bounded, False, args.calls, args.warmup))
+                # the reference: daqp on every call (no interior fast path)
+                results.append(run_case(horizon, m, True, bounded, False, args.calls, args.warmup, interior=False))
         results.append(run_case(horizon, 1, True, True, True, args.calls // 4, args.warmup // 4))
     for r in results:
         print(
             f"N={r['horizon']:2d} m={r['actions']} bounds={r['state_bounds']!s:5} warm={r['warm_start']!s:5} "
-            f"{r['model']:15} median {r['median_us']:7.1f} µs  p99 {r['p99_us']:7.1f} µs  "
-            f"it {r['mean_iterations']:.2f}  sat {r['calls_with_saturated_plan']}  {r['statuses']}"
+            f"{r['model']:15} {'interior' if r['interior_path'] else 'daqp only':9} "
+            f"median {r['median_us']:7.1f} µs  p99 {r['p99_us']:7.1f} µs  "
+            f"it {r['mean_iterations']:.2f}  sat {r['calls_with_saturated_plan']}  "
+            f"no daqp {r['calls_without_daqp']}  {r['statuses']}"
         )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"machine": machine_info(), "goal_median_us": 200.0, "results": results}, indent=1))

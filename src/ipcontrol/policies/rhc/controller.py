@@ -243,6 +243,8 @@ class RecedingHorizonController:
         """Skip daqp when the QP's unconstrained minimiser satisfies every bound strictly
         (:func:`~ipcontrol.policies.rhc.condensed.interior_plan`; the same solution to
         round-off); False: daqp on every call."""
+        self.interior_solves = 0
+        """How many solves took that path (kept across :meth:`reset`)."""
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -432,6 +434,7 @@ class RecedingHorizonController:
             fast = interior_plan(qp, chol, x0, self._offset, self._pending_uprev, self.cost, self._w, self._wq)
             if fast is not None:
                 Uc, Xc, cost = fast
+                self.interior_solves += 1
                 self._sense = np.zeros(rows, dtype=np.int32)
                 self._U = Uc
                 self._has_plan = True
