@@ -130,6 +130,18 @@ def _model(n: int, m: int, seed: int) -> NodeModel:
     return NodeModel(A, B, x_ref, x_ref + 0.01 * rng.standard_normal(n))
 
 
+def _options(n: int, state_bound: float | None) -> RHCOptions:
+    return RHCOptions(
+        horizon=10,
+        state_weight=tuple(float(x) for x in np.linspace(1.0, 4.0, n)),
+        action_weight=2.0,
+        action_rate_weight=0.3,
+        state_rate_weight=0.1,
+        state_bound=None if state_bound is None else (state_bound,) * n,
+        action_bound=0.2,
+    )
+
+
 CASES = [
     # (n, m, state bound, action offset, elapsed)
     (6, 1, None, 0.01, 0.001),  # the bongo controller's shape: every tick, offset-free
@@ -145,16 +157,7 @@ def test_fixed_path_equals_the_old_code(
     n: int, m: int, state_bound: float | None, offset: float, elapsed: float | None
 ) -> None:
     model = _model(n, m, seed=n * 10 + m)
-    q = tuple(float(x) for x in np.linspace(1.0, 4.0, n))
-    opts = RHCOptions(
-        horizon=10,
-        state_weight=q,
-        action_weight=2.0,
-        action_rate_weight=0.3,
-        state_rate_weight=0.1,
-        state_bound=None if state_bound is None else (state_bound,) * n,
-        action_bound=0.2,
-    )
+    opts = _options(n, state_bound)
     new = RecedingHorizonController(model, opts)
     new.interior = False  # daqp on every call (the interior fast path: the next test)
     old = _OldFixedPath(model, opts)
@@ -208,16 +211,7 @@ def test_interior_fast_path_equals_daqp(
 
     monkeypatch.setattr(ctl, "interior_plan", counted)
     model = _model(n, m, seed=n * 10 + m)
-    q = tuple(float(x) for x in np.linspace(1.0, 4.0, n))
-    opts = RHCOptions(
-        horizon=10,
-        state_weight=q,
-        action_weight=2.0,
-        action_rate_weight=0.3,
-        state_rate_weight=0.1,
-        state_bound=None if state_bound is None else (state_bound,) * n,
-        action_bound=0.2,
-    )
+    opts = _options(n, state_bound)
     fast, ref = RecedingHorizonController(model, opts), RecedingHorizonController(model, opts)
     ref.interior = False
     rng = np.random.default_rng(11)

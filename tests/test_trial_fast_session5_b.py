@@ -22,26 +22,13 @@ from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.estimation.kinematics import StateKinematics
 from ipcontrol.policies.base_pose import BasePolicyOptions, BasePosePolicy
 from ipcontrol.world import World
-from ipcontrol.world.worlds import PhysicsOptions, world_xml
+from test_lean_shared import FIELDS, _state, _world
 
 CASES = [("stand", "ideal", False), ("bongo", "ideal", True), ("bongo", "ideal", False)]
-FIELDS = ("qpos", "qvel", "mass_matrix", "bias", "passive", "jc", "jdot_v", "sole_pos", "sole_mat")
 
 
 def _bits(x: object) -> bytes:
     return np.asarray(x, dtype=np.float64).tobytes()
-
-
-def _world(task: str, plant: str, locked: bool) -> World:
-    return World(world_xml(task, plant, PhysicsOptions(board_locked=locked)))
-
-
-def _state(world: World, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    q = world.stance_qpos()
-    q[world.actuated_qpos] += 0.03 * rng.standard_normal(world.nu)
-    v = 0.1 * rng.standard_normal(world.nv)
-    return q, v
 
 
 def _reference_state_shared(
