@@ -438,20 +438,33 @@ def pose_features(world: World, basis: np.ndarray, q_ref: np.ndarray) -> tuple[F
     units) and its rate ``Uⱼᵀ q̇_j/|Uⱼ|²``.  Added to the fixed-body features, they give
     the task model the state of the base policy's pose response: a command changes
     the pose over ≈ 0.5 s, longer than one 0.2 s node, and a model without that state
-    predicts the second and later nodes of a held command 40-60 % short (measured)."""
+    predicts the second and later nodes of a held command 40-60 % short (measured).
+
+    The joints are read through a slice where their addresses are consecutive (a view:
+    the same values as the index array's copy) and the products are ``ndarray.dot``
+    (the BLAS dot that ``@`` calls for two vectors, with less dispatch): the numbers of
+    ``w @ (q[qa] − q0)``, ``w @ q̇[va]`` bit for bit (``tests/test_trial_fast_session5_c.py``)."""
     u = np.asarray(basis, dtype=float)[world.actuated_dofs, 0]
     w = u / float(u @ u)
-    qa = np.asarray(world.actuated_qpos)
-    va = np.asarray(world.actuated_dofs)
+    qa = _consecutive(np.asarray(world.actuated_qpos))
+    va = _consecutive(np.asarray(world.actuated_dofs))
     q0 = np.asarray(q_ref, dtype=float)[qa]
 
     def pos(ctx: FeatureContext) -> float:
-        return float(w @ (ctx.data.qpos[qa] - q0))
+        return float(w.dot(ctx.qpos[qa] - q0))
 
     def rate(ctx: FeatureContext) -> float:
-        return float(w @ ctx.data.qvel[va])
+        return float(w.dot(ctx.qvel[va]))
 
     return Feature.position("pose.board_tilt", pos, "cmd", "body pose along the board_tilt command axis", rate)
+
+
+def _consecutive(index: np.ndarray) -> slice | np.ndarray:
+    """``index`` as a slice when its entries are consecutive (indexing with it then gives
+    a view with the same values), else ``index`` itself."""
+    if index.ndim == 1 and index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
+        return slice(int(index[0]), int(index[0]) + index.size)
+    return index
 
 
 def mass_bias_factors(world: World, options: BongoOptions, delta: float | None = None) -> np.ndarray:
@@ -725,8 +738,11 @@ class TaskPolicy:
     def features(self, state: EstimatedState) -> np.ndarray:
         """x̂ = R(estimate) + CoM-estimate offset (unfiltered).  R reads the tick's
         shared kinematics (``state.kinematics``, computed by the estimator) when they
-        are those of this state, else computes them (:meth:`FeatureMap.at`)."""
-        return self.fmap.at(state) + self.offset
+        are those of this state, else computes them (:meth:`FeatureMap.at`).  The offset
+        is added in place: ``at`` returns a new array."""
+        x = self.fmap.at(state)
+        x += self.offset
+        return x
 
     def internal_state(self) -> np.ndarray:
         """The feature filter's state: part of this level's closed-loop state (Fig. 4.5)
@@ -738,27 +754,27 @@ class TaskPolicy:
 
     def compute(self, state: EstimatedState) -> np.ndarray:
         raw = self.features(state)
-        if self.observer is not None:
-            est = self.observer.update(raw, self.command)  # the command applied since the last tick
+        observer = self.observer
+        if observer is not None:
+            est = observer.update(raw, self.command)  # the command applied since the last tick
             self.x_hat, self.bias, self._started = est.x, float(est.d[0]), True
             if est.d_u.size:
                 self.input_disturbance = est.d_u
-        elif self._beta > 0:
-            if not self._started:
-                self.bias = 0.0
-            self.bias += self._beta * (float(raw[self._com]) - self.bias)
-            raw = raw.copy()
-            raw[self._com] -= self.bias
-        if self.observer is not None:
-            pass
-        elif not self._started:
-            self.x_hat, self._started = raw, True
         else:
-            self.x_hat = self.x_hat + self._alpha * (raw - self.x_hat)
+            if self._beta > 0:
+                if not self._started:
+                    self.bias = 0.0
+                self.bias += self._beta * (float(raw[self._com]) - self.bias)
+                raw = raw.copy()
+                raw[self._com] -= self.bias
+            if not self._started:
+                self.x_hat, self._started = raw, True
+            else:
+                self.x_hat = self.x_hat + self._alpha * (raw - self.x_hat)
         if self._tick % self.options.solve_every == 0:
-            off = self.input_disturbance if self.observer is not None and self.observer.n_input else None
-            self.solution = self.solver.solve(self.x_hat, elapsed=self._elapsed, action_offset=off)
-            self.command = np.asarray(self.solution.u0, dtype=float)
+            off = self.input_disturbance if observer is not None and observer.n_input else None
+            sol = self.solution = self.solver.solve(self.x_hat, elapsed=self._elapsed, action_offset=off)
+            self.command = np.asarray(sol.u0, dtype=float)
         if self.adapter is not None:
             self._adapt()
         self._tick += 1

@@ -222,10 +222,9 @@ class Cascade:
 
     def compute(self, state: EstimatedState) -> np.ndarray:
         """Torques for this tick: every level once, top-down."""
-        cmd = None
-        for i in range(len(self.policies) - 1, -1, -1):
-            p = self.policies[i]
-            if cmd is not None:
-                p.set_command(cmd)
+        policies = self.policies
+        cmd = policies[-1].compute(state)
+        for p in policies[-2::-1]:
+            p.set_command(cmd)
             cmd = p.compute(state)
         return np.asarray(cmd, dtype=float)

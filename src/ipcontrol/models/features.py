@@ -22,7 +22,6 @@ own with :meth:`Feature.position` (its rate comes with it)::
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -51,6 +50,7 @@ class FeatureContext:
 
     Attributes:
         world, model, data: the model and its data at the state.
+        qpos, qvel: ``data.qpos``, ``data.qvel`` (views, looked up once).
     """
 
     def __init__(
@@ -66,14 +66,34 @@ class FeatureContext:
         self.data = data
         self._ids = body_ids(world) if ids is None else ids
         self._pelvis = self._ids[0]
-        self._prop: tuple[float, float, float, float] | None = None
+        # views into ``data`` (MjData's arrays are its memory: they follow every new state)
+        self.qpos, self.qvel = data.qpos, data.qvel
+        self._com = data.subtree_com[self._pelvis]
+        self._com_vel = data.subtree_linvel[self._pelvis]
+        self._roller_pos = data.xpos[self._ids[2]] if world.has_roller else None
+        self._vel = np.empty(6)
+        self._board: tuple[float, float] | None = None
+        self._roller: tuple[float, float] | None = None
         if not computed:
-            m, d = self.model, data
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_comPos(m, d)
-            if velocities:
-                mujoco.mj_comVel(m, d)
-                mujoco.mj_subtreeVel(m, d)
+            self._compute(velocities)
+
+    def renew(self, velocities: bool = True, computed: bool = False) -> None:
+        """Make the context describe the state now on ``data`` (its ``qpos``, ``qvel``):
+        forget the values of the previous state (:meth:`prop`) and, unless ``computed``,
+        compute the kinematics as the constructor does.  The same context as a new
+        ``FeatureContext(world, data, velocities, computed)`` without building one (a
+        :class:`FeatureMap` keeps one per MjData it reads)."""
+        self._board = self._roller = None
+        if not computed:
+            self._compute(velocities)
+
+    def _compute(self, velocities: bool) -> None:
+        m, d = self.model, self.data
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        if velocities:
+            mujoco.mj_comVel(m, d)
+            mujoco.mj_subtreeVel(m, d)
 
     def body(self, name: str) -> int:
         """A body id by name or alias."""
@@ -81,13 +101,13 @@ class FeatureContext:
 
     @property
     def com(self) -> FloatArray:
-        """Humanoid centre of mass [m]."""
-        return np.asarray(self.data.subtree_com[self._pelvis])
+        """Humanoid centre of mass [m] (a view into ``data``)."""
+        return self._com
 
     @property
     def com_vel(self) -> FloatArray:
-        """Its velocity [m/s]."""
-        return np.asarray(self.data.subtree_linvel[self._pelvis])
+        """Its velocity [m/s] (a view into ``data``)."""
+        return self._com_vel
 
     def prop(self) -> tuple[float, float, float, float]:
         """(board angle, board rate, roller x, roller x rate), evaluated once per context.
@@ -95,9 +115,21 @@ class FeatureContext:
         The same numbers as :meth:`World.prop_state <ipcontrol.world.World.prop_state>`
         (the same expressions; ``tests/test_features_shared.py`` checks them bit for bit),
         without its geometry checks (lowest plank corner, roller position on the plank)."""
-        if self._prop is None:
-            self._prop = _prop_values(self.world, self.data, self._ids)
-        return self._prop
+        return (*self.board(), *self.roller())
+
+    def board(self) -> tuple[float, float]:
+        """(board angle, board rate): :meth:`prop`'s first two values (evaluated once per
+        context; zeros without a board)."""
+        if self._board is None:
+            self._board = _board_values(self.world, self.data, self._ids[1], self._vel)
+        return self._board
+
+    def roller(self) -> tuple[float, float]:
+        """(roller x, roller x rate): :meth:`prop`'s last two values (evaluated once per
+        context, without the board's; zeros without a board or a roller)."""
+        if self._roller is None:
+            self._roller = _roller_values(self.world, self.data, self._ids[2], self._roller_pos, self._vel)
+        return self._roller
 
 
 def body_ids(world: World) -> tuple[int, int, int]:
@@ -111,34 +143,28 @@ def body_ids(world: World) -> tuple[int, int, int]:
     )
 
 
-def _prop_values(world: World, data: mujoco.MjData, ids: tuple[int, int, int]) -> tuple[float, float, float, float]:
+def _board_values(world: World, data: mujoco.MjData, board: int, vel: FloatArray) -> tuple[float, float]:
+    """(board angle, board rate); ``vel``: a (6,) scratch buffer."""
     if not world.has_board:
-        return 0.0, 0.0, 0.0, 0.0
-    _, board, roller = ids
+        return 0.0, 0.0
     bmat = data.xmat[board]  # row-major 3 x 3: [6] = R[2, 0], [0] = R[0, 0]
     angle = float(np.arctan2(-bmat[6], bmat[0]))
-    vel = np.empty(6)
     mujoco.mj_objectVelocity(world.model, data, _OBJ_BODY, board, vel, 0)
-    rate = float(vel[1])
-    if not world.has_roller:
-        return angle, rate, 0.0, 0.0
-    roller_x = float(data.xpos[roller, 0])
+    return angle, float(vel[1])
+
+
+def _roller_values(
+    world: World, data: mujoco.MjData, roller: int, pos: FloatArray | None, vel: FloatArray
+) -> tuple[float, float]:
+    """(roller x, roller x rate); ``pos``: ``data.xpos[roller]``, ``vel``: a (6,) scratch buffer."""
+    if pos is None or not world.has_board:
+        return 0.0, 0.0
+    roller_x = float(pos[0])
     mujoco.mj_objectVelocity(world.model, data, _OBJ_BODY, roller, vel, 0)
-    return angle, rate, roller_x, float(vel[3])
+    return roller_x, float(vel[3])
 
 
 _OBJ_BODY = mujoco.mjtObj.mjOBJ_BODY
-
-
-def _all_finite_loops(x: FloatArray) -> bool:
-    """``np.isfinite(x).all()`` for a 1-D array, as one compiled call."""
-    for i in range(x.shape[0]):  # noqa: SIM110 - a loop numba compiles
-        if not math.isfinite(x[i]):
-            return False
-    return True
-
-
-_all_finite = _compiled.njit_or_none(_all_finite_loops)
 
 
 FeatureFunction = Callable[[FeatureContext], float]
@@ -227,18 +253,18 @@ def builtin_features(world: World) -> dict[str, Feature]:
         )
     if world.has_roller:
         out += Feature.position(
-            "roller.x", lambda c: c.prop()[2], "m", "roller axis, lateral", rate=lambda c: c.prop()[3]
+            "roller.x", lambda c: c.roller()[0], "m", "roller axis, lateral", rate=lambda c: c.roller()[1]
         )
         out += Feature.position(
             "com_rel_roller.x",
-            lambda c: float(c.com[0]) - c.prop()[2],
+            lambda c: float(c.com[0]) - c.roller()[0],
             "m",
             "lateral CoM relative to the roller",
-            rate=lambda c: float(c.com_vel[0]) - c.prop()[3],
+            rate=lambda c: float(c.com_vel[0]) - c.roller()[1],
         )
     if world.has_board:
         out += Feature.position(
-            "board.angle", lambda c: c.prop()[0], "rad", "plank tilt about world y", rate=lambda c: c.prop()[1]
+            "board.angle", lambda c: c.board()[0], "rad", "plank tilt about world y", rate=lambda c: c.board()[1]
         )
         out += Feature.position("pendulum.angle", _pendulum_angle, "rad", "lean of plank-centre→CoM from vertical")
     out += Feature.position("torso.inclination", _torso_inclination, "rad", "lateral lean of the torso")
@@ -335,10 +361,15 @@ class FeatureMap:
         self.world = world
         self.features = tuple(features)
         self.names = tuple(f.name for f in self.features)
+        self._calls = tuple((f.fn, f.rate_of) for f in self.features)
         self._data = mujoco.MjData(world.model)
         self._aux = mujoco.MjData(world.model)
         self._h = float(rate_step)
         self._ids = body_ids(world)
+        # one context per MjData read, renewed for each state (FeatureContext.renew)
+        self._own = FeatureContext(world, self._data, computed=True, ids=self._ids)
+        self._aux_ctx = FeatureContext(world, self._aux, computed=True, ids=self._ids)
+        self._shared: FeatureContext | None = None
 
     def __len__(self) -> int:
         return len(self.features)
@@ -347,10 +378,7 @@ class FeatureMap:
         return combine("features", *(f.digest() for f in self.features))
 
     def __call__(self, state: SystemState) -> FloatArray:
-        d = self._data
-        d.qpos[:] = state.qpos
-        d.qvel[:] = state.qvel
-        return self.evaluate(FeatureContext(self.world, d, ids=self._ids), state.qpos, state.qvel)
+        return self._evaluate_own(state.qpos, state.qvel)
 
     def at(self, state: _HasState) -> FloatArray:
         """R at ``state`` (anything with ``qpos`` and ``qvel``, e.g. an
@@ -361,12 +389,21 @@ class FeatureMap:
         ``fmap(state)``."""
         kin = getattr(state, "kinematics", None)
         if kin is not None and kin.matches(self.world.model, state.qpos, state.qvel):
-            ctx = FeatureContext(self.world, kin.data, computed=True, ids=self._ids)
+            ctx = self._shared
+            if ctx is None or ctx.data is not kin.data:
+                ctx = self._shared = FeatureContext(self.world, kin.data, computed=True, ids=self._ids)
+            else:
+                ctx.renew(computed=True)
             return self.evaluate(ctx, state.qpos, state.qvel)
+        return self._evaluate_own(state.qpos, state.qvel)
+
+    def _evaluate_own(self, qpos: FloatArray, qvel: FloatArray) -> FloatArray:
+        """R with the kinematics of ``(qpos, qvel)`` computed on the map's own data."""
         d = self._data
-        d.qpos[:] = state.qpos
-        d.qvel[:] = state.qvel
-        return self.evaluate(FeatureContext(self.world, d, ids=self._ids), state.qpos, state.qvel)
+        d.qpos[:] = qpos
+        d.qvel[:] = qvel
+        self._own.renew()
+        return self.evaluate(self._own, qpos, qvel)
 
     def evaluate(self, ctx: FeatureContext, qpos: FloatArray, qvel: FloatArray) -> FloatArray:
         """R from a context whose kinematics (and velocities) are computed at
@@ -376,26 +413,27 @@ class FeatureMap:
         Raises:
             InvalidValue: a feature is not finite at the state (the message names it).
         """
-        out = np.empty(len(self.features))
-        for i, f in enumerate(self.features):
-            if f.fn is not None:
-                out[i] = f.fn(ctx)
-            elif f.rate_of is not None:
-                out[i] = self._directional(f.rate_of, qpos, qvel)
+        out = np.empty(len(self._calls))
+        for i, (fn, rate_of) in enumerate(self._calls):
+            if fn is not None:
+                out[i] = fn(ctx)
+            elif rate_of is not None:
+                out[i] = self._directional(rate_of, qpos, qvel)
             else:  # pragma: no cover - constructor contract
-                raise InvalidValue(f"feature {f.name!r} has neither a function nor a position function")
-        if not (_all_finite(out) if _all_finite is not None else np.isfinite(out).all()):
+                raise InvalidValue(f"feature {self.names[i]!r} has neither a function nor a position function")
+        if not _compiled.all_finite(out):
             bad = [n for n, v in zip(self.names, out, strict=True) if not np.isfinite(v)]
             raise InvalidValue(f"feature(s) {', '.join(bad)} are not finite at this state")
         return out
 
     def _directional(self, fn: FeatureFunction, qpos: FloatArray, qvel: FloatArray) -> float:
-        m, a, h = self.world.model, self._aux, self._h
+        m, a, h, ctx = self.world.model, self._aux, self._h, self._aux_ctx
         vals = []
         for sign in (1.0, -1.0):
             a.qpos[:] = qpos
             mujoco.mj_integratePos(m, a.qpos, qvel, sign * h)
-            vals.append(fn(FeatureContext(self.world, a, velocities=False, ids=self._ids)))
+            ctx.renew(velocities=False)
+            vals.append(fn(ctx))
         return float((vals[0] - vals[1]) / (2 * h))
 
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ipcontrol import _compiled
 from ipcontrol.errors import InvalidValue
 from ipcontrol.policies.rhc.condensed import (
     CondensedQP,
@@ -125,6 +126,36 @@ class RHCSolution:
     @property
     def held(self) -> bool:
         return self.status.endswith("_held")
+
+    @classmethod
+    def _new(
+        cls,
+        u0: FloatArray,
+        U: FloatArray,
+        X: FloatArray,
+        status: str,
+        iterations: int,
+        solve_us: float,
+        cost: float,
+        message: str = "",
+    ) -> RHCSolution:
+        """``RHCSolution(u0, U, X, ...)`` -- an equal, equally frozen object -- with the
+        fields set in one dictionary update instead of the frozen dataclass's
+        ``object.__setattr__`` per field (the solver builds one per call;
+        ``tests/test_trial_fast_session5_c.py`` compares the two)."""
+        sol = object.__new__(cls)
+        sol.__dict__.update(
+            u0=u0, U=U, X=X, status=status, iterations=iterations, solve_us=solve_us, cost=cost, message=message
+        )
+        return sol
+
+
+def _as_vector(x: object) -> FloatArray:
+    """``np.asarray(x, dtype=float).reshape(-1)``; a 1-D float64 array is that already
+    (the same memory: ``reshape`` would give a view of it) and is returned as is."""
+    if type(x) is np.ndarray and x.dtype == np.float64 and x.ndim == 1:
+        return x
+    return np.asarray(x, dtype=float).reshape(-1)
 
 
 def _vector(value: float | Sequence[float], size: int, name: str) -> FloatArray:
@@ -239,6 +270,7 @@ class RecedingHorizonController:
         self._w, self._wq = cost_weights(N, self.cost)
         self._shift_cache: dict[float, tuple[np.ndarray, np.ndarray, FloatArray, FloatArray]] = {}
         self._chol: tuple[CondensedQP, FloatArray | None] | None = None
+        self._no_offset = np.zeros(self.m)  # the offset without ``action_offset`` (read only)
         self.interior = True
         """Skip daqp when the QP's unconstrained minimiser satisfies every bound strictly
         (:func:`~ipcontrol.policies.rhc.condensed.interior_plan`; the same solution to
@@ -366,7 +398,9 @@ class RecedingHorizonController:
         self._U = U
         self._sense = None
         self._u_applied = U[0].copy()
-        sol = RHCSolution(U[0].copy(), U, X, status, iterations, (time.perf_counter() - t0) * 1e6, float(cost), message)
+        sol = RHCSolution._new(
+            U[0].copy(), U, X, status, iterations, (time.perf_counter() - t0) * 1e6, float(cost), message
+        )
         self.last = sol
         return sol
 
@@ -382,7 +416,7 @@ class RecedingHorizonController:
             cost = trajectory_cost_compiled(X, U, self._pending_uprev, self._offset, self.cost, self._w, self._wq)
         else:  # pragma: no cover - every plan has the horizon's length
             cost = horizon_cost(x0, X[1:], U + self._offset, self._pending_uprev + self._offset, self.cost)
-        sol = RHCSolution(U[0].copy(), U, X, status, it, (time.perf_counter() - t0) * 1e6, cost, message)
+        sol = RHCSolution._new(U[0].copy(), U, X, status, it, (time.perf_counter() - t0) * 1e6, cost, message)
         self.last = sol
         return sol
 
@@ -408,12 +442,12 @@ class RecedingHorizonController:
         t0 = time.perf_counter()
         self._pending_plan = (self._U, self._has_plan, elapsed)
         self._pending_shift_value = None
-        self._pending_uprev = self._u_applied.copy()
-        x0 = np.asarray(x, dtype=float).reshape(-1)
-        if x0.shape != (self.n,) or not np.isfinite(x0).all():
+        self._pending_uprev = self._u_applied  # never written in place: every solve assigns a new array
+        x0 = _as_vector(x)
+        if x0.shape != (self.n,) or not _compiled.all_finite(x0):
             return self._held(x0, "solver_failed_held", f"bad state {x!r} (need {self.n} finite entries)", t0, 0)
-        off = np.zeros(self.m) if action_offset is None else np.asarray(action_offset, dtype=float).reshape(-1)
-        if off.shape != (self.m,) or not np.isfinite(off).all():
+        off = self._no_offset if action_offset is None else _as_vector(action_offset)
+        if off.shape != (self.m,) or not _compiled.all_finite(off):
             return self._held(x0, "solver_failed_held", f"bad action_offset {action_offset!r} (need {self.m})", t0, 0)
         if self._qp is None and np.any(off != 0):
             return self._held(x0, "solver_failed_held", "action_offset needs a fixed (linear) model", t0, 0)
@@ -439,7 +473,7 @@ class RecedingHorizonController:
                 self._U = Uc
                 self._has_plan = True
                 self._u_applied = Uc[0].copy()
-                sol = RHCSolution(Uc[0].copy(), Uc, Xc, "optimal", 1, (time.perf_counter() - t0) * 1e6, cost)
+                sol = RHCSolution._new(Uc[0].copy(), Uc, Xc, "optimal", 1, (time.perf_counter() - t0) * 1e6, cost)
                 self.last = sol
                 return sol
         U, flag, sense = self._qp_solve(qp, x0, self._shifted_sense(rows, elapsed))
@@ -453,7 +487,7 @@ class RecedingHorizonController:
             self._U = Uc
             self._has_plan = True
             self._u_applied = Uc[0].copy()
-            sol = RHCSolution(Uc[0].copy(), Uc, Xc, "optimal", 1, (time.perf_counter() - t0) * 1e6, cost)
+            sol = RHCSolution._new(Uc[0].copy(), Uc, Xc, "optimal", 1, (time.perf_counter() - t0) * 1e6, cost)
             self.last = sol
             return sol
         X = np.empty((U.shape[0] // self.m + 1, self.n))
