@@ -120,3 +120,17 @@ def test_controller_scope_plant_without_mass_error_is_the_cascade_task_model() -
     assert direct.features == cascade_model.features
     np.testing.assert_allclose(direct.A, cascade_model.A, atol=1e-6)
     np.testing.assert_allclose(direct.B, cascade_model.B, atol=1e-6)
+
+
+def test_roller_column_window_of_the_defaults() -> None:
+    """Item ``w``: the defaults' linear loop decays for the nominal column (f = 1) and
+    grows when the model's roller column is 20 % off either way -- the narrow window
+    (≈ 0.93-1.10) behind the mass-error failures (docs/rhc.md, "Session 5")."""
+    from ipcontrol.experiments.bongo import WINDOW_FACTORS, column_window
+
+    row = column_window("ideal", {"defaults": {}})["designs"]["defaults"]
+    g = dict(zip(WINDOW_FACTORS, row["growth_per_s"], strict=True))
+    assert g[1.0] < -0.2
+    assert g[0.8] > 0 and g[1.2] > 0
+    lo, hi = row["window"]
+    assert 0.85 < lo < 1.0 < hi < 1.15

@@ -49,7 +49,14 @@ Items (data-producing functions; plots are separate):
        the growth rate of the dominant mode per seed, for each design of
        :data:`SCREEN_DESIGNS`.
 
-Run ``python -m ipcontrol.experiments.bongo a|b|c|d|e|f|r [--plant ideal] [--jobs 2]``;
+``w``  the roller-column window of the linear screen (no simulation): the nominal task
+       model's ``roller.x`` entries in the CoM-relative rows scaled by ``f`` (0.80-1.20),
+       the RHC and observer designed on it, closed around the nominal model; per design
+       of :data:`WINDOW_DESIGNS`, the range of ``f`` with a decaying loop (growth < 0 and
+       < −0.1/s).  The mass draws' failures sit where the model's column is ≳ 8 % too
+       large (``f`` ≳ 1.08).
+
+Run ``python -m ipcontrol.experiments.bongo a|b|c|d|e|f|r|w [--plant ideal] [--jobs 2]``;
 results go to ``benchmarks/results/bongo_<item>_<plant>.json`` and figures to
 ``docs/figures/bongo_<item>_<plant>.png``.
 """
@@ -71,7 +78,7 @@ from ipcontrol.errors import InvalidChoice
 from ipcontrol.experiments.io import save_figure
 from ipcontrol.sim.config import Push, TrialConfig
 
-ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e", "f", "g", "m", "r")
+ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e", "f", "g", "m", "r", "w")
 MODEL_KINDS: tuple[str, ...] = ("linear", "relinearize", "library")
 PUSH = Push("roller", 50.0, 2.0, 0.2)
 GAIN_SCALES: tuple[tuple[str, float, float], ...] = (
@@ -120,6 +127,8 @@ C_DESIGNS: dict[str, dict[str, Any]] = {
         "scenario_epsilon": 0.08,
         "model_mass_direction": "benchmarks/results/bongo_mass_direction_ideal.json",
     },
+    # session 5: nodes at 0.1 s (17 nodes, 1.7 s): the screen's roller-column window widens
+    "node01": {"node_dt": 0.1, "horizon": 17},
     # ... held off for 2 s (10 nodes) after a rejected node: the push's swing left out
     "adapt_quiet": {
         "adapt_roller_column": "auto",
@@ -416,6 +425,67 @@ def robustness_screen(plant: str = "ideal") -> dict[str, Any]:
     return out
 
 
+WINDOW_DESIGNS: dict[str, dict[str, Any]] = {
+    "defaults": {},
+    "action weight 10": {"action_weight": 10.0},
+    "action weight 100": {"action_weight": 100.0},
+    "roller scale 1 cm": {"roller_scale": 0.01},
+    "roller scale 4 cm": {"roller_scale": 0.04},
+    "decay 1": {"decay": 1.0},
+    "horizon 17": {"horizon": 17},
+    "terminal weight 50": {"terminal_weight": 50.0},
+    "action-rate weight 1": {"action_rate_weight": 1.0},
+    "observer process x0.5": {"observer_process_scale": 0.5},
+    "observer bias walk 3 mm": {"observer_bias_noise": 0.003},
+    "nodes 0.3 s, 8": {"node_dt": 0.3, "horizon": 8},
+    "nodes 0.15 s, 16": {"node_dt": 0.15, "horizon": 16},
+    "nodes 0.1 s, 17 (design node01)": {"node_dt": 0.1, "horizon": 17},
+    "nodes 0.05 s, 34": {"node_dt": 0.05, "horizon": 34},
+}
+"""Designs of item ``w`` (controller options on top of the defaults)."""
+WINDOW_FACTORS: tuple[float, ...] = tuple(round(0.80 + 0.01 * i, 2) for i in range(41))
+
+
+def column_window(plant: str = "ideal", designs: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+    """Item ``w`` (module docstring); ``designs``: default :data:`WINDOW_DESIGNS`."""
+    from ipcontrol.cascade import bongo as cb
+    from ipcontrol.policies.rhc import NodeModel
+    from ipcontrol.policies.rhc.robustness import closed_loop_spectrum
+    from ipcontrol.world import World
+
+    world = World.load("bongo", plant)
+    nominal: dict[float, Any] = {}
+    out: dict[str, Any] = {"item": "w", "plant": plant, "factors": list(WINDOW_FACTORS), "designs": {}}
+    for name, design in (WINDOW_DESIGNS if designs is None else designs).items():
+        opts = cb.BongoOptions(**design)
+        if opts.node_dt not in nominal:  # the task model depends on the node interval only
+            nominal[opts.node_dt] = cb.BongoRHCController(world, cb.BongoOptions(node_dt=opts.node_dt)).model
+        m0 = nominal[opts.node_dt]
+        zero = np.zeros(m0.n_states)
+        true = cb._observer(m0, NodeModel(m0.A, m0.B, zero, zero), opts, 0.001)
+        col = m0.features.index("roller.x")
+        rows = [m0.features.index("com_rel_roller.x"), m0.features.index("com_rel_roller.x_rate")]
+        growth = []
+        for f in WINDOW_FACTORS:
+            A = m0.A.copy()
+            A[rows, col] *= f
+            nm = NodeModel(A, m0.B, zero, zero)
+            rhc = cb._solver(nm, opts, zero, cb.state_weights(m0, opts))
+            growth.append(closed_loop_spectrum(rhc, cb._observer(m0, nm, opts, 0.001), true.F, true.G).growth_per_s)
+
+        def span(limit: float, g: list[float] = growth) -> list[float] | None:
+            ok = [f for f, x in zip(WINDOW_FACTORS, g, strict=True) if x < limit]
+            return [min(ok), max(ok)] if ok else None
+
+        out["designs"][name] = {
+            "options": design,
+            "growth_per_s": growth,
+            "window": span(0.0),
+            "window_margin": span(-0.1),
+        }
+    return out
+
+
 def _run(job: tuple[str, TrialConfig]) -> dict[str, Any]:
     from ipcontrol.sim.runner import run_trial
 
@@ -580,6 +650,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{label}: spectral radius {rows['spectral_radius']:.3g}; "
                 f"peak speed {peak:.3g} ({worst[0]}); fallbacks {falls}"
             )
+        return 0
+    if args.item == "w":
+        res = column_window(args.plant)
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / f"bongo_w_{args.plant}.json").write_text(json.dumps(res, indent=1, default=float))
+        for name, row in res["designs"].items():
+            print(f"{name}: decaying for f in {row['window']}, faster than -0.1/s for f in {row['window_margin']}")
         return 0
     if args.item == "r":
         res = robustness_screen(args.plant)
