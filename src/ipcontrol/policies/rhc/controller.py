@@ -467,15 +467,9 @@ class RecedingHorizonController:
         if chol is not None:  # no bound active: daqp would return this minimiser, every multiplier zero
             fast = interior_plan(qp, chol, x0, self._offset, self._pending_uprev, self.cost, self._w, self._wq)
             if fast is not None:
-                Uc, Xc, cost = fast
                 self.interior_solves += 1
                 self._sense = np.zeros(rows, dtype=np.int32)
-                self._U = Uc
-                self._has_plan = True
-                self._u_applied = Uc[0].copy()
-                sol = RHCSolution._new(Uc[0].copy(), Uc, Xc, "optimal", 1, (time.perf_counter() - t0) * 1e6, cost)
-                self.last = sol
-                return sol
+                return self._planned(*fast, t0)
         U, flag, sense = self._qp_solve(qp, x0, self._shifted_sense(rows, elapsed))
         if U is None:
             status = "infeasible_held" if flag == _DAQP_INFEASIBLE else "solver_failed_held"
@@ -483,18 +477,21 @@ class RecedingHorizonController:
         self._sense = sense
         plan = fixed_plan(qp, U, x0, self._offset, self._pending_uprev, self.cost, self._w, self._wq)
         if plan is not None:  # compiled: the same plan, its prediction and cost to round-off
-            Uc, Xc, cost = plan
-            self._U = Uc
-            self._has_plan = True
-            self._u_applied = Uc[0].copy()
-            sol = RHCSolution._new(Uc[0].copy(), Uc, Xc, "optimal", 1, (time.perf_counter() - t0) * 1e6, cost)
-            self.last = sol
-            return sol
+            return self._planned(*plan, t0)
         X = np.empty((U.shape[0] // self.m + 1, self.n))
         X[0] = x0
         X[1:] = qp.states(x0, U).reshape(-1, self.n)
         Um = U.reshape(-1, self.m) - self._offset
         return self._accept(x0, X, Um, "optimal", 1, t0)
+
+    def _planned(self, U: FloatArray, X: FloatArray, cost: float, t0: float) -> RHCSolution:
+        """Adopt a fixed model's optimal plan ``U`` (N, m) with its prediction and cost."""
+        self._U = U
+        self._has_plan = True
+        self._u_applied = U[0].copy()
+        sol = RHCSolution._new(U[0].copy(), U, X, "optimal", 1, (time.perf_counter() - t0) * 1e6, cost)
+        self.last = sol
+        return sol
 
     def _cholesky(self, qp: CondensedQP) -> FloatArray | None:
         """The lower Cholesky factor of ``qp.H``, computed once per QP (the fixed model's
