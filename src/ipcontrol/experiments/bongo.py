@@ -441,8 +441,12 @@ WINDOW_DESIGNS: dict[str, dict[str, Any]] = {
     "nodes 0.15 s, 16": {"node_dt": 0.15, "horizon": 16},
     "nodes 0.1 s, 17 (design node01)": {"node_dt": 0.1, "horizon": 17},
     "nodes 0.05 s, 34": {"node_dt": 0.05, "horizon": 34},
+    "exact state, no observer": {"observer": "none"},
+    "exact state, each action held for its 0.2 s node": {"execution": "node"},
 }
-"""Designs of item ``w`` (controller options on top of the defaults)."""
+"""Designs of item ``w`` (controller options on top of the defaults; ``observer="none"``:
+the exact state fed back every tick; ``execution="node"``: the exact state, and each
+action held for its node as the plan assumes, the loop sampled per node)."""
 WINDOW_FACTORS: tuple[float, ...] = tuple(round(0.80 + 0.01 * i, 2) for i in range(41))
 
 
@@ -450,14 +454,14 @@ def column_window(plant: str = "ideal", designs: dict[str, dict[str, Any]] | Non
     """Item ``w`` (module docstring); ``designs``: default :data:`WINDOW_DESIGNS`."""
     from ipcontrol.cascade import bongo as cb
     from ipcontrol.policies.rhc import NodeModel
-    from ipcontrol.policies.rhc.robustness import closed_loop_spectrum
+    from ipcontrol.policies.rhc.robustness import closed_loop_spectrum, unconstrained_gains
     from ipcontrol.world import World
 
     world = World.load("bongo", plant)
     nominal: dict[float, Any] = {}
     out: dict[str, Any] = {"item": "w", "plant": plant, "factors": list(WINDOW_FACTORS), "designs": {}}
     for name, design in (WINDOW_DESIGNS if designs is None else designs).items():
-        opts = cb.BongoOptions(**design)
+        opts = cb.BongoOptions(**{k: v for k, v in design.items() if k != "execution"})
         if opts.node_dt not in nominal:  # the task model depends on the node interval only
             nominal[opts.node_dt] = cb.BongoRHCController(world, cb.BongoOptions(node_dt=opts.node_dt)).model
         m0 = nominal[opts.node_dt]
@@ -471,7 +475,15 @@ def column_window(plant: str = "ideal", designs: dict[str, dict[str, Any]] | Non
             A[rows, col] *= f
             nm = NodeModel(A, m0.B, zero, zero)
             rhc = cb._solver(nm, opts, zero, cb.state_weights(m0, opts))
-            growth.append(closed_loop_spectrum(rhc, cb._observer(m0, nm, opts, 0.001), true.F, true.G).growth_per_s)
+            if design.get("observer") == "none":  # the exact state fed back every tick
+                g = closed_loop_spectrum(rhc, None, true.F, true.G, dt=0.001).growth_per_s
+            elif design.get("execution") == "node":  # exact state, each action held for its node
+                kx, ku = unconstrained_gains(rhc)
+                T = np.block([[m0.A - m0.B @ kx, -m0.B @ ku], [-kx, -ku]])
+                g = float(np.log(np.abs(np.linalg.eigvals(T)).max()) / opts.node_dt)
+            else:
+                g = closed_loop_spectrum(rhc, cb._observer(m0, nm, opts, 0.001), true.F, true.G).growth_per_s
+            growth.append(g)
 
         def span(limit: float, g: list[float] = growth) -> list[float] | None:
             ok = [f for f, x in zip(WINDOW_FACTORS, g, strict=True) if x < limit]
