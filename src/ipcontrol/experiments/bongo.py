@@ -54,7 +54,7 @@ Items (data-producing functions; plots are separate):
        the RHC and observer designed on it, closed around the nominal model; per design
        of :data:`WINDOW_DESIGNS`, the range of ``f`` with a decaying loop (growth < 0 and
        < −0.1/s).  The mass draws' failures sit where the model's column is ≳ 8 % too
-       large (``f`` ≳ 1.08).
+       large (``f`` ≳ 1.08) (``bongo_w_<plant>.json``, ``docs/figures/bongo_w_<plant>.png``).
 
 Run ``python -m ipcontrol.experiments.bongo a|b|c|d|e|f|r|w [--plant ideal] [--jobs 2]``;
 results go to ``benchmarks/results/bongo_<item>_<plant>.json`` and figures to
@@ -581,6 +581,35 @@ def thin(result: dict[str, Any], every: int) -> None:
             r["series"] = {k: v[::every] for k, v in r["series"].items()}
 
 
+def plot_window(result: dict[str, Any], path: Path) -> None:
+    """Item ``w``'s figure: the linear loop's growth rate against the column factor ``f``
+    for the defaults, the cost and observer variants (grey) and the node intervals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    f = np.asarray(result["factors"])
+    fig, ax = plt.subplots(figsize=(8, 6))
+    for name, row in result["designs"].items():
+        g = np.clip(np.asarray(row["growth_per_s"]), -2.0, 2.0)
+        if name == "defaults":
+            ax.plot(f, g, color="k", lw=2.2, label="defaults (0.2 s nodes)", zorder=5)
+        elif name.startswith("nodes") or name.startswith("exact"):
+            ax.plot(f, g, lw=1.3, label=name)
+        else:
+            ax.plot(f, g, color="0.7", lw=0.8)
+    ax.plot([], [], color="0.7", lw=0.8, label="cost / observer variants")
+    ax.axhline(0.0, color="r", lw=0.8)
+    ax.axvspan(1.08, f[-1], color="r", alpha=0.07, label="mass-draw failures (model column ≳ 8 % too large)")
+    ax.set_xlabel("model's roller column / plant's (f)")
+    ax.set_ylabel("growth of the dominant mode [1/s] (clipped ±2)")
+    ax.set_title(f"Item w: the task policy's tolerance to the roller-column error ({result['plant']} plant)")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
 def plot_item(result: dict[str, Any], path: Path) -> None:
     """Figure of one item's runs (board angle and roller position)."""
     import matplotlib
@@ -667,6 +696,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         res = column_window(args.plant)
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / f"bongo_w_{args.plant}.json").write_text(json.dumps(res, indent=1, default=float))
+        plot_window(res, args.figures / f"bongo_w_{args.plant}.png")
         for name, row in res["designs"].items():
             print(f"{name}: decaying for f in {row['window']}, faster than -0.1/s for f in {row['window_margin']}")
         return 0
