@@ -129,6 +129,9 @@ C_DESIGNS: dict[str, dict[str, Any]] = {
     },
     # session 5: nodes at 0.1 s (17 nodes, 1.7 s): the screen's roller-column window widens
     "node01": {"node_dt": 0.1, "horizon": 17},
+    # session 5: the other reduced models of Table 3.1 (the thesis's controller uses fixed-body)
+    "free_body": {"reduced_model": "free-body"},
+    "two_link": {"reduced_model": "two-link"},
     # ... held off for 2 s (10 nodes) after a rejected node: the push's swing left out
     "adapt_quiet": {
         "adapt_roller_column": "auto",
