@@ -289,3 +289,29 @@ def test_compiled_steady_update_equals_the_numpy_matvecs(input_disturbance: bool
         steady += int(fast._k >= len(fast.gains))
         x = 0.999 * x + 0.001 * rng.standard_normal(6)
     assert steady > 900  # the compiled branch ran
+
+
+def test_board_bias_option_adds_a_second_bias_state_on_the_board_angle() -> None:
+    """``observer_board_bias``: the observer of a task model with ``board.angle`` gets a
+    second measurement bias there (two bias states, the second on that feature); without
+    the feature the option is refused with a message that names it."""
+    from ipcontrol.cascade.bongo import BongoRHCController, _observer
+    from ipcontrol.world import World
+
+    world = World.load("bongo", "ideal")
+    opts = BongoOptions(board_state="on", observer_board_bias=True)
+    ctrl = BongoRHCController(world, opts)
+    m = ctrl.model
+    node = NodeModel(m.A, m.B, np.zeros(m.n_states), np.zeros(m.n_states))
+    two = _observer(m, node, opts, 0.001)
+    one = _observer(m, node, BongoOptions(board_state="on"), 0.001)
+    board, com = m.features.index("board.angle"), m.features.index("com_rel_roller.x")
+    assert one.bias_features == (com,) and two.bias_features == (com, board)
+    task = ctrl.cascade.policies[-1]
+    assert task.observer is not None and task.observer.n_bias == 2
+    plain = BongoRHCController(world, BongoOptions()).model  # no board angle on the ideal plant
+    plain_node = NodeModel(plain.A, plain.B, np.zeros(plain.n_states), np.zeros(plain.n_states))
+    with pytest.raises(InvalidValue, match="board.angle"):
+        _observer(plain, plain_node, BongoOptions(observer_board_bias=True), 0.001)
+    with pytest.raises(InvalidValue, match="observer_board_bias"):
+        BongoOptions(observer_board_bias="yes").validate()  # type: ignore[arg-type]

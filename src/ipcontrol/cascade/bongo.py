@@ -129,6 +129,10 @@ class BongoOptions:
             continuous equivalent (a real eigenvalue ``<= -1e-3`` per node, e.g. -1.22 on
             the contact plant with kd ×2) runs without the observer (logged warning;
             trace ``ctrl.observer_active`` = 0).
+        observer_board_bias: a second measurement-bias state on ``board.angle`` (the
+            task model must have that feature, e.g. ``board_state="on"``): an offset of
+            the board angle the model does not predict (a wrong gravity compensation)
+            is estimated instead of fought (docs/rhc.md, "Session 5").
         observer_bias_noise: the bias random walk [feature units/√s] (larger: faster,
             noisier bias estimate after the start transient).
         observer_input_noise: ``observer="com_bias_input"``: the input-disturbance
@@ -212,6 +216,7 @@ class BongoOptions:
     model_anchor: str = "target"
     observer: str = "com_bias_input"
     observer_bias_noise: float = 0.001
+    observer_board_bias: bool = False
     observer_input_noise: float = 0.01
     observer_process_scale: float = 1.0
     pose_state: bool = True
@@ -354,6 +359,10 @@ class BongoOptions:
             raise InvalidValue(f"rhc option roller_column_factor must be a positive number, got {v!r}")
         if v != 1.0 and self.model != "linear":
             raise InvalidValue(f"rhc option roller_column_factor needs model='linear', got model={self.model!r}")
+        if not isinstance(self.observer_board_bias, bool):
+            raise InvalidValue(
+                f"rhc option observer_board_bias must be true or false, got {self.observer_board_bias!r}"
+            )
         if not isinstance(self.adapt_intercept, bool):
             raise InvalidValue(f"rhc option adapt_intercept must be true or false, got {self.adapt_intercept!r}")
         for name in ("adapt_prior", "adapt_max"):
@@ -591,6 +600,14 @@ def _observer(model: ReducedModel, node_model: Any, options: BongoOptions, contr
             f"the model has {', '.join(model.features)} (use observer=none)"
         )
     first = min(idx, key=lambda i: BIAS_FEATURES.index(model.features[i]))
+    biased = [first]
+    if options.observer_board_bias:
+        if "board.angle" not in model.features:
+            raise InvalidValue(
+                "rhc option observer_board_bias needs the board.angle feature in the task model "
+                f"(features {', '.join(model.features)}; use board_state=on)"
+            )
+        biased.append(model.features.index("board.angle"))
     units = model.feature_units
     # the RHC takes the input disturbance on a single linear model only (the SQP path of
     # relinearize/library plans without it): there the CoM-bias observer alone runs
@@ -601,11 +618,14 @@ def _observer(model: ReducedModel, node_model: Any, options: BongoOptions, contr
         bias=options.observer_bias_noise,
         input=options.observer_input_noise if with_input else None,
     )
-    initial: tuple[float, ...] = (*(OBSERVER_INITIAL.get(u, 0.05) for u in units), OBSERVER_INITIAL_BIAS)
+    initial: tuple[float, ...] = (
+        *(OBSERVER_INITIAL.get(u, 0.05) for u in units),
+        *([OBSERVER_INITIAL_BIAS] * len(biased)),
+    )
     if with_input:
         initial = (*initial, *([OBSERVER_INITIAL_INPUT] * model.n_actions))
     return BiasObserver(
-        node_model, model.interval, control_dt, [first], noise, initial_std=initial, input_disturbance=with_input
+        node_model, model.interval, control_dt, biased, noise, initial_std=initial, input_disturbance=with_input
     )
 
 

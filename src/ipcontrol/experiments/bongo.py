@@ -132,6 +132,10 @@ C_DESIGNS: dict[str, dict[str, Any]] = {
     # session 5: the other reduced models of Table 3.1 (the thesis's controller uses fixed-body)
     "free_body": {"reduced_model": "free-body"},
     "two_link": {"reduced_model": "two-link"},
+    # session 5: the fixed-body features plus the board angle (the contact plant's default)
+    "board_state": {"board_state": "on"},
+    # ... with a second bias state on the board angle
+    "board_bias": {"board_state": "on", "observer_board_bias": True},
     # ... held off for 2 s (10 nodes) after a rejected node: the push's swing left out
     "adapt_quiet": {
         "adapt_roller_column": "auto",
