@@ -311,7 +311,7 @@ def test_board_bias_option_adds_a_second_bias_state_on_the_board_angle() -> None
     assert task.observer is not None and task.observer.n_bias == 2
     plain = BongoRHCController(world, BongoOptions()).model  # no board angle on the ideal plant
     plain_node = NodeModel(plain.A, plain.B, np.zeros(plain.n_states), np.zeros(plain.n_states))
-    with pytest.raises(InvalidValue, match="board.angle"):
+    with pytest.raises(InvalidValue, match=r"board\.angle"):
         _observer(plain, plain_node, BongoOptions(observer_board_bias=True), 0.001)
     with pytest.raises(InvalidValue, match="observer_board_bias"):
         BongoOptions(observer_board_bias="yes").validate()  # type: ignore[arg-type]
