@@ -650,6 +650,12 @@ def plot_item(result: dict[str, Any], path: Path) -> None:
     save_figure(fig, path)
 
 
+def _write_json(path: Path, result: dict[str, Any]) -> None:
+    """A screen item's result as JSON (its folder created)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=1, default=float))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m ipcontrol.experiments.bongo", description=__doc__.split("\n")[0])
     parser.add_argument("item", choices=ITEMS)
@@ -681,15 +687,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.perf_counter()
     if args.item == "m":
         res = mass_direction(args.plant)
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / f"bongo_mass_direction_{args.plant}.json").write_text(json.dumps(res, indent=1))
+        _write_json(args.out / f"bongo_mass_direction_{args.plant}.json", res)
         top = sorted(res["direction"].items(), key=lambda kv: -abs(kv[1]))[:5]
         print(f"R² {res['r2']:.4f}; largest: " + ", ".join(f"{k} {v:+.3f}" for k, v in top))
         return 0
     if args.item == "g":
         res = rollout_check(args.plant)
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / f"bongo_g_{args.plant}.json").write_text(json.dumps(res, indent=1, default=float))
+        _write_json(args.out / f"bongo_g_{args.plant}.json", res)
         for label, rows in res["cases"].items():
             worst = max(rows["features"].items(), key=lambda kv: max(r["peak_speed"] for r in kv[1]))
             peak = max(r["peak_speed"] for r in worst[1])
@@ -701,16 +705,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     if args.item == "w":
         res = column_window(args.plant)
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / f"bongo_w_{args.plant}.json").write_text(json.dumps(res, indent=1, default=float))
+        _write_json(args.out / f"bongo_w_{args.plant}.json", res)
         plot_window(res, args.figures / f"bongo_w_{args.plant}.png")
         for name, row in res["designs"].items():
             print(f"{name}: decaying for f in {row['window']}, faster than -0.1/s for f in {row['window_margin']}")
         return 0
     if args.item == "r":
         res = robustness_screen(args.plant)
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / f"bongo_r_{args.plant}.json").write_text(json.dumps(res, indent=1, default=float))
+        _write_json(args.out / f"bongo_r_{args.plant}.json", res)
         for name, groups in res["designs"].items():
             print(name, {g: (v["unstable"], round(v["max_growth_per_s"], 3)) for g, v in groups.items()})
         return 0
