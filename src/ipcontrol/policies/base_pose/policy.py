@@ -440,6 +440,15 @@ class BasePosePolicy:
         self._cop_margins(wf)
         return res.tau, res
 
+    def _output_buffers(self, na: int) -> tuple[np.ndarray, ...]:
+        """The output-QP kernel's buffers for ``na`` actuated joints: the work arrays
+        reused across ticks (violations, ``OH``, ``P6``, ``A6``), then fresh arrays for
+        what leaves the tick (``τ_d``, the wrench map ``Ω``, ``w0``, ``w_d``)."""
+        ws = self._out_ws
+        if ws is None or ws[1].shape[1] != na:
+            ws = self._out_ws = (np.empty(10), np.empty((6, na)), np.empty((6, 6)), np.empty((10, 6)))
+        return (*ws, np.empty(na), np.empty((6, na)), np.empty(6), np.empty(6))
+
     def _torques_compiled(self, ls: LeanState, a: FloatArray) -> tuple[FloatArray, OutputQPResult | None]:
         """:meth:`_torques_fast` with its arithmetic in the compiled kernels (numba):
         with the output QP and contiguous joints one call,
@@ -463,12 +472,7 @@ class BasePosePolicy:
         gws = grav.compiled_workspace(ls)
         starts, H, g, A, b, tau_p, P, z, selector = gws
         na = ad.stop - ad.start
-        ws = self._out_ws
-        if ws is None or ws[1].shape[1] != na:
-            ws = self._out_ws = (np.empty(10), np.empty((6, na)), np.empty((6, 6)), np.empty((10, 6)))
-        viol, OH, P6, A6 = ws
-        # fresh arrays for what leaves the tick (the torques, the result's wrench rows)
-        tau_d, omega, w0, w_d = np.empty(na), np.empty((6, na)), np.empty(6), np.empty(6)
+        viol, OH, P6, A6, tau_d, omega, w0, w_d = self._output_buffers(na)
         Yt = ls.mass_solve(ls.jc)
         u_disp = self._zeros_0 if self._u_disp is None else self._u_disp
         g_ok, done, ee, gg, excess, six, ok, vv, vmax, pdisp = _kernels.base_tick_into(
@@ -550,11 +554,7 @@ class BasePosePolicy:
             tau_d = self._nkp @ err - self._kd @ vel + tau_g
             return np.clip(tau_d, -w.torque_limits, w.torque_limits), None
         na = ad.stop - ad.start
-        ws = self._out_ws
-        if ws is None or ws[1].shape[1] != na:
-            ws = self._out_ws = (np.empty(10), np.empty((6, na)), np.empty((6, 6)), np.empty((10, 6)))
-        viol, OH, P6, A6 = ws
-        tau_d, omega, w0, w_d = np.empty(na), np.empty((6, na)), np.empty(6), np.empty(6)
+        viol, OH, P6, A6, tau_d, omega, w0, w_d = self._output_buffers(na)
         bufs = (tau_d, omega, w0, w_d, viol, OH, P6, A6)
         gg, excess, six, ok, vv, vmax = self._output_prep_into(
             ls, qp, tau_p, P, z, corr, err, vel, ls.mass_solve(ls.jc), selector, bufs
