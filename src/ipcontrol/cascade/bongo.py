@@ -199,6 +199,11 @@ class BongoOptions:
             "Session 4"); 0: no shift.  ``model_mass_direction``: a JSON file with a
             ``direction`` (body name → ∂ε/∂(factor − 1)) as ``python -m
             ipcontrol.experiments.bongo m`` writes it.
+        roller_damping: gain ``c`` of a rate damper between the task and the base
+            policy (a three-level cascade, :class:`~ipcontrol.policies.damping.RateDamper`):
+            the base policy's command is ``u − c · roller.x_rate`` [command units per
+            m/s]; the task model is built of the damped loop.  0 (default): no damper,
+            the two-level cascade (docs/rhc.md, "Session 6").
         base: base-policy options (``BasePolicyOptions`` keys; ``action_basis`` is board_tilt).
     """
 
@@ -247,6 +252,7 @@ class BongoOptions:
     adapt_intercept: bool = False
     adapt_threshold: float = 0.01
     adapt_start_s: float = 2.0
+    roller_damping: float = 0.0
     base: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -373,6 +379,14 @@ class BongoOptions:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise InvalidValue(f"rhc option {name} must be a finite number >= 0, got {v!r}")
+        v = self.roller_damping
+        if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
+            raise InvalidValue(f"rhc option roller_damping must be a finite number >= 0 (0: off), got {v!r}")
+        if v and (self.model != "linear" or self.scenarios):
+            raise InvalidValue(
+                "rhc option roller_damping needs model='linear' and scenarios=0 "
+                f"(got model={self.model!r}, scenarios={self.scenarios})"
+            )
         if "action_basis" in self.base and self.base["action_basis"] != "board_tilt":
             raise InvalidValue("the rhc controller's base policy uses the board_tilt basis")
         return self
@@ -860,7 +874,7 @@ class BongoRHCController:
         self.com_offset_x = float(com_offset_x)
         self.cascade = Cascade(
             world,
-            [self._base_level(opt), self._task_level(opt)],
+            [self._base_level(opt), *self._damper_levels(opt), self._task_level(opt)],
             model_world=self.model_world,
             cache=self.cache,
         )
@@ -885,18 +899,36 @@ class BongoRHCController:
 
         return Level("base", make)
 
-    def _task_level(self, opt: BongoOptions) -> Level:
+    def _damper_levels(self, opt: BongoOptions) -> list[Level]:
+        """The rate damper between the base and the task policy (``roller_damping > 0``),
+        else none."""
+        if not opt.roller_damping:
+            return []
+        from ipcontrol.policies.damping import RateDamper
+
+        gain = (float(opt.roller_damping),)
+
+        def make(w: World, _m: ReducedModel | None) -> RateDamper:
+            return RateDamper(w, ("roller.x_rate",), gain)
+
+        return [Level("damper", make, needs_model=False)]  # it plans nothing
+
+    def _task_spec(self, opt: BongoOptions) -> ModelSpec:
         feats: tuple[str | Feature, ...] = (REDUCED_MODELS[opt.reduced_model],)
         if board_angle_state(self.world, opt):
             feats = (*feats, "board.angle")
         if opt.pose_state:
             feats = (*feats, *pose_features(self.world, board_tilt_basis(self.world), self.reference_qpos))
-        spec = ModelSpec(
+        return ModelSpec(
             feats,
             ("command.0",),
             interval=opt.node_dt,
             reference_qpos=tuple(float(x) for x in self.model_reference_qpos),
         )
+
+    def _task_level(self, opt: BongoOptions) -> Level:
+        spec = self._task_spec(opt)
+        feats = spec.features
 
         def make(w: World, m: ReducedModel | None) -> TaskPolicy:
             assert m is not None

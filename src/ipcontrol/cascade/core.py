@@ -91,12 +91,18 @@ class Level:
         make: the policy factory (:data:`PolicyFactory`).  A policy below the top
             needs ``set_command``, ``compute`` (returning the input of the loop
             beneath) and ``command`` or ``command_at`` (:class:`~ipcontrol.systems.ClosedLoop`).
-        model: the model this level is given (required above level 0; None at level 0).
+        model: the model this level is given (required above level 0 unless
+            ``needs_model`` is False; None at level 0).
+        needs_model: False for a level above 0 that plans nothing and so asks for no
+            model (e.g. a fixed feedback such as :class:`~ipcontrol.policies.damping.RateDamper`;
+            its factory gets None); the levels above it are still given the model of
+            the loop closed by it.
     """
 
     name: str
     make: PolicyFactory
     model: ModelSpec | None = None
+    needs_model: bool = True
 
 
 @dataclass(frozen=True)
@@ -148,7 +154,7 @@ class Cascade:
         if not self.levels:
             raise InvalidValue("a cascade needs at least one level (the base policy)")
         for i, lv in enumerate(self.levels):
-            if i > 0 and lv.model is None:
+            if i > 0 and lv.model is None and lv.needs_model:
                 raise InvalidValue(f"level {i} ({lv.name!r}) needs a ModelSpec: it plans with the loop beneath it")
         if self.model_world is None:
             self.model_world = self.world.instance()
@@ -202,7 +208,7 @@ class Cascade:
         ``index`` -- the models at and below it are unchanged)."""
         if not 0 <= index < len(self.levels):
             raise InvalidValue(f"level index must be in [0, {len(self.levels) - 1}], got {index}")
-        if index > 0 and level.model is None:
+        if index > 0 and level.model is None and level.needs_model:
             raise InvalidValue(f"level {index} ({level.name!r}) needs a ModelSpec")
         n = len(self.builds)
         self.levels[index] = level  # type: ignore[index]

@@ -136,6 +136,9 @@ C_DESIGNS: dict[str, dict[str, Any]] = {
     "board_state": {"board_state": "on"},
     # ... with a second bias state on the board angle
     "board_bias": {"board_state": "on", "observer_board_bias": True},
+    # session 6: a rate damper on the roller between the task and the base policy (3 levels)
+    "damper1": {"roller_damping": 1.0},
+    "damper15": {"roller_damping": 1.5},
     # ... held off for 2 s (10 nodes) after a rejected node: the push's swing left out
     "adapt_quiet": {
         "adapt_roller_column": "auto",

@@ -1,0 +1,83 @@
+"""A feature-rate damper: a middle level of an Informed Priority Control cascade.
+
+``u = v − K ẏ``: the command ``v`` of the level above is passed through to the level
+beneath (its command coordinates, e.g. the base pose policy's ``board_tilt`` action)
+less a linear feedback ``K`` on feature rates ``ẏ`` (e.g. ``roller.x_rate``).  It is a
+policy like any other (thesis §4.5): the level above is handed the automatically built
+model of the closed loop *with* the damper, so it plans with the damped dynamics.
+
+Why (docs/rhc.md, "Session 6"): on the bongo-board the loop beneath the task policy
+has a lightly damped rocking mode (the roller and the rigidly held body, ≈ 0.58 Hz,
+|λ| = 0.985 per 0.2 s node) that no base-policy gain reaches (the mode moves no
+joint).  The receding-horizon plan damps it by phased counter-action, which is
+sensitive to the model's frequency (thesis §6.3: "When the system was underdamped the
+trajectory planner attempted to damp out the oscillations by driving desired pose in
+counter-oscillations.  This strategy failed due to its extreme sensitivity to model
+error.").  Rate feedback through the command damps it without a model.
+
+The damper evaluates its features on the state it is given: the true state inside the
+model-building closed loop, the estimate in the control loop.  It has no internal
+state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ipcontrol.errors import InvalidValue
+from ipcontrol.estimation.kinematic import EstimatedState
+from ipcontrol.models.features import FeatureMap, resolve_features
+from ipcontrol.world.world import World
+
+FloatArray = np.ndarray
+
+
+class RateDamper:
+    """``u = v − K ẏ`` (module docstring).
+
+    Args:
+        world: the world the features are evaluated on (the controller's model, or
+            the model-building world inside a closed loop).
+        features: rate features (names ending in ``_rate``, e.g. ``("roller.x_rate",)``).
+        gain: ``K`` (m × k) with m the command size of the loop beneath and k the
+            number of features; a 1-D array of k values for m = 1.
+
+    Raises:
+        InvalidValue: a feature that is not a rate, a non-finite gain, or a gain whose
+            shape does not match the features.
+        InvalidChoice: an unknown feature name (the message lists the valid ones).
+    """
+
+    name = "rate_damper"
+    command_kind = "command"
+
+    def __init__(self, world: World, features: Sequence[str], gain: FloatArray | Sequence[float]) -> None:
+        names = tuple(features)
+        bad = [f for f in names if not f.endswith("_rate")]
+        if bad:
+            raise InvalidValue(f"the rate damper feeds back rates only; {', '.join(bad)} is not a rate feature")
+        self.features = names
+        self.fmap = FeatureMap(world, resolve_features(world, list(names)))
+        K = np.atleast_2d(np.asarray(gain, dtype=float))
+        if K.shape[1] != len(names):
+            raise InvalidValue(f"the damper gain needs {len(names)} column(s), one per feature {names}; got {K.shape}")
+        if not np.all(np.isfinite(K)):
+            raise InvalidValue(f"the damper gain must be finite, got {K.tolist()}")
+        self.gain = K
+        self.command = np.zeros(K.shape[0])
+        self.last_feedback = np.zeros(K.shape[0])
+
+    def set_command(self, v: FloatArray) -> None:
+        v = np.asarray(v, dtype=float)
+        if v.shape != self.command.shape:
+            raise InvalidValue(f"the rate damper takes a command of shape {self.command.shape}, got {v.shape}")
+        self.command[:] = v
+
+    def compute(self, state: EstimatedState) -> FloatArray:
+        """The command of the level beneath: ``v − K ẏ(state)``."""
+        rates = self.fmap.at(state)
+        feedback = self.gain @ rates
+        self.last_feedback[:] = feedback
+        return self.command - feedback
