@@ -203,7 +203,8 @@ class BongoOptions:
             policy (a three-level cascade, :class:`~ipcontrol.policies.damping.RateDamper`):
             the base policy's command is ``u − c · roller.x_rate`` [command units per
             m/s]; the task model is built of the damped loop.  0 (default): no damper,
-            the two-level cascade (docs/rhc.md, "Session 6").
+            the two-level cascade (docs/rhc.md, "Session 6").  ``roller_damping_filter_s``:
+            time constant of the damper's low-pass on the rate [s] (0: none).
         base: base-policy options (``BasePolicyOptions`` keys; ``action_basis`` is board_tilt).
     """
 
@@ -253,6 +254,7 @@ class BongoOptions:
     adapt_threshold: float = 0.01
     adapt_start_s: float = 2.0
     roller_damping: float = 0.0
+    roller_damping_filter_s: float = 0.0
     base: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -382,11 +384,9 @@ class BongoOptions:
         v = self.roller_damping
         if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
             raise InvalidValue(f"rhc option roller_damping must be a finite number >= 0 (0: off), got {v!r}")
-        if v and (self.model != "linear" or self.scenarios):
-            raise InvalidValue(
-                "rhc option roller_damping needs model='linear' and scenarios=0 "
-                f"(got model={self.model!r}, scenarios={self.scenarios})"
-            )
+        v = self.roller_damping_filter_s
+        if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
+            raise InvalidValue(f"rhc option roller_damping_filter_s must be a finite number >= 0 s, got {v!r}")
         if "action_basis" in self.base and self.base["action_basis"] != "board_tilt":
             raise InvalidValue("the rhc controller's base policy uses the board_tilt basis")
         return self
@@ -420,6 +420,30 @@ class BongoOptions:
             Ks=b.Ks * self.gain_scale_kd / math.sqrt(self.gain_scale_kp),
             reference_qpos=ref if ref is not None else b.reference_qpos,
         ).validate()
+
+
+def roller_damper(world: World, options: BongoOptions) -> Any:
+    """The rate damper of ``options.roller_damping`` (``u − c · roller.x_rate``) on
+    ``world``, or None when the option is 0."""
+    if not options.roller_damping:
+        return None
+    from ipcontrol.policies.damping import RateDamper
+
+    return RateDamper(
+        world, ("roller.x_rate",), (float(options.roller_damping),), time_constant=options.roller_damping_filter_s
+    )
+
+
+def task_loop(plant: PlantSystem, base: BasePosePolicy, options: BongoOptions) -> Any:
+    """The closed loop beneath the task policy: ``plant`` closed by ``base``, and by
+    the roller damper on the plant's world when ``options.roller_damping > 0`` (the
+    loop the cascade reduces; for the scenario, relinearization and library models and
+    the experiments' screens, which build it outside the cascade)."""
+    from ipcontrol.systems import ClosedLoop
+
+    loop = ClosedLoop(plant, base)
+    damper = roller_damper(plant.world, options)
+    return loop if damper is None else ClosedLoop(loop, damper)
 
 
 def balanced_reference(world: World, tol: float = 1e-7) -> np.ndarray:
@@ -904,12 +928,9 @@ class BongoRHCController:
         else none."""
         if not opt.roller_damping:
             return []
-        from ipcontrol.policies.damping import RateDamper
 
-        gain = (float(opt.roller_damping),)
-
-        def make(w: World, _m: ReducedModel | None) -> RateDamper:
-            return RateDamper(w, ("roller.x_rate",), gain)
+        def make(w: World, _m: ReducedModel | None) -> Any:
+            return roller_damper(w, opt)
 
         return [Level("damper", make, needs_model=False)]  # it plans nothing
 
@@ -956,7 +977,6 @@ class BongoRHCController:
         world about its own balanced reference, the same features, actions and interval."""
         from ipcontrol.models.actions import resolve_actions
         from ipcontrol.policies.rhc.scenario import scenario_worlds
-        from ipcontrol.systems import ClosedLoop
 
         t0 = time.perf_counter()
         out = []
@@ -972,7 +992,7 @@ class BongoRHCController:
             worlds = scenario_worlds(self.model_world, opt.scenarios, opt.scenario_mass_error, opt.scenario_seed)
         for w in worlds:
             ref = self._reference(w)
-            system = ClosedLoop(PlantSystem(w, 0.001), BasePosePolicy(w, opt.base_options(ref)))
+            system = task_loop(PlantSystem(w, 0.001), BasePosePolicy(w, opt.base_options(ref)), opt)
             acts = resolve_actions(w, ["command.0"], system.input_kind, system.input_size)
             x_ref = system.project(SystemState(np.array(ref), np.zeros(w.nv), system.reference_state().internal))
             out.append(
@@ -988,10 +1008,9 @@ class BongoRHCController:
         from ipcontrol.cascade import bongo_models as bm
         from ipcontrol.models.actions import resolve_actions
         from ipcontrol.policies.rhc import library_model
-        from ipcontrol.systems import ClosedLoop
 
         mw = self.model_world
-        system = ClosedLoop(PlantSystem(mw, 0.001), BasePosePolicy(mw, opt.base_options(self.model_reference_qpos)))
+        system = task_loop(PlantSystem(mw, 0.001), BasePosePolicy(mw, opt.base_options(self.model_reference_qpos)), opt)
         fmap = FeatureMap(mw, resolve_features(mw, list(feats)))
         acts = resolve_actions(mw, ["command.0"], system.input_kind, system.input_size)
         scales = np.array([1.0 / math.sqrt(q) for q in state_weights(model, opt)])

@@ -139,6 +139,7 @@ C_DESIGNS: dict[str, dict[str, Any]] = {
     # session 6: a rate damper on the roller between the task and the base policy (3 levels)
     "damper1": {"roller_damping": 1.0},
     "damper15": {"roller_damping": 1.5},
+    "damper05": {"roller_damping": 0.5},
     # ... held off for 2 s (10 nodes) after a rejected node: the push's swing left out
     "adapt_quiet": {
         "adapt_roller_column": "auto",
@@ -288,7 +289,7 @@ def controller_scope_plant(world: Any, seed: int, options: Any = None, mass_erro
     from ipcontrol.policies.base_pose.inflation import board_tilt_basis
     from ipcontrol.policies.base_pose.policy import BasePosePolicy
     from ipcontrol.sim.runner import _mass_factors, model_error_rng
-    from ipcontrol.systems import ClosedLoop, PlantSystem
+    from ipcontrol.systems import PlantSystem
     from ipcontrol.systems.base import SystemState
 
     opts = options or cb.BongoOptions()
@@ -296,7 +297,7 @@ def controller_scope_plant(world: Any, seed: int, options: Any = None, mass_erro
     wc = world.instance()
     wc.scale_masses(_mass_factors(cfg, wc, model_error_rng(cfg)))
     ref = cb.balanced_reference(wc)
-    system = ClosedLoop(PlantSystem(world, 0.001), BasePosePolicy(wc, opts.base_options(ref)))
+    system = cb.task_loop(PlantSystem(world, 0.001), BasePosePolicy(wc, opts.base_options(ref)), opts)
     names: list[Any] = [cb.REDUCED_MODELS[opts.reduced_model], *cb.pose_features(wc, board_tilt_basis(wc), ref)]
     estimated = FeatureMap(wc, resolve_features(wc, names))
 

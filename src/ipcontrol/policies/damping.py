@@ -16,12 +16,16 @@ counter-oscillations.  This strategy failed due to its extreme sensitivity to mo
 error.").  Rate feedback through the command damps it without a model.
 
 The damper evaluates its features on the state it is given: the true state inside the
-model-building closed loop, the estimate in the control loop.  It has no internal
-state.
+model-building closed loop, the estimate in the control loop.  With ``time_constant``
+> 0 it feeds back the rates through a first-order low-pass (the estimated roller rate
+is a differentiated position: about 0.03 m/s of noise); the filter's output is the
+policy's internal state, so it is part of the closed loop's state (thesis Fig. 4.5)
+and the model-building rollouts carry it.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -43,17 +47,26 @@ class RateDamper:
         features: rate features (names ending in ``_rate``, e.g. ``("roller.x_rate",)``).
         gain: ``K`` (m × k) with m the command size of the loop beneath and k the
             number of features; a 1-D array of k values for m = 1.
+        time_constant: of the first-order low-pass on the rates [s] (0: none).
+        control_dt: the period :meth:`compute` is called at [s] (the filter's step).
 
     Raises:
-        InvalidValue: a feature that is not a rate, a non-finite gain, or a gain whose
-            shape does not match the features.
+        InvalidValue: a feature that is not a rate, a non-finite gain, a gain whose
+            shape does not match the features, or a negative time constant.
         InvalidChoice: an unknown feature name (the message lists the valid ones).
     """
 
     name = "rate_damper"
     command_kind = "command"
 
-    def __init__(self, world: World, features: Sequence[str], gain: FloatArray | Sequence[float]) -> None:
+    def __init__(
+        self,
+        world: World,
+        features: Sequence[str],
+        gain: FloatArray | Sequence[float],
+        time_constant: float = 0.0,
+        control_dt: float = 0.001,
+    ) -> None:
         names = tuple(features)
         bad = [f for f in names if not f.endswith("_rate")]
         if bad:
@@ -65,9 +78,25 @@ class RateDamper:
             raise InvalidValue(f"the damper gain needs {len(names)} column(s), one per feature {names}; got {K.shape}")
         if not np.all(np.isfinite(K)):
             raise InvalidValue(f"the damper gain must be finite, got {K.tolist()}")
+        if not (math.isfinite(time_constant) and time_constant >= 0):
+            raise InvalidValue(f"the damper's filter time constant must be >= 0 s, got {time_constant!r}")
+        if not (math.isfinite(control_dt) and control_dt > 0):
+            raise InvalidValue(f"the damper's control_dt must be > 0 s, got {control_dt!r}")
         self.gain = K
+        self.time_constant = float(time_constant)
+        self.control_dt = float(control_dt)
+        self._alpha = 1.0 if time_constant == 0 else 1.0 - math.exp(-control_dt / time_constant)
+        self._filtered = np.zeros(len(names))
         self.command = np.zeros(K.shape[0])
         self.last_feedback = np.zeros(K.shape[0])
+
+    def internal_state(self) -> FloatArray:
+        """The filtered rates (empty without a filter)."""
+        return self._filtered.copy() if self.time_constant else np.zeros(0)
+
+    def set_internal_state(self, x: FloatArray) -> None:
+        if self.time_constant:
+            self._filtered[:] = x
 
     def set_command(self, v: FloatArray) -> None:
         v = np.asarray(v, dtype=float)
@@ -78,6 +107,10 @@ class RateDamper:
     def compute(self, state: EstimatedState) -> FloatArray:
         """The command of the level beneath: ``v − K ẏ(state)``."""
         rates = self.fmap.at(state)
+        if self.time_constant:
+            f = self._filtered
+            f += self._alpha * (rates - f)
+            rates = f
         feedback = self.gain @ rates
         self.last_feedback[:] = feedback
         return self.command - feedback
