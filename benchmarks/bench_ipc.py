@@ -8,6 +8,7 @@ the estimator sees exactly what it saw in the trial):
 - ``task_features``: the task policy's features from the shared kinematics
   (``TaskPolicy.features``);
 - ``rhc_solve``: the receding-horizon solve, warm-started, on the trial's features;
+- ``damper``: the roller-rate damper between them (the default third level);
 - ``base_policy``: the base pose policy;
 
 and, from the trial itself:
@@ -103,7 +104,8 @@ def replay(trace: Trace) -> dict[str, Any]:
     """Per-tick timings of the controller's parts on the trial's sensor readings."""
     world = World.load("bongo", "ideal")
     ctrl = BongoRHCController(world)
-    task, base = ctrl.cascade.policies[1], ctrl.cascade.policies[0]
+    task, base = ctrl.task, ctrl.cascade.base
+    damper = ctrl.cascade.policies[1] if len(ctrl.cascade.policies) == 3 else None
     est = KinematicEstimator(world)
     meas = measurements(trace, world)
     state = EstimatedState(0.0, np.zeros(world.nq), np.zeros(world.nv), None)
@@ -113,24 +115,30 @@ def replay(trace: Trace) -> dict[str, Any]:
         task.solver.solve(x, elapsed=0.001)
     task.solver.reset()
     solve = np.array([task.solver.solve(x, elapsed=0.001).solve_us for x in X])
-    est_us, feat_us, base_us = [], [], []
+    est_us, feat_us, damp_us, base_us = [], [], [], []
     for k, m in enumerate(meas):
         t0 = time.perf_counter_ns()
         est.estimate(m, state)
         t1 = time.perf_counter_ns()
         task.features(state)
         t2 = time.perf_counter_ns()
-        base.compute(state)
+        if damper is not None:
+            damper.set_command(np.zeros(1))
+            base.set_command(damper.compute(state))
         t3 = time.perf_counter_ns()
+        base.compute(state)
+        t4 = time.perf_counter_ns()
         if k >= WARMUP_TICKS:
             est_us.append((t1 - t0) * 1e-3)
             feat_us.append((t2 - t1) * 1e-3)
-            base_us.append((t3 - t2) * 1e-3)
+            damp_us.append((t3 - t2) * 1e-3)
+            base_us.append((t4 - t3) * 1e-3)
     return {
         "model": {"features": list(task.model.features), "horizon": task.options.horizon},
         "estimator": _stats(np.array(est_us)),
         "task_features": _stats(np.array(feat_us)),
         "rhc_solve": _stats(solve),
+        **({"damper": _stats(np.array(damp_us))} if damper is not None else {}),
         "base_policy": _stats(np.array(base_us)),
     }
 

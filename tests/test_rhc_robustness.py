@@ -122,15 +122,21 @@ def test_controller_scope_plant_without_mass_error_is_the_cascade_task_model() -
     np.testing.assert_allclose(direct.B, cascade_model.B, atol=1e-6)
 
 
-def test_roller_column_window_of_the_defaults() -> None:
-    """Item ``w``: the defaults' linear loop decays for the nominal column (f = 1) and
-    grows when the model's roller column is 20 % off either way -- the narrow window
-    (≈ 0.93-1.10) behind the mass-error failures (docs/rhc.md, "Session 5")."""
+def test_roller_column_window_of_the_two_level_cascade_and_of_the_damper() -> None:
+    """Item ``w``: the two-level cascade's (the thesis's, no roller damper) linear loop
+    decays for the nominal column (f = 1) and grows when the model's roller column is
+    20 % off either way -- the narrow window (≈ 0.93-1.10) behind the mass-error
+    failures (docs/rhc.md, "Session 5"); the defaults' roller damper widens it at the
+    top, where the failures were (≈ 0.91-1.15, "Session 6")."""
     from ipcontrol.experiments.bongo import WINDOW_FACTORS, column_window
 
-    row = column_window("ideal", {"defaults": {}})["designs"]["defaults"]
-    g = dict(zip(WINDOW_FACTORS, row["growth_per_s"], strict=True))
+    rows = column_window("ideal", {"two-level": {"roller_damping": 0.0}, "defaults": {}})["designs"]
+    g = dict(zip(WINDOW_FACTORS, rows["two-level"]["growth_per_s"], strict=True))
     assert g[1.0] < -0.2
     assert g[0.8] > 0 and g[1.2] > 0
-    lo, hi = row["window"]
-    assert 0.85 < lo < 1.0 < hi < 1.15
+    lo, hi = rows["two-level"]["window"]
+    assert 0.85 < lo < 1.0 < hi < 1.12
+    g = dict(zip(WINDOW_FACTORS, rows["defaults"]["growth_per_s"], strict=True))
+    assert g[1.0] < -0.2 and g[1.12] < 0 and g[0.8] > 0
+    lo2, hi2 = rows["defaults"]["window"]
+    assert lo2 <= lo and hi2 >= hi + 0.03

@@ -62,6 +62,12 @@ ROLLER_SCALE = 0.02
 """State scale of the roller position [m] (was the 0.05 of its unit): with action weight
 25 (was 400) the design chosen by the linear robustness screen on mass-error draws
 200-219 (docs/rhc.md), not on the §6.3 trial seeds."""
+DEFAULT_ROLLER_DAMPING = 0.5
+"""Default gain of the roller-rate damper between the task and the base policy
+[board_tilt command units per m/s] (``roller_damping``; docs/rhc.md "Session 6"):
+chosen on the mass-error tuning draws 200-239 (0 of 80 failures, against the two-level
+cascade's 6) and the push tuning seeds 10-12, below the gain 1 whose noisy estimated
+roller rate broke the kp x2 run of §6.3 (b)."""
 BOARD_STATES: tuple[str, ...] = ("auto", "on", "off")
 """``board_state``: add the board angle to a feature set that lacks it (the fixed-body
 model).  ``auto``: on the ``contact`` plant only, where the board is held to the roller
@@ -202,8 +208,9 @@ class BongoOptions:
         roller_damping: gain ``c`` of a rate damper between the task and the base
             policy (a three-level cascade, :class:`~ipcontrol.policies.damping.RateDamper`):
             the base policy's command is ``u − c · roller.x_rate`` [command units per
-            m/s]; the task model is built of the damped loop.  0 (default): no damper,
-            the two-level cascade (docs/rhc.md, "Session 6").  ``roller_damping_filter_s``:
+            m/s]; the task model is built of the damped loop.  Default 0.5 (session 6:
+            it makes the §6.3 mass-error trials pass; docs/rhc.md "Session 6"); 0: no
+            damper, the thesis's two-level cascade.  ``roller_damping_filter_s``:
             time constant of the damper's low-pass on the rate [s] (0: none).
         base: base-policy options (``BasePolicyOptions`` keys; ``action_basis`` is board_tilt).
     """
@@ -253,7 +260,7 @@ class BongoOptions:
     adapt_intercept: bool = False
     adapt_threshold: float = 0.01
     adapt_start_s: float = 2.0
-    roller_damping: float = 0.0
+    roller_damping: float = DEFAULT_ROLLER_DAMPING
     roller_damping_filter_s: float = 0.0
     base: dict[str, Any] = field(default_factory=dict)
 

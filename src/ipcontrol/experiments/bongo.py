@@ -41,7 +41,9 @@ Items (data-producing functions; plots are separate):
        draw's task model, regressed (ridge) on its mass factors − 1
        (``bongo_mass_direction_<plant>.json``; ``model_mass_bias`` in docs/rhc.md).
 
-``r``  the linear robustness screen of the task policy (no simulation): for mass-error
+``r``  the linear robustness screen of the two-level cascade's task policy (no simulation;
+       items ``g``, ``m`` and ``r`` were written for the two-level cascade, the defaults
+       before session 6, and pin ``roller_damping=0``): for mass-error
        draws (tuning seeds 200-239, on which designs are chosen, validation seeds
        240-299, and the §6.3 trial seeds 100-119) the task model built on the
        perturbed model world, the RHC and observer designed on it, closed around the
@@ -93,24 +95,33 @@ TUNE_SEEDS: tuple[int, ...] = tuple(range(200, 220))
 TUNE2_SEEDS: tuple[int, ...] = tuple(range(220, 240))
 """Further independent draws (the linear screen's second half of its tuning seeds)."""
 C_SEED_SETS: dict[str, tuple[int, ...]] = {"trials": MC_SEEDS, "tune": TUNE_SEEDS, "tune2": TUNE2_SEEDS}
+_TWO_LEVEL: dict[str, Any] = {"roller_damping": 0.0}
+"""The thesis's two-level cascade (no roller damper): every design before session 6 was
+measured on it, and pins it so that it reproduces its committed results."""
 C_DESIGNS: dict[str, dict[str, Any]] = {
-    "default": {},
-    "roller1cm": {"roller_scale": 0.01},
-    "roller1cm_decay1": {"roller_scale": 0.01, "decay": 1.0},
-    "roller1cm_bias3": {"roller_scale": 0.01, "observer_bias_noise": 0.003},
-    "bias3": {"observer_bias_noise": 0.003},
-    "robust_observer": {"roller_scale": 0.01, "observer_process_scale": 0.5, "observer_bias_noise": 0.003},
-    "no_observer": {"observer": "none"},
-    "scenario6_open": {"scenarios": 6, "scenario_seed": 0, "scenario_feedback": "open"},
-    "scenario6": {"scenarios": 6, "scenario_seed": 0},
-    "scenario6_10pct": {"scenarios": 6, "scenario_seed": 0, "scenario_mass_error": 0.1},
-    "adapt_column": {"adapt_roller_column": True, "adapt_prior": 1e-3, "adapt_forgetting": 1.0},
+    "default": {},  # the current defaults (with the roller damper since session 6; before: two_level)
+    "roller1cm": {**_TWO_LEVEL, "roller_scale": 0.01},
+    "roller1cm_decay1": {**_TWO_LEVEL, "roller_scale": 0.01, "decay": 1.0},
+    "roller1cm_bias3": {**_TWO_LEVEL, "roller_scale": 0.01, "observer_bias_noise": 0.003},
+    "bias3": {**_TWO_LEVEL, "observer_bias_noise": 0.003},
+    "robust_observer": {
+        **_TWO_LEVEL,
+        "roller_scale": 0.01,
+        "observer_process_scale": 0.5,
+        "observer_bias_noise": 0.003,
+    },
+    "no_observer": {**_TWO_LEVEL, "observer": "none"},
+    "scenario6_open": {**_TWO_LEVEL, "scenarios": 6, "scenario_seed": 0, "scenario_feedback": "open"},
+    "scenario6": {**_TWO_LEVEL, "scenarios": 6, "scenario_seed": 0},
+    "scenario6_10pct": {**_TWO_LEVEL, "scenarios": 6, "scenario_seed": 0, "scenario_mass_error": 0.1},
+    "adapt_column": {**_TWO_LEVEL, "adapt_roller_column": True, "adapt_prior": 1e-3, "adapt_forgetting": 1.0},
     # the defaults before session 4 (no roller-column adaptation; then adapt_prior 1e-4, forgetting 0.98)
-    "fixed_model": {"adapt_roller_column": False},
+    "fixed_model": {**_TWO_LEVEL, "adapt_roller_column": False},
     # session 4: the adaptation with the disturbance gate (a push is left out of the fit)
-    "adapt_gated": {"adapt_roller_column": "auto", "adapt_gate": 5.0},
+    "adapt_gated": {**_TWO_LEVEL, "adapt_roller_column": "auto", "adapt_gate": 5.0},
     # ... with one node held off after a rejected one and a constant residual in the fit
     "adapt_robust": {
+        **_TWO_LEVEL,
         "adapt_roller_column": "auto",
         "adapt_gate": 5.0,
         "adapt_holdoff": 1,
@@ -118,35 +129,40 @@ C_DESIGNS: dict[str, dict[str, Any]] = {
     },
     # session 4: the task model's masses shifted so that its column error moves by +0.04
     "mass_bias4": {
+        **_TWO_LEVEL,
         "model_mass_bias": 0.04,
         "model_mass_direction": "benchmarks/results/bongo_mass_direction_ideal.json",
     },
     # session 4: a two-scenario plan over the task model shifted by ε = ±0.08 along its mass direction
     "scenario_eps8": {
+        **_TWO_LEVEL,
         "scenarios": 2,
         "scenario_epsilon": 0.08,
         "model_mass_direction": "benchmarks/results/bongo_mass_direction_ideal.json",
     },
     # session 5: nodes at 0.1 s (17 nodes, 1.7 s): the screen's roller-column window widens
-    "node01": {"node_dt": 0.1, "horizon": 17},
+    "node01": {**_TWO_LEVEL, "node_dt": 0.1, "horizon": 17},
     # session 5: the other reduced models of Table 3.1 (the thesis's controller uses fixed-body)
-    "free_body": {"reduced_model": "free-body"},
-    "two_link": {"reduced_model": "two-link"},
+    "free_body": {**_TWO_LEVEL, "reduced_model": "free-body"},
+    "two_link": {**_TWO_LEVEL, "reduced_model": "two-link"},
     # session 5: the fixed-body features plus the board angle (the contact plant's default)
-    "board_state": {"board_state": "on"},
+    "board_state": {**_TWO_LEVEL, "board_state": "on"},
     # ... with a second bias state on the board angle
-    "board_bias": {"board_state": "on", "observer_board_bias": True},
-    # session 6: a rate damper on the roller between the task and the base policy (3 levels)
-    "damper1": {"roller_damping": 1.0},
-    "damper15": {"roller_damping": 1.5},
-    "damper05": {"roller_damping": 0.5},
+    "board_bias": {**_TWO_LEVEL, "board_state": "on", "observer_board_bias": True},
     # ... held off for 2 s (10 nodes) after a rejected node: the push's swing left out
     "adapt_quiet": {
+        **_TWO_LEVEL,
         "adapt_roller_column": "auto",
         "adapt_gate": 5.0,
         "adapt_holdoff": 10,
         "adapt_intercept": True,
     },
+    # session 6: a rate damper on the roller between the task and the base policy (3 levels)
+    "damper1": {"roller_damping": 1.0},
+    "damper15": {"roller_damping": 1.5},
+    "damper05": {"roller_damping": 0.5},
+    # the thesis's two-level cascade (no damper): the defaults before session 6
+    "two_level": {"roller_damping": 0.0},
 }
 """Candidate designs for item ``c`` (``--design NAME``: controller options on top of the
 defaults), chosen by the screen on independent draws (docs/rhc.md)."""
@@ -265,10 +281,16 @@ SCREEN_SEEDS: dict[str, tuple[int, ...]] = {
 """Item ``r``: designs are chosen on ``tuning``, checked on ``validation`` (both
 independent of the §6.3 trial seeds) and reported on ``trials``."""
 SCREEN_DESIGNS: dict[str, dict[str, Any]] = {
-    "previous (action weight 400, roller scale 5 cm)": {"action_weight": 400.0, "roller_scale": 0.05},
-    "session 2 (action weight 25, roller scale 2 cm)": {"roller_scale": 0.02},
-    # (the screen closes the loop with the observer: designs without one are left out)
-    **{f"design {k}": v for k, v in C_DESIGNS.items() if k != "default" and "observer" not in v},
+    "previous (action weight 400, roller scale 5 cm)": {**_TWO_LEVEL, "action_weight": 400.0, "roller_scale": 0.05},
+    "session 2 (action weight 25, roller scale 2 cm)": {**_TWO_LEVEL, "roller_scale": 0.02},
+    # (the screen closes the loop with the observer: designs without one are left out; it
+    # was written for the two-level cascade, whose models it builds: the damper designs
+    # are screened by item w)
+    **{
+        f"design {k}": v
+        for k, v in C_DESIGNS.items()
+        if k not in ("default", "two_level") and "observer" not in v and v.get("roller_damping") == 0.0
+    },
 }
 
 
@@ -320,7 +342,7 @@ def mass_direction(plant: str = "ideal", ridge: float = 1e-3) -> dict[str, Any]:
     from ipcontrol.world import World
 
     world = World.load("bongo", plant)
-    opts = cb.BongoOptions(adapt_roller_column=False)
+    opts = cb.BongoOptions(adapt_roller_column=False, roller_damping=0.0)  # the two-level cascade
     nominal = cb.BongoRHCController(world, opts)
     A0 = nominal.model.A
     row = nominal.model.features.index("com_rel_roller.x_rate")
@@ -361,7 +383,7 @@ def rollout_check(plant: str = "ideal", eps: float = 1e-3) -> dict[str, Any]:
     cases = [("nominal", 1.0, 1.0), *GAIN_SCALES]
     out: dict[str, Any] = {"item": "g", "plant": plant, "eps": eps, "cases": {}}
     for label, kp, kd in cases:
-        opts = cb.BongoOptions(gain_scale_kp=kp, gain_scale_kd=kd)
+        opts = cb.BongoOptions(gain_scale_kp=kp, gain_scale_kd=kd, roller_damping=0.0)  # the base loop alone
         ctrl = cb.BongoRHCController(world, opts)
         model, ref = ctrl.model, ctrl.model_reference_qpos
         rows: dict[str, Any] = {"spectral_radius": float(np.abs(np.linalg.eigvals(model.A)).max()), "features": {}}
@@ -393,22 +415,21 @@ def robustness_screen(plant: str = "ideal") -> dict[str, Any]:
     from ipcontrol.world import World
 
     world = World.load("bongo", plant)
-    nominal = cb.BongoRHCController(world, cb.BongoOptions())
+    two = cb.BongoOptions(roller_damping=0.0)  # the two-level cascade (module docstring)
+    nominal = cb.BongoRHCController(world, two)
     zero = np.zeros(nominal.model.n_states)
-    true = cb._observer(
-        nominal.model, NodeModel(nominal.model.A, nominal.model.B, zero, zero), cb.BongoOptions(), 0.001
-    )
+    true = cb._observer(nominal.model, NodeModel(nominal.model.A, nominal.model.B, zero, zero), two, 0.001)
     models = {}
     for group, seeds in SCREEN_SEEDS.items():
         for s in seeds:
             cfg = config(plant, s, mass_error=0.25, mass_error_scope="models")
             mw = world.instance()
             mw.scale_masses(_mass_factors(cfg, mw, model_error_rng(cfg)))
-            m = cb.BongoRHCController(world, cb.BongoOptions(), model_world=mw, cache=nominal.cache).model
+            m = cb.BongoRHCController(world, two, model_world=mw, cache=nominal.cache).model
             models[(group, s)] = m
     # the controller scope's true loop: the nominal plant closed by the base policy built
     # on the perturbed world, its features as the controller estimates them (tuning seeds)
-    plants = {("controller tuning", s): controller_scope_plant(world, s) for s in SCREEN_SEEDS["tuning"]}
+    plants = {("controller tuning", s): controller_scope_plant(world, s, two) for s in SCREEN_SEEDS["tuning"]}
     for _, s in plants:
         models[("controller tuning", s)] = models[("tuning", s)]
     out: dict[str, Any] = {"item": "r", "plant": plant, "observer": "com_bias_input", "designs": {}}
@@ -421,7 +442,7 @@ def robustness_screen(plant: str = "ideal") -> dict[str, Any]:
             loop = true
             if (group, s) in plants:
                 pm = plants[(group, s)]
-                loop = cb._observer(pm, NodeModel(pm.A, pm.B, zero, zero), cb.BongoOptions(), 0.001)
+                loop = cb._observer(pm, NodeModel(pm.A, pm.B, zero, zero), two, 0.001)
             spec = closed_loop_spectrum(rhc, cb._observer(m, nm, opts, 0.001), loop.F, loop.G)
             rows.setdefault(group, {})[s] = {"growth_per_s": spec.growth_per_s, "frequency_hz": spec.frequency_hz}
         out["designs"][name] = {
@@ -436,24 +457,31 @@ def robustness_screen(plant: str = "ideal") -> dict[str, Any]:
     return out
 
 
+_TWO = {"roller_damping": 0.0}
 WINDOW_DESIGNS: dict[str, dict[str, Any]] = {
-    "defaults": {},
-    "action weight 10": {"action_weight": 10.0},
-    "action weight 100": {"action_weight": 100.0},
-    "roller scale 1 cm": {"roller_scale": 0.01},
-    "roller scale 4 cm": {"roller_scale": 0.04},
-    "decay 1": {"decay": 1.0},
-    "horizon 17": {"horizon": 17},
-    "terminal weight 50": {"terminal_weight": 50.0},
-    "action-rate weight 1": {"action_rate_weight": 1.0},
-    "observer process x0.5": {"observer_process_scale": 0.5},
-    "observer bias walk 3 mm": {"observer_bias_noise": 0.003},
-    "nodes 0.3 s, 8": {"node_dt": 0.3, "horizon": 8},
-    "nodes 0.15 s, 16": {"node_dt": 0.15, "horizon": 16},
-    "nodes 0.1 s, 17 (design node01)": {"node_dt": 0.1, "horizon": 17},
-    "nodes 0.05 s, 34": {"node_dt": 0.05, "horizon": 34},
-    "exact state, no observer": {"observer": "none"},
-    "exact state, each action held for its 0.2 s node": {"execution": "node"},
+    # session 5: the two-level cascade (the thesis's; the defaults then) and variants of it
+    "two-level (defaults before session 6)": dict(_TWO),
+    "action weight 10": {**_TWO, "action_weight": 10.0},
+    "action weight 100": {**_TWO, "action_weight": 100.0},
+    "roller scale 1 cm": {**_TWO, "roller_scale": 0.01},
+    "roller scale 4 cm": {**_TWO, "roller_scale": 0.04},
+    "decay 1": {**_TWO, "decay": 1.0},
+    "horizon 17": {**_TWO, "horizon": 17},
+    "terminal weight 50": {**_TWO, "terminal_weight": 50.0},
+    "action-rate weight 1": {**_TWO, "action_rate_weight": 1.0},
+    "observer process x0.5": {**_TWO, "observer_process_scale": 0.5},
+    "observer bias walk 3 mm": {**_TWO, "observer_bias_noise": 0.003},
+    "nodes 0.3 s, 8": {**_TWO, "node_dt": 0.3, "horizon": 8},
+    "nodes 0.15 s, 16": {**_TWO, "node_dt": 0.15, "horizon": 16},
+    "nodes 0.1 s, 17 (design node01)": {**_TWO, "node_dt": 0.1, "horizon": 17},
+    "nodes 0.05 s, 34": {**_TWO, "node_dt": 0.05, "horizon": 34},
+    "exact state, no observer": {**_TWO, "observer": "none"},
+    "exact state, each action held for its 0.2 s node": {**_TWO, "execution": "node"},
+    # session 6: the roller damper (a third level; the task model is of the damped loop)
+    "defaults (roller damper 0.5)": {},
+    "roller damper 1": {"roller_damping": 1.0},
+    "roller damper 1.5": {"roller_damping": 1.5},
+    "roller damper 2": {"roller_damping": 2.0},
 }
 """Designs of item ``w`` (controller options on top of the defaults; ``observer="none"``:
 the exact state fed back every tick; ``execution="node"``: the exact state, and each
@@ -469,13 +497,15 @@ def column_window(plant: str = "ideal", designs: dict[str, dict[str, Any]] | Non
     from ipcontrol.world import World
 
     world = World.load("bongo", plant)
-    nominal: dict[float, Any] = {}
+    nominal: dict[tuple[float, float], Any] = {}
     out: dict[str, Any] = {"item": "w", "plant": plant, "factors": list(WINDOW_FACTORS), "designs": {}}
     for name, design in (WINDOW_DESIGNS if designs is None else designs).items():
         opts = cb.BongoOptions(**{k: v for k, v in design.items() if k != "execution"})
-        if opts.node_dt not in nominal:  # the task model depends on the node interval only
-            nominal[opts.node_dt] = cb.BongoRHCController(world, cb.BongoOptions(node_dt=opts.node_dt)).model
-        m0 = nominal[opts.node_dt]
+        key = (opts.node_dt, opts.roller_damping)  # what the task model depends on here
+        if key not in nominal:
+            base = cb.BongoOptions(node_dt=opts.node_dt, roller_damping=opts.roller_damping)
+            nominal[key] = cb.BongoRHCController(world, base).model
+        m0 = nominal[key]
         zero = np.zeros(m0.n_states)
         true = cb._observer(m0, NodeModel(m0.A, m0.B, zero, zero), opts, 0.001)
         col = m0.features.index("roller.x")
@@ -594,7 +624,8 @@ def thin(result: dict[str, Any], every: int) -> None:
 
 def plot_window(result: dict[str, Any], path: Path) -> None:
     """Item ``w``'s figure: the linear loop's growth rate against the column factor ``f``
-    for the defaults, the cost and observer variants (grey) and the node intervals."""
+    for the two-level cascade, its cost and observer variants (grey) and node intervals,
+    and the roller-damper designs (teal; the defaults thick)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -604,8 +635,12 @@ def plot_window(result: dict[str, Any], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(8, 6))
     for name, row in result["designs"].items():
         g = np.clip(np.asarray(row["growth_per_s"]), -2.0, 2.0)
-        if name == "defaults":
-            ax.plot(f, g, color="k", lw=2.2, label="defaults (0.2 s nodes)", zorder=5)
+        if name.startswith("two-level"):
+            ax.plot(f, g, color="k", lw=2.2, label="two-level cascade (thesis; 0.2 s nodes)", zorder=5)
+        elif name.startswith("defaults"):
+            ax.plot(f, g, color="teal", lw=2.6, label=name, zorder=6)
+        elif "damper" in name:
+            ax.plot(f, g, color="teal", lw=1.0, ls="--", label=name, zorder=4)
         elif name.startswith("nodes") or name.startswith("exact"):
             ax.plot(f, g, lw=1.3, label=name)
         else:

@@ -20,7 +20,9 @@ model-building closed loop, the estimate in the control loop.  With ``time_const
 > 0 it feeds back the rates through a first-order low-pass (the estimated roller rate
 is a differentiated position: about 0.03 m/s of noise); the filter's output is the
 policy's internal state, so it is part of the closed loop's state (thesis Fig. 4.5)
-and the model-building rollouts carry it.
+and the model-building rollouts carry it.  A rate that is one generalized velocity (the
+roller's, on either plant) is read from ``state.qvel`` directly (checked on the feature's
+Jacobian at construction): 0.7 µs per tick instead of 5.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import numpy as np
 from ipcontrol.errors import InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.models.features import FeatureMap, resolve_features
+from ipcontrol.systems.base import SystemState
 from ipcontrol.world.world import World
 
 FloatArray = np.ndarray
@@ -83,6 +86,9 @@ class RateDamper:
         if not (math.isfinite(control_dt) and control_dt > 0):
             raise InvalidValue(f"the damper's control_dt must be > 0 s, got {control_dt!r}")
         self.gain = K
+        self._index = _velocity_indices(world, self.fmap)
+        self._scalar = self._index is not None and K.shape == (1, 1) and not time_constant
+        self._g = float(K[0, 0])
         self.time_constant = float(time_constant)
         self.control_dt = float(control_dt)
         self._alpha = 1.0 if time_constant == 0 else 1.0 - math.exp(-control_dt / time_constant)
@@ -106,7 +112,11 @@ class RateDamper:
 
     def compute(self, state: EstimatedState) -> FloatArray:
         """The command of the level beneath: ``v − K ẏ(state)``."""
-        rates = self.fmap.at(state)
+        if self._scalar:  # one generalized velocity, one command (the bongo-board damper)
+            fb = self._g * float(state.qvel[self._index[0]])  # type: ignore[index]
+            self.last_feedback[0] = fb
+            return np.array((float(self.command[0]) - fb,))
+        rates = self.fmap.at(state) if self._index is None else state.qvel[self._index]
         if self.time_constant:
             f = self._filtered
             f += self._alpha * (rates - f)
@@ -114,3 +124,26 @@ class RateDamper:
         feedback = self.gain @ rates
         self.last_feedback[:] = feedback
         return self.command - feedback
+
+
+def _velocity_indices(world: World, fmap: FeatureMap, tol: float = 1e-12) -> np.ndarray | None:
+    """Indices ``i`` with ``ẏ_j = v_i`` for every feature (its rate *is* one generalized
+    velocity, e.g. ``roller.x_rate`` and the roller's slide or free joint), found and
+    checked on the rate's Jacobian at two poses; None if any feature is not one.  The
+    damper then reads ``state.qvel`` directly instead of evaluating the features."""
+    rng = np.random.default_rng(0)
+    nv = world.nv
+    found: np.ndarray | None = None
+    for scale in (0.0, 0.02):
+        q = np.array(world.stance_qpos(), dtype=float)
+        q[7:] += scale * rng.standard_normal(q.size - 7)  # the joints; the roots keep their poses
+        J = np.column_stack([fmap(SystemState(q, e)) for e in np.eye(nv)])
+        idx = np.argmax(np.abs(J), axis=1)
+        unit = np.zeros_like(J)
+        unit[np.arange(J.shape[0]), idx] = 1.0
+        if not np.allclose(J, unit, rtol=0.0, atol=tol):
+            return None
+        if found is not None and not np.array_equal(found, idx):
+            return None
+        found = idx
+    return found
