@@ -1,15 +1,20 @@
 """The thesis's bongo-board controller (§4.6, §6.2.1): controller ``rhc``.
 
-A two-level :class:`~ipcontrol.cascade.Cascade`:
+A three-level :class:`~ipcontrol.cascade.Cascade` (two levels, the thesis's, with
+``roller_damping=0``):
 
 - level 0, the base pose policy (:class:`~ipcontrol.policies.base_pose.BasePosePolicy`)
   with the ``board_tilt`` action basis, about a reference pose that puts the CoM over
   the roller (:func:`balanced_reference`);
-- level 1, the receding-horizon task policy
+- level 1 (default; not in the thesis), the roller-rate damper
+  (:class:`~ipcontrol.policies.damping.RateDamper`, ``u − c · roller.x_rate``): it damps
+  the rocking mode of roller and body that the plan alone damps only within a ±10 %
+  window of model error (docs/rhc.md, "Session 6"); it asks for no model;
+- level 2, the receding-horizon task policy
   (:class:`ipcontrol.policies.rhc.RecedingHorizonController`) planning with the reduced
-  model of the plant closed by level 0: the fixed-body features (roller position and
-  lateral CoM relative to it, with their rates; thesis Table 3.1) and the board-tilt
-  command, built once at configuration time through the model cache.
+  model of the plant closed by the levels beneath: the fixed-body features (roller
+  position and lateral CoM relative to it, with their rates; thesis Table 3.1) and the
+  board-tilt command, built once at configuration time through the model cache.
 
 Per tick the task policy evaluates the features on the controller's estimate (plus
 the configured CoM-estimate offset), passes them through the offset-free CoM-bias
@@ -18,6 +23,12 @@ low-pass), solves its horizon every ``solve_every`` ticks (default 1: every tick
 warm-started) and sets ``u0`` as the base policy's command.  The task model is the
 single linear model (default) or, with ``model="relinearize"|"library"``, a node-model
 callable for SQP (:mod:`ipcontrol.cascade.bongo_models`).
+
+The action space has one dimension by default (``board_tilt``) or, with
+``second_action="com_shift"``, two (thesis §6.2.1: "one or two dimensions, depending on
+the trial"): the board tilt and the least-inertia lateral CoM shift
+(:func:`~ipcontrol.policies.base_pose.inflation.com_shift_basis`); see
+:class:`BongoOptions` and docs/cascade.md.
 """
 
 from __future__ import annotations
@@ -37,7 +48,7 @@ from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.models.cache import ModelCache
 from ipcontrol.models.features import Feature, FeatureContext, FeatureMap, resolve_features
 from ipcontrol.models.reduce import Inflation, ReducedModel
-from ipcontrol.policies.base_pose.inflation import board_tilt_basis
+from ipcontrol.policies.base_pose.inflation import board_tilt_basis, com_shift_basis
 from ipcontrol.policies.base_pose.policy import BasePolicyOptions, BasePosePolicy
 from ipcontrol.systems import PlantSystem
 from ipcontrol.systems.base import SystemState
@@ -97,6 +108,12 @@ OBSERVER_INITIAL: dict[str, float] = {"m": 0.05, "rad": 0.05, "cmd": 0.05, "m/s"
 OBSERVER_INITIAL_BIAS = 0.02
 OBSERVER_INITIAL_INPUT = 0.05
 """Prior spread of the input disturbance [command units] (``observer="com_bias_input"``)."""
+SECOND_ACTIONS: tuple[str, ...] = ("none", "com_shift")
+"""``second_action`` choices: one action (the base policy's ``board_tilt`` command), or a
+second one, the least-inertia lateral CoM shift with the board level and the roller
+still (:func:`~ipcontrol.policies.base_pose.inflation.com_shift_basis`; thesis §6.2.1:
+"We limited the available action space to one or two dimensions, depending on the
+trial")."""
 SCENARIO_FEEDBACK: tuple[str, ...] = ("lqr", "open")
 """``scenario_feedback`` choices (:class:`~ipcontrol.policies.rhc.scenario.ScenarioRHC`)."""
 _STATUS_CODE = {"optimal": 0.0, "max_iterations": 1.0, "infeasible_held": 2.0, "solver_failed_held": 3.0}
@@ -155,6 +172,19 @@ class BongoOptions:
             features [s] (0: none).  The estimator's rate noise (≈ 0.03 m/s with the
             realistic sensor defaults) otherwise drives the action to its bounds.
         action_bound: |u| bound of the task policy [board_tilt command units].
+        second_action: :data:`SECOND_ACTIONS`: ``"none"`` (default, one action) or
+            ``"com_shift"``: a second action, the CoM shift over the level board (thesis
+            §6.2.1, "one or two dimensions"; docs/cascade.md).  The base policy then has the
+            two-column basis ``board_tilt+com_shift``, the task model the actions
+            ``command.0``, ``command.1`` and the pose features of both axes
+            (``pose.com_shift`` and its rate, state scales × ``second_action_bound /
+            action_bound``), the RHC the bounds (``action_bound``, ``second_action_bound``)
+            and action weights ``action_weight · (action_bound / bound)²`` (both actions at
+            their bounds cost the same), the roller damper acts through ``board_tilt``
+            only (gain ``[[c], [0]]``), the observer estimates an input disturbance per
+            action (the second's prior spread and random walk × the bound ratio); the
+            trace gets ``u1`` and ``input_disturbance_1``.
+        second_action_bound: |u| bound of the second action [m of CoM shift] (> 0).
         state_scale: per-feature characteristic size; the state cost is ``1/scale²``
             (default: :data:`STATE_SCALES` by feature unit).
         action_weight, action_rate_weight, decay, terminal_weight: RHC costs.
@@ -212,7 +242,8 @@ class BongoOptions:
             it makes the §6.3 mass-error trials pass; docs/rhc.md "Session 6"); 0: no
             damper, the thesis's two-level cascade.  ``roller_damping_filter_s``:
             time constant of the damper's low-pass on the rate [s] (0: none).
-        base: base-policy options (``BasePolicyOptions`` keys; ``action_basis`` is board_tilt).
+        base: base-policy options (``BasePolicyOptions`` keys; ``action_basis`` is set by
+            ``second_action``: ``board_tilt`` or ``board_tilt+com_shift``).
     """
 
     horizon: int = 12
@@ -235,6 +266,8 @@ class BongoOptions:
     pose_state: bool = True
     board_state: str = "auto"
     action_bound: float = 0.1
+    second_action: str = "none"
+    second_action_bound: float = 0.02
     state_scale: tuple[float, ...] | None = None
     action_weight: float = 25.0
     action_rate_weight: float = 0.1
@@ -287,6 +320,8 @@ class BongoOptions:
             raise InvalidChoice("rhc reference", self.reference, ("balanced", "stance"))
         if self.board_state not in BOARD_STATES:
             raise InvalidChoice("rhc board_state", self.board_state, BOARD_STATES)
+        if self.second_action not in SECOND_ACTIONS:
+            raise InvalidChoice("rhc second_action", self.second_action, SECOND_ACTIONS)
         if not (isinstance(self.horizon, int) and 1 <= self.horizon <= 100):
             raise InvalidValue(f"horizon must be an integer in [1, 100] nodes, got {self.horizon!r}")
         if not (isinstance(self.solve_every, int) and self.solve_every >= 1):
@@ -296,6 +331,7 @@ class BongoOptions:
             "gain_scale_kp",
             "gain_scale_kd",
             "action_bound",
+            "second_action_bound",
             "observer_bias_noise",
             "observer_input_noise",
             "observer_process_scale",
@@ -394,9 +430,46 @@ class BongoOptions:
         v = self.roller_damping_filter_s
         if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
             raise InvalidValue(f"rhc option roller_damping_filter_s must be a finite number >= 0 s, got {v!r}")
-        if "action_basis" in self.base and self.base["action_basis"] != "board_tilt":
-            raise InvalidValue("the rhc controller's base policy uses the board_tilt basis")
+        if "action_basis" in self.base and self.base["action_basis"] != self.action_basis:
+            raise InvalidValue(
+                f"the rhc controller's base policy uses the {self.action_basis} basis (second_action="
+                f"{self.second_action!r}), got base action_basis={self.base['action_basis']!r}"
+            )
         return self
+
+    @property
+    def action_basis(self) -> str:
+        """The base policy's action basis: ``board_tilt``, or ``board_tilt+com_shift``
+        with ``second_action="com_shift"``."""
+        return "board_tilt" if self.second_action == "none" else f"board_tilt+{self.second_action}"
+
+    @property
+    def n_actions(self) -> int:
+        """The task policy's number of actions (1, or 2 with a second action)."""
+        return 1 if self.second_action == "none" else 2
+
+    @property
+    def actions(self) -> tuple[str, ...]:
+        """The task model's actions: ``("command.0",)`` or ``("command.0", "command.1")``."""
+        return tuple(f"command.{i}" for i in range(self.n_actions))
+
+    @property
+    def action_bounds(self) -> float | tuple[float, float]:
+        """The RHC's ``|u|`` bound: ``action_bound`` (one action) or the pair
+        (``action_bound``, ``second_action_bound``)."""
+        if self.n_actions == 1:
+            return self.action_bound
+        return (float(self.action_bound), float(self.second_action_bound))
+
+    @property
+    def action_weights(self) -> float | tuple[float, float]:
+        """The RHC's action weight: ``action_weight`` (one action), or per action
+        ``action_weight · (action_bound / bound)²`` so that each action at its bound
+        costs the same (``R = diag``; the action-rate cost is scaled by ``R`` as well)."""
+        if self.n_actions == 1:
+            return self.action_weight
+        ratio = float(self.action_bound) / float(self.second_action_bound)
+        return (float(self.action_weight), float(self.action_weight) * ratio**2)
 
     def adapts_roller_column(self) -> bool:
         """Whether the task policy adapts ``A``'s roller column: ``adapt_roller_column``
@@ -418,7 +491,7 @@ class BongoOptions:
         Stiffness ×``gain_scale_kp`` (``Kp``); damping ×``gain_scale_kd``: the modal
         damping is ``Ks·2√(k m)``, so ``Ks`` is scaled by ``gain_scale_kd/√gain_scale_kp``."""
         opts = dict(self.base)
-        opts["action_basis"] = "board_tilt"
+        opts["action_basis"] = self.action_basis
         b = BasePolicyOptions.from_dict(opts)
         ref = None if reference_qpos is None else tuple(float(x) for x in reference_qpos)
         return dataclasses.replace(
@@ -436,9 +509,10 @@ def roller_damper(world: World, options: BongoOptions) -> Any:
         return None
     from ipcontrol.policies.damping import RateDamper
 
-    return RateDamper(
-        world, ("roller.x_rate",), (float(options.roller_damping),), time_constant=options.roller_damping_filter_s
-    )
+    c = float(options.roller_damping)
+    # with a second action the damping goes through board_tilt only: K = [[c], [0]]
+    gain: tuple[float, ...] | np.ndarray = (c,) if options.n_actions == 1 else np.array([[c], [0.0]])
+    return RateDamper(world, ("roller.x_rate",), gain, time_constant=options.roller_damping_filter_s)
 
 
 def task_loop(plant: PlantSystem, base: BasePosePolicy, options: BongoOptions) -> Any:
@@ -484,8 +558,12 @@ def board_angle_state(world: World, options: BongoOptions) -> bool:
     return "board.angle" not in names
 
 
-def pose_features(world: World, basis: np.ndarray, q_ref: np.ndarray) -> tuple[Feature, Feature]:
-    """The body's pose along the base policy's action axis and its rate.
+def pose_features(
+    world: World, basis: np.ndarray, q_ref: np.ndarray, column: int = 0, name: str = "board_tilt"
+) -> tuple[Feature, Feature]:
+    """The body's pose along the base policy's action axis ``column`` (named ``name``)
+    and its rate (``pose.<name>``, ``pose.<name>_rate``; default: the first axis,
+    ``pose.board_tilt``).
 
     ``pose.board_tilt = Uⱼᵀ(q_j − q_ref,j)/|Uⱼ|²`` (the base policy's
     ``pose_displacement``: where the body *is* along the command axis, in command
@@ -498,7 +576,7 @@ def pose_features(world: World, basis: np.ndarray, q_ref: np.ndarray) -> tuple[F
     the same values as the index array's copy) and the products are ``ndarray.dot``
     (the BLAS dot that ``@`` calls for two vectors, with less dispatch): the numbers of
     ``w @ (q[qa] − q0)``, ``w @ q̇[va]`` bit for bit (``tests/test_trial_fast_session5_c.py``)."""
-    u = np.asarray(basis, dtype=float)[world.actuated_dofs, 0]
+    u = np.asarray(basis, dtype=float)[world.actuated_dofs, column]
     w = u / float(u @ u)
     qa = _consecutive(np.asarray(world.actuated_qpos))
     va = _consecutive(np.asarray(world.actuated_dofs))
@@ -510,7 +588,19 @@ def pose_features(world: World, basis: np.ndarray, q_ref: np.ndarray) -> tuple[F
     def rate(ctx: FeatureContext) -> float:
         return float(w.dot(ctx.qvel[va]))
 
-    return Feature.position("pose.board_tilt", pos, "cmd", "body pose along the board_tilt command axis", rate)
+    return Feature.position(f"pose.{name}", pos, "cmd", f"body pose along the {name} command axis", rate)
+
+
+def task_pose_features(world: World, options: BongoOptions, q_ref: np.ndarray) -> tuple[Feature, ...]:
+    """The pose features of every action axis of ``options`` (:func:`pose_features`):
+    ``pose.board_tilt`` and its rate, then, with ``second_action="com_shift"``,
+    ``pose.com_shift`` and its rate (each axis's own projection ``Uᵢᵀ Δq / |Uᵢ|²``; the
+    joint parts of the two columns have cosine -0.81, so each feature also reads the
+    other axis's pose)."""
+    feats: tuple[Feature, ...] = pose_features(world, board_tilt_basis(world), q_ref)
+    if options.second_action == "com_shift":
+        feats = (*feats, *pose_features(world, com_shift_basis(world), q_ref, 0, "com_shift"))
+    return feats
 
 
 def _consecutive(index: np.ndarray) -> slice | np.ndarray:
@@ -579,8 +669,11 @@ def state_weights(model: ReducedModel, options: BongoOptions) -> tuple[float, ..
             )
     else:
         scales = []
+        second = float(options.second_action_bound) / float(options.action_bound)
         for name, unit in zip(model.features, model.feature_units, strict=True):
-            if name.startswith("pose."):
+            if name.startswith("pose.com_shift"):  # the second axis: its command units are its bound's
+                scales.append((1.0 if name.endswith("_rate") else 0.2) * second)
+            elif name.startswith("pose."):
                 scales.append(1.0 if name.endswith("_rate") else 0.2)
             elif name.startswith("com_rel_roller"):
                 scales.append(0.1 if name.endswith("_rate") else 0.02)
@@ -606,11 +699,11 @@ def _solver(
         state_weight=q_diag,
         horizon=options.horizon,
         node_dt=options.node_dt,
-        action_weight=options.action_weight,
+        action_weight=options.action_weights,
         action_rate_weight=options.action_rate_weight,
         decay=options.decay,
         terminal_weight=options.terminal_weight,
-        action_bound=options.action_bound,
+        action_bound=options.action_bounds,
         max_iterations=1 if linear else options.sqp_iterations,
     )
     if linear and scenario_models:
@@ -618,11 +711,13 @@ def _solver(
 
         K = None
         if options.scenario_feedback == "lqr":
-            K = lqr_gain(node_model, np.diag(q_diag), options.action_weight * np.eye(node_model.m))
+            K = lqr_gain(node_model, np.diag(q_diag), np.diag(np.broadcast_to(options.action_weights, node_model.m)))
         return ScenarioRHC([node_model, *scenario_models], opts, x_target=x_target, feedback=K)
     if linear:
         return RecedingHorizonController(node_model, opts, x_target=x_target)
-    return RecedingHorizonController(node_model, opts, x_target=x_target, n_state=len(q_diag), n_action=1)
+    return RecedingHorizonController(
+        node_model, opts, x_target=x_target, n_state=len(q_diag), n_action=options.n_actions
+    )
 
 
 def _anchored_model(model: ReducedModel, x_target: np.ndarray) -> Any:
@@ -657,18 +752,23 @@ def _observer(model: ReducedModel, node_model: Any, options: BongoOptions, contr
     # the RHC takes the input disturbance on a single linear model only (the SQP path of
     # relinearize/library plans without it): there the CoM-bias observer alone runs
     with_input = options.observer == "com_bias_input" and options.model == "linear"
+    # per action: the second action's disturbance in its own units (× the bound ratio)
+    ratios = (1.0,) if model.n_actions == 1 else (1.0, options.second_action_bound / options.action_bound)
+    input_noise: float | tuple[float, ...] = options.observer_input_noise
+    if model.n_actions > 1:
+        input_noise = tuple(options.observer_input_noise * r for r in ratios)
     noise = ObserverNoise(
         measurement=tuple(OBSERVER_MEASUREMENT.get(u, 1e-3) for u in units),
         process=tuple(options.observer_process_scale * OBSERVER_PROCESS.get(u, 1e-3) for u in units),
         bias=options.observer_bias_noise,
-        input=options.observer_input_noise if with_input else None,
+        input=input_noise if with_input else None,
     )
     initial: tuple[float, ...] = (
         *(OBSERVER_INITIAL.get(u, 0.05) for u in units),
         *([OBSERVER_INITIAL_BIAS] * len(biased)),
     )
     if with_input:
-        initial = (*initial, *([OBSERVER_INITIAL_INPUT] * model.n_actions))
+        initial = (*initial, *(OBSERVER_INITIAL_INPUT * r for r in ratios))
     return BiasObserver(
         node_model, model.interval, control_dt, biased, noise, initial_std=initial, input_disturbance=with_input
     )
@@ -946,10 +1046,10 @@ class BongoRHCController:
         if board_angle_state(self.world, opt):
             feats = (*feats, "board.angle")
         if opt.pose_state:
-            feats = (*feats, *pose_features(self.world, board_tilt_basis(self.world), self.reference_qpos))
+            feats = (*feats, *task_pose_features(self.world, opt, self.reference_qpos))
         return ModelSpec(
             feats,
-            ("command.0",),
+            opt.actions,
             interval=opt.node_dt,
             reference_qpos=tuple(float(x) for x in self.model_reference_qpos),
         )
@@ -1000,7 +1100,7 @@ class BongoRHCController:
         for w in worlds:
             ref = self._reference(w)
             system = task_loop(PlantSystem(w, 0.001), BasePosePolicy(w, opt.base_options(ref)), opt)
-            acts = resolve_actions(w, ["command.0"], system.input_kind, system.input_size)
+            acts = resolve_actions(w, list(opt.actions), system.input_kind, system.input_size)
             x_ref = system.project(SystemState(np.array(ref), np.zeros(w.nv), system.reference_state().internal))
             out.append(
                 self.cache.get(system, resolve_features(w, list(feats)), acts, x_ref=x_ref, interval=opt.node_dt)
@@ -1019,7 +1119,7 @@ class BongoRHCController:
         mw = self.model_world
         system = task_loop(PlantSystem(mw, 0.001), BasePosePolicy(mw, opt.base_options(self.model_reference_qpos)), opt)
         fmap = FeatureMap(mw, resolve_features(mw, list(feats)))
-        acts = resolve_actions(mw, ["command.0"], system.input_kind, system.input_size)
+        acts = resolve_actions(mw, list(opt.actions), system.input_kind, system.input_size)
         scales = np.array([1.0 / math.sqrt(q) for q in state_weights(model, opt)])
         if opt.model == "relinearize":
             self.nonlinear = bm.GridRelinearization(
@@ -1077,11 +1177,15 @@ class BongoRHCController:
             raise ValueError(f"the task state has {len(x_hat)} values for the features {task.model.features}")
         stats = self.nonlinear_stats
         vals = x_hat.tolist()  # Python floats: float(v) of each
+        two = len(task.command) > 1
+        if two:  # the second action right after the first (the key list gets u1)
+            vals += [float(task.command[0]), float(task.command[1])]
+        else:
+            vals.append(float(task.command[0]))
         if sol is None:
-            vals += [float(task.command[0]), -1.0, 0.0, 0.0, 0.0]
+            vals += [-1.0, 0.0, 0.0, 0.0]
         else:
             vals += [
-                float(task.command[0]),
                 _STATUS_CODE.get(sol.status, 9.0),
                 float(sol.iterations),
                 float(sol.cost),
@@ -1091,6 +1195,7 @@ class BongoRHCController:
         vals += [
             float(task.bias),
             float(task.input_disturbance[0]),
+            *((float(task.input_disturbance[1]),) if two else ()),
             1.0 if getattr(task, "observer", None) is not None else 0.0,
         ]
         if len(adapt):
@@ -1101,8 +1206,11 @@ class BongoRHCController:
         vals += [float(base.internal("qp_status")), float(base.internal("fallbacks"))]
         if task is not self._keys_for or len(vals) != len(self._keys):
             keys = [f"x.{name}" for name in task.model.features]
-            keys += ["u0", "rhc_status", "rhc_iterations", "rhc_cost", "rhc_solve_us", "model_builds"]
-            keys += ["model_failures", "com_bias", "input_disturbance", "observer_active"]
+            keys += ["u0", "u1"] if two else ["u0"]
+            keys += ["rhc_status", "rhc_iterations", "rhc_cost", "rhc_solve_us", "model_builds"]
+            keys += ["model_failures", "com_bias", "input_disturbance"]
+            keys += ["input_disturbance_1"] if two else []
+            keys += ["observer_active"]
             keys += [f"adapt_delta.{i}" for i in range(len(adapt))]
             keys += ["adapt_rejected"] if adapter is not None else []
             keys += ["base_qp_status", "base_fallbacks"]

@@ -308,7 +308,6 @@ def controller_scope_plant(world: Any, seed: int, options: Any = None, mass_erro
     from ipcontrol.models.actions import resolve_actions
     from ipcontrol.models.features import Feature, FeatureMap, resolve_features
     from ipcontrol.models.reduce import reduce
-    from ipcontrol.policies.base_pose.inflation import board_tilt_basis
     from ipcontrol.policies.base_pose.policy import BasePosePolicy
     from ipcontrol.sim.runner import _mass_factors, model_error_rng
     from ipcontrol.systems import PlantSystem
@@ -320,7 +319,7 @@ def controller_scope_plant(world: Any, seed: int, options: Any = None, mass_erro
     wc.scale_masses(_mass_factors(cfg, wc, model_error_rng(cfg)))
     ref = cb.balanced_reference(wc)
     system = cb.task_loop(PlantSystem(world, 0.001), BasePosePolicy(wc, opts.base_options(ref)), opts)
-    names: list[Any] = [cb.REDUCED_MODELS[opts.reduced_model], *cb.pose_features(wc, board_tilt_basis(wc), ref)]
+    names: list[Any] = [cb.REDUCED_MODELS[opts.reduced_model], *cb.task_pose_features(wc, opts, ref)]
     estimated = FeatureMap(wc, resolve_features(wc, names))
 
     def on_controller_model(i: int) -> Any:
@@ -330,7 +329,7 @@ def controller_scope_plant(world: Any, seed: int, options: Any = None, mass_erro
         Feature(f.name, on_controller_model(i), f.unit, f"{f.name} (controller estimate)")
         for i, f in enumerate(estimated.features)
     ]
-    acts = resolve_actions(world, ["command.0"], system.input_kind, system.input_size)
+    acts = resolve_actions(world, list(opts.actions), system.input_kind, system.input_size)
     x_ref = system.project(SystemState(np.array(ref), np.zeros(world.nv), system.reference_state().internal))
     return reduce(system, feats, acts, x_ref, interval=opts.node_dt, workers=1)
 

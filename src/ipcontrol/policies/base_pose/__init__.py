@@ -12,6 +12,7 @@ from ipcontrol.policies.base_pose.gravity import solve_gravity_qp as solve_gravi
 from ipcontrol.policies.base_pose.gravity import variance_weights as variance_weights
 from ipcontrol.policies.base_pose.inflation import PoseInflation as PoseInflation
 from ipcontrol.policies.base_pose.inflation import board_tilt_basis as board_tilt_basis
+from ipcontrol.policies.base_pose.inflation import com_shift_basis as com_shift_basis
 from ipcontrol.policies.base_pose.inflation import complete_displacement as complete_displacement
 from ipcontrol.policies.base_pose.modal_gains import GAIN_DESIGNS as GAIN_DESIGNS
 from ipcontrol.policies.base_pose.modal_gains import FeedbackGains as FeedbackGains

@@ -16,7 +16,10 @@ installed): the cascade's task policy sends a new command every tick.
 :func:`board_tilt_basis` builds the action the thesis used on the bongo-board
 (Fig. 3.6: "board rotation without significant mass displacement") directly: the
 least-inertia displacement (min δqᵀMδq) that satisfies the constraints, tilts the
-plank by one radian and moves neither the roller nor the humanoid's lateral CoM.
+plank by one radian and moves neither the roller nor the humanoid's lateral CoM;
+:func:`com_shift_basis` the optional second action of the ``rhc`` controller (thesis
+§6.2.1, "one or two dimensions"), built the same way: the CoM moved by one metre with
+neither the plank nor the roller moving.
 
 It is *not* the same vector as the ``board_tilt`` action of ``ipcontrol.models``
 (:func:`ipcontrol.models.eigen.board_tilt_mode`: the free mode of ``F`` with the
@@ -75,20 +78,47 @@ def board_tilt_basis(world: World) -> FloatArray:
     Raises:
         InvalidValue: ``world`` is not the bongo-board.
     """
+    return _least_inertia_basis(world, "board_tilt", tilt=1.0, com=0.0)
+
+
+def com_shift_basis(world: World) -> FloatArray:
+    """The CoM-shift action (nv x 1) for ``world`` (``bongo``; locked or free board),
+    the optional second action of the ``rhc`` controller (thesis §6.2.1: "one or two
+    dimensions").
+
+    The construction of :func:`board_tilt_basis` with other targets: minimise
+    δqᵀ M δq subject to ``Jc δq = 0``, plank tilt δθ = 0, roller δx = 0 and humanoid
+    lateral CoM δx = +1 m (so one action unit is one metre of CoM shift over the
+    board, the board held level).  A locked-board world gets the joint part and the
+    floating base completed by :func:`complete_displacement`.
+
+    Raises:
+        InvalidValue: ``world`` is not the bongo-board.
+    """
+    return _least_inertia_basis(world, "com_shift", tilt=0.0, com=1.0)
+
+
+def _least_inertia_basis(world: World, name: str, tilt: float, com: float) -> FloatArray:
+    """min δqᵀ M δq s.t. ``Jc δq = 0``, plank tilt δθ = ``tilt`` [rad], roller δx = 0 and
+    humanoid lateral CoM δx = ``com`` [m], on the free-board ideal bongo model at the
+    stance (nv x 1; a locked-board ``world`` gets the joint part, base completed)."""
     if world.task != "bongo":
-        raise InvalidValue(f"the board_tilt action exists on the bongo task only, not {world.task!r}")
+        raise InvalidValue(f"the {name} action exists on the bongo task only, not {world.task!r}")
     phys = dataclasses.replace(world.description.physics, board_locked=False)
     free = World(world_xml("bongo", "ideal", phys))
     dyn = DynamicsModel(free)
     q0 = free.stance_qpos()
     st = dyn.state(q0, np.zeros(free.nv))
     m = free.model
-    tilt = int(m.jnt_dofadr[m.joint("board_tilt").id])
+    tilt_dof = int(m.jnt_dofadr[m.joint("board_tilt").id])
     roller = int(m.jnt_dofadr[m.joint("roller_x").id])
-    rows = [st.jc, np.eye(free.nv)[[tilt, roller]], st.com_jacobian[[0]]]
+    rows = [st.jc, np.eye(free.nv)[[tilt_dof, roller]], st.com_jacobian[[0]]]
     C = np.vstack(rows)
     d = np.zeros(C.shape[0])
-    d[st.nc] = 1.0
+    if tilt:
+        d[st.nc] = tilt
+    if com:
+        d[st.nc + 2] = com
     n = free.nv
     K = np.block([[st.mass_matrix, C.T], [C, -1e-12 * np.eye(C.shape[0])]])
     dq = np.linalg.solve(K, np.concatenate([np.zeros(n), d]))[:n]

@@ -40,7 +40,7 @@ from ipcontrol.models.modes import modal_decomposition
 from ipcontrol.policies.base import ControllerContext
 from ipcontrol.policies.base_pose import _kernels
 from ipcontrol.policies.base_pose.gravity import GRAVITY_METHODS, GravityCompensator, TorqueErrorModel
-from ipcontrol.policies.base_pose.inflation import PoseInflation, board_tilt_basis
+from ipcontrol.policies.base_pose.inflation import PoseInflation, board_tilt_basis, com_shift_basis
 from ipcontrol.policies.base_pose.modal_gains import FeedbackGains, GainOptions, design_gains
 from ipcontrol.policies.base_pose.output_qp import (
     QP_SOLVERS,
@@ -61,8 +61,12 @@ FloatArray = NDArray[np.float64]
 
 log = logging.getLogger("ipcontrol.policies.base_pose")
 
-ACTION_BASES: tuple[str, ...] = ("none", "board_tilt")
-"""Named action bases the ``base`` controller can build from its options."""
+ACTION_BASES: tuple[str, ...] = ("none", "board_tilt", "board_tilt+com_shift")
+"""Named action bases the ``base`` controller can build from its options: none, the
+board tilt (:func:`~ipcontrol.policies.base_pose.inflation.board_tilt_basis`, one
+column), or the board tilt and the CoM shift
+(:func:`~ipcontrol.policies.base_pose.inflation.com_shift_basis`) as two columns
+(the ``rhc`` controller's ``second_action="com_shift"``, thesis §6.2.1)."""
 
 QP_METRICS: tuple[str, ...] = ("acceleration", "torque")
 """Norms of the output QP's torque correction."""
@@ -244,6 +248,8 @@ class BasePosePolicy:
 
         if basis is None and opt.action_basis == "board_tilt":
             basis = board_tilt_basis(world)
+        elif basis is None and opt.action_basis == "board_tilt+com_shift":
+            basis = np.hstack([board_tilt_basis(world), com_shift_basis(world)])
         self.basis = None if basis is None else np.asarray(basis, dtype=float)
         k = 0 if self.basis is None else self.basis.shape[1]
         self.inflation = (

@@ -73,13 +73,13 @@ class ObserverNoise:
             the bias estimate faster and noisier.
         input: of the input-disturbance random walk, per √s (action units / √s), for
             an observer with ``input_disturbance=True`` (required there, ignored
-            otherwise).
+            otherwise); a tuple gives one value per action.
     """
 
     measurement: tuple[float, ...]
     process: tuple[float, ...]
     bias: float
-    input: float | None = None
+    input: float | tuple[float, ...] | None = None
 
     def validate(self, n: int) -> ObserverNoise:
         for name in ("measurement", "process"):
@@ -88,8 +88,11 @@ class ObserverNoise:
                 raise InvalidValue(f"ObserverNoise.{name} needs {n} positive numbers, got {v!r}")
         if not (math.isfinite(self.bias) and self.bias > 0):
             raise InvalidValue(f"ObserverNoise.bias must be a positive number, got {self.bias!r}")
-        if self.input is not None and not (math.isfinite(self.input) and self.input > 0):
-            raise InvalidValue(f"ObserverNoise.input must be a positive number or None, got {self.input!r}")
+        values = () if self.input is None else self.input if isinstance(self.input, tuple) else (self.input,)
+        if self.input is not None and not (values and all(math.isfinite(x) and x > 0 for x in values)):
+            raise InvalidValue(
+                f"ObserverNoise.input must be a positive number (or one per action) or None, got {self.input!r}"
+            )
         return self
 
 
@@ -236,7 +239,11 @@ class BiasObserver:
         Fa[:n, n + b :] = self.G if mu else np.zeros((n, 0))
         H = np.hstack([np.eye(n), self.E, np.zeros((n, mu))])
         walk = [np.square(noise.process) * dt, np.full(b, noise.bias**2 * dt)]
-        if mu:
+        if mu and isinstance(noise.input, tuple):  # one random walk per action
+            if len(noise.input) != mu:
+                raise InvalidValue(f"ObserverNoise.input needs {mu} values (one per action), got {noise.input!r}")
+            walk.append(np.square(np.asarray(noise.input, dtype=float)) * dt)
+        elif mu:
             walk.append(np.full(mu, float(noise.input) ** 2 * dt))  # type: ignore[arg-type]
         Qw = np.diag(np.concatenate(walk))
         Rv = np.diag(np.square(noise.measurement))
