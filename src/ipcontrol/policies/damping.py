@@ -136,7 +136,8 @@ def _velocity_indices(world: World, fmap: FeatureMap, tol: float = 1e-12) -> np.
     found: np.ndarray | None = None
     for scale in (0.0, 0.02):
         q = np.array(world.stance_qpos(), dtype=float)
-        q[7:] += scale * rng.standard_normal(q.size - 7)  # the joints; the roots keep their poses
+        # all but the first free joint (a kinematic check: off the constraints is fine)
+        q[7:] += scale * rng.standard_normal(q.size - 7)
         J = np.column_stack([fmap(SystemState(q, e)) for e in np.eye(nv)])
         idx = np.argmax(np.abs(J), axis=1)
         unit = np.zeros_like(J)
