@@ -108,6 +108,8 @@ OBSERVER_INITIAL: dict[str, float] = {"m": 0.05, "rad": 0.05, "cmd": 0.05, "m/s"
 OBSERVER_INITIAL_BIAS = 0.02
 OBSERVER_INITIAL_INPUT = 0.05
 """Prior spread of the input disturbance [command units] (``observer="com_bias_input"``)."""
+TASK_STATES: tuple[str, ...] = ("reduced", "full")
+"""``task_state`` choices (the RHC's model: reduced features or the full state, §6.2.1)."""
 SECOND_ACTIONS: tuple[str, ...] = ("none", "com_shift")
 """``second_action`` choices: one action (the base policy's ``board_tilt`` command), or a
 second one, the least-inertia lateral CoM shift with the board level and the roller
@@ -242,6 +244,13 @@ class BongoOptions:
             it makes the §6.3 mass-error trials pass; docs/rhc.md "Session 6"); 0: no
             damper, the thesis's two-level cascade.  ``roller_damping_filter_s``:
             time constant of the damper's low-pass on the rate [s] (0: none).
+        task_state: :data:`TASK_STATES`: ``"reduced"`` (default): the RHC plans with the
+            reduced model of the task features; ``"full"``: with the full linearization
+            of the loop beneath on its constraint manifold, costed on the same features
+            (thesis §6.2.1 "both full-state and reduced-state models";
+            :mod:`ipcontrol.cascade.bongo_full`; needs ``model="linear"``, no scenarios,
+            no roller-column adaptation, one action; plans from the estimated state,
+            without the observer).
         base: base-policy options (``BasePolicyOptions`` keys; ``action_basis`` is set by
             ``second_action``: ``board_tilt`` or ``board_tilt+com_shift``).
     """
@@ -295,6 +304,7 @@ class BongoOptions:
     adapt_start_s: float = 2.0
     roller_damping: float = DEFAULT_ROLLER_DAMPING
     roller_damping_filter_s: float = 0.0
+    task_state: str = "reduced"
     base: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -320,6 +330,16 @@ class BongoOptions:
             raise InvalidChoice("rhc reference", self.reference, ("balanced", "stance"))
         if self.board_state not in BOARD_STATES:
             raise InvalidChoice("rhc board_state", self.board_state, BOARD_STATES)
+        if self.task_state not in TASK_STATES:
+            raise InvalidChoice("rhc task_state", self.task_state, TASK_STATES)
+        if self.task_state == "full" and (
+            self.model != "linear" or self.scenarios or self.adapt_roller_column is True or self.second_action != "none"
+        ):
+            raise InvalidValue(
+                "rhc task_state='full' needs model='linear', scenarios=0, no roller-column adaptation and one action "
+                f"(got model={self.model!r}, scenarios={self.scenarios}, adapt_roller_column={self.adapt_roller_column!r}, "
+                f"second_action={self.second_action!r})"
+            )
         if self.second_action not in SECOND_ACTIONS:
             raise InvalidChoice("rhc second_action", self.second_action, SECOND_ACTIONS)
         if not (isinstance(self.horizon, int) and 1 <= self.horizon <= 100):
@@ -480,6 +500,7 @@ class BongoOptions:
             return self.adapt_roller_column
         return (
             self.reduced_model == "fixed-body"
+            and self.task_state == "reduced"
             and self.model == "linear"
             and self.observer != "none"
             and not self.scenarios
@@ -1057,6 +1078,8 @@ class BongoRHCController:
     def _task_level(self, opt: BongoOptions) -> Level:
         spec = self._task_spec(opt)
         feats = spec.features
+        if opt.task_state == "full":
+            return Level("rhc", lambda w, _m: self._full_state_task(opt, w, feats), needs_model=False)
 
         def make(w: World, m: ReducedModel | None) -> TaskPolicy:
             assert m is not None
@@ -1076,6 +1099,31 @@ class BongoRHCController:
             )
 
         return Level("rhc", make, spec)
+
+    def _full_state_task(self, opt: BongoOptions, w: World, feats: tuple[str | Feature, ...]) -> Any:
+        """The full-state task policy (``task_state="full"``, :mod:`ipcontrol.cascade.bongo_full`):
+        the loop beneath (plant + base policy + damper on the model world) linearized at
+        its reference over one node, costed on ``feats`` with the reduced variant's weights."""
+        from ipcontrol.cascade import bongo_full as bf
+        from ipcontrol.policies.rhc import NodeModel
+
+        mw = self.model_world
+        ref = self.model_reference_qpos
+        system = task_loop(PlantSystem(mw, 0.001), BasePosePolicy(mw, opt.base_options(ref)), opt)
+        x_ref = system.project(SystemState(np.array(ref), np.zeros(mw.nv), system.reference_state().internal))
+        fmap = FeatureMap(mw, resolve_features(mw, list(feats)))
+        view = dataclasses.make_dataclass("_Feats", ["features", "feature_units", "n_states"])(
+            tuple(f.name for f in fmap.features), tuple(f.unit for f in fmap.features), len(fmap.features)
+        )
+        weights = state_weights(view, opt)  # type: ignore[arg-type]
+        fsm = bf.full_state_model(system, x_ref, fmap, weights, opt.node_dt)
+        self.full_state_model = fsm
+        zero = np.zeros(fsm.n_states)
+        solver = _solver(NodeModel(fsm.A, fsm.B, zero, zero), opt, zero, fsm.weights)
+        LOG.info("rhc: full-state task model (%d states) built in %.2f s", fsm.n_states, fsm.build_s)
+        return bf.FullStateTaskPolicy(
+            w, fsm, solver, self.com_offset_x, opt.feature_filter_s, solve_every=opt.solve_every
+        )
 
     def _scenario_models(self, opt: BongoOptions, feats: tuple[str | Feature, ...]) -> tuple[ReducedModel, ...]:
         """The task models of ``opt.scenarios`` scenario worlds (copies of the model world
