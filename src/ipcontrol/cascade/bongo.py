@@ -38,7 +38,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -795,6 +795,14 @@ def _observer(model: ReducedModel, node_model: Any, options: BongoOptions, contr
     )
 
 
+class _FeatureList(NamedTuple):
+    """The feature names and units of a task state (what :func:`state_weights` reads)."""
+
+    features: tuple[str, ...]
+    feature_units: tuple[str, ...]
+    n_states: int
+
+
 class TaskPolicy:
     """Level 1: the receding-horizon policy on the reduced model of the loop beneath.
 
@@ -1112,10 +1120,8 @@ class BongoRHCController:
         system = task_loop(PlantSystem(mw, 0.001), BasePosePolicy(mw, opt.base_options(ref)), opt)
         x_ref = system.project(SystemState(np.array(ref), np.zeros(mw.nv), system.reference_state().internal))
         fmap = FeatureMap(mw, resolve_features(mw, list(feats)))
-        view = dataclasses.make_dataclass("_Feats", ["features", "feature_units", "n_states"])(
-            tuple(f.name for f in fmap.features), tuple(f.unit for f in fmap.features), len(fmap.features)
-        )
-        weights = state_weights(view, opt)  # type: ignore[arg-type]
+        names, units = tuple(f.name for f in fmap.features), tuple(f.unit for f in fmap.features)
+        weights = state_weights(_FeatureList(names, units, len(names)), opt)  # type: ignore[arg-type]
         fsm = bf.full_state_model(system, x_ref, fmap, weights, opt.node_dt)
         self.full_state_model = fsm
         zero = np.zeros(fsm.n_states)
