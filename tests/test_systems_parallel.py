@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ipcontrol.cascade.bongo import BongoOptions, pose_features
+from ipcontrol.cascade.bongo import BongoOptions
 from ipcontrol.errors import InvalidValue
 from ipcontrol.models.actions import resolve_actions
-from ipcontrol.models.features import resolve_features
+from ipcontrol.models.features import pose_features, resolve_features
 from ipcontrol.models.linearize import linearize
 from ipcontrol.models.reduce import ReducedModel, reduce
 from ipcontrol.policies.base_pose.inflation import board_tilt_basis

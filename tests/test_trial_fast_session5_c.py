@@ -18,11 +18,11 @@ import numpy as np
 import pytest
 
 from ipcontrol import _compiled
-from ipcontrol.cascade.bongo import _consecutive, pose_features
 from ipcontrol.estimation import EstimatedState
 from ipcontrol.estimation.kinematics import StateKinematics
 from ipcontrol.models import features as FEAT
-from ipcontrol.models.features import FeatureMap, builtin_features
+from ipcontrol.models.features import FeatureMap, builtin_features, pose_features
+from ipcontrol.models.features import consecutive_index as _consecutive
 from ipcontrol.policies.base_pose.inflation import board_tilt_basis
 from ipcontrol.policies.rhc import NodeModel, RecedingHorizonController, RHCOptions
 from ipcontrol.policies.rhc import controller as CTL

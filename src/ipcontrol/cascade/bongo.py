@@ -46,7 +46,7 @@ from ipcontrol.cascade.core import Cascade, Level, ModelSpec
 from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.models.cache import ModelCache
-from ipcontrol.models.features import Feature, FeatureContext, FeatureMap, resolve_features
+from ipcontrol.models.features import Feature, FeatureMap, pose_features, resolve_features
 from ipcontrol.models.reduce import Inflation, ReducedModel
 from ipcontrol.policies.base_pose.inflation import board_tilt_basis, com_shift_basis
 from ipcontrol.policies.base_pose.policy import BasePolicyOptions, BasePosePolicy
@@ -579,39 +579,6 @@ def board_angle_state(world: World, options: BongoOptions) -> bool:
     return "board.angle" not in names
 
 
-def pose_features(
-    world: World, basis: np.ndarray, q_ref: np.ndarray, column: int = 0, name: str = "board_tilt"
-) -> tuple[Feature, Feature]:
-    """The body's pose along the base policy's action axis ``column`` (named ``name``)
-    and its rate (``pose.<name>``, ``pose.<name>_rate``; default: the first axis,
-    ``pose.board_tilt``).
-
-    ``pose.board_tilt = Uⱼᵀ(q_j − q_ref,j)/|Uⱼ|²`` (the base policy's
-    ``pose_displacement``: where the body *is* along the command axis, in command
-    units) and its rate ``Uⱼᵀ q̇_j/|Uⱼ|²``.  Added to the fixed-body features, they give
-    the task model the state of the base policy's pose response: a command changes
-    the pose over ≈ 0.5 s, longer than one 0.2 s node, and a model without that state
-    predicts the second and later nodes of a held command 40-60 % short (measured).
-
-    The joints are read through a slice where their addresses are consecutive (a view:
-    the same values as the index array's copy) and the products are ``ndarray.dot``
-    (the BLAS dot that ``@`` calls for two vectors, with less dispatch): the numbers of
-    ``w @ (q[qa] − q0)``, ``w @ q̇[va]`` bit for bit (``tests/test_trial_fast_session5_c.py``)."""
-    u = np.asarray(basis, dtype=float)[world.actuated_dofs, column]
-    w = u / float(u @ u)
-    qa = _consecutive(np.asarray(world.actuated_qpos))
-    va = _consecutive(np.asarray(world.actuated_dofs))
-    q0 = np.asarray(q_ref, dtype=float)[qa]
-
-    def pos(ctx: FeatureContext) -> float:
-        return float(w.dot(ctx.qpos[qa] - q0))
-
-    def rate(ctx: FeatureContext) -> float:
-        return float(w.dot(ctx.qvel[va]))
-
-    return Feature.position(f"pose.{name}", pos, "cmd", f"body pose along the {name} command axis", rate)
-
-
 def task_pose_features(world: World, options: BongoOptions, q_ref: np.ndarray) -> tuple[Feature, ...]:
     """The pose features of every action axis of ``options`` (:func:`pose_features`):
     ``pose.board_tilt`` and its rate, then, with ``second_action="com_shift"``,
@@ -622,14 +589,6 @@ def task_pose_features(world: World, options: BongoOptions, q_ref: np.ndarray) -
     if options.second_action == "com_shift":
         feats = (*feats, *pose_features(world, com_shift_basis(world), q_ref, 0, "com_shift"))
     return feats
-
-
-def _consecutive(index: np.ndarray) -> slice | np.ndarray:
-    """``index`` as a slice when its entries are consecutive (indexing with it then gives
-    a view with the same values), else ``index`` itself."""
-    if index.ndim == 1 and index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
-        return slice(int(index[0]), int(index[0]) + index.size)
-    return index
 
 
 def mass_bias_factors(world: World, options: BongoOptions, delta: float | None = None) -> np.ndarray:

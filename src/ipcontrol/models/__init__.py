@@ -16,6 +16,7 @@ from ipcontrol.models.features import Feature as Feature
 from ipcontrol.models.features import FeatureContext as FeatureContext
 from ipcontrol.models.features import FeatureMap as FeatureMap
 from ipcontrol.models.features import builtin_features as builtin_features
+from ipcontrol.models.features import pose_features as pose_features
 from ipcontrol.models.features import resolve_features as resolve_features
 from ipcontrol.models.library import ModelLibrary as ModelLibrary
 from ipcontrol.models.library import Relinearizer as Relinearizer

@@ -440,3 +440,44 @@ class FeatureMap:
 class _HasState(Protocol):
     qpos: FloatArray
     qvel: FloatArray
+
+
+def pose_features(
+    world: World, basis: np.ndarray, q_ref: np.ndarray, column: int = 0, name: str = "board_tilt"
+) -> tuple[Feature, Feature]:
+    """The body's pose along the base policy's action axis ``column`` (named ``name``)
+    and its rate (``pose.<name>``, ``pose.<name>_rate``; default: the first axis,
+    ``pose.board_tilt``).
+
+    ``pose.board_tilt = Uⱼᵀ(q_j − q_ref,j)/|Uⱼ|²`` (the base policy's
+    ``pose_displacement``: where the body *is* along the command axis, in command
+    units) and its rate ``Uⱼᵀ q̇_j/|Uⱼ|²``.  Added to the fixed-body features, they give
+    the task model the state of the base policy's pose response: a command changes
+    the pose over ≈ 0.5 s, longer than one 0.2 s node, and a model without that state
+    predicts the second and later nodes of a held command 40-60 % short (measured).
+
+    The joints are read through a slice where their addresses are consecutive (a view:
+    the same values as the index array's copy) and the products are ``ndarray.dot``
+    (the BLAS dot that ``@`` calls for two vectors, with less dispatch): the numbers of
+    ``w @ (q[qa] − q0)``, ``w @ q̇[va]`` bit for bit."""
+    u = np.asarray(basis, dtype=float)[world.actuated_dofs, column]
+    w = u / float(u @ u)
+    qa = consecutive_index(np.asarray(world.actuated_qpos))
+    va = consecutive_index(np.asarray(world.actuated_dofs))
+    q0 = np.asarray(q_ref, dtype=float)[qa]
+
+    def pos(ctx: FeatureContext) -> float:
+        return float(w.dot(ctx.qpos[qa] - q0))
+
+    def rate(ctx: FeatureContext) -> float:
+        return float(w.dot(ctx.qvel[va]))
+
+    return Feature.position(f"pose.{name}", pos, "cmd", f"body pose along the {name} command axis", rate)
+
+
+def consecutive_index(index: np.ndarray) -> slice | np.ndarray:
+    """``index`` as a slice when its entries are consecutive (indexing with it then gives
+    a view with the same values), else ``index`` itself."""
+    if index.ndim == 1 and index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
+        return slice(int(index[0]), int(index[0]) + index.size)
+    return index
