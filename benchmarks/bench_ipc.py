@@ -44,8 +44,9 @@ import numpy as np  # noqa: E402
 
 from ipcontrol.cascade.bongo import BongoRHCController  # noqa: E402
 from ipcontrol.estimation.kinematic import EstimatedState, KinematicEstimator  # noqa: E402
+from ipcontrol.experiments import run_trial  # noqa: E402
 from ipcontrol.experiments.machine import machine_info  # noqa: E402
-from ipcontrol.sim import TrialConfig, run_trial  # noqa: E402
+from ipcontrol.sim import TrialConfig  # noqa: E402
 from ipcontrol.sim.sensors import Measurement  # noqa: E402
 from ipcontrol.sim.trace import Trace  # noqa: E402
 from ipcontrol.systems.parallel import WORKERS_ENV, available_workers  # noqa: E402

@@ -40,7 +40,7 @@ from ipcontrol.models.cache import ModelCache
 from ipcontrol.models.features import FeatureMap, resolve_features
 from ipcontrol.models.linearize import linearize
 from ipcontrol.models.reduce import Inflation, project_linear_model, reduce
-from ipcontrol.systems import pd_closed_loop
+from ipcontrol.policies.pd import pd_closed_loop
 from ipcontrol.world import World
 
 RESULTS = Path(__file__).resolve().parent / "results" / "models.json"

@@ -35,10 +35,11 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from ipcontrol.controllers import controller_names  # noqa: E402
 from ipcontrol.errors import InvalidValue  # noqa: E402
+from ipcontrol.experiments import run_trial  # noqa: E402
 from ipcontrol.experiments.machine import machine_info  # noqa: E402
-from ipcontrol.policies import controller_names  # noqa: E402
-from ipcontrol.sim import TrialConfig, run_trial  # noqa: E402
+from ipcontrol.sim import TrialConfig  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "trial.json"
 BREAKDOWN = Path(__file__).parent / "results" / "trial_breakdown.json"

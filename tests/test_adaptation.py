@@ -21,7 +21,8 @@ from ipcontrol.adaptation import (
 )
 from ipcontrol.dynamics import DynamicsModel
 from ipcontrol.errors import InvalidChoice, InvalidValue
-from ipcontrol.sim import TrialConfig, run_trial
+from ipcontrol.experiments import run_trial
+from ipcontrol.sim import TrialConfig
 from ipcontrol.world import World
 
 

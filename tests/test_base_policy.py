@@ -8,10 +8,10 @@ import logging
 import numpy as np
 import pytest
 
+from ipcontrol.controllers import controller_names
 from ipcontrol.dynamics import DynamicsModel, DynamicsState
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.experiments.step_response import closed_loop_modes, closed_loop_policy
-from ipcontrol.policies import controller_names
 from ipcontrol.policies.base_pose import (
     BasePolicyOptions,
     BasePosePolicy,

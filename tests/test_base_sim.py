@@ -7,8 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ipcontrol.experiments import run_trial
 from ipcontrol.experiments.step_response import step_response
-from ipcontrol.sim import Push, TrialConfig, run_trial
+from ipcontrol.sim import Push, TrialConfig
 from ipcontrol.world.worlds import PhysicsOptions
 
 SETTLING_LIMIT_S = 1.0

@@ -15,12 +15,12 @@ from ipcontrol.cascade.bongo import BongoOptions, BongoRHCController, balanced_r
 from ipcontrol.dynamics import DynamicsModel
 from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
+from ipcontrol.experiments import run_trial
 from ipcontrol.models import FeatureMap, resolve_features
 from ipcontrol.models.cache import ModelCache
 from ipcontrol.models.reduce import Inflation
-from ipcontrol.policies.base import ControllerContext
 from ipcontrol.sim.config import TrialConfig
-from ipcontrol.sim.runner import build_worlds, model_error_rng, model_world_for, run_trial
+from ipcontrol.sim.context import controller_context, plant_world_for
 from ipcontrol.systems import PlantSystem
 from ipcontrol.systems.base import SystemState
 from ipcontrol.world import World
@@ -106,9 +106,9 @@ def test_mass_error_scope_models_leaves_the_running_model_exact() -> None:
     base = TrialConfig(task="bongo", controller="rhc", seed=5, mass_error=0.25, duration_s=1.0)
     for scope in ("models", "controller"):
         cfg = base.replace(mass_error_scope=scope)
-        plant, ctrl, factors = build_worlds(cfg, model_error_rng(cfg))
-        ctx = ControllerContext(world=ctrl, config=cfg, com_offset=np.zeros(3))
-        mw = model_world_for(ctx)
+        plant = plant_world_for(cfg)
+        ctx = controller_context(cfg, plant, builds_models=True)
+        ctrl, mw, factors = ctx.world, ctx.model_world, ctx.model_errors.mass_factors
         expected = plant.model.body_mass * factors
         assert np.allclose(mw.model.body_mass, expected)
         assert not np.allclose(expected, plant.model.body_mass)

@@ -8,8 +8,9 @@ import pytest
 from ipcontrol.cascade import bongo as cb
 from ipcontrol.cascade.bongo_full import FullStateTaskPolicy
 from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.experiments import run_trial
 from ipcontrol.models.features import FeatureMap, resolve_features
-from ipcontrol.sim import TrialConfig, run_trial
+from ipcontrol.sim import TrialConfig
 from ipcontrol.world import World
 
 

@@ -162,8 +162,8 @@ def test_the_contact_plant_balances_with_the_board_angle_state_and_falls_without
     ``board_state="auto"`` the board stays within 2 cm of roller travel; with
     ``board_state="off"`` the fixed-body controller loses the board before 5 s (it did at
     4.02 s: docs/reproduction.md row (e))."""
+    from ipcontrol.experiments import run_trial
     from ipcontrol.experiments.bongo import config
-    from ipcontrol.sim.runner import run_trial
 
     on = run_trial(config("contact", 0, 5.0)).summary
     assert on["balanced"] and on["max_abs_roller_x_m"] < 0.02, on

@@ -203,8 +203,8 @@ def test_a_mass_error_trial_the_two_level_cascade_loses_balances_with_the_damper
     """§6.3 (c), seed 109, models scope: the two-level cascade's board oscillation grows
     and a foot slips (at 7.3 s); with the default damper the trial balances (the full
     20 + 20 trials: ``python -m ipcontrol.experiments.bongo c``)."""
+    from ipcontrol.experiments import run_trial
     from ipcontrol.sim.config import TrialConfig
-    from ipcontrol.sim.runner import run_trial
 
     out = {}
     for name, c in (("two-level", 0.0), ("damper", cb.DEFAULT_ROLLER_DAMPING)):

@@ -8,8 +8,8 @@ import mujoco
 import numpy as np
 import pytest
 
+from ipcontrol.dynamics.kinematics import StateKinematics
 from ipcontrol.estimation import EstimatedState, KinematicEstimator
-from ipcontrol.estimation.kinematics import StateKinematics
 from ipcontrol.models.features import FeatureContext, FeatureMap, builtin_features, pose_features
 from ipcontrol.policies.base_pose.inflation import board_tilt_basis
 from ipcontrol.sim.config import TrialConfig

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from ipcontrol.dynamics import DynamicsModel, StaleStateError
+from ipcontrol.dynamics.kinematics import StateKinematics
 from ipcontrol.dynamics.lean import LeanDynamics, LeanState
 from ipcontrol.estimation.kinematic import EstimatedState
-from ipcontrol.estimation.kinematics import StateKinematics
 from ipcontrol.policies.base_pose import BasePolicyOptions, BasePosePolicy
 from ipcontrol.world import World
 from ipcontrol.world.worlds import PhysicsOptions, world_xml

@@ -9,7 +9,8 @@ import scipy.linalg
 
 from ipcontrol.errors import InvalidValue
 from ipcontrol.models.linearize import linearize, linearize_continuous
-from ipcontrol.systems import PlantSystem, SystemState, pd_closed_loop
+from ipcontrol.policies.pd import pd_closed_loop
+from ipcontrol.systems import PlantSystem, SystemState
 from ipcontrol.world import World
 
 FD_AGREEMENT = 1e-7

@@ -10,6 +10,7 @@ import pytest
 from ipcontrol.dynamics import DynamicsModel
 from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
+from ipcontrol.experiments import run_trial
 from ipcontrol.policies.mixing import (
     MixingController,
     MixingOptions,
@@ -19,7 +20,7 @@ from ipcontrol.policies.mixing import (
     solve_qr,
 )
 from ipcontrol.policies.mixing.subpolicies import LumpedMassBalance
-from ipcontrol.sim import Push, TrialConfig, run_trial
+from ipcontrol.sim import Push, TrialConfig
 from ipcontrol.world import World
 
 QR_FORWARD_RTOL = 1e-3

@@ -185,7 +185,8 @@ def test_closed_loop_with_the_kkt_path_follows_the_householder_qr(monkeypatch: p
     amplifies rounding-level differences -- the Householder QR with and without τ
     substituted, 1e-10 apart per tick, also reach 0.5 N·m apart by 0.45 s.)"""
     import ipcontrol.policies.mixing.controller as mod
-    from ipcontrol.sim import TrialConfig, run_trial
+    from ipcontrol.experiments import run_trial
+    from ipcontrol.sim import TrialConfig
 
     config = TrialConfig(task="stand", controller="mixing", duration_s=0.35)
     fast = run_trial(config)

@@ -12,7 +12,8 @@ from ipcontrol.models.actions import resolve_actions
 from ipcontrol.models.features import FeatureMap, resolve_features
 from ipcontrol.models.library import ModelLibrary, Relinearizer
 from ipcontrol.models.reduce import Inflation, ReducedModel
-from ipcontrol.systems import SystemState, pd_closed_loop
+from ipcontrol.policies.pd import pd_closed_loop
+from ipcontrol.systems import SystemState
 from ipcontrol.world import World
 
 SCALE = (0.01, 0.01, 0.05, 0.05)

@@ -11,7 +11,8 @@ from ipcontrol.models.cache import ModelCache
 from ipcontrol.models.eigen import BOARD_TILT_MAX_FRACTION, board_tilt_mode, eigen_analysis
 from ipcontrol.models.features import FEATURE_SETS, Feature, FeatureMap, resolve_features
 from ipcontrol.models.reduce import Inflation, ReducedModel, reduce
-from ipcontrol.systems import ClosedLoop, PlantSystem, SystemState, pd_closed_loop
+from ipcontrol.policies.pd import pd_closed_loop
+from ipcontrol.systems import ClosedLoop, PlantSystem, SystemState
 from ipcontrol.world import World
 from ipcontrol.world.worlds import PhysicsOptions
 

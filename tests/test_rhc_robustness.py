@@ -84,14 +84,14 @@ def test_a_tighter_roller_scale_widens_the_linear_margin_on_an_independent_draw(
     that design did not reduce the §6.3 failures: docs/rhc.md.)"""
     from ipcontrol.cascade import bongo as cb
     from ipcontrol.experiments.bongo import config
-    from ipcontrol.sim.runner import _mass_factors, model_error_rng
+    from ipcontrol.sim.context import model_errors_for
     from ipcontrol.world import World
 
     world = World.load("bongo", "ideal")
     nominal = cb.BongoRHCController(world)
     cfg = config("ideal", 228, mass_error=0.25, mass_error_scope="models")
     mw = world.instance()
-    mw.scale_masses(_mass_factors(cfg, mw, model_error_rng(cfg)))
+    mw.scale_masses(model_errors_for(cfg, mw).mass_factors)
     m = cb.BongoRHCController(world, model_world=mw, cache=nominal.cache).model
     zero = np.zeros(m.n_states)
     true = cb._observer(nominal.model, NodeModel(nominal.model.A, nominal.model.B, zero, zero), BongoOptions(), 0.001)

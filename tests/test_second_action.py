@@ -172,7 +172,8 @@ def test_bad_second_action_options_give_clear_errors() -> None:
 
 
 def test_a_short_ideal_trial_with_two_actions_balances() -> None:
-    from ipcontrol.sim import TrialConfig, run_trial
+    from ipcontrol.experiments import run_trial
+    from ipcontrol.sim import TrialConfig
 
     cfg = TrialConfig(task="bongo", controller="rhc", duration_s=3, controller_options={"second_action": "com_shift"})
     result = run_trial(cfg)

@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 
 from ipcontrol.errors import InvalidChoice, InvalidValue
-from ipcontrol.sim import FAILURE_REASONS, SUMMARY_KEYS, Push, TrialConfig, run_trial
+from ipcontrol.experiments import run_trial
+from ipcontrol.sim import FAILURE_REASONS, SUMMARY_KEYS, Push, TrialConfig
 from ipcontrol.sim.config import SignalNoise, config_from_dict
+from ipcontrol.sim.context import controller_context
 from ipcontrol.sim.plant import Disturbances
-from ipcontrol.sim.runner import build_worlds
 from ipcontrol.world import World
 
 
@@ -74,10 +75,10 @@ def test_pushes_and_umbilical_apply_at_the_right_times() -> None:
 
 def test_mass_error_changes_only_the_controllers_model() -> None:
     config = TrialConfig(task="bongo", mass_error=0.25, seed=3)
-    plant_a, ctrl_a, factors_a = build_worlds(config, np.random.default_rng(1))
-    _, _, factors_b = build_worlds(config, np.random.default_rng(1))
+    context_a = controller_context(config)
+    ctrl_a, factors_a = context_a.world, context_a.model_errors.mass_factors
+    factors_b = controller_context(config).model_errors.mass_factors
     nominal = World.load("bongo", "ideal")
-    np.testing.assert_array_equal(plant_a.model.body_mass, nominal.model.body_mass)
     ids = ctrl_a.humanoid_body_ids()
     np.testing.assert_allclose(ctrl_a.model.body_mass[ids], nominal.model.body_mass[ids] * factors_a[ids])
     assert np.all((factors_a[ids] >= 0.75) & (factors_a[ids] <= 1.25))

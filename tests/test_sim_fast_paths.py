@@ -17,7 +17,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from ipcontrol.sim import Push, TrialConfig, run_trial
+from ipcontrol.experiments import run_trial
+from ipcontrol.sim import Push, TrialConfig
 from ipcontrol.sim.config import SignalNoise
 from ipcontrol.sim.failures import foot_status
 from ipcontrol.sim.plant import Disturbances, Plant

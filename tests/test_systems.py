@@ -8,7 +8,7 @@ import pytest
 
 from ipcontrol.errors import InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
-from ipcontrol.policies.pd import JointPDController, PDGains
+from ipcontrol.policies.pd import JointPDController, PDOptions
 from ipcontrol.systems import ClosedLoop, PlantSystem, System, SystemState
 from ipcontrol.world import World
 
@@ -74,7 +74,7 @@ def test_projection_and_tangent_basis(bongo: World) -> None:
 
 
 def test_closed_loop_matches_a_hand_written_control_loop(bongo: World) -> None:
-    pd = JointPDController(bongo, PDGains(reference="stance"))
+    pd = JointPDController(bongo, PDOptions(reference="stance"))
     loop = ClosedLoop(PlantSystem(bongo), pd)
     assert loop.input_kind == "pose" and loop.input_size == bongo.nu
     x = loop.reference_state()
@@ -83,7 +83,7 @@ def test_closed_loop_matches_a_hand_written_control_loop(bongo: World) -> None:
     got = loop.step(x, cmd, 0.02)
     # reference: an independent PD on its own model instance, driven tick by tick
     world2 = bongo.instance()
-    pd2 = JointPDController(world2, PDGains(reference="stance"))
+    pd2 = JointPDController(world2, PDOptions(reference="stance"))
     pd2.set_command(cmd)
     m, d = world2.model, mujoco.MjData(world2.model)
     d.qpos[:], d.qvel[:] = x.qpos, x.qvel
@@ -104,7 +104,7 @@ class _IntegratingPD:
     command_kind = "pose"
 
     def __init__(self, world: World) -> None:
-        self.pd = JointPDController(world, PDGains(reference="stance"))
+        self.pd = JointPDController(world, PDOptions(reference="stance"))
         self.world = world
         self.ki = 5.0
         self._z = np.zeros(world.nu)
@@ -156,14 +156,14 @@ def test_closed_loop_rejects_a_policy_without_a_command(bongo: World) -> None:
 
     with pytest.raises(InvalidValue, match="takes a command"):
         ClosedLoop(PlantSystem(bongo), Bare())  # type: ignore[arg-type]
-    loop = ClosedLoop(PlantSystem(bongo), JointPDController(bongo, PDGains(reference="stance")))
+    loop = ClosedLoop(PlantSystem(bongo), JointPDController(bongo, PDOptions(reference="stance")))
     with pytest.raises(InvalidValue, match="shape"):
         loop.step(loop.reference_state(), np.zeros(3), 0.01)
 
 
 def test_fingerprint_tracks_gains_and_masses_but_not_scratch_values(bongo: World) -> None:
     world = bongo.instance()
-    pd = JointPDController(world, PDGains(reference="stance"))
+    pd = JointPDController(world, PDOptions(reference="stance"))
     loop = ClosedLoop(PlantSystem(world), pd)
     f0 = loop.fingerprint()
     loop.step(loop.reference_state(), np.zeros(world.nu), 0.01)  # changes the PD's last-tick scratch values

@@ -14,7 +14,8 @@ from ipcontrol.models.linearize import linearize
 from ipcontrol.models.reduce import ReducedModel, reduce
 from ipcontrol.policies.base_pose.inflation import board_tilt_basis
 from ipcontrol.policies.base_pose.policy import BasePosePolicy
-from ipcontrol.systems import ClosedLoop, PlantSystem, parallel, pd_closed_loop, step_many
+from ipcontrol.policies.pd import pd_closed_loop
+from ipcontrol.systems import ClosedLoop, PlantSystem, parallel, step_many
 from ipcontrol.world import World
 
 _FIELDS = (

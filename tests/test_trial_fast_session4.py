@@ -294,13 +294,13 @@ def test_compiled_estimator_steps_equal_numpy(task: str, plant: str) -> None:
 
 # ---------------------------------------------------------------------- internals
 def test_rhc_internals_into_writes_the_values_of_internals() -> None:
-    from ipcontrol.policies.base import ControllerContext
-    from ipcontrol.policies.registry import make_controller
-    from ipcontrol.sim.runner import build_worlds, model_error_rng
+    from ipcontrol.controllers import make_controller
+    from ipcontrol.sim.context import controller_context
 
     cfg = TrialConfig(task="bongo", controller="rhc", duration_s=0.01)
-    _plant, world, _f = build_worlds(cfg, model_error_rng(cfg))
-    ctl = make_controller("rhc", ControllerContext(world=world, config=cfg, com_offset=np.zeros(3)))
+    context = controller_context(cfg, builds_models=True)
+    world = context.world
+    ctl = make_controller("rhc", context)
     keys = list(ctl.internals())
     assert _internals_writer(ctl, keys) is not None
     assert _internals_writer(ctl, keys[::-1]) is None  # another key order: the runner reads the dict

@@ -13,8 +13,8 @@ import mujoco
 import numpy as np
 import pytest
 
+from ipcontrol.dynamics.kinematics import StateKinematics
 from ipcontrol.estimation import EstimatedState, KinematicEstimator
-from ipcontrol.estimation.kinematics import StateKinematics
 from ipcontrol.sim import TrialConfig
 from ipcontrol.sim import sensors as S
 from ipcontrol.sim.config import SignalNoise

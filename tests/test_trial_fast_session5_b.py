@@ -16,10 +16,10 @@ import pytest
 from ipcontrol import _compiled
 from ipcontrol.dynamics import DynamicsModel, StaleStateError
 from ipcontrol.dynamics import lean as LEAN
+from ipcontrol.dynamics.kinematics import StateKinematics
 from ipcontrol.dynamics.lean import LeanDynamics, LeanState
 from ipcontrol.errors import InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
-from ipcontrol.estimation.kinematics import StateKinematics
 from ipcontrol.policies.base_pose import BasePolicyOptions, BasePosePolicy
 from ipcontrol.world import World
 from test_lean_shared import FIELDS, _state, _world

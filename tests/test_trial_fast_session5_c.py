@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from ipcontrol import _compiled
+from ipcontrol.dynamics.kinematics import StateKinematics
 from ipcontrol.estimation import EstimatedState
-from ipcontrol.estimation.kinematics import StateKinematics
 from ipcontrol.models import features as FEAT
 from ipcontrol.models.features import FeatureMap, builtin_features, pose_features
 from ipcontrol.models.features import consecutive_index as _consecutive

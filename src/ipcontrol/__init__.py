@@ -1,16 +1,71 @@
 """ipcontrol: Informed Priority Control and automatic model reduction for
 force-controlled humanoids, after S. O. Anderson, "The Design of Control
 Architectures for Force-Controlled Humanoids Performing Dynamic Tasks"
-(CMU-RI-TR-13-14, 2013)."""
+(CMU-RI-TR-13-14, 2013).
 
-from importlib.metadata import PackageNotFoundError, version
+The public entry points, importable from the package (loaded on first use):
+:func:`run_trial`, :class:`TrialConfig`, :class:`Push`, :func:`register_controller`,
+:func:`controller_names`, :class:`ControllerContext`.
 
+Layers, bottom up (:mod:`ipcontrol._layers`; a module imports only its own layer or
+below, and ``tests/test_layers.py`` checks it from the import graph):
+
+1. ``errors``, ``options``, ``_compiled``, ``_files``, ``_version``, ``_layers``: the
+   base, importable from anywhere; they import nothing of ipcontrol above them.
+2. ``world``: the humanoid, its task worlds, model errors (MuJoCo descriptions).
+3. ``dynamics``: constrained rigid-body dynamics, per-tick kinematics, gravity
+   compensation.
+4. ``sensors``, ``estimation``, ``adaptation``: the measurement record, the state
+   estimator, online model adaptation.
+5. ``systems``: the System abstraction (plant, closed loop, fingerprints).
+6. ``models``: linearization, model reduction, features, actions, libraries.
+7. ``policies``: task-independent controllers and the controller interface.
+8. ``cascade``: the generic cascade core (levels, models of the loop beneath).
+9. ``tasks``, ``controllers``: each task's assembly and the controller registry.
+10. ``sim``: the trial loop, handed a controller (imports no registry and no task).
+11. ``reports``: figures, plots and videos of a trial.
+12. ``experiments``: run_trial by name, trial files, the thesis's experiments.
+13. ``cli`` and this package's own namespace: the command line and the public API.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from ipcontrol._version import __version__ as __version__
 from ipcontrol.errors import InvalidChoice as InvalidChoice
 from ipcontrol.errors import InvalidValue as InvalidValue
 from ipcontrol.errors import IPControlError as IPControlError
 from ipcontrol.errors import SimulationError as SimulationError
 
-try:
-    __version__ = version("ipcontrol")
-except PackageNotFoundError:  # running from a source tree without installation
-    __version__ = "0.0.0+local"
+if TYPE_CHECKING:
+    from ipcontrol.controllers import controller_names as controller_names
+    from ipcontrol.controllers import register_controller as register_controller
+    from ipcontrol.experiments.trial import run_trial as run_trial
+    from ipcontrol.policies.base import ControllerContext as ControllerContext
+    from ipcontrol.sim.config import Push as Push
+    from ipcontrol.sim.config import TrialConfig as TrialConfig
+
+_LAZY: dict[str, str] = {
+    "run_trial": "ipcontrol.experiments.trial",
+    "register_controller": "ipcontrol.controllers",
+    "controller_names": "ipcontrol.controllers",
+    "ControllerContext": "ipcontrol.policies.base",
+    "TrialConfig": "ipcontrol.sim.config",
+    "Push": "ipcontrol.sim.config",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'ipcontrol' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_LAZY])

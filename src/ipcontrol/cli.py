@@ -432,7 +432,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     view.set_defaults(handler=_cmd_view)
 
-    from ipcontrol.models.command import configure_parser as configure_model_parser
+    from ipcontrol.experiments.model_command import configure_parser as configure_model_parser
 
     model = sub.add_parser(
         "model",
@@ -488,7 +488,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _controller_names() -> tuple[str, ...]:
-    from ipcontrol.policies.registry import controller_names
+    from ipcontrol.controllers import controller_names
 
     return tuple(controller_names())
 
@@ -659,7 +659,7 @@ def _cmd_run(args: argparse.Namespace, run_trial: RunTrial | None = None) -> int
     out = Path(args.out) if args.out else default_out_dir(config)
     check_out_dir(out, args.overwrite)
     if run_trial is None:
-        from ipcontrol.sim.runner import run_trial as default_run_trial
+        from ipcontrol.experiments.trial import run_trial as default_run_trial
 
         run_trial = default_run_trial
     progress = not args.quiet and sys.stderr.isatty() and config.duration_s >= PROGRESS_MIN_DURATION_S

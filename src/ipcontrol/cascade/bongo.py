@@ -1149,10 +1149,8 @@ class BongoRHCController:
 
     @classmethod
     def from_context(cls, context: Any) -> BongoRHCController:
-        from ipcontrol.sim.runner import model_world_for
-
         opts = BongoOptions.from_dict(dict(context.config.controller_options))
-        return cls(context.world, opts, float(context.com_offset[0]), model_world=model_world_for(context))
+        return cls(context.world, opts, float(context.com_offset[0]), model_world=context.model_world)
 
     # ------------------------------------------------------------------ re-tuning
     def set_gain_scale(self, kp: float, kd: float) -> list[Any]:

@@ -13,11 +13,13 @@ from ipcontrol.dynamics.constraints import SIDES as SIDES
 from ipcontrol.dynamics.constraints import ConstraintSet as ConstraintSet
 from ipcontrol.dynamics.constraints import ConstraintValues as ConstraintValues
 from ipcontrol.dynamics.constraints import FootConstraint as FootConstraint
+from ipcontrol.dynamics.gravity import gravity_compensation as gravity_compensation
 from ipcontrol.dynamics.integrate import KKTIntegrator as KKTIntegrator
 from ipcontrol.dynamics.integrate import TorqueFunction as TorqueFunction
 from ipcontrol.dynamics.integrate import Trajectory as Trajectory
 from ipcontrol.dynamics.integrate import project_position as project_position
 from ipcontrol.dynamics.integrate import project_velocity as project_velocity
+from ipcontrol.dynamics.kinematics import StateKinematics as StateKinematics
 from ipcontrol.dynamics.state import Baumgarte as Baumgarte
 from ipcontrol.dynamics.state import DynamicsModel as DynamicsModel
 from ipcontrol.dynamics.state import DynamicsState as DynamicsState

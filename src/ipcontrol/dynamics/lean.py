@@ -27,7 +27,7 @@ tick's data by mistake.  :meth:`LeanState.full` gives the complete
 :class:`DynamicsState` at the same ``(q, v, t)`` when something else is needed.
 
 Shared kinematics: given the estimator's
-:class:`~ipcontrol.estimation.kinematics.StateKinematics` of the same state,
+:class:`~ipcontrol.dynamics.kinematics.StateKinematics` of the same state,
 :meth:`LeanDynamics.state` runs only the remaining stages, on that ``MjData`` (the same
 values bit for bit; the state then also goes stale when the estimator rewrites it).
 """
@@ -47,7 +47,7 @@ from ipcontrol.dynamics.state import DynamicsModel, DynamicsState, StaleStateErr
 from ipcontrol.errors import InvalidValue
 
 if TYPE_CHECKING:
-    from ipcontrol.estimation.kinematics import StateKinematics
+    from ipcontrol.dynamics.kinematics import StateKinematics
 
 FloatArray = NDArray[np.float64]
 

@@ -3,4 +3,3 @@
 from ipcontrol.estimation.kinematic import EstimatedState as EstimatedState
 from ipcontrol.estimation.kinematic import KinematicEstimator as KinematicEstimator
 from ipcontrol.estimation.kinematic import TruthEstimator as TruthEstimator
-from ipcontrol.estimation.kinematics import StateKinematics as StateKinematics

@@ -1,7 +1,7 @@
 """State estimation from the robot's sensors.
 
 :class:`KinematicEstimator` rebuilds the full generalized state (q, v) of the
-controller's model from one :class:`~ipcontrol.sim.sensors.Measurement`:
+controller's model from one :class:`~ipcontrol.sensors.Measurement`:
 
 1. joint angles and rates from the encoders (zero-offset errors pass through, §5.1);
 2. prop state: plank tilt and rate from the board IMU; roller position from the
@@ -16,7 +16,7 @@ controller's model from one :class:`~ipcontrol.sim.sensors.Measurement`:
 comparisons.  Both write into a preallocated :class:`EstimatedState`.
 
 The kinematics of the estimator's last pass are kept: :attr:`EstimatedState.kinematics`
-is the tick's :class:`~ipcontrol.estimation.kinematics.StateKinematics` (positions,
+is the tick's :class:`~ipcontrol.dynamics.kinematics.StateKinematics` (positions,
 centre of mass and body velocities at exactly the estimate), which the task features
 read instead of recomputing them.
 """
@@ -24,17 +24,15 @@ read instead of recomputing them.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import mujoco
 import numpy as np
 
 from ipcontrol import _compiled
-from ipcontrol.estimation.kinematics import StateKinematics
+from ipcontrol.dynamics.kinematics import StateKinematics
+from ipcontrol.sensors.measurement import Measurement
 from ipcontrol.world.world import World
-
-if TYPE_CHECKING:  # the sensors live in the simulation layer, which imports this one
-    from ipcontrol.sim.sensors import Measurement
 
 
 @dataclass

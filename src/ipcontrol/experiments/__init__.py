@@ -1,6 +1,7 @@
-"""Trial files and folders: ``config.toml`` (TOML), ``trace.parquet`` (Parquet),
-``summary.json`` (JSON), written atomically into an output folder that is never left
-half-updated (:func:`save_trial`)."""
+"""Running trials and their files: :func:`run_trial` (a registered controller by name,
+or a controller object or factory); ``config.toml`` (TOML), ``trace.parquet``
+(Parquet), ``summary.json`` (JSON), written atomically into an output folder that is
+never left half-updated (:func:`save_trial`); the thesis's experiments."""
 
 from ipcontrol.experiments.io import CONFIG_FILE as CONFIG_FILE
 from ipcontrol.experiments.io import SUMMARY_FILE as SUMMARY_FILE
@@ -22,3 +23,5 @@ from ipcontrol.experiments.output import check_out_dir as check_out_dir
 from ipcontrol.experiments.output import default_out_dir as default_out_dir
 from ipcontrol.experiments.output import save_trial as save_trial
 from ipcontrol.experiments.output import staged_output as staged_output
+from ipcontrol.experiments.trial import resolve_config as resolve_config
+from ipcontrol.experiments.trial import run_trial as run_trial

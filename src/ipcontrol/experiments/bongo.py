@@ -309,14 +309,14 @@ def controller_scope_plant(world: Any, seed: int, options: Any = None, mass_erro
     from ipcontrol.models.features import Feature, FeatureMap, resolve_features
     from ipcontrol.models.reduce import reduce
     from ipcontrol.policies.base_pose.policy import BasePosePolicy
-    from ipcontrol.sim.runner import _mass_factors, model_error_rng
+    from ipcontrol.sim.context import model_errors_for
     from ipcontrol.systems import PlantSystem
     from ipcontrol.systems.base import SystemState
 
     opts = options or cb.BongoOptions()
     cfg = config(world.plant, seed, mass_error=mass_error, mass_error_scope="controller")
     wc = world.instance()
-    wc.scale_masses(_mass_factors(cfg, wc, model_error_rng(cfg)))
+    wc.scale_masses(model_errors_for(cfg, wc).mass_factors)
     ref = cb.balanced_reference(wc)
     system = cb.task_loop(PlantSystem(world, 0.001), BasePosePolicy(wc, opts.base_options(ref)), opts)
     names: list[Any] = [cb.REDUCED_MODELS[opts.reduced_model], *cb.task_pose_features(wc, opts, ref)]
@@ -337,7 +337,7 @@ def controller_scope_plant(world: Any, seed: int, options: Any = None, mass_erro
 def mass_direction(plant: str = "ideal", ridge: float = 1e-3) -> dict[str, Any]:
     """Item ``m`` (module docstring)."""
     from ipcontrol.cascade import bongo as cb
-    from ipcontrol.sim.runner import _mass_factors, model_error_rng
+    from ipcontrol.sim.context import model_errors_for
     from ipcontrol.world import World
 
     world = World.load("bongo", plant)
@@ -350,7 +350,7 @@ def mass_direction(plant: str = "ideal", ridge: float = 1e-3) -> dict[str, Any]:
     for s in SCREEN_SEEDS["tuning"]:
         cfg = config(plant, s, mass_error=0.25, mass_error_scope="models")
         mw = world.instance()
-        f = _mass_factors(cfg, mw, model_error_rng(cfg))
+        f = model_errors_for(cfg, mw).mass_factors
         mw.scale_masses(f)
         m = cb.BongoRHCController(world, opts, model_world=mw, cache=nominal.cache).model
         X.append(f - 1.0)
@@ -410,7 +410,7 @@ def robustness_screen(plant: str = "ideal") -> dict[str, Any]:
     from ipcontrol.cascade import bongo as cb
     from ipcontrol.policies.rhc import NodeModel
     from ipcontrol.policies.rhc.robustness import closed_loop_spectrum
-    from ipcontrol.sim.runner import _mass_factors, model_error_rng
+    from ipcontrol.sim.context import model_errors_for
     from ipcontrol.world import World
 
     world = World.load("bongo", plant)
@@ -423,7 +423,7 @@ def robustness_screen(plant: str = "ideal") -> dict[str, Any]:
         for s in seeds:
             cfg = config(plant, s, mass_error=0.25, mass_error_scope="models")
             mw = world.instance()
-            mw.scale_masses(_mass_factors(cfg, mw, model_error_rng(cfg)))
+            mw.scale_masses(model_errors_for(cfg, mw).mass_factors)
             m = cb.BongoRHCController(world, two, model_world=mw, cache=nominal.cache).model
             models[(group, s)] = m
     # the controller scope's true loop: the nominal plant closed by the base policy built
@@ -539,7 +539,7 @@ def column_window(plant: str = "ideal", designs: dict[str, dict[str, Any]] | Non
 
 
 def _run(job: tuple[str, TrialConfig]) -> dict[str, Any]:
-    from ipcontrol.sim.runner import run_trial
+    from ipcontrol.experiments.trial import run_trial
 
     label, cfg = job
     t0 = time.perf_counter()

@@ -9,19 +9,19 @@ cannot be read or does not hold what it should.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
-import tempfile
 import tomllib
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import tomli_w
 
+from ipcontrol._files import atomic_path as atomic_path
+from ipcontrol._files import current_umask as current_umask
 from ipcontrol.errors import InvalidValue, IPControlError
 from ipcontrol.sim.config import TrialConfig, config_from_dict
 from ipcontrol.sim.trace import Trace
@@ -35,34 +35,6 @@ SUMMARY_FILE = "summary.json"
 
 
 # ---------------------------------------------------------------------- atomic writes
-def current_umask() -> int:
-    """The process's file-creation mask (temporary files get the modes a plain
-    ``open``/``mkdir`` would have given, not ``tempfile``'s private 0600/0700)."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-@contextlib.contextmanager
-def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
-    """Yield a temporary path next to ``path``; on success rename it over ``path``.
-
-    On an exception the temporary file is removed and ``path`` is left untouched.
-    """
-    dest = Path(path)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{dest.stem}.", suffix=f".tmp{dest.suffix}", dir=dest.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    os.chmod(tmp, 0o666 & ~current_umask())
-    try:
-        yield tmp
-        os.replace(tmp, dest)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-
-
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (temporary file + rename)."""
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
@@ -87,7 +59,7 @@ def _read_bytes(path: Path, what: str) -> bytes:
 # ---------------------------------------------------------------------- config
 def config_to_toml(config: TrialConfig) -> str:
     """The TOML text of a configuration (:meth:`TrialConfig.to_dict`), with a header comment."""
-    from ipcontrol import __version__
+    from ipcontrol._version import __version__
 
     header = (
         f"# ipcontrol {__version__} trial configuration (task {config.task}, plant {config.plant}, "

@@ -32,7 +32,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ipcontrol.experiments.io import save_figure
-from ipcontrol.sim import TrialConfig, run_trial
+from ipcontrol.experiments.trial import run_trial
+from ipcontrol.sim import TrialConfig
 from ipcontrol.sim.config import SignalNoise
 
 FloatArray = NDArray[np.float64]

@@ -168,7 +168,7 @@ def save_trial(
     names: list[str] = []
     with staged_output(dest, overwrite) as stage:
         write_config(result.config, stage / CONFIG_FILE)
-        from ipcontrol import __version__
+        from ipcontrol._version import __version__
 
         write_trace(
             result.trace,

@@ -96,7 +96,8 @@ def _jsonable(value: Any) -> Any:
 # ---------------------------------------------------------------------- foundation
 @experiment("umbilical", "§6.1.3", "CoP displacement produced by a lateral umbilical force (stand, PD)")
 def _umbilical(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
-    from ipcontrol.sim import TrialConfig, run_trial
+    from ipcontrol.experiments.trial import run_trial
+    from ipcontrol.sim import TrialConfig
 
     forces = (10.0, 25.0, 40.0) if not quick else (25.0,)
     rows = []
@@ -132,7 +133,8 @@ def _umbilical(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
 
 @experiment("pd-balance", "§1.1, §6.1.1", "the stiff joint PD: stand through a 30 N push; bongo falls")
 def _pd_balance(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
-    from ipcontrol.sim import Push, TrialConfig, run_trial
+    from ipcontrol.experiments.trial import run_trial
+    from ipcontrol.sim import Push, TrialConfig
 
     duration = 10.0 if not quick else 0.5
     seeds = range(5) if not quick else range(1)

@@ -256,7 +256,7 @@ def run_scenario(
     config: TrialConfig, scenario: str, disabled: Sequence[str] = (), perturbed: bool = False
 ) -> tuple[ScenarioOutcome, Any]:
     """Run one trial; returns its outcome and the trace."""
-    from ipcontrol.sim import run_trial
+    from ipcontrol.experiments.trial import run_trial
 
     r = run_trial(config)
     t = r.trace

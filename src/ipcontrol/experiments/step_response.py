@@ -26,8 +26,9 @@ from numpy.typing import NDArray
 
 from ipcontrol.dynamics import DynamicsModel, project_position, project_velocity
 from ipcontrol.experiments.io import save_figure
+from ipcontrol.experiments.trial import run_trial
 from ipcontrol.policies.base_pose.policy import BasePolicyOptions, BasePosePolicy
-from ipcontrol.sim import TrialConfig, run_trial
+from ipcontrol.sim import TrialConfig
 from ipcontrol.sim.config import SignalNoise
 from ipcontrol.world.props import ROLLER_RADIUS_M
 from ipcontrol.world.world import World

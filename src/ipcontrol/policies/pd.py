@@ -15,54 +15,30 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ipcontrol.dynamics import DynamicsModel, DynamicsState
-from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.dynamics import DynamicsModel
+from ipcontrol.dynamics.gravity import gravity_compensation as gravity_compensation
+from ipcontrol.errors import InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
+from ipcontrol.options import OptionGroup, from_dict, option
 from ipcontrol.policies.base import ControllerContext
+from ipcontrol.systems import ClosedLoop, PlantSystem
 from ipcontrol.world.world import World
+
+PD_REFERENCES: tuple[str, ...] = ("initial", "stance")
+"""What the servo holds: ``"initial"`` -- the joint angles measured at the first tick
+(the pose the trial starts in); ``"stance"`` -- the world's stance."""
 
 
 @dataclass(frozen=True)
-class PDGains:
-    """Options of :class:`JointPDController` (``controller_options`` keys).
+class PDOptions(OptionGroup):
+    """Options of :class:`JointPDController` (the ``pd`` controller's options)."""
 
-    Attributes:
-        kp_per_limit: stiffness per unit of torque limit [1/rad].
-        damping_ratio: ζ of each joint's PD loop about its own inertia.
-        gravity_compensation: add the constrained gravity compensation torques.
-        reference: ``"initial"`` holds the joint angles measured at the first tick
-            (the pose the trial starts in); ``"stance"`` holds the world's stance.
-    """
-
-    kp_per_limit: float = 2.0
-    damping_ratio: float = 1.0
-    gravity_compensation: bool = True
-    reference: str = "initial"
-
-
-def gravity_compensation(
-    state: DynamicsState, unactuated_dofs: np.ndarray, unactuated_weight: float = 1e6
-) -> np.ndarray:
-    """Minimum-norm joint torques that hold the current state against the bias
-    forces, with the contact constraints carrying the unactuated rows [N·m].
-
-    With MuJoCo's sign convention (M q̈ + bias = Sᵀτ + Jcᵀλ) and q̈ = 0, the
-    actuated rows give τ = bias_a − Jc_aᵀλ and the unactuated rows must satisfy
-    Jc_uᵀλ = bias_u.  We minimise |τ|² + w |bias_u − Jc_uᵀλ|² over λ (a small
-    normal-equation solve in the constraint space), so the unactuated rows hold in
-    the least-squares sense even where the constraint set cannot carry them all.
-    Assumes one actuator per actuated joint (S is a selection)."""
-    S = state.actuation
-    act = np.flatnonzero(np.any(S != 0.0, axis=1))
-    Jc = state.jc
-    Ja, Ju = Jc[:, act], Jc[:, unactuated_dofs]
-    ga, gu = state.bias[act], state.bias[unactuated_dofs]
-    w = unactuated_weight
-    lhs = Ja @ Ja.T + w * (Ju @ Ju.T) + 1e-9 * np.eye(Jc.shape[0])
-    lam = np.linalg.solve(lhs, Ja @ ga + w * (Ju @ gu))
-    tau_joint = ga - Ja.T @ lam
-    # map joint-space torques to actuator inputs (S restricted to the actuated rows)
-    return np.linalg.solve(S[act], tau_joint)
+    kp_per_limit: float = option(2.0, "joint stiffness per unit of the joint's torque limit", unit="1/rad", lo=0)
+    damping_ratio: float = option(1.0, "damping ratio of each joint's PD loop about its own inertia", lo=0)
+    gravity_compensation: bool = option(True, "add the constrained gravity-compensation torques")
+    reference: str = option(
+        "initial", "the pose held: the first tick's joint angles, or the stance", choices=PD_REFERENCES
+    )
 
 
 class JointPDController:
@@ -70,21 +46,15 @@ class JointPDController:
 
     Args:
         world: the controller's model instance.
-        gains: controller options.
+        options: its options (default: :class:`PDOptions`'s defaults).
     """
 
     name = "pd"
 
-    def __init__(self, world: World, gains: PDGains | None = None) -> None:
+    def __init__(self, world: World, options: PDOptions | None = None) -> None:
         self.world = world
-        self.gains = gains or PDGains()
-        g = self.gains
-        if not np.isfinite(g.kp_per_limit) or g.kp_per_limit < 0:
-            raise InvalidValue(f"kp_per_limit must be a finite non-negative number, got {g.kp_per_limit!r}")
-        if not np.isfinite(g.damping_ratio) or g.damping_ratio < 0:
-            raise InvalidValue(f"damping_ratio must be a finite non-negative number, got {g.damping_ratio!r}")
-        if g.reference not in ("initial", "stance"):
-            raise InvalidChoice("pd reference", g.reference, ("initial", "stance"))
+        self.options = options if options is not None else PDOptions()
+        g = self.options
         self._hold_first = g.reference == "initial"
         self.dynamics = DynamicsModel(world)
         self.unactuated = np.setdiff1d(np.arange(world.nv), world.actuated_dofs)
@@ -114,12 +84,12 @@ class JointPDController:
 
     @classmethod
     def from_context(cls, context: ControllerContext) -> JointPDController:
-        opts = dict(context.config.controller_options)
-        valid = tuple(PDGains.__dataclass_fields__)
-        for key in opts:
-            if key not in valid:
-                raise InvalidChoice("pd controller option", key, valid)
-        return cls(context.world, PDGains(**opts))
+        """On the context's world, with ``context.options`` (else the options read from
+        ``context.config.controller_options``)."""
+        options = context.options
+        if not isinstance(options, PDOptions):
+            options = from_dict(PDOptions, context.config.controller_options)
+        return cls(context.world, options)
 
     def compute(self, state: EstimatedState) -> np.ndarray:
         w = self.world
@@ -130,7 +100,7 @@ class JointPDController:
             self._hold_first = False
         err = self.q_ref + self._command - q
         tau = self.kp * err - self.kd * v
-        if self.gains.gravity_compensation:
+        if self.options.gravity_compensation:
             dyn = self.dynamics.state(state.qpos, state.qvel, state.time)
             tau_g = gravity_compensation(dyn, self.unactuated)
             tau = tau + tau_g
@@ -140,3 +110,14 @@ class JointPDController:
 
     def internals(self) -> dict[str, float]:
         return {"pose_error_norm": self._last_error_norm, "gravity_torque_norm": self._last_gravity_norm}
+
+
+def pd_closed_loop(world: World, control_dt: float = 0.001, **options: object) -> ClosedLoop:
+    """The plant of ``world`` closed by the joint PD servo (:class:`JointPDController`);
+    input: a joint-pose displacement of its reference.
+
+    The PD holds the world's stance (``reference="stance"`` unless given), so that the
+    model does not depend on the state the first rollout starts from.  ``options`` are
+    :class:`PDOptions` fields."""
+    fields = {"reference": "stance", **options}
+    return ClosedLoop(PlantSystem(world, control_dt), JointPDController(world, PDOptions(**fields)))  # type: ignore[arg-type]

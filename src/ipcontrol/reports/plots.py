@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from ipcontrol.experiments.io import atomic_path
+from ipcontrol._files import atomic_path
 from ipcontrol.reports.figures import FigureSpec, trial_figures
 from ipcontrol.sim.trace import Trace
 

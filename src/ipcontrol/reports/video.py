@@ -20,8 +20,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ipcontrol._files import atomic_path
 from ipcontrol.errors import InvalidValue, IPControlError
-from ipcontrol.experiments.io import atomic_path
 from ipcontrol.sim.trace import Trace
 
 if TYPE_CHECKING:

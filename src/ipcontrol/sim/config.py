@@ -16,10 +16,8 @@ from typing import Any
 
 from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.world.humanoid import ACTUATED_JOINTS
+from ipcontrol.world.model_errors import MASS_ERROR_SCOPES as MASS_ERROR_SCOPES
 from ipcontrol.world.worlds import PLANTS, TASKS, PhysicsOptions
-
-MASS_ERROR_SCOPES: tuple[str, ...] = ("models", "controller")
-"""Who sees the perturbed link masses of ``mass_error`` (see :class:`TrialConfig`)."""
 
 SIGNAL_UNITS: dict[str, str] = {
     "joint_pos": "rad",
@@ -192,7 +190,7 @@ class TrialConfig:
     Attributes:
         task: task world (:data:`~ipcontrol.world.TASKS`).
         plant: plant fidelity (:data:`~ipcontrol.world.PLANTS`).
-        controller: controller name (see :func:`ipcontrol.policies.controller_names`).
+        controller: controller name (see :func:`ipcontrol.controllers.controller_names`).
         duration_s: simulated time [s].
         seed: seed for every random draw in the trial (noise, model errors).
         control_rate_hz: control loop rate [Hz].

@@ -25,66 +25,20 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from ipcontrol.errors import SimulationError
+from ipcontrol.errors import InvalidValue, SimulationError
 from ipcontrol.estimation.kinematic import EstimatedState, KinematicEstimator
-from ipcontrol.policies.base import ControllerContext
-from ipcontrol.policies.registry import controller_names, make_controller
+from ipcontrol.policies.base import Controller, ControllerFactory
 from ipcontrol.sim._monitor import TickMonitor, _measurement_kernel, write_state_row
 from ipcontrol.sim.config import TrialConfig
+from ipcontrol.sim.context import controller_context, plant_world_for
 from ipcontrol.sim.failures import FailureDetector
 from ipcontrol.sim.plant import Plant
 from ipcontrol.sim.result import TrialResult
 from ipcontrol.sim.sensors import Measurement, SensorSuite
 from ipcontrol.sim.trace import TraceRecorder
 from ipcontrol.world.world import World
-from ipcontrol.world.worlds import world_xml
 
 _SIDES = ("left", "right")
-
-
-def build_worlds(config: TrialConfig, rng: np.random.Generator) -> tuple[World, World, np.ndarray]:
-    """The plant's world and the controller's (with the configured mass errors).
-
-    Returns:
-        (plant world, controller world, mass factors applied to the controller's bodies)."""
-    plant_world = World(world_xml(config.task, config.plant, config.physics))
-    controller_world = plant_world.instance()
-    factors = _mass_factors(config, controller_world, rng)
-    models_only = config.mass_error_scope == "models" and config.controller in MODELS_SCOPE_CONTROLLERS
-    if config.mass_error > 0 and not models_only:
-        controller_world.scale_masses(factors)
-    return plant_world, controller_world, factors
-
-
-MODELS_SCOPE_CONTROLLERS = frozenset({"rhc"})
-"""Controllers that build models of themselves: with ``mass_error_scope="models"`` their
-running model is exact and :func:`model_world_for` gives their model building the
-perturbed masses."""
-
-
-def _mass_factors(config: TrialConfig, world: World, rng: np.random.Generator) -> np.ndarray:
-    factors = np.ones(world.model.nbody)
-    if config.mass_error > 0:
-        ids = world.humanoid_body_ids()
-        factors[ids] = rng.uniform(1 - config.mass_error, 1 + config.mass_error, size=len(ids))
-    return factors
-
-
-def model_error_rng(config: TrialConfig) -> np.random.Generator:
-    """The generator :func:`run_trial` draws the mass errors from (seeded by ``config.seed``)."""
-    return np.random.default_rng(np.random.SeedSequence(config.seed).spawn(3)[0])
-
-
-def model_world_for(context: ControllerContext) -> World:
-    """The world a model-building controller builds its models on: a fresh instance of
-    the trial's description with the trial's mass errors (the same factors
-    :func:`run_trial` draws), in either scope -- with ``"models"`` only this world
-    carries them, with ``"controller"`` the controller's world does as well."""
-    world = context.world.instance()
-    cfg = context.config
-    if cfg.mass_error > 0:
-        world.scale_masses(_mass_factors(cfg, world, model_error_rng(cfg)))
-    return world
 
 
 def _columns(world: World, internals: list[str]) -> list[str]:
@@ -234,25 +188,56 @@ def _internals_writer(controller: Any, keys: list[str]) -> Callable[[np.ndarray]
     return write  # type: ignore[no-any-return]
 
 
-def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
-    """Run one trial and return its config, trace and summary.
+def _build(controller: Controller | ControllerFactory, context: Any) -> Controller:
+    """``controller`` itself when it is a controller object, else ``controller(context)``."""
+    if hasattr(controller, "compute") and not isinstance(controller, type):
+        return controller  # type: ignore[return-value]
+    if not callable(controller):
+        raise InvalidValue(
+            f"a trial needs a controller object (with compute and internals) or a factory "
+            f"(ControllerContext -> controller), got {controller!r}"
+        )
+    built = controller(context)
+    if not hasattr(built, "compute") or not hasattr(built, "internals"):
+        raise InvalidValue(f"the controller factory {controller!r} returned {built!r}, not a controller")
+    return built
+
+
+def simulate(
+    config: TrialConfig,
+    controller: Controller | ControllerFactory,
+    *,
+    builds_models: bool | None = None,
+    progress: bool = False,
+) -> TrialResult:
+    """Run one trial with ``controller`` and return its config, trace and summary.
 
     Args:
-        config: the trial (validated here).
+        config: the trial (validated here).  ``config.controller`` is only the name the
+            trial is recorded under (summary, progress bar).
+        controller: a controller object (used as it is) or a factory
+            ``ControllerContext -> controller``, called with the trial's context
+            (:func:`~ipcontrol.sim.context.controller_context`).
+        builds_models: the controller builds models of the loop beneath it (with
+            ``mass_error_scope="models"`` its running model is then exact); default:
+            the ``builds_models`` attribute of ``controller``, else False.
         progress: draw a progress bar on stderr.
 
     Raises:
-        InvalidValue, InvalidChoice: a bad configuration.
+        InvalidValue, InvalidChoice: a bad configuration or controller.
     """
-    config.validate(controller_names())
+    config.validate()
+    if builds_models is None:
+        builds_models = bool(getattr(controller, "builds_models", False))
     seeds = np.random.SeedSequence(config.seed).spawn(3)
-    model_rng, sensor_rng, _spare = (np.random.default_rng(s) for s in seeds)
-    plant_world, ctrl_world, mass_factors = build_worlds(config, model_rng)
+    sensor_rng = np.random.default_rng(seeds[1])  # seeds[0]: the model errors' stream
+    plant_world = plant_world_for(config)
+    context = controller_context(config, plant_world, builds_models=builds_models)
+    ctrl_world = context.world
     plant = Plant(plant_world, config)
     sensors = SensorSuite(plant_world, config, sensor_rng)
     estimator = KinematicEstimator(ctrl_world) if config.estimator == "sensors" else None
-    context = ControllerContext(world=ctrl_world, config=config, com_offset=np.array([config.com_offset_m, 0.0, 0.0]))
-    controller = make_controller(config.controller, context)
+    controller = _build(controller, context)
     detector = FailureDetector(plant_world, config.failure)
     state = EstimatedState(0.0, np.zeros(ctrl_world.nq), np.zeros(ctrl_world.nv), None)
 
@@ -354,7 +339,15 @@ def run_trial(config: TrialConfig, *, progress: bool = False) -> TrialResult:
         "control_tick_us_p99": float(np.percentile(ticks_us, 99)),
         "realtime_factor": sim_time / wall if wall > 0 else float("inf"),
         "wall_s": wall,
-        "mass_factors_min": float(mass_factors.min()),
-        "mass_factors_max": float(mass_factors.max()),
+        "mass_factors_min": float(context.model_errors.mass_factors.min()),
+        "mass_factors_max": float(context.model_errors.mass_factors.max()),
+        "models": model_provenance(controller),
     }
     return TrialResult(config=config, trace=trace, summary=summary)
+
+
+def model_provenance(controller: object) -> list[dict[str, Any]]:
+    """The controller's ``model_provenance()`` (one dict per cascade level that has a
+    model), or ``[]`` for a controller that builds no models."""
+    provenance = getattr(controller, "model_provenance", None)
+    return [dict(entry) for entry in provenance()] if callable(provenance) else []

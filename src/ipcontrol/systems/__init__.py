@@ -11,7 +11,6 @@ from ipcontrol.systems.base import System as System
 from ipcontrol.systems.base import SystemState as SystemState
 from ipcontrol.systems.closed_loop import ClosedLoop as ClosedLoop
 from ipcontrol.systems.closed_loop import CommandPolicy as CommandPolicy
-from ipcontrol.systems.closed_loop import pd_closed_loop as pd_closed_loop
 from ipcontrol.systems.fingerprint import model_fingerprint as model_fingerprint
 from ipcontrol.systems.fingerprint import object_fingerprint as object_fingerprint
 from ipcontrol.systems.parallel import step_many as step_many

@@ -193,19 +193,3 @@ class ClosedLoop:
 
     def fingerprint(self) -> str:
         return combine("ClosedLoop", self.inner.fingerprint(), object_fingerprint(self.policy))
-
-
-def pd_closed_loop(world: World, control_dt: float = 0.001, **gains: object) -> ClosedLoop:
-    """The plant of ``world`` closed by the joint PD servo
-    (:class:`~ipcontrol.policies.pd.JointPDController`), the base policy available
-    until a better one lands; input: a joint-pose displacement of its reference.
-
-    The PD holds the world's stance (``reference="stance"`` where the PD offers that
-    option), so that the model does not depend on the state the first rollout starts
-    from.  ``gains`` are :class:`~ipcontrol.policies.pd.PDGains` fields."""
-    from ipcontrol.policies.pd import JointPDController, PDGains
-
-    options = dict(gains)
-    if "reference" in PDGains.__dataclass_fields__:
-        options.setdefault("reference", "stance")
-    return ClosedLoop(PlantSystem(world, control_dt), JointPDController(world, PDGains(**options)))  # type: ignore[arg-type]

@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 import scipy.linalg
 
-from ipcontrol.dynamics import DynamicsModel, project_position, project_velocity
+from ipcontrol.dynamics import DynamicsModel, gravity_compensation, project_position, project_velocity
 from ipcontrol.errors import InvalidValue, SimulationError
 from ipcontrol.systems.base import ConstraintValues, FloatArray, SystemState
 from ipcontrol.systems.fingerprint import combine, model_fingerprint
@@ -80,8 +80,6 @@ class PlantSystem:
 
     def reference_input(self) -> FloatArray:
         """Torques holding the stance: the minimum-norm constrained gravity compensation."""
-        from ipcontrol.policies.pd import gravity_compensation
-
         ref = self.reference_state()
         st = self.dynamics.state(ref.qpos, ref.qvel)
         unact = np.setdiff1d(np.arange(self.model.nv), self.world.actuated_dofs)

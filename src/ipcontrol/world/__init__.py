@@ -1,6 +1,9 @@
 """The humanoid and its task worlds (thesis §1.1, §3.2, §6.1.1, §6.2)."""
 
 from ipcontrol.world.humanoid import ACTUATED_JOINTS as ACTUATED_JOINTS
+from ipcontrol.world.model_errors import MASS_ERROR_SCOPES as MASS_ERROR_SCOPES
+from ipcontrol.world.model_errors import ModelErrors as ModelErrors
+from ipcontrol.world.model_errors import draw_model_errors as draw_model_errors
 from ipcontrol.world.stance import Stance as Stance
 from ipcontrol.world.stance import StanceSpec as StanceSpec
 from ipcontrol.world.world import BODY_ALIASES as BODY_ALIASES

@@ -85,7 +85,8 @@ def run(args: argparse.Namespace, out: TextIO | None = None) -> int:
     from ipcontrol.models.actions import resolve_actions
     from ipcontrol.models.features import resolve_features
     from ipcontrol.models.reduce import reduce
-    from ipcontrol.systems import PlantSystem, pd_closed_loop
+    from ipcontrol.policies.pd import pd_closed_loop
+    from ipcontrol.systems import PlantSystem
 
     if not np.isfinite(args.interval) or args.interval <= 0:
         raise InvalidValue(f"--interval must be a positive number of seconds, got {args.interval}")
@@ -114,14 +115,11 @@ def run(args: argparse.Namespace, out: TextIO | None = None) -> int:
 
 
 def _base_closed_loop(world: Any) -> Any:
-    """The plant closed by the base pose policy (issue 4) with its board_tilt basis."""
+    """The plant closed by the base pose policy with its board_tilt basis."""
     from ipcontrol.errors import InvalidValue
+    from ipcontrol.policies.base_pose.policy import BasePolicyOptions, BasePosePolicy
     from ipcontrol.systems import ClosedLoop, PlantSystem
 
-    try:
-        from ipcontrol.policies.base_pose.policy import BasePolicyOptions, BasePosePolicy
-    except ImportError as err:  # pragma: no cover - depends on the tree
-        raise InvalidValue(f"the base pose policy is not available ({err}); use --policy pd") from None
     if not world.has_roller:
         raise InvalidValue(
             f"--policy base needs a command basis; its board_tilt basis exists on bongo, not {world.task}"

@@ -1,0 +1,54 @@
+"""Run a trial: the controller named by the configuration (through the registry,
+:mod:`ipcontrol.controllers`), or a controller object or factory handed in."""
+
+from __future__ import annotations
+
+from ipcontrol.controllers import controller_builds_models, controller_factory, controller_names, options_data
+from ipcontrol.controllers import resolve_options as _resolve_options
+from ipcontrol.policies.base import Controller, ControllerFactory
+from ipcontrol.sim.config import TrialConfig
+from ipcontrol.sim.result import TrialResult
+from ipcontrol.sim.runner import simulate
+
+
+def resolve_config(config: TrialConfig) -> TrialConfig:
+    """``config`` with its ``controller_options`` resolved: every option of the named
+    controller with its value (:func:`ipcontrol.controllers.options_data`), so that the
+    config re-runs the trial exactly however its options were given.
+
+    Raises:
+        InvalidChoice: an unknown controller name (the message lists the valid ones).
+        InvalidOption: a bad option key or value (it names the key).
+    """
+    config.validate(controller_names())
+    options = _resolve_options(config.controller, config.controller_options)
+    return config.replace(controller_options=options_data(options, config.controller_options))
+
+
+def run_trial(
+    config: TrialConfig,
+    controller: Controller | ControllerFactory | None = None,
+    *,
+    progress: bool = False,
+) -> TrialResult:
+    """Run one trial and return its (resolved) config, trace and summary.
+
+    Args:
+        config: the trial (validated here).
+        controller: None -- the registered controller ``config.controller`` with
+            ``config.controller_options`` (the result's config records the resolved
+            options); else a controller object or a factory ``ControllerContext ->
+            Controller`` (:func:`ipcontrol.sim.simulate`), and ``config.controller`` is
+            only the name the trial is recorded under.
+        progress: draw a progress bar on stderr.
+
+    Raises:
+        InvalidValue, InvalidChoice: a bad configuration.
+        InvalidOption: a bad controller option (it names the key).
+    """
+    if controller is not None:
+        return simulate(config, controller, progress=progress)
+    config = resolve_config(config)
+    options = _resolve_options(config.controller, config.controller_options)
+    factory = controller_factory(config.controller, options)
+    return simulate(config, factory, builds_models=controller_builds_models(config.controller), progress=progress)

@@ -1,0 +1,3 @@
+"""The sensor readings a controller's estimator receives (:class:`Measurement`)."""
+
+from ipcontrol.sensors.measurement import Measurement as Measurement
