@@ -17,16 +17,6 @@ from ipcontrol._layers import LAYERS, layer_of
 
 SRC = Path(ipcontrol.__file__).resolve().parent
 
-TEMPORARY_EXCEPTIONS: frozenset[tuple[str, str]] = frozenset(
-    {
-        # the bongo controller's from_context still asks the simulation for its model
-        # world; it reads context.model_world instead once the bongo task moves to
-        # ipcontrol.tasks.bongo.  The integrator empties this set after that merge.
-        ("ipcontrol.cascade.bongo", "ipcontrol.sim.runner"),
-    }
-)
-"""Edges that break the layer order for now (the integrator empties this set)."""
-
 
 def _module_name(path: Path) -> str:
     parts = list(path.relative_to(SRC.parent).with_suffix("").parts)
@@ -104,18 +94,10 @@ def test_imports_go_to_the_same_layer_or_below() -> None:
     bad = []
     for src, targets in sorted(_graph().items()):
         for dst in sorted(targets):
-            if (src, dst) in TEMPORARY_EXCEPTIONS:
-                continue
             a, b = layer_of(src), layer_of(dst)
             if b > a:
                 bad.append(f"{src} ({names[a]}) imports {dst} ({names[b]})")
     assert not bad, "imports of a higher layer:\n" + "\n".join(bad)
-
-
-def test_temporary_exceptions_are_still_needed() -> None:
-    graph = _graph()
-    stale = [edge for edge in TEMPORARY_EXCEPTIONS if edge[1] not in graph.get(edge[0], set())]
-    assert not stale, f"remove these edges from TEMPORARY_EXCEPTIONS, they are gone: {stale}"
 
 
 def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -159,11 +141,7 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 
 def test_no_import_cycles() -> None:
-    graph = {
-        src: {dst for dst in targets if (src, dst) not in TEMPORARY_EXCEPTIONS}
-        for src, targets in _graph(runtime_only=True).items()
-    }
-    cycles = _cycles(graph)
+    cycles = _cycles(_graph(runtime_only=True))
     assert not cycles, "modules that import each other in a cycle:\n" + "\n".join(" <-> ".join(c) for c in cycles)
 
 
