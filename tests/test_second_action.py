@@ -88,8 +88,6 @@ def test_com_shift_basis_on_the_locked_board_keeps_the_joint_part(world: World) 
     assert np.array_equal(Ul[locked.actuated_dofs, 0], Uf[world.actuated_dofs, 0])
     st = DynamicsModel(locked).state(locked.stance_qpos(), np.zeros(locked.nv))
     assert np.max(np.abs(st.jc @ Ul[:, 0])) < 1e-8
-    with pytest.raises(InvalidValue, match="com_shift"):
-        com_shift_basis(World.load("seesaw", "ideal"))
 
 
 def test_the_two_axis_controller_model_and_levels(

@@ -16,13 +16,23 @@ Built-ins (:func:`builtin_actions`):
 - ``joint.<name>``: one actuated joint (1 rad of pose, or 1 N·m);
 - ``command.<i>``: the i-th coordinate of a policy's own command (a policy whose
   command is already expressed in an action basis, like the base pose policy).
+
+:func:`min_inertia_basis` builds a full-model displacement by the rule of thesis §3.7
+and §4.6 (Fig. 3.6, "board rotation without significant mass displacement"): the
+least-inertia displacement ``min δqᵀ M δq`` that keeps the contact constraints at
+first order (``Jc δq = 0``) and meets the task's conditions -- a coordinate or the
+CoM moved by a given amount, chosen coordinates held -- on any world.  The base pose
+policy's action bases (:func:`~ipcontrol.policies.base_pose.inflation.board_tilt_basis`,
+:func:`~ipcontrol.policies.base_pose.inflation.com_shift_basis`) are this rule with
+their conditions.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 
 from ipcontrol.dynamics import DynamicsModel
@@ -90,6 +100,101 @@ class ActionBasis:
         if dup:
             raise InvalidValue(f"action(s) given twice: {', '.join(dup)}")
         return ActionBasis(names, bs[0].kind, np.hstack([b.vectors for b in bs]))
+
+
+COM_CONDITIONS: tuple[str, ...] = ("com.x", "com.y", "com.z")
+"""Conditions of :func:`min_inertia_basis` on the humanoid's centre of mass (world axes) [m]."""
+
+
+def condition_choices(world: World) -> tuple[str, ...]:
+    """Names :func:`min_inertia_basis` accepts as conditions on ``world``: the CoM axes
+    and every one-degree-of-freedom (hinge or slide) joint, props included."""
+    m = world.model
+    simple = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+    joints = tuple(m.joint(j).name for j in range(m.njnt) if int(m.jnt_type[j]) in simple)
+    return (*COM_CONDITIONS, *joints)
+
+
+def prop_coordinates(world: World) -> tuple[str, ...]:
+    """The prop's independent coordinates in ``world`` (joint names): the plank's tilt
+    and the roller's lateral position where they are joints (``bongo``: both;
+    ``seesaw``: the tilt; ``stand`` or a locked board: none).  The other prop joints
+    follow from these through the rolling constraints."""
+    return tuple(j for j in ("board_tilt", "roller_x") if j in world._prop_joints)
+
+
+def min_inertia_basis(
+    world: World,
+    targets: Mapping[str, float],
+    hold: Iterable[str] = (),
+    *,
+    qpos: FloatArray | None = None,
+) -> FloatArray:
+    """The least-inertia displacement (nv x 1) meeting ``targets`` (thesis §3.7, §4.6).
+
+    Solves ``min δqᵀ M δq`` subject to ``Jc δq = 0`` (the world's contact constraints
+    at first order), ``c(δq) = value`` for every ``(c, value)`` of ``targets`` and
+    ``c(δq) = 0`` for every ``c`` in ``hold``, at ``qpos`` (default: the stance) with
+    the world's mass matrix M: one KKT system, in MuJoCo's tangent space.
+
+    A condition is a one-degree-of-freedom joint's name (its displacement [m or rad])
+    or ``com.x``, ``com.y``, ``com.z`` (the humanoid's CoM along a world axis [m]).
+    Examples: ``{"com.x": 1.0}`` on ``stand`` (one metre of lateral CoM shift per unit);
+    ``{"board_tilt": 1.0, "com.x": 0.0}`` with ``hold=("roller_x",)`` on ``bongo`` (the
+    plank tilted one radian with neither CoM nor roller moving).
+
+    Raises:
+        InvalidChoice: an unknown condition (the message lists those of ``world``).
+        InvalidValue: a condition given twice, a non-finite value or pose, or
+            conditions that cannot all be met together with the constraints.
+    """
+    valid = condition_choices(world)
+    conditions = [(str(k), float(v)) for k, v in targets.items()] + [(str(k), 0.0) for k in hold]
+    if not conditions:
+        raise InvalidValue(
+            f"min_inertia_basis needs at least one condition; valid on {world.task!r}: {', '.join(valid)}"
+        )
+    names = [c for c, _ in conditions]
+    dup = sorted({c for c in names if names.count(c) > 1})
+    if dup:
+        raise InvalidValue(f"condition(s) given twice (as a target or held): {', '.join(dup)}")
+    for c, v in conditions:
+        if c not in valid:
+            raise InvalidChoice(f"min-inertia condition (task {world.task})", c, valid)
+        if not np.isfinite(v):
+            raise InvalidValue(f"condition {c} = {v!r} is not finite")
+    q0 = world.stance_qpos() if qpos is None else np.asarray(qpos, dtype=float)
+    if q0.shape != (world.nq,) or not np.all(np.isfinite(q0)):
+        raise InvalidValue(f"qpos must be {world.nq} finite values, got shape {q0.shape}")
+    m = world.model
+    st = DynamicsModel(world).state(q0, np.zeros(world.nv))
+    # rows: the constraints, then the joint conditions, then the CoM conditions (in order)
+    joints = [(int(m.jnt_dofadr[m.joint(c).id]), v) for c, v in conditions if c not in COM_CONDITIONS]
+    coms = [(COM_CONDITIONS.index(c), v) for c, v in conditions if c in COM_CONDITIONS]
+    row_names = [c for c in names if c not in COM_CONDITIONS] + [c for c in names if c in COM_CONDITIONS]
+    rows = [st.jc]
+    if joints:
+        rows.append(np.eye(world.nv)[[j for j, _ in joints]])
+    if coms:
+        rows.append(st.com_jacobian[[k for k, _ in coms]])
+    C = np.vstack(rows)
+    d = np.zeros(C.shape[0])
+    for i, (_, v) in enumerate(joints + coms):
+        if v:
+            d[st.nc + i] = v
+    n = world.nv
+    K = np.block([[st.mass_matrix, C.T], [C, -1e-12 * np.eye(C.shape[0])]])
+    dq = np.linalg.solve(K, np.concatenate([np.zeros(n), d]))[:n]
+    miss = np.abs(C @ dq - d)
+    scale = max(1.0, float(np.max(np.abs(d)))) * max(1.0, float(np.max(np.abs(C))) * float(np.linalg.norm(dq)))
+    if not np.all(np.isfinite(dq)) or float(np.max(miss)) > 1e-8 * scale:
+        worst = int(np.argmax(miss)) if np.all(np.isfinite(miss)) else 0
+        what = st.constraint_names[worst] if worst < st.nc else row_names[worst - st.nc]
+        raise InvalidValue(
+            f"the conditions {', '.join(f'{c}={v:g}' for c, v in conditions)} cannot all be met with the "
+            f"constraints of {world.task!r} (row {what!r} misses by {float(miss[worst]):.3g}); drop or change one"
+        )
+    return dq[:, None]
 
 
 def action_choices(world: World) -> tuple[str, ...]:

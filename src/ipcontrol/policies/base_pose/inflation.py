@@ -1,4 +1,4 @@
-"""Pose inflation of the base policy (thesis §4.6) and the board-tilt action basis.
+"""Pose inflation of the base policy (thesis §4.6) and its action bases.
 
 ``inflate(a)`` turns a task action ``a`` (k,) into a full pose: the linear part
 ``q_ref ⊕ U a`` (``U``: nv x k full-model pose displacements in MuJoCo's tangent
@@ -17,9 +17,11 @@ installed): the cascade's task policy sends a new command every tick.
 (Fig. 3.6: "board rotation without significant mass displacement") directly: the
 least-inertia displacement (min δqᵀMδq) that satisfies the constraints, tilts the
 plank by one radian and moves neither the roller nor the humanoid's lateral CoM;
-:func:`com_shift_basis` the optional second action of the ``rhc`` controller (thesis
-§6.2.1, "one or two dimensions"), built the same way: the CoM moved by one metre with
-neither the plank nor the roller moving.
+:func:`com_shift_basis` moves the CoM by one metre with the prop held (on any task:
+on the bongo-board the optional second action of the ``rhc`` controller, thesis
+§6.2.1, "one or two dimensions"; on ``stand`` a CoM-shift task's action).  Both are
+the one rule of :func:`~ipcontrol.models.actions.min_inertia_basis` with their
+conditions, on the task's design model (:func:`design_basis`).
 
 It is *not* the same vector as the ``board_tilt`` action of ``ipcontrol.models``
 (:func:`ipcontrol.models.eigen.board_tilt_mode`: the free mode of ``F`` with the
@@ -37,13 +39,15 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+from collections.abc import Iterable, Mapping
 
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
 from ipcontrol.dynamics import DynamicsModel, project_position
-from ipcontrol.errors import InvalidValue
+from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.models.actions import min_inertia_basis, prop_coordinates
 from ipcontrol.policies.base_pose import _kernels
 from ipcontrol.world.world import World
 from ipcontrol.world.worlds import world_xml
@@ -68,63 +72,67 @@ def complete_displacement(world: World, qpos: FloatArray, joint_displacement: Fl
 
 
 def board_tilt_basis(world: World) -> FloatArray:
-    """The board-tilt action (nv x 1) for ``world`` (``bongo``; locked or free board).
+    """The board-tilt action (nv x 1) for ``world`` (``bongo`` or ``seesaw``; locked or
+    free board, either plant).
 
-    Computed on the free-board ideal bongo model at the stance: minimise δqᵀ M δq
-    subject to ``Jc δq = 0``, plank tilt δθ = 1 rad, roller δx = 0 and humanoid
-    lateral CoM δx = 0.  For a locked-board world the joint part is kept and the
-    floating base completed by :func:`complete_displacement`.
-
-    Raises:
-        InvalidValue: ``world`` is not the bongo-board.
-    """
-    return _least_inertia_basis(world, "board_tilt", tilt=1.0, com=0.0)
-
-
-def com_shift_basis(world: World) -> FloatArray:
-    """The CoM-shift action (nv x 1) for ``world`` (``bongo``; locked or free board),
-    the optional second action of the ``rhc`` controller (thesis §6.2.1: "one or two
-    dimensions").
-
-    The construction of :func:`board_tilt_basis` with other targets: minimise
-    δqᵀ M δq subject to ``Jc δq = 0``, plank tilt δθ = 0, roller δx = 0 and humanoid
-    lateral CoM δx = +1 m (so one action unit is one metre of CoM shift over the
-    board, the board held level).  A locked-board world gets the joint part and the
-    floating base completed by :func:`complete_displacement`.
+    :func:`~ipcontrol.models.actions.min_inertia_basis` on the world's design model
+    (:func:`design_basis`): minimise δqᵀ M δq subject to ``Jc δq = 0``, plank tilt
+    δθ = 1 rad, humanoid lateral CoM δx = 0 and the other prop coordinates held (the
+    roller's δx = 0 on the bongo-board).
 
     Raises:
-        InvalidValue: ``world`` is not the bongo-board.
+        InvalidValue: ``world`` has no board.
     """
-    return _least_inertia_basis(world, "com_shift", tilt=0.0, com=1.0)
+    if not world.has_board:
+        raise InvalidValue(f"the board_tilt action needs a board (bongo or seesaw), not {world.task!r}")
+    hold = tuple(j for j in _free_props(world) if j != "board_tilt")
+    return design_basis(world, {"board_tilt": 1.0, "com.x": 0.0}, hold)
 
 
-def _least_inertia_basis(world: World, name: str, tilt: float, com: float) -> FloatArray:
-    """min δqᵀ M δq s.t. ``Jc δq = 0``, plank tilt δθ = ``tilt`` [rad], roller δx = 0 and
-    humanoid lateral CoM δx = ``com`` [m], on the free-board ideal bongo model at the
-    stance (nv x 1; a locked-board ``world`` gets the joint part, base completed)."""
-    if world.task != "bongo":
-        raise InvalidValue(f"the {name} action exists on the bongo task only, not {world.task!r}")
+def com_shift_basis(world: World, axis: str = "x") -> FloatArray:
+    """The CoM-shift action (nv x 1) for ``world`` (any task, locked or free board,
+    either plant): one action unit is one metre of humanoid CoM shift along ``axis``
+    with the prop held (on the bongo-board the optional second action of the ``rhc``
+    controller, thesis §6.2.1: "one or two dimensions").
+
+    :func:`~ipcontrol.models.actions.min_inertia_basis` on the world's design model
+    (:func:`design_basis`): minimise δqᵀ M δq subject to ``Jc δq = 0``, CoM
+    δ``axis`` = +1 m and every prop coordinate held (plank tilt and roller δx = 0 on
+    the bongo-board, plank tilt on the seesaw, nothing on ``stand``).
+
+    Raises:
+        InvalidChoice: ``axis`` is not x, y or z.
+    """
+    if axis not in ("x", "y", "z"):
+        raise InvalidChoice("CoM-shift axis", axis, ("x", "y", "z"))
+    return design_basis(world, {f"com.{axis}": 1.0}, _free_props(world))
+
+
+def _free_props(world: World) -> tuple[str, ...]:
+    """The prop coordinates of ``world``'s design model (board unlocked)."""
+    if not world.has_board:
+        return ()
+    return prop_coordinates(_design_world(world))
+
+
+def _design_world(world: World) -> World:
+    """The ideal-plant model of ``world``'s task with the board free: the model the
+    action bases are defined on."""
     phys = dataclasses.replace(world.description.physics, board_locked=False)
-    free = World(world_xml("bongo", "ideal", phys))
-    dyn = DynamicsModel(free)
-    q0 = free.stance_qpos()
-    st = dyn.state(q0, np.zeros(free.nv))
-    m = free.model
-    tilt_dof = int(m.jnt_dofadr[m.joint("board_tilt").id])
-    roller = int(m.jnt_dofadr[m.joint("roller_x").id])
-    rows = [st.jc, np.eye(free.nv)[[tilt_dof, roller]], st.com_jacobian[[0]]]
-    C = np.vstack(rows)
-    d = np.zeros(C.shape[0])
-    if tilt:
-        d[st.nc] = tilt
-    if com:
-        d[st.nc + 2] = com
-    n = free.nv
-    K = np.block([[st.mass_matrix, C.T], [C, -1e-12 * np.eye(C.shape[0])]])
-    dq = np.linalg.solve(K, np.concatenate([np.zeros(n), d]))[:n]
+    return World(world_xml(world.task, "ideal", phys))
+
+
+def design_basis(world: World, targets: Mapping[str, float], hold: Iterable[str] = ()) -> FloatArray:
+    """:func:`~ipcontrol.models.actions.min_inertia_basis` of ``targets`` and ``hold``
+    for ``world`` (nv x 1), defined on its design model: the ideal plant of its task
+    with the board free, at the stance.  A world of another size (a locked board, the
+    contact plant) gets the joint part, the unactuated coordinates completed by
+    :func:`complete_displacement`, so every variant of a task shares one action."""
+    free = _design_world(world)
+    dq = min_inertia_basis(free, targets, hold)
     if world.nv == free.nv:
-        return dq[:, None]
-    joint_part = dq[free.actuated_dofs]
+        return dq
+    joint_part = dq[free.actuated_dofs, 0]
     return complete_displacement(world, world.stance_qpos(), joint_part)[:, None]
 
 
