@@ -4,6 +4,7 @@ nonlinear (relinearized and LWR-blended) models, a cache, exports."""
 
 from ipcontrol.models.actions import ActionBasis as ActionBasis
 from ipcontrol.models.actions import builtin_action as builtin_action
+from ipcontrol.models.actions import min_inertia_basis as min_inertia_basis
 from ipcontrol.models.actions import resolve_actions as resolve_actions
 from ipcontrol.models.cache import BuildRecord as BuildRecord
 from ipcontrol.models.cache import ModelCache as ModelCache
@@ -15,8 +16,11 @@ from ipcontrol.models.features import FEATURE_SETS as FEATURE_SETS
 from ipcontrol.models.features import Feature as Feature
 from ipcontrol.models.features import FeatureContext as FeatureContext
 from ipcontrol.models.features import FeatureMap as FeatureMap
+from ipcontrol.models.features import FeatureSet as FeatureSet
 from ipcontrol.models.features import builtin_features as builtin_features
+from ipcontrol.models.features import feature_sets as feature_sets
 from ipcontrol.models.features import pose_features as pose_features
+from ipcontrol.models.features import register_feature_set as register_feature_set
 from ipcontrol.models.features import resolve_features as resolve_features
 from ipcontrol.models.library import ModelLibrary as ModelLibrary
 from ipcontrol.models.library import Relinearizer as Relinearizer

@@ -13,6 +13,12 @@ Built-ins (:func:`builtin_features`):
 - ``pendulum.angle``: lean of the line from the plank's centre to the CoM [rad];
 - ``joint.<name>``, ``joint.<name>_rate``: any actuated joint angle [rad] and rate.
 
+Feature sets name tuples of features and are declared with their task
+(:func:`register_feature_set`): ``lateral_com`` and ``com`` on every world, the
+bongo-board's ``fixed_body``, ``free_body`` and ``two_link`` (thesis Table 3.1) on
+``bongo`` only; :func:`feature_sets` lists those valid on a world.  The pose of a
+base policy along its action axes is a generic feature too (:func:`pose_features`).
+
 Every position feature has a ``_rate``; where no closed form is given the rate is the
 exact directional derivative ``d/dh R(q ⊕ h v)`` by a centred difference.  Add your
 own with :meth:`Feature.position` (its rate comes with it)::
@@ -34,6 +40,7 @@ from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.systems.base import FloatArray, SystemState
 from ipcontrol.systems.fingerprint import combine
 from ipcontrol.world.world import World
+from ipcontrol.world.worlds import TASKS
 
 
 class FeatureContext:
@@ -281,9 +288,105 @@ def builtin_features(world: World) -> dict[str, Feature]:
     return {f.name: f for f in out}
 
 
-FEATURE_SETS: dict[str, tuple[str, ...]] = {
-    "fixed_body": ("roller.x", "com_rel_roller.x", "roller.x_rate", "com_rel_roller.x_rate"),
-    "free_body": (
+@dataclass(frozen=True)
+class FeatureSet:
+    """A named tuple of feature names, declared with the task it belongs to.
+
+    Attributes:
+        name: the set's name (what :func:`resolve_features` and a
+            :class:`~ipcontrol.cascade.ModelSpec` accept in place of its features).
+        features: the built-in feature names, in state order.
+        task: the task whose worlds the set is valid on; None: every world that has
+            all of its features.
+        description: one line.
+    """
+
+    name: str
+    features: tuple[str, ...]
+    task: str | None = None
+    description: str = ""
+
+    def valid_on(self, world: World, table: dict[str, Feature] | None = None) -> bool:
+        """Whether the set is valid on ``world``: its task (if any) and all its features."""
+        if self.task is not None and world.task != self.task:
+            return False
+        names = builtin_features(world) if table is None else table
+        return all(n in names for n in self.features)
+
+
+_SETS: dict[str, FeatureSet] = {}
+
+FEATURE_SETS: dict[str, tuple[str, ...]] = {}
+"""Every registered feature set's features by name (all tasks; kept in step with
+:func:`register_feature_set`; do not write it).  :func:`feature_sets` gives the sets
+valid on one world."""
+
+
+def register_feature_set(
+    name: str, features: Sequence[str], *, task: str | None = None, description: str = ""
+) -> FeatureSet:
+    """Declare a feature set (for the task ``task``, or for every world with ``None``).
+
+    Registering the same name again with the same features and task is a no-op; with
+    different ones it is an error (choose another name).
+
+    Raises:
+        InvalidValue: an empty or dotted name (dots are for feature names), no
+            features, a feature given twice, or a name taken by a different set.
+        InvalidChoice: an unknown task.
+    """
+    if not isinstance(name, str) or not name or "." in name:
+        raise InvalidValue(f"a feature-set name must be a non-empty name without dots, got {name!r}")
+    feats = tuple(str(f) for f in features)
+    if not feats:
+        raise InvalidValue(f"feature set {name!r} needs at least one feature")
+    dup = sorted({f for f in feats if feats.count(f) > 1})
+    if dup:
+        raise InvalidValue(f"feature set {name!r} names feature(s) twice: {', '.join(dup)}")
+    if task is not None and task not in TASKS:
+        raise InvalidChoice("task of a feature set", task, TASKS)
+    new = FeatureSet(name, feats, task, description)
+    old = _SETS.get(name)
+    if old is not None and (old.features, old.task) != (new.features, new.task):
+        raise InvalidValue(
+            f"feature set {name!r} is already declared ({', '.join(old.features)}; task {old.task}); choose another name"
+        )
+    if old is None:
+        _SETS[name] = new
+        FEATURE_SETS[name] = feats
+    return _SETS[name]
+
+
+def feature_sets(world: World) -> dict[str, tuple[str, ...]]:
+    """The feature sets valid on ``world`` (name → features), in declaration order."""
+    table = builtin_features(world)
+    return {n: s.features for n, s in _SETS.items() if s.valid_on(world, table)}
+
+
+def feature_set(name: str) -> FeatureSet:
+    """The declaration of a feature set.
+
+    Raises:
+        InvalidChoice: no set has this name (the message lists them all).
+    """
+    if name not in _SETS:
+        raise InvalidChoice("feature set", name, tuple(_SETS))
+    return _SETS[name]
+
+
+# the bongo-board's reduced models of thesis Table 3.1 (Fig. 3.4), as feature sets on the
+# same full model: fixed body (roller and CoM relative to the roller), free body (roller,
+# board angle, CoM and body rotation -- the torso's inclination), 2-link pendulum (roller,
+# board angle, pendulum angle from the plank's centre to the CoM)
+register_feature_set(
+    "fixed_body",
+    ("roller.x", "com_rel_roller.x", "roller.x_rate", "com_rel_roller.x_rate"),
+    task="bongo",
+    description="thesis Table 3.1, fixed body: roller and CoM relative to the roller",
+)
+register_feature_set(
+    "free_body",
+    (
         "roller.x",
         "board.angle",
         "com.x",
@@ -293,7 +396,12 @@ FEATURE_SETS: dict[str, tuple[str, ...]] = {
         "com.x_rate",
         "torso.inclination_rate",
     ),
-    "two_link": (
+    task="bongo",
+    description="thesis Table 3.1, free body: roller, board angle, CoM and torso inclination",
+)
+register_feature_set(
+    "two_link",
+    (
         "roller.x",
         "board.angle",
         "pendulum.angle",
@@ -301,25 +409,32 @@ FEATURE_SETS: dict[str, tuple[str, ...]] = {
         "board.angle_rate",
         "pendulum.angle_rate",
     ),
-}
-"""The three bongo-board reduced models of thesis Table 3.1 (Fig. 3.4), as feature sets
-on the same full model: fixed body (roller and CoM relative to the roller), free body
-(roller, board angle, CoM and body rotation -- the torso's inclination), 2-link
-pendulum (roller, board angle, pendulum angle from the plank's centre to the CoM)."""
+    task="bongo",
+    description="thesis Table 3.1, 2-link pendulum: roller, board angle, plank-centre-to-CoM angle",
+)
+# generic sets: every world
+register_feature_set("lateral_com", ("com.x", "com.x_rate"), description="the humanoid's lateral CoM and its rate")
+register_feature_set(
+    "com",
+    ("com.x", "com.y", "com.x_rate", "com.y_rate"),
+    description="the humanoid's horizontal CoM (lateral, forward) and its rates",
+)
 
 
 def feature_choices(world: World) -> tuple[str, ...]:
-    """Names accepted by :func:`resolve_features` (sets, then non-joint features, then joints)."""
+    """Names accepted by :func:`resolve_features` on ``world`` (the sets valid on it,
+    then non-joint features, then joints)."""
     names = [n for n in builtin_features(world) if not n.startswith("joint.")]
-    sets = [s for s in FEATURE_SETS if all(n in names for n in FEATURE_SETS[s])]
-    return (*sets, *names, "joint.<actuated joint>", "joint.<actuated joint>_rate")
+    return (*feature_sets(world), *names, "joint.<actuated joint>", "joint.<actuated joint>_rate")
 
 
 def resolve_features(world: World, spec: Iterable[str | Feature]) -> tuple[Feature, ...]:
-    """Features from names, feature-set names (:data:`FEATURE_SETS`) or Feature objects.
+    """Features from names, feature-set names (:func:`feature_sets` of ``world``) or
+    Feature objects.
 
     Raises:
-        InvalidChoice: an unknown name (the message lists the valid ones).
+        InvalidChoice: an unknown name, or a set not valid on ``world`` (the message
+            lists the valid ones; for a set declared for another task it says so).
         InvalidValue: no features, or a name given twice.
     """
     table = builtin_features(world)
@@ -327,10 +442,18 @@ def resolve_features(world: World, spec: Iterable[str | Feature]) -> tuple[Featu
     for item in spec:
         if isinstance(item, Feature):
             out.append(item)
-        elif item in FEATURE_SETS and all(n in table for n in FEATURE_SETS[item]):
-            out += [table[n] for n in FEATURE_SETS[item]]
+        elif item in _SETS and _SETS[item].valid_on(world, table):
+            out += [table[n] for n in _SETS[item].features]
         elif item in table:
             out.append(table[item])
+        elif item in _SETS:
+            fs = _SETS[item]
+            where = f"the {fs.task} task's" if fs.task is not None and fs.task != world.task else "a"
+            raise InvalidChoice(
+                f"feature (task {world.task}; {item!r} is {where} feature set, not valid here)",
+                item,
+                feature_choices(world),
+            )
         else:
             raise InvalidChoice(f"feature (task {world.task})", item, feature_choices(world))
     if not out:
