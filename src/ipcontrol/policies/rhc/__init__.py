@@ -13,6 +13,10 @@ from ipcontrol.policies.rhc.controller import RHCOptions as RHCOptions
 from ipcontrol.policies.rhc.controller import RHCSolution as RHCSolution
 from ipcontrol.policies.rhc.model import NodeModel as NodeModel
 from ipcontrol.policies.rhc.model import library_model as library_model
+from ipcontrol.policies.rhc.tracking import SteadyState as SteadyState
+from ipcontrol.policies.rhc.tracking import UnreachableTarget as UnreachableTarget
+from ipcontrol.policies.rhc.tracking import steady_state as steady_state
+from ipcontrol.policies.rhc.tracking_policy import TrackingPolicy as TrackingPolicy
 
 __all__ = [
     "STATUSES",
@@ -23,9 +27,13 @@ __all__ = [
     "RHCSolution",
     "RecedingHorizonController",
     "StackedCost",
+    "SteadyState",
+    "TrackingPolicy",
+    "UnreachableTarget",
     "condense",
     "horizon_cost",
     "library_model",
     "predict_matrices",
     "stack_cost",
+    "steady_state",
 ]

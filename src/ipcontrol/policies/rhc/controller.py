@@ -9,6 +9,11 @@ active set), repeated until the plan moves less than ``tolerance`` or ``max_iter
 With a single :class:`NodeModel` (or one per node, fixed) the QP is exact and built once;
 each call then costs two small matrix-vector products and one daqp solve.
 
+Reference tracking: :meth:`RecedingHorizonController.track` solves the steady state
+``(x_ss, u_ss)`` of a target on some features (:mod:`~ipcontrol.policies.rhc.tracking`)
+and :meth:`~RecedingHorizonController.set_reference` makes the cost penalise ``x − x_ss``
+and ``u − u_ss``, so a non-zero target is reached without offset.
+
 Failures never raise: an infeasible QP holds the previous plan's next action
 (``infeasible_held``), a solver or model error likewise (``solver_failed_held``, with the
 reason in :attr:`RHCSolution.message`); an SQP that has not converged returns its best
@@ -18,8 +23,9 @@ iterate (``max_iterations``; when a later iteration's QP failed, the reason is i
 
 from __future__ import annotations
 
+import dataclasses
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,6 +44,7 @@ from ipcontrol.policies.rhc.condensed import (
     trajectory_cost_compiled,
 )
 from ipcontrol.policies.rhc.model import NodeModel
+from ipcontrol.policies.rhc.tracking import SteadyState, steady_state
 
 FloatArray = np.ndarray
 ModelFn = Callable[[np.ndarray, np.ndarray], NodeModel]
@@ -271,6 +278,7 @@ class RecedingHorizonController:
         self._shift_cache: dict[float, tuple[np.ndarray, np.ndarray, FloatArray, FloatArray]] = {}
         self._chol: tuple[CondensedQP, FloatArray | None] | None = None
         self._no_offset = np.zeros(self.m)  # the offset without ``action_offset`` (read only)
+        self._u_target: FloatArray | None = None  # the action reference (set_reference); None: zero
         self.interior = True
         """Skip daqp when the QP's unconstrained minimiser satisfies every bound strictly
         (:func:`~ipcontrol.policies.rhc.condensed.interior_plan`; the same solution to
@@ -299,6 +307,83 @@ class RecedingHorizonController:
     def is_linear(self) -> bool:
         """True for a fixed model (one QP per call)."""
         return self._qp is not None
+
+    # ------------------------------------------------------------------ reference tracking
+    @property
+    def u_target(self) -> FloatArray:
+        """The action the cost pulls towards (zeros unless :meth:`set_reference` set one)."""
+        return np.zeros(self.m) if self._u_target is None else self._u_target.copy()
+
+    def set_reference(self, x_target: FloatArray, u_target: FloatArray | None = None) -> None:
+        """Make the cost pull towards ``x_target`` (n,) and ``u_target`` (m,; default
+        zeros): ``(x − x*)ᵀ Q (x − x*) + (u − u*)ᵀ R (u − u*)`` per node; the state
+        bounds stay ``|x − x*| ≤ x̄`` and the action bounds ``|u| ≤ ū``.
+
+        With a fixed model the plan is made in ``v = u − u*`` (the model's affine term
+        takes ``B u*``: the same prediction) and the QP is condensed again; the warm
+        start's plan is kept, its active set dropped.  A steady state of the model
+        (:meth:`track`) gives no offset at the target.
+
+        Raises:
+            InvalidValue: wrong sizes or non-finite values, or a non-zero ``u_target``
+                with a callable (nonlinear) model.
+        """
+        xt = np.asarray(x_target, dtype=float)
+        if xt.shape != (self.n,) or not np.all(np.isfinite(xt)):
+            raise InvalidValue(f"x_target must be a finite vector of {self.n} entries; got {x_target!r}")
+        ut = np.zeros(self.m) if u_target is None else np.asarray(u_target, dtype=float)
+        if ut.shape != (self.m,) or not np.all(np.isfinite(ut)):
+            raise InvalidValue(f"u_target must be a finite vector of {self.m} entries; got {u_target!r}")
+        if self._fixed is None and np.any(ut != 0):
+            raise InvalidValue("an action target (u_target) needs a fixed (linear) model")
+        self.cost = dataclasses.replace(self.cost, x_target=xt.copy())
+        self._stacked = stack_cost(self.cost, self.options.horizon)
+        self._u_target = ut.copy() if np.any(ut != 0) else None
+        if self._fixed is not None:
+            models = self._fixed
+            if self._u_target is not None:
+                models = [NodeModel(mm.A, mm.B, mm.x_ref, mm.x_next + mm.B @ ut) for mm in self._fixed]
+            self._qp = condense(models, self.cost, self._stacked)
+        self._chol = None
+        self._sense = None
+
+    def track(
+        self,
+        target: Mapping[str | int, float],
+        names: Sequence[str] | None = None,
+        action_target: Mapping[str | int, float] | None = None,
+    ) -> SteadyState:
+        """Track a target on some features: solve the steady state ``(x_ss, u_ss)`` of
+        the fixed model with ``target`` met
+        (:func:`~ipcontrol.policies.rhc.tracking.steady_state`) and
+        :meth:`set_reference` to it; returns it.
+
+        Args:
+            target: feature → value (absolute), by index or by name (with ``names``,
+                e.g. a reduced model's ``features``).
+            names: the feature names.
+            action_target: action index → value, for actions held at a given value.
+
+        Raises:
+            UnreachableTarget: no steady state meets the target.
+            InvalidValue: a callable (nonlinear) or time-varying model (the steady state
+                is that of one linear model).
+        """
+        fixed = self._fixed
+        if fixed is None or any(
+            mm is not fixed[0]
+            and not (
+                np.array_equal(mm.A, fixed[0].A)
+                and np.array_equal(mm.B, fixed[0].B)
+                and np.array_equal(mm.x_ref, fixed[0].x_ref)
+                and np.array_equal(mm.x_next, fixed[0].x_next)
+            )
+            for mm in fixed
+        ):
+            raise InvalidValue("track() needs one fixed linear model (its steady state); give set_reference(x, u)")
+        ss = steady_state(fixed[0], target, names, action_target)
+        self.set_reference(ss.x, ss.u)
+        return ss
 
     # ------------------------------------------------------------------ helpers
     def _shifted(self, elapsed: float | None) -> FloatArray:
@@ -451,7 +536,7 @@ class RecedingHorizonController:
             return self._held(x0, "solver_failed_held", f"bad action_offset {action_offset!r} (need {self.m})", t0, 0)
         if self._qp is None and np.any(off != 0):
             return self._held(x0, "solver_failed_held", "action_offset needs a fixed (linear) model", t0, 0)
-        self._offset = off
+        self._offset = off if self._u_target is None else off - self._u_target
         try:
             if self._qp is not None:
                 return self._solve_fixed(x0, elapsed, t0)
