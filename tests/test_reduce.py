@@ -10,7 +10,8 @@ from ipcontrol.models.actions import ActionBasis, resolve_actions
 from ipcontrol.models.cache import ModelCache
 from ipcontrol.models.eigen import BOARD_TILT_MAX_FRACTION, board_tilt_mode, eigen_analysis
 from ipcontrol.models.features import FEATURE_SETS, Feature, FeatureMap, resolve_features
-from ipcontrol.models.reduce import Inflation, ReducedModel, reduce
+from ipcontrol.models.linearize import LinearModel
+from ipcontrol.models.reduce import _LINEAR_FIELDS, Inflation, ReducedModel, reduce
 from ipcontrol.systems import ClosedLoop, PlantSystem, SystemState, pd_closed_loop
 from ipcontrol.world import World
 from ipcontrol.world.worlds import PhysicsOptions
@@ -73,6 +74,27 @@ def test_model_records_its_provenance_and_is_immutable(fixed_body: ReducedModel,
     # the action basis costs joint torque through the PD's stiffness
     assert fixed_body.R_torque_hat[0, 0] > fixed_body.R_hat[0, 0]
     assert fixed_body.inflation_residual < 1e-8
+
+
+def test_the_reduced_model_holds_its_linear_model(fixed_body: ReducedModel, loop: ClosedLoop) -> None:
+    lin = fixed_body.linear
+    assert isinstance(lin, LinearModel) and not lin.continuous
+    for name in _LINEAR_FIELDS:  # every linear attribute is the linear part's own object
+        assert getattr(fixed_body, name) is getattr(lin, name)
+    assert {"A", "B", "x_ref", "u_ref", "interval", "fingerprint", "rollouts"} <= set(_LINEAR_FIELDS)
+    # its x_next is the state reached from the reference; its features are x̂_next
+    assert lin.x_next is not None
+    fmap = FeatureMap(loop.world, resolve_features(loop.world, fixed_body.features))
+    assert np.array_equal(fmap(lin.x_next), fixed_body.x_hat_next)
+    assert lin.eps == float(np.max(fixed_body.eps))
+    before = np.array(fixed_body.A)
+    A = before.copy()
+    A[0, 0] += 1.0
+    changed = fixed_body.replace(A=A, omega=2e-9)
+    assert changed.A is A and changed.omega == 2e-9
+    assert changed.B is fixed_body.B and changed.fingerprint == fixed_body.fingerprint
+    assert np.array_equal(fixed_body.A, before)  # the original is unchanged
+    assert [m.eigenvalue for m in fixed_body.modes()] == [m.eigenvalue for m in lin.modes()]
 
 
 def test_inflation_hits_the_features_on_the_constraints(bongo: World, loop: ClosedLoop) -> None:

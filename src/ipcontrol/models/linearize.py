@@ -46,6 +46,11 @@ def _ro(a: object) -> FloatArray:
 class LinearModel:
     """A linearization of a System about ``(x_ref, u_ref)``; immutable.
 
+    The linear part of a :class:`~ipcontrol.models.reduce.ReducedModel` is one too, in
+    feature coordinates and reduced actions (its ``A``, ``B`` and constraint matrices;
+    ``x_ref``, ``u_ref`` and ``x_next`` stay full states and inputs; ``eps`` is the largest
+    feature offset).
+
     Attributes:
         A: state matrix (n x n) in tangent coordinates (discrete: per interval;
             continuous: per second).

@@ -24,10 +24,11 @@ It converges in 2-4 iterations for the built-in features and reports its residua
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 
@@ -131,6 +132,26 @@ class Inflation:
         return best, best_res
 
 
+_LINEAR_FIELDS: tuple[str, ...] = tuple(
+    f.name for f in dataclasses.fields(LinearModel) if f.name not in ("x_next", "xdot_ref", "eps")
+)
+"""The attributes of a :class:`ReducedModel` that are its :class:`LinearModel`'s."""
+
+T = TypeVar("T")
+
+
+class _Linear(Generic[T]):
+    """A read-only attribute of a :class:`ReducedModel` that is its linear part's."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj: ReducedModel | None, objtype: type | None = None) -> T:
+        if obj is None:
+            return self  # type: ignore[return-value]
+        return getattr(obj.linear, self.name)  # type: ignore[no-any-return]
+
+
 @dataclass(frozen=True, eq=False)
 class ReducedModel:
     """A reduced linear model in feature coordinates; immutable.
@@ -138,7 +159,16 @@ class ReducedModel:
     Discrete time over ``interval``: ``x̂' = x̂_next + A (x̂ − x̂_ref) + B û`` with the
     full-model input ``u = u_ref + U û``.
 
+    The linear part is a :class:`~ipcontrol.models.linearize.LinearModel` (:attr:`linear`)
+    in feature coordinates and reduced actions: its ``A``, ``B``, the reduced linear
+    constraints, the full reference ``x_ref``, ``u_ref`` and the state ``x_next``
+    reached from them, and the provenance; the model reads them from it (``model.A`` is
+    ``model.linear.A``; likewise ``B``, ``x_ref``, ``u_ref``, ``interval``, the constraint
+    attributes, ``system_name``, ``system_fingerprint``, ``fingerprint``, ``build_s`` and
+    ``rollouts``).
+
     Attributes:
+        linear: the linear part (above).
         A (n̂ x n̂), B (n̂ x k): reduced dynamics.
         x_hat_ref: R(x_ref); x_hat_next: R(f(x_ref, u_ref)) (equal at an equilibrium).
         features: feature names (state order); feature_units: their units.
@@ -153,31 +183,19 @@ class ReducedModel:
             action (the joint-torque cost of the actions, §3.3.3).
         inflation_jacobian: J_inf (tangent_size x n̂): full-state offset per feature offset.
         inflation_residual: largest feature residual of the inflated offsets.
-        eps, omega: finite-difference offsets (per feature, per action) and ω.
+        eps, eps_action, omega: finite-difference offsets (per feature, per action) and ω.
         system_name, system_fingerprint: what was reduced.
         fingerprint: content hash of everything that built the model.
         build_s: build wall time [s]; rollouts: intervals simulated.
         inflation_method: how inf() was solved.
     """
 
-    A: FloatArray
-    B: FloatArray
+    linear: LinearModel
     x_hat_ref: FloatArray
     x_hat_next: FloatArray
     features: tuple[str, ...]
     feature_units: tuple[str, ...]
     actions: ActionBasis
-    x_ref: SystemState
-    u_ref: FloatArray
-    interval: float
-    C_eq_x: FloatArray
-    C_eq_u: FloatArray
-    eq_ref: FloatArray
-    C_in_x: FloatArray
-    C_in_u: FloatArray
-    ineq_ref: FloatArray
-    eq_names: tuple[str, ...]
-    ineq_names: tuple[str, ...]
     Q_hat: FloatArray
     R_hat: FloatArray
     R_torque_hat: FloatArray
@@ -186,12 +204,35 @@ class ReducedModel:
     eps: FloatArray
     eps_action: FloatArray
     omega: float
-    system_name: str
-    system_fingerprint: str
-    fingerprint: str
-    build_s: float
-    rollouts: int
     inflation_method: str = INFLATION_METHOD
+
+    # the linear part's attributes, read from it
+    A = _Linear[FloatArray]()
+    B = _Linear[FloatArray]()
+    x_ref = _Linear[SystemState]()
+    u_ref = _Linear[FloatArray]()
+    interval = _Linear[float]()
+    C_eq_x = _Linear[FloatArray]()
+    C_eq_u = _Linear[FloatArray]()
+    eq_ref = _Linear[FloatArray]()
+    C_in_x = _Linear[FloatArray]()
+    C_in_u = _Linear[FloatArray]()
+    ineq_ref = _Linear[FloatArray]()
+    eq_names = _Linear[tuple[str, ...]]()
+    ineq_names = _Linear[tuple[str, ...]]()
+    system_name = _Linear[str]()
+    system_fingerprint = _Linear[str]()
+    fingerprint = _Linear[str]()
+    build_s = _Linear[float]()
+    rollouts = _Linear[int]()
+
+    def replace(self, **changes: Any) -> ReducedModel:
+        """A copy with ``changes`` (attributes of the model or of its linear part, e.g.
+        ``model.replace(A=A)``)."""
+        linear = {k: changes.pop(k) for k in list(changes) if k in _LINEAR_FIELDS}
+        if linear:
+            changes["linear"] = dataclasses.replace(changes.get("linear", self.linear), **linear)
+        return dataclasses.replace(self, **changes)
 
     @property
     def n_states(self) -> int:
@@ -403,7 +444,8 @@ def reduce(
         Ceu[:, j] = (cp.eq - cm.eq) / (2 * e_u[j])
         Ciu[:, j] = (cp.ineq - cm.ineq) / (2 * e_u[j])
         T[:, j] = (_torque_of(system, x_ref, u0 + du) - _torque_of(system, x_ref, u0 - du)) / (2 * e_u[j])
-    ends = [fmap(s) for s in step_many(system, jobs, interval, workers)]
+    finals = step_many(system, jobs, interval, workers)
+    ends = [fmap(s) for s in finals]
     xh_next = ends[0]
     for i in range(n):
         A[:, i] = (ends[1 + 2 * i] - ends[2 + 2 * i]) / (2 * e_x[i])
@@ -411,16 +453,13 @@ def reduce(
         B[:, j] = (ends[1 + 2 * n + 2 * j] - ends[2 + 2 * n + 2 * j]) / (2 * e_u[j])
     U = actions.vectors
     units = tuple(f.unit for f in fmap.features)
-    return ReducedModel(
+    linear = LinearModel(
         A=_ro(A),
         B=_ro(B),
-        x_hat_ref=_ro(xh_ref),
-        x_hat_next=_ro(xh_next),
-        features=fmap.names,
-        feature_units=units,
-        actions=actions,
         x_ref=x_ref,
         u_ref=_ro(u0),
+        x_next=finals[0],
+        xdot_ref=None,
         interval=float(interval),
         C_eq_x=_ro(Cex),
         C_eq_u=_ro(Ceu),
@@ -430,6 +469,20 @@ def reduce(
         ineq_ref=_ro(c0.ineq),
         eq_names=c0.eq_names,
         ineq_names=c0.ineq_names,
+        eps=float(np.max(e_x)),
+        system_name=system.name,
+        system_fingerprint=system.fingerprint(),
+        fingerprint=key,
+        build_s=time.perf_counter() - t0,
+        rollouts=2 * (n + k) + 1,
+    )
+    return ReducedModel(
+        linear=linear,
+        x_hat_ref=_ro(xh_ref),
+        x_hat_next=_ro(xh_next),
+        features=fmap.names,
+        feature_units=units,
+        actions=actions,
         Q_hat=_ro(J_inf.T @ Qf @ J_inf),
         R_hat=_ro(U.T @ Rf @ U),
         R_torque_hat=_ro(T.T @ T),
@@ -438,11 +491,6 @@ def reduce(
         eps=_ro(e_x),
         eps_action=_ro(e_u),
         omega=float(omega),
-        system_name=system.name,
-        system_fingerprint=system.fingerprint(),
-        fingerprint=key,
-        build_s=time.perf_counter() - t0,
-        rollouts=2 * (n + k) + 1,
     )
 
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,7 +44,7 @@ from ipcontrol.policies.rhc.condensed import (
     trajectory_cost_compiled,
 )
 from ipcontrol.policies.rhc.model import NodeModel
-from ipcontrol.policies.rhc.tracking import SteadyState, steady_state
+from ipcontrol.policies.rhc.tracking import SteadyState, Target, steady_state
 
 FloatArray = np.ndarray
 ModelFn = Callable[[np.ndarray, np.ndarray], NodeModel]
@@ -349,9 +349,9 @@ class RecedingHorizonController:
 
     def track(
         self,
-        target: Mapping[str | int, float],
+        target: Target,
         names: Sequence[str] | None = None,
-        action_target: Mapping[str | int, float] | None = None,
+        action_target: Target | None = None,
     ) -> SteadyState:
         """Track a target on some features: solve the steady state ``(x_ss, u_ss)`` of
         the fixed model with ``target`` met

@@ -42,6 +42,10 @@ from ipcontrol.policies.rhc.model import NodeModel
 FloatArray = np.ndarray
 
 
+Target = Mapping[str, float] | Mapping[int, float] | Mapping[str | int, float]
+"""A target: feature (or action) → value, keyed by name or by index."""
+
+
 class UnreachableTarget(InvalidValue):
     """No steady state of the model meets the target."""
 
@@ -64,9 +68,7 @@ class SteadyState:
     residual: float
 
 
-def _rows(
-    target: Mapping[str | int, float], names: Sequence[str] | None, size: int, what: str
-) -> list[tuple[int, float]]:
+def _rows(target: Target, names: Sequence[str] | None, size: int, what: str) -> list[tuple[int, float]]:
     """``[(index, value)]`` of a target keyed by index or by name."""
     out: list[tuple[int, float]] = []
     for key, value in target.items():
@@ -91,9 +93,9 @@ def _rows(
 
 def steady_state(
     model: NodeModel,
-    target: Mapping[str | int, float],
+    target: Target,
     names: Sequence[str] | None = None,
-    action_target: Mapping[str | int, float] | None = None,
+    action_target: Target | None = None,
     action_names: Sequence[str] | None = None,
     tol: float = 1e-9,
 ) -> SteadyState:
