@@ -128,11 +128,18 @@ def test_bad_targets_and_models() -> None:
         return NodeModel(A=[[0.5]], B=[[1.0]], x_ref=x, x_next=0.5 * x)
 
     sqp = RecedingHorizonController(fn, OPEN, n_state=1, n_action=1)
-    with pytest.raises(InvalidValue, match="fixed linear model"):
+    with pytest.raises(InvalidValue, match="one fixed linear model"):
         sqp.track({0: 1.0})
     with pytest.raises(InvalidValue, match="fixed"):
         sqp.set_reference(np.ones(1), np.ones(1))
     sqp.set_reference(np.ones(1))  # a state target alone works on any model
+    varying = RecedingHorizonController(
+        [model, NodeModel(A=[[0.4]], B=[[1.0]], x_ref=[0.0], x_next=[0.0])], RHCOptions(horizon=2)
+    )
+    with pytest.raises(InvalidValue, match="one fixed linear model"):
+        varying.track({0: 1.0})
+    varying.set_reference(np.ones(1), np.full(1, 0.5))  # a reference given in full works
+    assert varying.u_target == pytest.approx([0.5])
     assert sqp.x_target == pytest.approx([1.0])
 
 

@@ -317,18 +317,15 @@ class FeatureSet:
 _SETS: dict[str, FeatureSet] = {}
 
 FEATURE_SETS: dict[str, tuple[str, ...]] = {}
-"""Every registered feature set's features by name (all tasks; kept in step with
-:func:`register_feature_set`; do not write it).  :func:`feature_sets` gives the sets
-valid on one world."""
+"""Every declared set's features by name (all tasks; read only): :func:`feature_sets`
+gives those valid on one world."""
 
 
 def register_feature_set(
     name: str, features: Sequence[str], *, task: str | None = None, description: str = ""
 ) -> FeatureSet:
-    """Declare a feature set (for the task ``task``, or for every world with ``None``).
-
-    Registering the same name again with the same features and task is a no-op; with
-    different ones it is an error (choose another name).
+    """Declare a feature set for the task ``task`` (None: every world with its
+    features); declaring it again identically is a no-op.
 
     Raises:
         InvalidValue: an empty or dotted name (dots are for feature names), no
@@ -374,10 +371,7 @@ def feature_set(name: str) -> FeatureSet:
     return _SETS[name]
 
 
-# the bongo-board's reduced models of thesis Table 3.1 (Fig. 3.4), as feature sets on the
-# same full model: fixed body (roller and CoM relative to the roller), free body (roller,
-# board angle, CoM and body rotation -- the torso's inclination), 2-link pendulum (roller,
-# board angle, pendulum angle from the plank's centre to the CoM)
+# the bongo-board's reduced models of thesis Table 3.1 (Fig. 3.4), on the same full model
 register_feature_set(
     "fixed_body",
     ("roller.x", "com_rel_roller.x", "roller.x_rate", "com_rel_roller.x_rate"),

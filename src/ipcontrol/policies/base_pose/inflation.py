@@ -85,8 +85,7 @@ def board_tilt_basis(world: World) -> FloatArray:
     """
     if not world.has_board:
         raise InvalidValue(f"the board_tilt action needs a board (bongo or seesaw), not {world.task!r}")
-    hold = tuple(j for j in _free_props(world) if j != "board_tilt")
-    return design_basis(world, {"board_tilt": 1.0, "com.x": 0.0}, hold)
+    return design_basis(world, {"board_tilt": 1.0, "com.x": 0.0})
 
 
 def com_shift_basis(world: World, axis: str = "x") -> FloatArray:
@@ -105,14 +104,7 @@ def com_shift_basis(world: World, axis: str = "x") -> FloatArray:
     """
     if axis not in ("x", "y", "z"):
         raise InvalidChoice("CoM-shift axis", axis, ("x", "y", "z"))
-    return design_basis(world, {f"com.{axis}": 1.0}, _free_props(world))
-
-
-def _free_props(world: World) -> tuple[str, ...]:
-    """The prop coordinates of ``world``'s design model (board unlocked)."""
-    if not world.has_board:
-        return ()
-    return prop_coordinates(_design_world(world))
+    return design_basis(world, {f"com.{axis}": 1.0})
 
 
 def _design_world(world: World) -> World:
@@ -122,13 +114,17 @@ def _design_world(world: World) -> World:
     return World(world_xml(world.task, "ideal", phys))
 
 
-def design_basis(world: World, targets: Mapping[str, float], hold: Iterable[str] = ()) -> FloatArray:
+def design_basis(world: World, targets: Mapping[str, float], hold: Iterable[str] | None = None) -> FloatArray:
     """:func:`~ipcontrol.models.actions.min_inertia_basis` of ``targets`` and ``hold``
     for ``world`` (nv x 1), defined on its design model: the ideal plant of its task
-    with the board free, at the stance.  A world of another size (a locked board, the
-    contact plant) gets the joint part, the unactuated coordinates completed by
-    :func:`complete_displacement`, so every variant of a task shares one action."""
+    with the board free, at the stance.  ``hold`` defaults to the prop's coordinates
+    that are not targets (:func:`~ipcontrol.models.actions.prop_coordinates`).  A world
+    of another size (a locked board, the contact plant) gets the joint part, the
+    unactuated coordinates completed by :func:`complete_displacement`, so every variant
+    of a task shares one action."""
     free = _design_world(world)
+    if hold is None:
+        hold = tuple(j for j in prop_coordinates(free) if j not in targets)
     dq = min_inertia_basis(free, targets, hold)
     if world.nv == free.nv:
         return dq

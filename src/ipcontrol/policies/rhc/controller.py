@@ -44,7 +44,7 @@ from ipcontrol.policies.rhc.condensed import (
     trajectory_cost_compiled,
 )
 from ipcontrol.policies.rhc.model import NodeModel
-from ipcontrol.policies.rhc.tracking import SteadyState, Target, steady_state
+from ipcontrol.policies.rhc.tracking import SteadyState, Target, single_model, steady_state
 
 FloatArray = np.ndarray
 ModelFn = Callable[[np.ndarray, np.ndarray], NodeModel]
@@ -316,13 +316,9 @@ class RecedingHorizonController:
 
     def set_reference(self, x_target: FloatArray, u_target: FloatArray | None = None) -> None:
         """Make the cost pull towards ``x_target`` (n,) and ``u_target`` (m,; default
-        zeros): ``(x − x*)ᵀ Q (x − x*) + (u − u*)ᵀ R (u − u*)`` per node; the state
-        bounds stay ``|x − x*| ≤ x̄`` and the action bounds ``|u| ≤ ū``.
-
-        With a fixed model the plan is made in ``v = u − u*`` (the model's affine term
-        takes ``B u*``: the same prediction) and the QP is condensed again; the warm
-        start's plan is kept, its active set dropped.  A steady state of the model
-        (:meth:`track`) gives no offset at the target.
+        zeros): ``(x − x*)ᵀ Q (x − x*) + (u − u*)ᵀ R (u − u*)`` per node, the bounds
+        ``|x − x*| ≤ x̄``, ``|u| ≤ ū``.  A fixed model plans in ``v = u − u*`` (its affine
+        term takes ``B u*``) and is condensed again; the warm start keeps its plan.
 
         Raises:
             InvalidValue: wrong sizes or non-finite values, or a non-zero ``u_target``
@@ -348,40 +344,18 @@ class RecedingHorizonController:
         self._sense = None
 
     def track(
-        self,
-        target: Target,
-        names: Sequence[str] | None = None,
-        action_target: Target | None = None,
+        self, target: Target, names: Sequence[str] | None = None, action_target: Target | None = None
     ) -> SteadyState:
-        """Track a target on some features: solve the steady state ``(x_ss, u_ss)`` of
-        the fixed model with ``target`` met
-        (:func:`~ipcontrol.policies.rhc.tracking.steady_state`) and
-        :meth:`set_reference` to it; returns it.
-
-        Args:
-            target: feature → value (absolute), by index or by name (with ``names``,
-                e.g. a reduced model's ``features``).
-            names: the feature names.
-            action_target: action index → value, for actions held at a given value.
+        """Solve the steady state of ``target`` on the fixed model
+        (:func:`~ipcontrol.policies.rhc.tracking.steady_state`: feature → value by
+        index, or by name with ``names``; ``action_target``: actions held at a value),
+        :meth:`set_reference` to it and return it.
 
         Raises:
             UnreachableTarget: no steady state meets the target.
-            InvalidValue: a callable (nonlinear) or time-varying model (the steady state
-                is that of one linear model).
+            InvalidValue: a callable or time-varying model.
         """
-        fixed = self._fixed
-        if fixed is None or any(
-            mm is not fixed[0]
-            and not (
-                np.array_equal(mm.A, fixed[0].A)
-                and np.array_equal(mm.B, fixed[0].B)
-                and np.array_equal(mm.x_ref, fixed[0].x_ref)
-                and np.array_equal(mm.x_next, fixed[0].x_next)
-            )
-            for mm in fixed
-        ):
-            raise InvalidValue("track() needs one fixed linear model (its steady state); give set_reference(x, u)")
-        ss = steady_state(fixed[0], target, names, action_target)
+        ss = steady_state(single_model(self._fixed), target, names, action_target)
         self.set_reference(ss.x, ss.u)
         return ss
 

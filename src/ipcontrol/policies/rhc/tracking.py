@@ -91,6 +91,24 @@ def _rows(target: Target, names: Sequence[str] | None, size: int, what: str) -> 
     return out
 
 
+def single_model(models: Sequence[NodeModel] | None) -> NodeModel:
+    """The one linear model of a fixed horizon (``models``: one per node, all equal).
+
+    Raises:
+        InvalidValue: no fixed models (a callable model) or a time-varying horizon:
+            a steady state is that of one linear model.
+    """
+    if models:
+        first = models[0]
+        same = all(
+            m is first or all(np.array_equal(getattr(m, k), getattr(first, k)) for k in ("A", "B", "x_ref", "x_next"))
+            for m in models
+        )
+        if same:
+            return first
+    raise InvalidValue("a steady state needs one fixed linear model; give the reference as set_reference(x, u)")
+
+
 def steady_state(
     model: NodeModel,
     target: Target,
