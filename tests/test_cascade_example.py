@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import inspect
 import io
 import re
 from pathlib import Path
@@ -16,7 +15,6 @@ from typing import Any
 import numpy as np
 import pytest
 
-import ipcontrol
 from ipcontrol.options import OptionGroup, override
 from ipcontrol.policies.base_pose import BasePolicyOptions
 from ipcontrol.world.world import World
@@ -25,9 +23,6 @@ DOC = Path(__file__).resolve().parents[1] / "docs" / "cascade.md"
 HEADING = "## Worked example: a CoM shift on stand"
 SHIFT_M = 0.03
 TOLERANCE_M = 1e-4  # the doc's "within 0.1 mm" (measured: 0.08 mm over 1.5-3 s)
-
-_run_trial = getattr(ipcontrol, "run_trial", None)
-HAS_RUN_TRIAL = _run_trial is not None and "controller" in inspect.signature(_run_trial).parameters
 
 
 def _blocks() -> list[str]:
@@ -57,7 +52,6 @@ def test_the_example_is_short_and_uses_the_public_api_only() -> None:
     assert "_FACTORIES" not in code and "registry" not in code
 
 
-@pytest.mark.xfail(not HAS_RUN_TRIAL, reason="needs ipcontrol.run_trial(config, controller=...) from H2", strict=False)
 def test_the_example_trial_makes_and_holds_the_shift(example: dict[str, Any]) -> None:
     ns = dict(example)
     out = io.StringIO()
