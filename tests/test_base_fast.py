@@ -1,5 +1,5 @@
-"""The base policy's lean per-tick path against the straightforward reference
-computation: the lean dynamics state against :class:`DynamicsState`, the null-space
+"""The base policy's per-tick path against the straightforward reference
+computation (:meth:`BasePosePolicy.torques`): the null-space
 gravity QP against an independent exact solution (SVD null space, no regularisation)
 and against :meth:`GravityCompensator.solve`, the wrench-space output QP against
 :meth:`OutputQP.solve`, and the whole tick (NumPy and compiled kernels) against
@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from ipcontrol.dynamics import DynamicsModel, DynamicsState, StaleStateError
-from ipcontrol.dynamics.lean import LeanDynamics
+from ipcontrol.dynamics import DynamicsState
+from ipcontrol.dynamics.kinematics import StateKinematics
 from ipcontrol.errors import InvalidValue
+from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.policies.base_pose import (
     BasePolicyOptions,
     BasePosePolicy,
@@ -73,45 +74,6 @@ def policies() -> dict[str, BasePosePolicy]:
     return out
 
 
-# ---------------------------------------------------------------------- lean dynamics
-@pytest.mark.parametrize(
-    ("task", "plant", "locked"),
-    [("stand", "ideal", False), ("bongo", "ideal", True), ("bongo", "ideal", False), ("bongo", "contact", False)],
-)
-def test_lean_state_has_the_values_of_the_full_state(task: str, plant: str, locked: bool) -> None:
-    world = World(world_xml(task, plant, PhysicsOptions(board_locked=locked)))
-    full = DynamicsModel(world)
-    lean = LeanDynamics(full)
-    for q, v in _states(world, 3, seed=5):
-        v = v + 0.05 * np.random.default_rng(1).standard_normal(world.nv)  # base and props move too
-        st = full.state(q, v, 0.25)
-        ls = lean.state(q, v, 0.25)
-        for name in ("mass_matrix", "bias", "passive", "jc", "jdot_v"):
-            np.testing.assert_allclose(getattr(ls, name), getattr(st, name), rtol=0, atol=1e-12, err_msg=name)
-        for i, side in enumerate(("left", "right")):
-            np.testing.assert_array_equal(ls.sole_mat[i], st.sole_mat[side])
-            np.testing.assert_array_equal(ls.sole_pos[i], st.sole_pos[side])
-        np.testing.assert_allclose(ls.mass_solve(ls.jc).T, st.mass_solve(st.jc.T), atol=1e-10)
-        np.testing.assert_allclose(ls.mass_solve(ls.bias), st.mass_solve(st.bias), atol=1e-10)
-        assert ls.full().time == 0.25
-
-
-def test_a_lean_state_goes_stale_at_the_next_tick() -> None:
-    world = World.load("stand", "ideal")
-    lean = LeanDynamics(DynamicsModel(world))
-    q, v = world.stance_qpos(), np.zeros(world.nv)
-    first = lean.state(q, v, 0.0)
-    assert first.is_current() and first.data is lean.data
-    lean.state(q, v, 0.001)
-    assert not first.is_current()
-    with pytest.raises(StaleStateError, match="stale: tick 2 has been computed since"):
-        first.mass_solve(first.jc)
-    with pytest.raises(StaleStateError):
-        _ = first.data
-    with pytest.raises(InvalidValue, match="finite"):
-        lean.state(np.full(world.nq, np.nan), v)
-
-
 # ---------------------------------------------------------------------- gravity
 def _exact_gravity(st: DynamicsState, weights: np.ndarray, unactuated: np.ndarray) -> np.ndarray:
     """Independent reference: all unknowns (τ, λ, q̈_u), the consistent least-squares
@@ -139,11 +101,11 @@ def test_null_space_gravity_matches_an_exact_solution(policies: dict[str, BasePo
     try:
         for q, v in _states(policy.world, 4, seed=11):
             st = policy.dynamics.state(q, v)
-            tau, _ = grav.solve_lean(policy.lean.state(q, v))
+            tau, _ = grav.solve_lean(policy.dynamics.state(q, v))
             np.testing.assert_allclose(tau, _exact_gravity(st, grav.weights, grav.unactuated), atol=1e-8)
             # at rest the torques hold every actuated joint still (KKT forward dynamics)
             rest = policy.dynamics.state(q, np.zeros(policy.world.nv))
-            tau0, _ = grav.solve_lean(policy.lean.state(q, np.zeros(policy.world.nv)))
+            tau0, _ = grav.solve_lean(policy.dynamics.state(q, np.zeros(policy.world.nv)))
             assert np.max(np.abs(rest.forward(tau0).qacc[a])) < 1e-8
     finally:
         grav.support = support
@@ -158,7 +120,7 @@ def test_gravity_with_cop_rows_matches_the_reference_qp(policies: dict[str, Base
     rows, bound = cop_wrench_rows(hx - margin, hy - margin, fmin)
     for q, v in _states(policy.world, 6, seed=12):
         st = policy.dynamics.state(q, v)
-        ls = policy.lean.state(q, v)
+        ls = policy.dynamics.state(q, v)
         tau, lam = grav.solve_lean(ls)
         ref = grav.solve(st)
         np.testing.assert_allclose(tau, ref.tau, atol=TORQUE_ATOL)
@@ -185,7 +147,7 @@ def test_wrench_space_qp_matches_the_torque_space_qp_on_every_branch() -> None:
 
     for q, v in _states(world, 6, seed=13):
         st = policy.dynamics.state(q, v)
-        ls = policy.lean.state(q, v)
+        ls = policy.dynamics.state(q, v)
         cons = cop_constraints(st, world.sole_half_size, 0.02, 100.0)
         omega, w0 = wrench_map(ls, sole_wrench_selector(ls), policy._ad)
         rows = WrenchRows(omega, w0, policy._out_rows, policy._out_bound, policy._row_names)
@@ -225,7 +187,7 @@ def test_fast_tick_gives_the_reference_torques(policies: dict[str, BasePosePolic
         assert res_ref is not None
         margins_ref = (policy._int["cop_margin_pred.left"], policy._int["cop_margin_pred.right"])
         for compiled in paths:
-            ls = policy.lean.state(q, v)
+            ls = policy.dynamics.state(q, v)
             tau, res = policy._torques_compiled(ls, a) if compiled else policy._torques_fast(ls, a)
             assert res is not None
             np.testing.assert_allclose(tau, tau_ref, atol=TORQUE_ATOL, err_msg=f"compiled={compiled}")
@@ -246,29 +208,58 @@ def test_fast_tick_gives_the_reference_torques_for_other_options(options: dict[s
     a = policy.command_at(0.0)
     for q, v in _states(world, 6, seed=22, scale=0.7):
         tau_ref, _, _ = policy.torques(policy.dynamics.state(q, v), a)
-        tau, _ = policy._torques_fast(policy.lean.state(q, v), a)
+        tau, _ = policy._torques_fast(policy.dynamics.state(q, v), a)
         np.testing.assert_allclose(tau, tau_ref, atol=TORQUE_ATOL)
-        if policy.accelerate:
-            tau_c, _ = policy._torques_compiled(policy.lean.state(q, v), a)
+        if policy._compiled:
+            tau_c, _ = policy._torques_compiled(policy.dynamics.state(q, v), a)
             np.testing.assert_allclose(tau_c, tau_ref, atol=TORQUE_ATOL)
 
 
 def test_compute_uses_the_fast_path_and_exposes_its_state() -> None:
-    from ipcontrol.estimation.kinematic import EstimatedState
-
     world = World.load("stand", "ideal")
     fast = BasePosePolicy(world)
-    ref = BasePosePolicy(world, fast=False)
+    ref = BasePosePolicy(world)
+    ref._fast = False  # the straightforward computation, for comparison
     q, v = _states(world, 1, seed=3)[0]
     s = EstimatedState(0.002, q, v, None)
     np.testing.assert_allclose(fast.compute(s), ref.compute(s), atol=TORQUE_ATOL)
     assert fast.last_state is not None and fast.last_state.time == 0.002 and fast.last_state.is_current()
-    assert ref.last_state is None
+    assert fast._compiled is _kernels.AVAILABLE
     for key, value in ref.internals().items():
         assert fast.internals()[key] == pytest.approx(value, abs=1e-3), key
-    if not _kernels.AVAILABLE:
-        with pytest.raises(InvalidValue, match="needs numba"):
-            BasePosePolicy(world, accelerate=True)
+
+
+def test_tick_on_shared_kinematics_gives_the_same_torques() -> None:
+    world = _world("bongo_free")
+    opts = BasePolicyOptions.from_dict({"action_basis": "board_tilt", "command": [0.02]})
+    a, b = BasePosePolicy(world, opts), BasePosePolicy(world, opts)
+    kin = StateKinematics(world)
+    for seed, (q, v) in enumerate(_states(world, 3, seed=8)):
+        tau_a = a.compute(EstimatedState(0.01 * seed, q.copy(), v.copy(), None))
+        tau_b = b.compute(EstimatedState(0.01 * seed, q.copy(), v.copy(), None, kinematics=kin.compute(q, v)))
+        np.testing.assert_array_equal(tau_b, tau_a)
+        ls = b.last_state
+        assert isinstance(ls, DynamicsState) and ls.data is kin.data
+
+
+def test_reference_joints_view() -> None:
+    policy = BasePosePolicy(_world("bongo_free"), BasePolicyOptions.from_dict({"action_basis": "board_tilt"}))
+    np.testing.assert_array_equal(policy._q_ref_aq, policy.q_ref[policy._aq])
+    assert isinstance(policy._aq, slice) and np.shares_memory(policy._q_ref_aq, policy.q_ref)
+
+
+def test_non_finite_torques_fall_back() -> None:
+    world = _world("bongo_free")
+    policy = BasePosePolicy(world, BasePolicyOptions.from_dict({"action_basis": "board_tilt"}))
+    q, v = _states(world, 1, seed=2)[0]
+    good = policy.compute(EstimatedState(0.0, q, v, None))
+    assert np.all(np.isfinite(good))
+    n = policy.internal("fallbacks")
+    policy._torques_compiled = lambda ls, a: (np.full(world.nu, np.nan), None)  # type: ignore[method-assign]
+    policy._torques_fast = policy._torques_compiled  # type: ignore[method-assign]
+    held = policy.compute(EstimatedState(0.001, q, v, None))
+    np.testing.assert_array_equal(held, good)
+    assert held is not good and policy.internal("fallbacks") == n + 1
 
 
 # ---------------------------------------------------------------------- options

@@ -70,7 +70,7 @@ def _reference_torques_compiled(policy: BasePosePolicy, ls: Any, a: np.ndarray) 
         policy._nkp,
         policy._kd,
         ls.jc,
-        ls.mass_solve(ls.jc),
+        ls.mass_solve_rows(ls.jc),
         ls.passive,
         ls.bias,
         ls.jdot_v,
@@ -98,7 +98,7 @@ def test_one_call_base_tick_is_bit_identical_to_the_three_call_tick(task: str, p
     world = World.load(task, plant)
     extra: dict[str, Any] = {"action_basis": "board_tilt", "command": [0.01]} if task == "bongo" else {}
     policy = BasePosePolicy(world, BasePolicyOptions.from_dict(extra))
-    assert policy.accelerate and policy.qp is not None
+    assert policy._compiled and policy.qp is not None
     grav = policy.gravity
     qp_calls = [0]
     support_qp = grav.support_qp
@@ -111,10 +111,10 @@ def test_one_call_base_tick_is_bit_identical_to_the_three_call_tick(task: str, p
     statuses = []
     for q, v in _states(world, 15, seed=21):
         a = policy.command_at(0.0)
-        tau_ref, res_ref = _reference_torques_compiled(policy, policy.lean.state(q, v), a)
+        tau_ref, res_ref = _reference_torques_compiled(policy, policy.dynamics.state(q, v), a)
         want = [policy._int[k] for k in _INTERNALS]
         before = qp_calls[0]
-        tau, res = policy._torques_compiled(policy.lean.state(q, v), a)
+        tau, res = policy._torques_compiled(policy.dynamics.state(q, v), a)
         assert res is not None
         assert _bits(tau) == _bits(tau_ref)
         assert (res.status, res.n_active, _bits(res.correction_norm)) == (
@@ -135,10 +135,10 @@ def test_one_call_base_tick_is_bit_identical_to_the_three_call_tick(task: str, p
 def test_compiled_tick_without_the_output_qp_takes_the_separate_calls() -> None:
     world = World.load("stand", "ideal")
     policy = BasePosePolicy(world, BasePolicyOptions.from_dict({"output_qp": False}))
-    assert policy.accelerate and policy.qp is None
+    assert policy._compiled and policy.qp is None
     for q, v in _states(world, 4, seed=6):
-        tau, res = policy._torques_compiled(policy.lean.state(q, v), policy.command_at(0.0))
-        ref, _ = policy._torques_fast(policy.lean.state(q, v), policy.command_at(0.0))
+        tau, res = policy._torques_compiled(policy.dynamics.state(q, v), policy.command_at(0.0))
+        ref, _ = policy._torques_fast(policy.dynamics.state(q, v), policy.command_at(0.0))
         assert res is None
         np.testing.assert_allclose(tau, ref, atol=1e-8)
 
@@ -148,10 +148,10 @@ def test_one_call_base_tick_detects_a_changed_input() -> None:
     world = World.load("stand", "ideal")
     policy = BasePosePolicy(world)
     q, v = _states(world, 1, seed=5)[0]
-    tau_ref, _ = _reference_torques_compiled(policy, policy.lean.state(q, v), policy.command_at(0.0))
+    tau_ref, _ = _reference_torques_compiled(policy, policy.dynamics.state(q, v), policy.command_at(0.0))
     v2 = v.copy()
     v2[world.actuated_dofs[0]] += 1e-9
-    tau, _ = policy._torques_compiled(policy.lean.state(q, v2), policy.command_at(0.0))
+    tau, _ = policy._torques_compiled(policy.dynamics.state(q, v2), policy.command_at(0.0))
     assert _bits(tau) != _bits(tau_ref)
 
 

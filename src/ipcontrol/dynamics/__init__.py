@@ -2,8 +2,9 @@
 
 Data flow: a :class:`~ipcontrol.world.World` → :class:`ConstraintSet` (which rows
 ``Jc`` has) and :class:`DynamicsModel` (built once) → one :class:`DynamicsState` per
-tick (mass matrix, bias forces, ``S``, ``Jc``, ``J̇c·v``, KKT solves, CoM, momentum,
-foot wrenches, support polygon) → policies.  :class:`KKTIntegrator` integrates the
+tick, each quantity computed on first access and kept for the tick (mass matrix, bias
+forces, ``S``, ``Jc``, ``J̇c·v``, KKT solves, CoM, momentum, foot wrenches, support
+polygon) → policies.  :class:`KKTIntegrator` integrates the
 same equations accurately as a reference.  Conventions: ``docs/dynamics.md``.
 """
 
@@ -20,8 +21,8 @@ from ipcontrol.dynamics.integrate import Trajectory as Trajectory
 from ipcontrol.dynamics.integrate import project_position as project_position
 from ipcontrol.dynamics.integrate import project_velocity as project_velocity
 from ipcontrol.dynamics.kinematics import StateKinematics as StateKinematics
+from ipcontrol.dynamics.model import DynamicsModel as DynamicsModel
 from ipcontrol.dynamics.state import Baumgarte as Baumgarte
-from ipcontrol.dynamics.state import DynamicsModel as DynamicsModel
 from ipcontrol.dynamics.state import DynamicsState as DynamicsState
 from ipcontrol.dynamics.state import FootWrench as FootWrench
 from ipcontrol.dynamics.state import InverseSolution as InverseSolution

@@ -22,7 +22,8 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from ipcontrol.dynamics.state import Baumgarte, DynamicsModel, DynamicsState
+from ipcontrol.dynamics.model import DynamicsModel
+from ipcontrol.dynamics.state import Baumgarte, DynamicsState
 from ipcontrol.errors import InvalidValue, SimulationError
 
 FloatArray = NDArray[np.float64]
@@ -67,7 +68,7 @@ def project_position(
         resid = float(np.max(np.abs(r))) if r.size else 0.0
         if resid <= tol:
             return q
-        Jh = st.jc[h]
+        Jh = st.constraints.jacobian[h]
         minv_jt = st.mass_solve(Jh.T)
         dq = -minv_jt @ np.linalg.solve(Jh @ minv_jt, r)
         mujoco.mj_integratePos(m, q, dq, 1.0)

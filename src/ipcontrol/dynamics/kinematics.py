@@ -19,9 +19,10 @@ at.  :meth:`StateKinematics.matches` is true only for the same model object and 
 bit-identical state, so a consumer never reads kinematics of another state (e.g. an
 estimate modified after it was produced); on a mismatch the consumer computes its
 own.  Consumers only read ``data``: writing to it would corrupt the others' view.
-The one exception: the base policy's :class:`~ipcontrol.dynamics.lean.LeanDynamics`
-adds the mass matrix, its factor, ``crb``, ``qfrc_passive`` and ``qfrc_bias`` at the
-same state (MuJoCo stages that change none of the kinematic quantities above).
+The one exception: :meth:`DynamicsModel.state <ipcontrol.dynamics.model.DynamicsModel.state>`
+handed these kinematics adds the mass matrix, its factor, ``crb``, ``qfrc_passive``
+and ``qfrc_bias`` at the same state (MuJoCo stages that change none of the kinematic
+quantities above).
 """
 
 from __future__ import annotations

@@ -1,11 +1,17 @@
-"""One state object per tick: the constrained rigid-body dynamics of thesis §3.2.
+"""The per-tick state of the constrained rigid-body dynamics (thesis §3.2, eq. 3.1).
 
-:class:`DynamicsModel` is built once per :class:`~ipcontrol.world.World` (the
-controller's model instance); :meth:`DynamicsModel.state` computes, for one
-``(q, v)``, everything a policy needs -- mass matrix, bias forces, actuation map,
-constraint Jacobian, centre of mass and momentum, support polygon -- and returns an
-immutable :class:`DynamicsState`.  Policies receive that object and never recompute
-these quantities (STYLE.md, "One state object that guarantees freshness").
+:class:`~ipcontrol.dynamics.model.DynamicsModel` is built once per
+:class:`~ipcontrol.world.World` (the controller's model instance);
+:meth:`DynamicsModel.state <ipcontrol.dynamics.model.DynamicsModel.state>` starts a
+tick at one ``(q, v)`` and returns its :class:`DynamicsState`.  The state runs
+MuJoCo's position and velocity stages once (kinematics, CoM, the composite rigid
+body mass matrix and its factorization, passive and bias forces) and computes every
+other quantity -- dense mass matrix, constraint rows, CoM and momentum, support
+polygon, KKT solves -- on first access, then keeps it for the tick.  A policy reads
+what it needs from that one object and never recomputes it (STYLE.md, "One state
+object that guarantees freshness").  A state stays valid after later ticks: a
+quantity first read then is computed from the state's own ``(q, v)`` (the same
+MuJoCo calls on the same inputs, so the same values).
 
 Equations of motion (MuJoCo's sign convention, used throughout)::
 
@@ -19,28 +25,50 @@ the robot by its supports* (for a foot: the force [N] and the moment about the s
 site [N·m] that the support applies to the sole, world frame).  Thesis eq. 3.1,
 ``M q̈ + Jcᵀ λ₃.₁ + S τ₃.₁ = RHS``, is the same equation with
 ``RHS = -c + f_passive``, ``λ₃.₁ = -λ`` and ``S τ₃.₁ = -S τ``.
+
+Two evaluations of the constraints are kept, equal to rounding (≈ 1e-16,
+``tests/test_dynamics_state.py``): :attr:`DynamicsState.jc`/:attr:`DynamicsState.jdot_v`,
+the rows written straight from ``mj_jac``/``mj_jacDot`` (what the controllers read each
+tick), and :attr:`DynamicsState.constraints`, :meth:`ConstraintSet.evaluate
+<ipcontrol.dynamics.constraints.ConstraintSet.evaluate>` with the position residual
+(what the KKT solves, the integrators and the models use).  Likewise
+:meth:`DynamicsState.mass_solve` (dense Cholesky factor, KKT solves) and
+:meth:`DynamicsState.mass_solve_rows` (MuJoCo's sparse factor, the controllers).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass
 from functools import cached_property
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import mujoco
 import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from ipcontrol.dynamics.constraints import SIDES, ConstraintSet, ConstraintValues
+from ipcontrol.dynamics.constraints import SIDES, ConstraintValues
 from ipcontrol.errors import InvalidValue, IPControlError, SimulationError
-from ipcontrol.world.world import World
+
+if TYPE_CHECKING:
+    from ipcontrol.dynamics.kinematics import StateKinematics
+    from ipcontrol.dynamics.model import DynamicsModel
 
 FloatArray = NDArray[np.float64]
 
 
 class StaleStateError(IPControlError, RuntimeError):
-    """A :class:`DynamicsState` was used with a ``data`` it was not computed from."""
+    """A :class:`DynamicsState` was checked against a ``data`` it was not computed from."""
+
+
+_F64 = np.dtype(np.float64)
+
+
+def _frozen(a: FloatArray) -> FloatArray:
+    """``a`` itself, made read-only (a fresh array the state owns)."""
+    a.setflags(write=False)
+    return a
 
 
 def _ro(a: np.ndarray) -> FloatArray:
@@ -151,86 +179,266 @@ def convex_hull_2d(points: FloatArray) -> FloatArray:
     return np.array(lower[:-1] + upper[:-1])
 
 
-@dataclass(frozen=True, eq=False)
 class DynamicsState:
-    """Dynamics quantities at one ``(q, v)`` (thesis §3.2); immutable.
+    """Dynamics quantities at one ``(q, v)`` (thesis §3.2): one control tick.
+
+    Built by :meth:`DynamicsModel.state <ipcontrol.dynamics.model.DynamicsModel.state>`
+    (or ``state_from``).  Every quantity below is computed on first access and kept
+    (see the module docstring); none may be written (the arrays are read-only or, for
+    the per-tick hot path, fresh and owned by the state).
 
     All vectors are in the world frame (x lateral, towards the robot's right; y
     forward; z up) unless named otherwise; generalized coordinates follow MuJoCo's
     ``qpos``/``qvel`` layout (the free joint's angular velocity is in its body frame).
-    Build with :meth:`DynamicsModel.state` or :meth:`DynamicsModel.state_from`.
 
     Attributes:
         time: simulation time the state was computed for [s].
         qpos: generalized positions (nq,) [m, rad, quaternion].
         qvel: generalized velocities (nv,) [m/s, rad/s].
-        mass_matrix: M (nv x nv) [kg, kg·m, kg·m²], armature included.
-        bias: c = ``qfrc_bias`` (nv,): Coriolis, centrifugal and gravity forces [N, N·m].
-        passive: ``qfrc_passive`` (nv,): joint damping forces [N, N·m].
+        tick: serial number of the tick in its model.
+        model: the :class:`~ipcontrol.dynamics.model.DynamicsModel` that built it.
         actuation: S (nv x nu): generalized force per unit actuator torque.
-        constraints: ``Jc``, ``J̇c·v``, residual and row names (:class:`ConstraintValues`).
         foot_rows: the rows of each foot in the constraint set.
-        com: humanoid (pelvis subtree) centre of mass [m].
-        com_vel: its velocity [m/s].
-        com_jacobian: d com / d v (3 x nv) [m per unit of v].
-        com_jdot_v: ``J̇_com·v`` (3,) [m/s²]: the CoM acceleration is
-            ``com_jacobian @ q̈ + com_jdot_v``.
-        system_com: centre of mass of everything that moves (robot and props) [m].
-        system_com_vel: its velocity [m/s].
-        system_com_jacobian: its Jacobian (3 x nv).
-        humanoid_mass, system_mass: masses [kg].
-        momentum_matrix: centroidal momentum matrix of the humanoid (6 x nv): rows
-            0-2 give its linear momentum [kg·m/s], rows 3-5 its angular momentum about
-            its centre of mass [kg·m²/s], both with world-frame axes.
-        momentum: ``momentum_matrix @ qvel`` (6,).
-        sole_pos: sole site positions [m] (side → (3,)).
-        sole_mat: sole frames (side → 3x3, columns = sole x, y, z in world).
-        support_corners: corners of the two sole rectangles (8 x 3) [m], left first,
-            each foot counter-clockwise seen from above the sole.
-        kinetic_energy: ½ vᵀ M v [J].
-        potential_energy: gravitational potential energy, -Σ mᵢ g·xᵢ [J].
+        holonomic: which constraint rows are position-level (nc,).
+        humanoid_mass, system_mass: masses [kg] (the humanoid, everything that moves).
         gravity: gravity vector [m/s²].
+
+    Computed on first access (properties): :attr:`mass_matrix`, :attr:`bias`,
+    :attr:`passive`, :attr:`jc`, :attr:`jdot_v`, :attr:`constraints`,
+    :attr:`sole_pos`/:attr:`sole_mat` (and their arrays :attr:`sole_positions`,
+    :attr:`sole_frames`), :attr:`support_corners`, :attr:`com`, :attr:`com_vel`,
+    :attr:`com_jacobian`, :attr:`com_jdot_v`, :attr:`system_com`,
+    :attr:`system_com_vel`, :attr:`system_com_jacobian`, :attr:`momentum_matrix`,
+    :attr:`momentum`, :attr:`kinetic_energy`, :attr:`potential_energy`.
     """
 
-    time: float
-    qpos: FloatArray
-    qvel: FloatArray
-    mass_matrix: FloatArray
-    bias: FloatArray
-    passive: FloatArray
-    actuation: FloatArray
-    constraints: ConstraintValues
-    foot_rows: dict[str, slice]
-    com: FloatArray
-    com_vel: FloatArray
-    com_jacobian: FloatArray
-    system_com: FloatArray
-    system_com_vel: FloatArray
-    system_com_jacobian: FloatArray
-    humanoid_mass: float
-    system_mass: float
-    momentum_matrix: FloatArray
-    momentum: FloatArray
-    sole_pos: dict[str, FloatArray]
-    sole_mat: dict[str, FloatArray]
-    support_corners: FloatArray
-    kinetic_energy: float
-    potential_energy: float
-    gravity: FloatArray
-    holonomic: NDArray[np.bool_] = field(repr=False)
-    _model: DynamicsModel | None = field(default=None, repr=False, compare=False)
-    _cache: dict[str, FloatArray] = field(default_factory=dict, repr=False, compare=False)
+    def __init__(
+        self,
+        model: DynamicsModel,
+        time: float,
+        qpos: FloatArray,
+        qvel: FloatArray,
+        tick: int,
+        data: mujoco.MjData,
+        kinematics: StateKinematics | None = None,
+    ) -> None:
+        self.model = model
+        self.time = time
+        self.qpos = qpos
+        self.qvel = qvel
+        self.tick = tick
+        self._data = data
+        self._kinematics = kinematics
+        self._stamp = None if kinematics is None else kinematics.stamp
+        self.actuation = model.actuation
+        self.foot_rows = model.foot_rows
+        self.holonomic = model.constraints.holonomic
+        self.humanoid_mass = model.humanoid_mass
+        self.system_mass = model.system_mass
+        self.gravity = model.gravity
+
+    def __repr__(self) -> str:
+        return f"DynamicsState(time={self.time!r}, tick={self.tick}, nv={self.nv}, nc={self.nc})"
+
+    # ------------------------------------------------------------------ the tick's MjData
+    def _mj(self) -> mujoco.MjData:
+        """An ``MjData`` whose position and velocity stages are this state's: the
+        tick's own while no later tick has been computed (and, on the estimator's
+        shared kinematics, while those are unchanged), else the model's spare data
+        with the stages rerun at this state's ``(q, v)``."""
+        model = self.model
+        if model._tick == self.tick and (self._kinematics is None or self._kinematics.stamp is self._stamp):
+            return self._data
+        return model._restage(self)
+
+    def is_current(self) -> bool:
+        """Whether this is its model's latest tick (and, on the estimator's shared
+        kinematics, those have not been rewritten since): :attr:`data` is then the
+        tick's own ``MjData``; otherwise quantities first read now are recomputed
+        from ``(q, v)``."""
+        return self.model._tick == self.tick and (self._kinematics is None or self._kinematics.stamp is self._stamp)
 
     @property
+    def data(self) -> mujoco.MjData:
+        """An ``MjData`` holding this state's kinematics, ``cvel``, ``qM`` and its
+        factor, ``qfrc_bias`` and ``qfrc_passive`` (the tick's own while
+        :meth:`is_current`), for consumers that reuse them (e.g. feature
+        evaluation).  Read-only for consumers; valid until the next tick."""
+        return self._mj()
+
+    # ------------------------------------------------------------------ stages
+    @cached_property
+    def mass_matrix(self) -> FloatArray:
+        """M (nv x nv) [kg, kg·m, kg·m²], armature included (``mj_fullM``)."""
+        M = np.empty(self.model._mshape)
+        mujoco.mj_fullM(self.model.model, self._mj(), M)
+        return _frozen(M)
+
+    @cached_property
+    def bias(self) -> FloatArray:
+        """c = ``qfrc_bias`` (nv,): Coriolis, centrifugal and gravity forces [N, N·m]."""
+        return _frozen(self._mj().qfrc_bias.copy())
+
+    @cached_property
+    def passive(self) -> FloatArray:
+        """``qfrc_passive`` (nv,): joint damping forces [N, N·m]."""
+        return _frozen(self._mj().qfrc_passive.copy())
+
+    def mass_solve_rows(self, rows: FloatArray) -> FloatArray:
+        """``M⁻¹ x`` for each row ``x`` of ``rows`` (k x nv, or one vector (nv,)) with
+        MuJoCo's sparse factorization of M (``mj_solveM``): ``(M⁻¹ rowsᵀ)ᵀ``."""
+        d = self._mj()
+        if rows.ndim == 2 and rows.dtype is _F64 and rows.flags.c_contiguous:
+            out = np.empty(rows.shape)
+            mujoco.mj_solveM(self.model.model, d, out, rows)
+            return out
+        x = np.ascontiguousarray(rows, dtype=float)
+        out = np.empty_like(x)
+        mujoco.mj_solveM(self.model.model, d, out.reshape(-1, x.shape[-1]), x.reshape(-1, x.shape[-1]))
+        return out
+
+    # ------------------------------------------------------------------ constraints
+    @cached_property
+    def jc(self) -> FloatArray:
+        """``Jc`` (nc x nv), rows as :attr:`constraint_names` (written straight from
+        ``mj_jac``; the same values as ``constraints.jacobian``)."""
+        self.model._rows(self)
+        return self.__dict__["jc"]  # type: ignore[no-any-return]
+
+    @cached_property
+    def jdot_v(self) -> FloatArray:
+        """``J̇c·v`` (nc,) [m/s², rad/s²] (from ``mj_jacDot``; equal to
+        ``constraints.jdot_v`` to rounding)."""
+        self.model._rows(self)
+        return self.__dict__["jdot_v"]  # type: ignore[no-any-return]
+
+    @cached_property
+    def constraints(self) -> ConstraintValues:
+        """``Jc``, ``J̇c·v``, residual and row names by :meth:`ConstraintSet.evaluate
+        <ipcontrol.dynamics.constraints.ConstraintSet.evaluate>` (the KKT solves use it)."""
+        return self.model.constraints.evaluate(self.model.model, self._mj())
+
+    # ------------------------------------------------------------------ soles and support
+    @cached_property
+    def sole_positions(self) -> FloatArray:
+        """Sole site positions, ``(2, 3)``, left then right [m]."""
+        return _frozen(self.model._views(self._mj()).site_xpos.take(self.model._sites, 0))
+
+    @cached_property
+    def sole_frames(self) -> FloatArray:
+        """Sole frames, ``(2, 3, 3)``, left then right (columns: sole x, y, z in world)."""
+        return _frozen(self.model._views(self._mj()).site_xmat.take(self.model._sites, 0))
+
+    @cached_property
+    def sole_pos(self) -> dict[str, FloatArray]:
+        """Sole site positions [m] (side → (3,))."""
+        p = self.sole_positions
+        return {"left": p[0], "right": p[1]}
+
+    @cached_property
+    def sole_mat(self) -> dict[str, FloatArray]:
+        """Sole frames (side → 3x3, columns = sole x, y, z in world)."""
+        R = self.sole_frames
+        return {"left": R[0], "right": R[1]}
+
+    @cached_property
+    def support_corners(self) -> FloatArray:
+        """Corners of the two sole rectangles (8 x 3) [m], left first, each foot
+        counter-clockwise seen from above the sole: ``p + R [cx, cy, 0]``."""
+        corners = np.matmul(self.model._corner_offsets, self.sole_frames.transpose(0, 2, 1))
+        corners += self.sole_positions[:, None, :]
+        return _frozen(corners.reshape(8, 3))
+
+    @cached_property
+    def support_plane(self) -> tuple[FloatArray, FloatArray]:
+        """A point [m] and unit normal of the plane of the soles (their mean)."""
+        sp, sm = self.sole_positions, self.sole_frames
+        point = 0.5 * (sp[0] + sp[1])
+        normal = sm[0][:, 2] + sm[1][:, 2]
+        n0, n1, n2 = normal.tolist()
+        return _frozen(point), _frozen(normal / math.sqrt(n0 * n0 + n1 * n1 + n2 * n2))
+
+    @property
+    def support_hull_xy(self) -> FloatArray:
+        """Support polygon: convex hull of both soles' corners projected on the
+        horizontal plane (k x 2, counter-clockwise) [m]."""
+        return convex_hull_2d(self.support_corners[:, :2])
+
+    # ------------------------------------------------------------------ centre of mass, momentum
+    @cached_property
+    def com(self) -> FloatArray:
+        """Humanoid (pelvis subtree) centre of mass [m]."""
+        return _frozen(self.model._views(self._mj()).subtree_com[self.model.pelvis].copy())
+
+    @cached_property
+    def com_jacobian(self) -> FloatArray:
+        """d com / d v (3 x nv) [m per unit of v]."""
+        jac = np.zeros((3, self.nv))
+        mujoco.mj_jacSubtreeCom(self.model.model, self._mj(), jac, self.model.pelvis)
+        return _frozen(jac)
+
+    @cached_property
+    def com_vel(self) -> FloatArray:
+        """Velocity of :attr:`com` [m/s]."""
+        return _frozen(self.com_jacobian @ self.qvel)
+
+    @cached_property
     def com_jdot_v(self) -> FloatArray:
-        """``J̇_com·v`` (3,) [m/s²]: the CoM acceleration is
-        ``com_jacobian @ q̈ + com_jdot_v``.  Computed on first use (it costs one
-        ``mj_jacDot`` per body), then cached with the state."""
-        if "com_jdot_v" not in self._cache:
-            if self._model is None:
-                raise InvalidValue("this DynamicsState was built without its model; com_jdot_v is unavailable")
-            self._cache["com_jdot_v"] = _ro(self._model.com_jdot_v(self.qpos, self.qvel))
-        return self._cache["com_jdot_v"]
+        """``J̇_com·v`` (3,) [m/s²]: the CoM acceleration is ``com_jacobian @ q̈ +
+        com_jdot_v`` (one ``mj_jacDot`` per humanoid body)."""
+        m, d = self.model.model, self._mj()
+        jdot = np.zeros((3, m.nv))
+        out = np.zeros(3)
+        qvel = self.qvel
+        for b in self.model.humanoid_bodies:
+            mujoco.mj_jacDot(m, d, jdot, None, d.xipos[b], int(b))
+            out += m.body_mass[b] * (jdot @ qvel)
+        return _frozen(out / self.humanoid_mass)
+
+    @cached_property
+    def system_com(self) -> FloatArray:
+        """Centre of mass of everything that moves (robot and props) [m]."""
+        return _ro(self.model._views(self._mj()).subtree_com[0])
+
+    @cached_property
+    def system_com_jacobian(self) -> FloatArray:
+        """Jacobian of :attr:`system_com` (3 x nv)."""
+        jac = np.zeros((3, self.nv))
+        mujoco.mj_jacSubtreeCom(self.model.model, self._mj(), jac, 0)
+        return _frozen(jac)
+
+    @cached_property
+    def system_com_vel(self) -> FloatArray:
+        """Velocity of :attr:`system_com` [m/s]."""
+        return _frozen(self.system_com_jacobian @ self.qvel)
+
+    @cached_property
+    def momentum_matrix(self) -> FloatArray:
+        """Centroidal momentum matrix of the humanoid (6 x nv): rows 0-2 give its
+        linear momentum [kg·m/s] (``m·J_com``), rows 3-5 its angular momentum about
+        its centre of mass [kg·m²/s] (``mj_angmomMat``), both with world-frame axes."""
+        A = np.empty((6, self.nv))
+        A[:3] = self.humanoid_mass * self.com_jacobian
+        mujoco.mj_angmomMat(self.model.model, self._mj(), A[3:], self.model.pelvis)
+        return _frozen(A)
+
+    @cached_property
+    def momentum(self) -> FloatArray:
+        """``momentum_matrix @ qvel`` (6,)."""
+        return _frozen(self.momentum_matrix @ self.qvel)
+
+    @cached_property
+    def kinetic_energy(self) -> float:
+        """½ vᵀ M v [J]."""
+        return 0.5 * float(self.qvel @ self.mass_matrix @ self.qvel)
+
+    @cached_property
+    def potential_energy(self) -> float:
+        """Gravitational potential energy, -Σ mᵢ g·xᵢ [J]."""
+        model = self.model
+        b = model._moving_bodies
+        xipos = self._mj().xipos
+        return -float(np.sum(model.model.body_mass[b] * (xipos[b] @ self.gravity)))
 
     # ------------------------------------------------------------------ shapes
     @property
@@ -244,26 +452,16 @@ class DynamicsState:
     @property
     def nc(self) -> int:
         """Number of constraint rows."""
-        return int(self.constraints.jacobian.shape[0])
-
-    @property
-    def jc(self) -> FloatArray:
-        """``Jc`` (nc x nv)."""
-        return self.constraints.jacobian
-
-    @property
-    def jdot_v(self) -> FloatArray:
-        """``J̇c·v`` (nc,) [m/s², rad/s²]."""
-        return self.constraints.jdot_v
+        return self.model.nc
 
     @property
     def constraint_names(self) -> tuple[str, ...]:
-        return self.constraints.names
+        return self.model.constraints.names
 
     @property
     def constraint_velocity(self) -> FloatArray:
         """``Jc·v`` (nc,) [m/s, rad/s]."""
-        return self.constraints.jacobian @ self.qvel
+        return self.constraints.jacobian @ self.qvel  # type: ignore[no-any-return]
 
     @property
     def total_energy(self) -> float:
@@ -305,12 +503,12 @@ class DynamicsState:
     @cached_property
     def _minv_jt(self) -> FloatArray:
         """M⁻¹ Jcᵀ (nv x nc)."""
-        return scipy.linalg.cho_solve(self._mass_cho, self.jc.T, check_finite=False)  # type: ignore[no-any-return]
+        return scipy.linalg.cho_solve(self._mass_cho, self.constraints.jacobian.T, check_finite=False)  # type: ignore[no-any-return]
 
     @cached_property
     def constraint_inverse_inertia(self) -> FloatArray:
         """``Jc M⁻¹ Jcᵀ`` (nc x nc): the inverse inertia seen by the constraints."""
-        A = self.jc @ self._minv_jt
+        A = self.constraints.jacobian @ self._minv_jt
         return 0.5 * (A + A.T)  # type: ignore[no-any-return]
 
     @cached_property
@@ -324,7 +522,8 @@ class DynamicsState:
             ) from exc
 
     def mass_solve(self, rhs: FloatArray) -> FloatArray:
-        """``M⁻¹ rhs`` using the cached Cholesky factor of M."""
+        """``M⁻¹ rhs`` (rhs (nv,) or (nv x k)) with the dense Cholesky factor of M
+        that the KKT solves use (see also :meth:`mass_solve_rows`)."""
         return scipy.linalg.cho_solve(self._mass_cho, np.asarray(rhs, dtype=float), check_finite=False)  # type: ignore[no-any-return]
 
     def generalized_force(self, tau: FloatArray) -> FloatArray:
@@ -333,7 +532,7 @@ class DynamicsState:
         return self.actuation @ tau + self.passive - self.bias  # type: ignore[no-any-return]
 
     def solve_kkt(self, force: FloatArray, constraint_accel: FloatArray) -> KKTSolution:
-        """Solve ``[[M, -Jcᵀ], [Jc, 0]] [q̈; λ] = [force; constraint_accel]``.
+        """Solve ``[[M, -Jcᵀ], [Jc, 0]] [q̈; λ] = [force; constraint_accel]`` (``Jc`` of :attr:`constraints`).
 
         Schur complement on the cached Cholesky factors of M and ``Jc M⁻¹ Jcᵀ``:
         ``λ = (Jc M⁻¹ Jcᵀ)⁻¹ (a_c - Jc M⁻¹ f)``, ``q̈ = M⁻¹ (f + Jcᵀ λ)``.
@@ -350,7 +549,7 @@ class DynamicsState:
             )
         a0 = self.mass_solve(f)
         lam = (
-            scipy.linalg.cho_solve(self._delassus_cho, ac - self.jc @ a0, check_finite=False)
+            scipy.linalg.cho_solve(self._delassus_cho, ac - self.constraints.jacobian @ a0, check_finite=False)
             if self.nc
             else np.zeros(0)
         )
@@ -364,7 +563,7 @@ class DynamicsState:
             tau: actuator torques (nu,) [N·m].
             baumgarte: optional drift stabilisation (default: none, ``Jc q̈ = -J̇c v``).
         """
-        accel = -self.jdot_v
+        accel = -self.constraints.jdot_v
         if baumgarte is not None:
             accel = (
                 accel - baumgarte.damping * self.constraint_velocity - baumgarte.stiffness * self.constraints.residual
@@ -377,11 +576,11 @@ class DynamicsState:
         lam = np.asarray(lam, dtype=float)
         if qacc.shape != (self.nv,) or lam.shape != (self.nc,):
             raise InvalidValue(f"expected qacc ({self.nv},) and lam ({self.nc},), got {qacc.shape}, {lam.shape}")
-        return self.mass_matrix @ qacc + self.bias - self.passive - self.jc.T @ lam  # type: ignore[no-any-return]
+        return self.mass_matrix @ qacc + self.bias - self.passive - self.constraints.jacobian.T @ lam  # type: ignore[no-any-return]
 
     @cached_property
     def _inverse_basis(self) -> tuple[FloatArray, FloatArray]:
-        A = np.hstack([self.actuation, self.jc.T])
+        A = np.hstack([self.actuation, self.constraints.jacobian.T])
         return A, scipy.linalg.null_space(A)
 
     def solve_inverse(self, qacc: FloatArray) -> InverseSolution:
@@ -406,7 +605,7 @@ class DynamicsState:
             tau=x[:nu],
             lam=x[nu:],
             force_residual=A @ x - b,
-            constraint_residual=self.jc @ qacc + self.jdot_v,
+            constraint_residual=self.constraints.jacobian @ qacc + self.constraints.jdot_v,
         )
 
     # ------------------------------------------------------------------ contact wrenches
@@ -433,26 +632,25 @@ class DynamicsState:
         """Both feet's wrenches (see :meth:`foot_wrench`)."""
         return {side: self.foot_wrench(lam, side) for side in SIDES}
 
-    @property
-    def support_plane(self) -> tuple[FloatArray, FloatArray]:
-        """A point [m] and unit normal of the plane of the soles (their mean)."""
-        point = 0.5 * (self.sole_pos["left"] + self.sole_pos["right"])
-        normal = self.sole_mat["left"][:, 2] + self.sole_mat["right"][:, 2]
-        return point, normal / np.linalg.norm(normal)
-
     def center_of_pressure(self, lam: FloatArray) -> FloatArray:
         """Centre of pressure of both feet together on the soles' plane (world) [m].
 
         The point of the plane (:attr:`support_plane`) about which the total foot
         wrench has no moment parallel to the plane; NaN when the total normal force
         is not positive."""
+        lam = np.asarray(lam, dtype=float)
+        if lam.shape != (self.nc,):
+            raise InvalidValue(f"expected lam ({self.nc},), got {lam.shape}")
         o, n = self.support_plane
+        rows = self.foot_rows
+        sole_pos = self.sole_positions
         total_f = np.zeros(3)
         total_m = np.zeros(3)
-        for side in SIDES:
-            w = self.foot_wrench(lam, side)
-            total_f += w.force_world
-            total_m += w.moment_world + np.cross(self.sole_pos[side] - o, w.force_world)
+        for i, side in enumerate(SIDES):
+            w = lam[rows[side]]
+            f = w[:3]
+            total_f += f
+            total_m += w[3:6] + np.cross(sole_pos[i] - o, f)
         fn = float(total_f @ n)
         if fn <= 0:
             return np.full(3, np.nan)
@@ -471,156 +669,9 @@ class DynamicsState:
             out[3:] += w.moment_world + np.cross(self.sole_pos[side] - self.com, w.force_world)
         return out
 
-    @property
-    def support_hull_xy(self) -> FloatArray:
-        """Support polygon: convex hull of both soles' corners projected on the
-        horizontal plane (k x 2, counter-clockwise) [m]."""
-        return convex_hull_2d(self.support_corners[:, :2])
-
     # ------------------------------------------------------------------ checks
     def _check_tau(self, tau: FloatArray) -> FloatArray:
         tau = np.asarray(tau, dtype=float)
         if tau.shape != (self.nu,):
             raise InvalidValue(f"expected tau of shape ({self.nu},), got {tau.shape}")
         return tau
-
-
-class DynamicsModel:
-    """The dynamics of one world instance; builds a :class:`DynamicsState` per tick.
-
-    Owns a scratch ``MjData``: :meth:`state` writes ``(q, v)`` into it and runs
-    MuJoCo's position and velocity stages there, so the caller's data (e.g. the
-    plant's) is never touched.
-
-    Args:
-        world: the world whose model is the controller's model of the robot.
-        constraints: the constraint set; default :meth:`ConstraintSet.for_world`.
-    """
-
-    def __init__(self, world: World, constraints: ConstraintSet | None = None) -> None:
-        self.world = world
-        self.model = world.model
-        self.constraints = constraints if constraints is not None else ConstraintSet.for_world(world)
-        if self.constraints.nv != self.model.nv:
-            raise InvalidValue(f"constraint set has nv={self.constraints.nv}, the world nv={self.model.nv}")
-        self.data = mujoco.MjData(self.model)
-        self._lazy_data = mujoco.MjData(self.model)
-        m = self.model
-        self.pelvis = int(m.body("pelvis").id)
-        self.humanoid_bodies = world.humanoid_body_ids()
-        self.sole_half_size = world.sole_half_size
-        # S from the actuator transmissions (joint motors: constant).
-        self.data.qpos[:] = world.stance_qpos()
-        mujoco.mj_fwdPosition(m, self.data)
-        moment = np.zeros((m.nu, m.nv))
-        mujoco.mju_sparse2dense(
-            moment, self.data.actuator_moment, self.data.moment_rownnz, self.data.moment_rowadr, self.data.moment_colind
-        )
-        self.actuation = _ro(moment.T)
-        self._moving_bodies = np.array([b for b in range(1, m.nbody) if m.body_mass[b] > 0], dtype=int)
-
-    def state_from(self, data: mujoco.MjData) -> DynamicsState:
-        """The state at ``data``'s time, qpos and qvel (``data`` is only read)."""
-        return self.state(np.asarray(data.qpos), np.asarray(data.qvel), float(data.time))
-
-    def state(self, qpos: FloatArray, qvel: FloatArray, time: float = 0.0) -> DynamicsState:
-        """Compute the dynamics quantities at ``(qpos, qvel)``.
-
-        Args:
-            qpos: generalized positions (nq,).
-            qvel: generalized velocities (nv,).
-            time: the time to record [s] (for :meth:`DynamicsState.is_fresh`).
-        """
-        m, d = self.model, self.data
-        qpos = np.asarray(qpos, dtype=float)
-        qvel = np.asarray(qvel, dtype=float)
-        if qpos.shape != (m.nq,) or qvel.shape != (m.nv,):
-            raise InvalidValue(f"expected qpos ({m.nq},) and qvel ({m.nv},), got {qpos.shape}, {qvel.shape}")
-        if not (np.all(np.isfinite(qpos)) and np.all(np.isfinite(qvel))):
-            raise InvalidValue("qpos and qvel must be finite")
-        d.time = time
-        d.qpos[:] = qpos
-        d.qvel[:] = qvel
-        mujoco.mj_fwdPosition(m, d)
-        mujoco.mj_fwdVelocity(m, d)
-        nv = m.nv
-        M = np.zeros((nv, nv))
-        mujoco.mj_fullM(m, d, M)
-        cv = self.constraints.evaluate(m, d)
-
-        com_jac = np.zeros((3, nv))
-        mujoco.mj_jacSubtreeCom(m, d, com_jac, self.pelvis)
-        sys_jac = np.zeros((3, nv))
-        mujoco.mj_jacSubtreeCom(m, d, sys_jac, 0)
-        com = d.subtree_com[self.pelvis].copy()
-        humanoid_mass = float(m.body_subtreemass[self.pelvis])
-        system_mass = float(m.body_subtreemass[0])
-
-        # Centroidal momentum matrix of the humanoid: linear rows m·J_com, angular
-        # rows MuJoCo's subtree angular-momentum matrix about the subtree CoM.
-        A = np.empty((6, nv))
-        A[:3] = humanoid_mass * com_jac
-        mujoco.mj_angmomMat(m, d, A[3:], self.pelvis)
-
-        g = np.array(m.opt.gravity, dtype=float)
-        potential = -float(np.sum(m.body_mass[self._moving_bodies] * (d.xipos[self._moving_bodies] @ g)))
-        kinetic = 0.5 * float(qvel @ M @ qvel)
-
-        sole_pos: dict[str, FloatArray] = {}
-        sole_mat: dict[str, FloatArray] = {}
-        corners = []
-        hx, hy = self.sole_half_size
-        for side in SIDES:
-            site = self.world.sole_sites[side]
-            p = d.site_xpos[site].copy()
-            R = d.site_xmat[site].reshape(3, 3).copy()
-            sole_pos[side] = _ro(p)
-            sole_mat[side] = _ro(R)
-            for cx, cy in ((hx, -hy), (hx, hy), (-hx, hy), (-hx, -hy)):
-                corners.append(p + R @ np.array([cx, cy, 0.0]))
-
-        return DynamicsState(
-            time=float(time),
-            qpos=_ro(qpos),
-            qvel=_ro(qvel),
-            mass_matrix=_ro(M),
-            bias=_ro(d.qfrc_bias),
-            passive=_ro(d.qfrc_passive),
-            actuation=self.actuation,
-            constraints=cv,
-            foot_rows=dict(self.constraints.foot_rows),
-            com=_ro(com),
-            com_vel=_ro(com_jac @ qvel),
-            com_jacobian=_ro(com_jac),
-            system_com=_ro(d.subtree_com[0]),
-            system_com_vel=_ro(sys_jac @ qvel),
-            system_com_jacobian=_ro(sys_jac),
-            humanoid_mass=humanoid_mass,
-            system_mass=system_mass,
-            momentum_matrix=_ro(A),
-            momentum=_ro(A @ qvel),
-            sole_pos=sole_pos,
-            sole_mat=sole_mat,
-            support_corners=_ro(np.array(corners)),
-            kinetic_energy=kinetic,
-            potential_energy=potential,
-            gravity=_ro(g),
-            holonomic=self.constraints.holonomic,
-            _model=self,
-        )
-
-    def com_jdot_v(self, qpos: FloatArray, qvel: FloatArray) -> FloatArray:
-        """``J̇_com·v`` of the humanoid at ``(qpos, qvel)`` [m/s²] (a second scratch
-        MjData, so a state's lazy evaluation never disturbs the main one)."""
-        m = self.model
-        d = self._lazy_data
-        d.qpos[:] = qpos
-        d.qvel[:] = qvel
-        mujoco.mj_fwdPosition(m, d)
-        mujoco.mj_fwdVelocity(m, d)
-        jdot = np.zeros((3, m.nv))
-        out = np.zeros(3)
-        for b in self.humanoid_bodies:
-            mujoco.mj_jacDot(m, d, jdot, None, d.xipos[b], int(b))
-            out += m.body_mass[b] * (jdot @ qvel)
-        return out / float(m.body_subtreemass[self.pelvis])

@@ -42,7 +42,6 @@ from numpy.typing import NDArray
 from scipy.linalg import lapack
 
 from ipcontrol.dynamics import DynamicsState
-from ipcontrol.dynamics.lean import LeanState
 from ipcontrol.errors import InvalidChoice, InvalidValue, SimulationError
 from ipcontrol.models.modes import constrained_forward_dynamics
 from ipcontrol.policies.base_pose import _kernels
@@ -355,8 +354,10 @@ class GravityCompensator:
             (hx, hy), margin, fmin = self.support
             self._cop_rows, self._cop_bound = cop_wrench_rows(hx - margin, hy - margin, fmin)
 
-    def solve_lean(self, state: LeanState, wrench_selector: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
-        """The same QP as :meth:`solve`, on a :class:`~ipcontrol.dynamics.lean.LeanState`,
+    def solve_lean(
+        self, state: DynamicsState, wrench_selector: FloatArray | None = None
+    ) -> tuple[FloatArray, FloatArray]:
+        """The same QP as :meth:`solve`, on a :class:`~ipcontrol.dynamics.DynamicsState`,
         by the null-space method; returns ``(τ, λ)`` (``τ`` without the learned correction).
 
         With ``q̈_a = 0`` the unactuated rows give ``q̈_u = M_uu⁻¹ (Jc_uᵀ λ − c_u)`` and the
@@ -371,7 +372,7 @@ class GravityCompensator:
         without them.
 
         Args:
-            state: the tick's lean state.
+            state: the tick's state.
             wrench_selector: the (6 x nc) map from λ to the soles' ``(m_x, m_y, f_z)``
                 (:func:`~ipcontrol.policies.base_pose.output_qp.sole_wrench_selector`);
                 computed here when not given.
@@ -440,7 +441,7 @@ class GravityCompensator:
                 raise SimulationError(f"gravity compensation: singular internal-wrench cost at t={state.time:.6g} s")
         return tau_p - P @ z, lam_p + N @ z
 
-    def solve_lean_compiled(self, state: LeanState) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    def solve_lean_compiled(self, state: DynamicsState) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """:meth:`solve_lean` with the reduction in one compiled kernel
         (:func:`~ipcontrol.policies.base_pose._kernels.gravity_prep`); returns
         ``(τ_p, P, z, selector)`` with ``τ = τ_p − P z`` (the arrays are workspace
@@ -458,7 +459,7 @@ class GravityCompensator:
             a.stop - a.start,
             self._rank,
             self.weights,
-            state.sole_mat,
+            state.sole_frames,
             starts,
             self._cop_rows,
             self._cop_bound,
@@ -484,7 +485,7 @@ class GravityCompensator:
             raise InvalidValue("the compiled gravity kernel needs contiguous actuated dofs; use solve_lean")
         return a
 
-    def compiled_workspace(self, state: LeanState) -> tuple[Any, ...]:
+    def compiled_workspace(self, state: DynamicsState) -> tuple[Any, ...]:
         """The compiled kernel's buffers for ``state``'s constraint count:
         ``(starts, H, g, A, b, τ_p, P, z, selector)`` (made once per count)."""
         ws = self._ws
@@ -522,7 +523,7 @@ class GravityCompensator:
         self.support_failures += 1
         return z
 
-    def factorization_error(self, state: LeanState) -> SimulationError:
+    def factorization_error(self, state: DynamicsState) -> SimulationError:
         """The error of a failed factorization in the compiled kernel."""
         return SimulationError(
             f"gravity compensation: a factorization failed at t={state.time:.6g} s (M_uu, the projected "

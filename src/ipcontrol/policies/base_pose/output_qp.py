@@ -45,7 +45,6 @@ from numpy.typing import NDArray
 from scipy.linalg import lapack
 
 from ipcontrol.dynamics import SIDES, DynamicsState
-from ipcontrol.dynamics.lean import LeanState
 from ipcontrol.errors import InvalidChoice, InvalidValue, SimulationError
 from ipcontrol.policies.base_pose import _kernels
 
@@ -223,7 +222,7 @@ def cop_wrench_rows(hx: float, hy: float, min_normal_force_n: float) -> tuple[Fl
 _SEL_ROWS = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3, 4, 4, 4, 5, 5, 5])
 
 
-def sole_wrench_selector(state: LeanState | DynamicsState) -> FloatArray:
+def sole_wrench_selector(state: DynamicsState) -> FloatArray:
     """The (6 x nc) map from the constraint forces λ to each sole's wrench
     ``(m_x, m_y, f_z)`` in its sole frame (left then right): ``m_sole = Rᵀ m``,
     ``f_sole = Rᵀ f`` of the foot's six rows."""
@@ -237,7 +236,7 @@ def sole_wrench_selector(state: LeanState | DynamicsState) -> FloatArray:
             s = rows[side].start
             idx += [s + 3, s + 4, s + 5, s + 3, s + 4, s + 5, s, s + 1, s + 2]
         cols = _SEL_COLS[key] = np.array(idx)
-    mats = np.array([state.sole_mat[side] for side in SIDES]) if isinstance(state, DynamicsState) else state.sole_mat
+    mats = state.sole_frames
     out = np.zeros((6, nc))
     out[_SEL_ROWS, cols] = mats.transpose(0, 2, 1).ravel()
     return out
@@ -247,7 +246,7 @@ _SEL_COLS: dict[tuple[int, int, int], NDArray[np.int_]] = {}
 
 
 def wrench_map(
-    state: LeanState, selector: FloatArray, actuated: slice | NDArray[np.int_]
+    state: DynamicsState, selector: FloatArray, actuated: slice | NDArray[np.int_]
 ) -> tuple[FloatArray, FloatArray]:
     """``(Ω, w₀)``: the soles' wrench ``w = selector·λ(τ) = Ω τ + w₀`` through the KKT
     forward dynamics (:func:`constraint_force_map` projected on the six sole-wrench
@@ -259,7 +258,7 @@ def wrench_map(
         SimulationError: ``Jc M⁻¹ Jcᵀ`` is singular.
     """
     J = state.jc
-    Yt = state.mass_solve(J)
+    Yt = state.mass_solve_rows(J)
     D = J @ Yt.T
     L, info = lapack.dpotrf(D, lower=1, clean=0)
     if info:

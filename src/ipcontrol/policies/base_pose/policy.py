@@ -33,7 +33,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ipcontrol.dynamics import DynamicsModel, DynamicsState
-from ipcontrol.dynamics.lean import LeanDynamics, LeanState
 from ipcontrol.errors import InvalidChoice, InvalidValue, IPControlError, SimulationError
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.models.modes import modal_decomposition
@@ -186,18 +185,18 @@ class BasePosePolicy:
         basis: action basis U (nv x k) of full-model pose displacements; overrides
             ``options.action_basis``.
         correction: learned at-rest torque-error model added to G (§5.4.2).
-        fast: compute each tick on the lean path (:class:`~ipcontrol.dynamics.lean.LeanDynamics`,
-            null-space gravity QP, six-variable wrench-space output QP); ``False`` runs the
-            straightforward reference computation (:class:`DynamicsState`,
-            :meth:`GravityCompensator.solve`, :func:`cop_constraints`, :meth:`OutputQP.solve`).
-            Both give the same torques (tested); the reference is ≈ 7× slower than the
-            compiled lean path and ≈ 4.5× slower than its NumPy version.
-        accelerate: on the lean path, run its arithmetic in the compiled kernels of
-            :mod:`._kernels` (numba); ``None``: when numba is installed.  ``True``
-            without numba raises :class:`InvalidValue`.
 
-    The :attr:`last_state` property gives the latest tick's lean state (kinematics
-    for reuse).
+    Each tick computes one :class:`DynamicsState` (on the estimator's shared
+    kinematics when the estimate carries them), then the null-space gravity QP and the
+    six-variable wrench-space output QP in the compiled kernels of :mod:`._kernels`.
+    Where those do not apply (an actuation map that is not a selection of dofs, no
+    gravity compensation, non-contiguous actuated dofs) the tick takes the NumPy form
+    of the same arithmetic (:meth:`_torques_fast`) or the straightforward computation
+    (:meth:`torques`: :meth:`GravityCompensator.solve`, :func:`cop_constraints`,
+    :meth:`OutputQP.solve`); all three give the same torques (tested).
+
+    The :attr:`last_state` property gives the latest tick's state (kinematics for
+    reuse).
 
     Raises:
         InvalidValue: bad gains, a reference pose that violates the constraints, or
@@ -213,8 +212,6 @@ class BasePosePolicy:
         options: BasePolicyOptions | None = None,
         basis: FloatArray | None = None,
         correction: TorqueErrorModel | None = None,
-        fast: bool = True,
-        accelerate: bool | None = None,
     ) -> None:
         self.world = world
         self.options = opt = (options or BasePolicyOptions()).validate()
@@ -287,10 +284,9 @@ class BasePosePolicy:
                 )
         self._last_tau = np.clip(tau_g, -world.torque_limits, world.torque_limits)
         self._q_des = q_des
-        # ---- the lean per-tick path (same mathematics; see _torques_fast)
-        self.fast = bool(fast) and self.gravity._Sa_identity
-        self.lean = LeanDynamics(self.dynamics)
-        self._last_state: LeanState | None = None
+        # ---- the per-tick path (same mathematics as torques(); see _torques_fast)
+        self._fast = self.gravity._Sa_identity
+        self._last_state: DynamicsState | None = None
         aq = np.asarray(world.actuated_qpos)
         self._aq: slice | NDArray[np.int_] = (
             slice(int(aq[0]), int(aq[0]) + aq.size) if np.array_equal(aq, np.arange(aq[0], aq[0] + aq.size)) else aq
@@ -300,18 +296,10 @@ class BasePosePolicy:
         self._gains_for: FeedbackGains | None = None
         self._nkp = -self.gains.kp
         self._kd = np.ascontiguousarray(self.gains.kd)
-        if accelerate and not _kernels.AVAILABLE:
-            raise InvalidValue("accelerate=True needs numba (pip install numba); accelerate=None uses it when present")
-        self.accelerate = (
-            self.fast
-            and (_kernels.AVAILABLE if accelerate is None else bool(accelerate))
-            and isinstance(self._ad, slice)
-            and self.gravity.method != "none"
+        self._compiled = False
+        self._use_kernels(
+            self._fast and _kernels.AVAILABLE and isinstance(self._ad, slice) and self.gravity.method != "none"
         )
-        if self.qp is not None:
-            self.qp.use_kernels = self.accelerate
-        if self.inflation is not None:
-            self.inflation.compiled = self.accelerate
         self._zeros_nu = np.zeros(nu)
         self._zeros_0 = np.zeros(0)
         self._pose_displacement: float | None = None  # this tick's, from the one-call compiled tick
@@ -344,14 +332,22 @@ class BasePosePolicy:
     def from_context(cls, context: ControllerContext) -> BasePosePolicy:
         return cls(context.world, BasePolicyOptions.from_dict(dict(context.config.controller_options)))
 
+    def _use_kernels(self, compiled: bool) -> None:
+        """Run the tick's arithmetic in the compiled kernels (``True``) or in its NumPy
+        form (``False``: the reference the tests compare the kernels against)."""
+        self._compiled = bool(compiled)
+        if self.qp is not None:
+            self.qp.use_kernels = self._compiled
+        if self.inflation is not None:
+            self.inflation.compiled = self._compiled
+
     @property
-    def last_state(self) -> LeanState | None:
-        """The :class:`~ipcontrol.dynamics.lean.LeanState` of the latest fast tick
-        (``None`` before the first one and on the reference path).  Its ``data`` holds
-        that tick's kinematics (``mj_kinematics``, ``mj_comPos``, ``mj_comVel``, ``qM``)
-        for reuse, e.g. by feature evaluation, until the next tick
-        (``require_current()`` checks).  A property, so that the policy's fingerprint
-        (its public configuration) does not depend on the last state."""
+    def last_state(self) -> DynamicsState | None:
+        """The :class:`~ipcontrol.dynamics.DynamicsState` of the latest tick
+        (``None`` before the first one).  Its ``data`` holds that tick's kinematics
+        (``mj_kinematics``, ``mj_comPos``, ``mj_comVel``, ``qM``) for reuse, e.g. by
+        feature evaluation.  A property, so that the policy's fingerprint (its public
+        configuration) does not depend on the last state."""
         return self._last_state
 
     # ------------------------------------------------------------------ commands
@@ -418,8 +414,8 @@ class BasePosePolicy:
             self._int[f"cop_margin_pred.{side}"] = float(margin)
         return res.tau, res, tau_d
 
-    def _torques_fast(self, ls: LeanState, a: FloatArray) -> tuple[FloatArray, OutputQPResult | None]:
-        """:meth:`torques` on the lean path: the same quantities, computed with
+    def _torques_fast(self, ls: DynamicsState, a: FloatArray) -> tuple[FloatArray, OutputQPResult | None]:
+        """the per-tick form of :meth:`torques` in NumPy: the same quantities, computed with
         :meth:`GravityCompensator.solve_lean`, :func:`wrench_map` and
         :meth:`OutputQP.solve_wrench`."""
         w = self.world
@@ -455,7 +451,7 @@ class BasePosePolicy:
             ws = self._out_ws = (np.empty(10), np.empty((6, na)), np.empty((6, 6)), np.empty((10, 6)))
         return (*ws, np.empty(na), np.empty((6, na)), np.empty(6), np.empty(6))
 
-    def _torques_compiled(self, ls: LeanState, a: FloatArray) -> tuple[FloatArray, OutputQPResult | None]:
+    def _torques_compiled(self, ls: DynamicsState, a: FloatArray) -> tuple[FloatArray, OutputQPResult | None]:
         """:meth:`_torques_fast` with its arithmetic in the compiled kernels (numba):
         with the output QP and contiguous joints one call,
         :func:`~._kernels.base_tick_into` (gravity, pose error, output preparation;
@@ -467,7 +463,7 @@ class BasePosePolicy:
         q_des = self._desired_joints(a)
         self._q_des = q_des
         ad = self._ad
-        if not isinstance(ad, slice):  # excluded by the constructor (accelerate needs contiguous dofs)
+        if not isinstance(ad, slice):  # excluded by the constructor (the kernels need contiguous dofs)
             raise InvalidValue("the compiled tick needs contiguous actuated dofs")
         corr_model = self.gravity.correction
         corr = self._zeros_nu if corr_model is None else corr_model.predict(ls.qpos[corr_model.qpos_index])
@@ -479,7 +475,7 @@ class BasePosePolicy:
         starts, H, g, A, b, tau_p, P, z, selector = gws
         na = ad.stop - ad.start
         viol, OH, P6, A6, tau_d, omega, w0, w_d = self._output_buffers(na)
-        Yt = ls.mass_solve(ls.jc)
+        Yt = ls.mass_solve_rows(ls.jc)
         u_disp = self._zeros_0 if self._u_disp is None else self._u_disp
         g_ok, done, ee, gg, excess, six, ok, vv, vmax, pdisp = _kernels.base_tick_into(
             ls.mass_matrix,
@@ -491,7 +487,7 @@ class BasePosePolicy:
             na,
             grav._rank,
             grav.weights,
-            ls.sole_mat,
+            ls.sole_frames,
             starts,
             grav._cop_rows,
             grav._cop_bound,
@@ -542,7 +538,7 @@ class BasePosePolicy:
         return self._finish_compiled(ls, qp, ok, gg, tau_d, omega, w0, w_d, viol, excess, six, OH, P6, A6, vv, vmax)
 
     def _torques_compiled_steps(
-        self, ls: LeanState, q_des: FloatArray, corr: FloatArray
+        self, ls: DynamicsState, q_des: FloatArray, corr: FloatArray
     ) -> tuple[FloatArray, OutputQPResult | None]:
         """:meth:`_torques_compiled` in separate calls (gravity, then the output
         preparation): without the output QP, or with non-contiguous joints."""
@@ -563,13 +559,13 @@ class BasePosePolicy:
         viol, OH, P6, A6, tau_d, omega, w0, w_d = self._output_buffers(na)
         bufs = (tau_d, omega, w0, w_d, viol, OH, P6, A6)
         gg, excess, six, ok, vv, vmax = self._output_prep_into(
-            ls, qp, tau_p, P, z, corr, err, vel, ls.mass_solve(ls.jc), selector, bufs
+            ls, qp, tau_p, P, z, corr, err, vel, ls.mass_solve_rows(ls.jc), selector, bufs
         )
         return self._finish_compiled(ls, qp, ok, gg, tau_d, omega, w0, w_d, viol, excess, six, OH, P6, A6, vv, vmax)
 
     def _output_prep_into(
         self,
-        ls: LeanState,
+        ls: DynamicsState,
         qp: OutputQP,
         tau_p: FloatArray,
         P: FloatArray,
@@ -611,7 +607,7 @@ class BasePosePolicy:
 
     def _finish_compiled(
         self,
-        ls: LeanState,
+        ls: DynamicsState,
         qp: OutputQP,
         ok: bool,
         gg: float,
@@ -657,13 +653,14 @@ class BasePosePolicy:
         self._int["command"] = float(a[0]) if a.size else 0.0
         self._pose_displacement = None
         try:
-            if self.fast:
-                ls = self.lean.state(state.qpos, state.qvel, state.time, state.kinematics)
-                self._last_state = ls
-                tau, res = self._torques_compiled(ls, a) if self.accelerate else self._torques_fast(ls, a)
-            else:
-                st = self.dynamics.state(state.qpos, state.qvel, state.time)
+            st = self.dynamics.state(state.qpos, state.qvel, state.time, state.kinematics)
+            self._last_state = st
+            if not self._fast:
                 tau, res, _ = self.torques(st, a)
+            elif self._compiled:
+                tau, res = self._torques_compiled(st, a)
+            else:
+                tau, res = self._torques_fast(st, a)
         except (IPControlError, np.linalg.LinAlgError, FloatingPointError) as exc:
             return self._fallback(f"{type(exc).__name__}: {exc}")
         pd = self._pose_displacement
