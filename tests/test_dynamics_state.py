@@ -115,7 +115,10 @@ def test_state_matches_the_full_mujoco_stages(task: str, plant: str, locked: boo
         np.testing.assert_allclose(st.jdot_v, ref["jdot_v"], rtol=0, atol=1e-13)
         np.testing.assert_allclose(st.support_corners, ref["support_corners"], rtol=0, atol=1e-15)
         o, n = st.support_plane
-        assert abs(float(n @ n) - 1.0) < 1e-15
+        sp, sm = ref["sole_positions"], ref["sole_frames"]
+        assert _bits(o) == _bits(0.5 * (sp[0] + sp[1]))
+        normal = sm[0][:, 2] + sm[1][:, 2]
+        assert _bits(n) == _bits(normal / np.linalg.norm(normal))
         # the two mass solves agree
         np.testing.assert_allclose(st.mass_solve_rows(st.jc).T, st.mass_solve(st.jc.T), atol=1e-10)
         np.testing.assert_allclose(st.mass_solve_rows(st.bias), st.mass_solve(st.bias), atol=1e-10)
