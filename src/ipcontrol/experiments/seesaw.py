@@ -1,13 +1,6 @@
-"""The seesaw experiments of thesis §6.1 with the Policy Mixing controller.
-
-Scenarios (data-producing functions; plots are separate):
-
-``S1``  the desired CoM moves slowly to its mirror image about the pivot; the plank
-        should tip to the other stop (§6.1.2), with hysteresis in the desired CoM.
-``S2``  a hand pushes the plank up off its stop and holds it there, ``S3`` the same
-        push let go at once (§6.1.2).
-``S4``  ablations: each adaptation of §5.4 removed in turn, unperturbed and perturbed.
-``S5``  policy dominance (Fig. 6.1): each sub-policy's desired minus achieved action.
+"""The seesaw experiments of thesis §6.1 with the Policy Mixing controller: each
+scenario of :mod:`ipcontrol.tasks.seesaw` as a trial configuration, run, summarised
+and plotted (data-producing functions; plots are separate).
 
 Every scenario runs on a plant with the hardware's troubles (§6.1.3): a 40 N lateral
 umbilical force at the pelvis, a 0.02 rad zero-offset error on both ankle roll
@@ -25,7 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,149 +28,98 @@ import numpy as np
 from ipcontrol.adaptation import ADAPTATIONS, check_adaptation_names
 from ipcontrol.errors import InvalidChoice
 from ipcontrol.experiments.io import save_figure
+from ipcontrol.options import apply_overrides, describe, from_dict, to_dict
+from ipcontrol.policies.mixing.options import MixingOptions
 from ipcontrol.sim.config import Hold, Push, TrialConfig, default_config
+from ipcontrol.tasks.seesaw import options as seesaw_settings
+from ipcontrol.tasks.seesaw.scenarios import (
+    ABLATED,
+    PERTURBATION,
+    PLANK_HOLD,
+    PLANK_PUSH,
+    TROUBLES,
+    default_scenario,
+)
+from ipcontrol.tasks.seesaw.scenarios import SCENARIOS as _SCENARIOS
 
-SCENARIOS: tuple[str, ...] = ("S1", "S2", "S3", "S4", "S5")
-PLANK_OPTIONS: dict[str, Any] = {
-    # the plank off its stops (docs/policy_mixing.md, "The plank"): the plank row asks
-    # for the acceleration the balance policy's CoP gives it; the lateral CoP carries
-    # the plank to the stop the desired CoM is over with a PD (ω = 8 rad/s, ζ = 1)
-    # aimed 8 mrad past the stop
-    "board_mode": "cop",
-    "transit_kp": 64.0,
-    "transit_kd": 16.0,
-    "transit_overshoot_rad": 0.008,
-    "weights": {"balance": 30.0, "posture": 5.0, "contact": 3.0, "board": 30.0},
-    # the +3 kg·m²/rad inertia offset makes the solver's model of a free, light plank
-    # wrong by an order of magnitude (at release: 4.5 rad/s² planned, 70 rad/s² got)
-    "inertia_offset": 0.0,
-}
-"""Controller options of the scenarios in which the plank leaves its stop (S1-S3)."""
-S1_OPTIONS: dict[str, Any] = {
-    **PLANK_OPTIONS,
-    "com_target": "shift",
-    # the desired CoM comes to rest 3 mm short of the pivot after 4 s, then creeps over
-    # it at 1 cm/s: its momentum at the pivot would go into the light plank
-    "com_shift_duration_s": 4.0,
-    "com_cross_speed_m_s": 0.01,
-}
-"""S1: the desired CoM moved to its mirror image about the pivot (§6.1.2)."""
-S23_COM_M = -0.02
-"""S2/S3: the desired CoM is first moved to 2 cm left of the pivot (over 3 s) [m]."""
-S23_OPTIONS: dict[str, Any] = {
-    **PLANK_OPTIONS,
-    "com_target": "shift",
-    "com_shift_to_m": S23_COM_M,
-    "com_shift_duration_s": 3.0,
-    "hysteresis_m": 0.0,
-    # a plank pressed onto a stop by a hand stays a stop while it is seen not to move
-    "stop_release": "measured",
-    # the hand (docs/policy_mixing.md, "A hand on the plank"): a plank moved by a
-    # moment that neither the feet nor its weight explain (> 4 N·m) is held -- a
-    # constraint in the model, no pivot rules, the desired CoM brought to 5 mm from
-    # the pivot at 3 cm/s (so that a release starts slowly); it is let go once that
-    # moment is below 2 N·m and the plank moves (> 0.05 rad/s)
-    "hand_detect_nm": 4.0,
-    "hand_release_rate_rad_s": 0.05,
-    "held_com_speed_m_s": 0.03,
-    "held_com_margin_m": 0.005,
-    # back on its stop the CoP keeps the CoM's capture point 2 cm short of the pivot
-    # rule's edge (else the CoM's return overshoots the pivot and lifts the plank)
-    "capture_gain": 3.0,
-    "capture_margin_m": 0.02,
-    # the Kalman filter's CoP observation is corrected by the CoM acceleration's share
-    # of CoM - CoP (measured foot forces minus their 2 s mean): after the plank comes
-    # back the CoM moves fast and the plain CoP pulled the model-error estimate 3 cm
-    # away from the umbilical's offset
-    "kalman_dynamic_cop_s": 2.0,
-    # come down on a stop at 0.03 rad/s (the ideal plant's hinge limit and welded
-    # feet turn even a 0.1 rad/s landing into an impulse that puts a sole's CoP
-    # outside it for a tick); a plank faster than 0.05 rad/s is not resting on a stop
-    "land_rate_rad_s": 0.03,
-    "stop_engage_rate_rad_s": 0.05,
-}
-"""S2/S3: the desired CoM held 2 cm left of the pivot, the plank carried back to its
-stop by S1's transit plan, plus the held-plank logic."""
-S5_DURATION_S = 4.0
+SCENARIOS: tuple[str, ...] = tuple(_SCENARIOS)
+S5_DURATION_S = _SCENARIOS["S5"].duration_s
 """S5 analyses the S1 trial up to here (the CoM has moved 11 cm; the plank tips at ≈ 4.45 s)."""
-UMBILICAL_N = 40.0
-ANKLE_ZERO_OFFSET_RAD = 0.02
-MASS_ERROR = 0.1
-START_ANGLE_RAD = -0.1745
-PLANK_HOLD_ANGLE_RAD = -0.09
-"""S2/S3: the hand pushes the plank's raised end down from the left stop (−0.1745 rad)
-to here, about half its travel [rad]."""
-PLANK_HOLD_START_S = 5.0
-PLANK_HOLD_MOVE_S = 0.5
-"""S2/S3: the hand moves the plank there in 0.5 s [s]."""
-PLANK_HOLD_S = {"S2": 1.5, "S3": 0.0}
-"""S2 holds it there for 1.5 s; S3 lets go as soon as it is there (§6.1.2)."""
-PLANK_PUSH_N = 55.0
-"""The constant-force press of an earlier S2/S3 (``--push board:-55:5:1.5:z:0.4``;
-no longer the scenarios' disturbance): downward push on the plank's raised (+x) end [N]: with the CoP 2 cm left of
-the pivot the robot holds the plank on its stop with W·0.02 = 18 N·m; 55 N at 0.4 m
-is 22 N·m, 1.2 times that, so the plank tips to the other stop (slowly: the 4 N·m
-excess gives the 0.65 kg·m² plank ≈ 6 rad/s²)."""
-PLANK_PUSH_OFFSET_M = 0.4
-"""S2/S3: where it presses, from the plank's centre along its long axis [m]."""
-PLANK_PUSH_START_S = 5.0
-PLANK_PUSH_HOLD_S = {"S2": 1.5, "S3": 0.9}
-"""S2 presses for 1.5 s (the plank reaches the other stop after ≈ 1.2 s and is held
-there); S3 lets go after 0.9 s, with the plank moving, ≈ 0.06 rad off its stop
-(measured on S2, ideal plant: the plank creeps off the stop for ≈ 0.7 s first)."""
-ABLATED: tuple[str, ...] = ("rhs_offset", "com_offset", "inertia_offset", "contact_integrator", "com_kalman")
-"""The adaptations S4 removes in turn (those the thesis names, §6.1.2)."""
+__all__ = [
+    "ABLATED",
+    "SCENARIOS",
+    "ScenarioOutcome",
+    "ablation_table",
+    "dominance",
+    "hardware_troubles",
+    "mixing_defaults",
+    "plank_hold",
+    "plank_push",
+    "run_scenario",
+    "scenario_config",
+]
 
 
 def hardware_troubles(config: TrialConfig) -> TrialConfig:
     """``config`` with the umbilical, the ankle zero-offset error and the mass error,
-    the plank on its left stop and the mixing controller (§6.1.3)."""
+    the plank on its left stop and the mixing controller (§6.1.3,
+    :data:`ipcontrol.tasks.seesaw.TROUBLES`), where ``config`` leaves them at 0."""
     changes: dict[str, Any] = {"controller": "mixing"}
     if not config.joint_zero_offsets_rad:
         changes["joint_zero_offsets_rad"] = {
-            "left_ankle_roll": ANKLE_ZERO_OFFSET_RAD,
-            "right_ankle_roll": ANKLE_ZERO_OFFSET_RAD,
+            "left_ankle_roll": TROUBLES.ankle_zero_offset_rad,
+            "right_ankle_roll": TROUBLES.ankle_zero_offset_rad,
         }
     if config.umbilical_n == 0.0:
-        changes["umbilical_n"] = UMBILICAL_N
+        changes["umbilical_n"] = TROUBLES.umbilical_n
     if config.mass_error == 0.0:
-        changes["mass_error"] = MASS_ERROR
+        changes["mass_error"] = TROUBLES.mass_error
     if config.task == "seesaw" and config.initial_board_angle_rad == 0.0:
-        changes["initial_board_angle_rad"] = START_ANGLE_RAD
+        changes["initial_board_angle_rad"] = TROUBLES.start_angle_rad
     return config.replace(**changes)
 
 
-def s1_defaults(config: TrialConfig) -> TrialConfig:
+def _dotted_keys(data: Mapping[str, Any], leaves: set[str], prefix: str = "") -> Iterable[str]:
+    """The dotted option keys ``data`` (nested tables) sets; ``leaves``: every option's key."""
+    for key, value in data.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, Mapping) and dotted not in leaves:
+            yield from _dotted_keys(value, leaves, dotted + ".")
+        else:
+            yield dotted
+
+
+def mixing_defaults(config: TrialConfig) -> TrialConfig:
     """The defaults of ``ipcontrol run seesaw --controller mixing``: the hardware
-    troubles and, unless the options say otherwise, S1's options -- or S2/S3's
-    (desired CoM held 2 cm left of the pivot) when a push acts on the plank
-    (``--push board:…``)."""
+    troubles and the controller options of S1 -- or of S2/S3 (the desired CoM held
+    2 cm left of the pivot) when a hand (``--hold``) or a push acts on the plank --
+    except the options ``config.controller_options`` sets; the options are written
+    resolved (every key).
+
+    Raises:
+        InvalidOption: a bad key or value in ``config.controller_options``.
+    """
     config = hardware_troubles(config)
-    opts = dict(config.controller_options)
     pushed = any(p.target in ("board", "plank") for p in config.pushes) or bool(config.holds)
-    for key, value in (S23_OPTIONS if pushed else S1_OPTIONS).items():
-        opts.setdefault(key, value)
-    return config.replace(controller_options=opts)
+    given = from_dict(MixingOptions, config.controller_options)
+    keep = set(_dotted_keys(config.controller_options, {info.key for info in describe(MixingOptions)}))
+    opts = seesaw_settings.mixing_options(default_scenario(pushed), given, keep)
+    return config.replace(controller_options=to_dict(opts))
 
 
 def plank_hold(scenario: str) -> Hold:
-    """The S2/S3 hand: the plank's raised end pushed down to :data:`PLANK_HOLD_ANGLE_RAD`
-    and held there for :data:`PLANK_HOLD_S` (a servo of 3000 N·m/rad, 150 N·m·s/rad,
-    at most 300 N at 0.4 m from the pivot: :class:`~ipcontrol.sim.config.Hold`)."""
-    return Hold("board", PLANK_HOLD_ANGLE_RAD, PLANK_HOLD_START_S, PLANK_HOLD_MOVE_S, PLANK_HOLD_S[scenario])
+    """The S2/S3 hand: the plank's raised end pushed down half way and held there
+    (a servo of 3000 N·m/rad, 150 N·m·s/rad, at most 300 N at 0.4 m from the pivot:
+    :class:`~ipcontrol.sim.config.Hold`; :data:`ipcontrol.tasks.seesaw.scenarios.PLANK_HOLD`)."""
+    h = PLANK_HOLD[scenario]
+    return Hold("board", h.angle_rad, h.start_s, h.move_s, h.hold_s)
 
 
 def plank_push(scenario: str) -> Push:
-    """The earlier constant-force S2/S3 press: :data:`PLANK_PUSH_N` down on the
-    plank's raised end."""
-    return Push(
-        "board",
-        -PLANK_PUSH_N,
-        PLANK_PUSH_START_S,
-        PLANK_PUSH_HOLD_S[scenario],
-        axis="z",
-        offset_m=PLANK_PUSH_OFFSET_M,
-    )
+    """The constant-force S2/S3 press on the plank's raised end
+    (:data:`ipcontrol.tasks.seesaw.scenarios.PLANK_PUSH`)."""
+    p = PLANK_PUSH[scenario]
+    return Push("board", p.force_n, p.start_s, p.duration_s, axis="z", offset_m=p.offset_m)
 
 
 def scenario_config(
@@ -190,7 +132,7 @@ def scenario_config(
     perturbed: bool = False,
     solve_mode: str = "qr",
 ) -> TrialConfig:
-    """The trial configuration of one scenario.
+    """The trial configuration of one scenario (its controller options resolved).
 
     Raises:
         InvalidChoice: unknown scenario or adaptation name.
@@ -198,25 +140,21 @@ def scenario_config(
     if scenario not in SCENARIOS:
         raise InvalidChoice("seesaw scenario", scenario, SCENARIOS)
     check_adaptation_names(disable)
-    opts: dict[str, Any] = {"disable_adaptation": list(disable), "solve_mode": solve_mode}
+    spec = _SCENARIOS[scenario]
+    options = apply_overrides(
+        seesaw_settings.mixing_options(scenario),
+        {"adaptation.disable": list(disable), "solve.mode": solve_mode},
+    )
     pushes: tuple[Push, ...] = ()
-    holds: tuple[Hold, ...] = ()
-    if scenario == "S1":
-        opts.update(S1_OPTIONS)
-        duration = 10.0
-    elif scenario in ("S2", "S3"):
-        # §6.1.2: the experimenter pushed the plank so that it moved; S2 held it in
-        # place for a while, S3 let it return to the left at once.  Here the robot
-        # first shifts its weight to 2 cm left of the pivot, then a hand pushes the
-        # plank's raised end down, half way (plank_hold), and holds it there for
-        # 1.5 s (S2) or lets go at once (S3); the robot's weight brings it back.
-        opts.update(S23_OPTIONS)
-        holds = (plank_hold(scenario),)
-        duration = 9.0
-    else:  # S4 / S5: hold the CoM on the stop; S4 perturbed adds a pelvis push
-        duration = 6.0
-        if perturbed:
-            pushes = (Push("pelvis", 80.0, 3.0, 0.3),)
+    holds: tuple[Hold, ...] = (plank_hold(scenario),) if spec.hold is not None else ()
+    # §6.1.2: the experimenter pushed the plank so that it moved; S2 held it in place
+    # for a while, S3 let it return to the left at once.  Here the robot first shifts
+    # its weight to 2 cm left of the pivot, then a hand pushes the plank's raised end
+    # down, half way, and holds it there for 1.5 s (S2) or lets go at once (S3).
+    # S4 / S5 hold the CoM on the stop; S4 perturbed adds a pelvis push.
+    duration = spec.duration_s if scenario != "S5" else _SCENARIOS["S4"].duration_s
+    if scenario in ("S4", "S5") and perturbed:
+        pushes = (Push("pelvis", PERTURBATION.force_n, PERTURBATION.start_s, PERTURBATION.duration_s),)
     base = default_config(
         "seesaw",
         plant=plant,
@@ -224,7 +162,7 @@ def scenario_config(
         duration_s=duration_s or duration,
         pushes=pushes,
         holds=holds,
-        controller_options=opts,
+        controller_options=to_dict(options),
     )
     return hardware_troubles(base)
 
@@ -317,7 +255,7 @@ def dominance(trace: Any) -> dict[str, dict[str, float]]:
     return out
 
 
-_W: dict[str, float] = S1_OPTIONS["weights"]
+_W: dict[str, float] = to_dict(seesaw_settings.mixing_options("S1").weights)
 """The weights of the S1 trial S5 analyses."""
 
 

@@ -7,6 +7,10 @@ Commands:
     ``summary.json``, ``plots/*.png`` and, with ``--video``, ``video.mp4``.
 ``ipcontrol view TASK [--plant P]``
     Open MuJoCo's interactive viewer on a task world.
+``ipcontrol options CONTROLLER [--json]``
+    List every option of a controller (the keys of ``run --set``).
+``ipcontrol model ...``, ``ipcontrol reproduce ...``
+    A reduced linear model of a task; a named reproduction experiment.
 
 Exit status: 0 success (whether or not the robot kept its balance: the outcome is in
 ``summary.json``); 2 bad input or an environment that cannot do what was asked (no
@@ -24,172 +28,38 @@ This module imports nothing heavy at import time: MuJoCo's OpenGL backend
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NoReturn
+from typing import Any
 
-if TYPE_CHECKING:
-    from ipcontrol.sim.config import Hold, Push, TrialConfig
-    from ipcontrol.sim.result import TrialResult
-
-EXIT_OK = 0
-EXIT_INTERNAL = 1
-EXIT_USAGE = 2
-EXIT_INTERRUPTED = 130
-
-PROGRESS_MIN_DURATION_S = 2.0
-"""Trials at least this long (simulated; the loop runs at about real time) get a
-progress bar, when stderr is a terminal."""
-
-RunTrial = Callable[..., "TrialResult"]
-
-
-class UsageError(Exception):
-    """Bad command line input: reported as one line on stderr, exit status 2."""
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse that reports an error as one line (raised, not printed + exit)."""
-
-    def error(self, message: str) -> NoReturn:
-        raise UsageError(f"{self.prog}: error: {message} (see '{self.prog} --help')")
-
-
-def _one_line(text: object) -> str:
-    return " ".join(str(text).split())
-
-
-# ---------------------------------------------------------------------- option types
-def _number(what: str) -> Callable[[str], float]:
-    def parse(text: str) -> float:
-        try:
-            return float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
-
-    parse.__name__ = what
-    return parse
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text, 10)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
-    return value
-
-
-def _push(text: str) -> Push:
-    from ipcontrol.sim.config import PUSH_AXES, Push
-
-    parts = text.split(":")
-    if not 4 <= len(parts) <= 6 or not parts[0].strip():
-        raise argparse.ArgumentTypeError(
-            f"expected TARGET:FORCE_N:START_S:DURATION_S[:AXIS[:OFFSET_M]] (e.g. roller:50:2:0.2), got {text!r}"
-        )
-    values = []
-    for label, part in zip(("FORCE_N", "START_S", "DURATION_S"), parts[1:4], strict=True):
-        try:
-            values.append(float(part))
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{label} in {text!r} is not a number: {part!r}") from None
-    axis = parts[4].strip() if len(parts) > 4 else "x"
-    if axis not in PUSH_AXES:
-        raise argparse.ArgumentTypeError(f"AXIS in {text!r} must be one of {', '.join(PUSH_AXES)}, got {axis!r}")
-    offset = 0.0
-    if len(parts) > 5:
-        try:
-            offset = float(parts[5])
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"OFFSET_M in {text!r} is not a number: {parts[5]!r}") from None
-    return Push(parts[0].strip(), values[0], values[1], values[2], axis, offset)
-
-
-def _hold(text: str) -> Hold:
-    from ipcontrol.sim.config import Hold
-
-    parts = text.split(":")
-    if len(parts) != 5 or not parts[0].strip():
-        raise argparse.ArgumentTypeError(
-            f"expected TARGET:ANGLE_RAD:START_S:MOVE_S:HOLD_S (e.g. board:-0.09:5:0.5:1.5), got {text!r}"
-        )
-    values = []
-    for label, part in zip(("ANGLE_RAD", "START_S", "MOVE_S", "HOLD_S"), parts[1:], strict=True):
-        try:
-            values.append(float(part))
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{label} in {text!r} is not a number: {part!r}") from None
-    return Hold(parts[0].strip(), values[0], values[1], values[2], values[3])
-
-
-def _delay(text: str) -> tuple[str, float]:
-    from ipcontrol.errors import InvalidChoice
-    from ipcontrol.sim.config import SIGNALS
-
-    name, sep, ms = text.partition("=")
-    name = name.strip()
-    if not sep or not name:
-        raise argparse.ArgumentTypeError(f"expected SIGNAL=MS (e.g. {SIGNALS[0]}=5), got {text!r}")
-    if name not in SIGNALS:
-        raise argparse.ArgumentTypeError(str(InvalidChoice("signal", name, SIGNALS)))
-    try:
-        return name, float(ms)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"delay in {text!r} is not a number of milliseconds: {ms!r}") from None
-
-
-def _controller_option(text: str) -> tuple[str, Any]:
-    """``KEY=VALUE`` for ``--controller-option``; VALUE is read as a TOML value (number,
-    true/false, [list], "string"), a bare word as a string."""
-    import tomllib
-
-    key, sep, value = text.partition("=")
-    key = key.strip()
-    if not sep or not key:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. Ks=0.5), got {text!r}")
-    try:
-        return key, tomllib.loads(f"v = {value.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
-        return key, value.strip()
-
-
-def _gain_scale(text: str) -> dict[str, float]:
-    """``kp=X,kd=Y`` (either or both) for ``--gain-scale``."""
-    out: dict[str, float] = {}
-    for part in text.split(","):
-        key, sep, value = part.partition("=")
-        key = key.strip().lower()
-        if not sep or key not in ("kp", "kd"):
-            raise argparse.ArgumentTypeError(f"expected kp=X,kd=Y (keys kp, kd), got {text!r}")
-        try:
-            v = float(value)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"gain scale {key} is not a number: {value!r}") from None
-        if not (math.isfinite(v) and v > 0):
-            raise argparse.ArgumentTypeError(f"gain scale {key} must be a positive number, got {value!r}")
-        out[key] = v
-    return out
+from ipcontrol.cli.args import (
+    EXIT_INTERNAL as EXIT_INTERNAL,
+)
+from ipcontrol.cli.args import (
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_USAGE,
+    UsageError,
+    _delay,
+    _gain_scale,
+    _hold,
+    _joint_offset,
+    _number,
+    _one_line,
+    _Parser,
+    _push,
+    _seed,
+)
+from ipcontrol.cli.run import PROGRESS_MIN_DURATION_S as PROGRESS_MIN_DURATION_S
+from ipcontrol.cli.run import RunTrial, _cmd_run
+from ipcontrol.cli.run import check_world as check_world
+from ipcontrol.cli.run import format_summary as format_summary
+from ipcontrol.cli.run import resolve_config as resolve_config
 
 
 # ---------------------------------------------------------------------- parser
-def _joint_offset(text: str) -> tuple[str, float]:
-    """``JOINT=RAD`` for ``--zero-offset``."""
-    from ipcontrol.errors import InvalidChoice
-    from ipcontrol.world.humanoid import ACTUATED_JOINTS
-
-    joint, sep, value = text.partition("=")
-    if not sep:
-        raise argparse.ArgumentTypeError(f"expected JOINT=RAD, got {text!r}")
-    if joint not in ACTUATED_JOINTS:
-        raise argparse.ArgumentTypeError(str(InvalidChoice("joint", joint, ACTUATED_JOINTS)))
-    return joint, _number("an angle in radians")(value)
-
-
 def _text(*paragraphs: str) -> str:
     """Paragraphs wrapped to 79 columns, blank lines between them."""
     import textwrap
@@ -317,28 +187,17 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="kp=X,kd=Y",
         type=_gain_scale,
         default=None,
-        help="rhc: scale the base policy's stiffness by X and damping by Y (the task model is rebuilt)",
-    )
-    run.add_argument("--horizon", metavar="N", type=int, default=None, help="rhc: receding-horizon nodes (default 12)")
-    run.add_argument(
-        "--node-dt",
-        metavar="S",
-        type=_number("a time in seconds"),
-        default=None,
-        help="rhc: node spacing [s] (default 0.2)",
+        help="shorthand for the base policy's gains, for every controller with gains.Kp or base.gains.Kp "
+        "(base, rhc): Kp times X, Ks times Y/sqrt(X) (the modal damping 2·Ks·sqrt(k m) times Y; Fig. 6.5), "
+        "applied after --set",
     )
     run.add_argument(
         "--model",
         choices=("linear", "relinearize", "library"),
         default=None,
-        help="rhc: task-policy model: linear (default), relinearize (SQP over relinearizations at the predicted "
-        "states), library (SQP over an LWR library of models at several roller/board states)",
-    )
-    run.add_argument(
-        "--reduced-model",
-        choices=("fixed-body", "free-body", "two-link"),
-        default=None,
-        help="rhc: reduced model (feature set of thesis Table 3.1) (default fixed-body)",
+        help="shorthand for --set task_model.kind=K, for every controller with task_model.kind (rhc): linear "
+        "(one reduced model), relinearize (SQP over relinearizations at the predicted states), library (SQP over "
+        "an LWR library of models)",
     )
     run.add_argument(
         "--com-offset",
@@ -370,21 +229,15 @@ def build_parser() -> argparse.ArgumentParser:
         "e.g. left_ankle_roll=0.02 (§6.1.3)",
     )
     run.add_argument(
-        "--controller-option",
+        "--set",
         metavar="KEY=VALUE",
-        type=_controller_option,
         action="append",
-        help="set one option of the controller (repeatable; TOML value), e.g. Ks=0.5 or "
-        "action_basis=board_tilt for --controller base (keys: docs/base_policy.md)",
-    )
-    run.add_argument(
-        "--disable-adaptation",
-        metavar="NAME",
-        action="append",
-        help="mixing controller: switch off one model adaptation of thesis §5.4 (repeatable); NAME one of "
-        "rhs_offset, inertia_offset, offdiag_scale, contact_integrator, com_offset, com_error_model, com_kalman. "
-        "'run seesaw --controller mixing' runs scenario S1 of §6.1 (umbilical, ankle offset, mass error, "
-        "plank on its left stop, desired CoM shifted to its mirror image) unless --config is given",
+        dest="set",
+        help="set one option of the controller (repeatable): KEY a dotted key of 'ipcontrol options "
+        "CONTROLLER' (e.g. balance.kp=10 for mixing, gains.Kp=20 for base, rhc.horizon=8 for rhc), VALUE "
+        "a TOML value (12, 0.5, true, [1, 2], \"text\") or a bare word. 'run seesaw --controller mixing' "
+        "takes the settings of scenario S1 of thesis §6.1 (S2/S3's with --hold or a push on the plank) "
+        "and the hardware's troubles, unless --config is given",
     )
     run.add_argument(
         "--estimator",
@@ -467,11 +320,35 @@ def build_parser() -> argparse.ArgumentParser:
         "--quick", action="store_true", help="a short version (seconds, not minutes) for smoke tests"
     )
     reproduce.set_defaults(handler=_cmd_reproduce)
+
+    options = sub.add_parser(
+        "options",
+        help="list every option of a controller (the keys of 'run --set')",
+        description=_text(
+            "List every option of a controller: its dotted key (as 'ipcontrol run --set KEY=VALUE' takes it), "
+            "type, default, unit, valid range and one line of documentation, as an aligned table or, with "
+            "--json, a JSON list of objects.",
+            f"Controllers: {controllers}.",
+        ),
+        formatter_class=fmt,
+        allow_abbrev=False,
+    )
+    options.add_argument("controller", metavar="CONTROLLER", help=f"controller: {controllers}")
+    options.add_argument("--json", action="store_true", help="print a JSON list of objects instead of a table")
+    options.set_defaults(handler=_cmd_options)
     return parser
 
 
+def _cmd_options(args: argparse.Namespace) -> int:
+    from ipcontrol.cli.controller_options import format_options, options_class, options_json
+    from ipcontrol.options import describe
+
+    infos = describe(options_class(args.controller))
+    print(options_json(infos) if args.json else format_options(infos))
+    return EXIT_OK
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from pathlib import Path
 
     from ipcontrol.experiments.reproduce import experiments, get_experiment, run_experiment
 
@@ -488,198 +365,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _controller_names() -> tuple[str, ...]:
-    from ipcontrol.policies.registry import controller_names
+    from ipcontrol.controllers import controller_names
 
     return tuple(controller_names())
-
-
-# ---------------------------------------------------------------------- run: configuration
-def _override(config: TrialConfig, option: str, **changes: Any) -> TrialConfig:
-    """Apply one option's changes and validate, naming the option in any error."""
-    from ipcontrol.errors import InvalidChoice, InvalidValue
-
-    new = config.replace(**changes)
-    try:
-        new.validate()
-    except InvalidChoice:
-        raise
-    except InvalidValue as err:
-        raise InvalidValue(f"{option}: {_one_line(err)}") from None
-    return new
-
-
-def resolve_config(args: argparse.Namespace) -> TrialConfig:
-    """The trial configuration from the parsed ``run`` options (validated; no world loaded)."""
-    import dataclasses
-
-    from ipcontrol.errors import InvalidChoice
-    from ipcontrol.experiments.io import read_config
-    from ipcontrol.sim.config import SignalNoise, default_config
-    from ipcontrol.world.worlds import TASKS
-
-    base = read_config(args.config) if args.config else None
-    task = args.task if args.task is not None else (base.task if base is not None else None)
-    if task is None:
-        raise UsageError(f"ipcontrol run: error: give a TASK ({', '.join(TASKS)}) or --config FILE")
-    if task not in TASKS:
-        raise InvalidChoice("task", task, TASKS)
-    config = base.replace(task=task) if base is not None else default_config(task)
-    simple = (
-        ("--plant", "plant", args.plant),
-        ("--controller", "controller", args.controller),
-        ("--estimator", "estimator", args.estimator),
-        ("--duration", "duration_s", args.duration),
-        ("--seed", "seed", args.seed),
-        ("--umbilical", "umbilical_n", args.umbilical),
-        ("--mass-error", "mass_error", args.mass_error),
-        ("--com-offset", "com_offset_m", args.com_offset),
-        ("--initial-board-angle", "initial_board_angle_rad", args.initial_board_angle),
-    )
-    for option, field, value in simple:
-        if value is not None:
-            config = _override(config, option, **{field: value})
-    if args.push:
-        config = _override(config, "--push", pushes=tuple(args.push))
-    if getattr(args, "hold", None):
-        config = _override(config, "--hold", holds=tuple(args.hold))
-    if config.controller == "mixing" and config.task == "seesaw" and base is None:
-        from ipcontrol.experiments.seesaw import s1_defaults
-
-        config = s1_defaults(config)
-    if getattr(args, "controller_option", None):
-        opts = dict(config.controller_options)
-        opts.update(dict(args.controller_option))
-        config = config.replace(controller_options=opts)
-        if config.controller == "base":
-            from ipcontrol.policies.base_pose.policy import BasePolicyOptions
-
-            BasePolicyOptions.from_dict(opts).validate()
-    if getattr(args, "mass_error_scope", None):
-        config = _override(config, "--mass-error-scope", mass_error_scope=args.mass_error_scope)
-    rhc_flags = {
-        "gain_scale_kp": (getattr(args, "gain_scale", None) or {}).get("kp"),
-        "gain_scale_kd": (getattr(args, "gain_scale", None) or {}).get("kd"),
-        "horizon": getattr(args, "horizon", None),
-        "node_dt": getattr(args, "node_dt", None),
-        "model": getattr(args, "model", None),
-        "reduced_model": getattr(args, "reduced_model", None),
-    }
-    if any(v is not None for v in rhc_flags.values()):
-        if config.controller != "rhc":
-            raise UsageError(
-                "ipcontrol run: error: --gain-scale, --horizon, --node-dt, --model, --reduced-model need --controller rhc"
-            )
-        from ipcontrol.cascade.bongo import BongoOptions
-
-        opts = dict(config.controller_options)
-        opts.update({k: v for k, v in rhc_flags.items() if v is not None})
-        BongoOptions.from_dict(opts)
-        config = config.replace(controller_options=opts)
-    if getattr(args, "disable_adaptation", None):
-        from ipcontrol.adaptation import check_adaptation_names
-
-        if config.controller != "mixing":
-            raise UsageError("ipcontrol run: error: --disable-adaptation needs --controller mixing")
-        opts = dict(config.controller_options)
-        opts["disable_adaptation"] = list(check_adaptation_names(args.disable_adaptation))
-        config = config.replace(controller_options=opts)
-    if args.zero_offset:
-        offsets = dict(config.joint_zero_offsets_rad)
-        offsets.update(dict(args.zero_offset))
-        config = _override(config, "--zero-offset", joint_zero_offsets_rad=offsets)
-    for name, ms in args.delay or ():
-        signals = dict(config.signals)
-        signals[name] = dataclasses.replace(signals.get(name, SignalNoise()), delay_ms=ms)
-        config = _override(config, f"--delay {name}={ms:g}", signals=signals)
-    return config.validate(_controller_names())
-
-
-def check_world(config: TrialConfig, video: bool) -> None:
-    """Load the trial's world: checks the physics options, every push target and (for
-    ``video``) that an offscreen renderer can be created."""
-    from ipcontrol.errors import InvalidValue, IPControlError
-    from ipcontrol.experiments.io import with_source
-    from ipcontrol.world.world import World
-
-    try:
-        world = World.load(config.task, config.plant, config.physics)
-    except IPControlError:
-        raise
-    except (ValueError, TypeError) as err:  # MuJoCo rejected the compiled physics options
-        raise InvalidValue(f"physics options rejected by MuJoCo: {_one_line(err)}") from None
-    for push in config.pushes:
-        try:
-            world.body_id(push.target)  # InvalidChoice lists the world's bodies and aliases
-        except IPControlError as err:
-            raise with_source(err, f"push target in {config.task}") from None
-    if video:
-        from ipcontrol.reports.video import check_rendering
-
-        check_rendering(world)
-
-
-# ---------------------------------------------------------------------- run: output
-def _fmt(value: Any, spec: str, unit: str = "") -> str:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        return "n/a"
-    return f"{value:{spec}}{unit}"
-
-
-def format_summary(summary: dict[str, Any]) -> str:
-    """A compact, human-readable summary (three lines)."""
-    import math
-
-    from ipcontrol.reports.figures import title_of
-
-    g = summary.get
-    angle = g("max_abs_board_angle_rad")
-    deg = f" ({math.degrees(angle):.2f}°)" if isinstance(angle, int | float) and math.isfinite(angle) else ""
-    head = title_of(summary)
-    if g("duration_s") is not None:
-        head += f" after {_fmt(g('duration_s'), '.3f', ' s')}"
-    motion = (
-        f"  max |board angle| {_fmt(angle, '.4f', ' rad')}{deg}"
-        f"   max |roller x| {_fmt(g('max_abs_roller_x_m'), '.4f', ' m')}"
-        f"   max |CoM x| {_fmt(g('max_abs_com_x_m'), '.4f', ' m')}"
-    )
-    timing = (
-        f"  min CoP margin {_fmt(g('min_cop_margin_m'), '.4f', ' m')}"
-        f"   control tick median {_fmt(g('control_tick_us_median'), '.0f', ' µs')}"
-        f", p99 {_fmt(g('control_tick_us_p99'), '.0f', ' µs')}"
-        f"   realtime factor {_fmt(g('realtime_factor'), '.2f')}"
-    )
-    return "\n".join((head, motion, timing))
-
-
-def _cmd_run(args: argparse.Namespace, run_trial: RunTrial | None = None) -> int:
-    from ipcontrol.experiments.output import check_out_dir, default_out_dir, save_trial
-
-    config = resolve_config(args)
-    check_world(config, args.video)
-    out = Path(args.out) if args.out else default_out_dir(config)
-    check_out_dir(out, args.overwrite)
-    if run_trial is None:
-        from ipcontrol.sim.runner import run_trial as default_run_trial
-
-        run_trial = default_run_trial
-    progress = not args.quiet and sys.stderr.isatty() and config.duration_s >= PROGRESS_MIN_DURATION_S
-    result = run_trial(config, progress=progress)
-    try:
-        files = save_trial(
-            result, out, plots=not args.no_plots, video=args.video, overwrite=args.overwrite, progress=progress
-        )
-    except OSError as err:  # full disk, permissions: nothing was moved into the folder
-        from ipcontrol.errors import InvalidValue
-
-        where = f" {err.filename!r}" if err.filename else ""
-        raise InvalidValue(f"cannot write the trial into {str(out)!r}:{where} {err.strerror or err}") from None
-    if args.quiet:
-        print(out)
-    else:
-        print(format_summary(dict(result.summary)))
-        names = [str(f.relative_to(out)) for f in files]
-        print(f"wrote {out}{os.sep}: {', '.join(names)}")
-    return EXIT_OK
 
 
 # ---------------------------------------------------------------------- view

@@ -1,0 +1,1 @@
+"""Each task's assembly: its features, reference, cascade and options."""
