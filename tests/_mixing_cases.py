@@ -1,14 +1,23 @@
 """Seeded Policy Mixing problems shared by the solver tests (test_mixing_solve.py,
-test_mixing_qp_fast.py): the stance (or the stance on a tilted plank) with seeded joint
-offsets and rates, the desired CoM shifted along x."""
+test_mixing_qp_fast.py, ...): the stance (or the stance on a tilted plank) with seeded joint
+offsets and rates, the desired CoM shifted along x; and the options helper."""
 
 from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
 from ipcontrol.estimation.kinematic import EstimatedState
+from ipcontrol.options import apply_overrides
 from ipcontrol.policies.mixing import MixingController, MixingOptions, MixingProblem
 from ipcontrol.world import World
+
+
+def mixing_options(changes: Mapping[str, Any] | None = None) -> MixingOptions:
+    """The default options with ``changes`` (dotted keys, as ``--set`` takes them)."""
+    return apply_overrides(MixingOptions(), dict(changes or {}))
 
 
 def seeded_problems(

@@ -7,9 +7,10 @@ import mujoco
 import numpy as np
 import pytest
 
+from _mixing_cases import mixing_options
 from ipcontrol.dynamics import DynamicsModel
-from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
+from ipcontrol.options import InvalidOption, from_dict
 from ipcontrol.policies.mixing import (
     MixingController,
     MixingOptions,
@@ -71,7 +72,7 @@ def test_qr_solution_is_the_weighted_least_squares_optimum(task: str) -> None:
 @pytest.mark.parametrize("task", ["stand", "seesaw"])
 def test_qr_torques_reproduce_their_accelerations_in_forward_dynamics(task: str) -> None:
     world = World.load(task, "ideal")
-    _ctrl, dyn, problem = _problem(world, options=MixingOptions(disable_adaptation=("inertia_offset",)))
+    _ctrl, dyn, problem = _problem(world, options=mixing_options({"adaptation.disable": ("inertia_offset",)}))
     sol = solve_qr(problem, dynamics_weight=1e4)
     nc = dyn.nc
     fwd = dyn.forward(sol.tau)  # the free plank (no end stop at the level start)
@@ -80,7 +81,7 @@ def test_qr_torques_reproduce_their_accelerations_in_forward_dynamics(task: str)
 
 
 def test_qp_satisfies_dynamics_and_cop_constraints(stand: World) -> None:
-    ctrl, dyn, _ = _problem(stand, options=MixingOptions(solve_mode="qp"))
+    ctrl, dyn, _ = _problem(stand, options=mixing_options({"solve.mode": "qp"}))
     q, v = dyn.qpos, dyn.qvel
     est = EstimatedState(1.0, np.array(q), np.array(v), None)
     # a desired CoM far outside the feet: the CoP constraints must bind
@@ -105,7 +106,7 @@ def test_qp_satisfies_dynamics_and_cop_constraints(stand: World) -> None:
 
 
 def test_qp_and_qr_agree_when_no_inequality_binds(stand: World) -> None:
-    opts = MixingOptions(solve_mode="qp")
+    opts = mixing_options({"solve.mode": "qp"})
     _ctrl, _dyn, problem = _problem(stand, options=opts)
     G, h = problem.inequality
     qp = QPSolver().solve(problem)
@@ -115,7 +116,9 @@ def test_qp_and_qr_agree_when_no_inequality_binds(stand: World) -> None:
 
 
 def test_balance_rows_put_the_cop_at_the_desired_point(stand: World) -> None:
-    ctrl, dyn, _ = _problem(stand, options=MixingOptions(weights={"balance": 1e3, "posture": 1.0, "contact": 1.0}))
+    ctrl, dyn, _ = _problem(
+        stand, options=mixing_options({"weights.balance": 1e3, "weights.posture": 1.0, "weights.contact": 1.0})
+    )
     est = EstimatedState(1.0, np.array(dyn.qpos), np.array(dyn.qvel), None)
     problem = ctrl.build_problem(dyn, est, dyn.com[:2] + np.array([0.02, 0.0]), np.zeros(2), 0.0)
     sol = solve_qr(problem)
@@ -126,7 +129,7 @@ def test_balance_rows_put_the_cop_at_the_desired_point(stand: World) -> None:
 def test_higher_weight_means_smaller_action_error(stand: World) -> None:
     errors = []
     for w in (1.0, 10.0, 100.0):
-        opts = MixingOptions(weights={"balance": 30.0, "posture": 1.0, "contact": w})
+        opts = mixing_options({"weights.balance": 30.0, "weights.posture": 1.0, "weights.contact": w})
         _ctrl, _dyn, problem = _problem(stand, options=opts)
         errors.append(float(np.linalg.norm(solve_qr(problem).action_errors["contact"])))
     assert errors[0] > errors[1] > errors[2]
@@ -174,33 +177,44 @@ def test_posture_reference_interpolates_to_the_mirror(seesaw: World) -> None:
 @pytest.mark.parametrize(
     ("options", "message"),
     [
-        ({"weights": {"balance": -1.0}}, r"weight of sub-policy 'balance' must be a finite number >= 0, got -1.0"),
-        ({"weights": {"posture": float("nan")}}, r"weight of sub-policy 'posture' must be a finite number >= 0"),
-        ({"weights": {"posture": float("inf")}}, r"weight of sub-policy 'posture'"),
+        ({"weights": {"balance": -1.0}}, r"option weights\.balance: -1\.0 is out of range; valid: >= 0"),
+        ({"weights": {"posture": float("nan")}}, r"option weights\.posture: nan is out of range"),
+        ({"weights": {"posture": float("inf")}}, r"option weights\.posture: inf is out of range"),
         (
             {"weights": {"walking": 1.0}},
-            r"unknown sub-policy 'walking'; valid choices: balance, posture, contact, board",
+            r"option weights\.walking: unknown option; valid keys here: balance, posture, contact, board",
         ),
-        ({"posture_joints": ("left_knee", "left_toe")}, r"unknown joint 'left_toe'; valid choices: torso_yaw"),
-        ({"solve_mode": "svd"}, r"unknown mixing solve mode 'svd'; valid choices: qr, qp"),
-        ({"injected_joint_zero_offsets": {"left_toe": 0.02}}, r"unknown joint 'left_toe'"),
-        ({"free_board_weights": {"board": -2.0}}, r"weight of sub-policy 'board' must be a finite number >= 0"),
-        ({"disable_adaptation": ("magic",)}, r"unknown adaptation 'magic'; valid choices: rhs_offset"),
-        ({"balance_mode": "zmp"}, r"unknown lumped-mass balance mode 'zmp'; valid choices: cop, load"),
+        ({"posture": {"joints": ["left_knee", "left_toe"]}}, r"option posture\.joints: 'left_toe' is not valid"),
+        ({"solve": {"mode": "svd"}}, r"option solve\.mode: 'svd' is not valid; valid: qr, qp"),
+        (
+            {"sensing": {"joint_zero_offsets": {"left_toe": 0.02}}},
+            r"option sensing\.joint_zero_offsets\.left_toe: is not a key of this table",
+        ),
+        (
+            {"seesaw": {"plank": {"free_weights": {"board": -2.0}}}},
+            r"option seesaw\.plank\.free_weights\.board: -2\.0 is out of range; valid: >= 0",
+        ),
+        (
+            {"adaptation": {"disable": ["magic"]}},
+            r"option adaptation\.disable: 'magic' is not valid; valid: rhs_offset",
+        ),
+        ({"balance": {"mode": "zmp"}}, r"option balance\.mode: 'zmp' is not valid; valid: cop, load"),
+        ({"adaptation": {"com_error_model": [[1.0, 0.0]]}}, r"option adaptation\.com_error_model: must be"),
+        ({"adaptation": {"kalman_response_s": 0.0}}, r"option adaptation\.kalman_response_s: 0\.0 is out of range"),
     ],
 )
-def test_bad_options_name_the_value_and_the_choices(stand: World, options: dict, message: str) -> None:
-    with pytest.raises((InvalidValue, InvalidChoice), match=message):
-        MixingController(stand, MixingOptions(**options))
+def test_bad_options_name_the_key_value_and_the_valid_ones(options: dict, message: str) -> None:
+    with pytest.raises(InvalidOption, match=message):
+        from_dict(MixingOptions, options)
 
 
 def test_unknown_option_through_the_trial_config() -> None:
-    with pytest.raises(InvalidChoice, match=r"unknown mixing controller option 'gain'; valid choices: solve_mode"):
+    with pytest.raises(InvalidOption, match=r"option gain: unknown option; valid keys here: solve, weights"):
         run_trial(TrialConfig(task="stand", controller="mixing", duration_s=0.01, controller_options={"gain": 1}))
 
 
 def test_load_mode_rows_ask_for_the_lipm_force(stand: World) -> None:
-    ctrl, dyn, problem = _problem(stand, options=MixingOptions(balance_mode="load"))
+    ctrl, dyn, problem = _problem(stand, options=mixing_options({"balance.mode": "load"}))
     rows = next(p for p in problem.policies if p.name == "balance")
     assert rows.jacobian.shape[0] == 6
     assert rows.desired[2] == pytest.approx(dyn.humanoid_mass * 9.81, rel=1e-6)
@@ -229,7 +243,7 @@ def test_stand_with_umbilical_and_push_stays_balanced(mode: str) -> None:
         duration_s=2.5,
         umbilical_n=40.0,
         pushes=(Push("pelvis", 30.0, 1.5, 0.2),),
-        controller_options={"solve_mode": mode},
+        controller_options={"solve": {"mode": mode}},
     )
     r = run_trial(config)
     assert r.summary["balanced"], r.summary

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from _mixing_cases import mixing_options
 from ipcontrol.adaptation import ADAPTATIONS
 from ipcontrol.dynamics import DynamicsState
 from ipcontrol.estimation.kinematic import EstimatedState
@@ -21,11 +22,11 @@ from ipcontrol.world import World
 
 TOL = 1e-12
 EXTRA: dict[str, Any] = {
-    "balance_mode": "load",
-    "posture_mode": "torque",
-    "contact_mode": "difference",
-    "offdiag_scale": 0.8,
-    "posture_joints": ("left_knee", "right_knee", "left_ankle_pitch"),
+    "balance.mode": "load",
+    "posture.mode": "torque",
+    "contact.mode": "difference",
+    "adaptation.offdiag_scale": 0.8,
+    "posture.joints": ("left_knee", "right_knee", "left_ankle_pitch"),
 }
 
 
@@ -218,7 +219,7 @@ def check_against_reference(
         a = a / float(st.com[2] - st.support_plane[0][2])
         force = st.humanoid_mass * (np.array([a[0], a[1], 0.0]) - st.gravity)
         _close(rows["balance"].desired, np.concatenate([force, np.zeros(3)]), "balance U (load)")
-    if ctrl.options.solve_mode == "qp":
+    if ctrl.options.solve.mode == "qp":
         G, h = foot_inequalities(
             ctrl.layout,
             ctrl.foot_cols,
@@ -237,8 +238,8 @@ def check_against_reference(
 @pytest.mark.parametrize("mode", ["qr", "qp"])
 @pytest.mark.parametrize("extra", [False, True])
 def test_assembly_matches_reference(worlds: dict[str, World], task: str, adapt: bool, mode: str, extra: bool) -> None:
-    opts = MixingOptions(
-        solve_mode=mode, disable_adaptation=() if adapt else tuple(ADAPTATIONS), **(EXTRA if extra else {})
+    opts = mixing_options(
+        {"solve.mode": mode, "adaptation.disable": () if adapt else tuple(ADAPTATIONS), **(EXTRA if extra else {})}
     )
     built = _problems(worlds[task], opts)
     if task == "seesaw":  # both the stop row and the free-plank row were exercised

@@ -12,9 +12,11 @@ from contextlib import contextmanager
 import numpy as np
 import pytest
 
+from _mixing_cases import mixing_options
 from ipcontrol.dynamics import DynamicsModel
 from ipcontrol.estimation.kinematic import EstimatedState
-from ipcontrol.policies.mixing import MixingController, MixingOptions, _kernels, fast, solve_qr
+from ipcontrol.policies.mixing import MixingController, _kernels, fast, solve_qr
+from ipcontrol.policies.mixing.controller import _use_reference_dynamics
 from ipcontrol.policies.mixing.lean_tick import MixingDynamics
 from ipcontrol.world import World
 
@@ -93,7 +95,7 @@ def test_compiled_kernel_equals_the_numpy_solve(
     worlds: dict[str, World], task: str, board: float, posture_mode: str
 ) -> None:
     world = worlds[task]
-    ctrl = MixingController(world, MixingOptions(posture_mode=posture_mode))
+    ctrl = MixingController(world, mixing_options({"posture.mode": posture_mode}))
     for i, (q, v) in enumerate(_states(world, 4, seed=2, board=board)):
         est = EstimatedState(1.0, q, v, None)
         if i == 0:
@@ -117,8 +119,8 @@ def _run_pair(world: World, options: dict, n: int = 8, perturb: float = 0.0) -> 
     """Largest torque difference of the fast and the reference controller over ``n``
     ticks on seeded states (adaptation states set away from zero in both), relative
     to the largest torque."""
-    fast_ctrl = MixingController(world, MixingOptions(fast=True, **options))
-    ref_ctrl = MixingController(world, MixingOptions(fast=False, **options))
+    fast_ctrl = MixingController(world, mixing_options(options))
+    ref_ctrl = _use_reference_dynamics(MixingController(world, mixing_options(options)))
     assert fast_ctrl.lean is not None and ref_ctrl.lean is None
     if perturb:
         fast_ctrl.posture.kp = fast_ctrl.posture.kp * (1.0 + perturb)
@@ -142,9 +144,14 @@ def _run_pair(world: World, options: dict, n: int = 8, perturb: float = 0.0) -> 
 @pytest.mark.parametrize("task", ["stand", "seesaw"])
 @pytest.mark.parametrize("mode", ["qr", "qp"])
 def test_fast_and_reference_controllers_give_the_same_torques(worlds: dict[str, World], task: str, mode: str) -> None:
-    options: dict = {"solve_mode": mode}
+    options: dict = {"solve.mode": mode}
     if task == "seesaw":
-        options |= {"board_mode": "cop", "transit_kp": 64.0, "transit_kd": 16.0, "inertia_offset": 0.0}
+        options |= {
+            "seesaw.plank.mode": "cop",
+            "seesaw.transit.kp": 64.0,
+            "seesaw.transit.kd": 16.0,
+            "adaptation.inertia_offset": 0.0,
+        }
     assert _run_pair(worlds[task], options) <= TAU_RTOL[mode]
 
 

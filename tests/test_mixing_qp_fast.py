@@ -14,9 +14,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from _mixing_cases import seeded_problems
+from _mixing_cases import mixing_options, seeded_problems
 from ipcontrol.errors import InvalidChoice
 from ipcontrol.estimation.kinematic import EstimatedState
+from ipcontrol.options import InvalidOption
 from ipcontrol.policies.mixing import MixingController, MixingOptions, MixingProblem, QPSolver
 from ipcontrol.policies.mixing.fast import solve_equality_constrained
 from ipcontrol.policies.mixing.problem import FootInequalities, foot_inequalities
@@ -30,7 +31,7 @@ tolerance is 1e-8; the reduced Hessian's condition number is ≈ 1e9-1e10)."""
 
 
 def _problems(task: str, board: float, com_shift: float, options: MixingOptions | None = None) -> list[MixingProblem]:
-    return seeded_problems(task, board, options or MixingOptions(solve_mode="qp"), com_shift, SEEDS)
+    return seeded_problems(task, board, options or mixing_options({"solve.mode": "qp"}), com_shift, SEEDS)
 
 
 def _assert_close(x: np.ndarray, ref: np.ndarray, problem: MixingProblem) -> None:
@@ -163,7 +164,7 @@ def test_equality_solve_equals_daqp_without_inequalities(task: str, board: float
 
 
 def test_torque_mode_posture_goes_to_daqp() -> None:
-    opts = MixingOptions(solve_mode="qp", posture_mode="torque")
+    opts = mixing_options({"solve.mode": "qp", "posture.mode": "torque"})
     ref = QPSolver(method="daqp", warm_start=False)
     for problem in _problems("stand", 0.0, 0.0, opts)[:2]:
         fast = QPSolver()
@@ -176,7 +177,7 @@ def test_torque_mode_posture_goes_to_daqp() -> None:
 @pytest.mark.parametrize("task", ["stand", "seesaw"])
 def test_precomputed_inequalities_equal_foot_inequalities(task: str) -> None:
     world = World.load(task, "ideal")
-    ctrl = MixingController(world, MixingOptions(solve_mode="qp"))
+    ctrl = MixingController(world, mixing_options({"solve.mode": "qp"}))
     rows = FootInequalities(ctrl.layout, ctrl.foot_cols, world.sole_half_size, torque_limits=world.torque_limits)
     rng = np.random.default_rng(5)
     for _ in range(3):
@@ -197,8 +198,10 @@ def test_precomputed_inequalities_equal_foot_inequalities(task: str) -> None:
 def test_unknown_qp_method_names_the_choices() -> None:
     with pytest.raises(InvalidChoice, match="equality_first, daqp"):
         QPSolver(method="goldfarb")
-    with pytest.raises(InvalidChoice, match="equality_first, daqp"):
-        MixingController(World.load("stand", "ideal"), MixingOptions(solve_mode="qp", qp_method="goldfarb"))
+    with pytest.raises(
+        InvalidOption, match=r"option solve\.qp_method: 'goldfarb' is not valid; valid: equality_first, daqp"
+    ):
+        mixing_options({"solve.mode": "qp", "solve.qp_method": "goldfarb"})
 
 
 def _posture_rows(compiled: bool, monkeypatch: pytest.MonkeyPatch) -> list[tuple[np.ndarray, np.ndarray, float]]:
@@ -258,7 +261,7 @@ def test_max_violation_and_foot_rows_kernels_equal_numpy(monkeypatch: pytest.Mon
     assert np.isnan(solve._max_violation(G, x, h))
     # the NumPy build of the foot rows equals the compiled one
     world = World.load("stand", "ideal")
-    ctrl = MixingController(world, MixingOptions(solve_mode="qp"))
+    ctrl = MixingController(world, mixing_options({"solve.mode": "qp"}))
     sole = dict(ctrl.dynamics.state(world.stance_qpos(), np.zeros(world.nv)).sole_mat)
     Gn, _ = ctrl._foot_inequalities(sole)
     if compiled:

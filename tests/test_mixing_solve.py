@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from _mixing_cases import seeded_problems
+from _mixing_cases import mixing_options, seeded_problems
 from ipcontrol.errors import InvalidChoice
 from ipcontrol.policies.mixing import MixingOptions, MixingProblem, QPSolver, solve_qr
 from ipcontrol.policies.mixing.fast import solve_kkt, torque_rows
@@ -49,7 +49,7 @@ def _assert_blocks_close(x: np.ndarray, ref: np.ndarray, layout: Layout, rtol: f
 @pytest.mark.parametrize(("task", "board"), CASES)
 @pytest.mark.parametrize("posture_mode", ["acceleration", "torque"])
 def test_kkt_path_equals_the_householder_qr_and_svd(task: str, board: float, posture_mode: str) -> None:
-    for problem in _problems(task, board, MixingOptions(posture_mode=posture_mode)):
+    for problem in _problems(task, board, mixing_options({"posture.mode": posture_mode})):
         fast = solve_qr(problem)  # the default: the KKT path
         ref = solve_qr(problem, method="householder")  # the thesis's stacked QR over 87/88 unknowns
         svd = _svd_reference(problem)
@@ -107,7 +107,7 @@ def test_qp_with_torques_eliminated_equals_the_full_qp(task: str, board: float, 
     """com_shift 0.5 m puts the desired CoM far outside the feet: CoP and friction
     constraints bind (checked), so the eliminated torque-limit rows are exercised."""
     binding = 0
-    for problem in _problems(task, board, MixingOptions(solve_mode="qp"), com_shift):
+    for problem in _problems(task, board, mixing_options({"solve.mode": "qp"}), com_shift):
         fast = QPSolver().solve(problem)
         ref = QPSolver(eliminate_torques=False).solve(problem)
         _assert_blocks_close(fast.x, ref.x, problem.layout, 1e-6)

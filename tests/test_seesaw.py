@@ -9,15 +9,14 @@ import pytest
 
 from ipcontrol.cli import build_parser, main, resolve_config
 from ipcontrol.errors import InvalidChoice
-from ipcontrol.experiments.seesaw import (
-    ANKLE_ZERO_OFFSET_RAD,
-    SCENARIOS,
-    START_ANGLE_RAD,
-    UMBILICAL_N,
-    dominance,
-    run_scenario,
-    scenario_config,
-)
+from ipcontrol.experiments.seesaw import SCENARIOS, dominance, run_scenario, scenario_config
+from ipcontrol.tasks.seesaw import TROUBLES
+from ipcontrol.tasks.seesaw.options import S1, S23, mixing_options
+from ipcontrol.tasks.seesaw.scenarios import default_scenario
+
+UMBILICAL_N = TROUBLES.umbilical_n
+START_ANGLE_RAD = TROUBLES.start_angle_rad
+ANKLE_ZERO_OFFSET_RAD = TROUBLES.ankle_zero_offset_rad
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
@@ -54,31 +53,48 @@ def test_s4_hold_on_the_stop_with_all_adaptations() -> None:
     assert np.isfinite(d["contact: left foot moment about sole x [N·m]"]["max"])
 
 
-def test_cli_seesaw_mixing_defaults_to_s1_and_takes_disable_adaptation() -> None:
+def test_cli_seesaw_mixing_defaults_to_s1_and_takes_the_adaptations_to_disable() -> None:
     args = build_parser().parse_args(
-        [
-            "run",
-            "seesaw",
-            "--controller",
-            "mixing",
-            "--disable-adaptation",
-            "com_kalman",
-            "--disable-adaptation",
-            "rhs_offset",
-        ]
+        ["run", "seesaw", "--controller", "mixing", "--set", 'adaptation.disable=["com_kalman", "rhs_offset"]']
     )
     cfg = resolve_config(args)
-    assert cfg.controller_options["com_target"] == "shift"
-    assert cfg.controller_options["disable_adaptation"] == ["com_kalman", "rhs_offset"]
+    assert cfg.controller_options["com"]["target"] == "shift"
+    assert cfg.controller_options["adaptation"]["disable"] == ["com_kalman", "rhs_offset"]
     assert cfg.umbilical_n == UMBILICAL_N and cfg.initial_board_angle_rad == START_ANGLE_RAD
 
 
+def test_cli_set_wins_over_the_scenario_settings() -> None:
+    args = build_parser().parse_args(["run", "seesaw", "--controller", "mixing", "--set", "weights.posture=2"])
+    cfg = resolve_config(args)
+    assert S1["weights.posture"] != 2.0
+    assert cfg.controller_options["weights"]["posture"] == 2.0
+    assert cfg.controller_options["weights"]["board"] == S1["weights.board"]
+
+
 def test_cli_disable_adaptation_bad_input(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["run", "seesaw", "--controller", "mixing", "--disable-adaptation", "nope"]) == 2
+    assert main(["run", "seesaw", "--controller", "mixing", "--set", 'adaptation.disable=["nope"]']) == 2
     err = capsys.readouterr().err.strip()
     assert err == (
-        "ipcontrol run: error: unknown adaptation 'nope'; valid choices: rhs_offset, inertia_offset, "
+        "ipcontrol run: error: option adaptation.disable: 'nope' is not valid; valid: rhs_offset, inertia_offset, "
         "offdiag_scale, contact_integrator, com_offset, com_error_model, com_kalman"
     )
-    assert main(["run", "stand", "--disable-adaptation", "rhs_offset"]) == 2
-    assert "--disable-adaptation needs --controller mixing" in capsys.readouterr().err
+
+
+def test_scenario_settings_are_valid_keys_and_differ_from_the_defaults() -> None:
+    """Every setting of every scenario is a key of MixingOptions (mixing_options
+    applies it); S1-S3 change the defaults, S4 and S5 run them."""
+    from ipcontrol.options import to_dict
+    from ipcontrol.policies.mixing import MixingOptions
+
+    default = to_dict(MixingOptions())
+    for name in SCENARIOS:
+        opts = to_dict(mixing_options(name))
+        assert (opts == default) == (name in ("S4", "S5"))
+    s1 = mixing_options("S1")
+    assert s1.seesaw.crossing.speed_m_s == 0.01 and s1.com.target == "shift"
+    s23 = mixing_options("S2")
+    assert s23.seesaw.hand.detect_nm == S23["seesaw.hand.detect_nm"] and s23.com.shift_to_m == -0.02
+    # a setting the user gave is kept
+    kept = mixing_options("S2", s1, keep={"com.shift_to_m"})
+    assert kept.com.shift_to_m is None and kept.seesaw.hand.detect_nm == 4.0
+    assert default_scenario(True) == "S2" and default_scenario(False) == "S1"

@@ -9,22 +9,16 @@ import mujoco
 import numpy as np
 import pytest
 
+from _mixing_cases import mixing_options
 from ipcontrol.cli import build_parser, resolve_config
 from ipcontrol.dynamics import DynamicsModel
 from ipcontrol.estimation.kinematic import EstimatedState
-from ipcontrol.experiments.seesaw import (
-    PLANK_PUSH_N,
-    PLANK_PUSH_OFFSET_M,
-    S1_OPTIONS,
-    S23_COM_M,
-    S23_OPTIONS,
-    plank_push,
-    run_scenario,
-    scenario_config,
-)
-from ipcontrol.policies.mixing import MixingController, MixingOptions
-from ipcontrol.policies.mixing.controller import com_shift_pose
+from ipcontrol.experiments.seesaw import plank_push, run_scenario, scenario_config
+from ipcontrol.policies.mixing import MixingController
+from ipcontrol.policies.mixing.geometry import com_shift_pose
 from ipcontrol.policies.mixing.subpolicies import MixingTick
+from ipcontrol.tasks.seesaw.options import S1, S23, S23_COM_M
+from ipcontrol.tasks.seesaw.scenarios import PLANK_PUSH
 from ipcontrol.world import World
 
 START = -0.1745
@@ -62,8 +56,8 @@ def test_com_shift_pose_moves_the_com_and_keeps_the_feet(seesaw: World) -> None:
         assert abs(c1[0] - c0[0]) > 0.04  # it did move (the test cannot pass on the input)
 
 
-def _controller(world: World, **options: object) -> tuple[MixingController, np.ndarray]:
-    ctrl = MixingController(world, MixingOptions(**options))  # type: ignore[arg-type]
+def _controller(world: World, options: dict | None = None) -> tuple[MixingController, np.ndarray]:
+    ctrl = MixingController(world, mixing_options(options))
     q = world.stance_qpos_at(START)
     v = np.zeros(world.nv)
     est = EstimatedState(0.3, q, v, None)
@@ -72,7 +66,7 @@ def _controller(world: World, **options: object) -> tuple[MixingController, np.n
 
 
 def test_posture_slope_is_the_derivative_of_the_reference(seesaw: World) -> None:
-    ctrl, _ = _controller(seesaw, com_target="shift")
+    ctrl, _ = _controller(seesaw, {"com.target": "shift"})
     p = ctrl.posture
     assert p.shift_pose is not None
     for shift in (0.0, 0.6, 1.0, 1.7):
@@ -106,7 +100,15 @@ def _tick(ctrl: MixingController, q: np.ndarray, com_x: float, side: int, angle:
 
 
 def test_balance_keeps_the_stop_loaded_and_carries_the_plank_over(seesaw: World) -> None:
-    ctrl, q = _controller(seesaw, transit_kp=64.0, transit_kd=16.0, transit_overshoot_rad=0.008, land_rate_rad_s=0.03)
+    ctrl, q = _controller(
+        seesaw,
+        {
+            "seesaw.transit.kp": 64.0,
+            "seesaw.transit.kd": 16.0,
+            "seesaw.transit.overshoot_rad": 0.008,
+            "seesaw.transit.land_rate_rad_s": 0.03,
+        },
+    )
     bal = ctrl.balance
     # the plank's effective inertia: its own (0.37 kg·m²) plus the feet; I/W in m·s²/rad
     assert 0.37 < ctrl.plank_inertia < 0.8
@@ -137,7 +139,7 @@ def test_s23_push_tips_the_plank_from_the_statics(seesaw: World) -> None:
     pivot (its weight times the CoP's 2 cm offset), but only just."""
     weight = 9.81 * DynamicsModel(seesaw).state(seesaw.stance_qpos(), np.zeros(seesaw.nv)).humanoid_mass
     holding = weight * abs(S23_COM_M)
-    pressing = PLANK_PUSH_N * PLANK_PUSH_OFFSET_M
+    pressing = abs(PLANK_PUSH["S2"].force_n) * PLANK_PUSH["S2"].offset_m
     assert 1.05 * holding < pressing < 1.5 * holding
     push = plank_push("S2")
     assert push.target == "board" and push.axis == "z" and push.force_n < 0 and push.offset_m > 0
@@ -147,10 +149,11 @@ def test_s23_push_tips_the_plank_from_the_statics(seesaw: World) -> None:
 def test_cli_board_push_selects_the_s2_s3_options() -> None:
     base = ["run", "seesaw", "--controller", "mixing"]
     s1 = resolve_config(build_parser().parse_args(base))
-    assert s1.controller_options["com_cross_speed_m_s"] == S1_OPTIONS["com_cross_speed_m_s"]
+    assert s1.controller_options["seesaw"]["crossing"]["speed_m_s"] == S1["seesaw.crossing.speed_m_s"]
+    assert "shift_to_m" not in s1.controller_options["com"]
     pushed = resolve_config(build_parser().parse_args([*base, "--push", "board:-55:5:1.5:z:0.4"]))
-    assert pushed.controller_options["com_shift_to_m"] == S23_OPTIONS["com_shift_to_m"]
-    assert pushed.controller_options["stop_release"] == "measured"
+    assert pushed.controller_options["com"]["shift_to_m"] == S23["com.shift_to_m"]
+    assert pushed.controller_options["seesaw"]["plank"]["stop_release"] == "measured"
     assert pushed.pushes[0].force_n == -55.0
 
 
@@ -159,7 +162,9 @@ def test_s1_release_piece_lands_on_the_other_stop() -> None:
     leaves its stop, is carried over and comes down on the other stop slowly, and the
     robot stays up (ideal plant, umbilical, ankle offsets, mass error, seed 0)."""
     cfg = scenario_config("S1", "ideal", duration_s=3.6)
-    opts = dict(cfg.controller_options, com_shift_start_s=0.4, com_shift_duration_s=1.5)
+    opts = cfg.controller_options | {
+        "com": cfg.controller_options["com"] | {"shift_start_s": 0.4, "shift_duration_s": 1.5}
+    }
     outcome, trace = run_scenario(cfg.replace(controller_options=opts), "S1")
     assert outcome.balanced, outcome
     assert outcome.tipped, outcome
@@ -174,7 +179,7 @@ def test_key_body_orientation_rows_ask_to_turn_the_pelvis_back(seesaw: World) ->
     """§4.4.1's key-body orientation as optional rows of the lumped-mass policy: with
     the pelvis turned by 0.05 rad about y from its orientation at the switch, the rows
     ask for kp·0.05 rad/s² back about that axis (and nothing without them)."""
-    ctrl, q = _controller(seesaw, orientation_weight=15.0)
+    ctrl, q = _controller(seesaw, {"balance.orientation_weight": 15.0})
     bal = ctrl.balance
     assert bal.orientation_scale == pytest.approx(15.0 / 30.0)
     qa = bal.root_qadr
@@ -201,12 +206,12 @@ def test_s23_scenarios_are_a_hand_that_holds_or_lets_go() -> None:
     assert h2.target == h3.target == "board"
     assert START < h2.angle_rad < 0.0 and h2.angle_rad == h3.angle_rad
     assert h2.hold_s > 1.0 and h3.hold_s == 0.0
-    assert s2.controller_options["hand_detect_nm"] > 0
+    assert s2.controller_options["seesaw"]["hand"]["detect_nm"] > 0
     parsed = resolve_config(
         build_parser().parse_args(["run", "seesaw", "--controller", "mixing", "--hold", "board:-0.09:5:0.5:1.5"])
     )
     assert parsed.holds == (h2,)
-    assert parsed.controller_options["hand_detect_nm"] == S23_OPTIONS["hand_detect_nm"]
+    assert parsed.controller_options["seesaw"]["hand"]["detect_nm"] == S23["seesaw.hand.detect_nm"]
 
 
 def test_held_plank_is_seen_and_let_go() -> None:
