@@ -205,9 +205,9 @@ def test_unknown_qp_method_names_the_choices() -> None:
 
 
 def _posture_rows(compiled: bool, monkeypatch: pytest.MonkeyPatch) -> list[tuple[np.ndarray, np.ndarray, float]]:
-    from ipcontrol.policies.mixing import subpolicies
+    from ipcontrol.policies.mixing import posture
 
-    monkeypatch.setattr(subpolicies, "USE_COMPILED_POSTURE", compiled)
+    monkeypatch.setattr(posture, "USE_COMPILED_POSTURE", compiled)
     world = World.load("seesaw", "ideal")
     ctrl = MixingController(world, MixingOptions())
     board0 = -0.1745

@@ -9,6 +9,8 @@ from ipcontrol.policies.mixing.options import COM_TARGETS as COM_TARGETS
 from ipcontrol.policies.mixing.options import SUB_POLICIES as SUB_POLICIES
 from ipcontrol.policies.mixing.options import MixingOptions as MixingOptions
 from ipcontrol.policies.mixing.plank_options import SeesawOptions as SeesawOptions
+from ipcontrol.policies.mixing.posture import BodyPosture as BodyPosture
+from ipcontrol.policies.mixing.posture import mirror_map as mirror_map
 from ipcontrol.policies.mixing.problem import ActionRows as ActionRows
 from ipcontrol.policies.mixing.problem import Layout as Layout
 from ipcontrol.policies.mixing.problem import MixingProblem as MixingProblem
@@ -17,7 +19,5 @@ from ipcontrol.policies.mixing.solve import MixingSolution as MixingSolution
 from ipcontrol.policies.mixing.solve import NoSolutionFound as NoSolutionFound
 from ipcontrol.policies.mixing.solve import QPSolver as QPSolver
 from ipcontrol.policies.mixing.solve import solve_qr as solve_qr
-from ipcontrol.policies.mixing.subpolicies import BodyPosture as BodyPosture
 from ipcontrol.policies.mixing.subpolicies import LumpedMassBalance as LumpedMassBalance
 from ipcontrol.policies.mixing.subpolicies import StaticContactLoad as StaticContactLoad
-from ipcontrol.policies.mixing.subpolicies import mirror_map as mirror_map

@@ -133,7 +133,7 @@ def posture_mirror_rows(
     rate: float,
 ) -> Any:  # pragma: no cover - compiled
     """The mirrored posture rows' desired action and reference slope, all joints
-    (``subpolicies.BodyPosture.rows``), element by element in the same operations and
+    (``posture.BodyPosture.rows``), element by element in the same operations and
     order as the NumPy expressions there (bit for bit; ``tests/test_mixing_qp_fast.py``):
     left = q0 + s dq, right = m0 + (2 - s) mdq (m0, mdq the mirror images of q0, dq),
     q_des = (1 - α) left + α right, slope = (right - left) / (-2 θ_init) (0 without
