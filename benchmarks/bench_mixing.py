@@ -27,7 +27,7 @@ Timed per tick, at seeded states near the seesaw stance (plank on its stop) and 
 ``lean_state``         the controller's per-tick dynamics on its fast path
                        (``MixingDynamics``: the lean MuJoCo stages, CoM Jacobian);
 ``step.qr``, ``step.qp``  **the whole step** as the controller runs it after the settle
-                       phase (``MixingOptions(fast=True)``, the default): the tick's
+                       phase (the controller's default): the tick's
                        dynamics from (q, v), the problem, the solve -- (q, v) → τ, the
                        counterpart of TSID's ``computeProblemData`` + ``solve``;
 ``step.qp_daqp``       ``step.qp`` with ``qp_method="daqp"`` (DAQP on every tick, the
@@ -37,15 +37,14 @@ Timed per tick, at seeded states near the seesaw stance (plank on its stop) and 
                        0.5 m off (the desired CoM far away: on ``stand`` CoP, friction
                        and torque-limit rows bind every tick and ``equality_first``
                        falls back to DAQP, warm-started from the previous tick);
-``step_reference.qr``  the same on the reference path (``fast=False``: the full
+``step_reference.qr``  the same on the reference path (``_use_reference_dynamics``: the full
                        ``DynamicsState``, the NumPy KKT solve instead of the compiled
                        kernel).
 
-With ``--only-step`` only the ``step.*`` entries are timed (also against an older
-source tree, for back-to-back A/B runs: ``--ab OLD_SRC`` alternates this script on
-``OLD_SRC`` (``PYTHONPATH``) and on the working tree and writes
-``benchmarks/results/mixing_lean_ab.json``, or ``--ab-out``; on a tree without the fast path
-``step.qr`` is that tree's whole step, ``DynamicsState`` + build + solve).
+With ``--only-step`` only the ``step.*`` entries are timed (also against another
+source tree with the same options API, for back-to-back A/B runs: ``--ab OLD_SRC``
+alternates this script on ``OLD_SRC`` (``PYTHONPATH``) and on the working tree and writes
+``benchmarks/results/mixing_lean_ab.json``, or ``--ab-out``).
 
 Warm-up, then ``--ticks`` timed calls each, the modes interleaved in ``--rounds`` rounds
 (a shared machine's load drifts; each round times every mode once); median and p99 in
@@ -64,7 +63,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
-import dataclasses
 import json
 import time
 from collections.abc import Callable
@@ -77,7 +75,9 @@ import numpy as np
 import ipcontrol
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.experiments.machine import machine_info
+from ipcontrol.options import apply_overrides
 from ipcontrol.policies.mixing import MixingController, MixingOptions, QPSolver, solve_qr
+from ipcontrol.policies.mixing.controller import _use_reference_dynamics
 from ipcontrol.policies.mixing.problem import Layout, foot_inequalities
 from ipcontrol.world import World
 
@@ -179,16 +179,13 @@ def _whole_steps(world: World, states: list, board: float) -> dict[str, Callable
         ("step.qp_binding", "qp", True, None, 0.5),
         ("step.qp_daqp_binding", "qp", True, "daqp", 0.5),
     ]
-    fields = {f.name for f in dataclasses.fields(MixingOptions)}
     for name, mode, fast, qp_method, shift in variants:
-        if not fast and "fast" not in fields:
-            continue  # an older tree: its step.qr is its reference path already
-        if (qp_method is not None or shift) and "qp_method" not in fields:
-            continue  # an older tree: one QP method (DAQP), timed as step.qp
-        opts: dict[str, Any] = {"solve_mode": mode, **({"fast": fast} if "fast" in fields else {})}
+        opts: dict[str, Any] = {"solve.mode": mode}
         if qp_method is not None:
-            opts["qp_method"] = qp_method
-        ctrl = MixingController(world, MixingOptions(**opts))
+            opts["solve.qp_method"] = qp_method
+        ctrl = MixingController(world, apply_overrides(MixingOptions(), opts))
+        if not fast:
+            _use_reference_dynamics(ctrl)
         q0, v0 = states[0]
         ctrl._switch(EstimatedState(0.0, q0, v0, None), ctrl.dynamics.state(q0, v0), board)
         ests = [EstimatedState(1.0, q, v, None) for q, v in states]
@@ -227,7 +224,7 @@ def bench(task: str, ticks: int, warmup: int, rounds: int = 3, only_step: bool =
         steps.update(_whole_steps(world, states, board))
         return _run_rounds(out, steps, unknowns, ticks, warmup, rounds)
     for name, (mode, kw) in MODES.items():
-        ctrl = MixingController(world, MixingOptions(solve_mode=mode))
+        ctrl = MixingController(world, apply_overrides(MixingOptions(), {"solve.mode": mode}))
         q0, v0 = states[0]
         ctrl._switch(EstimatedState(0.0, q0, v0, None), ctrl.dynamics.state(q0, v0), board)
         dyns = [ctrl.dynamics.state(q, v) for q, v in states]
