@@ -1,4 +1,4 @@
-"""Names of the switchable model adaptations (``--disable-adaptation NAME``)."""
+"""Names of the switchable model adaptations (the mixing controller's ``adaptation.disable``)."""
 
 from __future__ import annotations
 
