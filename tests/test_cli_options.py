@@ -262,3 +262,17 @@ def test_gain_scale_is_the_modal_arithmetic_bit_for_bit() -> None:
     # it scales the value in effect (after --set)
     assert gain_scale_overrides(apply_overrides(_Base(), ["gains.Kp=20"]), 2.0)["gains.Kp"] == 40.0
     assert gain_scale_overrides(_Base()) == {"gains.Kp": 10.0, "gains.Ks": 0.7}
+
+
+def test_config_of_another_controller_starts_from_the_new_ones_defaults(tmp_path: Path, default_mixing: Path) -> None:
+    seen = []
+
+    def runner(config: object, **_: object) -> None:
+        seen.append(config)
+        raise KeyboardInterrupt  # stop after the resolution: nothing is written
+
+    argv = ["run", "--config", str(default_mixing / "config.toml"), "--controller", "pd", "--out", str(tmp_path / "o")]
+    assert cli.main(argv, run_trial=runner) == 130
+    (config,) = seen
+    assert config.controller == "pd"  # type: ignore[attr-defined]
+    assert "solve" not in config.controller_options  # type: ignore[attr-defined]

@@ -167,10 +167,20 @@ def _text(value: Any) -> str:
     return str(value)
 
 
+TABLE_CELL_MAX = 40
+"""A longer default or valid range is cut to this many characters in the table
+(ending in ``…``; ``--json`` has it whole)."""
+
+
+def _cell(text: str) -> str:
+    return text if len(text) <= TABLE_CELL_MAX else text[: TABLE_CELL_MAX - 1] + "…"
+
+
 def format_options(infos: Sequence[OptionInfo]) -> str:
-    """An aligned table: key, type, default, unit, valid range, doc."""
+    """An aligned table: key, type, default, unit, valid range, doc (a default or
+    range longer than :data:`TABLE_CELL_MAX` characters cut, ending in ``…``)."""
     head = ("KEY", "TYPE", "DEFAULT", "UNIT", "VALID", "DOC")
-    rows = [head] + [(i.key, i.type, _text(i.default), i.unit, i.valid, i.doc) for i in infos]
+    rows = [head] + [(i.key, i.type, _cell(_text(i.default)), i.unit, _cell(i.valid), i.doc) for i in infos]
     widths = [max(len(r[c]) for r in rows) for c in range(5)]
     lines = []
     for r in rows:

@@ -45,7 +45,13 @@ def _override(config: TrialConfig, option: str, **changes: Any) -> TrialConfig:
 
 
 def resolve_config(args: argparse.Namespace) -> TrialConfig:
-    """The trial configuration from the parsed ``run`` options (validated; no world loaded)."""
+    """The trial configuration from the parsed ``run`` options (validated; no world loaded).
+
+    The controller's options are resolved here (``--set``, ``--gain-scale``, ``--model``
+    against its options class: :func:`~ipcontrol.cli.controller_options.resolve_controller_options`)
+    and written back in full; ``run seesaw --controller mixing`` without ``--config``
+    starts from the seesaw task's scenario settings
+    (:func:`ipcontrol.experiments.seesaw.mixing_defaults`)."""
     import dataclasses
 
     from ipcontrol.cli.controller_options import resolve_controller_options
@@ -83,6 +89,9 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
         config = _override(config, "--mass-error-scope", mass_error_scope=args.mass_error_scope)
     if config.controller not in _controller_names():
         raise InvalidChoice("controller", config.controller, _controller_names())
+    if base is not None and config.controller != base.controller:
+        # the file's controller options are another controller's: this one's defaults
+        config = config.replace(controller_options={})
     if config.controller == "mixing" and config.task == "seesaw" and base is None:
         from ipcontrol.experiments.seesaw import mixing_defaults
 
