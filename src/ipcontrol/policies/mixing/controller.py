@@ -349,7 +349,7 @@ class MixingController(PlankHandling):
         return tau
 
     def _dynamic_cop(self, dyn: TickDynamics, lam_obs: FloatArray) -> FloatArray:
-        """``kalman_dynamic_cop_s``: the part of CoM - CoP that the CoM's acceleration
+        """``adaptation.kalman_dynamic_cop_s``: the part of CoM - CoP that the CoM's acceleration
         makes (linear inverted pendulum: x = p + h ẍ / g = p + h ΔF_xy / F_z), from the
         measured foot forces minus their slow mean (the umbilical's static share
         stays in the model-error estimate, as in §6.1.3) [m]."""

@@ -27,9 +27,9 @@ Two eliminations make it small:
 So the one factorization is 74 × 74 (seesaw; 70 × 70 on stand) instead of the
 181 × 88 QR, and the stiff rows never enter a normal matrix (whose condition would
 be ≈ (w_d/ρ)²).  (A Cholesky of H plus a Cholesky of the Schur complement
-``C H⁻¹ Cᵀ + I/w_d²`` was tried first: 30 % slower, as several small LAPACK calls, and
-only ≈ 2e-7 accurate, H's condition being ≈ 1e9-1e10; the symmetric indefinite
-``dsysv`` was as accurate as ``dgesv`` and 25 % slower.)  :func:`solve_kkt` is
+``C H⁻¹ Cᵀ + I/w_d²`` is 30 % slower, as several small LAPACK calls, and only ≈ 2e-7
+accurate, H's condition being ≈ 1e9-1e10; the symmetric indefinite ``dsysv`` is as
+accurate as ``dgesv`` and 25 % slower.)  :func:`solve_kkt` is
 checked against the stacked QR and an SVD least-squares reference on seeded states
 (``tests/test_mixing_solve.py``).
 

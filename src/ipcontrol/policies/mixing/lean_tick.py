@@ -1,4 +1,5 @@
-"""The mixing controller's per-tick dynamics on the lean path (``MixingOptions(fast=True)``).
+"""The mixing controller's per-tick dynamics on the lean path (every tick after the
+stance-PD phase).
 
 :class:`~ipcontrol.dynamics.DynamicsState` computes everything any policy may want
 (≈ 110-130 µs a tick); the mixer reads only ``M``, ``c``, ``f_passive``, ``Jc``,

@@ -53,10 +53,10 @@ class PlankHandling:
 
     def _com_target(self, tick: MixingTick) -> FloatArray:
         """The desired CoM of :meth:`_com_target_nominal`; while a hand holds the plank
-        (``hand_detect_nm``) it moves towards the pivot, to ``held_com_margin_m`` on its
-        side of it, at ``held_com_speed_m_s`` (a plank let go there starts slowly; a
+        (``seesaw.hand.detect_nm``) it moves towards the pivot, to ``seesaw.hand.com_margin_m`` on its
+        side of it, at ``seesaw.hand.com_speed_m_s`` (a plank let go there starts slowly; a
         little load stays on the hand, so that it is still seen) and afterwards back at
-        ``com_cross_speed_m_s`` (or the same speed)."""
+        ``seesaw.crossing.speed_m_s`` (or the same speed)."""
         target = self._com_target_nominal(tick)
         o = self.options
         if o.seesaw.hand.detect_nm <= 0 or o.seesaw.hand.com_speed_m_s <= 0 or self.board_dof < 0:
@@ -80,12 +80,12 @@ class PlankHandling:
 
     def _com_target_nominal(self, tick: MixingTick) -> FloatArray:
         """The desired CoM.  ``shift`` (S1) on the seesaw: (a) a smooth shift from the
-        start to ``com_cross_offset_m`` short of the pivot over ``com_shift_duration_s``,
-        arriving at rest; (b) then across the pivot at ``com_cross_speed_m_s`` until the
+        start to ``seesaw.crossing.offset_m`` short of the pivot over ``com.shift_duration_s``,
+        arriving at rest; (b) then across the pivot at ``seesaw.crossing.speed_m_s`` until the
         plank has tipped (past half way to the other stop); (c) then a smooth shift to
-        the end point plus the hysteresis over ``com_settle_s``.  The CoM has to reach
+        the end point plus the hysteresis over ``seesaw.crossing.settle_s``.  The CoM has to reach
         the pivot slowly: its momentum there goes into the light plank.  Without a
-        plank (or with ``com_cross_speed_m_s`` = 0) one smooth shift to the end."""
+        plank (or with ``seesaw.crossing.speed_m_s`` = 0) one smooth shift to the end."""
         o = self.options
         c0 = self._com0
         if o.com.target == "hold":
@@ -118,7 +118,7 @@ class PlankHandling:
         return np.array([x, c0[1]])
 
     def _update_plank_observer(self, state: EstimatedState) -> None:
-        """The plank-moment observer (``plank_observer_gain``): while the plank is free,
+        """The plank-moment observer (``seesaw.plank.observer_gain``): while the plank is free,
         the measured plank acceleration minus the one the last solve planned, times the
         plank's inertia, integrated with the gain; zero while it rests on a stop."""
         gain = self.options.seesaw.plank.observer_gain
@@ -135,7 +135,7 @@ class PlankHandling:
         self._plank_ext = float(np.clip(self._plank_ext, -200.0, 200.0))
 
     def _update_hand(self, state: EstimatedState, dyn: TickDynamics, lam_obs: FloatArray | None) -> None:
-        """The held-plank detector (``hand_detect_nm``): the plank's equation of motion
+        """The held-plank detector (``seesaw.hand.detect_nm``): the plank's equation of motion
         with the measured plank acceleration and foot loads leaves the moment of an
         outside agent (and, on a stop, the stop's, so it is judged only off the stops
         or while already held, when the model's constraint load is added back)."""

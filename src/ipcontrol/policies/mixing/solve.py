@@ -156,7 +156,7 @@ def solve_qr(
       when S is not a selection.
 
     Passing ``eliminate_torques`` (True or False) without a method selects
-    ``householder``, as before the fast path existed.
+    ``householder``.
 
     Raises:
         InvalidChoice: an unknown method."""
@@ -213,8 +213,8 @@ def _qr_lstsq(A: FloatArray, b: FloatArray) -> FloatArray:
 class QPSolver:
     """The equality-constrained QP, solved by DAQP (a dual active-set solver for
     dense QPs): ``min ½ xᵀHx + gᵀx`` s.t. the dynamics and constraint rows as
-    equalities and ``G x <= h``.  (ProxQP was tried first: on these problems it
-    reported spurious primal infeasibility and, with some settings, crashed.)
+    equalities and ``G x <= h``.  (ProxQP, on these problems, reports spurious primal
+    infeasibility and, with some settings, crashes.)
 
     With ``eliminate_torques`` (default; S a selection of the actuated dofs) the
     actuated dynamics rows -- equalities here -- give τ = T y - t0 exactly, so the QP
