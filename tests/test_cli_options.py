@@ -21,7 +21,6 @@ from ipcontrol.policies.mixing import MixingOptions
 
 NEEDS_H1 = pytest.mark.xfail(reason="needs H1's nested rhc options", strict=False)
 """rhc and base get nested option groups on another branch."""
-NEEDS_H2 = pytest.mark.xfail(reason="needs H2's pd options group", strict=False)
 
 
 def one_line(capsys: pytest.CaptureFixture[str]) -> str:
@@ -83,7 +82,7 @@ def test_unknown_controller_is_one_line_exit_2(capsys: pytest.CaptureFixture[str
     [
         pytest.param("rhc", ("task_model.kind", "base.gains.Kp", "base.gains.Ks", "rhc.horizon"), marks=NEEDS_H1),
         pytest.param("base", ("gains.Kp", "gains.Ks"), marks=NEEDS_H1),
-        pytest.param("pd", ("kp_per_limit",), marks=NEEDS_H2),
+        ("pd", ("kp_per_limit",)),
         ("mixing", ("balance.kp", "seesaw.transit.kp")),
     ],
 )
@@ -168,7 +167,7 @@ def test_default_mixing_trial_is_unchanged_by_a_set_to_the_default(tmp_path: Pat
     ("controller", "assignment"),
     [
         pytest.param("base", "gains.Kp=20", marks=NEEDS_H1),
-        pytest.param("pd", "kp_per_limit=4", marks=NEEDS_H2),
+        ("pd", "kp_per_limit=4"),
         ("mixing", "start.settle_s=0.1"),
     ],
 )

@@ -10,6 +10,7 @@ import pytest
 from _mixing_cases import mixing_options
 from ipcontrol.dynamics import DynamicsModel
 from ipcontrol.estimation.kinematic import EstimatedState
+from ipcontrol.experiments import run_trial
 from ipcontrol.options import InvalidOption, from_dict
 from ipcontrol.policies.mixing import (
     MixingController,
@@ -20,7 +21,7 @@ from ipcontrol.policies.mixing import (
     solve_qr,
 )
 from ipcontrol.policies.mixing.subpolicies import LumpedMassBalance
-from ipcontrol.sim import Push, TrialConfig, run_trial
+from ipcontrol.sim import Push, TrialConfig
 from ipcontrol.world import World
 
 QR_FORWARD_RTOL = 1e-3

@@ -285,7 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     view.set_defaults(handler=_cmd_view)
 
-    from ipcontrol.models.command import configure_parser as configure_model_parser
+    from ipcontrol.experiments.model_command import configure_parser as configure_model_parser
 
     model = sub.add_parser(
         "model",
@@ -417,7 +417,7 @@ def main(argv: Sequence[str] | None = None, *, run_trial: RunTrial | None = None
 
     Args:
         argv: the arguments (default ``sys.argv[1:]``).
-        run_trial: replaces :func:`ipcontrol.sim.run_trial` (tests).
+        run_trial: replaces :func:`ipcontrol.run_trial` (tests).
     """
     args_list = list(sys.argv[1:] if argv is None else argv)
     if _command_of(args_list) != "view":  # the viewer uses GLFW; everything else renders offscreen

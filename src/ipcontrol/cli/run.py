@@ -175,7 +175,7 @@ def _cmd_run(args: argparse.Namespace, run_trial: RunTrial | None = None) -> int
     out = Path(args.out) if args.out else default_out_dir(config)
     check_out_dir(out, args.overwrite)
     if run_trial is None:
-        from ipcontrol.sim.runner import run_trial as default_run_trial
+        from ipcontrol.experiments.trial import run_trial as default_run_trial
 
         run_trial = default_run_trial
     progress = not args.quiet and sys.stderr.isatty() and config.duration_s >= PROGRESS_MIN_DURATION_S
