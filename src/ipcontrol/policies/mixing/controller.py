@@ -235,14 +235,15 @@ class MixingController(PlankHandling):
 
     @classmethod
     def from_context(cls, context: ControllerContext) -> MixingController:
-        """The controller on ``context.world`` with ``context.options`` (its
+        """The controller on ``context.world`` (the controller's whole model: the
+        mixing controller builds no models of a loop) with ``context.options`` (its
         :class:`MixingOptions`), or the options read from
         ``context.config.controller_options`` when the context carries none.
 
         Raises:
             InvalidOption: an unknown key or a bad value (named, with what is valid).
         """
-        options = getattr(context, "options", None)
+        options = context.options
         if not isinstance(options, MixingOptions):
             options = from_dict(MixingOptions, context.config.controller_options)
         return cls(context.world, options, context.config.control_dt)
