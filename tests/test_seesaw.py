@@ -98,3 +98,18 @@ def test_scenario_settings_are_valid_keys_and_differ_from_the_defaults() -> None
     kept = mixing_options("S2", s1, keep={"com.shift_to_m"})
     assert kept.com.shift_to_m is None and kept.seesaw.hand.detect_nm == 4.0
     assert default_scenario(True) == "S2" and default_scenario(False) == "S1"
+
+
+def test_mixing_defaults_keep_the_options_a_config_sets() -> None:
+    from ipcontrol.experiments.seesaw import mixing_defaults
+    from ipcontrol.sim.config import Hold, default_config
+
+    cfg = default_config("seesaw", controller="mixing", controller_options={"com": {"shift_to_m": 0.01}})
+    held = mixing_defaults(cfg.replace(holds=(Hold("board", -0.09, 5.0, 0.5, 1.5),)))
+    opts = held.controller_options
+    assert opts["com"]["shift_to_m"] == 0.01  # given: kept
+    assert opts["com"]["shift_duration_s"] == S23["com.shift_duration_s"]  # S2/S3's (a hand on the plank)
+    assert opts["seesaw"]["hand"]["detect_nm"] == S23["seesaw.hand.detect_nm"]
+    plain = mixing_defaults(default_config("seesaw", controller="mixing"))
+    assert plain.controller_options["com"]["shift_duration_s"] == S1["com.shift_duration_s"]
+    assert plain.umbilical_n == UMBILICAL_N and plain.mass_error == TROUBLES.mass_error
