@@ -12,8 +12,10 @@ import numpy as np
 import pytest
 
 from ipcontrol import cli
+from ipcontrol.controllers import controller_options
 from ipcontrol.errors import SimulationError
 from ipcontrol.experiments import read_config, read_summary, read_trace
+from ipcontrol.options import to_dict
 from ipcontrol.sim import SIGNALS, SUMMARY_KEYS, Push, SignalNoise, Trace, TrialConfig, TrialResult
 from ipcontrol.world import ACTUATED_JOINTS, TASKS, World
 
@@ -235,6 +237,7 @@ def test_run_writes_the_folder_and_prints_a_summary(capsys: pytest.CaptureFixtur
         mass_error=0.05,
         com_offset_m=-0.01,
         signals=signals,
+        controller_options=to_dict(controller_options("pd")()),  # resolved: every key
     )
     assert read_config(out / "config.toml") == config
     summary = read_summary(out / "summary.json")
