@@ -85,8 +85,10 @@ def test_config_reruns_the_trial_exactly(tmp_path: Path) -> None:
 def test_written_config_is_the_resolved_config(tmp_path: Path) -> None:
     out = tmp_path / "t"
     assert cli.main(["run", "stand", "--duration", "0.1", "--out", str(out), "--no-plots", "--quiet"]) == 0
-    defaults = to_dict(controller_options("pd")())  # the controller's options, resolved: every key
-    assert read_config(out) == TrialConfig(task="stand", duration_s=0.1, controller_options=defaults)
+    # the controller's options are recorded resolved (every key, its value)
+    pd_defaults = to_dict(controller_options("pd")())
+    assert pd_defaults  # the pd controller has options to record
+    assert read_config(out) == TrialConfig(task="stand", duration_s=0.1, controller_options=pd_defaults)
 
 
 # ---------------------------------------------------------------------- the installed entry point
