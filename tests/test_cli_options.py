@@ -275,3 +275,53 @@ def test_config_of_another_controller_starts_from_the_new_ones_defaults(tmp_path
     (config,) = seen
     assert config.controller == "pd"  # type: ignore[attr-defined]
     assert "solve" not in config.controller_options  # type: ignore[attr-defined]
+
+
+# ---------------------------------------------------------------------- rhc: the thesis's shorthands
+def _resolved(argv: list[str]) -> dict:
+    seen = []
+
+    def runner(config: object, **_: object) -> None:
+        seen.append(config)
+        raise KeyboardInterrupt  # stop once resolved: nothing is written
+
+    assert cli.main(argv, run_trial=runner) == 130
+    return seen[0].controller_options  # type: ignore[attr-defined, no-any-return]
+
+
+@NEEDS_H1
+def test_rhc_shorthands_and_set_fill_the_resolved_options(tmp_path: Path) -> None:
+    from ipcontrol.controllers import controller_options
+
+    base = controller_options("rhc")().base.gains  # type: ignore[attr-defined]
+    argv = ["run", "bongo", "--controller", "rhc", "--out", str(tmp_path / "o")]
+    argv += ["--gain-scale", "kp=2,kd=0.5", "--model", "relinearize"]
+    argv += ["--set", "rhc.horizon=15", "--set", "rhc.node_dt=0.25", "--set", "task_model.reduced_model=free-body"]
+    opts = _resolved(argv)
+    assert opts["base"]["gains"]["Kp"] == base.Kp * 2.0
+    assert opts["base"]["gains"]["Ks"] == base.Ks * 0.5 / math.sqrt(2.0)
+    assert opts["task_model"]["kind"] == "relinearize" and opts["task_model"]["reduced_model"] == "free-body"
+    assert opts["rhc"]["horizon"] == 15 and opts["rhc"]["node_dt"] == 0.25
+    # --gain-scale scales the value --set gave
+    scaled = _resolved([*argv[:6], "--set", "base.gains.Kp=20", "--gain-scale", "kp=2"])
+    assert scaled["base"]["gains"]["Kp"] == 40.0
+
+
+@NEEDS_H1
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["--set", "rhc.horizon=0"], "option rhc.horizon: 0 is out of range; valid: >= 1 and <= 100"),
+        (["--set", "task_model.kind=lwr"], "option task_model.kind: 'lwr' is not valid; valid: linear, relinearize"),
+        (["--model", "lwr"], "invalid choice: 'lwr'"),
+        (["--gain-scale", "kp=-1"], "gain scale kp must be a positive number"),
+        (["--gain-scale", "ki=2"], "expected kp=X,kd=Y"),
+    ],
+)
+def test_rhc_bad_input_is_one_line_exit_2(
+    args: list[str], fragment: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["run", "bongo", "--controller", "rhc", "--out", str(tmp_path / "o"), *args]
+    assert cli.main(argv, run_trial=lambda *a, **k: pytest.fail("the trial must not start")) == 2
+    assert fragment in one_line(capsys)
+    assert not (tmp_path / "o").exists()
