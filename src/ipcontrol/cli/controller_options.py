@@ -66,14 +66,14 @@ def option_keys(cls: type[OptionGroup]) -> set[str]:
     return {info.key for info in describe(cls)}
 
 
-def controllers_with(key: str) -> list[str]:
-    """The registered controllers whose options have ``key``."""
+def controllers_with(*keys: str) -> list[str]:
+    """The registered controllers whose options have one of ``keys``."""
     from ipcontrol.controllers import controller_names, controller_options
 
     out = []
     for name in controller_names():
         cls = controller_options(name)
-        if isinstance(cls, type) and issubclass(cls, OptionGroup) and key in option_keys(cls):
+        if isinstance(cls, type) and issubclass(cls, OptionGroup) and option_keys(cls) & set(keys):
             out.append(name)
     return out
 
@@ -101,13 +101,13 @@ def _get(group: Any, key: str) -> Any:
     return group
 
 
-def _shorthand_error(flag: str, key: str, controller: str) -> ValueError:
+def _shorthand_error(flag: str, keys: Sequence[str], controller: str) -> ValueError:
     from ipcontrol.errors import InvalidValue
 
-    valid = controllers_with(key)
+    valid = controllers_with(*keys)
     return InvalidValue(
-        f"{flag} sets {key}, which controller {controller!r} does not have; it applies to controllers: "
-        f"{', '.join(valid) if valid else 'none'}"
+        f"{flag} sets {' or '.join(keys)}, which controller {controller!r} does not have; it applies to "
+        f"controllers: {', '.join(valid) if valid else 'none'}"
     )
 
 
@@ -141,11 +141,11 @@ def resolve_controller_options(
         try:
             changes = gain_scale_overrides(options, gain_scale.get("kp", 1.0), gain_scale.get("kd", 1.0))
         except ShorthandError:
-            raise _shorthand_error("--gain-scale", "gains.Kp or base.gains.Kp", config.controller) from None
+            raise _shorthand_error("--gain-scale", [kp for kp, _ in GAIN_KEYS], config.controller) from None
         options = apply_overrides(options, changes)
     if model is not None:
         if MODEL_KEY not in option_keys(cls):
-            raise _shorthand_error("--model", MODEL_KEY, config.controller)
+            raise _shorthand_error("--model", [MODEL_KEY], config.controller)
         options = override(options, MODEL_KEY, model)
     return config.replace(controller_options=to_dict(options))
 
