@@ -37,13 +37,14 @@ from ipcontrol.tasks.seesaw.scenarios import (
     PERTURBATION,
     PLANK_HOLD,
     PLANK_PUSH,
+    S5_ANALYSE_S,
     TROUBLES,
     default_scenario,
 )
 from ipcontrol.tasks.seesaw.scenarios import SCENARIOS as _SCENARIOS
 
 SCENARIOS: tuple[str, ...] = tuple(_SCENARIOS)
-S5_DURATION_S = _SCENARIOS["S5"].duration_s
+S5_DURATION_S = S5_ANALYSE_S
 """S5 analyses the S1 trial up to here (the CoM has moved 11 cm; the plank tips at ≈ 4.45 s)."""
 __all__ = [
     "ABLATED",
@@ -152,14 +153,13 @@ def scenario_config(
     # its weight to 2 cm left of the pivot, then a hand pushes the plank's raised end
     # down, half way, and holds it there for 1.5 s (S2) or lets go at once (S3).
     # S4 / S5 hold the CoM on the stop; S4 perturbed adds a pelvis push.
-    duration = spec.duration_s if scenario != "S5" else _SCENARIOS["S4"].duration_s
     if scenario in ("S4", "S5") and perturbed:
         pushes = (Push("pelvis", PERTURBATION.force_n, PERTURBATION.start_s, PERTURBATION.duration_s),)
     base = default_config(
         "seesaw",
         plant=plant,
         seed=seed,
-        duration_s=duration_s or duration,
+        duration_s=duration_s or spec.duration_s,
         pushes=pushes,
         holds=holds,
         controller_options=to_dict(options),

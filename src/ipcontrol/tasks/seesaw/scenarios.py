@@ -22,6 +22,7 @@ __all__ = [
     "PERTURBATION",
     "PLANK_HOLD",
     "PLANK_PUSH",
+    "S5_ANALYSE_S",
     "SCENARIOS",
     "TROUBLES",
     "HandHold",
@@ -116,23 +117,31 @@ ABLATED: tuple[str, ...] = ("rhs_offset", "com_offset", "inertia_offset", "conta
 
 @dataclass(frozen=True)
 class Scenario:
-    """One scenario: its name, what it shows, its trial length [s] and its hand."""
+    """One scenario: its name, what it shows, its trial length [s], its hand, and
+    (S5) how much of the S1 trial its analysis runs [s]."""
 
     name: str
     description: str
     duration_s: float
     hold: HandHold | None = None
+    analyse_s: float | None = None
 
+
+S5_ANALYSE_S = 4.0
+"""S5's analysis runs the S1 trial up to here [s] (the CoM has moved 11 cm; the plank
+tips at ≈ 4.45 s)."""
 
 SCENARIOS: dict[str, Scenario] = {
     "S1": Scenario("S1", "the desired CoM moved to its mirror image about the pivot: the plank tips", 10.0),
     "S2": Scenario("S2", "a hand moves the plank half way and holds it for 1.5 s", 9.0, PLANK_HOLD["S2"]),
     "S3": Scenario("S3", "a hand moves the plank half way and lets go at once", 9.0, PLANK_HOLD["S3"]),
     "S4": Scenario("S4", "the CoM held on the stop, each adaptation removed in turn", 6.0),
-    "S5": Scenario("S5", "policy dominance (Fig. 6.1) in the S1 trial before the plank tips", 4.0),
+    "S5": Scenario(
+        "S5", "policy dominance (Fig. 6.1) in the S1 trial before the plank tips", 6.0, analyse_s=S5_ANALYSE_S
+    ),
 }
-"""The scenarios of §6.1.2 (S5's duration: the S1 trial is analysed up to 4 s, the
-CoM has moved 11 cm; the plank tips at ≈ 4.45 s)."""
+"""The scenarios of §6.1.2 (S5's analysis runs the S1 trial up to 4 s: the CoM has
+moved 11 cm; the plank tips at ≈ 4.45 s)."""
 
 
 def default_scenario(plank_disturbed: bool) -> str:
