@@ -1,32 +1,29 @@
-"""The mixing controller's fast per-tick path against its reference: the lean tick
-state (``MixingDynamics``) against the full ``DynamicsState``; the compiled KKT
-kernel against the NumPy solve; and whole controllers, ``fast=True`` (lean state,
-compiled kernel) against ``fast=False`` with the NumPy solve (the previous path),
-tick by tick on seeded states, stand and seesaw, adaptations on."""
+"""The mixing controller's per-tick path against its reference: the quantities of
+the tick's :class:`DynamicsState` the mixer reads against their formulas on the full
+MuJoCo stages; the compiled KKT kernel against the NumPy solve; and whole controllers
+with the compiled kernel against the NumPy solve, tick by tick on seeded states, stand
+and seesaw, adaptations on."""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+import mujoco
 import numpy as np
 import pytest
 
 from _mixing_cases import mixing_options
-from ipcontrol.dynamics import DynamicsModel
+from ipcontrol.dynamics import SIDES, DynamicsModel
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.policies.mixing import MixingController, _kernels, fast, solve_qr
-from ipcontrol.policies.mixing.controller import _use_reference_dynamics
-from ipcontrol.policies.mixing.lean_tick import MixingDynamics
 from ipcontrol.world import World
 
 TAU_RTOL = {"qr": 1e-7, "qp": 5e-6}
-"""Torques of the two paths, relative to the largest torque.  The states agree to
-rounding (J̇c·v to 2e-16, the rest bit-identical), the solves are the same operations
-in another order; the reduced KKT system's condition number (≈ 1e9-1e10) turns that
-into ≈ 1e-8 (QR, measured worst 1.2e-8; as the KKT path against the Householder QR,
-``tests/test_mixing_solve.py``) and, through DAQP's tolerances, ≈ 1e-6 (QP, measured
-worst 7e-7)."""
+"""Torques of the two solves, relative to the largest torque.  The solves are the
+same operations in another order; the reduced KKT system's condition number
+(≈ 1e9-1e10) turns rounding into ≈ 1e-8 (QR; as the KKT path against the Householder
+QR, ``tests/test_mixing_solve.py``) and, through DAQP's tolerances, ≈ 1e-6 (QP)."""
 KERNEL_RTOL = 1e-8
 """Compiled kernel against the NumPy solve, per block of x (measured worst 1.1e-9)."""
 
@@ -65,28 +62,35 @@ def _numpy_solve() -> Iterator[None]:
 
 @pytest.mark.parametrize("task", ["stand", "seesaw"])
 @pytest.mark.parametrize("plant", ["ideal", "contact"])
-def test_tick_state_matches_the_dynamics_state(task: str, plant: str) -> None:
+def test_tick_state_matches_its_formulas(task: str, plant: str) -> None:
     world = World.load(task, plant)
-    full = DynamicsModel(world)
-    lean = MixingDynamics(DynamicsModel(world))
+    dm = DynamicsModel(world)
+    m = world.model
     for q, v in _states(world, 3, seed=4):
-        a, b = full.state(q, v, 1.0), lean.state(q, v, 1.0)
-        for name in ("qpos", "qvel", "mass_matrix", "bias", "passive", "jc", "com", "com_vel", "actuation", "gravity"):
-            assert np.array_equal(getattr(a, name), getattr(b, name)), name
-        assert a.humanoid_mass == b.humanoid_mass
-        for side in ("left", "right"):
-            assert np.array_equal(a.sole_pos[side], b.sole_pos[side])
-            assert np.array_equal(a.sole_mat[side], b.sole_mat[side])
-        assert np.max(np.abs(a.jdot_v - b.jdot_v)) <= 1e-14 * max(1.0, float(np.max(np.abs(a.jdot_v))))
-        assert np.max(np.abs(a.support_corners - b.support_corners)) <= 1e-15
-        for x, y in zip(a.support_plane, b.support_plane, strict=True):
-            assert np.max(np.abs(x - y)) <= 1e-15
+        st = dm.state(q, v, 1.0)
+        d = mujoco.MjData(m)
+        d.qpos[:], d.qvel[:] = q, v
+        mujoco.mj_fwdPosition(m, d)
+        mujoco.mj_fwdVelocity(m, d)
+        jcom = np.zeros((3, m.nv))
+        mujoco.mj_jacSubtreeCom(m, d, jcom, dm.pelvis)
+        assert np.array_equal(st.com, d.subtree_com[dm.pelvis]) and np.array_equal(st.com_vel, jcom @ v)
+        assert np.array_equal(st.gravity, m.opt.gravity)
+        assert st.humanoid_mass == float(m.body_subtreemass[dm.pelvis])
+        # the centre of pressure against the one of the foot wrenches
         rng = np.random.default_rng(1)
-        lam = 20.0 * rng.standard_normal(a.nc)
+        lam = 20.0 * rng.standard_normal(st.nc)
         lam[[2, 8]] += 400.0  # both soles loaded
-        assert np.allclose(a.center_of_pressure(lam), b.center_of_pressure(lam), rtol=0, atol=1e-12)
-        lam[[2, 8]] = -1.0  # unloaded: NaN on both
-        assert np.all(np.isnan(a.center_of_pressure(lam))) and np.all(np.isnan(b.center_of_pressure(lam)))
+        o, n = st.support_plane
+        f, mom = np.zeros(3), np.zeros(3)
+        for side, w in st.foot_wrenches(lam).items():
+            f += w.force_world
+            mom += w.moment_world + np.cross(st.sole_pos[side] - o, w.force_world)
+        want = o + np.cross(n, mom) / float(f @ n)
+        assert np.array_equal(st.center_of_pressure(lam), want)
+        assert set(st.foot_wrenches(lam)) == set(SIDES)
+        lam[[2, 8]] = -1.0  # unloaded: NaN
+        assert np.all(np.isnan(st.center_of_pressure(lam)))
 
 
 @pytest.mark.parametrize(("task", "board"), [("stand", 0.0), ("seesaw", -0.1745), ("seesaw", -0.12)])
@@ -116,12 +120,11 @@ def test_compiled_kernel_equals_the_numpy_solve(
 
 
 def _run_pair(world: World, options: dict, n: int = 8, perturb: float = 0.0) -> float:
-    """Largest torque difference of the fast and the reference controller over ``n``
-    ticks on seeded states (adaptation states set away from zero in both), relative
-    to the largest torque."""
+    """Largest torque difference of a controller with the compiled kernel and one with
+    the NumPy solve over ``n`` ticks on seeded states (adaptation states set away from
+    zero in both), relative to the largest torque."""
     fast_ctrl = MixingController(world, mixing_options(options))
-    ref_ctrl = _use_reference_dynamics(MixingController(world, mixing_options(options)))
-    assert fast_ctrl.lean is not None and ref_ctrl.lean is None
+    ref_ctrl = MixingController(world, mixing_options(options))
     if perturb:
         fast_ctrl.posture.kp = fast_ctrl.posture.kp * (1.0 + perturb)
     rng = np.random.default_rng(7)
@@ -143,7 +146,7 @@ def _run_pair(world: World, options: dict, n: int = 8, perturb: float = 0.0) -> 
 
 @pytest.mark.parametrize("task", ["stand", "seesaw"])
 @pytest.mark.parametrize("mode", ["qr", "qp"])
-def test_fast_and_reference_controllers_give_the_same_torques(worlds: dict[str, World], task: str, mode: str) -> None:
+def test_compiled_and_numpy_controllers_give_the_same_torques(worlds: dict[str, World], task: str, mode: str) -> None:
     options: dict = {"solve.mode": mode}
     if task == "seesaw":
         options |= {

@@ -3,8 +3,6 @@ combining sub-policies; see docs/policy_mixing.md."""
 
 from ipcontrol.policies.mixing.controller import MixingController as MixingController
 from ipcontrol.policies.mixing.jdot import jdot_v_finite_difference as jdot_v_finite_difference
-from ipcontrol.policies.mixing.lean_tick import MixingDynamics as MixingDynamics
-from ipcontrol.policies.mixing.lean_tick import MixingTickState as MixingTickState
 from ipcontrol.policies.mixing.options import COM_TARGETS as COM_TARGETS
 from ipcontrol.policies.mixing.options import SUB_POLICIES as SUB_POLICIES
 from ipcontrol.policies.mixing.options import MixingOptions as MixingOptions

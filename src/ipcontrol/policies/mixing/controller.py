@@ -37,7 +37,6 @@ from ipcontrol.options import from_dict
 from ipcontrol.policies.base import ControllerContext
 from ipcontrol.policies.mixing.geometry import com_shift_pose, has_joint, plank_pivot_and_inertia
 from ipcontrol.policies.mixing.jdot import jdot_v_finite_difference
-from ipcontrol.policies.mixing.lean_tick import MixingDynamics, TickDynamics
 from ipcontrol.policies.mixing.options import MixingOptions
 from ipcontrol.policies.mixing.plank import PlankHandling
 from ipcontrol.policies.mixing.posture import BodyPosture, mirror_map
@@ -82,9 +81,6 @@ class MixingController(PlankHandling):
         joint_indices(world, list(o.sensing.joint_zero_offsets))
         self.dt = control_dt
         self.dynamics = DynamicsModel(world)
-        # after the settle phase each tick's dynamics come from the lean path (the same
-        # values as DynamicsState to rounding); _use_reference_dynamics switches it off
-        self.lean: MixingDynamics | None = MixingDynamics(self.dynamics)
         self.stance_pd = JointPDController(world)
         self.enabled = {a: a not in o.adaptation.disable for a in ADAPTATIONS}
         m = world.model
@@ -249,7 +245,7 @@ class MixingController(PlankHandling):
         return cls(context.world, options, context.config.control_dt)
 
     # ------------------------------------------------------------------ helpers
-    def _observed_lambda(self, state: EstimatedState, dyn: TickDynamics) -> FloatArray | None:
+    def _observed_lambda(self, state: EstimatedState, dyn: DynamicsState) -> FloatArray | None:
         meas = state.measurement
         if meas is None:
             return None
@@ -271,11 +267,7 @@ class MixingController(PlankHandling):
     def compute(self, state: EstimatedState) -> np.ndarray:
         state = self._state(state)
         o = self.options
-        dyn: TickDynamics
-        if self.lean is not None and state.time >= o.start.settle_s:
-            dyn = self.lean.state(state.qpos, state.qvel, state.time)
-        else:
-            dyn = self.dynamics.state(state.qpos, state.qvel, state.time)
+        dyn = self.dynamics.state(state.qpos, state.qvel, state.time)
         lam_obs = self._observed_lambda(state, dyn)
         board = float(state.qpos[self.board_qadr]) if self.board_qadr >= 0 else 0.0
         com_model = self.com_model.apply(dyn.com[:2])
@@ -283,7 +275,6 @@ class MixingController(PlankHandling):
             tau = self.stance_pd.compute(state)
             if state.time >= 0.5 * o.start.settle_s:
                 tau_obs = state.measurement.joint_torque if state.measurement is not None else tau
-                assert isinstance(dyn, DynamicsState)
                 lam = lam_obs[: self.nc_feet] if lam_obs is not None else dyn.forward(tau).lam
                 self.rhs.add_sample(dyn, tau_obs, lam)
                 cop = dyn.center_of_pressure(lam)
@@ -349,7 +340,7 @@ class MixingController(PlankHandling):
         record_tick(self, dyn, sol, com_xy, board)
         return tau
 
-    def _dynamic_cop(self, dyn: TickDynamics, lam_obs: FloatArray) -> FloatArray:
+    def _dynamic_cop(self, dyn: DynamicsState, lam_obs: FloatArray) -> FloatArray:
         """``adaptation.kalman_dynamic_cop_s``: the part of CoM - CoP that the CoM's acceleration
         makes (linear inverted pendulum: x = p + h ẍ / g = p + h ΔF_xy / F_z), from the
         measured foot forces minus their slow mean (the umbilical's static share
@@ -385,7 +376,7 @@ class MixingController(PlankHandling):
             return self.qp.solve(problem)
         return solve_qr(problem, self.options.solve.dynamics_weight)
 
-    def _switch(self, state: EstimatedState, dyn: TickDynamics, board: float) -> None:
+    def _switch(self, state: EstimatedState, dyn: DynamicsState, board: float) -> None:
         self._switched = True
         self.posture.q_init = state.qpos[self.world.actuated_qpos].copy()
         self.posture.board_init = board
@@ -407,7 +398,7 @@ class MixingController(PlankHandling):
             c0, span = float(com_xy[0]), self.pivot_x - float(com_xy[0])
             self.posture.shift = lambda tick: min(max(float((self.balance.last_com_des[0] - c0) / span), -0.5), 2.5)
 
-    def adapted_bias(self, dyn: TickDynamics) -> FloatArray:
+    def adapted_bias(self, dyn: DynamicsState) -> FloatArray:
         """``c`` with the RHS offset and the contact-force integrator's correction."""
         c = np.array(dyn.bias)
         if self.board_dof >= 0 and self._plank_ext and not self._stop:
@@ -421,7 +412,7 @@ class MixingController(PlankHandling):
             c += self._jc(dyn).T @ lam_dim
         return c
 
-    def _jc(self, dyn: TickDynamics) -> FloatArray:
+    def _jc(self, dyn: DynamicsState) -> FloatArray:
         if self.board_dof < 0:
             return dyn.jc
         cached = getattr(self, "_jc_cache", None)
@@ -435,7 +426,7 @@ class MixingController(PlankHandling):
         self._jc_cache = (dyn, jc)  # holds dyn, so its id is not reused while cached
         return jc
 
-    def _dynamics_rows(self, dyn: TickDynamics, jc: FloatArray, jdot: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def _dynamics_rows(self, dyn: DynamicsState, jc: FloatArray, jdot: FloatArray) -> tuple[FloatArray, FloatArray]:
         """:func:`dynamics_rows` with the inertia offset and the adapted bias, written
         straight into the rows (S a selection, off-diagonal scale 1: the general
         path is ``InertiaModification.apply`` + ``dynamics_rows``)."""
@@ -465,7 +456,7 @@ class MixingController(PlankHandling):
 
     def build_problem(
         self,
-        dyn: TickDynamics,
+        dyn: DynamicsState,
         state: EstimatedState,
         com_xy: FloatArray,
         com_vel: FloatArray,
@@ -539,10 +530,3 @@ class MixingController(PlankHandling):
         return MixingProblem(
             L, (A, b), (("dynamics", L.nv), ("constraints", L.nc)), rows, (G, h), torque_rows=self._torque_rows
         )
-
-
-def _use_reference_dynamics(controller: MixingController) -> MixingController:
-    """``controller`` with the full :class:`DynamicsState` every tick instead of the
-    lean path (the reference the tests compare the lean path against)."""
-    controller.lean = None
-    return controller

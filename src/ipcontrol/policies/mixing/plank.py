@@ -14,8 +14,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:
+    from ipcontrol.dynamics import DynamicsState
     from ipcontrol.estimation.kinematic import EstimatedState
-    from ipcontrol.policies.mixing.lean_tick import TickDynamics
     from ipcontrol.policies.mixing.options import MixingOptions
     from ipcontrol.policies.mixing.solve import MixingSolution
     from ipcontrol.policies.mixing.subpolicies import MixingTick
@@ -46,7 +46,7 @@ class PlankHandling:
     _stop: float
     _last: MixingSolution | None
 
-    def _jc(self, dyn: TickDynamics) -> FloatArray:
+    def _jc(self, dyn: DynamicsState) -> FloatArray:
         """The constraint Jacobian of this tick, with the plank's end-stop row
         (the controller's)."""
         raise NotImplementedError
@@ -134,7 +134,7 @@ class PlankHandling:
         self._plank_ext += gain * self.plank_inertia * (measured - planned)
         self._plank_ext = float(np.clip(self._plank_ext, -200.0, 200.0))
 
-    def _update_hand(self, state: EstimatedState, dyn: TickDynamics, lam_obs: FloatArray | None) -> None:
+    def _update_hand(self, state: EstimatedState, dyn: DynamicsState, lam_obs: FloatArray | None) -> None:
         """The held-plank detector (``seesaw.hand.detect_nm``): the plank's equation of motion
         with the measured plank acceleration and foot loads leaves the moment of an
         outside agent (and, on a stop, the stop's, so it is judged only off the stops

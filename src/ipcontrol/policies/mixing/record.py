@@ -8,8 +8,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:
+    from ipcontrol.dynamics import DynamicsState
     from ipcontrol.policies.mixing.controller import MixingController
-    from ipcontrol.policies.mixing.lean_tick import TickDynamics
     from ipcontrol.policies.mixing.solve import MixingSolution
 
 FloatArray = NDArray[np.float64]
@@ -46,7 +46,7 @@ INTERNAL_KEYS: tuple[str, ...] = (
 
 
 def record_tick(
-    ctrl: MixingController, dyn: TickDynamics, sol: MixingSolution | None, com_xy: FloatArray, board: float
+    ctrl: MixingController, dyn: DynamicsState, sol: MixingSolution | None, com_xy: FloatArray, board: float
 ) -> None:
     """Write this tick's internals into ``ctrl``'s record (:data:`INTERNAL_KEYS`)."""
     r = ctrl._internals

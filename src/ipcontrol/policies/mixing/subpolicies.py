@@ -18,7 +18,6 @@ from numpy.typing import NDArray
 
 from ipcontrol.dynamics import DynamicsState
 from ipcontrol.errors import InvalidChoice, InvalidValue
-from ipcontrol.policies.mixing.lean_tick import MixingTickState
 from ipcontrol.policies.mixing.problem import ActionRows, Layout
 from ipcontrol.world.world import World
 
@@ -63,7 +62,7 @@ class MixingTick:
             builder (None: read from ``state``; see :meth:`plane`).
     """
 
-    state: DynamicsState | MixingTickState
+    state: DynamicsState
     layout: Layout
     foot_cols: dict[str, slice]
     com_xy: FloatArray
