@@ -6,17 +6,19 @@ pose command and inflation, the modal PD, the minimum-variance gravity QP and th
 output QP (skipped when the unconstrained torques are feasible).  Three
 implementations of the same tick are timed on the same states:
 
-``compiled``   the lean path with its arithmetic in numba kernels (the default when
-               numba is installed);
-``numpy``      the lean path in NumPy/LAPACK calls (``accelerate=False``);
-``reference``  the straightforward computation (``fast=False``: the full
-               ``DynamicsState``, the 18-24-variable gravity QP with equality rows,
-               the (nc x nu) force map and the 34-variable output QP).
+``compiled``   the per-tick path with its arithmetic in numba kernels (the default
+               when numba is installed);
+``numpy``      the same path in NumPy/LAPACK calls (``policy._use_kernels(False)``);
+``reference``  the straightforward computation (``policy._fast = False``:
+               :meth:`BasePosePolicy.torques`, the 18-24-variable gravity QP with
+               equality rows, the (nc x nu) force map and the 34-variable output QP).
 
 States: the stance perturbed by a slow random walk of the joint angles (±0.02 rad
 scale) and random joint rates, so the tick sees fresh inputs and the output QP is
 active on most of them.  Besides the whole tick, its parts are timed separately on the
-same states (fast path: lean dynamics, gravity QP, output QP with its wrench map;
+same states (fast path: the dynamics state's stages, gravity QP, output QP with its
+wrench map -- the state's other quantities are computed on first access, inside the
+parts that read them;
 reference path: ``DynamicsState``, gravity QP, CoP rows, output QP).  The bongo-board
 rows use a fixed command (0.01, inflated once, cached); the "moving" rows (free board)
 set a new command every tick (a seeded random walk within |a| ≤ 0.1, as the cascade's
@@ -90,9 +92,12 @@ def _states(world: World, n: int, seed: int) -> list[EstimatedState]:
 def _policy(world: World, task: str, path: str, options: dict[str, Any]) -> BasePosePolicy:
     extra = {"action_basis": "board_tilt", "command": [0.01]} if task == "bongo" else {}
     opts = BasePolicyOptions.from_dict({**extra, **options})
+    policy = BasePosePolicy(world, opts)
     if path == "reference":
-        return BasePosePolicy(world, opts, fast=False)
-    return BasePosePolicy(world, opts, accelerate=path == "compiled")
+        policy._fast = False
+    elif path == "numpy":
+        policy._use_kernels(False)
+    return policy
 
 
 def _commands(n: int, seed: int) -> np.ndarray:
@@ -114,13 +119,13 @@ def _parts_fast(
             policy.set_command(commands[i : i + 1])
         a = policy.command_at(s.time)
         t0 = time.perf_counter_ns()
-        ls = policy.lean.state(s.qpos, s.qvel, s.time)
+        ls = policy.dynamics.state(s.qpos, s.qvel, s.time)
         t1 = time.perf_counter_ns()
         q_des = policy._desired_joints(a)
         t1b = time.perf_counter_ns()
         err = ls.qpos[policy._aq] - q_des
         vel = ls.qvel[policy._ad]
-        if policy.accelerate:
+        if policy._compiled:
             tau_p, P, z, sel = policy.gravity.solve_lean_compiled(ls)
             t2 = time.perf_counter_ns()
             if qp is not None:
@@ -136,7 +141,7 @@ def _parts_fast(
                     policy._nkp,
                     policy._kd,
                     ls.jc,
-                    ls.mass_solve(ls.jc),
+                    ls.mass_solve_rows(ls.jc),
                     ls.passive,
                     ls.bias,
                     ls.jdot_v,

@@ -22,10 +22,9 @@ Timed per tick, at seeded states near the seesaw stance (plank on its stop) and 
                        from the actuated rows), solved by DAQP -- a stand-in kept beside
                        TSID itself (``benchmarks/bench_tsid.py``, run by ``make bench-tsid``);
 ``solve.*``            the solve alone of each mode, on problems built beforehand;
-``state``              the shared per-tick ``DynamicsState`` (not part of any of the above;
-                       TSID's step includes its equivalent, ``computeAllTerms``);
-``lean_state``         the controller's per-tick dynamics on its fast path
-                       (``MixingDynamics``: the lean MuJoCo stages, CoM Jacobian);
+``state``              the per-tick ``DynamicsState`` with the quantities the mixer reads
+                       (not part of any of the above; TSID's step includes its
+                       equivalent, ``computeAllTerms``);
 ``step.qr``, ``step.qp``  **the whole step** as the controller runs it after the settle
                        phase (the controller's default): the tick's
                        dynamics from (q, v), the problem, the solve -- (q, v) → τ, the
@@ -37,9 +36,7 @@ Timed per tick, at seeded states near the seesaw stance (plank on its stop) and 
                        0.5 m off (the desired CoM far away: on ``stand`` CoP, friction
                        and torque-limit rows bind every tick and ``equality_first``
                        falls back to DAQP, warm-started from the previous tick);
-``step_reference.qr``  the same on the reference path (``_use_reference_dynamics``: the full
-                       ``DynamicsState``, the NumPy KKT solve instead of the compiled
-                       kernel).
+``step_reference.qr``  the same with the NumPy KKT solve instead of the compiled kernel.
 
 With ``--only-step`` only the ``step.*`` entries are timed (also against another
 source tree with the same options API, for back-to-back A/B runs: ``--ab OLD_SRC``
@@ -77,7 +74,6 @@ from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.experiments.machine import machine_info
 from ipcontrol.options import apply_overrides
 from ipcontrol.policies.mixing import MixingController, MixingOptions, QPSolver, solve_qr
-from ipcontrol.policies.mixing.controller import _use_reference_dynamics
 from ipcontrol.policies.mixing.problem import Layout, foot_inequalities
 from ipcontrol.world import World
 
@@ -164,6 +160,12 @@ MODES: dict[str, tuple[str, dict[str, Any]]] = {
 }
 
 
+def _read_tick(d: Any) -> Any:
+    """The quantities of a tick's state that the mixer reads (computed on first access)."""
+    _ = (d.mass_matrix, d.bias, d.passive, d.jc, d.jdot_v, d.com, d.com_vel, d.support_corners, d.support_plane)
+    return d
+
+
 def _whole_steps(world: World, states: list, board: float) -> dict[str, Callable[[int], Any]]:
     """``step.*``: (q, v) → τ as the controller's tick computes it after the settle
     phase (dynamics, problem, solve)."""
@@ -184,12 +186,10 @@ def _whole_steps(world: World, states: list, board: float) -> dict[str, Callable
         if qp_method is not None:
             opts["solve.qp_method"] = qp_method
         ctrl = MixingController(world, apply_overrides(MixingOptions(), opts))
-        if not fast:
-            _use_reference_dynamics(ctrl)
         q0, v0 = states[0]
         ctrl._switch(EstimatedState(0.0, q0, v0, None), ctrl.dynamics.state(q0, v0), board)
         ests = [EstimatedState(1.0, q, v, None) for q, v in states]
-        tick = getattr(ctrl, "lean", None) or ctrl.dynamics
+        tick = ctrl.dynamics
         compiled = getattr(fast_module, "USE_COMPILED", False) and fast
         com_offset = np.array([shift, 0.0])
 
@@ -267,10 +267,7 @@ def bench(task: str, ticks: int, warmup: int, rounds: int = 3, only_step: bool =
         ctrl, dyns[i % len(dyns)], np.array([0.1, 0.0, 0.0]), post[i % len(post)]
     )
     unknowns["tsid_style"] = world.nv + dyns[0].nc
-    steps["state"] = lambda i: ctrl.dynamics.state(*states[i % len(states)])
-    lean = getattr(ctrl, "lean", None)
-    if lean is not None:
-        steps["lean_state"] = lambda i: lean.state(*states[i % len(states)])
+    steps["state"] = lambda i: _read_tick(ctrl.dynamics.state(*states[i % len(states)]))
     steps.update(_whole_steps(world, states, board))
     return _run_rounds(out, steps, unknowns, ticks, warmup, rounds)
 
