@@ -22,10 +22,10 @@ from ipcontrol.dynamics.integrate import project_position as project_position
 from ipcontrol.dynamics.integrate import project_velocity as project_velocity
 from ipcontrol.dynamics.kinematics import StateKinematics as StateKinematics
 from ipcontrol.dynamics.model import DynamicsModel as DynamicsModel
-from ipcontrol.dynamics.state import Baumgarte as Baumgarte
+from ipcontrol.dynamics.records import Baumgarte as Baumgarte
+from ipcontrol.dynamics.records import FootWrench as FootWrench
+from ipcontrol.dynamics.records import InverseSolution as InverseSolution
+from ipcontrol.dynamics.records import KKTSolution as KKTSolution
+from ipcontrol.dynamics.records import StaleStateError as StaleStateError
+from ipcontrol.dynamics.records import convex_hull_2d as convex_hull_2d
 from ipcontrol.dynamics.state import DynamicsState as DynamicsState
-from ipcontrol.dynamics.state import FootWrench as FootWrench
-from ipcontrol.dynamics.state import InverseSolution as InverseSolution
-from ipcontrol.dynamics.state import KKTSolution as KKTSolution
-from ipcontrol.dynamics.state import StaleStateError as StaleStateError
-from ipcontrol.dynamics.state import convex_hull_2d as convex_hull_2d
