@@ -85,6 +85,7 @@ class _Views(NamedTuple):
     qpos: FloatArray
     qvel: FloatArray
     qfrc_bias: FloatArray
+    qfrc_passive: FloatArray
     site_xpos: FloatArray
     site_xmat: FloatArray  # (nsite, 3, 3)
     subtree_com: FloatArray
@@ -170,10 +171,11 @@ class DynamicsModel:
             or np.any(m.body_gravcomp != 0)
         )
         self._tick = 0
-        self._spare = mujoco.MjData(m)
-        self._spare_tick = -1
         self._view_cache: list[_Views] = []
         self._own = self._views(self.data)
+        self._spare = self._views(mujoco.MjData(m))
+        self._spare_tick = -1
+        self._shared: _Views | None = None  # the estimator's data, last used
 
     # ------------------------------------------------------------------ ticks
     def state_from(self, data: mujoco.MjData) -> DynamicsState:
@@ -211,13 +213,14 @@ class DynamicsModel:
         self._tick += 1
         time = float(time)
         if kinematics is not None and self._lean_stages and kinematics.matches(self.model, q, v):
-            d = kinematics.data
-            self._remaining_stages(d, self._views(d).qfrc_bias)
-            return DynamicsState(self, time, q, v, self._tick, d, kinematics)
-        d = self.data
-        d.time = time
+            views = self._shared
+            if views is None or views.data is not kinematics.data:
+                views = self._shared = self._views(kinematics.data)
+            self._remaining_stages(views.data, views.qfrc_bias)
+            return DynamicsState(self, time, q, v, self._tick, views, kinematics)
+        self.data.time = time
         self._stages(self._own, q, v)
-        return DynamicsState(self, time, q, v, self._tick, d)
+        return DynamicsState(self, time, q, v, self._tick, self._own)
 
     def _stages(self, views: _Views, q: FloatArray, v: FloatArray) -> None:
         """Write ``(q, v)`` into ``views.data`` and run the stages there."""
@@ -244,16 +247,16 @@ class DynamicsModel:
         mujoco.mj_passive(m, d)
         mujoco.mj_rne(m, d, 0, qfrc_bias)
 
-    def _restage(self, state: DynamicsState) -> mujoco.MjData:
-        """The spare ``MjData`` with the stages at ``state``'s ``(q, v)`` (for a state
-        read after a later tick)."""
-        d = self._spare
+    def _restage(self, state: DynamicsState) -> _Views:
+        """The spare ``MjData`` (its views) with the stages at ``state``'s ``(q, v)``
+        (for a state read after a later tick)."""
+        views = self._spare
         if self._spare_tick != state.tick:
             self._spare_tick = -1
-            d.time = state.time
-            self._stages(self._views(d), state.qpos, state.qvel)
+            views.data.time = state.time
+            self._stages(views, state.qpos, state.qvel)
             self._spare_tick = state.tick
-        return d
+        return views
 
     def _views(self, d: mujoco.MjData) -> _Views:
         for views in self._view_cache:
@@ -283,7 +286,16 @@ class DynamicsModel:
             if sup != 0
         ]
         views = _Views(
-            d, d.qpos, d.qvel, d.qfrc_bias, d.site_xpos, d.site_xmat.reshape(-1, 3, 3), d.subtree_com, sole, support
+            d,
+            d.qpos,
+            d.qvel,
+            d.qfrc_bias,
+            d.qfrc_passive,
+            d.site_xpos,
+            d.site_xmat.reshape(-1, 3, 3),
+            d.subtree_com,
+            sole,
+            support,
         )
         if len(self._view_cache) >= 4:  # the own data, the spare and the estimators' data
             del self._view_cache[2]
@@ -297,9 +309,9 @@ class DynamicsModel:
             cv = state.constraints
             J, jdot_v = cv.jacobian, cv.jdot_v
         else:
-            d = state._mj()
-            views = self._views(d)
-            m, v = self.model, state.qvel
+            views = state._v()
+            d = views.data
+            m, v = self.model, views.qvel  # the state's qvel (writable: numba's fast argument path)
             jac, jacdot = mujoco.mj_jac, mujoco.mj_jacDot
             for body, p, jp, jr, dp, dr in views.sole_calls:
                 jac(m, d, jp, jr, p, body)

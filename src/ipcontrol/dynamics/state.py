@@ -39,8 +39,8 @@ tick), and :attr:`DynamicsState.constraints`, :meth:`ConstraintSet.evaluate
 from __future__ import annotations
 
 import math
-from functools import cached_property
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, Generic, TypeVar, overload
 
 import mujoco
 import numpy as np
@@ -60,7 +60,7 @@ from ipcontrol.errors import InvalidValue, SimulationError
 
 if TYPE_CHECKING:
     from ipcontrol.dynamics.kinematics import StateKinematics
-    from ipcontrol.dynamics.model import DynamicsModel
+    from ipcontrol.dynamics.model import DynamicsModel, _Views
 
 FloatArray = NDArray[np.float64]
 
@@ -73,6 +73,33 @@ __all__ = [
     "StaleStateError",
     "convex_hull_2d",
 ]
+
+_T = TypeVar("_T")
+
+
+class _lazy(Generic[_T]):  # noqa: N801 - used as a decorator, like cached_property
+    """A quantity computed on first access and kept in the instance's ``__dict__``
+    (``functools.cached_property`` without its lock: a state belongs to one tick of
+    one controller)."""
+
+    def __init__(self, fn: Callable[[Any], _T]) -> None:
+        self.fn = fn
+        self.name = fn.__name__
+        self.__doc__ = fn.__doc__
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    @overload
+    def __get__(self, obj: None, cls: type | None = None) -> _lazy[_T]: ...
+    @overload
+    def __get__(self, obj: object, cls: type | None = None) -> _T: ...
+    def __get__(self, obj: object | None, cls: type | None = None) -> _T | _lazy[_T]:
+        if obj is None:
+            return self
+        value = obj.__dict__[self.name] = self.fn(obj)
+        return value
+
 
 _F64 = np.dtype(np.float64)
 
@@ -129,7 +156,7 @@ class DynamicsState:
         qpos: FloatArray,
         qvel: FloatArray,
         tick: int,
-        data: mujoco.MjData,
+        views: _Views,
         kinematics: StateKinematics | None = None,
     ) -> None:
         self.model = model
@@ -137,7 +164,7 @@ class DynamicsState:
         self.qpos = qpos
         self.qvel = qvel
         self.tick = tick
-        self._data = data
+        self._views = views
         self._kinematics = kinematics
         self._stamp = None if kinematics is None else kinematics.stamp
         self.actuation = model.actuation
@@ -151,14 +178,14 @@ class DynamicsState:
         return f"DynamicsState(time={self.time!r}, tick={self.tick}, nv={self.nv}, nc={self.nc})"
 
     # ------------------------------------------------------------------ the tick's MjData
-    def _mj(self) -> mujoco.MjData:
-        """An ``MjData`` whose position and velocity stages are this state's: the
+    def _v(self) -> _Views:
+        """The views of an ``MjData`` whose position and velocity stages are this state's: the
         tick's own while no later tick has been computed (and, on the estimator's
         shared kinematics, while those are unchanged), else the model's spare data
         with the stages rerun at this state's ``(q, v)``."""
         model = self.model
         if model._tick == self.tick and (self._kinematics is None or self._kinematics.stamp is self._stamp):
-            return self._data
+            return self._views
         return model._restage(self)
 
     def is_current(self) -> bool:
@@ -174,30 +201,50 @@ class DynamicsState:
         factor, ``qfrc_bias`` and ``qfrc_passive`` (the tick's own while
         :meth:`is_current`), for consumers that reuse them (e.g. feature
         evaluation).  Read-only for consumers; valid until the next tick."""
-        return self._mj()
+        return self._v().data
 
     # ------------------------------------------------------------------ stages
-    @cached_property
+    def _stage_outputs(self) -> None:
+        """M, c, f_passive and the sole frames: read out of the stages together, on
+        the first access of any of them (every controller reads them all)."""
+        views = self._v()
+        M = np.empty(self.model._mshape)
+        mujoco.mj_fullM(self.model.model, views.data, M)
+        sites = self.model._sites
+        bias = views.qfrc_bias.copy()
+        passive = views.qfrc_passive.copy()
+        pos = views.site_xpos.take(sites, 0)
+        mat = views.site_xmat.take(sites, 0)
+        M.setflags(write=False)
+        bias.setflags(write=False)
+        passive.setflags(write=False)
+        pos.setflags(write=False)
+        mat.setflags(write=False)
+        d = self.__dict__
+        d["mass_matrix"], d["bias"], d["passive"], d["sole_positions"], d["sole_frames"] = M, bias, passive, pos, mat
+
+    @_lazy
     def mass_matrix(self) -> FloatArray:
         """M (nv x nv) [kg, kg·m, kg·m²], armature included (``mj_fullM``)."""
-        M = np.empty(self.model._mshape)
-        mujoco.mj_fullM(self.model.model, self._mj(), M)
-        return _frozen(M)
+        self._stage_outputs()
+        return self.__dict__["mass_matrix"]  # type: ignore[no-any-return]
 
-    @cached_property
+    @_lazy
     def bias(self) -> FloatArray:
         """c = ``qfrc_bias`` (nv,): Coriolis, centrifugal and gravity forces [N, N·m]."""
-        return _frozen(self._mj().qfrc_bias.copy())
+        self._stage_outputs()
+        return self.__dict__["bias"]  # type: ignore[no-any-return]
 
-    @cached_property
+    @_lazy
     def passive(self) -> FloatArray:
         """``qfrc_passive`` (nv,): joint damping forces [N, N·m]."""
-        return _frozen(self._mj().qfrc_passive.copy())
+        self._stage_outputs()
+        return self.__dict__["passive"]  # type: ignore[no-any-return]
 
     def mass_solve_rows(self, rows: FloatArray) -> FloatArray:
         """``M⁻¹ x`` for each row ``x`` of ``rows`` (k x nv, or one vector (nv,)) with
         MuJoCo's sparse factorization of M (``mj_solveM``): ``(M⁻¹ rowsᵀ)ᵀ``."""
-        d = self._mj()
+        d = self._v().data
         if rows.ndim == 2 and rows.dtype is _F64 and rows.flags.c_contiguous:
             out = np.empty(rows.shape)
             mujoco.mj_solveM(self.model.model, d, out, rows)
@@ -208,50 +255,52 @@ class DynamicsState:
         return out
 
     # ------------------------------------------------------------------ constraints
-    @cached_property
+    @_lazy
     def jc(self) -> FloatArray:
         """``Jc`` (nc x nv), rows as :attr:`constraint_names` (written straight from
         ``mj_jac``; the same values as ``constraints.jacobian``)."""
         self.model._rows(self)
         return self.__dict__["jc"]  # type: ignore[no-any-return]
 
-    @cached_property
+    @_lazy
     def jdot_v(self) -> FloatArray:
         """``J̇c·v`` (nc,) [m/s², rad/s²] (from ``mj_jacDot``; equal to
         ``constraints.jdot_v`` to rounding)."""
         self.model._rows(self)
         return self.__dict__["jdot_v"]  # type: ignore[no-any-return]
 
-    @cached_property
+    @_lazy
     def constraints(self) -> ConstraintValues:
         """``Jc``, ``J̇c·v``, residual and row names by :meth:`ConstraintSet.evaluate
         <ipcontrol.dynamics.constraints.ConstraintSet.evaluate>` (the KKT solves use it)."""
-        return self.model.constraints.evaluate(self.model.model, self._mj())
+        return self.model.constraints.evaluate(self.model.model, self._v().data)
 
     # ------------------------------------------------------------------ soles and support
-    @cached_property
+    @_lazy
     def sole_positions(self) -> FloatArray:
         """Sole site positions, ``(2, 3)``, left then right [m]."""
-        return _frozen(self.model._views(self._mj()).site_xpos.take(self.model._sites, 0))
+        self._stage_outputs()
+        return self.__dict__["sole_positions"]  # type: ignore[no-any-return]
 
-    @cached_property
+    @_lazy
     def sole_frames(self) -> FloatArray:
         """Sole frames, ``(2, 3, 3)``, left then right (columns: sole x, y, z in world)."""
-        return _frozen(self.model._views(self._mj()).site_xmat.take(self.model._sites, 0))
+        self._stage_outputs()
+        return self.__dict__["sole_frames"]  # type: ignore[no-any-return]
 
-    @cached_property
+    @_lazy
     def sole_pos(self) -> dict[str, FloatArray]:
         """Sole site positions [m] (side → (3,))."""
         p = self.sole_positions
         return {"left": p[0], "right": p[1]}
 
-    @cached_property
+    @_lazy
     def sole_mat(self) -> dict[str, FloatArray]:
         """Sole frames (side → 3x3, columns = sole x, y, z in world)."""
         R = self.sole_frames
         return {"left": R[0], "right": R[1]}
 
-    @cached_property
+    @_lazy
     def support_corners(self) -> FloatArray:
         """Corners of the two sole rectangles (8 x 3) [m], left first, each foot
         counter-clockwise seen from above the sole: ``p + R [cx, cy, 0]``."""
@@ -259,7 +308,7 @@ class DynamicsState:
         corners += self.sole_positions[:, None, :]
         return _frozen(corners.reshape(8, 3))
 
-    @cached_property
+    @_lazy
     def support_plane(self) -> tuple[FloatArray, FloatArray]:
         """A point [m] and unit normal of the plane of the soles (their mean)."""
         sp, sm = self.sole_positions, self.sole_frames
@@ -275,28 +324,28 @@ class DynamicsState:
         return convex_hull_2d(self.support_corners[:, :2])
 
     # ------------------------------------------------------------------ centre of mass, momentum
-    @cached_property
+    @_lazy
     def com(self) -> FloatArray:
         """Humanoid (pelvis subtree) centre of mass [m]."""
-        return _frozen(self.model._views(self._mj()).subtree_com[self.model.pelvis].copy())
+        return _frozen(self._v().subtree_com[self.model.pelvis].copy())
 
-    @cached_property
+    @_lazy
     def com_jacobian(self) -> FloatArray:
         """d com / d v (3 x nv) [m per unit of v]."""
         jac = np.zeros((3, self.nv))
-        mujoco.mj_jacSubtreeCom(self.model.model, self._mj(), jac, self.model.pelvis)
+        mujoco.mj_jacSubtreeCom(self.model.model, self._v().data, jac, self.model.pelvis)
         return _frozen(jac)
 
-    @cached_property
+    @_lazy
     def com_vel(self) -> FloatArray:
         """Velocity of :attr:`com` [m/s]."""
         return _frozen(self.com_jacobian @ self.qvel)
 
-    @cached_property
+    @_lazy
     def com_jdot_v(self) -> FloatArray:
         """``J̇_com·v`` (3,) [m/s²]: the CoM acceleration is ``com_jacobian @ q̈ +
         com_jdot_v`` (one ``mj_jacDot`` per humanoid body)."""
-        m, d = self.model.model, self._mj()
+        m, d = self.model.model, self._v().data
         jdot = np.zeros((3, m.nv))
         out = np.zeros(3)
         qvel = self.qvel
@@ -305,49 +354,49 @@ class DynamicsState:
             out += m.body_mass[b] * (jdot @ qvel)
         return _frozen(out / self.humanoid_mass)
 
-    @cached_property
+    @_lazy
     def system_com(self) -> FloatArray:
         """Centre of mass of everything that moves (robot and props) [m]."""
-        return _ro(self.model._views(self._mj()).subtree_com[0])
+        return _ro(self._v().subtree_com[0])
 
-    @cached_property
+    @_lazy
     def system_com_jacobian(self) -> FloatArray:
         """Jacobian of :attr:`system_com` (3 x nv)."""
         jac = np.zeros((3, self.nv))
-        mujoco.mj_jacSubtreeCom(self.model.model, self._mj(), jac, 0)
+        mujoco.mj_jacSubtreeCom(self.model.model, self._v().data, jac, 0)
         return _frozen(jac)
 
-    @cached_property
+    @_lazy
     def system_com_vel(self) -> FloatArray:
         """Velocity of :attr:`system_com` [m/s]."""
         return _frozen(self.system_com_jacobian @ self.qvel)
 
-    @cached_property
+    @_lazy
     def momentum_matrix(self) -> FloatArray:
         """Centroidal momentum matrix of the humanoid (6 x nv): rows 0-2 give its
         linear momentum [kg·m/s] (``m·J_com``), rows 3-5 its angular momentum about
         its centre of mass [kg·m²/s] (``mj_angmomMat``), both with world-frame axes."""
         A = np.empty((6, self.nv))
         A[:3] = self.humanoid_mass * self.com_jacobian
-        mujoco.mj_angmomMat(self.model.model, self._mj(), A[3:], self.model.pelvis)
+        mujoco.mj_angmomMat(self.model.model, self._v().data, A[3:], self.model.pelvis)
         return _frozen(A)
 
-    @cached_property
+    @_lazy
     def momentum(self) -> FloatArray:
         """``momentum_matrix @ qvel`` (6,)."""
         return _frozen(self.momentum_matrix @ self.qvel)
 
-    @cached_property
+    @_lazy
     def kinetic_energy(self) -> float:
         """½ vᵀ M v [J]."""
         return 0.5 * float(self.qvel @ self.mass_matrix @ self.qvel)
 
-    @cached_property
+    @_lazy
     def potential_energy(self) -> float:
         """Gravitational potential energy, -Σ mᵢ g·xᵢ [J]."""
         model = self.model
         b = model._moving_bodies
-        xipos = self._mj().xipos
+        xipos = self._v().data.xipos
         return -float(np.sum(model.model.body_mass[b] * (xipos[b] @ self.gravity)))
 
     # ------------------------------------------------------------------ shapes
@@ -406,22 +455,22 @@ class DynamicsState:
         )
 
     # ------------------------------------------------------------------ KKT system
-    @cached_property
+    @_lazy
     def _mass_cho(self) -> tuple[FloatArray, bool]:
         return scipy.linalg.cho_factor(self.mass_matrix, lower=True, check_finite=False)  # type: ignore[no-any-return]
 
-    @cached_property
+    @_lazy
     def _minv_jt(self) -> FloatArray:
         """M⁻¹ Jcᵀ (nv x nc)."""
         return scipy.linalg.cho_solve(self._mass_cho, self.constraints.jacobian.T, check_finite=False)  # type: ignore[no-any-return]
 
-    @cached_property
+    @_lazy
     def constraint_inverse_inertia(self) -> FloatArray:
         """``Jc M⁻¹ Jcᵀ`` (nc x nc): the inverse inertia seen by the constraints."""
         A = self.constraints.jacobian @ self._minv_jt
         return 0.5 * (A + A.T)  # type: ignore[no-any-return]
 
-    @cached_property
+    @_lazy
     def _delassus_cho(self) -> tuple[FloatArray, bool]:
         try:
             return scipy.linalg.cho_factor(self.constraint_inverse_inertia, lower=True, check_finite=False)  # type: ignore[no-any-return]
@@ -488,7 +537,7 @@ class DynamicsState:
             raise InvalidValue(f"expected qacc ({self.nv},) and lam ({self.nc},), got {qacc.shape}, {lam.shape}")
         return self.mass_matrix @ qacc + self.bias - self.passive - self.constraints.jacobian.T @ lam  # type: ignore[no-any-return]
 
-    @cached_property
+    @_lazy
     def _inverse_basis(self) -> tuple[FloatArray, FloatArray]:
         A = np.hstack([self.actuation, self.constraints.jacobian.T])
         return A, scipy.linalg.null_space(A)

@@ -460,6 +460,8 @@ class BasePosePolicy:
             self._nkp = -self.gains.kp
             self._kd = np.ascontiguousarray(self.gains.kd)
             self._gains_for = self.gains
+        # the state's quantities first, while its MuJoCo data is fresh in the cache
+        Yt = ls.mass_solve_rows(ls.jc)
         q_des = self._desired_joints(a)
         self._q_des = q_des
         ad = self._ad
@@ -469,13 +471,12 @@ class BasePosePolicy:
         corr = self._zeros_nu if corr_model is None else corr_model.predict(ls.qpos[corr_model.qpos_index])
         qp = self.qp
         if qp is None or not isinstance(self._aq, slice):
-            return self._torques_compiled_steps(ls, q_des, corr)
+            return self._torques_compiled_steps(ls, q_des, corr, Yt)
         grav = self.gravity
         gws = grav.compiled_workspace(ls)
         starts, H, g, A, b, tau_p, P, z, selector = gws
         na = ad.stop - ad.start
         viol, OH, P6, A6, tau_d, omega, w0, w_d = self._output_buffers(na)
-        Yt = ls.mass_solve_rows(ls.jc)
         u_disp = self._zeros_0 if self._u_disp is None else self._u_disp
         g_ok, done, ee, gg, excess, six, ok, vv, vmax, pdisp = _kernels.base_tick_into(
             ls.mass_matrix,
@@ -538,7 +539,7 @@ class BasePosePolicy:
         return self._finish_compiled(ls, qp, ok, gg, tau_d, omega, w0, w_d, viol, excess, six, OH, P6, A6, vv, vmax)
 
     def _torques_compiled_steps(
-        self, ls: DynamicsState, q_des: FloatArray, corr: FloatArray
+        self, ls: DynamicsState, q_des: FloatArray, corr: FloatArray, Yt: FloatArray
     ) -> tuple[FloatArray, OutputQPResult | None]:
         """:meth:`_torques_compiled` in separate calls (gravity, then the output
         preparation): without the output QP, or with non-contiguous joints."""
@@ -558,9 +559,7 @@ class BasePosePolicy:
         na = ad.stop - ad.start
         viol, OH, P6, A6, tau_d, omega, w0, w_d = self._output_buffers(na)
         bufs = (tau_d, omega, w0, w_d, viol, OH, P6, A6)
-        gg, excess, six, ok, vv, vmax = self._output_prep_into(
-            ls, qp, tau_p, P, z, corr, err, vel, ls.mass_solve_rows(ls.jc), selector, bufs
-        )
+        gg, excess, six, ok, vv, vmax = self._output_prep_into(ls, qp, tau_p, P, z, corr, err, vel, Yt, selector, bufs)
         return self._finish_compiled(ls, qp, ok, gg, tau_d, omega, w0, w_d, viol, excess, six, OH, P6, A6, vv, vmax)
 
     def _output_prep_into(
