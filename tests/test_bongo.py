@@ -1,6 +1,6 @@
 """The bongo-board controller ``rhc`` (thesis §4.6, §6.2.1, §6.3): the humanoid
 balances on the free bongo-board (ideal plant), with its task model rebuilt after a
-gain change; the reference pose; options, CLI flags and the mass-error scope."""
+gain change; the reference pose; options and the mass-error scope."""
 
 from __future__ import annotations
 
@@ -10,19 +10,19 @@ from typing import Any
 import numpy as np
 import pytest
 
-from ipcontrol import cli
-from ipcontrol.cascade.bongo import BongoOptions, BongoRHCController, balanced_reference
 from ipcontrol.dynamics import DynamicsModel
-from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.errors import InvalidChoice
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.models import FeatureMap, resolve_features
 from ipcontrol.models.cache import ModelCache
 from ipcontrol.models.reduce import Inflation
+from ipcontrol.options import InvalidOption, from_dict, to_dict
 from ipcontrol.policies.base import ControllerContext
 from ipcontrol.sim.config import TrialConfig
 from ipcontrol.sim.runner import build_worlds, model_error_rng, model_world_for, run_trial
 from ipcontrol.systems import PlantSystem
 from ipcontrol.systems.base import SystemState
+from ipcontrol.tasks.bongo import BongoController, BongoOptions, balanced_reference
 from ipcontrol.world import World
 
 
@@ -48,31 +48,41 @@ def test_balanced_reference_puts_the_com_over_the_roller_close_to_the_stance() -
 
 
 def test_options_are_checked_with_the_valid_choices() -> None:
-    with pytest.raises(InvalidChoice, match="horizon"):
-        BongoOptions.from_dict({"horizn": 12})
-    with pytest.raises(InvalidChoice, match="linear, relinearize, library"):
-        BongoOptions(model="lwr").validate()
-    with pytest.raises(InvalidChoice, match="com_bias, com_bias_input, none"):
-        BongoOptions(observer="kalman").validate()
-    with pytest.raises(InvalidValue, match="observer_input_noise"):
-        BongoOptions(observer_input_noise=0.0).validate()
-    with pytest.raises(InvalidChoice, match="fixed-body, free-body, two-link"):
-        BongoOptions(reduced_model="tiny").validate()
-    with pytest.raises(InvalidValue, match="node_dt"):
-        BongoOptions(node_dt=-0.2).validate()
+    cases = [
+        ({"rhc": {"horizn": 12}}, "rhc.horizn", "horizon"),
+        ({"task_model": {"kind": "lwr"}}, "task_model.kind", "linear, relinearize, library"),
+        ({"observer": {"kind": "kalman"}}, "observer.kind", "com_bias_input, com_bias, none"),
+        ({"observer": {"input_noise": 0.0}}, "observer.input_noise", "> 0"),
+        ({"task_model": {"reduced_model": "tiny"}}, "task_model.reduced_model", "fixed-body, free-body, two-link"),
+        ({"rhc": {"node_dt": -0.2}}, "rhc.node_dt", "> 0"),
+        ({"task_model": {"task_state": "full", "kind": "library"}}, "task_model.kind", "needs kind 'linear'"),
+        ({"base": {"command": {"action_basis": "none"}, "gains": {"Kp": 0}}}, "base.gains.Kp", "> 0"),
+        ({"base": {"command": {"action_basis": "board_tilt+com_shift"}}}, "base.command.action_basis", "leave it"),
+        ({"scenarios": 2}, "scenarios", "valid keys here: rhc, task_model, observer, damper, base"),
+    ]
+    for data, key, fragment in cases:
+        with pytest.raises(InvalidOption, match=fragment) as err:
+            from_dict(BongoOptions, data)
+        assert err.value.key == key
+
+
+def test_resolved_options_round_trip_through_plain_data() -> None:
+    opts = from_dict(BongoOptions, {"rhc": {"horizon": 15}, "base": {"gains": {"Kp": 12.5}}})
+    assert from_dict(BongoOptions, to_dict(opts)) == opts
+    assert opts.rhc.horizon == 15 and opts.base.gains.Kp == 12.5 and opts.rhc.node_dt == 0.2
 
 
 def test_gain_scales_map_to_stiffness_and_damping() -> None:
-    b = BongoOptions(gain_scale_kp=2.0, gain_scale_kd=0.5).base_options(None)
-    assert b.Kp == pytest.approx(20.0)
+    b = BongoOptions().with_gain_scale(2.0, 0.5).base_options(None)
+    assert b.gains.Kp == pytest.approx(20.0)
     # modal damping is Ks·2√(k m): damping ×0.5 with stiffness ×2 means Ks × 0.5/√2
-    assert b.Ks == pytest.approx(0.5 / math.sqrt(2.0))
-    assert b.action_basis == "board_tilt"
+    assert b.gains.Ks == pytest.approx(0.5 / math.sqrt(2.0))
+    assert b.command.action_basis == "board_tilt"
 
 
-def _balance(seed: int, duration: float = 10.0, **options: object) -> dict[str, Any]:
+def _balance(seed: int, duration: float = 10.0, options: dict[str, Any] | None = None) -> dict[str, Any]:
     cfg = TrialConfig(
-        task="bongo", plant="ideal", controller="rhc", duration_s=duration, seed=seed, controller_options=dict(options)
+        task="bongo", plant="ideal", controller="rhc", duration_s=duration, seed=seed, controller_options=options or {}
     )
     return run_trial(cfg).summary
 
@@ -90,15 +100,16 @@ def test_balances_on_the_bongo_board_for_10_s(seed: int) -> None:
 @pytest.mark.slow
 def test_a_gain_change_rebuilds_the_task_model_and_still_balances() -> None:
     world = World.load("bongo", "ideal")
-    c = BongoRHCController(world)
+    c = BongoController(world)
     before = c.model
     events = c.set_gain_scale(2.0, 1.0)
     top = len(c.cascade.levels) - 1  # the task level (above the roller damper, which asks for no model)
     assert [(e.level, e.event) for e in events] == [(top, "build")]
     assert 0 < events[0].build_s < 10
     assert c.model is not before and not np.allclose(c.model.B, before.B, rtol=0.02)
-    assert c.cascade.base.options.Kp == pytest.approx(2.0 * 10.0)
-    s = _balance(3, 10.0, gain_scale_kp=2.0)
+    assert c.cascade.base.options.gains.Kp == pytest.approx(2.0 * 10.0)
+    assert c.options.base.gains.Ks == pytest.approx(1.0 / math.sqrt(2.0))
+    s = _balance(3, 10.0, {"base": {"gains": to_dict(c.options.base.gains)}})
     assert s["balanced"], s
 
 
@@ -118,70 +129,10 @@ def test_mass_error_scope_models_leaves_the_running_model_exact() -> None:
         base.replace(mass_error_scope="plant").validate()
 
 
-@pytest.mark.parametrize(
-    ("argv", "fragment"),
-    [
-        (["run", "bongo", "--gain-scale", "kp=2"], "need --controller rhc"),
-        (["run", "bongo", "--controller", "rhc", "--model", "lwr"], "invalid choice"),
-        (["run", "bongo", "--controller", "rhc", "--gain-scale", "kp=-1"], "positive"),
-        (["run", "bongo", "--controller", "rhc", "--gain-scale", "ki=2"], "kp=X,kd=Y"),
-        (["run", "bongo", "--controller", "rhc", "--horizon", "0"], "horizon"),
-    ],
-)
-def test_cli_flags_reject_bad_input_in_one_line(
-    capsys: pytest.CaptureFixture[str], tmp_path: object, argv: list[str], fragment: str
-) -> None:
-    calls: list[object] = []
-    assert cli.main([*argv, "--out", str(tmp_path)], run_trial=lambda *a, **k: calls.append(a)) == 2  # type: ignore[arg-type, func-returns-value]
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and fragment in err, err
-    assert calls == []
-
-
-def test_cli_flags_fill_the_controller_options(tmp_path: object) -> None:
-    seen: list[TrialConfig] = []
-
-    def fake(config: TrialConfig, *, progress: bool = False) -> object:
-        seen.append(config)
-        raise SystemExit(0)
-
-    argv = [
-        "run",
-        "bongo",
-        "--controller",
-        "rhc",
-        "--gain-scale",
-        "kp=2,kd=0.5",
-        "--horizon",
-        "15",
-        "--node-dt",
-        "0.25",
-        "--reduced-model",
-        "free-body",
-        "--mass-error",
-        "0.1",
-        "--mass-error-scope",
-        "controller",
-        "--out",
-        str(tmp_path),
-    ]
-    with pytest.raises(SystemExit):
-        cli.main(argv, run_trial=fake)  # type: ignore[arg-type]
-    opts = seen[0].controller_options
-    assert opts == {
-        "gain_scale_kp": 2.0,
-        "gain_scale_kd": 0.5,
-        "horizon": 15,
-        "node_dt": 0.25,
-        "reduced_model": "free-body",
-    }
-    assert seen[0].mass_error_scope == "controller"
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["relinearize", "library"])
 def test_nonlinear_task_models_run_control_ticks_with_finite_torques(kind: str) -> None:
-    """``--model relinearize|library``: the SQP over the node-model callable runs in the
+    """``task_model.kind=relinearize|library``: the SQP over the node-model callable runs in the
     control loop; from a state 4 cm off the reference (outside the reference cell, in
     the library's span) the relinearization builds a model and the plan differs from the
     single linear model's."""
@@ -190,8 +141,9 @@ def test_nonlinear_task_models_run_control_ticks_with_finite_torques(kind: str) 
     # coarse cells and one SQP iteration keep the relinearizations (≈ 1 s each) few; the
     # current default costs (the daqp exit -5 they once met here came from physically
     # meaningless far cells, now rejected: tests/test_bongo_models.py)
-    c = BongoRHCController(world, BongoOptions(model=kind, relinearize_cell=1.0, sqp_iterations=1), cache=cache)
-    lin = BongoRHCController(world, BongoOptions(), cache=cache)
+    opts = from_dict(BongoOptions, {"task_model": {"kind": kind, "relinearize_cell": 1.0}, "rhc": {"sqp_iterations": 1}})
+    c = BongoController(world, opts, cache=cache)
+    lin = BongoController(world, BongoOptions(), cache=cache)
     assert not c.task.solver.is_linear and lin.task.solver.is_linear
     if kind == "library":
         assert len(c.nonlinear) == 5 and c.nonlinear_stats.builds == 4
@@ -216,12 +168,12 @@ def test_nonlinear_task_models_run_control_ticks_with_finite_torques(kind: str) 
 
 
 def test_input_disturbance_observer_runs_in_the_controller_and_shifts_the_plan() -> None:
-    """``observer="com_bias_input"``: the task policy's observer carries the input
+    """``observer.kind=com_bias_input`` (the default): the task policy's observer carries the input
     disturbance, the RHC is handed its estimate (``action_offset``) and the trace gets
     ``ctrl.input_disturbance``; with a known estimate the planned command is the
     disturbance-corrected one (``u = v − d̂``, the same model)."""
     world = World.load("bongo", "ideal")
-    c = BongoRHCController(world, BongoOptions(observer="com_bias_input"))
+    c = BongoController(world, BongoOptions())
     assert c.task.observer.n_input == 1
     state = EstimatedState(0.0, np.array(balanced_reference(world)), np.zeros(world.nv), None)
     for k in range(5):

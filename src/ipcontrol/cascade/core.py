@@ -12,11 +12,19 @@ builds the policy on a world (the cascade builds it twice: the instance that run
 in the control loop, on the controller's model, and the instance closed inside
 the model-building System, on the model-building world -- they differ only where
 the mass errors of ``--mass-error-scope models`` say so), and the
-:class:`ModelSpec` of the model it asks for.  Models come from a
-:class:`~ipcontrol.models.ModelCache` keyed by content hash: after
-:meth:`Cascade.replace` of level ``i``, the models of levels ``<= i`` are cache
-hits and exactly those above ``i`` are rebuilt; every build is logged (logger
-``ipcontrol.cascade``) and timed (:attr:`Cascade.builds`).
+:class:`ModelSpec` of the model it asks for.
+
+The cascade builds every model of every level, whatever its kind, and only from the
+loop beneath that level as the cascade closes it (:class:`LoopBeneath`,
+:meth:`Cascade.loop_beneath`): the single linear reduced model (``kind="linear"``,
+from a :class:`~ipcontrol.models.ModelCache` keyed by content hash), or any other
+model a level's :attr:`ModelSpec.build` makes of that loop (relinearized cells, a
+model library, a full-state linearization).  After :meth:`Cascade.replace` of level
+``i`` the models of levels ``<= i`` are kept and every model above ``i`` is built
+again from the new loop; a model can therefore never describe a loop other than the
+one beneath its level.  Every request is logged (logger ``ipcontrol.cascade``) and
+timed (:attr:`Cascade.builds`); :meth:`Cascade.provenance` lists, per level with a
+model, its kind, its content hash and the hash of the loop it was built from.
 
 Policy internal state (``internal_state()``/``set_internal_state()``) is part of the
 closed loop's :class:`~ipcontrol.systems.SystemState` (Fig. 4.5), so the models above
@@ -39,9 +47,9 @@ import numpy as np
 
 from ipcontrol.errors import InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
-from ipcontrol.models.actions import resolve_actions
+from ipcontrol.models.actions import ActionBasis, resolve_actions
 from ipcontrol.models.cache import ModelCache
-from ipcontrol.models.features import Feature, resolve_features
+from ipcontrol.models.features import Feature, FeatureMap, resolve_features
 from ipcontrol.models.reduce import ReducedModel
 from ipcontrol.systems import ClosedLoop, PlantSystem
 from ipcontrol.systems.base import SystemState
@@ -49,9 +57,14 @@ from ipcontrol.world.world import World
 
 LOG = logging.getLogger("ipcontrol.cascade")
 
-PolicyFactory = Callable[[World, ReducedModel | None], Any]
-"""``make(world, model)``: a policy built on ``world`` from the model of the loop
-beneath it (None for the base level)."""
+PolicyFactory = Callable[[World, Any], Any]
+"""``make(world, model)``: a policy built on ``world`` from the model its level asked
+for (a :class:`~ipcontrol.models.ReducedModel` for ``kind="linear"``, what
+:attr:`ModelSpec.build` returned otherwise; None for a level without a model)."""
+
+ModelBuilder = Callable[["LoopBeneath"], Any]
+"""``build(loop)``: a level's model made of the loop beneath it.  The object returned
+needs a ``fingerprint`` (a string, or a method returning one): its content hash."""
 
 
 @dataclass(frozen=True)
@@ -66,6 +79,11 @@ class ModelSpec:
         interval: model time step [s].
         reference_qpos: full reference pose (None: the loop's reference state).
         eps, eps_action: finite-difference offsets of the reduction.
+        kind: a name for the kind of model (provenance, logs): ``"linear"`` (the
+            single reduced model, built when ``build`` is None) or any other, e.g.
+            ``"relinearize"``, ``"library"``, ``"full_state"``.
+        build: the builder of a model other than the single linear one
+            (:data:`ModelBuilder`); it is handed the loop beneath, nothing else.
     """
 
     features: tuple[str | Feature, ...]
@@ -74,12 +92,79 @@ class ModelSpec:
     reference_qpos: tuple[float, ...] | None = None
     eps: float = 1e-3
     eps_action: float = 1e-3
+    kind: str = "linear"
+    build: ModelBuilder | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.interval) and self.interval > 0):
             raise InvalidValue(f"model interval must be a positive number of seconds, got {self.interval!r}")
         if not self.features:
             raise InvalidValue("a model needs at least one feature")
+        if self.build is None and self.kind != "linear":
+            raise InvalidValue(
+                f"a model of kind {self.kind!r} needs a builder (ModelSpec.build); only 'linear' has one"
+            )
+
+
+@dataclass(frozen=True)
+class LoopBeneath:
+    """The model-building closed loop beneath a level, as a :data:`ModelBuilder` gets it.
+
+    Attributes:
+        level: the index of the level the model is for.
+        system: plant closed by fresh instances of every level below, on the
+            model-building world.
+        world: the model-building world.
+        features: the spec's features resolved on ``world``.
+        actions: the spec's actions on the loop's input.
+        x_ref: the linearization state (the projected ``reference_qpos``; None: the
+            loop's reference state).
+        spec: the level's :class:`ModelSpec`.
+        cache: the cascade's model cache.
+    """
+
+    level: int
+    system: PlantSystem | ClosedLoop
+    world: World
+    features: tuple[Feature, ...]
+    actions: ActionBasis
+    x_ref: SystemState | None
+    spec: ModelSpec
+    cache: ModelCache
+
+    def fingerprint(self) -> str:
+        """The loop's content hash (its world, every policy's configuration)."""
+        return self.system.fingerprint()
+
+    def feature_map(self) -> FeatureMap:
+        """The spec's features as a :class:`~ipcontrol.models.FeatureMap` on the world."""
+        return FeatureMap(self.world, list(self.features))
+
+    def reference(self) -> SystemState:
+        """``x_ref``, or the loop's reference state."""
+        return self.system.reference_state() if self.x_ref is None else self.x_ref
+
+    def linear(self) -> ReducedModel:
+        """The single linear reduced model of this loop (from the cache)."""
+        s = self.spec
+        return self.cache.get(
+            self.system,
+            self.features,
+            self.actions,
+            x_ref=self.x_ref,
+            interval=s.interval,
+            eps=s.eps,
+            eps_action=s.eps_action,
+        )
+
+
+def model_fingerprint(model: Any) -> str:
+    """The content hash of a level's model (``model.fingerprint``, a string or a method)."""
+    fp = getattr(model, "fingerprint", None)
+    fp = fp() if callable(fp) else fp
+    if not isinstance(fp, str):
+        raise InvalidValue(f"a level's model needs a fingerprint (its content hash); {type(model).__name__} has none")
+    return fp
 
 
 @dataclass(frozen=True)
@@ -107,14 +192,16 @@ class Level:
 
 @dataclass(frozen=True)
 class BuildEvent:
-    """A model of a level requested from the cache.
+    """A model of a level requested.
 
     Attributes:
         level: index of the level that receives the model.
         name: its name.
-        event: ``"build"`` or ``"hit"``.
+        event: ``"build"`` or ``"hit"`` (a linear model served by the cache).
         build_s: wall time of the request [s].
         key: the model's content hash.
+        kind: the model's kind (:attr:`ModelSpec.kind`).
+        loop_key: the content hash of the loop it was built from.
     """
 
     level: int
@@ -122,6 +209,8 @@ class BuildEvent:
     event: str
     build_s: float
     key: str
+    kind: str = "linear"
+    loop_key: str = ""
 
 
 @dataclass
@@ -136,6 +225,12 @@ class Cascade:
         cache: the model cache (shared between cascades to reuse models).
         control_dt: control period of the model-building closed loops [s].
 
+    Attributes:
+        policies: the running policy of each level.
+        models: the model of each level (None where it has none).
+        loop_keys: the content hash of the loop each level's model was built from.
+        builds: every model request, in order (:class:`BuildEvent`).
+
     Raises:
         InvalidValue: a level above 0 without a ModelSpec, or fewer than one level.
     """
@@ -146,7 +241,8 @@ class Cascade:
     cache: ModelCache = field(default_factory=ModelCache)
     control_dt: float = 0.001
     policies: list[Any] = field(init=False, default_factory=list)
-    models: list[ReducedModel | None] = field(init=False, default_factory=list)
+    models: list[Any] = field(init=False, default_factory=list)
+    loop_keys: list[str | None] = field(init=False, default_factory=list)
     builds: list[BuildEvent] = field(init=False, default_factory=list)
 
     def __post_init__(self) -> None:
@@ -154,34 +250,56 @@ class Cascade:
         if not self.levels:
             raise InvalidValue("a cascade needs at least one level (the base policy)")
         for i, lv in enumerate(self.levels):
-            if i > 0 and lv.model is None and lv.needs_model:
-                raise InvalidValue(f"level {i} ({lv.name!r}) needs a ModelSpec: it plans with the loop beneath it")
+            self._check_level(i, lv)
         if self.model_world is None:
             self.model_world = self.world.instance()
-        self._build_from(0)
+        self._build_from(0, ())
+
+    @staticmethod
+    def _check_level(i: int, lv: Level) -> None:
+        if i > 0 and lv.model is None and lv.needs_model:
+            raise InvalidValue(f"level {i} ({lv.name!r}) needs a ModelSpec: it plans with the loop beneath it")
 
     # ------------------------------------------------------------------ building
-    def _build_from(self, first: int) -> None:
-        """(Re)build the policies from level ``first`` up and request their models."""
+    def loop_beneath(self, i: int) -> PlantSystem | ClosedLoop:
+        """The model-building System of the levels below ``i``: the plant on the
+        model world closed by fresh instances of levels ``0 .. i-1`` (each built on
+        its level's current model).  Every model of level ``i`` is built of it."""
+        if not 0 <= i < len(self.levels):
+            raise InvalidValue(f"level index must be in [0, {len(self.levels) - 1}], got {i}")
         assert self.model_world is not None
-        del self.policies[first:], self.models[first:]
         system: PlantSystem | ClosedLoop = PlantSystem(self.model_world, self.control_dt)
-        # the model-building closed loop of the levels below ``first`` (fresh policy instances)
-        for i, lv in enumerate(self.levels):
-            model = self.models[i] if i < first else self._model_for(i, system)
-            if i >= first:
-                self.models.append(model)
-                self.policies.append(lv.make(self.world, model))
-            if i + 1 < len(self.levels):
-                system = ClosedLoop(system, lv.make(self.model_world, model))
+        for j in range(i):
+            system = ClosedLoop(system, self.levels[j].make(self.model_world, self.models[j]))
+        return system
 
-    def _model_for(self, i: int, system: PlantSystem | ClosedLoop) -> ReducedModel | None:
+    def _build_from(self, first: int, keep: Sequence[ModelSpec | None]) -> None:
+        """(Re)build the policies from level ``first`` up and their models; the model
+        of level ``first`` is kept when its spec is one of ``keep`` (the loop beneath
+        it is unchanged), every model above it is built again."""
+        del self.policies[first:]
+        old_model = self.models[first] if first < len(self.models) else None
+        old_key = self.loop_keys[first] if first < len(self.loop_keys) else None
+        del self.models[first:], self.loop_keys[first:]
+        for i in range(first, len(self.levels)):
+            lv = self.levels[i]
+            if i == first and old_key is not None and any(lv.model is k for k in keep):
+                model, key = old_model, old_key  # the same spec on the same loop beneath
+            else:
+                model, key = self._model_for(i)
+            self.models.append(model)
+            self.loop_keys.append(key)
+            self.policies.append(lv.make(self.world, model))
+
+    def _model_for(self, i: int) -> tuple[Any, str | None]:
+        """The model level ``i`` asks for, built of the loop beneath it, and that loop's hash."""
         lv = self.levels[i]
         spec = lv.model
         if spec is None:
-            return None
+            return None, None
         assert self.model_world is not None
-        feats = resolve_features(self.model_world, list(spec.features))
+        system = self.loop_beneath(i)
+        feats = tuple(resolve_features(self.model_world, list(spec.features)))
         acts = resolve_actions(self.model_world, list(spec.actions), system.input_kind, system.input_size)
         x_ref = None
         if spec.reference_qpos is not None:
@@ -189,31 +307,56 @@ class Cascade:
             x_ref = system.project(
                 SystemState(np.array(spec.reference_qpos), np.zeros(self.model_world.nv), ref.internal)
             )
+        loop = LoopBeneath(i, system, self.model_world, feats, acts, x_ref, spec, self.cache)
+        loop_key = loop.fingerprint()
         n_before = len(self.cache.log)
         t0 = time.perf_counter()
-        model = self.cache.get(
-            system, feats, acts, x_ref=x_ref, interval=spec.interval, eps=spec.eps, eps_action=spec.eps_action
-        )
+        model = loop.linear() if spec.build is None else spec.build(loop)
         dt = time.perf_counter() - t0
-        rec = self.cache.log[n_before] if len(self.cache.log) > n_before else None
-        event = rec.event if rec is not None else "hit"
-        self.builds.append(BuildEvent(i, lv.name, event, dt, model.fingerprint))
+        key = model_fingerprint(model)
+        rec = self.cache.log[n_before] if spec.build is None and len(self.cache.log) > n_before else None
+        event = "build" if spec.build is not None else (rec.event if rec is not None else "hit")
+        self.builds.append(BuildEvent(i, lv.name, event, dt, key, spec.kind, loop_key))
         if event == "build":
-            LOG.info("level %d (%s): built the model of %s in %.3f s", i, lv.name, system.name, dt)
-        return model
+            LOG.info("level %d (%s): built the %s model of %s in %.3f s", i, lv.name, spec.kind, system.name, dt)
+        return model, loop_key
 
-    def replace(self, index: int, level: Level) -> list[BuildEvent]:
-        """Replace level ``index`` (e.g. re-tuned base-policy gains) and rebuild the
-        levels above it; returns the model requests this made (builds above
-        ``index`` -- the models at and below it are unchanged)."""
+    def replace(self, index: int, *levels: Level) -> list[BuildEvent]:
+        """Replace level ``index`` (e.g. re-tuned base-policy gains) -- or, given several,
+        the levels from ``index`` on -- and rebuild every level above ``index``
+        (policies and models, whatever their kind); the models at and below
+        ``index`` are kept (a replaced level keeps its model when its spec object is
+        the one it had).  Returns the model requests this made."""
         if not 0 <= index < len(self.levels):
             raise InvalidValue(f"level index must be in [0, {len(self.levels) - 1}], got {index}")
-        if index > 0 and level.model is None and level.needs_model:
-            raise InvalidValue(f"level {index} ({level.name!r}) needs a ModelSpec")
+        if not levels:
+            raise InvalidValue("replace needs at least one level")
+        for j, lv in enumerate(levels):
+            self._check_level(index + j, lv)
         n = len(self.builds)
-        self.levels[index] = level  # type: ignore[index]
-        self._build_from(index)
+        keep = (self.levels[index].model,)
+        self.levels = [*self.levels[:index], *levels]
+        self._build_from(index, keep)
         return self.builds[n:]
+
+    def provenance(self) -> list[dict[str, Any]]:
+        """One record per level with a model: ``{"level", "name", "kind",
+        "fingerprint", "loop_fingerprint"}`` (the model's content hash and that of
+        the loop beneath it that it was built from)."""
+        out = []
+        for i, (lv, model, key) in enumerate(zip(self.levels, self.models, self.loop_keys, strict=True)):
+            if lv.model is None or model is None:
+                continue
+            out.append(
+                {
+                    "level": i,
+                    "name": lv.name,
+                    "kind": lv.model.kind,
+                    "fingerprint": model_fingerprint(model),
+                    "loop_fingerprint": str(key),
+                }
+            )
+        return out
 
     # ------------------------------------------------------------------ running
     @property

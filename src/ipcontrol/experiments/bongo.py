@@ -5,29 +5,25 @@ Items (data-producing functions; plots are separate):
 ``a``  Fig. 6.4: 10 s with a 50 N, 0.2 s lateral push on the roller at t = 2 s and a
        1 cm offset in the estimated CoM (seeds 0-2), the offset alone (seeds 0-2), a
        -1 cm offset with the push, the push alone, and the push + 1 cm without the
-       offset-free observer (``observer=none``).
+       offset-free observer (``observer.kind=none``).
 ``b``  Fig. 6.5: the base policy's stiffness and damping each doubled and halved
        (4 runs); the task model is rebuilt by the cascade, nothing else changes.
 ``c``  Fig. 6.6: 20 trials, every link mass perturbed by a seeded uniform factor within
        ±25 %, seen by the model building only (``mass_error_scope="models"``), then
        the same 20 seeds with the whole controller's model perturbed, with the CoM-bias
-       observer alone (``observer=com_bias``), then both again with the default
-       input-disturbance observer (``observer=com_bias_input``; ideal plant only).
-       ``c --design NAME [--seeds tune|trials]``: one candidate design
-       (:data:`C_DESIGNS`) in both scopes with the default observer, on the
-       independent tuning draws 200-219 or on the trial seeds 100-119
-       (``bongo_c_<plant>_<design>_<seeds>.json``).
-       ``a|b|d --design NAME``: the item with that design's options on every run
-       (``bongo_<item>_<plant>_<design>.json``); ``a [--design NAME] --seeds tune``: the
-       push runs (push + 1 cm, push alone, push - 1 cm) on the tuning seeds 10-12, on
-       which a design's push response is judged (``..._tune.json``).
+       observer alone (``observer.kind=com_bias``), then both again with the default
+       input-disturbance observer (``com_bias_input``; ideal plant only).
+       ``c --design default|two_level [--seeds trials|tune|tune2] [--scope S]``: the
+       defaults or the thesis's two-level cascade (no roller damper, :data:`DESIGNS`) in
+       both scopes (or one) with the default observer, on the trial seeds 100-119 or the
+       independent draws 200-219 / 220-239 (``bongo_c_<plant>_<design>_<seeds>.json``).
 ``d``  Table 3.1: each of the three reduced models (fixed-body, free-body, two-link).
 ``e``  items a-d on the ``contact`` plant (c with 5 seeds per scope to bound run time),
-       with the contact plant's default ``board_state="auto"`` (the board angle in the
-       fixed-body task model).
-``f``  the task-model variants (``model`` = linear, relinearize, library; §4.10, §3.6.2):
-       nominal and push + 1 cm offset, seeds 0-2, with the RHC solve time per tick and
-       the relinearization's cell builds and rejected cells.
+       with the contact plant's default ``task_model.board_state="auto"`` (the board
+       angle in the fixed-body task model).
+``f``  the task-model variants (``task_model.kind`` = linear, relinearize, library;
+       §4.10, §3.6.2): nominal and push + 1 cm offset, seeds 0-2, with the RHC solve
+       time per tick and the relinearization's cell builds and rejected cells.
 
 ``g``  the model-building rollouts themselves: for each base-policy gain scale of item
        ``b`` and each task feature, the closed loop (plant + base policy) from the
@@ -35,30 +31,21 @@ Items (data-producing functions; plots are separate):
        direction, over one node: peak speed and base-policy fallbacks -- where a task
        model comes out broken, whether its rollouts were (``bongo_g_<plant>.json``).
 
-``m``  the direction in link-mass space that moves the task model's roller column: over
-       the tuning draws 200-239 (never the trial seeds), the relative column error
-       ``ε = (A_plant − A_model)[com_rel_roller.x_rate, roller.x] / A[...]`` of each
-       draw's task model, regressed (ridge) on its mass factors − 1
-       (``bongo_mass_direction_<plant>.json``; ``model_mass_bias`` in docs/rhc.md).
-
-``r``  the linear robustness screen of the two-level cascade's task policy (no simulation;
-       items ``g``, ``m`` and ``r`` were written for the two-level cascade, the defaults
-       before session 6, and pin ``roller_damping=0``): for mass-error
-       draws (tuning seeds 200-239, on which designs are chosen, validation seeds
-       240-299, and the §6.3 trial seeds 100-119) the task model built on the
-       perturbed model world, the RHC and observer designed on it, closed around the
-       nominal task model (:func:`ipcontrol.policies.rhc.robustness.closed_loop_spectrum`):
-       the growth rate of the dominant mode per seed, for each design of
-       :data:`SCREEN_DESIGNS`.
+``r``  the linear robustness screen of the two-level cascade's task policy (no
+       simulation): for mass-error draws (tuning seeds 200-239, validation seeds
+       240-299, and the §6.3 trial seeds 100-119) the task model built on the perturbed
+       model world, the RHC and observer designed on it, closed around the nominal task
+       model (:func:`ipcontrol.policies.rhc.robustness.closed_loop_spectrum`): the growth
+       rate of the dominant mode per seed (``bongo_r_<plant>.json``).
 
 ``w``  the roller-column window of the linear screen (no simulation): the nominal task
        model's ``roller.x`` entries in the CoM-relative rows scaled by ``f`` (0.80-1.20),
        the RHC and observer designed on it, closed around the nominal model; per design
-       of :data:`WINDOW_DESIGNS`, the range of ``f`` with a decaying loop (growth < 0 and
-       < −0.1/s).  The mass draws' failures sit where the model's column is ≳ 8 % too
-       large (``f`` ≳ 1.08) (``bongo_w_<plant>.json``, ``docs/figures/bongo_w_<plant>.png``).
+       of :data:`WINDOW_DESIGNS` (the two-level cascade, with the exact state, and the
+       defaults), the range of ``f`` with a decaying loop (growth < 0 and < −0.1/s)
+       (``bongo_w_<plant>.json``, ``docs/figures/bongo_w_<plant>.png``).
 
-Run ``python -m ipcontrol.experiments.bongo a|b|c|d|e|f|r|w [--plant ideal] [--jobs 2]``;
+Run ``python -m ipcontrol.experiments.bongo a|b|c|d|e|f|g|r|w [--plant ideal] [--jobs 2]``;
 results go to ``benchmarks/results/bongo_<item>_<plant>.json`` and figures to
 ``docs/figures/bongo_<item>_<plant>.png``.
 """
@@ -80,7 +67,7 @@ from ipcontrol.errors import InvalidChoice
 from ipcontrol.experiments.io import save_figure
 from ipcontrol.sim.config import Push, TrialConfig
 
-ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e", "f", "g", "m", "r", "w")
+ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e", "f", "g", "r", "w")
 MODEL_KINDS: tuple[str, ...] = ("linear", "relinearize", "library")
 PUSH = Push("roller", 50.0, 2.0, 0.2)
 GAIN_SCALES: tuple[tuple[str, float, float], ...] = (
@@ -91,85 +78,34 @@ GAIN_SCALES: tuple[tuple[str, float, float], ...] = (
 )
 MC_SEEDS: tuple[int, ...] = tuple(range(100, 120))
 TUNE_SEEDS: tuple[int, ...] = tuple(range(200, 220))
-"""Independent mass-error draws on which designs are chosen (never the trial seeds)."""
+"""Independent mass-error draws (never the trial seeds)."""
 TUNE2_SEEDS: tuple[int, ...] = tuple(range(220, 240))
-"""Further independent draws (the linear screen's second half of its tuning seeds)."""
+"""Further independent draws."""
 C_SEED_SETS: dict[str, tuple[int, ...]] = {"trials": MC_SEEDS, "tune": TUNE_SEEDS, "tune2": TUNE2_SEEDS}
-_TWO_LEVEL: dict[str, Any] = {"roller_damping": 0.0}
-"""The thesis's two-level cascade (no roller damper): every design before session 6 was
-measured on it, and pins it so that it reproduces its committed results."""
-C_DESIGNS: dict[str, dict[str, Any]] = {
-    "default": {},  # the current defaults (with the roller damper since session 6; before: two_level)
-    "roller1cm": {**_TWO_LEVEL, "roller_scale": 0.01},
-    "roller1cm_decay1": {**_TWO_LEVEL, "roller_scale": 0.01, "decay": 1.0},
-    "roller1cm_bias3": {**_TWO_LEVEL, "roller_scale": 0.01, "observer_bias_noise": 0.003},
-    "bias3": {**_TWO_LEVEL, "observer_bias_noise": 0.003},
-    "robust_observer": {
-        **_TWO_LEVEL,
-        "roller_scale": 0.01,
-        "observer_process_scale": 0.5,
-        "observer_bias_noise": 0.003,
-    },
-    "no_observer": {**_TWO_LEVEL, "observer": "none"},
-    "scenario6_open": {**_TWO_LEVEL, "scenarios": 6, "scenario_seed": 0, "scenario_feedback": "open"},
-    "scenario6": {**_TWO_LEVEL, "scenarios": 6, "scenario_seed": 0},
-    "scenario6_10pct": {**_TWO_LEVEL, "scenarios": 6, "scenario_seed": 0, "scenario_mass_error": 0.1},
-    "adapt_column": {**_TWO_LEVEL, "adapt_roller_column": True, "adapt_prior": 1e-3, "adapt_forgetting": 1.0},
-    # the defaults before session 4 (no roller-column adaptation; then adapt_prior 1e-4, forgetting 0.98)
-    "fixed_model": {**_TWO_LEVEL, "adapt_roller_column": False},
-    # session 4: the adaptation with the disturbance gate (a push is left out of the fit)
-    "adapt_gated": {**_TWO_LEVEL, "adapt_roller_column": "auto", "adapt_gate": 5.0},
-    # ... with one node held off after a rejected one and a constant residual in the fit
-    "adapt_robust": {
-        **_TWO_LEVEL,
-        "adapt_roller_column": "auto",
-        "adapt_gate": 5.0,
-        "adapt_holdoff": 1,
-        "adapt_intercept": True,
-    },
-    # session 4: the task model's masses shifted so that its column error moves by +0.04
-    "mass_bias4": {
-        **_TWO_LEVEL,
-        "model_mass_bias": 0.04,
-        "model_mass_direction": "benchmarks/results/bongo_mass_direction_ideal.json",
-    },
-    # session 4: a two-scenario plan over the task model shifted by ε = ±0.08 along its mass direction
-    "scenario_eps8": {
-        **_TWO_LEVEL,
-        "scenarios": 2,
-        "scenario_epsilon": 0.08,
-        "model_mass_direction": "benchmarks/results/bongo_mass_direction_ideal.json",
-    },
-    # session 5: nodes at 0.1 s (17 nodes, 1.7 s): the screen's roller-column window widens
-    "node01": {**_TWO_LEVEL, "node_dt": 0.1, "horizon": 17},
-    # session 5: the other reduced models of Table 3.1 (the thesis's controller uses fixed-body)
-    "free_body": {**_TWO_LEVEL, "reduced_model": "free-body"},
-    "two_link": {**_TWO_LEVEL, "reduced_model": "two-link"},
-    # session 5: the fixed-body features plus the board angle (the contact plant's default)
-    "board_state": {**_TWO_LEVEL, "board_state": "on"},
-    # ... with a second bias state on the board angle
-    "board_bias": {**_TWO_LEVEL, "board_state": "on", "observer_board_bias": True},
-    # ... held off for 2 s (10 nodes) after a rejected node: the push's swing left out
-    "adapt_quiet": {
-        **_TWO_LEVEL,
-        "adapt_roller_column": "auto",
-        "adapt_gate": 5.0,
-        "adapt_holdoff": 10,
-        "adapt_intercept": True,
-    },
-    # session 6: a rate damper on the roller between the task and the base policy (3 levels)
-    "damper1": {"roller_damping": 1.0},
-    "damper15": {"roller_damping": 1.5},
-    "damper05": {"roller_damping": 0.5},
-    # the thesis's two-level cascade (no damper): the defaults before session 6
-    "two_level": {"roller_damping": 0.0},
-}
-"""Candidate designs for item ``c`` (``--design NAME``: controller options on top of the
-defaults), chosen by the screen on independent draws (docs/rhc.md)."""
+TWO_LEVEL: dict[str, Any] = {"damper": {"gain": 0.0}}
+"""The thesis's two-level cascade: no roller damper between the task and the base policy."""
+DESIGNS: dict[str, dict[str, Any]] = {"default": {}, "two_level": TWO_LEVEL}
+"""Item ``c --design``: controller options on top of the defaults."""
 A_SEEDS: tuple[int, ...] = (0, 1, 2)
-A_TUNE_SEEDS: tuple[int, ...] = (10, 11, 12)
-"""Item ``a --seeds tune``: independent noise seeds on which a design's push response is
-judged (push + 1 cm, push alone, push − 1 cm each; never the trial seeds 0-2)."""
+
+
+def gain_scale_options(kp: float, kd: float) -> dict[str, Any]:
+    """The ``rhc`` options with the base policy's stiffness ×kp and damping ×kd
+    (:meth:`~ipcontrol.policies.base_pose.GainOptions.scaled`)."""
+    from ipcontrol.policies.base_pose import GainOptions
+
+    g = GainOptions().scaled(kp, kd)
+    return {"base": {"gains": {"Kp": g.Kp, "Ks": g.Ks}}}
+
+
+def merge_options(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    """Nested controller options ``base`` with ``extra`` on top (groups merged)."""
+    out = dict(base)
+    for key, value in extra.items():
+        out[key] = (
+            merge_options(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+        )
+    return out
 
 
 def config(plant: str = "ideal", seed: int = 0, duration_s: float = 10.0, **changes: Any) -> TrialConfig:
@@ -188,35 +124,26 @@ def config(plant: str = "ideal", seed: int = 0, duration_s: float = 10.0, **chan
 
 def with_options(cfg: TrialConfig, options: dict[str, Any]) -> TrialConfig:
     """``cfg`` with ``options`` on top of its controller options (a run's own options,
-    e.g. ``observer=none``, are kept where the design does not name them)."""
+    e.g. ``observer.kind=none``, are kept where the design does not name them)."""
     import dataclasses
 
-    return dataclasses.replace(cfg, controller_options={**dict(cfg.controller_options or {}), **options})
+    return dataclasses.replace(cfg, controller_options=merge_options(dict(cfg.controller_options or {}), options))
 
 
 def design_configs(
     design: str, seed_set: str = "trials", plant: str = "ideal", scopes: Sequence[str] = ("models", "controller")
 ) -> list[tuple[str, TrialConfig]]:
-    """Item ``c`` for one candidate design (:data:`C_DESIGNS`) on one seed set
+    """Item ``c`` for one design (:data:`DESIGNS`) on one seed set
     (:data:`C_SEED_SETS`): both scopes (or ``scopes``), 20 seeds each."""
-    if design not in C_DESIGNS:
-        raise InvalidChoice("item c design", design, tuple(C_DESIGNS))
+    if design not in DESIGNS:
+        raise InvalidChoice("item c design", design, tuple(DESIGNS))
     if seed_set not in C_SEED_SETS:
         raise InvalidChoice("item c seed set", seed_set, tuple(C_SEED_SETS))
-    opts = C_DESIGNS[design]
+    opts = DESIGNS[design]
     return [
         (f"{scope} seed {s}", config(plant, s, mass_error=0.25, mass_error_scope=scope, controller_options=dict(opts)))
         for scope in scopes
         for s in C_SEED_SETS[seed_set]
-    ]
-
-
-def push_tuning_configs(plant: str = "ideal") -> list[tuple[str, TrialConfig]]:
-    """Item ``a --seeds tune`` (:data:`A_TUNE_SEEDS`)."""
-    return [
-        (f"push 50 N + {off * 100:g} cm CoM offset, seed {s}", config(plant, s, pushes=(PUSH,), com_offset_m=off))
-        for s in A_TUNE_SEEDS
-        for off in (0.01, 0.0, -0.01)
     ]
 
 
@@ -229,7 +156,7 @@ def item_configs(item: str, plant: str = "ideal") -> list[tuple[str, TrialConfig
             out.append((f"1 cm CoM offset only, seed {s}", config(plant, s, com_offset_m=0.01)))
         out.append(("push 50 N + -1 cm CoM offset, seed 0", config(plant, 0, pushes=(PUSH,), com_offset_m=-0.01)))
         out.append(("push 50 N only, seed 0", config(plant, 0, pushes=(PUSH,))))
-        none = {"observer": "none"}
+        none = {"observer": {"kind": "none"}}
         out.append(
             (
                 "push 50 N + 1 cm, no observer, seed 0",
@@ -240,17 +167,17 @@ def item_configs(item: str, plant: str = "ideal") -> list[tuple[str, TrialConfig
     if item == "b":
         out = [("nominal", config(plant, 0))]
         for label, kp, kd in GAIN_SCALES:
-            out.append((label, config(plant, 0, controller_options={"gain_scale_kp": kp, "gain_scale_kd": kd})))
+            out.append((label, config(plant, 0, controller_options=gain_scale_options(kp, kd))))
         return out
     if item == "c":
         seeds = MC_SEEDS if plant == "ideal" else MC_SEEDS[:5]
         out = []
-        bias = {"observer": "com_bias"}  # the CoM-bias observer alone (the default until the input state)
+        bias = {"observer": {"kind": "com_bias"}}  # the CoM-bias observer alone
         for scope in ("models", "controller"):
             for s in seeds:
                 cfg = config(plant, s, mass_error=0.25, mass_error_scope=scope, controller_options=bias)
                 out.append((f"{scope} seed {s}", cfg))
-        inp = {"observer": "com_bias_input"}  # the default
+        inp = {"observer": {"kind": "com_bias_input"}}  # the default
         for scope in ("models", "controller") if plant == "ideal" else ():
             for s in seeds:
                 cfg = config(plant, s, mass_error=0.25, mass_error_scope=scope, controller_options=inp)
@@ -258,13 +185,13 @@ def item_configs(item: str, plant: str = "ideal") -> list[tuple[str, TrialConfig
         return out
     if item == "d":
         return [
-            (m, config(plant, 0, controller_options={"reduced_model": m}))
+            (m, config(plant, 0, controller_options={"task_model": {"reduced_model": m}}))
             for m in ("fixed-body", "free-body", "two-link")
         ]
     if item == "f":
         out = []
         for kind in MODEL_KINDS:
-            opts = {"model": kind}
+            opts = {"task_model": {"kind": kind}}
             for s in A_SEEDS:
                 out.append((f"{kind}, nominal, seed {s}", config(plant, s, controller_options=opts)))
                 push = config(plant, s, pushes=(PUSH,), com_offset_m=0.01, controller_options=opts)
@@ -280,18 +207,9 @@ SCREEN_SEEDS: dict[str, tuple[int, ...]] = {
 }
 """Item ``r``: designs are chosen on ``tuning``, checked on ``validation`` (both
 independent of the §6.3 trial seeds) and reported on ``trials``."""
-SCREEN_DESIGNS: dict[str, dict[str, Any]] = {
-    "previous (action weight 400, roller scale 5 cm)": {**_TWO_LEVEL, "action_weight": 400.0, "roller_scale": 0.05},
-    "session 2 (action weight 25, roller scale 2 cm)": {**_TWO_LEVEL, "roller_scale": 0.02},
-    # (the screen closes the loop with the observer: designs without one are left out; it
-    # was written for the two-level cascade, whose models it builds: the damper designs
-    # are screened by item w)
-    **{
-        f"design {k}": v
-        for k, v in C_DESIGNS.items()
-        if k not in ("default", "two_level") and "observer" not in v and v.get("roller_damping") == 0.0
-    },
-}
+SCREEN_DESIGNS: dict[str, dict[str, Any]] = {"two-level cascade (defaults, damper.gain=0)": TWO_LEVEL}
+"""Item ``r``: the designs screened (controller options on top of the defaults); the
+screen builds the two-level cascade's models and closes the loop with the observer."""
 
 
 SCREEN_MARGIN = -0.1
@@ -299,28 +217,43 @@ SCREEN_MARGIN = -0.1
 seed that failed in the simulation (either scope) grew faster than this, not all > 0."""
 
 
+def _options(changes: dict[str, Any] | None = None) -> Any:
+    from ipcontrol.options import from_dict
+    from ipcontrol.tasks.bongo import BongoOptions
+
+    return from_dict(BongoOptions, changes or {})
+
+
+def _mass_world(world: Any, seed: int, scope: str, mass_error: float = 0.25) -> Any:
+    """An instance of ``world`` with the mass errors :func:`run_trial` draws for ``seed``."""
+    from ipcontrol.sim.runner import _mass_factors, model_error_rng
+
+    cfg = config(world.plant, seed, mass_error=mass_error, mass_error_scope=scope)
+    w = world.instance()
+    w.scale_masses(_mass_factors(cfg, w, model_error_rng(cfg)))
+    return w
+
+
 def controller_scope_plant(world: Any, seed: int, options: Any = None, mass_error: float = 0.25) -> Any:
     """The reduced model of the *true* loop beneath the task policy in the controller
-    scope of ``seed``: the plant ``world`` closed by the base policy built on the
-    mass-perturbed world (about that world's balanced reference), with the features as
-    the controller evaluates them (on the perturbed world: its CoM estimate)."""
-    from ipcontrol.cascade import bongo as cb
+    scope of ``seed``: the plant ``world`` closed by the levels beneath the task policy
+    built on the mass-perturbed world (about that world's balanced reference), with the
+    features as the controller evaluates them (on the perturbed world: its CoM estimate)."""
     from ipcontrol.models.actions import resolve_actions
     from ipcontrol.models.features import Feature, FeatureMap, resolve_features
     from ipcontrol.models.reduce import reduce
     from ipcontrol.policies.base_pose.policy import BasePosePolicy
-    from ipcontrol.sim.runner import _mass_factors, model_error_rng
-    from ipcontrol.systems import PlantSystem
+    from ipcontrol.systems import ClosedLoop, PlantSystem
     from ipcontrol.systems.base import SystemState
+    from ipcontrol.tasks.bongo import balanced_reference, roller_damper, task_features
 
-    opts = options or cb.BongoOptions()
-    cfg = config(world.plant, seed, mass_error=mass_error, mass_error_scope="controller")
-    wc = world.instance()
-    wc.scale_masses(_mass_factors(cfg, wc, model_error_rng(cfg)))
-    ref = cb.balanced_reference(wc)
-    system = cb.task_loop(PlantSystem(world, 0.001), BasePosePolicy(wc, opts.base_options(ref)), opts)
-    names: list[Any] = [cb.REDUCED_MODELS[opts.reduced_model], *cb.task_pose_features(wc, opts, ref)]
-    estimated = FeatureMap(wc, resolve_features(wc, names))
+    opts = options or _options()
+    wc = _mass_world(world, seed, "controller", mass_error)
+    ref = balanced_reference(wc)
+    system: Any = ClosedLoop(PlantSystem(world, 0.001), BasePosePolicy(wc, opts.base_options(ref)))
+    damper = roller_damper(world, opts)
+    system = system if damper is None else ClosedLoop(system, damper)
+    estimated = FeatureMap(wc, resolve_features(wc, list(task_features(wc, opts, ref))))
 
     def on_controller_model(i: int) -> Any:
         return lambda ctx: float(estimated(SystemState(np.array(ctx.data.qpos), np.array(ctx.data.qvel)))[i])
@@ -331,59 +264,23 @@ def controller_scope_plant(world: Any, seed: int, options: Any = None, mass_erro
     ]
     acts = resolve_actions(world, list(opts.actions), system.input_kind, system.input_size)
     x_ref = system.project(SystemState(np.array(ref), np.zeros(world.nv), system.reference_state().internal))
-    return reduce(system, feats, acts, x_ref, interval=opts.node_dt, workers=1)
-
-
-def mass_direction(plant: str = "ideal", ridge: float = 1e-3) -> dict[str, Any]:
-    """Item ``m`` (module docstring)."""
-    from ipcontrol.cascade import bongo as cb
-    from ipcontrol.sim.runner import _mass_factors, model_error_rng
-    from ipcontrol.world import World
-
-    world = World.load("bongo", plant)
-    opts = cb.BongoOptions(adapt_roller_column=False, roller_damping=0.0)  # the two-level cascade
-    nominal = cb.BongoRHCController(world, opts)
-    A0 = nominal.model.A
-    row = nominal.model.features.index("com_rel_roller.x_rate")
-    col = nominal.model.features.index("roller.x")
-    X, eps = [], []
-    for s in SCREEN_SEEDS["tuning"]:
-        cfg = config(plant, s, mass_error=0.25, mass_error_scope="models")
-        mw = world.instance()
-        f = _mass_factors(cfg, mw, model_error_rng(cfg))
-        mw.scale_masses(f)
-        m = cb.BongoRHCController(world, opts, model_world=mw, cache=nominal.cache).model
-        X.append(f - 1.0)
-        eps.append(float((A0[row, col] - m.A[row, col]) / A0[row, col]))
-    Xa, e = np.array(X), np.array(eps)
-    beta = np.linalg.solve(Xa.T @ Xa + ridge * np.eye(Xa.shape[1]), Xa.T @ e)
-    fit = Xa @ beta
-    names = [world.model.body(i).name for i in range(world.model.nbody)]
-    return {
-        "item": "m",
-        "plant": plant,
-        "seeds": list(SCREEN_SEEDS["tuning"]),
-        "ridge": ridge,
-        "epsilon": dict(zip(map(str, SCREEN_SEEDS["tuning"]), eps, strict=True)),
-        "r2": float(1.0 - np.sum((e - fit) ** 2) / np.sum((e - e.mean()) ** 2)),
-        "direction": {n: float(b) for n, b in zip(names, beta, strict=True)},
-    }
+    return reduce(system, feats, acts, x_ref, interval=opts.rhc.node_dt, workers=1)
 
 
 def rollout_check(plant: str = "ideal", eps: float = 1e-3) -> dict[str, Any]:
     """Item ``g`` (module docstring)."""
-    from ipcontrol.cascade import bongo as cb
     from ipcontrol.policies.base_pose.policy import BasePosePolicy
     from ipcontrol.systems import ClosedLoop, PlantSystem
     from ipcontrol.systems.base import SystemState
+    from ipcontrol.tasks.bongo import BongoController
     from ipcontrol.world import World
 
     world = World.load("bongo", plant)
     cases = [("nominal", 1.0, 1.0), *GAIN_SCALES]
     out: dict[str, Any] = {"item": "g", "plant": plant, "eps": eps, "cases": {}}
     for label, kp, kd in cases:
-        opts = cb.BongoOptions(gain_scale_kp=kp, gain_scale_kd=kd, roller_damping=0.0)  # the base loop alone
-        ctrl = cb.BongoRHCController(world, opts)
+        opts = _options(merge_options(gain_scale_options(kp, kd), TWO_LEVEL))  # the base loop alone
+        ctrl = BongoController(world, opts)
         model, ref = ctrl.model, ctrl.model_reference_qpos
         rows: dict[str, Any] = {"spectral_radius": float(np.abs(np.linalg.eigvals(model.A)).max()), "features": {}}
         for j, name in enumerate(model.features):
@@ -395,7 +292,7 @@ def rollout_check(plant: str = "ideal", eps: float = 1e-3) -> dict[str, Any]:
                 x = system.project(system.displace(x0, sign * eps * model.inflation_jacobian[:, j]))
                 u = system.reference_input()
                 peak = 0.0
-                for _ in range(round(opts.node_dt / 0.001)):
+                for _ in range(round(opts.rhc.node_dt / 0.001)):
                     x = system.step(x, u, 0.001)
                     peak = max(peak, float(np.abs(x.qvel).max()))
                 runs.append({"sign": sign, "peak_speed": peak, "fallbacks": int(policy.internals()["fallbacks"])})
@@ -407,25 +304,23 @@ def rollout_check(plant: str = "ideal", eps: float = 1e-3) -> dict[str, Any]:
 def robustness_screen(plant: str = "ideal") -> dict[str, Any]:
     """Item ``r`` (module docstring): per design and seed group, the dominant growth rate
     [1/s] of the linearised loop, the unstable seeds, the largest growth."""
-    from ipcontrol.cascade import bongo as cb
     from ipcontrol.policies.rhc import NodeModel
     from ipcontrol.policies.rhc.robustness import closed_loop_spectrum
-    from ipcontrol.sim.runner import _mass_factors, model_error_rng
+    from ipcontrol.tasks.bongo import BongoController, state_weights
+    from ipcontrol.tasks.bongo.observer import make_observer
+    from ipcontrol.tasks.bongo.task_policy import make_solver
     from ipcontrol.world import World
 
     world = World.load("bongo", plant)
-    two = cb.BongoOptions(roller_damping=0.0)  # the two-level cascade (module docstring)
-    nominal = cb.BongoRHCController(world, two)
+    two = _options(TWO_LEVEL)  # the two-level cascade (module docstring)
+    nominal = BongoController(world, two)
     zero = np.zeros(nominal.model.n_states)
-    true = cb._observer(nominal.model, NodeModel(nominal.model.A, nominal.model.B, zero, zero), two, 0.001)
+    true = make_observer(nominal.model, NodeModel(nominal.model.A, nominal.model.B, zero, zero), two, 0.001)
     models = {}
     for group, seeds in SCREEN_SEEDS.items():
         for s in seeds:
-            cfg = config(plant, s, mass_error=0.25, mass_error_scope="models")
-            mw = world.instance()
-            mw.scale_masses(_mass_factors(cfg, mw, model_error_rng(cfg)))
-            m = cb.BongoRHCController(world, two, model_world=mw, cache=nominal.cache).model
-            models[(group, s)] = m
+            mw = _mass_world(world, s, "models")
+            models[(group, s)] = BongoController(world, two, model_world=mw, cache=nominal.cache).model
     # the controller scope's true loop: the nominal plant closed by the base policy built
     # on the perturbed world, its features as the controller estimates them (tuning seeds)
     plants = {("controller tuning", s): controller_scope_plant(world, s, two) for s in SCREEN_SEEDS["tuning"]}
@@ -433,16 +328,16 @@ def robustness_screen(plant: str = "ideal") -> dict[str, Any]:
         models[("controller tuning", s)] = models[("tuning", s)]
     out: dict[str, Any] = {"item": "r", "plant": plant, "observer": "com_bias_input", "designs": {}}
     for name, design in SCREEN_DESIGNS.items():
-        opts = cb.BongoOptions(**design)
+        opts = _options(design)
         rows: dict[str, dict[int, dict[str, float]]] = {}
         for (group, s), m in models.items():
             nm = NodeModel(m.A, m.B, zero, zero)
-            rhc = cb._solver(nm, opts, zero, cb.state_weights(m, opts))
+            rhc = make_solver(nm, opts, zero, state_weights(m, opts))
             loop = true
             if (group, s) in plants:
                 pm = plants[(group, s)]
-                loop = cb._observer(pm, NodeModel(pm.A, pm.B, zero, zero), two, 0.001)
-            spec = closed_loop_spectrum(rhc, cb._observer(m, nm, opts, 0.001), loop.F, loop.G)
+                loop = make_observer(pm, NodeModel(pm.A, pm.B, zero, zero), two, 0.001)
+            spec = closed_loop_spectrum(rhc, make_observer(m, nm, opts, 0.001), loop.F, loop.G)
             rows.setdefault(group, {})[s] = {"growth_per_s": spec.growth_per_s, "frequency_hz": spec.frequency_hz}
         out["designs"][name] = {
             g: {
@@ -456,33 +351,13 @@ def robustness_screen(plant: str = "ideal") -> dict[str, Any]:
     return out
 
 
-_TWO = {"roller_damping": 0.0}
 WINDOW_DESIGNS: dict[str, dict[str, Any]] = {
-    # session 5: the two-level cascade (the thesis's; the defaults then) and variants of it
-    "two-level (defaults before session 6)": dict(_TWO),
-    "action weight 10": {**_TWO, "action_weight": 10.0},
-    "action weight 100": {**_TWO, "action_weight": 100.0},
-    "roller scale 1 cm": {**_TWO, "roller_scale": 0.01},
-    "roller scale 4 cm": {**_TWO, "roller_scale": 0.04},
-    "decay 1": {**_TWO, "decay": 1.0},
-    "horizon 17": {**_TWO, "horizon": 17},
-    "terminal weight 50": {**_TWO, "terminal_weight": 50.0},
-    "action-rate weight 1": {**_TWO, "action_rate_weight": 1.0},
-    "observer process x0.5": {**_TWO, "observer_process_scale": 0.5},
-    "observer bias walk 3 mm": {**_TWO, "observer_bias_noise": 0.003},
-    "nodes 0.3 s, 8": {**_TWO, "node_dt": 0.3, "horizon": 8},
-    "nodes 0.15 s, 16": {**_TWO, "node_dt": 0.15, "horizon": 16},
-    "nodes 0.1 s, 17 (design node01)": {**_TWO, "node_dt": 0.1, "horizon": 17},
-    "nodes 0.05 s, 34": {**_TWO, "node_dt": 0.05, "horizon": 34},
-    "exact state, no observer": {**_TWO, "observer": "none"},
-    "exact state, each action held for its 0.2 s node": {**_TWO, "execution": "node"},
-    # session 6: the roller damper (a third level; the task model is of the damped loop)
+    "two-level cascade (the thesis's; damper.gain=0)": TWO_LEVEL,
+    "exact state, no observer": {**TWO_LEVEL, "observer": {"kind": "none"}},
+    "exact state, each action held for its 0.2 s node": {**TWO_LEVEL, "execution": "node"},
     "defaults (roller damper 0.5)": {},
-    "roller damper 1": {"roller_damping": 1.0},
-    "roller damper 1.5": {"roller_damping": 1.5},
-    "roller damper 2": {"roller_damping": 2.0},
 }
-"""Designs of item ``w`` (controller options on top of the defaults; ``observer="none"``:
+"""Designs of item ``w`` (controller options on top of the defaults; ``observer.kind=none``:
 the exact state fed back every tick; ``execution="node"``: the exact state, and each
 action held for its node as the plan assumes, the loop sampled per node)."""
 WINDOW_FACTORS: tuple[float, ...] = tuple(round(0.80 + 0.01 * i, 2) for i in range(41))
@@ -490,23 +365,25 @@ WINDOW_FACTORS: tuple[float, ...] = tuple(round(0.80 + 0.01 * i, 2) for i in ran
 
 def column_window(plant: str = "ideal", designs: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
     """Item ``w`` (module docstring); ``designs``: default :data:`WINDOW_DESIGNS`."""
-    from ipcontrol.cascade import bongo as cb
     from ipcontrol.policies.rhc import NodeModel
     from ipcontrol.policies.rhc.robustness import closed_loop_spectrum, unconstrained_gains
+    from ipcontrol.tasks.bongo import BongoController, state_weights
+    from ipcontrol.tasks.bongo.observer import make_observer
+    from ipcontrol.tasks.bongo.task_policy import make_solver
     from ipcontrol.world import World
 
     world = World.load("bongo", plant)
     nominal: dict[tuple[float, float], Any] = {}
     out: dict[str, Any] = {"item": "w", "plant": plant, "factors": list(WINDOW_FACTORS), "designs": {}}
     for name, design in (WINDOW_DESIGNS if designs is None else designs).items():
-        opts = cb.BongoOptions(**{k: v for k, v in design.items() if k != "execution"})
-        key = (opts.node_dt, opts.roller_damping)  # what the task model depends on here
+        opts = _options({k: v for k, v in design.items() if k != "execution"})
+        key = (opts.rhc.node_dt, opts.damper.gain)  # what the task model depends on here
         if key not in nominal:
-            base = cb.BongoOptions(node_dt=opts.node_dt, roller_damping=opts.roller_damping)
-            nominal[key] = cb.BongoRHCController(world, base).model
+            base = _options({"rhc": {"node_dt": opts.rhc.node_dt}, "damper": {"gain": opts.damper.gain}})
+            nominal[key] = BongoController(world, base).model
         m0 = nominal[key]
         zero = np.zeros(m0.n_states)
-        true = cb._observer(m0, NodeModel(m0.A, m0.B, zero, zero), opts, 0.001)
+        true = make_observer(m0, NodeModel(m0.A, m0.B, zero, zero), opts, 0.001)
         col = m0.features.index("roller.x")
         rows = [m0.features.index("com_rel_roller.x"), m0.features.index("com_rel_roller.x_rate")]
         growth = []
@@ -514,15 +391,15 @@ def column_window(plant: str = "ideal", designs: dict[str, dict[str, Any]] | Non
             A = m0.A.copy()
             A[rows, col] *= f
             nm = NodeModel(A, m0.B, zero, zero)
-            rhc = cb._solver(nm, opts, zero, cb.state_weights(m0, opts))
-            if design.get("observer") == "none":  # the exact state fed back every tick
+            rhc = make_solver(nm, opts, zero, state_weights(m0, opts))
+            if opts.observer.kind == "none":  # the exact state fed back every tick
                 g = closed_loop_spectrum(rhc, None, true.F, true.G, dt=0.001).growth_per_s
             elif design.get("execution") == "node":  # exact state, each action held for its node
                 kx, ku = unconstrained_gains(rhc)
                 T = np.block([[m0.A - m0.B @ kx, -m0.B @ ku], [-kx, -ku]])
-                g = float(np.log(np.abs(np.linalg.eigvals(T)).max()) / opts.node_dt)
+                g = float(np.log(np.abs(np.linalg.eigvals(T)).max()) / opts.rhc.node_dt)
             else:
-                g = closed_loop_spectrum(rhc, cb._observer(m0, nm, opts, 0.001), true.F, true.G).growth_per_s
+                g = closed_loop_spectrum(rhc, make_observer(m0, nm, opts, 0.001), true.F, true.G).growth_per_s
             growth.append(g)
 
         def span(limit: float, g: list[float] = growth) -> list[float] | None:
@@ -583,26 +460,17 @@ def run_item(
     scopes: Sequence[str] = ("models", "controller"),
 ) -> dict[str, Any]:
     """Run one item; returns its JSON-ready result (item ``c`` with ``design``: that
-    candidate on ``seed_set``, :func:`design_configs`)."""
+    design on ``seed_set``, :func:`design_configs`)."""
     if item == "e":
         return {f"{sub}": run_item(sub, "contact", jobs) for sub in ("a", "b", "c", "d")}
-    if item == "c" and design is not None:
-        runs = design_configs(design, seed_set, plant, scopes)
-    else:
-        runs = push_tuning_configs(plant) if item == "a" and seed_set == "tune" else item_configs(item, plant)
-        if design is not None:  # items a, b, d: the design's options on top of each run's
-            if design not in C_DESIGNS:
-                raise InvalidChoice("design", design, tuple(C_DESIGNS))
-            runs = [(label, with_options(cfg, C_DESIGNS[design])) for label, cfg in runs]
+    if design is not None and item != "c":
+        raise InvalidChoice("item with --design", item, ("c",))
+    runs = design_configs(design, seed_set, plant, scopes) if design is not None else item_configs(item, plant)
     with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
         results = list(pool.map(_run, runs))
     out: dict[str, Any] = {"item": item, "plant": plant, "runs": results}
-    if item == "c" and design is not None:
-        out.update(design=design, options=C_DESIGNS[design], seed_set=seed_set)
-    elif design is not None:
-        out.update(design=design, options=C_DESIGNS[design])
-    if item == "a" and seed_set == "tune":
-        out.update(seed_set="tune")
+    if design is not None:
+        out.update(design=design, options=DESIGNS[design], seed_set=seed_set)
     out["balanced"] = sum(r["balanced"] for r in results)
     out["trials"] = len(results)
     if item == "c":
@@ -701,34 +569,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument(
         "--design",
-        choices=tuple(C_DESIGNS),
-        help="a candidate design: item c on --seeds (both scopes), items a, b, d with its options on every run",
+        choices=tuple(DESIGNS),
+        help="item c: the defaults or the thesis's two-level cascade on --seeds (both scopes, or --scope)",
     )
     parser.add_argument("--scope", choices=("models", "controller"), help="item c --design: one scope only")
-    parser.add_argument(
-        "--seeds",
-        default="trials",
-        choices=tuple(C_SEED_SETS),
-        help="item c --design: seed set; item a: tune = the push runs on the tuning seeds 10-12",
-    )
+    parser.add_argument("--seeds", default="trials", choices=tuple(C_SEED_SETS), help="item c --design: seed set")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     parser.add_argument("--figures", type=Path, default=Path("docs/figures"))
     args = parser.parse_args(argv)
-    if (
-        args.seeds != "trials"
-        and not (args.item == "c" and args.design)
-        and not (args.item == "a" and args.seeds == "tune")
-    ):
-        parser.error(
-            f"--seeds {args.seeds} applies to item c with --design and to item a (tune), not to item {args.item}"
-        )
+    if args.design and args.item != "c":
+        parser.error(f"--design applies to item c, not to item {args.item}")
+    if (args.seeds != "trials" or args.scope) and not (args.item == "c" and args.design):
+        parser.error(f"--seeds and --scope apply to item c with --design, not to item {args.item}")
     t0 = time.perf_counter()
-    if args.item == "m":
-        res = mass_direction(args.plant)
-        _write_json(args.out / f"bongo_mass_direction_{args.plant}.json", res)
-        top = sorted(res["direction"].items(), key=lambda kv: -abs(kv[1]))[:5]
-        print(f"R² {res['r2']:.4f}; largest: " + ", ".join(f"{k} {v:+.3f}" for k, v in top))
-        return 0
     if args.item == "g":
         res = rollout_check(args.plant)
         _write_json(args.out / f"bongo_g_{args.plant}.json", res)
@@ -763,8 +616,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.design and sub == "c":
             stem = f"bongo_{sub}_{plant}_{args.design}_{args.seeds}"
         else:
-            stem = f"bongo_{sub}_{plant}" + (f"_{args.design}" if args.design else "")
-            stem += "_tune" if sub == "a" and args.seeds == "tune" else ""
+            stem = f"bongo_{sub}_{plant}"
         stem += f"_{args.scope}" if args.design and args.scope else ""
         (args.out / f"{stem}.json").write_text(json.dumps(res, indent=1, default=float))
         plot_item(res, args.figures / f"{stem}.png")

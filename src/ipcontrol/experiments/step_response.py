@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from ipcontrol.dynamics import DynamicsModel, project_position, project_velocity
 from ipcontrol.experiments.io import save_figure
+from ipcontrol.options import from_dict
 from ipcontrol.policies.base_pose.policy import BasePolicyOptions, BasePosePolicy
 from ipcontrol.sim import TrialConfig, run_trial
 from ipcontrol.sim.config import SignalNoise
@@ -168,14 +169,11 @@ def step_response(
     per signal group (e.g. ``{"joint_vel": 20}``, thesis Fig. 6.20) to the sensors
     (realistic or perfect)."""
     opts: dict[str, Any] = {
-        "Kp": Kp,
-        "Ks": Ks,
-        "action_basis": "board_tilt",
-        "command": [0.0],
-        "command_step": [amplitude],
-        "command_step_time_s": step_time_s,
+        "gains": {"Kp": Kp, "Ks": Ks},
+        "command": {"action_basis": "board_tilt", "action": [0.0], "step": [amplitude], "step_time_s": step_time_s},
     }
-    opts.update(extra_options or {})
+    for group, values in (extra_options or {}).items():  # nested option groups, merged per group
+        opts[group] = {**opts[group], **values} if isinstance(values, dict) and group in opts else values
     config = TrialConfig(
         task=task,
         plant=plant,
@@ -292,7 +290,7 @@ def mujoco_joint(model: Any, name: str) -> int:
 def closed_loop_policy(board_locked: bool, **options: Any) -> BasePosePolicy:
     """A base policy on the ideal bongo world (board free or locked), for :func:`closed_loop_modes`."""
     world = World(world_xml("bongo", "ideal", PhysicsOptions(board_locked=board_locked)))
-    return BasePosePolicy(world, BasePolicyOptions(**options))
+    return BasePosePolicy(world, from_dict(BasePolicyOptions, options))
 
 
 # ---------------------------------------------------------------------- plots

@@ -119,14 +119,14 @@ def _base_closed_loop(world: Any) -> Any:
     from ipcontrol.systems import ClosedLoop, PlantSystem
 
     try:
-        from ipcontrol.policies.base_pose.policy import BasePolicyOptions, BasePosePolicy
+        from ipcontrol.policies.base_pose.policy import BasePolicyOptions, BasePosePolicy, CommandOptions
     except ImportError as err:  # pragma: no cover - depends on the tree
         raise InvalidValue(f"the base pose policy is not available ({err}); use --policy pd") from None
     if not world.has_roller:
         raise InvalidValue(
             f"--policy base needs a command basis; its board_tilt basis exists on bongo, not {world.task}"
         )
-    return ClosedLoop(PlantSystem(world), BasePosePolicy(world, BasePolicyOptions(action_basis="board_tilt")))
+    return ClosedLoop(PlantSystem(world), BasePosePolicy(world, BasePolicyOptions(command=CommandOptions(action_basis="board_tilt"))))
 
 
 def _print_list(world: Any, stream: TextIO) -> None:

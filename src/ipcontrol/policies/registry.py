@@ -12,9 +12,9 @@ from ipcontrol.policies.pd import JointPDController
 
 
 def _rhc_from_context(context: ControllerContext) -> Controller:
-    from ipcontrol.cascade.bongo import BongoRHCController  # the cascade imports the policies
+    from ipcontrol.tasks.bongo import BongoController  # the task imports the policies
 
-    return BongoRHCController.from_context(context)
+    return BongoController.from_context(context)
 
 
 _FACTORIES: dict[str, Callable[[ControllerContext], Controller]] = {

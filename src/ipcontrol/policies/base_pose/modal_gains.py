@@ -45,8 +45,8 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.models.modes import ModalDecomposition
+from ipcontrol.options import OptionGroup, option
 
 FloatArray = NDArray[np.float64]
 
@@ -55,59 +55,26 @@ GAIN_DESIGNS: tuple[str, ...] = ("modal", "diagonal", "lqr")
 
 
 @dataclass(frozen=True)
-class GainOptions:
-    """Tuning of the feedback gains.
+class GainOptions(OptionGroup):
+    """Tuning of the feedback gains (the ``gains`` group of the base policy's options)."""
 
-    Attributes:
-        design: one of :data:`GAIN_DESIGNS`.
-        Kp: overall stiffness scale (§6.4's ``Kp``), > 0.
-        Ks: damping relative to critical (§6.4's ``Ks``), ≥ 0.
-        stiffness_per_kp: ``k₀`` [1/s²]: squared natural frequency per unit ``Kp``.
-        soft_modes: how many of the lightest modes get ``soft_scale`` (thesis: 5).
-        soft_scale: gain factor of those modes (thesis: 0.5).
-        heavy_modes: how many of the heaviest free modes get ``heavy_damping_scale`` (thesis: 3).
-        heavy_damping_scale: damping factor of those modes (thesis: 1.25).
-        null_inertia: effective inertia given to the constrained modes [kg·m²];
-            ``None``: the median free-mode inertia.
-        lqr_q_vel: LQR velocity cost per unit inertia [1/s²·s²] (``lqr`` only; the
-            position cost is ``Kp·k₀``² per unit inertia, the torque cost 1).
-    """
+    design: str = option("modal", "feedback design (module docstring)", choices=GAIN_DESIGNS)
+    Kp: float = option(10.0, "overall stiffness scale (thesis §6.4's Kp)", gt=0)
+    Ks: float = option(1.0, "damping relative to critical (thesis §6.4's Ks)", lo=0)
+    stiffness_per_kp: float = option(10.0, "k0: squared natural frequency per unit Kp", unit="1/s²", gt=0)
+    soft_modes: int = option(5, "how many of the lightest modes get soft_scale (thesis: 5)", lo=0)
+    soft_scale: float = option(0.5, "gain factor of the soft modes (thesis: 0.5)", lo=0)
+    heavy_modes: int = option(3, "how many of the heaviest free modes get heavy_damping_scale (thesis: 3)", lo=0)
+    heavy_damping_scale: float = option(1.25, "damping factor of the heavy modes (thesis: 1.25)", lo=0)
+    null_inertia: float | None = option(
+        None, "effective inertia of the constrained modes (none: the median free-mode inertia)", unit="kg·m²", gt=0
+    )
+    lqr_q_vel: float = option(0.0, "LQR velocity cost per unit inertia (design lqr only)", unit="s²", lo=0)
 
-    design: str = "modal"
-    Kp: float = 10.0
-    Ks: float = 1.0
-    stiffness_per_kp: float = 10.0
-    soft_modes: int = 5
-    soft_scale: float = 0.5
-    heavy_modes: int = 3
-    heavy_damping_scale: float = 1.25
-    null_inertia: float | None = None
-    lqr_q_vel: float = 0.0
-
-    def validate(self) -> GainOptions:
-        """Check every field (named in the error)."""
-        if self.design not in GAIN_DESIGNS:
-            raise InvalidChoice("gain design", self.design, GAIN_DESIGNS)
-        for name, lo in (
-            ("Kp", 0.0),
-            ("Ks", 0.0),
-            ("stiffness_per_kp", 0.0),
-            ("soft_scale", 0.0),
-            ("heavy_damping_scale", 0.0),
-            ("lqr_q_vel", 0.0),
-        ):
-            value = getattr(self, name)
-            if not isinstance(value, int | float) or not math.isfinite(value) or value < lo:
-                raise InvalidValue(f"gain option {name} must be a finite number >= {lo:g}, got {value!r}")
-        if self.Kp <= 0 or self.stiffness_per_kp <= 0:
-            raise InvalidValue(f"Kp and stiffness_per_kp must be > 0, got {self.Kp!r}, {self.stiffness_per_kp!r}")
-        for name in ("soft_modes", "heavy_modes"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or value < 0:
-                raise InvalidValue(f"gain option {name} must be a non-negative integer, got {value!r}")
-        if self.null_inertia is not None and (not math.isfinite(self.null_inertia) or self.null_inertia <= 0):
-            raise InvalidValue(f"null_inertia must be a finite number > 0 or None, got {self.null_inertia!r}")
-        return self
+    def scaled(self, kp: float, kd: float) -> GainOptions:
+        """The gains with the stiffness ×``kp`` and the damping ×``kd`` (thesis Fig. 6.5):
+        ``Kp·kp`` and, since the modal damping is ``Ks·2√(k m)``, ``Ks·kd/√kp``."""
+        return self.replace(Kp=self.Kp * kp, Ks=self.Ks * kd / math.sqrt(kp))
 
 
 @dataclass(frozen=True)
@@ -162,7 +129,7 @@ def _assemble(basis: FloatArray, k: FloatArray, d: FloatArray) -> tuple[FloatArr
 
 def modal_gains(modes: ModalDecomposition, options: GainOptions | None = None) -> FeedbackGains:
     """The thesis's modal PD design (see the module docstring)."""
-    opt = (options or GainOptions()).validate()
+    opt = options or GainOptions()
     m = _inertias(modes, opt)
     omega2 = opt.Kp * opt.stiffness_per_kp
     k = omega2 * m
@@ -177,7 +144,7 @@ def modal_gains(modes: ModalDecomposition, options: GainOptions | None = None) -
 
 def diagonal_gains(modes: ModalDecomposition, options: GainOptions | None = None) -> FeedbackGains:
     """Per-joint PD gains from the inertia ``1/F_ii`` seen at each joint."""
-    opt = (options or GainOptions()).validate()
+    opt = options or GainOptions()
     Fd = np.diag(modes.forward)
     m = 1.0 / np.maximum(Fd, 1e-12 * float(np.max(Fd)))
     k = opt.Kp * opt.stiffness_per_kp * m
@@ -188,7 +155,7 @@ def diagonal_gains(modes: ModalDecomposition, options: GainOptions | None = None
 
 def modal_lqr_gains(modes: ModalDecomposition, options: GainOptions | None = None) -> FeedbackGains:
     """LQR per mode (§7): Riccati solution of each mode's double integrator."""
-    opt = (options or GainOptions()).validate()
+    opt = options or GainOptions()
     m = _inertias(modes, opt)
     q_pos = (opt.Kp * opt.stiffness_per_kp) ** 2
     A = np.array([[0.0, 1.0], [0.0, 0.0]])
@@ -207,5 +174,5 @@ def modal_lqr_gains(modes: ModalDecomposition, options: GainOptions | None = Non
 
 def design_gains(modes: ModalDecomposition, options: GainOptions | None = None) -> FeedbackGains:
     """Gains for ``options.design`` (one of :data:`GAIN_DESIGNS`)."""
-    opt = (options or GainOptions()).validate()
+    opt = options or GainOptions()
     return {"modal": modal_gains, "diagonal": diagonal_gains, "lqr": modal_lqr_gains}[opt.design](modes, opt)

@@ -23,7 +23,6 @@ unconstrained torques clipped to the limits when the QP alone failed), logged on
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 from dataclasses import dataclass
@@ -34,9 +33,10 @@ from numpy.typing import NDArray
 
 from ipcontrol.dynamics import DynamicsModel, DynamicsState
 from ipcontrol.dynamics.lean import LeanDynamics, LeanState
-from ipcontrol.errors import InvalidChoice, InvalidValue, IPControlError, SimulationError
+from ipcontrol.errors import InvalidValue, IPControlError, SimulationError
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.models.modes import modal_decomposition
+from ipcontrol.options import OptionGroup, from_dict, option
 from ipcontrol.policies.base import ControllerContext
 from ipcontrol.policies.base_pose import _kernels
 from ipcontrol.policies.base_pose.gravity import GRAVITY_METHODS, GravityCompensator, TorqueErrorModel
@@ -75,101 +75,63 @@ _QP_STATUS = {"unconstrained": 0.0, "solved": 1.0, "fallback": 2.0, "off": -1.0}
 
 
 @dataclass(frozen=True)
-class BasePolicyOptions(GainOptions):
-    """Options of the ``base`` controller (the ``controller_options`` keys).
+class GravityOptions(OptionGroup):
+    """Gravity compensation ``G(x)`` (:class:`GravityCompensator`, thesis §4.8)."""
 
-    The gain fields are inherited from :class:`GainOptions`, their single definition
-    (defaults, meaning, validation): ``design``, ``Kp``, ``Ks``, ``stiffness_per_kp``,
-    ``soft_modes``, ``soft_scale``, ``heavy_modes``, ``heavy_damping_scale``,
-    ``null_inertia``, ``lqr_q_vel``; :attr:`gains` returns them as a plain
-    :class:`GainOptions`.
+    method: str = option("min_variance", "redundancy resolution of the gravity torques", choices=GRAVITY_METHODS)
+    support: bool = option(True, "add the CoP rows (cop_margin_m, min_normal_force_n) to the gravity QP")
+    cop_margin_m: float = option(0.03, "CoP distance kept from the sole edges by the gravity torques", unit="m", lo=0)
+    min_normal_force_n: float = option(100.0, "least normal force per foot of the gravity torques", unit="N", lo=0)
 
-    Attributes:
-        gravity: gravity-compensation method (:data:`GRAVITY_METHODS`).
-        gravity_support: add the CoP rows (``gravity_cop_margin_m``,
-            ``gravity_min_normal_force_n``) to the gravity QP (see
-            :class:`GravityCompensator`).
-        gravity_cop_margin_m: CoP margin of the gravity torques [m].
-        gravity_min_normal_force_n: least normal force per foot of the gravity torques [N].
-        output_qp: enforce the CoP and torque-limit constraints (§4.9).
-        qp_solver: :data:`QP_SOLVERS`.
-        qp_metric: ``"acceleration"`` (torque changes weighed by the joint
-            accelerations they cause) or ``"torque"`` (plain torque distance).
-        cop_margin_m: CoP distance kept from the sole edges [m].
-        min_normal_force_n: least normal force per foot [N].
-        action_basis: :data:`ACTION_BASES` (a basis can also be passed to the constructor).
-        command: the action before the step (k values; default zeros).
-        command_step: the action from ``command_step_time_s`` on (default: ``command``).
-        command_step_time_s: time of the step [s].
-        inflation_correction: apply the LWR kinematic correction (§4.6).
-        inflation_extent: half-width of the correction grid, in action units.
-        reference_qpos: reference pose (nq values; default: the stance).
-    """
 
-    gravity: str = "min_variance"
-    gravity_support: bool = True
-    gravity_cop_margin_m: float = 0.03
-    gravity_min_normal_force_n: float = 100.0
-    output_qp: bool = True
-    qp_solver: str = "daqp"
-    qp_metric: str = "acceleration"
-    cop_margin_m: float = 0.02
-    min_normal_force_n: float = 100.0
-    action_basis: str = "none"
-    command: tuple[float, ...] = ()
-    command_step: tuple[float, ...] | None = None
-    command_step_time_s: float = math.inf
-    inflation_correction: bool = True
-    inflation_extent: float = 0.15
-    reference_qpos: tuple[float, ...] | None = None
+@dataclass(frozen=True)
+class OutputQPOptions(OptionGroup):
+    """The output QP: the torques closest to ``τ_d`` within the CoP and torque limits (§4.9)."""
 
-    @classmethod
-    def from_dict(cls, opts: dict[str, Any]) -> BasePolicyOptions:
-        """From ``controller_options`` (unknown keys raise, listing the valid ones)."""
-        valid = tuple(f.name for f in dataclasses.fields(cls))
-        for key in opts:
-            if key not in valid:
-                raise InvalidChoice("base controller option", key, valid)
-        clean = dict(opts)
-        for key in ("command", "command_step", "reference_qpos"):
-            if clean.get(key) is not None:
-                value = clean[key]
-                clean[key] = tuple(float(x) for x in (value if isinstance(value, list | tuple) else [value]))
-        return cls(**clean)
+    enabled: bool = option(True, "enforce the CoP and torque-limit constraints")
+    solver: str = option("daqp", "dense QP solver", choices=QP_SOLVERS)
+    metric: str = option(
+        "acceleration", "norm of the torque correction (joint accelerations it causes, or torque)", choices=QP_METRICS
+    )
+    cop_margin_m: float = option(0.02, "CoP distance kept from the sole edges", unit="m", lo=0)
+    min_normal_force_n: float = option(100.0, "least normal force per foot", unit="N", lo=0)
 
-    @property
-    def gains(self) -> GainOptions:
-        """The gain fields as a :class:`GainOptions`."""
-        return GainOptions(**{f.name: getattr(self, f.name) for f in dataclasses.fields(GainOptions)})
 
-    def validate(self) -> BasePolicyOptions:
-        super().validate()
-        if self.gravity not in GRAVITY_METHODS:
-            raise InvalidChoice("gravity compensation method", self.gravity, GRAVITY_METHODS)
-        if self.qp_solver not in QP_SOLVERS:
-            raise InvalidChoice("QP solver", self.qp_solver, QP_SOLVERS)
-        if self.qp_metric not in QP_METRICS:
-            raise InvalidChoice("QP metric", self.qp_metric, QP_METRICS)
-        if self.action_basis not in ACTION_BASES:
-            raise InvalidChoice("action basis", self.action_basis, ACTION_BASES)
-        for name in (
-            "cop_margin_m",
-            "min_normal_force_n",
-            "gravity_cop_margin_m",
-            "gravity_min_normal_force_n",
-            "inflation_extent",
-        ):
-            value = getattr(self, name)
-            if not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
-                raise InvalidValue(f"base controller option {name} must be a finite number >= 0, got {value!r}")
-        t = self.command_step_time_s
-        if not isinstance(t, int | float) or math.isnan(t) or t < 0:
-            raise InvalidValue(f"command_step_time_s must be >= 0 (inf: no step), got {t!r}")
-        for key in ("command", "command_step", "reference_qpos"):
-            value = getattr(self, key)
-            if value is not None and not all(math.isfinite(x) for x in value):
-                raise InvalidValue(f"base controller option {key} must be finite numbers, got {value!r}")
-        return self
+@dataclass(frozen=True)
+class CommandOptions(OptionGroup):
+    """The action space and, without a level above, a step schedule of the command."""
+
+    action_basis: str = option("none", "named action basis (a basis can also be passed to the policy)", choices=ACTION_BASES)
+    action: tuple[float, ...] = option((), "the action before the step (k values; empty: zeros)")
+    step: tuple[float, ...] | None = option(None, "the action from step_time_s on (none: action)")
+    step_time_s: float = option(math.inf, "time of the step (inf: no step)", unit="s", lo=0, finite=False)
+
+
+@dataclass(frozen=True)
+class InflationOptions(OptionGroup):
+    """Pose inflation ``inflate(a)`` (:class:`PoseInflation`, §4.6)."""
+
+    correction: bool = option(True, "apply the LWR kinematic correction")
+    extent: float = option(0.15, "half-width of the correction grid, in action units", lo=0)
+
+
+@dataclass(frozen=True)
+class BasePolicyOptions(OptionGroup):
+    """Options of the base pose policy (the ``base`` controller's options, and the ``base``
+    group of the ``rhc`` controller's)."""
+
+    gains: GainOptions = option(factory=GainOptions, doc="modal feedback gains (thesis §4.7)")
+    gravity: GravityOptions = option(factory=GravityOptions, doc="gravity compensation (§4.8)")
+    output_qp: OutputQPOptions = option(factory=OutputQPOptions, doc="the output QP (§4.9)")
+    command: CommandOptions = option(factory=CommandOptions, doc="action basis and command schedule")
+    inflation: InflationOptions = option(factory=InflationOptions, doc="pose inflation (§4.6)")
+    reference_qpos: tuple[float, ...] | None = option(None, "reference pose (nq values; none: the stance)")
+
+    def with_reference(self, qpos: np.ndarray | tuple[float, ...] | None) -> BasePolicyOptions:
+        """A copy with ``reference_qpos`` = ``qpos`` (``None``: unchanged)."""
+        if qpos is None:
+            return self
+        return self.replace(reference_qpos=tuple(float(x) for x in qpos))
 
 
 REFERENCE_TOLERANCE_M = 1e-4
@@ -182,9 +144,9 @@ class BasePosePolicy:
 
     Args:
         world: the controller's model instance.
-        options: the options (validated here).
+        options: the options (:class:`BasePolicyOptions`; default: its defaults).
         basis: action basis U (nv x k) of full-model pose displacements; overrides
-            ``options.action_basis``.
+            ``options.command.action_basis``.
         correction: learned at-rest torque-error model added to G (§5.4.2).
         fast: compute each tick on the lean path (:class:`~ipcontrol.dynamics.lean.LeanDynamics`,
             null-space gravity QP, six-variable wrench-space output QP); ``False`` runs the
@@ -202,7 +164,6 @@ class BasePosePolicy:
     Raises:
         InvalidValue: bad gains, a reference pose that violates the constraints, or
             a reference state at which the output constraints are infeasible.
-        InvalidChoice: an unknown option value.
     """
 
     name = "base"
@@ -217,7 +178,7 @@ class BasePosePolicy:
         accelerate: bool | None = None,
     ) -> None:
         self.world = world
-        self.options = opt = (options or BasePolicyOptions()).validate()
+        self.options = opt = options or BasePolicyOptions()
         self.dynamics = DynamicsModel(world)
         nv, nu = world.nv, world.nu
         q_ref = world.stance_qpos() if opt.reference_qpos is None else np.array(opt.reference_qpos, dtype=float)
@@ -238,17 +199,17 @@ class BasePosePolicy:
         self.modes = modal_decomposition(ref)
         self.gains: FeedbackGains = design_gains(self.modes, opt.gains)
         support = (
-            (world.sole_half_size, opt.gravity_cop_margin_m, opt.gravity_min_normal_force_n)
-            if opt.gravity_support
+            (world.sole_half_size, opt.gravity.cop_margin_m, opt.gravity.min_normal_force_n)
+            if opt.gravity.support
             else None
         )
-        self.gravity = GravityCompensator(ref, self.unactuated, opt.gravity, correction=correction, support=support)
-        hessian = acceleration_metric(self.modes.forward) if opt.qp_metric == "acceleration" else None
-        self.qp = OutputQP(world.torque_limits, opt.qp_solver, hessian=hessian) if opt.output_qp else None
+        self.gravity = GravityCompensator(ref, self.unactuated, opt.gravity.method, correction=correction, support=support)
+        hessian = acceleration_metric(self.modes.forward) if opt.output_qp.metric == "acceleration" else None
+        self.qp = OutputQP(world.torque_limits, opt.output_qp.solver, hessian=hessian) if opt.output_qp.enabled else None
 
-        if basis is None and opt.action_basis == "board_tilt":
+        if basis is None and opt.command.action_basis == "board_tilt":
             basis = board_tilt_basis(world)
-        elif basis is None and opt.action_basis == "board_tilt+com_shift":
+        elif basis is None and opt.command.action_basis == "board_tilt+com_shift":
             basis = np.hstack([board_tilt_basis(world), com_shift_basis(world)])
         self.basis = None if basis is None else np.asarray(basis, dtype=float)
         k = 0 if self.basis is None else self.basis.shape[1]
@@ -259,12 +220,12 @@ class BasePosePolicy:
                 self.dynamics,
                 q_ref,
                 self.basis,
-                extent=max(opt.inflation_extent, 1e-3),
-                correct=opt.inflation_correction,
+                extent=max(opt.inflation.extent, 1e-3),
+                correct=opt.inflation.correction,
             )
         )
-        cmd = np.zeros(k) if not opt.command else np.array(opt.command, dtype=float)
-        step = cmd if opt.command_step is None else np.array(opt.command_step, dtype=float)
+        cmd = np.zeros(k) if not opt.command.action else np.array(opt.command.action, dtype=float)
+        step = cmd if opt.command.step is None else np.array(opt.command.step, dtype=float)
         if cmd.shape != (k,) or step.shape != (k,):
             raise InvalidValue(f"command and command_step need {k} values (the action basis has {k} columns)")
         self._command = cmd
@@ -276,13 +237,14 @@ class BasePosePolicy:
         # configuration-time feasibility of the output constraints at the reference
         tau_g = self.gravity(ref)
         if self.qp is not None:
-            cons = cop_constraints(ref, world.sole_half_size, opt.cop_margin_m, opt.min_normal_force_n)
+            qo = opt.output_qp
+            cons = cop_constraints(ref, world.sole_half_size, qo.cop_margin_m, qo.min_normal_force_n)
             bad = np.flatnonzero(cons.G @ tau_g > cons.h + 1e-9)
             if bad.size or np.any(np.abs(tau_g) > world.torque_limits):
                 names = ", ".join(cons.names[i] for i in bad) or "torque limits"
                 raise InvalidValue(
                     f"the output QP is infeasible at the reference pose: the gravity torques violate {names}; "
-                    f"lower cop_margin_m ({opt.cop_margin_m}) or min_normal_force_n ({opt.min_normal_force_n}), "
+                    f"lower output_qp.cop_margin_m ({qo.cop_margin_m}) or output_qp.min_normal_force_n ({qo.min_normal_force_n}), "
                     "or choose a reference pose with its weight over both feet"
                 )
         self._last_tau = np.clip(tau_g, -world.torque_limits, world.torque_limits)
@@ -318,8 +280,8 @@ class BasePosePolicy:
         self._out_ws: tuple[FloatArray, ...] | None = None  # the compiled tick's workspace
         self._lim = np.ascontiguousarray(world.torque_limits, dtype=float)
         hx, hy = world.sole_half_size
-        m = opt.cop_margin_m
-        self._out_rows, self._out_bound = cop_wrench_rows(hx - m, hy - m, opt.min_normal_force_n)
+        m = opt.output_qp.cop_margin_m
+        self._out_rows, self._out_bound = cop_wrench_rows(hx - m, hy - m, opt.output_qp.min_normal_force_n)
         self._row_names = cop_row_names()
         self._u_disp = None
         if self._basis_joints is not None:
@@ -342,7 +304,10 @@ class BasePosePolicy:
 
     @classmethod
     def from_context(cls, context: ControllerContext) -> BasePosePolicy:
-        return cls(context.world, BasePolicyOptions.from_dict(dict(context.config.controller_options)))
+        options = getattr(context, "options", None)
+        if not isinstance(options, BasePolicyOptions):  # TEMPORARY until ControllerContext.options (H2) is merged
+            options = from_dict(BasePolicyOptions, dict(context.config.controller_options))
+        return cls(context.world, options)
 
     @property
     def last_state(self) -> LeanState | None:
@@ -371,7 +336,7 @@ class BasePosePolicy:
         """The action in force at ``time`` [s]."""
         if self._override is not None:
             return self._override
-        return self._command_step if time >= self.options.command_step_time_s else self._command
+        return self._command_step if time >= self.options.command.step_time_s else self._command
 
     def _desired_joints(self, a: FloatArray, exact: bool = False) -> FloatArray:
         """The desired joint angles for action ``a``: ``inflate(a)`` on the joints
@@ -405,7 +370,8 @@ class BasePosePolicy:
         if self.qp is None:
             return np.clip(tau_d, -w.torque_limits, w.torque_limits), None, tau_d
         fmap = constraint_force_map(st)
-        cons = cop_constraints(st, w.sole_half_size, self.options.cop_margin_m, self.options.min_normal_force_n, fmap)
+        qo = self.options.output_qp
+        cons = cop_constraints(st, w.sole_half_size, qo.cop_margin_m, qo.min_normal_force_n, fmap)
         res = self.qp.solve(tau_d, cons)
         lam = fmap[0] @ res.tau + fmap[1]
         hx, hy = w.sole_half_size

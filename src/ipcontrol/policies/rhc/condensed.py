@@ -609,31 +609,3 @@ def interior_plan(
         U,
     )
     return (U, X, float(J)) if inside else None
-
-
-def sum_condensed(qps: Sequence[CondensedQP]) -> CondensedQP:
-    """The condensed QP of the *summed* cost of several models' horizons over one plan
-    ``U`` (the scenario plan, :mod:`~ipcontrol.policies.rhc.scenario`).
-
-    Each model ``i`` predicts ``X_i = Φ_i x_0 + G_i U + d_i``, so its cost is
-    ``½ Uᵀ H_i U + f_iᵀ U + c_i`` and ``Σ_i J_i = ½ Uᵀ (Σ H_i) U + (Σ f_i)ᵀ U + const``:
-    ``H``, ``L_x``, ``L_u``, ``f_0`` are summed (the QP keeps its size).  The prediction,
-    the state-bound rows and the action bounds are those of the first QP (the nominal
-    model): the plan is predicted, logged and state-bounded on the nominal model."""
-    if not qps:
-        raise InvalidValue("sum_condensed needs at least one CondensedQP")
-    first = qps[0]
-    for q in qps[1:]:
-        if q.H.shape != first.H.shape or q.L_x.shape != first.L_x.shape:
-            raise InvalidValue(
-                f"sum_condensed: QPs of different sizes (H {q.H.shape} vs {first.H.shape}, "
-                f"L_x {q.L_x.shape} vs {first.L_x.shape})"
-            )
-    H = np.sum([q.H for q in qps], axis=0)
-    return dataclasses.replace(
-        first,
-        H=0.5 * (H + H.T),
-        L_x=np.sum([q.L_x for q in qps], axis=0),
-        L_u=np.sum([q.L_u for q in qps], axis=0),
-        f_0=np.sum([q.f_0 for q in qps], axis=0),
-    )

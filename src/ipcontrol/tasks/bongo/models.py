@@ -1,9 +1,10 @@
-"""Nonlinear task models of the ``rhc`` controller (``--model relinearize|library``).
+"""Nonlinear task models of the ``rhc`` controller (``task_model.kind=relinearize|library``).
 
 Both are node-model callables ``(x̂, u) -> NodeModel`` for the receding-horizon
-policy's SQP (:class:`~ipcontrol.policies.rhc.RecedingHorizonController`), built on the
-model-building closed loop (the base policy on the model world) that the cascade
-reduces for the linear model:
+policy's SQP (:class:`~ipcontrol.policies.rhc.RecedingHorizonController`), built by the
+cascade's model builders (:func:`relinearized_model`, :func:`library_task_model`) of the
+loop beneath the task policy that the cascade hands them (:class:`~ipcontrol.cascade.LoopBeneath`),
+the same loop whose linear model is their reference cell:
 
 - :class:`GridRelinearization` (thesis §4.10: "linearizing the dynamics about each
   predicted future state"): the reduced model relinearized, through
@@ -15,7 +16,7 @@ reduces for the linear model:
   affine model).  ``max_models`` bounds the builds; past it the nearest built cell is
   used.  The cells are confined to a box about the reference and a cell model whose
   spectral radius is far above the reference's is rejected (the cause of the daqp
-  exit −5 of the first version: docs/rhc.md, "Nonlinear task models").
+  exit −5 that unconfined cells cause: docs/rhc.md, "Nonlinear task models").
 - :func:`build_library` (§3.6.2): an LWR :class:`~ipcontrol.models.ModelLibrary` of
   reduced models linearized at the reference and at offsets of the roller position and
   of the body's pose along the command axis, blended by
@@ -24,20 +25,30 @@ reduces for the linear model:
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from ipcontrol.cascade.core import LoopBeneath
 from ipcontrol.errors import InvalidValue
 from ipcontrol.models.actions import ActionBasis
 from ipcontrol.models.cache import ModelCache
 from ipcontrol.models.features import FeatureMap
 from ipcontrol.models.library import ModelLibrary, Relinearizer
 from ipcontrol.models.reduce import Inflation, ReducedModel
-from ipcontrol.policies.rhc.model import NodeModel
+from ipcontrol.policies.rhc.model import NodeModel, library_model
 from ipcontrol.systems.base import System
+from ipcontrol.systems.fingerprint import combine
+from ipcontrol.tasks.bongo.options import BongoOptions
+from ipcontrol.tasks.bongo.reference import state_weights
+
+LIBRARY_OFFSETS: dict[str, tuple[float, ...]] = {"roller.x": (-0.03, 0.03), "pose.board_tilt": (-0.1, 0.1)}
+"""``task_model.kind=library``: the library's models are linearized at the reference and at
+these offsets of the named features (board/roller states, §3.6.2)."""
 
 
 @dataclass
@@ -104,6 +115,8 @@ class GridRelinearization:
             raise InvalidValue(f"max_radius_ratio must be a number >= 1, got {max_radius_ratio!r}")
         if not (isinstance(max_models, (int, np.integer)) and max_models >= 1):
             raise InvalidValue(f"max_models must be an integer >= 1, got {max_models!r}")
+        self.base = base
+        self.system = system
         self.origin = np.array(base.x_hat_ref, dtype=float)
         self.relinearizer = Relinearizer(system, list(fmap.features), actions, interval, cache=cache)
         self.inflation = Inflation(system, fmap, base.x_ref, tol=1e-9, max_iter=30)
@@ -117,6 +130,13 @@ class GridRelinearization:
         self.rejected: dict[tuple[int, ...], str] = {}
         """Why each failed cell failed."""
         self.stats = BuildStats()
+
+    @property
+    def fingerprint(self) -> str:
+        """Content hash of what the cells are built from: the reference model, the loop,
+        the grid and its limits (the cells themselves are built while the trial runs)."""
+        cfg = np.concatenate([self.cell, self.span, [self.max_models, self.max_radius]])
+        return combine("relinearize", self.base.fingerprint, self.system.fingerprint(), cfg.tobytes())
 
     def key(self, x: np.ndarray) -> tuple[int, ...]:
         """The cell of ``x`` (clipped to the box of ``span`` cells)."""
@@ -213,3 +233,61 @@ def build_library(
         stats.build_s += dt
         stats.times.append(dt)
     return lib, stats
+
+
+@dataclass
+class LibraryTaskModel:
+    """The LWR library task model (``task_model.kind=library``).
+
+    Attributes:
+        base: the linear model at the reference (the library's first model).
+        library: the :class:`~ipcontrol.models.ModelLibrary`.
+        stats: its builds.
+        node_model: the library as a node-model callable
+            (:func:`~ipcontrol.policies.rhc.library_model`).
+    """
+
+    base: ReducedModel
+    library: ModelLibrary
+    stats: BuildStats
+    node_model: Any
+
+    @property
+    def fingerprint(self) -> str:
+        """Content hash of the library: its models and blend scale."""
+        parts = [m.fingerprint for m in self.library.models]
+        return combine("library", *parts, np.asarray(self.library.scale, dtype=float).tobytes())
+
+
+def _scales(base: ReducedModel, options: BongoOptions) -> np.ndarray:
+    """Per-feature state scale ``1/√q`` of the task cost (cell sizes, blend widths)."""
+    return np.array([1.0 / math.sqrt(q) for q in state_weights(base, options)])
+
+
+def relinearized_model(loop: LoopBeneath, options: BongoOptions) -> GridRelinearization:
+    """The cascade's builder of ``task_model.kind=relinearize``: the grid of
+    relinearizations of the loop beneath, its reference cell the loop's linear model."""
+    base = loop.linear()
+    cell = options.task_model.relinearize_cell * _scales(base, options)
+    return GridRelinearization(
+        loop.system, loop.feature_map(), loop.actions, loop.spec.interval, base, cell, cache=loop.cache
+    )
+
+
+def library_task_model(loop: LoopBeneath, options: BongoOptions) -> LibraryTaskModel:
+    """The cascade's builder of ``task_model.kind=library``: the loop's linear model
+    plus models linearized at :data:`LIBRARY_OFFSETS` of the reference."""
+    base = loop.linear()
+    offsets = {base.features.index(f): o for f, o in LIBRARY_OFFSETS.items() if f in base.features}
+    points = library_points(base, offsets)
+    lib, stats = build_library(
+        loop.system,
+        loop.feature_map(),
+        loop.actions,
+        loop.spec.interval,
+        base,
+        points,
+        _scales(base, options),
+        cache=loop.cache,
+    )
+    return LibraryTaskModel(base, lib, stats, library_model(lib))

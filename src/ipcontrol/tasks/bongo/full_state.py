@@ -2,7 +2,7 @@
 
 "We tested the receding horizon controller using both full-state and reduced-state
 models of the system."  The reduced variant (the default) plans with the reduced model
-of a few features (:mod:`ipcontrol.cascade.bongo`).  This one plans with the linearization
+of a few features (:mod:`ipcontrol.tasks.bongo.controller`).  This one plans with the linearization
 of the *whole* closed loop beneath the task policy (plant + base policy + roller damper)
 over one node, restricted to the constraint manifold:
 
@@ -31,12 +31,16 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
+from ipcontrol.cascade.core import LoopBeneath
 from ipcontrol.errors import InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.models.features import FeatureMap
 from ipcontrol.models.linearize import linearize
 from ipcontrol.systems import PlantSystem
 from ipcontrol.systems.base import SystemState
+from ipcontrol.systems.fingerprint import combine
+from ipcontrol.tasks.bongo.options import BongoOptions
+from ipcontrol.tasks.bongo.reference import state_weights
 
 FloatArray = np.ndarray
 
@@ -66,10 +70,22 @@ class FullStateModel:
     weights: tuple[float, ...]
     interval: float
     build_s: float
+    units: tuple[str, ...] = ()
 
     @property
     def n_states(self) -> int:
         return int(self.A.shape[0])
+
+    @property
+    def feature_units(self) -> tuple[str, ...]:
+        """Units of the coordinates ("" for the rest)."""
+        return self.units
+
+    @property
+    def fingerprint(self) -> str:
+        """Content hash of the model (its matrices, coordinates and weights)."""
+        arrays = b"".join(np.ascontiguousarray(a, dtype=float).tobytes() for a in (self.A, self.B, self.T, self.basis))
+        return combine("full_state", arrays, repr((self.features, self.weights, self.interval)))
 
     @property
     def n_actions(self) -> int:
@@ -119,7 +135,27 @@ def full_state_model(
     names = (*(f.name for f in fmap.features), *(f"rest.{i}" for i in range(r - k)))
     mean = float(np.mean(feature_weights))
     weights = (*map(float, feature_weights), *([ridge * mean] * (r - k)))
-    return FullStateModel(A, B, T, N, x_ref, names, k, weights, float(interval), time.perf_counter() - t0)
+    units = (*(f.unit for f in fmap.features), *([""] * (r - k)))
+    return FullStateModel(A, B, T, N, x_ref, names, k, weights, float(interval), time.perf_counter() - t0, units)
+
+
+@dataclass(frozen=True)
+class _FeatureList:
+    """The feature names and units of a task state (what :func:`state_weights` reads)."""
+
+    features: tuple[str, ...]
+    feature_units: tuple[str, ...]
+    n_states: int
+
+
+def full_state_task_model(loop: LoopBeneath, options: BongoOptions) -> FullStateModel:
+    """The cascade's builder of ``task_model.task_state=full``: the loop beneath linearized
+    at its reference over one node, costed on the task features with the reduced
+    variant's weights (:func:`~ipcontrol.tasks.bongo.reference.state_weights`)."""
+    fmap = loop.feature_map()
+    names, units = tuple(f.name for f in fmap.features), tuple(f.unit for f in fmap.features)
+    weights = state_weights(_FeatureList(names, units, len(names)), options)
+    return full_state_model(loop.system, loop.reference(), fmap, weights, loop.spec.interval)
 
 
 @dataclass(frozen=True)
@@ -131,7 +167,7 @@ class _ModelView:
 
 
 class FullStateTaskPolicy:
-    """The top level of the ``rhc`` cascade with ``task_state="full"``: the RHC on
+    """The top level of the ``rhc`` cascade with ``task_model.task_state="full"``: the RHC on
     :class:`FullStateModel` (module docstring).
 
     Args:
@@ -175,8 +211,6 @@ class FullStateTaskPolicy:
         self.bias = 0.0
         self.input_disturbance = np.zeros(fsm.n_actions)
         self.observer = None
-        self.adapt_delta = np.zeros(0)
-        self.adapter = None
 
     def features(self, state: EstimatedState) -> FloatArray:
         """``z`` of the estimated state (+ the CoM-estimate offset)."""
