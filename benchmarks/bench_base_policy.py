@@ -52,6 +52,7 @@ import numpy as np
 
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.experiments.machine import machine_info
+from ipcontrol.options import from_dict
 from ipcontrol.policies.base_pose import (
     BasePolicyOptions,
     BasePosePolicy,
@@ -88,8 +89,8 @@ def _states(world: World, n: int, seed: int) -> list[EstimatedState]:
 
 
 def _policy(world: World, task: str, path: str, options: dict[str, Any]) -> BasePosePolicy:
-    extra = {"action_basis": "board_tilt", "command": [0.01]} if task == "bongo" else {}
-    opts = BasePolicyOptions.from_dict({**extra, **options})
+    extra = {"command": {"action_basis": "board_tilt", "action": [0.01]}} if task == "bongo" else {}
+    opts = from_dict(BasePolicyOptions, {**extra, **options})
     if path == "reference":
         return BasePosePolicy(world, opts, fast=False)
     return BasePosePolicy(world, opts, accelerate=path == "compiled")
@@ -177,7 +178,8 @@ def _parts_reference(policy: BasePosePolicy, world: World, states: list[Estimate
         tau_g = policy.gravity(st)
         t2 = time.perf_counter_ns()
         fmap = constraint_force_map(st)
-        cons = cop_constraints(st, world.sole_half_size, opt.cop_margin_m, opt.min_normal_force_n, fmap)
+        qo = opt.output_qp
+        cons = cop_constraints(st, world.sole_half_size, qo.cop_margin_m, qo.min_normal_force_n, fmap)
         t3 = time.perf_counter_ns()
         if policy.qp is not None:
             err = s.qpos[world.actuated_qpos] - policy.q_ref[world.actuated_qpos]
@@ -269,7 +271,7 @@ def main() -> int:
             for task, locked in CASES
             for path in paths
         ]
-        no_qp = {"output_qp": False, "gravity_support": False}
+        no_qp = {"output_qp": {"enabled": False}, "gravity": {"support": False}}
         rows += [bench("stand", False, path, args.ticks, args.warmup, no_qp, args.repeats) for path in paths]
     rows += [bench("bongo", False, path, args.ticks, args.warmup, {}, args.repeats, moving=True) for path in paths]
     doc = {

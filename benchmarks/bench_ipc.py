@@ -42,13 +42,13 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from ipcontrol.cascade.bongo import BongoRHCController  # noqa: E402
 from ipcontrol.estimation.kinematic import EstimatedState, KinematicEstimator  # noqa: E402
 from ipcontrol.experiments.machine import machine_info  # noqa: E402
 from ipcontrol.sim import TrialConfig, run_trial  # noqa: E402
 from ipcontrol.sim.sensors import Measurement  # noqa: E402
 from ipcontrol.sim.trace import Trace  # noqa: E402
 from ipcontrol.systems.parallel import WORKERS_ENV, available_workers  # noqa: E402
+from ipcontrol.tasks.bongo import BongoController  # noqa: E402
 from ipcontrol.world import World  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "ipc.json"
@@ -103,7 +103,7 @@ def measurements(trace: Trace, world: World) -> list[Measurement]:
 def replay(trace: Trace) -> dict[str, Any]:
     """Per-tick timings of the controller's parts on the trial's sensor readings."""
     world = World.load("bongo", "ideal")
-    ctrl = BongoRHCController(world)
+    ctrl = BongoController(world)
     task, base = ctrl.task, ctrl.cascade.base
     damper = ctrl.cascade.policies[1] if len(ctrl.cascade.policies) == 3 else None
     est = KinematicEstimator(world)
@@ -134,7 +134,7 @@ def replay(trace: Trace) -> dict[str, Any]:
             damp_us.append((t3 - t2) * 1e-3)
             base_us.append((t4 - t3) * 1e-3)
     return {
-        "model": {"features": list(task.model.features), "horizon": task.options.horizon},
+        "model": {"features": list(task.model.features), "horizon": task.options.rhc.horizon},
         "estimator": _stats(np.array(est_us)),
         "task_features": _stats(np.array(feat_us)),
         "rhc_solve": _stats(solve),
@@ -148,7 +148,7 @@ def rebuilds(n: int, workers: int) -> dict[str, Any]:
     old = os.environ.get(WORKERS_ENV)
     os.environ[WORKERS_ENV] = str(workers)
     try:
-        ctrl = BongoRHCController(World.load("bongo", "ideal"))
+        ctrl = BongoController(World.load("bongo", "ideal"))
         ctrl.set_gain_scale(1.5, 1.5)  # warm-up (pool start, caches)
         runs = []
         if n > len(GAIN_CHANGES):

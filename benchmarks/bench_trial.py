@@ -50,8 +50,8 @@ _PARTS = (
     ("ipcontrol.sim.plant", "Plant.step", "plant.step (2 physics steps)"),
     ("ipcontrol.sim.sensors", "SensorSuite.read", "sensors.read"),
     ("ipcontrol.estimation.kinematic", "KinematicEstimator.estimate", "estimator"),
-    ("ipcontrol.cascade.bongo", "TaskPolicy.features", "task features"),
-    ("ipcontrol.cascade.bongo", "TaskPolicy.compute", "task policy (features + observer/filter + RHC)"),
+    ("ipcontrol.tasks.bongo.task_policy", "TaskPolicy.features", "task features"),
+    ("ipcontrol.tasks.bongo.task_policy", "TaskPolicy.compute", "task policy (features + observer/filter + RHC)"),
     ("ipcontrol.policies.rhc.observer", "BiasObserver.update", "task observer update"),
     ("ipcontrol.policies.rhc.controller", "RecedingHorizonController.solve", "task RHC solve"),
     ("ipcontrol.policies.base_pose.policy", "BasePosePolicy.compute", "base pose policy"),
@@ -65,7 +65,7 @@ _PARTS = (
     ("ipcontrol.policies.base_pose.output_qp", "OutputQP.solve_prepared", "base output QP solve"),
     ("ipcontrol.policies.base_pose.policy", "BasePosePolicy._desired_joints", "base desired joints"),
     ("ipcontrol.policies.base_pose.policy", "BasePosePolicy.pose_displacement", "base pose displacement"),
-    ("ipcontrol.cascade.bongo", "BongoRHCController._fill_internals", "controller internals"),
+    ("ipcontrol.tasks.bongo.controller", "BongoController._fill_internals", "controller internals"),
     ("ipcontrol.sim._monitor", "FootMonitor.status", "foot status + trace CoPs (trace, failures)"),
     ("ipcontrol.sim._monitor", "PropMonitor.state", "prop state (trace, failures)"),
     ("ipcontrol.sim.failures", "FailureDetector.check", "failure checks"),
@@ -74,7 +74,7 @@ _PARTS = (
 
 _PURE = (
     ("ipcontrol.policies.base_pose._kernels", "lwr1_joints", "base pose inflation (closed-form LWR kernel)"),
-    ("ipcontrol.cascade.bongo", "TaskPolicy.features", "task features"),
+    ("ipcontrol.tasks.bongo.task_policy", "TaskPolicy.features", "task features"),
     ("ipcontrol.sim._monitor", "FootMonitor.status", "foot status + trace CoPs"),
     ("ipcontrol.sim._monitor", "PropMonitor.state", "prop state"),
     ("ipcontrol.policies.rhc.condensed", "horizon_cost", "RHC horizon cost (NumPy, as before)"),

@@ -18,6 +18,7 @@ import scipy.linalg
 from ipcontrol.dynamics import DynamicsModel, DynamicsState, StaleStateError
 from ipcontrol.dynamics.lean import LeanDynamics
 from ipcontrol.errors import InvalidValue
+from ipcontrol.options import InvalidOption, from_dict
 from ipcontrol.policies.base_pose import (
     BasePolicyOptions,
     BasePosePolicy,
@@ -68,8 +69,8 @@ def policies() -> dict[str, BasePosePolicy]:
     out = {}
     for key in WORLDS:
         world = _world(key)
-        extra: dict[str, Any] = {"action_basis": "board_tilt", "command": [0.01]} if world.task == "bongo" else {}
-        out[key] = BasePosePolicy(world, BasePolicyOptions.from_dict(extra))
+        extra: dict[str, Any] = {"command": {"action_basis": "board_tilt", "action": [0.01]}} if world.task == "bongo" else {}
+        out[key] = BasePosePolicy(world, from_dict(BasePolicyOptions, extra))
     return out
 
 
@@ -238,11 +239,15 @@ def test_fast_tick_gives_the_reference_torques(policies: dict[str, BasePosePolic
 
 
 @pytest.mark.parametrize(
-    "options", [{"qp_metric": "torque", "gravity": "min_norm"}, {"gravity": "none", "output_qp": False}]
+    "options",
+    [
+        {"output_qp": {"metric": "torque"}, "gravity": {"method": "min_norm"}},
+        {"gravity": {"method": "none"}, "output_qp": {"enabled": False}},
+    ],
 )
 def test_fast_tick_gives_the_reference_torques_for_other_options(options: dict[str, Any]) -> None:
     world = World.load("stand", "ideal")
-    policy = BasePosePolicy(world, BasePolicyOptions.from_dict(options))
+    policy = BasePosePolicy(world, from_dict(BasePolicyOptions, options))
     a = policy.command_at(0.0)
     for q, v in _states(world, 6, seed=22, scale=0.7):
         tau_ref, _, _ = policy.torques(policy.dynamics.state(q, v), a)
@@ -272,12 +277,13 @@ def test_compute_uses_the_fast_path_and_exposes_its_state() -> None:
 
 
 # ---------------------------------------------------------------------- options
-def test_base_options_take_their_gain_fields_from_gain_options() -> None:
-    gain_fields = [f.name for f in dataclasses.fields(GainOptions)]
-    base_fields = [f.name for f in dataclasses.fields(BasePolicyOptions)]
-    assert base_fields[: len(gain_fields)] == gain_fields
-    opts = BasePolicyOptions.from_dict({"Kp": 20.0, "Ks": 0.5, "design": "lqr", "gravity": "min_norm"})
+def test_base_options_hold_the_gains_as_one_group() -> None:
+    gain_fields = {f.name for f in dataclasses.fields(GainOptions)}
+    base_fields = {f.name for f in dataclasses.fields(BasePolicyOptions)}
+    assert not gain_fields & base_fields  # no gain field repeated at the top
+    opts = from_dict(BasePolicyOptions, {"gains": {"Kp": 20.0, "Ks": 0.5, "design": "lqr"}, "gravity": {"method": "min_norm"}})
     assert opts.gains == GainOptions(Kp=20.0, Ks=0.5, design="lqr")
-    assert dataclasses.replace(opts, Kp=5.0).gains.Kp == 5.0
-    with pytest.raises(InvalidValue, match="gain option Ks"):
-        BasePolicyOptions(Ks=-1.0).validate()
+    assert opts.replace(gains=opts.gains.replace(Kp=5.0)).gains.Kp == 5.0
+    with pytest.raises(InvalidOption, match=r"option gains\.Ks: -1\.0 is out of range") as err:
+        from_dict(BasePolicyOptions, {"gains": {"Ks": -1.0}})
+    assert err.value.key == "gains.Ks"

@@ -10,6 +10,7 @@ import pytest
 
 from ipcontrol.dynamics import DynamicsModel
 from ipcontrol.models.modes import ModalDecomposition, modal_decomposition
+from ipcontrol.options import InvalidOption
 from ipcontrol.policies.base_pose import GainOptions, design_gains, diagonal_gains, modal_gains, modal_lqr_gains
 from ipcontrol.world import World
 from ipcontrol.world.worlds import PhysicsOptions, world_xml
@@ -101,22 +102,21 @@ def test_modal_lqr_matches_the_double_integrator_riccati_solution(modes: ModalDe
 @pytest.mark.parametrize(
     ("change", "message"),
     [
-        ({"Kp": float("nan")}, "Kp must be a finite number"),
-        ({"Kp": -1.0}, "Kp must be a finite number >= 0"),
-        ({"Ks": -0.5}, "Ks must be a finite number >= 0"),
-        ({"Ks": float("inf")}, "Ks must be a finite number"),
-        ({"Kp": 0.0}, "Kp and stiffness_per_kp must be > 0"),
-        ({"soft_modes": -1}, "soft_modes must be a non-negative integer"),
-        ({"null_inertia": 0.0}, "null_inertia must be a finite number > 0"),
+        ({"Kp": float("nan")}, r"option Kp: nan is out of range; valid: > 0"),
+        ({"Kp": -1.0}, r"option Kp: -1\.0 is out of range; valid: > 0"),
+        ({"Ks": -0.5}, r"option Ks: -0\.5 is out of range; valid: >= 0"),
+        ({"Ks": float("inf")}, r"option Ks: inf is out of range"),
+        ({"Kp": 0.0}, r"option Kp: 0\.0 is out of range; valid: > 0"),
+        ({"soft_modes": -1}, r"option soft_modes: -1 is out of range; valid: >= 0"),
+        ({"soft_modes": 1.5}, r"option soft_modes: must be an integer, got 1\.5"),
+        ({"null_inertia": 0.0}, r"option null_inertia: 0\.0 is out of range; valid: > 0"),
     ],
 )
-def test_bad_gains_are_rejected_naming_the_option(
-    modes: ModalDecomposition, change: dict[str, float], message: str
-) -> None:
-    with pytest.raises(ValueError, match=message):
-        modal_gains(modes, GainOptions(**change))  # type: ignore[arg-type]
+def test_bad_gains_are_rejected_naming_the_option(change: dict[str, float], message: str) -> None:
+    with pytest.raises(InvalidOption, match=message):
+        GainOptions(**change)  # type: ignore[arg-type]
 
 
-def test_unknown_design_lists_the_choices(modes: ModalDecomposition) -> None:
-    with pytest.raises(ValueError, match="unknown gain design 'pid'; valid choices: modal, diagonal, lqr"):
-        design_gains(modes, GainOptions(design="pid"))
+def test_unknown_design_lists_the_choices() -> None:
+    with pytest.raises(InvalidOption, match="option design: 'pid' is not valid; valid: modal, diagonal, lqr"):
+        GainOptions(design="pid")

@@ -10,7 +10,7 @@ import pytest
 
 from ipcontrol.policies.base_pose import _kernels
 from ipcontrol.policies.base_pose.inflation import PoseInflation
-from ipcontrol.policies.base_pose.policy import BasePolicyOptions, BasePosePolicy
+from ipcontrol.policies.base_pose.policy import BasePolicyOptions, BasePosePolicy, CommandOptions, InflationOptions
 from ipcontrol.world import World
 from ipcontrol.world.worlds import PhysicsOptions
 
@@ -25,7 +25,7 @@ less well conditioned (measured: 3e-12 rad at |a| = 0.2)."""
 @pytest.fixture(scope="module")
 def inflation() -> PoseInflation:
     world = World.load("bongo", "ideal", PhysicsOptions(board_locked=True))
-    policy = BasePosePolicy(world, BasePolicyOptions(action_basis="board_tilt"))
+    policy = BasePosePolicy(world, BasePolicyOptions(command=CommandOptions(action_basis="board_tilt")))
     assert policy.inflation is not None
     return policy.inflation
 
@@ -66,7 +66,7 @@ def test_joints_repeat_and_fresh_results(inflation: PoseInflation) -> None:
 
 def test_joints_without_correction_are_linear() -> None:
     world = World.load("bongo", "ideal", PhysicsOptions(board_locked=True))
-    policy = BasePosePolicy(world, BasePolicyOptions(action_basis="board_tilt", inflation_correction=False))
+    policy = BasePosePolicy(world, BasePolicyOptions(command=CommandOptions(action_basis="board_tilt"), inflation=InflationOptions(correction=False)))
     inf = policy.inflation
     assert inf is not None
     for a in (-0.1, 0.03, 0.12):

@@ -11,6 +11,7 @@ import pytest
 from ipcontrol.dynamics import DynamicsModel, DynamicsState
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.experiments.step_response import closed_loop_modes, closed_loop_policy
+from ipcontrol.options import InvalidOption, from_dict
 from ipcontrol.policies import controller_names
 from ipcontrol.policies.base_pose import (
     BasePolicyOptions,
@@ -21,6 +22,7 @@ from ipcontrol.policies.base_pose import (
     constraint_force_map,
     cop_constraints,
 )
+from ipcontrol.policies.base_pose.policy import CommandOptions, OutputQPOptions
 from ipcontrol.world import World
 from ipcontrol.world.worlds import PhysicsOptions, world_xml
 
@@ -114,7 +116,7 @@ def test_board_tilt_basis_tilts_the_board_and_keeps_the_feet_roller_and_com() ->
 
 
 def test_inflation_correction_reduces_the_foot_constraint_violation() -> None:
-    policy = BasePosePolicy(_locked_bongo(), BasePolicyOptions(action_basis="board_tilt"))
+    policy = BasePosePolicy(_locked_bongo(), BasePolicyOptions(command=CommandOptions(action_basis="board_tilt")))
     inf = policy.inflation
     assert inf is not None
     np.testing.assert_allclose(inf.inflate(np.zeros(1)), policy.q_ref, atol=1e-12)
@@ -127,24 +129,24 @@ def test_inflation_correction_reduces_the_foot_constraint_violation() -> None:
 # ---------------------------------------------------------------------- configuration errors
 def test_base_is_registered_and_rejects_unknown_options() -> None:
     assert "base" in controller_names()
-    with pytest.raises(ValueError, match="unknown base controller option 'kp'; valid choices: design, Kp, Ks"):
-        BasePolicyOptions.from_dict({"kp": 3.0})
+    with pytest.raises(InvalidOption, match="option kp: unknown option; valid keys here: gains, gravity, output_qp"):
+        from_dict(BasePolicyOptions, {"kp": 3.0})
 
 
 @pytest.mark.parametrize(
     ("options", "message"),
     [
-        ({"Kp": -3.0}, "Kp must be a finite number >= 0"),
-        ({"Ks": float("nan")}, "Ks must be a finite number"),
-        ({"gravity": "exact"}, "unknown gravity compensation method 'exact'; valid choices: min_variance"),
-        ({"qp_solver": "osqp"}, "unknown QP solver 'osqp'; valid choices: daqp, proxsuite"),
-        ({"action_basis": "lean"}, "unknown action basis 'lean'; valid choices: none, board_tilt"),
-        ({"cop_margin_m": -0.01}, "cop_margin_m must be a finite number >= 0"),
+        ({"gains": {"Kp": -3.0}}, r"option gains\.Kp: -3\.0 is out of range; valid: > 0"),
+        ({"gains": {"Ks": float("nan")}}, r"option gains\.Ks: nan is out of range"),
+        ({"gravity": {"method": "exact"}}, r"option gravity\.method: 'exact' is not valid; valid: min_variance"),
+        ({"output_qp": {"solver": "osqp"}}, r"option output_qp\.solver: 'osqp' is not valid; valid: daqp, proxsuite"),
+        ({"command": {"action_basis": "lean"}}, r"'lean' is not valid; valid: none, board_tilt"),
+        ({"output_qp": {"cop_margin_m": -0.01}}, r"option output_qp\.cop_margin_m: -0\.01 is out of range"),
     ],
 )
 def test_bad_options_raise_at_configuration_time(options: dict[str, object], message: str) -> None:
-    with pytest.raises(ValueError, match=message):
-        BasePosePolicy(World.load("stand", "ideal"), BasePolicyOptions.from_dict(options))
+    with pytest.raises(InvalidOption, match=message):
+        from_dict(BasePolicyOptions, options)
 
 
 def test_a_reference_pose_that_violates_the_constraints_is_rejected() -> None:
@@ -157,7 +159,7 @@ def test_a_reference_pose_that_violates_the_constraints_is_rejected() -> None:
 
 def test_an_output_qp_infeasible_at_the_reference_is_rejected() -> None:
     with pytest.raises(ValueError, match=r"output QP is infeasible at the reference pose.*normal_force_min"):
-        BasePosePolicy(World.load("stand", "ideal"), BasePolicyOptions(min_normal_force_n=2000.0))
+        BasePosePolicy(World.load("stand", "ideal"), BasePolicyOptions(output_qp=OutputQPOptions(min_normal_force_n=2000.0)))
 
 
 # ---------------------------------------------------------------------- run-time fallbacks
@@ -177,7 +179,7 @@ def test_a_non_finite_state_gives_the_last_good_torques_and_is_logged(caplog: py
 
 def test_set_command_validates_and_overrides_the_schedule() -> None:
     policy = BasePosePolicy(
-        _locked_bongo(), BasePolicyOptions(action_basis="board_tilt", command_step=(0.02,), command_step_time_s=1.0)
+        _locked_bongo(), BasePolicyOptions(command=CommandOptions(action_basis="board_tilt", step=(0.02,), step_time_s=1.0))
     )
     assert policy.command_at(0.5)[0] == 0.0 and policy.command_at(1.5)[0] == 0.02
     policy.set_command(np.array([0.01]))
@@ -214,32 +216,3 @@ class _CapturingRunner:
         raise KeyboardInterrupt  # the CLI exits 130; nothing is written
 
 
-def test_cli_controller_option_fills_controller_options(tmp_path: object) -> None:
-    from ipcontrol import cli
-
-    runner = _CapturingRunner()
-    argv = ["run", "stand", "--controller", "base", "--controller-option", "Ks=0.5"]
-    argv += ["--controller-option", "command=[0.0]", "--out", str(tmp_path), "--quiet", "--no-plots"]
-    assert cli.main(argv, run_trial=runner) == 130
-    (config,) = runner.configs
-    assert config.controller_options == {"Ks": 0.5, "command": [0.0]}  # type: ignore[attr-defined]
-
-
-@pytest.mark.parametrize(
-    ("option", "message"),
-    [
-        ("Kz=1", "unknown base controller option 'Kz'; valid choices: design, Kp, Ks"),
-        ("Ks=-1", "gain option Ks must be a finite number >= 0, got -1"),
-        ("Ks", "expected KEY=VALUE"),
-    ],
-)
-def test_cli_bad_controller_option_is_one_line_exit_2(
-    option: str, message: str, capsys: pytest.CaptureFixture[str]
-) -> None:
-    from ipcontrol import cli
-
-    runner = _CapturingRunner()
-    assert cli.main(["run", "stand", "--controller", "base", "--controller-option", option], run_trial=runner) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and message in err
-    assert runner.configs == []

@@ -49,11 +49,8 @@ def _step_trial(plant: str, output_qp: bool, amplitude: float = 0.05) -> dict[st
         estimator="truth",
         signals={},
         controller_options={
-            "action_basis": "board_tilt",
-            "command": [0.0],
-            "command_step": [amplitude],
-            "command_step_time_s": 0.2,
-            "output_qp": output_qp,
+            "command": {"action_basis": "board_tilt", "action": [0.0], "step": [amplitude], "step_time_s": 0.2},
+            "output_qp": {"enabled": output_qp},
         },
     )
     result = run_trial(config)
@@ -100,7 +97,7 @@ def test_per_joint_gains_are_underdamped_where_modal_gains_are_not() -> None:
     """§4.7: "without off diagonal terms in the feedback matrix the system tends to be
     underdamped".  Same Kp, Ks = 1: modal overshoot 2.3 %, per-joint 12.5 %."""
     modal = step_response(Kp=10.0, Ks=1.0, duration_s=2.0).metrics
-    diagonal = step_response(Kp=10.0, Ks=1.0, duration_s=2.0, extra_options={"design": "diagonal"}).metrics
+    diagonal = step_response(Kp=10.0, Ks=1.0, duration_s=2.0, extra_options={"gains": {"design": "diagonal"}}).metrics
     assert modal.balanced and diagonal.balanced
     assert diagonal.overshoot > modal.overshoot + 0.05
     assert diagonal.settling_time_s > 2 * modal.settling_time_s

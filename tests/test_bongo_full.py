@@ -1,37 +1,41 @@
-"""The full-state variant of the bongo task policy (``task_state="full"``, thesis §6.2.1)."""
+"""The full-state variant of the bongo task policy (``task_model.task_state=full``, thesis §6.2.1)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from ipcontrol.cascade import bongo as cb
-from ipcontrol.cascade.bongo_full import FullStateTaskPolicy
-from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.models.features import FeatureMap, resolve_features
+from ipcontrol.options import InvalidOption, from_dict
 from ipcontrol.sim import TrialConfig, run_trial
+from ipcontrol.tasks.bongo import BongoController, BongoOptions, state_weights
+from ipcontrol.tasks.bongo.full_state import FullStateTaskPolicy
 from ipcontrol.world import World
+
+FULL = {"task_model": {"task_state": "full"}}
 
 
 @pytest.fixture(scope="module")
-def controllers() -> tuple[cb.BongoRHCController, cb.BongoRHCController]:
+def controllers() -> tuple[BongoController, BongoController]:
     world = World.load("bongo", "ideal")
-    full = cb.BongoRHCController(world, cb.BongoOptions(task_state="full"))
-    reduced = cb.BongoRHCController(world, cb.BongoOptions(), cache=full.cache)
+    full = BongoController(world, from_dict(BongoOptions, FULL))
+    reduced = BongoController(world, BongoOptions(), cache=full.cache)
     return full, reduced
 
 
 @pytest.mark.slow
 def test_the_full_state_model_has_the_reduced_models_falling_mode_and_its_feature_coordinates(
-    controllers: tuple[cb.BongoRHCController, cb.BongoRHCController],
+    controllers: tuple[BongoController, BongoController],
 ) -> None:
     full, reduced = controllers
     assert isinstance(full.task, FullStateTaskPolicy)
     fsm = full.full_state_model
+    assert fsm is not None
+    assert full.model_provenance()[0]["kind"] == "full_state"
     k = fsm.n_features
     assert fsm.features[:k] == reduced.model.features  # the same task features, costed alike
     assert fsm.n_states > 4 * k  # the whole loop on its constraint manifold, not a handful of features
-    assert fsm.weights[:k] == cb.state_weights(reduced.model, reduced.options)
+    assert fsm.weights[:k] == state_weights(reduced.model, reduced.options)
     # the dynamics are the full loop's: its falling mode is the reduced model's (within 2 %)
     lam_full = float(np.abs(np.linalg.eigvals(fsm.A)).max())
     lam_red = float(np.abs(np.linalg.eigvals(reduced.model.A)).max())
@@ -41,7 +45,9 @@ def test_the_full_state_model_has_the_reduced_models_falling_mode_and_its_featur
     from ipcontrol.systems import PlantSystem
 
     mw = full.model_world
-    fmap = FeatureMap(mw, resolve_features(mw, list(full._task_spec(full.options).features)))
+    spec = full.cascade.levels[-1].model
+    assert spec is not None
+    fmap = FeatureMap(mw, resolve_features(mw, list(spec.features)))
     plant = PlantSystem(mw)
     rng = np.random.default_rng(1)
     xi = rng.standard_normal(fsm.basis.shape[1]) * 1e-4
@@ -64,7 +70,7 @@ def test_the_full_state_variant_balances_nominal_and_after_a_push() -> None:
             duration_s=5.0,
             seed=0,
             pushes=pushes,
-            controller_options={"task_state": "full"},
+            controller_options=FULL,
         )
         s = run_trial(cfg).summary
         assert s["balanced"], (pushes, s["failure"], s["failure_time_s"])
@@ -78,14 +84,14 @@ def cb_push():  # type: ignore[no-untyped-def]
 
 
 @pytest.mark.parametrize(
-    ("opts", "error", "words"),
+    ("opts", "key", "words"),
     [
-        ({"task_state": "fool"}, InvalidChoice, "reduced"),
-        ({"task_state": "full", "model": "library"}, InvalidValue, "model='linear'"),
-        ({"task_state": "full", "scenarios": 2}, InvalidValue, "scenarios=0"),
-        ({"task_state": "full", "second_action": "com_shift"}, InvalidValue, "one action"),
+        ({"task_state": "fool"}, "task_model.task_state", "reduced"),
+        ({"task_state": "full", "kind": "library"}, "task_model.kind", "needs kind 'linear'"),
+        ({"task_state": "full", "second_action": "com_shift"}, "task_model.second_action", "one action"),
     ],
 )
-def test_bad_full_state_options_are_named(opts: dict, error: type, words: str) -> None:
-    with pytest.raises(error, match=words):
-        cb.BongoOptions(**opts).validate()
+def test_bad_full_state_options_are_named(opts: dict, key: str, words: str) -> None:
+    with pytest.raises(InvalidOption, match=words) as err:
+        from_dict(BongoOptions, {"task_model": opts})
+    assert err.value.key == key

@@ -16,10 +16,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from ipcontrol.cascade.bongo_models import GridRelinearization, spectral_radius
-from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.errors import InvalidValue
 from ipcontrol.policies.rhc import NodeModel, RecedingHorizonController, RHCOptions
 from ipcontrol.policies.rhc.condensed import condense
+from ipcontrol.tasks.bongo.models import GridRelinearization, spectral_radius
 
 
 @pytest.fixture(scope="module")
@@ -27,12 +27,13 @@ def setup() -> Any:
     from ipcontrol.models.actions import resolve_actions
     from ipcontrol.models.features import FeatureMap, resolve_features
     from ipcontrol.models.reduce import reduce
-    from ipcontrol.policies.base_pose.policy import BasePolicyOptions, BasePosePolicy
+    from ipcontrol.policies.base_pose.policy import BasePolicyOptions, BasePosePolicy, CommandOptions
     from ipcontrol.systems import ClosedLoop, PlantSystem
     from ipcontrol.world.world import World
 
     world = World.load("bongo", "ideal")
-    system = ClosedLoop(PlantSystem(world), BasePosePolicy(world, BasePolicyOptions(action_basis="board_tilt")))
+    opts = BasePolicyOptions(command=CommandOptions(action_basis="board_tilt"))
+    system = ClosedLoop(PlantSystem(world), BasePosePolicy(world, opts))
     features = resolve_features(world, ["fixed_body"])
     actions = resolve_actions(world, ["command.0"], system.input_kind, system.input_size)
     base = reduce(system, features, actions, interval=0.2)
@@ -128,22 +129,27 @@ def _unstable(A: np.ndarray) -> list[complex]:
 
 @pytest.mark.slow
 def test_the_board_angle_state_gives_the_contact_plant_the_ideal_plants_unstable_mode() -> None:
-    """``board_state="auto"``: on the contact plant the fixed-body features get
+    """``task_model.board_state=auto``: on the contact plant the fixed-body features get
     ``board.angle`` (roller and CoM do not fix the board there: no rolling constraint)
     and the task model has one unstable mode, real, within 2 % of the ideal plant's,
     instead of two real ones (2.35, 1.23 per node); the ideal plant's model is unchanged."""
-    from ipcontrol.cascade.bongo import BongoOptions, BongoRHCController, board_angle_state
+    from ipcontrol.options import InvalidOption, from_dict
+    from ipcontrol.tasks.bongo import BongoController, BongoOptions
+    from ipcontrol.tasks.bongo.reference import board_angle_state
     from ipcontrol.world.world import World
 
+    def opts(**task_model: Any) -> BongoOptions:
+        return from_dict(BongoOptions, {"observer": {"kind": "none"}, "task_model": task_model})
+
     ideal, contact = World.load("bongo", "ideal"), World.load("bongo", "contact")
-    auto = BongoOptions(observer="none")
-    off = BongoOptions(observer="none", board_state="off")
-    m_ideal = BongoRHCController(ideal, auto).model
+    auto = opts()
+    off = opts(board_state="off")
+    m_ideal = BongoController(ideal, auto).model
     assert "board.angle" not in m_ideal.features and not board_angle_state(ideal, auto)
-    assert board_angle_state(ideal, BongoOptions(board_state="on"))
-    assert not board_angle_state(contact, BongoOptions(reduced_model="free-body"))  # has it already
-    m_on = BongoRHCController(contact, auto).model
-    m_off = BongoRHCController(contact, off).model
+    assert board_angle_state(ideal, opts(board_state="on"))
+    assert not board_angle_state(contact, opts(reduced_model="free-body"))  # has it already
+    m_on = BongoController(contact, auto).model
+    m_off = BongoController(contact, off).model
     assert "board.angle" in m_on.features and "board.angle" not in m_off.features
     lam_ideal = _unstable(m_ideal.A)
     assert len(lam_ideal) == 1 and abs(lam_ideal[0].imag) < 1e-9
@@ -152,22 +158,22 @@ def test_the_board_angle_state_gives_the_contact_plant_the_ideal_plants_unstable
     lam_on = _unstable(m_on.A)
     assert len(lam_on) == 1 and abs(lam_on[0].imag) < 1e-9
     assert lam_on[0].real == pytest.approx(lam_ideal[0].real, rel=0.02)
-    with pytest.raises(InvalidChoice, match="board_state"):
-        BongoOptions(board_state="yes").validate()
+    with pytest.raises(InvalidOption, match=r"task_model\.board_state"):
+        opts(board_state="yes")
 
 
 @pytest.mark.slow
 def test_the_contact_plant_balances_with_the_board_angle_state_and_falls_without() -> None:
     """The nominal contact-plant trial (seed 0) for 5 s: with the default
-    ``board_state="auto"`` the board stays within 2 cm of roller travel; with
-    ``board_state="off"`` the fixed-body controller loses the board before 5 s (it did at
+    ``task_model.board_state=auto`` the board stays within 2 cm of roller travel; with
+    ``board_state=off`` the fixed-body controller loses the board before 5 s (it did at
     4.02 s: docs/reproduction.md row (e))."""
     from ipcontrol.experiments.bongo import config
     from ipcontrol.sim.runner import run_trial
 
     on = run_trial(config("contact", 0, 5.0)).summary
     assert on["balanced"] and on["max_abs_roller_x_m"] < 0.02, on
-    off = run_trial(config("contact", 0, 5.0, controller_options={"board_state": "off"})).summary
+    off = run_trial(config("contact", 0, 5.0, controller_options={"task_model": {"board_state": "off"}})).summary
     assert not off["balanced"] and off["failure_time_s"] < 5.0, off
 
 
@@ -177,11 +183,11 @@ def test_a_model_from_blown_up_rollouts_is_reported(caplog: pytest.LogCaptureFix
     check the rollouts."""
     import logging
 
-    from ipcontrol.cascade.bongo import BongoOptions, BongoRHCController
+    from ipcontrol.tasks.bongo import BongoController, BongoOptions
     from ipcontrol.world.world import World
 
     with caplog.at_level(logging.WARNING, logger="ipcontrol"):
-        ctrl = BongoRHCController(World.load("bongo", "contact"), BongoOptions(gain_scale_kd=2.0))
+        ctrl = BongoController(World.load("bongo", "contact"), BongoOptions().with_gain_scale(1.0, 2.0))
     assert ctrl.cascade.top.observer is None
     text = " ".join(r.getMessage() for r in caplog.records if "rhc observer off" in r.getMessage())
     assert "spectral radius" in text and "experiments.bongo g" in text

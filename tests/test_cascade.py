@@ -3,7 +3,6 @@ exactly the models above a changed level rebuilt, internal state in the model ab
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import numpy as np
@@ -13,7 +12,8 @@ from ipcontrol.cascade import Cascade, Level, ModelSpec
 from ipcontrol.errors import InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.models import ModelCache, ReducedModel
-from ipcontrol.policies.base_pose import BasePolicyOptions, BasePosePolicy
+from ipcontrol.policies.base_pose import BasePolicyOptions, BasePosePolicy, GainOptions
+from ipcontrol.policies.base_pose.policy import CommandOptions
 from ipcontrol.world import World
 
 FEATURES = ModelSpec(("fixed_body",))
@@ -57,7 +57,7 @@ class Lag:
 
 
 def base_level(**changes: Any) -> Level:
-    opts = dataclasses.replace(BasePolicyOptions(action_basis="board_tilt"), **changes)
+    opts = BasePolicyOptions(command=CommandOptions(action_basis="board_tilt"), gains=GainOptions(**changes))
     return Level("base", lambda w, _m: BasePosePolicy(w, opts))
 
 
@@ -87,7 +87,7 @@ def test_a_gain_change_rebuilds_exactly_the_model_above(world: World) -> None:
     second = c.models[1]
     assert second is not None and second.fingerprint != first.fingerprint
     assert not np.allclose(second.B, first.B, rtol=0.02)
-    assert c.base.options.Kp == 20.0
+    assert c.base.options.gains.Kp == 20.0
     assert cache.builds == 2
 
 

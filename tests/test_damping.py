@@ -1,4 +1,4 @@
-"""The roller-rate damper: a middle level of the bongo-board cascade (docs/rhc.md, "Session 6")."""
+"""The roller-rate damper: a middle level of the bongo-board cascade (docs/rhc.md)."""
 
 from __future__ import annotations
 
@@ -6,11 +6,16 @@ import numpy as np
 import pytest
 
 from ipcontrol.cascade import Cascade, Level
-from ipcontrol.cascade import bongo as cb
 from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
+from ipcontrol.models.cache import ModelCache
 from ipcontrol.models.features import FeatureMap, resolve_features
+from ipcontrol.options import InvalidOption, from_dict
+from ipcontrol.policies.base_pose.policy import CommandOptions
 from ipcontrol.policies.damping import RateDamper
+from ipcontrol.tasks.bongo import BongoController, BongoOptions, roller_damper
+from ipcontrol.tasks.bongo.observer import make_observer
+from ipcontrol.tasks.bongo.options import DEFAULT_DAMPER_GAIN
 from ipcontrol.world import World
 
 
@@ -104,11 +109,11 @@ def test_the_damper_rejects_a_command_of_the_wrong_shape(world: World) -> None:
 
 
 @pytest.mark.parametrize("bad", [-0.5, float("inf"), True])
-def test_bad_roller_damping_options_are_named(bad: object) -> None:
-    with pytest.raises(InvalidValue, match="roller_damping"):
-        cb.BongoOptions(roller_damping=bad).validate()  # type: ignore[arg-type]
-    with pytest.raises(InvalidValue, match="roller_damping_filter_s"):
-        cb.BongoOptions(roller_damping_filter_s=bad).validate()  # type: ignore[arg-type]
+def test_bad_damper_options_are_named(bad: object) -> None:
+    for key in ("gain", "filter_s"):
+        with pytest.raises(InvalidOption) as err:
+            from_dict(BongoOptions, {"damper": {key: bad}})
+        assert err.value.key == f"damper.{key}"
 
 
 def test_a_level_that_needs_no_model_is_built_without_one_and_the_level_above_gets_the_damped_loop(
@@ -118,7 +123,7 @@ def test_a_level_that_needs_no_model_is_built_without_one_and_the_level_above_ge
     from ipcontrol.policies.base_pose.policy import BasePolicyOptions, BasePosePolicy
 
     def base(w: World, _m: object) -> BasePosePolicy:
-        return BasePosePolicy(w, BasePolicyOptions(action_basis="board_tilt"))
+        return BasePosePolicy(w, BasePolicyOptions(command=CommandOptions(action_basis="board_tilt")))
 
     given: list[object] = []
 
@@ -146,11 +151,11 @@ def test_a_level_that_needs_no_model_is_built_without_one_and_the_level_above_ge
 
 @pytest.mark.slow
 def test_the_default_rhc_cascade_has_the_damper_and_its_task_model_is_the_damped_loop(world: World) -> None:
-    ctrl = cb.BongoRHCController(world)
+    ctrl = BongoController(world)
     assert [lv.name for lv in ctrl.cascade.levels] == ["base", "damper", "rhc"]
     assert isinstance(ctrl.cascade.policies[1], RateDamper)
-    assert ctrl.options.roller_damping == cb.DEFAULT_ROLLER_DAMPING > 0
-    two = cb.BongoRHCController(world, cb.BongoOptions(roller_damping=0.0), cache=ctrl.cache)
+    assert ctrl.options.damper.gain == DEFAULT_DAMPER_GAIN > 0
+    two = BongoController(world, from_dict(BongoOptions, {"damper": {"gain": 0.0}}), cache=ctrl.cache)
     assert [lv.name for lv in two.cascade.levels] == ["base", "rhc"]
     osc = {}
     for name, c in (("damped", ctrl), ("two-level", two)):
@@ -159,19 +164,22 @@ def test_the_default_rhc_cascade_has_the_damper_and_its_task_model_is_the_damped
         assert np.abs(ev).max() == pytest.approx(1.85, abs=0.07)  # the falling mode stays
     # the rocking mode (roller and rigidly held body, |λ| ≈ 0.985 per node) is damped
     assert osc["two-level"] > 0.97 and osc["damped"] < 0.85
-    # the task model is the reduction of task_loop (plant + base + damper), as built outside the cascade
+    # the task model is the reduction of plant + base + damper, as built outside the cascade
     from ipcontrol.models.actions import resolve_actions
     from ipcontrol.policies.base_pose.policy import BasePosePolicy
-    from ipcontrol.systems import PlantSystem
+    from ipcontrol.systems import ClosedLoop, PlantSystem
     from ipcontrol.systems.base import SystemState
 
     mw = ctrl.model_world
     ref = ctrl.model_reference_qpos
-    loop = cb.task_loop(PlantSystem(mw, 0.001), BasePosePolicy(mw, ctrl.options.base_options(ref)), ctrl.options)
+    base = ClosedLoop(PlantSystem(mw, 0.001), BasePosePolicy(mw, ctrl.options.base_options(ref)))
+    loop = ClosedLoop(base, roller_damper(mw, ctrl.options))
     x_ref = loop.project(SystemState(np.array(ref), np.zeros(mw.nv), loop.reference_state().internal))
-    feats = resolve_features(mw, list(ctrl._task_spec(ctrl.options).features))
+    spec = ctrl.cascade.levels[-1].model
+    assert spec is not None
+    feats = resolve_features(mw, list(spec.features))
     acts = resolve_actions(mw, ["command.0"], loop.input_kind, loop.input_size)
-    direct = ctrl.cache.get(loop, feats, acts, x_ref=x_ref, interval=ctrl.options.node_dt)
+    direct = ModelCache().get(loop, feats, acts, x_ref=x_ref, interval=ctrl.options.rhc.node_dt)
     np.testing.assert_allclose(direct.A, ctrl.model.A, atol=1e-9)
     np.testing.assert_allclose(direct.B, ctrl.model.B, atol=1e-9)
 
@@ -184,11 +192,12 @@ def test_the_damped_task_model_matches_the_linear_damper_closed_around_the_undam
     from ipcontrol.policies.rhc import NodeModel
 
     c = 0.5
-    two = cb.BongoRHCController(world, cb.BongoOptions(roller_damping=0.0))
-    damped = cb.BongoRHCController(world, cb.BongoOptions(roller_damping=c), cache=two.cache)
+    two_level = from_dict(BongoOptions, {"damper": {"gain": 0.0}})
+    two = BongoController(world, two_level)
+    damped = BongoController(world, from_dict(BongoOptions, {"damper": {"gain": c}}), cache=two.cache)
     m0 = two.model
     zero = np.zeros(m0.n_states)
-    obs = cb._observer(m0, NodeModel(m0.A, m0.B, zero, zero), cb.BongoOptions(roller_damping=0.0), 0.001)
+    obs = make_observer(m0, NodeModel(m0.A, m0.B, zero, zero), two_level, 0.001)
     K = np.zeros((1, m0.n_states))
     K[0, m0.features.index("roller.x_rate")] = -c
     A = np.linalg.matrix_power(obs.F + obs.G @ K, round(m0.interval / 0.001))
@@ -207,7 +216,7 @@ def test_a_mass_error_trial_the_two_level_cascade_loses_balances_with_the_damper
     from ipcontrol.sim.runner import run_trial
 
     out = {}
-    for name, c in (("two-level", 0.0), ("damper", cb.DEFAULT_ROLLER_DAMPING)):
+    for name, c in (("two-level", 0.0), ("damper", DEFAULT_DAMPER_GAIN)):
         cfg = TrialConfig(
             task="bongo",
             controller="rhc",
@@ -215,7 +224,7 @@ def test_a_mass_error_trial_the_two_level_cascade_loses_balances_with_the_damper
             mass_error=0.25,
             mass_error_scope="models",
             duration_s=10.0,
-            controller_options={"roller_damping": c},
+            controller_options={"damper": {"gain": c}},
         )
         out[name] = run_trial(cfg).summary
     assert not out["two-level"]["balanced"] and out["two-level"]["failure_time_s"] > 5.0

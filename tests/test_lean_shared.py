@@ -13,6 +13,7 @@ from ipcontrol.dynamics.lean import LeanDynamics, LeanState
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.estimation.kinematics import StateKinematics
 from ipcontrol.policies.base_pose import BasePolicyOptions, BasePosePolicy
+from ipcontrol.policies.base_pose.policy import CommandOptions
 from ipcontrol.world import World
 from ipcontrol.world.worlds import PhysicsOptions, world_xml
 
@@ -82,7 +83,7 @@ def test_kinematics_of_another_state_are_not_used() -> None:
 
 def test_base_policy_tick_on_shared_kinematics_gives_the_same_torques() -> None:
     world = _world("bongo", "ideal", False)
-    opts = BasePolicyOptions(action_basis="board_tilt", command=(0.02,))
+    opts = BasePolicyOptions(command=CommandOptions(action_basis="board_tilt", action=(0.02,)))
     a, b = BasePosePolicy(world, opts), BasePosePolicy(world, opts)
     kin = StateKinematics(world)
     for seed in range(3):

@@ -11,7 +11,6 @@ import pytest
 import scipy.linalg
 import scipy.signal
 
-from ipcontrol.cascade.bongo import BongoOptions, _solver
 from ipcontrol.errors import InvalidValue
 from ipcontrol.policies.rhc import NodeModel
 from ipcontrol.policies.rhc.observer import (
@@ -20,10 +19,12 @@ from ipcontrol.policies.rhc.observer import (
     continuous_from_node,
     disturbance_observability_rank,
 )
+from ipcontrol.tasks.bongo import BongoOptions
+from ipcontrol.tasks.bongo.task_policy import make_solver
 
 # the rhc controller's nominal task model (ideal plant, base pose policy, fixed-body
 # features + the pose along the board_tilt axis and its rate; 0.2 s), as built by
-# BongoRHCController(World.load("bongo", "ideal")).model
+# BongoController(World.load("bongo", "ideal")).model
 TASK_A = np.array(
     [
         [0.65848940032628, -0.14173778778857, 0.17251320813601, -0.00869085377891, 0.24591599705063, 0.00857818862733],
@@ -115,7 +116,7 @@ def test_without_motion_nothing_is_taken_for_bias() -> None:
 
 
 def _closed_loop(observer: bool, bias: float, seed: int, seconds: float = 10.0) -> tuple[bool, np.ndarray]:
-    rhc = _solver(_model(), BongoOptions(), np.zeros(6), WEIGHTS)
+    rhc = make_solver(_model(), BongoOptions(), np.zeros(6), WEIGHTS)
     ob = _observer()
     rng = np.random.default_rng(seed)
     alpha = 1 - np.exp(-1 / 30)  # the 30 ms feature low-pass used without the observer
@@ -232,7 +233,7 @@ def _lqr_tick(ob: BiasObserver) -> np.ndarray:
 def _closed_loop_input(
     with_input: bool, seed: int, d_true: float = 0.03, seconds: float = 10.0
 ) -> tuple[bool, np.ndarray]:
-    rhc = _solver(_model(), BongoOptions(), np.zeros(6), WEIGHTS)
+    rhc = make_solver(_model(), BongoOptions(), np.zeros(6), WEIGHTS)
     ob = _input_observer() if with_input else _observer()
     rng = np.random.default_rng(seed)
     b = np.zeros(6)
@@ -289,29 +290,3 @@ def test_compiled_steady_update_equals_the_numpy_matvecs(input_disturbance: bool
         steady += int(fast._k >= len(fast.gains))
         x = 0.999 * x + 0.001 * rng.standard_normal(6)
     assert steady > 900  # the compiled branch ran
-
-
-def test_board_bias_option_adds_a_second_bias_state_on_the_board_angle() -> None:
-    """``observer_board_bias``: the observer of a task model with ``board.angle`` gets a
-    second measurement bias there (two bias states, the second on that feature); without
-    the feature the option is refused with a message that names it."""
-    from ipcontrol.cascade.bongo import BongoRHCController, _observer
-    from ipcontrol.world import World
-
-    world = World.load("bongo", "ideal")
-    opts = BongoOptions(board_state="on", observer_board_bias=True)
-    ctrl = BongoRHCController(world, opts)
-    m = ctrl.model
-    node = NodeModel(m.A, m.B, np.zeros(m.n_states), np.zeros(m.n_states))
-    two = _observer(m, node, opts, 0.001)
-    one = _observer(m, node, BongoOptions(board_state="on"), 0.001)
-    board, com = m.features.index("board.angle"), m.features.index("com_rel_roller.x")
-    assert one.bias_features == (com,) and two.bias_features == (com, board)
-    task = ctrl.cascade.policies[-1]
-    assert task.observer is not None and task.observer.n_bias == 2
-    plain = BongoRHCController(world, BongoOptions()).model  # no board angle on the ideal plant
-    plain_node = NodeModel(plain.A, plain.B, np.zeros(plain.n_states), np.zeros(plain.n_states))
-    with pytest.raises(InvalidValue, match=r"board\.angle"):
-        _observer(plain, plain_node, BongoOptions(observer_board_bias=True), 0.001)
-    with pytest.raises(InvalidValue, match="observer_board_bias"):
-        BongoOptions(observer_board_bias="yes").validate()  # type: ignore[arg-type]

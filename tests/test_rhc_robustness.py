@@ -10,10 +10,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ipcontrol.cascade.bongo import BongoOptions, _solver
+from ipcontrol.options import InvalidOption, from_dict
 from ipcontrol.policies.rhc import NodeModel
 from ipcontrol.policies.rhc.observer import BiasObserver, ObserverNoise
 from ipcontrol.policies.rhc.robustness import closed_loop_spectrum
+from ipcontrol.tasks.bongo import BongoController, BongoOptions, state_weights
+from ipcontrol.tasks.bongo.observer import make_observer
+from ipcontrol.tasks.bongo.task_policy import make_solver
 from test_rhc_observer import COM, MEAS, PROC, TASK_A, TASK_B, WEIGHTS
 
 # the roller-position column of the CoM-relative rows, as a ±25 % mass error changes it
@@ -29,7 +32,7 @@ def _observer(model: NodeModel, with_input: bool) -> BiasObserver:
 
 def _simulated_growth(model: NodeModel, ob: BiasObserver, true: BiasObserver, seconds: float) -> float:
     """The loop stepped tick by tick without noise from a small state: ln|x| growth per s."""
-    rhc = _solver(model, BongoOptions(action_bound=1e3), np.zeros(6), WEIGHTS)
+    rhc = make_solver(model, from_dict(BongoOptions, {"rhc": {"action_bound": 1e3}}), np.zeros(6), WEIGHTS)
     x, u = np.zeros(6), np.zeros(1)
     x[0] = 1e-4
     norms = []
@@ -49,7 +52,7 @@ def test_spectrum_predicts_the_simulated_loop(scale: float, with_input: bool) ->
     model = NodeModel(TASK_A + scale * ERR, TASK_B, np.zeros(6), np.zeros(6))
     true = _observer(NodeModel(TASK_A, TASK_B, np.zeros(6), np.zeros(6)), False)  # its F, G: the plant
     ob = _observer(model, with_input)
-    rhc = _solver(model, BongoOptions(action_bound=1e3), np.zeros(6), WEIGHTS)
+    rhc = make_solver(model, from_dict(BongoOptions, {"rhc": {"action_bound": 1e3}}), np.zeros(6), WEIGHTS)
     spec = closed_loop_spectrum(rhc, ob, true.F, true.G)
     sim = _simulated_growth(model, ob, _observer(NodeModel(TASK_A, TASK_B, np.zeros(6), np.zeros(6)), False), 10.0)
     print(scale, with_input, spec.growth_per_s, spec.frequency_hz, sim)
@@ -64,43 +67,39 @@ def test_spectrum_predicts_the_simulated_loop(scale: float, with_input: bool) ->
 def test_roller_scale_option_sets_the_roller_weight_and_names_bad_values() -> None:
     from types import SimpleNamespace
 
-    from ipcontrol.cascade.bongo import state_weights
-    from ipcontrol.errors import InvalidValue
-
     feats = ("roller.x", "com_rel_roller.x", "roller.x_rate", "com_rel_roller.x_rate")
     model = SimpleNamespace(features=feats, feature_units=("m", "m", "m/s", "m/s"), n_states=4)
-    w = state_weights(model, BongoOptions.from_dict({"roller_scale": 0.005}))  # type: ignore[arg-type]
+    w = state_weights(model, from_dict(BongoOptions, {"rhc": {"roller_scale": 0.005}}))  # type: ignore[arg-type]
     assert w[0] == pytest.approx(1 / 0.005**2)
     assert w[1:] == pytest.approx((1 / 0.02**2, 1 / 0.2**2, 1 / 0.1**2))
-    with pytest.raises(InvalidValue, match="roller_scale"):
-        BongoOptions(roller_scale=0.0).validate()
+    with pytest.raises(InvalidOption, match=r"rhc\.roller_scale"):
+        from_dict(BongoOptions, {"rhc": {"roller_scale": 0.0}})
 
 
 def test_a_tighter_roller_scale_widens_the_linear_margin_on_an_independent_draw() -> None:
     """Independent tuning draw 228 (not a §6.3 trial seed): the task model built on its
     mass-perturbed model world, the controller designed on it and closed around the
     nominal task model.  With roller scale 5 cm and 2 cm (the default) the loop grows;
-    with 1 cm (design ``roller1cm`` of item ``c``) it decays.  (In the full simulation
-    that design did not reduce the §6.3 failures: docs/rhc.md.)"""
-    from ipcontrol.cascade import bongo as cb
+    with 1 cm it decays.  (In the full simulation a 1 cm roller scale did not reduce the
+    §6.3 failures: docs/rhc.md.)"""
     from ipcontrol.experiments.bongo import config
     from ipcontrol.sim.runner import _mass_factors, model_error_rng
     from ipcontrol.world import World
 
     world = World.load("bongo", "ideal")
-    nominal = cb.BongoRHCController(world)
+    nominal = BongoController(world)
     cfg = config("ideal", 228, mass_error=0.25, mass_error_scope="models")
     mw = world.instance()
     mw.scale_masses(_mass_factors(cfg, mw, model_error_rng(cfg)))
-    m = cb.BongoRHCController(world, model_world=mw, cache=nominal.cache).model
+    m = BongoController(world, model_world=mw, cache=nominal.cache).model
     zero = np.zeros(m.n_states)
-    true = cb._observer(nominal.model, NodeModel(nominal.model.A, nominal.model.B, zero, zero), BongoOptions(), 0.001)
+    true = make_observer(nominal.model, NodeModel(nominal.model.A, nominal.model.B, zero, zero), BongoOptions(), 0.001)
     growth = {}
     for scale in (0.05, 0.02, 0.01):
-        opts = BongoOptions(roller_scale=scale)
+        opts = from_dict(BongoOptions, {"rhc": {"roller_scale": scale}})
         nm = NodeModel(m.A, m.B, zero, zero)
-        rhc = _solver(nm, opts, zero, cb.state_weights(m, opts))
-        growth[scale] = closed_loop_spectrum(rhc, cb._observer(m, nm, opts, 0.001), true.F, true.G).growth_per_s
+        rhc = make_solver(nm, opts, zero, state_weights(m, opts))
+        growth[scale] = closed_loop_spectrum(rhc, make_observer(m, nm, opts, 0.001), true.F, true.G).growth_per_s
     print(growth)
     assert growth[0.05] > 0.1 and growth[0.02] > 0.0
     assert growth[0.01] < -0.03
@@ -110,12 +109,11 @@ def test_controller_scope_plant_without_mass_error_is_the_cascade_task_model() -
     """The screen's controller-scope true loop, built directly (plant closed by a base
     policy on a copy of the world, features evaluated on that copy), equals the task
     model the cascade builds when there is no mass error."""
-    from ipcontrol.cascade.bongo import BongoRHCController
     from ipcontrol.experiments.bongo import controller_scope_plant
     from ipcontrol.world import World
 
     world = World.load("bongo", "ideal")
-    cascade_model = BongoRHCController(world).model
+    cascade_model = BongoController(world).model
     direct = controller_scope_plant(world, 0, mass_error=0.0)
     assert direct.features == cascade_model.features
     np.testing.assert_allclose(direct.A, cascade_model.A, atol=1e-6)
@@ -126,11 +124,11 @@ def test_roller_column_window_of_the_two_level_cascade_and_of_the_damper() -> No
     """Item ``w``: the two-level cascade's (the thesis's, no roller damper) linear loop
     decays for the nominal column (f = 1) and grows when the model's roller column is
     20 % off either way -- the narrow window (≈ 0.93-1.10) behind the mass-error
-    failures (docs/rhc.md, "Session 5"); the defaults' roller damper widens it at the
-    top, where the failures were (≈ 0.91-1.15, "Session 6")."""
+    failures (docs/rhc.md); the defaults' roller damper widens it at the top, where
+    the failures were (≈ 0.91-1.15)."""
     from ipcontrol.experiments.bongo import WINDOW_FACTORS, column_window
 
-    rows = column_window("ideal", {"two-level": {"roller_damping": 0.0}, "defaults": {}})["designs"]
+    rows = column_window("ideal", {"two-level": {"damper": {"gain": 0.0}}, "defaults": {}})["designs"]
     g = dict(zip(WINDOW_FACTORS, rows["two-level"]["growth_per_s"], strict=True))
     assert g[1.0] < -0.2
     assert g[0.8] > 0 and g[1.2] > 0

@@ -1,6 +1,6 @@
 """The optional second action of the bongo-board controller ``rhc`` (thesis §6.2.1: "We
 limited the available action space to one or two dimensions, depending on the trial"):
-the least-inertia CoM shift ``com_shift_basis`` and ``second_action="com_shift"``."""
+the least-inertia CoM shift ``com_shift_basis`` and ``task_model.second_action=com_shift``."""
 
 from __future__ import annotations
 
@@ -10,15 +10,18 @@ import math
 import numpy as np
 import pytest
 
-from ipcontrol.cascade import bongo as cb
 from ipcontrol.dynamics import DynamicsModel
-from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.errors import InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.models.cache import ModelCache
+from ipcontrol.options import InvalidOption, from_dict
 from ipcontrol.policies.base_pose import ACTION_BASES, BasePolicyOptions, board_tilt_basis, com_shift_basis
+from ipcontrol.tasks.bongo import BongoController, BongoOptions
+from ipcontrol.tasks.bongo.options import DEFAULT_DAMPER_GAIN
 from ipcontrol.world import World
 from ipcontrol.world.worlds import world_xml
 
+SHIFT = {"task_model": {"second_action": "com_shift"}}
 SHARED = ("roller.x", "com_rel_roller.x", "roller.x_rate", "com_rel_roller.x_rate", "pose.board_tilt")
 
 
@@ -33,13 +36,13 @@ def cache() -> ModelCache:
 
 
 @pytest.fixture(scope="module")
-def one(world: World, cache: ModelCache) -> cb.BongoRHCController:
-    return cb.BongoRHCController(world, cache=cache)  # no option passed
+def one(world: World, cache: ModelCache) -> BongoController:
+    return BongoController(world, cache=cache)  # no option passed
 
 
 @pytest.fixture(scope="module")
-def two(world: World, cache: ModelCache) -> cb.BongoRHCController:
-    return cb.BongoRHCController(world, cb.BongoOptions(second_action="com_shift"), cache=cache)
+def two(world: World, cache: ModelCache) -> BongoController:
+    return BongoController(world, from_dict(BongoOptions, SHIFT), cache=cache)
 
 
 def _constraint_rows(world: World) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
@@ -92,9 +95,7 @@ def test_com_shift_basis_on_the_locked_board_keeps_the_joint_part(world: World) 
         com_shift_basis(World.load("seesaw", "ideal"))
 
 
-def test_the_two_axis_controller_model_and_levels(
-    world: World, one: cb.BongoRHCController, two: cb.BongoRHCController
-) -> None:
+def test_the_two_axis_controller_model_and_levels(world: World, one: BongoController, two: BongoController) -> None:
     m1, m2 = one.model, two.model
     assert (m1.n_actions, m1.n_states) == (1, 6)
     assert (m2.n_actions, m2.n_states) == (2, 8)  # fixed-body 4 + 2 pose axes x (position, rate)
@@ -120,15 +121,15 @@ def test_the_two_axis_controller_model_and_levels(
     # the damper acts through board_tilt only: K = [[c], [0]] (the 2 x 1 path, not the 1 x 1 one)
     damper = two.cascade.policies[1]
     assert damper.gain.shape == (2, 1) and not damper._scalar
-    assert np.array_equal(damper.gain, [[cb.DEFAULT_ROLLER_DAMPING], [0.0]])
+    assert np.array_equal(damper.gain, [[DEFAULT_DAMPER_GAIN], [0.0]])
     damper.set_command(np.array([0.03, 0.01]))
     v = np.zeros(world.nv)
     v[world.model.jnt_dofadr[world.model.joint("roller_x").id]] = 0.2
     u = damper.compute(EstimatedState(0.0, world.stance_qpos(), v, None))
-    assert u == pytest.approx([0.03 - cb.DEFAULT_ROLLER_DAMPING * 0.2, 0.01], abs=1e-12)
+    assert u == pytest.approx([0.03 - DEFAULT_DAMPER_GAIN * 0.2, 0.01], abs=1e-12)
     # the RHC: per-action bounds, weights so that both actions at their bounds cost the same
     cost = two.task.solver.cost
-    opt = two.options
+    opt = two.options.rhc
     assert np.array_equal(cost.action_bound, [opt.action_bound, opt.second_action_bound])
     R = np.diag(cost.R)
     assert R[0] * opt.action_bound**2 == pytest.approx(R[1] * opt.second_action_bound**2, rel=1e-12)
@@ -139,9 +140,11 @@ def test_the_two_axis_controller_model_and_levels(
     assert "u1" not in one.internals() and "input_disturbance_1" not in one.internals()
 
 
-def test_with_the_option_off_the_task_model_is_the_one_action_model(world: World, one: cb.BongoRHCController) -> None:
-    off = cb.BongoRHCController(
-        world, cb.BongoOptions(second_action="none", second_action_bound=0.05), cache=ModelCache()
+def test_with_the_option_off_the_task_model_is_the_one_action_model(world: World, one: BongoController) -> None:
+    off = BongoController(
+        world,
+        from_dict(BongoOptions, {"task_model": {"second_action": "none"}, "rhc": {"second_action_bound": 0.05}}),
+        cache=ModelCache(),
     )
     assert off.model is not one.model  # built again, not served from the same cache
     assert off.model.features == one.model.features
@@ -152,29 +155,34 @@ def test_with_the_option_off_the_task_model_is_the_one_action_model(world: World
 
 
 def test_bad_second_action_options_give_clear_errors() -> None:
-    with pytest.raises(InvalidChoice, match="com_shift"):
-        cb.BongoOptions(second_action="tilt_and_shift").validate()
-    with pytest.raises(InvalidChoice, match="second_action"):
-        cb.BongoOptions.from_dict({"second_action": "both"})
-    for bad in (0.0, -0.01, math.nan, math.inf, "0.02"):
-        with pytest.raises(InvalidValue, match="second_action_bound"):
-            cb.BongoOptions(second_action="com_shift", second_action_bound=bad).validate()  # type: ignore[arg-type]
-    with pytest.raises(InvalidValue, match="board_tilt\\+com_shift"):
-        cb.BongoOptions(second_action="com_shift", base={"action_basis": "board_tilt"}).validate()
-    with pytest.raises(InvalidValue, match="board_tilt"):
-        cb.BongoOptions(base={"action_basis": "board_tilt+com_shift"}).validate()
-    ok = cb.BongoOptions.from_dict({"second_action": "com_shift", "base": {"action_basis": "board_tilt+com_shift"}})
-    assert ok.base_options(None).action_basis == "board_tilt+com_shift"
-    assert cb.BongoOptions().base_options(None).action_basis == "board_tilt"
+    cases: list[tuple[dict[str, object], str]] = [
+        ({"task_model": {"second_action": "tilt_and_shift"}}, "task_model.second_action"),
+        ({"task_model": {"second_action": "both"}}, "task_model.second_action"),
+        *(
+            ({**SHIFT, "rhc": {"second_action_bound": bad}}, "rhc.second_action_bound")
+            for bad in (0.0, -0.01, math.nan, math.inf, "0.02")
+        ),
+        ({**SHIFT, "base": {"command": {"action_basis": "board_tilt"}}}, "base.command.action_basis"),
+        ({"base": {"command": {"action_basis": "board_tilt+com_shift"}}}, "base.command.action_basis"),
+    ]
+    for data, key in cases:
+        with pytest.raises(InvalidOption) as err:
+            from_dict(BongoOptions, data)
+        assert err.value.key == key, data
+    with pytest.raises(InvalidOption, match="com_shift"):
+        from_dict(BongoOptions, {"task_model": {"second_action": "tilt_and_shift"}})
+    ok = from_dict(BongoOptions, {**SHIFT, "base": {"command": {"action_basis": "board_tilt+com_shift"}}})
+    assert ok.base_options(None).command.action_basis == "board_tilt+com_shift"
+    assert BongoOptions().base_options(None).command.action_basis == "board_tilt"
     assert "board_tilt+com_shift" in ACTION_BASES
-    with pytest.raises(InvalidChoice, match="board_tilt\\+com_shift"):
-        BasePolicyOptions(action_basis="com_shift+board_tilt").validate()
+    with pytest.raises(InvalidOption, match=r"board_tilt\+com_shift"):
+        from_dict(BasePolicyOptions, {"command": {"action_basis": "com_shift+board_tilt"}})
 
 
 def test_a_short_ideal_trial_with_two_actions_balances() -> None:
     from ipcontrol.sim import TrialConfig, run_trial
 
-    cfg = TrialConfig(task="bongo", controller="rhc", duration_s=3, controller_options={"second_action": "com_shift"})
+    cfg = TrialConfig(task="bongo", controller="rhc", duration_s=3, controller_options=SHIFT)
     result = run_trial(cfg)
     assert result.summary["balanced"], result.summary
     names = result.trace.names

@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ipcontrol.cascade.bongo import BongoOptions
 from ipcontrol.errors import InvalidValue
 from ipcontrol.models.actions import resolve_actions
 from ipcontrol.models.features import pose_features, resolve_features
@@ -15,6 +14,7 @@ from ipcontrol.models.reduce import ReducedModel, reduce
 from ipcontrol.policies.base_pose.inflation import board_tilt_basis
 from ipcontrol.policies.base_pose.policy import BasePosePolicy
 from ipcontrol.systems import ClosedLoop, PlantSystem, parallel, pd_closed_loop, step_many
+from ipcontrol.tasks.bongo import BongoOptions
 from ipcontrol.world import World
 
 _FIELDS = (

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from ipcontrol.estimation import EstimatedState, KinematicEstimator
+from ipcontrol.options import from_dict
 from ipcontrol.policies.base_pose import BasePolicyOptions, BasePosePolicy, _kernels
 from ipcontrol.policies.base_pose.output_qp import WrenchRows
 from ipcontrol.sim import TrialConfig
@@ -96,8 +97,8 @@ _INTERNALS = ("pose_error_norm", "gravity_torque_norm", "cop_margin_pred.left", 
 @pytest.mark.parametrize(("task", "plant"), [("stand", "ideal"), ("bongo", "ideal"), ("bongo", "contact")])
 def test_one_call_base_tick_is_bit_identical_to_the_three_call_tick(task: str, plant: str) -> None:
     world = World.load(task, plant)
-    extra: dict[str, Any] = {"action_basis": "board_tilt", "command": [0.01]} if task == "bongo" else {}
-    policy = BasePosePolicy(world, BasePolicyOptions.from_dict(extra))
+    extra: dict[str, Any] = {"command": {"action_basis": "board_tilt", "action": [0.01]}} if task == "bongo" else {}
+    policy = BasePosePolicy(world, from_dict(BasePolicyOptions, extra))
     assert policy.accelerate and policy.qp is not None
     grav = policy.gravity
     qp_calls = [0]
@@ -134,7 +135,7 @@ def test_one_call_base_tick_is_bit_identical_to_the_three_call_tick(task: str, p
 
 def test_compiled_tick_without_the_output_qp_takes_the_separate_calls() -> None:
     world = World.load("stand", "ideal")
-    policy = BasePosePolicy(world, BasePolicyOptions.from_dict({"output_qp": False}))
+    policy = BasePosePolicy(world, from_dict(BasePolicyOptions, {"output_qp": {"enabled": False}}))
     assert policy.accelerate and policy.qp is None
     for q, v in _states(world, 4, seed=6):
         tau, res = policy._torques_compiled(policy.lean.state(q, v), policy.command_at(0.0))

@@ -21,6 +21,7 @@ from ipcontrol.errors import InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.estimation.kinematics import StateKinematics
 from ipcontrol.policies.base_pose import BasePolicyOptions, BasePosePolicy
+from ipcontrol.policies.base_pose.policy import CommandOptions
 from ipcontrol.world import World
 from test_lean_shared import FIELDS, _state, _world
 
@@ -172,7 +173,7 @@ def test_compiled_helpers_are_compiled() -> None:
 
 def _policy() -> tuple[World, BasePosePolicy]:
     world = _world("bongo", "ideal", False)
-    return world, BasePosePolicy(world, BasePolicyOptions(action_basis="board_tilt"))
+    return world, BasePosePolicy(world, BasePolicyOptions(command=CommandOptions(action_basis="board_tilt")))
 
 
 def test_policy_reference_joints_view() -> None:

@@ -274,17 +274,25 @@ class Cascade:
         return system
 
     def _build_from(self, first: int, keep: Sequence[ModelSpec | None]) -> None:
-        """(Re)build the policies from level ``first`` up and their models; the model
-        of level ``first`` is kept when its spec is one of ``keep`` (the loop beneath
-        it is unchanged), every model above it is built again."""
+        """(Re)build the policies from level ``first`` up and their models.  The loop
+        beneath level ``first`` is unchanged: its linear model is served by the cache,
+        and a model of another kind is kept when its spec is one of ``keep``; every
+        model above it is built again."""
         del self.policies[first:]
         old_model = self.models[first] if first < len(self.models) else None
         old_key = self.loop_keys[first] if first < len(self.loop_keys) else None
         del self.models[first:], self.loop_keys[first:]
         for i in range(first, len(self.levels)):
             lv = self.levels[i]
-            if i == first and old_key is not None and any(lv.model is k for k in keep):
-                model, key = old_model, old_key  # the same spec on the same loop beneath
+            spec = lv.model
+            if (
+                i == first
+                and old_key is not None
+                and spec is not None
+                and spec.build is not None
+                and any(spec is k for k in keep)
+            ):
+                model, key = old_model, old_key  # the same built model of the same loop beneath
             else:
                 model, key = self._model_for(i)
             self.models.append(model)
@@ -321,16 +329,19 @@ class Cascade:
             LOG.info("level %d (%s): built the %s model of %s in %.3f s", i, lv.name, spec.kind, system.name, dt)
         return model, loop_key
 
-    def replace(self, index: int, *levels: Level) -> list[BuildEvent]:
-        """Replace level ``index`` (e.g. re-tuned base-policy gains) -- or, given several,
-        the levels from ``index`` on -- and rebuild every level above ``index``
-        (policies and models, whatever their kind); the models at and below
-        ``index`` are kept (a replaced level keeps its model when its spec object is
-        the one it had).  Returns the model requests this made."""
-        if not 0 <= index < len(self.levels):
-            raise InvalidValue(f"level index must be in [0, {len(self.levels) - 1}], got {index}")
+    def replace(self, index: int, level: Level) -> list[BuildEvent]:
+        """Replace level ``index`` (e.g. re-tuned base-policy gains) and rebuild every
+        level above it (policies and models, whatever their kind); the models at and
+        below ``index`` are kept.  Returns the model requests this made."""
+        self._check_index(index)
+        return self.replace_from(index, [level, *self.levels[index + 1 :]])
+
+    def replace_from(self, index: int, levels: Sequence[Level]) -> list[BuildEvent]:
+        """Replace the levels from ``index`` on by ``levels`` (their number may differ,
+        e.g. a middle level added or removed) and rebuild them (:meth:`replace`)."""
+        self._check_index(index)
         if not levels:
-            raise InvalidValue("replace needs at least one level")
+            raise InvalidValue("replace_from needs at least one level")
         for j, lv in enumerate(levels):
             self._check_level(index + j, lv)
         n = len(self.builds)
@@ -338,6 +349,10 @@ class Cascade:
         self.levels = [*self.levels[:index], *levels]
         self._build_from(index, keep)
         return self.builds[n:]
+
+    def _check_index(self, index: int) -> None:
+        if not 0 <= index < len(self.levels):
+            raise InvalidValue(f"level index must be in [0, {len(self.levels) - 1}], got {index}")
 
     def provenance(self) -> list[dict[str, Any]]:
         """One record per level with a model: ``{"level", "name", "kind",

@@ -25,7 +25,6 @@ bounds) and ``|x_{k+1} − x*| ≤ x̄`` for the features with a finite bound (r
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -33,7 +32,6 @@ from typing import Any
 import numpy as np
 
 from ipcontrol import _compiled
-from ipcontrol.errors import InvalidValue
 from ipcontrol.policies.rhc.model import NodeModel
 
 FloatArray = np.ndarray

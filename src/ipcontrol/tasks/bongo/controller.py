@@ -193,7 +193,7 @@ class BongoController:
             first = len(self.cascade.levels) - 1
         else:
             return []
-        events = self.cascade.replace(first, *self._levels(options)[first:])
+        events = self.cascade.replace_from(first, self._levels(options)[first:])
         self._internals_stale = True
         return events
 
