@@ -8,8 +8,8 @@ implementations of the same tick are timed on the same states:
 
 ``compiled``   the lean path with its arithmetic in numba kernels (the default when
                numba is installed);
-``numpy``      the lean path in NumPy/LAPACK calls (``accelerate=False``);
-``reference``  the straightforward computation (``fast=False``: the full
+``numpy``      the lean path in NumPy/LAPACK calls (``_select_path("numpy")``);
+``reference``  the straightforward computation (``_select_path("reference")``: the full
                ``DynamicsState``, the 18-24-variable gravity QP with equality rows,
                the (nc x nu) force map and the 34-variable output QP).
 
@@ -91,9 +91,9 @@ def _states(world: World, n: int, seed: int) -> list[EstimatedState]:
 def _policy(world: World, task: str, path: str, options: dict[str, Any]) -> BasePosePolicy:
     extra = {"command": {"action_basis": "board_tilt", "action": [0.01]}} if task == "bongo" else {}
     opts = from_dict(BasePolicyOptions, {**extra, **options})
-    if path == "reference":
-        return BasePosePolicy(world, opts, fast=False)
-    return BasePosePolicy(world, opts, accelerate=path == "compiled")
+    policy = BasePosePolicy(world, opts)
+    policy._select_path(path)
+    return policy
 
 
 def _commands(n: int, seed: int) -> np.ndarray:
@@ -121,7 +121,7 @@ def _parts_fast(
         t1b = time.perf_counter_ns()
         err = ls.qpos[policy._aq] - q_des
         vel = ls.qvel[policy._ad]
-        if policy.accelerate:
+        if policy.path == "compiled":
             tau_p, P, z, sel = policy.gravity.solve_lean_compiled(ls)
             t2 = time.perf_counter_ns()
             if qp is not None:

@@ -69,7 +69,9 @@ def policies() -> dict[str, BasePosePolicy]:
     out = {}
     for key in WORLDS:
         world = _world(key)
-        extra: dict[str, Any] = {"command": {"action_basis": "board_tilt", "action": [0.01]}} if world.task == "bongo" else {}
+        extra: dict[str, Any] = (
+            {"command": {"action_basis": "board_tilt", "action": [0.01]}} if world.task == "bongo" else {}
+        )
         out[key] = BasePosePolicy(world, from_dict(BasePolicyOptions, extra))
     return out
 
@@ -253,7 +255,7 @@ def test_fast_tick_gives_the_reference_torques_for_other_options(options: dict[s
         tau_ref, _, _ = policy.torques(policy.dynamics.state(q, v), a)
         tau, _ = policy._torques_fast(policy.lean.state(q, v), a)
         np.testing.assert_allclose(tau, tau_ref, atol=TORQUE_ATOL)
-        if policy.accelerate:
+        if policy.path == "compiled":
             tau_c, _ = policy._torques_compiled(policy.lean.state(q, v), a)
             np.testing.assert_allclose(tau_c, tau_ref, atol=TORQUE_ATOL)
 
@@ -263,7 +265,8 @@ def test_compute_uses_the_fast_path_and_exposes_its_state() -> None:
 
     world = World.load("stand", "ideal")
     fast = BasePosePolicy(world)
-    ref = BasePosePolicy(world, fast=False)
+    ref = BasePosePolicy(world)
+    ref._select_path("reference")
     q, v = _states(world, 1, seed=3)[0]
     s = EstimatedState(0.002, q, v, None)
     np.testing.assert_allclose(fast.compute(s), ref.compute(s), atol=TORQUE_ATOL)
@@ -271,9 +274,12 @@ def test_compute_uses_the_fast_path_and_exposes_its_state() -> None:
     assert ref.last_state is None
     for key, value in ref.internals().items():
         assert fast.internals()[key] == pytest.approx(value, abs=1e-3), key
+    assert fast.path == ("compiled" if _kernels.AVAILABLE else "numpy") and ref.path == "reference"
     if not _kernels.AVAILABLE:
         with pytest.raises(InvalidValue, match="needs numba"):
-            BasePosePolicy(world, accelerate=True)
+            fast._select_path("compiled")
+    with pytest.raises(InvalidValue, match="valid: compiled, numpy, reference"):
+        fast._select_path("fast")
 
 
 # ---------------------------------------------------------------------- options
@@ -281,7 +287,9 @@ def test_base_options_hold_the_gains_as_one_group() -> None:
     gain_fields = {f.name for f in dataclasses.fields(GainOptions)}
     base_fields = {f.name for f in dataclasses.fields(BasePolicyOptions)}
     assert not gain_fields & base_fields  # no gain field repeated at the top
-    opts = from_dict(BasePolicyOptions, {"gains": {"Kp": 20.0, "Ks": 0.5, "design": "lqr"}, "gravity": {"method": "min_norm"}})
+    opts = from_dict(
+        BasePolicyOptions, {"gains": {"Kp": 20.0, "Ks": 0.5, "design": "lqr"}, "gravity": {"method": "min_norm"}}
+    )
     assert opts.gains == GainOptions(Kp=20.0, Ks=0.5, design="lqr")
     assert opts.replace(gains=opts.gains.replace(Kp=5.0)).gains.Kp == 5.0
     with pytest.raises(InvalidOption, match=r"option gains\.Ks: -1\.0 is out of range") as err:

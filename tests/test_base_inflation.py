@@ -66,7 +66,12 @@ def test_joints_repeat_and_fresh_results(inflation: PoseInflation) -> None:
 
 def test_joints_without_correction_are_linear() -> None:
     world = World.load("bongo", "ideal", PhysicsOptions(board_locked=True))
-    policy = BasePosePolicy(world, BasePolicyOptions(command=CommandOptions(action_basis="board_tilt"), inflation=InflationOptions(correction=False)))
+    policy = BasePosePolicy(
+        world,
+        BasePolicyOptions(
+            command=CommandOptions(action_basis="board_tilt"), inflation=InflationOptions(correction=False)
+        ),
+    )
     inf = policy.inflation
     assert inf is not None
     for a in (-0.1, 0.03, 0.12):

@@ -159,7 +159,9 @@ def test_a_reference_pose_that_violates_the_constraints_is_rejected() -> None:
 
 def test_an_output_qp_infeasible_at_the_reference_is_rejected() -> None:
     with pytest.raises(ValueError, match=r"output QP is infeasible at the reference pose.*normal_force_min"):
-        BasePosePolicy(World.load("stand", "ideal"), BasePolicyOptions(output_qp=OutputQPOptions(min_normal_force_n=2000.0)))
+        BasePosePolicy(
+            World.load("stand", "ideal"), BasePolicyOptions(output_qp=OutputQPOptions(min_normal_force_n=2000.0))
+        )
 
 
 # ---------------------------------------------------------------------- run-time fallbacks
@@ -179,7 +181,8 @@ def test_a_non_finite_state_gives_the_last_good_torques_and_is_logged(caplog: py
 
 def test_set_command_validates_and_overrides_the_schedule() -> None:
     policy = BasePosePolicy(
-        _locked_bongo(), BasePolicyOptions(command=CommandOptions(action_basis="board_tilt", step=(0.02,), step_time_s=1.0))
+        _locked_bongo(),
+        BasePolicyOptions(command=CommandOptions(action_basis="board_tilt", step=(0.02,), step_time_s=1.0)),
     )
     assert policy.command_at(0.5)[0] == 0.0 and policy.command_at(1.5)[0] == 0.02
     policy.set_command(np.array([0.01]))
@@ -214,5 +217,3 @@ class _CapturingRunner:
     def __call__(self, config: object, *, progress: bool = False) -> object:
         self.configs.append(config)
         raise KeyboardInterrupt  # the CLI exits 130; nothing is written
-
-

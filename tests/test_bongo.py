@@ -141,7 +141,9 @@ def test_nonlinear_task_models_run_control_ticks_with_finite_torques(kind: str) 
     # coarse cells and one SQP iteration keep the relinearizations (≈ 1 s each) few; the
     # current default costs (the daqp exit -5 they once met here came from physically
     # meaningless far cells, now rejected: tests/test_bongo_models.py)
-    opts = from_dict(BongoOptions, {"task_model": {"kind": kind, "relinearize_cell": 1.0}, "rhc": {"sqp_iterations": 1}})
+    opts = from_dict(
+        BongoOptions, {"task_model": {"kind": kind, "relinearize_cell": 1.0}, "rhc": {"sqp_iterations": 1}}
+    )
     c = BongoController(world, opts, cache=cache)
     lin = BongoController(world, BongoOptions(), cache=cache)
     assert not c.task.solver.is_linear and lin.task.solver.is_linear

@@ -23,7 +23,9 @@ def reduced():  # type: ignore[no-untyped-def]
     from ipcontrol.world.world import World
 
     world = World.load("bongo", "ideal")
-    system = ClosedLoop(PlantSystem(world), BasePosePolicy(world, BasePolicyOptions(command=CommandOptions(action_basis="board_tilt"))))
+    system = ClosedLoop(
+        PlantSystem(world), BasePosePolicy(world, BasePolicyOptions(command=CommandOptions(action_basis="board_tilt")))
+    )
     features = resolve_features(world, ["fixed_body"])
     actions = resolve_actions(world, ["command.0"], system.input_kind, system.input_size)
     return reduce(system, features, actions, interval=0.2)

@@ -99,7 +99,7 @@ def test_one_call_base_tick_is_bit_identical_to_the_three_call_tick(task: str, p
     world = World.load(task, plant)
     extra: dict[str, Any] = {"command": {"action_basis": "board_tilt", "action": [0.01]}} if task == "bongo" else {}
     policy = BasePosePolicy(world, from_dict(BasePolicyOptions, extra))
-    assert policy.accelerate and policy.qp is not None
+    assert policy.path == "compiled" and policy.qp is not None
     grav = policy.gravity
     qp_calls = [0]
     support_qp = grav.support_qp
@@ -136,7 +136,7 @@ def test_one_call_base_tick_is_bit_identical_to_the_three_call_tick(task: str, p
 def test_compiled_tick_without_the_output_qp_takes_the_separate_calls() -> None:
     world = World.load("stand", "ideal")
     policy = BasePosePolicy(world, from_dict(BasePolicyOptions, {"output_qp": {"enabled": False}}))
-    assert policy.accelerate and policy.qp is None
+    assert policy.path == "compiled" and policy.qp is None
     for q, v in _states(world, 4, seed=6):
         tau, res = policy._torques_compiled(policy.lean.state(q, v), policy.command_at(0.0))
         ref, _ = policy._torques_fast(policy.lean.state(q, v), policy.command_at(0.0))

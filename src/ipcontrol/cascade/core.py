@@ -285,6 +285,7 @@ class Cascade:
         for i in range(first, len(self.levels)):
             lv = self.levels[i]
             spec = lv.model
+            key: str | None
             if (
                 i == first
                 and old_key is not None

@@ -126,7 +126,9 @@ def _base_closed_loop(world: Any) -> Any:
         raise InvalidValue(
             f"--policy base needs a command basis; its board_tilt basis exists on bongo, not {world.task}"
         )
-    return ClosedLoop(PlantSystem(world), BasePosePolicy(world, BasePolicyOptions(command=CommandOptions(action_basis="board_tilt"))))
+    return ClosedLoop(
+        PlantSystem(world), BasePosePolicy(world, BasePolicyOptions(command=CommandOptions(action_basis="board_tilt")))
+    )
 
 
 def _print_list(world: Any, stream: TextIO) -> None:

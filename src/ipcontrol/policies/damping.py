@@ -6,7 +6,7 @@ less a linear feedback ``K`` on feature rates ``ẏ`` (e.g. ``roller.x_rate``). 
 policy like any other (thesis §4.5): the level above is handed the automatically built
 model of the closed loop *with* the damper, so it plans with the damped dynamics.
 
-Why (docs/rhc.md, "Session 6"): on the bongo-board the loop beneath the task policy
+Why (docs/rhc.md, the roller damper): on the bongo-board the loop beneath the task policy
 has a lightly damped rocking mode (the roller and the rigidly held body, ≈ 0.58 Hz,
 |λ| = 0.985 per 0.2 s node) that no base-policy gain reaches (the mode moves no
 joint).  The receding-horizon plan damps it by phased counter-action, which is
@@ -36,6 +36,7 @@ from ipcontrol.errors import InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.models.features import FeatureMap, resolve_features
 from ipcontrol.systems.base import SystemState
+from ipcontrol.systems.fingerprint import combine, model_fingerprint
 from ipcontrol.world.world import World
 
 FloatArray = np.ndarray
@@ -75,6 +76,7 @@ class RateDamper:
         if bad:
             raise InvalidValue(f"the rate damper feeds back rates only; {', '.join(bad)} is not a rate feature")
         self.features = names
+        self._world = world
         self.fmap = FeatureMap(world, resolve_features(world, list(names)))
         K = np.atleast_2d(np.asarray(gain, dtype=float))
         if K.shape[1] != len(names):
@@ -95,6 +97,12 @@ class RateDamper:
         self._filtered = np.zeros(len(names))
         self.command = np.zeros(K.shape[0])
         self.last_feedback = np.zeros(K.shape[0])
+
+    def fingerprint(self) -> str:
+        """Content hash of the configuration (features, gain, filter, world), not of the
+        command or the last feedback (:func:`~ipcontrol.systems.fingerprint.object_fingerprint`)."""
+        cfg = np.concatenate([self.gain.ravel(), [self.time_constant, self.control_dt]])
+        return combine("RateDamper", repr(self.features), cfg.tobytes(), model_fingerprint(self._world.model))
 
     def internal_state(self) -> FloatArray:
         """The filtered rates (empty without a filter)."""

@@ -12,7 +12,7 @@ Per control tick:
    torque within its limit (:class:`OutputQP`).
 
 Commands: :meth:`BasePosePolicy.set_command` (for a cascade), or a step schedule in the
-options (``command`` before ``command_step_time_s``, ``command_step`` after) for
+options (``command.action`` until ``command.step_time_s``, ``command.step`` from then on) for
 step-response experiments.
 
 Safe fallbacks (never a NaN torque): a non-finite state estimate, a failed dynamics
@@ -101,7 +101,9 @@ class OutputQPOptions(OptionGroup):
 class CommandOptions(OptionGroup):
     """The action space and, without a level above, a step schedule of the command."""
 
-    action_basis: str = option("none", "named action basis (a basis can also be passed to the policy)", choices=ACTION_BASES)
+    action_basis: str = option(
+        "none", "named action basis (a basis can also be passed to the policy)", choices=ACTION_BASES
+    )
     action: tuple[float, ...] = option((), "the action before the step (k values; empty: zeros)")
     step: tuple[float, ...] | None = option(None, "the action from step_time_s on (none: action)")
     step_time_s: float = option(math.inf, "time of the step (inf: no step)", unit="s", lo=0, finite=False)
@@ -148,15 +150,15 @@ class BasePosePolicy:
         basis: action basis U (nv x k) of full-model pose displacements; overrides
             ``options.command.action_basis``.
         correction: learned at-rest torque-error model added to G (§5.4.2).
-        fast: compute each tick on the lean path (:class:`~ipcontrol.dynamics.lean.LeanDynamics`,
-            null-space gravity QP, six-variable wrench-space output QP); ``False`` runs the
-            straightforward reference computation (:class:`DynamicsState`,
-            :meth:`GravityCompensator.solve`, :func:`cop_constraints`, :meth:`OutputQP.solve`).
-            Both give the same torques (tested); the reference is ≈ 7× slower than the
-            compiled lean path and ≈ 4.5× slower than its NumPy version.
-        accelerate: on the lean path, run its arithmetic in the compiled kernels of
-            :mod:`._kernels` (numba); ``None``: when numba is installed.  ``True``
-            without numba raises :class:`InvalidValue`.
+
+    Each tick runs on the lean path (:class:`~ipcontrol.dynamics.lean.LeanDynamics`,
+    null-space gravity QP, six-variable wrench-space output QP) with its arithmetic in the
+    compiled kernels of :mod:`._kernels` (:attr:`path` ``"compiled"``); where those do not
+    apply (non-contiguous joints, no gravity compensation) the same lean path in NumPy
+    (``"numpy"``).  The straightforward computation (:class:`DynamicsState`,
+    :meth:`GravityCompensator.solve`, :func:`cop_constraints`, :meth:`OutputQP.solve`,
+    ``"reference"``) stays for the tests that compare the paths (:meth:`_select_path`):
+    all three give the same torques.
 
     The :attr:`last_state` property gives the latest tick's lean state (kinematics
     for reuse).
@@ -174,8 +176,6 @@ class BasePosePolicy:
         options: BasePolicyOptions | None = None,
         basis: FloatArray | None = None,
         correction: TorqueErrorModel | None = None,
-        fast: bool = True,
-        accelerate: bool | None = None,
     ) -> None:
         self.world = world
         self.options = opt = options or BasePolicyOptions()
@@ -203,9 +203,13 @@ class BasePosePolicy:
             if opt.gravity.support
             else None
         )
-        self.gravity = GravityCompensator(ref, self.unactuated, opt.gravity.method, correction=correction, support=support)
+        self.gravity = GravityCompensator(
+            ref, self.unactuated, opt.gravity.method, correction=correction, support=support
+        )
         hessian = acceleration_metric(self.modes.forward) if opt.output_qp.metric == "acceleration" else None
-        self.qp = OutputQP(world.torque_limits, opt.output_qp.solver, hessian=hessian) if opt.output_qp.enabled else None
+        self.qp = (
+            OutputQP(world.torque_limits, opt.output_qp.solver, hessian=hessian) if opt.output_qp.enabled else None
+        )
 
         if basis is None and opt.command.action_basis == "board_tilt":
             basis = board_tilt_basis(world)
@@ -250,7 +254,6 @@ class BasePosePolicy:
         self._last_tau = np.clip(tau_g, -world.torque_limits, world.torque_limits)
         self._q_des = q_des
         # ---- the lean per-tick path (same mathematics; see _torques_fast)
-        self.fast = bool(fast) and self.gravity._Sa_identity
         self.lean = LeanDynamics(self.dynamics)
         self._last_state: LeanState | None = None
         aq = np.asarray(world.actuated_qpos)
@@ -262,18 +265,9 @@ class BasePosePolicy:
         self._gains_for: FeedbackGains | None = None
         self._nkp = -self.gains.kp
         self._kd = np.ascontiguousarray(self.gains.kd)
-        if accelerate and not _kernels.AVAILABLE:
-            raise InvalidValue("accelerate=True needs numba (pip install numba); accelerate=None uses it when present")
-        self.accelerate = (
-            self.fast
-            and (_kernels.AVAILABLE if accelerate is None else bool(accelerate))
-            and isinstance(self._ad, slice)
-            and self.gravity.method != "none"
-        )
-        if self.qp is not None:
-            self.qp.use_kernels = self.accelerate
-        if self.inflation is not None:
-            self.inflation.compiled = self.accelerate
+        self._fast = self._accelerate = False
+        lean = self.gravity._Sa_identity
+        self._select_path("compiled" if self._compiled_applies() else ("numpy" if lean else "reference"))
         self._zeros_nu = np.zeros(nu)
         self._zeros_0 = np.zeros(0)
         self._pose_displacement: float | None = None  # this tick's, from the one-call compiled tick
@@ -301,6 +295,40 @@ class BasePosePolicy:
             "fallbacks": 0.0,
         }
         del nu
+
+    def _compiled_applies(self) -> bool:
+        return bool(
+            _kernels.AVAILABLE
+            and self.gravity._Sa_identity
+            and isinstance(self._ad, slice)
+            and self.gravity.method != "none"
+        )
+
+    def _select_path(self, path: str) -> None:
+        """Run the ticks on ``path`` (``"compiled"``, ``"numpy"`` or ``"reference"``; the
+        class docstring): for the tests and benchmarks that compare them.
+
+        Raises:
+            InvalidValue: an unknown path, or ``"compiled"``/``"numpy"`` where the lean
+                path does not apply (the compiled one also needs numba).
+        """
+        if path not in ("compiled", "numpy", "reference"):
+            raise InvalidValue(f"unknown tick path {path!r}; valid: compiled, numpy, reference")
+        if path == "compiled" and not self._compiled_applies():
+            raise InvalidValue("the compiled tick needs numba, contiguous actuated joints and gravity compensation")
+        if path == "numpy" and not self.gravity._Sa_identity:
+            raise InvalidValue("the lean tick needs the gravity compensator's identity actuator map")
+        self._fast = path != "reference"
+        self._accelerate = path == "compiled"
+        if self.qp is not None:
+            self.qp.use_kernels = self._accelerate
+        if self.inflation is not None:
+            self.inflation.compiled = self._accelerate
+
+    @property
+    def path(self) -> str:
+        """The per-tick computation in use: ``"compiled"``, ``"numpy"`` or ``"reference"``."""
+        return "compiled" if self._accelerate else ("numpy" if self._fast else "reference")
 
     @classmethod
     def from_context(cls, context: ControllerContext) -> BasePosePolicy:
@@ -623,10 +651,10 @@ class BasePosePolicy:
         self._int["command"] = float(a[0]) if a.size else 0.0
         self._pose_displacement = None
         try:
-            if self.fast:
+            if self._fast:
                 ls = self.lean.state(state.qpos, state.qvel, state.time, state.kinematics)
                 self._last_state = ls
-                tau, res = self._torques_compiled(ls, a) if self.accelerate else self._torques_fast(ls, a)
+                tau, res = self._torques_compiled(ls, a) if self._accelerate else self._torques_fast(ls, a)
             else:
                 st = self.dynamics.state(state.qpos, state.qvel, state.time)
                 tau, res, _ = self.torques(st, a)
