@@ -25,10 +25,11 @@ from ipcontrol.policies.base_pose.policy import CommandOptions
 from ipcontrol.policies.damping import RateDamper
 from ipcontrol.systems import ClosedLoop
 from ipcontrol.tasks.bongo import BongoController, BongoOptions
+from ipcontrol.tasks.bongo import models as bongo_models
 from ipcontrol.world import World
 
-FAST = {"rhc": {"node_dt": 0.02, "horizon": 4}}
-"""Short nodes: every model is built of 20-tick rollouts."""
+FAST = {"rhc": {"node_dt": 0.005, "horizon": 4}, "observer": {"kind": "none"}}
+"""Short nodes (every model is built of 5-tick rollouts), no observer to design."""
 KINDS: dict[str, dict[str, Any]] = {
     "linear": {},
     "relinearize": {"task_model": {"kind": "relinearize"}},
@@ -109,15 +110,18 @@ def test_the_changes_cover_every_lower_level_option() -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", list(KINDS))
-def test_every_lower_option_rebuilds_the_task_model_of_every_kind(world: World, cache: ModelCache, kind: str) -> None:
+def test_every_lower_option_rebuilds_the_task_model_of_every_kind(
+    world: World, cache: ModelCache, kind: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(bongo_models, "LIBRARY_OFFSETS", {"roller.x": (0.03,)})  # a library of two models
     ctrl = BongoController(world, _options(kind), cache=cache)
     top = len(ctrl.cascade.levels) - 1
     (before,) = ctrl.model_provenance()
     assert before["level"] == top and before["kind"] == kind
     seen = {before["fingerprint"]}
+    defaults = ctrl.options
     for key, value in CHANGES.items():
-        old = ctrl.options
-        new = override(old, key, value)
+        new = override(defaults, key, value)  # one option off the defaults (the last one back)
         events = ctrl.set_options(new)
         (after,) = ctrl.model_provenance()
         # the task model and only it was requested, built of a changed loop
@@ -144,9 +148,10 @@ def test_every_lower_option_rebuilds_the_task_model_of_every_kind(world: World, 
             assert ctrl.model.system_fingerprint == after["loop_fingerprint"], key
         if kind == "library":
             assert len(ctrl.nonlinear) == 2
-        ctrl.set_options(old)  # back: the cascade asks for the first loop's model again
-        (back,) = ctrl.model_provenance()
-        assert back["loop_fingerprint"] == before["loop_fingerprint"], key
+    ctrl.set_options(defaults)  # back: the model of the first loop again
+    (back,) = ctrl.model_provenance()
+    assert back["loop_fingerprint"] == before["loop_fingerprint"]
+    assert back["fingerprint"] == before["fingerprint"]
 
 
 @pytest.mark.slow

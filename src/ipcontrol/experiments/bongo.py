@@ -491,8 +491,8 @@ def thin(result: dict[str, Any], every: int) -> None:
 
 def plot_window(result: dict[str, Any], path: Path) -> None:
     """Item ``w``'s figure: the linear loop's growth rate against the column factor ``f``
-    for the two-level cascade, its cost and observer variants (grey) and node intervals,
-    and the roller-damper designs (teal; the defaults thick)."""
+    for each design of :data:`WINDOW_DESIGNS` (the two-level cascade black, the
+    defaults with the roller damper teal)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -512,7 +512,6 @@ def plot_window(result: dict[str, Any], path: Path) -> None:
             ax.plot(f, g, lw=1.3, label=name)
         else:
             ax.plot(f, g, color="0.7", lw=0.8)
-    ax.plot([], [], color="0.7", lw=0.8, label="cost / observer variants")
     ax.axhline(0.0, color="r", lw=0.8)
     ax.axvspan(1.08, f[-1], color="r", alpha=0.07, label="mass-draw failures (model column ≳ 8 % too large)")
     ax.set_xlabel("model's roller column / plant's (f)")

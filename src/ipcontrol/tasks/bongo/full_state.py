@@ -58,6 +58,8 @@ class FullStateModel:
         weights: the diagonal state weights of ``z`` (the features' weights, then ridge).
         interval: node spacing [s].
         build_s: wall time of the linearization [s].
+        units: the units of the coordinates ("" for the rest).
+        loop_fingerprint: the content hash of the loop linearized.
     """
 
     A: FloatArray
@@ -71,6 +73,7 @@ class FullStateModel:
     interval: float
     build_s: float
     units: tuple[str, ...] = ()
+    loop_fingerprint: str = ""
 
     @property
     def n_states(self) -> int:
@@ -83,9 +86,10 @@ class FullStateModel:
 
     @property
     def fingerprint(self) -> str:
-        """Content hash of the model (its matrices, coordinates and weights)."""
+        """Content hash of the model (its matrices, coordinates and weights) and of the
+        loop it linearizes (``loop_fingerprint``)."""
         arrays = b"".join(np.ascontiguousarray(a, dtype=float).tobytes() for a in (self.A, self.B, self.T, self.basis))
-        return combine("full_state", arrays, repr((self.features, self.weights, self.interval)))
+        return combine("full_state", arrays, repr((self.features, self.weights, self.interval)), self.loop_fingerprint)
 
     @property
     def n_actions(self) -> int:
@@ -136,7 +140,8 @@ def full_state_model(
     mean = float(np.mean(feature_weights))
     weights = (*map(float, feature_weights), *([ridge * mean] * (r - k)))
     units = (*(f.unit for f in fmap.features), *([""] * (r - k)))
-    return FullStateModel(A, B, T, N, x_ref, names, k, weights, float(interval), time.perf_counter() - t0, units)
+    dt = time.perf_counter() - t0
+    return FullStateModel(A, B, T, N, x_ref, names, k, weights, float(interval), dt, units, system.fingerprint())
 
 
 @dataclass(frozen=True)
