@@ -93,7 +93,7 @@ def run_ks_trial(
         controller="rhc",
         duration_s=duration_s,
         seed=seed,
-        controller_options={"base": {"Kp": Kp, "Ks": Ks}},
+        controller_options={"base": {"gains": {"Kp": Kp, "Ks": Ks}}},
     )
     if joint_vel_delay_ms > 0:
         signals = dict(config.signals)
