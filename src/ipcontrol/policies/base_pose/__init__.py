@@ -21,6 +21,12 @@ from ipcontrol.policies.base_pose.modal_gains import design_gains as design_gain
 from ipcontrol.policies.base_pose.modal_gains import diagonal_gains as diagonal_gains
 from ipcontrol.policies.base_pose.modal_gains import modal_gains as modal_gains
 from ipcontrol.policies.base_pose.modal_gains import modal_lqr_gains as modal_lqr_gains
+from ipcontrol.policies.base_pose.options import ACTION_BASES as ACTION_BASES
+from ipcontrol.policies.base_pose.options import BasePolicyOptions as BasePolicyOptions
+from ipcontrol.policies.base_pose.options import CommandOptions as CommandOptions
+from ipcontrol.policies.base_pose.options import GravityOptions as GravityOptions
+from ipcontrol.policies.base_pose.options import InflationOptions as InflationOptions
+from ipcontrol.policies.base_pose.options import OutputQPOptions as OutputQPOptions
 from ipcontrol.policies.base_pose.output_qp import QP_SOLVERS as QP_SOLVERS
 from ipcontrol.policies.base_pose.output_qp import CopConstraints as CopConstraints
 from ipcontrol.policies.base_pose.output_qp import OutputQP as OutputQP
@@ -32,6 +38,4 @@ from ipcontrol.policies.base_pose.output_qp import cop_constraints as cop_constr
 from ipcontrol.policies.base_pose.output_qp import cop_wrench_rows as cop_wrench_rows
 from ipcontrol.policies.base_pose.output_qp import sole_wrench_selector as sole_wrench_selector
 from ipcontrol.policies.base_pose.output_qp import wrench_map as wrench_map
-from ipcontrol.policies.base_pose.policy import ACTION_BASES as ACTION_BASES
-from ipcontrol.policies.base_pose.policy import BasePolicyOptions as BasePolicyOptions
 from ipcontrol.policies.base_pose.policy import BasePosePolicy as BasePosePolicy
