@@ -47,7 +47,8 @@ Items (data-producing functions; plots are separate):
 
 Run ``python -m ipcontrol.experiments.bongo a|b|c|d|e|f|g|r|w [--plant ideal] [--jobs 2]``;
 results go to ``benchmarks/results/bongo_<item>_<plant>.json`` and figures to
-``docs/figures/bongo_<item>_<plant>.png``.
+``docs/figures/bongo_<item>_<plant>.png``.  (One module of about 630 lines: the items share
+their configurations, runner and figures.)
 """
 
 from __future__ import annotations
