@@ -115,7 +115,7 @@ class BongoController:
         """The controller of a trial: its options (``context.options``) and the world
         its models are built on (``context.model_world``, with the trial's model errors)."""
         options = getattr(context, "options", None)
-        if not isinstance(options, BongoOptions):
+        if not isinstance(options, BongoOptions):  # TEMPORARY until ControllerContext.options (H2) is merged
             options = from_dict(BongoOptions, dict(context.config.controller_options))
         model_world = getattr(context, "model_world", None)
         if model_world is None:  # TEMPORARY until ControllerContext.model_world (H2) is merged: delete
