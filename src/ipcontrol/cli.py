@@ -551,9 +551,10 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
         opts.update(dict(args.controller_option))
         config = config.replace(controller_options=opts)
         if config.controller == "base":
+            from ipcontrol.options import from_dict
             from ipcontrol.policies.base_pose.policy import BasePolicyOptions
 
-            BasePolicyOptions.from_dict(opts).validate()
+            from_dict(BasePolicyOptions, opts)
     if getattr(args, "mass_error_scope", None):
         config = _override(config, "--mass-error-scope", mass_error_scope=args.mass_error_scope)
     rhc_flags = {
@@ -569,11 +570,12 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
             raise UsageError(
                 "ipcontrol run: error: --gain-scale, --horizon, --node-dt, --model, --reduced-model need --controller rhc"
             )
-        from ipcontrol.cascade.bongo import BongoOptions
+        from ipcontrol.options import from_dict
+        from ipcontrol.tasks.bongo import BongoOptions
 
         opts = dict(config.controller_options)
         opts.update({k: v for k, v in rhc_flags.items() if v is not None})
-        BongoOptions.from_dict(opts)
+        from_dict(BongoOptions, opts)
         config = config.replace(controller_options=opts)
     if getattr(args, "disable_adaptation", None):
         from ipcontrol.adaptation import check_adaptation_names

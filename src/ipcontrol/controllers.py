@@ -221,9 +221,9 @@ def _mixing() -> tuple[type, ControllerFactory]:
 
 
 def _rhc() -> tuple[type, ControllerFactory]:
-    from ipcontrol.cascade.bongo import BongoOptions, BongoRHCController
+    from ipcontrol.tasks.bongo import BongoController, BongoOptions
 
-    return BongoOptions, BongoRHCController.from_context
+    return BongoOptions, BongoController.from_context
 
 
 def _builtin(name: str, load: Callable[[], tuple[type, ControllerFactory]], description: str, models: bool) -> None:

@@ -117,14 +117,16 @@ def run(args: argparse.Namespace, out: TextIO | None = None) -> int:
 def _base_closed_loop(world: Any) -> Any:
     """The plant closed by the base pose policy with its board_tilt basis."""
     from ipcontrol.errors import InvalidValue
-    from ipcontrol.policies.base_pose.policy import BasePolicyOptions, BasePosePolicy
+    from ipcontrol.policies.base_pose.policy import BasePolicyOptions, BasePosePolicy, CommandOptions
     from ipcontrol.systems import ClosedLoop, PlantSystem
 
     if not world.has_roller:
         raise InvalidValue(
             f"--policy base needs a command basis; its board_tilt basis exists on bongo, not {world.task}"
         )
-    return ClosedLoop(PlantSystem(world), BasePosePolicy(world, BasePolicyOptions(action_basis="board_tilt")))
+    return ClosedLoop(
+        PlantSystem(world), BasePosePolicy(world, BasePolicyOptions(command=CommandOptions(action_basis="board_tilt")))
+    )
 
 
 def _print_list(world: Any, stream: TextIO) -> None:

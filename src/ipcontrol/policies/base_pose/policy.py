@@ -12,7 +12,7 @@ Per control tick:
    torque within its limit (:class:`OutputQP`).
 
 Commands: :meth:`BasePosePolicy.set_command` (for a cascade), or a step schedule in the
-options (``command`` before ``command_step_time_s``, ``command_step`` after) for
+options (``command.action`` until ``command.step_time_s``, ``command.step`` from then on) for
 step-response experiments.
 
 Safe fallbacks (never a NaN torque): a non-finite state estimate, a failed dynamics
@@ -23,10 +23,8 @@ unconstrained torques clipped to the limits when the QP alone failed), logged on
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -34,16 +32,23 @@ from numpy.typing import NDArray
 
 from ipcontrol.dynamics import DynamicsModel, DynamicsState
 from ipcontrol.dynamics.lean import LeanDynamics, LeanState
-from ipcontrol.errors import InvalidChoice, InvalidValue, IPControlError, SimulationError
+from ipcontrol.errors import InvalidValue, IPControlError, SimulationError
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.models.modes import modal_decomposition
+from ipcontrol.options import from_dict
 from ipcontrol.policies.base import ControllerContext
 from ipcontrol.policies.base_pose import _kernels
-from ipcontrol.policies.base_pose.gravity import GRAVITY_METHODS, GravityCompensator, TorqueErrorModel
+from ipcontrol.policies.base_pose.gravity import GravityCompensator, TorqueErrorModel
 from ipcontrol.policies.base_pose.inflation import PoseInflation, board_tilt_basis, com_shift_basis
-from ipcontrol.policies.base_pose.modal_gains import FeedbackGains, GainOptions, design_gains
+from ipcontrol.policies.base_pose.modal_gains import FeedbackGains, design_gains
+from ipcontrol.policies.base_pose.options import ACTION_BASES as ACTION_BASES
+from ipcontrol.policies.base_pose.options import QP_METRICS as QP_METRICS
+from ipcontrol.policies.base_pose.options import BasePolicyOptions as BasePolicyOptions
+from ipcontrol.policies.base_pose.options import CommandOptions as CommandOptions
+from ipcontrol.policies.base_pose.options import GravityOptions as GravityOptions
+from ipcontrol.policies.base_pose.options import InflationOptions as InflationOptions
+from ipcontrol.policies.base_pose.options import OutputQPOptions as OutputQPOptions
 from ipcontrol.policies.base_pose.output_qp import (
-    QP_SOLVERS,
     OutputQP,
     OutputQPResult,
     WrenchRows,
@@ -61,115 +66,7 @@ FloatArray = NDArray[np.float64]
 
 log = logging.getLogger("ipcontrol.policies.base_pose")
 
-ACTION_BASES: tuple[str, ...] = ("none", "board_tilt", "board_tilt+com_shift")
-"""Named action bases the ``base`` controller can build from its options: none, the
-board tilt (:func:`~ipcontrol.policies.base_pose.inflation.board_tilt_basis`, one
-column), or the board tilt and the CoM shift
-(:func:`~ipcontrol.policies.base_pose.inflation.com_shift_basis`) as two columns
-(the ``rhc`` controller's ``second_action="com_shift"``, thesis §6.2.1)."""
-
-QP_METRICS: tuple[str, ...] = ("acceleration", "torque")
-"""Norms of the output QP's torque correction."""
-
 _QP_STATUS = {"unconstrained": 0.0, "solved": 1.0, "fallback": 2.0, "off": -1.0}
-
-
-@dataclass(frozen=True)
-class BasePolicyOptions(GainOptions):
-    """Options of the ``base`` controller (the ``controller_options`` keys).
-
-    The gain fields are inherited from :class:`GainOptions`, their single definition
-    (defaults, meaning, validation): ``design``, ``Kp``, ``Ks``, ``stiffness_per_kp``,
-    ``soft_modes``, ``soft_scale``, ``heavy_modes``, ``heavy_damping_scale``,
-    ``null_inertia``, ``lqr_q_vel``; :attr:`gains` returns them as a plain
-    :class:`GainOptions`.
-
-    Attributes:
-        gravity: gravity-compensation method (:data:`GRAVITY_METHODS`).
-        gravity_support: add the CoP rows (``gravity_cop_margin_m``,
-            ``gravity_min_normal_force_n``) to the gravity QP (see
-            :class:`GravityCompensator`).
-        gravity_cop_margin_m: CoP margin of the gravity torques [m].
-        gravity_min_normal_force_n: least normal force per foot of the gravity torques [N].
-        output_qp: enforce the CoP and torque-limit constraints (§4.9).
-        qp_solver: :data:`QP_SOLVERS`.
-        qp_metric: ``"acceleration"`` (torque changes weighed by the joint
-            accelerations they cause) or ``"torque"`` (plain torque distance).
-        cop_margin_m: CoP distance kept from the sole edges [m].
-        min_normal_force_n: least normal force per foot [N].
-        action_basis: :data:`ACTION_BASES` (a basis can also be passed to the constructor).
-        command: the action before the step (k values; default zeros).
-        command_step: the action from ``command_step_time_s`` on (default: ``command``).
-        command_step_time_s: time of the step [s].
-        inflation_correction: apply the LWR kinematic correction (§4.6).
-        inflation_extent: half-width of the correction grid, in action units.
-        reference_qpos: reference pose (nq values; default: the stance).
-    """
-
-    gravity: str = "min_variance"
-    gravity_support: bool = True
-    gravity_cop_margin_m: float = 0.03
-    gravity_min_normal_force_n: float = 100.0
-    output_qp: bool = True
-    qp_solver: str = "daqp"
-    qp_metric: str = "acceleration"
-    cop_margin_m: float = 0.02
-    min_normal_force_n: float = 100.0
-    action_basis: str = "none"
-    command: tuple[float, ...] = ()
-    command_step: tuple[float, ...] | None = None
-    command_step_time_s: float = math.inf
-    inflation_correction: bool = True
-    inflation_extent: float = 0.15
-    reference_qpos: tuple[float, ...] | None = None
-
-    @classmethod
-    def from_dict(cls, opts: dict[str, Any]) -> BasePolicyOptions:
-        """From ``controller_options`` (unknown keys raise, listing the valid ones)."""
-        valid = tuple(f.name for f in dataclasses.fields(cls))
-        for key in opts:
-            if key not in valid:
-                raise InvalidChoice("base controller option", key, valid)
-        clean = dict(opts)
-        for key in ("command", "command_step", "reference_qpos"):
-            if clean.get(key) is not None:
-                value = clean[key]
-                clean[key] = tuple(float(x) for x in (value if isinstance(value, list | tuple) else [value]))
-        return cls(**clean)
-
-    @property
-    def gains(self) -> GainOptions:
-        """The gain fields as a :class:`GainOptions`."""
-        return GainOptions(**{f.name: getattr(self, f.name) for f in dataclasses.fields(GainOptions)})
-
-    def validate(self) -> BasePolicyOptions:
-        super().validate()
-        if self.gravity not in GRAVITY_METHODS:
-            raise InvalidChoice("gravity compensation method", self.gravity, GRAVITY_METHODS)
-        if self.qp_solver not in QP_SOLVERS:
-            raise InvalidChoice("QP solver", self.qp_solver, QP_SOLVERS)
-        if self.qp_metric not in QP_METRICS:
-            raise InvalidChoice("QP metric", self.qp_metric, QP_METRICS)
-        if self.action_basis not in ACTION_BASES:
-            raise InvalidChoice("action basis", self.action_basis, ACTION_BASES)
-        for name in (
-            "cop_margin_m",
-            "min_normal_force_n",
-            "gravity_cop_margin_m",
-            "gravity_min_normal_force_n",
-            "inflation_extent",
-        ):
-            value = getattr(self, name)
-            if not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
-                raise InvalidValue(f"base controller option {name} must be a finite number >= 0, got {value!r}")
-        t = self.command_step_time_s
-        if not isinstance(t, int | float) or math.isnan(t) or t < 0:
-            raise InvalidValue(f"command_step_time_s must be >= 0 (inf: no step), got {t!r}")
-        for key in ("command", "command_step", "reference_qpos"):
-            value = getattr(self, key)
-            if value is not None and not all(math.isfinite(x) for x in value):
-                raise InvalidValue(f"base controller option {key} must be finite numbers, got {value!r}")
-        return self
 
 
 REFERENCE_TOLERANCE_M = 1e-4
@@ -182,19 +79,19 @@ class BasePosePolicy:
 
     Args:
         world: the controller's model instance.
-        options: the options (validated here).
+        options: the options (:class:`BasePolicyOptions`; default: its defaults).
         basis: action basis U (nv x k) of full-model pose displacements; overrides
-            ``options.action_basis``.
+            ``options.command.action_basis``.
         correction: learned at-rest torque-error model added to G (§5.4.2).
-        fast: compute each tick on the lean path (:class:`~ipcontrol.dynamics.lean.LeanDynamics`,
-            null-space gravity QP, six-variable wrench-space output QP); ``False`` runs the
-            straightforward reference computation (:class:`DynamicsState`,
-            :meth:`GravityCompensator.solve`, :func:`cop_constraints`, :meth:`OutputQP.solve`).
-            Both give the same torques (tested); the reference is ≈ 7× slower than the
-            compiled lean path and ≈ 4.5× slower than its NumPy version.
-        accelerate: on the lean path, run its arithmetic in the compiled kernels of
-            :mod:`._kernels` (numba); ``None``: when numba is installed.  ``True``
-            without numba raises :class:`InvalidValue`.
+
+    Each tick runs on the lean path (:class:`~ipcontrol.dynamics.lean.LeanDynamics`,
+    null-space gravity QP, six-variable wrench-space output QP) with its arithmetic in the
+    compiled kernels of :mod:`._kernels` (:attr:`path` ``"compiled"``); where those do not
+    apply (non-contiguous joints, no gravity compensation) the same lean path in NumPy
+    (``"numpy"``).  The straightforward computation (:class:`DynamicsState`,
+    :meth:`GravityCompensator.solve`, :func:`cop_constraints`, :meth:`OutputQP.solve`,
+    ``"reference"``) stays for the tests that compare the paths (:meth:`_select_path`):
+    all three give the same torques.
 
     The :attr:`last_state` property gives the latest tick's lean state (kinematics
     for reuse).
@@ -202,7 +99,6 @@ class BasePosePolicy:
     Raises:
         InvalidValue: bad gains, a reference pose that violates the constraints, or
             a reference state at which the output constraints are infeasible.
-        InvalidChoice: an unknown option value.
     """
 
     name = "base"
@@ -213,11 +109,9 @@ class BasePosePolicy:
         options: BasePolicyOptions | None = None,
         basis: FloatArray | None = None,
         correction: TorqueErrorModel | None = None,
-        fast: bool = True,
-        accelerate: bool | None = None,
     ) -> None:
         self.world = world
-        self.options = opt = (options or BasePolicyOptions()).validate()
+        self.options = opt = options or BasePolicyOptions()
         self.dynamics = DynamicsModel(world)
         nv, nu = world.nv, world.nu
         q_ref = world.stance_qpos() if opt.reference_qpos is None else np.array(opt.reference_qpos, dtype=float)
@@ -238,17 +132,21 @@ class BasePosePolicy:
         self.modes = modal_decomposition(ref)
         self.gains: FeedbackGains = design_gains(self.modes, opt.gains)
         support = (
-            (world.sole_half_size, opt.gravity_cop_margin_m, opt.gravity_min_normal_force_n)
-            if opt.gravity_support
+            (world.sole_half_size, opt.gravity.cop_margin_m, opt.gravity.min_normal_force_n)
+            if opt.gravity.support
             else None
         )
-        self.gravity = GravityCompensator(ref, self.unactuated, opt.gravity, correction=correction, support=support)
-        hessian = acceleration_metric(self.modes.forward) if opt.qp_metric == "acceleration" else None
-        self.qp = OutputQP(world.torque_limits, opt.qp_solver, hessian=hessian) if opt.output_qp else None
+        self.gravity = GravityCompensator(
+            ref, self.unactuated, opt.gravity.method, correction=correction, support=support
+        )
+        hessian = acceleration_metric(self.modes.forward) if opt.output_qp.metric == "acceleration" else None
+        self.qp = (
+            OutputQP(world.torque_limits, opt.output_qp.solver, hessian=hessian) if opt.output_qp.enabled else None
+        )
 
-        if basis is None and opt.action_basis == "board_tilt":
+        if basis is None and opt.command.action_basis == "board_tilt":
             basis = board_tilt_basis(world)
-        elif basis is None and opt.action_basis == "board_tilt+com_shift":
+        elif basis is None and opt.command.action_basis == "board_tilt+com_shift":
             basis = np.hstack([board_tilt_basis(world), com_shift_basis(world)])
         self.basis = None if basis is None else np.asarray(basis, dtype=float)
         k = 0 if self.basis is None else self.basis.shape[1]
@@ -259,12 +157,12 @@ class BasePosePolicy:
                 self.dynamics,
                 q_ref,
                 self.basis,
-                extent=max(opt.inflation_extent, 1e-3),
-                correct=opt.inflation_correction,
+                extent=max(opt.inflation.extent, 1e-3),
+                correct=opt.inflation.correction,
             )
         )
-        cmd = np.zeros(k) if not opt.command else np.array(opt.command, dtype=float)
-        step = cmd if opt.command_step is None else np.array(opt.command_step, dtype=float)
+        cmd = np.zeros(k) if not opt.command.action else np.array(opt.command.action, dtype=float)
+        step = cmd if opt.command.step is None else np.array(opt.command.step, dtype=float)
         if cmd.shape != (k,) or step.shape != (k,):
             raise InvalidValue(f"command and command_step need {k} values (the action basis has {k} columns)")
         self._command = cmd
@@ -276,19 +174,19 @@ class BasePosePolicy:
         # configuration-time feasibility of the output constraints at the reference
         tau_g = self.gravity(ref)
         if self.qp is not None:
-            cons = cop_constraints(ref, world.sole_half_size, opt.cop_margin_m, opt.min_normal_force_n)
+            qo = opt.output_qp
+            cons = cop_constraints(ref, world.sole_half_size, qo.cop_margin_m, qo.min_normal_force_n)
             bad = np.flatnonzero(cons.G @ tau_g > cons.h + 1e-9)
             if bad.size or np.any(np.abs(tau_g) > world.torque_limits):
                 names = ", ".join(cons.names[i] for i in bad) or "torque limits"
                 raise InvalidValue(
                     f"the output QP is infeasible at the reference pose: the gravity torques violate {names}; "
-                    f"lower cop_margin_m ({opt.cop_margin_m}) or min_normal_force_n ({opt.min_normal_force_n}), "
+                    f"lower output_qp.cop_margin_m ({qo.cop_margin_m}) or output_qp.min_normal_force_n ({qo.min_normal_force_n}), "
                     "or choose a reference pose with its weight over both feet"
                 )
         self._last_tau = np.clip(tau_g, -world.torque_limits, world.torque_limits)
         self._q_des = q_des
         # ---- the lean per-tick path (same mathematics; see _torques_fast)
-        self.fast = bool(fast) and self.gravity._Sa_identity
         self.lean = LeanDynamics(self.dynamics)
         self._last_state: LeanState | None = None
         aq = np.asarray(world.actuated_qpos)
@@ -300,26 +198,17 @@ class BasePosePolicy:
         self._gains_for: FeedbackGains | None = None
         self._nkp = -self.gains.kp
         self._kd = np.ascontiguousarray(self.gains.kd)
-        if accelerate and not _kernels.AVAILABLE:
-            raise InvalidValue("accelerate=True needs numba (pip install numba); accelerate=None uses it when present")
-        self.accelerate = (
-            self.fast
-            and (_kernels.AVAILABLE if accelerate is None else bool(accelerate))
-            and isinstance(self._ad, slice)
-            and self.gravity.method != "none"
-        )
-        if self.qp is not None:
-            self.qp.use_kernels = self.accelerate
-        if self.inflation is not None:
-            self.inflation.compiled = self.accelerate
+        self._fast = self._accelerate = False
+        lean = self.gravity._Sa_identity
+        self._select_path("compiled" if self._compiled_applies() else ("numpy" if lean else "reference"))
         self._zeros_nu = np.zeros(nu)
         self._zeros_0 = np.zeros(0)
         self._pose_displacement: float | None = None  # this tick's, from the one-call compiled tick
         self._out_ws: tuple[FloatArray, ...] | None = None  # the compiled tick's workspace
         self._lim = np.ascontiguousarray(world.torque_limits, dtype=float)
         hx, hy = world.sole_half_size
-        m = opt.cop_margin_m
-        self._out_rows, self._out_bound = cop_wrench_rows(hx - m, hy - m, opt.min_normal_force_n)
+        m = opt.output_qp.cop_margin_m
+        self._out_rows, self._out_bound = cop_wrench_rows(hx - m, hy - m, opt.output_qp.min_normal_force_n)
         self._row_names = cop_row_names()
         self._u_disp = None
         if self._basis_joints is not None:
@@ -340,9 +229,46 @@ class BasePosePolicy:
         }
         del nu
 
+    def _compiled_applies(self) -> bool:
+        return bool(
+            _kernels.AVAILABLE
+            and self.gravity._Sa_identity
+            and isinstance(self._ad, slice)
+            and self.gravity.method != "none"
+        )
+
+    def _select_path(self, path: str) -> None:
+        """Run the ticks on ``path`` (``"compiled"``, ``"numpy"`` or ``"reference"``; the
+        class docstring): for the tests and benchmarks that compare them.
+
+        Raises:
+            InvalidValue: an unknown path, or ``"compiled"``/``"numpy"`` where the lean
+                path does not apply (the compiled one also needs numba).
+        """
+        if path not in ("compiled", "numpy", "reference"):
+            raise InvalidValue(f"unknown tick path {path!r}; valid: compiled, numpy, reference")
+        if path == "compiled" and not self._compiled_applies():
+            raise InvalidValue("the compiled tick needs numba, contiguous actuated joints and gravity compensation")
+        if path == "numpy" and not self.gravity._Sa_identity:
+            raise InvalidValue("the lean tick needs the gravity compensator's identity actuator map")
+        self._fast = path != "reference"
+        self._accelerate = path == "compiled"
+        if self.qp is not None:
+            self.qp.use_kernels = self._accelerate
+        if self.inflation is not None:
+            self.inflation.compiled = self._accelerate
+
+    @property
+    def path(self) -> str:
+        """The per-tick computation in use: ``"compiled"``, ``"numpy"`` or ``"reference"``."""
+        return "compiled" if self._accelerate else ("numpy" if self._fast else "reference")
+
     @classmethod
     def from_context(cls, context: ControllerContext) -> BasePosePolicy:
-        return cls(context.world, BasePolicyOptions.from_dict(dict(context.config.controller_options)))
+        options = context.options
+        if not isinstance(options, BasePolicyOptions):  # a factory called outside the registry
+            options = from_dict(BasePolicyOptions, dict(context.config.controller_options))
+        return cls(context.world, options)
 
     @property
     def last_state(self) -> LeanState | None:
@@ -371,7 +297,7 @@ class BasePosePolicy:
         """The action in force at ``time`` [s]."""
         if self._override is not None:
             return self._override
-        return self._command_step if time >= self.options.command_step_time_s else self._command
+        return self._command_step if time >= self.options.command.step_time_s else self._command
 
     def _desired_joints(self, a: FloatArray, exact: bool = False) -> FloatArray:
         """The desired joint angles for action ``a``: ``inflate(a)`` on the joints
@@ -405,7 +331,8 @@ class BasePosePolicy:
         if self.qp is None:
             return np.clip(tau_d, -w.torque_limits, w.torque_limits), None, tau_d
         fmap = constraint_force_map(st)
-        cons = cop_constraints(st, w.sole_half_size, self.options.cop_margin_m, self.options.min_normal_force_n, fmap)
+        qo = self.options.output_qp
+        cons = cop_constraints(st, w.sole_half_size, qo.cop_margin_m, qo.min_normal_force_n, fmap)
         res = self.qp.solve(tau_d, cons)
         lam = fmap[0] @ res.tau + fmap[1]
         hx, hy = w.sole_half_size
@@ -657,10 +584,10 @@ class BasePosePolicy:
         self._int["command"] = float(a[0]) if a.size else 0.0
         self._pose_displacement = None
         try:
-            if self.fast:
+            if self._fast:
                 ls = self.lean.state(state.qpos, state.qvel, state.time, state.kinematics)
                 self._last_state = ls
-                tau, res = self._torques_compiled(ls, a) if self.accelerate else self._torques_fast(ls, a)
+                tau, res = self._torques_compiled(ls, a) if self._accelerate else self._torques_fast(ls, a)
             else:
                 st = self.dynamics.state(state.qpos, state.qvel, state.time)
                 tau, res, _ = self.torques(st, a)
