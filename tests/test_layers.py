@@ -169,3 +169,16 @@ def test_the_graph_sees_function_level_and_type_checking_imports(tmp_path: Path)
     assert found == {"ipcontrol.sim.config", "ipcontrol._compiled", "ipcontrol.world.world", "ipcontrol.policies.base"}
     running = set(_imports("ipcontrol.policies.x", path, modules, runtime_only=True))
     assert running == found - {"ipcontrol.sim.config"}
+
+
+def test_the_simulation_imports_no_registry_and_no_task() -> None:
+    """``ipcontrol.sim`` is handed its controller: it sits above the tasks and the
+    registry in the layer order, yet imports neither."""
+    bad = [
+        f"{src} imports {dst}"
+        for src, targets in sorted(_graph().items())
+        if src == "ipcontrol.sim" or src.startswith("ipcontrol.sim.")
+        for dst in sorted(targets)
+        if dst.split(".")[1] in ("controllers", "tasks", "cascade")
+    ]
+    assert not bad, "\n".join(bad)

@@ -201,9 +201,11 @@ class TrialConfig:
             uniform factor in [1 - mass_error, 1 + mass_error].
         mass_error_scope: who sees the perturbed masses (:data:`MASS_ERROR_SCOPES`):
             ``"models"`` (default) -- only the model building of a controller that
-            builds models (``rhc``: the models handed to the task policy; the base
-            policy's own model is unchanged); for controllers that build no models
-            this is their whole model; ``"controller"`` -- the whole controller's model.
+            builds models (a registry entry with ``builds_models``, e.g. ``rhc``: the
+            models handed to the task policy; the base policy's own model is
+            unchanged); for controllers that build no models this is their whole
+            model; ``"controller"`` -- the whole controller's model.  The factors are
+            drawn once per trial (:func:`ipcontrol.world.model_errors.draw_model_errors`).
         com_offset_m: lateral offset added to the controller's CoM estimate [m].
         joint_zero_offset_std_rad: per-joint encoder zero-offset error ~ N(0, std) [rad].
         joint_zero_offsets_rad: deterministic encoder zero offsets by joint name
@@ -217,7 +219,10 @@ class TrialConfig:
         estimator: state estimator (:data:`ESTIMATORS`).
         physics: numerical settings of the plant.
         failure: failure thresholds.
-        controller_options: free-form options passed to the controller.
+        controller_options: the controller's options as nested plain data (TOML
+            tables; the keys of its options class,
+            :func:`ipcontrol.controllers.controller_options`).  A trial run by name
+            records them resolved: every option with its value.
     """
 
     task: str = "bongo"

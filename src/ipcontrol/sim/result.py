@@ -37,9 +37,13 @@ SUMMARY_KEYS: tuple[str, ...] = (
     "control_tick_us_median",
     "control_tick_us_p99",
     "realtime_factor",
+    "models",
 )
 """Keys every ``summary.json`` has (``failure`` is null or one of
-:data:`FAILURE_REASONS`; ``roller_x`` and ``com_x`` are world x, the lateral axis)."""
+:data:`FAILURE_REASONS`; ``roller_x`` and ``com_x`` are world x, the lateral axis;
+``models`` is the controller's model provenance: one entry per cascade level that has a
+model, with its ``level``, ``name``, ``kind``, ``fingerprint`` and ``loop_fingerprint``,
+empty for a controller that builds no models)."""
 
 
 @dataclass(frozen=True)
