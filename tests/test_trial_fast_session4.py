@@ -22,6 +22,7 @@ from ipcontrol.policies.base_pose import BasePolicyOptions, BasePosePolicy, _ker
 from ipcontrol.policies.base_pose.output_qp import WrenchRows
 from ipcontrol.sim import TrialConfig
 from ipcontrol.sim import _monitor as MON
+from ipcontrol.sim import _row as ROW
 from ipcontrol.sim.config import FailureThresholds
 from ipcontrol.sim.failures import FailureDetector
 from ipcontrol.sim.runner import _internals_writer
@@ -252,13 +253,13 @@ def test_state_row_writer_equals_numpy() -> None:
         qpos, qvel, com = rng.standard_normal(nq), rng.standard_normal(nv), rng.standard_normal(3)
         rows = [np.full(width, -9.0), np.full(width, -9.0)]
         flags = [
-            MON.write_state_row(r, 0.25, qpos, qvel, aq, av, tau, -lim, lim, com, 50.0, 300.0, 0.01, at, compiled=c)
+            ROW.write_state_row(r, 0.25, qpos, qvel, aq, av, tau, -lim, lim, com, 50.0, 300.0, 0.01, at, compiled=c)
             for r, c in zip(rows, (True, False), strict=True)
         ]
         assert flags[0] == flags[1] == (case != 1)
         assert _bits(rows[0]) == _bits(rows[1])
     with pytest.raises(ValueError, match="too short"):
-        MON.write_state_row(np.zeros(5), 0.0, qpos, qvel, aq, av, tau, -lim, lim, com, 0.0, 0.0, 0.0, at)
+        ROW.write_state_row(np.zeros(5), 0.0, qpos, qvel, aq, av, tau, -lim, lim, com, 0.0, 0.0, 0.0, at)
 
 
 # ---------------------------------------------------------------------- estimator

@@ -28,7 +28,8 @@ from tqdm import tqdm
 from ipcontrol.errors import InvalidValue, SimulationError
 from ipcontrol.estimation.kinematic import EstimatedState, KinematicEstimator
 from ipcontrol.policies.base import Controller, ControllerFactory
-from ipcontrol.sim._monitor import TickMonitor, _measurement_kernel, write_state_row
+from ipcontrol.sim._monitor import TickMonitor
+from ipcontrol.sim._row import _measurement_kernel, write_state_row
 from ipcontrol.sim.config import TrialConfig
 from ipcontrol.sim.context import controller_context, plant_world_for
 from ipcontrol.sim.failures import FailureDetector

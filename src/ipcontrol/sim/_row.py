@@ -1,0 +1,170 @@
+"""The trace row's per-tick state columns and the measurement's columns, each in one
+compiled call (numba; copies and comparisons only, so bit for bit the NumPy code,
+``tests/test_trial_fast_session4.py``); without numba :func:`write_state_row` takes
+NumPy and :data:`_measurement_kernel` is None (the runner then concatenates)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ipcontrol import _compiled
+
+_numba: Any = _compiled._numba
+
+
+def _state_row_loops(
+    row: Any,
+    now: float,
+    qpos: Any,
+    qvel: Any,
+    aq: Any,
+    av: Any,
+    tau: Any,
+    lo: Any,
+    hi: Any,
+    com: Any,
+    push: float,
+    plate_fz: float,
+    plate_cop_x: float,
+    at: Any,
+) -> bool:
+    """The trace row's state columns (:func:`write_state_row`); returns whether every
+    torque is finite."""
+    q0, v0, t0, p0, c0, u0 = at[0], at[1], at[2], at[3], at[4], at[5]
+    n = row.shape[0]
+    if (
+        q0 + aq.shape[0] > n
+        or v0 + av.shape[0] > n
+        or t0 + tau.shape[0] > n
+        or p0 + qpos.shape[0] > n
+        or c0 + 3 > n
+        or u0 + 3 > n
+        or lo.shape[0] < tau.shape[0]
+        or hi.shape[0] < tau.shape[0]
+        or com.shape[0] < 3
+    ):
+        raise ValueError("write_state_row: the row is too short for its column offsets, or lo/hi for tau")
+    row[0] = now
+    for i in range(aq.shape[0]):
+        row[q0 + i] = qpos[aq[i]]
+    for i in range(av.shape[0]):
+        row[v0 + i] = qvel[av[i]]
+    finite = True
+    for i in range(tau.shape[0]):
+        x = tau[i]
+        if not np.isfinite(x):
+            finite = False
+        # np.clip's arithmetic: max(x, lo) then min(·, hi), a NaN kept
+        y = x if (x != x or x > lo[i]) else lo[i]
+        row[t0 + i] = y if (y != y or y < hi[i]) else hi[i]
+    for i in range(qpos.shape[0]):
+        row[p0 + i] = qpos[i]
+    for i in range(3):
+        row[c0 + i] = com[i]
+    row[u0] = push
+    row[u0 + 1] = plate_fz
+    row[u0 + 2] = plate_cop_x
+    return finite
+
+
+_row_kernel: Any = _compiled.njit(_state_row_loops) if _numba is not None else None
+
+
+def write_state_row(
+    row: np.ndarray,
+    now: float,
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    aq: np.ndarray,
+    av: np.ndarray,
+    tau: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    com: np.ndarray,
+    push: float,
+    plate_fz: float,
+    plate_cop_x: float,
+    at: np.ndarray,
+    compiled: bool = True,
+) -> bool:
+    """Write a tick's state columns into the trace row: ``row[0] = now``, the actuated
+    joints' positions ``qpos[aq]`` and velocities ``qvel[av]``, the torques clipped to
+    ``[lo, hi]`` (``np.clip``'s values, NaN kept), ``qpos``, the CoM and ``(push,
+    plate_fz, plate_cop_x)``, at the column offsets ``at`` (q, v, tau, qpos, com,
+    push); returns ``np.isfinite(tau).all()``.  One compiled call when numba is
+    installed (the same values bit for bit: copies and comparisons only), else NumPy."""
+    if compiled and _row_kernel is not None:
+        return bool(_row_kernel(row, now, qpos, qvel, aq, av, tau, lo, hi, com, push, plate_fz, plate_cop_x, at))
+    q0, v0, t0, p0, c0, u0 = (int(x) for x in at)
+    row[0] = now
+    np.take(qpos, aq, out=row[q0 : q0 + len(aq)])
+    np.take(qvel, av, out=row[v0 : v0 + len(av)])
+    np.clip(tau, lo, hi, out=row[t0 : t0 + len(tau)])
+    row[p0 : p0 + len(qpos)] = qpos
+    row[c0 : c0 + 3] = com
+    row[u0 : u0 + 3] = (push, plate_fz, plate_cop_x)
+    return bool(np.isfinite(tau).all())
+
+
+def _copy_into(row: Any, n: int, a: Any) -> int:
+    """``row[n : n + a.size] = a.ravel()`` (C order); returns the next column."""
+    for i in range(a.shape[0]):
+        row[n + i] = a[i]
+    return n + a.shape[0]
+
+
+def _copy2_into(row: Any, n: int, a: Any) -> int:
+    """:func:`_copy_into` for a 2-D ``a``."""
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            row[n] = a[i, j]
+            n += 1
+    return n
+
+
+def _measurement_loops(
+    row: Any,
+    n: int,
+    stop: int,
+    joint_pos: Any,
+    joint_vel: Any,
+    joint_torque: Any,
+    foot_force: Any,
+    foot_moment: Any,
+    imu_quat: Any,
+    imu_gyro: Any,
+    imu_accel: Any,
+    board_quat: Any,
+    board_gyro: Any,
+    plate_fz: float,
+    plate_cop: Any,
+) -> int:
+    """The measurement's trace columns ``n:stop`` (the order of
+    ``_RowLayout.write_measurement``); returns ``stop``, or -1 (nothing written) when
+    the readings' sizes do not fill exactly those columns."""
+    size = joint_pos.size + joint_vel.size + joint_torque.size + foot_force.size + foot_moment.size
+    size += imu_quat.size + imu_gyro.size + imu_accel.size + board_quat.size + board_gyro.size + 3
+    if n + size != stop or stop > row.shape[0] or plate_cop.size < 2:
+        return -1
+    n = _copy_into(row, n, joint_pos)
+    n = _copy_into(row, n, joint_vel)
+    n = _copy_into(row, n, joint_torque)
+    n = _copy2_into(row, n, foot_force)
+    n = _copy2_into(row, n, foot_moment)
+    n = _copy_into(row, n, imu_quat)
+    n = _copy_into(row, n, imu_gyro)
+    n = _copy_into(row, n, imu_accel)
+    n = _copy_into(row, n, board_quat)
+    n = _copy_into(row, n, board_gyro)
+    row[n] = plate_fz
+    row[n + 1] = plate_cop[0]
+    row[n + 2] = plate_cop[1]
+    return n + 3
+
+
+if _numba is not None:
+    _copy_into = _compiled.njit(_copy_into)
+    _copy2_into = _compiled.njit(_copy2_into)
+_measurement_kernel: Any = _compiled.njit(_measurement_loops) if _numba is not None else None
