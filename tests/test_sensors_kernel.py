@@ -66,8 +66,8 @@ def test_compiled_read_is_bit_identical_to_numpy(task: str, plant: str, errors: 
     config = TrialConfig(task=task, plant=plant)
     if errors:
         config = TrialConfig(task=task, plant=plant, signals=_ERRORS, joint_zero_offset_std_rad=0.01)
-    fast = S.SensorSuite(world, config, np.random.default_rng(7), compiled=True)
-    slow = S.SensorSuite(world, config, np.random.default_rng(7), compiled=False)
+    fast = S.SensorSuite(world, config, np.random.default_rng(7))
+    slow = S._NumPySensorSuite(world, config, np.random.default_rng(7))
     assert fast.compiled and not slow.compiled
     m, data = world.model, world.new_data()
     rng = np.random.default_rng(3)
@@ -95,8 +95,8 @@ def test_compiled_read_detects_a_changed_input() -> None:
     """The comparison above can fail: a changed scale factor shows up in the reading."""
     world = World.load("bongo", "ideal")
     config = TrialConfig(task="bongo")
-    fast = S.SensorSuite(world, config, np.random.default_rng(7), compiled=True)
-    slow = S.SensorSuite(world, config, np.random.default_rng(7), compiled=False)
+    fast = S.SensorSuite(world, config, np.random.default_rng(7))
+    slow = S._NumPySensorSuite(world, config, np.random.default_rng(7))
     fast._scale[fast._slices["joint_vel"].start + 4] += 1e-12
     data = world.new_data()
     data.qpos[:] = world.stance_qpos()

@@ -70,8 +70,8 @@ def test_noise_rotation_kernel_zero_angle_and_silent_groups() -> None:
 def test_orientations_match_quat(errors: bool) -> None:
     world = World.load("bongo", "ideal")
     config = TrialConfig(task="bongo", plant="ideal", signals=_ORIENTATION_ERRORS if errors else {})
-    fast = S.SensorSuite(world, config, np.random.default_rng(7), compiled=True)
-    slow = S.SensorSuite(world, config, np.random.default_rng(7), compiled=False)
+    fast = S.SensorSuite(world, config, np.random.default_rng(7))
+    slow = S._NumPySensorSuite(world, config, np.random.default_rng(7))
     data = world.new_data()
     rng = np.random.default_rng(5)
     imu, board = fast._imu[0], fast._board[0]
@@ -92,8 +92,8 @@ def test_orientations_match_quat(errors: bool) -> None:
 def test_orientation_comparison_can_fail() -> None:
     world = World.load("bongo", "ideal")
     config = TrialConfig(task="bongo", plant="ideal", signals=_ORIENTATION_ERRORS)
-    fast = S.SensorSuite(world, config, np.random.default_rng(7), compiled=True)
-    slow = S.SensorSuite(world, config, np.random.default_rng(7), compiled=False)
+    fast = S.SensorSuite(world, config, np.random.default_rng(7))
+    slow = S._NumPySensorSuite(world, config, np.random.default_rng(7))
     fast._k_quat_std[1] *= 1.0 + 1e-12  # a board noise one part in 10¹² larger
     data = world.new_data()
     z = fast._draws()
@@ -192,8 +192,8 @@ def test_read_with_a_zero_noise_rotation_takes_the_numpy_orientations() -> None:
     compiled read still gives the NumPy read's measurement."""
     world = World.load("bongo", "ideal")
     config = TrialConfig(task="bongo", plant="ideal", signals=_ORIENTATION_ERRORS)
-    fast = S.SensorSuite(world, config, np.random.default_rng(7), compiled=True)
-    slow = S.SensorSuite(world, config, np.random.default_rng(7), compiled=False)
+    fast = S.SensorSuite(world, config, np.random.default_rng(7))
+    slow = S._NumPySensorSuite(world, config, np.random.default_rng(7))
     data = world.new_data()
     for suite in (fast, slow):
         block = np.random.default_rng(1).standard_normal((2, suite._n_draws))

@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
@@ -124,16 +124,19 @@ class SensorSuite:
         world: the plant's world (readings come from its MuJoCo sensors).
         config: trial configuration (signal imperfections, zero offsets).
         rng: the trial's generator for sensor draws.
-        compiled: do the per-tick arithmetic in one numba kernel when numba is
-            installed (:func:`_tick_loops`: the plate, :func:`_read_loops` and the
-            orientations' noise rotations; the same numbers as the NumPy path, bit
-            for bit: ``tests/test_sensors_kernel.py``,
-            ``tests/test_trial_fast_session5_a.py``).
+
+    With numba installed (:attr:`compiled`) the per-tick arithmetic is one kernel
+    (:func:`_tick_loops`: the plate, :func:`_read_loops` and the orientations' noise
+    rotations), the same numbers as the NumPy path bit for bit
+    (:class:`_NumPySensorSuite` is that path, ``tests/test_sensors_kernel.py``).
     """
 
-    def __init__(self, world: World, config: TrialConfig, rng: np.random.Generator, compiled: bool = True) -> None:
+    _use_kernels: ClassVar[bool] = True
+
+    def __init__(self, world: World, config: TrialConfig, rng: np.random.Generator) -> None:
         m = world.model
-        self.compiled = bool(compiled) and COMPILED
+        self.compiled = self._use_kernels and COMPILED
+        """Whether the per-tick arithmetic runs in the compiled kernel."""
         self.world = world
         self.dt = config.control_dt
         joints = world.actuated_joints
@@ -499,3 +502,10 @@ class SensorSuite:
             return q
         buf.append(q)
         return buf[0]
+
+
+class _NumPySensorSuite(SensorSuite):
+    """:class:`SensorSuite` on its NumPy path (the reference its compiled kernel is
+    tested against)."""
+
+    _use_kernels = False
