@@ -2,7 +2,7 @@
 
 Every compiled kernel in the library (``policies/base_pose/_kernels.py``,
 ``policies/mixing/_kernels.py``, ``policies/rhc/condensed.py``, ``sim/_monitor.py``,
-``sim/sensors.py``, ``dynamics/lean.py``) is compiled with the same options, here: cached
+``sim/_row.py``, ``sim/_sensor_kernels.py``, ``dynamics/lean.py``) is compiled with the same options, here: cached
 on disk (the first run on a fresh clone compiles, later runs load), IEEE arithmetic
 (``fastmath=False``, so a kernel can be bit for bit its NumPy reference) and NumPy's
 error model.  Without numba :data:`AVAILABLE` is False and each module falls back to

@@ -369,9 +369,8 @@ class TickMonitor:
     one compiled call on persistent views of the plant's ``MjData`` -- the same
     arithmetic as the two monitors' kernels (the trace columns bit for bit theirs) and
     the same tests in the same order as the detector (the plank's normal load is
-    written out, so it equals the detector's to round-off;
-    ``tests/test_trial_fast_session4.py``).  Without numba, or without a board, it
-    calls the monitors and the detector.
+    written out, so it equals the detector's to round-off; tested against both).
+    Without numba, or without a board, it calls the monitors and the detector.
 
     Args:
         world: the plant's world.

@@ -1,6 +1,6 @@
 """The trace row's per-tick state columns and the measurement's columns, each in one
 compiled call (numba; copies and comparisons only, so bit for bit the NumPy code,
-``tests/test_trial_fast_session4.py``); without numba :func:`write_state_row` takes
+which the tests compare them with); without numba :func:`write_state_row` takes
 NumPy and :data:`_measurement_kernel` is None (the runner then concatenates)."""
 
 from __future__ import annotations

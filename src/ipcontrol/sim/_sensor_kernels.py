@@ -109,7 +109,7 @@ def _noise_rotation_loops(std: Any, z: Any, z0: Any, out: Any) -> bool:
     :meth:`SensorSuite._quat`'s NumPy code and ``mju_axisAngle2Quat`` (its C source
     written out: ``cos``/``sin`` of half the angle, the axis times the sine) in their
     order, the angle's ``rotvec·rotvec`` a ``np.dot`` (the BLAS routine of NumPy's
-    ``dot``): the same values bit for bit (``tests/test_trial_fast_session5_a.py``).
+    ``dot``): the same values bit for bit (tested against that code).
     False when an angle is exactly zero (the caller then takes the NumPy path)."""
     for g in range(std.shape[0]):
         if std[g] == 0.0:
