@@ -13,7 +13,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from ipcontrol import cli
-from ipcontrol.controllers import resolve_options
+from ipcontrol.controllers import controller_options
 from ipcontrol.experiments import read_config, read_summary, read_trace
 from ipcontrol.options import to_dict
 from ipcontrol.sim import FAILURE_REASONS, SUMMARY_KEYS, Push, TrialConfig
@@ -85,8 +85,10 @@ def test_config_reruns_the_trial_exactly(tmp_path: Path) -> None:
 def test_written_config_is_the_resolved_config(tmp_path: Path) -> None:
     out = tmp_path / "t"
     assert cli.main(["run", "stand", "--duration", "0.1", "--out", str(out), "--no-plots", "--quiet"]) == 0
-    resolved = to_dict(resolve_options("pd", {}))  # every pd option with its value
-    assert read_config(out) == TrialConfig(task="stand", duration_s=0.1, controller_options=resolved)
+    # the controller's options are recorded resolved (every key, its value)
+    pd_defaults = to_dict(controller_options("pd")())
+    assert pd_defaults  # the pd controller has options to record
+    assert read_config(out) == TrialConfig(task="stand", duration_s=0.1, controller_options=pd_defaults)
 
 
 # ---------------------------------------------------------------------- the installed entry point

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ipcontrol.errors import InvalidChoice, InvalidValue
-from ipcontrol.options import InvalidOption, OptionGroup, from_dict, to_dict
+from ipcontrol.options import OptionGroup, from_dict, to_dict
 from ipcontrol.policies.base import Controller, ControllerContext, ControllerFactory
 
 __all__ = [
@@ -144,7 +144,8 @@ def resolve_options(name: str, data: Mapping[str, Any] | None = None) -> Any:
     Raises:
         InvalidChoice: unknown controller name.
         InvalidOption: an unknown key or a bad value (OptionGroup options).
-        InvalidValue, InvalidChoice: the same, from a plain dataclass's ``from_dict``.
+        InvalidValue, InvalidChoice: the same for a plain dataclass (its ``from_dict``,
+            else an unknown key named with the valid ones).
     """
     cls: Any = controller_options(name)
     data = dict(data or {})
@@ -156,7 +157,7 @@ def resolve_options(name: str, data: Mapping[str, Any] | None = None) -> Any:
     valid = tuple(f.name for f in dataclasses.fields(cls))
     for key in data:
         if key not in valid:
-            raise InvalidOption(str(key), f"unknown option of controller {name!r}; valid keys here: {', '.join(valid)}")
+            raise InvalidChoice(f"{name} controller option", str(key), valid)
     return cls(**{k: _tuples(v) for k, v in data.items()})
 
 

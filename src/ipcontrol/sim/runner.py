@@ -1,5 +1,8 @@
 """The trial loop: sensors → estimator → controller → plant, at the control rate.
 
+:func:`simulate` is handed the controller (an object, or a factory it calls with the
+trial's :class:`~ipcontrol.policies.base.ControllerContext`); it resolves no names.
+
 Per control tick (1 kHz by default):
 
 1. the plant refreshes its derived quantities at the current state;
