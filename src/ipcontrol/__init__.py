@@ -7,25 +7,11 @@ The public entry points, importable from the package (loaded on first use):
 :func:`run_trial`, :class:`TrialConfig`, :class:`Push`, :func:`register_controller`,
 :func:`controller_names`, :class:`ControllerContext`.
 
-Layers, bottom up (:mod:`ipcontrol._layers`; a module imports only its own layer or
-below, and ``tests/test_layers.py`` checks it from the import graph):
-
-1. ``errors``, ``options``, ``_compiled``, ``_files``, ``_version``, ``_layers``: the
-   base, importable from anywhere; they import nothing of ipcontrol above them.
-2. ``world``: the humanoid, its task worlds, model errors (MuJoCo descriptions).
-3. ``dynamics``: constrained rigid-body dynamics, per-tick kinematics, gravity
-   compensation.
-4. ``sensors``, ``estimation``, ``adaptation``: the measurement record, the state
-   estimator, online model adaptation.
-5. ``systems``: the System abstraction (plant, closed loop, fingerprints).
-6. ``models``: linearization, model reduction, features, actions, libraries.
-7. ``policies``: task-independent controllers and the controller interface.
-8. ``cascade``: the generic cascade core (levels, models of the loop beneath).
-9. ``tasks``, ``controllers``: each task's assembly and the controller registry.
-10. ``sim``: the trial loop, handed a controller (imports no registry and no task).
-11. ``reports``: figures, plots and videos of a trial.
-12. ``experiments``: run_trial by name, trial files, the thesis's experiments.
-13. ``cli`` and this package's own namespace: the command line and the public API.
+The package is layered, bottom up: base (errors, options) → world → dynamics →
+sensors, estimation → systems → models → policies → cascade → tasks and the controller
+registry → sim → reports → experiments → cli.  A module imports only its own layer or
+below; :data:`ipcontrol._layers.LAYERS` is the table (what each layer holds) and
+``tests/test_layers.py`` checks the import graph against it.
 """
 
 from __future__ import annotations
