@@ -19,7 +19,6 @@ from ipcontrol.experiments import read_config, read_trace
 from ipcontrol.options import OptionGroup, apply_overrides, describe, from_dict, option, to_dict
 from ipcontrol.policies.mixing import MixingOptions
 
-NEEDS_H1 = pytest.mark.xfail(reason="needs H1's nested rhc options", strict=False)
 """rhc and base get nested option groups on another branch."""
 
 
@@ -80,8 +79,8 @@ def test_unknown_controller_is_one_line_exit_2(capsys: pytest.CaptureFixture[str
 @pytest.mark.parametrize(
     ("controller", "keys"),
     [
-        pytest.param("rhc", ("task_model.kind", "base.gains.Kp", "base.gains.Ks", "rhc.horizon"), marks=NEEDS_H1),
-        pytest.param("base", ("gains.Kp", "gains.Ks"), marks=NEEDS_H1),
+        ("rhc", ("task_model.kind", "base.gains.Kp", "base.gains.Ks", "rhc.horizon")),
+        ("base", ("gains.Kp", "gains.Ks")),
         ("pd", ("kp_per_limit",)),
         ("mixing", ("balance.kp", "seesaw.transit.kp")),
     ],
@@ -166,7 +165,7 @@ def test_default_mixing_trial_is_unchanged_by_a_set_to_the_default(tmp_path: Pat
 @pytest.mark.parametrize(
     ("controller", "assignment"),
     [
-        pytest.param("base", "gains.Kp=20", marks=NEEDS_H1),
+        ("base", "gains.Kp=20"),
         ("pd", "kp_per_limit=4"),
         ("mixing", "start.settle_s=0.1"),
     ],
@@ -177,7 +176,6 @@ def test_set_changes_the_trace_of_every_controller(tmp_path: Path, controller: s
     assert _trace_differs(plain, changed)
 
 
-@NEEDS_H1
 def test_set_reaches_the_rhc_controller(tmp_path: Path) -> None:
     out = _run(tmp_path, "rhc", "--set", "rhc.horizon=8", "--model", "linear", task="bongo", controller="rhc")
     opts = read_config(out / "config.toml").controller_options
@@ -223,7 +221,6 @@ def test_bad_set_is_one_line_exit_2_and_nothing_written(
     assert not out.exists()
 
 
-@NEEDS_H1
 @pytest.mark.parametrize("flag", [["--gain-scale", "kp=2"], ["--model", "library"]])
 def test_shorthands_name_the_controllers_they_apply_to(
     flag: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
@@ -289,7 +286,6 @@ def _resolved(argv: list[str]) -> dict:
     return seen[0].controller_options  # type: ignore[attr-defined, no-any-return]
 
 
-@NEEDS_H1
 def test_rhc_shorthands_and_set_fill_the_resolved_options(tmp_path: Path) -> None:
     from ipcontrol.controllers import controller_options
 
@@ -307,7 +303,6 @@ def test_rhc_shorthands_and_set_fill_the_resolved_options(tmp_path: Path) -> Non
     assert scaled["base"]["gains"]["Kp"] == 40.0
 
 
-@NEEDS_H1
 @pytest.mark.parametrize(
     ("args", "fragment"),
     [
