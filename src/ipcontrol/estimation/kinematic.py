@@ -146,7 +146,7 @@ class KinematicEstimator:
             root velocity steps in three compiled calls (numba; the same operations in
             the same order, the mat-vecs through the same BLAS routine: bit for bit the
             NumPy code, ``tests/test_estimation_fast.py``,
-            ``tests/test_trial_fast_session4.py``); without numba the NumPy code.
+            ``tests/test_sim_tick_kernels.py``); without numba the NumPy code.
     """
 
     def __init__(self, world: World, roller_velocity_cutoff_hz: float = 10.0, compiled: bool = True) -> None:

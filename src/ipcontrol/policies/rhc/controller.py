@@ -149,7 +149,7 @@ class RHCSolution:
         """``RHCSolution(u0, U, X, ...)`` -- an equal, equally frozen object -- with the
         fields set in one dictionary update instead of the frozen dataclass's
         ``object.__setattr__`` per field (the solver builds one per call;
-        ``tests/test_trial_fast_session5_c.py`` compares the two)."""
+        ``tests/test_features_context.py`` compares the two)."""
         sol = object.__new__(cls)
         sol.__dict__.update(
             u0=u0, U=U, X=X, status=status, iterations=iterations, solve_us=solve_us, cost=cost, message=message

@@ -1,6 +1,6 @@
-"""The trial loop's fused per-tick calls (session 4) against the code they replace,
+"""The trial loop's fused per-tick calls against reference code,
 bit for bit: the base policy's one-call compiled tick (:func:`_kernels.base_tick_into`)
-against a verbatim copy of the three-call tick it replaces, on the branches it has (free
+against a verbatim copy of the three-call reference tick, on the branches it has (free
 gravity minimiser or the internal-wrench QP; τ_d feasible or the six-variable QP); the
 trial monitor (:class:`TickMonitor`: foot status, prop state and failure checks in one
 call) against :class:`FootMonitor`, :class:`PropMonitor` and
@@ -51,7 +51,7 @@ def _states(world: World, n: int, seed: int, scale: float = 0.7) -> list[tuple[n
 
 # ---------------------------------------------------------------------- base policy
 def _reference_torques_compiled(policy: BasePosePolicy, ls: Any, a: np.ndarray) -> tuple[np.ndarray, Any]:
-    """The compiled tick before session 4, verbatim (gravity kernel, output kernel
+    """The compiled tick in its straightforward reference form (gravity kernel, output kernel
     returning its arrays, then the output QP)."""
     q_des = policy._desired_joints(a)
     err = ls.qpos[policy._aq] - q_des

@@ -1,9 +1,9 @@
-"""The ``rhc`` task policy's per-tick glue (session 5, helper C) against the code it
+"""The ``rhc`` task policy's per-tick glue against reference code it
 replaces, bit for bit: the feature map's persistent contexts (renewed per state, the
 prop values split into :meth:`FeatureContext.board` and :meth:`FeatureContext.roller`)
-against a verbatim copy of the former context, closures and evaluation; the pose
-features' slice-and-``dot`` reads against their former fancy-index-and-``@`` form; the
-receding-horizon controller's argument checks against the former ``solve`` prologue;
+against a verbatim copy of the reference context, closures and evaluation; the pose
+features' slice-and-``dot`` reads against their reference fancy-index-and-``@`` form; the
+receding-horizon controller's argument checks against the reference ``solve`` prologue;
 :meth:`RHCSolution._new` against the dataclass constructor."""
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ def _bits(x: object) -> bytes:
     return np.asarray(x, dtype=np.float64).tobytes()
 
 
-# ---------------------------------------------------------------------- the former feature code
+# ---------------------------------------------------------------------- the reference feature code
 class _OldContext:
     """``FeatureContext`` as it was: kinematics computed per context, ``com`` a new
     view on each access, the four prop values in one call."""
@@ -92,7 +92,7 @@ _OLD_PROP_FEATURES: dict[str, Callable[[Any], float]] = {
     "board.angle": lambda c: c.prop()[0],
     "board.angle_rate": lambda c: c.prop()[1],
 }
-"""The former closures of the features that now read ``board()``/``roller()``; the
+"""The reference closures of the features that now read ``board()``/``roller()``; the
 others (CoM, joints, torso, pendulum) are unchanged and run on the old context."""
 
 
@@ -109,7 +109,7 @@ def _old_pose_features(world: World, q_ref: np.ndarray) -> dict[str, Callable[[A
 
 
 def _old_evaluate(world: World, fmap: FeatureMap, q_ref: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
-    """The former ``fmap(state)``: a new context on new data, then each feature."""
+    """The reference ``fmap(state)``: a new context on new data, then each feature."""
     table = {**_OLD_PROP_FEATURES, **(_old_pose_features(world, q_ref) if world.has_roller else {})}
     data = mujoco.MjData(world.model)
     data.qpos[:], data.qvel[:] = qpos, qvel
@@ -154,10 +154,10 @@ CASES = [("bongo", "ideal"), ("bongo", "contact"), ("seesaw", "ideal"), ("stand"
 
 
 @pytest.mark.parametrize(("task", "plant"), CASES)
-def test_feature_map_equals_the_former_evaluation(task: str, plant: str) -> None:
+def test_feature_map_equals_the_reference_evaluation(task: str, plant: str) -> None:
     """Every built-in feature (with the pose features on the bongo-board), on a sequence
     of states through one map: the shared-kinematics context and the own-data context,
-    each renewed per state, give the former values bit for bit (stale prop values of
+    each renewed per state, give the reference values bit for bit (stale prop values of
     the previous state would differ)."""
     world = World.load(task, plant)
     q_ref = world.stance_qpos()
@@ -181,7 +181,7 @@ def test_feature_map_equals_the_former_evaluation(task: str, plant: str) -> None
 
 
 @pytest.mark.parametrize(("task", "plant"), CASES)
-def test_split_prop_values_equal_the_former_prop(task: str, plant: str) -> None:
+def test_split_prop_values_equal_the_reference_prop(task: str, plant: str) -> None:
     world = World.load(task, plant)
     data = world.new_data()
     ctx = FEAT.FeatureContext(world, data, computed=True)
@@ -247,7 +247,7 @@ def test_vector_dot_equals_matmul() -> None:
 
 # ---------------------------------------------------------------------- the RHC prologue
 class _OldPrologue(RecedingHorizonController):
-    """``solve`` with its former argument checks and bookkeeping (copied)."""
+    """``solve`` with its reference argument checks and bookkeeping (copied)."""
 
     def solve(
         self, x: np.ndarray, elapsed: float | None = None, action_offset: np.ndarray | None = None
@@ -307,7 +307,7 @@ def _inputs(model: NodeModel, k: int, rng: np.random.Generator) -> tuple[Any, An
 
 
 @pytest.mark.parametrize("numba", [True, False])
-def test_solve_prologue_equals_the_former_checks(numba: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_solve_prologue_equals_the_reference_checks(numba: bool, monkeypatch: pytest.MonkeyPatch) -> None:
     """The same plans, statuses and messages over a sequence with bad states and
     offsets (held) between good ones; ``numba=False``: the NumPy finiteness check."""
     if not numba:

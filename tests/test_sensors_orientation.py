@@ -1,9 +1,9 @@
-"""The trial loop's session-5 fast paths (helper A) against the code they replace, bit
+"""The trial loop's fast paths against reference code, bit
 for bit: the sensors' orientation errors (:func:`ipcontrol.sim.sensors._noise_rotation_loops`
 plus MuJoCo's ``mju_mulQuat``) against :meth:`SensorSuite._quat`; the estimator's
 in-place pelvis quaternion and :meth:`StateKinematics.finish` without the self-copy
-against the former code; :meth:`World.set_prop_coordinates`' unrolled ideal-plant branch
-against its former loop."""
+against the reference code; :meth:`World.set_prop_coordinates`' unrolled ideal-plant branch
+against its reference loop."""
 
 from __future__ import annotations
 
@@ -103,9 +103,9 @@ def test_orientation_comparison_can_fail() -> None:
     assert _bits(a[0]) == _bits(b[0]) and _bits(a[1]) != _bits(b[1])
 
 
-def test_pelvis_quaternion_in_place_matches_former_code() -> None:
+def test_pelvis_quaternion_in_place_matches_reference_code() -> None:
     """Step 1 of the estimate (negate the trunk rotation, compose with the IMU,
-    normalise) in place in ``qpos`` against the former copies."""
+    normalise) in place in ``qpos`` against the reference copies."""
     world = World.load("bongo", "ideal")
     est = KinematicEstimator(world)
     rng = np.random.default_rng(2)
@@ -158,7 +158,7 @@ def test_estimate_stamps_its_own_state() -> None:
 def _reference_set_prop(
     world: World, qpos: np.ndarray, qvel: np.ndarray, x: float, xd: float, th: float, thd: float
 ) -> None:
-    """The ideal plant's branch of :meth:`World.set_prop_coordinates` before session 5, verbatim."""
+    """The ideal plant's branch of :meth:`World.set_prop_coordinates` in its straightforward reference form."""
     pj = world._prop_joints
     R = P.ROLLER_RADIUS_M
     s, sd = x - R * th, xd - R * thd
@@ -172,7 +172,7 @@ def _reference_set_prop(
         qpos[qa], qvel[da] = q, v
 
 
-def test_set_prop_coordinates_ideal_matches_former_loop() -> None:
+def test_set_prop_coordinates_ideal_matches_reference_loop() -> None:
     world = World.load("bongo", "ideal")
     rng = np.random.default_rng(9)
     for _ in range(100):

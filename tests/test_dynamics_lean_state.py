@@ -1,5 +1,5 @@
-"""The base policy's per-tick glue cut in session 5 (helper B) against the code it
-replaces, bit for bit: the lean state's sole frames gathered with ``take`` from views
+"""The base policy's per-tick glue against its straightforward reference form, bit
+for bit: the lean state's sole frames gathered with ``take`` from views
 kept per ``MjData`` (instead of fancy indexing ``site_xpos``/``site_xmat`` each tick),
 its input check as one compiled call (:func:`~ipcontrol.dynamics.lean._finite_state`),
 the shared path's cached ``qfrc_bias``/``qfrc_passive`` views, the mass solve's
@@ -35,7 +35,7 @@ def _bits(x: object) -> bytes:
 def _reference_state_shared(
     lean: LeanDynamics, q: np.ndarray, v: np.ndarray, time: float, kin: StateKinematics
 ) -> tuple[np.ndarray, ...]:
-    """``LeanDynamics._state_shared`` before session 5, verbatim (its arrays; the
+    """``LeanDynamics._state_shared`` in its straightforward reference form (its arrays; the
     MuJoCo stages rerun on the same inputs, so the same values)."""
     m, d = lean.model, kin.data
     sole_calls, support_calls = lean._calls(d)
