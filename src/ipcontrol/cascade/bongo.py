@@ -630,7 +630,7 @@ def scale_roller_column(model: ReducedModel, factor: float) -> ReducedModel:
         raise InvalidValue(f"roller_column_factor needs a CoM feature (com...); the model has {model.features}")
     A = np.array(model.A, dtype=float)
     A[rows, model.features.index("roller.x")] *= factor
-    return model.replace(A=A)
+    return dataclasses.replace(model, A=A)
 
 
 def _node_model(model: ReducedModel) -> Any:
