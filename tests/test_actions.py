@@ -16,8 +16,19 @@ import pytest
 
 from ipcontrol.dynamics import DynamicsModel
 from ipcontrol.errors import InvalidChoice, InvalidValue
-from ipcontrol.models.actions import condition_choices, min_inertia_basis, prop_coordinates
+from ipcontrol.models.actions import (
+    action_choices,
+    builtin_action,
+    condition_choices,
+    design_world,
+    min_inertia_basis,
+    prop_coordinates,
+    resolve_actions,
+)
+from ipcontrol.models.features import resolve_features
+from ipcontrol.models.reduce import reduce
 from ipcontrol.policies.base_pose.inflation import board_tilt_basis, com_shift_basis, design_basis
+from ipcontrol.systems import pd_closed_loop
 from ipcontrol.world.world import World
 from ipcontrol.world.worlds import world_xml
 
@@ -139,3 +150,22 @@ def test_design_basis_completes_a_locked_board(bongo_worlds: dict[str, World]) -
     U = design_basis(locked, {"com.x": 1.0}, ("board_tilt", "roller_x"))
     st = DynamicsModel(locked).state(locked.stance_qpos(), np.zeros(locked.nv))
     assert np.max(np.abs(st.jc @ U[:, 0])) < 1e-8
+
+
+def test_com_shift_is_a_builtin_pose_action_on_every_task() -> None:
+    stand = World.load("stand", "ideal")
+    acts = resolve_actions(stand, ["com_shift.x"], "pose")
+    assert acts.names == ("com_shift.x",)
+    assert np.array_equal(acts.vectors[:, 0], com_shift_basis(stand)[stand.actuated_dofs, 0])
+    for task in ("seesaw", "bongo"):
+        world = World.load(task, "ideal")
+        assert "com_shift.x" in action_choices(world)
+        vec = builtin_action(world, "com_shift.y", "pose").vectors[:, 0]
+        assert np.array_equal(vec, com_shift_basis(world, axis="y")[world.actuated_dofs, 0])
+    with pytest.raises(InvalidValue, match="pose action"):
+        builtin_action(stand, "com_shift.x", "torque")
+    # a PD loop on stand commanded along it moves the CoM sideways: the reduced model's B
+    loop = pd_closed_loop(stand)
+    model = reduce(loop, resolve_features(stand, ["lateral_com"]), acts, interval=0.2, workers=1)
+    assert model.B[0, 0] > 0.1
+    assert design_world(stand).nv == stand.nv

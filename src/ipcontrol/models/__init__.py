@@ -4,6 +4,7 @@ nonlinear (relinearized and LWR-blended) models, a cache, exports."""
 
 from ipcontrol.models.actions import ActionBasis as ActionBasis
 from ipcontrol.models.actions import builtin_action as builtin_action
+from ipcontrol.models.actions import design_basis as design_basis
 from ipcontrol.models.actions import min_inertia_basis as min_inertia_basis
 from ipcontrol.models.actions import resolve_actions as resolve_actions
 from ipcontrol.models.cache import BuildRecord as BuildRecord

@@ -11,6 +11,9 @@ Built-ins (:func:`builtin_actions`):
   that rotates the board without moving the CoM or the roller much (Fig. 3.6,
   :func:`~ipcontrol.models.eigen.board_tilt_mode`); as a pose, the joint displacement
   per radian of board tilt; as a torque, the mode's unit torque direction;
+- ``com_shift.x``, ``com_shift.y`` (every task; pose only): the joint displacement per
+  metre of humanoid CoM shift along a world axis with the prop held, the joint part of
+  :func:`design_basis` ``{"com.x": 1}`` (the base pose policy's CoM-shift action);
 - ``mode.<k>``: the k-th free mode of the constrained forward dynamics (k = 0 has the
   lowest effective inertia), as a unit joint displacement or unit torque;
 - ``joint.<name>``: one actuated joint (1 rad of pose, or 1 N·m);
@@ -21,14 +24,18 @@ Built-ins (:func:`builtin_actions`):
 and §4.6 (Fig. 3.6, "board rotation without significant mass displacement"): the
 least-inertia displacement ``min δqᵀ M δq`` that keeps the contact constraints at
 first order (``Jc δq = 0``) and meets the task's conditions -- a coordinate or the
-CoM moved by a given amount, chosen coordinates held -- on any world.  The base pose
-policy's action bases (:func:`~ipcontrol.policies.base_pose.inflation.board_tilt_basis`,
-:func:`~ipcontrol.policies.base_pose.inflation.com_shift_basis`) are this rule with
-their conditions.
+CoM moved by a given amount, chosen coordinates held -- on any world.
+:func:`design_basis` applies it on a task's design model (the ideal plant, board free)
+so that every variant of the task (locked board, contact plant) shares one action; the
+base pose policy's action bases
+(:func:`~ipcontrol.policies.base_pose.inflation.board_tilt_basis`,
+:func:`~ipcontrol.policies.base_pose.inflation.com_shift_basis`) and ``com_shift.<axis>``
+are this rule with their conditions.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
@@ -41,6 +48,7 @@ from ipcontrol.models.modes import modal_decomposition
 from ipcontrol.systems.base import FloatArray
 from ipcontrol.systems.fingerprint import combine
 from ipcontrol.world.world import World
+from ipcontrol.world.worlds import world_xml
 
 ACTION_KINDS: tuple[str, ...] = ("pose", "torque", "command")
 """``pose``: joint displacements [rad]; ``torque``: actuator torques [N·m]; ``command``:
@@ -197,9 +205,51 @@ def min_inertia_basis(
     return dq[:, None]
 
 
+def complete_displacement(world: World, qpos: FloatArray, joint_displacement: FloatArray) -> FloatArray:
+    """A full tangent displacement (nv,) with the given actuated-joint part that keeps
+    the constraints at first order (``Jc δq = 0``), with the least unactuated motion
+    in the inertia metric among those (least squares on the unactuated coordinates)."""
+    dyn = DynamicsModel(world)
+    st = dyn.state(qpos, np.zeros(world.nv))
+    a = world.actuated_dofs
+    u = np.setdiff1d(np.arange(world.nv), a)
+    dq = np.zeros(world.nv)
+    dq[a] = joint_displacement
+    if u.size:
+        Ju = st.jc[:, u]
+        dq[u] = np.linalg.lstsq(Ju, -st.jc[:, a] @ dq[a], rcond=None)[0]
+    return dq
+
+
+def design_world(world: World) -> World:
+    """The ideal-plant model of ``world``'s task with the board free: the model the
+    action bases are defined on."""
+    phys = dataclasses.replace(world.description.physics, board_locked=False)
+    return World(world_xml(world.task, "ideal", phys))
+
+
+def design_basis(world: World, targets: Mapping[str, float], hold: Iterable[str] | None = None) -> FloatArray:
+    """:func:`~ipcontrol.models.actions.min_inertia_basis` of ``targets`` and ``hold``
+    for ``world`` (nv x 1), defined on its design model: the ideal plant of its task
+    with the board free, at the stance.  ``hold`` defaults to the prop's coordinates
+    that are not targets (:func:`~ipcontrol.models.actions.prop_coordinates`).  A world
+    of another size (a locked board, the contact plant) gets the joint part, the
+    unactuated coordinates completed by :func:`complete_displacement`, so every variant
+    of a task shares one action."""
+    free = design_world(world)
+    if hold is None:
+        hold = tuple(j for j in prop_coordinates(free) if j not in targets)
+    dq = min_inertia_basis(free, targets, hold)
+    if world.nv == free.nv:
+        return dq
+    joint_part = dq[free.actuated_dofs, 0]
+    return complete_displacement(world, world.stance_qpos(), joint_part)[:, None]
+
+
 def action_choices(world: World) -> tuple[str, ...]:
     """Names accepted by :func:`builtin_action`."""
     names = ["board_tilt"] if world.has_roller and world._prop_joints else []
+    names += ["com_shift.x", "com_shift.y"]
     names += [f"mode.{k}" for k in range(3)] + ["mode.<k>"]
     names += [f"joint.{j}" for j in world.actuated_joints]
     return tuple(names)
@@ -228,6 +278,11 @@ def builtin_action(world: World, name: str, kind: str, input_size: int | None = 
 
         mode = board_tilt_mode(world)
         vec = mode.joint_direction if kind == "pose" else mode.torque_direction
+        return ActionBasis((name,), kind, vec)
+    if name in ("com_shift.x", "com_shift.y"):
+        if kind != "pose":
+            raise InvalidValue(f"{name} is a pose action (joint displacement per metre); this system takes {kind}")
+        vec = design_basis(world, {f"com.{name[-1]}": 1.0})[world.actuated_dofs, 0]
         return ActionBasis((name,), kind, vec)
     if name.startswith("joint.") and name[6:] in world.actuated_joints:
         vec = np.zeros(nu)

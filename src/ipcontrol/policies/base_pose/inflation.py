@@ -21,7 +21,7 @@ plank by one radian and moves neither the roller nor the humanoid's lateral CoM;
 on the bongo-board the optional second action of the ``rhc`` controller, thesis
 §6.2.1, "one or two dimensions"; on ``stand`` a CoM-shift task's action).  Both are
 the one rule of :func:`~ipcontrol.models.actions.min_inertia_basis` with their
-conditions, on the task's design model (:func:`design_basis`).
+conditions, on the task's design model (:func:`~ipcontrol.models.actions.design_basis`).
 
 It is *not* the same vector as the ``board_tilt`` action of ``ipcontrol.models``
 (:func:`ipcontrol.models.eigen.board_tilt_mode`: the free mode of ``F`` with the
@@ -36,10 +36,8 @@ experiments and their committed results all use this one.
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import math
-from collections.abc import Iterable, Mapping
 
 import mujoco
 import numpy as np
@@ -47,28 +45,12 @@ from numpy.typing import NDArray
 
 from ipcontrol.dynamics import DynamicsModel, project_position
 from ipcontrol.errors import InvalidChoice, InvalidValue
-from ipcontrol.models.actions import min_inertia_basis, prop_coordinates
+from ipcontrol.models.actions import complete_displacement as complete_displacement
+from ipcontrol.models.actions import design_basis as design_basis
 from ipcontrol.policies.base_pose import _kernels
 from ipcontrol.world.world import World
-from ipcontrol.world.worlds import world_xml
 
 FloatArray = NDArray[np.float64]
-
-
-def complete_displacement(world: World, qpos: FloatArray, joint_displacement: FloatArray) -> FloatArray:
-    """A full tangent displacement (nv,) with the given actuated-joint part that keeps
-    the constraints at first order (``Jc δq = 0``), with the least unactuated motion
-    in the inertia metric among those (least squares on the unactuated coordinates)."""
-    dyn = DynamicsModel(world)
-    st = dyn.state(qpos, np.zeros(world.nv))
-    a = world.actuated_dofs
-    u = np.setdiff1d(np.arange(world.nv), a)
-    dq = np.zeros(world.nv)
-    dq[a] = joint_displacement
-    if u.size:
-        Ju = st.jc[:, u]
-        dq[u] = np.linalg.lstsq(Ju, -st.jc[:, a] @ dq[a], rcond=None)[0]
-    return dq
 
 
 def board_tilt_basis(world: World) -> FloatArray:
@@ -76,7 +58,7 @@ def board_tilt_basis(world: World) -> FloatArray:
     free board, either plant).
 
     :func:`~ipcontrol.models.actions.min_inertia_basis` on the world's design model
-    (:func:`design_basis`): minimise δqᵀ M δq subject to ``Jc δq = 0``, plank tilt
+    (:func:`~ipcontrol.models.actions.design_basis`): minimise δqᵀ M δq subject to ``Jc δq = 0``, plank tilt
     δθ = 1 rad, humanoid lateral CoM δx = 0 and the other prop coordinates held (the
     roller's δx = 0 on the bongo-board).
 
@@ -95,7 +77,7 @@ def com_shift_basis(world: World, axis: str = "x") -> FloatArray:
     controller, thesis §6.2.1: "one or two dimensions").
 
     :func:`~ipcontrol.models.actions.min_inertia_basis` on the world's design model
-    (:func:`design_basis`): minimise δqᵀ M δq subject to ``Jc δq = 0``, CoM
+    (:func:`~ipcontrol.models.actions.design_basis`): minimise δqᵀ M δq subject to ``Jc δq = 0``, CoM
     δ``axis`` = +1 m and every prop coordinate held (plank tilt and roller δx = 0 on
     the bongo-board, plank tilt on the seesaw, nothing on ``stand``).
 
@@ -105,31 +87,6 @@ def com_shift_basis(world: World, axis: str = "x") -> FloatArray:
     if axis not in ("x", "y", "z"):
         raise InvalidChoice("CoM-shift axis", axis, ("x", "y", "z"))
     return design_basis(world, {f"com.{axis}": 1.0})
-
-
-def _design_world(world: World) -> World:
-    """The ideal-plant model of ``world``'s task with the board free: the model the
-    action bases are defined on."""
-    phys = dataclasses.replace(world.description.physics, board_locked=False)
-    return World(world_xml(world.task, "ideal", phys))
-
-
-def design_basis(world: World, targets: Mapping[str, float], hold: Iterable[str] | None = None) -> FloatArray:
-    """:func:`~ipcontrol.models.actions.min_inertia_basis` of ``targets`` and ``hold``
-    for ``world`` (nv x 1), defined on its design model: the ideal plant of its task
-    with the board free, at the stance.  ``hold`` defaults to the prop's coordinates
-    that are not targets (:func:`~ipcontrol.models.actions.prop_coordinates`).  A world
-    of another size (a locked board, the contact plant) gets the joint part, the
-    unactuated coordinates completed by :func:`complete_displacement`, so every variant
-    of a task shares one action."""
-    free = _design_world(world)
-    if hold is None:
-        hold = tuple(j for j in prop_coordinates(free) if j not in targets)
-    dq = min_inertia_basis(free, targets, hold)
-    if world.nv == free.nv:
-        return dq
-    joint_part = dq[free.actuated_dofs, 0]
-    return complete_displacement(world, world.stance_qpos(), joint_part)[:, None]
 
 
 class PoseInflation:
