@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pickle
+
 import numpy as np
 import pytest
 
@@ -95,6 +97,8 @@ def test_the_reduced_model_holds_its_linear_model(fixed_body: ReducedModel, loop
     assert changed.B is fixed_body.B and changed.fingerprint == fixed_body.fingerprint
     assert np.array_equal(fixed_body.A, before)  # the original is unchanged
     assert [m.eigenvalue for m in fixed_body.modes()] == [m.eigenvalue for m in lin.modes()]
+    copy = pickle.loads(pickle.dumps(fixed_body))  # e.g. to a rollout worker, inside a policy
+    assert np.array_equal(copy.A, fixed_body.A) and copy.fingerprint == fixed_body.fingerprint
 
 
 def test_inflation_hits_the_features_on_the_constraints(bongo: World, loop: ClosedLoop) -> None:
