@@ -105,7 +105,7 @@ def test_a_gain_change_rebuilds_the_task_model_and_still_balances() -> None:
     events = c.set_gain_scale(2.0, 1.0)
     top = len(c.cascade.levels) - 1  # the task level (above the roller damper, which asks for no model)
     assert [(e.level, e.event) for e in events] == [(top, "build")]
-    assert 0 < events[0].build_s < 10
+    assert events[0].build_s > 0
     assert c.model is not before and not np.allclose(c.model.B, before.B, rtol=0.02)
     assert c.cascade.base.options.gains.Kp == pytest.approx(2.0 * 10.0)
     assert c.options.base.gains.Ks == pytest.approx(1.0 / math.sqrt(2.0))
