@@ -8,8 +8,8 @@ implementations of the same tick are timed on the same states:
 
 ``compiled``   the per-tick path with its arithmetic in numba kernels (the default
                when numba is installed);
-``numpy``      the same path in NumPy/LAPACK calls (``policy._use_kernels(False)``);
-``reference``  the straightforward computation (``policy._fast = False``:
+``numpy``      the same path in NumPy/LAPACK calls (``_select_path("numpy")``);
+``reference``  the straightforward computation (``_select_path("reference")``:
                :meth:`BasePosePolicy.torques`, the 18-24-variable gravity QP with
                equality rows, the (nc x nu) force map and the 34-variable output QP).
 
@@ -54,6 +54,7 @@ import numpy as np
 
 from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.experiments.machine import machine_info
+from ipcontrol.options import from_dict
 from ipcontrol.policies.base_pose import (
     BasePolicyOptions,
     BasePosePolicy,
@@ -90,13 +91,10 @@ def _states(world: World, n: int, seed: int) -> list[EstimatedState]:
 
 
 def _policy(world: World, task: str, path: str, options: dict[str, Any]) -> BasePosePolicy:
-    extra = {"action_basis": "board_tilt", "command": [0.01]} if task == "bongo" else {}
-    opts = BasePolicyOptions.from_dict({**extra, **options})
+    extra = {"command": {"action_basis": "board_tilt", "action": [0.01]}} if task == "bongo" else {}
+    opts = from_dict(BasePolicyOptions, {**extra, **options})
     policy = BasePosePolicy(world, opts)
-    if path == "reference":
-        policy._fast = False
-    elif path == "numpy":
-        policy._use_kernels(False)
+    policy._select_path(path)
     return policy
 
 
@@ -125,7 +123,7 @@ def _parts_fast(
         t1b = time.perf_counter_ns()
         err = ls.qpos[policy._aq] - q_des
         vel = ls.qvel[policy._ad]
-        if policy._compiled:
+        if policy.path == "compiled":
             tau_p, P, z, sel = policy.gravity.solve_lean_compiled(ls)
             t2 = time.perf_counter_ns()
             if qp is not None:
@@ -182,7 +180,8 @@ def _parts_reference(policy: BasePosePolicy, world: World, states: list[Estimate
         tau_g = policy.gravity(st)
         t2 = time.perf_counter_ns()
         fmap = constraint_force_map(st)
-        cons = cop_constraints(st, world.sole_half_size, opt.cop_margin_m, opt.min_normal_force_n, fmap)
+        qo = opt.output_qp
+        cons = cop_constraints(st, world.sole_half_size, qo.cop_margin_m, qo.min_normal_force_n, fmap)
         t3 = time.perf_counter_ns()
         if policy.qp is not None:
             err = s.qpos[world.actuated_qpos] - policy.q_ref[world.actuated_qpos]
@@ -274,7 +273,7 @@ def main() -> int:
             for task, locked in CASES
             for path in paths
         ]
-        no_qp = {"output_qp": False, "gravity_support": False}
+        no_qp = {"output_qp": {"enabled": False}, "gravity": {"support": False}}
         rows += [bench("stand", False, path, args.ticks, args.warmup, no_qp, args.repeats) for path in paths]
     rows += [bench("bongo", False, path, args.ticks, args.warmup, {}, args.repeats, moving=True) for path in paths]
     doc = {

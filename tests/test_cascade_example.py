@@ -5,7 +5,6 @@ rebuilds the model above the base level."""
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import io
 import re
 from pathlib import Path
@@ -15,7 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from ipcontrol.options import OptionGroup, override
+from ipcontrol.options import override
 from ipcontrol.policies.base_pose import BasePolicyOptions
 from ipcontrol.world.world import World
 
@@ -70,9 +69,7 @@ def test_the_example_trial_makes_and_holds_the_shift(example: dict[str, Any]) ->
 
 def _stiffer(options: BasePolicyOptions) -> BasePolicyOptions:
     """``options`` with the base stiffness Kp doubled."""
-    if isinstance(options, OptionGroup):  # the nested base options: gains.Kp
-        return override(options, "gains.Kp", 2 * options.gains.Kp)  # type: ignore[attr-defined]
-    return dataclasses.replace(options, Kp=2 * options.Kp)  # the flat base options
+    return override(options, "gains.Kp", 2 * options.gains.Kp)
 
 
 def test_a_base_gain_change_rebuilds_the_model_above(example: dict[str, Any]) -> None:

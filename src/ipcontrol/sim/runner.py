@@ -1,5 +1,8 @@
 """The trial loop: sensors → estimator → controller → plant, at the control rate.
 
+:func:`simulate` is handed the controller (an object, or a factory it calls with the
+trial's :class:`~ipcontrol.policies.base.ControllerContext`); it resolves no names.
+
 Per control tick (1 kHz by default):
 
 1. the plant refreshes its derived quantities at the current state;
@@ -28,7 +31,8 @@ from tqdm import tqdm
 from ipcontrol.errors import InvalidValue, SimulationError
 from ipcontrol.estimation.kinematic import EstimatedState, KinematicEstimator
 from ipcontrol.policies.base import Controller, ControllerFactory
-from ipcontrol.sim._monitor import TickMonitor, _measurement_kernel, write_state_row
+from ipcontrol.sim._monitor import TickMonitor
+from ipcontrol.sim._row import _measurement_kernel, write_state_row
 from ipcontrol.sim.config import TrialConfig
 from ipcontrol.sim.context import controller_context, plant_world_for
 from ipcontrol.sim.failures import FailureDetector
