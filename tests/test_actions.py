@@ -28,7 +28,7 @@ from ipcontrol.models.actions import (
 from ipcontrol.models.features import resolve_features
 from ipcontrol.models.reduce import reduce
 from ipcontrol.policies.base_pose.inflation import board_tilt_basis, com_shift_basis, design_basis
-from ipcontrol.systems import pd_closed_loop
+from ipcontrol.policies.pd import pd_closed_loop
 from ipcontrol.world.world import World
 from ipcontrol.world.worlds import world_xml
 
