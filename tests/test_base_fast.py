@@ -255,7 +255,9 @@ def test_tick_on_shared_kinematics_gives_the_same_torques() -> None:
 
 
 def test_reference_joints_view() -> None:
-    policy = BasePosePolicy(_world("bongo_free"), from_dict(BasePolicyOptions, {"command": {"action_basis": "board_tilt"}}))
+    policy = BasePosePolicy(
+        _world("bongo_free"), from_dict(BasePolicyOptions, {"command": {"action_basis": "board_tilt"}})
+    )
     np.testing.assert_array_equal(policy._q_ref_aq, policy.q_ref[policy._aq])
     assert isinstance(policy._aq, slice) and np.shares_memory(policy._q_ref_aq, policy.q_ref)
 
