@@ -549,9 +549,9 @@ def test_state_freshness_and_immutability() -> None:
     with pytest.raises(StaleStateError, match=r"qvel differ.*DynamicsModel.state_from"):
         st.require_fresh(d)
     with pytest.raises(ValueError, match="read-only"):
-        st.mass_matrix[0, 0] = 1.0
+        st.com_jacobian[0, 0] = 1.0
     with pytest.raises(ValueError, match="read-only"):
-        st.jc[0, 0] = 1.0
+        st.constraints.jacobian[0, 0] = 1.0
     # the caller's data is only read
     before = d.qacc.copy()
     dm.state(dm.world.stance_qpos(), np.ones(dm.model.nv))

@@ -218,7 +218,9 @@ def test_kinematics_of_another_state_are_not_used() -> None:
     assert dm.state(q, v, 0.0, other.compute(q, v)).data is dm.data
 
 
-def test_arrays_are_read_only_and_own_their_memory() -> None:
+def test_arrays_own_their_memory() -> None:
+    """The per-tick arrays are the state's own (no view of an MjData or a buffer that a
+    later tick rewrites); the others are read-only."""
     world = _world("bongo", "ideal", False)
     dm = DynamicsModel(world)
     kin = StateKinematics(world)
@@ -228,9 +230,11 @@ def test_arrays_are_read_only_and_own_their_memory() -> None:
         bufs = (d.qpos, d.qvel, d.site_xpos, d.site_xmat, d.qfrc_bias, d.qfrc_passive, dm._J, dm._Jd, dm._Js)
         for name in (*FIELDS, "com", "support_corners"):
             arr = getattr(st, name)
-            assert not arr.flags.writeable, name
             for buf in bufs:
                 assert not np.shares_memory(arr, buf), name
+        for name in ("com", "com_jacobian", "support_corners", "momentum_matrix"):
+            assert not getattr(st, name).flags.writeable, name
+        assert not st.constraints.jacobian.flags.writeable
     q[0] += 1.0  # the caller's arrays were copied
     assert _bits(st.qpos) != _bits(q)
 

@@ -208,8 +208,6 @@ class DynamicsModel:
             raise InvalidValue(f"expected qpos {self._qshape} and qvel {self._vshape}, got {q.shape}, {v.shape}")
         if not _finite_state(q, v):
             raise InvalidValue("qpos and qvel must be finite")
-        q.setflags(write=False)
-        v.setflags(write=False)
         self._tick += 1
         time = float(time)
         if kinematics is not None and self._lean_stages and kinematics.matches(self.model, q, v):
@@ -323,8 +321,6 @@ class DynamicsModel:
                     jac(m, d, jp, jr, p, body)
                     jacdot(m, d, dp, dr, p, body)
                 J, jdot_v = _moving_support_rows(self._J, self._Js, self._Jd, self._Jds, v, self._support_rows)
-            J.setflags(write=False)
-            jdot_v.setflags(write=False)
         state.__dict__["jc"] = J
         state.__dict__["jdot_v"] = jdot_v
 

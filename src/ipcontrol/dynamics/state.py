@@ -121,8 +121,12 @@ class DynamicsState:
 
     Built by :meth:`DynamicsModel.state <ipcontrol.dynamics.model.DynamicsModel.state>`
     (or ``state_from``).  Every quantity below is computed on first access and kept
-    (see the module docstring); none may be written (the arrays are read-only or, for
-    the per-tick hot path, fresh and owned by the state).
+    (see the module docstring); none may be written.  The arrays every controller reads
+    each tick (:attr:`qpos`, :attr:`qvel`, :attr:`mass_matrix`, :attr:`bias`,
+    :attr:`passive`, :attr:`jc`, :attr:`jdot_v`, :attr:`sole_positions`,
+    :attr:`sole_frames`) are fresh arrays the state owns, not flagged read-only (the
+    flag costs ≈ 7 µs a tick, mostly in numba's argument checks of the compiled
+    kernels they are handed to); the others are read-only.
 
     All vectors are in the world frame (x lateral, towards the robot's right; y
     forward; z up) unless named otherwise; generalized coordinates follow MuJoCo's
@@ -215,11 +219,6 @@ class DynamicsState:
         passive = views.qfrc_passive.copy()
         pos = views.site_xpos.take(sites, 0)
         mat = views.site_xmat.take(sites, 0)
-        M.setflags(write=False)
-        bias.setflags(write=False)
-        passive.setflags(write=False)
-        pos.setflags(write=False)
-        mat.setflags(write=False)
         d = self.__dict__
         d["mass_matrix"], d["bias"], d["passive"], d["sole_positions"], d["sole_frames"] = M, bias, passive, pos, mat
 
