@@ -1,11 +1,12 @@
 """The records of the dynamics: KKT and inverse-dynamics solutions, Baumgarte gains,
-foot wrenches, the support polygon's hull, and the stale-state error (see
-:mod:`ipcontrol.dynamics.state`)."""
+foot wrenches, the support polygon's hull, the stale-state error, and the descriptor
+of the state's quantities computed on first access (see :mod:`ipcontrol.dynamics.state`)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, Generic, NamedTuple, TypeVar, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -119,3 +120,30 @@ def convex_hull_2d(points: FloatArray) -> FloatArray:
             upper.pop()
         upper.append(p)
     return np.array(lower[:-1] + upper[:-1])
+
+
+_T = TypeVar("_T")
+
+
+class _lazy(Generic[_T]):  # noqa: N801 - used as a decorator, like cached_property
+    """A quantity computed on first access and kept in the instance's ``__dict__``
+    (``functools.cached_property`` without its lock: a state belongs to one tick of
+    one controller)."""
+
+    def __init__(self, fn: Callable[[Any], _T]) -> None:
+        self.fn = fn
+        self.name = fn.__name__
+        self.__doc__ = fn.__doc__
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    @overload
+    def __get__(self, obj: None, cls: type | None = None) -> _lazy[_T]: ...
+    @overload
+    def __get__(self, obj: object, cls: type | None = None) -> _T: ...
+    def __get__(self, obj: object | None, cls: type | None = None) -> _T | _lazy[_T]:
+        if obj is None:
+            return self
+        value = obj.__dict__[self.name] = self.fn(obj)
+        return value

@@ -39,8 +39,7 @@ tick), and :attr:`DynamicsState.constraints`, :meth:`ConstraintSet.evaluate
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, Generic, TypeVar, overload
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -54,6 +53,7 @@ from ipcontrol.dynamics.records import (
     InverseSolution,
     KKTSolution,
     StaleStateError,
+    _lazy,
     convex_hull_2d,
 )
 from ipcontrol.errors import InvalidValue, SimulationError
@@ -73,33 +73,6 @@ __all__ = [
     "StaleStateError",
     "convex_hull_2d",
 ]
-
-_T = TypeVar("_T")
-
-
-class _lazy(Generic[_T]):  # noqa: N801 - used as a decorator, like cached_property
-    """A quantity computed on first access and kept in the instance's ``__dict__``
-    (``functools.cached_property`` without its lock: a state belongs to one tick of
-    one controller)."""
-
-    def __init__(self, fn: Callable[[Any], _T]) -> None:
-        self.fn = fn
-        self.name = fn.__name__
-        self.__doc__ = fn.__doc__
-
-    def __set_name__(self, owner: type, name: str) -> None:
-        self.name = name
-
-    @overload
-    def __get__(self, obj: None, cls: type | None = None) -> _lazy[_T]: ...
-    @overload
-    def __get__(self, obj: object, cls: type | None = None) -> _T: ...
-    def __get__(self, obj: object | None, cls: type | None = None) -> _T | _lazy[_T]:
-        if obj is None:
-            return self
-        value = obj.__dict__[self.name] = self.fn(obj)
-        return value
-
 
 _F64 = np.dtype(np.float64)
 
