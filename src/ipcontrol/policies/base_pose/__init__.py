@@ -2,8 +2,8 @@
 gains, minimum-variance gravity compensation, pose inflation and the CoP-constrained
 output QP.  See ``docs/base_policy.md``."""
 
+from ipcontrol.policies.base_pose.chain_example import ChainExample as ChainExample
 from ipcontrol.policies.base_pose.gravity import GRAVITY_METHODS as GRAVITY_METHODS
-from ipcontrol.policies.base_pose.gravity import ChainExample as ChainExample
 from ipcontrol.policies.base_pose.gravity import GravityCompensator as GravityCompensator
 from ipcontrol.policies.base_pose.gravity import GravityQPSolution as GravityQPSolution
 from ipcontrol.policies.base_pose.gravity import TorqueErrorModel as TorqueErrorModel

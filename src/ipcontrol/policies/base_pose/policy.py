@@ -19,6 +19,10 @@ Safe fallbacks (never a NaN torque): a non-finite state estimate, a failed dynam
 evaluation or a failed QP make the tick return the last good torques (or the
 unconstrained torques clipped to the limits when the QP alone failed), logged on the
 ``ipcontrol.policies.base_pose`` logger and counted in the ``fallbacks`` internal.
+
+The module is a little over 600 lines because it holds the one class with its three
+tick paths (the straightforward reference, the NumPy path and the compiled path) that
+the tests compare bit for bit; they stay together so that they change together.
 """
 
 from __future__ import annotations
