@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from ipcontrol.estimation import EstimatedState, KinematicEstimator
+from ipcontrol.estimation.kinematic import _NumPyEstimator
 from ipcontrol.options import from_dict
 from ipcontrol.policies.base_pose import BasePolicyOptions, BasePosePolicy, _kernels
 from ipcontrol.policies.base_pose.output_qp import WrenchRows
@@ -271,7 +272,7 @@ def test_compiled_estimator_steps_equal_numpy(task: str, plant: str) -> None:
     sensors = SensorSuite(world, config, np.random.default_rng(1))
     fast, slow = (
         KinematicEstimator(World.load(task, plant)),
-        KinematicEstimator(World.load(task, plant), compiled=False),
+        _NumPyEstimator(World.load(task, plant)),
     )
     assert fast.compiled and not slow.compiled
     data = world.new_data()

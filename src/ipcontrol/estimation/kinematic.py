@@ -142,14 +142,17 @@ class KinematicEstimator:
         world: the controller's model instance (its MjData is private to this object).
         roller_velocity_cutoff_hz: first-order low-pass cutoff on the differentiated
             force-plate CoP [Hz].
-        compiled: with the closed form, run the reset, the root position and the
-            root velocity steps in three compiled calls (numba; the same operations in
-            the same order, the mat-vecs through the same BLAS routine: bit for bit the
-            NumPy code, ``tests/test_estimation_fast.py``,
-            ``tests/test_sim_tick_kernels.py``); without numba the NumPy code.
+
+    With the closed form, the reset, the root position and the root velocity steps run
+    in three compiled calls (numba; the same operations in the same order, the
+    mat-vecs through the same BLAS routine: bit for bit the NumPy code, which
+    ``tests/test_sim_tick_kernels.py`` compares through the private
+    :class:`_NumPyEstimator`); without numba the NumPy code runs.
     """
 
-    def __init__(self, world: World, roller_velocity_cutoff_hz: float = 10.0, compiled: bool = True) -> None:
+    _use_compiled = True
+
+    def __init__(self, world: World, roller_velocity_cutoff_hz: float = 10.0) -> None:
         self.world = world
         self.kinematics = StateKinematics(world)
         self.data = self.kinematics.data
@@ -198,7 +201,7 @@ class KinematicEstimator:
         self._alpha_rate = 2 * np.pi * self._cutoff
         # the compiled steps' operands: the sole sites, their stance positions on the
         # support and one Jacobian buffer per sole and term
-        self.compiled = bool(compiled) and _position_kernel is not None and self._closed_form
+        self.compiled = self._use_compiled and _position_kernel is not None and self._closed_form
         self._sites = np.array([sid for sid, _ in self._soles], dtype=np.int64)
         self._p_support = np.array([p for _, p in self._soles], dtype=float).reshape(-1, 3)
         self._site_xpos = d.site_xpos
@@ -379,3 +382,10 @@ class TruthEstimator:
         out.measurement = None
         out.kinematics = None
         return out
+
+
+class _NumPyEstimator(KinematicEstimator):
+    """The estimator with its NumPy steps only (the reference the compiled steps are
+    tested against)."""
+
+    _use_compiled = False
