@@ -71,15 +71,15 @@ def test_make_controller_hands_the_resolved_options_on_the_context() -> None:
     np.testing.assert_array_equal(pd.kp, 3.0 * context.world.torque_limits)
 
 
-def test_options_that_are_still_plain_dataclasses_resolve() -> None:
-    """``base``, ``mixing`` and ``rhc`` options may be plain dataclasses (with or without
-    ``from_dict``); a bad key still raises naming it."""
-    for name in ("base", "mixing", "rhc"):
+def test_every_builtin_controller_resolves_option_groups() -> None:
+    """Every built-in controller's options are an OptionGroup; a bad key raises naming
+    it; what a trial records is the resolved options' plain data."""
+    for name in C.controller_names():
         opts = C.resolve_options(name, {})
-        assert isinstance(opts, C.controller_options(name))
+        assert isinstance(opts, C.controller_options(name)) and isinstance(opts, OptionGroup)
         with pytest.raises(IPControlError, match="no_such_key"):
             C.resolve_options(name, {"no_such_key": 1})
-        assert C.options_data(opts, {"x": 1}) == (to_dict(opts) if isinstance(opts, OptionGroup) else {"x": 1})
+        assert C.options_data(opts) == to_dict(opts)
 
 
 @dataclass(frozen=True)

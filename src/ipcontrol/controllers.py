@@ -16,10 +16,6 @@ Built in: ``pd``, ``base``, ``mixing``, ``rhc`` (imported when first used, so li
 the names imports no controller).  A user registers their own with
 :func:`register_controller` and runs it by name, or hands a controller object or factory
 straight to :func:`ipcontrol.run_trial`.
-
-An options class may still be a plain dataclass with a ``from_dict`` classmethod (or
-none): :func:`resolve_options` accepts both, and only an OptionGroup's resolved options
-are written back into the trial's ``controller_options``.
 """
 
 from __future__ import annotations
@@ -138,39 +134,20 @@ def controller_builds_models(name: str) -> bool:
     return _entry(name).builds_models
 
 
-def resolve_options(name: str, data: Mapping[str, Any] | None = None) -> Any:
+def resolve_options(name: str, data: Mapping[str, Any] | None = None) -> OptionGroup:
     """The controller's options from plain data (``config.controller_options``).
 
     Raises:
         InvalidChoice: unknown controller name.
-        InvalidOption: an unknown key or a bad value (OptionGroup options).
-        InvalidValue, InvalidChoice: the same for a plain dataclass (its ``from_dict``,
-            else an unknown key named with the valid ones).
+        InvalidOption: an unknown key or a bad value.
     """
-    cls: Any = controller_options(name)
-    data = dict(data or {})
-    if isinstance(cls, type) and issubclass(cls, OptionGroup):
-        return from_dict(cls, data)
-    legacy = getattr(cls, "from_dict", None)
-    if callable(legacy):
-        return legacy(data)
-    valid = tuple(f.name for f in dataclasses.fields(cls))
-    for key in data:
-        if key not in valid:
-            raise InvalidChoice(f"{name} controller option", str(key), valid)
-    return cls(**{k: _tuples(v) for k, v in data.items()})
+    return from_dict(controller_options(name), dict(data or {}))
 
 
-def _tuples(value: Any) -> Any:
-    if isinstance(value, list | tuple):
-        return tuple(_tuples(v) for v in value)
-    return value
-
-
-def options_data(options: Any, given: Mapping[str, Any]) -> dict[str, Any]:
+def options_data(options: OptionGroup) -> dict[str, Any]:
     """What a trial records as its ``controller_options``: the resolved options
-    (:func:`~ipcontrol.options.to_dict`) for an OptionGroup, else ``given`` as it is."""
-    return to_dict(options) if isinstance(options, OptionGroup) else dict(given)
+    (:func:`~ipcontrol.options.to_dict`)."""
+    return to_dict(options)
 
 
 def make_controller(name: str, context: ControllerContext, options: Any = None) -> Controller:

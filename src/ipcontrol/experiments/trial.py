@@ -22,7 +22,7 @@ def resolve_config(config: TrialConfig) -> TrialConfig:
     """
     config.validate(controller_names())
     options = _resolve_options(config.controller, config.controller_options)
-    return config.replace(controller_options=options_data(options, config.controller_options))
+    return config.replace(controller_options=options_data(options))
 
 
 def run_trial(
@@ -48,7 +48,8 @@ def run_trial(
     """
     if controller is not None:
         return simulate(config, controller, progress=progress)
-    config = resolve_config(config)
+    config.validate(controller_names())
     options = _resolve_options(config.controller, config.controller_options)
+    config = config.replace(controller_options=options_data(options))
     factory = controller_factory(config.controller, options)
     return simulate(config, factory, builds_models=controller_builds_models(config.controller), progress=progress)
