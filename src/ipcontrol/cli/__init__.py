@@ -28,6 +28,7 @@ This module imports nothing heavy at import time: MuJoCo's OpenGL backend
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -269,17 +270,24 @@ def build_parser() -> argparse.ArgumentParser:
 
     view = sub.add_parser(
         "view",
-        help="open MuJoCo's interactive viewer on a task world",
+        help="open MuJoCo's interactive viewer on a task world, or replay a trial folder in it",
         description=_text(
             "Open MuJoCo's interactive viewer on a task world at its stance. The humanoid is "
             "unactuated there (no controller), so it sags once the simulation is unpaused.",
+            "With a trial folder (RUN_DIR, written by 'ipcontrol run') it replays the recorded trial: "
+            "Space plays / pauses, Right / Left step one recorded row, Page Down / Page Up skip a "
+            "second, Home / End jump to the ends, '.' / ',' play faster / slower.",
             "Needs a display (DISPLAY or WAYLAND_DISPLAY); without one the command prints one line "
             "and exits with status 2.",
         ),
         formatter_class=fmt,
         allow_abbrev=False,
     )
-    view.add_argument("task", metavar="TASK", help=f"task world: {', '.join(TASKS)}")
+    view.add_argument(
+        "task",
+        metavar="TASK|RUN_DIR",
+        help=f"task world ({', '.join(TASKS)}), or a trial folder to replay (play, pause, scrub)",
+    )
     view.add_argument(
         "--plant", metavar="PLANT", default="ideal", help=f"plant fidelity: {', '.join(PLANTS)} (default: ideal)"
     )
@@ -336,6 +344,10 @@ def build_parser() -> argparse.ArgumentParser:
     options.add_argument("controller", metavar="CONTROLLER", help=f"controller: {controllers}")
     options.add_argument("--json", action="store_true", help="print a JSON list of objects instead of a table")
     options.set_defaults(handler=_cmd_options)
+    importlib.import_module("ipcontrol.cli.plot").add_parser(sub)
+    importlib.import_module("ipcontrol.cli.render").add_parser(sub)
+    importlib.import_module("ipcontrol.cli.compare").add_parser(sub)
+    importlib.import_module("ipcontrol.cli.report").add_parser(sub)
     return parser
 
 
@@ -386,10 +398,13 @@ def _launch_viewer(model: Any, data: Any) -> None:
 
 
 def _cmd_view(args: argparse.Namespace, launch: Callable[[Any, Any], None] | None = None) -> int:
+    from ipcontrol.cli.view_run import is_run_argument, view_run
     from ipcontrol.errors import InvalidChoice
     from ipcontrol.world.world import World
     from ipcontrol.world.worlds import PLANTS, TASKS
 
+    if is_run_argument(args.task):
+        return view_run(args, has_display)
     if args.task not in TASKS:
         raise InvalidChoice("task", args.task, TASKS)
     if args.plant not in PLANTS:

@@ -178,9 +178,10 @@ def save_trial(
         write_summary(result.summary, stage / SUMMARY_FILE)
         names += [CONFIG_FILE, TRACE_FILE, SUMMARY_FILE]
         if plots:
+            from ipcontrol.reports.figures import events_of
             from ipcontrol.reports.plots import plot_trial
 
-            written = plot_trial(result.trace, result.summary, stage / PLOTS_DIR)
+            written = plot_trial(result.trace, result.summary, stage / PLOTS_DIR, events_of(result.config))
             names += [f"{PLOTS_DIR}/{p.name}" for p in written]
         if video:
             if render is None:

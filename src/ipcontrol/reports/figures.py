@@ -1,8 +1,10 @@
 """What the trial plots show, computed from a trace without drawing anything.
 
 :func:`trial_figures` picks the series to plot from a :class:`~ipcontrol.sim.Trace`
-(skipping columns the trace does not have) and reduces long series to a min/max
-envelope, so :mod:`ipcontrol.reports.plots` only has to draw them.
+(skipping columns the trace does not have, and the board and roller columns of a world
+without them, which the trace holds as zeros) and reduces long series to a min/max
+envelope, so :mod:`ipcontrol.reports.plots` only has to draw them.  The trial's pushes
+and holds (:func:`events_of`) are shaded spans, its failure a vertical line.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from ipcontrol.sim.config import TrialConfig
 from ipcontrol.sim.trace import Trace
 
 MAX_POINTS = 4000
@@ -28,6 +31,18 @@ class Series:
     label: str
     x: np.ndarray
     y: np.ndarray
+    color: str | None = None  # None: the colour cycle
+    linestyle: str | None = None  # None: by position in the panel
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something done to the robot over a time window: a push or a hand on the plank."""
+
+    kind: str  # "push" or "hold"
+    start_s: float
+    end_s: float
+    label: str  # e.g. "push pelvis +20 N x", "hold board -0.09 rad"
 
 
 @dataclass(frozen=True)
@@ -48,6 +63,22 @@ class FigureSpec:
     title: str
     panels: tuple[Panel, ...]
     markers: tuple[tuple[float, str], ...] = field(default=())  # (time [s], label) vertical lines
+    events: tuple[Event, ...] = field(default=())  # shaded spans
+
+
+def events_of(config: TrialConfig | None) -> tuple[Event, ...]:
+    """The pushes and holds of a trial, in start order (none for ``None``)."""
+    if config is None:
+        return ()
+    out = [
+        Event("push", p.start_s, p.start_s + p.duration_s, f"push {p.target} {p.force_n:+g} N {p.axis}")
+        for p in config.pushes
+    ]
+    out += [
+        Event("hold", h.start_s, h.start_s + h.move_s + h.hold_s, f"hold {h.target} {h.angle_rad:+g} rad")
+        for h in config.holds
+    ]
+    return tuple(sorted(out, key=lambda e: (e.start_s, e.end_s, e.label)))
 
 
 def decimate(x: np.ndarray, y: np.ndarray, max_points: int = MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
@@ -74,11 +105,17 @@ def decimate(x: np.ndarray, y: np.ndarray, max_points: int = MAX_POINTS) -> tupl
     return np.asarray(xs), np.asarray(ys)
 
 
-def _series(trace: Trace, column: str, label: str, scale: float = 1.0, relative: bool = False) -> Series | None:
-    """``column`` against time, times ``scale`` (minus its first value if ``relative``)."""
+def _series(
+    trace: Trace, column: str, label: str, scale: float = 1.0, relative: bool = False, absent_if_zero: bool = False
+) -> Series | None:
+    """``column`` against time, times ``scale`` (minus its first value if ``relative``);
+    None where the trace lacks it, or (``absent_if_zero``) where it is exactly zero
+    throughout (a body the world does not have: ``stand`` has no board or roller)."""
     if column not in trace or "time" not in trace or len(trace) == 0:
         return None
     y = np.asarray(trace[column], float)
+    if absent_if_zero and not np.any(y):
+        return None
     if relative:
         y = y - y[0]
     x, y = decimate(np.asarray(trace["time"], float), y * scale)
@@ -93,10 +130,14 @@ def _panel(
 
 
 def _figure(
-    name: str, title: str, panels: list[Panel | None], markers: tuple[tuple[float, str], ...]
+    name: str,
+    title: str,
+    panels: list[Panel | None],
+    markers: tuple[tuple[float, str], ...],
+    events: tuple[Event, ...] = (),
 ) -> FigureSpec | None:
     kept = tuple(p for p in panels if p is not None)
-    return FigureSpec(name, title, kept, markers) if kept else None
+    return FigureSpec(name, title, kept, markers, events) if kept else None
 
 
 def _joint_groups(names: list[str]) -> list[tuple[str, list[str]]]:
@@ -130,8 +171,9 @@ def outcome_of(summary: Mapping[str, Any]) -> str:
     return f"failed: {reason}" + (f" at {float(t):.3f} s" if isinstance(t, int | float) else "")
 
 
-def trial_figures(trace: Trace, summary: Mapping[str, Any]) -> list[FigureSpec]:
-    """The figures of a trial: board, positions, cop, torques (those the trace supports)."""
+def trial_figures(trace: Trace, summary: Mapping[str, Any], events: tuple[Event, ...] = ()) -> list[FigureSpec]:
+    """The figures of a trial: board, positions, cop, torques (those the trace supports),
+    each with ``events`` (:func:`events_of`) and the failure marked."""
     title = title_of(summary)
     markers: tuple[tuple[float, str], ...] = ()
     t_fail = summary.get("failure_time_s")
@@ -143,10 +185,19 @@ def trial_figures(trace: Trace, summary: Mapping[str, Any]) -> list[FigureSpec]:
             "board",
             title,
             [
-                _panel("board angle [deg]", [_series(trace, "board.angle", "board angle", deg)], legend=False),
-                _panel("board rate [deg/s]", [_series(trace, "board.rate", "board rate", deg)], legend=False),
+                _panel(
+                    "board angle [deg]",
+                    [_series(trace, "board.angle", "board angle", deg, absent_if_zero=True)],
+                    legend=False,
+                ),
+                _panel(
+                    "board rate [deg/s]",
+                    [_series(trace, "board.rate", "board rate", deg, absent_if_zero=True)],
+                    legend=False,
+                ),
             ],
             markers,
+            events,
         ),
         _figure(
             "positions",
@@ -154,9 +205,13 @@ def trial_figures(trace: Trace, summary: Mapping[str, Any]) -> list[FigureSpec]:
             [
                 _panel(
                     "lateral x [m]",
-                    [_series(trace, "roller.x", "roller x"), _series(trace, "com.x", "CoM x")],
+                    [_series(trace, "roller.x", "roller x", absent_if_zero=True), _series(trace, "com.x", "CoM x")],
                 ),
-                _panel("roller velocity [m/s]", [_series(trace, "roller.xdot", "roller ẋ")], legend=False),
+                _panel(
+                    "roller velocity [m/s]",
+                    [_series(trace, "roller.xdot", "roller ẋ", absent_if_zero=True)],
+                    legend=False,
+                ),
                 _panel("CoM fore-aft y [m]", [_series(trace, "com.y", "CoM y")], legend=False),
                 _panel(
                     "CoM height change [mm]",
@@ -165,6 +220,7 @@ def trial_figures(trace: Trace, summary: Mapping[str, Any]) -> list[FigureSpec]:
                 ),
             ],
             markers,
+            events,
         ),
         _figure(
             "cop",
@@ -181,6 +237,7 @@ def trial_figures(trace: Trace, summary: Mapping[str, Any]) -> list[FigureSpec]:
                 ),
             ],
             markers,
+            events,
         ),
     ]
     joint_names, _ = trace.group("tau")
@@ -188,5 +245,5 @@ def trial_figures(trace: Trace, summary: Mapping[str, Any]) -> list[FigureSpec]:
         _panel(f"{group} torque [N·m]", [_series(trace, f"tau.{j}", j) for j in members])
         for group, members in _joint_groups(joint_names)
     ]
-    figs.append(_figure("torques", title, torque_panels, markers))
+    figs.append(_figure("torques", title, torque_panels, markers, events))
     return [f for f in figs if f is not None]

@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 import sys
 import warnings
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -22,6 +23,7 @@ import numpy as np
 
 from ipcontrol._files import atomic_path
 from ipcontrol.errors import InvalidValue, IPControlError
+from ipcontrol.reports.figures import Event, events_of
 from ipcontrol.sim.trace import Trace
 
 if TYPE_CHECKING:
@@ -99,6 +101,46 @@ def qpos_matrix(trace: Trace, nq: int) -> np.ndarray:
     return np.column_stack([trace[n] for n in names])
 
 
+def overlay_lines(
+    t: float, events: Sequence[Event] = (), failure: tuple[float, str] | None = None
+) -> list[tuple[str, str]]:
+    """The overlay of the frame at trial time ``t``: ``(text, kind)`` lines, kind
+    ``time``, ``push``, ``hold`` or ``failure``.
+
+    The events listed are those acting at ``t`` (``start_s <= t < end_s``); the failure
+    ``(time, reason)`` is shown from its time on.
+    """
+    lines = [(f"t = {t:6.3f} s", "time")]
+    lines += [(e.label, e.kind) for e in events if e.start_s <= t < e.end_s]
+    if failure is not None and t >= failure[0]:
+        lines.append((f"failed: {failure[1]} at {failure[0]:.3f} s", "failure"))
+    return lines
+
+
+_OVERLAY_COLOURS = {
+    "time": (255, 255, 255),
+    "push": (255, 170, 60),
+    "hold": (110, 220, 110),
+    "failure": (255, 80, 80),
+}
+
+
+def draw_overlay(frame: np.ndarray, lines: Sequence[tuple[str, str]]) -> np.ndarray:
+    """``frame`` (H×W×3 uint8) with ``lines`` written in its top-left corner on a dark band."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    image = Image.fromarray(np.ascontiguousarray(frame))
+    draw = ImageDraw.Draw(image, "RGBA")
+    font = ImageFont.load_default(size=max(12, frame.shape[0] // 24))
+    x, y = 8.0, 6.0
+    for text, kind in lines:
+        left, top, right, bottom = draw.textbbox((x, y), text, font=font)
+        draw.rectangle((left - 4, top - 2, right + 4, bottom + 2), fill=(0, 0, 0, 150))
+        draw.text((x, y), text, font=font, fill=_OVERLAY_COLOURS.get(kind, (255, 255, 255)))
+        y = bottom + 6
+    return np.asarray(image)
+
+
 def render_video(
     trace: Trace,
     world: World,
@@ -109,8 +151,13 @@ def render_video(
     height: int = HEIGHT,
     camera: str = CAMERA,
     progress: bool = False,
+    events: Sequence[Event] = (),
+    failure: tuple[float, str] | None = None,
+    overlay: bool = True,
 ) -> Path:
-    """Replay ``trace`` through ``world`` and write an MP4 (atomically).
+    """Replay ``trace`` through ``world`` and write an MP4 (atomically), each frame with
+    the time, the ``events`` acting and the ``failure`` (``(time, reason)``) overlaid
+    (:func:`overlay_lines`; ``overlay=False`` for none).
 
     Raises:
         InvalidValue: the trace cannot be replayed in this world.
@@ -121,6 +168,7 @@ def render_video(
     from tqdm import tqdm
 
     qpos = qpos_matrix(trace, world.nq)
+    times = np.asarray(trace["time"], float) if "time" in trace else np.arange(len(qpos)) / fps
     rows = frame_indices(trace["time"], fps) if "time" in trace else np.arange(len(qpos))
     if len(rows) == 0:
         raise InvalidValue("cannot render video: the trace is empty")
@@ -149,7 +197,10 @@ def render_video(
                     data.qpos[:] = q
                     mujoco.mj_forward(world.model, data)
                     renderer.update_scene(data, camera=camera)
-                    writer.append_data(renderer.render())
+                    frame = renderer.render()
+                    if overlay:
+                        frame = draw_overlay(frame, overlay_lines(float(times[row]), events, failure))
+                    writer.append_data(frame)
             finally:
                 writer.close()
     finally:
@@ -157,10 +208,21 @@ def render_video(
     return dest
 
 
+def failure_of(summary: Mapping[str, Any]) -> tuple[float, str] | None:
+    """``(failure time [s], reason)`` of a trial summary, or None when it did not fail."""
+    t = summary.get("failure_time_s")
+    if summary.get("failure") is None or not isinstance(t, int | float) or not np.isfinite(t):
+        return None
+    return float(t), str(summary["failure"])
+
+
 def render_trial_video(result: TrialResult, path: str | os.PathLike[str], *, progress: bool = False) -> Path:
-    """Render a finished trial: its world rebuilt from ``result.config`` (task, plant, physics)."""
+    """Render a finished trial: its world rebuilt from ``result.config`` (task, plant,
+    physics), its pushes, holds and failure overlaid."""
     from ipcontrol.world.world import World
 
     cfg = result.config
     world = World.load(cfg.task, cfg.plant, cfg.physics)
-    return render_video(result.trace, world, path, progress=progress)
+    return render_video(
+        result.trace, world, path, progress=progress, events=events_of(cfg), failure=failure_of(result.summary)
+    )

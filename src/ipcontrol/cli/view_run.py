@@ -1,0 +1,56 @@
+"""``ipcontrol view RUN_DIR``: a recorded trial replayed in MuJoCo's viewer (play,
+pause, scrub; :mod:`ipcontrol.reports.replay`)."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from ipcontrol.cli.args import EXIT_OK, UsageError, _one_line
+
+
+def is_run_argument(text: str) -> bool:
+    """Whether ``view``'s argument names a folder (a run folder, not a task name)."""
+    from ipcontrol.world.worlds import TASKS
+
+    return text not in TASKS and (Path(text).is_dir() or "/" in text or text.startswith("."))
+
+
+def _launch_passive(model: Any, data: Any, key_callback: Callable[[int], None]) -> Any:
+    import mujoco.viewer
+
+    return mujoco.viewer.launch_passive(model, data, key_callback=key_callback)
+
+
+def view_run(
+    args: argparse.Namespace,
+    has_display: Callable[[], bool],
+    open_viewer: Callable[[Any, Any, Callable[[int], None]], Any] | None = None,
+) -> int:
+    """Replay the trial folder ``args.task`` in a viewer window (see :data:`~ipcontrol.reports.replay.KEYS`)."""
+    from ipcontrol.experiments.run_folder import read_run
+    from ipcontrol.reports.figures import events_of
+    from ipcontrol.reports.replay import KEYS, Replay, run_viewer
+    from ipcontrol.reports.video import failure_of
+    from ipcontrol.world.world import World
+
+    run = read_run(args.task)
+    cfg = run.config
+    world = World.load(cfg.task, cfg.plant, cfg.physics)
+    replay = Replay.from_trace(run.trace, world.nq, events_of(cfg), failure_of(run.summary))
+    if not has_display():
+        raise UsageError(
+            "ipcontrol view: error: no display (neither DISPLAY nor WAYLAND_DISPLAY is set); run it in a "
+            "graphical session, or use 'ipcontrol render RUN_DIR' for a video"
+        )
+    print(
+        f"replaying {run.path} ({len(replay)} rows, {replay.times[-1]:.3f} s); keys: "
+        + "; ".join(f"{k} {what}" for k, what in KEYS)
+    )
+    try:
+        run_viewer(replay, world.model, world.new_data(), open_viewer or _launch_passive)
+    except Exception as err:  # GLFW / display failures surface as assorted exceptions
+        raise UsageError(f"ipcontrol view: error: cannot open the viewer: {_one_line(err)}") from None
+    return EXIT_OK
