@@ -322,6 +322,9 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("name", nargs="?", metavar="NAME", help="experiment name (see --list)")
     reproduce.add_argument("--list", action="store_true", help="list the experiments and exit")
     reproduce.add_argument(
+        "--all", action="store_true", help="run every experiment, each into OUT/NAME (default OUT: runs/reproduce)"
+    )
+    reproduce.add_argument(
         "--out", metavar="DIR", help="output folder (default: runs/reproduce/<NAME> in the current directory)"
     )
     reproduce.add_argument(
@@ -364,6 +367,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     from ipcontrol.experiments.reproduce import experiments, get_experiment, run_experiment
 
+    if getattr(args, "all", False) and not args.list:
+        return importlib.import_module("ipcontrol.cli.reproduce_all").run_all(args)
     if args.list or not args.name:
         for exp in experiments().values():
             print(f"{exp.name:<20} {exp.thesis:<14} {exp.description}")
