@@ -62,7 +62,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     with staged_output(out, args.overwrite) as stage:
         write_report(report, root, stage, runs_dir=runs, final_dir=out, experiments=listed)
     print(
-        f"wrote {out / 'report.html'} and report.md: {len(report.claims)} claims in {len(report.sections)} "
+        f"wrote {out / 'report.html'} and report.md: {len(report.claims)} claims in {sum(1 for s in report.sections if s.claims)} "
         f"sections, {len(report.figures) + len(report.unreferenced)} figures"
     )
     return EXIT_OK

@@ -114,8 +114,8 @@ def parse_reproduction(text: str, root: Path | None = None) -> list[Section]:
         InvalidValue: a table without the ``ours``, ``verdict`` or ``command`` column, or a
             row with a different number of cells than its header.
     """
-    sections: list[Section] = []
-    current = Section("")
+    current = Section("")  # the prose above the first section
+    sections: list[Section] = [current]
     header: list[str] | None = None
     lines = text.splitlines()
     for n, line in enumerate(lines, 1):
@@ -342,9 +342,9 @@ def write_report(
         return re.sub(r"\]\(([^)\s]+)\)", lambda m: f"]({doc_link(m.group(1))})", text)
 
     for s_index, section in enumerate(report.sections):
-        anchor = f"s{s_index + 1}"
-        h.append(f'<h2 id="{anchor}">{inline_html(section.title, doc_link)}</h2>')
-        md += ["", f"## {md_cell(section.title)}"]
+        if section.title:
+            h.append(f'<h2 id="s{s_index}">{inline_html(section.title, doc_link)}</h2>')
+            md += ["", f"## {md_cell(section.title)}"]
         prose = "\n".join(section.prose).strip()
         for para in [p for p in prose.split("\n\n") if p.strip()]:
             h.append(f"<p>{inline_html(' '.join(para.split()), doc_link)}</p>")
