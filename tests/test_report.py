@@ -216,6 +216,24 @@ def test_report_links_the_run_folders(tmp_path: Path) -> None:
         assert (out / target).exists(), target  # every link of report.md resolves
 
 
+def test_report_figures_from_runs(tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    (runs / "base-step-response").mkdir(parents=True)
+    regenerated = runs / "base-step-response" / "base_step_grid.png"
+    regenerated.write_bytes(b"\x89PNG regenerated")
+    (runs / "base-step-response" / "results.json").write_text('{"quick": true}')
+    committed = (ROOT / "docs" / "figures" / "base_step_grid.png").read_bytes()
+    out, plain = tmp_path / "with", tmp_path / "without"
+    base = ["report", "--root", str(ROOT), "--runs", str(runs)]
+    assert cli.main([*base, "--out", str(out), "--figures-from-runs"]) == 0
+    assert cli.main([*base, "--out", str(plain)]) == 0
+    assert (out / "figures" / "base_step_grid.png").read_bytes() == b"\x89PNG regenerated"
+    assert (plain / "figures" / "base_step_grid.png").read_bytes() == committed
+    text = (out / "report.html").read_text(encoding="utf-8")
+    assert "base_step_grid.png (from base-step-response/, regenerated)" in text
+    assert 'href="../runs/base-step-response/">base-step-response/</a> (quick)' in text
+
+
 def test_report_bad_inputs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "x").write_text("keep")

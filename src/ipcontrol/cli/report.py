@@ -36,6 +36,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument(
         "--runs", metavar="DIR", help=f"the folder of 'ipcontrol reproduce' run folders (default: {DEFAULT_RUNS})"
     )
+    p.add_argument(
+        "--figures-from-runs",
+        action="store_true",
+        help="show a figure regenerated into a --runs folder (by 'ipcontrol reproduce') instead of the committed one",
+    )
     p.set_defaults(handler=cmd_report)
 
 
@@ -60,7 +65,15 @@ def cmd_report(args: argparse.Namespace) -> int:
     runs = Path(args.runs) if args.runs else Path(DEFAULT_RUNS)
     listed = [(e.name, e.thesis, e.description) for e in experiments().values()]
     with staged_output(out, args.overwrite) as stage:
-        write_report(report, root, stage, runs_dir=runs, final_dir=out, experiments=listed)
+        write_report(
+            report,
+            root,
+            stage,
+            runs_dir=runs,
+            final_dir=out,
+            experiments=listed,
+            figures_from_runs=args.figures_from_runs,
+        )
     print(
         f"wrote {out / 'report.html'} and report.md: {len(report.claims)} claims in {sum(1 for s in report.sections if s.claims)} "
         f"sections, {len(report.figures) + len(report.unreferenced)} figures"

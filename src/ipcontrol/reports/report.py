@@ -278,6 +278,20 @@ window.addEventListener("load", function () {
 """
 
 
+def _run_state(folder: Path) -> str:
+    """How complete a ``reproduce`` folder is: ``(no results.json)``, ``(quick)`` or ``""``."""
+    import json
+
+    results = folder / "results.json"
+    if not results.is_file():
+        return "(no results.json)"
+    try:
+        quick = bool(json.loads(results.read_text(encoding="utf-8")).get("quick"))
+    except (OSError, ValueError, AttributeError):
+        return "(unreadable results.json)"
+    return "(quick)" if quick else ""
+
+
 def write_report(
     report: Report,
     root: Path,
@@ -286,20 +300,37 @@ def write_report(
     runs_dir: Path | None = None,
     final_dir: Path | None = None,
     experiments: Sequence[tuple[str, str, str]] = (),
+    figures_from_runs: bool = False,
 ) -> list[Path]:
     """Write ``report.html``, ``report.md`` and ``figures/*.png`` into ``out_dir``.
 
     Links are relative to ``final_dir`` (where ``out_dir``'s files end up; default
     ``out_dir`` itself).  ``runs_dir`` holds ``ipcontrol reproduce`` folders
-    (``runs_dir/NAME``), linked from the rows that cite them where they exist;
-    ``experiments`` lists ``(name, thesis, description)`` of every experiment for the
-    closing section.
+    (``runs_dir/NAME``), linked from the rows that cite them and from the closing
+    list of ``experiments`` (``(name, thesis, description)``) where they exist.  With
+    ``figures_from_runs`` a figure of the same name in a run folder
+    (``runs_dir/NAME/<figure>.png``, the newest where several) is shown instead of the
+    committed one, and its caption says which folder it came from.
     """
     final = final_dir or out_dir
     fig_dir = out_dir / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
+    captions: dict[str, str] = {}
     for name in (*report.figures, *report.unreferenced):
-        shutil.copy2(root / FIGURES / name, fig_dir / name)
+        source = root / FIGURES / name
+        captions[name] = name
+        if figures_from_runs and runs_dir is not None and runs_dir.is_dir():
+            found = sorted(runs_dir.glob(f"*/{name}"), key=lambda q: q.stat().st_mtime)
+            if found:
+                source = found[-1]
+                captions[name] = f"{name} (from {source.parent.name}/, regenerated)"
+        shutil.copy2(source, fig_dir / name)
+
+    def figure_html(name: str) -> str:
+        n = html.escape(name)
+        return (
+            f'<figure><img src="figures/{n}" alt="{n}"><figcaption>{html.escape(captions[name])}</figcaption></figure>'
+        )
 
     def doc_link(target: str) -> str:
         if re.match(r"^[a-z]+://", target) or target.startswith("#"):
@@ -377,18 +408,14 @@ def write_report(
         h.append("</tbody></table>")
         shown = list(dict.fromkeys(f for c in section.claims for f in c.figures))
         for f in shown:
-            h.append(
-                f'<figure><img src="figures/{html.escape(f)}" alt="{html.escape(f)}"><figcaption>{html.escape(f)}</figcaption></figure>'
-            )
-            md += ["", f"![{f}](figures/{f})"]
+            h.append(figure_html(f))
+            md += ["", f"![{captions[f]}](figures/{f})"]
     if report.unreferenced:
         h.append('<h2 id="other-figures">Other committed figures</h2>')
         md += ["", "## Other committed figures"]
         for f in report.unreferenced:
-            h.append(
-                f'<figure><img src="figures/{html.escape(f)}" alt="{html.escape(f)}"><figcaption>{html.escape(f)}</figcaption></figure>'
-            )
-            md += ["", f"![{f}](figures/{f})"]
+            h.append(figure_html(f))
+            md += ["", f"![{captions[f]}](figures/{f})"]
     if experiments:
         h.append('<h2 id="regenerate">Regenerating the results</h2>')
         h.append(
@@ -396,7 +423,8 @@ def write_report(
             "<code>runs/reproduce/NAME</code>; each row's command regenerates its number.</p>"
         )
         h.append(
-            "<table><thead><tr><th>experiment</th><th>thesis</th><th>what</th><th>command</th></tr></thead><tbody>"
+            "<table><thead><tr><th>experiment</th><th>thesis</th><th>what</th><th>command</th>"
+            "<th>run folder</th></tr></thead><tbody>"
         )
         md += [
             "",
@@ -405,15 +433,23 @@ def write_report(
             "`ipcontrol reproduce --all` runs every experiment below into `runs/reproduce/NAME`; "
             "each row's command regenerates its number.",
             "",
-            "| experiment | thesis | what | command |",
-            "|---|---|---|---|",
+            "| experiment | thesis | what | command | run folder |",
+            "|---|---|---|---|---|",
         ]
         for name, thesis, description in experiments:
+            folder = runs_dir / name if runs_dir is not None else None
+            run_h = run_m = "—"
+            if folder is not None and folder.is_dir():
+                href = _rel(folder, final) + "/"
+                state = _run_state(folder)
+                run_h = f'<a href="{html.escape(href)}">{html.escape(name)}/</a> {html.escape(state)}'
+                run_m = f"[{name}/]({href}) {state}"
             h.append(
                 f'<tr class="experiment"><td>{html.escape(name)}</td><td>{html.escape(thesis)}</td>'
-                f"<td>{html.escape(description)}</td><td><code>ipcontrol reproduce {html.escape(name)}</code></td></tr>"
+                f"<td>{html.escape(description)}</td><td><code>ipcontrol reproduce {html.escape(name)}</code></td>"
+                f"<td>{run_h}</td></tr>"
             )
-            md.append(f"| {name} | {thesis} | {description} | `ipcontrol reproduce {name}` |")
+            md.append(f"| {name} | {thesis} | {description} | `ipcontrol reproduce {name}` | {run_m} |")
         h.append("</tbody></table>")
     h.append("</body></html>")
     html_path, md_path = out_dir / "report.html", out_dir / "report.md"
