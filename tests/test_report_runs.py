@@ -160,6 +160,12 @@ def test_overlay_lines() -> None:
     assert drawn[:60, :200].any() and not drawn[120:].any()  # text in the top-left corner only
 
 
+def test_final_frames() -> None:
+    assert video.final_frames(np.array([0, 33, 66]), 67, 30, failed=False).tolist() == []
+    assert video.final_frames(np.array([0, 33, 66]), 80, 30, failed=False).tolist() == [79]
+    assert video.final_frames(np.array([0, 33, 66]), 80, 2, failed=True).tolist() == [79, 79, 79]
+
+
 def test_render_from_the_folder(
     runs: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -141,6 +141,17 @@ def draw_overlay(frame: np.ndarray, lines: Sequence[tuple[str, str]]) -> np.ndar
     return np.asarray(image)
 
 
+def final_frames(rows: np.ndarray, n_rows: int, fps: int, failed: bool) -> np.ndarray:
+    """Rows shown after the regular frames: the last row when no frame fell on it (a
+    trial that stops at its failure between two frames), and for a failed trial that
+    last row held for one second, so the failure stays on screen."""
+    last = n_rows - 1
+    extra = [last] if len(rows) and rows[-1] != last else []
+    if failed:
+        extra += [last] * fps
+    return np.asarray(extra, dtype=int)
+
+
 def render_video(
     trace: Trace,
     world: World,
@@ -157,7 +168,8 @@ def render_video(
 ) -> Path:
     """Replay ``trace`` through ``world`` and write an MP4 (atomically), each frame with
     the time, the ``events`` acting and the ``failure`` (``(time, reason)``) overlaid
-    (:func:`overlay_lines`; ``overlay=False`` for none).
+    (:func:`overlay_lines`; ``overlay=False`` for none).  The video ends on the trace's
+    last row, held for a second after a failure (:func:`final_frames`).
 
     Raises:
         InvalidValue: the trace cannot be replayed in this world.
@@ -172,6 +184,7 @@ def render_video(
     rows = frame_indices(trace["time"], fps) if "time" in trace else np.arange(len(qpos))
     if len(rows) == 0:
         raise InvalidValue("cannot render video: the trace is empty")
+    rows = np.concatenate([rows, final_frames(rows, len(qpos), fps, failure is not None)])
     data = mujoco.MjData(world.model)
     renderer = _make_renderer(world, width, height)
     dest = Path(path)
