@@ -127,6 +127,24 @@ def test_bad_inputs_are_one_line_and_write_nothing(
     assert (_snapshot(runs[0]), _snapshot(runs[1]), _snapshot(tmp_path)) == before
 
 
+def test_a_failed_write_leaves_the_folder(
+    runs: tuple[Path, Path], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import errno
+
+    from ipcontrol.reports import plots
+
+    def full_disk(*args: Any, **kwargs: Any) -> list[Path]:
+        raise OSError(errno.ENOSPC, "No space left on device", "x.png")
+
+    monkeypatch.setattr(plots, "plot_trial", full_disk)
+    before = _snapshot(runs[0])
+    assert cli.main(["plot", str(runs[0])]) == 2
+    assert "No space left on device" in _one_line(capsys)
+    assert _snapshot(runs[0]) == before
+    assert not [p for p in runs[0].parent.iterdir() if p.name.startswith(".")]
+
+
 # ---------------------------------------------------------------------- render (a stand-in renderer: no GL)
 class FakeRenderer:
     def __init__(self, *args: Any, **kwargs: Any) -> None:

@@ -46,3 +46,15 @@ def replaced_folder(dest: Path) -> Iterator[Path]:
             os.rename(stage, dest)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def write_errors(where: Path) -> Iterator[None]:
+    """Report a failed write (full disk, permissions) as one line naming ``where``."""
+    from ipcontrol.errors import InvalidValue
+
+    try:
+        yield
+    except OSError as err:
+        name = f" {err.filename!r}" if getattr(err, "filename", None) else ""
+        raise InvalidValue(f"cannot write {str(where)!r}:{name} {err.strerror or err}") from None

@@ -31,7 +31,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 def cmd_compare(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from ipcontrol.cli._runs import out_path
+    from ipcontrol.cli._runs import out_path, write_errors
     from ipcontrol.experiments.output import check_out_dir, staged_output
     from ipcontrol.experiments.run_folder import read_run
     from ipcontrol.reports.compare import ComparedRun, format_table, summary_table, write_comparison
@@ -45,7 +45,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if len(set(labels)) < len(labels):  # same folder names under different parents: use the paths given
         labels = [str(d) for d in args.run_dirs]
     runs = [ComparedRun(label, f.trace, f.summary) for label, f in zip(labels, folders, strict=True)]
-    with staged_output(out, args.overwrite) as stage:
+    with write_errors(out), staged_output(out, args.overwrite) as stage:
         written = write_comparison(runs, stage)
     print(format_table(summary_table(runs)))
     print(f"wrote {out}: {', '.join(p.name for p in written)}")

@@ -4,8 +4,13 @@ simulating again."""
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ipcontrol.cli.args import EXIT_OK
+
+if TYPE_CHECKING:
+    from ipcontrol.experiments.run_folder import RunFolder
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -27,25 +32,31 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from ipcontrol.cli._runs import out_path, replaced_folder
-    from ipcontrol.experiments.output import PLOTS_DIR, check_out_dir, staged_output
+    from ipcontrol.cli._runs import out_path, write_errors
+    from ipcontrol.experiments.output import PLOTS_DIR, check_out_dir
     from ipcontrol.experiments.run_folder import read_run
-    from ipcontrol.reports.figures import events_of
-    from ipcontrol.reports.plots import plot_trial
 
     out = out_path("plot", args.out)
     if out is not None:
         check_out_dir(out, args.overwrite)
     run = read_run(args.run_dir)
     dest = out if out is not None else run.path / PLOTS_DIR
-    if out is None:
-        with replaced_folder(dest) as stage:
-            written = plot_trial(run.trace, run.summary, stage, events_of(run.config))
-    else:
-        with staged_output(dest, args.overwrite) as stage:
-            written = plot_trial(run.trace, run.summary, stage, events_of(run.config))
+    with write_errors(dest):
+        written = _write(run, dest, out is None, args.overwrite)
     if not written:
         print(f"{run.path}: nothing to plot (the trace has none of the plotted columns)")
         return EXIT_OK
     print(f"wrote {dest}: {', '.join(p.name for p in written)}")
     return EXIT_OK
+
+
+def _write(run: RunFolder, dest: Path, whole: bool, overwrite: bool) -> list[Path]:
+    """Plot ``run`` into ``dest``: replacing the folder ``whole``, or file by file."""
+    from ipcontrol.cli._runs import replaced_folder
+    from ipcontrol.experiments.output import staged_output
+    from ipcontrol.reports.figures import events_of
+    from ipcontrol.reports.plots import plot_trial
+
+    with replaced_folder(dest) if whole else staged_output(dest, overwrite) as stage:
+        written = plot_trial(run.trace, run.summary, stage, events_of(run.config))
+    return [dest / p.name for p in written]

@@ -32,7 +32,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 def cmd_render(args: argparse.Namespace) -> int:
     import os
 
-    from ipcontrol.cli._runs import out_path
+    from ipcontrol.cli._runs import out_path, write_errors
     from ipcontrol.errors import InvalidValue
     from ipcontrol.experiments.output import VIDEO_FILE
     from ipcontrol.experiments.run_folder import read_run
@@ -57,14 +57,15 @@ def cmd_render(args: argparse.Namespace) -> int:
     qpos_matrix(run.trace, world.nq)  # the trace can be replayed in this world
     check_rendering(world)
     dest = out if out is not None else run.path / VIDEO_FILE
-    render_video(
-        run.trace,
-        world,
-        dest,
-        progress=not args.quiet and sys.stderr.isatty(),
-        events=events_of(cfg),
-        failure=failure_of(run.summary),
-        overlay=not args.no_overlay,
-    )
+    with write_errors(dest):
+        render_video(
+            run.trace,
+            world,
+            dest,
+            progress=not args.quiet and sys.stderr.isatty(),
+            events=events_of(cfg),
+            failure=failure_of(run.summary),
+            overlay=not args.no_overlay,
+        )
     print(dest if args.quiet else f"wrote {dest}")
     return EXIT_OK

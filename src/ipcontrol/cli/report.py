@@ -47,7 +47,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 def cmd_report(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from ipcontrol.cli._runs import out_path
+    from ipcontrol.cli._runs import out_path, write_errors
     from ipcontrol.errors import InvalidValue
     from ipcontrol.experiments.output import check_out_dir, staged_output
     from ipcontrol.experiments.reproduce import experiments
@@ -64,7 +64,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     report = load_report(root)
     runs = Path(args.runs) if args.runs else Path(DEFAULT_RUNS)
     listed = [(e.name, e.thesis, e.description) for e in experiments().values()]
-    with staged_output(out, args.overwrite) as stage:
+    with write_errors(out), staged_output(out, args.overwrite) as stage:
         write_report(
             report,
             root,
