@@ -90,6 +90,15 @@ def test_parse_errors() -> None:
         parse_reproduction("## S\n\n| a | b |\n|---|---|\n| 1 | 2 |\n")
 
 
+def test_experiments_named() -> None:
+    from ipcontrol.reports.report import experiments_named
+
+    text = "`python -m ipcontrol.experiments.bongo c --plant contact`; `ipcontrol reproduce umbilical` and "
+    text += "`python -m ipcontrol.experiments.seesaw S2\\|S3`, `python -m ipcontrol.experiments.step_response`"
+    assert experiments_named(text) == ("bongo-c", "umbilical", "seesaw-S2", "base-step-response")
+    assert experiments_named(text, known=["umbilical", "seesaw-S2"]) == ("umbilical", "seesaw-S2")
+
+
 def test_expand_braces() -> None:
     assert expand_braces("a{,_b}.{png,json}") == ["a.png", "a.json", "a_b.png", "a_b.json"]
     assert expand_braces("plain.png") == ["plain.png"]
@@ -205,10 +214,12 @@ def test_report_opens_in_headless_chromium(tmp_path: Path, capsys: pytest.Captur
 def test_report_links_the_run_folders(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
     (runs / "umbilical").mkdir(parents=True)
+    (runs / "bongo-a").mkdir(parents=True)  # cited as `python -m ipcontrol.experiments.bongo a`
     out = tmp_path / "r"
     assert cli.main(["report", "--out", str(out), "--root", str(ROOT), "--runs", str(runs)]) == 0
     text = (out / "report.html").read_text(encoding="utf-8")
     assert 'href="../runs/umbilical/">run folder umbilical</a>' in text
+    assert 'href="../runs/bongo-a/">run folder bongo-a</a>' in text
     assert "run folder pd-balance" not in text  # not there: not linked
     md = (out / "report.md").read_text(encoding="utf-8")
     assert "[run folder umbilical](../runs/umbilical/)" in md

@@ -61,9 +61,9 @@ def cmd_report(args: argparse.Namespace) -> int:
             raise InvalidValue(f"--root {args.root!r}: no {REPRODUCTION} there")
     else:
         root = find_root()
-    report = load_report(root)
-    runs = Path(args.runs) if args.runs else Path(DEFAULT_RUNS)
     listed = [(e.name, e.thesis, e.description) for e in experiments().values()]
+    report = load_report(root, known=[name for name, _, _ in listed])
+    runs = Path(args.runs) if args.runs else Path(DEFAULT_RUNS)
     with write_errors(out), staged_output(out, args.overwrite) as stage:
         write_report(
             report,

@@ -103,12 +103,32 @@ def _referenced(text: str, folder: Path, suffix: str) -> list[str]:
     return names
 
 
-def parse_reproduction(text: str, root: Path | None = None) -> list[Section]:
+EXPERIMENT_COMMANDS: tuple[tuple[str, str], ...] = (
+    (r"ipcontrol reproduce ([a-zA-Z0-9][\w-]*)", r"\1"),
+    (r"python -m ipcontrol\.experiments\.(bongo|seesaw) ([a-zA-Z0-9]\w*)", r"\1-\2"),
+    (r"python -m ipcontrol\.experiments\.step_response\b", "base-step-response"),
+)
+"""(pattern, experiment name) pairs: the commands of a row that name an ``ipcontrol
+reproduce`` experiment (``python -m ipcontrol.experiments.bongo a`` is ``bongo-a``)."""
+
+
+def experiments_named(text: str, known: Sequence[str] | None = None) -> tuple[str, ...]:
+    """The ``reproduce`` experiments the commands in ``text`` run (only ``known`` ones
+    where given), in order of appearance."""
+    found: list[tuple[int, str]] = []
+    for pattern, name in EXPERIMENT_COMMANDS:
+        found += [(m.start(), m.expand(name)) for m in re.finditer(pattern, text)]
+    names = [n for _, n in sorted(found) if known is None or n in known]
+    return tuple(dict.fromkeys(names))
+
+
+def parse_reproduction(text: str, root: Path | None = None, known: Sequence[str] | None = None) -> list[Section]:
     """The sections and table rows of ``docs/reproduction.md``'s text.
 
     A table's columns are found by their header (``thesis`` or ``goal``, ``claim``,
     ``ours``, ``verdict``, ``command``); with ``root`` (the repository) each row's
-    figures, results files and ``reproduce`` names are collected from its cells.
+    figures, results files and ``reproduce`` names (:func:`experiments_named`, only
+    ``known`` ones where given) are collected from its cells.
 
     Raises:
         InvalidValue: a table without the ``ours``, ``verdict`` or ``command`` column, or a
@@ -152,7 +172,7 @@ def parse_reproduction(text: str, root: Path | None = None) -> list[Section]:
                 for r in results
                 if (root / FIGURES / f"{Path(r).stem}.png").is_file() and f"{Path(r).stem}.png" not in figures
             ]
-        experiments = tuple(dict.fromkeys(re.findall(r"ipcontrol reproduce ([a-zA-Z0-9][\w-]*)", joined)))
+        experiments = experiments_named(joined, known)
         current.claims.append(
             Claim(
                 section=current.title,
@@ -224,8 +244,9 @@ class Report:
         return [c for s in self.sections for c in s.claims]
 
 
-def load_report(root: Path) -> Report:
-    """Parse the repository's ``docs/reproduction.md`` and collect its figures.
+def load_report(root: Path, known: Sequence[str] | None = None) -> Report:
+    """Parse the repository's ``docs/reproduction.md`` and collect its figures
+    (``known``: the ``reproduce`` experiment names rows may cite).
 
     Raises:
         InvalidValue: the file cannot be read or parsed.
@@ -235,7 +256,7 @@ def load_report(root: Path) -> Report:
         text = path.read_text(encoding="utf-8")
     except OSError as err:
         raise InvalidValue(f"cannot read {str(path)!r}: {err.strerror or err}") from None
-    sections = tuple(parse_reproduction(text, root))
+    sections = tuple(parse_reproduction(text, root, known))
     shown: list[str] = []
     for s in sections:
         for c in s.claims:
