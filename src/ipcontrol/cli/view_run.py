@@ -4,6 +4,7 @@ pause, scrub; :mod:`ipcontrol.reports.replay`)."""
 from __future__ import annotations
 
 import argparse
+import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -18,10 +19,38 @@ def is_run_argument(text: str) -> bool:
     return text not in TASKS and (Path(text).is_dir() or "/" in text or text.startswith("."))
 
 
+class _PassiveViewer:
+    """MuJoCo's passive viewer whose :meth:`close` also waits for the viewer's own
+    thread to finish: left running, it races GLFW's exit handler and the process
+    crashes at exit."""
+
+    def __init__(self, handle: Any, threads: list[threading.Thread]) -> None:
+        self._handle, self._threads = handle, threads
+
+    def is_running(self) -> bool:
+        return bool(self._handle.is_running())
+
+    def lock(self) -> Any:
+        return self._handle.lock()
+
+    def sync(self) -> None:
+        self._handle.sync()
+
+    def set_texts(self, texts: Any) -> None:
+        self._handle.set_texts(texts)
+
+    def close(self) -> None:
+        self._handle.close()
+        for t in self._threads:
+            t.join(timeout=10.0)
+
+
 def _launch_passive(model: Any, data: Any, key_callback: Callable[[int], None]) -> Any:
     import mujoco.viewer
 
-    return mujoco.viewer.launch_passive(model, data, key_callback=key_callback)
+    before = set(threading.enumerate())
+    handle = mujoco.viewer.launch_passive(model, data, key_callback=key_callback)
+    return _PassiveViewer(handle, [t for t in threading.enumerate() if t not in before])
 
 
 def view_run(

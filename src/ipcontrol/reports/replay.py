@@ -223,8 +223,8 @@ def run_viewer(
                     replay.key(pending.pop(0))
                 replay.advance(now - last)
                 show(replay, model, data)
-                _set_texts(viewer, replay)
             viewer.sync()
+            _set_texts(viewer, replay)  # after a sync and outside the lock, or MuJoCo's viewer waits for ever
             last = now
             frames += 1
             if on_frame is not None:
@@ -247,8 +247,8 @@ def _set_texts(viewer: Any, replay: Replay) -> None:
     keys = "\n".join(f"{k}: {what}" for k, what in KEYS)
     set_texts(
         [
-            (mujoco.mjtFont.mjFONT_NORMAL, mujoco.mjtGridPos.mjGRID_TOPLEFT, "\n".join(status), None),
-            (mujoco.mjtFont.mjFONT_NORMAL, mujoco.mjtGridPos.mjGRID_BOTTOMLEFT, keys, None),
+            (mujoco.mjtFontScale.mjFONTSCALE_100, mujoco.mjtGridPos.mjGRID_TOPLEFT, "\n".join(status), None),
+            (mujoco.mjtFontScale.mjFONTSCALE_100, mujoco.mjtGridPos.mjGRID_BOTTOMLEFT, keys, None),
         ]
     )
 
