@@ -224,7 +224,7 @@ def run_viewer(
                 replay.advance(now - last)
                 show(replay, model, data)
             viewer.sync()
-            _set_texts(viewer, replay)  # after a sync and outside the lock, or MuJoCo's viewer waits for ever
+            _set_texts(viewer, replay)  # outside the lock: MuJoCo's set_texts takes it and would wait for ever
             last = now
             frames += 1
             if on_frame is not None:
