@@ -147,6 +147,7 @@ class FakeViewer:
         self.shown: list[np.ndarray] = []
         self.texts: list[Any] = []
         self.closed = False
+        self.locked = False
 
     def is_running(self) -> bool:
         if len(self.shown) in self.keys:
@@ -155,12 +156,17 @@ class FakeViewer:
 
     @contextlib.contextmanager
     def lock(self) -> Iterator[None]:
-        yield
+        self.locked = True
+        try:
+            yield
+        finally:
+            self.locked = False
 
     def sync(self) -> None:
         self.shown.append(self.data.qpos.copy())
 
     def set_texts(self, texts: Any) -> None:
+        assert not self.locked, "MuJoCo's set_texts takes the viewer's lock: called under it, it never returns"
         self.texts.append(texts)
 
     def close(self) -> None:
