@@ -109,9 +109,21 @@ def _run_actions(run_parser: argparse.ArgumentParser) -> dict[str, argparse.Acti
 
 
 def _toml_value(value: Any) -> str:
-    import tomli_w
+    """One TOML value on one line (what ``--set KEY=VALUE`` reads)."""
+    import json
+    import math
 
-    return tomli_w.dumps({"v": value}).split("=", 1)[1].strip()
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float) and not math.isfinite(value):
+        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{json.dumps(str(k))} = {_toml_value(v)}" for k, v in value.items()) + "}"
+    return json.dumps(str(value), ensure_ascii=False)
 
 
 def _flag_value(key: str, value: Any) -> str:

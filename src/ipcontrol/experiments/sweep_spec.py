@@ -152,13 +152,15 @@ def _is_distribution(value: Mapping[str, Any]) -> bool:
 def _keys(source: str, where: str, table: Any) -> dict[str, Any]:
     """A table's run options: ``-`` spelled ``_``, ``set`` tables flattened."""
     if not isinstance(table, dict):
-        raise _err(source, where, f"expected a table, got {type(table).__name__}")
+        raise _err(source, where.rstrip(".") or "<top level>", f"expected a table, got {type(table).__name__}")
     out: dict[str, Any] = {}
     for key, value in table.items():
         name = key.replace("-", "_")
         if name == "set":
             if not isinstance(value, dict):
                 raise _err(source, f"{where}{name}", "expected a table of controller options (set.KEY = VALUE)")
+            if not value:
+                raise _err(source, f"{where}{name}", "an empty table")
             _flatten_set(source, "set", value, out)
         elif name in out:
             raise _err(source, f"{where}{name}", "given twice")
