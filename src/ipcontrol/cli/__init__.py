@@ -57,6 +57,7 @@ from ipcontrol.cli.run import RunTrial, _cmd_run
 from ipcontrol.cli.run import check_world as check_world
 from ipcontrol.cli.run import format_summary as format_summary
 from ipcontrol.cli.run import resolve_config as resolve_config
+from ipcontrol.cli.sweep import _positive_int as _workers
 
 
 # ---------------------------------------------------------------------- parser
@@ -319,6 +320,12 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument(
         "--quick", action="store_true", help="a short version (seconds, not minutes) for smoke tests"
     )
+    reproduce.add_argument(
+        "--workers",
+        metavar="N",
+        type=_workers,
+        help="run an experiment's trials on N local worker processes (default: 1; the bongo items 2)",
+    )
     reproduce.set_defaults(handler=_cmd_reproduce)
 
     options = sub.add_parser(
@@ -361,7 +368,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         return 0
     exp = get_experiment(args.name)
     out = Path(args.out) if args.out else Path("runs") / "reproduce" / exp.name
-    _, table = run_experiment(exp.name, out, quick=args.quick)
+    _, table = run_experiment(exp.name, out, quick=args.quick, workers=args.workers)
     print(table)
     print(f"wrote {out / 'results.json'}")
     return 0

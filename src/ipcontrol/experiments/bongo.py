@@ -58,7 +58,6 @@ import json
 import sys
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -66,6 +65,7 @@ import numpy as np
 
 from ipcontrol.errors import InvalidChoice
 from ipcontrol.experiments.io import save_figure
+from ipcontrol.experiments.sweep_backends import ExecutionSettings, map_items
 from ipcontrol.sim.config import Push, TrialConfig
 
 ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e", "f", "g", "r", "w")
@@ -453,20 +453,23 @@ def _run(job: tuple[str, TrialConfig]) -> dict[str, Any]:
 def run_item(
     item: str,
     plant: str = "ideal",
-    jobs: int = 2,
+    jobs: int | None = None,
     design: str | None = None,
     seed_set: str = "trials",
     scopes: Sequence[str] = ("models", "controller"),
 ) -> dict[str, Any]:
     """Run one item; returns its JSON-ready result (item ``c`` with ``design``: that
-    design on ``seed_set``, :func:`design_configs`)."""
+    design on ``seed_set``, :func:`design_configs`).  The trials run on ``jobs`` local
+    workers, or (None) on the settings of the enclosing
+    :func:`ipcontrol.experiments.sweep_backends.execution` block (``ipcontrol reproduce
+    --workers``), else on 2 (:func:`~ipcontrol.experiments.sweep_backends.map_items`)."""
     if item == "e":
         return {f"{sub}": run_item(sub, "contact", jobs) for sub in ("a", "b", "c", "d")}
     if design is not None and item != "c":
         raise InvalidChoice("item with --design", item, ("c",))
     runs = design_configs(design, seed_set, plant, scopes) if design is not None else item_configs(item, plant)
-    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
-        results = list(pool.map(_run, runs))
+    settings = None if jobs is None else ExecutionSettings(workers=max(1, jobs))
+    results = map_items(_run, runs, settings, desc=f"bongo {item}", default_workers=2)
     out: dict[str, Any] = {"item": item, "plant": plant, "runs": results}
     if design is not None:
         out.update(design=design, options=DESIGNS[design], seed_set=seed_set)
@@ -564,7 +567,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m ipcontrol.experiments.bongo", description=__doc__.split("\n")[0])
     parser.add_argument("item", choices=ITEMS)
     parser.add_argument("--plant", default="ideal", choices=("ideal", "contact"))
-    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--jobs", type=int, default=None, help="parallel workers (default: 2)")
     parser.add_argument(
         "--design",
         choices=tuple(DESIGNS),

@@ -141,16 +141,24 @@ def ks_sweep(
     seeds: tuple[int, ...] = (0, 1),
     **kwargs: Any,
 ) -> tuple[list[KsTrial], list[KsTrace]]:
-    """Every (Ks, seed) trial; traces of the first seed only."""
+    """Every (Ks, seed) trial; traces of the first seed only.  The trials run on the
+    workers of :func:`ipcontrol.experiments.sweep_backends.map_items` (``reproduce
+    --workers``)."""
+    from ipcontrol.experiments.sweep_backends import map_items
+
+    jobs = [(ks, seed, kwargs) for ks in ks_values for seed in seeds]
     trials: list[KsTrial] = []
     traces: list[KsTrace] = []
-    for ks in ks_values:
-        for seed in seeds:
-            trial, trace = run_ks_trial(ks, seed=seed, **kwargs)
-            trials.append(trial)
-            if seed == seeds[0]:
-                traces.append(trace)
+    for (_, seed, _), (trial, trace) in zip(jobs, map_items(_ks_job, jobs, desc="Ks sweep"), strict=True):
+        trials.append(trial)
+        if seed == seeds[0]:
+            traces.append(trace)
     return trials, traces
+
+
+def _ks_job(job: tuple[float, int, dict[str, Any]]) -> tuple[KsTrial, KsTrace]:
+    ks, seed, kwargs = job
+    return run_ks_trial(ks, seed=seed, **kwargs)
 
 
 def plot_ks_task_sweep(traces: list[KsTrace], path: str | Path) -> Path:

@@ -73,11 +73,23 @@ def get_experiment(name: str) -> Experiment:
     return table[name]
 
 
-def run_experiment(name: str, out_dir: Path, quick: bool = False) -> tuple[dict[str, Any], str]:
-    """Run ``name``, writing ``results.json`` into ``out_dir``; returns (results, table)."""
+def run_experiment(
+    name: str, out_dir: Path, quick: bool = False, workers: int | None = None
+) -> tuple[dict[str, Any], str]:
+    """Run ``name``, writing ``results.json`` into ``out_dir``; returns (results, table).
+
+    ``workers``: the experiments that run many trials run them on this many local
+    worker processes (:func:`ipcontrol.experiments.sweep_backends.map_items`); None
+    keeps each experiment's own default (one, or two for the ``bongo-*`` items)."""
+    from ipcontrol.experiments.sweep_backends import ExecutionSettings, execution
+
     exp = get_experiment(name)
     out_dir.mkdir(parents=True, exist_ok=True)
-    results, table = exp.run(out_dir, quick)
+    if workers is None:
+        results, table = exp.run(out_dir, quick)
+    else:
+        with execution(ExecutionSettings(workers=workers)):
+            results, table = exp.run(out_dir, quick)
     payload = {"experiment": name, "thesis": exp.thesis, "quick": quick, **results}
     tmp = out_dir / "results.json.tmp"
     tmp.write_text(json.dumps(payload, indent=2, default=_jsonable) + "\n")
@@ -94,34 +106,36 @@ def _jsonable(value: Any) -> Any:
 
 
 # ---------------------------------------------------------------------- foundation
-@experiment("umbilical", "§6.1.3", "CoP displacement produced by a lateral umbilical force (stand, PD)")
-def _umbilical(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
+def _umbilical_row(job: tuple[float, str, bool]) -> dict[str, Any]:
+    """One trial of ``umbilical`` (a worker's job: the row, not the trace)."""
     from ipcontrol.experiments.trial import run_trial
     from ipcontrol.sim import TrialConfig
 
+    force, plant, quick = job
+    res = run_trial(TrialConfig(task="stand", plant=plant, duration_s=2.0 if not quick else 0.3, umbilical_n=force))
+    t = res.trace
+    fl, fr = t["force.left.z"], t["force.right.z"]
+    cop = (t["cop.left.x"] * fl + t["cop.right.x"] * fr) / (fl + fr)
+    k = slice(max(0, len(t) - 200), len(t))
+    com_h = float(t["com.z"][0])
+    return {
+        "umbilical_n": force,
+        "plant": plant,
+        "balanced": res.summary["balanced"],
+        "failure": res.summary["failure"],
+        "failure_time_s": res.summary["failure_time_s"],
+        "cop_minus_com_x_m": float(np.mean(cop[k] - t["com.x"][k])),
+        "static_estimate_m": force * com_h / (92.0 * 9.81),
+    }
+
+
+@experiment("umbilical", "§6.1.3", "CoP displacement produced by a lateral umbilical force (stand, PD)")
+def _umbilical(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
+    from ipcontrol.experiments.sweep_backends import map_items
+
     forces = (10.0, 25.0, 40.0) if not quick else (25.0,)
-    rows = []
-    for force in forces:
-        for plant in ("ideal", "contact"):
-            res = run_trial(
-                TrialConfig(task="stand", plant=plant, duration_s=2.0 if not quick else 0.3, umbilical_n=force)
-            )
-            t = res.trace
-            fl, fr = t["force.left.z"], t["force.right.z"]
-            cop = (t["cop.left.x"] * fl + t["cop.right.x"] * fr) / (fl + fr)
-            k = slice(max(0, len(t) - 200), len(t))
-            com_h = float(t["com.z"][0])
-            rows.append(
-                {
-                    "umbilical_n": force,
-                    "plant": plant,
-                    "balanced": res.summary["balanced"],
-                    "failure": res.summary["failure"],
-                    "failure_time_s": res.summary["failure_time_s"],
-                    "cop_minus_com_x_m": float(np.mean(cop[k] - t["com.x"][k])),
-                    "static_estimate_m": force * com_h / (92.0 * 9.81),
-                }
-            )
+    jobs = [(force, plant, quick) for force in forces for plant in ("ideal", "contact")]
+    rows = map_items(_umbilical_row, jobs, desc="umbilical")
     lines = ["umbilical [N]  plant    balanced  CoP-CoM [cm]  F·h/W [cm]  failure"]
     for r in rows:
         lines.append(
@@ -131,36 +145,41 @@ def _umbilical(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
     return {"rows": rows}, "\n".join(lines)
 
 
+_PD_KEYS = ("balanced", "failure", "failure_time_s", "max_abs_board_angle_rad")
+
+
+def _pd_balance_summary(config: Any) -> dict[str, Any]:
+    """One trial of ``pd-balance`` (a worker's job): its summary's keys of the table."""
+    from ipcontrol.experiments.trial import run_trial
+
+    s = run_trial(config).summary
+    return {k: s[k] for k in _PD_KEYS}
+
+
 @experiment("pd-balance", "§1.1, §6.1.1", "the stiff joint PD: stand through a 30 N push; bongo falls")
 def _pd_balance(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
-    from ipcontrol.experiments.trial import run_trial
+    from ipcontrol.experiments.sweep_backends import map_items
     from ipcontrol.sim import Push, TrialConfig
 
     duration = 10.0 if not quick else 0.5
     seeds = range(5) if not quick else range(1)
-    rows = []
+    jobs: list[tuple[str, str, int, TrialConfig]] = []
     for plant in ("ideal", "contact"):
         for seed in seeds:
-            stand = run_trial(
-                TrialConfig(
-                    task="stand",
-                    plant=plant,
-                    seed=seed,
-                    duration_s=duration,
-                    pushes=(Push("pelvis", 30.0, 0.2 if quick else 2.0, 0.2),),
-                )
+            stand = TrialConfig(
+                task="stand",
+                plant=plant,
+                seed=seed,
+                duration_s=duration,
+                pushes=(Push("pelvis", 30.0, 0.2 if quick else 2.0, 0.2),),
             )
-            bongo = run_trial(TrialConfig(task="bongo", plant=plant, seed=seed, duration_s=duration))
-            for name, res in (("stand+30N", stand), ("bongo", bongo)):
-                s = res.summary
-                rows.append(
-                    {
-                        "trial": name,
-                        "plant": plant,
-                        "seed": seed,
-                        **{k: s[k] for k in ("balanced", "failure", "failure_time_s", "max_abs_board_angle_rad")},
-                    }
-                )
+            bongo = TrialConfig(task="bongo", plant=plant, seed=seed, duration_s=duration)
+            jobs += [("stand+30N", plant, seed, stand), ("bongo", plant, seed, bongo)]
+    summaries = map_items(_pd_balance_summary, [cfg for *_, cfg in jobs], desc="pd-balance")
+    rows = [
+        {"trial": name, "plant": plant, "seed": seed, **summary}
+        for (name, plant, seed, _), summary in zip(jobs, summaries, strict=True)
+    ]
     lines = ["trial      plant    seed  balanced  failure               at [s]"]
     for r in rows:
         at = f"{r['failure_time_s']:.3f}" if r["failure_time_s"] is not None else "-"

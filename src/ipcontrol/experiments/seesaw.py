@@ -226,12 +226,19 @@ def run_scenario(
 def ablation_table(plant: str = "ideal", seed: int = 0, duration_s: float | None = None) -> list[ScenarioOutcome]:
     """S4: every adaptation of :data:`ABLATED` removed in turn (plus none removed),
     each unperturbed and perturbed."""
-    rows = []
+    from ipcontrol.experiments.sweep_backends import map_items
+
+    jobs = []
     for removed in ((), *((a,) for a in ABLATED)):
         for perturbed in (False, True):
             cfg = scenario_config("S4", plant, seed=seed, duration_s=duration_s, disable=removed, perturbed=perturbed)
-            rows.append(run_scenario(cfg, "S4", removed, perturbed)[0])
-    return rows
+            jobs.append((cfg, removed, perturbed))
+    return map_items(_ablation_outcome, jobs, desc="S4 ablation")
+
+
+def _ablation_outcome(job: tuple[TrialConfig, tuple[str, ...], bool]) -> ScenarioOutcome:
+    cfg, removed, perturbed = job
+    return run_scenario(cfg, "S4", removed, perturbed)[0]
 
 
 def dominance(trace: Any) -> dict[str, dict[str, float]]:

@@ -204,9 +204,18 @@ def step_response(
     )
 
 
+def _step_job(job: tuple[float, float, dict[str, Any]]) -> StepResponse:
+    kp, ks, kwargs = job
+    return step_response(Kp=kp, Ks=ks, **kwargs)
+
+
 def step_grid(Kp_values: list[float], Ks_values: list[float], **kwargs: Any) -> list[StepResponse]:
-    """:func:`step_response` for every (Kp, Ks) pair."""
-    return [step_response(Kp=kp, Ks=ks, **kwargs) for kp in Kp_values for ks in Ks_values]
+    """:func:`step_response` for every (Kp, Ks) pair, on the workers of
+    :func:`ipcontrol.experiments.sweep_backends.map_items` (``reproduce --workers``)."""
+    from ipcontrol.experiments.sweep_backends import map_items
+
+    jobs = [(kp, ks, kwargs) for kp in Kp_values for ks in Ks_values]
+    return map_items(_step_job, jobs, desc="step responses")
 
 
 # ---------------------------------------------------------------------- closed-loop linear model

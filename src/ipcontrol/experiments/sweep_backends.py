@@ -101,10 +101,10 @@ class ExecutionSettings:
 _SETTINGS: ContextVar[ExecutionSettings | None] = ContextVar("ipcontrol_execution", default=None)
 
 
-def execution_settings() -> ExecutionSettings:
-    """The settings :func:`map_items` uses when none are given (see :func:`execution`;
-    one local worker outside it)."""
-    return _SETTINGS.get() or ExecutionSettings()
+def execution_settings(default_workers: int = 1) -> ExecutionSettings:
+    """The settings :func:`map_items` uses when none are given: those of the enclosing
+    :func:`execution` block, else ``default_workers`` local workers."""
+    return _SETTINGS.get() or ExecutionSettings(workers=default_workers)
 
 
 @contextlib.contextmanager
@@ -338,9 +338,12 @@ def map_items(
     items: Sequence[Any],
     settings: ExecutionSettings | None = None,
     desc: str = "trials",
+    default_workers: int = 1,
 ) -> list[Any]:
     """``[fn(item) for item in items]`` on the backend of ``settings`` (default: the
-    context's, :func:`execution`), in the input's order, with a progress bar.
+    enclosing :func:`execution` block's, else ``default_workers`` local workers), in the
+    input's order, with a progress bar (when stderr is a terminal, unless the settings
+    say otherwise).
 
     With one local worker the items run in this process, one after the other.
 
@@ -348,7 +351,7 @@ def map_items(
         LostItems: a worker died; the message names the items lost.
         Exception: what ``fn`` raised (the first one).
     """
-    s = settings if settings is not None else execution_settings()
+    s = settings if settings is not None else execution_settings(default_workers)
     results: list[Any] = [None] * len(items)
     with progress_bar(len(items), desc=desc, enabled=s.progress) as bar:
         if s.backend == "local" and s.workers == 1:
