@@ -175,3 +175,12 @@ def test_pool_keeps_order_and_reports_lost_items() -> None:
     cont = signal.SIGCONT  # raising it is harmless; SIGKILL kills the worker running it
     with pytest.raises(LostItems, match=r"1 of 4 items lost .*item 2 \(worker \d+ died: SIGKILL\)"):
         map_items(signal.raise_signal, [cont, cont, signal.SIGKILL, cont], settings)
+
+
+def test_reproduce_results_do_not_depend_on_workers(tmp_path: Path) -> None:
+    from ipcontrol.experiments.reproduce import run_experiment
+
+    one, _ = run_experiment("umbilical", tmp_path / "one", quick=True)
+    two, _ = run_experiment("umbilical", tmp_path / "two", quick=True, workers=2)
+    assert one == two
+    assert [(r["umbilical_n"], r["plant"]) for r in two["rows"]] == [(25.0, "ideal"), (25.0, "contact")]

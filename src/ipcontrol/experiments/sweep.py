@@ -344,7 +344,8 @@ def run_sweep(
         with progress_bar(len(runs), initial=len(done), desc="sweep", enabled=s.progress) as bar:
 
             def started(index: int, worker: str) -> None:
-                log.write(f"start {todo[index].run_id} worker {worker}")
+                what = "queued" if s.backend == "ray" else "start"  # Ray schedules the tasks itself
+                log.write(f"{what} {todo[index].run_id} worker {worker}")
 
             if s.backend == "ray":
                 fn: Any = _execute_detached
@@ -352,7 +353,7 @@ def run_sweep(
             else:
                 fn = functools.partial(execute_run, runs_dir=str(runs_dir), options=opts)
                 items = list(todo)
-            for outcome in outcomes(fn, items, s, on_start=started):
+            for outcome in outcomes(fn, items, s, on_start=started) if todo else ():
                 run = todo[outcome.index]
                 if outcome.status == "error":  # not the trial's (execute_run records those): a bug
                     raise outcome.value
