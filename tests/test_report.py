@@ -276,7 +276,7 @@ def test_reproduce_all(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: 
     monkeypatch.setattr(reproduce, "_REGISTRY", registry)
     monkeypatch.setattr(reproduce, "EXPERIMENT_MODULES", ())
     out = tmp_path / "all"
-    assert cli.main(["reproduce", "--all", "--quick", "--out", str(out)]) == 0
+    assert cli.main(["reproduce", "--all", "--quick", "--workers", "1", "--out", str(out)]) == 0
     captured = capsys.readouterr()
     assert ran == [("alpha", True), ("beta", True)]
     assert "table of alpha" in captured.out and "[2/2] beta" in captured.err
