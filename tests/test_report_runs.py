@@ -213,6 +213,9 @@ def test_compare_overlays_the_runs(runs: tuple[Path, Path], tmp_path: Path, caps
     assert [s.label for s in lateral.series] == ["push20: CoM x", "push60: CoM x"]
     assert lateral.series[0].color != lateral.series[1].color
     np.testing.assert_array_equal(lateral.series[1].y, trial_figures(b.trace, b.summary)[0].panels[0].series[0].y)
+    failed = ComparedRun("fell", a.trace, {**a.summary, "failure": "foot_rolled", "failure_time_s": 0.25})
+    marked = compare_figures([compared[0], failed])[0]
+    assert marked.markers == ((0.25, "fell foot_rolled"),) and marked.marker_colours == (lateral.series[1].color,)
     rows = summary_table(compared)
     assert rows[0] == ["", "push20", "push60"] and ["task", "stand", "stand"] in rows
 

@@ -56,7 +56,8 @@ def compare_figures(runs: Sequence[ComparedRun]) -> list[FigureSpec]:
     """The overlay figures of ``runs`` (at least one), in the order of :func:`trial_figures`.
 
     A panel holds, for each run that has it, that run's series labelled
-    ``<run>: <series>`` in the run's colour; each run's failure is a vertical line.
+    ``<run>: <series>`` in the run's colour; each run's failure is a dashed vertical
+    line in its colour.
     """
     per_run = [{f.name: f for f in trial_figures(r.trace, r.summary)} for r in runs]
     names: list[str] = []
@@ -83,12 +84,17 @@ def compare_figures(runs: Sequence[ComparedRun]) -> list[FigureSpec]:
                     style = LINESTYLES[(k + i // len(RUN_COLOURS)) % len(LINESTYLES)]
                     series.append(Series(f"{run.label}: {s.label}", s.x, s.y, colour, style))
             panels.append(Panel(ylabel, tuple(series), hlines, legend=True))
+        failed = [
+            (i, r)
+            for i, r in enumerate(runs)
+            if isinstance(r.summary.get("failure_time_s"), int | float) and math.isfinite(r.summary["failure_time_s"])
+        ]
         markers = tuple(
             (float(r.summary["failure_time_s"]), f"{r.label} {r.summary.get('failure') or 'failure'}")
-            for r in runs
-            if isinstance(r.summary.get("failure_time_s"), int | float) and math.isfinite(r.summary["failure_time_s"])
+            for _, r in failed
         )
-        out.append(FigureSpec(name, title, tuple(panels), markers))
+        colours = tuple(RUN_COLOURS[i % len(RUN_COLOURS)] for i, _ in failed)
+        out.append(FigureSpec(name, title, tuple(panels), markers, marker_colours=colours))
     return out
 
 

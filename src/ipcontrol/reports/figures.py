@@ -64,6 +64,7 @@ class FigureSpec:
     panels: tuple[Panel, ...]
     markers: tuple[tuple[float, str], ...] = field(default=())  # (time [s], label) vertical lines
     events: tuple[Event, ...] = field(default=())  # shaded spans
+    marker_colours: tuple[str, ...] = field(default=())  # per marker; () or too few: red
 
 
 def events_of(config: TrialConfig | None) -> tuple[Event, ...]:

@@ -47,8 +47,9 @@ def render_figure(spec: FigureSpec, path: str | os.PathLike[str], dpi: int = 100
                 linewidth=0,
                 label=e.label if named else None,
             )
-        for t, label in spec.markers:
-            ax.axvline(t, color="tab:red", linewidth=1.0, linestyle="--", label=f"failure: {label}" if named else None)
+        for m, (t, label) in enumerate(spec.markers):
+            colour = spec.marker_colours[m] if m < len(spec.marker_colours) else "tab:red"
+            ax.axvline(t, color=colour, linewidth=1.0, linestyle="--", label=f"failure: {label}" if named else None)
         ax.set_ylabel(panel.ylabel)
         ax.ticklabel_format(axis="y", useOffset=False)
         ax.grid(True, linewidth=0.4, alpha=0.6)
