@@ -245,6 +245,16 @@ def test_report_figures_from_runs(tmp_path: Path) -> None:
     assert 'href="../runs/base-step-response/">base-step-response/</a> (quick)' in text
 
 
+def test_report_finds_the_repository(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from ipcontrol.reports.report import find_root
+
+    assert find_root(ROOT / "docs" / "figures") == ROOT  # from a folder inside it
+    assert find_root(tmp_path) == ROOT  # elsewhere: this package's checkout
+    monkeypatch.chdir(ROOT / "docs")
+    assert cli.main(["report", "--out", str(tmp_path / "r")]) == 0
+    assert (tmp_path / "r" / "report.html").is_file()
+
+
 def test_report_bad_inputs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "x").write_text("keep")
