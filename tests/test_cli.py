@@ -200,7 +200,7 @@ def test_run_nope_message_exactly(capsys: pytest.CaptureFixture[str]) -> None:
         ('task = "bongo"\ncolour = 1\n', ["'colour'", "valid choices"]),
         ('task = "bongo"\nduration_s = 0.0\n', ["duration_s", "(0, 3600]"]),
         ('task = "bongo"\n[[pushes]]\ntarget = "nose"\nforce_n = 1.0\nstart_s = 0.0\nduration_s = 0.1\n', ["'nose'"]),
-        ('task = "bongo"\n[physics]\nintegrator = "leapfrog"\n', ["physics options rejected by MuJoCo", "leapfrog"]),
+        ('task = "bongo"\n[physics]\nintegrator = "leapfrog"\n', ["physics.integrator", "leapfrog", "implicitfast"]),
     ],
 )
 def test_bad_config_file(
@@ -247,7 +247,8 @@ def test_run_writes_the_folder_and_prints_a_summary(capsys: pytest.CaptureFixtur
     assert plots == ["board.png", "cop.png", "positions.png", "torques.png"]
     captured = capsys.readouterr()
     assert captured.err == ""
-    assert "bongo · pd · ideal · seed 5 — balanced" in captured.out
+    assert captured.out.startswith("note: the stiff joint PD servo cannot balance the bongo-board by design")
+    assert "bongo · pd · ideal · seed 5 — balanced for 0.3 s" in captured.out
     assert "realtime factor 2.50" in captured.out
     assert f"wrote {out}" in captured.out and "config.toml" in captured.out
 

@@ -180,9 +180,9 @@ _THRESHOLDS = [
     FailureThresholds(roller_min_normal_force_n=1e6),
     FailureThresholds(min_normal_force_n=1e6),
     FailureThresholds(cop_margin_m=0.5),
-    FailureThresholds(friction_coefficient=-1.0),
-    FailureThresholds(foot_lift_m=-1.0),
-    FailureThresholds(foot_slip_m=-1.0),
+    FailureThresholds(friction_coefficient=0.0),
+    FailureThresholds(foot_lift_m=0.0),
+    FailureThresholds(foot_slip_m=0.0),
 ]
 
 

@@ -259,6 +259,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also render video.mp4 offscreen (640x360, 30 fps, camera 'front'; needs EGL or OSMesa)",
     )
+    run.add_argument(
+        "--trace-rate",
+        metavar="HZ",
+        type=_number("a rate in hertz"),
+        help="record the trace at HZ rows per simulated second (every control_rate/HZ-th tick, and the "
+        f"last one); HZ must divide the control rate (default: every tick, {d.control_rate_hz:g} Hz)",
+    )
     run.add_argument("--no-plots", action="store_true", help="do not write plots/*.png")
     run.add_argument(
         "--quiet",
@@ -305,8 +312,9 @@ def build_parser() -> argparse.ArgumentParser:
         "reproduce",
         help="regenerate a thesis result (long experiments; see docs/reproduction.md)",
         description=_text(
-            "Run a named reproduction experiment: its trials, results.json and figures go into the "
-            "output folder, and a table is printed. docs/reproduction.md cites these commands.",
+            "Run a named reproduction experiment: it runs its trials, writes results.json (every number "
+            "it reports) into the output folder and prints a table. docs/reproduction.md cites these commands.",
+            "Output folder: created if missing; a non-empty one is refused unless --overwrite.",
         ),
         formatter_class=fmt,
         allow_abbrev=False,
@@ -317,7 +325,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", metavar="DIR", help="output folder (default: runs/reproduce/<NAME> in the current directory)"
     )
     reproduce.add_argument(
-        "--quick", action="store_true", help="a short version (seconds, not minutes) for smoke tests"
+        "--quick",
+        action="store_true",
+        help="a short version (seconds, not minutes) for smoke tests: fewer and shorter trials, the same "
+        "results.json keys (its numbers are not the documented ones)",
+    )
+    reproduce.add_argument(
+        "--overwrite", action="store_true", help="allow a non-empty output folder (its results.json is replaced)"
     )
     reproduce.set_defaults(handler=_cmd_reproduce)
 
@@ -350,14 +364,28 @@ def _cmd_options(args: argparse.Namespace) -> int:
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
 
+    from ipcontrol.cli.run import check_out_arg
+    from ipcontrol.experiments.output import check_out_dir
     from ipcontrol.experiments.reproduce import experiments, get_experiment, run_experiment
 
-    if args.list or not args.name:
+    if args.list:
+        if args.name is not None:
+            raise UsageError(
+                f"ipcontrol reproduce: error: --list takes no NAME (got {args.name!r}); "
+                "run 'ipcontrol reproduce --list' or 'ipcontrol reproduce NAME'"
+            )
         for exp in experiments().values():
             print(f"{exp.name:<20} {exp.thesis:<14} {exp.description}")
         return 0
+    if args.name is None:
+        raise UsageError(
+            "ipcontrol reproduce: error: give an experiment NAME (see 'ipcontrol reproduce --list'): "
+            + ", ".join(experiments())
+        )
     exp = get_experiment(args.name)
-    out = Path(args.out) if args.out else Path("runs") / "reproduce" / exp.name
+    check_out_arg(args.out)
+    out = Path(args.out) if args.out is not None else Path("runs") / "reproduce" / exp.name
+    check_out_dir(out, getattr(args, "overwrite", False))
     _, table = run_experiment(exp.name, out, quick=args.quick)
     print(table)
     print(f"wrote {out / 'results.json'}")
@@ -379,7 +407,32 @@ def has_display(environ: Mapping[str, str] | None = None) -> bool:
     return bool(env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"))
 
 
+def check_display() -> None:
+    """Open (and close) a GLFW connection to the display the viewer would use.
+
+    MuJoCo's viewer reports a display it cannot open by writing ``MUJOCO_LOG.TXT`` into
+    the working folder and exiting; this check fails first, as a :class:`UsageError`.
+    """
+    import warnings
+
+    try:
+        import glfw
+    except Exception as err:  # no GLFW library: the viewer cannot start either
+        raise UsageError(f"ipcontrol view: error: cannot open a window: {_one_line(err)}") from None
+    with warnings.catch_warnings():  # GLFW reports its failures as warnings
+        warnings.simplefilter("ignore")
+        ok = glfw.init()
+    if not ok:
+        where = os.environ.get("WAYLAND_DISPLAY") or os.environ.get("DISPLAY") or ""
+        raise UsageError(
+            f"ipcontrol view: error: cannot open the display {where!r} (GLFW could not connect to it); run it "
+            "in a graphical session, or use 'ipcontrol run --video' for an offscreen rendering"
+        )
+    glfw.terminate()
+
+
 def _launch_viewer(model: Any, data: Any) -> None:
+    check_display()
     import mujoco.viewer
 
     mujoco.viewer.launch(model, data)
@@ -402,6 +455,8 @@ def _cmd_view(args: argparse.Namespace, launch: Callable[[Any, Any], None] | Non
     world = World.load(args.task, args.plant)
     try:
         (launch or _launch_viewer)(world.model, world.new_data())
+    except UsageError:
+        raise
     except Exception as err:  # GLFW / display failures surface as assorted exceptions
         raise UsageError(f"ipcontrol view: error: cannot open the viewer: {_one_line(err)}") from None
     return EXIT_OK
@@ -412,6 +467,60 @@ def _command_of(argv: Sequence[str]) -> str | None:
     return next((a for a in argv if not a.startswith("-")), None)
 
 
+RENDERING_COMMANDS: frozenset[str] = frozenset({"view", "render"})
+"""Commands that need OpenGL (``run`` needs it only with ``--video``)."""
+
+_TOP_LEVEL_OPTIONS: tuple[str, ...] = ("-h", "--help", "--version")
+
+
+def _check_leading_options(argv: Sequence[str]) -> None:
+    """Options before the command must be ``ipcontrol``'s own (``--versio`` is a typo,
+    not a missing command)."""
+    import difflib
+
+    for token in argv:
+        if not token.startswith("-"):
+            return
+        if token not in _TOP_LEVEL_OPTIONS:
+            close = difflib.get_close_matches(token, _TOP_LEVEL_OPTIONS, n=1)
+            hint = f" (did you mean {close[0]}?)" if close else ""
+            raise UsageError(
+                f"ipcontrol: error: unrecognized option {token!r}{hint}; before COMMAND only "
+                f"{', '.join(_TOP_LEVEL_OPTIONS)} (see 'ipcontrol --help')"
+            )
+
+
+def renders(argv: Sequence[str]) -> bool:
+    """Whether the command line asks for OpenGL rendering (:data:`RENDERING_COMMANDS`,
+    ``run --video``)."""
+    command = _command_of(argv)
+    return command in RENDERING_COMMANDS or (command == "run" and "--video" in argv)
+
+
+def _choose_gl_backend(argv: Sequence[str]) -> None:
+    """Settle ``MUJOCO_GL`` before MuJoCo is imported.
+
+    A command that renders needs a usable backend: a ``MUJOCO_GL`` MuJoCo cannot load
+    is a :class:`UsageError`.  Any other command never renders, so such a value is
+    replaced by ``disabled`` in this process and the command runs.  Unset, it is chosen
+    for offscreen rendering (:func:`~ipcontrol.reports.gl.configure_gl_backend`), except
+    for ``view``, whose window uses GLFW.
+    """
+    from ipcontrol.reports.gl import configure_gl_backend, gl_backend_problem
+
+    command = _command_of(argv)
+    problem = None if "mujoco" in sys.modules else gl_backend_problem()
+    if problem is not None:
+        if renders(argv):
+            raise UsageError(
+                f"ipcontrol {command}: error: cannot render: {problem}; unset MUJOCO_GL or set it to a "
+                "backend this machine has (egl, osmesa, glfw)"
+            )
+        os.environ["MUJOCO_GL"] = "disabled"
+    elif command != "view":
+        configure_gl_backend()
+
+
 def main(argv: Sequence[str] | None = None, *, run_trial: RunTrial | None = None) -> int:
     """Run the command line; returns the exit status.
 
@@ -420,10 +529,12 @@ def main(argv: Sequence[str] | None = None, *, run_trial: RunTrial | None = None
         run_trial: replaces :func:`ipcontrol.run_trial` (tests).
     """
     args_list = list(sys.argv[1:] if argv is None else argv)
-    if _command_of(args_list) != "view":  # the viewer uses GLFW; everything else renders offscreen
-        from ipcontrol.reports.gl import configure_gl_backend
-
-        configure_gl_backend()
+    try:
+        _check_leading_options(args_list)
+        _choose_gl_backend(args_list)
+    except UsageError as err:
+        _error(str(err))
+        return EXIT_USAGE
     from ipcontrol.errors import IPControlError
 
     args: argparse.Namespace | None = None

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 from collections.abc import Callable
 from typing import TYPE_CHECKING, NoReturn
 
@@ -16,13 +17,25 @@ EXIT_INTERNAL = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
+GAIN_SCALE_RANGE: tuple[float, float] = (0.01, 100.0)
+"""The factors ``--gain-scale`` accepts (Fig. 6.5 spans a few times either way)."""
+
 
 class UsageError(Exception):
     """Bad command line input: reported as one line on stderr, exit status 2."""
 
 
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
+"""What argparse takes for a negative number (a value), not an option: ``-1e3``, ``-inf``."""
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse that reports an error as one line (raised, not printed + exit)."""
+    """argparse that reports an error as one line (raised, not printed + exit) and
+    reads ``-1e3`` and ``-inf`` as numbers, not as options."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self._negative_number_matcher = _NEGATIVE_NUMBER
 
     def error(self, message: str) -> NoReturn:
         raise UsageError(f"{self.prog}: error: {message} (see '{self.prog} --help')")
@@ -125,8 +138,13 @@ def _gain_scale(text: str) -> dict[str, float]:
             v = float(value)
         except ValueError:
             raise argparse.ArgumentTypeError(f"gain scale {key} is not a number: {value!r}") from None
-        if not (math.isfinite(v) and v > 0):
-            raise argparse.ArgumentTypeError(f"gain scale {key} must be a positive number, got {value!r}")
+        lo, hi = GAIN_SCALE_RANGE
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise argparse.ArgumentTypeError(
+                f"gain scale {key} must be a positive number in [{lo:g}, {hi:g}], got {value!r}"
+            )
+        if key in out:
+            raise argparse.ArgumentTypeError(f"gain scale {key} given twice in {text!r}")
         out[key] = v
     return out
 

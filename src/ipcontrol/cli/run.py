@@ -107,7 +107,63 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
         signals = dict(config.signals)
         signals[name] = dataclasses.replace(signals.get(name, SignalNoise()), delay_ms=ms)
         config = _override(config, f"--delay {name}={ms:g}", signals=signals)
-    return config.validate(_controller_names())
+    config = config.validate(_controller_names())
+    from_file = f"{args.config}: " if args.config else ""
+    check_events(
+        config,
+        push_source="--push " if args.push else from_file + "push ",
+        hold_source="--hold " if getattr(args, "hold", None) else from_file + "hold ",
+    )
+    return config
+
+
+def check_events(config: TrialConfig, push_source: str = "push ", hold_source: str = "hold ") -> None:
+    """Every push and hold must start within the trial (one that starts at or after its
+    end would silently do nothing); ``*_source`` starts the message."""
+    from ipcontrol.errors import InvalidValue
+
+    end = config.duration_s
+    events = [(push_source, p.target, p.start_s) for p in config.pushes]
+    events += [(hold_source, h.target, h.start_s) for h in config.holds]
+    for source, target, start in events:
+        if start >= end:
+            raise InvalidValue(
+                f"{source}{target}: starts at {start:g} s, not before the trial ends at {end:g} s "
+                f"(START_S must be in [0, {end:g}); or give a longer --duration)"
+            )
+
+
+def trace_step(config: TrialConfig, rate_hz: float | None) -> int:
+    """Control ticks per recorded trace row for ``--trace-rate`` (1: every tick).
+
+    Raises:
+        InvalidValue: the rate is not positive and finite, exceeds the control rate, or
+            does not divide it.
+    """
+    import math
+
+    from ipcontrol.errors import InvalidValue
+
+    if rate_hz is None:
+        return 1
+    control = config.control_rate_hz
+    if not (math.isfinite(rate_hz) and 0 < rate_hz <= control):
+        raise InvalidValue(f"--trace-rate must be a rate in (0, {control:g}] Hz (the control rate), got {rate_hz!r}")
+    step = round(control / rate_hz)
+    if abs(control / step - rate_hz) > 1e-9 * control:
+        raise InvalidValue(
+            f"--trace-rate {rate_hz:g} Hz does not divide the control rate {control:g} Hz; "
+            f"e.g. {control / max(step, 1):g} or {control / (step + 1):g}"
+        )
+    return step
+
+
+def check_out_arg(out: str | None, option: str = "--out") -> None:
+    """An explicitly given output path must not be empty (it would mean the default)."""
+    from ipcontrol.errors import InvalidValue
+
+    if out is not None and not out.strip():
+        raise InvalidValue(f"{option} is empty; give a path, or leave {option} out for the default")
 
 
 def check_world(config: TrialConfig, video: bool) -> None:
@@ -141,18 +197,41 @@ def _fmt(value: Any, spec: str, unit: str = "") -> str:
     return f"{value:{spec}}{unit}"
 
 
-def format_summary(summary: dict[str, Any]) -> str:
-    """A compact, human-readable summary (three lines)."""
-    import math
+def _seconds(value: float) -> str:
+    """``3.0 s``, ``12.5 s``, ``0.05 s``: one decimal from a second up, three digits below."""
+    return f"{value:.1f} s" if abs(value) >= 1 else f"{value:.3g} s"
 
-    from ipcontrol.reports.figures import title_of
+
+def outcome_line(summary: dict[str, Any]) -> str:
+    """What was simulated and how it ended: ``balanced for 3.0 s`` (it had not fallen
+    when the trial ended), or ``failed: foot_slipped at 0.002 s of 2 s``."""
+    g = summary.get
+    raw = g("duration_s")
+    duration = float(raw) if isinstance(raw, int | float) and not isinstance(raw, bool) else None
+    failure = g("failure")
+    if g("balanced", failure is None) and not failure:
+        return f"balanced for {_seconds(duration)}" if duration is not None else "balanced"
+    t = g("failure_time_s")
+    text = f"failed: {failure or 'failure'}"
+    if isinstance(t, int | float) and not isinstance(t, bool):
+        text += f" at {float(t):.3f} s"
+    if duration is not None:
+        text += f" of {duration:g} s"
+    return text
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """A compact, human-readable summary (three lines): the trial and
+    :func:`outcome_line`, the largest excursions, the margins and timing."""
+    import math
 
     g = summary.get
     angle = g("max_abs_board_angle_rad")
     deg = f" ({math.degrees(angle):.2f}°)" if isinstance(angle, int | float) and math.isfinite(angle) else ""
-    head = title_of(summary)
-    if g("duration_s") is not None:
-        head += f" after {_fmt(g('duration_s'), '.3f', ' s')}"
+    parts = [str(summary[k]) for k in ("task", "controller", "plant") if g(k) is not None]
+    if g("seed") is not None:
+        parts.append(f"seed {g('seed')}")
+    head = f"{' · '.join(parts) or 'trial'} — {outcome_line(summary)}"
     motion = (
         f"  max |board angle| {_fmt(angle, '.4f', ' rad')}{deg}"
         f"   max |roller x| {_fmt(g('max_abs_roller_x_m'), '.4f', ' m')}"
@@ -170,16 +249,28 @@ def format_summary(summary: dict[str, Any]) -> str:
 def _cmd_run(args: argparse.Namespace, run_trial: RunTrial | None = None) -> int:
     from ipcontrol.experiments.output import check_out_dir, default_out_dir, save_trial
 
+    check_out_arg(args.out)
     config = resolve_config(args)
+    step = trace_step(config, getattr(args, "trace_rate", None))
     check_world(config, args.video)
-    out = Path(args.out) if args.out else default_out_dir(config)
+    out = Path(args.out) if args.out is not None else default_out_dir(config)
     check_out_dir(out, args.overwrite)
     if run_trial is None:
         from ipcontrol.experiments.trial import run_trial as default_run_trial
 
         run_trial = default_run_trial
+    from ipcontrol.tasks.known_limits import known_limit
+
+    limit = known_limit(config.controller, config.task)
+    if limit is not None and not args.quiet:
+        print(f"note: {limit}", flush=True)
     progress = not args.quiet and sys.stderr.isatty() and config.duration_s >= PROGRESS_MIN_DURATION_S
     result = run_trial(config, progress=progress)
+    if step > 1:
+        import dataclasses
+
+        summary = {**result.summary, "trace_rate_hz": config.control_rate_hz / step}
+        result = dataclasses.replace(result, trace=result.trace.decimated(step), summary=summary)
     try:
         files = save_trial(
             result, out, plots=not args.no_plots, video=args.video, overwrite=args.overwrite, progress=progress

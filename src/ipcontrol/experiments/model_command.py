@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import tempfile
+from pathlib import Path
 from typing import Any, TextIO
 
 DEFAULT_FEATURES: dict[str, str] = {
@@ -50,15 +53,109 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
         "action is its command, command.0), or none (the open plant; actions are torques) (default: pd)",
     )
     parser.add_argument(
-        "--interval", metavar="S", type=float, default=0.2, help="model time step [s] (default: 0.2, §6.2.1)"
+        "--interval",
+        metavar="S",
+        type=_seconds,
+        default=0.2,
+        help=f"model time step [s], in [{INTERVAL_RANGE_S[0]:g}, {INTERVAL_RANGE_S[1]:g}] (default: 0.2, §6.2.1)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+    parser.add_argument(
+        "--out",
+        metavar="FILE",
+        default=None,
+        help="also write the model to FILE: .npz (NumPy) or .mat (MATLAB), arrays A, B, x_hat_ref, "
+        "x_hat_next, interval_s, eigenvalues and the feature and action names and units",
+    )
+    parser.add_argument("--overwrite", action="store_true", help="allow --out to replace an existing file")
     parser.add_argument("--list", action="store_true", help="list the available features and actions and exit")
     parser.set_defaults(handler=run)
 
 
-def _split(text: str) -> list[str]:
-    return [t.strip() for t in text.split(",") if t.strip()]
+INTERVAL_RANGE_S: tuple[float, float] = (0.001, 2.0)
+"""Valid ``--interval`` [s]: at least two physics steps, at most a few model horizons
+(each rollout simulates one interval)."""
+EXPORT_FORMATS: tuple[str, ...] = (".npz", ".mat")
+"""File types ``--out`` writes."""
+ACTION_UNITS: dict[str, str] = {"pose": "rad", "torque": "N·m", "command": "1"}
+"""The unit of one reduced action, by action kind."""
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    lo, hi = INTERVAL_RANGE_S
+    if not lo <= value <= hi:  # also rejects nan
+        raise argparse.ArgumentTypeError(f"must be in [{lo:g}, {hi:g}] s, got {text!r}")
+    return value
+
+
+def _check_out(path: str | None, overwrite: bool) -> Path | None:
+    """The export file, checked before any model is built (nothing is written here)."""
+    from ipcontrol.errors import InvalidValue
+
+    if path is None:
+        return None
+    if not path.strip():
+        raise InvalidValue("--out is empty; give a FILE.npz or FILE.mat, or leave --out out")
+    if path.endswith(("/", os.sep)):
+        raise InvalidValue(f"--out {path!r} names a folder; give a FILE.npz or FILE.mat")
+    p = Path(path)
+    if p.suffix.lower() not in EXPORT_FORMATS:
+        raise InvalidValue(f"--out {path!r}: the file must end in {' or '.join(EXPORT_FORMATS)}")
+    if p.is_dir():
+        raise InvalidValue(f"--out {path!r} is a folder; give a file name")
+    if p.exists() and not overwrite:
+        raise InvalidValue(f"--out {path!r} exists; pass --overwrite to replace it")
+    parent = p.parent
+    if not parent.is_dir():
+        raise InvalidValue(f"--out {path!r}: the folder {str(parent)!r} does not exist")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".ipcontrol-write-check-", dir=parent))
+    except OSError as err:
+        raise InvalidValue(f"--out {path!r}: {str(parent)!r} is not writable ({err.strerror or err})") from None
+    return p
+
+
+def export_model(summary: dict[str, Any], path: str | os.PathLike[str]) -> Path:
+    """Write a reduced model's arrays to ``path`` (``.npz`` or ``.mat``), atomically.
+
+    Arrays: ``A``, ``B``, ``x_hat_ref``, ``x_hat_next``, ``interval_s``,
+    ``eigenvalues`` (complex), and the string arrays ``features``,
+    ``feature_units``, ``actions``, ``action_units``, ``task``, ``plant``, ``policy``.
+    """
+    import numpy as np
+
+    from ipcontrol._files import atomic_path
+
+    dest = Path(path)
+    arrays: dict[str, Any] = {
+        "A": np.asarray(summary["A"], dtype=float),
+        "B": np.asarray(summary["B"], dtype=float),
+        "x_hat_ref": np.asarray(summary["x_hat_ref"], dtype=float),
+        "x_hat_next": np.asarray(summary["x_hat_next"], dtype=float),
+        "interval_s": np.float64(summary["interval_s"]),
+        "eigenvalues": np.array([complex(re, im) for re, im in summary["eigenvalues"]], dtype=complex),
+        "features": np.array(summary["features"], dtype=str),
+        "feature_units": np.array(summary["feature_units"], dtype=str),
+        "actions": np.array(summary["actions"], dtype=str),
+        "action_units": np.array([summary["action_unit"]] * len(summary["actions"]), dtype=str),
+        "task": np.array(summary["task"]),
+        "plant": np.array(summary["plant"]),
+        "policy": np.array(summary["policy"]),
+    }
+    with atomic_path(dest) as tmp:
+        if dest.suffix.lower() == ".mat":
+            import scipy.io
+
+            with open(tmp, "wb") as f:
+                scipy.io.savemat(f, arrays)
+        else:
+            with open(tmp, "wb") as f:
+                np.savez(f, **arrays)
+    return dest
 
 
 def run(args: argparse.Namespace, out: TextIO | None = None) -> int:
@@ -76,21 +173,25 @@ def run(args: argparse.Namespace, out: TextIO | None = None) -> int:
         raise InvalidChoice("plant", args.plant, PLANTS)
     if args.policy not in POLICIES:
         raise InvalidChoice("policy", args.policy, POLICIES)
+    lo, hi = INTERVAL_RANGE_S
+    if not lo <= args.interval <= hi:
+        raise InvalidValue(f"--interval must be in [{lo:g}, {hi:g}] s, got {args.interval!r}")
+    from ipcontrol.models.features import split_names
+
+    feature_names = split_names(args.features, "feature") if args.features is not None else None
+    action_names = split_names(args.actions, "action") if args.actions is not None else None
+    out_file = _check_out(getattr(args, "out", None), getattr(args, "overwrite", False))
     world = World.load(args.task, args.plant)
     if args.list:
         _print_list(world, stream)
         return 0
-    import numpy as np
-
     from ipcontrol.models.actions import resolve_actions
     from ipcontrol.models.features import resolve_features
     from ipcontrol.models.reduce import reduce
     from ipcontrol.policies.pd import pd_closed_loop
     from ipcontrol.systems import PlantSystem
 
-    if not np.isfinite(args.interval) or args.interval <= 0:
-        raise InvalidValue(f"--interval must be a positive number of seconds, got {args.interval}")
-    features = resolve_features(world, _split(args.features or DEFAULT_FEATURES[args.task]))
+    features = resolve_features(world, feature_names or split_names(DEFAULT_FEATURES[args.task], "feature"))
     t0 = time.perf_counter()
     system: Any
     if args.policy == "pd":
@@ -100,17 +201,33 @@ def run(args: argparse.Namespace, out: TextIO | None = None) -> int:
     else:
         system = PlantSystem(world)
     default_actions = "command.0" if args.policy == "base" else DEFAULT_ACTIONS[args.task]
-    actions = resolve_actions(world, _split(args.actions or default_actions), system.input_kind, system.input_size)
+    actions = resolve_actions(
+        world, action_names or split_names(default_actions, "action"), system.input_kind, system.input_size
+    )
     model = reduce(system, features, actions, interval=args.interval)
     build_s = time.perf_counter() - t0
     summary = model.summary()
     summary.update(
-        {"task": args.task, "plant": args.plant, "policy": args.policy, "build_s": build_s, "reduce_s": model.build_s}
+        {
+            "task": args.task,
+            "plant": args.plant,
+            "policy": args.policy,
+            "build_s": build_s,
+            "reduce_s": model.build_s,
+            "action_unit": ACTION_UNITS.get(summary["action_kind"], "1"),
+        }
     )
+    if out_file is not None:
+        try:
+            export_model(summary, out_file)
+        except OSError as err:
+            raise InvalidValue(f"cannot write {str(out_file)!r}: {err.strerror or err}") from None
     if args.json:
         print(json.dumps(summary), file=stream)
     else:
         _print_tables(summary, stream)
+    if out_file is not None and not args.json:
+        print(f"wrote {out_file}", file=stream)
     return 0
 
 
@@ -159,16 +276,27 @@ def _fmt_matrix(rows: list[list[float]], names: list[str], cols: list[str], stre
         print(f"  {n:<{lead}}" + "".join(f"{v:>{width + 2}.4g}" for v in r), file=stream)
 
 
+def _labelled(names: list[str], units: list[str]) -> list[str]:
+    return [f"{n} [{u or '1'}]" for n, u in zip(names, units, strict=True)]
+
+
 def _print_tables(s: dict[str, Any], stream: TextIO) -> None:
-    feats, acts = s["features"], s["actions"]
+    units = list(s.get("feature_units") or [""] * len(s["features"]))
+    action_unit = s.get("action_unit", "1")
+    feats = _labelled(s["features"], units)
+    acts = _labelled(s["actions"], [action_unit] * len(s["actions"]))
     print(
         f"reduced model of {s['task']} ({s['plant']} plant, {s['system']}), interval {s['interval_s']} s, "
         f"built in {s['build_s']:.2f} s ({s['rollouts']} rollouts)",
         file=stream,
     )
-    print("A (x̂' − x̂_next = A (x̂ − x̂_ref) + B û):", file=stream)
+    print(
+        f"A (x̂' − x̂_next = A (x̂ − x̂_ref) + B û, one step of {s['interval_s']} s; entry (i, j) in "
+        "[unit of row i / unit of column j]):",
+        file=stream,
+    )
     _fmt_matrix(s["A"], feats, feats, stream)
-    print("B:", file=stream)
+    print(f"B ({s['action_kind']} actions; entry (i, j) in [unit of row i / {action_unit}]):", file=stream)
     _fmt_matrix(s["B"], feats, acts, stream)
     print("modes (discrete eigenvalues per interval; eigenvectors in feature order):", file=stream)
     header = f"  {'#':>2}  {'eigenvalue':>22}  {'|λ|':>6}  {'kind':<20}" + "".join(f"{f:>22}" for f in feats)

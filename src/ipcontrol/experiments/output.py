@@ -60,11 +60,16 @@ def default_out_dir(config: TrialConfig, root: str | os.PathLike[str] = "runs") 
 
 
 def check_out_dir(out_dir: str | os.PathLike[str], overwrite: bool = False) -> Path:
-    """Check that a trial can be written to ``out_dir``; touches nothing.
+    """Check that a trial can be written to ``out_dir``; leaves nothing behind.
+
+    Writability is tried, not inferred from permission bits (which say yes to root,
+    even in ``/proc``): a folder is created and removed in ``out_dir``, or in its
+    nearest existing parent.
 
     Raises:
         OutputExists: ``out_dir`` exists, is not empty and ``overwrite`` is false.
-        InvalidValue: ``out_dir`` is a file, or a parent of it is.
+        InvalidValue: ``out_dir`` is a file, or a parent of it is, or it cannot be
+            written.
     """
     p = Path(out_dir)
     if p.exists() and not p.is_dir():
@@ -73,12 +78,11 @@ def check_out_dir(out_dir: str | os.PathLike[str], overwrite: bool = False) -> P
         if parent.exists():
             if not parent.is_dir():
                 raise InvalidValue(f"output folder {str(p)!r}: {str(parent)!r} is not a folder")
-            if not os.access(parent, os.W_OK | os.X_OK) and not p.exists():
-                raise InvalidValue(f"output folder {str(p)!r}: {str(parent)!r} is not writable")
+            if not p.exists():
+                _check_writable(p, parent)
             break
     if p.is_dir():
-        if not os.access(p, os.W_OK | os.X_OK):
-            raise InvalidValue(f"output folder {str(p)!r} is not writable")
+        _check_writable(p, p)
         entries = sorted(e.name for e in p.iterdir())
         if entries and not overwrite:
             shown = ", ".join(entries[:5]) + (", ..." if len(entries) > 5 else "")
@@ -87,6 +91,14 @@ def check_out_dir(out_dir: str | os.PathLike[str], overwrite: bool = False) -> P
                 "pass --overwrite to replace its trial files, or choose another --out"
             )
     return p
+
+
+def _check_writable(out: Path, folder: Path) -> None:
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".ipcontrol-write-check-", dir=folder))
+    except OSError as err:
+        where = "" if folder == out else f": {str(folder)!r}"
+        raise InvalidValue(f"output folder {str(out)!r}{where} is not writable ({err.strerror or err})") from None
 
 
 @contextlib.contextmanager

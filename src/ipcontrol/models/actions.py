@@ -300,12 +300,24 @@ def builtin_action(world: World, name: str, kind: str, input_size: int | None = 
 
 
 def resolve_actions(
-    world: World, spec: Iterable[str | ActionBasis], kind: str, input_size: int | None = None
+    world: World, spec: str | Iterable[str | ActionBasis], kind: str, input_size: int | None = None
 ) -> ActionBasis:
     """An action basis from names and/or ActionBasis objects, all of ``kind``
-    (``input_size``: the system's input size, needed for ``command.<i>``)."""
+    (``input_size``: the system's input size, needed for ``command.<i>``); a string is
+    a comma-separated list of names.
+
+    Raises:
+        InvalidValue: an empty list or entry, or an action given twice.
+    """
+    from ipcontrol.models.features import split_names
+
+    items = split_names(spec, "action") if isinstance(spec, str) else list(spec)
+    named = [str(i) for i in items if not isinstance(i, ActionBasis)]
+    dup = sorted({n for n in named if named.count(n) > 1})
+    if dup:
+        raise InvalidValue(f"action(s) given twice: {', '.join(dup)}")
     parts: list[ActionBasis] = []
-    for item in spec:
+    for item in items:
         if isinstance(item, ActionBasis):
             if item.kind != kind:
                 raise InvalidValue(

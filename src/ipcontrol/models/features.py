@@ -422,9 +422,25 @@ def feature_choices(world: World) -> tuple[str, ...]:
     return (*feature_sets(world), *names, "joint.<actuated joint>", "joint.<actuated joint>_rate")
 
 
-def resolve_features(world: World, spec: Iterable[str | Feature]) -> tuple[Feature, ...]:
+def split_names(text: str, what: str) -> list[str]:
+    """The names of a comma-separated list (``"roller.x, roller.x_rate"``).
+
+    Raises:
+        InvalidValue: the list is empty or has an empty entry (``"a,,b"``).
+    """
+    names = [t.strip() for t in text.split(",")]
+    if not any(names):
+        raise InvalidValue(f"no {what} given (an empty list {text!r}); name at least one")
+    for i, name in enumerate(names, 1):
+        if not name:
+            raise InvalidValue(f"{what} {i} of {text!r} is empty (two commas, or a comma at an end)")
+    return names
+
+
+def resolve_features(world: World, spec: str | Iterable[str | Feature]) -> tuple[Feature, ...]:
     """Features from names, feature-set names (:func:`feature_sets` of ``world``) or
-    Feature objects.
+    Feature objects; a string is a comma-separated list of names
+    (:func:`split_names`).
 
     Raises:
         InvalidChoice: an unknown name, or a set not valid on ``world`` (the message
@@ -433,7 +449,7 @@ def resolve_features(world: World, spec: Iterable[str | Feature]) -> tuple[Featu
     """
     table = builtin_features(world)
     out: list[Feature] = []
-    for item in spec:
+    for item in split_names(spec, "feature") if isinstance(spec, str) else spec:
         if isinstance(item, Feature):
             out.append(item)
         elif item in _SETS and _SETS[item].valid_on(world, table):

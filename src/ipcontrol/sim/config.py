@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.options import OptionGroup, from_dict, option
 from ipcontrol.world.humanoid import ACTUATED_JOINTS
 from ipcontrol.world.model_errors import MASS_ERROR_SCOPES as MASS_ERROR_SCOPES
 from ipcontrol.world.worlds import PLANTS, TASKS, PhysicsOptions
@@ -156,7 +157,7 @@ def realistic_signals() -> dict[str, SignalNoise]:
 
 
 @dataclass(frozen=True)
-class FailureThresholds:
+class FailureThresholds(OptionGroup):
     """When a trial counts as failed.
 
     Attributes:
@@ -173,14 +174,20 @@ class FailureThresholds:
         board_floor_clearance_m: the plank touches the floor below this clearance [m].
     """
 
-    min_normal_force_n: float = 20.0
-    cop_margin_m: float = 0.0
-    friction_coefficient: float = 1.0
-    foot_slip_m: float = 0.02
-    foot_lift_m: float = 0.01
-    pelvis_min_height_m: float = 0.5
-    roller_min_normal_force_n: float = 20.0
-    board_floor_clearance_m: float = 0.001
+    min_normal_force_n: float = option(20.0, "normal force below which a foot has lifted", unit="N", lo=0, hi=1e6)
+    cop_margin_m: float = option(
+        0.0, "CoP margin to the sole edge below which a foot rolled", unit="m", lo=-0.1, hi=0.5
+    )
+    friction_coefficient: float = option(1.0, "tangential/normal force ratio beyond which a foot slips", lo=0, hi=100)
+    foot_slip_m: float = option(0.02, "sole displacement counted as a slip (contact plant)", unit="m", lo=0, hi=10)
+    foot_lift_m: float = option(0.01, "sole lift counted as lifted (contact plant)", unit="m", lo=0, hi=10)
+    pelvis_min_height_m: float = option(0.5, "pelvis height below which the robot fell", unit="m", lo=0, hi=10)
+    roller_min_normal_force_n: float = option(
+        20.0, "compressive load the ideal bongo's rolling constraints need", unit="N", lo=0, hi=1e6
+    )
+    board_floor_clearance_m: float = option(
+        0.001, "clearance below which the plank touches the floor", unit="m", lo=0, hi=10
+    )
 
 
 @dataclass(frozen=True)
@@ -259,8 +266,13 @@ class TrialConfig:
         if self.estimator not in ESTIMATORS:
             raise InvalidChoice("estimator", self.estimator, ESTIMATORS)
         _positive("duration_s", self.duration_s, upper=3600.0)
-        _positive("control_rate_hz", self.control_rate_hz, upper=10000.0)
-        if not isinstance(self.seed, int) or self.seed < 0:
+        _finite("control_rate_hz", self.control_rate_hz, 10.0, 10000.0)
+        if self.duration_s * self.control_rate_hz < 1.0 - 1e-9:
+            raise InvalidValue(
+                f"duration_s must be at least one control period ({1.0 / self.control_rate_hz:g} s), "
+                f"in [{1.0 / self.control_rate_hz:g}, 3600], got {self.duration_s!r}"
+            )
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise InvalidValue(f"seed must be a non-negative integer, got {self.seed!r}")
         _finite("umbilical_n", self.umbilical_n, -500.0, 500.0)
         _finite("mass_error", self.mass_error, 0.0, 0.9)
@@ -354,13 +366,11 @@ def config_from_dict(data: dict[str, Any]) -> TrialConfig:
     if "signals" in data:
         data["signals"] = {k: SignalNoise(**_checked("signal", v, SignalNoise)) for k, v in data["signals"].items()}
     if "physics" in data:
-        phys = _checked("physics", data["physics"], PhysicsOptions)
-        for key in ("contact_solref", "equality_solref", "solimp"):
-            if key in phys:
-                phys[key] = tuple(phys[key])
-        data["physics"] = PhysicsOptions(**phys)
+        data["physics"] = from_dict(PhysicsOptions, _checked("physics", data["physics"], PhysicsOptions), "physics")
     if "failure" in data:
-        data["failure"] = FailureThresholds(**_checked("failure", data["failure"], FailureThresholds))
+        data["failure"] = from_dict(
+            FailureThresholds, _checked("failure", data["failure"], FailureThresholds), "failure"
+        )
     return TrialConfig(**data)
 
 
@@ -388,10 +398,20 @@ def _checked(kind: str, data: Any, cls: type) -> dict[str, Any]:
 
 
 def _finite(name: str, value: float, lo: float, hi: float) -> None:
-    if not isinstance(value, int | float) or not math.isfinite(value) or not lo <= value <= hi:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not math.isfinite(value)
+        or not lo <= value <= hi
+    ):
         raise InvalidValue(f"{name} must be a finite number in [{lo:g}, {hi:g}], got {value!r}")
 
 
 def _positive(name: str, value: float, upper: float) -> None:
-    if not isinstance(value, int | float) or not math.isfinite(value) or not 0 < value <= upper:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not math.isfinite(value)
+        or not 0 < value <= upper
+    ):
         raise InvalidValue(f"{name} must be a finite number in (0, {upper:g}], got {value!r}")

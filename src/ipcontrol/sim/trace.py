@@ -49,6 +49,21 @@ class Trace:
             return [], np.zeros((len(self), 0))
         return [k[len(prefix) + 1 :] for k in keys], np.column_stack([self.columns[k] for k in keys])
 
+    def decimated(self, step: int) -> Trace:
+        """Every ``step``-th row from the first, and the last row (where a trial ended).
+
+        ``step`` 1 returns ``self``.
+        """
+        if isinstance(step, bool) or not isinstance(step, int) or step < 1:
+            raise ValueError(f"decimation step must be a positive integer, got {step!r}")
+        n = len(self)
+        if step == 1 or n == 0:
+            return self
+        rows = np.arange(0, n, step)
+        if rows[-1] != n - 1:
+            rows = np.append(rows, n - 1)
+        return Trace({k: np.ascontiguousarray(v[rows]) for k, v in self.columns.items()})
+
     def equals(self, other: Trace) -> bool:
         """Bit-for-bit equality of names and values."""
         if list(self.columns) != list(other.columns):

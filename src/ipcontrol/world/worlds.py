@@ -30,6 +30,7 @@ import mujoco
 import numpy as np
 
 from ipcontrol.errors import InvalidChoice
+from ipcontrol.options import OptionGroup, option
 from ipcontrol.world import props as P
 from ipcontrol.world.humanoid import shipped_humanoid_xml
 from ipcontrol.world.stance import Stance, StanceSpec, solve_stance
@@ -48,8 +49,12 @@ ROBOT_YAW_QUAT = (math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4))
 """The robot faces world +y, so its right-hand side is world +x (the lateral axis)."""
 
 
+INTEGRATORS: tuple[str, ...] = ("Euler", "RK4", "implicit", "implicitfast")
+"""MuJoCo's integrators, by their MJCF names."""
+
+
 @dataclass(frozen=True)
-class PhysicsOptions:
+class PhysicsOptions(OptionGroup):
     """Numerical settings of the simulated plant.
 
     Attributes:
@@ -69,17 +74,17 @@ class PhysicsOptions:
             experiments of §4.6 and §6.4).
     """
 
-    timestep: float = 0.0005
-    joint_damping: float = 0.5
-    armature: float = 0.02
-    contact_solref: tuple[float, float] = (0.002, 1.0)
-    equality_solref: tuple[float, float] = (0.002, 1.0)
-    solimp: tuple[float, float, float] = (0.99, 0.999, 0.0005)
-    friction: float = 1.0
-    noslip_iterations: int = 4
-    integrator: str = "implicitfast"
-    joint_limits: bool = True
-    board_locked: bool = False
+    timestep: float = option(0.0005, "physics step", unit="s", lo=1e-5, hi=0.01)
+    joint_damping: float = option(0.5, "viscous damping at every actuated joint", unit="N·m·s/rad", lo=0, hi=1e4)
+    armature: float = option(0.02, "reflected actuator inertia at every actuated joint", unit="kg·m²", lo=0, hi=1e3)
+    contact_solref: tuple[float, float] = option((0.002, 1.0), "MuJoCo solref of the contacts")
+    equality_solref: tuple[float, float] = option((0.002, 1.0), "MuJoCo solref of the equality constraints")
+    solimp: tuple[float, float, float] = option((0.99, 0.999, 0.0005), "MuJoCo solimp", lo=0, hi=1)
+    friction: float = option(1.0, "sliding friction coefficient", lo=0, hi=100)
+    noslip_iterations: int = option(4, "MuJoCo no-slip iterations (contact plant)", lo=0, hi=1000)
+    integrator: str = option("implicitfast", "MuJoCo integrator", choices=INTEGRATORS)
+    joint_limits: bool = option(True, "keep the humanoid's joint limits active")
+    board_locked: bool = option(False, "fix the plank and roller to the world")
 
 
 @dataclass(frozen=True)
