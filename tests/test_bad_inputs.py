@@ -174,6 +174,9 @@ def test_numbers_out_of_range_or_malformed(
         (["--seed", "-1"], ["non-negative integer"]),
         (["--seed", "1.5"], ["non-negative integer"]),
         (["--seed", "0x10"], ["non-negative integer"]),
+        (["--seed", "99999999999999999999999"], ["at most 2**63 - 1"]),
+        (["--delay", "plate_force=nan"], ["plate_force delay_ms must be a finite number in [0, 1000]"]),
+        (["--zero-offset", "left_ankle_roll=nan"], ["zero offset of left_ankle_roll"]),
         (["--gain-scale", "kp=1e9"], ["gain scale kp must be a positive number in [0.01, 100]"]),
         (["--gain-scale", "kp=0"], ["[0.01, 100]"]),
         (["--gain-scale", "kd=nan"], ["[0.01, 100]"]),
@@ -215,6 +218,10 @@ def test_numbers_found_by_trying(
         (["--push", "pelvis:1:0:1:x:9"], ["push offset"]),
         (["--hold", "board:-0.09:0.5:0.5:0"], ["a hold acts on the seesaw's plank"]),
         (["--hold", "board:-0.09:5"], ["expected TARGET:ANGLE_RAD"]),
+        (["--hold", "board:nan:0.5:0.5:0"], ["hold angle_rad"]),
+        (["--hold", "board:-0.09:0.5:0:1"], ["hold move_s must be a finite number in (0, 3600]"]),
+        (["--hold", "board:-0.09:2:0.5:0", "--duration", "1"], ["--hold board: starts at 2 s"]),
+        (["--hold", "nope:-0.09:0.5:0.5:0"], ["unknown hold target 'nope'"]),
         (["--delay", "force_plate=20"], ["unknown signal 'force_plate'", "plate_force"]),
         (["--delay", "plate_force=x"], ["not a number of milliseconds"]),
         (["--delay", "plate_force=-1"], ["plate_force delay_ms", "[0, 1000]"]),
@@ -234,7 +241,8 @@ def test_events_and_signals(
     work: Path, capsys: pytest.CaptureFixture[str], argv: list[str], fragments: list[str]
 ) -> None:
     controller = ["--controller", "base"] if argv[0] == "--set" else []
-    rejects(work, capsys, ["run", "stand", *controller, *argv, "--out", "o"], *fragments)
+    task = "seesaw" if argv[0] == "--hold" and "acts on the seesaw" not in fragments[0] else "stand"
+    rejects(work, capsys, ["run", task, *controller, *argv, "--out", "o"], *fragments)
 
 
 # ---------------------------------------------------------------------- the output folder
@@ -307,6 +315,18 @@ FAILURE_KEYS = (
         ),
         ("control_rate_hz = 1e-9\n", ["control_rate_hz must be a finite number in [10, 10000]"]),
         ("this is not toml\n", ["not valid TOML"]),
+        (
+            "[[pushes]]\ntarget = 5\nforce_n = 1\nstart_s = 0\nduration_s = 1\n",
+            ["push target must be the name of a body"],
+        ),
+        ("pushes = 3\n", ["pushes must be an array of tables"]),
+        ("holds = 3\n", ["holds must be an array of tables"]),
+        ("joint_zero_offsets_rad = 3\n", ["joint_zero_offsets_rad must be a table"]),
+        ("[joint_zero_offsets_rad]\nleft_ankle_roll = 'x'\n", ["zero offset of left_ankle_roll"]),
+        ("[signals.plate_force]\ndelay_ms = 'x'\n", ["plate_force delay_ms"]),
+        ("[signals.nope]\ndelay_ms = 1\n", ["unknown signal 'nope'"]),
+        ("seed = 99999999999999999999\n", ["at most 2**63 - 1"]),
+        ("controller_options = 3\n", ["controller_options must be a table"]),
     ],
 )
 def test_config_file_sections_are_validated(

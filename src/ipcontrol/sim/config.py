@@ -39,6 +39,9 @@ delays; noise and bias are given in the group's unit."""
 SIGNALS: tuple[str, ...] = tuple(SIGNAL_UNITS)
 """Names of the sensor signal groups."""
 
+MAX_SEED: int = 2**63 - 1
+"""The largest seed (TOML integers are 64-bit: a trial's ``config.toml`` must hold it)."""
+
 PUSH_AXES: tuple[str, ...] = ("x", "y", "z")
 """World axes a push can act along."""
 
@@ -272,14 +275,18 @@ class TrialConfig:
                 f"duration_s must be at least one control period ({1.0 / self.control_rate_hz:g} s), "
                 f"in [{1.0 / self.control_rate_hz:g}, 3600], got {self.duration_s!r}"
             )
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise InvalidValue(f"seed must be a non-negative integer, got {self.seed!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed <= MAX_SEED:
+            raise InvalidValue(f"seed must be a non-negative integer, at most 2**63 - 1 (TOML's), got {self.seed!r}")
         _finite("umbilical_n", self.umbilical_n, -500.0, 500.0)
         _finite("mass_error", self.mass_error, 0.0, 0.9)
         _finite("com_offset_m", self.com_offset_m, -0.2, 0.2)
         if self.mass_error_scope not in MASS_ERROR_SCOPES:
             raise InvalidChoice("mass error scope", self.mass_error_scope, MASS_ERROR_SCOPES)
         _finite("joint_zero_offset_std_rad", self.joint_zero_offset_std_rad, 0.0, 0.2)
+        if not isinstance(self.joint_zero_offsets_rad, dict):
+            raise InvalidValue(
+                f"joint_zero_offsets_rad must be a table of joint → offset [rad], got {self.joint_zero_offsets_rad!r}"
+            )
         for joint, offset in self.joint_zero_offsets_rad.items():
             if joint not in ACTUATED_JOINTS:
                 raise InvalidChoice("joint", joint, ACTUATED_JOINTS)
@@ -291,6 +298,8 @@ class TrialConfig:
                 "initial_board_angle_rad and initial_roller_x_m need a task with a board (seesaw, bongo)"
             )
         for p in self.pushes:
+            if not isinstance(p.target, str) or not p.target.strip():
+                raise InvalidValue(f"push target must be the name of a body, got {p.target!r}")
             _finite(f"push force for {p.target!r}", p.force_n, -5000.0, 5000.0)
             _finite(f"push start for {p.target!r}", p.start_s, 0.0, 3600.0)
             _finite(f"push duration for {p.target!r}", p.duration_s, 0.0, 3600.0)
@@ -359,6 +368,12 @@ def config_from_dict(data: dict[str, Any]) -> TrialConfig:
     """
     data = dict(data)
     _check_keys("config", data, TrialConfig)
+    for key in ("pushes", "holds"):
+        if key in data and not isinstance(data[key], list | tuple):
+            raise InvalidValue(f"{key} must be an array of tables ([[{key}]]), got {data[key]!r}")
+    for key in ("signals", "joint_zero_offsets_rad", "controller_options"):
+        if key in data and not isinstance(data[key], dict):
+            raise InvalidValue(f"{key} must be a table ([{key}]), got {data[key]!r}")
     if "pushes" in data:
         data["pushes"] = tuple(Push(**_checked("push", p, Push)) for p in data["pushes"])
     if "holds" in data:
