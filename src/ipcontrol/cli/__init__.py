@@ -28,6 +28,7 @@ This module imports nothing heavy at import time: MuJoCo's OpenGL backend
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -62,6 +63,7 @@ from ipcontrol.cli.run import RunTrial, _cmd_run
 from ipcontrol.cli.run import check_world as check_world
 from ipcontrol.cli.run import format_summary as format_summary
 from ipcontrol.cli.run import resolve_config as resolve_config
+from ipcontrol.cli.sweep import _positive_int as _workers
 
 
 # ---------------------------------------------------------------------- parser
@@ -281,17 +283,24 @@ def build_parser() -> argparse.ArgumentParser:
 
     view = sub.add_parser(
         "view",
-        help="open MuJoCo's interactive viewer on a task world",
+        help="open MuJoCo's interactive viewer on a task world, or replay a trial folder in it",
         description=_text(
             "Open MuJoCo's interactive viewer on a task world at its stance. The humanoid is "
             "unactuated there (no controller), so it sags once the simulation is unpaused.",
+            "With a trial folder (RUN_DIR, written by 'ipcontrol run') it replays the recorded trial: "
+            "Space plays / pauses, Right / Left step one recorded row, Page Down / Page Up skip a "
+            "second, Home / End jump to the ends, '.' / ',' play faster / slower.",
             "Needs a display (DISPLAY or WAYLAND_DISPLAY); without one the command prints one line "
             "and exits with status 2.",
         ),
         formatter_class=fmt,
         allow_abbrev=False,
     )
-    view.add_argument("task", metavar="TASK", help=f"task world: {', '.join(TASKS)}")
+    view.add_argument(
+        "task",
+        metavar="TASK|RUN_DIR",
+        help=f"task world ({', '.join(TASKS)}), or a trial folder to replay (play, pause, scrub)",
+    )
     view.add_argument(
         "--plant", metavar="PLANT", default="ideal", help=f"plant fidelity: {', '.join(PLANTS)} (default: ideal)"
     )
@@ -327,6 +336,9 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("name", nargs="?", metavar="NAME", help="experiment name (see --list)")
     reproduce.add_argument("--list", action="store_true", help="list the experiments and exit")
     reproduce.add_argument(
+        "--all", action="store_true", help="run every experiment, each into OUT/NAME (default OUT: runs/reproduce)"
+    )
+    reproduce.add_argument(
         "--out", metavar="DIR", help="output folder (default: runs/reproduce/<NAME> in the current directory)"
     )
     reproduce.add_argument(
@@ -337,6 +349,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     reproduce.add_argument(
         "--overwrite", action="store_true", help="allow a non-empty output folder (its results.json is replaced)"
+    )
+    reproduce.add_argument(
+        "--workers",
+        metavar="N",
+        type=_workers,
+        help="run an experiment's trials on N local worker processes (default: 1; the bongo items 2)",
     )
     reproduce.set_defaults(handler=_cmd_reproduce)
 
@@ -355,6 +373,11 @@ def build_parser() -> argparse.ArgumentParser:
     options.add_argument("controller", metavar="CONTROLLER", help=f"controller: {controllers}")
     options.add_argument("--json", action="store_true", help="print a JSON list of objects instead of a table")
     options.set_defaults(handler=_cmd_options)
+    importlib.import_module("ipcontrol.cli.plot").add_parser(sub)
+    importlib.import_module("ipcontrol.cli.render").add_parser(sub)
+    importlib.import_module("ipcontrol.cli.compare").add_parser(sub)
+    importlib.import_module("ipcontrol.cli.report").add_parser(sub)
+    importlib.import_module("ipcontrol.cli.sweep").add_parser(sub)
     return parser
 
 
@@ -373,6 +396,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from ipcontrol.experiments.output import check_out_dir
     from ipcontrol.experiments.reproduce import experiments, get_experiment, run_experiment
 
+    if getattr(args, "all", False) and not args.list:
+        return importlib.import_module("ipcontrol.cli.reproduce_all").run_all(args)
     if args.list:
         if args.name is not None:
             raise UsageError(
@@ -391,7 +416,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     check_out_arg(args.out)
     out = Path(args.out) if args.out is not None else Path("runs") / "reproduce" / exp.name
     check_out_dir(out, getattr(args, "overwrite", False))
-    _, table = run_experiment(exp.name, out, quick=args.quick)
+    _, table = run_experiment(exp.name, out, quick=args.quick, workers=args.workers)
     print(table)
     print(f"wrote {out / 'results.json'}")
     return 0
@@ -420,10 +445,13 @@ def _launch_viewer(model: Any, data: Any) -> None:
 
 
 def _cmd_view(args: argparse.Namespace, launch: Callable[[Any, Any], None] | None = None) -> int:
+    from ipcontrol.cli.view_run import is_run_argument, view_run
     from ipcontrol.errors import InvalidChoice
     from ipcontrol.world.world import World
     from ipcontrol.world.worlds import PLANTS, TASKS
 
+    if is_run_argument(args.task):
+        return view_run(args, has_display)
     if args.task not in TASKS:
         raise InvalidChoice("task", args.task, TASKS)
     if args.plant not in PLANTS:
