@@ -114,6 +114,16 @@ def test_view_without_an_x_server_leaves_no_mujoco_log(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == []  # no MUJOCO_LOG.TXT
 
 
+def test_view_of_a_run_folder_without_an_x_server_leaves_no_mujoco_log(tmp_path: Path) -> None:
+    run = tmp_path / "r"
+    assert cli.main(["run", "stand", "--duration", "0.02", "--no-plots", "--quiet", "--out", str(run)]) == 0
+    before = _snapshot(tmp_path)
+    proc = _fresh(["view", str(run)], tmp_path, DISPLAY=":99")
+    message = _check_clean(proc.stderr, proc.returncode)
+    assert message.startswith("ipcontrol view: error: cannot open the display ':99'")
+    assert _snapshot(tmp_path) == before  # no MUJOCO_LOG.TXT
+
+
 # ---------------------------------------------------------------------- the command line itself
 @pytest.mark.parametrize(
     ("argv", "fragments"),

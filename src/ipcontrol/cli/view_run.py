@@ -19,6 +19,9 @@ def is_run_argument(text: str) -> bool:
 
 
 def _launch_passive(model: Any, data: Any, key_callback: Callable[[int], None]) -> Any:
+    from ipcontrol.cli.env import check_display
+
+    check_display()  # before MuJoCo's viewer can leave MUJOCO_LOG.TXT behind
     import mujoco.viewer
 
     return mujoco.viewer.launch_passive(model, data, key_callback=key_callback)
@@ -51,6 +54,8 @@ def view_run(
     )
     try:
         run_viewer(replay, world.model, world.new_data(), open_viewer or _launch_passive)
+    except UsageError:
+        raise
     except Exception as err:  # GLFW / display failures surface as assorted exceptions
         raise UsageError(f"ipcontrol view: error: cannot open the viewer: {_one_line(err)}") from None
     return EXIT_OK
