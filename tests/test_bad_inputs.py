@@ -447,7 +447,7 @@ def _parse(argv: list[str]) -> argparse.Namespace:
 _text = st.text(alphabet=st.sampled_from(list("pelvisroboard:xyz0123456789.-+e,=_ nanif")), max_size=30)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=150, deadline=None, database=None)
 @given(_text)
 def test_option_value_parsers_raise_only_argument_errors(text: str) -> None:
     for parse in (_push, _hold, _delay, _gain_scale):
@@ -457,7 +457,7 @@ def test_option_value_parsers_raise_only_argument_errors(text: str) -> None:
             assert "\n" not in str(err)
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None, database=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     flag=st.sampled_from([*NUMBER_FLAGS, "--seed", "--trace-rate"]),
     value=st.one_of(st.floats(allow_nan=True, allow_infinity=True).map(repr), _text),
