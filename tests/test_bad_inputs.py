@@ -487,3 +487,10 @@ def test_the_readme_run_examples_resolve() -> None:
     for words in lines:
         args = _parse(words[1:])
         resolve_config(args)  # raises on a bad example (e.g. an unknown --delay signal)
+
+
+def test_reproduce_help_promises_only_what_it_writes(capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.main(["reproduce", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "writes results.json" in text and "--overwrite" in text
+    assert "the others run in full" in text  # --quick does not promise what it does not do

@@ -327,7 +327,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="regenerate a thesis result (long experiments; see docs/reproduction.md)",
         description=_text(
             "Run a named reproduction experiment: it runs its trials, writes results.json (every number "
-            "it reports) into the output folder and prints a table. docs/reproduction.md cites these commands.",
+            "it reports, and the files it wrote) and the figures and tables it makes into the output folder, "
+            "and prints a table. docs/reproduction.md cites these commands.",
             "Output folder: created if missing; a non-empty one is refused unless --overwrite.",
         ),
         formatter_class=fmt,
@@ -344,8 +345,8 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument(
         "--quick",
         action="store_true",
-        help="a short version (seconds, not minutes) for smoke tests: fewer and shorter trials, the same "
-        "results.json keys (its numbers are not the documented ones)",
+        help="a short version (seconds, not minutes) for smoke tests where the experiment has one (fewer, "
+        "shorter trials; the same results.json keys, not the documented numbers); the others run in full",
     )
     reproduce.add_argument(
         "--overwrite", action="store_true", help="allow a non-empty output folder (its results.json is replaced)"
