@@ -198,6 +198,7 @@ def test_numbers_out_of_range_or_malformed(
         (["--trace-rate", "nan"], ["(0, 1000] Hz"]),
         (["--trace-rate", "300"], ["does not divide the control rate 1000 Hz"]),
         (["--trace-rate", "x"], ["expected a rate in hertz"]),
+        (["--trace-rate", "1e-300", "--duration", "2"], ["below one row per trial of 2 s; valid: [0.5, 1000] Hz"]),
     ],
 )
 def test_numbers_found_by_trying(

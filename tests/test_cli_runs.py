@@ -64,6 +64,7 @@ def test_decimation_keeps_the_values_of_the_rows_it_keeps() -> None:
     d = trace.decimated(5)
     np.testing.assert_array_equal(d["x"], trace["x"][[0, 5, 10, 15, 16]])
     np.testing.assert_array_equal(trace.decimated(4)["time"], trace["time"][[0, 4, 8, 12, 16]])
+    np.testing.assert_array_equal(trace.decimated(10**30)["x"], trace["x"][[0, 16]])  # the first and the last
     for bad in (0, -1, 2.0, True):
         with pytest.raises(ValueError, match="positive integer"):
             trace.decimated(bad)  # type: ignore[arg-type]

@@ -147,8 +147,14 @@ def trace_step(config: TrialConfig, rate_hz: float | None) -> int:
     if rate_hz is None:
         return 1
     control = config.control_rate_hz
+    lowest = 1.0 / config.duration_s  # one row per trial, besides the last
     if not (math.isfinite(rate_hz) and 0 < rate_hz <= control):
         raise InvalidValue(f"--trace-rate must be a rate in (0, {control:g}] Hz (the control rate), got {rate_hz!r}")
+    if rate_hz < lowest * (1 - 1e-9):
+        raise InvalidValue(
+            f"--trace-rate {rate_hz:g} Hz is below one row per trial of {config.duration_s:g} s; "
+            f"valid: [{lowest:g}, {control:g}] Hz"
+        )
     step = round(control / rate_hz)
     if abs(control / step - rate_hz) > 1e-9 * control:
         raise InvalidValue(

@@ -59,7 +59,7 @@ class Trace:
         n = len(self)
         if step == 1 or n == 0:
             return self
-        rows = np.arange(0, n, step)
+        rows = np.arange(0, n, min(step, n), dtype=np.int64)
         if rows[-1] != n - 1:
             rows = np.append(rows, n - 1)
         return Trace({k: np.ascontiguousarray(v[rows]) for k, v in self.columns.items()})
