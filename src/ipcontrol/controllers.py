@@ -12,7 +12,7 @@ A trial names its controller (``TrialConfig.controller``, ``--controller``);
   it (``builds_models``: with ``mass_error_scope="models"`` its running model is then
   exact and only its model world carries the mass errors).
 
-Built in: ``pd``, ``base``, ``mixing``, ``rhc`` (imported when first used, so listing
+Built in: ``pd``, ``base``, ``mixing``, ``rhc``, ``switch`` (imported when first used, so listing
 the names imports no controller).  A user registers their own with
 :func:`register_controller` and runs it by name, or hands a controller object or factory
 straight to :func:`ipcontrol.run_trial`.
@@ -204,6 +204,13 @@ def _rhc() -> tuple[type, ControllerFactory]:
     return BongoOptions, BongoController.from_context
 
 
+def _switch() -> tuple[type, ControllerFactory]:
+    from ipcontrol.tasks.bongo.switch import SwitchController
+    from ipcontrol.tasks.bongo.switch_options import SwitchOptions
+
+    return SwitchOptions, SwitchController.from_context
+
+
 def _builtin(name: str, load: Callable[[], tuple[type, ControllerFactory]], description: str, models: bool) -> None:
     _REGISTRY[name] = _Entry(lambda: load()[1], lambda: load()[0], description, models)
 
@@ -226,5 +233,12 @@ _builtin(
     _rhc,
     "Informed Priority Control on the bongo-board: receding-horizon task policy over the reduced model "
     "of the base pose policy's closed loop (§4.5, §4.10, §6.2.1)",
+    True,
+)
+_builtin(
+    "switch",
+    _switch,
+    "Informed Priority Control on the bongo-board: mode-switching task policy (two mirrored poses, "
+    "hybrid model, minimax DP, SVM plane) over the base pose policy (§4.11, §6.3.1)",
     True,
 )

@@ -1,0 +1,340 @@
+"""The switching controller's model of the loop beneath it (thesis §4.11, §6.3.1).
+
+:func:`switching_model` is the :data:`~ipcontrol.cascade.core.ModelBuilder` of the
+``switch`` level: it is handed the loop beneath (plant + base pose policy, on the
+model-building world) and builds, from it alone,
+
+1. the two poses ``P± = reference ± a·board_tilt`` (the base policy's action: the
+   board tilts, the CoM and the roller do not move, §3.7.1);
+2. the **flow** model: the fixed-body features (roller, CoM relative to the roller,
+   their rates) with the command held at ``+a``, reduced at P+ at rest over
+   ``hybrid.flow_dt`` by :func:`~ipcontrol.models.reduce.reduce` (an affine 4×4 model);
+   the same at P− gives the mirror check;
+3. the **transition** model ``x⁺ = T x + c``: the command ramps from ``+a`` to ``−a`` over
+   ``switch.ramp_s`` and holds to ``switch.transition_s``, simulated tick by tick from
+   ``hybrid.samples`` start states inflated from seeded feature offsets about P+,
+   fitted by least squares (:func:`~ipcontrol.policies.switching.hybrid.fit_affine`);
+4. the grid: the box about the hybrid model's periodic orbit with the wait
+   ``dp.orbit_wait_s`` (its extent × ``dp.margin``), ``dp.cells`` cells per state;
+5. viability under the thesis's pessimistic vertex uncertainty, and the minimax DP
+   whose switch / wait labels the plane is fitted to (``dp.labels``);
+6. the decision plane (linear SVM, :func:`~ipcontrol.policies.switching.plane.fit_plane`).
+
+The costs are the flow model's ``Q̂ = J_infᵀ J_inf`` and ``R̂ = Uᵀ U`` (the reduction's
+full-model costs, identity on the tangent space and on the command), the transition
+costing ``dp.transition_cost · R̂ (2a)²``.
+
+Built models are kept in memory by their content hash (the loop's fingerprint and the
+options), so a second controller on the same loop reuses the build.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ipcontrol.cascade.core import LoopBeneath
+from ipcontrol.errors import InvalidValue
+from ipcontrol.models.features import FeatureMap
+from ipcontrol.models.reduce import Inflation, ReducedModel, reduce
+from ipcontrol.options import to_dict
+from ipcontrol.policies.base_pose.inflation import board_tilt_basis
+from ipcontrol.policies.switching.grid import DPResult, Grid, ViabilityResult, minimax_dp, viable_cells
+from ipcontrol.policies.switching.hybrid import AffineFit, HybridModel, fit_affine
+from ipcontrol.policies.switching.level import transition_command
+from ipcontrol.policies.switching.plane import DecisionPlane, fit_plane
+from ipcontrol.systems import ClosedLoop
+from ipcontrol.systems.base import FloatArray, SystemState
+from ipcontrol.systems.fingerprint import combine
+from ipcontrol.tasks.bongo.switch_options import SwitchOptions
+
+LOG = logging.getLogger("ipcontrol.tasks.bongo")
+
+_CACHE: dict[str, SwitchingModel] = {}
+_CACHE_MAX = 16
+
+
+@dataclass(frozen=True, eq=False)
+class SwitchingModel:
+    """What the ``switch`` level is built from (module docstring).
+
+    Attributes:
+        hybrid: the flow, transition and mirror.
+        flow: the flow's reduced model (at P+).
+        transition: the least-squares fit of the transition, with its residuals.
+        mirror_error: ``max|F₋ − F₊|`` and ``max|f₋ + f₊| / max|f₊|`` of the flow at P−
+            against the mirror of the flow at P+.
+        amplitude: a.
+        grid: the DP's cells.
+        orbit: the periodic orbit the grid is centred on (``post``: the state after a
+            transition, ``switch``: the state at the switch, ``wait_s``).
+        viability: the viable cells under the vertex uncertainty.
+        dp: the time-coupled DP whose labels the plane is fitted to.
+        plane: the decision plane (None when the DP has no cells of either label).
+        Q, r: the DP's costs.
+        fingerprint: content hash (the loop's and the options').
+        loop_fingerprint: the loop's.
+        seconds: build time per stage [s].
+    """
+
+    hybrid: HybridModel
+    flow: ReducedModel
+    transition: AffineFit
+    mirror_error: tuple[float, float]
+    amplitude: float
+    grid: Grid
+    orbit: dict[str, Any]
+    viability: ViabilityResult
+    dp: DPResult
+    plane: DecisionPlane | None
+    Q: FloatArray
+    r: float
+    fingerprint: str
+    loop_fingerprint: str
+    seconds: dict[str, float] = field(default_factory=dict)
+    labels: str = "centre"
+
+    @property
+    def waits(self) -> int:
+        return int(self.dp.wait.max()) + 1 if self.dp.wait.size else 0
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready numbers (CLI ``ipcontrol switching bongo --json``, docs)."""
+        h = self.hybrid
+        rate, _ = h.flow_rate()
+        u = h.unstable_direction()
+        lab = self.dp.wait[np.isfinite(self.dp.V)]
+        out: dict[str, Any] = {
+            "features": list(h.features),
+            "amplitude": self.amplitude,
+            "flow": {
+                "dt_s": h.dt,
+                "F": h.F.tolist(),
+                "f": h.f.tolist(),
+                "rates_per_s": [[z.real, z.imag] for z in rate],
+            },
+            "unstable_direction": u.tolist(),
+            "transition": {
+                "duration_s": h.transition_s,
+                "T": h.T.tolist(),
+                "c": h.c.tolist(),
+                "samples": self.transition.samples,
+                "residual_rms": self.transition.residual_rms.tolist(),
+                "residual_max": self.transition.residual_max.tolist(),
+                "relative_residual": self.transition.relative_residual.tolist(),
+            },
+            "mirror_error": {"F_max_abs": self.mirror_error[0], "f_relative": self.mirror_error[1]},
+            "grid": {"lo": list(self.grid.lo), "hi": list(self.grid.hi), "cells": list(self.grid.cells)},
+            "orbit": {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.orbit.items()},
+            "viability": {
+                "uncertainty": "vertices",
+                "viable_cells": self.viability.count,
+                "viable_fraction": self.viability.fraction,
+                "sweeps": self.viability.iterations,
+                "seconds": self.viability.seconds,
+            },
+            "dp": {
+                "labels": self.labels,
+                "cells_with_value": int(np.isfinite(self.dp.V).sum()),
+                "switch_cells": int(np.sum(lab == 0)),
+                "wait_cells": int(np.sum(lab > 0)),
+                "iterations": self.dp.iterations,
+                "residual": self.dp.residual,
+                "seconds": self.dp.seconds,
+            },
+            "Q": self.Q.tolist(),
+            "r": self.r,
+            "fingerprint": self.fingerprint,
+            "loop_fingerprint": self.loop_fingerprint,
+            "seconds": dict(self.seconds),
+        }
+        if self.plane is not None:
+            p = self.plane
+            out["plane"] = {
+                "w": p.w.tolist(),
+                "rho": p.rho,
+                "scale": p.scale.tolist(),
+                "train_accuracy": p.train_accuracy,
+                "test_accuracy": p.test_accuracy,
+                "n_train": p.n_train,
+                "n_test": p.n_test,
+            }
+        return out
+
+
+def pose_state(loop: LoopBeneath, side: float, amplitude: float) -> SystemState:
+    """P± at rest: the loop's reference displaced by ``side·a`` along the board-tilt
+    action, projected onto the constraints."""
+    system = loop.system
+    x0 = loop.reference()
+    U = board_tilt_basis(loop.world)[:, 0]
+    d = np.zeros(system.tangent_size)
+    d[: loop.world.nv] = side * amplitude * U
+    return system.project(system.displace(x0, d))
+
+
+def _flow(loop: LoopBeneath, fmap: FeatureMap, side: float, opt: SwitchOptions) -> ReducedModel:
+    a = opt.switch.amplitude
+    x = pose_state(loop, side, a)
+    return reduce(
+        loop.system, fmap.features, loop.actions, x, np.array([side * a]), interval=opt.hybrid.flow_dt, workers=1
+    )
+
+
+def transition_samples(loop: LoopBeneath, fmap: FeatureMap, opt: SwitchOptions) -> tuple[FloatArray, FloatArray]:
+    """Start and end features of the simulated transitions P+ → P− (module docstring)."""
+    system, sw, hy = loop.system, opt.switch, opt.hybrid
+    a = sw.amplitude
+    x_plus = pose_state(loop, 1.0, a)
+    inflate = Inflation(system, fmap, x_plus)
+    dt = float(system.plant.control_dt if isinstance(system, ClosedLoop) else system.control_dt)
+    ticks = round(sw.transition_s / dt)
+    profile = [np.array([transition_command(a, 1.0, -1.0, (k + 1) * dt, sw.ramp_s)]) for k in range(ticks)]
+    rng = np.random.default_rng(hy.seed)
+    spread = np.asarray(hy.spread, dtype=float) * (a / 0.05)
+    X, Y = [], []
+    for _ in range(hy.samples):
+        x_hat = inflate.x_hat_ref + rng.uniform(-1.0, 1.0, len(spread)) * spread
+        s, _res = inflate(x_hat)
+        X.append(fmap(s))
+        for u in profile:
+            s = system.step(s, u, dt)
+        if not s.is_finite():
+            raise InvalidValue("a transition rollout of the switch model diverged")
+        Y.append(fmap(s))
+    return np.array(X), np.array(Y)
+
+
+def periodic_orbit(hybrid: HybridModel, wait: int) -> dict[str, Any]:
+    """The period-one orbit of the hybrid model with ``wait`` flow steps: the state
+    after a transition (mirrored) that the flow and the next transition return to."""
+    ah = hybrid.affine()
+    n = ah.n
+    P, d = np.eye(n), np.zeros(n)
+    for _ in range(wait):
+        P, d = ah.F @ P, ah.F @ d + ah.f
+    A = ah.G @ P
+    post = np.linalg.solve(np.eye(n) - A, ah.G @ d + ah.g)
+    path = ah.flow(np.asarray(post, dtype=np.float64), wait)
+    return {
+        "wait_s": wait * ah.dt,
+        "post": post,
+        "switch": path[-1],
+        "path_lo": path.min(axis=0),
+        "path_hi": path.max(axis=0),
+        "return_map_radius": float(np.max(np.abs(np.linalg.eigvals(A)))),
+    }
+
+
+def orbit_grid(hybrid: HybridModel, orbit: dict[str, Any], opt: SwitchOptions) -> Grid:
+    """The DP's box about the orbit: its centre, ``margin`` × its half-extent per state
+    (at least a tenth of the transition samples' spread)."""
+    lo, hi = np.asarray(orbit["path_lo"]), np.asarray(orbit["path_hi"])
+    centre = 0.5 * (lo + hi)
+    floor = 0.1 * np.asarray(opt.hybrid.spread) * (opt.switch.amplitude / 0.05)
+    half = opt.dp.margin * np.maximum(0.5 * (hi - lo), floor)
+    return Grid(tuple(centre - half), tuple(centre + half), (opt.dp.cells,) * hybrid.n)
+
+
+def switching_key(loop: LoopBeneath, opt: SwitchOptions) -> str:
+    """The content hash of a switching model: the loop's and the options that shape it."""
+    data = {k: to_dict(getattr(opt, k)) for k in ("switch", "hybrid", "dp")}
+    return combine("switching/1", loop.fingerprint(), repr(sorted(_flat(data))))
+
+
+def _flat(d: dict[str, Any], prefix: str = "") -> list[tuple[str, str]]:
+    out = []
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out += _flat(v, f"{prefix}{k}.")
+        else:
+            out.append((prefix + k, repr(v)))
+    return out
+
+
+def switching_model(loop: LoopBeneath, opt: SwitchOptions) -> SwitchingModel:
+    """The ``switch`` level's model of ``loop`` (module docstring), from the cache when
+    the same loop and options built one before."""
+    key = switching_key(loop, opt)
+    hit = _CACHE.get(key)
+    if hit is not None:
+        return hit
+    model = _build(loop, opt, key)
+    if len(_CACHE) >= _CACHE_MAX:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[key] = model
+    return model
+
+
+def _build(loop: LoopBeneath, opt: SwitchOptions, key: str) -> SwitchingModel:
+    secs: dict[str, float] = {}
+    t = time.perf_counter()
+    fmap = loop.feature_map()
+    if len(fmap) != 4:
+        raise InvalidValue(f"the switching model needs the 4 fixed-body features, got {fmap.names}")
+    a = opt.switch.amplitude
+    plus = _flow(loop, fmap, 1.0, opt)
+    minus = _flow(loop, fmap, -1.0, opt)
+    F = np.array(plus.A)
+    f = np.array(plus.x_hat_next - plus.A @ plus.x_hat_ref)
+    Fm = np.array(minus.A)
+    fm = np.array(minus.x_hat_next - minus.A @ minus.x_hat_ref)
+    mirror_err = (float(np.max(np.abs(Fm - F))), float(np.max(np.abs(fm + f)) / max(float(np.max(np.abs(f))), 1e-300)))
+    secs["flow"] = time.perf_counter() - t
+    t = time.perf_counter()
+    X, Y = transition_samples(loop, fmap, opt)
+    fit = fit_affine(X, Y)
+    secs["transition"] = time.perf_counter() - t
+    hybrid = HybridModel(fmap.names, F, f, opt.hybrid.flow_dt, fit.T, fit.c, opt.switch.transition_s, -np.eye(4))
+    orbit = periodic_orbit(hybrid, round(opt.dp.orbit_wait_s / opt.hybrid.flow_dt))
+    grid = orbit_grid(hybrid, orbit, opt)
+    ah = hybrid.affine()
+    waits = max(1, round(opt.dp.max_wait_s / opt.hybrid.flow_dt))
+    Q = np.array(plus.Q_hat)
+    r = float(opt.dp.transition_cost * plus.R_hat[0, 0] * (2 * a) ** 2)
+    t = time.perf_counter()
+    viab = viable_cells(ah, grid, waits)
+    secs["viability"] = time.perf_counter() - t
+    t = time.perf_counter()
+    vertices = opt.dp.labels == "vertices"
+    start = viab.viable if vertices else viable_cells(ah, grid, waits, vertices=False).viable
+    dp = minimax_dp(ah, grid, waits, Q, r, opt.dp.beta, viable=start, tol=opt.dp.tol, vertices=vertices)
+    secs["dp"] = time.perf_counter() - t
+    t = time.perf_counter()
+    fin = np.isfinite(dp.V)
+    labels = dp.wait[fin] == 0
+    plane = None
+    if labels.sum() >= 2 and (~labels).sum() >= 2:
+        half = 0.5 * (np.array(grid.hi) - np.array(grid.lo))
+        plane = fit_plane(grid.centers()[fin], labels, half, opt.dp.test_fraction, opt.hybrid.seed, opt.dp.svm_c)
+    secs["plane"] = time.perf_counter() - t
+    LOG.info(
+        "switch model: transition residual %s, viable %d of %d cells, DP %d sweeps in %.1f s",
+        np.array2string(fit.relative_residual, precision=3),
+        viab.count,
+        grid.size,
+        dp.iterations,
+        dp.seconds,
+    )
+    return SwitchingModel(
+        hybrid=hybrid,
+        flow=plus,
+        transition=fit,
+        mirror_error=mirror_err,
+        amplitude=a,
+        grid=grid,
+        orbit=orbit,
+        viability=viab,
+        dp=dp,
+        plane=plane,
+        Q=Q,
+        r=r,
+        fingerprint=key,
+        loop_fingerprint=loop.fingerprint(),
+        seconds=secs,
+        labels=opt.dp.labels,
+    )
