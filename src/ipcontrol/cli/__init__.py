@@ -300,6 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
         allow_abbrev=False,
     )
     configure_model_parser(model)
+    __import__("ipcontrol.cli.switching", fromlist=["add_parser"]).add_parser(sub)
 
     reproduce = sub.add_parser(
         "reproduce",

@@ -49,6 +49,8 @@ class SwitchController:
         com_offset_x: CoM-estimate offset [m] (added to ``com_rel_roller.x``).
         model_world: the world the models are built on (default: an instance of ``world``).
         cache: model cache of the cascade.
+        running_level: build the switching level (False: only its model, e.g. to
+            inspect a model that has no decision plane; :func:`build_switching_model`).
     """
 
     name = "switch"
@@ -60,6 +62,7 @@ class SwitchController:
         com_offset_x: float = 0.0,
         model_world: World | None = None,
         cache: ModelCache | None = None,
+        running_level: bool = True,
     ) -> None:
         if not world.has_roller:
             raise InvalidValue(f"the switch controller needs the bongo task (a roller), not {world.task!r}")
@@ -70,7 +73,7 @@ class SwitchController:
         self.reference_qpos = balanced_reference(world)
         self.model_reference_qpos = balanced_reference(self.model_world)
         self.cascade = Cascade(
-            world, self._levels(self.options), model_world=self.model_world, cache=cache or ModelCache()
+            world, self._levels(self.options, running_level), model_world=self.model_world, cache=cache or ModelCache()
         )
 
     @classmethod
@@ -81,7 +84,7 @@ class SwitchController:
         return cls(context.world, options, float(context.com_offset[0]), model_world=context.model_world)
 
     # ------------------------------------------------------------------ the levels
-    def _levels(self, opt: SwitchOptions) -> list[Level]:
+    def _levels(self, opt: SwitchOptions, running_level: bool = True) -> list[Level]:
         running = opt.base_options(self.reference_qpos)
         modelled = opt.base_options(self.model_reference_qpos)
 
@@ -95,6 +98,8 @@ class SwitchController:
             kind="switching",
             build=lambda loop: switching_model(loop, opt),
         )
+        if not running_level:  # the model alone (the top level's "policy" is its model)
+            return [Level("base", make_base), Level("switch", lambda _w, m: m, spec)]
         return [Level("base", make_base), Level("switch", lambda w, m: self._switch_level(opt, w, m), spec)]
 
     def _switch_level(self, opt: SwitchOptions, w: World, model: SwitchingModel) -> SwitchingPolicy:
@@ -164,3 +169,9 @@ class SwitchController:
             base_fallbacks=float(base.internal("fallbacks")),
         )
         return out
+
+
+def build_switching_model(world: World, options: SwitchOptions | None = None) -> SwitchingModel:
+    """The ``switch`` level's model on ``world``, built through the cascade of the
+    controller (as a trial builds it), without the running level."""
+    return SwitchController(world, options, running_level=False).cascade.models[-1]  # type: ignore[no-any-return]
