@@ -59,6 +59,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--plant", default="ideal", metavar="PLANT", help="plant fidelity: ideal, contact (default: ideal)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a switch controller option")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--figure", metavar="PATH", help="also draw the DP cells, the viable cells and the plane (.png)")
     p.set_defaults(handler=_cmd_switching)
 
 
@@ -79,7 +80,15 @@ def _cmd_switching(args: argparse.Namespace) -> int:
         if "=" not in item:
             raise UsageError(f"ipcontrol switching: --set needs KEY=VALUE, got {item!r}")
     options = apply_overrides(SwitchOptions(), list(args.set))
+    if args.figure and not str(args.figure).endswith((".png", ".pdf", ".svg")):
+        raise UsageError(f"ipcontrol switching: --figure needs a .png, .pdf or .svg path, got {args.figure!r}")
     model = build_switching_model(World.load("bongo", args.plant), options)
+    if args.figure:
+        from pathlib import Path
+
+        from ipcontrol.experiments.switching import plot_switching
+
+        plot_switching(model, Path(args.figure))
     summary = model.summary()
     summary["table_6_1"] = {"ours": table_6_1(summary), **THESIS_TABLE_6_1, "axes": PLANE_AXES}
     if args.json:

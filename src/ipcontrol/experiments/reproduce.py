@@ -185,7 +185,7 @@ def _delegate(module: str, argv: list[str]) -> Callable[[Path, bool], tuple[dict
 
     def argv_for(out_dir: Path) -> list[str]:
         out = str(out_dir)
-        if module.endswith(".bongo"):
+        if module.endswith((".bongo", ".switching")):
             return [*argv, "--out", out, "--figures", out]
         if module.endswith(".seesaw"):
             return [*argv, "--results", out, "--figures", out]
@@ -203,6 +203,10 @@ _BONGO_ITEMS = {
 }
 for _item, (_thesis, _text) in _BONGO_ITEMS.items():
     experiment(f"bongo-{_item}", _thesis, _text)(_delegate("ipcontrol.experiments.bongo", [_item]))
+
+experiment("switch-robustness", "§6.3, §6.3.1", "switch on the bongo-board: nominal, push, items a–c, contact")(
+    _delegate("ipcontrol.experiments.switching", [])
+)
 
 _SEESAW = {
     "S1": ("§6.1.2", "mixing on the seesaw: the desired CoM crosses the pivot, the plank tips over"),

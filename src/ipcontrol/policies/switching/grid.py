@@ -151,7 +151,9 @@ class Grid:
 def _wait_maps(model: AffineHybrid, grid: Grid, waits: int, vertices: bool = True) -> tuple[FloatArray, ...]:
     """Per wait ``j``: flow and successor maps in cell-index coordinates, with each
     vertex offset added (``flow_off[j, i] = P_j s_i + m_j``, ``succ_off[j, i] = H_j s_i + e_j``),
-    the index-coordinate matrices ``P_j``, ``H_j``, and the centre's flow ``Φ_j``, ``d_j``."""
+    the flow of the cell's centre and the half-extent of its image (``flow_ctr``,
+    ``flow_ext``), the index-coordinate matrices ``P_j``, ``H_j``, and the centre's flow
+    ``Φ_j``, ``d_j``."""
     n = grid.n
     lo, h = np.array(grid.lo), grid.h
     D, Dinv = np.diag(h), np.diag(1.0 / h)
@@ -159,6 +161,7 @@ def _wait_maps(model: AffineHybrid, grid: Grid, waits: int, vertices: bool = Tru
     nv = S.shape[0]
     Pm, Hm = np.zeros((waits, n, n)), np.zeros((waits, n, n))
     flow_off, succ_off = np.zeros((waits, nv, n)), np.zeros((waits, nv, n))
+    flow_ctr, flow_ext = np.zeros((waits, n)), np.zeros((waits, n))
     Phi, dvec = np.zeros((waits, n, n)), np.zeros((waits, n))
     Pj, dj = np.eye(n), np.zeros(n)
     for j in range(waits):
@@ -171,8 +174,10 @@ def _wait_maps(model: AffineHybrid, grid: Grid, waits: int, vertices: bool = Tru
         Pm[j], Hm[j] = P, H
         flow_off[j] = S @ P.T + m
         succ_off[j] = S @ H.T + e
+        flow_ctr[j] = P @ (S.mean(axis=0) if vertices else S[0]) + m
+        flow_ext[j] = 0.5 * np.abs(P).sum(axis=1) if vertices else 0.0
         Pj, dj = model.F @ Pj, model.F @ dj + model.f
-    return Pm, Hm, flow_off, succ_off, Phi, dvec
+    return Pm, Hm, flow_off, succ_off, flow_ctr, flow_ext, Phi, dvec
 
 
 def _sweep_py(
@@ -184,6 +189,8 @@ def _sweep_py(
     Hm: np.ndarray,
     flow_off: np.ndarray,
     succ_off: np.ndarray,
+    flow_ctr: np.ndarray,
+    flow_ext: np.ndarray,
     Phi: np.ndarray,
     dvec: np.ndarray,
     G: np.ndarray,
@@ -238,25 +245,27 @@ def _sweep_py(
             alive[i] = True
         running = 0.0
         for j in range(waits):
-            # the centre's state after j steps and the transition's cost
-            for a in range(n):
-                acc = dvec[j, a]
-                for b in range(n):
-                    acc += Phi[j, a, b] * (centers_lo[b] + (k[b] + 0.5) * h[b])
-                xc[a] = acc
-            for a in range(n):
-                acc = g[a]
-                for b in range(n):
-                    acc += G[a, b] * xc[b]
-                y[a] = acc
-            qx = 0.0
-            qy = 0.0
-            for a in range(n):
-                for b in range(n):
-                    qx += xc[a] * Q[a, b] * xc[b]
-                    qy += y[a] * Q[a, b] * y[b]
-            cost = running + 0.5 * tau * (qx + qy) + r
-            running += qx * dt
+            cost = 0.0
+            if mode != 0:
+                # the centre's state after j steps and the transition's cost
+                for a in range(n):
+                    acc = dvec[j, a]
+                    for b in range(n):
+                        acc += Phi[j, a, b] * (centers_lo[b] + (k[b] + 0.5) * h[b])
+                    xc[a] = acc
+                for a in range(n):
+                    acc = g[a]
+                    for b in range(n):
+                        acc += G[a, b] * xc[b]
+                    y[a] = acc
+                qx = 0.0
+                qy = 0.0
+                for a in range(n):
+                    for b in range(n):
+                        qx += xc[a] * Q[a, b] * xc[b]
+                        qy += y[a] * Q[a, b] * y[b]
+                cost = running + 0.5 * tau * (qx + qy) + r
+                running += qx * dt
             for a in range(n):
                 sf = 0.0
                 ss = 0.0
@@ -265,10 +274,20 @@ def _sweep_py(
                     ss += Hm[j, a, b] * k[b]
                 base_f[a] = sf
                 base_s[a] = ss
-            # which vertices' flows are still inside the box after j steps
+            # which vertices' flows are still inside the box after j steps (one wait for
+            # all: the cell's image, a parallelotope, is inside iff its centre ± extent is)
             left = False
             any_alive = False
-            for i in range(nvert):
+            if mode != 2:
+                for a in range(n):
+                    p = base_f[a] + flow_ctr[j, a]
+                    if p - flow_ext[j, a] < 0.0 or p + flow_ext[j, a] > cells[a]:
+                        left = True
+                        break
+                if left:
+                    break
+                any_alive = True
+            for i in range(nvert if mode == 2 else 0):
                 if not alive[i]:
                     continue
                 for a in range(n):
@@ -402,9 +421,9 @@ def viable_cells(
 
 
 def _kernel_args(model: AffineHybrid, grid: Grid, maps: tuple[FloatArray, ...]) -> tuple[object, ...]:
-    Pm, Hm, flow_off, succ_off, Phi, dvec = maps
+    Pm, Hm, flow_off, succ_off, flow_ctr, flow_ext, Phi, dvec = maps
     cells = np.array(grid.cells, dtype=np.int64)
-    return (cells, Pm, Hm, flow_off, succ_off, Phi, dvec, model.G, model.g)
+    return (cells, Pm, Hm, flow_off, succ_off, flow_ctr, flow_ext, Phi, dvec, model.G, model.g)
 
 
 @dataclass(frozen=True)
@@ -482,3 +501,36 @@ def minimax_dp(
         if res < tol:
             break
     return DPResult(V.copy(), wait.copy(), len(history), res, time.perf_counter() - t0, coupled, tuple(history))
+
+
+def cycles_survived(
+    model: AffineHybrid,
+    decide: object,
+    x0: FloatArray,
+    cycles: int,
+    max_wait: int,
+    noise: FloatArray | None = None,
+    seed: int = 0,
+    bound: FloatArray | None = None,
+) -> int:
+    """Run the hybrid model closed by ``decide(z) -> bool`` (e.g. a decision plane's
+    ``switch``) from ``x0``: per step the rule sees the state plus seeded Gaussian
+    ``noise`` (std per state) and switches or flows on.  Returns the number of
+    transitions made before a wait exceeded ``max_wait`` steps or the state left
+    ``|x| <= bound`` (default: unbounded), at most ``cycles``."""
+    rng = np.random.default_rng(seed)
+    sd = np.zeros(model.n) if noise is None else np.asarray(noise, dtype=float)
+    lim = np.full(model.n, np.inf) if bound is None else np.asarray(bound, dtype=float)
+    x = np.asarray(x0, dtype=float)
+    rule = decide  # a callable
+    for c in range(cycles):
+        j = 0
+        while not rule(x + sd * rng.standard_normal(model.n)):  # type: ignore[operator]
+            x = model.F @ x + model.f
+            j += 1
+            if j > max_wait or np.any(np.abs(x) > lim):
+                return c
+        x = model.G @ x + model.g
+        if np.any(np.abs(x) > lim):
+            return c
+    return cycles

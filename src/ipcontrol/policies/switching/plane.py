@@ -85,3 +85,39 @@ def fit_plane(
     return DecisionPlane(
         w, rho, np.asarray(scale, dtype=float), acc_train, acc_test, int((~test).sum()), int(test.sum())
     )
+
+
+@dataclass(frozen=True)
+class SetExtent:
+    """The spread of a set of cells (PCA of their centres in scaled coordinates).
+
+    Attributes:
+        count: the number of cells.
+        pca_std: the standard deviations along the principal axes (largest first).
+        pca_axes: the principal axes (rows), scaled coordinates.
+        along: the standard deviation along ``direction`` (scaled coordinates).
+        along_fraction: ``along / pca_std[0]`` (0: no extent along it).
+    """
+
+    count: int
+    pca_std: FloatArray
+    pca_axes: FloatArray
+    along: float
+    along_fraction: float
+
+
+def set_extent(centres: FloatArray, scale: FloatArray, direction: FloatArray) -> SetExtent:
+    """PCA of the cell centres ``centres`` (rows) divided by ``scale``, and their spread
+    along ``direction`` (in state units; scaled and normalised here) -- the thesis's
+    test of the viable set's extent along the flow's unstable eigenvector (§4.11)."""
+    X = np.asarray(centres, dtype=float) / np.asarray(scale, dtype=float)
+    d = np.asarray(direction, dtype=float) / np.asarray(scale, dtype=float)
+    d = d / np.linalg.norm(d)
+    if X.shape[0] < 2:
+        n = X.shape[1]
+        return SetExtent(int(X.shape[0]), np.zeros(n), np.eye(n), 0.0, float("nan"))
+    Xc = X - X.mean(axis=0)
+    _, s, vt = np.linalg.svd(Xc, full_matrices=False)
+    std = s / np.sqrt(X.shape[0])
+    along = float(np.std(Xc @ d))
+    return SetExtent(int(X.shape[0]), std, vt, along, along / max(float(std[0]), 1e-300))

@@ -16,8 +16,10 @@ model-building world) and builds, from it alone,
    fitted by least squares (:func:`~ipcontrol.policies.switching.hybrid.fit_affine`);
 4. the grid: the box about the hybrid model's periodic orbit with the wait
    ``dp.orbit_wait_s`` (its extent × ``dp.margin``), ``dp.cells`` cells per state;
-5. viability under the thesis's pessimistic vertex uncertainty, and the minimax DP
-   whose switch / wait labels the plane is fitted to (``dp.labels``);
+5. the minimax DP whose switch / wait labels the plane is fitted to (``dp.labels``:
+   the cells' centres, or the thesis's pessimistic 16 vertices), on its viable cells;
+   the viable cells under the vertex uncertainty (:attr:`SwitchingModel.viability`)
+   are computed when first asked for (the report, not the level, needs them);
 6. the decision plane (linear SVM, :func:`~ipcontrol.policies.switching.plane.fit_plane`).
 
 The costs are the flow model's ``Q̂ = J_infᵀ J_inf`` and ``R̂ = Uᵀ U`` (the reduction's
@@ -43,16 +45,26 @@ from ipcontrol.models.features import FeatureMap
 from ipcontrol.models.reduce import Inflation, ReducedModel, reduce
 from ipcontrol.options import to_dict
 from ipcontrol.policies.base_pose.inflation import board_tilt_basis
-from ipcontrol.policies.switching.grid import DPResult, Grid, ViabilityResult, minimax_dp, viable_cells
+from ipcontrol.policies.switching.grid import (
+    DPResult,
+    Grid,
+    ViabilityResult,
+    cycles_survived,
+    minimax_dp,
+    viable_cells,
+)
 from ipcontrol.policies.switching.hybrid import AffineFit, HybridModel, fit_affine
 from ipcontrol.policies.switching.level import transition_command
-from ipcontrol.policies.switching.plane import DecisionPlane, fit_plane
+from ipcontrol.policies.switching.plane import DecisionPlane, SetExtent, fit_plane, set_extent
 from ipcontrol.systems import ClosedLoop
 from ipcontrol.systems.base import FloatArray, SystemState
 from ipcontrol.systems.fingerprint import combine
 from ipcontrol.tasks.bongo.switch_options import SwitchOptions
 
 LOG = logging.getLogger("ipcontrol.tasks.bongo")
+
+PLANE_CHECK_NOISE: tuple[float, ...] = (0.0, 1e-4, 3e-4, 1e-3)
+"""Measurement noise [m] (×10 on the rates [m/s]) of :meth:`SwitchingModel.plane_on_model` in the summary."""
 
 _CACHE: dict[str, SwitchingModel] = {}
 _CACHE_MAX = 16
@@ -72,7 +84,8 @@ class SwitchingModel:
         grid: the DP's cells.
         orbit: the periodic orbit the grid is centred on (``post``: the state after a
             transition, ``switch``: the state at the switch, ``wait_s``).
-        viability: the viable cells under the vertex uncertainty.
+        viability: the viable cells under the vertex uncertainty (computed when first
+            read: the level does not need them).
         dp: the time-coupled DP whose labels the plane is fitted to.
         plane: the decision plane (None when the DP has no cells of either label).
         Q, r: the DP's costs.
@@ -88,7 +101,6 @@ class SwitchingModel:
     amplitude: float
     grid: Grid
     orbit: dict[str, Any]
-    viability: ViabilityResult
     dp: DPResult
     plane: DecisionPlane | None
     Q: FloatArray
@@ -97,10 +109,42 @@ class SwitchingModel:
     loop_fingerprint: str
     seconds: dict[str, float] = field(default_factory=dict)
     labels: str = "centre"
+    waits: int = 60
+    _viability: list[ViabilityResult] = field(default_factory=list, repr=False)
 
     @property
-    def waits(self) -> int:
-        return int(self.dp.wait.max()) + 1 if self.dp.wait.size else 0
+    def viability(self) -> ViabilityResult:
+        """The viable cells under the thesis's vertex uncertainty (computed once)."""
+        if not self._viability:
+            t = time.perf_counter()
+            self._viability.append(viable_cells(self.hybrid.affine(), self.grid, self.waits))
+            self.seconds["viability"] = time.perf_counter() - t
+        return self._viability[0]
+
+    @property
+    def half_widths(self) -> FloatArray:
+        """The grid's half-widths per state (the plane's and the extents' scale)."""
+        return 0.5 * (np.array(self.grid.hi) - np.array(self.grid.lo))
+
+    def extent(self, cells: np.ndarray) -> SetExtent:
+        """The PCA spread of the cells ``cells`` (a mask) and their extent along the
+        flow's unstable eigenvector (scaled coordinates)."""
+        return set_extent(self.grid.centers()[cells], self.half_widths, self.hybrid.unstable_direction())
+
+    def plane_on_model(self, noise: float, seeds: int = 3, cycles: int = 40) -> list[int]:
+        """Transitions the plane survives on the hybrid model itself, from the orbit's
+        post-transition state, with seeded measurement noise of ``noise`` [m] on the
+        positions and ``10·noise`` [m/s] on the rates (one count per seed; ``cycles``:
+        never failed).  A wait past the DP's longest or a state past 10× the grid's
+        half-widths from its centre counts as a failure."""
+        if self.plane is None:
+            return []
+        ah = self.hybrid.affine()
+        sd = noise * np.array([1.0, 1.0, 10.0, 10.0])
+        bound = np.abs(0.5 * (np.array(self.grid.hi) + np.array(self.grid.lo))) + 10 * self.half_widths
+        wait = max(1, int(self.dp.wait.max()))
+        x0 = np.asarray(self.orbit["post"], dtype=float)
+        return [cycles_survived(ah, self.plane.switch, x0, cycles, wait, sd, s, bound) for s in range(seeds)]
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready numbers (CLI ``ipcontrol switching bongo --json``, docs)."""
@@ -137,6 +181,8 @@ class SwitchingModel:
                 "sweeps": self.viability.iterations,
                 "seconds": self.viability.seconds,
             },
+            "viable_extent": _extent_dict(self.extent(self.viability.viable)),
+            "dp_extent": _extent_dict(self.extent(np.isfinite(self.dp.V))),
             "dp": {
                 "labels": self.labels,
                 "cells_with_value": int(np.isfinite(self.dp.V).sum()),
@@ -154,6 +200,7 @@ class SwitchingModel:
         }
         if self.plane is not None:
             p = self.plane
+            out["plane_on_model"] = {f"{nz:g}": self.plane_on_model(nz) for nz in PLANE_CHECK_NOISE}
             out["plane"] = {
                 "w": p.w.tolist(),
                 "rho": p.rho,
@@ -164,6 +211,15 @@ class SwitchingModel:
                 "n_test": p.n_test,
             }
         return out
+
+
+def _extent_dict(e: SetExtent) -> dict[str, Any]:
+    return {
+        "cells": e.count,
+        "pca_std": e.pca_std.tolist(),
+        "along_unstable": e.along,
+        "along_unstable_fraction": e.along_fraction,
+    }
 
 
 def pose_state(loop: LoopBeneath, side: float, amplitude: float) -> SystemState:
@@ -297,12 +353,9 @@ def _build(loop: LoopBeneath, opt: SwitchOptions, key: str) -> SwitchingModel:
     Q = np.array(plus.Q_hat)
     r = float(opt.dp.transition_cost * plus.R_hat[0, 0] * (2 * a) ** 2)
     t = time.perf_counter()
-    viab = viable_cells(ah, grid, waits)
-    secs["viability"] = time.perf_counter() - t
-    t = time.perf_counter()
     vertices = opt.dp.labels == "vertices"
-    start = viab.viable if vertices else viable_cells(ah, grid, waits, vertices=False).viable
-    dp = minimax_dp(ah, grid, waits, Q, r, opt.dp.beta, viable=start, tol=opt.dp.tol, vertices=vertices)
+    viab = viable_cells(ah, grid, waits, vertices=vertices)
+    dp = minimax_dp(ah, grid, waits, Q, r, opt.dp.beta, viable=viab.viable, tol=opt.dp.tol, vertices=vertices)
     secs["dp"] = time.perf_counter() - t
     t = time.perf_counter()
     fin = np.isfinite(dp.V)
@@ -313,8 +366,9 @@ def _build(loop: LoopBeneath, opt: SwitchOptions, key: str) -> SwitchingModel:
         plane = fit_plane(grid.centers()[fin], labels, half, opt.dp.test_fraction, opt.hybrid.seed, opt.dp.svm_c)
     secs["plane"] = time.perf_counter() - t
     LOG.info(
-        "switch model: transition residual %s, viable %d of %d cells, DP %d sweeps in %.1f s",
+        "switch model: transition residual %s, DP (%s) on %d of %d cells, %d sweeps in %.1f s",
         np.array2string(fit.relative_residual, precision=3),
+        opt.dp.labels,
         viab.count,
         grid.size,
         dp.iterations,
@@ -328,7 +382,6 @@ def _build(loop: LoopBeneath, opt: SwitchOptions, key: str) -> SwitchingModel:
         amplitude=a,
         grid=grid,
         orbit=orbit,
-        viability=viab,
         dp=dp,
         plane=plane,
         Q=Q,
@@ -337,4 +390,6 @@ def _build(loop: LoopBeneath, opt: SwitchOptions, key: str) -> SwitchingModel:
         loop_fingerprint=loop.fingerprint(),
         seconds=secs,
         labels=opt.dp.labels,
+        waits=waits,
+        _viability=[viab] if vertices else [],
     )

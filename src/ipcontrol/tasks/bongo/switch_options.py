@@ -43,7 +43,7 @@ class HybridOptions(OptionGroup):
     """The hybrid linear model of the loop beneath (§4.11): group ``hybrid``."""
 
     flow_dt: float = option(0.01, "interval of the flow model = the DP's decision period", unit="s", gt=0)
-    samples: int = option(30, "simulated start states of the transition fit", lo=6, hi=2000)
+    samples: int = option(20, "simulated start states of the transition fit", lo=6, hi=2000)
     spread: tuple[float, ...] = option(
         (0.01, 0.01, 0.1, 0.1),
         "half-widths of the sampled start states per feature, per 0.05 of amplitude [m, m, m/s, m/s]",

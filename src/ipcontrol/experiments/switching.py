@@ -1,0 +1,190 @@
+"""The §6.3 bongo-board items with the mode-switching controller ``switch`` (thesis §6.3.1).
+
+Item ``n``: nominal and with the 50 N roller push, seeds 0-2.  Items a–c: the trials of
+:mod:`ipcontrol.experiments.bongo`'s items, each with ``controller="switch"`` in place of
+``rhc`` and the controller options that the ``switch`` controller has (the base
+policy's gains of item b); the rhc-only options (item a's run without the offset-free
+observer, item c's observer variants) are dropped and the duplicates they leave run
+once; item c runs the first 5 of the 20 seeds in each scope (:data:`C_SEEDS`: each
+needs a model build of its own); item d (the three reduced models) does not apply: the
+switching level's model is the fixed-body one.  Item ``e`` is item n on the
+``contact`` plant.
+
+Run ``python -m ipcontrol.experiments.switching [a|b|c|e ...] [--jobs 2]``; each item's
+result goes to ``benchmarks/results/switch_<item>_<plant>.json`` and its figure to
+``docs/figures/switch_<item>_<plant>.png`` (the same layout as the rhc items).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ipcontrol.experiments import bongo
+from ipcontrol.sim.config import TrialConfig
+
+ITEMS: tuple[str, ...] = ("n", "a", "b", "c", "e")
+C_SEEDS: tuple[int, ...] = bongo.MC_SEEDS[:5]
+"""Item c: the first 5 of the §6.3 trial seeds in each scope (a model build per seed)."""
+
+
+def nominal_configs(plant: str = "ideal") -> list[tuple[str, TrialConfig]]:
+    """Item ``n``: 10 s nominal and with the 50 N, 0.2 s roller push at 2 s, seeds 0-2."""
+    out = []
+    for s in bongo.A_SEEDS:
+        out.append((f"nominal, seed {s}", bongo.config(plant, s)))
+        out.append((f"push 50 N, seed {s}", bongo.config(plant, s, pushes=(bongo.PUSH,))))
+    return out
+
+
+def switch_configs(item: str, plant: str = "ideal") -> list[tuple[str, TrialConfig]]:
+    """Item ``item``'s trials (:func:`ipcontrol.experiments.bongo.item_configs`, or
+    :func:`nominal_configs` for ``n``) with the ``switch`` controller: the controller
+    options it has (the base policy's) kept, the rest dropped, each configuration once."""
+    out, seen = [], set()
+    for label, cfg in nominal_configs(plant) if item == "n" else bongo.item_configs(item, plant):
+        opts = {k: v for k, v in dict(cfg.controller_options or {}).items() if k == "base"}
+        key = (cfg.seed, cfg.com_offset_m, cfg.pushes, cfg.mass_error_scope, json.dumps(opts, sort_keys=True))
+        if key in seen:
+            continue
+        seen.add(key)
+        out.append((label, dataclasses.replace(cfg, controller="switch", controller_options=opts)))
+    return out
+
+
+def run_item(item: str, plant: str = "ideal", jobs: int = 1) -> dict[str, Any]:
+    """One item's trials; the JSON-ready result (as :func:`ipcontrol.experiments.bongo.run_item`)."""
+    runs = switch_configs(item, plant)
+    if item == "c":
+        runs = [r for r in runs if int(r[1].seed) in C_SEEDS]
+    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
+        results = list(pool.map(bongo._run, runs))
+    out: dict[str, Any] = {"item": item, "plant": plant, "controller": "switch", "runs": results}
+    out["balanced"] = sum(r["balanced"] for r in results)
+    out["trials"] = len(results)
+    out["failure_times_s"] = {r["label"]: r.get("summary", {}).get("failure_time_s") for r in results}
+    return out
+
+
+TITLES: dict[str, str] = {
+    "n": "switch: nominal and a 50 N roller push at 2 s",
+    "a": "switch, Fig. 6.4: 50 N roller push at 2 s + 1 cm CoM-estimate offset",
+    "b": "switch, Fig. 6.5: base-policy gains doubled / halved (models rebuilt)",
+    "c": "switch, Fig. 6.6: link masses ±25 %",
+}
+
+
+def plot_runs(result: dict[str, Any], path: Path) -> None:
+    """Board angle and roller position of an item's runs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ipcontrol.experiments.io import save_figure
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for r in result["runs"]:
+        s = r.get("series")
+        if not s:
+            continue
+        lab = None if result["item"] == "c" else r["label"] + ("" if r["balanced"] else " (fell)")
+        axes[0].plot(s["time"], s["board.angle"], lw=0.8, label=lab)
+        axes[1].plot(s["time"], s["roller.x"], lw=0.8, label=lab)
+    axes[0].set_ylabel("board angle [rad]")
+    axes[1].set_ylabel("roller x [m]")
+    axes[1].set_xlabel("time [s]")
+    axes[0].set_title(
+        f"{TITLES[result['item']]} ({result['plant']}; {result['balanced']}/{result['trials']} balanced)", fontsize=9
+    )
+    if result["item"] != "c":
+        axes[1].legend(fontsize=6)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m ipcontrol.experiments.switching", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument("items", nargs="*", default=list(ITEMS), choices=ITEMS)
+    parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
+    parser.add_argument("--figures", type=Path, default=Path("docs/figures"))
+    args = parser.parse_args(argv)
+    t0 = time.perf_counter()
+    args.out.mkdir(parents=True, exist_ok=True)
+    for item in args.items:
+        subs = [("n", "contact")] if item == "e" else [(item, "ideal")]
+        for sub, plant in subs:
+            res = run_item(sub, plant, args.jobs)
+            stem = f"switch_{sub}_{plant}"
+            (args.out / f"{stem}.json").write_text(json.dumps(res, indent=1, default=float))
+            plot_runs(res, args.figures / f"{stem}.png")
+            times = [t for t in res["failure_times_s"].values() if t is not None]
+            span = f"; falls at {min(times):.2f}-{max(times):.2f} s" if times else ""
+            print(f"switch {sub} ({plant}): {res['balanced']}/{res['trials']} balanced{span}", flush=True)
+    print(f"done in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
+
+
+def plot_switching(model: Any, path: Path) -> None:
+    """The switching model's cells in the plane of the flow's unstable eigenvector and the
+    DP cells' main axis orthogonal to it (scaled coordinates, about the DP cells' mean):
+    the DP's switch and wait cells, the viable cells under the vertex uncertainty, and
+    the decision plane's trace."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ipcontrol.experiments.io import save_figure
+
+    half = model.half_widths
+    X = model.grid.centers() / half
+    fin = np.isfinite(model.dp.V)
+    u = model.hybrid.unstable_direction() / half
+    u = u / np.linalg.norm(u)
+    m = X[fin].mean(axis=0) if fin.any() else X.mean(axis=0)
+    Xc = X[fin] - m
+    Xo = Xc - np.outer(Xc @ u, u)
+    v = np.linalg.svd(Xo, full_matrices=False)[2][0] if fin.sum() > 1 else np.roll(u, 1)
+    fig, ax = plt.subplots(figsize=(7, 5.5))
+    sw = model.dp.wait == 0
+    for mask, colour, label in ((fin & ~sw, "0.7", "DP: wait"), (fin & sw, "tab:red", "DP: switch")):
+        P = X[mask] - m
+        ax.scatter(P @ u, P @ v, s=4, c=colour, label=f"{label} ({int(mask.sum())} cells)")
+    viab = model.viability.viable
+    if viab.any():
+        P = X[viab] - m
+        ax.scatter(P @ u, P @ v, s=12, facecolors="none", edgecolors="k", label="viable, 16 vertices")
+    p = model.plane
+    if p is not None:
+        a, b, c = float(p.w @ u), float(p.w @ v), float(p.rho - p.w @ m)
+        lim = np.array(ax.get_xlim())
+        if abs(b) > 1e-12:
+            ax.plot(lim, (c - a * lim) / b, "b-", lw=1.2, label="SVM plane")
+        ax.set_xlim(float(lim[0]), float(lim[1]))
+    ax.set_xlabel("along the flow's unstable eigenvector (scaled)")
+    ax.set_ylabel("main axis of the DP cells orthogonal to it (scaled)")
+    ax.set_title(
+        f"switching model: {model.grid.cells[0]}⁴ grid, viable (vertices) {model.viability.count}, "
+        f"DP ({model.labels}) {int(fin.sum())} cells",
+        fontsize=9,
+    )
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    save_figure(fig, path)
