@@ -143,7 +143,7 @@ if __name__ == "__main__":
 
 def plot_switching(model: Any, path: Path) -> None:
     """The switching model's cells in the plane of the flow's unstable eigenvector and the
-    DP cells' main axis orthogonal to it (scaled coordinates, about the DP cells' mean):
+    decision plane's normal orthogonal to it (scaled coordinates, about the DP cells' mean):
     the DP's switch and wait cells, the viable cells under the vertex uncertainty, and
     the decision plane's trace."""
     import matplotlib
@@ -159,9 +159,13 @@ def plot_switching(model: Any, path: Path) -> None:
     u = model.hybrid.unstable_direction() / half
     u = u / np.linalg.norm(u)
     m = X[fin].mean(axis=0) if fin.any() else X.mean(axis=0)
-    Xc = X[fin] - m
-    Xo = Xc - np.outer(Xc @ u, u)
-    v = np.linalg.svd(Xo, full_matrices=False)[2][0] if fin.sum() > 1 else np.roll(u, 1)
+    if model.plane is not None:  # the plane's normal, orthogonal to u
+        v = model.plane.w - (model.plane.w @ u) * u
+    else:  # the DP cells' main axis orthogonal to u
+        Xc = X[fin] - m
+        Xo = Xc - np.outer(Xc @ u, u)
+        v = np.linalg.svd(Xo, full_matrices=False)[2][0] if fin.sum() > 1 else np.roll(u, 1)
+    v = v / np.linalg.norm(v)
     fig, ax = plt.subplots(figsize=(7, 5.5))
     sw = model.dp.wait == 0
     for mask, colour, label in ((fin & ~sw, "0.7", "DP: wait"), (fin & sw, "tab:red", "DP: switch")):
@@ -179,7 +183,7 @@ def plot_switching(model: Any, path: Path) -> None:
             ax.plot(lim, (c - a * lim) / b, "b-", lw=1.2, label="SVM plane")
         ax.set_xlim(float(lim[0]), float(lim[1]))
     ax.set_xlabel("along the flow's unstable eigenvector (scaled)")
-    ax.set_ylabel("main axis of the DP cells orthogonal to it (scaled)")
+    ax.set_ylabel("the plane's normal orthogonal to it (scaled)")
     ax.set_title(
         f"switching model: {model.grid.cells[0]}⁴ grid, viable (vertices) {model.viability.count}, "
         f"DP ({model.labels}) {int(fin.sum())} cells",

@@ -129,3 +129,85 @@ class HybridModel:
         _rate, vec = self.flow_rate()
         v = np.real(vec[:, 0])
         return v / np.linalg.norm(v)
+
+
+@dataclass(frozen=True)
+class WaitFeedback:
+    """A wait chosen as an affine function of the state after each transition,
+    ``t = t0 + k · (x − x*)``, about the period-one orbit with wait ``t0``.
+
+    Attributes:
+        wait_s: t0 [s].
+        post: x*, the orbit's state after a transition.
+        gain: k [s per state unit], chosen to minimise the spectral radius of the
+            linearised return map ``A + b kᵀ``.
+        open_radius: the return map's spectral radius at the fixed wait t0.
+        radius: with the feedback.
+        basin: per start offset [m on positions, ×10 m/s on rates], the fraction of
+            seeded starts that return to the orbit (within 1 mm after 40 transitions)
+            on the hybrid model, waits continuous in time.
+    """
+
+    wait_s: float
+    post: FloatArray
+    gain: FloatArray
+    open_radius: float
+    radius: float
+    basin: dict[float, float]
+
+
+def wait_feedback(
+    model: AffineHybrid,
+    wait_s: float,
+    offsets: tuple[float, ...] = (3e-4, 1e-3, 3e-3),
+    starts: int = 20,
+    seed: int = 0,
+) -> WaitFeedback:
+    """The best linear wait feedback about the orbit with wait ``wait_s`` (a deterministic
+    reference for the DP: what a switching rule can do on this model without the grid's
+    uncertainty), and its basin on the hybrid model."""
+    from scipy.linalg import expm, logm
+    from scipy.optimize import minimize
+
+    n = model.n
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n], M[:n, n], M[n, n] = model.F, model.f, 1.0
+    Mc = np.real(logm(M)) / model.dt
+    Fc, fc = Mc[:n, :n], Mc[:n, n]
+
+    def flow(t: float) -> tuple[FloatArray, FloatArray]:
+        E = expm(Mc * t)
+        return E[:n, :n], E[:n, n]
+
+    Phi, d = flow(wait_s)
+    A = model.G @ Phi
+    post = np.asarray(np.linalg.solve(np.eye(n) - A, model.G @ d + model.g), dtype=np.float64)
+    b = model.G @ (Fc @ (Phi @ post + d) + fc)
+
+    def radius(k: FloatArray) -> float:
+        return float(np.max(np.abs(np.linalg.eigvals(A + np.outer(b, k)))))
+
+    rng = np.random.default_rng(seed)
+    best = min(
+        (
+            minimize(radius, 10 * rng.standard_normal(n), method="Nelder-Mead", options={"maxiter": 4000})
+            for _ in range(5)
+        ),
+        key=lambda r: float(r.fun),
+    )
+    k = np.asarray(best.x, dtype=float)
+    basin = {}
+    scale = np.array([1.0] * (n // 2) + [10.0] * (n - n // 2))
+    for off in offsets:
+        ok = 0
+        for s in range(starts):
+            x = post + off * scale * np.random.default_rng(seed + s).standard_normal(n)
+            for _ in range(40):
+                t = min(max(0.0, wait_s + float(k @ (x - post))), 2.0)
+                P, q = flow(t)
+                x = model.G @ (P @ x + q) + model.g
+                if not np.all(np.isfinite(x)) or np.max(np.abs(x - post)) > 1.0:
+                    break
+            ok += bool(np.max(np.abs(x - post)) < 1e-3)
+        basin[off] = ok / starts
+    return WaitFeedback(float(wait_s), post, k, float(np.max(np.abs(np.linalg.eigvals(A)))), radius(k), basin)

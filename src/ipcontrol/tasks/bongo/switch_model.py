@@ -53,7 +53,7 @@ from ipcontrol.policies.switching.grid import (
     minimax_dp,
     viable_cells,
 )
-from ipcontrol.policies.switching.hybrid import AffineFit, HybridModel, fit_affine
+from ipcontrol.policies.switching.hybrid import AffineFit, HybridModel, fit_affine, wait_feedback
 from ipcontrol.policies.switching.level import transition_command
 from ipcontrol.policies.switching.plane import DecisionPlane, SetExtent, fit_plane, set_extent
 from ipcontrol.systems import ClosedLoop
@@ -146,6 +146,32 @@ class SwitchingModel:
         x0 = np.asarray(self.orbit["post"], dtype=float)
         return [cycles_survived(ah, self.plane.switch, x0, cycles, wait, sd, s, bound) for s in range(seeds)]
 
+    def wait_feedback_summary(self) -> dict[str, Any]:
+        """:func:`~ipcontrol.policies.switching.hybrid.wait_feedback` about the grid's orbit."""
+        fb = wait_feedback(self.hybrid.affine(), float(self.orbit["wait_s"]))
+        return {
+            "wait_s": fb.wait_s,
+            "gain": fb.gain.tolist(),
+            "open_radius": fb.open_radius,
+            "radius": fb.radius,
+            "basin": {f"{k:g}": v for k, v in fb.basin.items()},
+        }
+
+    def unstable_coordinate(self) -> dict[str, float]:
+        """The flow's unstable mode as one coordinate ``u = lᵀx`` (l: its left
+        eigenvector): the rate, the point ``u*`` from which P+ holds it (below it the
+        flow carries u down, above it up), and u after a transition from rest (x = 0),
+        mirrored -- above ``u*``, the new pose cannot bring it back."""
+        ah = self.hybrid.affine()
+        ev, W = np.linalg.eig(ah.F.T)
+        i = int(np.argmax(ev.real))
+        left = np.real(W[:, i])
+        lam = float(np.log(ev[i].real) / ah.dt)
+        u_star = float(-(left @ ah.f) / ah.dt / lam)
+        if u_star < 0:
+            left, u_star = -left, -u_star
+        return {"rate_per_s": lam, "u_star": u_star, "u_after_transition_from_rest": float(left @ ah.g)}
+
     def summary(self) -> dict[str, Any]:
         """JSON-ready numbers (CLI ``ipcontrol switching bongo --json``, docs)."""
         h = self.hybrid
@@ -182,6 +208,8 @@ class SwitchingModel:
                 "seconds": self.viability.seconds,
             },
             "viable_extent": _extent_dict(self.extent(self.viability.viable)),
+            "wait_feedback": self.wait_feedback_summary(),
+            "unstable_coordinate": self.unstable_coordinate(),
             "dp_extent": _extent_dict(self.extent(np.isfinite(self.dp.V))),
             "dp": {
                 "labels": self.labels,
