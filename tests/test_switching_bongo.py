@@ -110,6 +110,10 @@ def test_cli_switching_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert set(out["table_6_1"]["ours"]) == {"X", "Y", "Z", "W", "rho", "switch_side"}
     assert out["table_6_1"]["ours"]["Y"] == pytest.approx(1.0)
     assert out["dp"]["iterations"] >= 1 and 0.0 <= out["viability"]["viable_fraction"] <= 1.0
+    fb = out["wait_feedback"]  # the deterministic reference: a wait feedback stabilises the orbit
+    assert fb["open_radius"] > 1.0 > fb["radius"]
+    u = out["unstable_coordinate"]
+    assert 2.0 < u["rate_per_s"] < 4.0 and u["u_star"] > 0
     assert main(["switching", "bongo", *(x for s in FAST_SET for x in ("--set", s))]) == 0
     assert "Table 6.1" in capsys.readouterr().out
 

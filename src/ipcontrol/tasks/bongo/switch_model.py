@@ -111,6 +111,7 @@ class SwitchingModel:
     labels: str = "centre"
     waits: int = 60
     _viability: list[ViabilityResult] = field(default_factory=list, repr=False)
+    _summary: list[dict[str, Any]] = field(default_factory=list, repr=False)
 
     @property
     def viability(self) -> ViabilityResult:
@@ -173,7 +174,13 @@ class SwitchingModel:
         return {"rate_per_s": lam, "u_star": u_star, "u_after_transition_from_rest": float(left @ ah.g)}
 
     def summary(self) -> dict[str, Any]:
-        """JSON-ready numbers (CLI ``ipcontrol switching bongo --json``, docs)."""
+        """JSON-ready numbers (CLI ``ipcontrol switching bongo --json``, docs); computed
+        once (the viability, the wait feedback and the plane checks are simulations)."""
+        if not self._summary:
+            self._summary.append(self._make_summary())
+        return dict(self._summary[0])
+
+    def _make_summary(self) -> dict[str, Any]:
         h = self.hybrid
         rate, _ = h.flow_rate()
         u = h.unstable_direction()
