@@ -53,6 +53,11 @@ from ipcontrol.cli.args import (
     _push,
     _seed,
 )
+from ipcontrol.cli.env import RENDERING_COMMANDS as RENDERING_COMMANDS
+from ipcontrol.cli.env import _check_leading_options, _choose_gl_backend
+from ipcontrol.cli.env import check_display as check_display
+from ipcontrol.cli.env import command_of as command_of
+from ipcontrol.cli.env import renders as renders
 from ipcontrol.cli.run import PROGRESS_MIN_DURATION_S as PROGRESS_MIN_DURATION_S
 from ipcontrol.cli.run import RunTrial, _cmd_run
 from ipcontrol.cli.run import check_world as check_world
@@ -261,6 +266,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also render video.mp4 offscreen (640x360, 30 fps, camera 'front'; needs EGL or OSMesa)",
     )
+    run.add_argument(
+        "--trace-rate",
+        metavar="HZ",
+        type=_number("a rate in hertz"),
+        help="record the trace at HZ rows per simulated second (every control_rate/HZ-th tick, and the "
+        f"last one); HZ must divide the control rate (default: every tick, {d.control_rate_hz:g} Hz)",
+    )
     run.add_argument("--no-plots", action="store_true", help="do not write plots/*.png")
     run.add_argument(
         "--quiet",
@@ -309,13 +321,16 @@ def build_parser() -> argparse.ArgumentParser:
         allow_abbrev=False,
     )
     configure_model_parser(model)
+    __import__("ipcontrol.cli.switching", fromlist=["add_parser"]).add_parser(sub)
 
     reproduce = sub.add_parser(
         "reproduce",
         help="regenerate a thesis result (long experiments; see docs/reproduction.md)",
         description=_text(
-            "Run a named reproduction experiment: its trials, results.json and figures go into the "
-            "output folder, and a table is printed. docs/reproduction.md cites these commands.",
+            "Run a named reproduction experiment: it runs its trials, writes results.json (every number "
+            "it reports, and the files it wrote) and the figures and tables it makes into the output folder, "
+            "and prints a table. docs/reproduction.md cites these commands.",
+            "Output folder: created if missing; a non-empty one is refused unless --overwrite.",
         ),
         formatter_class=fmt,
         allow_abbrev=False,
@@ -329,7 +344,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", metavar="DIR", help="output folder (default: runs/reproduce/<NAME> in the current directory)"
     )
     reproduce.add_argument(
-        "--quick", action="store_true", help="a short version (seconds, not minutes) for smoke tests"
+        "--quick",
+        action="store_true",
+        help="a short version (seconds, not minutes) for smoke tests where the experiment has one (fewer, "
+        "shorter trials; the same results.json keys, not the documented numbers); the others run in full",
+    )
+    reproduce.add_argument(
+        "--overwrite", action="store_true", help="allow a non-empty output folder (its results.json is replaced)"
     )
     reproduce.add_argument(
         "--workers",
@@ -373,16 +394,30 @@ def _cmd_options(args: argparse.Namespace) -> int:
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
 
+    from ipcontrol.cli.run import check_out_arg
+    from ipcontrol.experiments.output import check_out_dir
     from ipcontrol.experiments.reproduce import experiments, get_experiment, run_experiment
 
     if getattr(args, "all", False) and not args.list:
         return importlib.import_module("ipcontrol.cli.reproduce_all").run_all(args)
-    if args.list or not args.name:
+    if args.list:
+        if args.name is not None:
+            raise UsageError(
+                f"ipcontrol reproduce: error: --list takes no NAME (got {args.name!r}); "
+                "run 'ipcontrol reproduce --list' or 'ipcontrol reproduce NAME'"
+            )
         for exp in experiments().values():
             print(f"{exp.name:<20} {exp.thesis:<14} {exp.description}")
         return 0
+    if args.name is None:
+        raise UsageError(
+            "ipcontrol reproduce: error: give an experiment NAME (see 'ipcontrol reproduce --list'): "
+            + ", ".join(experiments())
+        )
     exp = get_experiment(args.name)
-    out = Path(args.out) if args.out else Path("runs") / "reproduce" / exp.name
+    check_out_arg(args.out)
+    out = Path(args.out) if args.out is not None else Path("runs") / "reproduce" / exp.name
+    check_out_dir(out, getattr(args, "overwrite", False))
     _, table = run_experiment(exp.name, out, quick=args.quick, workers=args.workers)
     print(table)
     print(f"wrote {out / 'results.json'}")
@@ -405,6 +440,7 @@ def has_display(environ: Mapping[str, str] | None = None) -> bool:
 
 
 def _launch_viewer(model: Any, data: Any) -> None:
+    check_display()
     import mujoco.viewer
 
     mujoco.viewer.launch(model, data)
@@ -430,16 +466,14 @@ def _cmd_view(args: argparse.Namespace, launch: Callable[[Any, Any], None] | Non
     world = World.load(args.task, args.plant)
     try:
         (launch or _launch_viewer)(world.model, world.new_data())
+    except UsageError:
+        raise
     except Exception as err:  # GLFW / display failures surface as assorted exceptions
         raise UsageError(f"ipcontrol view: error: cannot open the viewer: {_one_line(err)}") from None
     return EXIT_OK
 
 
 # ---------------------------------------------------------------------- entry point
-def _command_of(argv: Sequence[str]) -> str | None:
-    return next((a for a in argv if not a.startswith("-")), None)
-
-
 def main(argv: Sequence[str] | None = None, *, run_trial: RunTrial | None = None) -> int:
     """Run the command line; returns the exit status.
 
@@ -448,10 +482,12 @@ def main(argv: Sequence[str] | None = None, *, run_trial: RunTrial | None = None
         run_trial: replaces :func:`ipcontrol.run_trial` (tests).
     """
     args_list = list(sys.argv[1:] if argv is None else argv)
-    if _command_of(args_list) != "view":  # the viewer uses GLFW; everything else renders offscreen
-        from ipcontrol.reports.gl import configure_gl_backend
-
-        configure_gl_backend()
+    try:
+        _check_leading_options(args_list)
+        _choose_gl_backend(args_list)
+    except UsageError as err:
+        _error(str(err))
+        return EXIT_USAGE
     from ipcontrol.errors import IPControlError
 
     args: argparse.Namespace | None = None

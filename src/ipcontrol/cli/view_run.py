@@ -46,6 +46,9 @@ class _PassiveViewer:
 
 
 def _launch_passive(model: Any, data: Any, key_callback: Callable[[int], None]) -> Any:
+    from ipcontrol.cli.env import check_display
+
+    check_display()  # before MuJoCo's viewer can leave MUJOCO_LOG.TXT behind
     import mujoco.viewer
 
     before = set(threading.enumerate())
@@ -80,6 +83,8 @@ def view_run(
     )
     try:
         run_viewer(replay, world.model, world.new_data(), open_viewer or _launch_passive)
+    except UsageError:
+        raise
     except Exception as err:  # GLFW / display failures surface as assorted exceptions
         raise UsageError(f"ipcontrol view: error: cannot open the viewer: {_one_line(err)}") from None
     return EXIT_OK
