@@ -30,7 +30,7 @@ import mujoco
 import numpy as np
 
 from ipcontrol.errors import InvalidChoice
-from ipcontrol.options import OptionGroup, option
+from ipcontrol.options import InvalidOption, OptionGroup, option
 from ipcontrol.world import props as P
 from ipcontrol.world.humanoid import shipped_humanoid_xml
 from ipcontrol.world.stance import Stance, StanceSpec, solve_stance
@@ -85,6 +85,30 @@ class PhysicsOptions(OptionGroup):
     integrator: str = option("implicitfast", "MuJoCo integrator", choices=INTEGRATORS)
     joint_limits: bool = option(True, "keep the humanoid's joint limits active")
     board_locked: bool = option(False, "fix the plank and roller to the world")
+
+    def check(self) -> None:
+        """MuJoCo's own rules for ``solref`` and ``solimp``, which it would otherwise
+        apply silently (clamping): a ``solref`` is (time constant, damping ratio), both
+        positive, the time constant at least twice the timestep, or (-stiffness,
+        -damping), both negative; ``solimp``'s dmin and dmax are in (0, 1) and its
+        width is positive."""
+        for key in ("contact_solref", "equality_solref"):
+            tc, ratio = getattr(self, key)
+            if tc > 0 and ratio > 0:
+                if tc < 2 * self.timestep:
+                    raise InvalidOption(
+                        key,
+                        f"time constant {tc:g} s is below twice the timestep ({2 * self.timestep:g} s); "
+                        "MuJoCo would use twice the timestep instead",
+                        (tc, ratio),
+                    )
+            elif not (tc < 0 and ratio <= 0):
+                raise InvalidOption(
+                    key, f"{[tc, ratio]} must be [time constant, damping ratio] > 0 or [-stiffness, -damping] < 0"
+                )
+        dmin, dmax, width = self.solimp
+        if not (0 < dmin < 1 and 0 < dmax < 1 and width > 0):
+            raise InvalidOption("solimp", f"{list(self.solimp)}: dmin and dmax must be in (0, 1), width > 0")
 
 
 @dataclass(frozen=True)
