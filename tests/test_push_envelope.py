@@ -1,0 +1,83 @@
+"""The push-envelope bisection (experiments/push_envelope.py), without running trials."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from ipcontrol.errors import InvalidValue
+from ipcontrol.experiments.push_envelope import (
+    Bracket,
+    EnvelopeSetup,
+    _results,
+    bisect_round,
+    envelope_runs,
+    plot_envelope,
+)
+from ipcontrol.experiments.reproduce import experiments
+
+
+def _bisect(setup: EnvelopeSetup, limit: dict[str, float]) -> list[Bracket]:
+    brackets = [Bracket(b, s, seed) for b in setup.bodies for s in setup.signs for seed in setup.seeds]
+    for k in range(setup.rounds + 1):
+        brackets = bisect_round(brackets, setup, k, lambda b, impulse: impulse <= limit[b.key])
+    return brackets
+
+
+def test_bisection_brackets_each_cells_true_limit() -> None:
+    setup = EnvelopeSetup(seeds=(0, 1), hi_ns=16.0, rounds=4)
+    limit = {
+        f"{body}-{d}-s{seed}": 3.3 + 2.1 * i
+        for i, (body, d, seed) in enumerate((b, d, s) for b in setup.bodies for d in ("pos", "neg") for s in (0, 1))
+    }
+    limit["torso-neg-s1"] = 20.0  # survives the top of the bracket
+    for b in _bisect(setup, limit):
+        true = limit[b.key]
+        if true >= setup.hi_ns:
+            assert b.lo == setup.hi_ns and b.hi is None and len(b.trials) == 1
+        else:
+            assert b.lo <= true < b.hi
+            assert b.hi - b.lo == pytest.approx(setup.hi_ns / 2**setup.rounds)
+            assert len(b.trials) == setup.rounds + 1
+
+
+def test_results_take_the_worst_seed_and_check_the_target() -> None:
+    setup = EnvelopeSetup(bodies=("torso",), signs=(1,), seeds=(0, 1, 2), hi_ns=16.0, rounds=3)
+    limit = {"torso-pos-s0": 11.0, "torso-pos-s1": 13.0, "torso-pos-s2": 9.0}
+    res = _results(setup, _bisect(setup, limit))
+    (row,) = res["envelope"]
+    assert row["min_survived_ns"] == 8.0 and row["max_survived_ns"] == 12.0 and row["min_fell_ns"] == 10.0
+    assert row["meets_target"] is False
+
+
+def test_runs_push_the_cell_with_impulse_over_duration(tmp_path: Path) -> None:
+    setup = EnvelopeSetup(
+        hi_ns=9.0, push_duration_s=0.15, controller_options={"task_model": {"second_action": "com_shift"}}
+    )
+    brackets = [Bracket("pelvis", -1, 2, lo=3.0, hi=6.0), Bracket("torso", 1, 0, lo=9.0, hi=None)]
+    runs = envelope_runs(setup, brackets, 1)
+    assert len(runs) == 1  # the cell that survived hi_ns is closed
+    (push,) = runs[0].config.pushes
+    assert push.target == "pelvis" and push.force_n == pytest.approx(-4.5 / 0.15) and push.duration_s == 0.15
+    assert runs[0].config.seed == 2 and runs[0].config.controller == "rhc"
+    assert runs[0].config.controller_options == {"task_model": {"second_action": "com_shift"}}
+    first = envelope_runs(setup, [Bracket("torso", 1, 0)], 0)
+    assert first[0].config.pushes[0].force_n == pytest.approx(9.0 / 0.15)
+    res = _results(
+        setup, [Bracket(b, s, 0, lo=4.0, hi=8.0, trials=((8.0, False),)) for b in ("pelvis", "torso") for s in (1, -1)]
+    )
+    assert plot_envelope(res, tmp_path / "env.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"signs": (2,)}, {"seeds": ()}, {"hi_ns": 0.0}, {"rounds": -1}, {"duration_s": 1.0, "push_start_s": 1.0}],
+)
+def test_setup_rejects_bad_values(kwargs: dict[str, object]) -> None:
+    with pytest.raises(InvalidValue):
+        EnvelopeSetup(**kwargs)  # type: ignore[arg-type]
+
+
+def test_push_envelope_is_a_reproduce_item() -> None:
+    assert "push-envelope" in experiments()
