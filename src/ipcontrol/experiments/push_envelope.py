@@ -73,11 +73,11 @@ class EnvelopeSetup:
     bodies: tuple[str, ...] = BODIES
     signs: tuple[int, ...] = (1, -1)
     seeds: tuple[int, ...] = (0, 1, 2)
-    hi_ns: float = 16.0
-    rounds: int = 4
+    hi_ns: float = TARGET_NS
+    rounds: int = 2
     push_start_s: float = 1.0
     push_duration_s: float = 0.15
-    duration_s: float = 5.0
+    duration_s: float = 4.0
     controller: str = "rhc"
     controller_options: Mapping[str, Any] = field(default_factory=dict)
     plant: str = "ideal"
