@@ -81,3 +81,12 @@ def test_setup_rejects_bad_values(kwargs: dict[str, object]) -> None:
 
 def test_push_envelope_is_a_reproduce_item() -> None:
     assert "push-envelope" in experiments()
+
+
+def test_set_values_are_toml_or_strings() -> None:
+    from ipcontrol.experiments.push_envelope import _set_value
+
+    assert _set_value("rhc.action_bound=0.2") == (["rhc", "action_bound"], 0.2)
+    assert _set_value("task_model.second_action=com_shift") == (["task_model", "second_action"], "com_shift")
+    with pytest.raises(InvalidValue):
+        _set_value("rhc.action_bound")
