@@ -7,8 +7,10 @@ each run's folder written in full (config, summary, trace), through
 :func:`ipcontrol.experiments.sweep.run_sweep`.  Wall time of the whole call: for
 ``local`` it includes starting the worker processes (spawn, imports, the compiled-kernel
 cache); for ``ray`` the Ray instance (``num_cpus`` = workers) is started before the
-clock starts and its start-up is recorded apart (``ray_init_s``).  The order of the
-four cases alternates between repeats; the speed-up is the median wall time on one
+clock starts, each of its workers is warmed up by one tiny trial (imports and the
+kernel cache), and both are recorded apart (``ray_init_s``, ``ray_warmup_s``).  Ray's
+workers run at the benchmark's niceness (``RAY_worker_niceness=0``; Ray's default is
+15), as the local workers do.  The order of the four cases alternates between repeats; the speed-up is the median wall time on one
 worker over the median on two.  BLAS is pinned to one thread.  The machine's 1-minute
 load average and the CPU count are recorded before and after each case: on a shared
 machine a speed-up below the number of workers mostly means that other processes held
@@ -22,6 +24,7 @@ import os
 
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
+os.environ.setdefault("RAY_worker_niceness", "0")  # Ray's default, 15, would starve its workers beside ours
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -34,7 +37,7 @@ from typing import Any  # noqa: E402
 
 from ipcontrol.experiments.machine import machine_info  # noqa: E402
 from ipcontrol.experiments.sweep import SweepRun, run_sweep  # noqa: E402
-from ipcontrol.experiments.sweep_backends import ExecutionSettings, ray_session  # noqa: E402
+from ipcontrol.experiments.sweep_backends import ExecutionSettings, ray_map, ray_session  # noqa: E402
 from ipcontrol.sim import Push, TrialConfig  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "sweep.json"
@@ -48,6 +51,14 @@ def _runs(n: int, duration_s: float) -> list[SweepRun]:
         SweepRun(f"{i:04d}", TrialConfig(task="stand", controller="pd", duration_s=duration_s, seed=i, pushes=push))
         for i in range(n)
     ]
+
+
+def _warm(_: int) -> int:
+    """Import ipcontrol and load the compiled kernels in a Ray worker (one tiny trial)."""
+    from ipcontrol.experiments.trial import run_trial
+
+    run_trial(TrialConfig(task="stand", controller="pd", duration_s=0.01))
+    return os.getpid()
 
 
 def _children_cpu_s() -> float:
@@ -64,6 +75,10 @@ def _case(backend: str, workers: int, runs: list[SweepRun]) -> dict[str, Any]:
             t0 = time.perf_counter()
             with ray_session(workers, None):
                 extra["ray_init_s"] = time.perf_counter() - t0
+                t0 = time.perf_counter()
+                pids = [o.value for o in ray_map(_warm, list(range(workers)), workers)]
+                extra["ray_warmup_s"] = time.perf_counter() - t0
+                extra["ray_warm_workers"] = len(set(pids))
                 t1 = time.perf_counter()
                 report = run_sweep(runs, Path(tmp) / "sweep", settings=settings)
                 wall = time.perf_counter() - t1
