@@ -34,7 +34,7 @@ def run_all(args: argparse.Namespace) -> int:
         print(f"[{i}/{len(table)}] {name} ({exp.thesis}) ...", file=sys.stderr, flush=True)
         start = time.monotonic()
         try:
-            _, text = run_experiment(name, root / name, quick=args.quick)
+            _, text = run_experiment(name, root / name, quick=args.quick, workers=getattr(args, "workers", None))
         except IPControlError as err:
             failed.append(name)
             print(f"[{i}/{len(table)}] {name}: error: {' '.join(str(err).split())}", file=sys.stderr, flush=True)
