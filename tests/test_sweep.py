@@ -273,3 +273,13 @@ def test_resume_refuses_another_sweep(tmp_path: Path) -> None:
         run_sweep([a, a], tmp_path / "new")
     with pytest.raises(InvalidValue, match="run id"):
         SweepRun("../x", a.config)
+
+
+def test_progress_bar_shows_the_count_and_eta(capsys: pytest.CaptureFixture[str]) -> None:
+    from ipcontrol.experiments.sweep_backends import ExecutionSettings, map_items
+
+    assert map_items(abs, [-1, -2, -3], ExecutionSettings(progress=True), desc="trials") == [1, 2, 3]
+    err = capsys.readouterr().err
+    assert "trials: 100%" in err and "3/3 [" in err and "<" in err  # elapsed<remaining
+    assert map_items(abs, [-1], ExecutionSettings(progress=False)) == [1]
+    assert capsys.readouterr().err == ""

@@ -315,10 +315,15 @@ def ray_map(
 def progress_bar(total: int, initial: int = 0, desc: str = "runs", enabled: bool | None = None) -> Any:
     """A tqdm bar on stderr with the ETA (disabled when ``enabled`` is false, or when
     it is None and stderr is not a terminal)."""
+    import shutil
+
     from tqdm import tqdm
 
     disable = (not sys.stderr.isatty()) if enabled is None else not enabled
-    return tqdm(total=total, initial=initial, desc=desc, unit="run", disable=disable, dynamic_ncols=True)
+    size = shutil.get_terminal_size()  # 80 x 24 where the terminal reports no size (tqdm would hide the bar)
+    return tqdm(
+        total=total, initial=initial, desc=desc, unit="run", disable=disable, ncols=size.columns, nrows=size.lines
+    )
 
 
 def outcomes(
