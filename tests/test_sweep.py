@@ -283,3 +283,45 @@ def test_progress_bar_shows_the_count_and_eta(capsys: pytest.CaptureFixture[str]
     assert "trials: 100%" in err and "3/3 [" in err and "<" in err  # elapsed<remaining
     assert map_items(abs, [-1], ExecutionSettings(progress=False)) == [1]
     assert capsys.readouterr().err == ""
+
+
+def test_plots_from_a_table(tmp_path: Path) -> None:
+    """The envelope over push impulse × mass error (cells), and one marker per run when
+    a key takes more values than the grid holds; runs without a result are left out."""
+    import pyarrow as pa
+
+    from ipcontrol.experiments.sweep_plots import MAX_CELLS, plot_sweep, sweep_axis
+
+    pushes = ["pelvis:50:1:0.2", "pelvis:100:1:0.2"]
+    rows = [
+        {"push": p, "impulse": f * 0.2, "mass": m, "seed": s, "balanced": f < 100 or m == 0.0}
+        for p, f in zip(pushes, (50.0, 100.0), strict=True)
+        for m in (0.0, 0.25)
+        for s in (0, 1)
+    ]
+    table = pa.table(
+        {
+            "status": ["ok"] * len(rows) + ["missing"],
+            "param.push": [r["push"] for r in rows] + [pushes[0]],
+            "push.impulse_ns": [r["impulse"] for r in rows] + [None],
+            "param.mass_error": [r["mass"] for r in rows] + [0.0],
+            "balanced": [r["balanced"] for r in rows] + [None],
+        }
+    )
+    columns = {k: v[:-1] for k, v in table.to_pydict().items()}  # the runs with a result
+    axis = sweep_axis(columns, "push")
+    assert axis.numeric and axis.label == "push impulse [N·s]" and axis.levels()[:2] == [10.0, 20.0]
+    written = plot_sweep(table, tmp_path / "cells", ("push", "mass_error"))
+    assert [p.name for p in written] == ["success_rate.png", "envelope.png"]
+    assert all(p.stat().st_size > 1000 for p in written)
+    n = MAX_CELLS + 5
+    scattered = pa.table(
+        {
+            "status": ["ok"] * n,
+            "param.com_offset": [0.001 * i for i in range(n)],
+            "param.plant": ["ideal", "contact"] * (n // 2) + ["ideal"] * (n % 2),
+            "balanced": [i % 3 > 0 for i in range(n)],
+        }
+    )
+    assert [p.name for p in plot_sweep(scattered, tmp_path / "markers")] == ["success_rate.png", "envelope.png"]
+    assert plot_sweep(pa.table({"status": ["missing"], "param.x": [1]}), tmp_path / "none") == []

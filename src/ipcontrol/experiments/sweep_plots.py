@@ -1,7 +1,8 @@
 """A sweep's plots, from its table (:func:`ipcontrol.experiments.sweep.build_table`).
 
 - ``success_rate.png``: for each swept key, the balanced fraction of the runs at each of
-  its values (over the seeds and every other key), annotated ``k/n``.
+  its values (over the seeds and every other key; binned for many numeric values),
+  annotated ``k/n``.
 - ``envelope.png`` (two or more swept keys): the balanced fraction over two swept keys
   (x, y; e.g. push impulse × mass error): a grid of cells annotated ``k/n`` when both
   keys take at most :data:`MAX_CELLS` values, else one marker per run (balanced ○, fell ×).
@@ -25,7 +26,10 @@ from ipcontrol.experiments.io import save_figure
 __all__ = ["MAX_CELLS", "SweepAxis", "plot_sweep", "sweep_axis"]
 
 MAX_CELLS = 15
-"""Most values per key for the envelope's grid of cells."""
+"""Most values per key for the envelope's grid of cells (and the success rate's bars;
+more numeric values are put in :data:`BINS` bins)."""
+BINS = 8
+"""Bins of the success rate over a key with many numeric values (random draws)."""
 
 
 class SweepAxis:
@@ -65,7 +69,18 @@ def _ok_columns(table: Any) -> tuple[dict[str, list[Any]], int]:
 
 
 def _rates(axis: SweepAxis, balanced: list[bool]) -> tuple[list[Any], np.ndarray, np.ndarray]:
+    """Per value (or, for more than :data:`MAX_CELLS` numbers, per one of
+    :data:`BINS` equal bins): its label, the balanced runs and the runs."""
     levels = axis.levels()
+    if axis.numeric and len(levels) > MAX_CELLS:
+        edges = np.linspace(levels[0], levels[-1], BINS + 1)
+        which = np.clip(np.searchsorted(edges, axis.values, side="right") - 1, 0, BINS - 1)
+        b = np.asarray(balanced)
+        k = np.array([int(b[which == i].sum()) for i in range(BINS)])
+        n = np.array([int((which == i).sum()) for i in range(BINS)])
+        labels = [f"{edges[i]:.3g}–{edges[i + 1]:.3g}" for i in range(BINS)]
+        keep = n > 0
+        return [lb for lb, kp in zip(labels, keep, strict=True) if kp], k[keep], n[keep]
     k = np.array([sum(b for v, b in zip(axis.values, balanced, strict=True) if v == lv) for lv in levels])
     n = np.array([sum(1 for v in axis.values if v == lv) for lv in levels])
     return levels, k, n
@@ -146,7 +161,7 @@ def plot_sweep(table: Any, out_dir: str | Path, axes: Sequence[str] = ()) -> lis
             ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
         ax.set_xlabel(ax_x.label)
         ax.set_ylabel(ax_y.label)
-        ax.set_title(f"Balanced fraction over {ax_x.key} × {ax_y.key}: {total}", fontsize=10)
+        ax.set_title(f"Balanced fraction over {ax_x.key} × {ax_y.key}\n{total}", fontsize=10)
         fig.tight_layout()
         written.append(save_figure(fig, out / "envelope.png"))
     return written
