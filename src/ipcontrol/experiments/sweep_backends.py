@@ -123,9 +123,14 @@ class LostItems(IPControlError, RuntimeError):
 
 
 # ---------------------------------------------------------------------- local processes
+def _exit_on_term(signum: int, frame: Any) -> None:
+    raise SystemExit(128 + signum)
+
+
 def _worker_main(conn: Connection, fn: Callable[[Any], Any]) -> None:
     """A worker: run ``fn`` on each item received until ``None`` or the pipe closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    signal.signal(signal.SIGTERM, _exit_on_term)  # the parent stopping the pool: clean up on the way out
     while True:
         try:
             job = conn.recv()
