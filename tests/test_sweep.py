@@ -325,3 +325,33 @@ def test_plots_from_a_table(tmp_path: Path) -> None:
     )
     assert [p.name for p in plot_sweep(scattered, tmp_path / "markers")] == ["success_rate.png", "envelope.png"]
     assert plot_sweep(pa.table({"status": ["missing"], "param.x": [1]}), tmp_path / "none") == []
+
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+
+
+def _toml_blocks(page: Path) -> list[str]:
+    text = page.read_text(encoding="utf-8")
+    return [block.split("```", 1)[0] for block in text.split("```toml\n")[1:]]
+
+
+@pytest.mark.parametrize(
+    "source",
+    [
+        *(f"sweeps.md#{i}" for i in range(len(_toml_blocks(DOCS / "sweeps.md")))),
+        *(f"cli.md#{i}" for i in range(len(_toml_blocks(DOCS / "cli.md")))),
+        *(p.name for p in sorted((DOCS / "examples").glob("*.toml"))),
+    ],
+)
+def test_documented_sweep_files_resolve(source: str) -> None:
+    """Every sweep file in the docs (and docs/examples/) is valid: each run resolves."""
+    if "#" in source:
+        page, index = source.split("#")
+        text = _toml_blocks(DOCS / page)[int(index)]
+        if "seeds" not in text and "[grid]" not in text:
+            pytest.skip("not a sweep file")
+    else:
+        text = (DOCS / "examples" / source).read_text(encoding="utf-8")
+    spec = parse_spec(tomllib.loads(text), source=source)
+    runs = sweep_runs(spec, _run_parser(), expand(spec)[:3])
+    assert runs and all(r.config.task for r in runs)
