@@ -14,7 +14,9 @@ workers run at the benchmark's niceness (``RAY_worker_niceness=0``; Ray's defaul
 worker over the median on two.  BLAS is pinned to one thread.  The machine's 1-minute
 load average and the CPU count are recorded before and after each case: on a shared
 machine a speed-up below the number of workers mostly means that other processes held
-the cores (``cpu_s``: the CPU time the workers used, from ``getrusage`` of the children,
+the cores; with Linux's scheduler autogroups (``sched_autogroup``, recorded) the CPU is
+shared between sessions first, so beside other busy sessions the workers of one sweep
+share a single session's part of the CPU and two cannot run faster than one (``cpu_s``: the CPU time the workers used, from ``getrusage`` of the children,
 local backend only).
 """
 
@@ -59,6 +61,15 @@ def _warm(_: int) -> int:
 
     run_trial(TrialConfig(task="stand", controller="pd", duration_s=0.01))
     return os.getpid()
+
+
+def _autogroup() -> str | None:
+    """Linux's ``sched_autogroup_enabled`` ("1": the CPU is shared between sessions
+    first, so all of a session's workers share one session's part of it)."""
+    try:
+        return Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip()
+    except OSError:
+        return None
 
 
 def _children_cpu_s() -> float:
@@ -130,6 +141,7 @@ def main() -> int:
     result = {
         "benchmark": "sweep",
         "machine": machine_info(),
+        "sched_autogroup": _autogroup(),
         "settings": {"runs": args.runs, "duration_s": args.duration, "repeats": args.repeats, "task": "stand"},
         "goal_speedup": GOAL,
         "speedups": speedups,
