@@ -15,6 +15,7 @@ import pytest
 
 from ipcontrol import cli
 from ipcontrol.cli.controller_options import format_options, gain_scale_overrides, options_json
+from ipcontrol.controllers import controller_names
 from ipcontrol.experiments import read_config, read_trace
 from ipcontrol.options import OptionGroup, apply_overrides, describe, from_dict, option, to_dict
 from ipcontrol.policies.mixing import MixingOptions
@@ -71,9 +72,9 @@ def test_options_json_is_a_list_of_objects(capsys: pytest.CaptureFixture[str]) -
 
 def test_unknown_controller_is_one_line_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert cli.main(["options", "nope"]) == 2
-    assert (
-        one_line(capsys) == "ipcontrol options: error: unknown controller 'nope'; valid choices: pd, base, mixing, rhc"
-    )
+    names = ", ".join(controller_names())
+    assert one_line(capsys) == f"ipcontrol options: error: unknown controller 'nope'; valid choices: {names}"
+    assert {"pd", "base", "mixing", "rhc"} <= set(controller_names())
 
 
 @pytest.mark.parametrize(
