@@ -252,7 +252,7 @@ def _import_ray() -> Any:
     try:
         import ray
     except ImportError:
-        raise InvalidValue("the ray backend needs Ray: pip install 'ray>=2.60'") from None
+        raise InvalidValue("the ray backend needs Ray: pip install 'ipcontrol[ray]' (or 'ray>=2.40')") from None
     return ray
 
 
