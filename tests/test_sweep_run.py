@@ -184,3 +184,52 @@ def test_reproduce_results_do_not_depend_on_workers(tmp_path: Path) -> None:
     two, _ = run_experiment("umbilical", tmp_path / "two", quick=True, workers=2)
     assert one == two
     assert [(r["umbilical_n"], r["plant"]) for r in two["rows"]] == [(25.0, "ideal"), (25.0, "contact")]
+
+
+def test_sigkill_the_whole_sweep_then_resume(tmp_path: Path) -> None:
+    """The sweep process itself killed with SIGKILL after its first run: its workers
+    finish the run they hold and exit, only complete run folders are left, and
+    --resume runs exactly the others."""
+    spec = tmp_path / "parent.toml"
+    spec.write_text('task = "stand"\ncontroller = "pd"\nduration = 1.0\nseeds = 4\n')
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        _sweep_cmd(str(spec), "--workers", "2", "--out", str(out)),
+        env=_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        _wait_for(out / LOG_FILE, " done ", proc)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    workers = {int(line.split()[-1]) for line in (out / LOG_FILE).read_text().splitlines() if " start " in line}
+    deadline = time.monotonic() + 240
+    while any(Path(f"/proc/{pid}").exists() for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(Path(f"/proc/{pid}").exists() for pid in workers), "orphaned workers did not exit"
+    visible = [p for p in (out / "runs").iterdir() if not p.name.startswith(".")]
+    assert all((p / "summary.json").is_file() and (p / "trace.parquet").is_file() for p in visible)
+    done = _folders(out)
+    assert 1 <= len(done) <= 3
+    resumed = subprocess.run(
+        _sweep_cmd(str(spec), "--workers", "2", "--out", str(out), "--resume", "--quiet"),
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    log = (out / LOG_FILE).read_text().splitlines()
+    second = log[max(i for i, line in enumerate(log) if " sweep: " in line) :]
+    assert sorted(line.split()[2] for line in second if " start " in line) == sorted(
+        {f"{i:04d}" for i in range(4)} - set(done)
+    )
+    table = pq.read_table(out / TABLE_FILE).to_pydict()
+    assert table["run"] == [f"{i:04d}" for i in range(4)] and table["status"] == ["ok"] * 4
+    assert {k: v for k, v in _folders(out).items() if k in done} == done
