@@ -68,8 +68,12 @@ def test_issue_file_on_two_workers(tmp_path: Path, capsys: pytest.CaptureFixture
             "trace.parquet",
         ]
     assert (out / "plots" / "success_rate.png").stat().st_size > 0
-    workers = {line.split()[-1] for line in (out / LOG_FILE).read_text().splitlines() if " done " in line}
+    log = (out / LOG_FILE).read_text().splitlines()
+    workers = {line.split()[-1] for line in log if " done " in line}
     assert len(workers) == 2  # both workers ran trials
+    # ... at the same time: the first two runs start before either is done
+    events = [line.split()[1:3] for line in log if " start " in line or " done " in line]
+    assert events[:2] == [["start", "0000"], ["start", "0001"]] or events[:2] == [["start", "0001"], ["start", "0000"]]
     # nothing left to do: --resume runs nothing and leaves every folder alone
     before = _folders(out)
     assert main(["sweep", str(spec), "--workers", "2", "--out", str(out), "--resume"]) == 0
