@@ -7,7 +7,8 @@ Model: the hybrid model of the ``switch`` controller's default build on the idea
 bongo-board (the flow at P+ over 0.01 s, the 0.3 s transition fitted to 30 rollouts,
 the mirror), built once through the controller's cascade; the grid is centred on its
 periodic orbit as the controller's is (``dp.margin`` = 4), waits up to 0.6 s (60 steps).
-Per grid size, timed after a warm-up that compiles the kernels:
+Per grid size, timed (wall ``seconds`` and this process's ``cpu_s``: on a shared machine
+the CPU time is the one-core cost) after a warm-up that compiles the kernels:
 
 - ``viability``: the thesis's pessimistic viability (16 vertices per cell), from the
   whole box to the fixed point;
@@ -64,20 +65,29 @@ def run(cells: list[int]) -> dict[str, Any]:
     for n in cells:
         grid = orbit_grid(model.hybrid, model.orbit, from_dict(SwitchOptions, {"dp": {"cells": n}}))
         row: dict[str, Any] = {"cells": grid.size}
+        c = time.process_time()
         v = viable_cells(ah, grid, waits)
-        row["viability"] = {"seconds": v.seconds, "sweeps": v.iterations, "viable_cells": v.count}
+        row["viability"] = {
+            "seconds": v.seconds,
+            "cpu_s": time.process_time() - c,
+            "sweeps": v.iterations,
+            "viable_cells": v.count,
+        }
         for name, kw in (("dp_vertices", {"coupled": True}), ("dp_decoupled", {"coupled": False})):
+            c = time.process_time()
             d = minimax_dp(ah, grid, waits, Q, r, beta, tol=1e-6, **kw)
             row[name] = {
                 "seconds": d.seconds,
+                "cpu_s": time.process_time() - c,
                 "iterations": d.iterations,
                 "finite_cells": int(np.isfinite(d.V).sum()),
             }
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         vc = viable_cells(ah, grid, waits, vertices=False)
         d = minimax_dp(ah, grid, waits, Q, r, beta, viable=vc.viable, tol=1e-6, vertices=False)
         row["dp_centre"] = {
             "seconds": time.perf_counter() - t,
+            "cpu_s": time.process_time() - c,
             "iterations": d.iterations,
             "viable_cells": vc.count,
             "switch_cells": int(np.sum(d.wait[np.isfinite(d.V)] == 0)),
