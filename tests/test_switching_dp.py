@@ -138,14 +138,17 @@ def test_viability_fixed_point_and_brute_force() -> None:
     """The viable set is a fixed point (every viable cell has a wait that keeps all
     vertices viable, every other cell has none) and is the largest: it equals the
     brute-force iteration from the whole box."""
-    for seed in range(3):
+    partial = 0
+    for seed in (0, 1):  # transitions that expand (x1.6) and push off-centre: a part of the box is viable
         model = _rotation_model(2, 10 + seed)
-        model = AffineHybrid(model.F * 1.02, model.f, model.G * 1.1, model.g, model.dt, model.transition_s)
+        model = AffineHybrid(model.F, model.f, model.G * 1.6, model.g + 0.3, model.dt, model.transition_s)
         grid = Grid.symmetric([1.0, 1.0], 7)
         res = viable_cells(model, grid, 15)
+        partial += 0 < res.count < grid.size and len(res.removed) > 1
         # brute force: the DP's finiteness pattern from all cells is the same iteration
         ref = _brute(model, grid, 15, np.zeros((2, 2)), 1.0, 0.5, np.ones(grid.size, dtype=bool), True, pattern=True)
         assert np.array_equal(res.viable, np.isfinite(ref))
         again = viable_cells(model, grid, 30, start=res.viable)
         assert again.iterations == 1 and np.array_equal(again.viable, res.viable)
         assert res.removed[-1] == 0
+    assert partial == 2  # neither all nor none viable, reached in more than one sweep
