@@ -72,7 +72,8 @@ def test_options_json_is_a_list_of_objects(capsys: pytest.CaptureFixture[str]) -
 def test_unknown_controller_is_one_line_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert cli.main(["options", "nope"]) == 2
     assert (
-        one_line(capsys) == "ipcontrol options: error: unknown controller 'nope'; valid choices: pd, base, mixing, rhc"
+        one_line(capsys)
+        == "ipcontrol options: error: unknown controller 'nope'; valid choices: pd, base, mixing, rhc, switch"
     )
 
 

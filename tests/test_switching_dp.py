@@ -152,3 +152,12 @@ def test_viability_fixed_point_and_brute_force() -> None:
         assert again.iterations == 1 and np.array_equal(again.viable, res.viable)
         assert res.removed[-1] == 0
     assert partial == 2  # neither all nor none viable, reached in more than one sweep
+
+
+def test_docs_snippet_runs() -> None:
+    """The example at the top of docs/switching.md runs and its asserts hold."""
+    from pathlib import Path
+
+    text = (Path(__file__).parents[1] / "docs" / "switching.md").read_text()
+    code = text.split("```python\n", 1)[1].split("```", 1)[0]
+    exec(compile(code, "docs/switching.md", "exec"), {})
