@@ -227,7 +227,7 @@ def test_shorthands_name_the_controllers_they_apply_to(
     flag: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     assert cli.main(["run", "stand", "--controller", "pd", *flag], run_trial=lambda *a, **k: None) == 2
-    valid = "base, rhc" if flag[0] == "--gain-scale" else "rhc"
+    valid = "base, rhc, switch" if flag[0] == "--gain-scale" else "rhc"
     assert one_line(capsys).endswith(f"it applies to controllers: {valid}")
 
 
