@@ -120,7 +120,14 @@ def test_cli_switching_json(capsys: pytest.CaptureFixture[str]) -> None:
 
 @pytest.mark.parametrize(
     ("argv", "text"),
-    [(["switching", "seesaw"], "bongo task"), (["switching", "bongo", "--set", "dp.cells=1"], "dp.cells")],
+    [
+        (["switching", "seesaw"], "bongo task"),
+        (["switching", "bongo", "--set", "dp.cells=1"], "dp.cells"),
+        (["switching", "bongo", "--figure", ""], "--figure is empty"),
+        (["switching", "bongo", "--figure", "x.txt"], "must end in .png"),
+        (["switching", "bongo", "--figure", "/proc/x.png"], "not writable"),
+        (["switching", "bongo", "--figure", "/nonexistent/x.png"], "does not exist"),
+    ],
 )
 def test_cli_switching_bad_input(argv: list[str], text: str, capsys: pytest.CaptureFixture[str]) -> None:
     from ipcontrol.cli import main

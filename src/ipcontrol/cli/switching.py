@@ -80,10 +80,12 @@ def _cmd_switching(args: argparse.Namespace) -> int:
         if "=" not in item:
             raise UsageError(f"ipcontrol switching: --set needs KEY=VALUE, got {item!r}")
     options = apply_overrides(SwitchOptions(), list(args.set))
-    if args.figure and not str(args.figure).endswith((".png", ".pdf", ".svg")):
-        raise UsageError(f"ipcontrol switching: --figure needs a .png, .pdf or .svg path, got {args.figure!r}")
+    if args.figure is not None:
+        from ipcontrol.experiments.output import check_out_file
+
+        check_out_file(args.figure, (".png", ".pdf", ".svg"), overwrite=True, option="--figure")
     model = build_switching_model(World.load("bongo", args.plant), options)
-    if args.figure:
+    if args.figure is not None:
         from pathlib import Path
 
         from ipcontrol.experiments.switching import plot_switching

@@ -10,7 +10,6 @@ import argparse
 import json
 import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -94,29 +93,9 @@ def _seconds(text: str) -> float:
 
 def _check_out(path: str | None, overwrite: bool) -> Path | None:
     """The export file, checked before any model is built (nothing is written here)."""
-    from ipcontrol.errors import InvalidValue
+    from ipcontrol.experiments.output import check_out_file
 
-    if path is None:
-        return None
-    if not path.strip():
-        raise InvalidValue("--out is empty; give a FILE.npz or FILE.mat, or leave --out out")
-    if path.endswith(("/", os.sep)):
-        raise InvalidValue(f"--out {path!r} names a folder; give a FILE.npz or FILE.mat")
-    p = Path(path)
-    if p.suffix.lower() not in EXPORT_FORMATS:
-        raise InvalidValue(f"--out {path!r}: the file must end in {' or '.join(EXPORT_FORMATS)}")
-    if p.is_dir():
-        raise InvalidValue(f"--out {path!r} is a folder; give a file name")
-    if p.exists() and not overwrite:
-        raise InvalidValue(f"--out {path!r} exists; pass --overwrite to replace it")
-    parent = p.parent
-    if not parent.is_dir():
-        raise InvalidValue(f"--out {path!r}: the folder {str(parent)!r} does not exist")
-    try:
-        os.rmdir(tempfile.mkdtemp(prefix=".ipcontrol-write-check-", dir=parent))
-    except OSError as err:
-        raise InvalidValue(f"--out {path!r}: {str(parent)!r} is not writable ({err.strerror or err})") from None
-    return p
+    return None if path is None else check_out_file(path, EXPORT_FORMATS, overwrite)
 
 
 def export_model(summary: dict[str, Any], path: str | os.PathLike[str]) -> Path:

@@ -93,6 +93,37 @@ def check_out_dir(out_dir: str | os.PathLike[str], overwrite: bool = False) -> P
     return p
 
 
+def check_out_file(path: str, suffixes: tuple[str, ...], overwrite: bool = False, option: str = "--out") -> Path:
+    """Check that one file can be written at ``path``; leaves nothing behind.
+
+    ``path`` must be non-empty, end in one of ``suffixes`` (lower case, with the dot),
+    not be a folder, not exist unless ``overwrite``, and lie in a writable folder.
+
+    Raises:
+        InvalidValue: naming ``option``, the path and what is wrong.
+    """
+    kinds = " or ".join(f"FILE{s}" for s in suffixes)
+    if not path.strip():
+        raise InvalidValue(f"{option} is empty; give a {kinds}, or leave {option} out")
+    if path.endswith(("/", os.sep)):
+        raise InvalidValue(f"{option} {path!r} names a folder; give a {kinds}")
+    p = Path(path)
+    if p.suffix.lower() not in suffixes:
+        raise InvalidValue(f"{option} {path!r}: the file must end in {' or '.join(suffixes)}")
+    if p.is_dir():
+        raise InvalidValue(f"{option} {path!r} is a folder; give a file name")
+    if p.exists() and not overwrite:
+        raise InvalidValue(f"{option} {path!r} exists; pass --overwrite to replace it")
+    parent = p.parent
+    if not parent.is_dir():
+        raise InvalidValue(f"{option} {path!r}: the folder {str(parent)!r} does not exist")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".ipcontrol-write-check-", dir=parent))
+    except OSError as err:
+        raise InvalidValue(f"{option} {path!r}: {str(parent)!r} is not writable ({err.strerror or err})") from None
+    return p
+
+
 def _check_writable(out: Path, folder: Path) -> None:
     try:
         os.rmdir(tempfile.mkdtemp(prefix=".ipcontrol-write-check-", dir=folder))
