@@ -34,6 +34,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from ipcontrol.cli import robots
 from ipcontrol.cli.args import (
     EXIT_INTERNAL as EXIT_INTERNAL,
 )
@@ -51,6 +52,7 @@ from ipcontrol.cli.args import (
     _Parser,
     _push,
     _seed,
+    add_robot_argument,
 )
 from ipcontrol.cli.run import PROGRESS_MIN_DURATION_S as PROGRESS_MIN_DURATION_S
 from ipcontrol.cli.run import RunTrial, _cmd_run
@@ -265,6 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="no progress bar and no summary: print only the output folder",
     )
+    add_robot_argument(run)
     run.set_defaults(handler=_cmd_run)
 
     view = sub.add_parser(
@@ -283,6 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument(
         "--plant", metavar="PLANT", default="ideal", help=f"plant fidelity: {', '.join(PLANTS)} (default: ideal)"
     )
+    add_robot_argument(view)
     view.set_defaults(handler=_cmd_view)
 
     from ipcontrol.experiments.model_command import configure_parser as configure_model_parser
@@ -336,6 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
     options.add_argument("controller", metavar="CONTROLLER", help=f"controller: {controllers}")
     options.add_argument("--json", action="store_true", help="print a JSON list of objects instead of a table")
     options.set_defaults(handler=_cmd_options)
+    robots.add_parser(sub)
     return parser
 
 
@@ -399,7 +404,7 @@ def _cmd_view(args: argparse.Namespace, launch: Callable[[Any, Any], None] | Non
             "ipcontrol view: error: no display (neither DISPLAY nor WAYLAND_DISPLAY is set); run it in a "
             "graphical session, or use 'ipcontrol run --video' for an offscreen rendering"
         )
-    world = World.load(args.task, args.plant)
+    world = World.load(args.task, args.plant, robot=getattr(args, "robot", None))
     try:
         (launch or _launch_viewer)(world.model, world.new_data())
     except Exception as err:  # GLFW / display failures surface as assorted exceptions

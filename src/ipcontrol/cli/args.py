@@ -132,13 +132,20 @@ def _gain_scale(text: str) -> dict[str, float]:
 
 
 def _joint_offset(text: str) -> tuple[str, float]:
-    """``JOINT=RAD`` for ``--zero-offset``."""
-    from ipcontrol.errors import InvalidChoice
-    from ipcontrol.world.humanoid import ACTUATED_JOINTS
-
+    """``JOINT=RAD`` for ``--zero-offset`` (the joint is checked against the trial's
+    robot when the configuration is validated)."""
     joint, sep, value = text.partition("=")
-    if not sep:
+    if not sep or not joint.strip():
         raise argparse.ArgumentTypeError(f"expected JOINT=RAD, got {text!r}")
-    if joint not in ACTUATED_JOINTS:
-        raise argparse.ArgumentTypeError(str(InvalidChoice("joint", joint, ACTUATED_JOINTS)))
-    return joint, _number("an angle in radians")(value)
+    return joint.strip(), _number("an angle in radians")(value)
+
+
+def add_robot_argument(parser: argparse.ArgumentParser) -> None:
+    """``--robot NAME|FILE`` on a command that builds a world."""
+    parser.add_argument(
+        "--robot",
+        metavar="NAME|FILE",
+        default=None,
+        help="the robot: a known name ('ipcontrol robots' lists them) or a robot description file "
+        "(default: the generated humanoid)",
+    )

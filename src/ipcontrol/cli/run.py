@@ -77,6 +77,7 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
         ("--mass-error", "mass_error", args.mass_error),
         ("--com-offset", "com_offset_m", args.com_offset),
         ("--initial-board-angle", "initial_board_angle_rad", args.initial_board_angle),
+        ("--robot", "robot", getattr(args, "robot", None)),
     )
     for option, field, value in simple:
         if value is not None:
@@ -118,7 +119,7 @@ def check_world(config: TrialConfig, video: bool) -> None:
     from ipcontrol.world.world import World
 
     try:
-        world = World.load(config.task, config.plant, config.physics)
+        world = World.load(config.task, config.plant, config.physics, robot=config.robot)
     except IPControlError:
         raise
     except (ValueError, TypeError) as err:  # MuJoCo rejected the compiled physics options

@@ -133,8 +133,10 @@ class ConstraintSet:
         rolling_contact: tuple[int, int] | None,
         nv: int,
         qpos_of_dof: NDArray[np.int_],
+        roller_radius: float = ROLLER_RADIUS_M,
     ) -> None:
         self.feet = feet
+        self.roller_radius = float(roller_radius)  # [m] (the world's props)
         self._tendons = tendons  # (name, dense row (nv,), reference length)
         self._rolling = rolling_contact  # (roller body, board body) for the contact plant
         self.nv = nv
@@ -230,7 +232,7 @@ class ConstraintSet:
         for j in range(m.njnt):
             if int(m.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
                 qpos_of_dof[m.jnt_dofadr[j]] = m.jnt_qposadr[j]
-        return cls(tuple(feet), tuple(tendons), rolling, int(m.nv), qpos_of_dof)
+        return cls(tuple(feet), tuple(tendons), rolling, int(m.nv), qpos_of_dof, world.props.roller_radius)
 
     @property
     def n(self) -> int:
@@ -338,7 +340,7 @@ class ConstraintSet:
         a: FloatArray,
         r: FloatArray,
     ) -> None:
-        R = ROLLER_RADIUS_M
+        R = self.roller_radius
         z = np.array([0.0, 0.0, 1.0])
         c = data.xpos[roller].copy()
         jp_c, jr_r, _, _ = self._point_rows(model, data, v, roller, c, None)

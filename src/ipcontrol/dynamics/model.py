@@ -122,7 +122,7 @@ class DynamicsModel:
         if tuple(f.side for f in cs.feet) != SIDES:
             raise InvalidValue(f"DynamicsModel expects the feet in the order {SIDES}")
         self.data = mujoco.MjData(m)
-        self.pelvis = int(m.body("pelvis").id)
+        self.pelvis = int(world.root_body)
         self.humanoid_bodies = world.humanoid_body_ids()
         self.sole_half_size = world.sole_half_size
         self.humanoid_mass = float(m.body_subtreemass[self.pelvis])

@@ -159,7 +159,7 @@ class KinematicEstimator:
         m = world.model
         self._root_q = int(m.jnt_qposadr[m.joint("root").id])
         self._root_v = int(m.jnt_dofadr[m.joint("root").id])
-        self._torso = m.body("torso").id
+        self._torso = int(m.site_bodyid[m.site("imu").id])  # the IMU's body (the chest)
         self._q0 = world.stance_qpos()
         self._cutoff = roller_velocity_cutoff_hz
         self._roller_prev: tuple[float, float] | None = None

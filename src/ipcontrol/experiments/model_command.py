@@ -52,6 +52,12 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--interval", metavar="S", type=float, default=0.2, help="model time step [s] (default: 0.2, §6.2.1)"
     )
+    parser.add_argument(
+        "--robot",
+        metavar="NAME|FILE",
+        default=None,
+        help="the robot: a known name ('ipcontrol robots') or a robot description file (default: the generated humanoid)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     parser.add_argument("--list", action="store_true", help="list the available features and actions and exit")
     parser.set_defaults(handler=run)
@@ -76,7 +82,7 @@ def run(args: argparse.Namespace, out: TextIO | None = None) -> int:
         raise InvalidChoice("plant", args.plant, PLANTS)
     if args.policy not in POLICIES:
         raise InvalidChoice("policy", args.policy, POLICIES)
-    world = World.load(args.task, args.plant)
+    world = World.load(args.task, args.plant, robot=getattr(args, "robot", None))
     if args.list:
         _print_list(world, stream)
         return 0

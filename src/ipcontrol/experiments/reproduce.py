@@ -98,7 +98,10 @@ def _jsonable(value: Any) -> Any:
 def _umbilical(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
     from ipcontrol.experiments.trial import run_trial
     from ipcontrol.sim import TrialConfig
+    from ipcontrol.world.robot import load_robot
+    from ipcontrol.world.robot_mjcf import robot_summary
 
+    mass = robot_summary(load_robot())[1]  # the robot's weight W = m g
     forces = (10.0, 25.0, 40.0) if not quick else (25.0,)
     rows = []
     for force in forces:
@@ -119,7 +122,7 @@ def _umbilical(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
                     "failure": res.summary["failure"],
                     "failure_time_s": res.summary["failure_time_s"],
                     "cop_minus_com_x_m": float(np.mean(cop[k] - t["com.x"][k])),
-                    "static_estimate_m": force * com_h / (92.0 * 9.81),
+                    "static_estimate_m": force * com_h / (mass * 9.81),
                 }
             )
     lines = ["umbilical [N]  plant    balanced  CoP-CoM [cm]  F·h/W [cm]  failure"]

@@ -67,9 +67,11 @@ def hardware_troubles(config: TrialConfig) -> TrialConfig:
     :data:`ipcontrol.tasks.seesaw.TROUBLES`), where ``config`` leaves them at 0."""
     changes: dict[str, Any] = {"controller": "mixing"}
     if not config.joint_zero_offsets_rad:
+        from ipcontrol.world.robot import load_robot
+
+        legs = load_robot(config.robot).legs
         changes["joint_zero_offsets_rad"] = {
-            "left_ankle_roll": TROUBLES.ankle_zero_offset_rad,
-            "right_ankle_roll": TROUBLES.ankle_zero_offset_rad,
+            legs[side]["ankle_roll"]: TROUBLES.ankle_zero_offset_rad for side in ("left", "right")
         }
     if config.umbilical_n == 0.0:
         changes["umbilical_n"] = TROUBLES.umbilical_n

@@ -31,7 +31,6 @@ from ipcontrol.options import from_dict
 from ipcontrol.policies.base_pose.policy import BasePolicyOptions, BasePosePolicy
 from ipcontrol.sim import TrialConfig
 from ipcontrol.sim.config import SignalNoise
-from ipcontrol.world.props import ROLLER_RADIUS_M
 from ipcontrol.world.world import World
 from ipcontrol.world.worlds import PhysicsOptions, world_xml
 
@@ -194,7 +193,7 @@ def step_response(
         config = config.replace(signals=signals)
     result = run_trial(config)
     tr = result.trace
-    world = World(world_xml(task, plant, config.physics))
+    world = World(world_xml(task, plant, config.physics, robot=config.robot))
     vel = np.column_stack([tr[f"v.{j}"] for j in world.actuated_joints])
     time = np.asarray(tr["time"], dtype=float)
     disp = np.asarray(tr["ctrl.pose_displacement"], dtype=float)
@@ -268,7 +267,7 @@ def closed_loop_modes(policy: BasePosePolicy, eps: float = 1e-6, tol: float = 1e
     m = world.model
     bongo_idx: list[int] = []
     scale: list[float] = []
-    for name, sc in (("board_tilt", 1.0), ("roller_x", 1.0 / ROLLER_RADIUS_M)):
+    for name, sc in (("board_tilt", 1.0), ("roller_x", 1.0 / world.props.roller_radius)):
         jid = mujoco_joint(m, name)
         if jid >= 0:
             bongo_idx.append(int(m.jnt_dofadr[jid]))

@@ -225,7 +225,7 @@ def design_world(world: World) -> World:
     """The ideal-plant model of ``world``'s task with the board free: the model the
     action bases are defined on."""
     phys = dataclasses.replace(world.description.physics, board_locked=False)
-    return World(world_xml(world.task, "ideal", phys))
+    return World(world_xml(world.task, "ideal", phys, robot=world.description.robot))
 
 
 def design_basis(world: World, targets: Mapping[str, float], hold: Iterable[str] | None = None) -> FloatArray:

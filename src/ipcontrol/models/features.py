@@ -144,7 +144,7 @@ def body_ids(world: World) -> tuple[int, int, int]:
     :class:`FeatureContext` reads; pass them in to save the lookups per state."""
     m = world.model
     return (
-        int(m.body("pelvis").id),
+        int(world.root_body),
         int(m.body("board").id) if world.has_board else -1,
         int(m.body("roller").id) if world.has_roller else -1,
     )

@@ -18,7 +18,6 @@ from ipcontrol.models.eigen import BoardTiltMode, board_tilt_mode
 from ipcontrol.models.features import FeatureContext
 from ipcontrol.systems import PlantSystem, SystemState
 from ipcontrol.systems.base import FloatArray
-from ipcontrol.world import props as P
 from ipcontrol.world.world import World
 
 
@@ -80,9 +79,9 @@ def board_tilt_poses(world: World, tilts: tuple[float, ...] = (-0.12, 0.0, 0.12)
                 segments=seg,
                 board=corners[:, [0, 2]],
                 board_normal=normal,
-                roller=(float(roller[0]), float(roller[2]), float(P.ROLLER_RADIUS_M)),
+                roller=(float(roller[0]), float(roller[2]), float(world.props.roller_radius)),
                 com=np.asarray(ctx.com)[[0, 2]].copy(),
-                hip=data.xpos[m.body("pelvis").id][[0, 2]].copy(),
+                hip=data.xpos[world.root_body][[0, 2]].copy(),
                 roller_x=float(rx),
             )
         )

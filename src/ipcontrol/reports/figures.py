@@ -99,13 +99,21 @@ def _figure(
     return FigureSpec(name, title, kept, markers) if kept else None
 
 
-def _joint_groups(names: list[str]) -> list[tuple[str, list[str]]]:
+def _joint_groups(names: list[str], robot: str | None = None) -> list[tuple[str, list[str]]]:
+    """The torque panels' joint groups, from the robot's description (its ``legs``
+    group split by side; ``arms``; the rest)."""
+    from ipcontrol.world.robot import load_robot
+
+    r = load_robot(robot)
+    legs = {side: set(leg.values()) for side, leg in r.legs.items()}
+    leg_group = set(r.leg_joints)
+    arms = set(r.groups.get("arms", ()))
     groups: dict[str, list[str]] = {"left leg": [], "right leg": [], "arms": [], "torso and neck": []}
-    legs = ("hip", "knee", "ankle")
     for n in names:
-        if n.startswith(("left_", "right_")) and any(k in n for k in legs):
-            groups["left leg" if n.startswith("left_") else "right leg"].append(n)
-        elif n.startswith(("left_", "right_")):
+        if n in leg_group:
+            side = "left" if n in legs["left"] or ("left" in n and n not in legs["right"]) else "right"
+            groups[f"{side} leg"].append(n)
+        elif n in arms:
             groups["arms"].append(n)
         else:
             groups["torso and neck"].append(n)
@@ -186,7 +194,7 @@ def trial_figures(trace: Trace, summary: Mapping[str, Any]) -> list[FigureSpec]:
     joint_names, _ = trace.group("tau")
     torque_panels: list[Panel | None] = [
         _panel(f"{group} torque [N·m]", [_series(trace, f"tau.{j}", j) for j in members])
-        for group, members in _joint_groups(joint_names)
+        for group, members in _joint_groups(joint_names, summary.get("robot"))
     ]
     figs.append(_figure("torques", title, torque_panels, markers))
     return [f for f in figs if f is not None]

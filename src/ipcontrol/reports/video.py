@@ -162,5 +162,5 @@ def render_trial_video(result: TrialResult, path: str | os.PathLike[str], *, pro
     from ipcontrol.world.world import World
 
     cfg = result.config
-    world = World.load(cfg.task, cfg.plant, cfg.physics)
+    world = World.load(cfg.task, cfg.plant, cfg.physics, robot=cfg.robot)
     return render_video(result.trace, world, path, progress=progress)

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ipcontrol.errors import InvalidChoice, InvalidValue
-from ipcontrol.world.humanoid import ACTUATED_JOINTS
 from ipcontrol.world.model_errors import MASS_ERROR_SCOPES as MASS_ERROR_SCOPES
+from ipcontrol.world.robot import load_robot
 from ipcontrol.world.worlds import PLANTS, TASKS, PhysicsOptions
 
 SIGNAL_UNITS: dict[str, str] = {
@@ -223,6 +223,8 @@ class TrialConfig:
             tables; the keys of its options class,
             :func:`ipcontrol.controllers.controller_options`).  A trial run by name
             records them resolved: every option with its value.
+        robot: the robot (a name of :func:`ipcontrol.world.robot.robot_names` or
+            the path of a description file); None: the generated humanoid.
     """
 
     task: str = "bongo"
@@ -246,6 +248,7 @@ class TrialConfig:
     physics: PhysicsOptions = field(default_factory=PhysicsOptions)
     failure: FailureThresholds = field(default_factory=FailureThresholds)
     controller_options: dict[str, Any] = field(default_factory=dict)
+    robot: str | None = None
 
     # ------------------------------------------------------------------ checks
     def validate(self, controllers: tuple[str, ...] | None = None) -> TrialConfig:
@@ -268,9 +271,10 @@ class TrialConfig:
         if self.mass_error_scope not in MASS_ERROR_SCOPES:
             raise InvalidChoice("mass error scope", self.mass_error_scope, MASS_ERROR_SCOPES)
         _finite("joint_zero_offset_std_rad", self.joint_zero_offset_std_rad, 0.0, 0.2)
+        joints = load_robot(self.robot).actuated_joints
         for joint, offset in self.joint_zero_offsets_rad.items():
-            if joint not in ACTUATED_JOINTS:
-                raise InvalidChoice("joint", joint, ACTUATED_JOINTS)
+            if joint not in joints:
+                raise InvalidChoice("joint", joint, joints)
             _finite(f"zero offset of {joint}", offset, -0.5, 0.5)
         _finite("initial_board_angle_rad", self.initial_board_angle_rad, -0.6, 0.6)
         _finite("initial_roller_x_m", self.initial_roller_x_m, -0.3, 0.3)

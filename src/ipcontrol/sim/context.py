@@ -28,7 +28,7 @@ from ipcontrol.world.worlds import world_xml
 
 def plant_world_for(config: TrialConfig) -> World:
     """The plant's world of a trial (task, plant fidelity and physics settings)."""
-    return World(world_xml(config.task, config.plant, config.physics))
+    return World(world_xml(config.task, config.plant, config.physics, robot=config.robot))
 
 
 def model_errors_for(config: TrialConfig, world: World | None = None) -> ModelErrors:

@@ -329,6 +329,7 @@ def simulate(
         "task": config.task,
         "controller": config.controller,
         "plant": config.plant,
+        "robot": plant_world.robot.name,
         "seed": config.seed,
         "duration_s": config.duration_s,
         "simulated_s": sim_time,

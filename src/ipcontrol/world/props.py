@@ -9,6 +9,7 @@ y points forward, z up; the long axis of each plank is x.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 # --- seesaw (§1.1: "a board mounted on bearings with a total range of motion of 20
 # degrees"; the feet at opposite ends of the plank) --------------------------------
@@ -69,18 +70,24 @@ def _box_inertia(m: float, sx: float, sy: float, sz: float) -> tuple[float, floa
 def board_geoms() -> list[tuple[str, tuple[float, float, float], tuple[float, float, float], float]]:
     """The plank's parts as ``(name, centre, half_sizes, mass)`` in the plank frame,
     whose origin is the centre of the plywood's bottom face."""
+    return _board_geoms(BOARD_LENGTH_M, BOARD_WIDTH_M)
+
+
+def _board_geoms(
+    length: float, width: float
+) -> list[tuple[str, tuple[float, float, float], tuple[float, float, float], float]]:
     t = BOARD_THICKNESS_M
-    ply_mass = PLYWOOD_DENSITY * BOARD_LENGTH_M * BOARD_WIDTH_M * t
-    parts = [("board_ply", (0.0, 0.0, t / 2), (BOARD_LENGTH_M / 2, BOARD_WIDTH_M / 2, t / 2), ply_mass)]
-    long_mass = PINE_DENSITY * BOARD_LENGTH_M * STRIP_WIDTH_M * STRIP_HEIGHT_M
-    short_len = BOARD_WIDTH_M - 2 * STRIP_WIDTH_M
+    ply_mass = PLYWOOD_DENSITY * length * width * t
+    parts = [("board_ply", (0.0, 0.0, t / 2), (length / 2, width / 2, t / 2), ply_mass)]
+    long_mass = PINE_DENSITY * length * STRIP_WIDTH_M * STRIP_HEIGHT_M
+    short_len = width - 2 * STRIP_WIDTH_M
     short_mass = PINE_DENSITY * short_len * STRIP_WIDTH_M * STRIP_HEIGHT_M
     zc = t + STRIP_HEIGHT_M / 2
     for i, s in enumerate((1.0, -1.0)):
-        y = s * (BOARD_WIDTH_M / 2 - STRIP_WIDTH_M / 2)
-        half = (BOARD_LENGTH_M / 2, STRIP_WIDTH_M / 2, STRIP_HEIGHT_M / 2)
+        y = s * (width / 2 - STRIP_WIDTH_M / 2)
+        half = (length / 2, STRIP_WIDTH_M / 2, STRIP_HEIGHT_M / 2)
         parts.append((f"board_strip_long{i}", (0.0, y, zc), half, long_mass))
-        x = s * (BOARD_LENGTH_M / 2 - STRIP_WIDTH_M / 2)
+        x = s * (length / 2 - STRIP_WIDTH_M / 2)
         half = (STRIP_WIDTH_M / 2, short_len / 2, STRIP_HEIGHT_M / 2)
         parts.append((f"board_strip_end{i}", (x, 0.0, zc), half, short_mass))
     return parts
@@ -93,7 +100,12 @@ def board_mass() -> float:
 
 def board_inertial() -> tuple[float, tuple[float, float, float], tuple[float, ...]]:
     """Mass [kg], CoM [m] and full inertia (xx yy zz xy xz yz) [kg·m²] of the plank."""
-    parts = board_geoms()
+    return _board_inertial(board_geoms())
+
+
+def _board_inertial(
+    parts: list[tuple[str, tuple[float, float, float], tuple[float, float, float], float]],
+) -> tuple[float, tuple[float, float, float], tuple[float, ...]]:
     m = sum(p[3] for p in parts)
     com = [sum(p[3] * p[1][k] for p in parts) / m for k in range(3)]
     ixx = iyy = izz = 0.0
@@ -113,3 +125,120 @@ def board_inertial() -> tuple[float, tuple[float, float, float], tuple[float, ..
 def seesaw_inertia() -> tuple[float, float, float]:
     """Principal inertia of the seesaw plank about its centre [kg·m²]."""
     return _box_inertia(SEESAW_MASS_KG, SEESAW_LENGTH_M, SEESAW_WIDTH_M, SEESAW_THICKNESS_M)
+
+
+# --- props sized for a robot -----------------------------------------------------
+STAND_FOOT_SPACING_M = 0.20
+"""Distance between the sole centres on the flat floor [m]."""
+
+
+@dataclass(frozen=True)
+class PropSizes:
+    """The props sized for one robot: the numbers above scaled by ``scale``, the
+    robot's leg length over the generated humanoid's (hip-pitch axis to sole, legs
+    straight; :func:`ipcontrol.world.robot_mjcf.leg_length`).
+
+    What scales with the robot: every length the robot's size sets -- the foot
+    spacings (stand, seesaw, bongo), the seesaw's length and width (so its pivot
+    height, which puts each end on the floor at the 10° limit), the bongo-board's
+    length and width, the roller's radius and length.  What does not: the materials'
+    thicknesses (plank, plywood, strips, roller wall), the densities, the seesaw's
+    range and the force plate.  The seesaw's mass scales with its area (``scale²``);
+    the bongo-board's and roller's masses follow from their sizes and densities.  At
+    ``scale = 1`` (the generated humanoid) every number is the constant above.
+    """
+
+    scale: float = 1.0
+
+    def _s(self, value: float) -> float:
+        return value * self.scale
+
+    @property
+    def stand_foot_spacing(self) -> float:
+        return self._s(STAND_FOOT_SPACING_M)
+
+    @property
+    def seesaw_length(self) -> float:
+        return self._s(SEESAW_LENGTH_M)
+
+    @property
+    def seesaw_width(self) -> float:
+        return self._s(SEESAW_WIDTH_M)
+
+    @property
+    def seesaw_thickness(self) -> float:
+        return SEESAW_THICKNESS_M
+
+    @property
+    def seesaw_mass(self) -> float:
+        return SEESAW_MASS_KG * self.scale * self.scale
+
+    @property
+    def seesaw_half_range(self) -> float:
+        return SEESAW_HALF_RANGE_RAD
+
+    @property
+    def seesaw_foot_spacing(self) -> float:
+        return self._s(SEESAW_FOOT_SPACING_M)
+
+    @property
+    def seesaw_pivot_height(self) -> float:
+        """Height of the pivot axis so that each end touches the floor at the limit [m]."""
+        if self.scale == 1.0:
+            return SEESAW_PIVOT_HEIGHT_M
+        return (self.seesaw_length / 2) * math.sin(SEESAW_HALF_RANGE_RAD) + (SEESAW_THICKNESS_M / 2) * math.cos(
+            SEESAW_HALF_RANGE_RAD
+        )
+
+    @property
+    def roller_radius(self) -> float:
+        return self._s(ROLLER_RADIUS_M)
+
+    @property
+    def roller_length(self) -> float:
+        return self._s(ROLLER_LENGTH_M)
+
+    @property
+    def board_length(self) -> float:
+        return self._s(BOARD_LENGTH_M)
+
+    @property
+    def board_width(self) -> float:
+        return self._s(BOARD_WIDTH_M)
+
+    @property
+    def bongo_foot_spacing(self) -> float:
+        return self._s(BONGO_FOOT_SPACING_M)
+
+    def foot_spacing(self, task: str) -> float:
+        """The stance's distance between the sole centres on ``task`` [m]."""
+        return {
+            "stand": self.stand_foot_spacing,
+            "seesaw": self.seesaw_foot_spacing,
+            "bongo": self.bongo_foot_spacing,
+        }[task]
+
+    def roller_mass(self) -> float:
+        """Mass of the hollow PVC roller [kg]."""
+        ro, ri = self.roller_radius, self.roller_radius - ROLLER_WALL_M
+        return PVC_DENSITY * math.pi * (ro**2 - ri**2) * self.roller_length
+
+    def roller_inertia(self) -> tuple[float, float, float]:
+        """Principal inertia of the roller with its axis along y [kg·m²]."""
+        m = self.roller_mass()
+        ro, ri = self.roller_radius, self.roller_radius - ROLLER_WALL_M
+        axial = 0.5 * m * (ro**2 + ri**2)
+        trans = m * (3 * (ro**2 + ri**2) + self.roller_length**2) / 12
+        return trans, axial, trans
+
+    def board_geoms(self) -> list[tuple[str, tuple[float, float, float], tuple[float, float, float], float]]:
+        """The plank's parts (see :func:`board_geoms`)."""
+        return _board_geoms(self.board_length, self.board_width)
+
+    def board_inertial(self) -> tuple[float, tuple[float, float, float], tuple[float, ...]]:
+        """Mass, CoM and full inertia of the plank (see :func:`board_inertial`)."""
+        return _board_inertial(self.board_geoms())
+
+    def seesaw_inertia(self) -> tuple[float, float, float]:
+        """Principal inertia of the seesaw plank about its centre [kg·m²]."""
+        return _box_inertia(self.seesaw_mass, self.seesaw_length, self.seesaw_width, SEESAW_THICKNESS_M)

@@ -2,8 +2,9 @@
 
 The stance is parameterised by the knee bend and the foot spacing; the hip and ankle
 roll angles that produce the spacing are found by bisection on the forward
-kinematics of the shipped humanoid, and the pelvis is then placed so that the soles
-rest on the support surface with the centre of mass above the middle of the soles.
+kinematics of the robot (its leg joints by role, :meth:`ipcontrol.world.robot.Robot.leg_angles`),
+and the pelvis is then placed so that the soles rest on the support surface with the
+centre of mass above the middle of the soles.
 """
 
 from __future__ import annotations
@@ -13,7 +14,8 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from ipcontrol.world.humanoid import shipped_humanoid_xml
+from ipcontrol.world.robot import Robot, load_robot
+from ipcontrol.world.robot_mjcf import robot_xml
 
 
 @dataclass(frozen=True)
@@ -23,18 +25,17 @@ class StanceSpec:
     Attributes:
         foot_spacing: distance between the two sole centres [m].
         knee_bend: knee flexion [rad]; hips and ankles pitch to keep the torso and
-            soles level.
+            soles level (None: the robot's nominal stance).
         com_forward: desired CoM position forward of the sole centres [m]; the
             split of the knee bend between hip and ankle is solved to meet it.
-        arm_pose: joint angles for the arms (left side; mirrored) [rad].
+        joints: the other joints' angles by name (arms, ...) [rad] (None: the
+            robot's nominal stance).
     """
 
     foot_spacing: float = 0.20
-    knee_bend: float = 0.35
+    knee_bend: float | None = None
     com_forward: float = 0.0
-    arm_pose: dict[str, float] = field(
-        default_factory=lambda: {"shoulder_roll": 0.12, "elbow": -0.35, "shoulder_pitch": 0.0}
-    )
+    joints: dict[str, float] | None = field(default=None)
 
 
 @dataclass(frozen=True)
@@ -58,57 +59,60 @@ class Stance:
     com: np.ndarray
 
 
-def _joint_angles(spec: StanceSpec, roll: float, hip: float) -> dict[str, float]:
-    ankle = -spec.knee_bend - hip
-    out: dict[str, float] = {}
-    for side, s in (("left", 1.0), ("right", -1.0)):
-        out[f"{side}_hip_roll"] = s * roll
-        out[f"{side}_ankle_roll"] = -s * roll
-        out[f"{side}_hip_pitch"] = hip
-        out[f"{side}_knee"] = spec.knee_bend
-        out[f"{side}_ankle_pitch"] = ankle
-        for name, value in spec.arm_pose.items():
-            mirrored = value if name in ("shoulder_pitch", "elbow", "wrist_pitch") else s * value
-            out[f"{side}_{name}"] = mirrored
+def _joint_angles(
+    robot: Robot, knee_bend: float, others: dict[str, float], roll: float, hip: float
+) -> dict[str, float]:
+    out = robot.leg_angles(knee_bend, roll, hip)
+    out.update(others)
     return out
 
 
 def _fk(
-    model: mujoco.MjModel, data: mujoco.MjData, joints: dict[str, float]
+    model: mujoco.MjModel, data: mujoco.MjData, joints: dict[str, float], root: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     data.qpos[:] = model.qpos0
-    data.qpos[0:3] = 0.0
-    data.qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
+    adr = int(model.jnt_qposadr[model.joint("root").id])
+    data.qpos[adr : adr + 3] = 0.0
+    data.qpos[adr + 3 : adr + 7] = (1.0, 0.0, 0.0, 0.0)
     for name, value in joints.items():
         data.qpos[model.jnt_qposadr[model.joint(name).id]] = value
     mujoco.mj_kinematics(model, data)
     mujoco.mj_comPos(model, data)
     left = data.site("left_sole").xpos.copy()
     right = data.site("right_sole").xpos.copy()
-    return left, right, data.subtree_com[model.body("pelvis").id].copy()
+    return left, right, data.subtree_com[root].copy()
 
 
-def solve_stance(spec: StanceSpec) -> Stance:
-    """Solve the stance of ``spec``: alternating bisections on hip roll (foot spacing)
-    and hip pitch (CoM above the soles)."""
-    model = mujoco.MjModel.from_xml_string(shipped_humanoid_xml())
+def solve_stance(spec: StanceSpec, robot: Robot | str | None = None) -> Stance:
+    """Solve the stance of ``spec`` for ``robot`` (default: the generated humanoid):
+    alternating bisections on hip roll (foot spacing) and hip pitch (CoM above the
+    soles)."""
+    robot = load_robot(robot)
+    model = mujoco.MjModel.from_xml_string(robot_xml(robot))
     data = mujoco.MjData(model)
-    roll, hip = 0.0, -0.5 * spec.knee_bend
+    root = int(model.body(robot.root_body).id)
+    knee = robot.knee_bend if spec.knee_bend is None else spec.knee_bend
+    others = dict(robot.stance_joints if spec.joints is None else spec.joints)
+
+    def angles(roll: float, hip: float) -> dict[str, float]:
+        return _joint_angles(robot, knee, others, roll, hip)
+
+    roll, hip = 0.0, -0.5 * knee
     for _ in range(4):
         lo, hi = -0.3, 0.5
         for _ in range(50):
             roll = 0.5 * (lo + hi)
-            left, right, _ = _fk(model, data, _joint_angles(spec, roll, hip))
+            left, right, _ = _fk(model, data, angles(roll, hip), root)
             lo, hi = (lo, roll) if left[1] - right[1] > spec.foot_spacing else (roll, hi)
-        lo, hi = -spec.knee_bend - 0.6, 0.6
+        lo, hi = -knee - 0.6, 0.6
         for _ in range(50):
             hip = 0.5 * (lo + hi)
-            left, right, com = _fk(model, data, _joint_angles(spec, roll, hip))
+            left, right, com = _fk(model, data, angles(roll, hip), root)
             # more hip flexion (more negative) moves the feet forward of the CoM
             ahead = com[0] - 0.5 * (left[0] + right[0])
             lo, hi = (hip, hi) if ahead < spec.com_forward else (lo, hip)
-    joints = _joint_angles(spec, roll, hip)
-    left, right, com = _fk(model, data, joints)
+    joints = angles(roll, hip)
+    left, right, com = _fk(model, data, joints, root)
     centre_x = 0.5 * (left[0] + right[0])
     return Stance(
         joints=joints,

@@ -14,7 +14,7 @@ import numpy as np
 
 from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.world import props as P
-from ipcontrol.world.humanoid import ACTUATED_JOINTS, SOLE_LENGTH_M, SOLE_WIDTH_M
+from ipcontrol.world.robot import Robot, load_robot
 from ipcontrol.world.worlds import CONTACT_PRELOAD_M, PhysicsOptions, WorldDescription, world_xml
 
 BODY_ALIASES: dict[str, str] = {
@@ -26,7 +26,10 @@ BODY_ALIASES: dict[str, str] = {
     "plank": "board",
     "roller": "roller",
 }
-"""Short names accepted wherever a body is named (e.g. ``--push roller:50:2:0.2``)."""
+"""Short names accepted wherever a body is named (e.g. ``--push roller:50:2:0.2``), as
+the generated humanoid names its bodies; a world of another robot maps ``pelvis``,
+``torso``/``chest`` and ``head`` to its description's root, IMU and head bodies
+(:meth:`World.body_aliases`)."""
 
 
 @dataclass(frozen=True)
@@ -59,6 +62,8 @@ class World:
         description: the MJCF and stance this instance was compiled from.
         model: the MuJoCo model (owned by this instance; safe to modify).
         task, plant: names of the task and plant fidelity.
+        robot: the robot's description; ``root_body`` the id of its floating base.
+        props: the props' sizes for the robot.
     """
 
     def __init__(self, description: WorldDescription) -> None:
@@ -67,10 +72,14 @@ class World:
         self.plant = description.plant
         self.model = mujoco.MjModel.from_xml_string(description.xml)
         m = self.model
-        self.actuated_joints: tuple[str, ...] = ACTUATED_JOINTS
-        self.actuated_dofs = np.array([m.jnt_dofadr[m.joint(n).id] for n in ACTUATED_JOINTS], dtype=int)
-        self.actuated_qpos = np.array([m.jnt_qposadr[m.joint(n).id] for n in ACTUATED_JOINTS], dtype=int)
-        self.torque_limits = np.array([m.actuator(n).ctrlrange[1] for n in ACTUATED_JOINTS])
+        self.robot: Robot = load_robot(description.robot)
+        self.props = description.props
+        self.root_body = int(m.body(self.robot.root_body).id)
+        joints = self.robot.actuated_joints
+        self.actuated_joints: tuple[str, ...] = joints
+        self.actuated_dofs = np.array([m.jnt_dofadr[m.joint(n).id] for n in joints], dtype=int)
+        self.actuated_qpos = np.array([m.jnt_qposadr[m.joint(n).id] for n in joints], dtype=int)
+        self.torque_limits = np.array([m.actuator(n).ctrlrange[1] for n in joints])
         self.has_board = self.task in ("seesaw", "bongo")
         self.has_roller = self.task == "bongo"
         self._board_body = m.body("board").id if self.has_board else -1
@@ -82,7 +91,8 @@ class World:
         ]
         self.sole_sites = {side: m.site(f"{side}_sole").id for side in ("left", "right")}
         self.sole_bodies = {side: m.body(f"{side}_sole").id for side in ("left", "right")}
-        self.sole_half_size = (SOLE_LENGTH_M / 2, SOLE_WIDTH_M / 2)
+        left = self.robot.feet["left"]
+        self.sole_half_size = (left.sole_length / 2, left.sole_width / 2)
         self.support_body = self._board_body if self.has_board else 0
         self.sole_in_support = self._stance_soles()
         self._prop_joints = {
@@ -107,9 +117,12 @@ class World:
 
     # ------------------------------------------------------------------ building
     @classmethod
-    def load(cls, task: str, plant: str = "ideal", physics: PhysicsOptions | None = None) -> World:
-        """Build a task world (see :data:`ipcontrol.world.TASKS` and ``PLANTS``)."""
-        return cls(world_xml(task, plant, physics))
+    def load(
+        cls, task: str, plant: str = "ideal", physics: PhysicsOptions | None = None, robot: str | Robot | None = None
+    ) -> World:
+        """Build a task world (see :data:`ipcontrol.world.TASKS` and ``PLANTS``) of
+        ``robot`` (default: the generated humanoid)."""
+        return cls(world_xml(task, plant, physics, robot=robot))
 
     def instance(self) -> World:
         """A second, independent model instance from the same description."""
@@ -156,7 +169,7 @@ class World:
         qvel = np.zeros(m.nv)
         self.set_prop_coordinates(qpos, qvel, roller_x=roller_x, board_angle=board_angle)
         humanoid = np.array(
-            [dof for dof in range(m.nv) if m.body_rootid[m.dof_bodyid[dof]] == m.body("pelvis").id], dtype=int
+            [dof for dof in range(m.nv) if m.body_rootid[m.dof_bodyid[dof]] == self.root_body], dtype=int
         )
         root_dof = int(m.jnt_dofadr[m.joint("root").id])
         weight = np.ones(len(humanoid))
@@ -203,9 +216,19 @@ class World:
         return data
 
     # ------------------------------------------------------------------ names
+    def body_aliases(self) -> dict[str, str]:
+        """Short body names of this world (:data:`BODY_ALIASES`, the robot's bodies
+        from its description)."""
+        r = self.robot
+        out = dict(BODY_ALIASES)
+        out.update({"pelvis": r.root_body, "torso": r.imu_body, "chest": r.imu_body})
+        if r.head_body:
+            out["head"] = r.head_body
+        return out
+
     def body_id(self, name: str) -> int:
-        """Resolve a body name or alias (:data:`BODY_ALIASES`) to a body id."""
-        target = BODY_ALIASES.get(name, name)
+        """Resolve a body name or alias (:meth:`body_aliases`) to a body id."""
+        target = self.body_aliases().get(name, name)
         bid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, target)
         if bid <= 0:
             raise InvalidChoice("body", name, self.body_names())
@@ -214,7 +237,7 @@ class World:
     def body_names(self) -> list[str]:
         """Valid body names and aliases in this world."""
         names = [self.model.body(b).name for b in range(1, self.model.nbody)]
-        aliases = [a for a, t in BODY_ALIASES.items() if t in names and a not in names]
+        aliases = [a for a, t in self.body_aliases().items() if t in names and a not in names]
         return sorted(set(names) | set(aliases))
 
     # ------------------------------------------------------------------ model errors
@@ -230,9 +253,9 @@ class World:
         self.model.body_inertia[:] *= factors[:, None]
 
     def humanoid_body_ids(self) -> np.ndarray:
-        """Ids of the humanoid's bodies (pelvis subtree)."""
-        pelvis = self.model.body("pelvis").id
-        return np.array([b for b in range(self.model.nbody) if self.model.body_rootid[b] == pelvis], dtype=int)
+        """Ids of the humanoid's bodies (the root body's subtree)."""
+        root = self.root_body
+        return np.array([b for b in range(self.model.nbody) if self.model.body_rootid[b] == root], dtype=int)
 
     # ------------------------------------------------------------------ props
     def prop_state(self, data: mujoco.MjData) -> PropState:
@@ -285,7 +308,7 @@ class World:
             return
         if not self.has_roller:
             return
-        R = P.ROLLER_RADIUS_M
+        R = self.props.roller_radius
         x, xd, th, thd = roller_x, roller_xdot, board_angle, board_rate
         s, sd = x - R * th, xd - R * thd
         if self.plant == "ideal":
@@ -311,4 +334,4 @@ class World:
     @property
     def board_half_length(self) -> float:
         """Half the plank's length [m]."""
-        return P.BOARD_LENGTH_M / 2 if self.has_roller else P.SEESAW_LENGTH_M / 2
+        return self.props.board_length / 2 if self.has_roller else self.props.seesaw_length / 2

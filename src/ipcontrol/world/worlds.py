@@ -29,9 +29,11 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from ipcontrol.errors import InvalidChoice
+from ipcontrol.errors import InvalidChoice, IPControlError
 from ipcontrol.world import props as P
-from ipcontrol.world.humanoid import shipped_humanoid_xml
+from ipcontrol.world.props import PropSizes
+from ipcontrol.world.robot import DEFAULT_ROBOT, Robot, load_robot
+from ipcontrol.world.robot_mjcf import robot_scale, robot_xml
 from ipcontrol.world.stance import Stance, StanceSpec, solve_stance
 
 TASKS: tuple[str, ...] = ("stand", "seesaw", "bongo")
@@ -94,6 +96,9 @@ class WorldDescription:
         stance: the solved stance of the humanoid.
         stance_qpos: named initial coordinates (joint name → value; ``root`` → 7-vector).
         physics: the physics options used.
+        robot: the robot (a name of :func:`ipcontrol.world.robot.robot_names` or the
+            path of a description file).
+        props: the props' sizes for the robot.
     """
 
     task: str
@@ -102,6 +107,8 @@ class WorldDescription:
     stance: Stance
     stance_qpos: dict[str, tuple[float, ...]] = field(repr=False)
     physics: PhysicsOptions = PhysicsOptions()
+    robot: str = DEFAULT_ROBOT
+    props: PropSizes = field(default_factory=PropSizes)
 
 
 def _check_choice(kind: str, value: str, choices: tuple[str, ...]) -> None:
@@ -109,9 +116,9 @@ def _check_choice(kind: str, value: str, choices: tuple[str, ...]) -> None:
         raise InvalidChoice(kind, value, choices)
 
 
-def _humanoid_parts(physics: PhysicsOptions) -> tuple[str, str, str]:
-    """The humanoid's body tree, actuators and sensors as MJCF fragments."""
-    xml = shipped_humanoid_xml()
+def _humanoid_parts(robot: Robot) -> tuple[str, str, str]:
+    """The robot's body tree, actuators and sensors as MJCF fragments."""
+    xml = robot_xml(robot)
 
     def between(tag: str) -> str:
         m = re.search(rf"<!-- {tag}_BEGIN -->\n(.*?)\s*<!-- {tag}_END -->", xml, re.S)
@@ -125,24 +132,20 @@ def _fmt(v: object) -> str:
     return " ".join(f"{float(x):.9g}" for x in v)  # type: ignore[attr-defined]
 
 
-def _surface_height(task: str, plant: str) -> float:
+def _surface_height(task: str, plant: str, props: PropSizes) -> float:
     if task == "stand":
         return 0.0
     if task == "seesaw":
-        return P.SEESAW_PIVOT_HEIGHT_M + P.SEESAW_THICKNESS_M / 2
+        return props.seesaw_pivot_height + props.seesaw_thickness / 2
     preload = 3 * CONTACT_PRELOAD_M if plant == "contact" else 0.0
-    return P.FORCE_PLATE_PROUD_M + 2 * P.ROLLER_RADIUS_M + P.BOARD_THICKNESS_M - preload
+    return P.FORCE_PLATE_PROUD_M + 2 * props.roller_radius + P.BOARD_THICKNESS_M - preload
 
 
-def _foot_spacing(task: str) -> float:
-    return {"stand": 0.20, "seesaw": P.SEESAW_FOOT_SPACING_M, "bongo": P.BONGO_FOOT_SPACING_M}[task]
-
-
-def _seesaw_xml(plant: str, physics: PhysicsOptions) -> tuple[str, str]:
-    L, W, T = P.SEESAW_LENGTH_M, P.SEESAW_WIDTH_M, P.SEESAW_THICKNESS_M
-    h = P.SEESAW_PIVOT_HEIGHT_M
+def _seesaw_xml(plant: str, physics: PhysicsOptions, props: PropSizes) -> tuple[str, str]:
+    L, W, T = props.seesaw_length, props.seesaw_width, props.seesaw_thickness
+    h = props.seesaw_pivot_height
     rng = P.SEESAW_HALF_RANGE_RAD if plant == "ideal" else P.SEESAW_HALF_RANGE_RAD + math.radians(1.0)
-    ixx, iyy, izz = P.seesaw_inertia()
+    ixx, iyy, izz = props.seesaw_inertia()
     body = f"""
     <body name="seesaw_pivot_block" pos="0 0 0">
       <geom name="pivot_block" type="box" pos="0 0 {h / 2 - 0.01:.6g}" size="0.04 {W / 2:.6g} {h / 2 - 0.01:.6g}"
@@ -151,7 +154,7 @@ def _seesaw_xml(plant: str, physics: PhysicsOptions) -> tuple[str, str]:
     <body name="board" pos="0 0 {h:.9g}">
       <joint name="board_tilt" type="hinge" axis="0 1 0" range="{-rng:.9g} {rng:.9g}" damping="0.05" limited="true"
              solreflimit="{_fmt(physics.equality_solref)}" solimplimit="{_fmt(physics.solimp)}"/>
-      <inertial pos="0 0 0" mass="{P.SEESAW_MASS_KG}" diaginertia="{ixx:.6g} {iyy:.6g} {izz:.6g}"/>
+      <inertial pos="0 0 0" mass="{props.seesaw_mass}" diaginertia="{ixx:.6g} {iyy:.6g} {izz:.6g}"/>
       <geom name="board" class="prop" type="box" size="{L / 2:.6g} {W / 2:.6g} {T / 2:.6g}" rgba="0.75 0.6 0.4 1"/>
       <site name="board_imu" pos="0 0.1 {-T / 2:.6g}" size="0.01"/>
       <site name="board_top" pos="0 0 {T / 2:.6g}" size="0.005"/>
@@ -163,16 +166,16 @@ def _seesaw_xml(plant: str, physics: PhysicsOptions) -> tuple[str, str]:
     return body, sensors
 
 
-def _bongo_xml(plant: str, physics: PhysicsOptions) -> tuple[str, str]:
-    R = P.ROLLER_RADIUS_M
-    rm = P.roller_mass()
-    r_i = P.roller_inertia()
-    bm, bcom, bI = P.board_inertial()
+def _bongo_xml(plant: str, physics: PhysicsOptions, props: PropSizes) -> tuple[str, str]:
+    R = props.roller_radius
+    rm = props.roller_mass()
+    r_i = props.roller_inertia()
+    bm, bcom, bI = props.board_inertial()
     px, py, pz = P.FORCE_PLATE_SIZE_M
     h = P.FORCE_PLATE_PROUD_M
     board_geoms = "\n".join(
         f'        <geom name="{n}" class="prop" type="box" pos="{_fmt(c)}" size="{_fmt(hs)}" rgba="0.8 0.65 0.45 1"/>'
-        for n, c, hs, _ in P.board_geoms()
+        for n, c, hs, _ in props.board_geoms()
     )
     plate = f"""
     <body name="force_plate" pos="0 0 {h:.9g}">
@@ -182,7 +185,7 @@ def _bongo_xml(plant: str, physics: PhysicsOptions) -> tuple[str, str]:
     </body>"""
     roller_inertial = f'<inertial pos="0 0 0" mass="{rm:.6g}" diaginertia="{_fmt(r_i)}"/>'
     roller_geom = (
-        f'<geom name="roller" class="prop" type="cylinder" size="{R:.6g} {P.ROLLER_LENGTH_M / 2:.6g}" '
+        f'<geom name="roller" class="prop" type="cylinder" size="{R:.6g} {props.roller_length / 2:.6g}" '
         f'zaxis="0 1 0" rgba="0.9 0.9 0.92 1"/>'
         f'\n        <geom name="roller_stripe" type="box" size="{R + 0.0005:.6g} 0.02 0.004" rgba="0.1 0.1 0.1 1" '
         f'contype="0" conaffinity="0"/>'
@@ -244,8 +247,8 @@ def _bongo_xml(plant: str, physics: PhysicsOptions) -> tuple[str, str]:
     return body, sensors
 
 
-def _rolling_constraints(physics: PhysicsOptions) -> tuple[str, str]:
-    R = P.ROLLER_RADIUS_M
+def _rolling_constraints(physics: PhysicsOptions, props: PropSizes) -> tuple[str, str]:
+    R = props.roller_radius
     tendons = f"""
   <tendon>
     <fixed name="floor_rolling">
@@ -272,27 +275,30 @@ def _assemble(
     physics: PhysicsOptions,
     stance: Stance,
     anchors: dict[str, tuple[np.ndarray, np.ndarray]] | None,
+    robot: Robot,
+    props: PropSizes,
 ) -> str:
-    humanoid, actuators, sensors = _humanoid_parts(physics)
-    z = _surface_height(task, plant)
+    humanoid, actuators, sensors = _humanoid_parts(robot)
+    z = _surface_height(task, plant, props)
     pelvis_pos = (0.0, -stance.sole_centre_left[0], z + stance.pelvis_height)
+    root = re.escape(robot.root_body)
     humanoid = re.sub(
-        r'<body name="pelvis" pos="[^"]*">',
-        f'<body name="pelvis" pos="{_fmt(pelvis_pos)}" quat="{_fmt(ROBOT_YAW_QUAT)}">',
+        rf'<body name="{root}"[^>]*>',
+        f'<body name="{robot.root_body}" pos="{_fmt(pelvis_pos)}" quat="{_fmt(ROBOT_YAW_QUAT)}">',
         humanoid,
         count=1,
     )
     prop_body, prop_sensors = "", ""
     if task == "seesaw":
-        prop_body, prop_sensors = _seesaw_xml(plant, physics)
+        prop_body, prop_sensors = _seesaw_xml(plant, physics, props)
     elif task == "bongo":
-        prop_body, prop_sensors = _bongo_xml(plant, physics)
+        prop_body, prop_sensors = _bongo_xml(plant, physics, props)
     if physics.board_locked:
         prop_body = re.sub(r"\n\s*<(free)?joint [^>]*/>", "", prop_body)
         prop_sensors = re.sub(r"\n\s*<jointpos [^>]*/>", "", prop_sensors)
     tendons, equalities = "", ""
     if task == "bongo" and plant == "ideal" and not physics.board_locked:
-        tendons, equalities = _rolling_constraints(physics)
+        tendons, equalities = _rolling_constraints(physics, props)
     anchor_sites: dict[str, list[str]] = {}
     if anchors is not None:
         sr, si = _fmt(physics.equality_solref), _fmt(physics.solimp)
@@ -371,6 +377,7 @@ def world_xml(
     plant: str = "ideal",
     physics: PhysicsOptions | None = None,
     stance_spec: StanceSpec | None = None,
+    robot: str | Robot | None = None,
 ) -> WorldDescription:
     """Compose the MJCF of a task world.
 
@@ -378,21 +385,26 @@ def world_xml(
         task: one of :data:`TASKS`.
         plant: one of :data:`PLANTS`.
         physics: numerical settings; defaults to :class:`PhysicsOptions()`.
-        stance_spec: the stance; defaults to the task's foot spacing.
+        stance_spec: the stance; defaults to the task's foot spacing for the robot.
+        robot: the robot (:func:`ipcontrol.world.robot.load_robot`); default the
+            generated humanoid.  The props are sized for it (:class:`PropSizes`).
 
     Raises:
-        InvalidChoice: unknown task or plant (the message lists the valid ones).
+        InvalidChoice: unknown task, plant or robot (the message lists the valid ones).
+        InvalidRobot: a robot description that cannot be used.
     """
     _check_choice("task", task, TASKS)
     _check_choice("plant", plant, PLANTS)
     physics = physics or PhysicsOptions()
-    spec = stance_spec or StanceSpec(foot_spacing=_foot_spacing(task))
-    stance = solve_stance(spec)
+    bot = load_robot(robot)
+    props = PropSizes(robot_scale(bot))
+    spec = stance_spec or StanceSpec(foot_spacing=props.foot_spacing(task))
+    stance = solve_stance(spec, bot)
     # First pass without foot welds: find where the soles are at the stance.
-    draft = _assemble(task, plant, physics, stance, None)
+    draft = _assemble(task, plant, physics, stance, None, bot, props)
     model = mujoco.MjModel.from_xml_string(draft)
     data = mujoco.MjData(model)
-    pelvis_pos = model.body("pelvis").pos.copy()
+    pelvis_pos = model.body(bot.root_body).pos.copy()
     data.qpos[:] = _stance_qpos(model, stance, pelvis_pos)
     mujoco.mj_kinematics(model, data)
     anchors: dict[str, tuple[np.ndarray, np.ndarray]] | None = None
@@ -407,7 +419,7 @@ def world_xml(
             quat = np.zeros(4)
             mujoco.mju_mat2Quat(quat, rel_mat.ravel())
             anchors[side] = (rel_pos, quat)
-    xml = _assemble(task, plant, physics, stance, anchors)
+    xml = _assemble(task, plant, physics, stance, anchors, bot, props)
     final = mujoco.MjModel.from_xml_string(xml)
     qpos = _stance_qpos(final, stance, pelvis_pos)
     named: dict[str, tuple[float, ...]] = {}
@@ -415,4 +427,15 @@ def world_xml(
         adr = final.jnt_qposadr[j]
         width = {0: 7, 1: 4}.get(int(final.jnt_type[j]), 1)
         named[final.joint(j).name] = tuple(float(x) for x in qpos[adr : adr + width])
-    return WorldDescription(task=task, plant=plant, xml=xml, stance=stance, stance_qpos=named, physics=physics)
+    key = bot.name if load_robot_name(bot) else str(bot.path)
+    return WorldDescription(
+        task=task, plant=plant, xml=xml, stance=stance, stance_qpos=named, physics=physics, robot=key, props=props
+    )
+
+
+def load_robot_name(robot: Robot) -> bool:
+    """Whether ``robot`` is the shipped robot of its name (so the name finds it again)."""
+    try:
+        return load_robot(robot.name) is robot
+    except IPControlError:
+        return False

@@ -85,7 +85,7 @@ class MixingController(PlankHandling):
         self.enabled = {a: a not in o.adaptation.disable for a in ADAPTATIONS}
         m = world.model
         self.act_dofs = np.asarray(world.actuated_dofs, dtype=int)
-        humanoid = [d for d in range(m.nv) if m.body_rootid[m.dof_bodyid[d]] == m.body("pelvis").id]
+        humanoid = [d for d in range(m.nv) if m.body_rootid[m.dof_bodyid[d]] == world.root_body]
         self.humanoid_dofs = np.array(humanoid, dtype=int)
         self.board_dof = (
             int(m.jnt_dofadr[m.joint("board_tilt").id]) if world.task == "seesaw" and has_joint(m, "board_tilt") else -1
@@ -227,7 +227,9 @@ class MixingController(PlankHandling):
         self._stop = 0.0
         self._internals = dict.fromkeys(INTERNAL_KEYS, 0.0)
         names = list(world.actuated_joints)
-        self._report_joints = {n: names.index(n) for n in ("left_ankle_pitch", "left_ankle_roll") if n in names}
+        left = world.robot.legs["left"]  # reported by role: left_ankle_pitch, left_ankle_roll
+        roles = {f"left_{r}": left[r] for r in ("ankle_pitch", "ankle_roll")}
+        self._report_joints = {k: names.index(n) for k, n in roles.items() if n in names}
 
     @classmethod
     def from_context(cls, context: ControllerContext) -> MixingController:

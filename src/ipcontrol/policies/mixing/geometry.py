@@ -31,11 +31,9 @@ def com_shift_pose(world: World, qpos: FloatArray, dx: float, iterations: int = 
     d.qpos[:] = q
     mujoco.mj_kinematics(m, d)
     mujoco.mj_comPos(m, d)
-    pelvis = m.body("pelvis").id
+    pelvis = world.root_body
     root = int(m.jnt_dofadr[m.joint("root").id])
-    legs = [
-        int(m.jnt_dofadr[m.joint(n).id]) for n in world.actuated_joints if any(k in n for k in ("hip", "knee", "ankle"))
-    ]
+    legs = [int(m.jnt_dofadr[m.joint(n).id]) for n in world.robot.leg_joints]
     var = np.array(list(range(root, root + 6)) + legs, dtype=int)
     soles = {
         side: (np.array(d.site_xpos[sid]), np.array(d.site_xmat[sid]).reshape(3, 3))
@@ -105,9 +103,9 @@ def plank_pivot_and_inertia(world: World) -> tuple[float, float]:
     mujoco.mj_fullM(m, d, full)
     inertia = float(full[dof, dof])
     for side in ("left", "right"):
-        for body in (f"{side}_foot", f"{side}_sole"):
-            if has_body(m, body):
-                b = m.body(body).id
+        sole = int(world.sole_bodies[side])
+        for b in (int(m.body_parentid[sole]), sole):  # the foot and its sole plate
+            if b > 0:
                 r = np.array(d.xipos[b]) - anchor
                 inertia += float(m.body_mass[b]) * float(r[0] ** 2 + r[2] ** 2)
     return float(anchor[0]), inertia

@@ -27,7 +27,6 @@ from ipcontrol.adaptation.names import ADAPTATIONS
 from ipcontrol.options import InvalidOption, OptionGroup, option
 from ipcontrol.policies.mixing.plank_options import SUB_POLICIES, SeesawOptions
 from ipcontrol.policies.mixing.solve import QP_METHODS, SOLVE_MODES
-from ipcontrol.world.humanoid import ACTUATED_JOINTS
 
 __all__ = [
     "COM_TARGETS",
@@ -102,7 +101,7 @@ class PostureOptions(OptionGroup):
     """The body posture policy (§4.4.2)."""
 
     joints: tuple[str, ...] | None = option(
-        None, "joints of the posture policy (none: all 34)", choices=ACTUATED_JOINTS
+        None, "joints of the posture policy (none: all the robot's actuated joints; checked against the robot)"
     )
     kp: float = option(100.0, "stiffness: 1/s² (acceleration mode) or N·m/rad (torque mode)", lo=0)
     kd: float = option(20.0, "damping: 1/s (acceleration mode) or N·m·s/rad (torque mode)", lo=0)
@@ -179,9 +178,9 @@ class SensingOptions(OptionGroup):
 
     joint_zero_offsets: dict[str, float] = option(
         factory=dict,
-        doc="radians added to the named joints' encoder readings (the thesis's ankle zero-offset, §6.1.3)",
+        doc="radians added to the named joints' encoder readings (the thesis's ankle zero-offset, §6.1.3; "
+        "joints checked against the robot)",
         unit="rad",
-        choices=ACTUATED_JOINTS,
         lo=-0.2,
         hi=0.2,
     )
