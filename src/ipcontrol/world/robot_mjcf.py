@@ -138,9 +138,13 @@ def build_spec(robot: Robot) -> mujoco.MjSpec:
     root.add_freejoint(name="root")
     imu = _body(spec, robot, robot.imu_body, "imu.body")
     imu.add_site(name="imu", pos=list(robot.imu_pos), size=[0.015, 0.015, 0.015])
+    for side in SIDES:  # a source body with a convention's name gives it up
+        clash = spec.body(f"{side}_sole")
+        if clash is not None:
+            clash.name = f"{side}_sole_source"
     for side in SIDES:
         foot = robot.feet[side]
-        host = spec.body(foot.body)
+        host = spec.body(foot.body if foot.body != f"{side}_sole" else f"{side}_sole_source")
         if host is None:
             raise _fail(robot, f"feet.{side}.sensor_body {foot.body!r} is not a body: the foot has no sensor")
         sole = host.add_body(name=f"{side}_sole", pos=list(foot.sole_centre))
@@ -221,6 +225,11 @@ def _built_xml(robot: Robot) -> str:
     root.pos = [0.0, 0.0, float(root.pos[2]) - lowest]
     xml = spec.to_xml()
     body = _section(xml, "worldbody")
+    # the world's physics options set every joint's damping and armature (a source's
+    # default class may make to_xml write the zeroed values out explicitly)
+    body = re.sub(
+        r"<joint\b[^>]*>", lambda m: re.sub(r' (damping|armature|frictionloss)="[^"]*"', "", m.group(0)), body
+    )
     # the sole boxes take the world's contact class
     body = re.sub(r'(<geom name="(left|right)_sole")', r'\1 class="sole"', body)
     body = re.sub(r'(<geom name="(?:left|right)_sole" class="sole"[^>]*?) contype="1" conaffinity="1"', r"\1", body)
