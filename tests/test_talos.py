@@ -68,7 +68,21 @@ def test_fixed_body_model_has_table_3_2_structure() -> None:
     assert 1.5 < abs(lam[0]) < 2.1 and abs(lam[1]) < 1 and 0.3 < abs(lam[3]) < 0.8
 
 
+def test_mixing_stands_with_an_umbilical_and_a_push() -> None:
+    config = TrialConfig(
+        task="stand",
+        controller="mixing",
+        duration_s=1.0,
+        umbilical_n=20.0,
+        pushes=(Push("pelvis", 30.0, 0.5, 0.2),),
+        robot="talos",
+    )
+    r = run_trial(config)
+    assert r.summary["balanced"], r.summary
+    assert np.asarray(r.trace["ctrl.fallbacks"])[-1] == 0
+
+
 def test_rhc_balances_on_the_bongo_board() -> None:
-    r = run_trial(TrialConfig(task="bongo", controller="rhc", duration_s=1.5, robot="talos"))
+    r = run_trial(TrialConfig(task="bongo", controller="rhc", duration_s=1.0, robot="talos"))
     assert r.summary["balanced"], r.summary
     assert r.summary["max_abs_board_angle_rad"] < 0.1

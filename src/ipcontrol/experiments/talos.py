@@ -35,6 +35,7 @@ def _trial(quick: bool, **fields: Any) -> dict[str, Any]:
         "duration_s": config.duration_s,
         "pushes": [[p.target, p.force_n, p.start_s, p.duration_s] for p in config.pushes],
         "umbilical_n": config.umbilical_n,
+        "controller_options": fields.get("controller_options", {}),
         "com_offset_m": config.com_offset_m,
         "balanced": s["balanced"],
         "failure": s["failure"],
@@ -96,7 +97,23 @@ def _mixing(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
         )
         if quick:
             break
-    return {"robot": ROBOT, "trials": rows}, _table(rows)
+    if not quick:  # diagnostic, not a setting: a shorter stance-PD phase before the mixer
+        rows.append(
+            _trial(
+                quick,
+                task="stand",
+                plant="ideal",
+                controller="mixing",
+                duration_s=duration,
+                umbilical_n=40.0,
+                pushes=(Push("pelvis", 30.0, 1.5, 0.2),),
+                controller_options={"start": {"settle_s": 0.05}},
+            )
+        )
+    table = _table(rows)
+    if not quick:
+        table += "\n  (last row: start.settle_s = 0.05 instead of 0.2, a diagnostic)"
+    return {"robot": ROBOT, "trials": rows}, table
 
 
 def _modes(robot: str) -> dict[str, Any]:
