@@ -77,7 +77,7 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
         ("--mass-error", "mass_error", args.mass_error),
         ("--com-offset", "com_offset_m", args.com_offset),
         ("--initial-board-angle", "initial_board_angle_rad", args.initial_board_angle),
-        ("--robot", "robot", getattr(args, "robot", None)),
+        ("--robot", "robot", _robot_key(getattr(args, "robot", None))),
     )
     for option, field, value in simple:
         if value is not None:
@@ -109,6 +109,16 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
         signals[name] = dataclasses.replace(signals.get(name, SignalNoise()), delay_ms=ms)
         config = _override(config, f"--delay {name}={ms:g}", signals=signals)
     return config.validate(_controller_names())
+
+
+def _robot_key(robot: str | None) -> str | None:
+    """``--robot``: a shipped name as given, a description file as its absolute path
+    (so the written config.toml re-runs from any folder)."""
+    from pathlib import Path
+
+    if robot is None or ("/" not in robot and not robot.endswith(".toml")):
+        return robot
+    return str(Path(robot).resolve())
 
 
 def check_world(config: TrialConfig, video: bool) -> None:

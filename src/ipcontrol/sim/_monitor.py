@@ -405,7 +405,7 @@ class TickMonitor:
             [
                 f._hx,
                 f._hy,
-                th.pelvis_min_height_m,
+                th.pelvis_min_height_m * world.props.scale,  # sized for the robot
                 th.board_floor_clearance_m,
                 world.board_half_length,
                 th.roller_min_normal_force_n,

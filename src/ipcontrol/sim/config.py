@@ -167,7 +167,9 @@ class FailureThresholds:
             would slip (ideal plant).
         foot_slip_m: contact plant: sole displacement relative to its support [m].
         foot_lift_m: contact plant: sole lift off its support [m].
-        pelvis_min_height_m: pelvis height above the floor below which the robot fell [m].
+        pelvis_min_height_m: pelvis height above the floor below which the robot fell
+            [m], for the generated humanoid; scaled by the robot's size
+            (:class:`ipcontrol.world.props.PropSizes`'s ``scale``).
         roller_min_normal_force_n: ideal bongo: the rolling constraints need at least
             this compressive load [N].
         board_floor_clearance_m: the plank touches the floor below this clearance [m].

@@ -116,7 +116,7 @@ class FailureDetector:
             return "non_finite_state"
         if unstable:
             return "simulator_unstable"
-        if data.xpos[self._pelvis][2] < th.pelvis_min_height_m:
+        if data.xpos[self._pelvis][2] < th.pelvis_min_height_m * w.props.scale:  # sized for the robot
             return "pelvis_low"
         if w.has_roller:
             if prop.board_lowest_z < th.board_floor_clearance_m:
