@@ -245,6 +245,16 @@ def test_report_figures_from_runs(tmp_path: Path) -> None:
     assert 'href="../runs/base-step-response/">base-step-response/</a> (quick)' in text
 
 
+def test_report_finds_the_repository(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from ipcontrol.reports.report import find_root
+
+    assert find_root(ROOT / "docs" / "figures") == ROOT  # from a folder inside it
+    assert find_root(tmp_path) == ROOT  # elsewhere: this package's checkout
+    monkeypatch.chdir(ROOT / "docs")
+    assert cli.main(["report", "--out", str(tmp_path / "r")]) == 0
+    assert (tmp_path / "r" / "report.html").is_file()
+
+
 def test_report_bad_inputs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "x").write_text("keep")
@@ -276,7 +286,7 @@ def test_reproduce_all(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: 
     monkeypatch.setattr(reproduce, "_REGISTRY", registry)
     monkeypatch.setattr(reproduce, "EXPERIMENT_MODULES", ())
     out = tmp_path / "all"
-    assert cli.main(["reproduce", "--all", "--quick", "--out", str(out)]) == 0
+    assert cli.main(["reproduce", "--all", "--quick", "--workers", "1", "--out", str(out)]) == 0
     captured = capsys.readouterr()
     assert ran == [("alpha", True), ("beta", True)]
     assert "table of alpha" in captured.out and "[2/2] beta" in captured.err
