@@ -52,6 +52,7 @@ from ipcontrol.cli.args import (
     _Parser,
     _push,
     _seed,
+    add_robot_argument,
 )
 from ipcontrol.cli.env import RENDERING_COMMANDS as RENDERING_COMMANDS
 from ipcontrol.cli.env import _check_leading_options, _choose_gl_backend
@@ -279,6 +280,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="no progress bar and no summary: print only the output folder",
     )
+    add_robot_argument(run)
     run.set_defaults(handler=_cmd_run)
 
     view = sub.add_parser(
@@ -304,6 +306,7 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument(
         "--plant", metavar="PLANT", default="ideal", help=f"plant fidelity: {', '.join(PLANTS)} (default: ideal)"
     )
+    add_robot_argument(view)
     view.set_defaults(handler=_cmd_view)
 
     from ipcontrol.experiments.model_command import configure_parser as configure_model_parser
@@ -380,6 +383,7 @@ def build_parser() -> argparse.ArgumentParser:
     importlib.import_module("ipcontrol.cli.compare").add_parser(sub)
     importlib.import_module("ipcontrol.cli.report").add_parser(sub)
     importlib.import_module("ipcontrol.cli.sweep").add_parser(sub)
+    importlib.import_module("ipcontrol.cli.robots").add_parser(sub)
     return parser
 
 
@@ -463,7 +467,7 @@ def _cmd_view(args: argparse.Namespace, launch: Callable[[Any, Any], None] | Non
             "ipcontrol view: error: no display (neither DISPLAY nor WAYLAND_DISPLAY is set); run it in a "
             "graphical session, or use 'ipcontrol run --video' for an offscreen rendering"
         )
-    world = World.load(args.task, args.plant)
+    world = World.load(args.task, args.plant, robot=getattr(args, "robot", None))
     try:
         (launch or _launch_viewer)(world.model, world.new_data())
     except UsageError:

@@ -58,6 +58,12 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
         default=0.2,
         help=f"model time step [s], in [{INTERVAL_RANGE_S[0]:g}, {INTERVAL_RANGE_S[1]:g}] (default: 0.2, §6.2.1)",
     )
+    parser.add_argument(
+        "--robot",
+        metavar="NAME|FILE",
+        default=None,
+        help="the robot: a known name ('ipcontrol robots') or a robot description file (default: the generated humanoid)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     parser.add_argument(
         "--out",
@@ -160,7 +166,7 @@ def run(args: argparse.Namespace, out: TextIO | None = None) -> int:
     feature_names = split_names(args.features, "feature") if args.features is not None else None
     action_names = split_names(args.actions, "action") if args.actions is not None else None
     out_file = _check_out(getattr(args, "out", None), getattr(args, "overwrite", False))
-    world = World.load(args.task, args.plant)
+    world = World.load(args.task, args.plant, robot=getattr(args, "robot", None))
     if args.list:
         _print_list(world, stream)
         return 0
