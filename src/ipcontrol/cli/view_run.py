@@ -70,7 +70,7 @@ def view_run(
 
     run = read_run(args.task)
     cfg = run.config
-    world = World.load(cfg.task, cfg.plant, cfg.physics)
+    world = World.load(cfg.task, cfg.plant, cfg.physics, robot=cfg.robot)
     replay = Replay.from_trace(run.trace, world.nq, events_of(cfg), failure_of(run.summary))
     if not has_display():
         raise UsageError(

@@ -22,7 +22,7 @@ import numpy as np
 
 from ipcontrol.errors import InvalidChoice
 
-EXPERIMENT_MODULES: tuple[str, ...] = ("ipcontrol.experiments.reproduce",)
+EXPERIMENT_MODULES: tuple[str, ...] = ("ipcontrol.experiments.reproduce", "ipcontrol.experiments.talos")
 """Modules whose import registers experiments."""
 
 
@@ -110,6 +110,8 @@ def _umbilical_row(job: tuple[float, str, bool]) -> dict[str, Any]:
     """One trial of ``umbilical`` (a worker's job: the row, not the trace)."""
     from ipcontrol.experiments.trial import run_trial
     from ipcontrol.sim import TrialConfig
+    from ipcontrol.world.robot import load_robot
+    from ipcontrol.world.robot_mjcf import robot_summary
 
     force, plant, quick = job
     res = run_trial(TrialConfig(task="stand", plant=plant, duration_s=2.0 if not quick else 0.3, umbilical_n=force))
@@ -125,7 +127,7 @@ def _umbilical_row(job: tuple[float, str, bool]) -> dict[str, Any]:
         "failure": res.summary["failure"],
         "failure_time_s": res.summary["failure_time_s"],
         "cop_minus_com_x_m": float(np.mean(cop[k] - t["com.x"][k])),
-        "static_estimate_m": force * com_h / (92.0 * 9.81),
+        "static_estimate_m": force * com_h / (robot_summary(load_robot())[1] * 9.81),  # F h / (m g)
     }
 
 

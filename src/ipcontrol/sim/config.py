@@ -16,8 +16,8 @@ from typing import Any
 
 from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.options import OptionGroup, from_dict, option
-from ipcontrol.world.humanoid import ACTUATED_JOINTS
 from ipcontrol.world.model_errors import MASS_ERROR_SCOPES as MASS_ERROR_SCOPES
+from ipcontrol.world.robot import load_robot
 from ipcontrol.world.worlds import PLANTS, TASKS, PhysicsOptions
 
 SIGNAL_UNITS: dict[str, str] = {
@@ -171,7 +171,9 @@ class FailureThresholds(OptionGroup):
             would slip (ideal plant).
         foot_slip_m: contact plant: sole displacement relative to its support [m].
         foot_lift_m: contact plant: sole lift off its support [m].
-        pelvis_min_height_m: pelvis height above the floor below which the robot fell [m].
+        pelvis_min_height_m: pelvis height above the floor below which the robot fell
+            [m], for the generated humanoid; scaled by the robot's size
+            (:class:`ipcontrol.world.props.PropSizes`'s ``scale``).
         roller_min_normal_force_n: ideal bongo: the rolling constraints need at least
             this compressive load [N].
         board_floor_clearance_m: the plank touches the floor below this clearance [m].
@@ -233,6 +235,8 @@ class TrialConfig:
             tables; the keys of its options class,
             :func:`ipcontrol.controllers.controller_options`).  A trial run by name
             records them resolved: every option with its value.
+        robot: the robot (a name of :func:`ipcontrol.world.robot.robot_names` or
+            the path of a description file); None: the generated humanoid.
     """
 
     task: str = "bongo"
@@ -256,6 +260,7 @@ class TrialConfig:
     physics: PhysicsOptions = field(default_factory=PhysicsOptions)
     failure: FailureThresholds = field(default_factory=FailureThresholds)
     controller_options: dict[str, Any] = field(default_factory=dict)
+    robot: str | None = None
 
     # ------------------------------------------------------------------ checks
     def validate(self, controllers: tuple[str, ...] | None = None) -> TrialConfig:
@@ -287,9 +292,10 @@ class TrialConfig:
             raise InvalidValue(
                 f"joint_zero_offsets_rad must be a table of joint → offset [rad], got {self.joint_zero_offsets_rad!r}"
             )
+        joints = load_robot(self.robot).actuated_joints
         for joint, offset in self.joint_zero_offsets_rad.items():
-            if joint not in ACTUATED_JOINTS:
-                raise InvalidChoice("joint", joint, ACTUATED_JOINTS)
+            if joint not in joints:
+                raise InvalidChoice("joint", joint, joints)
             _finite(f"zero offset of {joint}", offset, -0.5, 0.5)
         _finite("initial_board_angle_rad", self.initial_board_angle_rad, -0.6, 0.6)
         _finite("initial_roller_x_m", self.initial_roller_x_m, -0.3, 0.3)
