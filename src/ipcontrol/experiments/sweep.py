@@ -310,8 +310,25 @@ def run_sweep(
         InvalidValue: duplicate run ids; ``resume`` of another sweep or of a folder
             with no sweep.
     """
-    t0 = time.perf_counter()
     s = settings if settings is not None else ExecutionSettings()
+    if s.backend == "ray":  # connect (or start a local Ray) before anything is written
+        from ipcontrol.experiments.sweep_backends import ray_session
+
+        with ray_session(s.workers, s.address):
+            return _run_sweep(runs, out_dir, s, resume, options, plot_axes, manifest)
+    return _run_sweep(runs, out_dir, s, resume, options, plot_axes, manifest)
+
+
+def _run_sweep(
+    runs: Sequence[SweepRun],
+    out_dir: str | os.PathLike[str],
+    s: ExecutionSettings,
+    resume: bool,
+    options: SweepOptions | None,
+    plot_axes: Sequence[str],
+    manifest: Mapping[str, Any] | None,
+) -> SweepReport:
+    t0 = time.perf_counter()
     opts = options if options is not None else SweepOptions()
     ids = [r.run_id for r in runs]
     if len(set(ids)) != len(ids):
