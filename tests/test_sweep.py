@@ -355,3 +355,13 @@ def test_documented_sweep_files_resolve(source: str) -> None:
     spec = parse_spec(tomllib.loads(text), source=source)
     runs = sweep_runs(spec, _run_parser(), expand(spec)[:3])
     assert runs and all(r.config.task for r in runs)
+
+
+def test_unreachable_ray_cluster_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("ray")
+    code, out, err = _cli(
+        tmp_path, 'task = "stand"\nduration = 0.1', "--backend", "ray", "--address", "127.0.0.1:1", capsys=capsys
+    )
+    assert code == 2 and out == "" and err.count("\n") == 1
+    assert err.startswith("ipcontrol sweep: error: cannot reach the Ray cluster at '127.0.0.1:1' within 10 s")
+    assert not (tmp_path / "out").exists()

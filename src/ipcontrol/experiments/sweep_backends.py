@@ -260,6 +260,28 @@ def _ray_call(fn: Callable[[Any], Any], item: Any) -> tuple[Any, str]:
     return fn(item), f"{os.uname().nodename}:{os.getpid()}"
 
 
+RAY_CONNECT_TIMEOUT_S = 10.0
+"""How long :func:`ray_session` waits for a ``host:port`` address to accept a
+connection before giving up (Ray itself would retry for minutes)."""
+
+
+def _check_reachable(address: str) -> None:
+    """Refuse a ``host:port`` (or ``ray://host:port``) address nothing listens on."""
+    import socket
+
+    hostport = address.removeprefix("ray://")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        return  # "auto", "local" and the like: Ray resolves them
+    try:
+        socket.create_connection((host, int(port)), timeout=RAY_CONNECT_TIMEOUT_S).close()
+    except OSError as err:
+        raise InvalidValue(
+            f"cannot reach the Ray cluster at {address!r} within {RAY_CONNECT_TIMEOUT_S:g} s: "
+            f"{err.strerror or err}; start it with 'ray start --head' or leave --address out for a local Ray"
+        ) from None
+
+
 @contextlib.contextmanager
 def ray_session(workers: int, address: str | None) -> Iterator[Any]:
     """Ray, initialised for the block: connected to ``address``, or a local Ray of
@@ -269,6 +291,8 @@ def ray_session(workers: int, address: str | None) -> Iterator[Any]:
         yield ray
         return
     env = {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}}
+    if address is not None:
+        _check_reachable(address)
     try:
         if address is None:
             ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, runtime_env=env)
