@@ -21,6 +21,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...], str], ...] = (
         ("sensors", "estimation", "adaptation"),
         "sensor readings, the state estimator, online model adaptation",
     ),
+    ("calibration", ("calibration",), "ch. 5's calibration rigs and identification procedures, simulated"),
     ("systems", ("systems",), "the System abstraction: plant, closed loop, fingerprints, parallel stepping"),
     ("models", ("models",), "linearization, model reduction, features, action bases, model libraries"),
     ("policies", ("policies",), "task-independent controllers and the controller interface"),
