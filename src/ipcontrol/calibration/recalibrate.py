@@ -209,9 +209,7 @@ def recalibrate(world: World, opts: RecalibrationOptions | None = None, *, seed:
     com_true = kin.com_in_feet(stance_legs)
     com_before = kin.com_in_feet(stance_legs + truth)
     com_after = kin.com_in_feet(stance_legs + truth - fit)
-    group = ParameterGroup(
-        "zero_offset", "rad", kin.joints, truth, fit, np.zeros(nj), observable, OFFSET_TOLERANCE_RAD
-    )
+    group = ParameterGroup("zero_offset", "rad", kin.joints, truth, fit, np.zeros(nj), observable, OFFSET_TOLERANCE_RAD)
     com_group = ParameterGroup(
         "com_in_feet",
         "m",
@@ -231,9 +229,7 @@ def recalibrate(world: World, opts: RecalibrationOptions | None = None, *, seed:
         "offset_posterior_std_rad": {j: float(offset_std[i]) for i, j in enumerate(kin.joints)},
         "weighted_rms_prior": float(np.sqrt(np.mean(r0**2))),
         "weighted_rms_fit": float(np.sqrt(np.mean(sol.fun[:-nj] ** 2))),
-        "pelvis_pose_error_max": float(
-            np.max(np.abs(sol.x[nj:].reshape(-1, 6) - np.array(true_pelvis)))
-        ),
+        "pelvis_pose_error_max": float(np.max(np.abs(sol.x[nj:].reshape(-1, 6) - np.array(true_pelvis)))),
     }
     table = {"joint_index": np.arange(nj, dtype=float), "true_rad": truth, "recovered_rad": fit}
     poses = {f"reading_{j}": np.array([r[i] for r in readings]) for i, j in enumerate(kin.joints)}

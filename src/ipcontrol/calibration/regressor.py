@@ -48,9 +48,7 @@ def body_parameters(model: mujoco.MjModel, bodies: Sequence[int]) -> np.ndarray:
         rot = rot.reshape(3, 3)
         i_com = rot @ np.diag(model.body_inertia[b]) @ rot.T
         i_o = i_com + m * (c @ c * np.eye(3) - np.outer(c, c))
-        out.append(
-            [m, *(m * c), i_o[0, 0], i_o[0, 1], i_o[0, 2], i_o[1, 1], i_o[1, 2], i_o[2, 2]]
-        )
+        out.append([m, *(m * c), i_o[0, 0], i_o[0, 1], i_o[0, 2], i_o[1, 1], i_o[1, 2], i_o[2, 2]])
     return np.array(out, dtype=float).ravel()
 
 

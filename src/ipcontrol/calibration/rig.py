@@ -164,7 +164,8 @@ def stand_rig(world: World, stand_tilt_rad: float = 0.0) -> Rig:
     about its x axis), contacts disabled, accelerometer sites at the pelvis and at
     each moving link of each leg (thigh, shank, foot: 5 cm in front of the link's
     origin, 3 cm below it).  Bodies other than the robot's
-    (plank, roller) are not in the rig.
+    (plank, roller) are not in the rig; the robot's masses and inertias are
+    ``world``'s (a perturbed instance gives a perturbed rig).
 
     Raises:
         InvalidValue: a non-finite tilt, or the robot has no free pelvis.
@@ -206,6 +207,14 @@ def stand_rig(world: World, stand_tilt_rad: float = 0.0) -> Rig:
         )
     model = spec.compile()
     model.opt.gravity[:] = (0.0, 0.0, -GRAVITY_M_S2)
+    src = world.model
+    for b in range(1, model.nbody):  # the world's own inertias (e.g. a perturbed model's)
+        sb = mujoco.mj_name2id(src, mujoco.mjtObj.mjOBJ_BODY, model.body(b).name)
+        if sb > 0:
+            model.body_mass[b] = src.body_mass[sb]
+            model.body_ipos[b] = src.body_ipos[sb]
+            model.body_inertia[b] = src.body_inertia[sb]
+            model.body_iquat[b] = src.body_iquat[sb]
 
     class _RigWorld:  # the names leg_chains reads, on the rig's model
         def __init__(self) -> None:

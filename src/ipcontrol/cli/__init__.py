@@ -336,6 +336,9 @@ def build_parser() -> argparse.ArgumentParser:
     options.add_argument("controller", metavar="CONTROLLER", help=f"controller: {controllers}")
     options.add_argument("--json", action="store_true", help="print a JSON list of objects instead of a table")
     options.set_defaults(handler=_cmd_options)
+    from ipcontrol.cli import calibrate as _calibrate
+
+    _calibrate.add_parser(sub)
     return parser
 
 

@@ -1,0 +1,421 @@
+"""Inertial identification (thesis §5.3, Fig. 5.3).
+
+``τ = Y φ`` (:mod:`ipcontrol.calibration.regressor`) is solved for the link
+parameters by SVD, changing only what the data determine: the update from the prior
+(the CAD model) keeps the singular directions above :data:`SV_RTOL` of the largest and
+leaves the rest at the prior.
+
+1. **Stand** (fixed pelvis): both legs follow the §5.1 coprime sinusoids, once bare and
+   once with a :data:`LOAD_KG` mass bolted at a known place on each foot.  The load
+   cells read ``raw = (τ − offset) / scale``.  Fitted twice: with the scales and
+   offsets as unknowns (``k = 1/scale``, ``b``: ``Y φ − diag(raw) k − b = −Y_load φ_load``,
+   linear; the known load fixes the scale that ``φ`` alone would trade against), and
+   with them fixed to the per-joint calibration of §5.2.1.
+2. **Standing**: the robot free on its feet moves through static postures, the joint
+   load cells and the feet's wrenches recorded, with a constant umbilical force at the
+   pelvis as three more unknowns.  Static data determine masses and first moments
+   only (inertias stay at the prior).
+
+The prior is the CAD model with the link masses perturbed as in §6.3 item (c)
+(:func:`ipcontrol.world.model_errors.draw_model_errors`), the truth is the world's
+model; the result is recovered vs true on the identifiable subspace.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from ipcontrol.calibration.kinematic import KinematicOptions
+from ipcontrol.calibration.regressor import (
+    PARAMS_PER_BODY,
+    body_parameters,
+    known_forces,
+    point_mass_parameters,
+    regressor,
+)
+from ipcontrol.calibration.result import CalibrationResult, ParameterGroup
+from ipcontrol.calibration.rig import Rig, coprime_sinusoids, stand_rig
+from ipcontrol.options import OptionGroup, option
+from ipcontrol.sensors.calibration import LinearCalibration
+from ipcontrol.world.model_errors import draw_model_errors
+from ipcontrol.world.world import World
+
+LOAD_KG = 5.76
+"""The mass bolted to each leg's end (§5.3) [kg]."""
+LOAD_POSITION_M = np.array([0.05, 0.0, -0.04])
+"""Where the load sits, foot frame [m]."""
+SV_RTOL = 1e-3
+"""Singular values below this fraction of the largest are set to zero (their
+directions keep the prior)."""
+SUBSPACE_TOLERANCE = 0.2
+"""Bound held by the tests: the identified parameters' error on the identifiable
+subspace, as a fraction of the prior's error there."""
+UMBILICAL_TOLERANCE_N = 2.0
+"""Bound held by the tests on the recovered umbilical force's error [N]."""
+SCALE_TOLERANCE = 0.01
+"""Bound held by the tests on the load-cell scales fitted with the model."""
+
+
+@dataclass(frozen=True)
+class InertialOptions(OptionGroup):
+    """The prior, the sensors and the recordings (§5.3)."""
+
+    mass_error: float = option(0.25, "the prior's link masses: uniform factors within ±this (§6.3 c)", lo=0, hi=0.9)
+    torque_scale_error: float = option(0.05, "std of the load cells' scales about 1", lo=0, hi=0.5)
+    torque_offset_nm: float = option(3.0, "std of the load cells' zero offsets", unit="N·m", lo=0)
+    torque_noise_nm: float = option(0.5, "white noise on each load-cell reading", unit="N·m", lo=0)
+    wrench_noise: float = option(2.0, "white noise on each foot wrench component", unit="N, N·m", lo=0)
+    duration_s: float = option(120.0, "each stand recording's length", unit="s", gt=0)
+    sample_hz: float = option(2.0, "stand sampling rate", unit="Hz", gt=0)
+    postures: int = option(40, "standing postures", lo=4)
+    umbilical_n: float = option(40.0, "the umbilical's constant lateral force at the pelvis (§6.1.3)", unit="N")
+
+
+def _humanoid_bodies(model: mujoco.MjModel) -> list[int]:
+    pelvis = model.body("pelvis").id
+    return [b for b in range(model.nbody) if model.body_rootid[b] == pelvis or (b and b >= pelvis)]
+
+
+def _truncated_update(
+    Y: np.ndarray, rhs: np.ndarray, x0: np.ndarray, col_scale: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``x`` minimising ``|Y x − rhs|`` changed from ``x0`` only along the singular
+    directions above :data:`SV_RTOL` (columns scaled by ``col_scale``); also returns
+    the kept right singular vectors in ``x``'s coordinates (rows)."""
+    A = Y * col_scale
+    u, sv, vt = np.linalg.svd(A, full_matrices=False)
+    keep = sv > SV_RTOL * sv[0]
+    r = rhs - Y @ x0
+    dz = vt[keep].T @ ((u[:, keep].T @ r) / sv[keep])
+    basis = vt[keep] / col_scale  # directions in parameter space (rows, not normalised)
+    return x0 + col_scale * dz, basis
+
+
+def _subspace_error(basis: np.ndarray, scale: np.ndarray, est: np.ndarray, true: np.ndarray) -> float:
+    """Norm of the (scaled) error projected on the kept directions."""
+    q, _ = np.linalg.qr((basis * scale).T)
+    return float(np.linalg.norm(q.T @ ((est - true) / scale)))
+
+
+def _col_scale(nbodies: int) -> np.ndarray:
+    return np.tile(np.array([1.0, 0.1, 0.1, 0.1, 0.02, 0.005, 0.005, 0.02, 0.005, 0.02]), nbodies)
+
+
+def identify_inertia(
+    world: World,
+    opts: InertialOptions | None = None,
+    *,
+    seed: int = 0,
+    torque_calibration: LinearCalibration | None = None,
+    rig: Rig | None = None,
+) -> CalibrationResult:
+    """Run §5.3 on ``world``'s robot (see the module's description).
+
+    Args:
+        torque_calibration: the per-joint load-cell calibration (§5.2.1) for the fit
+            with fixed scales; default: the truth with the per-joint procedure's
+            tolerances as errors drawn.
+    """
+    opts = opts or InertialOptions()
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 53]))
+    rig = rig or stand_rig(world)
+    truth_model = rig.model
+    prior_world = draw_model_errors(world, seed=seed, mass_error=opts.mass_error).perturbed(world)
+    prior_rig = stand_rig(prior_world)
+    pm = prior_rig.model
+    chains = list(rig.chains.values())
+    leg_bodies = sorted({b for c in chains for b in _chain_bodies(truth_model, c.foot_body)})
+    dofs = np.concatenate([c.dofs for c in chains])
+    nj = len(dofs)
+    sensors = LinearCalibration.drawn(nj, opts.torque_scale_error, opts.torque_offset_nm, rng)
+    if torque_calibration is None:
+        torque_calibration = LinearCalibration(
+            sensors.scale * (1 + 0.003 * rng.standard_normal(nj)), sensors.offset + 0.05 * rng.standard_normal(nj)
+        )
+    phi_true = body_parameters(truth_model, leg_bodies)
+    phi_prior = body_parameters(pm, leg_bodies)
+    feet = [c.foot_body for c in chains]
+    phi_load = point_mass_parameters(LOAD_KG, LOAD_POSITION_M)
+
+    # ---- stand: bare and loaded recordings
+    ranges = np.array([truth_model.jnt_range[truth_model.joint(j).id] for c in chains for j in c.joints])
+    rows_Y, rows_load, rows_raw, rows_tau = [], [], [], []
+    d = mujoco.MjData(truth_model)
+    for with_load in (False, True):
+        traj = coprime_sinusoids(
+            ranges[: len(chains[0].joints)],
+            duration_s=opts.duration_s,
+            sample_hz=opts.sample_hz,
+            max_frequency_hz=KinematicOptions().max_frequency_hz,
+            phase_seed=int(rng.integers(2**31)),
+        )
+        for k in range(len(traj.time)):
+            q, v, a = np.zeros(truth_model.nq), np.zeros(truth_model.nv), np.zeros(truth_model.nv)
+            for c in chains:
+                q[c.qpos], v[c.dofs], a[c.dofs] = traj.q[k], traj.qd[k], traj.qdd[k]
+            Y = regressor(truth_model, d, leg_bodies, q, v, a)
+            Yl = sum((regressor(truth_model, d, [f], q, v, a) @ phi_load for f in feet), np.zeros(truth_model.nv))
+            tau = Y @ phi_true + known_forces(truth_model, v, a) + (Yl if with_load else 0.0)
+            raw = sensors.raw(tau[dofs]) + opts.torque_noise_nm * rng.standard_normal(nj)
+            rows_Y.append(Y[dofs])
+            rows_load.append(
+                (Yl if with_load else np.zeros(truth_model.nv))[dofs] + known_forces(truth_model, v, a)[dofs]
+            )
+            rows_raw.append(raw)
+            rows_tau.append(tau[dofs])
+    Ys, known, raws = np.vstack(rows_Y), np.concatenate(rows_load), np.vstack(rows_raw)
+    n_samples = len(rows_raw)
+    nphi = len(phi_true)
+    scale = _col_scale(len(leg_bodies))
+    # fit A: load-cell scales and offsets unknown: Y φ − diag(raw) k − b = −known
+    Ks = np.zeros((n_samples * nj, nj))
+    Bs = np.zeros((n_samples * nj, nj))
+    for s in range(n_samples):
+        Ks[s * nj : (s + 1) * nj] = -np.diag(raws[s])
+        Bs[s * nj : (s + 1) * nj] = -np.eye(nj)
+    A = np.hstack([Ys, Ks, Bs])
+    x0 = np.concatenate([phi_prior, np.ones(nj), np.zeros(nj)])
+    xa, _basis_a = _truncated_update(A, -known, x0, np.concatenate([scale, np.full(nj, 0.05), np.full(nj, 3.0)]))
+    phi_a, k_a, b_a = xa[:nphi], xa[nphi : nphi + nj], xa[nphi + nj :]
+    scale_a, offset_a = 1.0 / k_a, -b_a / k_a
+    # fit B: scales fixed to the per-joint calibration
+    tau_meas = torque_calibration.value(raws).ravel()
+    phi_b, basis_b = _truncated_update(Ys, tau_meas - known, phi_prior, scale)
+    err_b = _subspace_error(basis_b, scale, phi_b, phi_true)
+    err_prior_b = _subspace_error(basis_b, scale, phi_prior, phi_true)
+    pred = (Ys @ phi_b + known).reshape(n_samples, nj)
+    meas = tau_meas.reshape(n_samples, nj)
+
+    # ---- standing: static postures, umbilical unknown
+    identified_legs = {
+        truth_model.body(b).name: phi_b[PARAMS_PER_BODY * i : PARAMS_PER_BODY * (i + 1)]
+        for i, b in enumerate(leg_bodies)
+    }
+    # every other joint's load cell: drawn, and calibrated to the per-joint procedure's accuracy
+    act_names = list(world.actuated_joints)
+    leg_index = [act_names.index(j) for c in chains for j in c.joints]
+    na = len(act_names)
+    all_truth = LinearCalibration.drawn(na, opts.torque_scale_error, opts.torque_offset_nm, rng)
+    s_t, o_t = all_truth.scale.copy(), all_truth.offset.copy()
+    s_t[leg_index], o_t[leg_index] = sensors.scale, sensors.offset
+    s_c, o_c = s_t * (1 + 0.003 * rng.standard_normal(na)), o_t + 0.05 * rng.standard_normal(na)
+    s_c[leg_index], o_c[leg_index] = torque_calibration.scale, torque_calibration.offset
+    stand = _standing(
+        world,
+        prior_world,
+        opts,
+        rng,
+        LinearCalibration(s_c, o_c),
+        LinearCalibration(s_t, o_t),
+        identified_legs,
+    )
+
+    mass_idx = np.arange(0, nphi, PARAMS_PER_BODY)
+    obs_mass = np.array([np.linalg.norm(_proj(basis_b, scale, np.eye(nphi)[i])) > 0.9 for i in mass_idx])
+    joint_names = tuple(j for c in chains for j in c.joints)
+    groups = (
+        ParameterGroup(
+            "leg_masses",
+            "kg",
+            tuple(truth_model.body(b).name for b in leg_bodies),
+            phi_true[mass_idx],
+            phi_b[mass_idx],
+            phi_prior[mass_idx],
+            obs_mass,
+            0.05 * float(np.max(phi_true[mass_idx])),
+        ),
+        ParameterGroup(
+            "stand_subspace_error",
+            "fraction of prior error",
+            ("identifiable subspace",),
+            np.zeros(1),
+            np.array([err_b / err_prior_b]),
+            np.ones(1),
+            np.ones(1, dtype=bool),
+            SUBSPACE_TOLERANCE,
+        ),
+        *stand["groups"],
+    )
+    metrics = {
+        "load_kg": LOAD_KG,
+        "stand_samples": n_samples,
+        "stand_identifiable_rank": len(basis_b),
+        "stand_parameters": nphi,
+        "stand_subspace_error": err_b,
+        "stand_subspace_error_prior": err_prior_b,
+        "stand_subspace_error_with_scales": _subspace_error(basis_b, scale, phi_a, phi_true),
+        "torque_fit_rms_nm": float(np.sqrt(np.mean((pred - meas) ** 2))),
+        "torque_fit_rms_prior_nm": float(
+            np.sqrt(np.mean(((Ys @ phi_prior + known).reshape(n_samples, nj) - meas) ** 2))
+        ),
+        "fitted_offsets_error_nm": float(np.max(np.abs(offset_a - sensors.offset))),
+        "fitted_scales_error": float(np.max(np.abs(scale_a - sensors.scale))),
+        "fitted_scales": {j: float(x) for j, x in zip(joint_names, scale_a, strict=True)},
+        **stand["metrics"],
+        "identified_bodies": stand["bodies"],
+    }
+    hp = [i for i, j in enumerate(joint_names) if j.endswith(("hip_pitch", "knee"))][:2]
+    table = {"sample": np.arange(n_samples, dtype=float)}
+    for i in hp:
+        table[f"measured_{joint_names[i]}"] = meas[:, i]
+        table[f"predicted_{joint_names[i]}"] = pred[:, i]
+    return CalibrationResult("inertial", "§5.3", groups, metrics, {"torque_fit": table, "standing": stand["table"]})
+
+
+def _proj(basis: np.ndarray, scale: np.ndarray, e: np.ndarray) -> np.ndarray:
+    q, _ = np.linalg.qr((basis * scale).T)
+    return q.T @ (e / scale) * 1.0
+
+
+def _chain_bodies(model: mujoco.MjModel, foot: int) -> list[int]:
+    """The bodies from the pelvis's child to the end of the leg (foot and what is
+    welded below it)."""
+    pelvis = model.body("pelvis").id
+    out = []
+    b = foot
+    while b != pelvis and b > 0:
+        out.append(b)
+        b = int(model.body_parentid[b])
+    below = [c for c in range(model.nbody) if model.body_parentid[c] == foot and model.body_jntnum[c] == 0]
+    return out + below
+
+
+def _standing(
+    world: World,
+    prior_world: World,
+    opts: InertialOptions,
+    rng: np.random.Generator,
+    calib: LinearCalibration,
+    sensors_truth: LinearCalibration,
+    identified_legs: dict[str, np.ndarray],
+) -> dict[str, Any]:
+    """The standing postures: static equilibrium with two feet and the umbilical."""
+    from ipcontrol.calibration.recalibrate import _Kinematics
+
+    m = world.model
+    pm = prior_world.model
+    kin = _Kinematics(world)
+    bodies = [b for b in range(1, m.nbody) if m.body_rootid[b] == m.body("pelvis").id]
+    phi_true = body_parameters(m, bodies)
+    phi_prior = body_parameters(pm, bodies)
+    # the legs' parameters start from the stand's identification
+    for i, b in enumerate(bodies):
+        if m.body(b).name in identified_legs:
+            phi_prior[PARAMS_PER_BODY * i : PARAMS_PER_BODY * (i + 1)] = identified_legs[m.body(b).name]
+    phi_cad = body_parameters(pm, bodies)
+    nphi = len(phi_true)
+    d = mujoco.MjData(m)
+    act = np.asarray(world.actuated_dofs)
+    act_q = np.asarray(world.actuated_qpos)
+    nv = m.nv
+    umb = np.array([opts.umbilical_n, 0.0, 0.0])
+    pelvis = m.body("pelvis").id
+    feet_targets, _ = kin.feet(kin.stance)
+    rows, rhs = [], []
+    jp, jr = np.zeros((3, nv)), np.zeros((3, nv))
+    stance = world.stance_qpos()
+    leg_q = set(kin.qadr.tolist())
+    for _ in range(opts.postures):
+        pel = np.concatenate([rng.uniform(-0.04, 0.04, 2), [-rng.uniform(0, 0.08)], rng.uniform(-0.08, 0.08, 3)])
+        legs = kin.solve_legs(pel, feet_targets)
+        q = kin.qpos(pel, legs)
+        for adr in act_q:
+            if int(adr) not in leg_q:
+                lo, hi = m.jnt_range[next(j for j in range(m.njnt) if m.jnt_qposadr[j] == adr)]
+                q[adr] = np.clip(stance[adr] + rng.uniform(-0.4, 0.4), lo, hi)
+        zero = np.zeros(nv)
+        Y = regressor(m, d, bodies, q, zero, zero)
+        mujoco.mj_comPos(m, d)
+        Jc = []
+        for sid in world.sole_sites.values():
+            mujoco.mj_jacSite(m, d, jp, jr, sid)
+            Jc.append(np.vstack([jp, jr]).copy())
+        Jc = np.vstack(Jc)  # (12, nv): world-frame wrench at each sole site
+        mujoco.mj_jacBody(m, d, jp, jr, pelvis)
+        Ju = jp.copy()
+        G = Y @ phi_true
+        base = np.setdiff1d(np.arange(nv), act)
+        # contact wrenches balancing the base (minimum norm), then the joint torques
+        need = G[base] - Ju[:, base].T @ umb
+        w, *_ = np.linalg.lstsq(Jc[:, base].T, need, rcond=None)
+        tau = G - Jc.T @ w - Ju.T @ umb
+        raw = sensors_truth.raw(tau[act]) + opts.torque_noise_nm * rng.standard_normal(len(act))
+        w_meas = w + opts.wrench_noise * rng.standard_normal(12)
+        tau_meas = np.zeros(nv)
+        tau_meas[act] = calib.value(raw)
+        # Y φ − Juᵀ f_u = τ_meas + Jcᵀ w_meas (all rows; the base has no actuator)
+        rows.append(np.hstack([Y, -Ju[:2].T]))  # a vertical umbilical force is the weight's twin
+        rhs.append(tau_meas + Jc.T @ w_meas)
+    A, b = np.vstack(rows), np.concatenate(rhs)
+    scale = np.concatenate([_col_scale(len(bodies)), np.full(2, 10.0)])
+    x0 = np.concatenate([phi_prior, np.zeros(2)])
+    x, basis = _truncated_update(A, b, x0, scale)
+    phi_hat, f_hat = x[:nphi], x[nphi:]
+    phi_t = np.concatenate([phi_true, umb[:2]])
+    err = _subspace_error(basis, scale, x, phi_t)
+    err_prior = _subspace_error(basis, scale, x0, phi_t)
+    mass_idx = np.arange(0, nphi, PARAMS_PER_BODY)
+    total_true, total_hat, total_prior = phi_true[mass_idx].sum(), phi_hat[mass_idx].sum(), phi_cad[mass_idx].sum()
+    com_true = phi_true[mass_idx[:, None] + np.arange(1, 4)].sum(axis=0)
+    groups = (
+        ParameterGroup(
+            "umbilical_force",
+            "N",
+            ("x", "y"),
+            umb[:2],
+            f_hat,
+            np.zeros(2),
+            np.ones(2, dtype=bool),
+            UMBILICAL_TOLERANCE_N,
+        ),
+        ParameterGroup(
+            "total_mass",
+            "kg",
+            ("humanoid",),
+            np.array([total_true]),
+            np.array([total_hat]),
+            np.array([total_prior]),
+            np.ones(1, dtype=bool),
+            0.5,
+        ),
+        ParameterGroup(
+            "standing_subspace_error",
+            "fraction of prior error",
+            ("identifiable subspace",),
+            np.zeros(1),
+            np.array([err / err_prior]),
+            np.ones(1),
+            np.ones(1, dtype=bool),
+            SUBSPACE_TOLERANCE,
+        ),
+    )
+    bodies_out = {
+        m.body(b).name: {
+            "phi": phi_hat[PARAMS_PER_BODY * i : PARAMS_PER_BODY * (i + 1)].tolist(),
+            "mass_true": float(phi_true[PARAMS_PER_BODY * i]),
+            "mass_prior": float(phi_cad[PARAMS_PER_BODY * i]),
+        }
+        for i, b in enumerate(bodies)
+    }
+    del com_true
+    table = {
+        "body": np.arange(len(bodies), dtype=float),
+        "mass_true_kg": phi_true[mass_idx],
+        "mass_prior_kg": phi_cad[mass_idx],
+        "mass_identified_kg": phi_hat[mass_idx],
+    }
+    metrics = {
+        "standing_rank": len(basis),
+        "standing_parameters": len(x),
+        "umbilical_recovered_n": f_hat.tolist(),
+        "umbilical_true_n": umb.tolist(),
+        "standing_subspace_error": err,
+        "standing_subspace_error_prior": err_prior,
+        "mass_error_prior_mean_abs_rel": float(np.mean(np.abs(phi_cad[mass_idx] / phi_true[mass_idx] - 1))),
+        "mass_error_identified_mean_abs_rel": float(np.mean(np.abs(phi_hat[mass_idx] / phi_true[mass_idx] - 1))),
+    }
+    return {"groups": groups, "metrics": metrics, "bodies": bodies_out, "table": table}
