@@ -2,8 +2,10 @@
 
 ``τ = Y φ`` (:mod:`ipcontrol.calibration.regressor`) is solved for the link
 parameters by SVD, changing only what the data determine: the update from the prior
-(the CAD model) keeps the singular directions above :data:`SV_RTOL` of the largest and
-leaves the rest at the prior.
+(the CAD model) keeps the singular directions the data determine -- singular values
+above :data:`SV_RTOL` of the largest and large enough that the readings' noise moves
+the parameters along them by less than :data:`NOISE_FRACTION` of their typical size --
+and leaves the rest at the prior.
 
 1. **Stand** (fixed pelvis): both legs follow the §5.1 coprime sinusoids, once bare and
    once with a :data:`LOAD_KG` mass bolted at a known place on each foot.  The load
@@ -36,6 +38,7 @@ from ipcontrol.calibration.regressor import (
     known_forces,
     point_mass_parameters,
     regressor,
+    set_body_parameters,
 )
 from ipcontrol.calibration.result import CalibrationResult, ParameterGroup
 from ipcontrol.calibration.rig import Rig, coprime_sinusoids, stand_rig
@@ -51,13 +54,17 @@ LOAD_POSITION_M = np.array([0.05, 0.0, -0.04])
 SV_RTOL = 1e-3
 """Singular values below this fraction of the largest are set to zero (their
 directions keep the prior)."""
+NOISE_FRACTION = 0.05
+"""A singular direction is kept when the noise of the readings moves the (scaled)
+parameters along it by less than this: ``noise / σ < NOISE_FRACTION``."""
 SUBSPACE_TOLERANCE = 0.2
 """Bound held by the tests: the identified parameters' error on the identifiable
 subspace, as a fraction of the prior's error there."""
 UMBILICAL_TOLERANCE_N = 2.0
 """Bound held by the tests on the recovered umbilical force's error [N]."""
-SCALE_TOLERANCE = 0.01
-"""Bound held by the tests on the load-cell scales fitted with the model."""
+COM_TOLERANCE_M = 0.005
+"""Bound held by the tests on the whole-body CoM's horizontal error at the stance [m]
+(its height is weakly determined by static postures: they tilt the body little)."""
 
 
 @dataclass(frozen=True)
@@ -71,7 +78,7 @@ class InertialOptions(OptionGroup):
     wrench_noise: float = option(2.0, "white noise on each foot wrench component", unit="N, N·m", lo=0)
     duration_s: float = option(120.0, "each stand recording's length", unit="s", gt=0)
     sample_hz: float = option(2.0, "stand sampling rate", unit="Hz", gt=0)
-    postures: int = option(40, "standing postures", lo=4)
+    postures: int = option(100, "standing postures", lo=4)
     umbilical_n: float = option(40.0, "the umbilical's constant lateral force at the pelvis (§6.1.3)", unit="N")
 
 
@@ -81,14 +88,14 @@ def _humanoid_bodies(model: mujoco.MjModel) -> list[int]:
 
 
 def _truncated_update(
-    Y: np.ndarray, rhs: np.ndarray, x0: np.ndarray, col_scale: np.ndarray
+    Y: np.ndarray, rhs: np.ndarray, x0: np.ndarray, col_scale: np.ndarray, noise: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """``x`` minimising ``|Y x − rhs|`` changed from ``x0`` only along the singular
     directions above :data:`SV_RTOL` (columns scaled by ``col_scale``); also returns
     the kept right singular vectors in ``x``'s coordinates (rows)."""
     A = Y * col_scale
     u, sv, vt = np.linalg.svd(A, full_matrices=False)
-    keep = sv > SV_RTOL * sv[0]
+    keep = (sv > SV_RTOL * sv[0]) & (sv > noise / NOISE_FRACTION)
     r = rhs - Y @ x0
     dz = vt[keep].T @ ((u[:, keep].T @ r) / sv[keep])
     basis = vt[keep] / col_scale  # directions in parameter space (rows, not normalised)
@@ -101,8 +108,13 @@ def _subspace_error(basis: np.ndarray, scale: np.ndarray, est: np.ndarray, true:
     return float(np.linalg.norm(q.T @ ((est - true) / scale)))
 
 
-def _col_scale(nbodies: int) -> np.ndarray:
-    return np.tile(np.array([1.0, 0.1, 0.1, 0.1, 0.02, 0.005, 0.005, 0.02, 0.005, 0.02]), nbodies)
+def _col_scale(phi_prior: np.ndarray) -> np.ndarray:
+    """Each parameter's typical size: the prior's mass of its body times a first moment
+    arm of 0.1 m and an inertia arm of (0.1 m)², so that the minimum-norm update spreads
+    a correction over the bodies in proportion to their masses."""
+    mass = np.repeat(np.abs(phi_prior[::PARAMS_PER_BODY]), PARAMS_PER_BODY)
+    per = np.array([1.0, 0.1, 0.1, 0.1, 0.01, 0.0025, 0.0025, 0.01, 0.0025, 0.01])
+    return mass * np.tile(per, len(phi_prior) // PARAMS_PER_BODY)
 
 
 def identify_inertia(
@@ -170,7 +182,7 @@ def identify_inertia(
     Ys, known, raws = np.vstack(rows_Y), np.concatenate(rows_load), np.vstack(rows_raw)
     n_samples = len(rows_raw)
     nphi = len(phi_true)
-    scale = _col_scale(len(leg_bodies))
+    scale = _col_scale(phi_prior)
     # fit A: load-cell scales and offsets unknown: Y φ − diag(raw) k − b = −known
     Ks = np.zeros((n_samples * nj, nj))
     Bs = np.zeros((n_samples * nj, nj))
@@ -179,12 +191,14 @@ def identify_inertia(
         Bs[s * nj : (s + 1) * nj] = -np.eye(nj)
     A = np.hstack([Ys, Ks, Bs])
     x0 = np.concatenate([phi_prior, np.ones(nj), np.zeros(nj)])
-    xa, _basis_a = _truncated_update(A, -known, x0, np.concatenate([scale, np.full(nj, 0.05), np.full(nj, 3.0)]))
+    xa, _basis_a = _truncated_update(
+        A, -known, x0, np.concatenate([scale, np.full(nj, 0.05), np.full(nj, 3.0)]), opts.torque_noise_nm
+    )
     phi_a, k_a, b_a = xa[:nphi], xa[nphi : nphi + nj], xa[nphi + nj :]
     scale_a, offset_a = 1.0 / k_a, -b_a / k_a
     # fit B: scales fixed to the per-joint calibration
     tau_meas = torque_calibration.value(raws).ravel()
-    phi_b, basis_b = _truncated_update(Ys, tau_meas - known, phi_prior, scale)
+    phi_b, basis_b = _truncated_update(Ys, tau_meas - known, phi_prior, scale, opts.torque_noise_nm)
     err_b = _subspace_error(basis_b, scale, phi_b, phi_true)
     err_prior_b = _subspace_error(basis_b, scale, phi_prior, phi_true)
     pred = (Ys @ phi_b + known).reshape(n_samples, nj)
@@ -215,19 +229,8 @@ def identify_inertia(
     )
 
     mass_idx = np.arange(0, nphi, PARAMS_PER_BODY)
-    obs_mass = np.array([np.linalg.norm(_proj(basis_b, scale, np.eye(nphi)[i])) > 0.9 for i in mass_idx])
     joint_names = tuple(j for c in chains for j in c.joints)
     groups = (
-        ParameterGroup(
-            "leg_masses",
-            "kg",
-            tuple(truth_model.body(b).name for b in leg_bodies),
-            phi_true[mass_idx],
-            phi_b[mass_idx],
-            phi_prior[mass_idx],
-            obs_mass,
-            0.05 * float(np.max(phi_true[mass_idx])),
-        ),
         ParameterGroup(
             "stand_subspace_error",
             "fraction of prior error",
@@ -242,6 +245,14 @@ def identify_inertia(
     )
     metrics = {
         "load_kg": LOAD_KG,
+        "leg_masses_kg": {
+            truth_model.body(b).name: {
+                "true": float(phi_true[i]),
+                "prior": float(phi_prior[i]),
+                "stand": float(phi_b[i]),
+            }
+            for b, i in zip(leg_bodies, mass_idx, strict=True)
+        },
         "stand_samples": n_samples,
         "stand_identifiable_rank": len(basis_b),
         "stand_parameters": nphi,
@@ -256,7 +267,7 @@ def identify_inertia(
         "fitted_scales_error": float(np.max(np.abs(scale_a - sensors.scale))),
         "fitted_scales": {j: float(x) for j, x in zip(joint_names, scale_a, strict=True)},
         **stand["metrics"],
-        "identified_bodies": stand["bodies"],
+        "identified_model": {"bodies": stand["bodies"]},
     }
     hp = [i for i, j in enumerate(joint_names) if j.endswith(("hip_pitch", "knee"))][:2]
     table = {"sample": np.arange(n_samples, dtype=float)}
@@ -264,11 +275,6 @@ def identify_inertia(
         table[f"measured_{joint_names[i]}"] = meas[:, i]
         table[f"predicted_{joint_names[i]}"] = pred[:, i]
     return CalibrationResult("inertial", "§5.3", groups, metrics, {"torque_fit": table, "standing": stand["table"]})
-
-
-def _proj(basis: np.ndarray, scale: np.ndarray, e: np.ndarray) -> np.ndarray:
-    q, _ = np.linalg.qr((basis * scale).T)
-    return q.T @ (e / scale) * 1.0
 
 
 def _chain_bodies(model: mujoco.MjModel, foot: int) -> list[int]:
@@ -282,6 +288,17 @@ def _chain_bodies(model: mujoco.MjModel, foot: int) -> list[int]:
         b = int(model.body_parentid[b])
     below = [c for c in range(model.nbody) if model.body_parentid[c] == foot and model.body_jntnum[c] == 0]
     return out + below
+
+
+def whole_body_com(world: World, bodies: list[int], phi: np.ndarray) -> np.ndarray:
+    """The humanoid's CoM at the stance [m], world frame, with ``bodies`` given ``φ``
+    (summed over the bodies' own masses: MuJoCo's ``subtree_com`` divides by the subtree
+    masses computed when the model was compiled)."""
+    w = world.instance()
+    set_body_parameters(w.model, bodies, phi)
+    d = w.new_data()
+    mass = w.model.body_mass[bodies]
+    return (mass @ d.xipos[bodies]) / mass.sum()
 
 
 def _standing(
@@ -351,9 +368,9 @@ def _standing(
         rows.append(np.hstack([Y, -Ju[:2].T]))  # a vertical umbilical force is the weight's twin
         rhs.append(tau_meas + Jc.T @ w_meas)
     A, b = np.vstack(rows), np.concatenate(rhs)
-    scale = np.concatenate([_col_scale(len(bodies)), np.full(2, 10.0)])
+    scale = np.concatenate([_col_scale(phi_prior), np.full(2, 10.0)])
     x0 = np.concatenate([phi_prior, np.zeros(2)])
-    x, basis = _truncated_update(A, b, x0, scale)
+    x, basis = _truncated_update(A, b, x0, scale, max(opts.torque_noise_nm, opts.wrench_noise))
     phi_hat, f_hat = x[:nphi], x[nphi:]
     phi_t = np.concatenate([phi_true, umb[:2]])
     err = _subspace_error(basis, scale, x, phi_t)
@@ -393,15 +410,35 @@ def _standing(
             SUBSPACE_TOLERANCE,
         ),
     )
+    set_body_parameters(pm, bodies, phi_hat)  # the prior world becomes the identified model
     bodies_out = {
-        m.body(b).name: {
-            "phi": phi_hat[PARAMS_PER_BODY * i : PARAMS_PER_BODY * (i + 1)].tolist(),
+        pm.body(b).name: {
+            "mass": float(pm.body_mass[b]),
+            "ipos": pm.body_ipos[b].tolist(),
+            "inertia": pm.body_inertia[b].tolist(),
+            "iquat": pm.body_iquat[b].tolist(),
             "mass_true": float(phi_true[PARAMS_PER_BODY * i]),
             "mass_prior": float(phi_cad[PARAMS_PER_BODY * i]),
         }
         for i, b in enumerate(bodies)
     }
     del com_true
+    com = {}
+    for label, phi in (("true", phi_true), ("prior", phi_cad), ("identified", phi_hat)):
+        com[label] = whole_body_com(world, bodies, phi)
+    groups = (
+        *groups,
+        ParameterGroup(
+            "com_horizontal",
+            "m",
+            ("x", "y"),
+            com["true"][:2],
+            com["identified"][:2],
+            com["prior"][:2],
+            np.ones(2, dtype=bool),
+            COM_TOLERANCE_M,
+        ),
+    )
     table = {
         "body": np.arange(len(bodies), dtype=float),
         "mass_true_kg": phi_true[mass_idx],
@@ -415,6 +452,10 @@ def _standing(
         "umbilical_true_n": umb.tolist(),
         "standing_subspace_error": err,
         "standing_subspace_error_prior": err_prior,
+        "com_error_prior_m": float(np.linalg.norm(com["prior"] - com["true"])),
+        "com_error_identified_m": float(np.linalg.norm(com["identified"] - com["true"])),
+        "com_height_error_prior_m": float(abs(com["prior"][2] - com["true"][2])),
+        "com_height_error_identified_m": float(abs(com["identified"][2] - com["true"][2])),
         "mass_error_prior_mean_abs_rel": float(np.mean(np.abs(phi_cad[mass_idx] / phi_true[mass_idx] - 1))),
         "mass_error_identified_mean_abs_rel": float(np.mean(np.abs(phi_hat[mass_idx] / phi_true[mass_idx] - 1))),
     }

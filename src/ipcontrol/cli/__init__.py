@@ -206,6 +206,12 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"lateral offset added to the controller's CoM estimate [m], in [-0.2, 0.2] (default: {d.com_offset_m:g})",
     )
     run.add_argument(
+        "--model-from",
+        metavar="DIR",
+        help="the controller's model takes the link inertias identified in DIR "
+        "('ipcontrol calibrate inertial --out DIR') instead of the true or perturbed ones",
+    )
+    run.add_argument(
         "--delay",
         metavar="SIGNAL=MS",
         type=_delay,

@@ -76,6 +76,7 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
         ("--umbilical", "umbilical_n", args.umbilical),
         ("--mass-error", "mass_error", args.mass_error),
         ("--com-offset", "com_offset_m", args.com_offset),
+        ("--model-from", "model_from", getattr(args, "model_from", None)),
         ("--initial-board-angle", "initial_board_angle_rad", args.initial_board_angle),
     )
     for option, field, value in simple:

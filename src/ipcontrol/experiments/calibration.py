@@ -87,12 +87,20 @@ def write_outputs(result: CalibrationResult, out_dir: Path, options: OptionGroup
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     doc = {**result.to_dict(), "seed": seed, "options": to_dict(options)}
+    doc["metrics"] = {k: v for k, v in doc["metrics"].items() if k != "identified_model"}
     path = out_dir / f"{result.procedure}.json"
     path.write_text(json.dumps(doc, indent=2, default=float) + "\n")
     written.append(path)
     for name, table in result.data.items():
         p = out_dir / f"{result.procedure}_{name}.parquet"
         _write_parquet(table, p)
+        written.append(p)
+    if "identified_model" in result.metrics:
+        from ipcontrol.world.model_errors import IDENTIFIED_MODEL_FILE
+
+        model = {**result.metrics["identified_model"], "seed": seed, "options": to_dict(options)}
+        p = out_dir / IDENTIFIED_MODEL_FILE
+        p.write_text(json.dumps(model, indent=2) + "\n")
         written.append(p)
     fig = out_dir / f"{result.procedure}.png"
     plot_result(result, fig)

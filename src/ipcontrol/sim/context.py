@@ -43,6 +43,7 @@ def model_errors_for(config: TrialConfig, world: World | None = None) -> ModelEr
         mass_error=config.mass_error,
         com_offset_m=config.com_offset_m,
         scope=config.mass_error_scope,
+        model_from=config.model_from,
     )
 
 

@@ -10,7 +10,10 @@ same numbers without drawing them again.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -41,6 +44,11 @@ class ModelErrors:
         com_offset: offset added to the controller's CoM estimate, world frame [m].
         scope: who sees the perturbed masses (:data:`MASS_ERROR_SCOPES`).
         seed: the trial seed the factors were drawn from.
+        identified: an identified model (:func:`load_identified_model`) that replaces
+            the drawn masses: per body name, its mass [kg], CoM in the body frame [m],
+            principal inertia [kg·m²] and the principal axes' quaternion; ``None``
+            when the masses are drawn.  ``mass_factors`` are then its masses over the
+            plant's.
     """
 
     mass_error: float
@@ -48,19 +56,68 @@ class ModelErrors:
     com_offset: np.ndarray
     scope: str
     seed: int
+    identified: dict[str, dict[str, Any]] | None = field(default=None, repr=False)
 
     @property
     def masses_perturbed(self) -> bool:
         """Whether any link mass differs from the plant's."""
-        return self.mass_error > 0
+        return self.mass_error > 0 or self.identified is not None
 
     def perturbed(self, world: World) -> World:
         """A fresh instance of ``world``'s description with the mass factors applied
-        (a plain instance when ``mass_error`` is 0)."""
+        (a plain instance when ``mass_error`` is 0), or with the identified model's
+        inertias written in."""
         out = world.instance()
-        if self.masses_perturbed:
+        if self.identified is not None:
+            apply_identified(out, self.identified)
+        elif self.masses_perturbed:
             out.scale_masses(self.mass_factors)
         return out
+
+
+IDENTIFIED_MODEL_FILE = "identified_model.json"
+"""The file ``ipcontrol calibrate inertial --out DIR`` writes the identified model to,
+and ``run --model-from DIR`` reads."""
+
+
+def load_identified_model(path: str | Path) -> dict[str, dict[str, Any]]:
+    """The identified model in ``path`` (a folder holding :data:`IDENTIFIED_MODEL_FILE`,
+    or the file): ``{"bodies": {name: {"mass", "ipos", "inertia", "iquat"}}}``'s bodies.
+
+    Raises:
+        InvalidValue: no such file, or not an identified model.
+    """
+    p = Path(path)
+    if p.is_dir():
+        p = p / IDENTIFIED_MODEL_FILE
+    try:
+        doc = json.loads(p.read_text())
+        bodies = doc["bodies"]
+        for name, b in bodies.items():
+            if not (float(b["mass"]) > 0 and len(b["ipos"]) == 3 and len(b["inertia"]) == 3 and len(b["iquat"]) == 4):
+                raise ValueError(name)
+    except OSError as err:
+        raise InvalidValue(f"cannot read the identified model {str(p)!r}: {err.strerror or err}") from None
+    except (ValueError, KeyError, TypeError) as err:
+        raise InvalidValue(f"{str(p)!r} is not an identified model ({type(err).__name__}: {err})") from None
+    return dict(bodies)
+
+
+def apply_identified(world: World, bodies: dict[str, dict[str, Any]]) -> None:
+    """Write an identified model's inertias into ``world`` (in place), by body name.
+
+    Raises:
+        InvalidChoice: a body the world does not have.
+    """
+    m = world.model
+    for name, b in bodies.items():
+        bid = m.body(name).id if name in {m.body(i).name for i in range(m.nbody)} else -1
+        if bid < 0:
+            raise InvalidChoice("body", name, [m.body(i).name for i in range(1, m.nbody)])
+        m.body_mass[bid] = float(b["mass"])
+        m.body_ipos[bid] = np.asarray(b["ipos"], dtype=float)
+        m.body_inertia[bid] = np.asarray(b["inertia"], dtype=float)
+        m.body_iquat[bid] = np.asarray(b["iquat"], dtype=float)
 
 
 def draw_model_errors(
@@ -70,10 +127,13 @@ def draw_model_errors(
     mass_error: float = 0.0,
     com_offset_m: float = 0.0,
     scope: str = "models",
+    model_from: str = "",
 ) -> ModelErrors:
     """Draw a trial's model errors: every humanoid link mass scaled by a factor uniform
     in [1 - ``mass_error``, 1 + ``mass_error``] from :func:`model_error_stream`, and a
-    lateral (world x) CoM offset of ``com_offset_m``.
+    lateral (world x) CoM offset of ``com_offset_m``.  With ``model_from`` (a folder
+    or file, :func:`load_identified_model`) the identified model replaces the drawn
+    masses.
 
     Raises:
         InvalidValue: ``mass_error`` outside [0, 0.9] or a non-finite offset.
@@ -86,10 +146,17 @@ def draw_model_errors(
     if not np.isfinite(com_offset_m):
         raise InvalidValue(f"com_offset_m must be a finite number [m], got {com_offset_m!r}")
     factors = np.ones(world.model.nbody)
-    if mass_error > 0:
+    identified = None
+    if model_from:
+        identified = load_identified_model(model_from)
+        probe = world.instance()
+        apply_identified(probe, identified)
+        plant = world.model.body_mass
+        factors = np.where(plant > 0, probe.model.body_mass / np.where(plant > 0, plant, 1.0), 1.0)
+    elif mass_error > 0:
         ids = world.humanoid_body_ids()
         factors[ids] = model_error_stream(seed).uniform(1 - mass_error, 1 + mass_error, size=len(ids))
     factors.setflags(write=False)
     offset = np.array([com_offset_m, 0.0, 0.0])
     offset.setflags(write=False)
-    return ModelErrors(float(mass_error), factors, offset, scope, int(seed))
+    return ModelErrors(float(mass_error), factors, offset, scope, int(seed), identified)

@@ -1,0 +1,126 @@
+"""The identified model in the loop (thesis §5.3 closed with §6.3 item (c)).
+
+For each trial seed of §6.3 item (c) (:data:`ipcontrol.experiments.bongo.MC_SEEDS`),
+the prior is the bongo trial's perturbed model (every link mass within ±25 %, drawn
+from the trial's seed); the inertial identification of §5.3
+(:func:`ipcontrol.calibration.inertial.identify_inertia`) starts from it and writes
+an identified model; the ``rhc`` bongo trial then runs twice, once with the perturbed
+model and once with ``model_from`` the identified one, in the same mass-error scope.
+
+``ipcontrol reproduce calibration-loop`` runs it in the ``controller`` scope
+(:data:`REPRODUCE_SCOPES`; ``--quick``: 2 seeds, 3 s trials).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ipcontrol.experiments.reproduce import experiment
+
+SCOPES: tuple[str, ...] = ("models", "controller")
+REPRODUCE_SCOPES: tuple[str, ...] = ("controller",)
+"""The scope ``reproduce calibration-loop`` runs: the whole controller's model carries
+the perturbed (or identified) masses, where the model matters most."""
+
+
+def identify_for_seed(seed: int, out_dir: Path, mass_error: float = 0.25) -> dict[str, Any]:
+    """Identify the model for trial ``seed`` (prior: its perturbed model); writes
+    ``out_dir/identified_model.json``; returns the identification's numbers."""
+    from ipcontrol.calibration.inertial import InertialOptions, identify_inertia
+    from ipcontrol.experiments.calibration import write_outputs
+    from ipcontrol.world.world import World
+
+    opts = InertialOptions(mass_error=mass_error)
+    result = identify_inertia(World.load("stand"), opts, seed=seed)
+    write_outputs(result, out_dir, opts, seed)
+    m = result.metrics
+    return {
+        "mass_error_prior_mean_abs_rel": m["mass_error_prior_mean_abs_rel"],
+        "mass_error_identified_mean_abs_rel": m["mass_error_identified_mean_abs_rel"],
+        "total_mass_error_prior_kg": result.group("total_mass").prior_error,
+        "total_mass_error_identified_kg": result.group("total_mass").error,
+        "com_error_prior_m": m["com_error_prior_m"],
+        "com_error_identified_m": m["com_error_identified_m"],
+        "umbilical_recovered_n": m["umbilical_recovered_n"],
+    }
+
+
+def closed_loop(
+    out_dir: Path,
+    seeds: tuple[int, ...],
+    scopes: tuple[str, ...] = SCOPES,
+    duration_s: float = 10.0,
+    plant: str = "ideal",
+) -> dict[str, Any]:
+    """Identify per seed, then the perturbed and the identified trial in each scope."""
+    from ipcontrol.experiments.bongo import config
+    from ipcontrol.experiments.trial import run_trial
+
+    rows = []
+    for s in seeds:
+        model_dir = out_dir / f"seed_{s}"
+        ident = identify_for_seed(s, model_dir)
+        for scope in scopes:
+            base = config(plant, s, duration_s=duration_s, mass_error=0.25, mass_error_scope=scope)
+            out = {"seed": s, "scope": scope, **ident}
+            for label, cfg in (("perturbed", base), ("identified", base.replace(model_from=str(model_dir)))):
+                res = run_trial(cfg)
+                out[f"{label}_balanced"] = bool(res.summary["balanced"])
+                out[f"{label}_max_roller_mm"] = float(1e3 * np.max(np.abs(res.trace["roller.x"])))
+            rows.append(out)
+            with (out_dir / "rows.jsonl").open("a") as f:  # progress, one trial pair a line
+                f.write(json.dumps(out) + "\n")
+    summary: dict[str, Any] = {}
+    for scope in scopes:
+        r = [x for x in rows if x["scope"] == scope]
+        summary[scope] = {
+            "trials": len(r),
+            "balanced_perturbed": sum(x["perturbed_balanced"] for x in r),
+            "balanced_identified": sum(x["identified_balanced"] for x in r),
+        }
+    ids = {x["seed"]: x for x in rows}.values()
+    summary["mass_error_prior_mean_abs_rel"] = float(np.mean([x["mass_error_prior_mean_abs_rel"] for x in ids]))
+    summary["mass_error_identified_mean_abs_rel"] = float(
+        np.mean([x["mass_error_identified_mean_abs_rel"] for x in ids])
+    )
+    summary["total_mass_error_prior_kg_mean"] = float(np.mean([x["total_mass_error_prior_kg"] for x in ids]))
+    summary["total_mass_error_identified_kg_mean"] = float(np.mean([x["total_mass_error_identified_kg"] for x in ids]))
+    summary["com_error_prior_m_mean"] = float(np.mean([x["com_error_prior_m"] for x in ids]))
+    summary["com_error_identified_m_mean"] = float(np.mean([x["com_error_identified_m"] for x in ids]))
+    return {"seeds": list(seeds), "plant": plant, "duration_s": duration_s, "summary": summary, "rows": rows}
+
+
+def table(result: dict[str, Any]) -> str:
+    s = result["summary"]
+    lines = ["scope        balanced (perturbed model)  balanced (identified model)"]
+    for scope in SCOPES:
+        if scope in s:
+            v = s[scope]
+            lines.append(
+                f"{scope:<12} {v['balanced_perturbed']:>3} / {v['trials']:<22} {v['balanced_identified']:>3} / {v['trials']}"
+            )
+    lines.append(
+        f"link-mass error (mean |m/m_true - 1|): {s['mass_error_prior_mean_abs_rel']:.3f} -> "
+        f"{s['mass_error_identified_mean_abs_rel']:.3f}; total mass {s['total_mass_error_prior_kg_mean']:.2f} -> "
+        f"{s['total_mass_error_identified_kg_mean']:.3f} kg; CoM {1e3 * s['com_error_prior_m_mean']:.1f} -> "
+        f"{1e3 * s['com_error_identified_m_mean']:.1f} mm"
+    )
+    return "\n".join(lines)
+
+
+@experiment(
+    "calibration-loop",
+    "§5.3 + §6.3 (c)",
+    "identify each ±25 % mass-error draw's model, then balance the bongo-board with it (20 draws)",
+)
+def _calibration_loop(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
+    from ipcontrol.experiments.bongo import MC_SEEDS
+
+    seeds = MC_SEEDS[:2] if quick else MC_SEEDS
+    result = closed_loop(out_dir, seeds, REPRODUCE_SCOPES, duration_s=3.0 if quick else 10.0)
+    (out_dir / "calibration_loop.json").write_text(json.dumps(result, indent=2) + "\n")
+    return result, table(result)
