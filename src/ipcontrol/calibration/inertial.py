@@ -82,11 +82,6 @@ class InertialOptions(OptionGroup):
     umbilical_n: float = option(40.0, "the umbilical's constant lateral force at the pelvis (§6.1.3)", unit="N")
 
 
-def _humanoid_bodies(model: mujoco.MjModel) -> list[int]:
-    pelvis = model.body("pelvis").id
-    return [b for b in range(model.nbody) if model.body_rootid[b] == pelvis or (b and b >= pelvis)]
-
-
 def _truncated_update(
     Y: np.ndarray, rhs: np.ndarray, x0: np.ndarray, col_scale: np.ndarray, noise: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -347,11 +342,11 @@ def _standing(
         zero = np.zeros(nv)
         Y = regressor(m, d, bodies, q, zero, zero)
         mujoco.mj_comPos(m, d)
-        Jc = []
+        sole_jacs = []
         for sid in world.sole_sites.values():
             mujoco.mj_jacSite(m, d, jp, jr, sid)
-            Jc.append(np.vstack([jp, jr]).copy())
-        Jc = np.vstack(Jc)  # (12, nv): world-frame wrench at each sole site
+            sole_jacs.append(np.vstack([jp, jr]).copy())
+        Jc = np.vstack(sole_jacs)  # (12, nv): world-frame wrench at each sole site
         mujoco.mj_jacBody(m, d, jp, jr, pelvis)
         Ju = jp.copy()
         G = Y @ phi_true
@@ -367,10 +362,10 @@ def _standing(
         # Y φ − Juᵀ f_u = τ_meas + Jcᵀ w_meas (all rows; the base has no actuator)
         rows.append(np.hstack([Y, -Ju[:2].T]))  # a vertical umbilical force is the weight's twin
         rhs.append(tau_meas + Jc.T @ w_meas)
-    A, b = np.vstack(rows), np.concatenate(rhs)
+    A, rhs_all = np.vstack(rows), np.concatenate(rhs)
     scale = np.concatenate([_col_scale(phi_prior), np.full(2, 10.0)])
     x0 = np.concatenate([phi_prior, np.zeros(2)])
-    x, basis = _truncated_update(A, b, x0, scale, max(opts.torque_noise_nm, opts.wrench_noise))
+    x, basis = _truncated_update(A, rhs_all, x0, scale, max(opts.torque_noise_nm, opts.wrench_noise))
     phi_hat, f_hat = x[:nphi], x[nphi:]
     phi_t = np.concatenate([phi_true, umb[:2]])
     err = _subspace_error(basis, scale, x, phi_t)
@@ -378,7 +373,7 @@ def _standing(
     mass_idx = np.arange(0, nphi, PARAMS_PER_BODY)
     total_true, total_hat, total_prior = phi_true[mass_idx].sum(), phi_hat[mass_idx].sum(), phi_cad[mass_idx].sum()
     com_true = phi_true[mass_idx[:, None] + np.arange(1, 4)].sum(axis=0)
-    groups = (
+    groups: tuple[ParameterGroup, ...] = (
         ParameterGroup(
             "umbilical_force",
             "N",

@@ -25,6 +25,7 @@ too: only their sum turns the foot.  Tilting the stand
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -180,7 +181,7 @@ def calibrate_kinematics(
     rng = np.random.default_rng(np.random.SeedSequence([seed, 511]))
     labels: list[str] = []
     true_s, true_o, fit_s, fit_o, obs = [], [], [], [], []
-    metrics: dict[str, float] = {}
+    metrics: dict[str, Any] = {}
     tables: dict[str, dict[str, np.ndarray]] = {}
     for side, chain in rig.chains.items():
         nj = len(chain.joints)

@@ -43,9 +43,9 @@ def body_parameters(model: mujoco.MjModel, bodies: Sequence[int]) -> np.ndarray:
     for b in bodies:
         m = float(model.body_mass[b])
         c = model.body_ipos[b].copy()
-        rot = np.zeros(9)
-        mujoco.mju_quat2Mat(rot, model.body_iquat[b])
-        rot = rot.reshape(3, 3)
+        flat = np.zeros(9)
+        mujoco.mju_quat2Mat(flat, model.body_iquat[b])
+        rot = flat.reshape(3, 3)
         i_com = rot @ np.diag(model.body_inertia[b]) @ rot.T
         i_o = i_com + m * (c @ c * np.eye(3) - np.outer(c, c))
         out.append([m, *(m * c), i_o[0, 0], i_o[0, 1], i_o[0, 2], i_o[1, 1], i_o[1, 2], i_o[2, 2]])
