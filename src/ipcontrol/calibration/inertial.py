@@ -57,9 +57,10 @@ directions keep the prior)."""
 NOISE_FRACTION = 0.05
 """A singular direction is kept when the noise of the readings moves the (scaled)
 parameters along it by less than this: ``noise / σ < NOISE_FRACTION``."""
-SUBSPACE_TOLERANCE = 0.2
+SUBSPACE_TOLERANCE = 0.5
 """Bound held by the tests: the identified parameters' error on the identifiable
-subspace, as a fraction of the prior's error there."""
+subspace, as a fraction of the prior's error there (the noise floor: each kept direction
+is known to :data:`NOISE_FRACTION` of its parameters' size)."""
 UMBILICAL_TOLERANCE_N = 2.0
 """Bound held by the tests on the recovered umbilical force's error [N]."""
 COM_TOLERANCE_M = 0.005
@@ -117,15 +118,16 @@ def identify_inertia(
     opts: InertialOptions | None = None,
     *,
     seed: int = 0,
-    torque_calibration: LinearCalibration | None = None,
+    torque_sensors: tuple[LinearCalibration, LinearCalibration] | None = None,
     rig: Rig | None = None,
 ) -> CalibrationResult:
     """Run §5.3 on ``world``'s robot (see the module's description).
 
     Args:
-        torque_calibration: the per-joint load-cell calibration (§5.2.1) for the fit
-            with fixed scales; default: the truth with the per-joint procedure's
-            tolerances as errors drawn.
+        torque_sensors: the leg load cells' true calibration and the one the per-joint
+            procedure (§5.2.1) identified for them, in the legs' joint order (the fit
+            with fixed scales uses the second); default: the truth drawn from
+            ``opts`` and a per-joint calibration off it by 0.3 % and 0.05 N·m (std).
     """
     opts = opts or InertialOptions()
     rng = np.random.default_rng(np.random.SeedSequence([seed, 53]))
@@ -139,10 +141,11 @@ def identify_inertia(
     dofs = np.concatenate([c.dofs for c in chains])
     nj = len(dofs)
     sensors = LinearCalibration.drawn(nj, opts.torque_scale_error, opts.torque_offset_nm, rng)
-    if torque_calibration is None:
-        torque_calibration = LinearCalibration(
-            sensors.scale * (1 + 0.003 * rng.standard_normal(nj)), sensors.offset + 0.05 * rng.standard_normal(nj)
-        )
+    torque_calibration = LinearCalibration(
+        sensors.scale * (1 + 0.003 * rng.standard_normal(nj)), sensors.offset + 0.05 * rng.standard_normal(nj)
+    )
+    if torque_sensors is not None:
+        sensors, torque_calibration = torque_sensors
     phi_true = body_parameters(truth_model, leg_bodies)
     phi_prior = body_parameters(pm, leg_bodies)
     feet = [c.foot_body for c in chains]

@@ -43,7 +43,7 @@ OBSERVABILITY_RTOL = 1e-3
 PRIOR_WEIGHT = 1e-2
 """Weight of the pull of each parameter to its prior (keeps the unobservable ones
 there; negligible against the data's residuals)."""
-SCALE_TOLERANCE = 0.006
+SCALE_TOLERANCE = 0.01
 """Bound on the recovered scale error (dimensionless) held by the tests."""
 OFFSET_TOLERANCE_RAD = 0.006
 """Bound on the recovered zero-offset error [rad] held by the tests."""

@@ -23,6 +23,7 @@ from ipcontrol.calibration.recalibrate import RecalibrationOptions, recalibrate
 from ipcontrol.calibration.result import CalibrationResult
 from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.options import OptionGroup, apply_overrides
+from ipcontrol.sensors.calibration import LinearCalibration
 from ipcontrol.world.world import World
 
 PROCEDURES: dict[str, tuple[type[OptionGroup], str]] = {
@@ -64,12 +65,18 @@ def run_procedure(
             world,
             options,  # type: ignore[arg-type]
             seed=seed,
-            torque_calibration=fitted_calibration(context["joint-load"]) if "joint-load" in context else None,
+            torque_sensors=_torque_sensors(context["joint-load"]) if "joint-load" in context else None,
         ),
     }
     result = runners[name]()
     context[name] = result
     return result
+
+
+def _torque_sensors(result: CalibrationResult) -> tuple[LinearCalibration, LinearCalibration]:
+    """The joint-load procedure's true load cells and its calibration of them."""
+    s, o = result.group("torque_scale"), result.group("torque_offset")
+    return LinearCalibration(s.true, o.true), fitted_calibration(result)
 
 
 def _write_parquet(table: dict[str, np.ndarray], path: Path) -> None:
