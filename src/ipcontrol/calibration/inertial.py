@@ -63,6 +63,9 @@ subspace, as a fraction of the prior's error there (the noise floor: each kept d
 is known to :data:`NOISE_FRACTION` of its parameters' size)."""
 UMBILICAL_TOLERANCE_N = 2.0
 """Bound held by the tests on the recovered umbilical force's error [N]."""
+LOADED_RMS_NM = 5.0
+"""Joints whose RMS torque on the stand exceeds this [N·m] are the ones whose load-cell
+scale the fit with scales can see (the others carry little more than noise)."""
 COM_TOLERANCE_M = 0.005
 """Bound held by the tests on the whole-body CoM's horizontal error at the stance [m]
 (its height is weakly determined by static postures: they tilt the body little)."""
@@ -194,6 +197,7 @@ def identify_inertia(
     )
     phi_a, k_a, b_a = xa[:nphi], xa[nphi : nphi + nj], xa[nphi + nj :]
     scale_a, offset_a = 1.0 / k_a, -b_a / k_a
+    loaded_joints = np.sqrt(np.mean(np.array(rows_tau) ** 2, axis=0)) > LOADED_RMS_NM
     # fit B: scales fixed to the per-joint calibration
     tau_meas = torque_calibration.value(raws).ravel()
     phi_b, basis_b = _truncated_update(Ys, tau_meas - known, phi_prior, scale, opts.torque_noise_nm)
@@ -263,6 +267,8 @@ def identify_inertia(
         ),
         "fitted_offsets_error_nm": float(np.max(np.abs(offset_a - sensors.offset))),
         "fitted_scales_error": float(np.max(np.abs(scale_a - sensors.scale))),
+        "fitted_scales_error_loaded_joints": float(np.max(np.abs(scale_a - sensors.scale)[loaded_joints])),
+        "loaded_joints": [j for j, on in zip(joint_names, loaded_joints, strict=True) if on],
         "fitted_scales": {j: float(x) for j, x in zip(joint_names, scale_a, strict=True)},
         **stand["metrics"],
         "identified_model": {"bodies": stand["bodies"]},

@@ -149,7 +149,7 @@ def plot_result(result: CalibrationResult, path: Path) -> Path:
         )
     elif proc == "joint-load":
         t = result.data["pulls"]
-        ax.plot(t["raw"], t["model_torque_nm"], ".", ms=4)
+        ax.plot(t["raw"], t["model_torque_nm"], ".", ms=4, label="one pull (4 per joint)")
         ax.set_xlabel("raw load-cell reading")
         ax.set_ylabel("model torque [N·m]")
         ax.set_title("§5.2.1: four pulls per joint")
