@@ -52,3 +52,13 @@ def test_bad_input_exits_2_with_one_line(
 def test_run_rejects_a_missing_model(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["run", "bongo", "--model-from", str(tmp_path), "--out", str(tmp_path / "run")]) == 2
     assert "identified model" in capsys.readouterr().err
+
+
+def test_every_option_is_documented() -> None:
+    from ipcontrol.experiments.calibration import PROCEDURES
+    from ipcontrol.options import describe
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "calibration.md").read_text()
+    for cls, _ in PROCEDURES.values():
+        for info in describe(cls):
+            assert f"`{info.key}`" in text, info.key
