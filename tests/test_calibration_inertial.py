@@ -84,3 +84,22 @@ def test_model_from_a_folder_without_a_model_is_an_error(tmp_path: Path) -> None
     (tmp_path / IDENTIFIED_MODEL_FILE).write_text('{"bodies": {"torso": {"mass": -1}}}')
     with pytest.raises(InvalidValue, match="not an identified model"):
         load_identified_model(tmp_path)
+
+
+def test_model_from_subtracts_identified_zero_offsets(tmp_path: Path) -> None:
+    from ipcontrol.experiments.trial import run_trial
+    from ipcontrol.world.model_errors import IDENTIFIED_OFFSETS_FILE
+
+    fit = {"groups": {"zero_offset": {"parameters": {"left_ankle_roll": {"recovered": 0.019}}}}}
+    (tmp_path / IDENTIFIED_OFFSETS_FILE).write_text(json.dumps(fit))
+    cfg = TrialConfig(task="stand", duration_s=0.01, joint_zero_offsets_rad={"left_ankle_roll": 0.02}, signals={})
+    plain = run_trial(cfg).trace
+    fixed = run_trial(cfg.replace(model_from=str(tmp_path))).trace
+    col, true = "sensor.joint_pos.left_ankle_roll", "q.left_ankle_roll"
+    assert plain[col][0] - plain[true][0] == pytest.approx(0.02, abs=1e-9)
+    assert fixed[col][0] - fixed[true][0] == pytest.approx(0.001, abs=1e-9)
+    other = "sensor.joint_pos.right_ankle_roll"
+    assert fixed[other][0] == plain[other][0]
+    with pytest.raises(InvalidValue, match="neither"):
+        (tmp_path / "empty").mkdir()
+        TrialConfig(task="stand", model_from=str(tmp_path / "empty")).validate()

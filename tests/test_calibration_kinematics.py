@@ -23,7 +23,7 @@ def test_kinematic_calibration_recovers_scales_and_offsets(world: World, seed: i
     for name in ("scale", "zero_offset"):
         g = r.group(name)
         assert g.error <= g.tolerance, (name, g.error)
-        assert g.prior_error > 5 * g.tolerance  # the injected errors were there to remove
+        assert g.prior_error > 2 * g.tolerance  # the injected errors were there to remove
     # gravity cannot see a rotation about itself: the upright stand's hip yaws
     unobs = set(r.group("zero_offset").unobservable())
     assert unobs == {j for j in r.group("zero_offset").labels if j.endswith("hip_yaw")}

@@ -207,10 +207,11 @@ class TrialConfig:
             model; ``"controller"`` -- the whole controller's model.  The factors are
             drawn once per trial (:func:`ipcontrol.world.model_errors.draw_model_errors`).
         com_offset_m: lateral offset added to the controller's CoM estimate [m].
-        model_from: a folder (or file) holding an identified model
-            (``ipcontrol calibrate inertial --out DIR``): its link inertias replace the
-            drawn mass errors in the controller's model (seen as ``mass_error_scope``
-            says); empty: none.
+        model_from: a folder holding an identified model (``ipcontrol calibrate
+            inertial --out DIR``: its link inertias replace the drawn mass errors in
+            the controller's model, seen as ``mass_error_scope`` says) and/or identified
+            zero offsets (``calibrate recalibrate --out DIR``: subtracted from the joint
+            angles the controller reads); empty: none.
         joint_zero_offset_std_rad: per-joint encoder zero-offset error ~ N(0, std) [rad].
         joint_zero_offsets_rad: deterministic encoder zero offsets by joint name
             [rad], added to the random ones (e.g. the 0.02 rad ankle error of §6.1.3).
@@ -273,9 +274,9 @@ class TrialConfig:
         if not isinstance(self.model_from, str):
             raise InvalidValue(f"model_from must be a path (a string), got {self.model_from!r}")
         if self.model_from:
-            from ipcontrol.world.model_errors import load_identified_model
+            from ipcontrol.world.model_errors import load_model_from
 
-            load_identified_model(self.model_from)
+            load_model_from(self.model_from)
         if self.mass_error_scope not in MASS_ERROR_SCOPES:
             raise InvalidChoice("mass error scope", self.mass_error_scope, MASS_ERROR_SCOPES)
         _finite("joint_zero_offset_std_rad", self.joint_zero_offset_std_rad, 0.0, 0.2)

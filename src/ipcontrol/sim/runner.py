@@ -21,6 +21,7 @@ purpose), so the same config gives the same trace bit for bit.
 
 from __future__ import annotations
 
+import dataclasses
 import time as _time
 from collections.abc import Callable
 from typing import Any
@@ -275,11 +276,17 @@ def simulate(
         leave=False,
         delay=2,
     )
+    offsets = context.model_errors.joint_offsets
+    offset_correction = None
+    if offsets:
+        offset_correction = np.array([offsets.get(j, 0.0) for j in plant_world.actuated_joints])
     wall0 = _time.perf_counter()
     k = 0
     for k in range(n_ticks + 1):
         plant.refresh()
         meas = sensors.read(d)
+        if offset_correction is not None:  # identified zero offsets (``model_from``)
+            meas = dataclasses.replace(meas, joint_pos=meas.joint_pos - offset_correction)
         t0 = _time.perf_counter_ns()
         if estimator is not None:
             estimator.estimate(meas, state)

@@ -49,6 +49,9 @@ class ModelErrors:
             principal inertia [kg·m²] and the principal axes' quaternion; ``None``
             when the masses are drawn.  ``mass_factors`` are then its masses over the
             plant's.
+        joint_offsets: identified encoder zero offsets by joint name [rad]
+            (:func:`load_identified_offsets`), subtracted from the joint angles the
+            controller reads; ``None``: none.
     """
 
     mass_error: float
@@ -57,6 +60,7 @@ class ModelErrors:
     scope: str
     seed: int
     identified: dict[str, dict[str, Any]] | None = field(default=None, repr=False)
+    joint_offsets: dict[str, float] | None = None
 
     @property
     def masses_perturbed(self) -> bool:
@@ -78,6 +82,55 @@ class ModelErrors:
 IDENTIFIED_MODEL_FILE = "identified_model.json"
 """The file ``ipcontrol calibrate inertial --out DIR`` writes the identified model to,
 and ``run --model-from DIR`` reads."""
+IDENTIFIED_OFFSETS_FILE = "recalibrate.json"
+"""The file ``ipcontrol calibrate recalibrate --out DIR`` writes its fit to; ``run
+--model-from DIR`` reads the recovered zero offsets from it."""
+
+
+def load_identified_offsets(path: str | Path) -> dict[str, float]:
+    """The encoder zero offsets a recalibration identified (joint name → [rad]), from
+    ``path`` (a folder holding :data:`IDENTIFIED_OFFSETS_FILE`, or the file).
+
+    Raises:
+        InvalidValue: no such file, or not a recalibration's fit.
+    """
+    p = Path(path)
+    if p.is_dir():
+        p = p / IDENTIFIED_OFFSETS_FILE
+    try:
+        params = json.loads(p.read_text())["groups"]["zero_offset"]["parameters"]
+        out = {str(j): float(v["recovered"]) for j, v in params.items()}
+        if not all(np.isfinite(x) and abs(x) < 0.5 for x in out.values()):
+            raise ValueError("offsets must be finite and within ±0.5 rad")
+    except OSError as err:
+        raise InvalidValue(f"cannot read the identified offsets {str(p)!r}: {err.strerror or err}") from None
+    except (ValueError, KeyError, TypeError) as err:
+        raise InvalidValue(f"{str(p)!r} is not a recalibration's fit ({type(err).__name__}: {err})") from None
+    return out
+
+
+def load_model_from(path: str | Path) -> tuple[dict[str, dict[str, Any]] | None, dict[str, float] | None]:
+    """What a ``--model-from`` folder holds: the identified model
+    (:data:`IDENTIFIED_MODEL_FILE`) and the identified zero offsets
+    (:data:`IDENTIFIED_OFFSETS_FILE`), each ``None`` when its file is absent.
+
+    Raises:
+        InvalidValue: the folder holds neither, or a file that is not what it should be.
+    """
+    p = Path(path)
+    if not p.is_dir():
+        if p.name == IDENTIFIED_OFFSETS_FILE:
+            return None, load_identified_offsets(p)
+        return load_identified_model(p), None
+    bodies = load_identified_model(p) if (p / IDENTIFIED_MODEL_FILE).is_file() else None
+    offsets = load_identified_offsets(p) if (p / IDENTIFIED_OFFSETS_FILE).is_file() else None
+    if bodies is None and offsets is None:
+        raise InvalidValue(
+            f"cannot read the identified model {str(p)!r}: it holds neither {IDENTIFIED_MODEL_FILE} "
+            f"('ipcontrol calibrate inertial --out DIR') nor {IDENTIFIED_OFFSETS_FILE} "
+            "('ipcontrol calibrate recalibrate --out DIR')"
+        )
+    return bodies, offsets
 
 
 def load_identified_model(path: str | Path) -> dict[str, dict[str, Any]]:
@@ -132,8 +185,8 @@ def draw_model_errors(
     """Draw a trial's model errors: every humanoid link mass scaled by a factor uniform
     in [1 - ``mass_error``, 1 + ``mass_error``] from :func:`model_error_stream`, and a
     lateral (world x) CoM offset of ``com_offset_m``.  With ``model_from`` (a folder
-    or file, :func:`load_identified_model`) the identified model replaces the drawn
-    masses.
+    or file, :func:`load_model_from`) the identified model replaces the drawn masses
+    and the identified zero offsets are recorded.
 
     Raises:
         InvalidValue: ``mass_error`` outside [0, 0.9] or a non-finite offset.
@@ -146,9 +199,12 @@ def draw_model_errors(
     if not np.isfinite(com_offset_m):
         raise InvalidValue(f"com_offset_m must be a finite number [m], got {com_offset_m!r}")
     factors = np.ones(world.model.nbody)
-    identified = None
-    if model_from:
-        identified = load_identified_model(model_from)
+    identified, joint_offsets = load_model_from(model_from) if model_from else (None, None)
+    if joint_offsets is not None:
+        for joint in joint_offsets:
+            if joint not in world.actuated_joints:
+                raise InvalidChoice("joint", joint, world.actuated_joints)
+    if identified is not None:
         probe = world.instance()
         apply_identified(probe, identified)
         plant = world.model.body_mass
@@ -159,4 +215,4 @@ def draw_model_errors(
     factors.setflags(write=False)
     offset = np.array([com_offset_m, 0.0, 0.0])
     offset.setflags(write=False)
-    return ModelErrors(float(mass_error), factors, offset, scope, int(seed), identified)
+    return ModelErrors(float(mass_error), factors, offset, scope, int(seed), identified, joint_offsets)
