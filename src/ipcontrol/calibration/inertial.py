@@ -381,7 +381,6 @@ def _standing(
     err_prior = _subspace_error(basis, scale, x0, phi_t)
     mass_idx = np.arange(0, nphi, PARAMS_PER_BODY)
     total_true, total_hat, total_prior = phi_true[mass_idx].sum(), phi_hat[mass_idx].sum(), phi_cad[mass_idx].sum()
-    com_true = phi_true[mass_idx[:, None] + np.arange(1, 4)].sum(axis=0)
     groups: tuple[ParameterGroup, ...] = (
         ParameterGroup(
             "umbilical_force",
@@ -426,7 +425,6 @@ def _standing(
         }
         for i, b in enumerate(bodies)
     }
-    del com_true
     com = {}
     for label, phi in (("true", phi_true), ("prior", phi_cad), ("identified", phi_hat)):
         com[label] = whole_body_com(world, bodies, phi)

@@ -88,11 +88,15 @@ class LegChain:
 
 
 def leg_chains(world: World) -> dict[str, LegChain]:
-    """Each leg's chain, pelvis to foot, for every sole of ``world`` (its sole sites)."""
-    m = world.model
+    """Each leg's chain, pelvis to foot, for every sole of ``world``."""
+    return chains_to_soles(world.model, world.sole_bodies)
+
+
+def chains_to_soles(m: mujoco.MjModel, sole_bodies: dict[str, int]) -> dict[str, LegChain]:
+    """Each leg's chain in model ``m``, from the pelvis to each sole body (side → id)."""
     pelvis = m.body("pelvis").id
     out: dict[str, LegChain] = {}
-    for side, sole in world.sole_bodies.items():
+    for side, sole in sole_bodies.items():
         bodies = []
         b = int(sole)
         while b != pelvis and b > 0:
@@ -216,12 +220,7 @@ def stand_rig(world: World, stand_tilt_rad: float = 0.0) -> Rig:
             model.body_inertia[b] = src.body_inertia[sb]
             model.body_iquat[b] = src.body_iquat[sb]
 
-    class _RigWorld:  # the names leg_chains reads, on the rig's model
-        def __init__(self) -> None:
-            self.model = model
-            self.sole_bodies = {side: model.body(n).id for side, n in sole_names.items()}
-
-    chains = leg_chains(_RigWorld())  # type: ignore[arg-type]
+    chains = chains_to_soles(model, {side: model.body(n).id for side, n in sole_names.items()})
     return Rig(
         world=world,
         model=model,
