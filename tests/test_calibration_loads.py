@@ -16,8 +16,9 @@ def world() -> World:
     return World.load("stand")
 
 
-def test_joint_load_cells_recover_scale_and_offset(world: World) -> None:
-    r = calibrate_joint_load(world, JointLoadOptions(hold_s=0.8), seed=2)
+@pytest.mark.parametrize("seed", [2, 5])
+def test_joint_load_cells_recover_scale_and_offset(world: World, seed: int) -> None:
+    r = calibrate_joint_load(world, JointLoadOptions(hold_s=0.8), seed=seed)
     for name in ("torque_scale", "torque_offset"):
         g = r.group(name)
         assert g.error <= g.tolerance, (name, g.error)
