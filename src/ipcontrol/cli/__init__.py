@@ -28,6 +28,7 @@ This module imports nothing heavy at import time: MuJoCo's OpenGL backend
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -52,11 +53,17 @@ from ipcontrol.cli.args import (
     _push,
     _seed,
 )
+from ipcontrol.cli.env import RENDERING_COMMANDS as RENDERING_COMMANDS
+from ipcontrol.cli.env import _check_leading_options, _choose_gl_backend
+from ipcontrol.cli.env import check_display as check_display
+from ipcontrol.cli.env import command_of as command_of
+from ipcontrol.cli.env import renders as renders
 from ipcontrol.cli.run import PROGRESS_MIN_DURATION_S as PROGRESS_MIN_DURATION_S
 from ipcontrol.cli.run import RunTrial, _cmd_run
 from ipcontrol.cli.run import check_world as check_world
 from ipcontrol.cli.run import format_summary as format_summary
 from ipcontrol.cli.run import resolve_config as resolve_config
+from ipcontrol.cli.sweep import _positive_int as _workers
 
 
 # ---------------------------------------------------------------------- parser
@@ -265,6 +272,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also render video.mp4 offscreen (640x360, 30 fps, camera 'front'; needs EGL or OSMesa)",
     )
+    run.add_argument(
+        "--trace-rate",
+        metavar="HZ",
+        type=_number("a rate in hertz"),
+        help="record the trace at HZ rows per simulated second (every control_rate/HZ-th tick, and the "
+        f"last one); HZ must divide the control rate (default: every tick, {d.control_rate_hz:g} Hz)",
+    )
     run.add_argument("--no-plots", action="store_true", help="do not write plots/*.png")
     run.add_argument(
         "--quiet",
@@ -275,17 +289,24 @@ def build_parser() -> argparse.ArgumentParser:
 
     view = sub.add_parser(
         "view",
-        help="open MuJoCo's interactive viewer on a task world",
+        help="open MuJoCo's interactive viewer on a task world, or replay a trial folder in it",
         description=_text(
             "Open MuJoCo's interactive viewer on a task world at its stance. The humanoid is "
             "unactuated there (no controller), so it sags once the simulation is unpaused.",
+            "With a trial folder (RUN_DIR, written by 'ipcontrol run') it replays the recorded trial: "
+            "Space plays / pauses, Right / Left step one recorded row, Page Down / Page Up skip a "
+            "second, Home / End jump to the ends, '.' / ',' play faster / slower.",
             "Needs a display (DISPLAY or WAYLAND_DISPLAY); without one the command prints one line "
             "and exits with status 2.",
         ),
         formatter_class=fmt,
         allow_abbrev=False,
     )
-    view.add_argument("task", metavar="TASK", help=f"task world: {', '.join(TASKS)}")
+    view.add_argument(
+        "task",
+        metavar="TASK|RUN_DIR",
+        help=f"task world ({', '.join(TASKS)}), or a trial folder to replay (play, pause, scrub)",
+    )
     view.add_argument(
         "--plant", metavar="PLANT", default="ideal", help=f"plant fidelity: {', '.join(PLANTS)} (default: ideal)"
     )
@@ -306,13 +327,16 @@ def build_parser() -> argparse.ArgumentParser:
         allow_abbrev=False,
     )
     configure_model_parser(model)
+    __import__("ipcontrol.cli.switching", fromlist=["add_parser"]).add_parser(sub)
 
     reproduce = sub.add_parser(
         "reproduce",
         help="regenerate a thesis result (long experiments; see docs/reproduction.md)",
         description=_text(
-            "Run a named reproduction experiment: its trials, results.json and figures go into the "
-            "output folder, and a table is printed. docs/reproduction.md cites these commands.",
+            "Run a named reproduction experiment: it runs its trials, writes results.json (every number "
+            "it reports, and the files it wrote) and the figures and tables it makes into the output folder, "
+            "and prints a table. docs/reproduction.md cites these commands.",
+            "Output folder: created if missing; a non-empty one is refused unless --overwrite.",
         ),
         formatter_class=fmt,
         allow_abbrev=False,
@@ -320,10 +344,25 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("name", nargs="?", metavar="NAME", help="experiment name (see --list)")
     reproduce.add_argument("--list", action="store_true", help="list the experiments and exit")
     reproduce.add_argument(
+        "--all", action="store_true", help="run every experiment, each into OUT/NAME (default OUT: runs/reproduce)"
+    )
+    reproduce.add_argument(
         "--out", metavar="DIR", help="output folder (default: runs/reproduce/<NAME> in the current directory)"
     )
     reproduce.add_argument(
-        "--quick", action="store_true", help="a short version (seconds, not minutes) for smoke tests"
+        "--quick",
+        action="store_true",
+        help="a short version (seconds, not minutes) for smoke tests where the experiment has one (fewer, "
+        "shorter trials; the same results.json keys, not the documented numbers); the others run in full",
+    )
+    reproduce.add_argument(
+        "--overwrite", action="store_true", help="allow a non-empty output folder (its results.json is replaced)"
+    )
+    reproduce.add_argument(
+        "--workers",
+        metavar="N",
+        type=_workers,
+        help="run an experiment's trials on N local worker processes (default: 1; the bongo items 2)",
     )
     reproduce.set_defaults(handler=_cmd_reproduce)
 
@@ -342,9 +381,12 @@ def build_parser() -> argparse.ArgumentParser:
     options.add_argument("controller", metavar="CONTROLLER", help=f"controller: {controllers}")
     options.add_argument("--json", action="store_true", help="print a JSON list of objects instead of a table")
     options.set_defaults(handler=_cmd_options)
-    from ipcontrol.cli import calibrate as _calibrate
-
-    _calibrate.add_parser(sub)
+    importlib.import_module("ipcontrol.cli.plot").add_parser(sub)
+    importlib.import_module("ipcontrol.cli.render").add_parser(sub)
+    importlib.import_module("ipcontrol.cli.compare").add_parser(sub)
+    importlib.import_module("ipcontrol.cli.report").add_parser(sub)
+    importlib.import_module("ipcontrol.cli.sweep").add_parser(sub)
+    importlib.import_module("ipcontrol.cli.calibrate").add_parser(sub)
     return parser
 
 
@@ -359,15 +401,31 @@ def _cmd_options(args: argparse.Namespace) -> int:
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
 
+    from ipcontrol.cli.run import check_out_arg
+    from ipcontrol.experiments.output import check_out_dir
     from ipcontrol.experiments.reproduce import experiments, get_experiment, run_experiment
 
-    if args.list or not args.name:
+    if getattr(args, "all", False) and not args.list:
+        return importlib.import_module("ipcontrol.cli.reproduce_all").run_all(args)
+    if args.list:
+        if args.name is not None:
+            raise UsageError(
+                f"ipcontrol reproduce: error: --list takes no NAME (got {args.name!r}); "
+                "run 'ipcontrol reproduce --list' or 'ipcontrol reproduce NAME'"
+            )
         for exp in experiments().values():
             print(f"{exp.name:<20} {exp.thesis:<14} {exp.description}")
         return 0
+    if args.name is None:
+        raise UsageError(
+            "ipcontrol reproduce: error: give an experiment NAME (see 'ipcontrol reproduce --list'): "
+            + ", ".join(experiments())
+        )
     exp = get_experiment(args.name)
-    out = Path(args.out) if args.out else Path("runs") / "reproduce" / exp.name
-    _, table = run_experiment(exp.name, out, quick=args.quick)
+    check_out_arg(args.out)
+    out = Path(args.out) if args.out is not None else Path("runs") / "reproduce" / exp.name
+    check_out_dir(out, getattr(args, "overwrite", False))
+    _, table = run_experiment(exp.name, out, quick=args.quick, workers=args.workers)
     print(table)
     print(f"wrote {out / 'results.json'}")
     return 0
@@ -389,16 +447,20 @@ def has_display(environ: Mapping[str, str] | None = None) -> bool:
 
 
 def _launch_viewer(model: Any, data: Any) -> None:
+    check_display()
     import mujoco.viewer
 
     mujoco.viewer.launch(model, data)
 
 
 def _cmd_view(args: argparse.Namespace, launch: Callable[[Any, Any], None] | None = None) -> int:
+    from ipcontrol.cli.view_run import is_run_argument, view_run
     from ipcontrol.errors import InvalidChoice
     from ipcontrol.world.world import World
     from ipcontrol.world.worlds import PLANTS, TASKS
 
+    if is_run_argument(args.task):
+        return view_run(args, has_display)
     if args.task not in TASKS:
         raise InvalidChoice("task", args.task, TASKS)
     if args.plant not in PLANTS:
@@ -411,16 +473,14 @@ def _cmd_view(args: argparse.Namespace, launch: Callable[[Any, Any], None] | Non
     world = World.load(args.task, args.plant)
     try:
         (launch or _launch_viewer)(world.model, world.new_data())
+    except UsageError:
+        raise
     except Exception as err:  # GLFW / display failures surface as assorted exceptions
         raise UsageError(f"ipcontrol view: error: cannot open the viewer: {_one_line(err)}") from None
     return EXIT_OK
 
 
 # ---------------------------------------------------------------------- entry point
-def _command_of(argv: Sequence[str]) -> str | None:
-    return next((a for a in argv if not a.startswith("-")), None)
-
-
 def main(argv: Sequence[str] | None = None, *, run_trial: RunTrial | None = None) -> int:
     """Run the command line; returns the exit status.
 
@@ -429,10 +489,12 @@ def main(argv: Sequence[str] | None = None, *, run_trial: RunTrial | None = None
         run_trial: replaces :func:`ipcontrol.run_trial` (tests).
     """
     args_list = list(sys.argv[1:] if argv is None else argv)
-    if _command_of(args_list) != "view":  # the viewer uses GLFW; everything else renders offscreen
-        from ipcontrol.reports.gl import configure_gl_backend
-
-        configure_gl_backend()
+    try:
+        _check_leading_options(args_list)
+        _choose_gl_backend(args_list)
+    except UsageError as err:
+        _error(str(err))
+        return EXIT_USAGE
     from ipcontrol.errors import IPControlError
 
     args: argparse.Namespace | None = None
