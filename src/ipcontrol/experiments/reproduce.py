@@ -22,7 +22,11 @@ import numpy as np
 
 from ipcontrol.errors import InvalidChoice
 
-EXPERIMENT_MODULES: tuple[str, ...] = ("ipcontrol.experiments.reproduce", "ipcontrol.experiments.talos")
+EXPERIMENT_MODULES: tuple[str, ...] = (
+    "ipcontrol.experiments.reproduce",
+    "ipcontrol.experiments.talos",
+    "ipcontrol.experiments.calibration_loop",
+)
 """Modules whose import registers experiments."""
 
 
