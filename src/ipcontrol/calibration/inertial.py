@@ -273,7 +273,8 @@ def identify_inertia(
         **stand["metrics"],
         "identified_model": {"bodies": stand["bodies"]},
     }
-    hp = [i for i, j in enumerate(joint_names) if j.endswith(("hip_pitch", "knee"))][:2]
+    left = world.robot.legs["left"]
+    hp = [joint_names.index(left[role]) for role in ("hip_pitch", "knee") if left.get(role) in joint_names]
     table = {"sample": np.arange(n_samples, dtype=float)}
     for i in hp:
         table[f"measured_{joint_names[i]}"] = meas[:, i]

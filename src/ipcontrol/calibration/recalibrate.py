@@ -164,7 +164,8 @@ def recalibrate(world: World, opts: RecalibrationOptions | None = None, *, seed:
     kin = _Kinematics(world)
     nj = len(kin.joints)
     truth = opts.drift_rad * rng.standard_normal(nj)
-    ankle = np.array([j.endswith("ankle_roll") for j in kin.joints])
+    rolls = {legs["ankle_roll"] for legs in world.robot.legs.values()}
+    ankle = np.array([j in rolls for j in kin.joints])
     truth[ankle] = opts.ankle_roll_offset_rad
     targets, readings, gravity, true_pelvis = [], [], [], []
     for k in range(opts.jig_poses):
