@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ipcontrol import run_trial
-from ipcontrol.experiments.talos import _modes
+from ipcontrol.experiments.talos import _modes, umbilical_lever
 from ipcontrol.sim import Push, TrialConfig
 from ipcontrol.world.robot import load_robot
 from ipcontrol.world.robot_mjcf import robot_scale, robot_summary
@@ -80,6 +80,16 @@ def test_mixing_stands_with_an_umbilical_and_a_push() -> None:
     r = run_trial(config)
     assert r.summary["balanced"], r.summary
     assert np.asarray(r.trace["ctrl.fallbacks"])[-1] == 0
+
+
+def test_the_umbilical_loads_talos_harder_than_the_generated_humanoid() -> None:
+    """The measured cause of the 40 N umbilical failure (docs/robots.md): TALOS's pelvis
+    is higher and its feet closer, so the same force shifts its static CoP by a larger
+    fraction of its half stance."""
+    ours, talos = umbilical_lever("humanoid"), umbilical_lever("talos")
+    assert ours["height_m"] == pytest.approx(0.90, abs=0.01) and talos["height_m"] == pytest.approx(1.00, abs=0.01)
+    assert ours["half_stance_m"] == pytest.approx(0.10, abs=1e-6) and talos["half_stance_m"] < 0.095
+    assert talos["shift_per_n"] > 1.15 * ours["shift_per_n"]
 
 
 def test_rhc_balances_on_the_bongo_board() -> None:

@@ -77,6 +77,22 @@ def _stand(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
     return {"robot": ROBOT, "trials": rows}, _table(rows)
 
 
+def umbilical_lever(robot: str) -> dict[str, float]:
+    """How hard a lateral umbilical force at the pelvis loads ``robot``'s stance:
+    the pelvis's centre of mass above the soles ``h`` (the umbilical acts there), the
+    weight ``W``, half the distance between the sole centres ``d``, and the static CoP
+    shift per newton as a fraction of ``d``, ``h / (W d)`` [1/N] (docs/robots.md)."""
+    from ipcontrol.world.world import World
+
+    world = World.load("stand", "ideal", robot=robot)
+    model, data = world.model, world.new_data()
+    soles = [np.asarray(data.site_xpos[s]) for s in world.sole_sites.values()]
+    h = float(data.xipos[world.body_id("pelvis")][2] - np.mean([s[2] for s in soles]))
+    weight = float(model.body_mass[world.humanoid_body_ids()].sum() * -model.opt.gravity[2])
+    d = float(abs(soles[0][0] - soles[1][0]) / 2)
+    return {"height_m": h, "weight_n": weight, "half_stance_m": d, "shift_per_n": h / (weight * d)}
+
+
 @experiment("talos-mixing", "§6.1 (Talos)", "TALOS, mixing controller on stand: the umbilical and a pelvis push")
 def _mixing(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
     from ipcontrol.sim import Push
@@ -110,10 +126,32 @@ def _mixing(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
                 controller_options={"start": {"settle_s": 0.05}},
             )
         )
-    table = _table(rows)
+    levers = {name: umbilical_lever(name) for name in ("humanoid", ROBOT)}
+    # the umbilical that shifts TALOS's static CoP by the same fraction of its half
+    # stance as 40 N does the generated humanoid's (a diagnostic, not a setting)
+    equivalent = 40.0 * levers["humanoid"]["shift_per_n"] / levers[ROBOT]["shift_per_n"]
     if not quick:
-        table += "\n  (last row: start.settle_s = 0.05 instead of 0.2, a diagnostic)"
-    return {"robot": ROBOT, "trials": rows}, table
+        rows.append(
+            _trial(
+                quick,
+                task="stand",
+                plant="ideal",
+                controller="mixing",
+                duration_s=duration,
+                umbilical_n=round(equivalent, 1),
+                pushes=(Push("pelvis", 30.0, 1.5, 0.2),),
+            )
+        )
+    table = _table(rows)
+    table += "\n  umbilical lever: " + ", ".join(
+        f"{name} h {v['height_m']:.3f} m, W {v['weight_n']:.0f} N, d {v['half_stance_m']:.4f} m, "
+        f"40 N shifts the CoP {100 * 40 * v['height_m'] / v['weight_n']:.2f} cm = {40 * v['shift_per_n']:.3f} d"
+        for name, v in levers.items()
+    )
+    if not quick:
+        table += "\n  (row 4: start.settle_s = 0.05 instead of 0.2; row 5: the umbilical that loads TALOS as 40 N"
+        table += f" loads the generated humanoid, {equivalent:.1f} N; both diagnostics)"
+    return {"robot": ROBOT, "trials": rows, "umbilical_lever": levers, "equivalent_umbilical_n": equivalent}, table
 
 
 def _modes(robot: str) -> dict[str, Any]:
