@@ -53,7 +53,7 @@ def cmd_render(args: argparse.Namespace) -> int:
             raise InvalidValue(f"--out {str(out)!r}: {str(parent)!r} is not a writable folder")
     run = read_run(args.run_dir)
     cfg = run.config
-    world = World.load(cfg.task, cfg.plant, cfg.physics)
+    world = World.load(cfg.task, cfg.plant, cfg.physics, robot=cfg.robot)
     qpos_matrix(run.trace, world.nq)  # the trace can be replayed in this world
     check_rendering(world)
     dest = out if out is not None else run.path / VIDEO_FILE

@@ -78,6 +78,7 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
         ("--com-offset", "com_offset_m", args.com_offset),
         ("--model-from", "model_from", getattr(args, "model_from", None)),
         ("--initial-board-angle", "initial_board_angle_rad", args.initial_board_angle),
+        ("--robot", "robot", _robot_key(getattr(args, "robot", None))),
     )
     for option, field, value in simple:
         if value is not None:
@@ -173,6 +174,16 @@ def check_out_arg(out: str | None, option: str = "--out") -> None:
         raise InvalidValue(f"{option} is empty; give a path, or leave {option} out for the default")
 
 
+def _robot_key(robot: str | None) -> str | None:
+    """``--robot``: a shipped name as given, a description file as its absolute path
+    (so the written config.toml re-runs from any folder)."""
+    from pathlib import Path
+
+    if robot is None or ("/" not in robot and not robot.endswith(".toml")):
+        return robot
+    return str(Path(robot).resolve())
+
+
 def check_world(config: TrialConfig, video: bool) -> None:
     """Load the trial's world: checks the physics options, every push target and (for
     ``video``) that an offscreen renderer can be created."""
@@ -181,7 +192,7 @@ def check_world(config: TrialConfig, video: bool) -> None:
     from ipcontrol.world.world import World
 
     try:
-        world = World.load(config.task, config.plant, config.physics)
+        world = World.load(config.task, config.plant, config.physics, robot=config.robot)
     except IPControlError:
         raise
     except (ValueError, TypeError) as err:  # MuJoCo rejected the compiled physics options
