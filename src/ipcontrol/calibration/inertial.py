@@ -140,7 +140,8 @@ def identify_inertia(
     prior_rig = stand_rig(prior_world)
     pm = prior_rig.model
     chains = list(rig.chains.values())
-    leg_bodies = sorted({b for c in chains for b in _chain_bodies(truth_model, c.foot_body)})
+    rig_root = int(truth_model.body(world.model.body(world.root_body).name).id)
+    leg_bodies = sorted({b for c in chains for b in _chain_bodies(truth_model, c.foot_body, rig_root)})
     dofs = np.concatenate([c.dofs for c in chains])
     nj = len(dofs)
     sensors = LinearCalibration.drawn(nj, opts.torque_scale_error, opts.torque_offset_nm, rng)
@@ -281,10 +282,9 @@ def identify_inertia(
     return CalibrationResult("inertial", "§5.3", groups, metrics, {"torque_fit": table, "standing": stand["table"]})
 
 
-def _chain_bodies(model: mujoco.MjModel, foot: int) -> list[int]:
-    """The bodies from the pelvis's child to the end of the leg (foot and what is
-    welded below it)."""
-    pelvis = model.body("pelvis").id
+def _chain_bodies(model: mujoco.MjModel, foot: int, pelvis: int) -> list[int]:
+    """The bodies from the pelvis's (id ``pelvis``) child to the end of the leg (foot and
+    what is welded below it)."""
     out = []
     b = foot
     while b != pelvis and b > 0:
@@ -320,7 +320,7 @@ def _standing(
     m = world.model
     pm = prior_world.model
     kin = _Kinematics(world)
-    bodies = [b for b in range(1, m.nbody) if m.body_rootid[b] == m.body("pelvis").id]
+    bodies = [b for b in range(1, m.nbody) if m.body_rootid[b] == world.root_body]
     phi_true = body_parameters(m, bodies)
     phi_prior = body_parameters(pm, bodies)
     # the legs' parameters start from the stand's identification
@@ -334,7 +334,7 @@ def _standing(
     act_q = np.asarray(world.actuated_qpos)
     nv = m.nv
     umb = np.array([opts.umbilical_n, 0.0, 0.0])
-    pelvis = m.body("pelvis").id
+    pelvis = world.root_body
     feet_targets, _ = kin.feet(kin.stance)
     rows, rhs = [], []
     jp, jr = np.zeros((3, nv)), np.zeros((3, nv))

@@ -77,8 +77,10 @@ class _Kinematics:
         self.qadr = np.concatenate([c.qpos for c in self.chains.values()])
         self.dofs = np.concatenate([c.dofs for c in self.chains.values()])
         self.stance = world.stance_qpos()
-        self.root_q = int(self.model.jnt_qposadr[self.model.joint("root").id])
-        self.pelvis = int(self.model.body("pelvis").id)
+        self.pelvis = int(world.root_body)
+        root_joint = int(self.model.body_jntadr[self.pelvis])  # the floating base
+        self.root_q = int(self.model.jnt_qposadr[root_joint])
+        self.root_dof = int(self.model.jnt_dofadr[root_joint])
 
     def qpos(self, pelvis: np.ndarray, legs: np.ndarray) -> np.ndarray:
         """Stance coordinates with the pelvis at ``pelvis`` (position, rotation vector
@@ -87,7 +89,7 @@ class _Kinematics:
         r = self.root_q
         q[r : r + 3] = self.stance[r : r + 3] + pelvis[:3]
         dq = np.zeros(self.model.nv)
-        root_dof = int(self.model.jnt_dofadr[self.model.joint("root").id])
+        root_dof = self.root_dof
         dq[root_dof + 3 : root_dof + 6] = pelvis[3:]
         base = q.copy()
         mujoco.mj_integratePos(self.model, base, dq, 1.0)

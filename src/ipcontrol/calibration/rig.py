@@ -89,12 +89,13 @@ class LegChain:
 
 def leg_chains(world: World) -> dict[str, LegChain]:
     """Each leg's chain, pelvis to foot, for every sole of ``world``."""
-    return chains_to_soles(world.model, world.sole_bodies)
+    return chains_to_soles(world.model, world.sole_bodies, world.root_body)
 
 
-def chains_to_soles(m: mujoco.MjModel, sole_bodies: dict[str, int]) -> dict[str, LegChain]:
-    """Each leg's chain in model ``m``, from the pelvis to each sole body (side → id)."""
-    pelvis = m.body("pelvis").id
+def chains_to_soles(m: mujoco.MjModel, sole_bodies: dict[str, int], root: int) -> dict[str, LegChain]:
+    """Each leg's chain in model ``m``, from the root body (the pelvis, id ``root``) to
+    each sole body (side → id)."""
+    pelvis = root
     out: dict[str, LegChain] = {}
     for side, sole in sole_bodies.items():
         bodies = []
@@ -178,9 +179,10 @@ def stand_rig(world: World, stand_tilt_rad: float = 0.0) -> Rig:
         raise InvalidValue(f"stand tilt must be a finite angle within ±1 rad, got {stand_tilt_rad!r}")
     from ipcontrol.world.worlds import world_xml
 
-    base = World(world_xml("stand", "contact", world.description.physics))
+    base = World(world_xml("stand", "contact", world.description.physics, robot=world.description.robot))
     spec = mujoco.MjSpec.from_string(base.description.xml)
-    pelvis = spec.body("pelvis")
+    root_name = base.model.body(base.root_body).name
+    pelvis = spec.body(root_name)
     root = [j for j in spec.joints if j.type == mujoco.mjtJoint.mjJNT_FREE]
     if not root:
         raise InvalidValue("the robot has no floating base to fix to a stand")
@@ -220,7 +222,9 @@ def stand_rig(world: World, stand_tilt_rad: float = 0.0) -> Rig:
             model.body_inertia[b] = src.body_inertia[sb]
             model.body_iquat[b] = src.body_iquat[sb]
 
-    chains = chains_to_soles(model, {side: model.body(n).id for side, n in sole_names.items()})
+    chains = chains_to_soles(
+        model, {side: model.body(n).id for side, n in sole_names.items()}, int(model.body(root_name).id)
+    )
     return Rig(
         world=world,
         model=model,
