@@ -11,7 +11,7 @@ from __future__ import annotations
 LAYERS: tuple[tuple[str, tuple[str, ...], str], ...] = (
     (
         "base",
-        ("errors", "options", "_compiled", "_files", "_version", "_layers"),
+        ("errors", "options", "_compiled", "_files", "_version", "_layers", "faults"),
         "errors, option groups, compiled-kernel settings, atomic file writes; importable from anywhere",
     ),
     ("world", ("world",), "the humanoid, its task worlds (MuJoCo descriptions) and the trial's model errors"),

@@ -43,6 +43,7 @@ from ipcontrol.cli.args import (
     EXIT_USAGE,
     UsageError,
     _delay,
+    _fault,
     _gain_scale,
     _hold,
     _joint_offset,
@@ -151,6 +152,24 @@ def build_parser() -> argparse.ArgumentParser:
         "DURATION_S its duration [s], OFFSET_M the point of application along the body's x axis from its "
         "centre of mass [m] (default 0); e.g. roller:50:2:0.2, or board:-55:5:1.5:z:0.4 to press the "
         "seesaw's +x end down",
+    )
+    run.add_argument(
+        "--fault",
+        metavar="SIGNAL:KIND:START_S:DURATION_S[:CHANNEL[:MAGNITUDE]]",
+        type=_fault,
+        action="append",
+        help="inject a fault (repeatable; docs/faults.md): SIGNAL a sensor signal group (as for --delay) with "
+        "KIND nan, freeze, spike or dropout (reads zero), or actuator with KIND half_limit (the joint's torque "
+        "limit halved); from START_S [s] for DURATION_S [s] (0: one tick); CHANNEL a joint name or a channel "
+        "index (default: every channel; required for actuator); MAGNITUDE a spike's size in the signal's unit; "
+        "e.g. plate_force:dropout:2:0.05, imu_orientation:freeze:2:0.02, joint_pos:nan:2:0.01:left_knee",
+    )
+    run.add_argument(
+        "--torque-scale-error",
+        metavar="FRACTION",
+        type=_number("a fraction"),
+        help="every joint's torque output scaled by a seeded uniform factor in [1-FRACTION, 1+FRACTION] "
+        "drawn per joint (like --mass-error), FRACTION in [0, 0.5] (default: 0)",
     )
     run.add_argument(
         "--hold",

@@ -9,7 +9,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, NoReturn
 
 if TYPE_CHECKING:
-    from ipcontrol.sim.config import Hold, Push
+    from ipcontrol.sim.config import Fault, Hold, Push
 
 EXIT_OK = 0
 EXIT_INTERNAL = 1
@@ -78,6 +78,46 @@ def _push(text: str) -> Push:
         except ValueError:
             raise argparse.ArgumentTypeError(f"OFFSET_M in {text!r} is not a number: {parts[5]!r}") from None
     return Push(parts[0].strip(), values[0], values[1], values[2], axis, offset)
+
+
+def _fault(text: str) -> Fault:
+    """``SIGNAL:KIND:START_S:DURATION_S[:CHANNEL[:MAGNITUDE]]`` for ``--fault``."""
+    from ipcontrol.errors import IPControlError
+    from ipcontrol.sim.config import ACTUATOR_FAULT_KINDS, FAULT_KINDS, FAULT_SIGNALS, Fault, _check_fault
+
+    parts = text.split(":")
+    if not 4 <= len(parts) <= 6:
+        raise argparse.ArgumentTypeError(
+            "expected SIGNAL:KIND:START_S:DURATION_S[:CHANNEL[:MAGNITUDE]] "
+            f"(e.g. plate_force:dropout:2:0.05 or actuator:half_limit:2:8:left_ankle_roll), got {text!r}"
+        )
+    signal, kind = parts[0].strip(), parts[1].strip()
+    if signal not in FAULT_SIGNALS:
+        raise argparse.ArgumentTypeError(
+            f"SIGNAL in {text!r} must be one of {', '.join(FAULT_SIGNALS)}, got {signal!r}"
+        )
+    kinds = ACTUATOR_FAULT_KINDS if signal == "actuator" else FAULT_KINDS
+    if kind not in kinds:
+        raise argparse.ArgumentTypeError(f"KIND in {text!r} must be one of {', '.join(kinds)}, got {kind!r}")
+    values = []
+    for label, part in zip(("START_S", "DURATION_S"), parts[2:4], strict=True):
+        try:
+            values.append(float(part))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{label} in {text!r} is not a number: {part!r}") from None
+    channel = parts[4].strip() if len(parts) > 4 else ""
+    magnitude = 0.0
+    if len(parts) > 5:
+        try:
+            magnitude = float(parts[5])
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"MAGNITUDE in {text!r} is not a number: {parts[5]!r}") from None
+    fault = Fault(signal, kind, values[0], values[1], channel, magnitude)
+    try:
+        _check_fault(fault)
+    except IPControlError as err:
+        raise argparse.ArgumentTypeError(f"{text!r}: {err}") from None
+    return fault
 
 
 def _hold(text: str) -> Hold:

@@ -77,12 +77,15 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
         ("--mass-error", "mass_error", args.mass_error),
         ("--com-offset", "com_offset_m", args.com_offset),
         ("--initial-board-angle", "initial_board_angle_rad", args.initial_board_angle),
+        ("--torque-scale-error", "torque_scale_error", getattr(args, "torque_scale_error", None)),
     )
     for option, field, value in simple:
         if value is not None:
             config = _override(config, option, **{field: value})
     if args.push:
         config = _override(config, "--push", pushes=tuple(args.push))
+    if getattr(args, "fault", None):
+        config = _override(config, "--fault", faults=tuple(args.fault))
     if getattr(args, "hold", None):
         config = _override(config, "--hold", holds=tuple(args.hold))
     if getattr(args, "mass_error_scope", None):
@@ -142,7 +145,8 @@ def _fmt(value: Any, spec: str, unit: str = "") -> str:
 
 
 def format_summary(summary: dict[str, Any]) -> str:
-    """A compact, human-readable summary (three lines)."""
+    """A compact, human-readable summary (three lines; the first ends with the non-zero
+    fault counts when there are any)."""
     import math
 
     from ipcontrol.reports.figures import title_of
@@ -164,6 +168,9 @@ def format_summary(summary: dict[str, Any]) -> str:
         f", p99 {_fmt(g('control_tick_us_p99'), '.0f', ' µs')}"
         f"   realtime factor {_fmt(g('realtime_factor'), '.2f')}"
     )
+    faults = {k: v for k, v in (g("faults") or {}).items() if v}
+    if faults:  # the first line says so when any fault count is non-zero
+        head += "   faults: " + ", ".join(f"{k} {v}" for k, v in sorted(faults.items()))
     return "\n".join((head, motion, timing))
 
 

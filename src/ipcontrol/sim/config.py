@@ -70,6 +70,57 @@ class Push:
     offset_m: float = 0.0
 
 
+FAULT_KINDS: tuple[str, ...] = ("nan", "freeze", "spike", "dropout")
+"""Sensor faults (:class:`Fault`): the channels read NaN, hold their value at the
+fault's start, read a spike added to the value, or read zero (a dropped packet)."""
+ACTUATOR_FAULT_KINDS: tuple[str, ...] = ("half_limit",)
+"""Actuator faults (:class:`Fault` with ``signal="actuator"``): the joint's torque
+limit halved."""
+FAULT_SIGNALS: tuple[str, ...] = (*SIGNALS, "actuator")
+"""What a :class:`Fault` acts on: a sensor signal group or the actuators."""
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A fault injected into the loop over a time window (``ipcontrol.sim.faults``).
+
+    Attributes:
+        signal: a sensor signal group (:data:`SIGNALS`) or ``"actuator"``.
+        kind: :data:`FAULT_KINDS` for a sensor, :data:`ACTUATOR_FAULT_KINDS` for the
+            actuators.
+        start_s: start time [s].
+        duration_s: duration [s] (0: one control tick).
+        channel: which channel: ``""`` every channel of the group; a joint name
+            (joint groups, the actuators: required there) or a channel index.
+        magnitude: a spike's size in the signal's unit (orientations: a rotation about
+            world y [rad]); 0: :data:`SPIKE_DEFAULTS`.
+    """
+
+    signal: str
+    kind: str
+    start_s: float
+    duration_s: float
+    channel: str = ""
+    magnitude: float = 0.0
+
+
+SPIKE_DEFAULTS: dict[str, float] = {
+    "joint_pos": 0.2,
+    "joint_vel": 2.0,
+    "joint_torque": 20.0,
+    "foot_force": 200.0,
+    "foot_moment": 20.0,
+    "imu_orientation": 0.1,
+    "imu_gyro": 1.0,
+    "imu_accel": 10.0,
+    "board_orientation": 0.1,
+    "board_gyro": 1.0,
+    "plate_force": 200.0,
+    "plate_cop": 0.05,
+}
+"""A spike's default size per signal group, in the group's unit."""
+
+
 @dataclass(frozen=True)
 class Hold:
     """A hand on the seesaw's plank that moves it to an angle, holds it there and lets
@@ -223,6 +274,10 @@ class TrialConfig:
             tables; the keys of its options class,
             :func:`ipcontrol.controllers.controller_options`).  A trial run by name
             records them resolved: every option with its value.
+        faults: faults injected into the loop (:class:`Fault`, ``ipcontrol.sim.faults``).
+        torque_scale_error: every joint's torque output scaled by a seeded uniform
+            factor in [1 - e, 1 + e] (drawn per joint like ``mass_error``, from its own
+            stream; thesis §6.3: "scaling in ... joint torque outputs").
     """
 
     task: str = "bongo"
@@ -246,6 +301,8 @@ class TrialConfig:
     physics: PhysicsOptions = field(default_factory=PhysicsOptions)
     failure: FailureThresholds = field(default_factory=FailureThresholds)
     controller_options: dict[str, Any] = field(default_factory=dict)
+    faults: tuple[Fault, ...] = ()
+    torque_scale_error: float = 0.0
 
     # ------------------------------------------------------------------ checks
     def validate(self, controllers: tuple[str, ...] | None = None) -> TrialConfig:
@@ -300,6 +357,9 @@ class TrialConfig:
             _finite("hold offset_m", h.offset_m, -2.0, 2.0)
             if abs(h.offset_m) < 0.05:
                 raise InvalidValue(f"hold offset_m must be at least 0.05 m from the pivot, got {h.offset_m!r}")
+        _finite("torque_scale_error", self.torque_scale_error, 0.0, 0.5)
+        for f in self.faults:
+            _check_fault(f)
         for name, noise in self.signals.items():
             if name not in SIGNALS:
                 raise InvalidChoice("signal", name, SIGNALS)
@@ -349,6 +409,8 @@ def config_from_dict(data: dict[str, Any]) -> TrialConfig:
     _check_keys("config", data, TrialConfig)
     if "pushes" in data:
         data["pushes"] = tuple(Push(**_checked("push", p, Push)) for p in data["pushes"])
+    if "faults" in data:
+        data["faults"] = tuple(Fault(**_checked("fault", f, Fault)) for f in data["faults"])
     if "holds" in data:
         data["holds"] = tuple(Hold(**_checked("hold", h, Hold)) for h in data["holds"])
     if "signals" in data:
@@ -385,6 +447,26 @@ def _checked(kind: str, data: Any, cls: type) -> dict[str, Any]:
         raise InvalidValue(f"{kind} entry must be a table, got {data!r}")
     _check_keys(kind, data, cls)
     return dict(data)
+
+
+def _check_fault(f: Fault) -> None:
+    if f.signal not in FAULT_SIGNALS:
+        raise InvalidChoice("fault signal", f.signal, FAULT_SIGNALS)
+    kinds = ACTUATOR_FAULT_KINDS if f.signal == "actuator" else FAULT_KINDS
+    if f.kind not in kinds:
+        raise InvalidChoice(f"fault kind for {f.signal}", f.kind, kinds)
+    _finite(f"fault start for {f.signal}", f.start_s, 0.0, 3600.0)
+    _finite(f"fault duration for {f.signal}", f.duration_s, 0.0, 3600.0)
+    _finite(f"fault magnitude for {f.signal}", f.magnitude, -1e6, 1e6)
+    if not isinstance(f.channel, str):
+        raise InvalidValue(f"fault channel must be a joint name or an index, got {f.channel!r}")
+    joints = f.signal in ("joint_pos", "joint_vel", "joint_torque", "actuator")
+    if f.signal == "actuator" and not f.channel:
+        raise InvalidValue("an actuator fault needs a joint (CHANNEL), e.g. actuator:half_limit:2:5:left_ankle_roll")
+    if f.channel and not f.channel.isdigit() and not (joints and f.channel in ACTUATED_JOINTS):
+        if joints:
+            raise InvalidChoice("fault channel (a joint or an index)", f.channel, ACTUATED_JOINTS)
+        raise InvalidValue(f"fault channel of {f.signal} must be a channel index, got {f.channel!r}")
 
 
 def _finite(name: str, value: float, lo: float, hi: float) -> None:

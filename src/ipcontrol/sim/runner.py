@@ -6,14 +6,21 @@ trial's :class:`~ipcontrol.policies.base.ControllerContext`); it resolves no nam
 Per control tick (1 kHz by default):
 
 1. the plant refreshes its derived quantities at the current state;
-2. the sensors are read and corrupted (noise, bias, scale, delay, zero offsets);
+2. the sensors are read and corrupted (noise, bias, scale, delay, zero offsets, the
+   injected faults of :mod:`ipcontrol.sim.faults`); a group with a non-finite value is
+   replaced by its last finite reading (:class:`~ipcontrol.sim.faults.InputGuard`);
 3. the estimator rebuilds the controller's view of the state; the controller
    returns joint torques (this is the timed "control tick");
 4. the failure conditions are checked on the true state and the tick is recorded
    (foot status, sole CoPs, prop state and the failure checks in one compiled call,
    :class:`~ipcontrol.sim._monitor.TickMonitor`, written straight into the trace row;
    the controller's diagnostics through its ``internals_into`` when it has one);
-5. the plant applies the torques for one control period (physics sub-steps).
+5. the plant applies the torques for one control period (physics sub-steps); a
+   non-finite torque never reaches it: the trial fails (``non_finite_torque``).
+
+The summary's ``faults`` counts the fault events of the trial (the fault policy of
+:mod:`ipcontrol.faults`): the loop's own (:data:`~ipcontrol.faults.RUNNER_FAULTS`,
+always present) and the controller's (its optional ``faults()``).
 
 Everything random is drawn from generators seeded by ``config.seed`` (one stream per
 purpose), so the same config gives the same trace bit for bit.
@@ -21,6 +28,7 @@ purpose), so the same config gives the same trace bit for bit.
 
 from __future__ import annotations
 
+import math
 import time as _time
 from collections.abc import Callable
 from typing import Any
@@ -30,12 +38,14 @@ from tqdm import tqdm
 
 from ipcontrol.errors import InvalidValue, SimulationError
 from ipcontrol.estimation.kinematic import EstimatedState, KinematicEstimator
+from ipcontrol.faults import RUNNER_FAULTS, fault_counts
 from ipcontrol.policies.base import Controller, ControllerFactory
 from ipcontrol.sim._monitor import TickMonitor
 from ipcontrol.sim._row import _measurement_kernel, write_state_row
 from ipcontrol.sim.config import TrialConfig
 from ipcontrol.sim.context import controller_context, plant_world_for
 from ipcontrol.sim.failures import FailureDetector
+from ipcontrol.sim.faults import FaultInjector, InputGuard
 from ipcontrol.sim.plant import Plant
 from ipcontrol.sim.result import TrialResult
 from ipcontrol.sim.sensors import Measurement, SensorSuite
@@ -240,6 +250,10 @@ def simulate(
     ctrl_world = context.world
     plant = Plant(plant_world, config)
     sensors = SensorSuite(plant_world, config, sensor_rng)
+    injector = FaultInjector(plant_world, config, np.random.default_rng(seeds[2]))
+    guard = InputGuard()
+    loop_faults = dict.fromkeys(RUNNER_FAULTS, 0)
+    deadline_ns = 1e9 * config.control_dt
     estimator = KinematicEstimator(ctrl_world) if config.estimator == "sensors" else None
     controller = _build(controller, context)
     detector = FailureDetector(plant_world, config.failure)
@@ -277,9 +291,17 @@ def simulate(
     )
     wall0 = _time.perf_counter()
     k = 0
+    sl_meas = layout.measurement
     for k in range(n_ticks + 1):
         plant.refresh()
-        meas = sensors.read(d)
+        meas = injector.measurement(sensors.read(d))
+        row = recorder.next_row()
+        layout.write_measurement(row, meas)  # the readings as sent, faults included
+        if math.isfinite(float(row[sl_meas].sum())):
+            guard.remember(meas)
+        else:
+            meas = guard.clean(meas)
+            loop_faults["non_finite_input"] += 1
         t0 = _time.perf_counter_ns()
         if estimator is not None:
             estimator.estimate(meas, state)
@@ -288,11 +310,12 @@ def simulate(
             state.qpos[:], state.qvel[:] = d.qpos, d.qvel
         tau = np.asarray(controller.compute(state), dtype=float)
         tick_ns[k] = _time.perf_counter_ns() - t0
+        if tick_ns[k] > deadline_ns:
+            loop_faults["deadline_overrun"] += 1
         if tau.shape != tau_shape:
             raise SimulationError(f"controller {config.controller!r} returned torques of shape {tau.shape}")
         truth = sensors.last_truth
         assert truth is not None
-        row = recorder.next_row()
         plate_fz, plate_cop = truth.plate_force_z, truth.plate_cop
         # foot status, the per-sole trace columns (world CoP, margin, force, slip, lift,
         # tilt), the prop columns and the failure checks in one call, written straight
@@ -304,20 +327,23 @@ def simulate(
         push = plant.disturbances.lateral_force(now, push_body)
         # time, joints, clipped torques, qpos, CoM and the push columns in one call
         finite = write_state_row(row, now, qpos, qvel, aq, av, tau, lo, hi, com, push, plate_fz, plate_cop[0], at)
-        layout.write_measurement(row, meas)
         if write_internals is not None:
             write_internals(row[sl_int])
         else:
             internals = controller.internals()
             row[sl_int] = [internals[key] for key in internal_keys]
-        if failure is None and not finite:
-            failure = "non_finite_state"
+        if not finite:
+            loop_faults["non_finite_torque"] += 1
+            if failure is None:
+                failure = "non_finite_torque"
+        elif (tau > hi).any() or (tau < lo).any():
+            loop_faults["saturated_torque"] += 1
         if failure is not None:
             failure_time = now
             break
         if k == n_ticks:
             break
-        plant.step(tau)
+        plant.step(injector.torques(tau, now) if injector.active else tau)
         if k % 100 == 0:
             bar.update(min(100, n_ticks - bar.n))
     bar.close()
@@ -346,7 +372,13 @@ def simulate(
         "mass_factors_min": float(context.model_errors.mass_factors.min()),
         "mass_factors_max": float(context.model_errors.mass_factors.max()),
         "models": model_provenance(controller),
+        "faults": {**loop_faults, **fault_counts(controller)},
     }
+    if config.faults or config.torque_scale_error:
+        summary["injected_faults"] = injector.report()
+        if injector.torque_scale is not None:
+            summary["torque_scale_min"] = float(injector.torque_scale.min())
+            summary["torque_scale_max"] = float(injector.torque_scale.max())
     return TrialResult(config=config, trace=trace, summary=summary)
 
 

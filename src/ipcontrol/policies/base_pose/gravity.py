@@ -43,6 +43,7 @@ from scipy.linalg import lapack
 
 from ipcontrol.dynamics import DynamicsState
 from ipcontrol.errors import InvalidChoice, InvalidValue, SimulationError
+from ipcontrol.faults import log as _fault_log
 from ipcontrol.models.modes import constrained_forward_dynamics
 from ipcontrol.policies.base_pose import _kernels
 from ipcontrol.policies.base_pose.output_qp import cop_wrench_rows, sole_wrench_selector
@@ -240,6 +241,16 @@ class GravityCompensator:
         w = np.maximum(w, 1e-12 * float(np.max(w)))
         return w / float(np.mean(w))  # the minimiser does not depend on the cost's scale
 
+    def _support_failed(self) -> None:
+        """Count a failed CoP-constrained QP (its caller uses the unconstrained
+        solution); the first is logged (:mod:`ipcontrol.faults`)."""
+        if self.support_failures == 0:
+            _fault_log.warning(
+                "gravity compensation: the CoP-constrained internal-wrench QP failed; the unconstrained "
+                "solution is used (counted in support_failures, logged once)"
+            )
+        self.support_failures += 1
+
     def solve(self, state: DynamicsState) -> GravityQPSolution:
         """The QP's solution at ``state`` (reduced form; see the class docstring)."""
         a, u = self.actuated, self.unactuated
@@ -327,7 +338,7 @@ class GravityCompensator:
         sense[: E.shape[0]] = 5
         x, _f, flag, _info = daqp.solve(H, g, A, bu, bl, sense)
         if flag < 1 or not np.all(np.isfinite(x)):
-            self.support_failures += 1
+            self._support_failed()
             return None
         return np.asarray(x, dtype=float)
 
@@ -434,7 +445,7 @@ class GravityCompensator:
             if flag >= 1 and math.isfinite(float(x @ x)):
                 z = np.asarray(x, dtype=float)
             else:
-                self.support_failures += 1
+                self._support_failed()
         if z is None:
             _, z, info5 = lapack.dposv(H, g, lower=1)
             if info5:
@@ -520,7 +531,7 @@ class GravityCompensator:
         x, _f, flag, _info = daqp.solve(H, -g, A, b, self._lower, self._sense)
         if flag >= 1 and math.isfinite(float(x @ x)):
             return x  # type: ignore[no-any-return]
-        self.support_failures += 1
+        self._support_failed()
         return z
 
     def factorization_error(self, state: DynamicsState) -> SimulationError:

@@ -27,9 +27,13 @@ tick's active set; the default, chosen by ``benchmarks/bench_qp_solvers.py``) an
 When ``τ_d`` already satisfies every row the QP is skipped (its solution is ``τ_d``).
 
 Failure handling (never a NaN torque): a solver that reports failure, or returns a
-non-finite or infeasible point, makes :meth:`OutputQP.solve` return ``τ_d`` clipped
-to the torque limits with ``status="fallback"`` and a warning in the ``ipcontrol``
-logger (rate-limited); the caller counts fallbacks.
+non-finite or infeasible point, makes :meth:`OutputQP.solve` solve the QP again with
+soft CoP rows (``G τ ≤ h + s``, ``s ≥ 0``, ``½ ρ |s|²`` added to the cost with
+``ρ = 10⁴ max H``: the torque bounds stay hard, the CoP rows are violated as little as
+the torque bounds allow) and return it with ``status="soft"``; only when that fails too
+(or the data are not finite) is ``τ_d`` clipped to the torque limits returned, with
+``status="fallback"`` and a warning in the ``ipcontrol`` logger (rate-limited); the
+caller counts both.
 """
 
 from __future__ import annotations
@@ -150,7 +154,8 @@ class OutputQPResult:
 
     Attributes:
         tau: final torques (nu,) [N·m] (always finite).
-        status: ``"unconstrained"`` (τ_d was feasible), ``"solved"`` or ``"fallback"``.
+        status: ``"unconstrained"`` (τ_d was feasible), ``"solved"``, ``"soft"`` (the CoP
+            rows made soft) or ``"fallback"``.
         n_active: number of active rows and bounds at the solution.
         correction_norm: ``|τ − τ_d|`` [N·m].
         constraints: the rows the answer was checked against.
@@ -337,10 +342,10 @@ class OutputQP:
         except Exception as exc:  # solver-internal errors become a logged fallback
             return self._fallback(td, constraints, f"{self.solver} raised {type(exc).__name__}: {exc}")
         if not ok or not np.all(np.isfinite(x)):
-            return self._fallback(td, constraints, f"{self.solver} reported failure")
+            return self._soft(td, constraints, f"{self.solver} reported failure")
         viol = max(float(np.max(G @ x - h, initial=0.0)), float(np.max(np.abs(x) - lim, initial=0.0)))
         if viol > _FEAS_TOL * max(1.0, float(np.max(np.abs(h), initial=1.0))):
-            return self._fallback(td, constraints, f"{self.solver} returned an infeasible point (violation {viol:.3g})")
+            return self._soft(td, constraints, f"{self.solver} returned an infeasible point (violation {viol:.3g})")
         x = np.clip(x, -lim, lim)
         self._x_prev = x
         return OutputQPResult(x, "solved", n_active, float(np.linalg.norm(x - td)), constraints)
@@ -470,6 +475,34 @@ class OutputQP:
         return x, int(np.count_nonzero(np.abs(z) > 1e-9)), bool(ok)
 
     # ------------------------------------------------------------------ fallback
+    def _soft(self, td: FloatArray, constraints: CopConstraints, why: str) -> OutputQPResult:
+        """The QP with soft CoP rows (module docstring), else :meth:`_fallback`."""
+        import daqp
+
+        G, h = constraints.G, constraints.h
+        nu, m = self.nu, G.shape[0]
+        rho = 1e4 * float(np.max(np.diag(self._H)))
+        H = np.zeros((nu + m, nu + m))
+        H[:nu, :nu] = self._H
+        H[nu:, nu:] = rho * np.eye(m)
+        f = np.concatenate([-(self._H @ td), np.zeros(m)])
+        A = np.hstack([G, -np.eye(m)])
+        bu = np.concatenate([self.limits, np.full(m, 1e30), h])
+        bl = np.concatenate([-self.limits, np.zeros(m), np.full(m, -1e30)])
+        self._sense = None
+        try:
+            x, _fval, flag, _info = daqp.solve(H, f, A, bu, bl, np.zeros(nu + 2 * m, dtype=np.int32))
+        except Exception as exc:  # pragma: no cover - daqp-internal errors
+            return self._fallback(td, constraints, f"{why}; soft QP raised {type(exc).__name__}: {exc}")
+        tau = np.asarray(x, dtype=float)[:nu]
+        if flag < 1 or not np.all(np.isfinite(tau)):
+            return self._fallback(td, constraints, f"{why}; soft QP exit flag {flag}")
+        tau = np.clip(tau, -self.limits, self.limits)
+        self._warned += 1
+        if self._warned <= 10 or self._warned % 1000 == 0:
+            log.warning("output QP #%d (%s): the CoP rows made soft", self._warned, why)
+        return OutputQPResult(tau, "soft", 0, float(np.linalg.norm(tau - td)), constraints)
+
     def _fallback(self, td: FloatArray, constraints: CopConstraints, why: str) -> OutputQPResult:
         self._sense = None
         safe = np.where(np.isfinite(td), td, 0.0)

@@ -69,7 +69,7 @@ FloatArray = NDArray[np.float64]
 
 log = logging.getLogger("ipcontrol.policies.base_pose")
 
-_QP_STATUS = {"unconstrained": 0.0, "solved": 1.0, "fallback": 2.0, "off": -1.0}
+_QP_STATUS = {"unconstrained": 0.0, "solved": 1.0, "fallback": 2.0, "soft": 3.0, "off": -1.0}
 
 
 REFERENCE_TOLERANCE_M = 1e-4
@@ -219,6 +219,8 @@ class BasePosePolicy:
             u0 = self._basis_joints[:, 0]
             self._u_disp = u0 / float(u0 @ u0)
         self._fallbacks = 0
+        self._held_ticks = 0
+        self._soft_ticks = 0
         self._int = {
             "command": 0.0,
             "pose_displacement": 0.0,
@@ -605,6 +607,8 @@ class BasePosePolicy:
             if res.status == "fallback":
                 self._fallbacks += 1
                 self._int["fallbacks"] = float(self._fallbacks)
+            elif res.status == "soft":
+                self._soft_ticks += 1
         if not math.isfinite(tau.dot(tau)):
             return self._fallback("non-finite torques")
         self._last_tau = tau
@@ -612,6 +616,7 @@ class BasePosePolicy:
 
     def _fallback(self, why: str) -> np.ndarray:
         self._fallbacks += 1
+        self._held_ticks += 1
         self._int["fallbacks"] = float(self._fallbacks)
         self._int["qp_status"] = _QP_STATUS["fallback"]
         if self._fallbacks <= 10 or self._fallbacks % 1000 == 0:
@@ -620,6 +625,18 @@ class BasePosePolicy:
 
     def internals(self) -> dict[str, float]:
         return dict(self._int)
+
+    def faults(self) -> dict[str, int]:
+        """Fault counts (:mod:`ipcontrol.faults`): ticks that held the last good
+        torques, output-QP fallbacks, internal-wrench (CoP-constrained gravity) QP
+        failures answered by the unconstrained solution, output QPs solved with soft
+        CoP rows."""
+        return {
+            "base.torques_held": self._held_ticks,
+            "base.output_qp_fallback": self._fallbacks - self._held_ticks,
+            "base.output_qp_soft": self._soft_ticks,
+            "base.gravity_qp_failure": self.gravity.support_failures,
+        }
 
     def internal(self, key: str) -> float:
         """One value of :meth:`internals` (without copying the dictionary)."""

@@ -33,6 +33,7 @@ from ipcontrol.adaptation.simplified import CoMOffset
 from ipcontrol.dynamics import DynamicsModel, DynamicsState
 from ipcontrol.errors import InvalidValue, IPControlError
 from ipcontrol.estimation.kinematic import EstimatedState, KinematicEstimator
+from ipcontrol.faults import FaultLog
 from ipcontrol.options import from_dict
 from ipcontrol.policies.base import ControllerContext
 from ipcontrol.policies.mixing.geometry import com_shift_pose, has_joint, plank_pivot_and_inertia
@@ -224,6 +225,8 @@ class MixingController(PlankHandling):
         self._last: MixingSolution | None = None
         self._last_problem: MixingProblem | None = None
         self._fallbacks = 0
+        self.fault_log = FaultLog("mixing controller")
+        """Held torques and clipped ticks (:meth:`faults`; QP fallbacks: ``_fallbacks``)."""
         self._stop = 0.0
         self._internals = dict.fromkeys(INTERNAL_KEYS, 0.0)
         names = list(world.actuated_joints)
@@ -266,6 +269,10 @@ class MixingController(PlankHandling):
     # ------------------------------------------------------------------ the tick
     def compute(self, state: EstimatedState) -> np.ndarray:
         state = self._state(state)
+        if not math.isfinite(float(state.qpos @ state.qpos + state.qvel @ state.qvel)):
+            # the fault policy (ipcontrol.faults): hold the last torques, skip every update
+            self.fault_log.record("mixing.torques_held", "non-finite state estimate")
+            return self._tau_prev.copy() if self._tau_prev is not None else np.zeros(self.world.nu)
         o = self.options
         dyn = self.dynamics.state(state.qpos, state.qvel, state.time)
         lam_obs = self._observed_lambda(state, dyn)
@@ -324,14 +331,17 @@ class MixingController(PlankHandling):
             if not np.all(np.isfinite(tau)):
                 raise FloatingPointError("non-finite torques")
             self._last = sol
-        except (IPControlError, FloatingPointError, np.linalg.LinAlgError):
+        except (IPControlError, FloatingPointError, np.linalg.LinAlgError) as exc:
             self._fallbacks += 1
+            self.fault_log.record("mixing.qp_fallback", f"stance PD torques: {type(exc).__name__}: {exc}")
             tau = self.stance_pd.compute(state)
             sol = None
         self._last_problem = problem
         if o.start.blend_s > 0 and state.time < o.start.settle_s + o.start.blend_s:
             beta = (state.time - o.start.settle_s) / o.start.blend_s
             tau = beta * tau + (1 - beta) * self.stance_pd.compute(state)
+        if (np.abs(tau) > self.world.torque_limits).any():
+            self.fault_log.record("mixing.torques_clipped", "a torque beyond its limit, clipped")
         tau = np.clip(tau, -self.world.torque_limits, self.world.torque_limits)
         if o.solve.torque_slew_nm_per_s > 0 and self._tau_prev is not None:
             step = o.solve.torque_slew_nm_per_s * self.dt
@@ -361,6 +371,17 @@ class MixingController(PlankHandling):
 
     def internals(self) -> dict[str, float]:
         return dict(self._internals)
+
+    def faults(self) -> dict[str, int]:
+        """Fault counts (:mod:`ipcontrol.faults`): QP fallbacks to the stance PD
+        torques, ticks whose torques were clipped to the limits, ticks that held the
+        last torques on a non-finite state."""
+        return {
+            "mixing.torques_held": 0,
+            "mixing.torques_clipped": 0,
+            "mixing.qp_fallback": 0,
+            **self.fault_log.counts(),
+        }
 
     @property
     def last_solution(self) -> MixingSolution | None:

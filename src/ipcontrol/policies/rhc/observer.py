@@ -277,6 +277,8 @@ class BiasObserver:
         self.bias_time_s = -dt / math.log(rho)
         self._z: FloatArray | None = None
         self._k = 0
+        self.skipped = 0
+        """Updates whose measurement was not finite (predicted only)."""
         self.compiled = True
         """Run the steady-state update as one compiled call (numba; equal to the NumPy
         mat-vecs to round-off, ``tests/test_rhc_observer.py``); False: NumPy."""
@@ -291,9 +293,16 @@ class BiasObserver:
 
     def update(self, y: FloatArray, u_prev: FloatArray) -> ObserverStep:
         """Predict one tick with the command applied since the last call, correct with
-        the measurement ``y``; the first call starts from ``x̂ = y`` and ``d̂ = 0``."""
+        the measurement ``y``; the first call starts from ``x̂ = y`` and ``d̂ = 0``.
+
+        A non-finite ``y`` skips the correction (the fault policy of
+        :mod:`ipcontrol.faults`): the estimate is only predicted (from the prior before
+        the first finite measurement), a non-finite command counts as zero, and the
+        tick is counted in :attr:`skipped`."""
         y = np.asarray(y, dtype=float)
         dy = y - self.x_ref
+        if not math.isfinite(float(dy @ dy)):
+            return self._predict_only(u_prev)
         if self._z is None:
             self._k = 0
             if not self.gains:
@@ -316,6 +325,20 @@ class BiasObserver:
         z = z + K @ (dy - self._H @ z)
         self._z = z
         return self._step(z)
+
+    def _predict_only(self, u_prev: FloatArray) -> ObserverStep:
+        self.skipped += 1
+        if self._z is None:
+            return self._step(np.zeros(self._H.shape[1]))
+        u = np.asarray(u_prev, dtype=float)
+        if not math.isfinite(float(u @ u)):
+            u = np.zeros(self.m)
+        self._z = self._Fa @ self._z + self._Ga @ u + self._ga
+        return self._step(self._z)
+
+    def faults(self) -> dict[str, int]:
+        """Fault counts (:mod:`ipcontrol.faults`): the skipped corrections."""
+        return {"observer.non_finite_skipped": self.skipped}
 
     def _step(self, z: FloatArray) -> ObserverStep:
         n, b = self.n, self.n_bias

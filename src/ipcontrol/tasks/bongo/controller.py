@@ -38,6 +38,7 @@ import numpy as np
 from ipcontrol.cascade.core import Cascade, Level, ModelSpec
 from ipcontrol.errors import InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
+from ipcontrol.faults import fault_counts, merge_counts
 from ipcontrol.models.cache import ModelCache
 from ipcontrol.models.reduce import ReducedModel
 from ipcontrol.options import from_dict
@@ -283,6 +284,10 @@ class BongoController:
             keys += ["observer_active", "base_qp_status", "base_fallbacks"]
             self._keys, self._keys_for = keys, task
         self._vals = vals
+
+    def faults(self) -> dict[str, int]:
+        """Fault counts of every level (:mod:`ipcontrol.faults`)."""
+        return merge_counts(fault_counts(p) for p in self.cascade.policies)
 
     def internals(self) -> dict[str, float]:
         """The diagnostics of the last tick (gathered here, not in :meth:`compute`: the

@@ -17,6 +17,7 @@ import numpy as np
 
 from ipcontrol.errors import InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
+from ipcontrol.faults import FaultLog, fault_counts
 from ipcontrol.models.features import Feature, FeatureMap, resolve_features
 from ipcontrol.models.reduce import ReducedModel
 from ipcontrol.policies.rhc import NodeModel, RecedingHorizonController, RHCOptions
@@ -121,6 +122,8 @@ class TaskPolicy:
         linear = self.node_model if node_model is None else NodeModel.from_reduced(model)
         self.observer: Any = None
         self.observer_error = ""
+        self.fault_log = FaultLog("rhc task policy")
+        """Held plans and skipped non-finite features (:meth:`faults`)."""
         if options.observer.kind != "none":
             try:
                 self.observer = make_observer(model, linear, options, control_dt)
@@ -156,7 +159,9 @@ class TaskPolicy:
     def compute(self, state: EstimatedState) -> np.ndarray:
         raw = self.features(state)
         observer = self.observer
-        if observer is not None:
+        if observer is None and not math.isfinite(float(raw @ raw)):
+            self.fault_log.record("rhc.non_finite_features_skipped", "the low-pass keeps its estimate")
+        elif observer is not None:
             est = observer.update(raw, self.command)  # the command applied since the last tick
             self.x_hat, self.bias, self._started = est.x, float(est.d[0]), True
             if est.d_u.size:
@@ -169,8 +174,17 @@ class TaskPolicy:
             off = self.input_disturbance if observer is not None and observer.n_input else None
             sol = self.solution = self.solver.solve(self.x_hat, elapsed=self._elapsed, action_offset=off)
             self.command = np.asarray(sol.u0, dtype=float)
+            if sol.held:
+                self.fault_log.record(f"rhc.{sol.status}", sol.message)
         self._tick += 1
         return self.command
+
+    def faults(self) -> dict[str, int]:
+        """Fault counts (:mod:`ipcontrol.faults`): held plans by status, skipped
+        non-finite features, the observer's skipped corrections."""
+        out = {"rhc.infeasible_held": 0, "rhc.solver_failed_held": 0, **self.fault_log.counts()}
+        out.update(fault_counts(self.observer))
+        return out
 
     def set_command(self, a: np.ndarray) -> None:  # the top level takes no command
         raise InvalidValue("the rhc task policy is the top of its cascade and takes no command")

@@ -1,0 +1,216 @@
+"""Faults injected into the trial loop, and the loop's guard against non-finite input.
+
+:class:`FaultInjector` corrupts the sensor readings the estimator receives
+(``TrialConfig.faults``, :class:`~ipcontrol.sim.config.Fault`) and the torques the
+plant applies (actuator faults; ``TrialConfig.torque_scale_error``):
+
+``nan``         the fault's channels read NaN
+``freeze``      they keep the value of the tick before the fault (a stale reading)
+``spike``       the fault's magnitude is added to them (orientations: a rotation
+                about world y); default :data:`~ipcontrol.sim.config.SPIKE_DEFAULTS`
+``dropout``     they read zero (a dropped packet's zeroed buffer)
+``half_limit``  (``actuator``) the joint's torque limit is halved
+
+The torque scale error (thesis §6.3: the controller stays stable under "constant offsets
+and scaling in ... joint torque outputs") multiplies every joint's applied torque by a
+factor drawn once per trial, uniformly in [1 - e, 1 + e] per joint, from the trial's
+third seeded stream (no other draw uses it, so the other draws are unchanged).
+
+:class:`InputGuard` is the loop's side of the fault policy (``ipcontrol.faults``): a
+sensor group with a non-finite value is replaced by its last finite reading before the
+estimator sees it (the correction it would feed is skipped), and the tick is counted.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from ipcontrol.sensors.measurement import Measurement
+from ipcontrol.sim.config import SPIKE_DEFAULTS, Fault, TrialConfig
+from ipcontrol.world.world import World
+
+FIELDS: dict[str, str] = {
+    "joint_pos": "joint_pos",
+    "joint_vel": "joint_vel",
+    "joint_torque": "joint_torque",
+    "foot_force": "foot_force",
+    "foot_moment": "foot_moment",
+    "imu_orientation": "imu_quat",
+    "imu_gyro": "imu_gyro",
+    "imu_accel": "imu_accel",
+    "board_orientation": "board_quat",
+    "board_gyro": "board_gyro",
+    "plate_force": "plate_force_z",
+    "plate_cop": "plate_cop",
+}
+"""Each sensor signal group's :class:`Measurement` field."""
+
+_ORIENTATIONS = ("imu_orientation", "board_orientation")
+_EPS = 1e-9
+
+
+def _window(fault: Fault, dt: float) -> tuple[float, float]:
+    """``[start, end)`` of a fault [s]; at least one control tick long."""
+    return fault.start_s - _EPS, fault.start_s + max(fault.duration_s, dt) - _EPS
+
+
+def _channel_index(world: World, fault: Fault, width: int) -> slice | int:
+    """The fault's channel in its (flattened) group: every channel, a joint's or an index."""
+    if not fault.channel:
+        return slice(0, width)
+    i = int(fault.channel) if fault.channel.isdigit() else list(world.actuated_joints).index(fault.channel)
+    if not 0 <= i < width:
+        from ipcontrol.errors import InvalidValue
+
+        raise InvalidValue(f"fault channel {fault.channel!r} of {fault.signal} is not in [0, {width - 1}]")
+    return i
+
+
+class _SensorFault:
+    def __init__(self, world: World, fault: Fault, dt: float, width: int) -> None:
+        self.fault = fault
+        self.field = FIELDS[fault.signal]
+        self.t0, self.t1 = _window(fault, dt)
+        self.index = _channel_index(world, fault, width)
+        self.magnitude = fault.magnitude or SPIKE_DEFAULTS[fault.signal]
+        self.previous: np.ndarray | None = None
+        self.frozen: np.ndarray | None = None
+        self.ticks = 0
+
+    def active(self, t: float) -> bool:
+        return self.t0 <= t < self.t1
+
+    def apply(self, value: np.ndarray) -> np.ndarray:
+        """The group's flattened reading ``value`` (a copy, changed in place) with the fault."""
+        kind, idx = self.fault.kind, self.index
+        if self.fault.signal in _ORIENTATIONS:
+            idx = slice(0, 4)  # a quaternion is one channel
+        if kind == "nan":
+            value[idx] = np.nan
+        elif kind == "dropout":
+            value[idx] = 0.0
+        elif kind == "freeze":
+            if self.frozen is None:
+                self.frozen = (self.previous if self.previous is not None else value).copy()
+            value[idx] = self.frozen[idx]
+        elif self.fault.signal in _ORIENTATIONS:  # spike: a rotation about world y
+            dq, out = np.zeros(4), np.zeros(4)
+            mujoco.mju_axisAngle2Quat(dq, np.array([0.0, 1.0, 0.0]), self.magnitude)
+            mujoco.mju_mulQuat(out, dq, value)
+            value[:] = out
+        else:
+            value[idx] += self.magnitude
+        return value
+
+
+class FaultInjector:
+    """The trial's injected faults (module docstring).
+
+    Args:
+        world: the plant's world.
+        config: the trial (its ``faults`` and ``torque_scale_error``).
+        rng: the stream the torque scale factors are drawn from.
+    """
+
+    def __init__(self, world: World, config: TrialConfig, rng: np.random.Generator) -> None:
+        dt = config.control_dt
+        nj = len(world.actuated_joints)
+        widths = {"foot_force": 6, "foot_moment": 6, "imu_orientation": 4, "board_orientation": 4}
+        widths.update(imu_gyro=3, imu_accel=3, board_gyro=3, plate_force=1, plate_cop=2)
+        self._sensor = [
+            _SensorFault(world, f, dt, widths.get(f.signal, nj)) for f in config.faults if f.signal != "actuator"
+        ]
+        self._actuator = [
+            (f, *_window(f, dt), _channel_index(world, f, nj)) for f in config.faults if f.signal == "actuator"
+        ]
+        self._actuator_ticks = [0] * len(self._actuator)
+        e = config.torque_scale_error
+        self.torque_scale: np.ndarray | None = rng.uniform(1.0 - e, 1.0 + e, nj) if e else None
+        """Per joint, the factor on its applied torque (None: no scale error)."""
+        self._limits = np.asarray(world.torque_limits, dtype=float)
+        self.active = bool(self._sensor or self._actuator or self.torque_scale is not None)
+        """Whether the trial has any fault to inject."""
+
+    def measurement(self, meas: Measurement) -> Measurement:
+        """``meas`` with the faults active at its time (the same object when none is)."""
+        if not self._sensor:
+            return meas
+        t = meas.time
+        changed: dict[str, object] = {}
+        for sf in self._sensor:
+            current: Any = changed.get(sf.field, getattr(meas, sf.field))
+            if not sf.active(t):
+                if sf.fault.kind == "freeze" and sf.frozen is None:
+                    sf.previous = np.array(current, dtype=float).ravel()
+                continue
+            shape = np.shape(current)
+            value = sf.apply(np.array(current, dtype=float).ravel())
+            sf.ticks += 1
+            changed[sf.field] = float(value[0]) if sf.field == "plate_force_z" else value.reshape(shape)
+        return dataclasses.replace(meas, **changed) if changed else meas  # type: ignore[arg-type]
+
+    def torques(self, tau: np.ndarray, t: float) -> np.ndarray:
+        """The torques the plant applies for the command ``tau`` at time ``t``."""
+        copied = self.torque_scale is not None
+        if copied:
+            tau = tau * self.torque_scale
+        for i, (_, t0, t1, j) in enumerate(self._actuator):
+            if t0 <= t < t1:
+                if not copied:
+                    tau, copied = tau.copy(), True
+                half = 0.5 * self._limits[j]
+                tau[j] = np.clip(tau[j], -half, half)
+                self._actuator_ticks[i] += 1
+        return tau
+
+    def report(self) -> list[dict[str, object]]:
+        """Each injected fault with the control ticks it was active in."""
+        out: list[dict[str, object]] = [{**dataclasses.asdict(sf.fault), "ticks": sf.ticks} for sf in self._sensor]
+        out += [
+            {**dataclasses.asdict(f), "ticks": n}
+            for (f, *_), n in zip(self._actuator, self._actuator_ticks, strict=True)
+        ]
+        return out
+
+
+class InputGuard:
+    """Replaces each sensor group holding a non-finite value by its last finite reading
+    (zero before the first; orientations: identity), and counts the ticks it did."""
+
+    def __init__(self) -> None:
+        self._last: dict[str, object] = {}
+        self.skipped = 0
+        """Ticks with a non-finite reading."""
+
+    def remember(self, meas: Measurement) -> None:
+        """A finite tick's readings (kept as the last finite values; the arrays are the
+        sensors' own for the tick and are not changed afterwards)."""
+        self._last["tick"] = meas
+
+    def clean(self, meas: Measurement) -> Measurement:
+        """``meas`` with every non-finite group replaced (call when a value is not finite)."""
+        self.skipped += 1
+        last = self._last.get("tick")
+        changed: dict[str, object] = {}
+        for name in FIELDS.values():
+            value = getattr(meas, name)
+            if name == "plate_force_z":
+                if not math.isfinite(value):
+                    changed[name] = float(last.plate_force_z) if isinstance(last, Measurement) else 0.0
+                continue
+            if np.isfinite(value).all():
+                continue
+            if isinstance(last, Measurement):
+                changed[name] = getattr(last, name)
+            elif name in ("imu_quat", "board_quat"):
+                changed[name] = np.array([1.0, 0.0, 0.0, 0.0])
+            else:
+                changed[name] = np.zeros_like(value)
+        cleaned = dataclasses.replace(meas, **changed)  # type: ignore[arg-type]
+        self._last["tick"] = cleaned
+        return cleaned
