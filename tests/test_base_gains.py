@@ -74,12 +74,18 @@ def test_constrained_modes_get_a_moderate_uniform_inertia(modes: ModalDecomposit
     assert np.all(g2.mode_inertia[modes.rank :] == 0.5)
 
 
-def test_gain_matrices_are_symmetric_positive_definite(modes: ModalDecomposition) -> None:
+def test_gain_matrices_have_the_designed_modes(modes: ModalDecomposition) -> None:
+    """Each design's K_p, K_d act on its basis as the per-mode stiffness and damping:
+    ``K B = B diag(k)`` with ``B`` orthonormal (so K is symmetric positive definite with
+    exactly those eigenvalues).  Measured 2e-15 relative; bound 1e-12."""
     for design in ("modal", "diagonal", "lqr"):
         g = design_gains(modes, GainOptions(design=design))
-        for K in (g.kp, g.kd):
-            np.testing.assert_allclose(K, K.T, atol=1e-9 * np.max(np.abs(K)))
-            assert np.min(np.linalg.eigvalsh(K)) > 0
+        B = g.basis
+        np.testing.assert_allclose(B.T @ B, np.eye(B.shape[1]), rtol=0, atol=1e-12)
+        for K, k in ((g.kp, g.mode_stiffness), (g.kd, g.mode_damping)):
+            assert np.all(k > 0)
+            np.testing.assert_allclose(K @ B, B * k, rtol=0, atol=1e-12 * np.max(np.abs(K)))
+            np.testing.assert_allclose(np.linalg.eigvalsh(K), np.sort(k), rtol=1e-10)
 
 
 def test_diagonal_design_uses_the_inertia_seen_at_each_joint(modes: ModalDecomposition) -> None:

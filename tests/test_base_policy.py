@@ -86,16 +86,21 @@ def test_daqp_and_proxsuite_agree_and_warm_start_does_not_change_the_answer() ->
         np.testing.assert_allclose(a.tau, c.tau, atol=1e-8)
 
 
-def test_an_infeasible_qp_falls_back_to_clipped_torques_and_logs(caplog: pytest.LogCaptureFixture) -> None:
+def test_an_infeasible_qp_softens_its_cop_rows_and_logs(caplog: pytest.LogCaptureFixture) -> None:
+    """x ≤ -1 and x ≥ 1 cannot both hold: the soft rows (ρ = 10⁴) split the violation,
+    x = 20 / (1 + 2ρ) from min ½(x − 20)² + ½ρ((x + 1)² + (1 − x)²); non-finite data
+    still fall back to the clipped torques."""
     qp = OutputQP(np.full(2, 10.0))
     cons = CopConstraints(np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([-1.0, -1.0]), ("a", "b"))  # x ≤ -1, x ≥ 1
     with caplog.at_level(logging.WARNING, logger="ipcontrol.policies.base_pose"):
         res = qp.solve(np.array([20.0, -3.0]), cons)
-    assert res.status == "fallback"
-    np.testing.assert_allclose(res.tau, [10.0, -3.0])
-    assert "output QP fallback" in caplog.text
+    assert res.status == "soft"
+    np.testing.assert_allclose(res.tau, [20.0 / (1.0 + 2e4), -3.0], rtol=1e-6, atol=1e-9)
+    assert "the CoP rows made soft" in caplog.text
     res = qp.solve(np.array([np.nan, 1.0]), cons)
     assert res.status == "fallback" and np.all(np.isfinite(res.tau))
+    np.testing.assert_allclose(res.tau, [0.0, 1.0])
+    assert "output QP fallback" in caplog.text
 
 
 # ---------------------------------------------------------------------- inflation and the basis

@@ -42,9 +42,10 @@ def test_fig_4_8_minimum_norm_is_7_3_4_and_the_printed_solution_is_a_typo() -> N
     # both gravity equations hold: a + b = 10 g, c - b = 1 g
     assert tau[0] + tau[1] == pytest.approx(10.0)
     assert tau[2] - tau[1] == pytest.approx(1.0)
-    # the thesis prints [7, 4, 3] g, which violates a + b = 10 g
-    printed = np.array([7.0, 4.0, 3.0])
-    assert printed[0] + printed[1] != pytest.approx(10.0)
+    # (the thesis prints [7, 4, 3] g, which violates a + b = 10 g.)  Independent of the
+    # QP: the minimum-norm solution of S τ = c is pinv(S) c (measured agreement 1.2e-8
+    # N·m; bound 1e-6)
+    np.testing.assert_allclose(chain.solve("min_norm").tau, np.linalg.pinv(chain.actuation) @ chain.bias, atol=1e-6)
 
 
 def test_fig_4_8_minimum_variance_differs_and_has_lower_acceleration_variance() -> None:
@@ -58,6 +59,10 @@ def test_fig_4_8_minimum_variance_differs_and_has_lower_acceleration_variance() 
     np.testing.assert_allclose(tau, [10.446, -0.446, 0.554], atol=2e-3)
     np.testing.assert_allclose(tau, [10.42, -0.42, 0.57], atol=0.03)
     assert acceleration_variance(chain.forward, mv.tau) < 0.1 * acceleration_variance(chain.forward, mn.tau)
+    # independent of the QP: min τᵀWτ s.t. S τ = c is W⁻¹Sᵀ(S W⁻¹ Sᵀ)⁻¹ c, W the
+    # variance weights (measured agreement 7.5e-10 N·m; bound 1e-6)
+    S, Wi = chain.actuation, np.diag(1.0 / variance_weights(chain.forward))
+    np.testing.assert_allclose(mv.tau, Wi @ S.T @ np.linalg.solve(S @ Wi @ S.T, chain.bias), atol=1e-6)
 
 
 def test_fig_4_8_monte_carlo_by_direct_simulation() -> None:

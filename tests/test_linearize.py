@@ -81,7 +81,8 @@ def test_constrained_offsets_are_projected_and_predict_the_nonlinear_step() -> N
     y = plant.step(x0, u, 0.01)
     pred = lm.A @ dx
     err = plant.difference(y, lm.x_next) - pred
-    assert np.linalg.norm(err) < 0.02 * np.linalg.norm(pred)
+    # measured 0.46 % (seeds 4-6: 0.21-0.46 %, the step's nonlinearity at 1e-3); bound 1 %
+    assert np.linalg.norm(err) < 0.01 * np.linalg.norm(pred)
     assert nv == 44
     # the bongo-board on a torque-holding plant falls: the discrete model has an unstable mode
     assert any(not m.stable for m in lm.modes())

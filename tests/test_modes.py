@@ -30,7 +30,15 @@ def test_forward_map_matches_the_kkt_solution(state) -> None:
 
 def test_forward_map_is_symmetric_psd_and_the_feet_remove_six_modes(state) -> None:
     modes = modal_decomposition(state)
-    np.testing.assert_allclose(modes.forward, modes.forward.T, atol=1e-12)
+    # the symmetry is the physics', not the symmetrisation's: the KKT forward dynamics'
+    # response to each unit torque, column by column, is symmetric (measured 2e-13 with
+    # |F|max 48.7) and equals the decomposition's F (measured 3e-13; bounds 1e-11)
+    S = np.asarray(state.actuation)
+    act = np.flatnonzero(np.any(S != 0, axis=1))
+    z = state.forward(np.zeros(S.shape[1])).qacc
+    raw = np.array([(state.forward(e).qacc - z)[act] for e in np.eye(S.shape[1])]).T
+    np.testing.assert_allclose(raw, raw.T, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(modes.forward, raw, rtol=0, atol=1e-11)
     assert np.all(np.linalg.eigvalsh(modes.forward) > -1e-9)
     # 34 joints; each foot's 6 rows fix it to its support and the free pelvis takes
     # up 6 of the 12, so joint motion loses 6 directions (§4.7: "the six modes with

@@ -150,7 +150,9 @@ def test_the_action_moves_the_features_as_b_predicts(bongo: World, loop: ClosedL
     fmap = FeatureMap(bongo, fixed_body.features and resolve_features(bongo, ["fixed_body"]))
     a = 0.01  # rad of board tilt
     y = loop.step(fixed_body.x_ref, fixed_body.actions.expand([a]), 0.2)
-    np.testing.assert_allclose(fmap(y) - fixed_body.x_hat_next, fixed_body.B[:, 0] * a, rtol=0.05, atol=2e-4)
+    # measured: 2e-4 .. 6e-4 relative per feature (the response's nonlinearity: 1.4e-4 at
+    # half the tilt); bound 3e-3, a 5x margin
+    np.testing.assert_allclose(fmap(y) - fixed_body.x_hat_next, fixed_body.B[:, 0] * a, rtol=3e-3, atol=1e-8)
 
 
 def test_board_tilt_mode_rotates_the_board_without_moving_com_or_roller(bongo: World) -> None:

@@ -279,6 +279,8 @@ class BiasObserver:
         self._k = 0
         self.skipped = 0
         """Updates whose measurement was not finite (predicted only)."""
+        self.bad_commands = 0
+        """Updates whose command was not finite (taken as zero)."""
         self.compiled = True
         """Run the steady-state update as one compiled call (numba; equal to the NumPy
         mat-vecs to round-off, ``tests/test_rhc_observer.py``); False: NumPy."""
@@ -297,12 +299,15 @@ class BiasObserver:
 
         A non-finite ``y`` skips the correction (the fault policy of
         :mod:`ipcontrol.faults`): the estimate is only predicted (from the prior before
-        the first finite measurement), a non-finite command counts as zero, and the
-        tick is counted in :attr:`skipped`."""
+        the first finite measurement) and the tick is counted in :attr:`skipped`; a
+        non-finite command counts as zero (:attr:`bad_commands`)."""
         y = np.asarray(y, dtype=float)
         dy = y - self.x_ref
         if not math.isfinite(float(dy @ dy)):
             return self._predict_only(u_prev)
+        if not all(map(math.isfinite, u_prev)):
+            self.bad_commands += 1
+            u_prev = np.zeros(self.m)
         if self._z is None:
             self._k = 0
             if not self.gains:
@@ -337,8 +342,9 @@ class BiasObserver:
         return self._step(self._z)
 
     def faults(self) -> dict[str, int]:
-        """Fault counts (:mod:`ipcontrol.faults`): the skipped corrections."""
-        return {"observer.non_finite_skipped": self.skipped}
+        """Fault counts (:mod:`ipcontrol.faults`): the skipped corrections and the
+        non-finite commands taken as zero."""
+        return {"observer.non_finite_skipped": self.skipped, "observer.non_finite_command": self.bad_commands}
 
     def _step(self, z: FloatArray) -> ObserverStep:
         n, b = self.n, self.n_bias

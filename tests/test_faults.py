@@ -1,0 +1,223 @@
+"""The fault policy (ipcontrol.faults), fault injection (ipcontrol.sim.faults, --fault)
+and the faults counts of every trial's summary."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+
+import numpy as np
+import pytest
+
+from ipcontrol.cli import build_parser, main
+from ipcontrol.cli.args import _fault
+from ipcontrol.cli.run import format_summary
+from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.faults import RUNNER_FAULTS, FaultLog, fault_counts, merge_counts
+from ipcontrol.policies.rhc import NodeModel
+from ipcontrol.policies.rhc.observer import BiasObserver, ObserverNoise
+from ipcontrol.sim import simulate
+from ipcontrol.sim.config import Fault, config_from_dict, default_config
+
+# ---------------------------------------------------------------------- the log
+
+
+def test_fault_log_counts_every_event_and_logs_each_kind_once(caplog: pytest.LogCaptureFixture) -> None:
+    log = FaultLog("unit")
+    with caplog.at_level(logging.WARNING, logger="ipcontrol.faults"):
+        for _ in range(5):
+            log.record("qp_fallback", "daqp flag -1")
+        log.record("held", n=3)
+    assert log.counts() == {"qp_fallback": 5, "held": 3}
+    assert caplog.text.count("qp_fallback") == 1 and caplog.text.count("held") == 1
+    log.reset()
+    assert log.count("qp_fallback") == 0
+    assert merge_counts([{"a": 1}, {"a": 2, "b": 1}]) == {"a": 3, "b": 1}
+    assert fault_counts(object()) == {}
+
+
+# ---------------------------------------------------------------------- the observer
+
+
+def _observer() -> BiasObserver:
+    A = np.diag([0.9, 0.8])
+    B = np.array([[0.1], [0.05]])
+    model = NodeModel(A, B, np.zeros(2), np.zeros(2))
+    return BiasObserver(model, 0.2, 0.001, [0], ObserverNoise((1e-3, 1e-3), (1e-2, 1e-2), 1e-3))
+
+
+def test_a_non_finite_measurement_skips_the_observer_correction() -> None:
+    """One NaN measurement is predicted over (it made the estimate NaN for good):
+    every later estimate is finite and, 2000 ticks on, within 1e-6 of an observer
+    that never saw the NaN (measured 8e-10); a NaN command counts as zero."""
+    good, faulty = _observer(), _observer()
+    y = np.array([0.01, 0.0])  # a 1 cm bias on feature 0, at rest
+    u = np.zeros(1)
+    for k in range(2500):
+        a = good.update(y, u)
+        b = faulty.update(np.array([np.nan, 0.0]) if k == 500 else y, np.full(1, np.nan) if k == 501 else u)
+        assert np.all(np.isfinite(b.x)) and np.all(np.isfinite(b.d)), k
+    assert faulty.skipped == 1 and good.skipped == 0
+    assert faulty.faults() == {"observer.non_finite_skipped": 1, "observer.non_finite_command": 1}
+    np.testing.assert_allclose(b.d, a.d, atol=1e-6)
+    np.testing.assert_allclose(b.x, a.x, atol=1e-6)
+    assert float(a.d[0]) > 1e-3  # the bias estimate is on its way (not a trivial zero)
+
+
+# ---------------------------------------------------------------------- the spec
+
+
+def test_fault_specs_are_validated_like_pushes() -> None:
+    f = _fault("joint_pos:nan:2:0.01:left_knee")
+    assert f == Fault("joint_pos", "nan", 2.0, 0.01, "left_knee", 0.0)
+    assert _fault("imu_gyro:spike:1:0:2:0.5") == Fault("imu_gyro", "spike", 1.0, 0.0, "2", 0.5)
+    assert _fault("actuator:half_limit:2:8:left_ankle_roll").signal == "actuator"
+    bad = [
+        "joint_pos:nan:2",  # too few fields
+        "elbow:nan:2:1",  # unknown signal
+        "joint_pos:melt:2:1",  # unknown kind
+        "actuator:nan:2:1:left_knee",  # a sensor kind on the actuators
+        "actuator:half_limit:2:1",  # no joint
+        "joint_pos:nan:x:1",  # not a number
+        "joint_pos:nan:2:-1",  # negative duration
+        "joint_pos:nan:2:1:left_toe",  # unknown joint
+        "imu_gyro:nan:2:1:x",  # not an index
+        "joint_pos:nan:nan:1",  # not finite
+    ]
+    for text in bad:
+        with pytest.raises(argparse.ArgumentTypeError):
+            _fault(text)
+    with pytest.raises(InvalidChoice):
+        default_config("stand", faults=(Fault("joint_pos", "melt", 0.0, 1.0),)).validate()
+    with pytest.raises(InvalidValue):
+        default_config("stand", torque_scale_error=0.6).validate()
+    cfg = default_config("stand", faults=(f,), torque_scale_error=0.1)
+    assert config_from_dict(cfg.to_dict()) == cfg
+
+
+def test_cli_bad_fault_is_one_line_exit_2(capsys: pytest.CaptureFixture[str], tmp_path) -> None:
+    out = tmp_path / "trial"
+    assert main(["run", "stand", "--fault", "joint_pos:melt:1:1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "KIND" in err and "melt" in err
+    assert not out.exists()
+    args = build_parser().parse_args(["run", "stand", "--fault", "plate_force:dropout:2:0.05"])
+    assert args.fault == [Fault("plate_force", "dropout", 2.0, 0.05)]
+
+
+# ---------------------------------------------------------------------- the trial loop
+
+
+class _Hold:
+    """A controller that sends the stance torques of its first tick (a PD-less hold),
+    or NaN from ``nan_at`` on."""
+
+    name = "hold"
+
+    def __init__(self, nu: int, nan_at: float = np.inf) -> None:
+        self.tau = np.zeros(nu)
+        self.nan_at = nan_at
+        self.seen: list[np.ndarray] = []
+
+    def compute(self, state) -> np.ndarray:  # type: ignore[no-untyped-def]
+        self.seen.append(state.measurement.joint_pos.copy())
+        return np.full_like(self.tau, np.nan) if state.time >= self.nan_at else self.tau
+
+    def internals(self) -> dict[str, float]:
+        return {}
+
+
+def test_every_fault_kind_is_injected_counted_and_never_reaches_the_estimator_as_nan() -> None:
+    """One short stand trial with a fault of each kind: the trace shows each as sent
+    (NaN, frozen, spiked, zero), the estimator never gets a NaN, and the summary counts
+    the NaN ticks and the ticks each fault was active."""
+    faults = (
+        Fault("joint_pos", "nan", 0.05, 0.01, "left_knee"),
+        Fault("imu_orientation", "freeze", 0.1, 0.02),
+        Fault("joint_vel", "spike", 0.15, 0.0, "right_knee", 3.0),
+        Fault("foot_force", "dropout", 0.2, 0.005),
+        Fault("actuator", "half_limit", 0.0, 1.0, "left_ankle_roll"),
+    )
+    cfg = default_config("stand", controller="base", duration_s=0.3, faults=faults, torque_scale_error=0.1)
+    from ipcontrol.experiments.trial import run_trial
+
+    res = run_trial(cfg)
+    s, t = res.summary, res.trace
+    assert set(RUNNER_FAULTS) <= set(s["faults"])
+    assert s["faults"]["non_finite_input"] == 10
+    assert s["faults"]["non_finite_torque"] == 0
+    assert s["faults"]["base.torques_held"] == 0  # no NaN reached the base policy's state
+    ticks = {f["signal"]: f["ticks"] for f in s["injected_faults"]}
+    assert ticks == {"joint_pos": 10, "imu_orientation": 20, "joint_vel": 1, "foot_force": 5, "actuator": 300}
+    assert 0.9 <= s["torque_scale_min"] < s["torque_scale_max"] <= 1.1
+    time = t["time"]
+    nan_rows = np.isnan(t["sensor.joint_pos.left_knee"])
+    assert nan_rows.sum() == 10 and np.all((time[nan_rows] >= 0.05 - 1e-9) & (time[nan_rows] < 0.06))
+    frozen = (time >= 0.1 - 1e-9) & (time < 0.12 - 1e-9)
+    quat = np.column_stack([t[f"sensor.imu_quat.{a}"] for a in "wxyz"])
+    assert np.all(quat[frozen] == quat[np.flatnonzero(frozen)[0] - 1])  # the value before the fault
+    assert not np.all(quat[frozen][0] == quat[np.flatnonzero(frozen)[-1] + 1])  # noisy again after it
+    k = int(np.flatnonzero(np.isclose(time, 0.15))[0])
+    v = t["sensor.joint_vel.right_knee"]
+    # 3 rad/s above its neighbours, within 0.2 (noise 5 mrad/s; the joint's true rate
+    # moves on the next tick as the base policy answers the spike: measured 3.096)
+    assert v[k] - 0.5 * (v[k - 1] + v[k + 1]) == pytest.approx(3.0, abs=0.2)
+    drop = (time >= 0.2 - 1e-9) & (time < 0.205 - 1e-9)
+    assert np.all(t["sensor.foot_force.left.z"][drop] == 0.0)
+    assert s["balanced"], s["failure"]
+    line = format_summary(s).splitlines()[0]
+    assert "faults:" in line and "non_finite_input 10" in line
+
+
+def test_a_non_finite_torque_never_reaches_the_plant() -> None:
+    cfg = default_config("stand", controller="hold", duration_s=0.2)
+    ctrl = _Hold(34, nan_at=0.05)
+    res = simulate(cfg, ctrl)
+    s = res.summary
+    assert s["failure"] == "non_finite_torque" and s["failure_time_s"] == pytest.approx(0.05)
+    assert s["faults"]["non_finite_torque"] == 1
+    # the trial stopped on that tick: the plant's state is finite throughout
+    assert np.all(np.isfinite(res.trace["qpos.0"]))
+
+
+def test_a_nominal_trial_has_zero_fault_counts_and_a_plain_summary_line() -> None:
+    cfg = default_config("stand", controller="hold", duration_s=0.05)
+    s = simulate(cfg, _Hold(34)).summary
+    assert {k: s["faults"][k] for k in RUNNER_FAULTS if k != "deadline_overrun"} == dict.fromkeys(
+        ("non_finite_input", "non_finite_torque", "saturated_torque"), 0
+    )
+    assert "injected_faults" not in s
+    summary = {**s, "faults": {k: 0 for k in s["faults"]}}
+    assert "faults:" not in format_summary(summary)
+
+
+def test_the_mixing_controller_holds_its_torques_on_a_non_finite_state() -> None:
+    """A NaN joint angle made it raise; now it holds the last torques and counts it."""
+    from ipcontrol.estimation.kinematic import EstimatedState
+    from ipcontrol.policies.mixing.controller import MixingController
+    from ipcontrol.world import World
+
+    world = World.load("stand", "ideal")
+    ctrl = MixingController(world)
+    q = world.stance_qpos()
+    tau0 = ctrl.compute(EstimatedState(0.0, q, np.zeros(world.nv), None))
+    bad = q.copy()
+    bad[world.actuated_qpos[3]] = np.nan
+    tau = ctrl.compute(EstimatedState(0.001, bad, np.zeros(world.nv), None))
+    np.testing.assert_array_equal(tau, tau0)
+    assert ctrl.faults()["mixing.torques_held"] == 1
+
+
+def test_quick_fault_survival_runs_both_controllers(tmp_path) -> None:
+    from ipcontrol.experiments.reproduce import run_experiment
+
+    results, table = run_experiment("fault-survival", tmp_path, quick=True)
+    rows = results["rows"]
+    assert {r["controller"] for r in rows} == {"rhc", "mixing"}
+    for r in rows:
+        assert r["balanced"], r
+        assert r["faults"].get("non_finite_torque", 0) == 0
+        if "NaN" in r["fault"]:
+            assert r["faults"]["non_finite_input"] == 30
+            assert not any(k.endswith("_held") and k.startswith("rhc") for k in r["faults"]), r
+    assert "fault-survival" not in table and "NaN bursts" in table
