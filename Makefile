@@ -9,7 +9,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 DEMO_OUT ?= runs/demo
 
-.PHONY: venv demo test lint bench bench-tsid clean
+.PHONY: venv demo test lint bench bench-tsid mutation clean
 
 $(STAMP): requirements.lock pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -44,6 +44,13 @@ bench: $(STAMP)
 bench-tsid: $(STAMP)
 	bash benchmarks/tsid/setup_env.sh
 	$(PY) benchmarks/tsid/compare.py
+
+# Mutation testing of the core modules (issue 21; mutmut 3.8.1, hours on 2 cores): each
+# module in a scratch copy, results in benchmarks/results/mutation/.  Not part of
+# `make test`.  MODULES=rhc_observer (a subset) or empty (all seven).
+MODULES ?=
+mutation: $(STAMP)
+	$(PY) benchmarks/mutation/run_mutmut.py $(MODULES)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -30,6 +30,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from ipcontrol import _compiled
 from ipcontrol.sensors.measurement import Measurement
 from ipcontrol.sim.config import SPIKE_DEFAULTS, Fault, TrialConfig
 from ipcontrol.world.world import World
@@ -51,6 +52,24 @@ FIELDS: dict[str, str] = {
 """Each sensor signal group's :class:`Measurement` field."""
 
 _ORIENTATIONS = ("imu_orientation", "board_orientation")
+
+
+def _beyond_loops(tau: Any, limit: Any) -> bool:
+    """Whether any ``|tau[i]| > limit[i]`` (NaN: no), written out for numba."""
+    for i in range(tau.shape[0]):  # noqa: SIM110 - a loop numba compiles
+        if abs(tau[i]) > limit[i]:
+            return True
+    return False
+
+
+def _beyond_numpy(tau: Any, limit: Any) -> bool:
+    return bool((np.abs(tau) > limit).any())
+
+
+beyond_limits: Any = _compiled.njit(_beyond_loops) if _compiled.AVAILABLE else _beyond_numpy
+"""Whether a torque exceeds its limit: one compiled call per tick (NumPy without numba)."""
+all_finite = _compiled.all_finite
+"""Whether every value of a 1-D array is finite (:func:`ipcontrol._compiled.all_finite`)."""
 _EPS = 1e-9
 
 

@@ -28,7 +28,6 @@ purpose), so the same config gives the same trace bit for bit.
 
 from __future__ import annotations
 
-import math
 import time as _time
 from collections.abc import Callable
 from typing import Any
@@ -45,7 +44,7 @@ from ipcontrol.sim._row import _measurement_kernel, write_state_row
 from ipcontrol.sim.config import TrialConfig
 from ipcontrol.sim.context import controller_context, plant_world_for
 from ipcontrol.sim.failures import FailureDetector
-from ipcontrol.sim.faults import FaultInjector, InputGuard
+from ipcontrol.sim.faults import FaultInjector, InputGuard, all_finite, beyond_limits
 from ipcontrol.sim.plant import Plant
 from ipcontrol.sim.result import TrialResult
 from ipcontrol.sim.sensors import Measurement, SensorSuite
@@ -292,12 +291,15 @@ def simulate(
     wall0 = _time.perf_counter()
     k = 0
     sl_meas = layout.measurement
+    injecting = bool(config.faults)
     for k in range(n_ticks + 1):
         plant.refresh()
-        meas = injector.measurement(sensors.read(d))
+        meas = sensors.read(d)
+        if injecting:
+            meas = injector.measurement(meas)
         row = recorder.next_row()
         layout.write_measurement(row, meas)  # the readings as sent, faults included
-        if math.isfinite(float(row[sl_meas].sum())):
+        if all_finite(row[sl_meas]):
             guard.remember(meas)
         else:
             meas = guard.clean(meas)
@@ -336,7 +338,7 @@ def simulate(
             loop_faults["non_finite_torque"] += 1
             if failure is None:
                 failure = "non_finite_torque"
-        elif (tau > hi).any() or (tau < lo).any():
+        elif beyond_limits(tau, hi):
             loop_faults["saturated_torque"] += 1
         if failure is not None:
             failure_time = now

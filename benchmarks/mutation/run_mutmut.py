@@ -1,0 +1,160 @@
+"""Mutation testing of the core modules with mutmut 3.8.1 (``make mutation``; not part
+of ``make test``).
+
+mutmut copies the project into ``mutants/`` and mutates it there, so this script runs
+it in a scratch copy of ``src/``, ``tests/`` and ``pyproject.toml`` (the working tree is
+never touched) with a ``setup.cfg`` that lists the modules to mutate and the test files
+that exercise them.  numba is switched off (``NUMBA_DISABLE_JIT=1``): the compiled
+kernels then run as the Python functions they are written as, so their mutants are
+tested too (mutmut's trampolines cannot be compiled).
+
+For each module it writes ``benchmarks/results/mutation/<module>.json``: every mutant
+with its status (``killed``, ``survived``, ``timeout``, ``no tests``, ...), the score
+``killed / (killed + survived + timeout)`` and the diffs of the survivors (for the
+triage in ``benchmarks/results/mutation/REPORT.md``)::
+
+    python benchmarks/mutation/run_mutmut.py                     # every module (hours)
+    python benchmarks/mutation/run_mutmut.py rhc_observer        # one module
+    python benchmarks/mutation/run_mutmut.py --max-children 2 mixing_solve
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+OUT = ROOT / "benchmarks" / "results" / "mutation"
+
+MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
+    "linearize": (
+        "src/ipcontrol/models/linearize.py",
+        ("tests/test_linearize.py", "tests/test_mutation_gaps.py"),
+    ),
+    "reduce": ("src/ipcontrol/models/reduce.py", ("tests/test_reduce.py",)),
+    "rhc_condensed": (
+        "src/ipcontrol/policies/rhc/condensed.py",
+        ("tests/test_rhc.py", "tests/test_rhc_fast_paths.py", "tests/test_mutation_gaps.py"),
+    ),
+    "rhc_observer": (
+        "src/ipcontrol/policies/rhc/observer.py",
+        (
+            "tests/test_rhc_observer.py",
+            "tests/test_faults.py::test_a_non_finite_measurement_skips_the_observer_correction",
+        ),
+    ),
+    "base_gravity": (
+        "src/ipcontrol/policies/base_pose/gravity.py",
+        ("tests/test_gravity_min_variance.py", "tests/test_base_fast.py"),
+    ),
+    "base_output_qp": (
+        "src/ipcontrol/policies/base_pose/output_qp.py",
+        ("tests/test_base_policy.py", "tests/test_base_fast.py"),
+    ),
+    "mixing_solve": ("src/ipcontrol/policies/mixing/solve.py", ("tests/test_mixing_solve.py",)),
+}
+"""name: (the module, the test files that exercise it)."""
+
+SCORED = ("killed", "survived", "timeout")
+
+
+def _setup_cfg(module: str, tests: tuple[str, ...]) -> str:
+    sel = "\n".join(f"    {t}" for t in tests)
+    return (
+        "[mutmut]\n"
+        "source_paths = src\n"
+        f"only_mutate = {module}\n"
+        f"pytest_add_cli_args_test_selection =\n{sel}\n"
+        "pytest_add_cli_args =\n    -p\n    no:cacheprovider\n    -q\n"
+        "mutate_only_covered_lines = false\n"
+        "use_git_change_detection = false\n"
+    )
+
+
+def _statuses(work: Path) -> dict[str, str]:
+    out = subprocess.run(
+        [sys.executable, "-m", "mutmut", "results", "--all", "true"], cwd=work, capture_output=True, text=True
+    )
+    found: dict[str, str] = {}
+    for line in out.stdout.splitlines():
+        m = re.match(r"\s*(\S+): (.+)$", line)
+        if m:
+            found[m.group(1)] = m.group(2).strip()
+    return found
+
+
+def _show(work: Path, name: str) -> str:
+    out = subprocess.run([sys.executable, "-m", "mutmut", "show", name], cwd=work, capture_output=True, text=True)
+    return out.stdout
+
+
+def run_module(name: str, max_children: int, keep: bool) -> dict[str, object]:
+    module, tests = MODULES[name]
+    work = Path(tempfile.mkdtemp(prefix=f"ipcontrol-mutmut-{name}-"))
+    for part in ("src", "tests"):
+        shutil.copytree(ROOT / part, work / part, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    shutil.copy(ROOT / "pyproject.toml", work / "pyproject.toml")
+    (work / "setup.cfg").write_text(_setup_cfg(module, tests))
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1", "PYTHONPATH": str(work / "mutants" / "src")}
+    t0 = time.perf_counter()
+    run = subprocess.run(
+        [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children)],
+        cwd=work,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    wall = time.perf_counter() - t0
+    statuses = _statuses(work)
+    counts: dict[str, int] = {}
+    for status in statuses.values():
+        counts[status] = counts.get(status, 0) + 1
+    scored = sum(counts.get(s, 0) for s in SCORED)
+    result: dict[str, object] = {
+        "module": module,
+        "tests": list(tests),
+        "mutmut_exit_status": run.returncode,
+        "wall_s": round(wall, 1),
+        "counts": counts,
+        "score": counts.get("killed", 0) / scored if scored else None,
+        "survivors": {k: _show(work, k) for k, v in sorted(statuses.items()) if v == "survived"},
+        "statuses": dict(sorted(statuses.items())),
+        "log_tail": (run.stdout + run.stderr)[-3000:],
+    }
+    if not keep:
+        shutil.rmtree(work, ignore_errors=True)
+    else:
+        result["workdir"] = str(work)
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("modules", nargs="*", help=f"a subset of: {', '.join(MODULES)}")
+    parser.add_argument("--max-children", type=int, default=max(1, (os.cpu_count() or 2) - 1))
+    parser.add_argument("--keep", action="store_true", help="keep the scratch copy (mutmut show, browse)")
+    args = parser.parse_args(argv)
+    unknown = [m for m in args.modules if m not in MODULES]
+    if unknown:
+        parser.error(f"unknown module(s) {', '.join(unknown)}; valid: {', '.join(MODULES)}")
+    OUT.mkdir(parents=True, exist_ok=True)
+    for name in args.modules or list(MODULES):
+        result = run_module(name, args.max_children, args.keep)
+        (OUT / f"{name}.json").write_text(json.dumps(result, indent=2) + "\n")
+        score = result["score"]
+        print(
+            f"{name:<16} {result['counts']}  score {score if score is None else f'{score:.1%}'}  {result['wall_s']} s"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
