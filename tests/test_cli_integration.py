@@ -20,7 +20,7 @@ from ipcontrol.sim import FAILURE_REASONS, SUMMARY_KEYS, Push, TrialConfig
 from ipcontrol.world import ACTUATED_JOINTS, World
 
 ENTRY_POINT = Path(sys.executable).with_name("ipcontrol")
-TIMING_KEYS = {"control_tick_us_median", "control_tick_us_p99", "realtime_factor", "wall_s"}
+TIMING_KEYS = {"control_tick_us_median", "control_tick_us_p99", "control_tick_overruns", "realtime_factor", "wall_s"}
 EXPECTED_COLUMNS = [
     "time",
     "board.angle",

@@ -183,9 +183,8 @@ def test_a_non_finite_torque_never_reaches_the_plant() -> None:
 def test_a_nominal_trial_has_zero_fault_counts_and_a_plain_summary_line() -> None:
     cfg = default_config("stand", controller="hold", duration_s=0.05)
     s = simulate(cfg, _Hold(34)).summary
-    assert {k: s["faults"][k] for k in RUNNER_FAULTS if k != "deadline_overrun"} == dict.fromkeys(
-        ("non_finite_input", "non_finite_torque", "saturated_torque"), 0
-    )
+    assert {k: s["faults"][k] for k in RUNNER_FAULTS} == dict.fromkeys(RUNNER_FAULTS, 0)
+    assert isinstance(s["control_tick_overruns"], int)
     assert "injected_faults" not in s
     summary = {**s, "faults": {k: 0 for k in s["faults"]}}
     assert "faults:" not in format_summary(summary)

@@ -3,10 +3,12 @@ of ``make test``).
 
 mutmut copies the project into ``mutants/`` and mutates it there, so this script runs
 it in a scratch copy of ``src/``, ``tests/`` and ``pyproject.toml`` (the working tree is
-never touched) with a ``setup.cfg`` that lists the modules to mutate and the test files
-that exercise them.  numba is switched off (``NUMBA_DISABLE_JIT=1``): the compiled
-kernels then run as the Python functions they are written as, so their mutants are
-tested too (mutmut's trampolines cannot be compiled).
+never touched) with a ``setup.cfg`` that lists the module to mutate and the test files
+that exercise it.  In the copy of the mutated module its compiled kernels
+(``_compiled.njit(fn)``) are left as the Python functions they are written as -- so
+their mutants are tested too (mutmut's trampolines cannot be compiled) -- while every
+other module keeps its numba kernels (numba switched off everywhere makes the tests
+too slow to run per mutant).
 
 For each module it writes ``benchmarks/results/mutation/<module>.json``: every mutant
 with its status (``killed``, ``survived``, ``timeout``, ``no tests``, ...), the score
@@ -103,7 +105,10 @@ def run_module(name: str, max_children: int, keep: bool) -> dict[str, object]:
         shutil.copytree(ROOT / part, work / part, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     shutil.copy(ROOT / "pyproject.toml", work / "pyproject.toml")
     (work / "setup.cfg").write_text(_setup_cfg(module, tests))
-    env = {**os.environ, "NUMBA_DISABLE_JIT": "1", "PYTHONPATH": str(work / "mutants" / "src")}
+    target = work / module
+    code = target.read_text()
+    target.write_text(code.replace("_compiled.njit_or_none(", "(lambda f: f)(").replace("_compiled.njit(", "(lambda f: f)("))
+    env = {**os.environ, "PYTHONPATH": str(work / "mutants" / "src")}
     t0 = time.perf_counter()
     run = subprocess.run(
         [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children)],

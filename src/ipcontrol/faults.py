@@ -31,13 +31,14 @@ RUNNER_FAULTS: tuple[str, ...] = (
     "non_finite_input",
     "non_finite_torque",
     "saturated_torque",
-    "deadline_overrun",
 )
 """The kinds the trial loop counts itself, in every summary (0 when none happened):
 ticks with a non-finite sensor reading (the estimator kept the group's last finite
 value), ticks whose controller returned a non-finite torque (never sent: the trial
-fails), ticks with at least one torque beyond its actuator limit (clipped by the plant),
-control ticks that took longer than the control period (wall clock)."""
+fails), ticks with at least one torque beyond its actuator limit (clipped by the plant).
+Every count of ``faults`` is repeatable bit for bit (the same config gives the same
+counts); the control ticks that took longer than the control period depend on the
+wall clock and are the summary's ``control_tick_overruns``, beside the tick timings."""
 
 
 class FaultLog:

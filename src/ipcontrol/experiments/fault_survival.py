@@ -85,7 +85,7 @@ def run(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
                         "failure": s["failure"],
                         "failure_time_s": s["failure_time_s"],
                         "max_abs_board_angle_rad": s["max_abs_board_angle_rad"],
-                        "faults": {k: v for k, v in s["faults"].items() if v and k != "deadline_overrun"},
+                        "faults": {k: v for k, v in s["faults"].items() if v},
                     }
                 )
     lines = [f"{'controller':<8} {'plant':<7}  {'fault':<46} {'outcome':<28} max|θ| [rad]  fault counts"]

@@ -16,7 +16,8 @@ FAILURE_REASONS: dict[str, str] = {
     "foot_slipped": "a foot's tangential force exceeded friction (ideal) or the sole slid (contact)",
     "roller_unloaded": "the rolling constraints carried a tensile (non-compressive) load (ideal bongo)",
     "pelvis_low": "the pelvis dropped below the minimum height",
-    "non_finite_state": "the state or a torque became NaN or infinite",
+    "non_finite_state": "the state became NaN or infinite",
+    "non_finite_torque": "the controller returned a NaN or infinite torque (never sent to the plant)",
     "simulator_unstable": "MuJoCo reported a warning (instability, bad QACC)",
 }
 """Documented failure reasons: name → meaning."""
@@ -38,6 +39,7 @@ SUMMARY_KEYS: tuple[str, ...] = (
     "control_tick_us_p99",
     "realtime_factor",
     "models",
+    "faults",
 )
 """Keys every ``summary.json`` has (``failure`` is null or one of
 :data:`FAILURE_REASONS`; ``roller_x`` and ``com_x`` are world x, the lateral axis;

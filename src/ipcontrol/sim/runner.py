@@ -20,7 +20,8 @@ Per control tick (1 kHz by default):
 
 The summary's ``faults`` counts the fault events of the trial (the fault policy of
 :mod:`ipcontrol.faults`): the loop's own (:data:`~ipcontrol.faults.RUNNER_FAULTS`,
-always present) and the controller's (its optional ``faults()``).
+always present) and the controller's (its optional ``faults()``); the control ticks
+longer than the control period are ``control_tick_overruns`` (wall clock).
 
 Everything random is drawn from generators seeded by ``config.seed`` (one stream per
 purpose), so the same config gives the same trace bit for bit.
@@ -312,8 +313,6 @@ def simulate(
             state.qpos[:], state.qvel[:] = d.qpos, d.qvel
         tau = np.asarray(controller.compute(state), dtype=float)
         tick_ns[k] = _time.perf_counter_ns() - t0
-        if tick_ns[k] > deadline_ns:
-            loop_faults["deadline_overrun"] += 1
         if tau.shape != tau_shape:
             raise SimulationError(f"controller {config.controller!r} returned torques of shape {tau.shape}")
         truth = sensors.last_truth
@@ -369,6 +368,7 @@ def simulate(
         "min_cop_margin_m": float(min(np.min(trace["cop_margin.left"]), np.min(trace["cop_margin.right"]))),
         "control_tick_us_median": float(np.median(ticks_us)),
         "control_tick_us_p99": float(np.percentile(ticks_us, 99)),
+        "control_tick_overruns": int(np.count_nonzero(tick_ns[: k + 1] > deadline_ns)),
         "realtime_factor": sim_time / wall if wall > 0 else float("inf"),
         "wall_s": wall,
         "mass_factors_min": float(context.model_errors.mass_factors.min()),
