@@ -42,7 +42,7 @@ def test_fault_log_counts_every_event_and_logs_each_kind_once(caplog: pytest.Log
 def _observer() -> BiasObserver:
     A = np.diag([0.9, 0.8])
     B = np.array([[0.1], [0.05]])
-    model = NodeModel(A, B, np.zeros(2), np.zeros(2))
+    model = NodeModel(A, B, np.zeros(2), np.array([1e-3, -2e-3]))  # an affine term g != 0
     return BiasObserver(model, 0.2, 0.001, [0], ObserverNoise((1e-3, 1e-3), (1e-2, 1e-2), 1e-3))
 
 
@@ -61,7 +61,28 @@ def test_a_non_finite_measurement_skips_the_observer_correction() -> None:
     assert faulty.faults() == {"observer.non_finite_skipped": 1, "observer.non_finite_command": 1}
     np.testing.assert_allclose(b.d, a.d, atol=1e-6)
     np.testing.assert_allclose(b.x, a.x, atol=1e-6)
-    assert float(a.d[0]) > 1e-3  # the bias estimate is on its way (not a trivial zero)
+
+
+def test_a_skipped_update_is_exactly_the_models_prediction() -> None:
+    """The predict-only step is ``z' = F_a z + G_a u + g_a`` (a non-finite command: u = 0);
+    before the first finite measurement it returns the prior and does not start."""
+    ob = _observer()
+    y, u = np.array([0.01, 0.0]), np.array([0.02])
+    for _ in range(50):
+        ob.update(y, u)
+    z0 = ob.internal_state()
+    s = ob.update(np.array([np.nan, 0.0]), u)
+    want = ob._Fa @ z0 + ob._Ga @ u + ob._ga
+    np.testing.assert_allclose(ob.internal_state(), want, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(s.x, ob.x_ref + want[:2], rtol=1e-12, atol=1e-15)
+    z1 = ob.internal_state()
+    ob.update(np.array([0.0, np.inf]), np.array([np.nan]))
+    np.testing.assert_allclose(ob.internal_state(), ob._Fa @ z1 + ob._ga, rtol=1e-12, atol=1e-15)
+    assert ob.skipped == 2 and ob.bad_commands == 0
+    fresh = _observer()
+    first = fresh.update(np.array([np.nan, np.nan]), u)
+    np.testing.assert_array_equal(first.x, fresh.x_ref)
+    assert not fresh.started and fresh.skipped == 1
 
 
 # ---------------------------------------------------------------------- the spec

@@ -107,7 +107,9 @@ def run_module(name: str, max_children: int, keep: bool) -> dict[str, object]:
     (work / "setup.cfg").write_text(_setup_cfg(module, tests))
     target = work / module
     code = target.read_text()
-    target.write_text(code.replace("_compiled.njit_or_none(", "(lambda f: f)(").replace("_compiled.njit(", "(lambda f: f)("))
+    target.write_text(
+        code.replace("_compiled.njit_or_none(", "(lambda f: f)(").replace("_compiled.njit(", "(lambda f: f)(")
+    )
     env = {**os.environ, "PYTHONPATH": str(work / "mutants" / "src")}
     t0 = time.perf_counter()
     run = subprocess.run(
