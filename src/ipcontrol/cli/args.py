@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 from collections.abc import Callable
 from typing import TYPE_CHECKING, NoReturn
 
@@ -16,13 +17,25 @@ EXIT_INTERNAL = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
+GAIN_SCALE_RANGE: tuple[float, float] = (0.01, 100.0)
+"""The factors ``--gain-scale`` accepts (Fig. 6.5 spans a few times either way)."""
+
 
 class UsageError(Exception):
     """Bad command line input: reported as one line on stderr, exit status 2."""
 
 
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
+"""What argparse takes for a negative number (a value), not an option: ``-1e3``, ``-inf``."""
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse that reports an error as one line (raised, not printed + exit)."""
+    """argparse that reports an error as one line (raised, not printed + exit) and
+    reads ``-1e3`` and ``-inf`` as numbers, not as options."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self._negative_number_matcher = _NEGATIVE_NUMBER
 
     def error(self, message: str) -> NoReturn:
         raise UsageError(f"{self.prog}: error: {message} (see '{self.prog} --help')")
@@ -165,20 +178,32 @@ def _gain_scale(text: str) -> dict[str, float]:
             v = float(value)
         except ValueError:
             raise argparse.ArgumentTypeError(f"gain scale {key} is not a number: {value!r}") from None
-        if not (math.isfinite(v) and v > 0):
-            raise argparse.ArgumentTypeError(f"gain scale {key} must be a positive number, got {value!r}")
+        lo, hi = GAIN_SCALE_RANGE
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise argparse.ArgumentTypeError(
+                f"gain scale {key} must be a positive number in [{lo:g}, {hi:g}], got {value!r}"
+            )
+        if key in out:
+            raise argparse.ArgumentTypeError(f"gain scale {key} given twice in {text!r}")
         out[key] = v
     return out
 
 
 def _joint_offset(text: str) -> tuple[str, float]:
-    """``JOINT=RAD`` for ``--zero-offset``."""
-    from ipcontrol.errors import InvalidChoice
-    from ipcontrol.world.humanoid import ACTUATED_JOINTS
-
+    """``JOINT=RAD`` for ``--zero-offset`` (the joint is checked against the trial's
+    robot when the configuration is validated)."""
     joint, sep, value = text.partition("=")
-    if not sep:
+    if not sep or not joint.strip():
         raise argparse.ArgumentTypeError(f"expected JOINT=RAD, got {text!r}")
-    if joint not in ACTUATED_JOINTS:
-        raise argparse.ArgumentTypeError(str(InvalidChoice("joint", joint, ACTUATED_JOINTS)))
-    return joint, _number("an angle in radians")(value)
+    return joint.strip(), _number("an angle in radians")(value)
+
+
+def add_robot_argument(parser: argparse.ArgumentParser) -> None:
+    """``--robot NAME|FILE`` on a command that builds a world."""
+    parser.add_argument(
+        "--robot",
+        metavar="NAME|FILE",
+        default=None,
+        help="the robot: a known name ('ipcontrol robots' lists them) or a robot description file "
+        "(default: the generated humanoid)",
+    )

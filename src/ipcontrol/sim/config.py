@@ -15,8 +15,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ipcontrol.errors import InvalidChoice, InvalidValue
-from ipcontrol.world.humanoid import ACTUATED_JOINTS
+from ipcontrol.options import OptionGroup, from_dict, option
 from ipcontrol.world.model_errors import MASS_ERROR_SCOPES as MASS_ERROR_SCOPES
+from ipcontrol.world.robot import load_robot
 from ipcontrol.world.worlds import PLANTS, TASKS, PhysicsOptions
 
 SIGNAL_UNITS: dict[str, str] = {
@@ -37,6 +38,9 @@ SIGNAL_UNITS: dict[str, str] = {
 delays; noise and bias are given in the group's unit."""
 SIGNALS: tuple[str, ...] = tuple(SIGNAL_UNITS)
 """Names of the sensor signal groups."""
+
+MAX_SEED: int = 2**63 - 1
+"""The largest seed (TOML integers are 64-bit: a trial's ``config.toml`` must hold it)."""
 
 PUSH_AXES: tuple[str, ...] = ("x", "y", "z")
 """World axes a push can act along."""
@@ -207,7 +211,7 @@ def realistic_signals() -> dict[str, SignalNoise]:
 
 
 @dataclass(frozen=True)
-class FailureThresholds:
+class FailureThresholds(OptionGroup):
     """When a trial counts as failed.
 
     Attributes:
@@ -218,20 +222,28 @@ class FailureThresholds:
             would slip (ideal plant).
         foot_slip_m: contact plant: sole displacement relative to its support [m].
         foot_lift_m: contact plant: sole lift off its support [m].
-        pelvis_min_height_m: pelvis height above the floor below which the robot fell [m].
+        pelvis_min_height_m: pelvis height above the floor below which the robot fell
+            [m], for the generated humanoid; scaled by the robot's size
+            (:class:`ipcontrol.world.props.PropSizes`'s ``scale``).
         roller_min_normal_force_n: ideal bongo: the rolling constraints need at least
             this compressive load [N].
         board_floor_clearance_m: the plank touches the floor below this clearance [m].
     """
 
-    min_normal_force_n: float = 20.0
-    cop_margin_m: float = 0.0
-    friction_coefficient: float = 1.0
-    foot_slip_m: float = 0.02
-    foot_lift_m: float = 0.01
-    pelvis_min_height_m: float = 0.5
-    roller_min_normal_force_n: float = 20.0
-    board_floor_clearance_m: float = 0.001
+    min_normal_force_n: float = option(20.0, "normal force below which a foot has lifted", unit="N", lo=0, hi=1e6)
+    cop_margin_m: float = option(
+        0.0, "CoP margin to the sole edge below which a foot rolled", unit="m", lo=-0.1, hi=0.5
+    )
+    friction_coefficient: float = option(1.0, "tangential/normal force ratio beyond which a foot slips", lo=0, hi=100)
+    foot_slip_m: float = option(0.02, "sole displacement counted as a slip (contact plant)", unit="m", lo=0, hi=10)
+    foot_lift_m: float = option(0.01, "sole lift counted as lifted (contact plant)", unit="m", lo=0, hi=10)
+    pelvis_min_height_m: float = option(0.5, "pelvis height below which the robot fell", unit="m", lo=0, hi=10)
+    roller_min_normal_force_n: float = option(
+        20.0, "compressive load the ideal bongo's rolling constraints need", unit="N", lo=0, hi=1e6
+    )
+    board_floor_clearance_m: float = option(
+        0.001, "clearance below which the plank touches the floor", unit="m", lo=0, hi=10
+    )
 
 
 @dataclass(frozen=True)
@@ -258,6 +270,11 @@ class TrialConfig:
             model; ``"controller"`` -- the whole controller's model.  The factors are
             drawn once per trial (:func:`ipcontrol.world.model_errors.draw_model_errors`).
         com_offset_m: lateral offset added to the controller's CoM estimate [m].
+        model_from: a folder holding an identified model (``ipcontrol calibrate
+            inertial --out DIR``: its link inertias replace the drawn mass errors in
+            the controller's model, seen as ``mass_error_scope`` says) and/or identified
+            zero offsets (``calibrate recalibrate --out DIR``: subtracted from the joint
+            angles the controller reads); empty: none.
         joint_zero_offset_std_rad: per-joint encoder zero-offset error ~ N(0, std) [rad].
         joint_zero_offsets_rad: deterministic encoder zero offsets by joint name
             [rad], added to the random ones (e.g. the 0.02 rad ankle error of §6.1.3).
@@ -278,6 +295,8 @@ class TrialConfig:
         torque_scale_error: every joint's torque output scaled by a seeded uniform
             factor in [1 - e, 1 + e] (drawn per joint like ``mass_error``, from its own
             stream; thesis §6.3: "scaling in ... joint torque outputs").
+        robot: the robot (a name of :func:`ipcontrol.world.robot.robot_names` or
+            the path of a description file); None: the generated humanoid.
     """
 
     task: str = "bongo"
@@ -292,6 +311,7 @@ class TrialConfig:
     mass_error: float = 0.0
     mass_error_scope: str = "models"
     com_offset_m: float = 0.0
+    model_from: str = ""
     joint_zero_offset_std_rad: float = 0.0
     joint_zero_offsets_rad: dict[str, float] = field(default_factory=dict)
     initial_board_angle_rad: float = 0.0
@@ -303,6 +323,7 @@ class TrialConfig:
     controller_options: dict[str, Any] = field(default_factory=dict)
     faults: tuple[Fault, ...] = ()
     torque_scale_error: float = 0.0
+    robot: str | None = None
 
     # ------------------------------------------------------------------ checks
     def validate(self, controllers: tuple[str, ...] | None = None) -> TrialConfig:
@@ -316,18 +337,34 @@ class TrialConfig:
         if self.estimator not in ESTIMATORS:
             raise InvalidChoice("estimator", self.estimator, ESTIMATORS)
         _positive("duration_s", self.duration_s, upper=3600.0)
-        _positive("control_rate_hz", self.control_rate_hz, upper=10000.0)
-        if not isinstance(self.seed, int) or self.seed < 0:
-            raise InvalidValue(f"seed must be a non-negative integer, got {self.seed!r}")
+        _finite("control_rate_hz", self.control_rate_hz, 10.0, 10000.0)
+        if self.duration_s * self.control_rate_hz < 1.0 - 1e-9:
+            raise InvalidValue(
+                f"duration_s must be at least one control period ({1.0 / self.control_rate_hz:g} s), "
+                f"in [{1.0 / self.control_rate_hz:g}, 3600], got {self.duration_s!r}"
+            )
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed <= MAX_SEED:
+            raise InvalidValue(f"seed must be a non-negative integer, at most 2**63 - 1 (TOML's), got {self.seed!r}")
         _finite("umbilical_n", self.umbilical_n, -500.0, 500.0)
         _finite("mass_error", self.mass_error, 0.0, 0.9)
         _finite("com_offset_m", self.com_offset_m, -0.2, 0.2)
+        if not isinstance(self.model_from, str):
+            raise InvalidValue(f"model_from must be a path (a string), got {self.model_from!r}")
+        if self.model_from:
+            from ipcontrol.world.model_errors import load_model_from
+
+            load_model_from(self.model_from)
         if self.mass_error_scope not in MASS_ERROR_SCOPES:
             raise InvalidChoice("mass error scope", self.mass_error_scope, MASS_ERROR_SCOPES)
         _finite("joint_zero_offset_std_rad", self.joint_zero_offset_std_rad, 0.0, 0.2)
+        if not isinstance(self.joint_zero_offsets_rad, dict):
+            raise InvalidValue(
+                f"joint_zero_offsets_rad must be a table of joint → offset [rad], got {self.joint_zero_offsets_rad!r}"
+            )
+        joints = load_robot(self.robot).actuated_joints
         for joint, offset in self.joint_zero_offsets_rad.items():
-            if joint not in ACTUATED_JOINTS:
-                raise InvalidChoice("joint", joint, ACTUATED_JOINTS)
+            if joint not in joints:
+                raise InvalidChoice("joint", joint, joints)
             _finite(f"zero offset of {joint}", offset, -0.5, 0.5)
         _finite("initial_board_angle_rad", self.initial_board_angle_rad, -0.6, 0.6)
         _finite("initial_roller_x_m", self.initial_roller_x_m, -0.3, 0.3)
@@ -336,6 +373,8 @@ class TrialConfig:
                 "initial_board_angle_rad and initial_roller_x_m need a task with a board (seesaw, bongo)"
             )
         for p in self.pushes:
+            if not isinstance(p.target, str) or not p.target.strip():
+                raise InvalidValue(f"push target must be the name of a body, got {p.target!r}")
             _finite(f"push force for {p.target!r}", p.force_n, -5000.0, 5000.0)
             _finite(f"push start for {p.target!r}", p.start_s, 0.0, 3600.0)
             _finite(f"push duration for {p.target!r}", p.duration_s, 0.0, 3600.0)
@@ -359,7 +398,7 @@ class TrialConfig:
                 raise InvalidValue(f"hold offset_m must be at least 0.05 m from the pivot, got {h.offset_m!r}")
         _finite("torque_scale_error", self.torque_scale_error, 0.0, 0.5)
         for f in self.faults:
-            _check_fault(f)
+            _check_fault(f, joints)
         for name, noise in self.signals.items():
             if name not in SIGNALS:
                 raise InvalidChoice("signal", name, SIGNALS)
@@ -407,6 +446,12 @@ def config_from_dict(data: dict[str, Any]) -> TrialConfig:
     """
     data = dict(data)
     _check_keys("config", data, TrialConfig)
+    for key in ("pushes", "holds"):
+        if key in data and not isinstance(data[key], list | tuple):
+            raise InvalidValue(f"{key} must be an array of tables ([[{key}]]), got {data[key]!r}")
+    for key in ("signals", "joint_zero_offsets_rad", "controller_options"):
+        if key in data and not isinstance(data[key], dict):
+            raise InvalidValue(f"{key} must be a table ([{key}]), got {data[key]!r}")
     if "pushes" in data:
         data["pushes"] = tuple(Push(**_checked("push", p, Push)) for p in data["pushes"])
     if "faults" in data:
@@ -416,13 +461,11 @@ def config_from_dict(data: dict[str, Any]) -> TrialConfig:
     if "signals" in data:
         data["signals"] = {k: SignalNoise(**_checked("signal", v, SignalNoise)) for k, v in data["signals"].items()}
     if "physics" in data:
-        phys = _checked("physics", data["physics"], PhysicsOptions)
-        for key in ("contact_solref", "equality_solref", "solimp"):
-            if key in phys:
-                phys[key] = tuple(phys[key])
-        data["physics"] = PhysicsOptions(**phys)
+        data["physics"] = from_dict(PhysicsOptions, _checked("physics", data["physics"], PhysicsOptions), "physics")
     if "failure" in data:
-        data["failure"] = FailureThresholds(**_checked("failure", data["failure"], FailureThresholds))
+        data["failure"] = from_dict(
+            FailureThresholds, _checked("failure", data["failure"], FailureThresholds), "failure"
+        )
     return TrialConfig(**data)
 
 
@@ -449,7 +492,10 @@ def _checked(kind: str, data: Any, cls: type) -> dict[str, Any]:
     return dict(data)
 
 
-def _check_fault(f: Fault) -> None:
+def _check_fault(f: Fault, robot_joints: tuple[str, ...] | None = None) -> None:
+    """Check one fault; joint names against ``robot_joints`` (default: the humanoid's)."""
+    if robot_joints is None:
+        from ipcontrol.world.humanoid import ACTUATED_JOINTS as robot_joints
     if f.signal not in FAULT_SIGNALS:
         raise InvalidChoice("fault signal", f.signal, FAULT_SIGNALS)
     kinds = ACTUATOR_FAULT_KINDS if f.signal == "actuator" else FAULT_KINDS
@@ -463,17 +509,27 @@ def _check_fault(f: Fault) -> None:
     joints = f.signal in ("joint_pos", "joint_vel", "joint_torque", "actuator")
     if f.signal == "actuator" and not f.channel:
         raise InvalidValue("an actuator fault needs a joint (CHANNEL), e.g. actuator:half_limit:2:5:left_ankle_roll")
-    if f.channel and not f.channel.isdigit() and not (joints and f.channel in ACTUATED_JOINTS):
+    if f.channel and not f.channel.isdigit() and not (joints and f.channel in robot_joints):
         if joints:
-            raise InvalidChoice("fault channel (a joint or an index)", f.channel, ACTUATED_JOINTS)
+            raise InvalidChoice("fault channel (a joint or an index)", f.channel, robot_joints)
         raise InvalidValue(f"fault channel of {f.signal} must be a channel index, got {f.channel!r}")
 
 
 def _finite(name: str, value: float, lo: float, hi: float) -> None:
-    if not isinstance(value, int | float) or not math.isfinite(value) or not lo <= value <= hi:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not math.isfinite(value)
+        or not lo <= value <= hi
+    ):
         raise InvalidValue(f"{name} must be a finite number in [{lo:g}, {hi:g}], got {value!r}")
 
 
 def _positive(name: str, value: float, upper: float) -> None:
-    if not isinstance(value, int | float) or not math.isfinite(value) or not 0 < value <= upper:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not math.isfinite(value)
+        or not 0 < value <= upper
+    ):
         raise InvalidValue(f"{name} must be a finite number in (0, {upper:g}], got {value!r}")

@@ -29,6 +29,7 @@ purpose), so the same config gives the same trace bit for bit.
 
 from __future__ import annotations
 
+import dataclasses
 import time as _time
 from collections.abc import Callable
 from typing import Any
@@ -289,6 +290,10 @@ def simulate(
         leave=False,
         delay=2,
     )
+    offsets = context.model_errors.joint_offsets
+    offset_correction = None
+    if offsets:
+        offset_correction = np.array([offsets.get(j, 0.0) for j in plant_world.actuated_joints])
     wall0 = _time.perf_counter()
     k = 0
     sl_meas = layout.measurement
@@ -296,6 +301,8 @@ def simulate(
     for k in range(n_ticks + 1):
         plant.refresh()
         meas = sensors.read(d)
+        if offset_correction is not None:  # identified zero offsets (``model_from``)
+            meas = dataclasses.replace(meas, joint_pos=meas.joint_pos - offset_correction)
         if injecting:
             meas = injector.measurement(meas)
         row = recorder.next_row()
@@ -356,6 +363,7 @@ def simulate(
         "task": config.task,
         "controller": config.controller,
         "plant": config.plant,
+        "robot": plant_world.robot.name,
         "seed": config.seed,
         "duration_s": config.duration_s,
         "simulated_s": sim_time,
