@@ -47,7 +47,7 @@ def _observer() -> BiasObserver:
 
 
 def test_a_non_finite_measurement_skips_the_observer_correction() -> None:
-    """One NaN measurement is predicted over (it made the estimate NaN for good):
+    """One NaN measurement is predicted over (not folded into the estimate):
     every later estimate is finite and, 2000 ticks on, within 1e-6 of an observer
     that never saw the NaN (measured 8e-10); a NaN command counts as zero."""
     good, faulty = _observer(), _observer()
@@ -212,7 +212,7 @@ def test_a_nominal_trial_has_zero_fault_counts_and_a_plain_summary_line() -> Non
 
 
 def test_the_mixing_controller_holds_its_torques_on_a_non_finite_state() -> None:
-    """A NaN joint angle made it raise; now it holds the last torques and counts it."""
+    """A NaN joint angle: it holds the last torques and counts the tick."""
     from ipcontrol.estimation.kinematic import EstimatedState
     from ipcontrol.policies.mixing.controller import MixingController
     from ipcontrol.world import World

@@ -494,8 +494,7 @@ def _checked(kind: str, data: Any, cls: type) -> dict[str, Any]:
 
 def _check_fault(f: Fault, robot_joints: tuple[str, ...] | None = None) -> None:
     """Check one fault; joint names against ``robot_joints`` (default: the humanoid's)."""
-    if robot_joints is None:
-        from ipcontrol.world.humanoid import ACTUATED_JOINTS as robot_joints
+    names = load_robot(None).actuated_joints if robot_joints is None else robot_joints
     if f.signal not in FAULT_SIGNALS:
         raise InvalidChoice("fault signal", f.signal, FAULT_SIGNALS)
     kinds = ACTUATOR_FAULT_KINDS if f.signal == "actuator" else FAULT_KINDS
@@ -509,9 +508,9 @@ def _check_fault(f: Fault, robot_joints: tuple[str, ...] | None = None) -> None:
     joints = f.signal in ("joint_pos", "joint_vel", "joint_torque", "actuator")
     if f.signal == "actuator" and not f.channel:
         raise InvalidValue("an actuator fault needs a joint (CHANNEL), e.g. actuator:half_limit:2:5:left_ankle_roll")
-    if f.channel and not f.channel.isdigit() and not (joints and f.channel in robot_joints):
+    if f.channel and not f.channel.isdigit() and not (joints and f.channel in names):
         if joints:
-            raise InvalidChoice("fault channel (a joint or an index)", f.channel, robot_joints)
+            raise InvalidChoice("fault channel (a joint or an index)", f.channel, names)
         raise InvalidValue(f"fault channel of {f.signal} must be a channel index, got {f.channel!r}")
 
 
