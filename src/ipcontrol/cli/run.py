@@ -79,12 +79,15 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
         ("--model-from", "model_from", getattr(args, "model_from", None)),
         ("--initial-board-angle", "initial_board_angle_rad", args.initial_board_angle),
         ("--robot", "robot", _robot_key(getattr(args, "robot", None))),
+        ("--torque-scale-error", "torque_scale_error", getattr(args, "torque_scale_error", None)),
     )
     for option, field, value in simple:
         if value is not None:
             config = _override(config, option, **{field: value})
     if args.push:
         config = _override(config, "--push", pushes=tuple(args.push))
+    if getattr(args, "fault", None):
+        config = _override(config, "--fault", faults=tuple(args.fault))
     if getattr(args, "hold", None):
         config = _override(config, "--hold", holds=tuple(args.hold))
     if getattr(args, "mass_error_scope", None):
@@ -240,7 +243,8 @@ def outcome_line(summary: dict[str, Any]) -> str:
 
 def format_summary(summary: dict[str, Any]) -> str:
     """A compact, human-readable summary (three lines): the trial and
-    :func:`outcome_line`, the largest excursions, the margins and timing."""
+    :func:`outcome_line` (ending with the non-zero fault counts when there are any),
+    the largest excursions, the margins and timing."""
     import math
 
     g = summary.get
@@ -261,6 +265,9 @@ def format_summary(summary: dict[str, Any]) -> str:
         f", p99 {_fmt(g('control_tick_us_p99'), '.0f', ' µs')}"
         f"   realtime factor {_fmt(g('realtime_factor'), '.2f')}"
     )
+    faults = {k: v for k, v in (g("faults") or {}).items() if v}
+    if faults:  # the first line says so when any fault count is non-zero
+        head += "   faults: " + ", ".join(f"{k} {v}" for k, v in sorted(faults.items()))
     return "\n".join((head, motion, timing))
 
 

@@ -26,6 +26,7 @@ EXPERIMENT_MODULES: tuple[str, ...] = (
     "ipcontrol.experiments.reproduce",
     "ipcontrol.experiments.talos",
     "ipcontrol.experiments.calibration_loop",
+    "ipcontrol.experiments.fault_survival",
 )
 """Modules whose import registers experiments."""
 
