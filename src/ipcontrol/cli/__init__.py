@@ -50,6 +50,7 @@ from ipcontrol.cli.args import (
     _one_line,
     _Parser,
     _push,
+    _rock,
     _seed,
 )
 from ipcontrol.cli.run import PROGRESS_MIN_DURATION_S as PROGRESS_MIN_DURATION_S
@@ -161,6 +162,13 @@ def build_parser() -> argparse.ArgumentParser:
         "the plank to ANGLE_RAD in MOVE_S seconds, holds it there for HOLD_S seconds and lets go "
         "(a servo of 3000 N·m/rad, 150 N·m·s/rad, at most 300 N at 0.4 m from the pivot); e.g. "
         "board:-0.09:5:0.5:1.5 (S2) or board:-0.09:5:0.5:0 (S3)",
+    )
+    run.add_argument(
+        "--rock",
+        metavar="N",
+        type=_rock,
+        help="seesaw, mixing controller: rock the plank from stop to stop N times (1..50): the desired CoM over "
+        "the pivot and back at a pace the controller sets (docs/policy_mixing.md, Rocking)",
     )
     run.add_argument(
         "--umbilical",

@@ -142,3 +142,18 @@ def _joint_offset(text: str) -> tuple[str, float]:
     if joint not in ACTUATED_JOINTS:
         raise argparse.ArgumentTypeError(str(InvalidChoice("joint", joint, ACTUATED_JOINTS)))
     return joint, _number("an angle in radians")(value)
+
+
+ROCK_MAX = 50
+"""The most end switches ``run --rock N`` accepts."""
+
+
+def _rock(text: str) -> int:
+    """``--rock N``: how many times the seesaw's plank changes ends, 1..:data:`ROCK_MAX`."""
+    try:
+        value = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer from 1 to {ROCK_MAX}, got {text!r}") from None
+    if not 1 <= value <= ROCK_MAX:
+        raise argparse.ArgumentTypeError(f"expected an integer from 1 to {ROCK_MAX}, got {text!r}")
+    return value

@@ -92,10 +92,18 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
     if base is not None and config.controller != base.controller:
         # the file's controller options are another controller's: this one's defaults
         config = config.replace(controller_options={})
-    if config.controller == "mixing" and config.task == "seesaw" and base is None:
+    rock = getattr(args, "rock", None)
+    if rock is not None and (config.task != "seesaw" or config.controller != "mixing"):
+        raise UsageError(
+            "ipcontrol run: error: --rock needs the seesaw and the mixing controller (run seesaw --controller mixing --rock N)"
+        )
+    if config.controller == "mixing" and config.task == "seesaw" and (base is None or rock is not None):
         from ipcontrol.experiments.seesaw import mixing_defaults
+        from ipcontrol.experiments.seesaw_rock import rocking_config
 
-        config = mixing_defaults(config)
+        config = mixing_defaults(config, rock=rock) if base is None else config
+        if rock is not None:
+            config = rocking_config(config, rock, duration_s=args.duration)
     config = resolve_controller_options(
         config, args.set or (), gain_scale=getattr(args, "gain_scale", None), model=getattr(args, "model", None)
     )

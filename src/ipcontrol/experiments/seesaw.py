@@ -90,12 +90,13 @@ def _dotted_keys(data: Mapping[str, Any], leaves: set[str], prefix: str = "") ->
             yield dotted
 
 
-def mixing_defaults(config: TrialConfig) -> TrialConfig:
+def mixing_defaults(config: TrialConfig, rock: int | None = None) -> TrialConfig:
     """The defaults of ``ipcontrol run seesaw --controller mixing``: the hardware
     troubles and the controller options of S1 -- or of S2/S3 (the desired CoM held
     2 cm left of the pivot) when a hand (``--hold``) or a push acts on the plank --
     except the options ``config.controller_options`` sets; the options are written
-    resolved (every key).
+    resolved (every key).  With ``rock`` (``run --rock N``): the rocking settings
+    for N end switches (:func:`ipcontrol.tasks.seesaw.options.rock_options`) instead.
 
     Raises:
         InvalidOption: a bad key or value in ``config.controller_options``.
@@ -104,7 +105,10 @@ def mixing_defaults(config: TrialConfig) -> TrialConfig:
     pushed = any(p.target in ("board", "plank") for p in config.pushes) or bool(config.holds)
     given = from_dict(MixingOptions, config.controller_options)
     keep = set(_dotted_keys(config.controller_options, {info.key for info in describe(MixingOptions)}))
-    opts = seesaw_settings.mixing_options(default_scenario(pushed), given, keep)
+    if rock is not None:
+        opts = seesaw_settings.rock_options(rock, given, keep)
+    else:
+        opts = seesaw_settings.mixing_options(default_scenario(pushed), given, keep)
     return config.replace(controller_options=to_dict(opts))
 
 

@@ -9,6 +9,15 @@ from ipcontrol.policies.base import Controller, ControllerFactory
 from ipcontrol.sim.config import TrialConfig
 from ipcontrol.sim.result import TrialResult
 from ipcontrol.sim.runner import simulate
+from ipcontrol.tasks.seesaw.rocking import rocking_summary
+
+
+def _task_summary(result: TrialResult) -> TrialResult:
+    """``result`` with its task's own summary entries: on the seesaw the plank's end
+    switches and rock-backs (:func:`ipcontrol.tasks.seesaw.rocking.rocking_summary`)."""
+    if result.config.task == "seesaw" and len(result.trace):
+        result.summary.update(rocking_summary(result.trace))
+    return result
 
 
 def resolve_config(config: TrialConfig) -> TrialConfig:
@@ -42,14 +51,18 @@ def run_trial(
             only the name the trial is recorded under.
         progress: draw a progress bar on stderr.
 
+    On the seesaw the summary also has ``board_end_switches``, ``board_rock_backs``
+    and ``board_rest_sides`` (:func:`ipcontrol.tasks.seesaw.rocking.rocking_summary`).
+
     Raises:
         InvalidValue, InvalidChoice: a bad configuration.
         InvalidOption: a bad controller option (it names the key).
     """
     if controller is not None:
-        return simulate(config, controller, progress=progress)
+        return _task_summary(simulate(config, controller, progress=progress))
     config.validate(controller_names())
     options = _resolve_options(config.controller, config.controller_options)
     config = config.replace(controller_options=options_data(options))
     factory = controller_factory(config.controller, options)
-    return simulate(config, factory, builds_models=controller_builds_models(config.controller), progress=progress)
+    result = simulate(config, factory, builds_models=controller_builds_models(config.controller), progress=progress)
+    return _task_summary(result)

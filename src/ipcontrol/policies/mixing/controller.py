@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,6 +43,7 @@ from ipcontrol.policies.mixing.plank import PlankHandling
 from ipcontrol.policies.mixing.posture import BodyPosture, mirror_map
 from ipcontrol.policies.mixing.problem import FootInequalities, Layout, MixingProblem, dynamics_rows
 from ipcontrol.policies.mixing.record import INTERNAL_KEYS, record_tick
+from ipcontrol.policies.mixing.servo import UpperBodyServo, lower_body_joints
 from ipcontrol.policies.mixing.solve import MixingSolution, QPSolver, solve_qr
 from ipcontrol.policies.mixing.subpolicies import (
     SIDES,
@@ -174,7 +176,8 @@ class MixingController(PlankHandling):
             root_qadr=int(m.jnt_qposadr[m.joint("root").id]),
         )
         ref = o.posture.reference if o.posture.reference != "auto" else ("mirror" if self.board_dof >= 0 else "fixed")
-        joints = joint_indices(world, o.posture.joints)
+        servo = o.posture.upper_body == "servo"
+        joints = joint_indices(world, o.posture.joints if o.posture.joints or not servo else lower_body_joints(world))
         self.posture = BodyPosture(
             w["posture"],
             joints,
@@ -207,7 +210,11 @@ class MixingController(PlankHandling):
             else None,
             plank_gain=self.balance.plank_gain,
         )
-        self.policies = (self.balance, self.posture, self.contact, self.board)
+        self.policies: tuple[Any, ...] = (self.balance, self.posture, self.contact, self.board)
+        # §6.1.1: the upper body on the stance PD servo, its torques given to the solve
+        self.servo = UpperBodyServo.for_world(world, self.stance_pd, o.posture.servo_weight) if servo else None
+        if self.servo is not None:
+            self.policies = (*self.policies, self.servo)
         self._switched = False
         self._tipped_at: tuple[float, float] | None = None
         self._plank_ext = 0.0
@@ -228,6 +235,8 @@ class MixingController(PlankHandling):
         self._internals = dict.fromkeys(INTERNAL_KEYS, 0.0)
         names = list(world.actuated_joints)
         self._report_joints = {n: names.index(n) for n in ("left_ankle_pitch", "left_ankle_roll") if n in names}
+        self.com_error = np.zeros(2)
+        """An error added to the model's CoM (``TrialConfig.com_offset_m``), world x, y [m]."""
 
     @classmethod
     def from_context(cls, context: ControllerContext) -> MixingController:
@@ -242,7 +251,9 @@ class MixingController(PlankHandling):
         options = context.options
         if not isinstance(options, MixingOptions):
             options = from_dict(MixingOptions, context.config.controller_options)
-        return cls(context.world, options, context.config.control_dt)
+        ctrl = cls(context.world, options, context.config.control_dt)
+        ctrl.com_error = np.asarray(context.com_offset, dtype=float)[:2].copy()  # the trial's CoM model error
+        return ctrl
 
     # ------------------------------------------------------------------ helpers
     def _observed_lambda(self, state: EstimatedState, dyn: DynamicsState) -> FloatArray | None:
@@ -270,7 +281,7 @@ class MixingController(PlankHandling):
         dyn = self.dynamics.state(state.qpos, state.qvel, state.time)
         lam_obs = self._observed_lambda(state, dyn)
         board = float(state.qpos[self.board_qadr]) if self.board_qadr >= 0 else 0.0
-        com_model = self.com_model.apply(dyn.com[:2])
+        com_model = self.com_model.apply(dyn.com[:2] + self.com_error)
         if state.time < o.start.settle_s:
             tau = self.stance_pd.compute(state)
             if state.time >= 0.5 * o.start.settle_s:
@@ -320,7 +331,7 @@ class MixingController(PlankHandling):
                 # the end stop would have to pull the plank: it leaves the stop
                 problem = self.build_problem(dyn, state, com_xy, com_vel, board, stop=False)
                 sol = self._solve(problem)
-            tau = sol.tau
+            tau = sol.tau if self.servo is None else self.servo.apply(sol.tau)
             if not np.all(np.isfinite(tau)):
                 raise FloatingPointError("non-finite torques")
             self._last = sol
@@ -380,7 +391,9 @@ class MixingController(PlankHandling):
         self._switched = True
         self.posture.q_init = state.qpos[self.world.actuated_qpos].copy()
         self.posture.board_init = board
-        com_xy = self.com_model.apply(dyn.com[:2]) + (self.com_offset.offset if self.enabled["com_offset"] else 0.0)
+        com_xy = self.com_model.apply(dyn.com[:2] + self.com_error) + (
+            self.com_offset.offset if self.enabled["com_offset"] else 0.0
+        )
         self._com0 = com_xy.copy()
         self.kalman.reset(com_xy, dyn.com_vel[:2])
         qa = self.balance.root_qadr

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from ipcontrol.adaptation.names import ADAPTATIONS
 from ipcontrol.options import InvalidOption, OptionGroup, option
 from ipcontrol.policies.mixing.plank_options import SUB_POLICIES, SeesawOptions
+from ipcontrol.policies.mixing.servo import UPPER_BODY_MODES
 from ipcontrol.policies.mixing.solve import QP_METHODS, SOLVE_MODES
 from ipcontrol.world.humanoid import ACTUATED_JOINTS
 
@@ -44,10 +45,11 @@ __all__ = [
     "Weights",
 ]
 
-COM_TARGETS: tuple[str, ...] = ("hold", "shift")
+COM_TARGETS: tuple[str, ...] = ("hold", "shift", "rock")
 """``hold``: the CoM at the start; ``shift``: moved slowly along world x (to
 ``com.shift_to_m``, or to its mirror image about x = 0), on the seesaw with the
-crossing of ``seesaw.crossing``."""
+crossing of ``seesaw.crossing``; ``rock`` (seesaw): over the pivot and back,
+``seesaw.rock.switches`` times (``seesaw.rock``)."""
 
 
 @dataclass(frozen=True)
@@ -109,6 +111,13 @@ class PostureOptions(OptionGroup):
     mode: str = option("acceleration", "what the rows ask for", choices=("acceleration", "torque"))
     reference: str = option("auto", "auto: mirror on the seesaw, else fixed", choices=("auto", "fixed", "mirror"))
     follow_rate: bool = option(True, "the mirrored reference's motion with the plank is fed forward")
+    upper_body: str = option(
+        "mixed",
+        "mixed: every joint in the solve; servo: only the legs' joints (the posture policy's default joints), "
+        "the rest held by the stance PD servo (§6.1.1)",
+        choices=UPPER_BODY_MODES,
+    )
+    servo_weight: float = option(1000.0, "upper_body = servo: weight of the rows τ = τ_servo", lo=0)
 
 
 @dataclass(frozen=True)
@@ -165,7 +174,11 @@ class AdaptationOptions(OptionGroup):
 class CoMOptions(OptionGroup):
     """The desired CoM."""
 
-    target: str = option("hold", "hold: the CoM at the start; shift: moved along world x", choices=COM_TARGETS)
+    target: str = option(
+        "hold",
+        "hold: the CoM at the start; shift: moved along world x; rock: over the pivot and back (seesaw.rock)",
+        choices=COM_TARGETS,
+    )
     shift_start_s: float = option(1.0, "shift: when it starts", unit="s")
     shift_duration_s: float = option(6.0, "shift: how long it takes", unit="s", lo=0)
     shift_to_m: float | None = option(

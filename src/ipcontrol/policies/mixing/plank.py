@@ -13,6 +13,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from ipcontrol.policies.mixing.rocking import RockingTarget
+
 if TYPE_CHECKING:
     from ipcontrol.dynamics import DynamicsState
     from ipcontrol.estimation.kinematic import EstimatedState
@@ -45,6 +47,7 @@ class PlankHandling:
     _plank_rate_prev: float | None
     _stop: float
     _last: MixingSolution | None
+    _rocking: RockingTarget | None = None
 
     def _jc(self, dyn: DynamicsState) -> FloatArray:
         """The constraint Jacobian of this tick, with the plank's end-stop row
@@ -88,8 +91,23 @@ class PlankHandling:
         plank (or with ``seesaw.crossing.speed_m_s`` = 0) one smooth shift to the end."""
         o = self.options
         c0 = self._com0
-        if o.com.target == "hold":
+        if o.com.target == "hold" or (o.com.target == "rock" and self.board_dof < 0):
             return c0
+        if o.com.target == "rock":
+            if self._rocking is None:
+                self._rocking = RockingTarget(
+                    o.seesaw.rock,
+                    o.seesaw.crossing,
+                    self.pivot_x,
+                    self.board_limit,
+                    float(c0[0]),
+                    o.com.shift_start_s,
+                    self.dt,
+                )
+            x = self._rocking.update(
+                tick.time, tick.board_angle, tick.board_side, float(tick.com_xy[0]), float(tick.com_vel_xy[0])
+            )
+            return np.array([x, c0[1]])
         c1x = -c0[0] if o.com.shift_to_m is None else o.com.shift_to_m
         direction = math.copysign(1.0, c1x - c0[0]) if c1x != c0[0] else 0.0
         tipped = bool(direction) and tick.board_angle * direction > 0.5 * self.board_limit

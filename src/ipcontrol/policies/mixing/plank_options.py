@@ -10,6 +10,8 @@ every behaviour of a plank off its stops at its simplest (docs/policy_mixing.md,
 ``transit``   the lateral CoP while the plank moves between its stops, and on a stop
 ``hand``      a plank held by an outside agent (a hand, §6.1.2 S2/S3)
 ``crossing``  the desired CoM's crossing of the pivot (S1, §6.1.2)
+``rock``      the desired CoM taken over the pivot and back, stop to stop (§1.1, §6.1.2;
+              :class:`~ipcontrol.policies.mixing.rocking.RockingTarget`)
 """
 
 from __future__ import annotations
@@ -19,7 +21,15 @@ from dataclasses import dataclass
 
 from ipcontrol.options import OptionGroup, option
 
-__all__ = ["SUB_POLICIES", "CrossingOptions", "HandOptions", "PlankOptions", "SeesawOptions", "TransitOptions"]
+__all__ = [
+    "SUB_POLICIES",
+    "CrossingOptions",
+    "HandOptions",
+    "PlankOptions",
+    "RockOptions",
+    "SeesawOptions",
+    "TransitOptions",
+]
 
 SUB_POLICIES: tuple[str, ...] = ("balance", "posture", "contact", "board")
 """Names of the sub-policies (the fields of ``MixingOptions.weights``)."""
@@ -136,6 +146,34 @@ class CrossingOptions(OptionGroup):
 
 
 @dataclass(frozen=True)
+class RockOptions(OptionGroup):
+    """Rocking the plank from stop to stop (``com.target = rock``): each switch is the
+    S1 crossing of ``seesaw.crossing`` from a rest point on one side of the pivot to
+    one on the other; the next switch starts only once the robot has settled."""
+
+    switches: int = option(0, "how many times the plank is taken to the other stop", lo=0, hi=100)
+    rest_m: float = option(
+        0.06,
+        "between switches the desired CoM rests this far from the pivot, plus crossing.hysteresis_m on the side "
+        "the plank has tipped to",
+        unit="m",
+        gt=0,
+        hi=0.3,
+    )
+    approach_speed_m_s: float = option(
+        0.04,
+        "peak speed of the smooth shift from a rest point to crossing.offset_m short of the pivot",
+        unit="m/s",
+        gt=0,
+    )
+    dwell_s: float = option(1.0, "the next switch starts no sooner than this after the plank lands", unit="s", lo=0)
+    settle_m: float = option(
+        0.015, "... and only once the CoM estimate is this close to the desired CoM", unit="m", gt=0
+    )
+    settle_m_s: float = option(0.03, "... and moves slower than this", unit="m/s", gt=0)
+
+
+@dataclass(frozen=True)
 class SeesawOptions(OptionGroup):
     """A plank that tilts under the feet (module docstring)."""
 
@@ -143,3 +181,4 @@ class SeesawOptions(OptionGroup):
     transit: TransitOptions = option(factory=TransitOptions, doc="the lateral CoP around the pivot")
     hand: HandOptions = option(factory=HandOptions, doc="a plank held by a hand")
     crossing: CrossingOptions = option(factory=CrossingOptions, doc="the desired CoM's crossing of the pivot")
+    rock: RockOptions = option(factory=RockOptions, doc="rocking the plank from stop to stop")

@@ -7,6 +7,8 @@ value; :func:`mixing_options` applies a scenario's settings to the defaults.
 ``S1``     the desired CoM moved to its mirror image about the pivot
 ``S23``    the desired CoM held 2 cm left of the pivot while a hand moves the plank
            (S2 holds it, S3 lets go at once), and the held-plank logic
+``ROCK``   the plank rocked from stop to stop (§1.1, §6.1.2): S1's crossing, repeated
+           (:func:`rock_options`)
 S4 and S5 run the defaults.  :mod:`ipcontrol.tasks.seesaw.scenarios` holds the
 rest of each scenario (its disturbance, the hardware troubles, its duration).
 """
@@ -20,7 +22,7 @@ from ipcontrol.errors import InvalidChoice
 from ipcontrol.options import apply_overrides
 from ipcontrol.policies.mixing.options import MixingOptions
 
-__all__ = ["PLANK", "S1", "S23", "S23_COM_M", "SETTINGS", "mixing_options", "settings"]
+__all__ = ["PLANK", "ROCK", "S1", "S23", "S23_COM_M", "SETTINGS", "mixing_options", "rock_options", "settings"]
 
 PLANK: dict[str, Any] = {
     # the plank off its stops (docs/policy_mixing.md, "The plank"): the plank row asks
@@ -89,6 +91,17 @@ S23: dict[str, Any] = {
 """S2/S3: the desired CoM held 2 cm left of the pivot, the plank carried back to its
 stop by S1's transit plan, plus the held-plank logic."""
 
+ROCK: dict[str, Any] = {
+    **PLANK,
+    "com.target": "rock",
+    # each switch is S1's crossing (3 mm short of the pivot, then 1 cm/s across it);
+    # the rest points between switches are 6 cm (+ the 2 cm hysteresis) from the pivot
+    "seesaw.crossing.speed_m_s": 0.01,
+    "seesaw.rock.switches": 1,
+}
+"""Rocking: the desired CoM over the pivot and back, ``seesaw.rock.switches`` times
+(the S1 settings with ``com.target = rock``)."""
+
 SETTINGS: dict[str, Mapping[str, Any]] = {"S1": S1, "S2": S23, "S3": S23, "S4": {}, "S5": {}}
 """Each scenario's settings (S4 and S5 hold the CoM on the stop with the defaults;
 the S5 analysis of Fig. 6.1 runs the S1 trial)."""
@@ -109,4 +122,15 @@ def mixing_options(scenario: str, base: MixingOptions | None = None, keep: Any =
     """``base`` (default: the defaults) with the settings of ``scenario``, except
     those whose key is in ``keep`` (keys a user set)."""
     chosen = {k: v for k, v in settings(scenario).items() if k not in set(keep)}
+    return apply_overrides(base if base is not None else MixingOptions(), chosen)
+
+
+def rock_options(switches: int, base: MixingOptions | None = None, keep: Any = ()) -> MixingOptions:
+    """``base`` (default: the defaults) with the :data:`ROCK` settings for ``switches``
+    end switches, except those whose key is in ``keep`` (keys a user set).
+
+    Raises:
+        InvalidOption: ``switches`` outside 0..100.
+    """
+    chosen = {k: v for k, v in {**ROCK, "seesaw.rock.switches": switches}.items() if k not in set(keep)}
     return apply_overrides(base if base is not None else MixingOptions(), chosen)

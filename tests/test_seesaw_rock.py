@@ -1,0 +1,189 @@
+"""Rocking the seesaw (thesis §1.1, §6.1.2): the plank's end switches read off a
+trace, the desired-CoM schedule, ``run --rock N`` and the thesis's lower-body
+configuration (§6.1.1)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from ipcontrol import cli
+from ipcontrol.errors import InvalidValue
+from ipcontrol.options import from_dict
+from ipcontrol.policies.mixing.options import MixingOptions
+from ipcontrol.policies.mixing.plank_options import CrossingOptions, RockOptions
+from ipcontrol.policies.mixing.rocking import RockingTarget
+from ipcontrol.policies.mixing.servo import lower_body_joints
+from ipcontrol.sim.config import TrialConfig
+from ipcontrol.tasks.seesaw.rocking import board_end_switches, board_rests, board_rock_backs, rocking_summary
+from ipcontrol.world.world import World
+
+LIMIT = 0.1745
+
+
+def _synthetic(segments: list[tuple[float, float]], dt: float = 0.001) -> tuple[np.ndarray, np.ndarray]:
+    """A plank angle that moves linearly between (time, angle) knots."""
+    knots_t = np.array([s[0] for s in segments])
+    knots_a = np.array([s[1] for s in segments])
+    t = np.arange(0.0, knots_t[-1] + dt / 2, dt)
+    return t, np.interp(t, knots_t, knots_a)
+
+
+def test_end_switches_and_the_rock_back_on_a_synthetic_trace() -> None:
+    L = LIMIT
+    t, a = _synthetic(
+        [
+            (0.0, -L),
+            (2.0, -L),
+            (2.3, -0.08),  # leaves the left stop half way and comes back: no switch
+            (2.6, -L),
+            (4.0, -L),
+            (4.6, L),  # over to the right stop ...
+            (5.1, L),  # ... rests 0.5 s ...
+            (5.7, -L),  # ... and rocks back to the left (the thesis's rock-back)
+            (7.0, -L),
+            (7.6, L),  # the final switch
+            (12.0, L),
+        ]
+    )
+    rests = board_rests(t, a, limit_rad=L)
+    assert [r.side for r in rests] == [-1, -1, 1, -1, 1]
+    assert board_end_switches(rests) == 3
+    backs = board_rock_backs(rests)
+    assert len(backs) == 1 and backs[0] == pytest.approx(5.1 + 0.01 / (2 * L / 0.6), abs=0.01)
+    summary = rocking_summary({"time": t, "board.angle": a}, limit_rad=L)
+    assert summary == {"board_end_switches": 3, "board_rock_backs": 1, "board_rest_sides": [-1, -1, 1, -1, 1]}
+    # a slow rocker that rests 3 s on each stop does not rock back
+    t2, a2 = _synthetic([(0.0, -L), (1.0, -L), (1.6, L), (4.6, L), (5.2, -L), (8.0, -L)])
+    r2 = board_rests(t2, a2, limit_rad=L)
+    assert board_end_switches(r2) == 2 and board_rock_backs(r2) == []
+
+
+def test_a_touch_of_the_other_stop_is_no_rest() -> None:
+    # the plank reaches the other stop for 0.1 s (less than REST_S) and returns
+    t, a = _synthetic([(0.0, -LIMIT), (1.0, -LIMIT), (1.5, LIMIT), (1.6, LIMIT), (2.1, -LIMIT), (4.0, -LIMIT)])
+    rests = board_rests(t, a, limit_rad=LIMIT)
+    assert board_end_switches(rests) == 0
+
+
+def test_bad_traces_are_refused() -> None:
+    with pytest.raises(InvalidValue, match="one length"):
+        board_rests([0.0, 0.1], [0.0])
+    with pytest.raises(InvalidValue, match="must be > 0"):
+        board_rests([0.0], [0.0], limit_rad=0.0)
+
+
+class _Plank:
+    """A toy seesaw for the schedule: the plank tips 0.4 s after the desired CoM is
+    1 cm past the pivot, and the CoM estimate lags the desired CoM by a first-order
+    response of 0.3 s."""
+
+    def __init__(self) -> None:
+        self.angle, self.com, self.vel, self.tip_at = -LIMIT, -0.12, 0.0, None
+
+    def step(self, t: float, x_des: float, dt: float) -> None:
+        side = 1 if self.angle > 0 else -1
+        if self.tip_at is None and (x_des * -side) > 0.01:
+            self.tip_at = t
+        if self.tip_at is not None:
+            s = min((t - self.tip_at) / 0.4, 1.0)
+            self.angle = side * LIMIT * (1 - 2 * s)
+            if s >= 1.0:
+                self.tip_at = None
+        v = (x_des - self.com) / 0.3
+        self.com += v * dt
+        self.vel = v
+
+
+def test_the_schedule_switches_n_times_and_waits_until_settled() -> None:
+    rock, crossing = RockOptions(switches=3), CrossingOptions(speed_m_s=0.01)
+    target = RockingTarget(rock, crossing, 0.0, LIMIT, -0.12, start_s=1.0)
+    plank = _Plank()
+    dt, t = 0.001, 0.0
+    xs, angles, phases = [], [], []
+    while t < 40.0:
+        side = int(np.sign(plank.angle)) if abs(plank.angle) >= LIMIT - 1e-9 else 0
+        x = target.update(t, plank.angle, side, plank.com, plank.vel)
+        plank.step(t, x, dt)
+        xs.append(x)
+        angles.append(plank.angle)
+        phases.append(target.phase)
+        t += dt
+    assert target.switches == 3 and target.phase == "done"
+    rests = board_rests(np.arange(len(angles)) * dt, np.array(angles), limit_rad=LIMIT)
+    assert board_end_switches(rests) == 3
+    # it ends at the rest point on the right: 6 cm + the 2 cm hysteresis
+    assert xs[-1] == pytest.approx(0.08)
+    # before a new switch starts the plank has rested >= dwell_s and the CoM settled
+    x = np.array(xs)
+    starts = [i for i in range(1, len(phases)) if phases[i] == "approach" and phases[i - 1] in ("settle", "rest")]
+    assert len(starts) == 2
+    for i in starts:
+        landed = max(k for k in range(i) if abs(angles[k]) < LIMIT - 1e-9)
+        assert (i - landed) * dt >= rock.dwell_s - 2 * dt
+        assert abs(x[i]) == pytest.approx(0.08)
+    # the desired CoM comes to rest 3 mm short of the pivot before it creeps over it
+    creep = [i for i in range(1, len(phases)) if phases[i] == "creep" and phases[i - 1] == "approach"]
+    assert [abs(x[i]) for i in creep] == pytest.approx([0.003] * 3, abs=1e-4)
+
+
+def test_no_switches_holds_the_start() -> None:
+    target = RockingTarget(RockOptions(switches=0), CrossingOptions(), 0.0, LIMIT, -0.12)
+    assert target.update(5.0, -LIMIT, -1, -0.12, 0.0) == -0.12 and target.phase == "done"
+
+
+# ---------------------------------------------------------------------- the command line
+class _Runner:
+    def __init__(self) -> None:
+        self.configs: list[TrialConfig] = []
+
+    def __call__(self, config: TrialConfig, *, progress: bool = False) -> Any:
+        self.configs.append(config)
+        raise KeyboardInterrupt  # stop before anything is written
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragment"),
+    [
+        (["run", "seesaw", "--controller", "mixing", "--rock", "0"], "from 1 to 50"),
+        (["run", "seesaw", "--controller", "mixing", "--rock", "-2"], "from 1 to 50"),
+        (["run", "seesaw", "--controller", "mixing", "--rock", "51"], "from 1 to 50"),
+        (["run", "seesaw", "--controller", "mixing", "--rock", "two"], "'two'"),
+        (["run", "seesaw", "--controller", "mixing", "--rock", "1.5"], "'1.5'"),
+        (["run", "seesaw", "--controller", "pd", "--rock", "2"], "--rock needs"),
+        (["run", "stand", "--controller", "mixing", "--rock", "2"], "--rock needs"),
+    ],
+)
+def test_bad_rock_values_exit_2(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, argv: list[str], fragment: str
+) -> None:
+    runner = _Runner()
+    out = tmp_path / "out"
+    assert cli.main([*argv, "--out", str(out)], run_trial=runner) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err and fragment in err, err
+    assert runner.configs == [] and not out.exists()
+
+
+def test_rock_sets_the_schedule_and_the_trial_length(tmp_path: Path) -> None:
+    runner = _Runner()
+    argv = ["run", "seesaw", "--controller", "mixing", "--rock", "6", "--out", str(tmp_path / "o")]
+    assert cli.main(argv, run_trial=runner) == 130
+    (config,) = runner.configs
+    opts = from_dict(MixingOptions, config.controller_options)
+    assert opts.com.target == "rock" and opts.seesaw.rock.switches == 6
+    assert config.duration_s == 40.0 and config.umbilical_n == 40.0
+    runner = _Runner()
+    cli.main([*argv[:-2], "--duration", "12", "--out", str(tmp_path / "p")], run_trial=runner)
+    assert runner.configs[0].duration_s == 12.0
+
+
+# ---------------------------------------------------------------------- §6.1.1
+def test_lower_body_joints_are_the_fourteen_leg_joints() -> None:
+    world = World.load("seesaw")
+    legs = lower_body_joints(world)
+    expected = [n for n in world.actuated_joints if any(k in n for k in ("hip", "knee", "ankle"))]
+    assert list(legs) == expected and len(legs) == 14
