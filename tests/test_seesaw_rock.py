@@ -115,8 +115,8 @@ def test_the_schedule_switches_n_times_and_waits_until_settled() -> None:
     assert target.switches == 3 and target.phase == "done"
     rests = board_rests(np.arange(len(angles)) * dt, np.array(angles), limit_rad=LIMIT)
     assert board_end_switches(rests) == 3
-    # it ends at the rest point on the right: 6 cm + the 2 cm hysteresis
-    assert xs[-1] == pytest.approx(0.08)
+    # it ends at the rest point on the right: the start mirrored (12 cm) + the 2 cm hysteresis
+    assert xs[-1] == pytest.approx(0.14)
     # before a new switch starts the plank has rested >= dwell_s and the CoM settled
     x = np.array(xs)
     starts = [i for i in range(1, len(phases)) if phases[i] == "approach" and phases[i - 1] in ("settle", "rest")]
@@ -124,7 +124,7 @@ def test_the_schedule_switches_n_times_and_waits_until_settled() -> None:
     for i in starts:
         landed = max(k for k in range(i) if abs(angles[k]) < LIMIT - 1e-9)
         assert (i - landed) * dt >= rock.dwell_s - 2 * dt
-        assert abs(x[i]) == pytest.approx(0.08)
+        assert abs(x[i]) == pytest.approx(0.14)
     # the desired CoM comes to rest 3 mm short of the pivot before it creeps over it
     creep = [i for i in range(1, len(phases)) if phases[i] == "creep" and phases[i - 1] == "approach"]
     assert [abs(x[i]) for i in creep] == pytest.approx([0.003] * 3, abs=1e-4)
@@ -187,3 +187,49 @@ def test_lower_body_joints_are_the_fourteen_leg_joints() -> None:
     legs = lower_body_joints(world)
     expected = [n for n in world.actuated_joints if any(k in n for k in ("hip", "knee", "ankle"))]
     assert list(legs) == expected and len(legs) == 14
+
+
+def test_the_servo_holds_the_upper_body_and_the_legs_are_mixed() -> None:
+    from ipcontrol.experiments.seesaw import scenario_config
+    from ipcontrol.experiments.seesaw_reproduce import _with_options
+    from ipcontrol.experiments.trial import run_trial
+    from ipcontrol.policies.mixing.controller import MixingController
+
+    cfg = _with_options(scenario_config("S1", "ideal", duration_s=0.35), {"posture.upper_body": "servo"})
+    made: list[MixingController] = []
+
+    def factory(context: Any) -> MixingController:
+        made.append(MixingController.from_context(context))
+        return made[-1]
+
+    r = run_trial(cfg, factory)
+    assert r.summary["balanced"]
+    (ctrl,) = made
+    assert ctrl.servo is not None and ctrl.last_solution is not None
+    names = list(ctrl.world.actuated_joints)
+    legs = set(lower_body_joints(ctrl.world))
+    assert {names[j] for j in ctrl.posture.joints} == legs
+    assert {names[j] for j in ctrl.servo.joints} == set(names) - legs
+    # the torques sent on the upper body are the servo's, and the solve planned with them
+    sent = np.array([r.trace[f"tau.{names[j]}"][-1] for j in ctrl.servo.joints])
+    assert np.allclose(sent, ctrl.servo.last_tau, atol=1e-9)
+    assert np.max(np.abs(ctrl.last_solution.tau[ctrl.servo.joints] - ctrl.servo.last_tau)) < 0.05
+
+
+def test_the_budget_preset_and_its_sources() -> None:
+    from ipcontrol.experiments.seesaw import scenario_config
+    from ipcontrol.experiments.seesaw_budget import apply_budget, budget_parts
+    from ipcontrol.tasks.seesaw.budget import HARDWARE_BUDGET, budget
+
+    assert budget("hardware") is HARDWARE_BUDGET
+    with pytest.raises(Exception, match="valid choices: hardware"):
+        budget("lab")
+    cfg = apply_budget(scenario_config("S4", "contact"))
+    assert cfg.umbilical_n == 40.0 and cfg.mass_error == 0.25 and cfg.mass_error_scope == "controller"
+    assert cfg.com_offset_m == HARDWARE_BUDGET.com_error_m
+    assert cfg.joint_zero_offsets_rad == {"left_ankle_roll": 0.02, "right_ankle_roll": 0.02}
+    assert cfg.signal("joint_vel").delay_ms == 20.0 and cfg.signal("imu_orientation").delay_ms == 4.0
+    assert cfg.signal("joint_vel").noise_std > 0  # the noise is kept
+    parts = budget_parts()
+    assert all(p["source"] for p in parts.values())
+    assert parts["umbilical_n"]["source"].startswith("§6.1.3")

@@ -152,10 +152,10 @@ class RockOptions(OptionGroup):
     one on the other; the next switch starts only once the robot has settled."""
 
     switches: int = option(0, "how many times the plank is taken to the other stop", lo=0, hi=100)
-    rest_m: float = option(
-        0.06,
+    rest_m: float | None = option(
+        None,
         "between switches the desired CoM rests this far from the pivot, plus crossing.hysteresis_m on the side "
-        "the plank has tipped to",
+        "the plank has tipped to (none: as far as it started, S1's mirror image)",
         unit="m",
         gt=0,
         hi=0.3,

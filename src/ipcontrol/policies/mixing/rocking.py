@@ -7,7 +7,7 @@ point to ``crossing.offset_m`` short of the pivot, arriving at rest (peak speed
 ``rock.approach_speed_m_s``); then across the pivot at ``crossing.speed_m_s`` until
 the plank has tipped (past half way to the other stop); then a smooth shift over
 ``crossing.settle_s`` to the rest point on the new side, ``rock.rest_m`` from the pivot
-plus ``crossing.hysteresis_m`` (§6.1.2: "we moved the desired center of mass slightly
+(by default as far as the CoM started: S1's mirror image) plus ``crossing.hysteresis_m`` (§6.1.2: "we moved the desired center of mass slightly
 further to the right when the board was tipped to the right").  The next switch
 starts only once the robot has settled: the plank has rested on the stop the desired
 CoM is over for ``rock.dwell_s``, the desired CoM has reached its rest point, and the
@@ -79,7 +79,8 @@ class RockingTarget:
 
     def rest_point(self, side: int) -> float:
         """The rest point on ``side`` of the pivot after the plank has tipped there [m]."""
-        return self.pivot_x + side * (self.rock.rest_m + self.crossing.hysteresis_m)
+        rest = self.rock.rest_m if self.rock.rest_m is not None else abs(self.start_x - self.pivot_x)
+        return self.pivot_x + side * (rest + self.crossing.hysteresis_m)
 
     def _start_switch(self, time: float) -> None:
         self.phase = "approach"

@@ -94,10 +94,15 @@ stop by S1's transit plan, plus the held-plank logic."""
 ROCK: dict[str, Any] = {
     **PLANK,
     "com.target": "rock",
-    # each switch is S1's crossing (3 mm short of the pivot, then 1 cm/s across it);
-    # the rest points between switches are 6 cm (+ the 2 cm hysteresis) from the pivot
+    # each switch is S1's crossing (3 mm short of the pivot, then 1 cm/s across it) to
+    # S1's end point (the start mirrored, + the 2 cm hysteresis); rest points 6 cm + 2 cm
+    # from the pivot let the CoM, still moving when the plank lands, swing back over it
     "seesaw.crossing.speed_m_s": 0.01,
     "seesaw.rock.switches": 1,
+    # S2/S3's dynamic-CoP correction of the Kalman filter: without it the CoM oscillates
+    # about its target after each landing (±6 cm, 0.6 Hz) and a switch waits ≈ 3.5 s
+    # for it to settle (on the contact plant a foot rolls after the first landing)
+    "adaptation.kalman_dynamic_cop_s": 2.0,
 }
 """Rocking: the desired CoM over the pivot and back, ``seesaw.rock.switches`` times
 (the S1 settings with ``com.target = rock``)."""
