@@ -4,6 +4,7 @@ configuration (§6.1.1)."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -228,8 +229,24 @@ def test_the_budget_preset_and_its_sources() -> None:
     assert cfg.umbilical_n == 40.0 and cfg.mass_error == 0.25 and cfg.mass_error_scope == "controller"
     assert cfg.com_offset_m == HARDWARE_BUDGET.com_error_m
     assert cfg.joint_zero_offsets_rad == {"left_ankle_roll": 0.02, "right_ankle_roll": 0.02}
-    assert cfg.signal("joint_vel").delay_ms == 20.0 and cfg.signal("imu_orientation").delay_ms == 4.0
-    assert cfg.signal("joint_vel").noise_std > 0  # the noise is kept
+    assert cfg.signal("joint_vel").delay_ms == 0.0 and cfg.signal("joint_vel").noise_std > 0
+    delayed = apply_budget(scenario_config("S4"), dataclasses.replace(HARDWARE_BUDGET, delays_ms={"imu_gyro": 20.0}))
+    assert delayed.signal("imu_gyro").delay_ms == 20.0 and delayed.signal("imu_gyro").noise_std > 0
     parts = budget_parts()
     assert all(p["source"] for p in parts.values())
     assert parts["umbilical_n"]["source"].startswith("§6.1.3")
+
+
+def test_a_short_rocking_run_changes_ends_once() -> None:
+    from ipcontrol.experiments.seesaw_rock import leg_starts, rock_config
+    from ipcontrol.experiments.trial import run_trial
+
+    r = run_trial(rock_config("ideal", 0, 1, duration_s=8.0))
+    s = r.summary
+    assert s["balanced"], s["failure"]
+    assert s["board_end_switches"] == 1 and s["board_rock_backs"] == 0
+    assert s["board_rest_sides"] == [-1, 1]
+    # the desired CoM started over at 1 s, came to rest short of the pivot and crossed it
+    assert leg_starts(r.trace)[0] == pytest.approx(1.0, abs=0.01)
+    x_des = np.asarray(r.trace["ctrl.com_des.x"])
+    assert x_des[-1] > 0.05

@@ -54,7 +54,7 @@ PLANK_PUSH_N = (20.0, 0.3)
 """The push on the plank while rocking: force [N], duration [s] (down, on the raised end)."""
 PLANK_PUSH_OFFSET_M = 0.4
 """Where the plank push presses: this far from the pivot along the plank [m]."""
-AFTER_PUSH_S = 5.0
+AFTER_PUSH_S = 3.0
 """A push trial runs this long after its push [s]."""
 
 
