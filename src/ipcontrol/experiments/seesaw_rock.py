@@ -159,6 +159,7 @@ def leg_starts(trace: Any, tol_m: float = 1e-4) -> list[float]:
     phase = np.asarray(trace["ctrl.phase"]) > 0
     v = np.zeros_like(x)
     v[1:] = np.abs(np.diff(x))
+    v[1:][~phase[:-1]] = 0.0  # the mixer's first tick: the desired CoM appears in the record
     moving = phase & (v > tol_m * 1e-3)
     starts: list[float] = []
     still = 0
