@@ -250,3 +250,19 @@ def test_a_short_rocking_run_changes_ends_once() -> None:
     assert leg_starts(r.trace)[0] == pytest.approx(1.0, abs=0.01)
     x_des = np.asarray(r.trace["ctrl.com_des.x"])
     assert x_des[-1] > 0.05
+
+
+def test_reproduce_s4_budget_quick_writes_its_results(tmp_path: Path) -> None:
+    import json
+
+    assert cli.main(["reproduce", "seesaw-S4-budget", "--quick", "--out", str(tmp_path)]) == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert results["budget"]["umbilical_n"]["value"] == 40.0
+    assert {(tuple(r["disabled"]), r["perturbed"]) for r in results["rows"]} == {
+        ((), False),
+        ((), True),
+        (("rhs_offset",), False),
+        (("rhs_offset",), True),
+    }
+    assert all(r["balanced"] for r in results["rows"])  # 0.5 s: the stance phase and the switch
+    assert (tmp_path / "s4_budget.png").stat().st_size > 0

@@ -10,14 +10,12 @@ thesis ran it (§1.1, §6.1).
                      seeds 0-2, unperturbed and perturbed (``s4_budget.png``).
 
 Both write ``results.json`` and their figures into the output folder and run their
-trials in up to ``IPCONTROL_WORKERS`` processes (default 2).
+trials on the sweep pool (``--workers N``; default 2).
 """
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -41,14 +39,12 @@ def _run_one(config: TrialConfig) -> tuple[TrialConfig, dict[str, Any], dict[str
     return r.config, summary, {k: np.asarray(r.trace[k]) for k in TRACE_KEYS}
 
 
-def run_configs(configs: Sequence[TrialConfig], workers: int | None = None) -> list[Any]:
-    """Run every trial (in ``workers`` processes; default ``IPCONTROL_WORKERS`` or 2);
-    (config, summary, selected trace columns) in the order given."""
-    n = workers if workers is not None else int(os.environ.get("IPCONTROL_WORKERS", "2"))
-    if n <= 1 or len(configs) <= 1:
-        return [_run_one(c) for c in configs]
-    with ProcessPoolExecutor(max_workers=n) as pool:
-        return list(pool.map(_run_one, configs))
+def run_configs(configs: Sequence[TrialConfig]) -> list[Any]:
+    """Run every trial on the sweep pool (``ipcontrol reproduce --workers N``; default
+    two local workers): (config, summary, selected trace columns) in the order given."""
+    from ipcontrol.experiments.sweep_backends import map_items
+
+    return map_items(_run_one, list(configs), desc="seesaw trials", default_workers=2)
 
 
 def _table(rows: Sequence[dict[str, Any]], cols: Sequence[tuple[str, str, Callable[[Any], str]]]) -> str:
