@@ -281,8 +281,17 @@ def plot_phase_survival(rows: Sequence[PushOutcome], path: Path) -> Path:
             sel = [r for r in rows if r.plant == plant and r.kind == kind]
             phases = sorted({r.phase for r in sel})
             rate = [np.mean([r.balanced for r in sel if r.phase == p]) for p in phases]
-            ax.bar(np.asarray(phases) + offset, rate, width=0.04, label=label)
-        ax.set_title(f"{plant} plant", fontsize=9)
+            bars = ax.bar(np.asarray(phases) + offset, rate, width=0.04, label=label)
+            failed = [p for p, v in zip(phases, rate, strict=True) if v == 0]
+            ax.scatter(
+                np.asarray(failed) + offset,
+                np.full(len(failed), 0.04),
+                marker="x",
+                color=bars.patches[0].get_facecolor() if bars.patches else "k",
+            )
+        ax.set_xlim(-0.08, 0.98)
+        ax.set_xticks(np.arange(PHASES) / PHASES)
+        ax.set_title(f"{plant} plant (×: failed)", fontsize=9)
         ax.set_xlabel("phase of the switch (0: the shift starts)")
         ax.set_ylim(0, 1.05)
         ax.grid(alpha=0.3)
