@@ -163,6 +163,13 @@ def _seesaw_rock(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
     return results, table
 
 
+def _start_offset(t: dict[str, np.ndarray]) -> float | None:
+    """The CoM estimate minus the true CoM over 0.25-0.3 s, world x [m] (None: the
+    trial ended before)."""
+    sel = (t["time"] > 0.25) & (t["time"] < 0.3)
+    return float(np.mean((t["ctrl.com_est.x"] - t["com.x"])[sel])) if np.any(sel) else None
+
+
 def _with_options(config: TrialConfig, overrides: dict[str, Any]) -> TrialConfig:
     from ipcontrol.options import apply_overrides, from_dict, to_dict
     from ipcontrol.policies.mixing.options import MixingOptions
@@ -200,9 +207,7 @@ def _seesaw_s4_budget(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
                 "failure_time_s": s["failure_time_s"],
                 "fallbacks": int(t["ctrl.fallbacks"][-1]),
                 "com_model_error_m": com_model_error_m(c),
-                "start_offset_m": float(
-                    np.mean((t["ctrl.com_est.x"] - t["com.x"])[(t["time"] > 0.25) & (t["time"] < 0.3)])
-                ),
+                "start_offset_m": _start_offset(t),
             }
         )
     plot_budget_ablation(rows, out_dir / "s4_budget.png")
