@@ -207,3 +207,18 @@ def add_robot_argument(parser: argparse.ArgumentParser) -> None:
         help="the robot: a known name ('ipcontrol robots' lists them) or a robot description file "
         "(default: the generated humanoid)",
     )
+
+
+ROCK_MAX = 50
+"""The most end switches ``run --rock N`` accepts."""
+
+
+def _rock(text: str) -> int:
+    """``--rock N``: how many times the seesaw's plank changes ends, 1..:data:`ROCK_MAX`."""
+    try:
+        value = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer from 1 to {ROCK_MAX}, got {text!r}") from None
+    if not 1 <= value <= ROCK_MAX:
+        raise argparse.ArgumentTypeError(f"expected an integer from 1 to {ROCK_MAX}, got {text!r}")
+    return value

@@ -27,6 +27,7 @@ EXPERIMENT_MODULES: tuple[str, ...] = (
     "ipcontrol.experiments.talos",
     "ipcontrol.experiments.calibration_loop",
     "ipcontrol.experiments.fault_survival",
+    "ipcontrol.experiments.seesaw_reproduce",
 )
 """Modules whose import registers experiments."""
 
