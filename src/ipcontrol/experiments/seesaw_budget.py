@@ -25,18 +25,11 @@ from ipcontrol.tasks.seesaw.budget import HARDWARE_BUDGET, ErrorBudget
 __all__ = ["apply_budget", "budget_ablation", "budget_parts", "com_model_error_m", "plot_budget_ablation"]
 
 
-def _has_torque_scale() -> bool:
-    return any(f.name == "torque_scale_error" for f in dataclasses.fields(TrialConfig))
-
-
 def budget_parts(b: ErrorBudget = HARDWARE_BUDGET) -> dict[str, Any]:
-    """The parts :func:`apply_budget` applies, their values and sources (JSON-friendly);
-    ``torque_scale_error`` is marked ``applied: false`` where the trial configuration
-    has no such field."""
+    """The parts :func:`apply_budget` applies, their values and sources (JSON-friendly)."""
     out: dict[str, Any] = {}
     for key in ("umbilical_n", "ankle_zero_offset_rad", "mass_error", "com_error_m", "torque_scale_error", "delays_ms"):
         out[key] = {"value": getattr(b, key), "source": b.sources.get(key, "")}
-    out["torque_scale_error"]["applied"] = _has_torque_scale()
     out["signals"] = {"value": "realistic_signals", "source": b.sources.get("signals", "")}
     return out
 
@@ -44,7 +37,7 @@ def budget_parts(b: ErrorBudget = HARDWARE_BUDGET) -> dict[str, Any]:
 def apply_budget(config: TrialConfig, b: ErrorBudget = HARDWARE_BUDGET) -> TrialConfig:
     """``config`` with every error of ``b``: the umbilical, the ankle-roll zero
     offsets (added to any others), the mass error on the controller's whole model,
-    the CoM model error, the torque output scale (where the configuration has it) and the sensor delays
+    the CoM model error, the torque output scale and the sensor delays
     (their noise kept)."""
     offsets = dict(config.joint_zero_offsets_rad)
     for joint in ("left_ankle_roll", "right_ankle_roll"):
@@ -59,9 +52,8 @@ def apply_budget(config: TrialConfig, b: ErrorBudget = HARDWARE_BUDGET) -> Trial
         "mass_error_scope": "controller",
         "com_offset_m": b.com_error_m,
         "signals": signals,
+        "torque_scale_error": b.torque_scale_error,
     }
-    if _has_torque_scale():
-        changes["torque_scale_error"] = b.torque_scale_error
     return config.replace(**changes)
 
 
