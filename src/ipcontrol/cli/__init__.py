@@ -213,6 +213,13 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"lateral offset added to the controller's CoM estimate [m], in [-0.2, 0.2] (default: {d.com_offset_m:g})",
     )
     run.add_argument(
+        "--roller-sensing-error",
+        metavar="C",
+        type=_number("a number in s²"),
+        help="force-plate roller-position error per unit of roller lateral acceleration [s²], in [-1, 1] "
+        f"(bongo; §6.4: the plate's CoP x reads x + C·ẍ, sampled at 200 Hz) (default: {d.roller_sensing_error_s2:g})",
+    )
+    run.add_argument(
         "--delay",
         metavar="SIGNAL=MS",
         type=_delay,

@@ -224,6 +224,10 @@ class TrialConfig:
             one end on the floor, as the thesis's trials began); the humanoid is
             re-posed so that its soles keep their places on the plank.
         initial_roller_x_m: roller position at the start (bongo) [m].
+        roller_sensing_error_s2: the force plate's roller-position error per unit of
+            the roller's true lateral acceleration [s²] (§6.4, Figs. 6.22–6.23): the
+            plate's CoP x reads ``x_cop + c · ẍ_roller``, the error sampled with the
+            plate at 200 Hz (bongo only; 0: none).
         signals: imperfections per sensor signal group (:data:`SIGNALS`); groups
             not listed are perfect.  Default: :func:`realistic_signals`.
         estimator: state estimator (:data:`ESTIMATORS`).
@@ -251,6 +255,7 @@ class TrialConfig:
     joint_zero_offsets_rad: dict[str, float] = field(default_factory=dict)
     initial_board_angle_rad: float = 0.0
     initial_roller_x_m: float = 0.0
+    roller_sensing_error_s2: float = 0.0
     signals: dict[str, SignalNoise] = field(default_factory=realistic_signals)
     estimator: str = "sensors"
     physics: PhysicsOptions = field(default_factory=PhysicsOptions)
@@ -293,6 +298,9 @@ class TrialConfig:
             _finite(f"zero offset of {joint}", offset, -0.5, 0.5)
         _finite("initial_board_angle_rad", self.initial_board_angle_rad, -0.6, 0.6)
         _finite("initial_roller_x_m", self.initial_roller_x_m, -0.3, 0.3)
+        _finite("roller_sensing_error_s2", self.roller_sensing_error_s2, -1.0, 1.0)
+        if self.task != "bongo" and self.roller_sensing_error_s2:
+            raise InvalidValue(f"roller_sensing_error_s2 needs a task with a roller (bongo), got task {self.task!r}")
         if self.task == "stand" and (self.initial_board_angle_rad or self.initial_roller_x_m):
             raise InvalidValue(
                 "initial_board_angle_rad and initial_roller_x_m need a task with a board (seesaw, bongo)"

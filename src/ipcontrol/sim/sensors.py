@@ -74,6 +74,16 @@ def _adr(model: mujoco.MjModel, name: str) -> slice:
     return slice(a, a + n)
 
 
+def _roller_x_dof(model: mujoco.MjModel) -> int:
+    """The degree of freedom whose acceleration is the roller's world-x acceleration:
+    the ideal plant's ``roller_x`` slide, or the contact plant's free joint's first
+    (world-frame linear x) velocity."""
+    for name in ("roller_x", "roller_free"):
+        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name) >= 0:
+            return int(model.jnt_dofadr[model.joint(name).id])
+    raise ValueError("the world has no roller joint (roller_x or roller_free)")
+
+
 def _rotate_quat(quat: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
     """Pre-multiply ``quat`` by the rotation ``rotvec`` (world frame) [rad]."""
     dq = np.zeros(4)
@@ -161,6 +171,12 @@ class SensorSuite:
             [self._plate[0].start, self._plate[1].start] if self._plate else [-1, -1], dtype=np.intp
         )
         self._k_plate_hold = np.zeros(4)
+        # the roller-sensing error (§6.4): c · the roller's lateral acceleration, held
+        # at the plate's 200 Hz samples (its own hold, the plate's sampling rule)
+        self._cop_error_c = float(config.roller_sensing_error_s2) if self._plate else 0.0
+        self._cop_error_dof = _roller_x_dof(m) if self._cop_error_c else -1
+        self._cop_error_next = 0.0
+        self._cop_error_hold = 0.0
 
         def ticks(name: str) -> int:
             return round(config.signal(name).delay_ms * 1e-3 / self.dt)
@@ -420,6 +436,8 @@ class SensorSuite:
             if z is not None and self._noisy.size:
                 out[self._noisy] += self._std * z[self._draw]
             out[sl["joint_pos"]] += self.zero_offsets
+        if self._cop_error_c:
+            out[sl["plate_cop"].start] += self._scale[sl["plate_cop"].start] * self.roller_sensing_error(data)
         groups = {g: out[s] for g, s in sl.items()}
         for g in self._delayed:
             groups[g] = self._ch[g].delayed(groups[g])
@@ -440,6 +458,16 @@ class SensorSuite:
             plate_force_z=float(groups["plate_force"][0]),
             plate_cop=groups["plate_cop"],
         )
+
+    def roller_sensing_error(self, data: mujoco.MjData) -> float:
+        """The plate's CoP-x error of this tick [m]: ``c · ẍ_roller`` (the roller's true
+        lateral acceleration, ``data.qacc`` after the refresh), sampled when the plate
+        samples (every 1/200 s) and held in between (§6.4, Figs. 6.22–6.23)."""
+        time = float(data.time)
+        if time + 1e-12 >= self._cop_error_next:
+            self._cop_error_hold = self._cop_error_c * float(data.qacc[self._cop_error_dof])
+            self._cop_error_next += self._plate_period
+        return self._cop_error_hold
 
     def _orientations(self, views: _DataViews, z: np.ndarray | None, rotations: bool) -> tuple[np.ndarray, np.ndarray]:
         """The IMU's and the plank's orientations (identity without a plank) with
