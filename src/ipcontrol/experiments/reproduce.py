@@ -22,7 +22,7 @@ import numpy as np
 
 from ipcontrol.errors import InvalidChoice
 
-EXPERIMENT_MODULES: tuple[str, ...] = ("ipcontrol.experiments.reproduce",)
+EXPERIMENT_MODULES: tuple[str, ...] = ("ipcontrol.experiments.reproduce", "ipcontrol.experiments.failure_analysis")
 """Modules whose import registers experiments."""
 
 

@@ -1,0 +1,421 @@
+"""The failure analysis of thesis §6.4 with the ``rhc`` bongo-board controller.
+
+Items of ``ipcontrol reproduce`` (each writes ``results.json`` and a figure into its
+output folder; ``--quick`` runs a short version: fewer seeds and levels, shorter trials):
+
+``roller-sensing``  Figs. 6.22–6.23: the force plate's roller position corrupted by
+    ``c · ẍ_roller`` (:attr:`~ipcontrol.sim.config.TrialConfig.roller_sensing_error_s2`)
+    for ``c`` = 0, 0.001, 0.0025, 0.01 s², with the roller-rate damper on (the default)
+    and off (``damper.gain=0``, the thesis's two-level cascade), 3 seeds; every run
+    classified by :func:`~ipcontrol.reports.failure_modes.classify_failure`.  From the
+    ``c = 0`` runs: the fit of the roller's lateral acceleration on the pose along the
+    action basis (the thesis: ẍ ≈ 8.5 × the excitation) and the task policy's
+    CoM-velocity gain (a least-squares fit of its output on the reduced state; the
+    thesis: ≈ 50 with an output range of ±0.3).
+``sensor-delays``  Figs. 6.20–6.21: per signal group (joint velocity, IMU orientation,
+    IMU rate, force plate), the largest transport delay that still balances, by
+    bisection on whole milliseconds (a delay balances when every seed does); each
+    failing run classified.
+``cop-regression``  Figs. 6.24–6.25: on the contact plant, after the thesis's roller
+    push, the plate's true CoP x minus the roller's true x regressed on the roller's
+    velocity and acceleration: the RMS error before and after.
+
+Trials are 6 s (``--quick``: 1–1.5 s), without pushes except in ``cop-regression``
+(the disturbances are the sensor noise and the error under test); they run on the
+workers of :func:`~ipcontrol.experiments.sweep_backends.map_items`
+(``reproduce --workers N``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ipcontrol.experiments.io import save_figure
+from ipcontrol.experiments.reproduce import experiment
+from ipcontrol.experiments.sweep_backends import map_items
+from ipcontrol.sim.config import Push, SignalNoise, TrialConfig
+
+FloatArray = NDArray[np.float64]
+
+SENSING_ERRORS_S2: tuple[float, ...] = (0.0, 0.001, 0.0025, 0.01)
+"""The roller-sensing coefficients of §6.4 [s²]."""
+DAMPER_SETTINGS: dict[str, dict[str, Any]] = {"damper on": {}, "damper off": {"damper": {"gain": 0.0}}}
+"""The roller-rate damper on (the ``rhc`` default) and off (the two-level cascade)."""
+SEEDS: tuple[int, ...] = (0, 1, 2)
+DELAY_SIGNALS: dict[str, tuple[str, ...]] = {
+    "joint velocity": ("joint_vel",),
+    "IMU orientation": ("imu_orientation",),
+    "IMU rate": ("imu_gyro",),
+    "force plate": ("plate_force", "plate_cop"),
+}
+"""The signal groups of Fig. 6.20, by the trial's signal names (:data:`~ipcontrol.sim.config.SIGNALS`)."""
+THESIS_DELAYS_MS: dict[str, float] = {
+    "joint velocity": 20.0,
+    "IMU orientation": 4.0,
+    "IMU rate": 20.0,
+    "force plate": 10.0,
+}
+"""The delays of Fig. 6.20 (each borderline on the thesis's controller) [ms]."""
+ROLLER_PUSH = Push("roller", 50.0, 1.0, 0.2)
+"""The thesis's roller push (50 N, 0.2 s), here at 1 s."""
+
+
+def trial_config(seed: int, duration_s: float, plant: str = "ideal", **changes: Any) -> TrialConfig:
+    """The ``rhc`` trial on the bongo-board with the realistic sensor defaults."""
+    return TrialConfig(task="bongo", plant=plant, controller="rhc", duration_s=duration_s, seed=seed, **changes)
+
+
+def classify(result: Any) -> dict[str, Any]:
+    """The failure mode of an ``rhc`` trial (``ctrl.u0`` against the RHC's first action
+    bound, the pose ``ctrl.x.pose.board_tilt``, the estimated roller ``ctrl.x.roller.x``)."""
+    from ipcontrol.options import from_dict
+    from ipcontrol.reports.failure_modes import FailureSignals, classify_failure
+    from ipcontrol.tasks.bongo.options import BongoOptions
+
+    tr, s = result.trace, result.summary
+    opts = from_dict(BongoOptions, dict(result.config.controller_options), "rhc")
+    bounds = opts.action_bounds
+    bound = float(bounds if isinstance(bounds, float) else bounds[0])
+    ends = [p.start_s + p.duration_s for p in result.config.pushes]
+    signals = FailureSignals.of(
+        tr["time"],
+        tr["ctrl.u0"],
+        bound,
+        tr["ctrl.x.pose.board_tilt"],
+        tr["ctrl.x.roller.x"],
+        failure_time_s=s["failure_time_s"],
+        disturbance_end_s=max(ends, default=0.0),
+    )
+    mode = classify_failure(signals)
+    return {"mode": mode.kind, "patterns": list(mode.patterns), "evidence": mode.evidence, "action_bound": bound}
+
+
+def _row(result: Any, **labels: Any) -> dict[str, Any]:
+    s = result.summary
+    return {
+        **labels,
+        "balanced": bool(s["balanced"]),
+        "failure": s["failure"],
+        "failure_time_s": s["failure_time_s"],
+        **classify(result),
+    }
+
+
+# ---------------------------------------------------------------------- roller sensing
+def roller_acceleration(trace: Any) -> FloatArray:
+    """The roller's true lateral acceleration [m/s²]: the central difference of the
+    trace's ``roller.xdot``."""
+    return np.asarray(np.gradient(np.asarray(trace["roller.xdot"], float), np.asarray(trace["time"], float)))
+
+
+def excitation_fit(trace: Any, settle_s: float = 0.5) -> dict[str, float]:
+    """Least squares ``ẍ_roller ≈ k · pose + b`` (pose: ``ctrl.x.pose.board_tilt``, the
+    body pose along the action basis) after ``settle_s``: ``k``, ``b`` and R²."""
+    t = np.asarray(trace["time"], float)
+    keep = t > settle_s
+    a = roller_acceleration(trace)[keep]
+    p = np.asarray(trace["ctrl.x.pose.board_tilt"], float)[keep]
+    (k, b), *_ = np.linalg.lstsq(np.column_stack([p, np.ones_like(p)]), a, rcond=None)
+    resid = a - (k * p + b)
+    r2 = 1.0 - float(resid.var() / a.var()) if a.var() > 0 else 0.0
+    return {"k": float(k), "b": float(b), "r2": r2, "max_abs_accel": float(np.max(np.abs(a)))}
+
+
+def com_velocity_gain(trace: Any, bound: float, settle_s: float = 0.5) -> dict[str, float]:
+    """The task policy's output fitted as a linear feedback of its reduced state
+    (``u ≈ k · [x_r, x_c, ẋ_r, ẋ_c] + b``, x_c the CoM relative to the roller), the
+    samples within 90 % of the bound only; returned in roller/CoM coordinates: the gain on
+    the CoM velocity (the coefficient of ẋ_c, the CoM's absolute velocity being
+    ẋ_r + ẋ_c) and on the roller velocity, R², and ``bound / gain``: the CoM-velocity
+    error that drives the output over half its range."""
+    t = np.asarray(trace["time"], float)
+    u = np.asarray(trace["ctrl.u0"], float)
+    keep = (t > settle_s) & (np.abs(u) < 0.9 * bound)
+    cols = ["ctrl.x.roller.x", "ctrl.x.com_rel_roller.x", "ctrl.x.roller.x_rate", "ctrl.x.com_rel_roller.x_rate"]
+    x = np.column_stack([np.asarray(trace[c], float)[keep] for c in cols] + [np.ones(int(keep.sum()))])
+    coef, *_ = np.linalg.lstsq(x, u[keep], rcond=None)
+    resid = u[keep] - x @ coef
+    r2 = 1.0 - float(resid.var() / u[keep].var()) if u[keep].var() > 0 else 0.0
+    # u = k1 r + k2 c + k3 ṙ + k4 ċ with c = com - r: the CoM-velocity gain is k4,
+    # the roller-velocity gain (CoM held) k3 - k4
+    gain = float(coef[3])
+    return {
+        "com_velocity_gain": gain,
+        "roller_velocity_gain": float(coef[2] - coef[3]),
+        "r2": r2,
+        "bound": bound,
+        "velocity_for_full_output_m_s": float(bound / abs(gain)) if gain else float("inf"),
+    }
+
+
+def _sensing_job(job: tuple[float, str, int, float]) -> dict[str, Any]:
+    c, damper, seed, duration = job
+    from ipcontrol.experiments.trial import run_trial
+
+    config = trial_config(seed, duration, roller_sensing_error_s2=c, controller_options=DAMPER_SETTINGS[damper])
+    result = run_trial(config)
+    row = _row(result, c_s2=c, damper=damper, seed=seed)
+    tr = result.trace
+    if c == 0.0:
+        row["excitation_fit"] = excitation_fit(tr)
+        row["com_velocity_fit"] = com_velocity_gain(tr, row["action_bound"])
+    if seed == SEEDS[0]:
+        every = 10
+        row["_trace"] = {
+            "time": np.asarray(tr["time"])[::every],
+            "roller_x": np.asarray(tr["roller.x"])[::every],
+            "sensed_roller_x": np.asarray(tr["ctrl.x.roller.x"])[::every],
+            "u": np.asarray(tr["ctrl.u0"])[::every],
+            "pose": np.asarray(tr["ctrl.x.pose.board_tilt"])[::every],
+        }
+    return row
+
+
+def _split_traces(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    traces = []
+    for r in rows:
+        tr = r.pop("_trace", None)
+        if tr is not None:
+            traces.append({**{k: r[k] for k in ("c_s2", "damper", "seed") if k in r}, **tr})
+    return traces
+
+
+def _plot_sensing(traces: list[dict[str, Any]], path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cs = sorted({t["c_s2"] for t in traces})
+    dampers = list(DAMPER_SETTINGS)
+    fig, axes = plt.subplots(2 * len(dampers), len(cs), figsize=(3.0 * len(cs), 2.2 * 2 * len(dampers)), squeeze=False)
+    for t in traces:
+        j, i = cs.index(t["c_s2"]), dampers.index(t["damper"])
+        ax = axes[2 * i][j]
+        ax.plot(t["time"], 1e3 * t["roller_x"], lw=0.8, label="roller x (true)")
+        ax.plot(t["time"], 1e3 * t["sensed_roller_x"], lw=0.6, label="roller x (estimated)")
+        ax.set_title(f"c = {t['c_s2']:g} s², {t['damper']}", fontsize=8)
+        ax.set_ylabel("[mm]", fontsize=8)
+        ax2 = axes[2 * i + 1][j]
+        ax2.plot(t["time"], t["u"], "k--", lw=0.6, label="command u0")
+        ax2.plot(t["time"], t["pose"], lw=0.8, label="pose along the action")
+        ax2.set_xlabel("time [s]", fontsize=8)
+        for a in (ax, ax2):
+            a.grid(alpha=0.3)
+            a.tick_params(labelsize=7)
+    axes[0][0].legend(fontsize=6)
+    axes[1][0].legend(fontsize=6)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+@experiment(
+    "roller-sensing",
+    "§6.4, Figs. 6.22-6.23",
+    "force-plate roller error c·ẍ (c = 0..0.01 s²), damper on/off, 3 seeds, failure modes; the 8.5 fit",
+)
+def roller_sensing(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
+    """The roller-sensing experiment (module docstring)."""
+    cs = SENSING_ERRORS_S2 if not quick else (0.0, 0.01)
+    seeds = SEEDS if not quick else SEEDS[:1]
+    duration = 6.0 if not quick else 1.0
+    jobs = [(c, d, s, duration) for c in cs for d in DAMPER_SETTINGS for s in seeds]
+    rows = map_items(_sensing_job, jobs, desc="roller-sensing")
+    traces = _split_traces(rows)
+    _plot_sensing(traces, out_dir / "roller_sensing.png")
+    fits = [r["excitation_fit"] for r in rows if "excitation_fit" in r]
+    gains = [r["com_velocity_fit"] for r in rows if "com_velocity_fit" in r]
+    relation = {
+        "thesis_k": 8.5,
+        "k_per_run": [f["k"] for f in fits],
+        "k_median": float(np.median([f["k"] for f in fits])) if fits else None,
+        "r2_median": float(np.median([f["r2"] for f in fits])) if fits else None,
+        "thesis_com_velocity_gain": 50.0,
+        "thesis_output_range": 0.3,
+        "com_velocity_gain_median": float(np.median([g["com_velocity_gain"] for g in gains])) if gains else None,
+        "fit_r2_median": float(np.median([g["r2"] for g in gains])) if gains else None,
+        "velocity_for_full_output_m_s_median": (
+            float(np.median([g["velocity_for_full_output_m_s"] for g in gains])) if gains else None
+        ),
+    }
+    lines = ["c [s²]  damper      seed  balanced  mode                 failure"]
+    for r in rows:
+        lines.append(
+            f"{r['c_s2']:<7g} {r['damper']:<11} {r['seed']:>4}  {r['balanced']!s:<8}  {r['mode']:<20} {r['failure'] or '-'}"
+        )
+    lines.append(f"roller accel ≈ k × pose: k median {relation['k_median']} (R² {relation['r2_median']}); thesis 8.5")
+    lines.append(
+        f"CoM-velocity gain median {relation['com_velocity_gain_median']} (fit R² {relation['fit_r2_median']}); "
+        "thesis ≈ 50"
+    )
+    return {"duration_s": duration, "seeds": list(seeds), "rows": rows, "relation": relation}, "\n".join(lines)
+
+
+# ---------------------------------------------------------------------- delays
+def delayed_config(signal: str, delay_ms: float, seed: int, duration_s: float) -> TrialConfig:
+    """:func:`trial_config` with every signal of the group ``signal`` delayed by ``delay_ms``."""
+    base = trial_config(seed, duration_s)
+    signals = dict(base.signals)
+    for name in DELAY_SIGNALS[signal]:
+        signals[name] = dataclasses.replace(signals.get(name, SignalNoise()), delay_ms=float(delay_ms))
+    return base.replace(signals=signals)
+
+
+def _delay_job(job: tuple[str, float, int, float]) -> dict[str, Any]:
+    from ipcontrol.experiments.trial import run_trial
+
+    signal, delay, seed, duration = job
+    return _row(run_trial(delayed_config(signal, delay, seed, duration)), signal=signal, delay_ms=delay, seed=seed)
+
+
+def bisect_delays(
+    signals: tuple[str, ...], seeds: tuple[int, ...], hi_ms: float, tol_ms: float, duration_s: float
+) -> tuple[dict[str, dict[str, Any]], list[dict[str, Any]]]:
+    """Per signal group, the largest delay in [0, ``hi_ms``] that balances on every seed
+    (bisection to ``tol_ms``, whole milliseconds; all groups' trials of one step run
+    together).  Returns (per group: ``balances_ms``, ``fails_ms``; every run's row)."""
+    bracket = {s: [0.0, hi_ms] for s in signals}
+    rows: list[dict[str, Any]] = []
+    # the upper end first: a group that balances at hi_ms has no failing delay in range
+    pending = {s: hi_ms for s in signals}
+    while pending:
+        jobs = [(s, d, seed, duration_s) for s, d in pending.items() for seed in seeds]
+        out = map_items(_delay_job, jobs, desc="sensor-delays")
+        rows.extend(out)
+        for s, d in pending.items():
+            ok = all(r["balanced"] for r in out if r["signal"] == s and r["delay_ms"] == d)
+            bracket[s][0 if ok else 1] = d
+        pending = {}
+        for s, (lo, hi) in bracket.items():
+            if hi - lo > tol_ms and lo != hi_ms:
+                pending[s] = float(round((lo + hi) / 2))
+                if pending[s] in (lo, hi):
+                    del pending[s]
+    result = {
+        s: {"balances_ms": lo, "fails_ms": (hi if hi > lo else None), "thesis_ms": THESIS_DELAYS_MS[s]}
+        for s, (lo, hi) in bracket.items()
+    }
+    return result, rows
+
+
+@experiment(
+    "sensor-delays",
+    "§6.4, Figs. 6.20-6.21",
+    "largest delay per sensor signal that still balances (bisection, 3 seeds), failures classified",
+)
+def sensor_delays(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
+    """The delay experiment (module docstring)."""
+    seeds = SEEDS if not quick else SEEDS[:1]
+    duration = 6.0 if not quick else 1.0
+    hi, tol = (64.0, 2.0) if not quick else (32.0, 16.0)
+    limits, rows = bisect_delays(tuple(DELAY_SIGNALS), seeds, hi, tol, duration)
+    _plot_delays(limits, out_dir / "sensor_delays.png")
+    lines = ["signal            balances [ms]  fails [ms]  thesis [ms]  failure modes at the failing delay"]
+    for s, lim in limits.items():
+        modes = sorted({r["mode"] for r in rows if r["signal"] == s and r["delay_ms"] == lim["fails_ms"]})
+        lim["modes_at_failure"] = modes
+        lines.append(
+            f"{s:<17} {lim['balances_ms']:>13g}  {lim['fails_ms'] if lim['fails_ms'] is not None else '-':>10}"
+            f"  {lim['thesis_ms']:>11g}  {', '.join(modes) or '-'}"
+        )
+    settings = {"duration_s": duration, "seeds": list(seeds), "hi_ms": hi, "tol_ms": tol}
+    return {**settings, "limits": limits, "rows": rows}, "\n".join(lines)
+
+
+def _plot_delays(limits: dict[str, dict[str, Any]], path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(limits)
+    y = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(6.0, 2.8))
+    ax.barh(y, [limits[n]["balances_ms"] for n in names], color="tab:blue", label="largest delay balanced")
+    ax.scatter([limits[n]["thesis_ms"] for n in names], y, color="k", marker="x", zorder=3, label="thesis Fig. 6.20")
+    ax.set_yticks(y, names)
+    ax.set_xlabel("delay [ms]")
+    ax.grid(alpha=0.3, axis="x")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+# ---------------------------------------------------------------------- CoP regression
+def cop_regression(trace: Any, settle_s: float = 0.2) -> dict[str, Any]:
+    """Least squares of (plate CoP x − roller x) on the roller's velocity and
+    acceleration (and a constant) after ``settle_s``: the RMS error before and after
+    [m], the coefficients ``[s, s², m]``."""
+    t = np.asarray(trace["time"], float)
+    keep = t > settle_s
+    err = (np.asarray(trace["plate.cop_x"], float) - np.asarray(trace["roller.x"], float))[keep]
+    on = np.asarray(trace["plate.force_z"], float)[keep] > 1.0
+    err = err[on]
+    v = np.asarray(trace["roller.xdot"], float)[keep][on]
+    a = roller_acceleration(trace)[keep][on]
+    x = np.column_stack([v, a, np.ones_like(v)])
+    coef, *_ = np.linalg.lstsq(x, err, rcond=None)
+    resid = err - x @ coef
+    return {
+        "rms_before_m": float(np.sqrt(np.mean(err**2))),
+        "rms_after_m": float(np.sqrt(np.mean(resid**2))),
+        "coef_velocity_s": float(coef[0]),
+        "coef_acceleration_s2": float(coef[1]),
+        "offset_m": float(coef[2]),
+        "samples": int(err.size),
+        "_series": (t[keep][on], err, x @ coef),
+    }
+
+
+def _cop_job(job: tuple[int, float]) -> dict[str, Any]:
+    from ipcontrol.experiments.trial import run_trial
+
+    seed, duration = job
+    result = run_trial(trial_config(seed, duration, plant="contact", pushes=(ROLLER_PUSH,)))
+    fit = cop_regression(result.trace)
+    series = fit.pop("_series")
+    row = _row(result, seed=seed, **fit)
+    if seed == SEEDS[0]:
+        row["_series"] = [s[::5] for s in series]
+    return row
+
+
+@experiment(
+    "cop-regression",
+    "§6.4, Figs. 6.24-6.25",
+    "contact plant: plate CoP minus roller x regressed on roller velocity and acceleration (thesis 4.7 → 1.8 mm)",
+)
+def cop_regression_item(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
+    """The CoP-regression experiment (module docstring)."""
+    seeds = SEEDS if not quick else SEEDS[:1]
+    duration = 6.0 if not quick else 1.5
+    rows = map_items(_cop_job, [(s, duration) for s in seeds], desc="cop-regression")
+    series = next((r.pop("_series") for r in rows if "_series" in r), None)
+    if series is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6.5, 2.8))
+        ax.plot(series[0], 1e3 * series[1], lw=0.8, label="plate CoP x − roller x")
+        ax.plot(series[0], 1e3 * (series[1] - series[2]), lw=0.8, label="after the regression")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("[mm]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        save_figure(fig, out_dir / "cop_regression.png")
+    lines = ["seed  balanced  RMS before [mm]  after [mm]  v coef [s]  a coef [s²]"]
+    for r in rows:
+        lines.append(
+            f"{r['seed']:>4}  {r['balanced']!s:<8}  {1e3 * r['rms_before_m']:>15.3f}  {1e3 * r['rms_after_m']:>10.3f}"
+            f"  {r['coef_velocity_s']:>10.4f}  {r['coef_acceleration_s2']:>11.5f}"
+        )
+    lines.append("thesis (human on the board, motion capture): 4.7 → 1.8 mm")
+    return {"duration_s": duration, "push": dataclasses.asdict(ROLLER_PUSH), "rows": rows}, "\n".join(lines)
