@@ -243,10 +243,12 @@ def roller_sensing(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
             float(np.median([g["velocity_for_full_output_m_s"] for g in gains])) if gains else None
         ),
     }
-    lines = ["c [s²]  damper      seed  balanced  mode                 failure"]
+    lines = ["c [s²]  damper      seed  balanced  failure             patterns (limit share, switch Hz)"]
     for r in rows:
+        ev = r["evidence"]
         lines.append(
-            f"{r['c_s2']:<7g} {r['damper']:<11} {r['seed']:>4}  {r['balanced']!s:<8}  {r['mode']:<20} {r['failure'] or '-'}"
+            f"{r['c_s2']:<7g} {r['damper']:<11} {r['seed']:>4}  {r['balanced']!s:<8}  {r['failure'] or '-':<18}  "
+            f"{'+'.join(r['patterns']) or r['mode']} ({ev['limit_share']:.2f}, {ev['limit_switch_hz']:.1f})"
         )
     lines.append(f"roller accel ≈ k × pose: k median {relation['k_median']} (R² {relation['r2_median']}); thesis 8.5")
     lines.append(
