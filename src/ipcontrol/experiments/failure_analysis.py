@@ -312,9 +312,16 @@ def bisect_delays(
 )
 def sensor_delays(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
     """The delay experiment (module docstring)."""
-    seeds = SEEDS if not quick else SEEDS[:1]
-    duration = 6.0 if not quick else 1.0
-    hi, tol = (64.0, 2.0) if not quick else (32.0, 16.0)
+    if quick:
+        return delay_limits(out_dir, SEEDS[:1], 2.0, 32.0, 8.0)
+    return delay_limits(out_dir, SEEDS, 6.0, 64.0, 2.0)
+
+
+def delay_limits(
+    out_dir: Path, seeds: tuple[int, ...], duration: float, hi: float, tol: float
+) -> tuple[dict[str, Any], str]:
+    """:func:`bisect_delays` over every group of :data:`DELAY_SIGNALS`, its figure
+    (``sensor_delays.png``) and table."""
     limits, rows = bisect_delays(tuple(DELAY_SIGNALS), seeds, hi, tol, duration)
     _plot_delays(limits, out_dir / "sensor_delays.png")
     lines = ["signal            balances [ms]  fails [ms]  thesis [ms]  failure modes at the failing delay"]
@@ -421,3 +428,33 @@ def cop_regression_item(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str
         )
     lines.append("thesis (human on the board, motion capture): 4.7 → 1.8 mm")
     return {"duration_s": duration, "push": dataclasses.asdict(ROLLER_PUSH), "rows": rows}, "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m ipcontrol.experiments.failure_analysis delays [--seeds ..] [--duration S]
+    [--hi MS] [--tol MS] --out DIR``: the delay bisection with other settings than
+    ``reproduce sensor-delays``'s (``results.json`` and the figure into DIR)."""
+    import argparse
+    import json
+
+    parser = argparse.ArgumentParser(description="§6.4 delay bisection with chosen settings")
+    parser.add_argument("item", choices=("delays",))
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
+    parser.add_argument("--duration", type=float, default=6.0)
+    parser.add_argument("--hi", type=float, default=64.0)
+    parser.add_argument("--tol", type=float, default=2.0)
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args(argv)
+    from ipcontrol.experiments.sweep_backends import ExecutionSettings, execution
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    with execution(ExecutionSettings(workers=args.workers)):
+        results, table = delay_limits(args.out, tuple(args.seeds), args.duration, args.hi, args.tol)
+    (args.out / "results.json").write_text(json.dumps(results, indent=1, default=float) + "\n")
+    print(table)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
