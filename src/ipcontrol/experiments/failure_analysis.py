@@ -221,9 +221,16 @@ def _plot_sensing(traces: list[dict[str, Any]], path: Path) -> Path:
 )
 def roller_sensing(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
     """The roller-sensing experiment (module docstring)."""
-    cs = SENSING_ERRORS_S2 if not quick else (0.0, 0.01)
-    seeds = SEEDS if not quick else SEEDS[:1]
-    duration = 6.0 if not quick else 1.0
+    if quick:
+        return sensing_sweep(out_dir, (0.0, 0.01), SEEDS[:1], 1.0)
+    return sensing_sweep(out_dir, SENSING_ERRORS_S2, SEEDS, 6.0)
+
+
+def sensing_sweep(
+    out_dir: Path, cs: tuple[float, ...], seeds: tuple[int, ...], duration: float
+) -> tuple[dict[str, Any], str]:
+    """Every (c, damper setting, seed) trial of ``roller-sensing``, its figure
+    (``roller_sensing.png``, the first seed's traces) and table."""
     jobs = [(c, d, s, duration) for c in cs for d in DAMPER_SETTINGS for s in seeds]
     rows = map_items(_sensing_job, jobs, desc="roller-sensing")
     traces = _split_traces(rows)
@@ -431,14 +438,16 @@ def cop_regression_item(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m ipcontrol.experiments.failure_analysis delays [--seeds ..] [--duration S]
-    [--hi MS] [--tol MS] --out DIR``: the delay bisection with other settings than
-    ``reproduce sensor-delays``'s (``results.json`` and the figure into DIR)."""
+    """``python -m ipcontrol.experiments.failure_analysis delays|sensing [--seeds ..]
+    [--duration S] [--hi MS] [--tol MS] [--c C ..] --out DIR``: the delay bisection or the
+    roller-sensing sweep with other settings than their ``reproduce`` items'
+    (``results.json`` and the figure into DIR)."""
     import argparse
     import json
 
-    parser = argparse.ArgumentParser(description="§6.4 delay bisection with chosen settings")
-    parser.add_argument("item", choices=("delays",))
+    parser = argparse.ArgumentParser(description="§6.4 delay bisection or roller-sensing sweep with chosen settings")
+    parser.add_argument("item", choices=("delays", "sensing"))
+    parser.add_argument("--c", type=float, nargs="+", default=list(SENSING_ERRORS_S2), help="sensing: c [s²]")
     parser.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
     parser.add_argument("--duration", type=float, default=6.0)
     parser.add_argument("--hi", type=float, default=64.0)
@@ -450,7 +459,10 @@ def main(argv: list[str] | None = None) -> int:
 
     args.out.mkdir(parents=True, exist_ok=True)
     with execution(ExecutionSettings(workers=args.workers)):
-        results, table = delay_limits(args.out, tuple(args.seeds), args.duration, args.hi, args.tol)
+        if args.item == "delays":
+            results, table = delay_limits(args.out, tuple(args.seeds), args.duration, args.hi, args.tol)
+        else:
+            results, table = sensing_sweep(args.out, tuple(args.c), tuple(args.seeds), args.duration)
     (args.out / "results.json").write_text(json.dumps(results, indent=1, default=float) + "\n")
     print(table)
     return 0
