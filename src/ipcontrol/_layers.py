@@ -11,7 +11,7 @@ from __future__ import annotations
 LAYERS: tuple[tuple[str, tuple[str, ...], str], ...] = (
     (
         "base",
-        ("errors", "options", "_compiled", "_files", "_version", "_layers"),
+        ("errors", "options", "_compiled", "_files", "_version", "_layers", "faults"),
         "errors, option groups, compiled-kernel settings, atomic file writes; importable from anywhere",
     ),
     ("world", ("world",), "the humanoid, its task worlds (MuJoCo descriptions) and the trial's model errors"),
@@ -21,6 +21,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...], str], ...] = (
         ("sensors", "estimation", "adaptation"),
         "sensor readings, the state estimator, online model adaptation",
     ),
+    ("calibration", ("calibration",), "ch. 5's calibration rigs and identification procedures, simulated"),
     ("systems", ("systems",), "the System abstraction: plant, closed loop, fingerprints, parallel stepping"),
     ("models", ("models",), "linearization, model reduction, features, action bases, model libraries"),
     ("policies", ("policies",), "task-independent controllers and the controller interface"),

@@ -44,6 +44,7 @@ from ipcontrol.cli.args import (
     EXIT_USAGE,
     UsageError,
     _delay,
+    _fault,
     _gain_scale,
     _hold,
     _joint_offset,
@@ -52,6 +53,7 @@ from ipcontrol.cli.args import (
     _Parser,
     _push,
     _seed,
+    add_robot_argument,
 )
 from ipcontrol.cli.env import RENDERING_COMMANDS as RENDERING_COMMANDS
 from ipcontrol.cli.env import _check_leading_options, _choose_gl_backend
@@ -160,6 +162,24 @@ def build_parser() -> argparse.ArgumentParser:
         "seesaw's +x end down",
     )
     run.add_argument(
+        "--fault",
+        metavar="SIGNAL:KIND:START_S:DURATION_S[:CHANNEL[:MAGNITUDE]]",
+        type=_fault,
+        action="append",
+        help="inject a fault (repeatable; docs/faults.md): SIGNAL a sensor signal group (as for --delay) with "
+        "KIND nan, freeze, spike or dropout (reads zero), or actuator with KIND half_limit (the joint's torque "
+        "limit halved); from START_S [s] for DURATION_S [s] (0: one tick); CHANNEL a joint name or a channel "
+        "index (default: every channel; required for actuator); MAGNITUDE a spike's size in the signal's unit; "
+        "e.g. plate_force:dropout:2:0.05, imu_orientation:freeze:2:0.02, joint_pos:nan:2:0.01:left_knee",
+    )
+    run.add_argument(
+        "--torque-scale-error",
+        metavar="FRACTION",
+        type=_number("a fraction"),
+        help="every joint's torque output scaled by a seeded uniform factor in [1-FRACTION, 1+FRACTION] "
+        "drawn per joint (like --mass-error), FRACTION in [0, 0.5] (default: 0)",
+    )
+    run.add_argument(
         "--hold",
         metavar="TARGET:ANGLE_RAD:START_S:MOVE_S:HOLD_S",
         type=_hold,
@@ -218,6 +238,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=_number("a number in s²"),
         help="force-plate roller-position error per unit of roller lateral acceleration [s²], in [-1, 1] "
         f"(bongo; §6.4: the plate's CoP x reads x + C·ẍ, sampled at 200 Hz) (default: {d.roller_sensing_error_s2:g})",
+    )
+    run.add_argument(
+        "--model-from",
+        metavar="DIR",
+        help="the controller's model takes the link inertias identified in DIR "
+        "('ipcontrol calibrate inertial --out DIR') instead of the true or perturbed ones",
     )
     run.add_argument(
         "--delay",
@@ -286,6 +312,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="no progress bar and no summary: print only the output folder",
     )
+    add_robot_argument(run)
     run.set_defaults(handler=_cmd_run)
 
     view = sub.add_parser(
@@ -311,6 +338,7 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument(
         "--plant", metavar="PLANT", default="ideal", help=f"plant fidelity: {', '.join(PLANTS)} (default: ideal)"
     )
+    add_robot_argument(view)
     view.set_defaults(handler=_cmd_view)
 
     from ipcontrol.experiments.model_command import configure_parser as configure_model_parser
@@ -387,6 +415,8 @@ def build_parser() -> argparse.ArgumentParser:
     importlib.import_module("ipcontrol.cli.compare").add_parser(sub)
     importlib.import_module("ipcontrol.cli.report").add_parser(sub)
     importlib.import_module("ipcontrol.cli.sweep").add_parser(sub)
+    importlib.import_module("ipcontrol.cli.robots").add_parser(sub)
+    importlib.import_module("ipcontrol.cli.calibrate").add_parser(sub)
     return parser
 
 
@@ -470,7 +500,7 @@ def _cmd_view(args: argparse.Namespace, launch: Callable[[Any, Any], None] | Non
             "ipcontrol view: error: no display (neither DISPLAY nor WAYLAND_DISPLAY is set); run it in a "
             "graphical session, or use 'ipcontrol run --video' for an offscreen rendering"
         )
-    world = World.load(args.task, args.plant)
+    world = World.load(args.task, args.plant, robot=getattr(args, "robot", None))
     try:
         (launch or _launch_viewer)(world.model, world.new_data())
     except UsageError:

@@ -76,14 +76,19 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
         ("--umbilical", "umbilical_n", args.umbilical),
         ("--mass-error", "mass_error", args.mass_error),
         ("--com-offset", "com_offset_m", args.com_offset),
+        ("--model-from", "model_from", getattr(args, "model_from", None)),
         ("--initial-board-angle", "initial_board_angle_rad", args.initial_board_angle),
         ("--roller-sensing-error", "roller_sensing_error_s2", getattr(args, "roller_sensing_error", None)),
+        ("--robot", "robot", _robot_key(getattr(args, "robot", None))),
+        ("--torque-scale-error", "torque_scale_error", getattr(args, "torque_scale_error", None)),
     )
     for option, field, value in simple:
         if value is not None:
             config = _override(config, option, **{field: value})
     if args.push:
         config = _override(config, "--push", pushes=tuple(args.push))
+    if getattr(args, "fault", None):
+        config = _override(config, "--fault", faults=tuple(args.fault))
     if getattr(args, "hold", None):
         config = _override(config, "--hold", holds=tuple(args.hold))
     if getattr(args, "mass_error_scope", None):
@@ -173,6 +178,16 @@ def check_out_arg(out: str | None, option: str = "--out") -> None:
         raise InvalidValue(f"{option} is empty; give a path, or leave {option} out for the default")
 
 
+def _robot_key(robot: str | None) -> str | None:
+    """``--robot``: a shipped name as given, a description file as its absolute path
+    (so the written config.toml re-runs from any folder)."""
+    from pathlib import Path
+
+    if robot is None or ("/" not in robot and not robot.endswith(".toml")):
+        return robot
+    return str(Path(robot).resolve())
+
+
 def check_world(config: TrialConfig, video: bool) -> None:
     """Load the trial's world: checks the physics options, every push target and (for
     ``video``) that an offscreen renderer can be created."""
@@ -181,7 +196,7 @@ def check_world(config: TrialConfig, video: bool) -> None:
     from ipcontrol.world.world import World
 
     try:
-        world = World.load(config.task, config.plant, config.physics)
+        world = World.load(config.task, config.plant, config.physics, robot=config.robot)
     except IPControlError:
         raise
     except (ValueError, TypeError) as err:  # MuJoCo rejected the compiled physics options
@@ -229,7 +244,8 @@ def outcome_line(summary: dict[str, Any]) -> str:
 
 def format_summary(summary: dict[str, Any]) -> str:
     """A compact, human-readable summary (three lines): the trial and
-    :func:`outcome_line`, the largest excursions, the margins and timing."""
+    :func:`outcome_line` (ending with the non-zero fault counts when there are any),
+    the largest excursions, the margins and timing."""
     import math
 
     g = summary.get
@@ -250,6 +266,9 @@ def format_summary(summary: dict[str, Any]) -> str:
         f", p99 {_fmt(g('control_tick_us_p99'), '.0f', ' µs')}"
         f"   realtime factor {_fmt(g('realtime_factor'), '.2f')}"
     )
+    faults = {k: v for k, v in (g("faults") or {}).items() if v}
+    if faults:  # the first line says so when any fault count is non-zero
+        head += "   faults: " + ", ".join(f"{k} {v}" for k, v in sorted(faults.items()))
     return "\n".join((head, motion, timing))
 
 

@@ -16,8 +16,8 @@ from typing import Any
 
 from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.options import OptionGroup, from_dict, option
-from ipcontrol.world.humanoid import ACTUATED_JOINTS
 from ipcontrol.world.model_errors import MASS_ERROR_SCOPES as MASS_ERROR_SCOPES
+from ipcontrol.world.robot import load_robot
 from ipcontrol.world.worlds import PLANTS, TASKS, PhysicsOptions
 
 SIGNAL_UNITS: dict[str, str] = {
@@ -72,6 +72,57 @@ class Push:
     duration_s: float
     axis: str = "x"
     offset_m: float = 0.0
+
+
+FAULT_KINDS: tuple[str, ...] = ("nan", "freeze", "spike", "dropout")
+"""Sensor faults (:class:`Fault`): the channels read NaN, hold their value at the
+fault's start, read a spike added to the value, or read zero (a dropped packet)."""
+ACTUATOR_FAULT_KINDS: tuple[str, ...] = ("half_limit",)
+"""Actuator faults (:class:`Fault` with ``signal="actuator"``): the joint's torque
+limit halved."""
+FAULT_SIGNALS: tuple[str, ...] = (*SIGNALS, "actuator")
+"""What a :class:`Fault` acts on: a sensor signal group or the actuators."""
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A fault injected into the loop over a time window (``ipcontrol.sim.faults``).
+
+    Attributes:
+        signal: a sensor signal group (:data:`SIGNALS`) or ``"actuator"``.
+        kind: :data:`FAULT_KINDS` for a sensor, :data:`ACTUATOR_FAULT_KINDS` for the
+            actuators.
+        start_s: start time [s].
+        duration_s: duration [s] (0: one control tick).
+        channel: which channel: ``""`` every channel of the group; a joint name
+            (joint groups, the actuators: required there) or a channel index.
+        magnitude: a spike's size in the signal's unit (orientations: a rotation about
+            world y [rad]); 0: :data:`SPIKE_DEFAULTS`.
+    """
+
+    signal: str
+    kind: str
+    start_s: float
+    duration_s: float
+    channel: str = ""
+    magnitude: float = 0.0
+
+
+SPIKE_DEFAULTS: dict[str, float] = {
+    "joint_pos": 0.2,
+    "joint_vel": 2.0,
+    "joint_torque": 20.0,
+    "foot_force": 200.0,
+    "foot_moment": 20.0,
+    "imu_orientation": 0.1,
+    "imu_gyro": 1.0,
+    "imu_accel": 10.0,
+    "board_orientation": 0.1,
+    "board_gyro": 1.0,
+    "plate_force": 200.0,
+    "plate_cop": 0.05,
+}
+"""A spike's default size per signal group, in the group's unit."""
 
 
 @dataclass(frozen=True)
@@ -171,7 +222,9 @@ class FailureThresholds(OptionGroup):
             would slip (ideal plant).
         foot_slip_m: contact plant: sole displacement relative to its support [m].
         foot_lift_m: contact plant: sole lift off its support [m].
-        pelvis_min_height_m: pelvis height above the floor below which the robot fell [m].
+        pelvis_min_height_m: pelvis height above the floor below which the robot fell
+            [m], for the generated humanoid; scaled by the robot's size
+            (:class:`ipcontrol.world.props.PropSizes`'s ``scale``).
         roller_min_normal_force_n: ideal bongo: the rolling constraints need at least
             this compressive load [N].
         board_floor_clearance_m: the plank touches the floor below this clearance [m].
@@ -217,6 +270,11 @@ class TrialConfig:
             model; ``"controller"`` -- the whole controller's model.  The factors are
             drawn once per trial (:func:`ipcontrol.world.model_errors.draw_model_errors`).
         com_offset_m: lateral offset added to the controller's CoM estimate [m].
+        model_from: a folder holding an identified model (``ipcontrol calibrate
+            inertial --out DIR``: its link inertias replace the drawn mass errors in
+            the controller's model, seen as ``mass_error_scope`` says) and/or identified
+            zero offsets (``calibrate recalibrate --out DIR``: subtracted from the joint
+            angles the controller reads); empty: none.
         joint_zero_offset_std_rad: per-joint encoder zero-offset error ~ N(0, std) [rad].
         joint_zero_offsets_rad: deterministic encoder zero offsets by joint name
             [rad], added to the random ones (e.g. the 0.02 rad ankle error of §6.1.3).
@@ -237,6 +295,12 @@ class TrialConfig:
             tables; the keys of its options class,
             :func:`ipcontrol.controllers.controller_options`).  A trial run by name
             records them resolved: every option with its value.
+        faults: faults injected into the loop (:class:`Fault`, ``ipcontrol.sim.faults``).
+        torque_scale_error: every joint's torque output scaled by a seeded uniform
+            factor in [1 - e, 1 + e] (drawn per joint like ``mass_error``, from its own
+            stream; thesis §6.3: "scaling in ... joint torque outputs").
+        robot: the robot (a name of :func:`ipcontrol.world.robot.robot_names` or
+            the path of a description file); None: the generated humanoid.
     """
 
     task: str = "bongo"
@@ -251,6 +315,7 @@ class TrialConfig:
     mass_error: float = 0.0
     mass_error_scope: str = "models"
     com_offset_m: float = 0.0
+    model_from: str = ""
     joint_zero_offset_std_rad: float = 0.0
     joint_zero_offsets_rad: dict[str, float] = field(default_factory=dict)
     initial_board_angle_rad: float = 0.0
@@ -261,6 +326,9 @@ class TrialConfig:
     physics: PhysicsOptions = field(default_factory=PhysicsOptions)
     failure: FailureThresholds = field(default_factory=FailureThresholds)
     controller_options: dict[str, Any] = field(default_factory=dict)
+    faults: tuple[Fault, ...] = ()
+    torque_scale_error: float = 0.0
+    robot: str | None = None
 
     # ------------------------------------------------------------------ checks
     def validate(self, controllers: tuple[str, ...] | None = None) -> TrialConfig:
@@ -285,6 +353,12 @@ class TrialConfig:
         _finite("umbilical_n", self.umbilical_n, -500.0, 500.0)
         _finite("mass_error", self.mass_error, 0.0, 0.9)
         _finite("com_offset_m", self.com_offset_m, -0.2, 0.2)
+        if not isinstance(self.model_from, str):
+            raise InvalidValue(f"model_from must be a path (a string), got {self.model_from!r}")
+        if self.model_from:
+            from ipcontrol.world.model_errors import load_model_from
+
+            load_model_from(self.model_from)
         if self.mass_error_scope not in MASS_ERROR_SCOPES:
             raise InvalidChoice("mass error scope", self.mass_error_scope, MASS_ERROR_SCOPES)
         _finite("joint_zero_offset_std_rad", self.joint_zero_offset_std_rad, 0.0, 0.2)
@@ -292,9 +366,10 @@ class TrialConfig:
             raise InvalidValue(
                 f"joint_zero_offsets_rad must be a table of joint → offset [rad], got {self.joint_zero_offsets_rad!r}"
             )
+        joints = load_robot(self.robot).actuated_joints
         for joint, offset in self.joint_zero_offsets_rad.items():
-            if joint not in ACTUATED_JOINTS:
-                raise InvalidChoice("joint", joint, ACTUATED_JOINTS)
+            if joint not in joints:
+                raise InvalidChoice("joint", joint, joints)
             _finite(f"zero offset of {joint}", offset, -0.5, 0.5)
         _finite("initial_board_angle_rad", self.initial_board_angle_rad, -0.6, 0.6)
         _finite("initial_roller_x_m", self.initial_roller_x_m, -0.3, 0.3)
@@ -329,6 +404,9 @@ class TrialConfig:
             _finite("hold offset_m", h.offset_m, -2.0, 2.0)
             if abs(h.offset_m) < 0.05:
                 raise InvalidValue(f"hold offset_m must be at least 0.05 m from the pivot, got {h.offset_m!r}")
+        _finite("torque_scale_error", self.torque_scale_error, 0.0, 0.5)
+        for f in self.faults:
+            _check_fault(f, joints)
         for name, noise in self.signals.items():
             if name not in SIGNALS:
                 raise InvalidChoice("signal", name, SIGNALS)
@@ -384,6 +462,8 @@ def config_from_dict(data: dict[str, Any]) -> TrialConfig:
             raise InvalidValue(f"{key} must be a table ([{key}]), got {data[key]!r}")
     if "pushes" in data:
         data["pushes"] = tuple(Push(**_checked("push", p, Push)) for p in data["pushes"])
+    if "faults" in data:
+        data["faults"] = tuple(Fault(**_checked("fault", f, Fault)) for f in data["faults"])
     if "holds" in data:
         data["holds"] = tuple(Hold(**_checked("hold", h, Hold)) for h in data["holds"])
     if "signals" in data:
@@ -418,6 +498,28 @@ def _checked(kind: str, data: Any, cls: type) -> dict[str, Any]:
         raise InvalidValue(f"{kind} entry must be a table, got {data!r}")
     _check_keys(kind, data, cls)
     return dict(data)
+
+
+def _check_fault(f: Fault, robot_joints: tuple[str, ...] | None = None) -> None:
+    """Check one fault; joint names against ``robot_joints`` (default: the humanoid's)."""
+    names = load_robot(None).actuated_joints if robot_joints is None else robot_joints
+    if f.signal not in FAULT_SIGNALS:
+        raise InvalidChoice("fault signal", f.signal, FAULT_SIGNALS)
+    kinds = ACTUATOR_FAULT_KINDS if f.signal == "actuator" else FAULT_KINDS
+    if f.kind not in kinds:
+        raise InvalidChoice(f"fault kind for {f.signal}", f.kind, kinds)
+    _finite(f"fault start for {f.signal}", f.start_s, 0.0, 3600.0)
+    _finite(f"fault duration for {f.signal}", f.duration_s, 0.0, 3600.0)
+    _finite(f"fault magnitude for {f.signal}", f.magnitude, -1e6, 1e6)
+    if not isinstance(f.channel, str):
+        raise InvalidValue(f"fault channel must be a joint name or an index, got {f.channel!r}")
+    joints = f.signal in ("joint_pos", "joint_vel", "joint_torque", "actuator")
+    if f.signal == "actuator" and not f.channel:
+        raise InvalidValue("an actuator fault needs a joint (CHANNEL), e.g. actuator:half_limit:2:5:left_ankle_roll")
+    if f.channel and not f.channel.isdigit() and not (joints and f.channel in names):
+        if joints:
+            raise InvalidChoice("fault channel (a joint or an index)", f.channel, names)
+        raise InvalidValue(f"fault channel of {f.signal} must be a channel index, got {f.channel!r}")
 
 
 def _finite(name: str, value: float, lo: float, hi: float) -> None:
