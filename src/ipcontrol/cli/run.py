@@ -78,6 +78,7 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
         ("--com-offset", "com_offset_m", args.com_offset),
         ("--model-from", "model_from", getattr(args, "model_from", None)),
         ("--initial-board-angle", "initial_board_angle_rad", args.initial_board_angle),
+        ("--roller-sensing-error", "roller_sensing_error_s2", getattr(args, "roller_sensing_error", None)),
         ("--robot", "robot", _robot_key(getattr(args, "robot", None))),
         ("--torque-scale-error", "torque_scale_error", getattr(args, "torque_scale_error", None)),
     )

@@ -28,6 +28,7 @@ EXPERIMENT_MODULES: tuple[str, ...] = (
     "ipcontrol.experiments.calibration_loop",
     "ipcontrol.experiments.fault_survival",
     "ipcontrol.experiments.seesaw_reproduce",
+    "ipcontrol.experiments.failure_analysis",
 )
 """Modules whose import registers experiments."""
 
