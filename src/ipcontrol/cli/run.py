@@ -76,13 +76,19 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
         ("--umbilical", "umbilical_n", args.umbilical),
         ("--mass-error", "mass_error", args.mass_error),
         ("--com-offset", "com_offset_m", args.com_offset),
+        ("--model-from", "model_from", getattr(args, "model_from", None)),
         ("--initial-board-angle", "initial_board_angle_rad", args.initial_board_angle),
+        ("--roller-sensing-error", "roller_sensing_error_s2", getattr(args, "roller_sensing_error", None)),
+        ("--robot", "robot", _robot_key(getattr(args, "robot", None))),
+        ("--torque-scale-error", "torque_scale_error", getattr(args, "torque_scale_error", None)),
     )
     for option, field, value in simple:
         if value is not None:
             config = _override(config, option, **{field: value})
     if args.push:
         config = _override(config, "--push", pushes=tuple(args.push))
+    if getattr(args, "fault", None):
+        config = _override(config, "--fault", faults=tuple(args.fault))
     if getattr(args, "hold", None):
         config = _override(config, "--hold", holds=tuple(args.hold))
     if getattr(args, "mass_error_scope", None):
@@ -92,10 +98,18 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
     if base is not None and config.controller != base.controller:
         # the file's controller options are another controller's: this one's defaults
         config = config.replace(controller_options={})
-    if config.controller == "mixing" and config.task == "seesaw" and base is None:
+    rock = getattr(args, "rock", None)
+    if rock is not None and (config.task != "seesaw" or config.controller != "mixing"):
+        raise UsageError(
+            "ipcontrol run: error: --rock needs the seesaw and the mixing controller (run seesaw --controller mixing --rock N)"
+        )
+    if config.controller == "mixing" and config.task == "seesaw" and (base is None or rock is not None):
         from ipcontrol.experiments.seesaw import mixing_defaults
+        from ipcontrol.experiments.seesaw_rock import rocking_config
 
-        config = mixing_defaults(config)
+        config = mixing_defaults(config, rock=rock) if base is None else config
+        if rock is not None:
+            config = rocking_config(config, rock, duration_s=args.duration)
     config = resolve_controller_options(
         config, args.set or (), gain_scale=getattr(args, "gain_scale", None), model=getattr(args, "model", None)
     )
@@ -172,6 +186,16 @@ def check_out_arg(out: str | None, option: str = "--out") -> None:
         raise InvalidValue(f"{option} is empty; give a path, or leave {option} out for the default")
 
 
+def _robot_key(robot: str | None) -> str | None:
+    """``--robot``: a shipped name as given, a description file as its absolute path
+    (so the written config.toml re-runs from any folder)."""
+    from pathlib import Path
+
+    if robot is None or ("/" not in robot and not robot.endswith(".toml")):
+        return robot
+    return str(Path(robot).resolve())
+
+
 def check_world(config: TrialConfig, video: bool) -> None:
     """Load the trial's world: checks the physics options, every push target and (for
     ``video``) that an offscreen renderer can be created."""
@@ -180,7 +204,7 @@ def check_world(config: TrialConfig, video: bool) -> None:
     from ipcontrol.world.world import World
 
     try:
-        world = World.load(config.task, config.plant, config.physics)
+        world = World.load(config.task, config.plant, config.physics, robot=config.robot)
     except IPControlError:
         raise
     except (ValueError, TypeError) as err:  # MuJoCo rejected the compiled physics options
@@ -228,7 +252,8 @@ def outcome_line(summary: dict[str, Any]) -> str:
 
 def format_summary(summary: dict[str, Any]) -> str:
     """A compact, human-readable summary (three lines): the trial and
-    :func:`outcome_line`, the largest excursions, the margins and timing."""
+    :func:`outcome_line` (ending with the non-zero fault counts when there are any),
+    the largest excursions, the margins and timing."""
     import math
 
     g = summary.get
@@ -249,6 +274,9 @@ def format_summary(summary: dict[str, Any]) -> str:
         f", p99 {_fmt(g('control_tick_us_p99'), '.0f', ' µs')}"
         f"   realtime factor {_fmt(g('realtime_factor'), '.2f')}"
     )
+    faults = {k: v for k, v in (g("faults") or {}).items() if v}
+    if faults:  # the first line says so when any fault count is non-zero
+        head += "   faults: " + ", ".join(f"{k} {v}" for k, v in sorted(faults.items()))
     return "\n".join((head, motion, timing))
 
 

@@ -10,7 +10,6 @@ import argparse
 import json
 import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -59,6 +58,12 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
         default=0.2,
         help=f"model time step [s], in [{INTERVAL_RANGE_S[0]:g}, {INTERVAL_RANGE_S[1]:g}] (default: 0.2, §6.2.1)",
     )
+    parser.add_argument(
+        "--robot",
+        metavar="NAME|FILE",
+        default=None,
+        help="the robot: a known name ('ipcontrol robots') or a robot description file (default: the generated humanoid)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     parser.add_argument(
         "--out",
@@ -94,29 +99,9 @@ def _seconds(text: str) -> float:
 
 def _check_out(path: str | None, overwrite: bool) -> Path | None:
     """The export file, checked before any model is built (nothing is written here)."""
-    from ipcontrol.errors import InvalidValue
+    from ipcontrol.experiments.output import check_out_file
 
-    if path is None:
-        return None
-    if not path.strip():
-        raise InvalidValue("--out is empty; give a FILE.npz or FILE.mat, or leave --out out")
-    if path.endswith(("/", os.sep)):
-        raise InvalidValue(f"--out {path!r} names a folder; give a FILE.npz or FILE.mat")
-    p = Path(path)
-    if p.suffix.lower() not in EXPORT_FORMATS:
-        raise InvalidValue(f"--out {path!r}: the file must end in {' or '.join(EXPORT_FORMATS)}")
-    if p.is_dir():
-        raise InvalidValue(f"--out {path!r} is a folder; give a file name")
-    if p.exists() and not overwrite:
-        raise InvalidValue(f"--out {path!r} exists; pass --overwrite to replace it")
-    parent = p.parent
-    if not parent.is_dir():
-        raise InvalidValue(f"--out {path!r}: the folder {str(parent)!r} does not exist")
-    try:
-        os.rmdir(tempfile.mkdtemp(prefix=".ipcontrol-write-check-", dir=parent))
-    except OSError as err:
-        raise InvalidValue(f"--out {path!r}: {str(parent)!r} is not writable ({err.strerror or err})") from None
-    return p
+    return None if path is None else check_out_file(path, EXPORT_FORMATS, overwrite)
 
 
 def export_model(summary: dict[str, Any], path: str | os.PathLike[str]) -> Path:
@@ -181,7 +166,7 @@ def run(args: argparse.Namespace, out: TextIO | None = None) -> int:
     feature_names = split_names(args.features, "feature") if args.features is not None else None
     action_names = split_names(args.actions, "action") if args.actions is not None else None
     out_file = _check_out(getattr(args, "out", None), getattr(args, "overwrite", False))
-    world = World.load(args.task, args.plant)
+    world = World.load(args.task, args.plant, robot=getattr(args, "robot", None))
     if args.list:
         _print_list(world, stream)
         return 0

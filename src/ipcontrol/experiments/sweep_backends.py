@@ -123,9 +123,14 @@ class LostItems(IPControlError, RuntimeError):
 
 
 # ---------------------------------------------------------------------- local processes
+def _exit_on_term(signum: int, frame: Any) -> None:
+    raise SystemExit(128 + signum)
+
+
 def _worker_main(conn: Connection, fn: Callable[[Any], Any]) -> None:
     """A worker: run ``fn`` on each item received until ``None`` or the pipe closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    signal.signal(signal.SIGTERM, _exit_on_term)  # the parent stopping the pool: clean up on the way out
     while True:
         try:
             job = conn.recv()
@@ -247,12 +252,34 @@ def _import_ray() -> Any:
     try:
         import ray
     except ImportError:
-        raise InvalidValue("the ray backend needs Ray: pip install 'ray>=2.60'") from None
+        raise InvalidValue("the ray backend needs Ray: pip install 'ipcontrol[ray]' (or 'ray>=2.40')") from None
     return ray
 
 
 def _ray_call(fn: Callable[[Any], Any], item: Any) -> tuple[Any, str]:
     return fn(item), f"{os.uname().nodename}:{os.getpid()}"
+
+
+RAY_CONNECT_TIMEOUT_S = 10.0
+"""How long :func:`ray_session` waits for a ``host:port`` address to accept a
+connection before giving up (Ray itself would retry for minutes)."""
+
+
+def _check_reachable(address: str) -> None:
+    """Refuse a ``host:port`` (or ``ray://host:port``) address nothing listens on."""
+    import socket
+
+    hostport = address.removeprefix("ray://")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        return  # "auto", "local" and the like: Ray resolves them
+    try:
+        socket.create_connection((host, int(port)), timeout=RAY_CONNECT_TIMEOUT_S).close()
+    except OSError as err:
+        raise InvalidValue(
+            f"cannot reach the Ray cluster at {address!r} within {RAY_CONNECT_TIMEOUT_S:g} s: "
+            f"{err.strerror or err}; start it with 'ray start --head' or leave --address out for a local Ray"
+        ) from None
 
 
 @contextlib.contextmanager
@@ -264,6 +291,8 @@ def ray_session(workers: int, address: str | None) -> Iterator[Any]:
         yield ray
         return
     env = {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}}
+    if address is not None:
+        _check_reachable(address)
     try:
         if address is None:
             ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, runtime_env=env)
@@ -315,10 +344,15 @@ def ray_map(
 def progress_bar(total: int, initial: int = 0, desc: str = "runs", enabled: bool | None = None) -> Any:
     """A tqdm bar on stderr with the ETA (disabled when ``enabled`` is false, or when
     it is None and stderr is not a terminal)."""
+    import shutil
+
     from tqdm import tqdm
 
     disable = (not sys.stderr.isatty()) if enabled is None else not enabled
-    return tqdm(total=total, initial=initial, desc=desc, unit="run", disable=disable, dynamic_ncols=True)
+    size = shutil.get_terminal_size()  # 80 x 24 where the terminal reports no size (tqdm would hide the bar)
+    return tqdm(
+        total=total, initial=initial, desc=desc, unit="run", disable=disable, ncols=size.columns, nrows=size.lines
+    )
 
 
 def outcomes(

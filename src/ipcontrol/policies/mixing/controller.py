@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,6 +34,7 @@ from ipcontrol.adaptation.simplified import CoMOffset
 from ipcontrol.dynamics import DynamicsModel, DynamicsState
 from ipcontrol.errors import InvalidValue, IPControlError
 from ipcontrol.estimation.kinematic import EstimatedState, KinematicEstimator
+from ipcontrol.faults import FaultLog
 from ipcontrol.options import from_dict
 from ipcontrol.policies.base import ControllerContext
 from ipcontrol.policies.mixing.geometry import com_shift_pose, has_joint, plank_pivot_and_inertia
@@ -42,6 +44,7 @@ from ipcontrol.policies.mixing.plank import PlankHandling
 from ipcontrol.policies.mixing.posture import BodyPosture, mirror_map
 from ipcontrol.policies.mixing.problem import FootInequalities, Layout, MixingProblem, dynamics_rows
 from ipcontrol.policies.mixing.record import INTERNAL_KEYS, record_tick
+from ipcontrol.policies.mixing.servo import UpperBodyServo, lower_body_joints
 from ipcontrol.policies.mixing.solve import MixingSolution, QPSolver, solve_qr
 from ipcontrol.policies.mixing.subpolicies import (
     SIDES,
@@ -85,7 +88,7 @@ class MixingController(PlankHandling):
         self.enabled = {a: a not in o.adaptation.disable for a in ADAPTATIONS}
         m = world.model
         self.act_dofs = np.asarray(world.actuated_dofs, dtype=int)
-        humanoid = [d for d in range(m.nv) if m.body_rootid[m.dof_bodyid[d]] == m.body("pelvis").id]
+        humanoid = [d for d in range(m.nv) if m.body_rootid[m.dof_bodyid[d]] == world.root_body]
         self.humanoid_dofs = np.array(humanoid, dtype=int)
         self.board_dof = (
             int(m.jnt_dofadr[m.joint("board_tilt").id]) if world.task == "seesaw" and has_joint(m, "board_tilt") else -1
@@ -174,7 +177,8 @@ class MixingController(PlankHandling):
             root_qadr=int(m.jnt_qposadr[m.joint("root").id]),
         )
         ref = o.posture.reference if o.posture.reference != "auto" else ("mirror" if self.board_dof >= 0 else "fixed")
-        joints = joint_indices(world, o.posture.joints)
+        servo = o.posture.upper_body == "servo"
+        joints = joint_indices(world, o.posture.joints if o.posture.joints or not servo else lower_body_joints(world))
         self.posture = BodyPosture(
             w["posture"],
             joints,
@@ -207,7 +211,11 @@ class MixingController(PlankHandling):
             else None,
             plank_gain=self.balance.plank_gain,
         )
-        self.policies = (self.balance, self.posture, self.contact, self.board)
+        self.policies: tuple[Any, ...] = (self.balance, self.posture, self.contact, self.board)
+        # §6.1.1: the upper body on the stance PD servo, its torques given to the solve
+        self.servo = UpperBodyServo.for_world(world, self.stance_pd, o.posture.servo_weight) if servo else None
+        if self.servo is not None:
+            self.policies = (*self.policies, self.servo)
         self._switched = False
         self._tipped_at: tuple[float, float] | None = None
         self._plank_ext = 0.0
@@ -224,10 +232,16 @@ class MixingController(PlankHandling):
         self._last: MixingSolution | None = None
         self._last_problem: MixingProblem | None = None
         self._fallbacks = 0
+        self.fault_log = FaultLog("mixing controller")
+        """Held torques and clipped ticks (:meth:`faults`; QP fallbacks: ``_fallbacks``)."""
         self._stop = 0.0
         self._internals = dict.fromkeys(INTERNAL_KEYS, 0.0)
         names = list(world.actuated_joints)
-        self._report_joints = {n: names.index(n) for n in ("left_ankle_pitch", "left_ankle_roll") if n in names}
+        left = world.robot.legs["left"]  # reported by role: left_ankle_pitch, left_ankle_roll
+        roles = {f"left_{r}": left[r] for r in ("ankle_pitch", "ankle_roll")}
+        self._report_joints = {k: names.index(n) for k, n in roles.items() if n in names}
+        self.com_error = np.zeros(2)
+        """An error added to the model's CoM (``TrialConfig.com_offset_m``), world x, y [m]."""
 
     @classmethod
     def from_context(cls, context: ControllerContext) -> MixingController:
@@ -242,7 +256,9 @@ class MixingController(PlankHandling):
         options = context.options
         if not isinstance(options, MixingOptions):
             options = from_dict(MixingOptions, context.config.controller_options)
-        return cls(context.world, options, context.config.control_dt)
+        ctrl = cls(context.world, options, context.config.control_dt)
+        ctrl.com_error = np.asarray(context.com_offset, dtype=float)[:2].copy()  # the trial's CoM model error
+        return ctrl
 
     # ------------------------------------------------------------------ helpers
     def _observed_lambda(self, state: EstimatedState, dyn: DynamicsState) -> FloatArray | None:
@@ -266,11 +282,15 @@ class MixingController(PlankHandling):
     # ------------------------------------------------------------------ the tick
     def compute(self, state: EstimatedState) -> np.ndarray:
         state = self._state(state)
+        if not math.isfinite(float(state.qpos @ state.qpos + state.qvel @ state.qvel)):
+            # the fault policy (ipcontrol.faults): hold the last torques, skip every update
+            self.fault_log.record("mixing.torques_held", "non-finite state estimate")
+            return self._tau_prev.copy() if self._tau_prev is not None else np.zeros(self.world.nu)
         o = self.options
         dyn = self.dynamics.state(state.qpos, state.qvel, state.time)
         lam_obs = self._observed_lambda(state, dyn)
         board = float(state.qpos[self.board_qadr]) if self.board_qadr >= 0 else 0.0
-        com_model = self.com_model.apply(dyn.com[:2])
+        com_model = self.com_model.apply(dyn.com[:2] + self.com_error)
         if state.time < o.start.settle_s:
             tau = self.stance_pd.compute(state)
             if state.time >= 0.5 * o.start.settle_s:
@@ -320,18 +340,21 @@ class MixingController(PlankHandling):
                 # the end stop would have to pull the plank: it leaves the stop
                 problem = self.build_problem(dyn, state, com_xy, com_vel, board, stop=False)
                 sol = self._solve(problem)
-            tau = sol.tau
+            tau = sol.tau if self.servo is None else self.servo.apply(sol.tau)
             if not np.all(np.isfinite(tau)):
                 raise FloatingPointError("non-finite torques")
             self._last = sol
-        except (IPControlError, FloatingPointError, np.linalg.LinAlgError):
+        except (IPControlError, FloatingPointError, np.linalg.LinAlgError) as exc:
             self._fallbacks += 1
+            self.fault_log.record("mixing.qp_fallback", f"stance PD torques: {type(exc).__name__}: {exc}")
             tau = self.stance_pd.compute(state)
             sol = None
         self._last_problem = problem
         if o.start.blend_s > 0 and state.time < o.start.settle_s + o.start.blend_s:
             beta = (state.time - o.start.settle_s) / o.start.blend_s
             tau = beta * tau + (1 - beta) * self.stance_pd.compute(state)
+        if (np.abs(tau) > self.world.torque_limits).any():
+            self.fault_log.record("mixing.torques_clipped", "a torque beyond its limit, clipped")
         tau = np.clip(tau, -self.world.torque_limits, self.world.torque_limits)
         if o.solve.torque_slew_nm_per_s > 0 and self._tau_prev is not None:
             step = o.solve.torque_slew_nm_per_s * self.dt
@@ -362,6 +385,17 @@ class MixingController(PlankHandling):
     def internals(self) -> dict[str, float]:
         return dict(self._internals)
 
+    def faults(self) -> dict[str, int]:
+        """Fault counts (:mod:`ipcontrol.faults`): QP fallbacks to the stance PD
+        torques, ticks whose torques were clipped to the limits, ticks that held the
+        last torques on a non-finite state."""
+        return {
+            "mixing.torques_held": 0,
+            "mixing.torques_clipped": 0,
+            "mixing.qp_fallback": 0,
+            **self.fault_log.counts(),
+        }
+
     @property
     def last_solution(self) -> MixingSolution | None:
         """The last successful solve (None before the mixer takes over)."""
@@ -380,7 +414,9 @@ class MixingController(PlankHandling):
         self._switched = True
         self.posture.q_init = state.qpos[self.world.actuated_qpos].copy()
         self.posture.board_init = board
-        com_xy = self.com_model.apply(dyn.com[:2]) + (self.com_offset.offset if self.enabled["com_offset"] else 0.0)
+        com_xy = self.com_model.apply(dyn.com[:2] + self.com_error) + (
+            self.com_offset.offset if self.enabled["com_offset"] else 0.0
+        )
         self._com0 = com_xy.copy()
         self.kalman.reset(com_xy, dyn.com_vel[:2])
         qa = self.balance.root_qadr
