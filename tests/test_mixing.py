@@ -185,12 +185,7 @@ def test_posture_reference_interpolates_to_the_mirror(seesaw: World) -> None:
             {"weights": {"walking": 1.0}},
             r"option weights\.walking: unknown option; valid keys here: balance, posture, contact, board",
         ),
-        ({"posture": {"joints": ["left_knee", "left_toe"]}}, r"option posture\.joints: 'left_toe' is not valid"),
         ({"solve": {"mode": "svd"}}, r"option solve\.mode: 'svd' is not valid; valid: qr, qp"),
-        (
-            {"sensing": {"joint_zero_offsets": {"left_toe": 0.02}}},
-            r"option sensing\.joint_zero_offsets\.left_toe: is not a key of this table",
-        ),
         (
             {"seesaw": {"plank": {"free_weights": {"board": -2.0}}}},
             r"option seesaw\.plank\.free_weights\.board: -2\.0 is out of range; valid: >= 0",
@@ -207,6 +202,21 @@ def test_posture_reference_interpolates_to_the_mirror(seesaw: World) -> None:
 def test_bad_options_name_the_key_value_and_the_valid_ones(options: dict, message: str) -> None:
     with pytest.raises(InvalidOption, match=message):
         from_dict(MixingOptions, options)
+
+
+@pytest.mark.parametrize(
+    "options",
+    [{"posture": {"joints": ["left_knee", "left_toe"]}}, {"sensing": {"joint_zero_offsets": {"left_toe": 0.02}}}],
+)
+def test_a_joint_the_robot_lacks_is_refused_before_the_trial(options: dict) -> None:
+    """Joint names are the robot's: the world checks them when the controller is built."""
+    from ipcontrol import run_trial
+    from ipcontrol.errors import InvalidChoice
+    from ipcontrol.sim.config import TrialConfig
+
+    config = TrialConfig(task="stand", controller="mixing", duration_s=0.01, controller_options=options)
+    with pytest.raises(InvalidChoice, match=r"unknown joint 'left_toe'; valid choices: torso_yaw"):
+        run_trial(config)
 
 
 def test_unknown_option_through_the_trial_config() -> None:
