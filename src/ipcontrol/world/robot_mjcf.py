@@ -235,37 +235,10 @@ def _built_xml(robot: Robot) -> str:
     body = re.sub(r'(<geom name="(?:left|right)_sole" class="sole"[^>]*?) contype="1" conaffinity="1"', r"\1", body)
     actuators = _section(xml, "actuator")
     sensors = _section(xml, "sensor")
-    return f"""<mujoco model="{robot.name}">
-  <!-- Built by ipcontrol.world.robot_mjcf from {Path(robot.model).name} ({robot.path.name}). -->
-  <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.0005" integrator="implicitfast"/>
-  <default>
-    <joint damping="0" armature="0.02" limited="true"/>
-    <motor ctrllimited="true"/>
-    <geom contype="0" conaffinity="0" rgba="0.7 0.72 0.78 1" density="0"/>
-    <default class="sole">
-      <geom contype="1" conaffinity="1" rgba="0.2 0.2 0.25 1" friction="1.0 0.02 0.002"/>
-    </default>
-  </default>
-  <worldbody>
-    <geom name="floor" type="plane" size="5 5 0.1" contype="1" conaffinity="1" rgba="0.8 0.8 0.8 1"/>
-    <light pos="0 0 4" dir="0 0 -1"/>
-    <!-- HUMANOID_BEGIN -->
-{body}
-    <!-- HUMANOID_END -->
-  </worldbody>
-  <actuator>
-    <!-- ACTUATORS_BEGIN -->
-{actuators}
-    <!-- ACTUATORS_END -->
-  </actuator>
-  <sensor>
-    <!-- SENSORS_BEGIN -->
-{sensors}
-    <!-- SENSORS_END -->
-  </sensor>
-</mujoco>
-"""
+    from ipcontrol.world.humanoid import mjcf_document
+
+    comment = f"Built by ipcontrol.world.robot_mjcf from {Path(robot.model).name} ({robot.path.name})."
+    return mjcf_document(robot.name, comment, body, actuators, sensors)
 
 
 def robot_xml(robot: Robot) -> str:
