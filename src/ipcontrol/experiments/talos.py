@@ -98,50 +98,33 @@ def _mixing(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
     from ipcontrol.sim import Push
 
     duration = 1.0 if quick else 2.5
+
+    def stand(umbilical_n: float, push_start_s: float, **extra: Any) -> dict[str, Any]:
+        """One mixing trial on stand with the umbilical and a 30 N, 0.2 s pelvis push."""
+        return _trial(
+            quick,
+            task="stand",
+            plant="ideal",
+            controller="mixing",
+            duration_s=duration,
+            umbilical_n=umbilical_n,
+            pushes=(Push("pelvis", 30.0, push_start_s, 0.2),),
+            **extra,
+        )
+
     rows = []
     for umbilical in (0.0, 20.0, 40.0):
-        rows.append(
-            _trial(
-                quick,
-                task="stand",
-                plant="ideal",
-                controller="mixing",
-                duration_s=duration,
-                umbilical_n=umbilical,
-                pushes=(Push("pelvis", 30.0, min(1.5, duration / 2), 0.2),),
-            )
-        )
+        rows.append(stand(umbilical, min(1.5, duration / 2)))
         if quick:
             break
     if not quick:  # diagnostic, not a setting: a shorter stance-PD phase before the mixer
-        rows.append(
-            _trial(
-                quick,
-                task="stand",
-                plant="ideal",
-                controller="mixing",
-                duration_s=duration,
-                umbilical_n=40.0,
-                pushes=(Push("pelvis", 30.0, 1.5, 0.2),),
-                controller_options={"start": {"settle_s": 0.05}},
-            )
-        )
+        rows.append(stand(40.0, 1.5, controller_options={"start": {"settle_s": 0.05}}))
     levers = {name: umbilical_lever(name) for name in ("humanoid", ROBOT)}
     # the umbilical that shifts TALOS's static CoP by the same fraction of its half
     # stance as 40 N does the generated humanoid's (a diagnostic, not a setting)
     equivalent = 40.0 * levers["humanoid"]["shift_per_n"] / levers[ROBOT]["shift_per_n"]
     if not quick:
-        rows.append(
-            _trial(
-                quick,
-                task="stand",
-                plant="ideal",
-                controller="mixing",
-                duration_s=duration,
-                umbilical_n=round(equivalent, 1),
-                pushes=(Push("pelvis", 30.0, 1.5, 0.2),),
-            )
-        )
+        rows.append(stand(round(equivalent, 1), 1.5))
     table = _table(rows)
     table += "\n  umbilical lever: " + ", ".join(
         f"{name} h {v['height_m']:.3f} m, W {v['weight_n']:.0f} N, d {v['half_stance_m']:.4f} m, "
