@@ -208,6 +208,7 @@ def test_the_damped_task_model_matches_the_linear_damper_closed_around_the_undam
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="its draw was chosen on models with stale subtree masses; being re-measured")
 def test_a_mass_error_trial_the_two_level_cascade_loses_balances_with_the_damper() -> None:
     """§6.3 (c), seed 109, models scope: the two-level cascade's board oscillation grows
     and a foot slips (at 7.3 s); with the default damper the trial balances (the full

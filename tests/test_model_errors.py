@@ -72,3 +72,43 @@ def test_bad_model_errors_name_the_value(bongo: World) -> None:
         draw_model_errors(bongo, seed=0, mass_error=1.5)
     with pytest.raises(InvalidValue, match="com_offset_m"):
         draw_model_errors(bongo, seed=0, com_offset_m=float("nan"))
+
+
+def _descendants(model, root: int) -> list[int]:
+    out = [root]
+    for b in range(root + 1, model.nbody):
+        if model.body_parentid[b] in out:
+            out.append(b)
+    return out
+
+
+def test_scaled_masses_move_the_subtree_com_and_its_jacobian(bongo: World) -> None:
+    """MuJoCo's ``subtree_com`` and ``mj_jacSubtreeCom`` use the compiled subtree masses:
+    after scaling, both must equal the mass-weighted sums over the new link masses."""
+    import mujoco
+
+    errors = draw_model_errors(bongo, seed=101, mass_error=0.25)
+    world = errors.perturbed(bongo)
+    m = world.model
+    d = world.new_data()
+    d.qpos[:] = world.stance_qpos()
+    mujoco.mj_forward(m, d)
+    pelvis = world.root_body
+    bodies = _descendants(m, pelvis)
+    mass = m.body_mass[bodies]
+    np.testing.assert_allclose(m.body_subtreemass[pelvis], mass.sum(), rtol=1e-12)
+    np.testing.assert_allclose(m.body_subtreemass[0], m.body_mass.sum(), rtol=1e-12)
+    np.testing.assert_allclose(d.subtree_com[pelvis], mass @ d.xipos[bodies] / mass.sum(), atol=1e-12)
+    jac = np.zeros((3, m.nv))
+    mujoco.mj_jacSubtreeCom(m, d, jac, pelvis)
+    ref = np.zeros((3, m.nv))
+    jb = np.zeros((3, m.nv))
+    for b, mb in zip(bodies, mass, strict=True):
+        mujoco.mj_jacBodyCom(m, d, jb, None, b)
+        ref += mb * jb
+    np.testing.assert_allclose(jac, ref / mass.sum(), atol=1e-12)
+    # the unscaled subtree com differs by millimetres: the check above can fail
+    d0 = bongo.new_data()
+    d0.qpos[:] = world.stance_qpos()
+    mujoco.mj_forward(bongo.model, d0)
+    assert np.linalg.norm(d0.subtree_com[pelvis] - d.subtree_com[pelvis]) > 1e-3

@@ -22,6 +22,8 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
+from ipcontrol.world.world import refresh_subtree_masses
+
 PARAMS_PER_BODY = 10
 PARAM_NAMES: tuple[str, ...] = ("m", "hx", "hy", "hz", "ixx", "ixy", "ixz", "iyy", "iyz", "izz")
 """Names of a body's parameters, in :func:`regressor`'s column order."""
@@ -79,6 +81,7 @@ def set_body_parameters(model: mujoco.MjModel, bodies: Sequence[int], phi: np.nd
             model.body_iquat[b] = q
         else:
             model.body_inertia[b] *= m / old_m
+    refresh_subtree_masses(model)
 
 
 def regressor(

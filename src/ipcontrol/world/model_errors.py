@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from ipcontrol.errors import InvalidChoice, InvalidValue
-from ipcontrol.world.world import World
+from ipcontrol.world.world import World, refresh_subtree_masses
 
 MASS_ERROR_SCOPES: tuple[str, ...] = ("models", "controller")
 """Who sees the perturbed link masses: ``"models"`` -- only the model building of a
@@ -171,6 +171,7 @@ def apply_identified(world: World, bodies: dict[str, dict[str, Any]]) -> None:
         m.body_ipos[bid] = np.asarray(b["ipos"], dtype=float)
         m.body_inertia[bid] = np.asarray(b["inertia"], dtype=float)
         m.body_iquat[bid] = np.asarray(b["iquat"], dtype=float)
+    refresh_subtree_masses(m)
 
 
 def draw_model_errors(

@@ -55,6 +55,19 @@ class PropState:
     board_lowest_z: float
 
 
+def refresh_subtree_masses(model: mujoco.MjModel) -> None:
+    """Recompute ``model.body_subtreemass`` from ``model.body_mass`` (in place).
+
+    MuJoCo fills the subtree masses when it compiles a model; ``mj_comPos`` divides by
+    them to give ``subtree_com`` and ``mj_jacSubtreeCom`` weights by them.  Any code that
+    writes ``body_mass`` after compilation calls this, or those quantities are those of
+    the old masses."""
+    sub = np.array(model.body_mass, dtype=float)
+    for b in range(model.nbody - 1, 0, -1):  # children have larger ids than parents
+        sub[model.body_parentid[b]] += sub[b]
+    model.body_subtreemass[:] = sub
+
+
 class World:
     """A compiled task world.
 
@@ -251,6 +264,7 @@ class World:
             raise InvalidValue(f"mass factors must be {self.model.nbody} positive finite numbers")
         self.model.body_mass[:] *= factors
         self.model.body_inertia[:] *= factors[:, None]
+        refresh_subtree_masses(self.model)
 
     def humanoid_body_ids(self) -> np.ndarray:
         """Ids of the humanoid's bodies (the root body's subtree)."""
