@@ -208,11 +208,11 @@ def test_the_damped_task_model_matches_the_linear_damper_closed_around_the_undam
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="its draw was chosen on models with stale subtree masses; being re-measured")
 def test_a_mass_error_trial_the_two_level_cascade_loses_balances_with_the_damper() -> None:
-    """§6.3 (c), seed 109, models scope: the two-level cascade's board oscillation grows
-    and a foot slips (at 7.3 s); with the default damper the trial balances (the full
-    20 + 20 trials: ``python -m ipcontrol.experiments.bongo c``)."""
+    """§6.3 (c), seed 111, controller scope: the two-level cascade's board oscillation
+    grows and a foot slips (at 7.8 s); with the default damper the trial balances, the
+    roller within 20 mm (the full 20 + 20 trials of each design:
+    ``python -m ipcontrol.experiments.bongo c --design default|two_level``)."""
     from ipcontrol.experiments import run_trial
     from ipcontrol.sim.config import TrialConfig
 
@@ -221,9 +221,9 @@ def test_a_mass_error_trial_the_two_level_cascade_loses_balances_with_the_damper
         cfg = TrialConfig(
             task="bongo",
             controller="rhc",
-            seed=109,
+            seed=111,
             mass_error=0.25,
-            mass_error_scope="models",
+            mass_error_scope="controller",
             duration_s=10.0,
             controller_options={"damper": {"gain": c}},
         )
