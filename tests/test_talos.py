@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ipcontrol import run_trial
-from ipcontrol.experiments.talos import _modes, umbilical_lever
+from ipcontrol.experiments.talos import MIXING_RULE, _modes, umbilical_lever
 from ipcontrol.sim import Push, TrialConfig
 from ipcontrol.world.robot import load_robot
 from ipcontrol.world.robot_mjcf import robot_scale, robot_summary
@@ -82,8 +82,26 @@ def test_mixing_stands_with_an_umbilical_and_a_push() -> None:
     assert np.asarray(r.trace["ctrl.fallbacks"])[-1] == 0
 
 
+def test_mixing_stands_with_the_40n_umbilical_and_a_push_under_the_rule() -> None:
+    """The thesis's 40 N umbilical with the mixing rule for umbilical trials (docs/robots.md):
+    the push just after the switch to the mixer, where the trial is hardest."""
+    config = TrialConfig(
+        task="stand",
+        controller="mixing",
+        duration_s=1.0,
+        umbilical_n=40.0,
+        pushes=(Push("pelvis", 30.0, 0.5, 0.2),),
+        controller_options=MIXING_RULE,
+        robot="talos",
+    )
+    r = run_trial(config)
+    assert r.summary["balanced"], r.summary
+    assert r.summary["min_cop_margin_m"] > 0.02
+    assert np.asarray(r.trace["ctrl.fallbacks"])[-1] == 0
+
+
 def test_the_umbilical_loads_talos_harder_than_the_generated_humanoid() -> None:
-    """The measured cause of the 40 N umbilical failure (docs/robots.md): TALOS's pelvis
+    """Why the 40 N umbilical is the harder trial on TALOS (docs/robots.md): its pelvis
     is higher and its feet closer, so the same force shifts its static CoP by a larger
     fraction of its half stance."""
     ours, talos = umbilical_lever("humanoid"), umbilical_lever("talos")

@@ -10,7 +10,10 @@ from ipcontrol.dynamics.state import DynamicsState
 
 
 def gravity_compensation(
-    state: DynamicsState, unactuated_dofs: np.ndarray, unactuated_weight: float = 1e6
+    state: DynamicsState,
+    unactuated_dofs: np.ndarray,
+    unactuated_weight: float = 1e6,
+    bias: np.ndarray | None = None,
 ) -> np.ndarray:
     """Minimum-norm joint torques that hold the current state against the bias
     forces, with the contact constraints carrying the unactuated rows [N·m].
@@ -20,12 +23,15 @@ def gravity_compensation(
     Jc_uᵀλ = bias_u.  We minimise |τ|² + w |bias_u − Jc_uᵀλ|² over λ (a small
     normal-equation solve in the constraint space), so the unactuated rows hold in
     the least-squares sense even where the constraint set cannot carry them all.
-    Assumes one actuator per actuated joint (S is a selection)."""
+    ``bias`` replaces ``state.bias`` (e.g. minus an external force's generalized
+    force: the torques that hold it).  Assumes one actuator per actuated joint (S is
+    a selection)."""
     S = state.actuation
     act = np.flatnonzero(np.any(S != 0.0, axis=1))
     Jc = state.jc
     Ja, Ju = Jc[:, act], Jc[:, unactuated_dofs]
-    ga, gu = state.bias[act], state.bias[unactuated_dofs]
+    c = state.bias if bias is None else bias
+    ga, gu = c[act], c[unactuated_dofs]
     w = unactuated_weight
     lhs = Ja @ Ja.T + w * (Ju @ Ju.T) + 1e-9 * np.eye(Jc.shape[0])
     lam = np.linalg.solve(lhs, Ja @ ga + w * (Ju @ gu))

@@ -21,14 +21,15 @@ from ipcontrol.experiments.reproduce import experiment
 ROBOT = "talos"
 
 
-def _trial(quick: bool, **fields: Any) -> dict[str, Any]:
+def _trial(quick: bool, robot: str = ROBOT, **fields: Any) -> dict[str, Any]:
     from ipcontrol.experiments.trial import run_trial
     from ipcontrol.sim import TrialConfig
 
-    config = TrialConfig(robot=ROBOT, **fields)
+    config = TrialConfig(robot=robot, **fields)
     result = run_trial(config)
     s = result.summary
     return {
+        "robot": robot,
         "task": config.task,
         "controller": config.controller,
         "plant": config.plant,
@@ -47,12 +48,15 @@ def _trial(quick: bool, **fields: Any) -> dict[str, Any]:
     }
 
 
-def _table(rows: list[dict[str, Any]]) -> str:
-    lines = ["task    controller plant    balanced  failure            max|CoM x| [cm]  min CoP margin [cm]"]
+def _table(rows: list[dict[str, Any]], label: Any = None) -> str:
+    """One line per trial; ``label(row)``, when given, heads each line."""
+    head = "task    controller plant    balanced  failure            max|CoM x| [cm]  min CoP margin [cm]"
+    lines = [(f"{'':<34} " if label else "") + head]
     for r in rows:
         fail = f"{r['failure']} at {r['failure_time_s']:.3f} s" if r["failure"] else "-"
         lines.append(
-            f"{r['task']:<7} {r['controller']:<10} {r['plant']:<8} {r['balanced']!s:<9} {fail:<18} "
+            (f"{label(r):<34} " if label else "")
+            + f"{r['task']:<7} {r['controller']:<10} {r['plant']:<8} {r['balanced']!s:<9} {fail:<18} "
             f"{100 * r['max_abs_com_x_m']:>15.2f}  {100 * r['min_cop_margin_m']:>19.2f}"
         )
     return "\n".join(lines)
@@ -93,48 +97,70 @@ def umbilical_lever(robot: str) -> dict[str, float]:
     return {"height_m": h, "weight_n": weight, "half_stance_m": d, "shift_per_n": h / (weight * d)}
 
 
+MIXING_RULE: dict[str, Any] = {
+    "start": {"hold_umbilical": True},
+    "contact": {"share": "load"},
+    "adaptation": {"disable": ["inertia_offset"]},
+}
+"""The mixing controller's options for a trial with the umbilical, the same for every
+robot (docs/robots.md, "The 40 N umbilical"): the stance phase holds the trial's
+known umbilical, so that the mixer starts at rest under it (§5.4.1); the static
+contact load policy shares the balance moment and the shear between the feet in
+proportion to their loads (§4.4.3); no inertia offset, whose solve's contact forces
+are those of the offset model, not of the robot."""
+
+
 @experiment("talos-mixing", "§6.1 (Talos)", "TALOS, mixing controller on stand: the umbilical and a pelvis push")
 def _mixing(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
     from ipcontrol.sim import Push
 
-    duration = 1.0 if quick else 2.5
-
-    def stand(umbilical_n: float, push_start_s: float, **extra: Any) -> dict[str, Any]:
+    def stand(
+        umbilical_n: float, options: dict[str, Any], duration: float, push_s: float, **extra: Any
+    ) -> dict[str, Any]:
         """One mixing trial on stand with the umbilical and a 30 N, 0.2 s pelvis push."""
         return _trial(
             quick,
             task="stand",
-            plant="ideal",
             controller="mixing",
             duration_s=duration,
             umbilical_n=umbilical_n,
-            pushes=(Push("pelvis", 30.0, push_start_s, 0.2),),
+            pushes=(Push("pelvis", 30.0, push_s, 0.2),),
+            controller_options=options,
             **extra,
         )
 
-    rows = []
-    for umbilical in (0.0, 20.0, 40.0):
-        rows.append(stand(umbilical, min(1.5, duration / 2)))
-        if quick:
-            break
-    if not quick:  # diagnostic, not a setting: a shorter stance-PD phase before the mixer
-        rows.append(stand(40.0, 1.5, controller_options={"start": {"settle_s": 0.05}}))
-    levers = {name: umbilical_lever(name) for name in ("humanoid", ROBOT)}
-    # the umbilical that shifts TALOS's static CoP by the same fraction of its half
-    # stance as 40 N does the generated humanoid's (a diagnostic, not a setting)
-    equivalent = 40.0 * levers["humanoid"]["shift_per_n"] / levers[ROBOT]["shift_per_n"]
+    def without(key: str) -> dict[str, Any]:
+        return {k: v for k, v in MIXING_RULE.items() if k != key}
+
+    short = 1.0 if quick else 2.5
+    labels: list[str] = []
+    rows: list[dict[str, Any]] = []
+
+    def add(label: str, row: dict[str, Any]) -> None:
+        labels.append(label)
+        rows.append(row)
+
+    # the rule: 10 s, both plants (quick: 1 s, the push at 0.5 s, ideal)
+    for plant in ("ideal",) if quick else ("ideal", "contact"):
+        add("rule, 40 N", stand(40.0, MIXING_RULE, 1.0 if quick else 10.0, 0.5 if quick else 1.5, plant=plant))
     if not quick:
-        rows.append(stand(round(equivalent, 1), 1.5))
-    table = _table(rows)
+        add("rule, 40 N, push at 0.5 s", stand(40.0, MIXING_RULE, short, 0.5))
+        add("rule, 40 N (generated humanoid)", stand(40.0, MIXING_RULE, short, 1.5, robot="humanoid"))
+        for umbilical in (0.0, 20.0, 40.0):  # the defaults
+            add(f"defaults, {umbilical:g} N", stand(umbilical, {}, short, 1.5))
+        add("rule without hold_umbilical", stand(40.0, without("start"), short, 0.5))
+        add("rule without contact.share", stand(40.0, without("contact"), short, 1.5))
+        add("rule with the inertia offset", stand(40.0, without("adaptation"), short, 1.5))
+    for label, row in zip(labels, rows, strict=True):
+        row["label"] = label
+    levers = {name: umbilical_lever(name) for name in ("humanoid", ROBOT)}
+    table = _table(rows, label=lambda r: r["label"])
     table += "\n  umbilical lever: " + ", ".join(
         f"{name} h {v['height_m']:.3f} m, W {v['weight_n']:.0f} N, d {v['half_stance_m']:.4f} m, "
         f"40 N shifts the CoP {100 * 40 * v['height_m'] / v['weight_n']:.2f} cm = {40 * v['shift_per_n']:.3f} d"
         for name, v in levers.items()
     )
-    if not quick:
-        table += "\n  (row 4: start.settle_s = 0.05 instead of 0.2; row 5: the umbilical that loads TALOS as 40 N"
-        table += f" loads the generated humanoid, {equivalent:.1f} N; both diagnostics)"
-    return {"robot": ROBOT, "trials": rows, "umbilical_lever": levers, "equivalent_umbilical_n": equivalent}, table
+    return {"robot": ROBOT, "rule": MIXING_RULE, "trials": rows, "umbilical_lever": levers}, table
 
 
 def _modes(robot: str) -> dict[str, Any]:

@@ -46,6 +46,7 @@ from ipcontrol.policies.mixing.problem import FootInequalities, Layout, MixingPr
 from ipcontrol.policies.mixing.record import INTERNAL_KEYS, record_tick
 from ipcontrol.policies.mixing.servo import UpperBodyServo, lower_body_joints
 from ipcontrol.policies.mixing.solve import MixingSolution, QPSolver, solve_qr
+from ipcontrol.policies.mixing.start import external_force_hold_torques
 from ipcontrol.policies.mixing.subpolicies import (
     SIDES,
     BoardMotion,
@@ -193,7 +194,15 @@ class MixingController(PlankHandling):
             follow_rate=o.posture.follow_rate,
             board_dof=self.board_dof,
         )
-        self.contact = StaticContactLoad(w["contact"], o.contact.axis, o.contact.mode, o.contact.value)
+        self.contact = StaticContactLoad(
+            w["contact"],
+            o.contact.axis,
+            o.contact.mode,
+            o.contact.value,
+            share=o.contact.share,
+            cop=lambda: self.balance.last_cop_des,
+            loads=self._foot_loads,
+        )
         self.board = BoardMotion(
             w["board"],
             o.seesaw.plank.kp,
@@ -230,6 +239,7 @@ class MixingController(PlankHandling):
         self._tau_prev: FloatArray | None = None
         self._com0 = np.zeros(2)
         self._last: MixingSolution | None = None
+        self._loads = (1.0, 1.0)  # the feet's normal forces of the last solve [N] (contact.share)
         self._last_problem: MixingProblem | None = None
         self._fallbacks = 0
         self.fault_log = FaultLog("mixing controller")
@@ -242,6 +252,10 @@ class MixingController(PlankHandling):
         self._report_joints = {k: names.index(n) for k, n in roles.items() if n in names}
         self.com_error = np.zeros(2)
         """An error added to the model's CoM (``TrialConfig.com_offset_m``), world x, y [m]."""
+        self.umbilical_n = 0.0
+        """The trial's umbilical, a lateral force at the pelvis (``TrialConfig.umbilical_n``) [N]:
+        read only by the stance phase with ``start.hold_umbilical``."""
+        self._pelvis = world.body_id("pelvis")
 
     @classmethod
     def from_context(cls, context: ControllerContext) -> MixingController:
@@ -258,6 +272,7 @@ class MixingController(PlankHandling):
             options = from_dict(MixingOptions, context.config.controller_options)
         ctrl = cls(context.world, options, context.config.control_dt)
         ctrl.com_error = np.asarray(context.com_offset, dtype=float)[:2].copy()  # the trial's CoM model error
+        ctrl.umbilical_n = float(context.config.umbilical_n)
         return ctrl
 
     # ------------------------------------------------------------------ helpers
@@ -292,7 +307,7 @@ class MixingController(PlankHandling):
         board = float(state.qpos[self.board_qadr]) if self.board_qadr >= 0 else 0.0
         com_model = self.com_model.apply(dyn.com[:2] + self.com_error)
         if state.time < o.start.settle_s:
-            tau = self.stance_pd.compute(state)
+            tau = self._stance_torques(state, dyn)
             if state.time >= 0.5 * o.start.settle_s:
                 tau_obs = state.measurement.joint_torque if state.measurement is not None else tau
                 lam = lam_obs[: self.nc_feet] if lam_obs is not None else dyn.forward(tau).lam
@@ -344,6 +359,9 @@ class MixingController(PlankHandling):
             if not np.all(np.isfinite(tau)):
                 raise FloatingPointError("non-finite torques")
             self._last = sol
+            if o.contact.share != "none":
+                n_l, n_r = (float(dyn.sole_mat[sd][:, 2] @ sol.lam[self.foot_cols[sd]][:3]) for sd in SIDES)
+                self._loads = (n_l, n_r)
         except (IPControlError, FloatingPointError, np.linalg.LinAlgError) as exc:
             self._fallbacks += 1
             self.fault_log.record("mixing.qp_fallback", f"stance PD torques: {type(exc).__name__}: {exc}")
@@ -352,7 +370,7 @@ class MixingController(PlankHandling):
         self._last_problem = problem
         if o.start.blend_s > 0 and state.time < o.start.settle_s + o.start.blend_s:
             beta = (state.time - o.start.settle_s) / o.start.blend_s
-            tau = beta * tau + (1 - beta) * self.stance_pd.compute(state)
+            tau = beta * tau + (1 - beta) * self._stance_torques(state, dyn)
         if (np.abs(tau) > self.world.torque_limits).any():
             self.fault_log.record("mixing.torques_clipped", "a torque beyond its limit, clipped")
         tau = np.clip(tau, -self.world.torque_limits, self.world.torque_limits)
@@ -361,6 +379,20 @@ class MixingController(PlankHandling):
             tau = self._tau_prev + np.clip(tau - self._tau_prev, -step, step)
         self._tau_prev = tau.copy()
         record_tick(self, dyn, sol, com_xy, board)
+        return tau
+
+    def _foot_loads(self) -> tuple[float, float]:
+        """The feet's normal forces of the last solve [N] (``contact.share``; the
+        weight shared equally before the first)."""
+        return self._loads
+
+    def _stance_torques(self, state: EstimatedState, dyn: DynamicsState) -> FloatArray:
+        """The stance PD's torques, plus those that hold the umbilical with
+        ``start.hold_umbilical`` (:mod:`ipcontrol.policies.mixing.start`)."""
+        tau = np.asarray(self.stance_pd.compute(state), dtype=float)
+        if self.options.start.hold_umbilical and self.umbilical_n:
+            force = np.array([self.umbilical_n, 0.0, 0.0])
+            tau = tau + external_force_hold_torques(dyn, self.stance_pd.unactuated, self._pelvis, force)
         return tau
 
     def _dynamic_cop(self, dyn: DynamicsState, lam_obs: FloatArray) -> FloatArray:

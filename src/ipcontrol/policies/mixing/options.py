@@ -28,6 +28,7 @@ from ipcontrol.options import InvalidOption, OptionGroup, option
 from ipcontrol.policies.mixing.plank_options import SUB_POLICIES, SeesawOptions
 from ipcontrol.policies.mixing.servo import UPPER_BODY_MODES
 from ipcontrol.policies.mixing.solve import QP_METHODS, SOLVE_MODES
+from ipcontrol.policies.mixing.subpolicies import CONTACT_SHARES
 
 __all__ = [
     "COM_TARGETS",
@@ -130,6 +131,13 @@ class ContactOptions(OptionGroup):
         choices=("each", "difference"),
     )
     value: float = option(0.0, "the desired moment", unit="N·m")
+    share: str = option(
+        "none",
+        "load: more rows share the balance moment and the tangential force between the feet in proportion "
+        "to their loads (each foot's CoP at the desired CoP's along the sole, the same shear-to-load ratio); "
+        "none: the split is left to the posture rows",
+        choices=CONTACT_SHARES,
+    )
 
 
 @dataclass(frozen=True)
@@ -139,6 +147,11 @@ class StartOptions(OptionGroup):
     settle_s: float = option(0.2, "stance-PD phase, when the at-rest offsets are measured", unit="s", lo=0)
     blend_s: float = option(
         0.0, "after it, the torques blend linearly from the stance PD's to the mixer's", unit="s", lo=0
+    )
+    hold_umbilical: bool = option(
+        False,
+        "the stance PD also holds the trial's umbilical force, so that the trial begins at rest under it "
+        "(§5.4.1; the mixer measures it through the at-rest offsets)",
     )
 
 

@@ -372,6 +372,10 @@ class LumpedMassBalance:
         return ActionRows(self.name, J, U, self.weight, "N·m" if self.mode == "cop" else "N, N·m", False)
 
 
+CONTACT_SHARES: tuple[str, ...] = ("none", "load")
+"""How the static contact load policy shares the feet's loads (:class:`StaticContactLoad`)."""
+
+
 @dataclass
 class StaticContactLoad:
     """Static contact load (§4.4.3): each foot's moment about a sole axis equal to
@@ -379,9 +383,30 @@ class StaticContactLoad:
     of the two constant (``mode="difference"``: U_err = G(m_l - m_r) - c) [N·m].
     The seesaw used zero moment about the soles' x axes (forward).
 
+    With ``share="load"``, ``cop`` (a function returning the balance policy's desired
+    CoP of this tick, world [m]) and ``loads`` (one returning the feet's normal forces
+    n_l, n_r of the last solve [N]) the rows also decide how the feet share what the
+    balance and dynamics rows ask of them in total, in proportion to their loads:
+
+    * each foot's moment about the desired CoP along its sole's tangent axis other
+      than ``axis`` is zero, U_err = d·(m + (s − p) × f) [N·m] (the two rows sum to
+      the balance row along d: each foot's CoP at the desired CoP's);
+    * the feet's tangential forces have the same ratio to their loads, U_err =
+      (n_r t·f_l − n_l t·f_r) / (n_l + n_r) per sole tangent t [N];
+    * every per-foot row (these and ``axis``'s) is scaled by twice the other foot's
+      share of the load (1 at equal loads): the lightly loaded foot's rows are held
+      first, so that the residual goes to the foot whose load can carry it.
+
+    Without them the split is left to the low-weight posture rows, and a lightly
+    loaded foot can be left a moment that tips it over its sole's edge or a shear
+    that slides it (§4.4.3: "the PD servo policies can produce undesirable contact
+    loads, even when they have very low weights").
+
     Args:
         axis: sole-frame axis ``x``, ``y`` or ``z``.
         value: c [N·m].
+        share: ``"none"`` or ``"load"``.
+        cop, loads: see above, needed with ``share="load"``.
     """
 
     weight: float = 10.0
@@ -389,6 +414,9 @@ class StaticContactLoad:
     mode: str = "each"
     value: float = 0.0
     name: str = "contact"
+    share: str = "none"
+    cop: Callable[[], FloatArray] | None = None
+    loads: Callable[[], tuple[float, float]] | None = None
 
     def __post_init__(self) -> None:
         check_weight(self.name, self.weight)
@@ -398,6 +426,10 @@ class StaticContactLoad:
             raise InvalidChoice("contact-load mode", self.mode, ("each", "difference"))
         if not math.isfinite(self.value):
             raise InvalidValue(f"contact-load value must be finite, got {self.value!r}")
+        if self.share not in CONTACT_SHARES:
+            raise InvalidChoice("contact-load share", self.share, CONTACT_SHARES)
+        if self.share == "load" and (self.cop is None or self.loads is None):
+            raise InvalidValue("contact-load share 'load' needs the desired CoP (cop) and the feet's loads (loads)")
 
     def rows(self, tick: MixingTick) -> ActionRows:
         k = "xyz".index(self.axis)
@@ -406,9 +438,45 @@ class StaticContactLoad:
         for i, side in enumerate(SIDES):
             c = L.nv + tick.foot_cols[side].start + 3
             J[i, c : c + 3] = tick.state.sole_mat[side][:, k]
+        if self.share == "load":
+            return self._shared(tick, J)
         if self.mode == "each":
             return ActionRows(self.name, J, np.full(2, self.value), self.weight, "N·m", False)
         return ActionRows(self.name, (J[0] - J[1])[None, :], np.array([self.value]), self.weight, "N·m", False)
+
+    def _shared(self, tick: MixingTick, J_axis: FloatArray) -> ActionRows:
+        """The rows with ``share="load"`` (see the class); ``J_axis``: each foot's
+        moment about its sole's ``axis``."""
+        assert self.cop is not None and self.loads is not None
+        L, st = tick.layout, tick.state
+        n_l, n_r = (max(float(v), 0.0) for v in self.loads())
+        total = n_l + n_r
+        share = (n_r / total, n_l / total) if total > 0 else (0.5, 0.5)  # the *other* foot's share
+        scale = (2.0 * share[0], 2.0 * share[1])
+        if self.mode == "each":
+            J = [scale[i] * J_axis[i] for i in range(2)]
+            U = [scale[i] * self.value for i in range(2)]
+        else:
+            J, U = [J_axis[0] - J_axis[1]], [self.value]
+        p = np.asarray(self.cop(), dtype=float)
+        for k in (k for k in (0, 1) if k != "xyz".index(self.axis)):
+            for i, side in enumerate(SIDES):  # its moment about the desired CoP along sole axis k
+                d = st.sole_mat[side][:, k]
+                c = L.nv + tick.foot_cols[side].start
+                r = np.zeros(L.n)
+                r[c : c + 3] = scale[i] * np.cross(d, st.sole_pos[side] - p)
+                r[c + 3 : c + 6] = scale[i] * d
+                J.append(r)
+                U.append(0.0)
+        cl = L.nv + tick.foot_cols[SIDES[0]].start
+        cr = L.nv + tick.foot_cols[SIDES[1]].start
+        for k in (0, 1):  # the same shear-to-load ratio along sole tangent k
+            r = np.zeros(L.n)
+            r[cl : cl + 3] = share[0] * st.sole_mat[SIDES[0]][:, k]
+            r[cr : cr + 3] = -share[1] * st.sole_mat[SIDES[1]][:, k]
+            J.append(r)
+            U.append(0.0)
+        return ActionRows(self.name, np.array(J), np.array(U), self.weight, "N·m, N", False)
 
 
 def joint_indices(world: World, names: Sequence[str] | None) -> np.ndarray:
