@@ -20,8 +20,8 @@ from ipcontrol.tasks.bongo.observer import make_observer
 from ipcontrol.tasks.bongo.task_policy import make_solver
 from test_rhc_observer import COM, MEAS, PROC, TASK_A, TASK_B, WEIGHTS
 
-# the roller-position column of the CoM-relative rows, as a ±25 % mass error changes it
-# (seed 101 of the §6.3 (c) trials: ΔA[3, 0] = 0.555, ΔA[2, 0] = −0.173, ΔA[2, 1] = −0.186)
+# a fixed error in the roller-position column of the CoM-relative rows, of the size a
+# ±25 % mass error makes (ΔA[3, 0] = 0.555, ΔA[2, 0] = −0.173, ΔA[2, 1] = −0.186)
 ERR = np.zeros((6, 6))
 ERR[3, 0], ERR[2, 0], ERR[2, 1], ERR[1, 0] = 0.555, -0.173, -0.186, 0.055
 

@@ -300,6 +300,15 @@ def rollout_check(plant: str = "ideal", eps: float = 1e-3) -> dict[str, Any]:
     return out
 
 
+def column_factor(model: Any, plant: Any) -> float:
+    """Item ``w``'s ``f`` of a model against a plant: the least-squares factor between
+    the two models' ``roller.x`` entries in the CoM-relative rows of ``A`` (model / plant)."""
+    col = plant.features.index("roller.x")
+    rows = [plant.features.index("com_rel_roller.x"), plant.features.index("com_rel_roller.x_rate")]
+    a_plant, a_model = plant.A[rows, col], model.A[rows, col]
+    return float(a_model @ a_plant / (a_plant @ a_plant))
+
+
 def robustness_screen(plant: str = "ideal") -> dict[str, Any]:
     """Item ``r`` (module docstring): per design and seed group, the dominant growth rate
     [1/s] of the linearised loop, the unstable seeds, the largest growth."""
@@ -326,6 +335,9 @@ def robustness_screen(plant: str = "ideal") -> dict[str, Any]:
     for _, s in plants:
         models[("controller tuning", s)] = models[("tuning", s)]
     out: dict[str, Any] = {"item": "r", "plant": plant, "observer": "com_bias_input", "designs": {}}
+    out["column_factor"] = {}  # the models' f against the loop each is closed around
+    for (group, s), m in models.items():
+        out["column_factor"].setdefault(group, {})[s] = column_factor(m, plants.get((group, s), nominal.model))
     for name, design in SCREEN_DESIGNS.items():
         opts = _options(design)
         rows: dict[str, dict[int, dict[str, float]]] = {}
@@ -515,7 +527,6 @@ def plot_window(result: dict[str, Any], path: Path) -> None:
         else:
             ax.plot(f, g, color="0.7", lw=0.8)
     ax.axhline(0.0, color="r", lw=0.8)
-    ax.axvspan(1.08, f[-1], color="r", alpha=0.07, label="mass-draw failures (model column ≳ 8 % too large)")
     ax.set_xlabel("model's roller column / plant's (f)")
     ax.set_ylabel("growth of the dominant mode [1/s] (clipped ±2)")
     ax.set_title(f"Item w: the task policy's tolerance to the roller-column error ({result['plant']} plant)")
