@@ -141,3 +141,21 @@ def test_roller_column_window_of_the_two_level_cascade_and_of_the_damper() -> No
     assert g[1.0] < -0.2 and g[1.12] < 0 and g[0.8] > 0
     lo2, hi2 = rows["defaults"]["window"]
     assert lo2 <= lo and hi2 >= hi + 0.03
+
+
+def test_column_factor_recovers_a_scaled_roller_column_and_ignores_other_entries() -> None:
+    """Item r's ``column_factor``: a model whose roller column in the CoM-relative rows
+    is ``f`` times the plant's reads ``f``, whatever the rest of ``A`` holds."""
+    from types import SimpleNamespace
+
+    from ipcontrol.experiments.bongo import column_factor
+
+    feats = ["roller.x", "com_rel_roller.x", "com_rel_roller.x_rate", "roller.x_rate"]
+    rng = np.random.default_rng(3)
+    plant = SimpleNamespace(features=feats, A=rng.normal(size=(4, 4)))
+    A = rng.normal(size=(4, 4))  # every other entry differs
+    A[[1, 2], 0] = 1.07 * plant.A[[1, 2], 0]
+    assert column_factor(SimpleNamespace(features=feats, A=A), plant) == pytest.approx(1.07, rel=1e-12)
+    A[[1, 2], 0] = plant.A[[1, 2], 0] * np.array([1.0, 1.2])  # not a pure scaling: least squares
+    w = plant.A[[1, 2], 0] ** 2
+    assert column_factor(SimpleNamespace(features=feats, A=A), plant) == pytest.approx((w[0] + 1.2 * w[1]) / w.sum())
