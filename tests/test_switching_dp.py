@@ -8,11 +8,15 @@ import math
 import numpy as np
 import pytest
 
+from ipcontrol.errors import InvalidValue
 from ipcontrol.policies.switching.grid import AffineHybrid, Grid, minimax_dp, viable_cells
 
 
-def _brute(model: AffineHybrid, grid: Grid, waits: int, Q, r, beta, viable, coupled, sweeps=200, pattern=False):
-    """The DP in physical coordinates, cell by cell, vertex by vertex (no index maps)."""
+def _brute(
+    model: AffineHybrid, grid: Grid, waits: int, Q, r, beta, viable, coupled, sweeps=200, pattern=False, frac=1.0
+):
+    """The DP in physical coordinates, cell by cell, vertex by vertex (no index maps);
+    ``frac``: the vertices' box as a fraction of the cell about its centre."""
     lo, h, cells = np.array(grid.lo), grid.h, np.array(grid.cells)
     centres = grid.centers()
     S = list(itertools.product([0.0, 1.0], repeat=grid.n))
@@ -34,7 +38,7 @@ def _brute(model: AffineHybrid, grid: Grid, waits: int, Q, r, beta, viable, coup
             if not viable[c]:
                 continue
             kk = np.array(np.unravel_index(c, grid.cells), dtype=float)
-            verts = [lo + (kk + np.array(s)) * h for s in S]
+            verts = [lo + (kk + 0.5 + frac * (np.array(s) - 0.5)) * h for s in S]
             xc = centres[c]
             per_vertex = [math.inf] * len(verts)
             best = math.inf
@@ -152,6 +156,30 @@ def test_viability_fixed_point_and_brute_force() -> None:
         assert again.iterations == 1 and np.array_equal(again.viable, res.viable)
         assert res.removed[-1] == 0
     assert partial == 2  # neither all nor none viable, reached in more than one sweep
+
+
+def test_viability_with_a_fraction_of_the_cell_as_uncertainty() -> None:
+    """``uncertainty`` shrinks the vertices' box about the cell centre: the viable set
+    equals the brute-force iteration with the shrunk vertices, 0 is the centre alone and
+    1 the thesis's full cell."""
+    model = _rotation_model(2, 10)
+    model = AffineHybrid(model.F, model.f, model.G * 1.6, model.g + 0.3, model.dt, model.transition_s)
+    grid = Grid.symmetric([1.0, 1.0], 7)
+    counts = []
+    for frac in (0.0, 0.4, 1.0):
+        res = viable_cells(model, grid, 15, uncertainty=frac)
+        ref = _brute(
+            model, grid, 15, np.zeros((2, 2)), 1.0, 0.5, np.ones(grid.size, dtype=bool), True, pattern=True, frac=frac
+        )
+        assert np.array_equal(res.viable, np.isfinite(ref)), frac
+        counts.append(res.count)
+    assert np.array_equal(
+        viable_cells(model, grid, 15, uncertainty=0.0).viable, viable_cells(model, grid, 15, vertices=False).viable
+    )
+    assert np.array_equal(viable_cells(model, grid, 15, uncertainty=1.0).viable, viable_cells(model, grid, 15).viable)
+    assert counts[0] > counts[2]  # less uncertainty, more viable cells (here)
+    with pytest.raises(InvalidValue, match="fraction of a cell"):
+        viable_cells(model, grid, 15, uncertainty=1.5)
 
 
 def test_docs_snippet_runs() -> None:

@@ -148,7 +148,9 @@ class Grid:
         return np.array(np.meshgrid(*([[0.0, 1.0]] * self.n), indexing="ij")).reshape(self.n, -1).T
 
 
-def _wait_maps(model: AffineHybrid, grid: Grid, waits: int, vertices: bool = True) -> tuple[FloatArray, ...]:
+def _wait_maps(
+    model: AffineHybrid, grid: Grid, waits: int, vertices: bool = True, uncertainty: float = 1.0
+) -> tuple[FloatArray, ...]:
     """Per wait ``j``: flow and successor maps in cell-index coordinates, with each
     vertex offset added (``flow_off[j, i] = P_j s_i + m_j``, ``succ_off[j, i] = H_j s_i + e_j``),
     the flow of the cell's centre and the half-extent of its image (``flow_ctr``,
@@ -157,7 +159,9 @@ def _wait_maps(model: AffineHybrid, grid: Grid, waits: int, vertices: bool = Tru
     n = grid.n
     lo, h = np.array(grid.lo), grid.h
     D, Dinv = np.diag(h), np.diag(1.0 / h)
-    S = grid.vertex_signs() if vertices else np.full((1, n), 0.5)
+    if not 0.0 <= uncertainty <= 1.0:
+        raise InvalidValue(f"the vertex uncertainty must be a fraction of a cell in [0, 1], got {uncertainty}")
+    S = 0.5 + uncertainty * (grid.vertex_signs() - 0.5) if vertices else np.full((1, n), 0.5)
     nv = S.shape[0]
     Pm, Hm = np.zeros((waits, n, n)), np.zeros((waits, n, n))
     flow_off, succ_off = np.zeros((waits, nv, n)), np.zeros((waits, nv, n))
@@ -175,7 +179,7 @@ def _wait_maps(model: AffineHybrid, grid: Grid, waits: int, vertices: bool = Tru
         flow_off[j] = S @ P.T + m
         succ_off[j] = S @ H.T + e
         flow_ctr[j] = P @ (S.mean(axis=0) if vertices else S[0]) + m
-        flow_ext[j] = 0.5 * np.abs(P).sum(axis=1) if vertices else 0.0
+        flow_ext[j] = 0.5 * uncertainty * np.abs(P).sum(axis=1) if vertices else 0.0
         Pj, dj = model.F @ Pj, model.F @ dj + model.f
     return Pm, Hm, flow_off, succ_off, flow_ctr, flow_ext, Phi, dvec
 
@@ -390,6 +394,7 @@ def viable_cells(
     start: np.ndarray | None = None,
     max_sweeps: int = 10_000,
     vertices: bool = True,
+    uncertainty: float = 1.0,
 ) -> ViabilityResult:
     """The largest set of cells in which some wait keeps every vertex's flow in the box
     and sends every vertex's successor into the set (module docstring).
@@ -402,12 +407,15 @@ def viable_cells(
         max_sweeps: a bound on the iteration.
         vertices: judge a cell by its ``2ⁿ`` vertices (the thesis's pessimistic
             uncertainty) or, False, by its centre alone (a deterministic grid model).
+        uncertainty: the vertices' box as a fraction of the cell about its centre
+            (1: the cell's own vertices, the thesis's; 0: the centre alone), to measure
+            how much of the thesis's uncertainty a model can take.
     """
     t0 = time.perf_counter()
     if model.n != grid.n:
         raise InvalidValue(f"the model has {model.n} states, the grid {grid.n}")
     viable = np.ones(grid.size, dtype=np.bool_) if start is None else np.array(start, dtype=np.bool_)
-    maps = _wait_maps(model, grid, waits, vertices)
+    maps = _wait_maps(model, grid, waits, vertices, uncertainty)
     args = _kernel_args(model, grid, maps)
     removed: list[int] = []
     dummy_v, dummy_w = np.zeros(1), np.zeros(1, dtype=np.int64)
@@ -461,6 +469,7 @@ def minimax_dp(
     tol: float = 1e-6,
     max_sweeps: int = 2000,
     vertices: bool = True,
+    uncertainty: float = 1.0,
 ) -> DPResult:
     """Value iteration of the minimax DP over the viable cells (module docstring).
 
@@ -473,7 +482,7 @@ def minimax_dp(
         coupled: one wait for all vertices (the thesis's form) or one per vertex.
         tol: stop when the largest change is below ``tol`` times the largest finite value.
         max_sweeps: a bound on the iteration.
-        vertices: as :func:`viable_cells`.
+        vertices, uncertainty: as :func:`viable_cells`.
     """
     t0 = time.perf_counter()
     if not 0 < beta < 1:
@@ -482,7 +491,7 @@ def minimax_dp(
     if Qm.shape != (grid.n, grid.n):
         raise InvalidValue(f"Q must be ({grid.n}, {grid.n}), got {Qm.shape}")
     ok = np.ones(grid.size, dtype=np.bool_) if viable is None else np.asarray(viable, dtype=np.bool_)
-    maps = _wait_maps(model, grid, waits, vertices)
+    maps = _wait_maps(model, grid, waits, vertices, uncertainty)
     args = _kernel_args(model, grid, maps)
     V = np.where(ok, 0.0, INF)
     V_new = np.empty_like(V)
