@@ -104,8 +104,16 @@ def test_level_switches_only_after_the_lockout(controller: SwitchController, wor
 def test_cli_switching_json(capsys: pytest.CaptureFixture[str]) -> None:
     from ipcontrol.cli import main
 
-    assert main(["switching", "bongo", "--json", *(x for s in FAST_SET for x in ("--set", s))]) == 0
+    check = ["--set", "hybrid.check_samples=2"]
+    assert main(["switching", "bongo", "--json", *check, *(x for s in FAST_SET for x in ("--set", s))]) == 0
     out = json.loads(capsys.readouterr().out)
+    # the transition model predicts starts at rest like its own samples, and misses the
+    # chained ones (the base policy still moving from the previous transition) by far more
+    tc = out["transition"]["check"]
+    assert tc["samples"] == 2 and max(tc["held_out_rms"][:2]) < 2e-4
+    assert tc["chained_rms"][0] > 10 * tc["held_out_rms"][0]
+    scan = out["viable_by_uncertainty"]
+    assert scan["1"] == out["viability"]["viable_cells"] and set(scan) >= {"1", "0.03"}
     assert out["grid"]["cells"] == [11, 11, 11, 11]
     assert set(out["table_6_1"]["ours"]) == {"X", "Y", "Z", "W", "rho", "switch_side"}
     assert out["table_6_1"]["ours"]["Y"] == pytest.approx(1.0)

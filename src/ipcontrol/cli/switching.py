@@ -109,11 +109,22 @@ def format_summary(s: dict[str, Any]) -> str:
         "flow rates [1/s]: " + ", ".join(f"{re:+.3f}{im:+.3f}i" for re, im in s["flow"]["rates_per_s"]),
         f"transition fit: {tr['samples']} samples, relative residual "
         + ", ".join(f"{x:.4f}" for x in tr["relative_residual"]),
+        *(
+            [
+                f"transition check ({tr['check']['samples']} each): prediction RMS on held-out starts at rest "
+                + ", ".join(f"{x:.2e}" for x in tr["check"]["held_out_rms"])
+                + "; on chained starts (after a transition) "
+                + ", ".join(f"{x:.2e}" for x in tr["check"]["chained_rms"])
+            ]
+            if tr.get("check")
+            else []
+        ),
         f"mirror check: |F- - F+| {s['mirror_error']['F_max_abs']:.2e}, |f- + f+|/|f+| {s['mirror_error']['f_relative']:.2e}",
         f"grid: {' x '.join(str(c) for c in g['cells'])} cells over "
         + ", ".join(f"[{lo:.4g}, {hi:.4g}]" for lo, hi in zip(g["lo"], g["hi"], strict=True)),
         f"viable (vertex uncertainty): {v['viable_cells']} cells ({100 * v['viable_fraction']:.3f} %), "
-        f"{v['sweeps']} sweeps, {v['seconds']:.2f} s",
+        f"{v['sweeps']} sweeps, {v['seconds']:.2f} s; per uncertainty (fraction of a cell): "
+        + ", ".join(f"{k}: {c}" for k, c in s.get("viable_by_uncertainty", {}).items()),
         f"DP ({dp['labels']}): {dp['cells_with_value']} cells with a value ({dp['switch_cells']} switch, "
         f"{dp['wait_cells']} wait), {dp['iterations']} iterations, {dp['seconds']:.2f} s",
     ]

@@ -63,6 +63,8 @@ from ipcontrol.tasks.bongo.switch_options import SwitchOptions
 
 LOG = logging.getLogger("ipcontrol.tasks.bongo")
 
+UNCERTAINTY_SCAN: tuple[float, ...] = (1.0, 0.5, 0.25, 0.1, 0.06, 0.045, 0.03)
+"""Vertex uncertainties (fractions of a cell) of :meth:`SwitchingModel.viability_scan` in the summary."""
 PLANE_CHECK_NOISE: tuple[float, ...] = (0.0, 1e-4, 3e-4, 1e-3)
 """Measurement noise [m] (×10 on the rates [m/s]) of :meth:`SwitchingModel.plane_on_model` in the summary."""
 
@@ -92,6 +94,8 @@ class SwitchingModel:
         fingerprint: content hash (the loop's and the options').
         loop_fingerprint: the loop's.
         seconds: build time per stage [s].
+        transition_check: :func:`transition_check`'s errors (empty when
+            ``hybrid.check_samples`` is 0).
     """
 
     hybrid: HybridModel
@@ -108,6 +112,7 @@ class SwitchingModel:
     fingerprint: str
     loop_fingerprint: str
     seconds: dict[str, float] = field(default_factory=dict)
+    transition_check: dict[str, Any] = field(default_factory=dict)
     labels: str = "centre"
     waits: int = 60
     _viability: list[ViabilityResult] = field(default_factory=list, repr=False)
@@ -121,6 +126,12 @@ class SwitchingModel:
             self._viability.append(viable_cells(self.hybrid.affine(), self.grid, self.waits))
             self.seconds["viability"] = time.perf_counter() - t
         return self._viability[0]
+
+    def viability_scan(self, fractions: tuple[float, ...] = UNCERTAINTY_SCAN) -> dict[str, int]:
+        """Viable cells per vertex uncertainty (a fraction of a cell about its centre; 1:
+        the thesis's): how much of the thesis's pessimism this model can take."""
+        ah = self.hybrid.affine()
+        return {f"{u:g}": viable_cells(ah, self.grid, self.waits, uncertainty=u).count for u in fractions}
 
     @property
     def half_widths(self) -> FloatArray:
@@ -203,6 +214,7 @@ class SwitchingModel:
                 "residual_rms": self.transition.residual_rms.tolist(),
                 "residual_max": self.transition.residual_max.tolist(),
                 "relative_residual": self.transition.relative_residual.tolist(),
+                "check": dict(self.transition_check),
             },
             "mirror_error": {"F_max_abs": self.mirror_error[0], "f_relative": self.mirror_error[1]},
             "grid": {"lo": list(self.grid.lo), "hi": list(self.grid.hi), "cells": list(self.grid.cells)},
@@ -214,6 +226,7 @@ class SwitchingModel:
                 "sweeps": self.viability.iterations,
                 "seconds": self.viability.seconds,
             },
+            "viable_by_uncertainty": self.viability_scan(),
             "viable_extent": _extent_dict(self.extent(self.viability.viable)),
             "wait_feedback": self.wait_feedback_summary(),
             "unstable_coordinate": self.unstable_coordinate(),
@@ -276,8 +289,11 @@ def _flow(loop: LoopBeneath, fmap: FeatureMap, side: float, opt: SwitchOptions) 
     )
 
 
-def transition_samples(loop: LoopBeneath, fmap: FeatureMap, opt: SwitchOptions) -> tuple[FloatArray, FloatArray]:
-    """Start and end features of the simulated transitions P+ → P− (module docstring)."""
+def transition_samples(
+    loop: LoopBeneath, fmap: FeatureMap, opt: SwitchOptions, samples: int | None = None, seed: int | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """Start and end features of the simulated transitions P+ → P− (module docstring);
+    ``samples`` and ``seed`` default to ``hybrid.samples`` and ``hybrid.seed``."""
     system, sw, hy = loop.system, opt.switch, opt.hybrid
     a = sw.amplitude
     x_plus = pose_state(loop, 1.0, a)
@@ -285,10 +301,10 @@ def transition_samples(loop: LoopBeneath, fmap: FeatureMap, opt: SwitchOptions) 
     dt = float(system.plant.control_dt if isinstance(system, ClosedLoop) else system.control_dt)
     ticks = round(sw.transition_s / dt)
     profile = [np.array([transition_command(a, 1.0, -1.0, (k + 1) * dt, sw.ramp_s)]) for k in range(ticks)]
-    rng = np.random.default_rng(hy.seed)
+    rng = np.random.default_rng(hy.seed if seed is None else seed)
     spread = np.asarray(hy.spread, dtype=float) * (a / 0.05)
     X, Y = [], []
-    for _ in range(hy.samples):
+    for _ in range(hy.samples if samples is None else samples):
         x_hat = inflate.x_hat_ref + rng.uniform(-1.0, 1.0, len(spread)) * spread
         s, _res = inflate(x_hat)
         X.append(fmap(s))
@@ -298,6 +314,66 @@ def transition_samples(loop: LoopBeneath, fmap: FeatureMap, opt: SwitchOptions) 
             raise InvalidValue("a transition rollout of the switch model diverged")
         Y.append(fmap(s))
     return np.array(X), np.array(Y)
+
+
+def _transition(loop: LoopBeneath, s: SystemState, start: float, opt: SwitchOptions) -> SystemState:
+    """The simulated transition from ``start·a`` to ``−start·a`` (ramp, then hold)."""
+    system, sw = loop.system, opt.switch
+    dt = float(system.plant.control_dt if isinstance(system, ClosedLoop) else system.control_dt)
+    for k in range(round(sw.transition_s / dt)):
+        s = system.step(s, np.array([transition_command(sw.amplitude, start, -start, (k + 1) * dt, sw.ramp_s)]), dt)
+    return s
+
+
+def chained_transition_samples(
+    loop: LoopBeneath, fmap: FeatureMap, opt: SwitchOptions, samples: int, max_wait_s: float, seed: int
+) -> tuple[FloatArray, FloatArray]:
+    """Transitions as the level makes them after the first: from a start at rest about
+    P+ (offsets of 0.3 × ``hybrid.spread``, scaled by a as :func:`transition_samples`),
+    the transition to P−, a seeded wait in ``[0, max_wait_s]`` with the pose
+    held, and the transition back; returns the mirrored features at the start and the
+    end of the second transition (the P+ side's frame, as the fit's samples), where the
+    base policy is still moving from the first transition -- a state the four
+    fixed-body features do not carry (thesis §4.11's model assumes they do)."""
+    system, a = loop.system, opt.switch.amplitude
+    dt = float(system.plant.control_dt if isinstance(system, ClosedLoop) else system.control_dt)
+    inflate = Inflation(system, fmap, pose_state(loop, 1.0, a))
+    rng = np.random.default_rng(seed)
+    spread = 0.3 * np.asarray(opt.hybrid.spread, dtype=float) * (a / 0.05)
+    M = -np.eye(len(fmap))
+    X, Y = [], []
+    for _ in range(samples):
+        s, _res = inflate(inflate.x_hat_ref + rng.uniform(-1.0, 1.0, len(spread)) * spread)
+        s = _transition(loop, s, 1.0, opt)
+        for _k in range(round(rng.uniform(0.0, max_wait_s) / dt)):
+            s = system.step(s, np.array([-a]), dt)
+        X.append(M @ fmap(s))
+        s = _transition(loop, s, -1.0, opt)
+        if not s.is_finite():
+            raise InvalidValue("a chained transition rollout of the switch model diverged")
+        Y.append(M @ fmap(s))
+    return np.array(X), np.array(Y)
+
+
+def transition_check(loop: LoopBeneath, fmap: FeatureMap, opt: SwitchOptions, fit: AffineFit) -> dict[str, Any]:
+    """How well the transition model predicts transitions it was not fitted to:
+    ``hybrid.check_samples`` held-out starts at rest (another seed) and as many chained
+    ones (:func:`chained_transition_samples`); per feature the RMS of the prediction's
+    error, and the least-squares fit's own residual on the chained samples."""
+    hy = opt.hybrid
+    n = hy.check_samples
+    Xh, Yh = transition_samples(loop, fmap, opt, n, hy.seed + 1000)
+    Xc, Yc = chained_transition_samples(loop, fmap, opt, n, hy.check_wait_s, hy.seed + 2000)
+
+    def rms(X: FloatArray, Y: FloatArray) -> list[float]:
+        return [float(v) for v in np.sqrt(np.mean((Y - X @ fit.T.T - fit.c) ** 2, axis=0))]
+
+    out: dict[str, Any] = {"samples": n, "held_out_rms": rms(Xh, Yh), "chained_rms": rms(Xc, Yc)}
+    out["orbit_scale_rms"] = [float(v) for v in np.sqrt(np.mean(Yc**2, axis=0))]
+    if n >= len(fmap) + 1:
+        own = fit_affine(Xc, Yc)
+        out["chained_refit_rms"] = own.residual_rms.tolist()
+    return out
 
 
 def periodic_orbit(hybrid: HybridModel, wait: int) -> dict[str, Any]:
@@ -380,6 +456,11 @@ def _build(loop: LoopBeneath, opt: SwitchOptions, key: str) -> SwitchingModel:
     X, Y = transition_samples(loop, fmap, opt)
     fit = fit_affine(X, Y)
     secs["transition"] = time.perf_counter() - t
+    check: dict[str, Any] = {}
+    if opt.hybrid.check_samples > 0:
+        t = time.perf_counter()
+        check = transition_check(loop, fmap, opt, fit)
+        secs["transition_check"] = time.perf_counter() - t
     hybrid = HybridModel(fmap.names, F, f, opt.hybrid.flow_dt, fit.T, fit.c, opt.switch.transition_s, -np.eye(4))
     orbit = periodic_orbit(hybrid, round(opt.dp.orbit_wait_s / opt.hybrid.flow_dt))
     grid = orbit_grid(hybrid, orbit, opt)
@@ -424,6 +505,7 @@ def _build(loop: LoopBeneath, opt: SwitchOptions, key: str) -> SwitchingModel:
         fingerprint=key,
         loop_fingerprint=loop.fingerprint(),
         seconds=secs,
+        transition_check=check,
         labels=opt.dp.labels,
         waits=waits,
         _viability=[viab] if vertices else [],

@@ -50,6 +50,10 @@ class HybridOptions(OptionGroup):
         gt=0,
     )
     seed: int = option(0, "seed of the sampled start states", lo=0)
+    check_samples: int = option(
+        0, "held-out and chained transitions the fit is checked on in the build (0: no check)", lo=0, hi=200
+    )
+    check_wait_s: float = option(0.1, "chained check: the longest wait between the two transitions", unit="s", lo=0)
 
 
 @dataclass(frozen=True)
