@@ -148,3 +148,23 @@ def test_cli_switching_bad_input(argv: list[str], text: str, capsys: pytest.Capt
 def test_build_without_a_level(world: World) -> None:
     m = build_switching_model(world, from_dict(SwitchOptions, FAST))
     assert m.summary()["grid"]["cells"] == [11] * 4
+
+
+@pytest.mark.parametrize(("landing", "opens"), [(1.03, False), (0.9, True), (0.5, True)])
+def test_switch_window_ends_and_rest(landing: float, opens: bool) -> None:
+    from ipcontrol.experiments.switching import switch_window
+
+    u_star = 0.0113
+    w = switch_window({"u_star": u_star, "u_after_transition_from_rest": landing * u_star})
+    growth = w["growth"]
+    lo, hi = w["window_over_u_star"]
+    assert growth == pytest.approx(1.0 + landing)
+    # a switch at hi lands at u* (the pose can no longer hold it); at lo it lands at -lo
+    assert growth * hi + (growth - 1.0) == pytest.approx(1.0)
+    assert growth * lo + (growth - 1.0) == pytest.approx(-lo)
+    assert w["window_contains_rest"] is opens
+    # the window is where both hold, on a fine sweep of switch points
+    us = np.linspace(-1.0, 1.0, 20001)
+    land = growth * us + (growth - 1.0)
+    inside = (land < 1.0) & (land > -us)
+    assert us[inside].min() == pytest.approx(lo, abs=2e-4) and us[inside].max() == pytest.approx(hi, abs=2e-4)

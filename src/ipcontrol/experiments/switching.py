@@ -13,6 +13,11 @@ switching level's model is the fixed-body one.  Item ``e`` is item n on the
 Run ``python -m ipcontrol.experiments.switching [a|b|c|e ...] [--jobs 2]``; each item's
 result goes to ``benchmarks/results/switch_<item>_<plant>.json`` and its figure to
 ``docs/figures/switch_<item>_<plant>.png`` (the same layout as the rhc items).
+
+``python -m ipcontrol.experiments.switching --window`` builds the hybrid model for each of
+:data:`WINDOW_VARIANTS` and writes where a transition from rest lands on the flow's
+unstable coordinate, and the switch window it leaves, to
+``benchmarks/results/switching_window.json`` (:func:`window_scan`).
 """
 
 from __future__ import annotations
@@ -75,6 +80,58 @@ def run_item(item: str, plant: str = "ideal", jobs: int = 1) -> dict[str, Any]:
     return out
 
 
+WINDOW_VARIANTS: tuple[tuple[str, ...], ...] = (
+    (),
+    ("base.gains.Ks=0.83",),
+    ("base.gains.Ks=0.67",),
+    ("base.gains.Kp=20",),
+    ("switch.ramp_s=0.05",),
+)
+"""The ``--set`` overrides :func:`window_scan` builds: the defaults, a less damped and a
+stiffer pose loop, a faster command ramp."""
+
+
+def switch_window(u: dict[str, float]) -> dict[str, Any]:
+    """The switch window on the unstable coordinate alone, from
+    :meth:`~ipcontrol.tasks.bongo.switch_model.SwitchingModel.unstable_coordinate`.
+
+    A transition from rest lands at ``(E − 1) u*``, so the growth over a transition's lag
+    is ``E = 1 + u_rest / u*``; a switch at ``u_s`` lands (mirrored) at
+    ``E u_s + (E − 1) u*``.  The orbit needs the landing below ``u*`` (``u_s < (2 − E) u* / E``)
+    and beyond ``−u_s`` for the next switch (``u_s > −(E − 1) u* / (E + 1)``).  Returns
+    ``E``, the landing from rest and the window's ends in units of ``u*``, and whether
+    the window contains 0 (a switch from rest works)."""
+    landing = u["u_after_transition_from_rest"] / u["u_star"]
+    growth = 1.0 + landing
+    lo, hi = -(growth - 1.0) / (growth + 1.0), (2.0 - growth) / growth
+    return {
+        "growth": growth,
+        "landing_from_rest_over_u_star": landing,
+        "window_over_u_star": [lo, hi],
+        "window_contains_rest": bool(lo < 0.0 < hi),
+    }
+
+
+def window_scan(variants: Sequence[Sequence[str]] = WINDOW_VARIANTS, plant: str = "ideal") -> dict[str, Any]:
+    """For each variant (a list of ``--set`` overrides of the ``switch`` controller), the
+    hybrid model's unstable coordinate and :func:`switch_window`; JSON-ready, with the
+    machine and each build's wall time (``build_s``)."""
+    import os
+
+    from ipcontrol.experiments.machine import machine_info
+    from ipcontrol.options import apply_overrides
+    from ipcontrol.tasks.bongo.switch import build_switching_model
+    from ipcontrol.tasks.bongo.switch_options import SwitchOptions
+    from ipcontrol.world import World
+
+    rows = []
+    for sets in variants:
+        model = build_switching_model(World.load("bongo", plant), apply_overrides(SwitchOptions(), list(sets)))
+        u = model.unstable_coordinate()
+        rows.append({"set": list(sets), **u, **switch_window(u), "build_s": sum(model.seconds.values())})
+    return {"machine": machine_info(), "load_average": list(os.getloadavg()), "plant": plant, "variants": rows}
+
+
 TITLES: dict[str, str] = {
     "n": "switch: nominal and a 50 N roller push at 2 s",
     "a": "switch, Fig. 6.4: 50 N roller push at 2 s + 1 cm CoM-estimate offset",
@@ -116,14 +173,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m ipcontrol.experiments.switching", description=__doc__.split("\n")[0]
     )
-    parser.add_argument("items", nargs="*", default=list(ITEMS), choices=ITEMS)
+    parser.add_argument("items", nargs="*", metavar="ITEM", help=f"items: {', '.join(ITEMS)} (default: all)")
+    parser.add_argument("--window", action="store_true", help="the switch-window scan (window_scan), no trials")
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     parser.add_argument("--figures", type=Path, default=Path("docs/figures"))
     args = parser.parse_args(argv)
+    bad = [i for i in args.items if i not in ITEMS]
+    if bad:
+        parser.error(f"unknown item {bad[0]!r} (valid: {', '.join(ITEMS)})")
     t0 = time.perf_counter()
     args.out.mkdir(parents=True, exist_ok=True)
-    for item in args.items:
+    if args.window:
+        res = window_scan()
+        (args.out / "switching_window.json").write_text(json.dumps(res, indent=1, default=float))
+        for r in res["variants"]:
+            lo, hi = r["window_over_u_star"]
+            print(
+                f"{' '.join(r['set']) or 'defaults'}: rate {r['rate_per_s']:.2f}/s, from rest lands at "
+                f"{r['landing_from_rest_over_u_star']:.3f} u*, window ({lo:.3f}, {hi:.3f}) u*",
+                flush=True,
+            )
+    for item in args.items or ([] if args.window else list(ITEMS)):
         subs = [("n", "contact")] if item == "e" else [(item, "ideal")]
         for sub, plant in subs:
             res = run_item(sub, plant, args.jobs)
