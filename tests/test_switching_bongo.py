@@ -168,3 +168,18 @@ def test_switch_window_ends_and_rest(landing: float, opens: bool) -> None:
     land = growth * us + (growth - 1.0)
     inside = (land < 1.0) & (land > -us)
     assert us[inside].min() == pytest.approx(lo, abs=2e-4) and us[inside].max() == pytest.approx(hi, abs=2e-4)
+
+
+def test_window_item_configs_and_bad_item(capsys: pytest.CaptureFixture[str]) -> None:
+    from ipcontrol.experiments.switching import WINDOW_VARIANTS, main, switch_configs
+
+    runs = switch_configs("w")
+    assert [label for label, _ in runs] == [" ".join(v) for v in WINDOW_VARIANTS[1:]]
+    opts = [from_dict(SwitchOptions, dict(cfg.controller_options or {})) for _, cfg in runs]
+    assert all(cfg.controller == "switch" and cfg.seed == 0 for _, cfg in runs)
+    assert [o.base.gains.Ks for o in opts] == [0.83, 0.67, 1.0, 1.0]
+    assert [o.base.gains.Kp for o in opts] == [10.0, 10.0, 20.0, 10.0]
+    assert [o.switch.ramp_s for o in opts] == [0.1, 0.1, 0.1, 0.05]
+    with pytest.raises(SystemExit) as exc:
+        main(["x"])
+    assert exc.value.code == 2 and "unknown item 'x' (valid: n, a, b, c, e, w)" in capsys.readouterr().err

@@ -437,6 +437,9 @@ def _run(job: tuple[str, TrialConfig]) -> dict[str, Any]:
         timing["model_builds"] = float(tr["ctrl.model_builds"][-1])
     if "ctrl.model_failures" in tr:
         timing["model_failures"] = float(tr["ctrl.model_failures"][-1])
+    if "ctrl.switches" in tr:  # the switch controller: when its level switched
+        sw = np.asarray(tr["ctrl.switches"])
+        timing["switch_times_s"] = [float(tr["time"][i]) for i in np.nonzero(np.diff(sw))[0] + 1]
     return {
         **timing,
         "label": label,

@@ -233,9 +233,11 @@ _BONGO_ITEMS = {
 for _item, (_thesis, _text) in _BONGO_ITEMS.items():
     experiment(f"bongo-{_item}", _thesis, _text)(_delegate("ipcontrol.experiments.bongo", [_item]))
 
-experiment("switch-robustness", "§6.3, §6.3.1", "switch on the bongo-board: nominal, push, items a–c, contact")(
-    _delegate("ipcontrol.experiments.switching", [])
-)
+experiment(
+    "switch-robustness",
+    "§6.3, §6.3.1",
+    "switch on the bongo-board: nominal, push, items a–c, contact, pose-loop variants",
+)(_delegate("ipcontrol.experiments.switching", []))
 
 _SEESAW = {
     "S1": ("§6.1.2", "mixing on the seesaw: the desired CoM crosses the pivot, the plank tips over"),

@@ -8,7 +8,8 @@ observer, item c's observer variants) are dropped and the duplicates they leave 
 once; item c runs the first 5 of the 20 seeds in each scope (:data:`C_SEEDS`: each
 needs a model build of its own); item d (the three reduced models) does not apply: the
 switching level's model is the fixed-body one.  Item ``e`` is item n on the
-``contact`` plant.
+``contact`` plant.  Item ``w``: the nominal trial, seed 0, with each pose-loop variant of
+:data:`WINDOW_VARIANTS` that opens the switch window at rest on the hybrid model.
 
 Run ``python -m ipcontrol.experiments.switching [a|b|c|e ...] [--jobs 2]``; each item's
 result goes to ``benchmarks/results/switch_<item>_<plant>.json`` and its figure to
@@ -37,7 +38,7 @@ import numpy as np
 from ipcontrol.experiments import bongo
 from ipcontrol.sim.config import TrialConfig
 
-ITEMS: tuple[str, ...] = ("n", "a", "b", "c", "e")
+ITEMS: tuple[str, ...] = ("n", "a", "b", "c", "e", "w")
 C_SEEDS: tuple[int, ...] = bongo.MC_SEEDS[:5]
 """Item c: the first 5 of the §6.3 trial seeds in each scope (a model build per seed)."""
 
@@ -55,6 +56,14 @@ def switch_configs(item: str, plant: str = "ideal") -> list[tuple[str, TrialConf
     """Item ``item``'s trials (:func:`ipcontrol.experiments.bongo.item_configs`, or
     :func:`nominal_configs` for ``n``) with the ``switch`` controller: the controller
     options it has (the base policy's) kept, the rest dropped, each configuration once."""
+    if item == "w":
+        return [
+            (
+                " ".join(sets),
+                dataclasses.replace(bongo.config(plant, 0), controller="switch", controller_options=_nest(sets)),
+            )
+            for sets in WINDOW_VARIANTS[1:]
+        ]
     out, seen = [], set()
     for label, cfg in nominal_configs(plant) if item == "n" else bongo.item_configs(item, plant):
         opts = {k: v for k, v in dict(cfg.controller_options or {}).items() if k == "base"}
@@ -63,6 +72,19 @@ def switch_configs(item: str, plant: str = "ideal") -> list[tuple[str, TrialConf
             continue
         seen.add(key)
         out.append((label, dataclasses.replace(cfg, controller="switch", controller_options=opts)))
+    return out
+
+
+def _nest(sets: Sequence[str]) -> dict[str, Any]:
+    """``--set`` overrides (``group.key=value``, numbers) as nested controller options."""
+    out: dict[str, Any] = {}
+    for item in sets:
+        key, value = item.split("=", 1)
+        *groups, leaf = key.split(".")
+        node = out
+        for g in groups:
+            node = node.setdefault(g, {})
+        node[leaf] = float(value)
     return out
 
 
@@ -137,6 +159,7 @@ TITLES: dict[str, str] = {
     "a": "switch, Fig. 6.4: 50 N roller push at 2 s + 1 cm CoM-estimate offset",
     "b": "switch, Fig. 6.5: base-policy gains doubled / halved (models rebuilt)",
     "c": "switch, Fig. 6.6: link masses ±25 %",
+    "w": "switch: pose-loop variants that open the switch window at rest (seed 0)",
 }
 
 
