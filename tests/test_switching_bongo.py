@@ -180,6 +180,12 @@ def test_window_item_configs_and_bad_item(capsys: pytest.CaptureFixture[str]) ->
     assert [o.base.gains.Ks for o in opts] == [0.83, 0.67, 1.0, 1.0]
     assert [o.base.gains.Kp for o in opts] == [10.0, 10.0, 20.0, 10.0]
     assert [o.switch.ramp_s for o in opts] == [0.1, 0.1, 0.1, 0.05]
+    tried = switch_configs("t")
+    assert [cfg.estimator for _, cfg in tried] == ["truth", "sensors", "truth", "sensors"]
+    topts = [from_dict(SwitchOptions, dict(cfg.controller_options or {})) for _, cfg in tried]
+    assert [o.switch.transition_s for o in topts] == [0.3, 0.15, 0.15, 0.3]
+    assert [o.switch.amplitude for o in topts] == [0.05, 0.05, 0.05, 0.15]
+    assert tried[2][0] == "switch.transition_s=0.15 switch.ramp_s=0.05 base.gains.Kp=20 --estimator truth"
     with pytest.raises(SystemExit) as exc:
         main(["x"])
-    assert exc.value.code == 2 and "unknown item 'x' (valid: n, a, b, c, e, w)" in capsys.readouterr().err
+    assert exc.value.code == 2 and "unknown item 'x' (valid: n, a, b, c, e, w, t)" in capsys.readouterr().err

@@ -425,7 +425,7 @@ def _run(job: tuple[str, TrialConfig]) -> dict[str, Any]:
         return {"label": label, "seed": cfg.seed, "error": f"{type(exc).__name__}: {exc}", "balanced": False}
     tr = res.trace
     step = 20  # 50 Hz series
-    timing = {}
+    timing: dict[str, Any] = {}
     if "ctrl.rhc_solve_us" in tr:
         us = tr["ctrl.rhc_solve_us"]
         timing = {

@@ -9,7 +9,8 @@ once; item c runs the first 5 of the 20 seeds in each scope (:data:`C_SEEDS`: ea
 needs a model build of its own); item d (the three reduced models) does not apply: the
 switching level's model is the fixed-body one.  Item ``e`` is item n on the
 ``contact`` plant.  Item ``w``: the nominal trial, seed 0, with each pose-loop variant of
-:data:`WINDOW_VARIANTS` that opens the switch window at rest on the hybrid model.
+:data:`WINDOW_VARIANTS` that opens the switch window at rest on the hybrid model; item
+``t``: the same with each design of :data:`DESIGN_VARIANTS`.
 
 Run ``python -m ipcontrol.experiments.switching [a|b|c|e ...] [--jobs 2]``; each item's
 result goes to ``benchmarks/results/switch_<item>_<plant>.json`` and its figure to
@@ -38,7 +39,7 @@ import numpy as np
 from ipcontrol.experiments import bongo
 from ipcontrol.sim.config import TrialConfig
 
-ITEMS: tuple[str, ...] = ("n", "a", "b", "c", "e", "w")
+ITEMS: tuple[str, ...] = ("n", "a", "b", "c", "e", "w", "t")
 C_SEEDS: tuple[int, ...] = bongo.MC_SEEDS[:5]
 """Item c: the first 5 of the §6.3 trial seeds in each scope (a model build per seed)."""
 
@@ -56,13 +57,16 @@ def switch_configs(item: str, plant: str = "ideal") -> list[tuple[str, TrialConf
     """Item ``item``'s trials (:func:`ipcontrol.experiments.bongo.item_configs`, or
     :func:`nominal_configs` for ``n``) with the ``switch`` controller: the controller
     options it has (the base policy's) kept, the rest dropped, each configuration once."""
-    if item == "w":
+    if item in ("w", "t"):
+        variants = [(sets, "sensors") for sets in WINDOW_VARIANTS[1:]] if item == "w" else list(DESIGN_VARIANTS)
         return [
             (
-                " ".join(sets),
-                dataclasses.replace(bongo.config(plant, 0), controller="switch", controller_options=_nest(sets)),
+                " ".join((*sets, *(() if est == "sensors" else (f"--estimator {est}",)))),
+                dataclasses.replace(
+                    bongo.config(plant, 0), controller="switch", controller_options=_nest(sets), estimator=est
+                ),
             )
-            for sets in WINDOW_VARIANTS[1:]
+            for sets, est in variants
         ]
     out, seen = [], set()
     for label, cfg in nominal_configs(plant) if item == "n" else bongo.item_configs(item, plant):
@@ -113,6 +117,17 @@ WINDOW_VARIANTS: tuple[tuple[str, ...], ...] = (
 stiffer pose loop, a faster command ramp."""
 
 
+DESIGN_VARIANTS: tuple[tuple[tuple[str, ...], str], ...] = (
+    ((), "truth"),
+    (("switch.transition_s=0.15", "switch.ramp_s=0.05"), "sensors"),
+    (("switch.transition_s=0.15", "switch.ramp_s=0.05", "base.gains.Kp=20"), "truth"),
+    (("switch.amplitude=0.15",), "sensors"),
+)
+"""Item ``t``: designs other than the defaults, as (``--set`` overrides, estimator): the
+exact state; 0.15 s transitions with a 0.05 s ramp; the same with the exact state and a
+stiffer pose loop; a three times larger pose amplitude."""
+
+
 def switch_window(u: dict[str, float]) -> dict[str, Any]:
     """The switch window on the unstable coordinate alone, from
     :meth:`~ipcontrol.tasks.bongo.switch_model.SwitchingModel.unstable_coordinate`.
@@ -160,6 +175,7 @@ TITLES: dict[str, str] = {
     "b": "switch, Fig. 6.5: base-policy gains doubled / halved (models rebuilt)",
     "c": "switch, Fig. 6.6: link masses ±25 %",
     "w": "switch: pose-loop variants that open the switch window at rest (seed 0)",
+    "t": "switch: other designs (exact state, faster transitions, larger poses; seed 0)",
 }
 
 
