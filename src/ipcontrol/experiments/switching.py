@@ -19,7 +19,10 @@ result goes to ``benchmarks/results/switch_<item>_<plant>.json`` and its figure 
 ``python -m ipcontrol.experiments.switching --window`` builds the hybrid model for each of
 :data:`WINDOW_VARIANTS` and writes where a transition from rest lands on the flow's
 unstable coordinate, and the switch window it leaves, to
-``benchmarks/results/switching_window.json`` (:func:`window_scan`).
+``benchmarks/results/switching_window.json`` (:func:`window_scan`);
+``--viability`` counts the viable cells of the default model's grid variants
+(:data:`VIABILITY_GRIDS`, :func:`viability_variants`) into
+``benchmarks/results/switching_viability.json``.
 """
 
 from __future__ import annotations
@@ -169,6 +172,67 @@ def window_scan(variants: Sequence[Sequence[str]] = WINDOW_VARIANTS, plant: str 
     return {"machine": machine_info(), "load_average": list(os.getloadavg()), "plant": plant, "variants": rows}
 
 
+VIABILITY_GRIDS: tuple[tuple[int, float, float, float], ...] = (
+    (21, 4.0, 0.6, 0.01),
+    (21, 2.0, 0.6, 0.01),
+    (21, 1.0, 0.6, 0.01),
+    (21, 4.0, 1.2, 0.01),
+    (21, 4.0, 0.6, 0.005),
+    (41, 4.0, 0.6, 0.01),
+    (41, 2.0, 0.6, 0.01),
+    (41, 1.0, 0.6, 0.01),
+)
+""":func:`viability_variants`' grids: (cells per state, ``dp.margin``, ``dp.max_wait_s``,
+``hybrid.flow_dt``, the wait step)."""
+VIABILITY_FRACTIONS: tuple[float, ...] = (1.0, 0.25, 0.1, 0.06, 0.045)
+"""The vertex uncertainties (fractions of a cell) :func:`viability_variants` counts at."""
+
+
+def viability_variants(
+    grids: Sequence[tuple[int, float, float, float]] = VIABILITY_GRIDS,
+    fractions: Sequence[float] = VIABILITY_FRACTIONS,
+    plant: str = "ideal",
+) -> dict[str, Any]:
+    """Viable cells of the default ``switch`` model (a model build per wait step) on each
+    grid of ``grids``, centred on the model's orbit as the controller's grid is, per vertex
+    uncertainty of ``fractions``; JSON-ready, with the machine."""
+    import os
+
+    from ipcontrol.experiments.machine import machine_info
+    from ipcontrol.options import from_dict
+    from ipcontrol.policies.switching.grid import viable_cells
+    from ipcontrol.tasks.bongo.switch import build_switching_model
+    from ipcontrol.tasks.bongo.switch_model import orbit_grid
+    from ipcontrol.tasks.bongo.switch_options import SwitchOptions
+    from ipcontrol.world import World
+
+    models: dict[float, Any] = {}
+    rows = []
+    for cells, margin, max_wait_s, flow_dt in grids:
+        if flow_dt not in models:
+            opt = from_dict(SwitchOptions, {"hybrid": {"flow_dt": flow_dt}})
+            models[flow_dt] = build_switching_model(World.load("bongo", plant), opt)
+        model = models[flow_dt]
+        grid = orbit_grid(
+            model.hybrid, model.orbit, from_dict(SwitchOptions, {"dp": {"cells": cells, "margin": margin}})
+        )
+        ah, waits = model.hybrid.affine(), max(1, round(max_wait_s / flow_dt))
+        counts = {f"{u:g}": viable_cells(ah, grid, waits, uncertainty=u).count for u in fractions}
+        cell = [float(h) for h in (np.array(grid.hi) - np.array(grid.lo)) / cells]
+        rows.append(
+            {
+                "cells": cells,
+                "margin": margin,
+                "max_wait_s": max_wait_s,
+                "flow_dt": flow_dt,
+                "cell_size": cell,
+                "viable_by_uncertainty": counts,
+            }
+        )
+        print(f"{cells}^4, margin {margin:g}, waits to {max_wait_s:g} s by {flow_dt:g} s: {counts}", flush=True)
+    return {"machine": machine_info(), "load_average": list(os.getloadavg()), "plant": plant, "grids": rows}
+
+
 TITLES: dict[str, str] = {
     "n": "switch: nominal and a 50 N roller push at 2 s",
     "a": "switch, Fig. 6.4: 50 N roller push at 2 s + 1 cm CoM-estimate offset",
@@ -214,6 +278,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("items", nargs="*", metavar="ITEM", help=f"items: {', '.join(ITEMS)} (default: all)")
     parser.add_argument("--window", action="store_true", help="the switch-window scan (window_scan), no trials")
+    parser.add_argument("--viability", action="store_true", help="viable cells per grid (viability_variants)")
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     parser.add_argument("--figures", type=Path, default=Path("docs/figures"))
@@ -233,7 +298,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{r['landing_from_rest_over_u_star']:.3f} u*, window ({lo:.3f}, {hi:.3f}) u*",
                 flush=True,
             )
-    for item in args.items or ([] if args.window else list(ITEMS)):
+    if args.viability:
+        res = viability_variants()
+        (args.out / "switching_viability.json").write_text(json.dumps(res, indent=1, default=float))
+    for item in args.items or ([] if args.window or args.viability else list(ITEMS)):
         subs = [("n", "contact")] if item == "e" else [(item, "ideal")]
         for sub, plant in subs:
             res = run_item(sub, plant, args.jobs)
