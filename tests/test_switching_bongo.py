@@ -104,8 +104,16 @@ def test_level_switches_only_after_the_lockout(controller: SwitchController, wor
 def test_cli_switching_json(capsys: pytest.CaptureFixture[str]) -> None:
     from ipcontrol.cli import main
 
-    assert main(["switching", "bongo", "--json", *(x for s in FAST_SET for x in ("--set", s))]) == 0
+    check = ["--set", "hybrid.check_samples=2"]
+    assert main(["switching", "bongo", "--json", *check, *(x for s in FAST_SET for x in ("--set", s))]) == 0
     out = json.loads(capsys.readouterr().out)
+    # the transition model predicts starts at rest like its own samples, and misses the
+    # chained ones (the base policy still moving from the previous transition) by far more
+    tc = out["transition"]["check"]
+    assert tc["samples"] == 2 and max(tc["held_out_rms"][:2]) < 2e-4
+    assert tc["chained_rms"][0] > 10 * tc["held_out_rms"][0]
+    scan = out["viable_by_uncertainty"]
+    assert scan["1"] == out["viability"]["viable_cells"] and set(scan) >= {"1", "0.03"}
     assert out["grid"]["cells"] == [11, 11, 11, 11]
     assert set(out["table_6_1"]["ours"]) == {"X", "Y", "Z", "W", "rho", "switch_side"}
     assert out["table_6_1"]["ours"]["Y"] == pytest.approx(1.0)
@@ -140,3 +148,44 @@ def test_cli_switching_bad_input(argv: list[str], text: str, capsys: pytest.Capt
 def test_build_without_a_level(world: World) -> None:
     m = build_switching_model(world, from_dict(SwitchOptions, FAST))
     assert m.summary()["grid"]["cells"] == [11] * 4
+
+
+@pytest.mark.parametrize(("landing", "opens"), [(1.03, False), (0.9, True), (0.5, True)])
+def test_switch_window_ends_and_rest(landing: float, opens: bool) -> None:
+    from ipcontrol.experiments.switching import switch_window
+
+    u_star = 0.0113
+    w = switch_window({"u_star": u_star, "u_after_transition_from_rest": landing * u_star})
+    growth = w["growth"]
+    lo, hi = w["window_over_u_star"]
+    assert growth == pytest.approx(1.0 + landing)
+    # a switch at hi lands at u* (the pose can no longer hold it); at lo it lands at -lo
+    assert growth * hi + (growth - 1.0) == pytest.approx(1.0)
+    assert growth * lo + (growth - 1.0) == pytest.approx(-lo)
+    assert w["window_contains_rest"] is opens
+    # the window is where both hold, on a fine sweep of switch points
+    us = np.linspace(-1.0, 1.0, 20001)
+    land = growth * us + (growth - 1.0)
+    inside = (land < 1.0) & (land > -us)
+    assert us[inside].min() == pytest.approx(lo, abs=2e-4) and us[inside].max() == pytest.approx(hi, abs=2e-4)
+
+
+def test_window_item_configs_and_bad_item(capsys: pytest.CaptureFixture[str]) -> None:
+    from ipcontrol.experiments.switching import WINDOW_VARIANTS, main, switch_configs
+
+    runs = switch_configs("w")
+    assert [label for label, _ in runs] == [" ".join(v) for v in WINDOW_VARIANTS[1:]]
+    opts = [from_dict(SwitchOptions, dict(cfg.controller_options or {})) for _, cfg in runs]
+    assert all(cfg.controller == "switch" and cfg.seed == 0 for _, cfg in runs)
+    assert [o.base.gains.Ks for o in opts] == [0.83, 0.67, 1.0, 1.0]
+    assert [o.base.gains.Kp for o in opts] == [10.0, 10.0, 20.0, 10.0]
+    assert [o.switch.ramp_s for o in opts] == [0.1, 0.1, 0.1, 0.05]
+    tried = switch_configs("t")
+    assert [cfg.estimator for _, cfg in tried] == ["truth", "sensors", "truth", "sensors"]
+    topts = [from_dict(SwitchOptions, dict(cfg.controller_options or {})) for _, cfg in tried]
+    assert [o.switch.transition_s for o in topts] == [0.3, 0.15, 0.15, 0.3]
+    assert [o.switch.amplitude for o in topts] == [0.05, 0.05, 0.05, 0.15]
+    assert tried[2][0] == "switch.transition_s=0.15 switch.ramp_s=0.05 base.gains.Kp=20 --estimator truth"
+    with pytest.raises(SystemExit) as exc:
+        main(["x"])
+    assert exc.value.code == 2 and "unknown item 'x' (valid: n, a, b, c, e, w, t)" in capsys.readouterr().err

@@ -8,11 +8,21 @@ observer, item c's observer variants) are dropped and the duplicates they leave 
 once; item c runs the first 5 of the 20 seeds in each scope (:data:`C_SEEDS`: each
 needs a model build of its own); item d (the three reduced models) does not apply: the
 switching level's model is the fixed-body one.  Item ``e`` is item n on the
-``contact`` plant.
+``contact`` plant.  Item ``w``: the nominal trial, seed 0, with each pose-loop variant of
+:data:`WINDOW_VARIANTS` that opens the switch window at rest on the hybrid model; item
+``t``: the same with each design of :data:`DESIGN_VARIANTS`.
 
 Run ``python -m ipcontrol.experiments.switching [a|b|c|e ...] [--jobs 2]``; each item's
 result goes to ``benchmarks/results/switch_<item>_<plant>.json`` and its figure to
 ``docs/figures/switch_<item>_<plant>.png`` (the same layout as the rhc items).
+
+``python -m ipcontrol.experiments.switching --window`` builds the hybrid model for each of
+:data:`WINDOW_VARIANTS` and writes where a transition from rest lands on the flow's
+unstable coordinate, and the switch window it leaves, to
+``benchmarks/results/switching_window.json`` (:func:`window_scan`);
+``--viability`` counts the viable cells of the default model's grid variants
+(:data:`VIABILITY_GRIDS`, :func:`viability_variants`) into
+``benchmarks/results/switching_viability.json``.
 """
 
 from __future__ import annotations
@@ -32,7 +42,7 @@ import numpy as np
 from ipcontrol.experiments import bongo
 from ipcontrol.sim.config import TrialConfig
 
-ITEMS: tuple[str, ...] = ("n", "a", "b", "c", "e")
+ITEMS: tuple[str, ...] = ("n", "a", "b", "c", "e", "w", "t")
 C_SEEDS: tuple[int, ...] = bongo.MC_SEEDS[:5]
 """Item c: the first 5 of the §6.3 trial seeds in each scope (a model build per seed)."""
 
@@ -50,6 +60,17 @@ def switch_configs(item: str, plant: str = "ideal") -> list[tuple[str, TrialConf
     """Item ``item``'s trials (:func:`ipcontrol.experiments.bongo.item_configs`, or
     :func:`nominal_configs` for ``n``) with the ``switch`` controller: the controller
     options it has (the base policy's) kept, the rest dropped, each configuration once."""
+    if item in ("w", "t"):
+        variants = [(sets, "sensors") for sets in WINDOW_VARIANTS[1:]] if item == "w" else list(DESIGN_VARIANTS)
+        return [
+            (
+                " ".join((*sets, *(() if est == "sensors" else (f"--estimator {est}",)))),
+                dataclasses.replace(
+                    bongo.config(plant, 0), controller="switch", controller_options=_nest(sets), estimator=est
+                ),
+            )
+            for sets, est in variants
+        ]
     out, seen = [], set()
     for label, cfg in nominal_configs(plant) if item == "n" else bongo.item_configs(item, plant):
         opts = {k: v for k, v in dict(cfg.controller_options or {}).items() if k == "base"}
@@ -58,6 +79,19 @@ def switch_configs(item: str, plant: str = "ideal") -> list[tuple[str, TrialConf
             continue
         seen.add(key)
         out.append((label, dataclasses.replace(cfg, controller="switch", controller_options=opts)))
+    return out
+
+
+def _nest(sets: Sequence[str]) -> dict[str, Any]:
+    """``--set`` overrides (``group.key=value``, numbers) as nested controller options."""
+    out: dict[str, Any] = {}
+    for item in sets:
+        key, value = item.split("=", 1)
+        *groups, leaf = key.split(".")
+        node = out
+        for g in groups:
+            node = node.setdefault(g, {})
+        node[leaf] = float(value)
     return out
 
 
@@ -75,11 +109,137 @@ def run_item(item: str, plant: str = "ideal", jobs: int = 1) -> dict[str, Any]:
     return out
 
 
+WINDOW_VARIANTS: tuple[tuple[str, ...], ...] = (
+    (),
+    ("base.gains.Ks=0.83",),
+    ("base.gains.Ks=0.67",),
+    ("base.gains.Kp=20",),
+    ("switch.ramp_s=0.05",),
+)
+"""The ``--set`` overrides :func:`window_scan` builds: the defaults, a less damped and a
+stiffer pose loop, a faster command ramp."""
+
+
+DESIGN_VARIANTS: tuple[tuple[tuple[str, ...], str], ...] = (
+    ((), "truth"),
+    (("switch.transition_s=0.15", "switch.ramp_s=0.05"), "sensors"),
+    (("switch.transition_s=0.15", "switch.ramp_s=0.05", "base.gains.Kp=20"), "truth"),
+    (("switch.amplitude=0.15",), "sensors"),
+)
+"""Item ``t``: designs other than the defaults, as (``--set`` overrides, estimator): the
+exact state; 0.15 s transitions with a 0.05 s ramp; the same with the exact state and a
+stiffer pose loop; a three times larger pose amplitude."""
+
+
+def switch_window(u: dict[str, float]) -> dict[str, Any]:
+    """The switch window on the unstable coordinate alone, from
+    :meth:`~ipcontrol.tasks.bongo.switch_model.SwitchingModel.unstable_coordinate`.
+
+    A transition from rest lands at ``(E − 1) u*``, so the growth over a transition's lag
+    is ``E = 1 + u_rest / u*``; a switch at ``u_s`` lands (mirrored) at
+    ``E u_s + (E − 1) u*``.  The orbit needs the landing below ``u*`` (``u_s < (2 − E) u* / E``)
+    and beyond ``−u_s`` for the next switch (``u_s > −(E − 1) u* / (E + 1)``).  Returns
+    ``E``, the landing from rest and the window's ends in units of ``u*``, and whether
+    the window contains 0 (a switch from rest works)."""
+    landing = u["u_after_transition_from_rest"] / u["u_star"]
+    growth = 1.0 + landing
+    lo, hi = -(growth - 1.0) / (growth + 1.0), (2.0 - growth) / growth
+    return {
+        "growth": growth,
+        "landing_from_rest_over_u_star": landing,
+        "window_over_u_star": [lo, hi],
+        "window_contains_rest": bool(lo < 0.0 < hi),
+    }
+
+
+def window_scan(variants: Sequence[Sequence[str]] = WINDOW_VARIANTS, plant: str = "ideal") -> dict[str, Any]:
+    """For each variant (a list of ``--set`` overrides of the ``switch`` controller), the
+    hybrid model's unstable coordinate and :func:`switch_window`; JSON-ready, with the
+    machine and each build's wall time (``build_s``)."""
+    import os
+
+    from ipcontrol.experiments.machine import machine_info
+    from ipcontrol.options import apply_overrides
+    from ipcontrol.tasks.bongo.switch import build_switching_model
+    from ipcontrol.tasks.bongo.switch_options import SwitchOptions
+    from ipcontrol.world import World
+
+    rows = []
+    for sets in variants:
+        model = build_switching_model(World.load("bongo", plant), apply_overrides(SwitchOptions(), list(sets)))
+        u = model.unstable_coordinate()
+        rows.append({"set": list(sets), **u, **switch_window(u), "build_s": sum(model.seconds.values())})
+    return {"machine": machine_info(), "load_average": list(os.getloadavg()), "plant": plant, "variants": rows}
+
+
+VIABILITY_GRIDS: tuple[tuple[int, float, float, float], ...] = (
+    (21, 4.0, 0.6, 0.01),
+    (21, 2.0, 0.6, 0.01),
+    (21, 1.0, 0.6, 0.01),
+    (21, 4.0, 1.2, 0.01),
+    (21, 4.0, 0.6, 0.005),
+    (41, 4.0, 0.6, 0.01),
+    (41, 2.0, 0.6, 0.01),
+    (41, 1.0, 0.6, 0.01),
+)
+""":func:`viability_variants`' grids: (cells per state, ``dp.margin``, ``dp.max_wait_s``,
+``hybrid.flow_dt``, the wait step)."""
+VIABILITY_FRACTIONS: tuple[float, ...] = (1.0, 0.25, 0.1, 0.06, 0.045)
+"""The vertex uncertainties (fractions of a cell) :func:`viability_variants` counts at."""
+
+
+def viability_variants(
+    grids: Sequence[tuple[int, float, float, float]] = VIABILITY_GRIDS,
+    fractions: Sequence[float] = VIABILITY_FRACTIONS,
+    plant: str = "ideal",
+) -> dict[str, Any]:
+    """Viable cells of the default ``switch`` model (a model build per wait step) on each
+    grid of ``grids``, centred on the model's orbit as the controller's grid is, per vertex
+    uncertainty of ``fractions``; JSON-ready, with the machine."""
+    import os
+
+    from ipcontrol.experiments.machine import machine_info
+    from ipcontrol.options import from_dict
+    from ipcontrol.policies.switching.grid import viable_cells
+    from ipcontrol.tasks.bongo.switch import build_switching_model
+    from ipcontrol.tasks.bongo.switch_model import orbit_grid
+    from ipcontrol.tasks.bongo.switch_options import SwitchOptions
+    from ipcontrol.world import World
+
+    models: dict[float, Any] = {}
+    rows = []
+    for cells, margin, max_wait_s, flow_dt in grids:
+        if flow_dt not in models:
+            opt = from_dict(SwitchOptions, {"hybrid": {"flow_dt": flow_dt}})
+            models[flow_dt] = build_switching_model(World.load("bongo", plant), opt)
+        model = models[flow_dt]
+        grid = orbit_grid(
+            model.hybrid, model.orbit, from_dict(SwitchOptions, {"dp": {"cells": cells, "margin": margin}})
+        )
+        ah, waits = model.hybrid.affine(), max(1, round(max_wait_s / flow_dt))
+        counts = {f"{u:g}": viable_cells(ah, grid, waits, uncertainty=u).count for u in fractions}
+        cell = [float(h) for h in (np.array(grid.hi) - np.array(grid.lo)) / cells]
+        rows.append(
+            {
+                "cells": cells,
+                "margin": margin,
+                "max_wait_s": max_wait_s,
+                "flow_dt": flow_dt,
+                "cell_size": cell,
+                "viable_by_uncertainty": counts,
+            }
+        )
+        print(f"{cells}^4, margin {margin:g}, waits to {max_wait_s:g} s by {flow_dt:g} s: {counts}", flush=True)
+    return {"machine": machine_info(), "load_average": list(os.getloadavg()), "plant": plant, "grids": rows}
+
+
 TITLES: dict[str, str] = {
     "n": "switch: nominal and a 50 N roller push at 2 s",
     "a": "switch, Fig. 6.4: 50 N roller push at 2 s + 1 cm CoM-estimate offset",
     "b": "switch, Fig. 6.5: base-policy gains doubled / halved (models rebuilt)",
     "c": "switch, Fig. 6.6: link masses ±25 %",
+    "w": "switch: pose-loop variants that open the switch window at rest (seed 0)",
+    "t": "switch: other designs (exact state, faster transitions, larger poses; seed 0)",
 }
 
 
@@ -116,14 +276,32 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m ipcontrol.experiments.switching", description=__doc__.split("\n")[0]
     )
-    parser.add_argument("items", nargs="*", default=list(ITEMS), choices=ITEMS)
+    parser.add_argument("items", nargs="*", metavar="ITEM", help=f"items: {', '.join(ITEMS)} (default: all)")
+    parser.add_argument("--window", action="store_true", help="the switch-window scan (window_scan), no trials")
+    parser.add_argument("--viability", action="store_true", help="viable cells per grid (viability_variants)")
     parser.add_argument("--jobs", type=int, default=1)
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     parser.add_argument("--figures", type=Path, default=Path("docs/figures"))
     args = parser.parse_args(argv)
+    bad = [i for i in args.items if i not in ITEMS]
+    if bad:
+        parser.error(f"unknown item {bad[0]!r} (valid: {', '.join(ITEMS)})")
     t0 = time.perf_counter()
     args.out.mkdir(parents=True, exist_ok=True)
-    for item in args.items:
+    if args.window:
+        res = window_scan()
+        (args.out / "switching_window.json").write_text(json.dumps(res, indent=1, default=float))
+        for r in res["variants"]:
+            lo, hi = r["window_over_u_star"]
+            print(
+                f"{' '.join(r['set']) or 'defaults'}: rate {r['rate_per_s']:.2f}/s, from rest lands at "
+                f"{r['landing_from_rest_over_u_star']:.3f} u*, window ({lo:.3f}, {hi:.3f}) u*",
+                flush=True,
+            )
+    if args.viability:
+        res = viability_variants()
+        (args.out / "switching_viability.json").write_text(json.dumps(res, indent=1, default=float))
+    for item in args.items or ([] if args.window or args.viability else list(ITEMS)):
         subs = [("n", "contact")] if item == "e" else [(item, "ideal")]
         for sub, plant in subs:
             res = run_item(sub, plant, args.jobs)
