@@ -287,7 +287,9 @@ class MixingController(PlankHandling):
             self.fault_log.record("mixing.torques_held", "non-finite state estimate")
             return self._tau_prev.copy() if self._tau_prev is not None else np.zeros(self.world.nu)
         o = self.options
-        dyn = self.dynamics.state(state.qpos, state.qvel, state.time)
+        # on the estimator's kinematics of this tick when it has them (the same values:
+        # DynamicsModel.state runs only the remaining stages there)
+        dyn = self.dynamics.state(state.qpos, state.qvel, state.time, state.kinematics)
         lam_obs = self._observed_lambda(state, dyn)
         board = float(state.qpos[self.board_qadr]) if self.board_qadr >= 0 else 0.0
         com_model = self.com_model.apply(dyn.com[:2] + self.com_error)
