@@ -567,3 +567,20 @@ def test_validation_messages() -> None:
         dm.state(np.full(dm.model.nq, np.nan), np.zeros(dm.model.nv))
     with pytest.raises(InvalidValue, match="valid choices: left, right"):
         st.foot_wrench(np.zeros(st.nc), "middle")
+
+
+def test_cross3_is_numpy_cross_bit_for_bit() -> None:
+    """The centre of pressure's 3-vector cross product gives ``np.cross``'s values bit
+    for bit (signed zeros and infinities included) over random and special vectors."""
+    import itertools
+
+    from ipcontrol.dynamics.state import _cross3
+
+    rng = np.random.default_rng(7)
+    vecs = list(rng.standard_normal((200, 3)) * 10.0 ** rng.integers(-8, 8, (200, 1)))
+    vecs += [np.array(v, dtype=float) for v in ([0.0, -0.0, 1.0], [np.inf, 1.0, -2.0], [1e308, -1e308, 3.0])]
+    for a, b in itertools.pairwise(vecs):
+        with np.errstate(all="ignore"):
+            want = np.cross(a, b)
+            got = _cross3(a, b)
+        assert got.dtype == want.dtype and got.tobytes() == want.tobytes()

@@ -83,6 +83,15 @@ def _frozen(a: FloatArray) -> FloatArray:
     return a
 
 
+def _cross3(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``np.cross(a, b)`` of two float 3-vectors, the same products and differences in
+    the same order (so the same values bit for bit) without ``np.cross``'s axis
+    handling (≈ 10 µs a call for single vectors)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def _ro(a: np.ndarray) -> FloatArray:
     out = np.array(a, dtype=float)
     out.setflags(write=False)
@@ -581,11 +590,11 @@ class DynamicsState:
             w = lam[rows[side]]
             f = w[:3]
             total_f += f
-            total_m += w[3:6] + np.cross(sole_pos[i] - o, f)
+            total_m += w[3:6] + _cross3(sole_pos[i] - o, f)
         fn = float(total_f @ n)
         if fn <= 0:
             return np.full(3, np.nan)
-        return o + np.cross(n, total_m) / fn  # type: ignore[no-any-return]
+        return o + _cross3(n, total_m) / fn
 
     def momentum_rate(self, lam: FloatArray) -> FloatArray:
         """Rate of change of the humanoid's centroidal momentum (6,) [N, N·m] caused by
