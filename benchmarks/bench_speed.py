@@ -5,7 +5,8 @@ environment exists.
 
 Cases (the issue-20 set): ``bongo/ideal/rhc`` 10 s, ``stand/ideal/base`` 8 s,
 ``stand/ideal/mixing`` 6 s, ``seesaw/ideal/mixing`` 6 s (``--duration`` sets one
-length for all).  Each case runs a 0.2 s warm-up trial (imports, numba caches,
+length for all), each as ``ipcontrol run`` runs it (the seesaw's mixing controller
+with its scenario defaults).  Each case runs a 0.2 s warm-up trial (imports, numba caches,
 allocations), then the measured trial; per case:
 
 * the control tick (estimation + controller, the runner's own timer): median and p99 of
@@ -53,6 +54,7 @@ import numpy as np  # noqa: E402
 
 from ipcontrol.experiments import run_trial  # noqa: E402
 from ipcontrol.experiments.machine import machine_info  # noqa: E402
+from ipcontrol.experiments.seesaw import mixing_defaults  # noqa: E402
 from ipcontrol.sim import TrialConfig  # noqa: E402
 from ipcontrol.sim.context import plant_world_for  # noqa: E402
 from ipcontrol.sim.plant import Plant  # noqa: E402
@@ -161,9 +163,19 @@ def plant_ceiling(cfg: TrialConfig, result: TrialResult) -> dict[str, Any]:
     }
 
 
-def bench_case(case: str, duration: float) -> dict[str, Any]:
+def case_config(case: str) -> TrialConfig:
+    """The trial of ``case`` as ``ipcontrol run TASK --plant PLANT --controller
+    CONTROLLER`` runs it (the seesaw's mixing controller: its scenario defaults,
+    :func:`~ipcontrol.experiments.seesaw.mixing_defaults`)."""
     task, plant, controller = case.split("/")
     cfg = TrialConfig(task=task, plant=plant, controller=controller)
+    if task == "seesaw" and controller == "mixing":
+        cfg = mixing_defaults(cfg)
+    return cfg
+
+
+def bench_case(case: str, duration: float) -> dict[str, Any]:
+    cfg = case_config(case)
     run_trial(cfg.replace(duration_s=0.2))  # warm-up
     load_before = os.getloadavg()[0]
     cfg = cfg.replace(duration_s=duration)
