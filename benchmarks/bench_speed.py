@@ -6,7 +6,7 @@ environment exists.
 Cases (the issue-20 set): ``bongo/ideal/rhc`` 10 s, ``stand/ideal/base`` 8 s,
 ``stand/ideal/mixing`` 6 s, ``seesaw/ideal/mixing`` 6 s (``--duration`` sets one
 length for all), each as ``ipcontrol run`` runs it (the seesaw's mixing controller
-with its scenario defaults).  Each case runs a 0.2 s warm-up trial (imports, numba caches,
+with its scenario defaults).  Each case runs a 1 s warm-up trial (imports, numba caches,
 allocations), then the measured trial; per case:
 
 * the control tick (estimation + controller, the runner's own timer): median and p99 of
@@ -176,7 +176,7 @@ def case_config(case: str) -> TrialConfig:
 
 def bench_case(case: str, duration: float) -> dict[str, Any]:
     cfg = case_config(case)
-    run_trial(cfg.replace(duration_s=0.2))  # warm-up
+    run_trial(cfg.replace(duration_s=1.0))  # warm-up: every kernel the trial calls compiled or loaded
     load_before = os.getloadavg()[0]
     cfg = cfg.replace(duration_s=duration)
     result, loop_cpu, tick_cpu = measured_trial(cfg)
