@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ipcontrol._compiled import all_finite
 from ipcontrol.adaptation import (
     ContactForceIntegrator,
     InertiaModification,
@@ -79,6 +80,7 @@ class MixingController(PlankHandling):
 
     def __init__(self, world: World, options: MixingOptions | None = None, control_dt: float = 0.001) -> None:
         self.world = world
+        self._tau_lo = -world.torque_limits  # the lower torque bounds, negated once
         self.options = o = options if options is not None else MixingOptions()
         joint_indices(world, o.posture.joints)
         joint_indices(world, list(o.sensing.joint_zero_offsets))
@@ -300,7 +302,7 @@ class MixingController(PlankHandling):
                 lam = lam_obs[: self.nc_feet] if lam_obs is not None else dyn.forward(tau).lam
                 self.rhs.add_sample(dyn, tau_obs, lam)
                 cop = dyn.center_of_pressure(lam)
-                if np.all(np.isfinite(cop)):
+                if all_finite(cop):
                     self.com_offset.add_sample(com_model, cop[:2])
             self._internals["phase"] = 0.0
             self._tau_prev = np.asarray(tau, dtype=float).copy()
@@ -314,7 +316,7 @@ class MixingController(PlankHandling):
         if cop_obs is not None and lam_obs is not None and o.adaptation.kalman_dynamic_cop_s > 0:
             cop_obs = cop_obs.copy()
             cop_obs[:2] += self._dynamic_cop(dyn, lam_obs)
-        if self.enabled["com_kalman"] and cop_obs is not None and np.all(np.isfinite(cop_obs)):
+        if self.enabled["com_kalman"] and cop_obs is not None and all_finite(cop_obs):
             if self.board_dof >= 0 and o.seesaw.plank.kalman_hold and not self._stop:
                 # plank off its stops: the CoP is steering the plank, not following the
                 # CoM, so it is no observation of the CoM; hold the model-error estimate
@@ -343,7 +345,7 @@ class MixingController(PlankHandling):
                 problem = self.build_problem(dyn, state, com_xy, com_vel, board, stop=False)
                 sol = self._solve(problem)
             tau = sol.tau if self.servo is None else self.servo.apply(sol.tau)
-            if not np.all(np.isfinite(tau)):
+            if not all_finite(tau):
                 raise FloatingPointError("non-finite torques")
             self._last = sol
         except (IPControlError, FloatingPointError, np.linalg.LinAlgError) as exc:
@@ -357,7 +359,8 @@ class MixingController(PlankHandling):
             tau = beta * tau + (1 - beta) * self.stance_pd.compute(state)
         if (np.abs(tau) > self.world.torque_limits).any():
             self.fault_log.record("mixing.torques_clipped", "a torque beyond its limit, clipped")
-        tau = np.clip(tau, -self.world.torque_limits, self.world.torque_limits)
+        # np.clip's values (the limits are nonzero), without its overhead
+        tau = np.minimum(np.maximum(tau, self._tau_lo), self.world.torque_limits)
         if o.solve.torque_slew_nm_per_s > 0 and self._tau_prev is not None:
             step = o.solve.torque_slew_nm_per_s * self.dt
             tau = self._tau_prev + np.clip(tau - self._tau_prev, -step, step)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -45,6 +46,14 @@ INTERNAL_KEYS: tuple[str, ...] = (
 """The keys of ``MixingController.internals()`` (the same every tick)."""
 
 
+def _norm(x: FloatArray) -> float:
+    """``float(np.linalg.norm(x))``: its computation (``sqrt(x·x)`` of ``x`` raveled in
+    memory order; IEEE square roots are correctly rounded, so the same value bit for
+    bit) without its dispatch."""
+    v = x.ravel(order="K")
+    return math.sqrt(float(v.dot(v)))
+
+
 def record_tick(
     ctrl: MixingController, dyn: DynamicsState, sol: MixingSolution | None, com_xy: FloatArray, board: float
 ) -> None:
@@ -62,8 +71,8 @@ def record_tick(
     r["com_est.x"], r["com_est.y"] = (float(v) for v in com_xy[:2])
     r["cop_des.x"], r["cop_des.y"] = (float(v) for v in ctrl.balance.last_cop_des[:2])
     r["kf.error.x"], r["kf.error.y"] = (float(v) for v in ctrl.kalman.error)
-    r["rhs_offset.norm"] = float(np.linalg.norm(ctrl.rhs.correction))
-    r["lam_int.norm"] = float(np.linalg.norm(ctrl.integrator.integral)) if ctrl.integrator.integral.size else 0.0
+    r["rhs_offset.norm"] = _norm(ctrl.rhs.correction)
+    r["lam_int.norm"] = _norm(ctrl.integrator.integral) if ctrl.integrator.integral.size else 0.0
     if sol is None:
         return
     r["dyn_residual"] = sol.dynamics_residual
