@@ -123,7 +123,7 @@ def test_foot_monitor_without_the_kernel_is_foot_status() -> None:
 def test_prop_monitor_equals_world_prop_state(task: str, plant: str) -> None:
     world = World.load(task, plant)
     props, data = PropMonitor(world), world.new_data()
-    assert props.compiled == world.has_board
+    assert props.compiled  # with or without a plank
     for q, v in _states(world, 8, 5):
         data.qpos[:], data.qvel[:] = q, v
         if world.has_roller:

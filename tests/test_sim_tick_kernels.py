@@ -186,12 +186,17 @@ _THRESHOLDS = [
 ]
 
 
-@pytest.mark.parametrize(("task", "plant"), [("bongo", "ideal"), ("bongo", "contact"), ("seesaw", "ideal")])
+@pytest.mark.parametrize(
+    ("task", "plant"),
+    [("bongo", "ideal"), ("bongo", "contact"), ("seesaw", "ideal"), ("stand", "ideal"), ("stand", "contact")],
+)
 def test_tick_monitor_equals_the_monitors_and_the_detector(task: str, plant: str) -> None:
     world = World.load(task, plant)
     sensors = SensorSuite(world, TrialConfig(task=task, plant=plant), np.random.default_rng(0))
     data = world.new_data()
-    feet, props = MON.FootMonitor(world), MON.PropMonitor(world)
+    # the prop state's reference: the prop kernel with a plank (its own test compares it
+    # with World.prop_state), World.prop_state itself without one
+    feet, props = MON.FootMonitor(world), MON.PropMonitor(world, compiled=world.has_board)
     reasons = set()
     for th, tilt in [*((t, 0.05) for t in _THRESHOLDS), (FailureThresholds(), -1.0)]:
         detector = FailureDetector(world, th, tilt_limit_rad=tilt)
@@ -220,21 +225,6 @@ def test_tick_monitor_equals_the_monitors_and_the_detector(task: str, plant: str
     if world.has_roller:
         expected |= {"board_touched_floor"} | ({"roller_unloaded"} if plant == "ideal" else set())
     assert expected <= reasons, reasons
-
-
-def test_tick_monitor_without_a_board_calls_the_monitors() -> None:
-    world = World.load("stand", "contact")
-    data = world.new_data()
-    tick = MON.TickMonitor(world, FailureDetector(world, FailureThresholds()), data)
-    assert not tick.compiled
-    mujoco.mj_forward(world.model, data)
-    sensors = SensorSuite(world, TrialConfig(task="stand", plant="contact"), np.random.default_rng(0))
-    forces, moments = sensors.true_foot_wrenches(data)
-    block, prop = np.empty((2, 7)), np.empty(6)
-    want = FailureDetector(world, FailureThresholds()).check(
-        data, MON.FootMonitor(world).status(data, forces, moments), world.prop_state(data), 0.0, False
-    )
-    assert tick.check(forces, moments, 0.0, False, block, prop) == want
 
 
 # ---------------------------------------------------------------------- row writer

@@ -112,7 +112,13 @@ def _prop_loops(
 ) -> None:
     """Fill ``out`` (6,) with :meth:`World.prop_state`'s values: board angle, board rate,
     roller x, roller x-rate, roller position along the plank, the plank's lowest
-    corner; ``roller < 0``: no roller (zeros)."""
+    corner; ``roller < 0``: no roller (zeros); ``board < 0``: no plank (World.prop_state's
+    zeros and an infinite lowest corner)."""
+    if board < 0:
+        for i in range(5):
+            out[i] = 0.0
+        out[5] = np.inf
+        return
     bm = xmat[board]
     out[0] = np.arctan2(-bm[6], bm[0])
     out[1] = cvel[board, 1]  # mj_objectVelocity's angular part, world frame: cvel's own
@@ -156,8 +162,13 @@ class PropMonitor:
     def __init__(self, world: World, compiled: bool = True) -> None:
         m = world.model
         self.world = world
-        self.compiled = bool(compiled) and _prop_kernel is not None and world.has_board
+        self.compiled = bool(compiled) and _prop_kernel is not None
         if not self.compiled:
+            return
+        self._out = np.empty(6)
+        if not world.has_board:  # the kernel's no-plank values
+            self._board, self._roller, self._root = -1, -1, 0
+            self._geoms, self._half = np.zeros(0, dtype=np.int64), np.zeros((0, 3))
             return
         self._board = int(m.body("board").id)
         self._roller = int(m.body("roller").id) if world.has_roller else -1
@@ -167,7 +178,6 @@ class PropMonitor:
         ]
         self._geoms = np.array(geoms, dtype=np.int64)
         self._half = np.array([m.geom_size[g] for g in geoms], dtype=float).reshape(-1, 3)
-        self._out = np.empty(6)
 
     def state(self, data: mujoco.MjData, out: np.ndarray | None = None) -> PropState:
         """The prop state at the current kinematics and velocities of ``data``.
@@ -370,7 +380,7 @@ class TickMonitor:
     arithmetic as the two monitors' kernels (the trace columns bit for bit theirs) and
     the same tests in the same order as the detector (the plank's normal load is
     written out, so it equals the detector's to round-off; tested against both).
-    Without numba, or without a board, it calls the monitors and the detector.
+    Without numba it calls the monitors and the detector.
 
     Args:
         world: the plant's world.
