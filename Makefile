@@ -35,10 +35,12 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check src tests benchmarks
 	$(VENV)/bin/mypy
 
-# The in-trial speed figures (issue 20) in one JSON, benchmarks/results/speed.json: the
+# The world and trial benchmarks, then the in-trial speed figures in one JSON, benchmarks/results/speed.json: the
 # rhc/base/mixing control ticks inside trials, the plant-alone ceiling, and TSID's step
 # when .venv-tsid exists (`make bench-tsid` builds it), skipped with a line otherwise.
 bench: $(STAMP)
+	$(PY) benchmarks/bench_world.py
+	$(PY) benchmarks/bench_trial.py
 	$(PY) benchmarks/bench_speed.py
 
 # TSID vs our mixing step (issue 6): builds .venv-tsid on first use (a C++ build,
