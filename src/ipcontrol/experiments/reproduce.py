@@ -29,6 +29,7 @@ EXPERIMENT_MODULES: tuple[str, ...] = (
     "ipcontrol.experiments.fault_survival",
     "ipcontrol.experiments.seesaw_reproduce",
     "ipcontrol.experiments.failure_analysis",
+    "ipcontrol.experiments.action_transient",
     "ipcontrol.experiments.push_envelope",
 )
 """Modules whose import registers experiments."""

@@ -1,0 +1,299 @@
+"""The long §6.4 runs, split over processes: each process runs one slice (a seed, a
+damper setting, a signal group) and appends every trial's row to its own JSON-lines
+file as the trial ends; ``merge`` joins the files into one ``results.json``, a table
+and the figures.
+
+``python -m ipcontrol.experiments.failure_runs``
+
+- ``sensing --c C.. --damper NAME --seed S --duration T --rows FILE``: the
+  roller-sensing trials of :func:`~ipcontrol.experiments.failure_analysis.sensing_sweep`;
+- ``c-limit --damper NAME --seed S --start C --hi C --rows FILE``: the largest
+  roller-sensing coefficient that balances on one seed: ``start`` first, doubled while it
+  balances (up to ``hi``), then bisection between the last balancing and the first
+  failing value until they are within ``max(abs_tol, rel_tol · lo)``;
+- ``delays --group NAME.. --seed S --hi MS --tol MS --rows FILE``: per signal group the
+  largest delay that balances on one seed: ``hi`` first (a group that balances there has
+  no failing delay in range), then bisection on whole milliseconds to ``tol``;
+- ``merge --rows FILE.. --out DIR``: everything above in one ``results.json`` with the
+  per-group and per-damper limits over the seeds (the smallest per-seed limit: a value
+  balances on every seed when it is at most each seed's largest balancing value, which
+  assumes a seed that balances at a value balances at every smaller one).
+
+A slice rerun with the same ``--rows`` file skips the trials already in it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ipcontrol.experiments import failure_analysis as fa
+
+__all__ = ["bisect_limit", "main", "merge_rows"]
+
+
+def _jsonable(row: dict[str, Any]) -> dict[str, Any]:
+    out = dict(row)
+    tr = out.pop("_trace", None)
+    if tr is not None:
+        out["_trace"] = {k: np.asarray(v, float).tolist() for k, v in tr.items()}
+    return out
+
+
+class RowFile:
+    """A JSON-lines file of trial rows, read back on start so that a rerun skips them."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.rows: list[dict[str, Any]] = []
+        if path.exists():
+            self.rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+    def find(self, **labels: Any) -> dict[str, Any] | None:
+        """The first row whose labels equal ``labels``."""
+        return next((r for r in self.rows if all(r.get(k) == v for k, v in labels.items())), None)
+
+    def add(self, row: dict[str, Any]) -> dict[str, Any]:
+        """Append ``row`` (its trace as lists) to the file and to :attr:`rows`."""
+        row = _jsonable(row)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self.path.open("a") as f:
+            f.write(json.dumps(row, default=float) + "\n")
+        self.rows.append(row)
+        return row
+
+
+def bisect_limit(
+    balances: Callable[[float], bool],
+    start: float,
+    hi: float,
+    tol: Callable[[float], float],
+    lo: float = 0.0,
+    grow: float = 2.0,
+    snap: Callable[[float], float] = float,
+) -> tuple[float, float | None]:
+    """The largest value in [``lo``, ``hi``] for which ``balances`` holds, assuming it
+    holds below some threshold and fails above: ``start`` first, multiplied by ``grow``
+    while it balances (capped at ``hi``), then bisection until the bracket is within
+    ``tol(lo)``.  Returns (largest balancing value found, smallest failing value or None
+    when ``hi`` itself balances)."""
+    x = start
+    fail: float | None = None
+    while True:
+        if balances(x):
+            lo = x
+            if x >= hi:
+                return lo, None
+            x = min(hi, x * grow)
+        else:
+            fail = x
+            break
+    while fail - lo > tol(lo):
+        mid = snap(0.5 * (lo + fail))
+        if mid in (lo, fail):
+            break
+        if balances(mid):
+            lo = mid
+        else:
+            fail = mid
+    return lo, fail
+
+
+def run_sensing(args: argparse.Namespace) -> None:
+    """The ``sensing`` slice: every (c, damper, seed), c outermost."""
+    rows = RowFile(args.rows)
+    for c in args.c:
+        for damper in args.damper:
+            for seed in args.seeds:
+                if rows.find(c_s2=c, damper=damper, seed=seed) is None:
+                    rows.add(fa._sensing_job((c, damper, seed, args.duration)))
+
+
+def run_c_limit(args: argparse.Namespace) -> None:
+    """The ``c-limit`` slice, per damper setting and seed."""
+    rows = RowFile(args.rows)
+    for damper in args.damper:
+        for seed in args.seeds:
+
+            def balances(c: float, damper: str = damper, seed: int = seed) -> bool:
+                c = float(round(c, 6))
+                row = rows.find(c_s2=c, damper=damper, seed=seed)
+                if row is None:
+                    row = rows.add(fa._sensing_job((c, damper, seed, args.duration)))
+                return bool(row["balanced"])
+
+            lo, fail = bisect_limit(
+                balances,
+                args.start,
+                args.hi,
+                lambda lo: max(args.abs_tol, args.rel_tol * lo),
+                snap=lambda c: float(round(c, 6)),
+            )
+            rows.add({"limit": True, "damper": damper, "seed": seed, "balances_s2": lo, "fails_s2": fail})
+
+
+def run_delays(args: argparse.Namespace) -> None:
+    """The ``delays`` slice: per signal group the largest delay that balances on every
+    seed (the seeds run in order and a delay fails at its first failing seed):
+    :func:`bisect_limit` from ``start`` doubling up to ``hi``, on whole milliseconds,
+    to ``max(tol, rel_tol · lo)``."""
+    rows = RowFile(args.rows)
+    for group in args.group:
+
+        def trial(d: float, seed: int, group: str = group) -> bool:
+            row = rows.find(signal=group, delay_ms=d, seed=seed)
+            if row is None:
+                row = rows.add(fa._delay_job((group, d, seed, args.duration)))
+            return bool(row["balanced"])
+
+        def balances(d: float) -> bool:
+            return all(trial(d, seed) for seed in args.seeds)
+
+        lo, fail = bisect_limit(
+            balances,
+            args.start,
+            args.hi,
+            lambda lo: max(args.tol, args.rel_tol * lo),
+            snap=lambda d: float(round(d)),
+        )
+        rows.add({"limit": True, "signal": group, "seeds": list(args.seeds), "balances_ms": lo, "fails_ms": fail})
+
+
+def merge_rows(files: list[Path]) -> dict[str, Any]:
+    """Every row of ``files``, the per-seed limits and their minimum over the seeds."""
+    rows = [r for f in files for r in RowFile(f).rows]
+    trials = [r for r in rows if not r.get("limit")]
+    limits = [r for r in rows if r.get("limit")]
+    out: dict[str, Any] = {"trials": trials}
+    c_lim = [r for r in limits if "balances_s2" in r]
+    if c_lim:
+        out["c_limits"] = {
+            d: {
+                "per_seed": {str(r["seed"]): [r["balances_s2"], r["fails_s2"]] for r in c_lim if r["damper"] == d},
+                "balances_s2": min(r["balances_s2"] for r in c_lim if r["damper"] == d),
+            }
+            for d in sorted({r["damper"] for r in c_lim})
+        }
+    d_lim = [r for r in limits if "balances_ms" in r]
+    if d_lim:
+        groups: dict[str, Any] = {}
+        for r in d_lim:
+            g = r["signal"]
+            mine = [t for t in trials if t.get("signal") == g]
+            groups[g] = {
+                "seeds": r["seeds"],
+                "balances_ms": r["balances_ms"],
+                "fails_ms": r["fails_ms"],
+                "thesis_ms": fa.THESIS_DELAYS_MS[g],
+                "trials": sorted(
+                    ([t["delay_ms"], t["seed"], t["balanced"], t["mode"], t["failure_time_s"]] for t in mine),
+                    key=lambda x: (x[0], x[1]),
+                ),
+                "failure_modes": sorted({t["mode"] for t in mine if not t["balanced"]}),
+            }
+        out["delay_limits"] = groups
+    sensing = [t for t in trials if "c_s2" in t]
+    fits = [t["excitation_fit"] for t in sensing if "excitation_fit" in t]
+    gains = [t["com_velocity_fit"] for t in sensing if "com_velocity_fit" in t]
+    if fits:
+        out["relation"] = {
+            "k_per_run": [f["k"] for f in fits],
+            "k_median": float(np.median([f["k"] for f in fits])),
+            "r2_median": float(np.median([f["r2"] for f in fits])),
+            "com_velocity_gain_median": float(np.median([g["com_velocity_gain"] for g in gains])),
+            "fit_r2_median": float(np.median([g["r2"] for g in gains])),
+            "velocity_for_full_output_m_s_median": float(np.median([g["velocity_for_full_output_m_s"] for g in gains])),
+        }
+    return out
+
+
+def table(merged: dict[str, Any]) -> str:
+    """The merged results as text."""
+    lines = []
+    sensing = sorted((t for t in merged["trials"] if "c_s2" in t), key=lambda t: (t["c_s2"], t["damper"], t["seed"]))
+    if sensing:
+        lines.append("c [s²]   damper      seed  balanced  fail t [s]  mode (patterns; limit share, switch Hz)")
+        for r in sensing:
+            ev = r["evidence"]
+            ft = r["failure_time_s"]
+            lines.append(
+                f"{r['c_s2']:<8g} {r['damper']:<11} {r['seed']:>4}  {r['balanced']!s:<8}  "
+                f"{'-' if ft is None else f'{ft:.2f}':>10}  {r['mode']} ({'+'.join(r['patterns']) or '-'}; "
+                f"{ev['limit_share']:.2f}, {ev['limit_switch_hz']:.1f})"
+            )
+    for d, lim in merged.get("c_limits", {}).items():
+        lines.append(
+            f"largest c balanced, {d}: {lim['balances_s2']:g} s² (per seed [balances, fails]: {lim['per_seed']})"
+        )
+    for g, lim in merged.get("delay_limits", {}).items():
+        lines.append(
+            f"{g:<16} balances {lim['balances_ms']:g} ms, fails {lim['fails_ms']} ms (thesis {lim['thesis_ms']:g}); "
+            f"failures {', '.join(lim['failure_modes']) or '-'}; trials [ms, seed, balanced, mode, t] {lim['trials']}"
+        )
+    rel = merged.get("relation")
+    if rel:
+        lines.append(
+            f"ẍ ≈ k·pose: k median {rel['k_median']:.1f} (R² {rel['r2_median']:.2f}); CoM-velocity gain median "
+            f"{rel['com_velocity_gain_median']:.2f} (R² {rel['fit_r2_median']:.2f}), "
+            f"{1e3 * rel['velocity_for_full_output_m_s_median']:.0f} mm/s to the bound"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The command line (module docstring)."""
+    parser = argparse.ArgumentParser(description="the long §6.4 runs, one slice per process, and their merge")
+    sub = parser.add_subparsers(dest="item", required=True)
+    s = sub.add_parser("sensing")
+    s.add_argument("--c", type=float, nargs="+", required=True)
+    c = sub.add_parser("c-limit")
+    c.add_argument("--start", type=float, default=0.01)
+    c.add_argument("--hi", type=float, default=0.32)
+    c.add_argument("--abs-tol", type=float, default=0.0005)
+    c.add_argument("--rel-tol", type=float, default=0.1)
+    for p in (s, c):
+        p.add_argument("--damper", choices=tuple(fa.DAMPER_SETTINGS), nargs="+", default=list(fa.DAMPER_SETTINGS))
+    d = sub.add_parser("delays")
+    d.add_argument("--group", choices=tuple(fa.DELAY_SIGNALS), nargs="+", default=list(fa.DELAY_SIGNALS))
+    d.add_argument("--start", type=float, default=64.0)
+    d.add_argument("--hi", type=float, default=512.0)
+    d.add_argument("--tol", type=float, default=4.0)
+    d.add_argument("--rel-tol", type=float, default=0.25)
+    for p in (s, c, d):
+        p.add_argument("--seeds", type=int, nargs="+", default=list(fa.SEEDS))
+        p.add_argument("--duration", type=float, default=6.0)
+        p.add_argument("--rows", type=Path, required=True)
+    m = sub.add_parser("merge")
+    m.add_argument("--rows", type=Path, nargs="+", required=True)
+    m.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args(argv)
+    if args.item == "sensing":
+        run_sensing(args)
+    elif args.item == "c-limit":
+        run_c_limit(args)
+    elif args.item == "delays":
+        run_delays(args)
+    else:
+        merged = merge_rows(args.rows)
+        traces = [
+            {**{k: t[k] for k in ("c_s2", "damper", "seed")}, **{k: np.asarray(v) for k, v in t.pop("_trace").items()}}
+            for t in merged["trials"]
+            if "_trace" in t
+        ]
+        args.out.mkdir(parents=True, exist_ok=True)
+        if traces:
+            fa._plot_sensing(traces, args.out / "roller_sensing.png")
+        if "delay_limits" in merged:
+            fa._plot_delays(merged["delay_limits"], args.out / "sensor_delays.png")
+        (args.out / "results.json").write_text(json.dumps(merged, indent=1, default=float) + "\n")
+        print(table(merged))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
