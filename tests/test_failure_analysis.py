@@ -66,18 +66,36 @@ def test_cop_regression_removes_the_modelled_error() -> None:
 
 
 def test_bisection_finds_each_limit(monkeypatch: pytest.MonkeyPatch) -> None:
-    limits = {"joint velocity": 13.0, "IMU rate": 100.0}
+    limits = {"joint velocity": 13.0, "IMU rate": 100.0, "force plate": 1000.0}
 
     def fake(job: tuple[str, float, int, float]) -> dict[str, Any]:
         signal, delay, seed, _ = job
         return {"signal": signal, "delay_ms": delay, "seed": seed, "balanced": delay <= limits[signal], "mode": "x"}
 
     monkeypatch.setattr(F, "_delay_job", fake)
-    found, rows = F.bisect_delays(tuple(limits), (0, 1), hi_ms=64.0, tol_ms=2.0, duration_s=1.0)
-    jv = found["joint velocity"]
-    assert jv["balances_ms"] <= 13.0 < jv["fails_ms"] and jv["fails_ms"] - jv["balances_ms"] <= 2.0
-    assert found["IMU rate"] == {"balances_ms": 64.0, "fails_ms": None, "thesis_ms": 20.0}
+    found, rows = F.bisect_delays(tuple(limits), (0, 1), 64.0, 512.0, 2.0, 0.0, duration_s=1.0)
+    for signal in ("joint velocity", "IMU rate"):  # below the start, and above it
+        lim = found[signal]
+        assert lim["balances_ms"] <= limits[signal] < lim["fails_ms"]
+        assert lim["fails_ms"] - lim["balances_ms"] <= 2.0
+    assert found["force plate"] == {"balances_ms": 512.0, "fails_ms": None, "thesis_ms": 10.0}
+    tried = sorted({r["delay_ms"] for r in rows if r["signal"] == "force plate"})
+    assert tried == [64.0, 128.0, 256.0, 512.0]  # doubled from the start to the cap
     assert len(rows) % 2 == 0  # every delay ran on both seeds
+
+
+def test_relative_tolerance_and_one_predicate() -> None:
+    seen: list[float] = []
+
+    def balances(x: float) -> bool:
+        seen.append(x)
+        return x <= 150.0
+
+    lo, fail = F.bisect_limit(balances, 64.0, 512.0, lambda lo: max(4.0, 0.25 * lo), snap=round)
+    # 64, 128 balance, 256 fails; then 192 fails, 160 fails: the bracket 32 <= 0.25 * 128
+    assert seen == [64.0, 128.0, 256.0, 192.0, 160.0]
+    assert (lo, fail) == (128.0, 160.0)
+    assert F.bisect_limit(lambda x: False, 64.0, 512.0, lambda lo: 4.0, snap=round) == (0.0, 4.0)
 
 
 def test_delayed_config_delays_the_whole_group() -> None:

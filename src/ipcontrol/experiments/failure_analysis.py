@@ -29,6 +29,8 @@ workers of :func:`~ipcontrol.experiments.sweep_backends.map_items`
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -282,34 +284,105 @@ def _delay_job(job: tuple[str, float, int, float]) -> dict[str, Any]:
     return _row(run_trial(delayed_config(signal, delay, seed, duration)), signal=signal, delay_ms=delay, seed=seed)
 
 
+def next_probe(
+    lo: float,
+    fail: float | None,
+    start: float,
+    hi: float,
+    tol: Callable[[float], float],
+    grow: float = 2.0,
+    snap: Callable[[float], float] = float,
+) -> float | None:
+    """The next value to try when searching the largest value in (0, ``hi``] that
+    balances, assuming it balances below a threshold and fails above; ``lo``: the
+    largest value found to balance (0: none yet), ``fail``: the smallest found to fail
+    (None: none yet).  ``start`` first, multiplied by ``grow`` while it balances (capped
+    at ``hi``), then bisection (snapped by ``snap``) until the bracket is within
+    ``tol(lo)``.  None: the search is over."""
+    if fail is None:
+        if lo <= 0.0:
+            return start
+        return None if lo >= hi else min(hi, snap(lo * grow))
+    if fail - lo <= tol(lo):
+        return None
+    mid = snap(0.5 * (lo + fail))
+    return None if mid in (lo, fail) else mid
+
+
+def bisect_limit(
+    balances: Callable[[float], bool],
+    start: float,
+    hi: float,
+    tol: Callable[[float], float],
+    grow: float = 2.0,
+    snap: Callable[[float], float] = float,
+) -> tuple[float, float | None]:
+    """The search of :func:`next_probe` with one predicate: (the largest value found to
+    balance, 0 when even the smallest tried fails; the smallest found to fail, None
+    when ``hi`` balances)."""
+    lo, fail = 0.0, None
+    x = next_probe(lo, fail, start, hi, tol, grow, snap)
+    while x is not None:
+        if balances(x):
+            lo = x
+        else:
+            fail = x
+        x = next_probe(lo, fail, start, hi, tol, grow, snap)
+    return lo, fail
+
+
 def bisect_delays(
-    signals: tuple[str, ...], seeds: tuple[int, ...], hi_ms: float, tol_ms: float, duration_s: float
+    signals: tuple[str, ...],
+    seeds: tuple[int, ...],
+    start_ms: float,
+    hi_ms: float,
+    tol_ms: float,
+    rel_tol: float,
+    duration_s: float,
 ) -> tuple[dict[str, dict[str, Any]], list[dict[str, Any]]]:
-    """Per signal group, the largest delay in [0, ``hi_ms``] that balances on every seed
-    (bisection to ``tol_ms``, whole milliseconds; all groups' trials of one step run
-    together).  Returns (per group: ``balances_ms``, ``fails_ms``; every run's row)."""
-    bracket = {s: [0.0, hi_ms] for s in signals}
+    """Per signal group, the largest delay in (0, ``hi_ms``] that balances on every seed:
+    the search of :func:`next_probe` from ``start_ms``, doubling, then bisection on whole
+    milliseconds to ``max(tol_ms, rel_tol · lo)``; every group's trials of one step run
+    together.  Returns (per group: ``balances_ms``, ``fails_ms`` (None: ``hi_ms``
+    balanced), ``thesis_ms``; every run's row)."""
+
+    def tol(lo: float) -> float:
+        return max(tol_ms, rel_tol * lo)
+
+    def snap(d: float) -> float:
+        return float(round(d))
+
+    bracket: dict[str, tuple[float, float | None]] = dict.fromkeys(signals, (0.0, None))
     rows: list[dict[str, Any]] = []
-    # the upper end first: a group that balances at hi_ms has no failing delay in range
-    pending = {s: hi_ms for s in signals}
+    pending = {s: start_ms for s in signals}
     while pending:
         jobs = [(s, d, seed, duration_s) for s, d in pending.items() for seed in seeds]
         out = map_items(_delay_job, jobs, desc="sensor-delays")
         rows.extend(out)
         for s, d in pending.items():
             ok = all(r["balanced"] for r in out if r["signal"] == s and r["delay_ms"] == d)
-            bracket[s][0 if ok else 1] = d
+            lo, fail = bracket[s]
+            bracket[s] = (d, fail) if ok else (lo, d)
         pending = {}
-        for s, (lo, hi) in bracket.items():
-            if hi - lo > tol_ms and lo != hi_ms:
-                pending[s] = float(round((lo + hi) / 2))
-                if pending[s] in (lo, hi):
-                    del pending[s]
+        for s, (lo, fail) in bracket.items():
+            x = next_probe(lo, fail, start_ms, hi_ms, tol, snap=snap)
+            if x is not None:
+                pending[s] = x
     result = {
-        s: {"balances_ms": lo, "fails_ms": (hi if hi > lo else None), "thesis_ms": THESIS_DELAYS_MS[s]}
-        for s, (lo, hi) in bracket.items()
+        s: {"balances_ms": lo, "fails_ms": fail, "thesis_ms": THESIS_DELAYS_MS[s]} for s, (lo, fail) in bracket.items()
     }
     return result, rows
+
+
+@dataclass(frozen=True)
+class DelaySearch:
+    """The settings of the delay search (:func:`bisect_delays`) [ms]: the first delay
+    tried, the cap, the absolute and relative tolerance."""
+
+    start_ms: float = 64.0
+    hi_ms: float = 512.0
+    tol_ms: float = 4.0
+    rel_tol: float = 0.25
 
 
 @experiment(
@@ -320,16 +393,18 @@ def bisect_delays(
 def sensor_delays(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
     """The delay experiment (module docstring)."""
     if quick:
-        return delay_limits(out_dir, SEEDS[:1], 2.0, 32.0, 8.0)
-    return delay_limits(out_dir, SEEDS, 6.0, 64.0, 2.0)
+        return delay_limits(out_dir, SEEDS[:1], 2.0, DelaySearch(hi_ms=128.0, tol_ms=16.0, rel_tol=0.5))
+    return delay_limits(out_dir, SEEDS, 6.0, DelaySearch())
 
 
 def delay_limits(
-    out_dir: Path, seeds: tuple[int, ...], duration: float, hi: float, tol: float
+    out_dir: Path, seeds: tuple[int, ...], duration: float, search: DelaySearch
 ) -> tuple[dict[str, Any], str]:
     """:func:`bisect_delays` over every group of :data:`DELAY_SIGNALS`, its figure
     (``sensor_delays.png``) and table."""
-    limits, rows = bisect_delays(tuple(DELAY_SIGNALS), seeds, hi, tol, duration)
+    limits, rows = bisect_delays(
+        tuple(DELAY_SIGNALS), seeds, search.start_ms, search.hi_ms, search.tol_ms, search.rel_tol, duration
+    )
     _plot_delays(limits, out_dir / "sensor_delays.png")
     lines = ["signal            balances [ms]  fails [ms]  thesis [ms]  failure modes at the failing delay"]
     for s, lim in limits.items():
@@ -339,7 +414,7 @@ def delay_limits(
             f"{s:<17} {lim['balances_ms']:>13g}  {lim['fails_ms'] if lim['fails_ms'] is not None else '-':>10}"
             f"  {lim['thesis_ms']:>11g}  {', '.join(modes) or '-'}"
         )
-    settings = {"duration_s": duration, "seeds": list(seeds), "hi_ms": hi, "tol_ms": tol}
+    settings = {"duration_s": duration, "seeds": list(seeds), **dataclasses.asdict(search)}
     return {**settings, "limits": limits, "rows": rows}, "\n".join(lines)
 
 
@@ -439,7 +514,7 @@ def cop_regression_item(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m ipcontrol.experiments.failure_analysis delays|sensing [--seeds ..]
-    [--duration S] [--hi MS] [--tol MS] [--c C ..] --out DIR``: the delay bisection or the
+    [--duration S] [--start MS] [--hi MS] [--tol MS] [--rel-tol R] [--c C ..] --out DIR``: the delay bisection or the
     roller-sensing sweep with other settings than their ``reproduce`` items'
     (``results.json`` and the figure into DIR)."""
     import argparse
@@ -450,8 +525,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--c", type=float, nargs="+", default=list(SENSING_ERRORS_S2), help="sensing: c [s²]")
     parser.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
     parser.add_argument("--duration", type=float, default=6.0)
-    parser.add_argument("--hi", type=float, default=64.0)
-    parser.add_argument("--tol", type=float, default=2.0)
+    d = DelaySearch()
+    parser.add_argument("--start", type=float, default=d.start_ms, help="delays: first delay tried [ms]")
+    parser.add_argument("--hi", type=float, default=d.hi_ms, help="delays: largest delay tried [ms]")
+    parser.add_argument("--tol", type=float, default=d.tol_ms, help="delays: absolute tolerance [ms]")
+    parser.add_argument("--rel-tol", type=float, default=d.rel_tol, help="delays: relative tolerance")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
@@ -460,7 +538,8 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     with execution(ExecutionSettings(workers=args.workers)):
         if args.item == "delays":
-            results, table = delay_limits(args.out, tuple(args.seeds), args.duration, args.hi, args.tol)
+            search = DelaySearch(args.start, args.hi, args.tol, args.rel_tol)
+            results, table = delay_limits(args.out, tuple(args.seeds), args.duration, search)
         else:
             results, table = sensing_sweep(args.out, tuple(args.c), tuple(args.seeds), args.duration)
     (args.out / "results.json").write_text(json.dumps(results, indent=1, default=float) + "\n")

@@ -1,23 +1,26 @@
-"""The long §6.4 runs, split over processes: each process runs one slice (a seed, a
-damper setting, a signal group) and appends every trial's row to its own JSON-lines
-file as the trial ends; ``merge`` joins the files into one ``results.json``, a table
-and the figures.
+"""The long §6.4 runs one trial at a time: every trial's row is appended to a
+JSON-lines file as the trial ends, so that a run cut short keeps what it did and a
+rerun with the same ``--rows`` file skips the trials already in it; ``merge`` joins
+the files into one ``results.json``, a table and the figures.
 
 ``python -m ipcontrol.experiments.failure_runs``
 
-- ``sensing --c C.. --damper NAME --seed S --duration T --rows FILE``: the
+- ``sensing --c C.. [--damper NAME..] [--seeds S..] [--duration T] --rows FILE``: the
   roller-sensing trials of :func:`~ipcontrol.experiments.failure_analysis.sensing_sweep`;
-- ``c-limit --damper NAME --seed S --start C --hi C --rows FILE``: the largest
-  roller-sensing coefficient that balances on one seed: ``start`` first, doubled while it
-  balances (up to ``hi``), then bisection between the last balancing and the first
-  failing value until they are within ``max(abs_tol, rel_tol · lo)``;
-- ``delays --group NAME.. --seed S --hi MS --tol MS --rows FILE``: per signal group the
-  largest delay that balances on one seed: ``hi`` first (a group that balances there has
-  no failing delay in range), then bisection on whole milliseconds to ``tol``;
-- ``merge --rows FILE.. --out DIR``: everything above in one ``results.json`` with the
-  per-group and per-damper limits over the seeds (the smallest per-seed limit: a value
-  balances on every seed when it is at most each seed's largest balancing value, which
-  assumes a seed that balances at a value balances at every smaller one).
+- ``c-limit [--damper NAME..] [--seeds S..] [--start C] [--hi C] --rows FILE``: per
+  damper setting and seed, the largest roller-sensing coefficient that balances
+  (:func:`~ipcontrol.experiments.failure_analysis.bisect_limit`: ``start`` first,
+  doubled while it balances up to ``hi``, then bisection to
+  ``max(abs_tol, rel_tol · lo)``);
+- ``delays [--group NAME..] [--seeds S..] [--start MS] [--hi MS] [--tol MS]
+  [--rel-tol R] --rows FILE``: per signal group the largest delay that balances on
+  every seed, by the search of ``reproduce sensor-delays``
+  (:func:`~ipcontrol.experiments.failure_analysis.bisect_delays`, the same delays
+  tried); the seeds run in order and a delay is marked failing at its first failing
+  seed, so it skips the trials that cannot change the answer;
+- ``merge --rows FILE.. --out DIR``: everything above in one ``results.json`` (per
+  group and per damper the limits, the 8.5 fit and the CoM-velocity gain of the
+  ``c = 0`` runs), ``roller_sensing.png`` and ``sensor_delays.png``.
 
 A slice rerun with the same ``--rows`` file skips the trials already in it.
 """
@@ -26,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +36,7 @@ import numpy as np
 
 from ipcontrol.experiments import failure_analysis as fa
 
-__all__ = ["bisect_limit", "main", "merge_rows"]
+__all__ = ["main", "merge_rows"]
 
 
 def _jsonable(row: dict[str, Any]) -> dict[str, Any]:
@@ -68,42 +70,6 @@ class RowFile:
         return row
 
 
-def bisect_limit(
-    balances: Callable[[float], bool],
-    start: float,
-    hi: float,
-    tol: Callable[[float], float],
-    lo: float = 0.0,
-    grow: float = 2.0,
-    snap: Callable[[float], float] = float,
-) -> tuple[float, float | None]:
-    """The largest value in [``lo``, ``hi``] for which ``balances`` holds, assuming it
-    holds below some threshold and fails above: ``start`` first, multiplied by ``grow``
-    while it balances (capped at ``hi``), then bisection until the bracket is within
-    ``tol(lo)``.  Returns (largest balancing value found, smallest failing value or None
-    when ``hi`` itself balances)."""
-    x = start
-    fail: float | None = None
-    while True:
-        if balances(x):
-            lo = x
-            if x >= hi:
-                return lo, None
-            x = min(hi, x * grow)
-        else:
-            fail = x
-            break
-    while fail - lo > tol(lo):
-        mid = snap(0.5 * (lo + fail))
-        if mid in (lo, fail):
-            break
-        if balances(mid):
-            lo = mid
-        else:
-            fail = mid
-    return lo, fail
-
-
 def run_sensing(args: argparse.Namespace) -> None:
     """The ``sensing`` slice: every (c, damper, seed), c outermost."""
     rows = RowFile(args.rows)
@@ -127,7 +93,7 @@ def run_c_limit(args: argparse.Namespace) -> None:
                     row = rows.add(fa._sensing_job((c, damper, seed, args.duration)))
                 return bool(row["balanced"])
 
-            lo, fail = bisect_limit(
+            lo, fail = fa.bisect_limit(
                 balances,
                 args.start,
                 args.hi,
@@ -140,8 +106,8 @@ def run_c_limit(args: argparse.Namespace) -> None:
 def run_delays(args: argparse.Namespace) -> None:
     """The ``delays`` slice: per signal group the largest delay that balances on every
     seed (the seeds run in order and a delay fails at its first failing seed):
-    :func:`bisect_limit` from ``start`` doubling up to ``hi``, on whole milliseconds,
-    to ``max(tol, rel_tol · lo)``."""
+    :func:`~ipcontrol.experiments.failure_analysis.bisect_limit` from ``start``
+    doubling up to ``hi``, on whole milliseconds, to ``max(tol, rel_tol · lo)``."""
     rows = RowFile(args.rows)
     for group in args.group:
 
@@ -154,7 +120,7 @@ def run_delays(args: argparse.Namespace) -> None:
         def balances(d: float) -> bool:
             return all(trial(d, seed) for seed in args.seeds)
 
-        lo, fail = bisect_limit(
+        lo, fail = fa.bisect_limit(
             balances,
             args.start,
             args.hi,
@@ -260,10 +226,11 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument("--damper", choices=tuple(fa.DAMPER_SETTINGS), nargs="+", default=list(fa.DAMPER_SETTINGS))
     d = sub.add_parser("delays")
     d.add_argument("--group", choices=tuple(fa.DELAY_SIGNALS), nargs="+", default=list(fa.DELAY_SIGNALS))
-    d.add_argument("--start", type=float, default=64.0)
-    d.add_argument("--hi", type=float, default=512.0)
-    d.add_argument("--tol", type=float, default=4.0)
-    d.add_argument("--rel-tol", type=float, default=0.25)
+    search = fa.DelaySearch()
+    d.add_argument("--start", type=float, default=search.start_ms)
+    d.add_argument("--hi", type=float, default=search.hi_ms)
+    d.add_argument("--tol", type=float, default=search.tol_ms)
+    d.add_argument("--rel-tol", type=float, default=search.rel_tol)
     for p in (s, c, d):
         p.add_argument("--seeds", type=int, nargs="+", default=list(fa.SEEDS))
         p.add_argument("--duration", type=float, default=6.0)
