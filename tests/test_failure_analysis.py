@@ -28,6 +28,22 @@ def test_excitation_fit_recovers_the_slope() -> None:
     assert fit["r2"] > 0.999
 
 
+def test_excitation_fit_on_the_command() -> None:
+    t = _time()
+    pose = 0.02 * np.sin(2 * np.pi * 1.3 * t)
+    u = 0.05 * np.cos(2 * np.pi * 0.9 * t)  # uncorrelated with the pose over the window
+    accel = 2.0 * u - 0.1
+    xdot = np.concatenate([[0.0], np.cumsum(0.5 * (accel[1:] + accel[:-1]) * np.diff(t))])
+    fit = F.excitation_fit({"time": t, "roller.xdot": xdot, "ctrl.x.pose.board_tilt": pose, "ctrl.u0": u})
+    assert fit["k_command"] == pytest.approx(2.0, rel=1e-2)
+    assert fit["b_command"] == pytest.approx(-0.1, abs=1e-3)
+    assert fit["r2_command"] > 0.999 and fit["r2"] < 0.05
+    rows = [{"c_s2": 0.0, "damper": "damper on", "excitation_fit": fit}]
+    rel = F.relation_summary(rows)
+    assert rel["excitation_fit_by_c"]["0"]["k_command"] == pytest.approx(fit["k_command"])
+    assert rel["com_velocity_gain_median"] is None
+
+
 def test_com_velocity_gain_in_roller_com_coordinates() -> None:
     rng = np.random.default_rng(0)
     t = _time()

@@ -116,16 +116,86 @@ def roller_acceleration(trace: Any) -> FloatArray:
 
 
 def excitation_fit(trace: Any, settle_s: float = 0.5) -> dict[str, float]:
-    """Least squares ``ẍ_roller ≈ k · pose + b`` (pose: ``ctrl.x.pose.board_tilt``, the
-    body pose along the action basis) after ``settle_s``: ``k``, ``b`` and R²."""
+    """Least squares of the roller's lateral acceleration on the body's excitation along
+    the action basis after ``settle_s``, two ways: on the pose
+    (``ctrl.x.pose.board_tilt``, the joint displacement projected on the basis),
+    ``ẍ_roller ≈ k · pose + b`` (``k``, ``b``, ``r2``), and on the commanded pose
+    (``ctrl.u0``, where the trace has it), ``ẍ_roller ≈ k_command · u + b_command``
+    (``k_command``, ``b_command``, ``r2_command``)."""
     t = np.asarray(trace["time"], float)
     keep = t > settle_s
     a = roller_acceleration(trace)[keep]
-    p = np.asarray(trace["ctrl.x.pose.board_tilt"], float)[keep]
-    (k, b), *_ = np.linalg.lstsq(np.column_stack([p, np.ones_like(p)]), a, rcond=None)
-    resid = a - (k * p + b)
-    r2 = 1.0 - float(resid.var() / a.var()) if a.var() > 0 else 0.0
-    return {"k": float(k), "b": float(b), "r2": r2, "max_abs_accel": float(np.max(np.abs(a)))}
+
+    def fit(x: FloatArray) -> tuple[float, float, float]:
+        (k, b), *_ = np.linalg.lstsq(np.column_stack([x, np.ones_like(x)]), a, rcond=None)
+        resid = a - (k * x + b)
+        return float(k), float(b), 1.0 - float(resid.var() / a.var()) if a.var() > 0 else 0.0
+
+    k, b, r2 = fit(np.asarray(trace["ctrl.x.pose.board_tilt"], float)[keep])
+    out = {"k": k, "b": b, "r2": r2, "max_abs_accel": float(np.max(np.abs(a)))}
+    if "ctrl.u0" in trace:
+        kc, bc, r2c = fit(np.asarray(trace["ctrl.u0"], float)[keep])
+        out |= {"k_command": kc, "b_command": bc, "r2_command": r2c}
+    return out
+
+
+def relation_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The 8.5 relation and the CoM-velocity gain over sensing rows: per ``c`` the
+    medians of :func:`excitation_fit` over its runs; the CoM-velocity gain (fitted on
+    the ``c = 0`` runs only), with the thesis's values beside them."""
+    per_c: dict[str, Any] = {}
+    for c in sorted({r["c_s2"] for r in rows if "excitation_fit" in r}):
+        fits = [r["excitation_fit"] for r in rows if r["c_s2"] == c and "excitation_fit" in r]
+        per_c[f"{c:g}"] = {
+            key: float(np.median([f[key] for f in fits]))
+            for key in ("k", "r2", "k_command", "r2_command", "max_abs_accel")
+            if all(key in f for f in fits)
+        } | {"runs": len(fits)}
+    gains = [r["com_velocity_fit"] for r in rows if "com_velocity_fit" in r]
+
+    def median(key: str) -> float | None:
+        return float(np.median([g[key] for g in gains])) if gains else None
+
+    return {
+        "thesis_k": 8.5,
+        "excitation_fit_by_c": per_c,
+        "thesis_com_velocity_gain": 50.0,
+        "thesis_output_range": 0.3,
+        "com_velocity_gain_median": median("com_velocity_gain"),
+        "com_velocity_gain_by_damper": {
+            d: float(
+                np.median(
+                    [
+                        r["com_velocity_fit"]["com_velocity_gain"]
+                        for r in rows
+                        if r.get("damper") == d and "com_velocity_fit" in r
+                    ]
+                )
+            )
+            for d in DAMPER_SETTINGS
+            if any(r.get("damper") == d and "com_velocity_fit" in r for r in rows)
+        },
+        "fit_r2_median": median("r2"),
+        "velocity_for_full_output_m_s_median": median("velocity_for_full_output_m_s"),
+    }
+
+
+def relation_lines(relation: dict[str, Any]) -> list[str]:
+    """:func:`relation_summary` as text."""
+    lines = []
+    for c, f in relation["excitation_fit_by_c"].items():
+        lines.append(
+            f"c = {c} s²: roller accel ≈ k × pose: k {f['k']:.1f} (R² {f['r2']:.2f}); ≈ k × command: "
+            f"k {f.get('k_command', float('nan')):.2f} (R² {f.get('r2_command', float('nan')):.2f}); thesis 8.5"
+        )
+    g = relation["com_velocity_gain_median"]
+    if g is not None:
+        lines.append(
+            f"CoM-velocity gain median {g:.2f} (fit R² {relation['fit_r2_median']:.2f}; by damper "
+            f"{relation['com_velocity_gain_by_damper']}), {1e3 * relation['velocity_for_full_output_m_s_median']:.0f} "
+            "mm/s to the bound; thesis ≈ 50, 6 mm/s"
+        )
+    return lines
 
 
 def com_velocity_gain(trace: Any, bound: float, settle_s: float = 0.5) -> dict[str, float]:
@@ -163,8 +233,8 @@ def _sensing_job(job: tuple[float, str, int, float]) -> dict[str, Any]:
     result = run_trial(config)
     row = _row(result, c_s2=c, damper=damper, seed=seed)
     tr = result.trace
+    row["excitation_fit"] = excitation_fit(tr)
     if c == 0.0:
-        row["excitation_fit"] = excitation_fit(tr)
         row["com_velocity_fit"] = com_velocity_gain(tr, row["action_bound"])
     if seed == SEEDS[0]:
         every = 10
@@ -237,21 +307,7 @@ def sensing_sweep(
     rows = map_items(_sensing_job, jobs, desc="roller-sensing")
     traces = _split_traces(rows)
     _plot_sensing(traces, out_dir / "roller_sensing.png")
-    fits = [r["excitation_fit"] for r in rows if "excitation_fit" in r]
-    gains = [r["com_velocity_fit"] for r in rows if "com_velocity_fit" in r]
-    relation = {
-        "thesis_k": 8.5,
-        "k_per_run": [f["k"] for f in fits],
-        "k_median": float(np.median([f["k"] for f in fits])) if fits else None,
-        "r2_median": float(np.median([f["r2"] for f in fits])) if fits else None,
-        "thesis_com_velocity_gain": 50.0,
-        "thesis_output_range": 0.3,
-        "com_velocity_gain_median": float(np.median([g["com_velocity_gain"] for g in gains])) if gains else None,
-        "fit_r2_median": float(np.median([g["r2"] for g in gains])) if gains else None,
-        "velocity_for_full_output_m_s_median": (
-            float(np.median([g["velocity_for_full_output_m_s"] for g in gains])) if gains else None
-        ),
-    }
+    relation = relation_summary(rows)
     lines = ["c [s²]  damper      seed  balanced  failure             patterns (limit share, switch Hz)"]
     for r in rows:
         ev = r["evidence"]
@@ -259,11 +315,7 @@ def sensing_sweep(
             f"{r['c_s2']:<7g} {r['damper']:<11} {r['seed']:>4}  {r['balanced']!s:<8}  {r['failure'] or '-':<18}  "
             f"{'+'.join(r['patterns']) or r['mode']} ({ev['limit_share']:.2f}, {ev['limit_switch_hz']:.1f})"
         )
-    lines.append(f"roller accel ≈ k × pose: k median {relation['k_median']} (R² {relation['r2_median']}); thesis 8.5")
-    lines.append(
-        f"CoM-velocity gain median {relation['com_velocity_gain_median']} (fit R² {relation['fit_r2_median']}); "
-        "thesis ≈ 50"
-    )
+    lines.extend(relation_lines(relation))
     return {"duration_s": duration, "seeds": list(seeds), "rows": rows, "relation": relation}, "\n".join(lines)
 
 

@@ -163,18 +163,8 @@ def merge_rows(files: list[Path]) -> dict[str, Any]:
                 "failure_modes": sorted({t["mode"] for t in mine if not t["balanced"]}),
             }
         out["delay_limits"] = groups
-    sensing = [t for t in trials if "c_s2" in t]
-    fits = [t["excitation_fit"] for t in sensing if "excitation_fit" in t]
-    gains = [t["com_velocity_fit"] for t in sensing if "com_velocity_fit" in t]
-    if fits:
-        out["relation"] = {
-            "k_per_run": [f["k"] for f in fits],
-            "k_median": float(np.median([f["k"] for f in fits])),
-            "r2_median": float(np.median([f["r2"] for f in fits])),
-            "com_velocity_gain_median": float(np.median([g["com_velocity_gain"] for g in gains])),
-            "fit_r2_median": float(np.median([g["r2"] for g in gains])),
-            "velocity_for_full_output_m_s_median": float(np.median([g["velocity_for_full_output_m_s"] for g in gains])),
-        }
+    if any("excitation_fit" in t for t in trials):
+        out["relation"] = fa.relation_summary([t for t in trials if "c_s2" in t])
     return out
 
 
@@ -201,13 +191,8 @@ def table(merged: dict[str, Any]) -> str:
             f"{g:<16} balances {lim['balances_ms']:g} ms, fails {lim['fails_ms']} ms (thesis {lim['thesis_ms']:g}); "
             f"failures {', '.join(lim['failure_modes']) or '-'}; trials [ms, seed, balanced, mode, t] {lim['trials']}"
         )
-    rel = merged.get("relation")
-    if rel:
-        lines.append(
-            f"ẍ ≈ k·pose: k median {rel['k_median']:.1f} (R² {rel['r2_median']:.2f}); CoM-velocity gain median "
-            f"{rel['com_velocity_gain_median']:.2f} (R² {rel['fit_r2_median']:.2f}), "
-            f"{1e3 * rel['velocity_for_full_output_m_s_median']:.0f} mm/s to the bound"
-        )
+    if "relation" in merged:
+        lines.extend(fa.relation_lines(merged["relation"]))
     return "\n".join(lines)
 
 
