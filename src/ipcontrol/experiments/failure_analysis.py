@@ -479,7 +479,11 @@ def _plot_delays(limits: dict[str, dict[str, Any]], path: Path) -> Path:
     names = list(limits)
     y = np.arange(len(names))
     fig, ax = plt.subplots(figsize=(6.0, 2.8))
-    ax.barh(y, [limits[n]["balances_ms"] for n in names], color="tab:blue", label="largest delay balanced")
+    lo = [limits[n]["balances_ms"] for n in names]
+    ax.barh(y, lo, color="tab:blue", label="largest delay balanced (every seed)")
+    fails = [limits[n]["fails_ms"] for n in names]
+    gap = [(f - b) if f is not None else 0.0 for f, b in zip(fails, lo, strict=True)]
+    ax.barh(y, gap, left=lo, color="tab:red", alpha=0.3, label="up to the smallest delay that failed")
     ax.scatter([limits[n]["thesis_ms"] for n in names], y, color="k", marker="x", zorder=3, label="thesis Fig. 6.20")
     ax.set_yticks(y, names)
     ax.set_xlabel("delay [ms]")
