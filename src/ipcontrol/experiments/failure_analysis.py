@@ -7,15 +7,17 @@ output folder; ``--quick`` runs a short version: fewer seeds and levels, shorter
     ``c · ẍ_roller`` (:attr:`~ipcontrol.sim.config.TrialConfig.roller_sensing_error_s2`)
     for ``c`` = 0, 0.001, 0.0025, 0.01 s², with the roller-rate damper on (the default)
     and off (``damper.gain=0``, the thesis's two-level cascade), 3 seeds; every run
-    classified by :func:`~ipcontrol.reports.failure_modes.classify_failure`.  From the
-    ``c = 0`` runs: the fit of the roller's lateral acceleration on the pose along the
-    action basis (the thesis: ẍ ≈ 8.5 × the excitation) and the task policy's
-    CoM-velocity gain (a least-squares fit of its output on the reduced state; the
-    thesis: ≈ 50 with an output range of ±0.3).
+    classified by :func:`~ipcontrol.reports.failure_modes.classify_failure`.  Per ``c``:
+    the fit of the roller's lateral acceleration on the pose along the action basis
+    and on the command (the thesis: ẍ ≈ 8.5 × the excitation); from the ``c = 0`` runs
+    the task policy's CoM-velocity gain (a least-squares fit of its output on the
+    reduced state; the thesis: ≈ 50 with an output range of ±0.3).
 ``sensor-delays``  Figs. 6.20–6.21: per signal group (joint velocity, IMU orientation,
-    IMU rate, force plate), the largest transport delay that still balances, by
-    bisection on whole milliseconds (a delay balances when every seed does); each
-    failing run classified.
+    IMU rate, force plate), the largest transport delay that still balances
+    (:class:`DelaySearch`: 64 ms first, doubled up to 512 ms, then bisection on whole
+    milliseconds; a delay balances when every seed does); each failing run classified.
+    (The action transient of Figs. 6.13–6.14 is
+    :mod:`ipcontrol.experiments.action_transient`.)
 ``cop-regression``  Figs. 6.24–6.25: on the contact plant, after the thesis's roller
     push, the plate's true CoP x minus the roller's true x regressed on the roller's
     velocity and acceleration: the RMS error before and after.
