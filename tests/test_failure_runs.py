@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from ipcontrol.experiments import failure_analysis as F
@@ -69,3 +70,33 @@ def test_c_limit_per_seed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> No
         assert lo <= 0.004 + 0.001 * int(seed) < fail
         assert fail - lo <= max(0.0005, 0.1 * lo) + 1e-12
     assert lim["balances_s2"] == lim["per_seed"]["0"][0]
+
+
+def test_cop_slice_skip_and_merge(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[tuple[int, float]] = []
+
+    def job(job: tuple[int, float]) -> dict[str, Any]:
+        seed, duration = job
+        calls.append(job)
+        t = np.linspace(0.0, duration, 50)
+        row = {"seed": seed, "balanced": True, "rms_before_m": 1e-3 * (seed + 1), "rms_after_m": 5e-4}
+        row |= {"coef_velocity_s": 0.01, "coef_acceleration_s2": 0.002}
+        if seed == 0:
+            row["_series"] = [t, 1e-3 * np.sin(t), 1e-3 * np.sin(t)]
+        return row
+
+    monkeypatch.setattr(F, "_cop_job", job)
+    rows = tmp_path / "cop.jsonl"
+    argv = ["cop", "--seeds", "0", "1", "--duration", "2", "--rows", str(rows)]
+    assert R.main(argv) == 0
+    assert calls == [(0, 2.0), (1, 2.0)]
+    assert R.main(argv) == 0  # a rerun finds both trials in the file
+    assert len(calls) == 2
+    out = tmp_path / "merged"
+    assert R.main(["merge", "--rows", str(rows), "--out", str(out)]) == 0
+    merged = json.loads((out / "results.json").read_text())
+    cop = merged["cop_regression"]
+    assert [r["seed"] for r in cop["rows"]] == [0, 1] and cop["durations_s"] == [2.0]
+    assert cop["rows"][1]["rms_before_m"] == pytest.approx(2e-3)
+    assert merged["trials"] == [] and all("_series" not in r for r in cop["rows"])
+    assert (out / "cop_regression.png").exists()

@@ -546,20 +546,32 @@ def cop_regression_item(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str
     rows = map_items(_cop_job, [(s, duration) for s in seeds], desc="cop-regression")
     series = next((r.pop("_series") for r in rows if "_series" in r), None)
     if series is not None:
-        import matplotlib
+        plot_cop_regression(series, out_dir / "cop_regression.png")
+    return {"duration_s": duration, "push": dataclasses.asdict(ROLLER_PUSH), "rows": rows}, cop_regression_table(rows)
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
 
-        fig, ax = plt.subplots(figsize=(6.5, 2.8))
-        ax.plot(series[0], 1e3 * series[1], lw=0.8, label="plate CoP x − roller x")
-        ax.plot(series[0], 1e3 * (series[1] - series[2]), lw=0.8, label="after the regression")
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel("[mm]")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        save_figure(fig, out_dir / "cop_regression.png")
+def plot_cop_regression(series: Any, path: Path) -> Path:
+    """One run's (plate CoP x − roller x) before and after the regression: ``series``
+    the ``_series`` of a :func:`_cop_job` row (time, error, fitted error)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t, err, fitted = (np.asarray(s, float) for s in series)
+    fig, ax = plt.subplots(figsize=(6.5, 2.8))
+    ax.plot(t, 1e3 * err, lw=0.8, label="plate CoP x − roller x")
+    ax.plot(t, 1e3 * (err - fitted), lw=0.8, label="after the regression")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("[mm]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def cop_regression_table(rows: list[dict[str, Any]]) -> str:
+    """The CoP-regression rows as text, the thesis's numbers last."""
     lines = ["seed  balanced  RMS before [mm]  after [mm]  v coef [s]  a coef [s²]"]
     for r in rows:
         lines.append(
@@ -567,7 +579,7 @@ def cop_regression_item(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str
             f"  {r['coef_velocity_s']:>10.4f}  {r['coef_acceleration_s2']:>11.5f}"
         )
     lines.append("thesis (human on the board, motion capture): 4.7 → 1.8 mm")
-    return {"duration_s": duration, "push": dataclasses.asdict(ROLLER_PUSH), "rows": rows}, "\n".join(lines)
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:

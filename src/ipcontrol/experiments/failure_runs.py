@@ -18,9 +18,13 @@ the files into one ``results.json``, a table and the figures.
   (:func:`~ipcontrol.experiments.failure_analysis.bisect_delays`, the same delays
   tried); the seeds run in order and a delay is marked failing at its first failing
   seed, so it skips the trials that cannot change the answer;
+- ``cop [--seeds S..] [--duration T] --rows FILE``: the contact-plant trials of
+  ``reproduce cop-regression``
+  (:func:`~ipcontrol.experiments.failure_analysis.cop_regression`), one per seed;
 - ``merge --rows FILE.. --out DIR``: everything above in one ``results.json`` (per
   group and per damper the limits, the 8.5 fit and the CoM-velocity gain of the
-  ``c = 0`` runs), ``roller_sensing.png`` and ``sensor_delays.png``.
+  ``c = 0`` runs, the CoP-regression rows), ``roller_sensing.png``,
+  ``sensor_delays.png`` and ``cop_regression.png``.
 
 A slice rerun with the same ``--rows`` file skips the trials already in it.
 """
@@ -28,6 +32,7 @@ A slice rerun with the same ``--rows`` file skips the trials already in it.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -44,6 +49,9 @@ def _jsonable(row: dict[str, Any]) -> dict[str, Any]:
     tr = out.pop("_trace", None)
     if tr is not None:
         out["_trace"] = {k: np.asarray(v, float).tolist() for k, v in tr.items()}
+    series = out.pop("_series", None)
+    if series is not None:
+        out["_series"] = [np.asarray(v, float).tolist() for v in series]
     return out
 
 
@@ -103,6 +111,18 @@ def run_c_limit(args: argparse.Namespace) -> None:
             rows.add({"limit": True, "damper": damper, "seed": seed, "balances_s2": lo, "fails_s2": fail})
 
 
+COP_ITEM = "cop-regression"
+"""The ``item`` label of the ``cop`` slice's rows."""
+
+
+def run_cop(args: argparse.Namespace) -> None:
+    """The ``cop`` slice: one contact-plant trial per seed."""
+    rows = RowFile(args.rows)
+    for seed in args.seeds:
+        if rows.find(item=COP_ITEM, seed=seed, duration_s=args.duration) is None:
+            rows.add({"item": COP_ITEM, "duration_s": args.duration, **fa._cop_job((seed, args.duration))})
+
+
 def run_delays(args: argparse.Namespace) -> None:
     """The ``delays`` slice: per signal group the largest delay that balances on every
     seed (the seeds run in order and a delay fails at its first failing seed):
@@ -133,9 +153,17 @@ def run_delays(args: argparse.Namespace) -> None:
 def merge_rows(files: list[Path]) -> dict[str, Any]:
     """Every row of ``files``, the per-seed limits and their minimum over the seeds."""
     rows = [r for f in files for r in RowFile(f).rows]
-    trials = [r for r in rows if not r.get("limit")]
+    cop = [r for r in rows if r.get("item") == COP_ITEM]
+    trials = [r for r in rows if not r.get("limit") and r.get("item") != COP_ITEM]
     limits = [r for r in rows if r.get("limit")]
     out: dict[str, Any] = {"trials": trials}
+    if cop:
+        out["cop_regression"] = {
+            "durations_s": sorted({r["duration_s"] for r in cop}),
+            "push": dataclasses.asdict(fa.ROLLER_PUSH),
+            "rows": sorted(cop, key=lambda r: (r["duration_s"], r["seed"])),
+            "thesis_rms_mm": {"before": 4.7, "after": 1.8},
+        }
     c_lim = [r for r in limits if "balances_s2" in r]
     if c_lim:
         out["c_limits"] = {
@@ -193,6 +221,8 @@ def table(merged: dict[str, Any]) -> str:
         )
     if "relation" in merged:
         lines.extend(fa.relation_lines(merged["relation"]))
+    if "cop_regression" in merged:
+        lines.append(fa.cop_regression_table(merged["cop_regression"]["rows"]))
     return "\n".join(lines)
 
 
@@ -209,6 +239,7 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--rel-tol", type=float, default=0.1)
     for p in (s, c):
         p.add_argument("--damper", choices=tuple(fa.DAMPER_SETTINGS), nargs="+", default=list(fa.DAMPER_SETTINGS))
+    cp = sub.add_parser("cop")
     d = sub.add_parser("delays")
     d.add_argument("--group", choices=tuple(fa.DELAY_SIGNALS), nargs="+", default=list(fa.DELAY_SIGNALS))
     search = fa.DelaySearch()
@@ -216,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--hi", type=float, default=search.hi_ms)
     d.add_argument("--tol", type=float, default=search.tol_ms)
     d.add_argument("--rel-tol", type=float, default=search.rel_tol)
-    for p in (s, c, d):
+    for p in (s, c, d, cp):
         p.add_argument("--seeds", type=int, nargs="+", default=list(fa.SEEDS))
         p.add_argument("--duration", type=float, default=6.0)
         p.add_argument("--rows", type=Path, required=True)
@@ -230,6 +261,8 @@ def main(argv: list[str] | None = None) -> int:
         run_c_limit(args)
     elif args.item == "delays":
         run_delays(args)
+    elif args.item == "cop":
+        run_cop(args)
     else:
         merged = merge_rows(args.rows)
         traces = [
@@ -242,6 +275,9 @@ def main(argv: list[str] | None = None) -> int:
             fa._plot_sensing(traces, args.out / "roller_sensing.png")
         if "delay_limits" in merged:
             fa._plot_delays(merged["delay_limits"], args.out / "sensor_delays.png")
+        series = [r.pop("_series") for r in merged.get("cop_regression", {}).get("rows", []) if "_series" in r]
+        if series:
+            fa.plot_cop_regression(series[0], args.out / "cop_regression.png")
         (args.out / "results.json").write_text(json.dumps(merged, indent=1, default=float) + "\n")
         print(table(merged))
     return 0
