@@ -572,13 +572,13 @@ def plot_cop_regression(series: Any, path: Path) -> Path:
 
 def cop_regression_table(rows: list[dict[str, Any]]) -> str:
     """The CoP-regression rows as text, the thesis's numbers last."""
-    lines = ["seed  balanced  RMS before [mm]  after [mm]  v coef [s]  a coef [s²]"]
+    lines = ["seed  balanced  RMS before [µm]  after [µm]  v coef [s]  a coef [s²]"]
     for r in rows:
         lines.append(
-            f"{r['seed']:>4}  {r['balanced']!s:<8}  {1e3 * r['rms_before_m']:>15.3f}  {1e3 * r['rms_after_m']:>10.3f}"
-            f"  {r['coef_velocity_s']:>10.4f}  {r['coef_acceleration_s2']:>11.5f}"
+            f"{r['seed']:>4}  {r['balanced']!s:<8}  {1e6 * r['rms_before_m']:>15.3f}  {1e6 * r['rms_after_m']:>10.3f}"
+            f"  {r['coef_velocity_s']:>10.2e}  {r['coef_acceleration_s2']:>11.2e}"
         )
-    lines.append("thesis (human on the board, motion capture): 4.7 → 1.8 mm")
+    lines.append("thesis (human on the board, motion capture): 4700 → 1800 µm (4.7 → 1.8 mm)")
     return "\n".join(lines)
 
 
