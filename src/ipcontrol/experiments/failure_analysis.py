@@ -7,15 +7,17 @@ output folder; ``--quick`` runs a short version: fewer seeds and levels, shorter
     ``c · ẍ_roller`` (:attr:`~ipcontrol.sim.config.TrialConfig.roller_sensing_error_s2`)
     for ``c`` = 0, 0.001, 0.0025, 0.01 s², with the roller-rate damper on (the default)
     and off (``damper.gain=0``, the thesis's two-level cascade), 3 seeds; every run
-    classified by :func:`~ipcontrol.reports.failure_modes.classify_failure`.  From the
-    ``c = 0`` runs: the fit of the roller's lateral acceleration on the pose along the
-    action basis (the thesis: ẍ ≈ 8.5 × the excitation) and the task policy's
-    CoM-velocity gain (a least-squares fit of its output on the reduced state; the
-    thesis: ≈ 50 with an output range of ±0.3).
+    classified by :func:`~ipcontrol.reports.failure_modes.classify_failure`.  Per ``c``:
+    the fit of the roller's lateral acceleration on the pose along the action basis
+    and on the command (the thesis: ẍ ≈ 8.5 × the excitation); from the ``c = 0`` runs
+    the task policy's CoM-velocity gain (a least-squares fit of its output on the
+    reduced state; the thesis: ≈ 50 with an output range of ±0.3).
 ``sensor-delays``  Figs. 6.20–6.21: per signal group (joint velocity, IMU orientation,
-    IMU rate, force plate), the largest transport delay that still balances, by
-    bisection on whole milliseconds (a delay balances when every seed does); each
-    failing run classified.
+    IMU rate, force plate), the largest transport delay that still balances
+    (:class:`DelaySearch`: 64 ms first, doubled up to 512 ms, then bisection on whole
+    milliseconds; a delay balances when every seed does); each failing run classified.
+    (The action transient of Figs. 6.13–6.14 is
+    :mod:`ipcontrol.experiments.action_transient`.)
 ``cop-regression``  Figs. 6.24–6.25: on the contact plant, after the thesis's roller
     push, the plate's true CoP x minus the roller's true x regressed on the roller's
     velocity and acceleration: the RMS error before and after.
@@ -29,6 +31,8 @@ workers of :func:`~ipcontrol.experiments.sweep_backends.map_items`
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -114,16 +118,86 @@ def roller_acceleration(trace: Any) -> FloatArray:
 
 
 def excitation_fit(trace: Any, settle_s: float = 0.5) -> dict[str, float]:
-    """Least squares ``ẍ_roller ≈ k · pose + b`` (pose: ``ctrl.x.pose.board_tilt``, the
-    body pose along the action basis) after ``settle_s``: ``k``, ``b`` and R²."""
+    """Least squares of the roller's lateral acceleration on the body's excitation along
+    the action basis after ``settle_s``, two ways: on the pose
+    (``ctrl.x.pose.board_tilt``, the joint displacement projected on the basis),
+    ``ẍ_roller ≈ k · pose + b`` (``k``, ``b``, ``r2``), and on the commanded pose
+    (``ctrl.u0``, where the trace has it), ``ẍ_roller ≈ k_command · u + b_command``
+    (``k_command``, ``b_command``, ``r2_command``)."""
     t = np.asarray(trace["time"], float)
     keep = t > settle_s
     a = roller_acceleration(trace)[keep]
-    p = np.asarray(trace["ctrl.x.pose.board_tilt"], float)[keep]
-    (k, b), *_ = np.linalg.lstsq(np.column_stack([p, np.ones_like(p)]), a, rcond=None)
-    resid = a - (k * p + b)
-    r2 = 1.0 - float(resid.var() / a.var()) if a.var() > 0 else 0.0
-    return {"k": float(k), "b": float(b), "r2": r2, "max_abs_accel": float(np.max(np.abs(a)))}
+
+    def fit(x: FloatArray) -> tuple[float, float, float]:
+        (k, b), *_ = np.linalg.lstsq(np.column_stack([x, np.ones_like(x)]), a, rcond=None)
+        resid = a - (k * x + b)
+        return float(k), float(b), 1.0 - float(resid.var() / a.var()) if a.var() > 0 else 0.0
+
+    k, b, r2 = fit(np.asarray(trace["ctrl.x.pose.board_tilt"], float)[keep])
+    out = {"k": k, "b": b, "r2": r2, "max_abs_accel": float(np.max(np.abs(a)))}
+    if "ctrl.u0" in trace:
+        kc, bc, r2c = fit(np.asarray(trace["ctrl.u0"], float)[keep])
+        out |= {"k_command": kc, "b_command": bc, "r2_command": r2c}
+    return out
+
+
+def relation_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The 8.5 relation and the CoM-velocity gain over sensing rows: per ``c`` the
+    medians of :func:`excitation_fit` over its runs; the CoM-velocity gain (fitted on
+    the ``c = 0`` runs only), with the thesis's values beside them."""
+    per_c: dict[str, Any] = {}
+    for c in sorted({r["c_s2"] for r in rows if "excitation_fit" in r}):
+        fits = [r["excitation_fit"] for r in rows if r["c_s2"] == c and "excitation_fit" in r]
+        per_c[f"{c:g}"] = {
+            key: float(np.median([f[key] for f in fits]))
+            for key in ("k", "r2", "k_command", "r2_command", "max_abs_accel")
+            if all(key in f for f in fits)
+        } | {"runs": len(fits)}
+    gains = [r["com_velocity_fit"] for r in rows if "com_velocity_fit" in r]
+
+    def median(key: str) -> float | None:
+        return float(np.median([g[key] for g in gains])) if gains else None
+
+    return {
+        "thesis_k": 8.5,
+        "excitation_fit_by_c": per_c,
+        "thesis_com_velocity_gain": 50.0,
+        "thesis_output_range": 0.3,
+        "com_velocity_gain_median": median("com_velocity_gain"),
+        "com_velocity_gain_by_damper": {
+            d: float(
+                np.median(
+                    [
+                        r["com_velocity_fit"]["com_velocity_gain"]
+                        for r in rows
+                        if r.get("damper") == d and "com_velocity_fit" in r
+                    ]
+                )
+            )
+            for d in DAMPER_SETTINGS
+            if any(r.get("damper") == d and "com_velocity_fit" in r for r in rows)
+        },
+        "fit_r2_median": median("r2"),
+        "velocity_for_full_output_m_s_median": median("velocity_for_full_output_m_s"),
+    }
+
+
+def relation_lines(relation: dict[str, Any]) -> list[str]:
+    """:func:`relation_summary` as text."""
+    lines = []
+    for c, f in relation["excitation_fit_by_c"].items():
+        lines.append(
+            f"c = {c} s²: roller accel ≈ k × pose: k {f['k']:.1f} (R² {f['r2']:.2f}); ≈ k × command: "
+            f"k {f.get('k_command', float('nan')):.2f} (R² {f.get('r2_command', float('nan')):.2f}); thesis 8.5"
+        )
+    g = relation["com_velocity_gain_median"]
+    if g is not None:
+        lines.append(
+            f"CoM-velocity gain median {g:.2f} (fit R² {relation['fit_r2_median']:.2f}; by damper "
+            f"{relation['com_velocity_gain_by_damper']}), {1e3 * relation['velocity_for_full_output_m_s_median']:.0f} "
+            "mm/s to the bound; thesis ≈ 50, 6 mm/s"
+        )
+    return lines
 
 
 def com_velocity_gain(trace: Any, bound: float, settle_s: float = 0.5) -> dict[str, float]:
@@ -161,8 +235,8 @@ def _sensing_job(job: tuple[float, str, int, float]) -> dict[str, Any]:
     result = run_trial(config)
     row = _row(result, c_s2=c, damper=damper, seed=seed)
     tr = result.trace
+    row["excitation_fit"] = excitation_fit(tr)
     if c == 0.0:
-        row["excitation_fit"] = excitation_fit(tr)
         row["com_velocity_fit"] = com_velocity_gain(tr, row["action_bound"])
     if seed == SEEDS[0]:
         every = 10
@@ -235,21 +309,7 @@ def sensing_sweep(
     rows = map_items(_sensing_job, jobs, desc="roller-sensing")
     traces = _split_traces(rows)
     _plot_sensing(traces, out_dir / "roller_sensing.png")
-    fits = [r["excitation_fit"] for r in rows if "excitation_fit" in r]
-    gains = [r["com_velocity_fit"] for r in rows if "com_velocity_fit" in r]
-    relation = {
-        "thesis_k": 8.5,
-        "k_per_run": [f["k"] for f in fits],
-        "k_median": float(np.median([f["k"] for f in fits])) if fits else None,
-        "r2_median": float(np.median([f["r2"] for f in fits])) if fits else None,
-        "thesis_com_velocity_gain": 50.0,
-        "thesis_output_range": 0.3,
-        "com_velocity_gain_median": float(np.median([g["com_velocity_gain"] for g in gains])) if gains else None,
-        "fit_r2_median": float(np.median([g["r2"] for g in gains])) if gains else None,
-        "velocity_for_full_output_m_s_median": (
-            float(np.median([g["velocity_for_full_output_m_s"] for g in gains])) if gains else None
-        ),
-    }
+    relation = relation_summary(rows)
     lines = ["c [s²]  damper      seed  balanced  failure             patterns (limit share, switch Hz)"]
     for r in rows:
         ev = r["evidence"]
@@ -257,11 +317,7 @@ def sensing_sweep(
             f"{r['c_s2']:<7g} {r['damper']:<11} {r['seed']:>4}  {r['balanced']!s:<8}  {r['failure'] or '-':<18}  "
             f"{'+'.join(r['patterns']) or r['mode']} ({ev['limit_share']:.2f}, {ev['limit_switch_hz']:.1f})"
         )
-    lines.append(f"roller accel ≈ k × pose: k median {relation['k_median']} (R² {relation['r2_median']}); thesis 8.5")
-    lines.append(
-        f"CoM-velocity gain median {relation['com_velocity_gain_median']} (fit R² {relation['fit_r2_median']}); "
-        "thesis ≈ 50"
-    )
+    lines.extend(relation_lines(relation))
     return {"duration_s": duration, "seeds": list(seeds), "rows": rows, "relation": relation}, "\n".join(lines)
 
 
@@ -282,34 +338,105 @@ def _delay_job(job: tuple[str, float, int, float]) -> dict[str, Any]:
     return _row(run_trial(delayed_config(signal, delay, seed, duration)), signal=signal, delay_ms=delay, seed=seed)
 
 
+def next_probe(
+    lo: float,
+    fail: float | None,
+    start: float,
+    hi: float,
+    tol: Callable[[float], float],
+    grow: float = 2.0,
+    snap: Callable[[float], float] = float,
+) -> float | None:
+    """The next value to try when searching the largest value in (0, ``hi``] that
+    balances, assuming it balances below a threshold and fails above; ``lo``: the
+    largest value found to balance (0: none yet), ``fail``: the smallest found to fail
+    (None: none yet).  ``start`` first, multiplied by ``grow`` while it balances (capped
+    at ``hi``), then bisection (snapped by ``snap``) until the bracket is within
+    ``tol(lo)``.  None: the search is over."""
+    if fail is None:
+        if lo <= 0.0:
+            return start
+        return None if lo >= hi else min(hi, snap(lo * grow))
+    if fail - lo <= tol(lo):
+        return None
+    mid = snap(0.5 * (lo + fail))
+    return None if mid in (lo, fail) else mid
+
+
+def bisect_limit(
+    balances: Callable[[float], bool],
+    start: float,
+    hi: float,
+    tol: Callable[[float], float],
+    grow: float = 2.0,
+    snap: Callable[[float], float] = float,
+) -> tuple[float, float | None]:
+    """The search of :func:`next_probe` with one predicate: (the largest value found to
+    balance, 0 when even the smallest tried fails; the smallest found to fail, None
+    when ``hi`` balances)."""
+    lo, fail = 0.0, None
+    x = next_probe(lo, fail, start, hi, tol, grow, snap)
+    while x is not None:
+        if balances(x):
+            lo = x
+        else:
+            fail = x
+        x = next_probe(lo, fail, start, hi, tol, grow, snap)
+    return lo, fail
+
+
 def bisect_delays(
-    signals: tuple[str, ...], seeds: tuple[int, ...], hi_ms: float, tol_ms: float, duration_s: float
+    signals: tuple[str, ...],
+    seeds: tuple[int, ...],
+    start_ms: float,
+    hi_ms: float,
+    tol_ms: float,
+    rel_tol: float,
+    duration_s: float,
 ) -> tuple[dict[str, dict[str, Any]], list[dict[str, Any]]]:
-    """Per signal group, the largest delay in [0, ``hi_ms``] that balances on every seed
-    (bisection to ``tol_ms``, whole milliseconds; all groups' trials of one step run
-    together).  Returns (per group: ``balances_ms``, ``fails_ms``; every run's row)."""
-    bracket = {s: [0.0, hi_ms] for s in signals}
+    """Per signal group, the largest delay in (0, ``hi_ms``] that balances on every seed:
+    the search of :func:`next_probe` from ``start_ms``, doubling, then bisection on whole
+    milliseconds to ``max(tol_ms, rel_tol · lo)``; every group's trials of one step run
+    together.  Returns (per group: ``balances_ms``, ``fails_ms`` (None: ``hi_ms``
+    balanced), ``thesis_ms``; every run's row)."""
+
+    def tol(lo: float) -> float:
+        return max(tol_ms, rel_tol * lo)
+
+    def snap(d: float) -> float:
+        return float(round(d))
+
+    bracket: dict[str, tuple[float, float | None]] = dict.fromkeys(signals, (0.0, None))
     rows: list[dict[str, Any]] = []
-    # the upper end first: a group that balances at hi_ms has no failing delay in range
-    pending = {s: hi_ms for s in signals}
+    pending = {s: start_ms for s in signals}
     while pending:
         jobs = [(s, d, seed, duration_s) for s, d in pending.items() for seed in seeds]
         out = map_items(_delay_job, jobs, desc="sensor-delays")
         rows.extend(out)
         for s, d in pending.items():
             ok = all(r["balanced"] for r in out if r["signal"] == s and r["delay_ms"] == d)
-            bracket[s][0 if ok else 1] = d
+            lo, fail = bracket[s]
+            bracket[s] = (d, fail) if ok else (lo, d)
         pending = {}
-        for s, (lo, hi) in bracket.items():
-            if hi - lo > tol_ms and lo != hi_ms:
-                pending[s] = float(round((lo + hi) / 2))
-                if pending[s] in (lo, hi):
-                    del pending[s]
+        for s, (lo, fail) in bracket.items():
+            x = next_probe(lo, fail, start_ms, hi_ms, tol, snap=snap)
+            if x is not None:
+                pending[s] = x
     result = {
-        s: {"balances_ms": lo, "fails_ms": (hi if hi > lo else None), "thesis_ms": THESIS_DELAYS_MS[s]}
-        for s, (lo, hi) in bracket.items()
+        s: {"balances_ms": lo, "fails_ms": fail, "thesis_ms": THESIS_DELAYS_MS[s]} for s, (lo, fail) in bracket.items()
     }
     return result, rows
+
+
+@dataclass(frozen=True)
+class DelaySearch:
+    """The settings of the delay search (:func:`bisect_delays`) [ms]: the first delay
+    tried, the cap, the absolute and relative tolerance."""
+
+    start_ms: float = 64.0
+    hi_ms: float = 512.0
+    tol_ms: float = 4.0
+    rel_tol: float = 0.25
 
 
 @experiment(
@@ -320,16 +447,18 @@ def bisect_delays(
 def sensor_delays(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
     """The delay experiment (module docstring)."""
     if quick:
-        return delay_limits(out_dir, SEEDS[:1], 2.0, 32.0, 8.0)
-    return delay_limits(out_dir, SEEDS, 6.0, 64.0, 2.0)
+        return delay_limits(out_dir, SEEDS[:1], 2.0, DelaySearch(hi_ms=128.0, tol_ms=16.0, rel_tol=0.5))
+    return delay_limits(out_dir, SEEDS, 6.0, DelaySearch())
 
 
 def delay_limits(
-    out_dir: Path, seeds: tuple[int, ...], duration: float, hi: float, tol: float
+    out_dir: Path, seeds: tuple[int, ...], duration: float, search: DelaySearch
 ) -> tuple[dict[str, Any], str]:
     """:func:`bisect_delays` over every group of :data:`DELAY_SIGNALS`, its figure
     (``sensor_delays.png``) and table."""
-    limits, rows = bisect_delays(tuple(DELAY_SIGNALS), seeds, hi, tol, duration)
+    limits, rows = bisect_delays(
+        tuple(DELAY_SIGNALS), seeds, search.start_ms, search.hi_ms, search.tol_ms, search.rel_tol, duration
+    )
     _plot_delays(limits, out_dir / "sensor_delays.png")
     lines = ["signal            balances [ms]  fails [ms]  thesis [ms]  failure modes at the failing delay"]
     for s, lim in limits.items():
@@ -339,7 +468,7 @@ def delay_limits(
             f"{s:<17} {lim['balances_ms']:>13g}  {lim['fails_ms'] if lim['fails_ms'] is not None else '-':>10}"
             f"  {lim['thesis_ms']:>11g}  {', '.join(modes) or '-'}"
         )
-    settings = {"duration_s": duration, "seeds": list(seeds), "hi_ms": hi, "tol_ms": tol}
+    settings = {"duration_s": duration, "seeds": list(seeds), **dataclasses.asdict(search)}
     return {**settings, "limits": limits, "rows": rows}, "\n".join(lines)
 
 
@@ -352,7 +481,11 @@ def _plot_delays(limits: dict[str, dict[str, Any]], path: Path) -> Path:
     names = list(limits)
     y = np.arange(len(names))
     fig, ax = plt.subplots(figsize=(6.0, 2.8))
-    ax.barh(y, [limits[n]["balances_ms"] for n in names], color="tab:blue", label="largest delay balanced")
+    lo = [limits[n]["balances_ms"] for n in names]
+    ax.barh(y, lo, color="tab:blue", label="largest delay balanced (every seed)")
+    fails = [limits[n]["fails_ms"] for n in names]
+    gap = [(f - b) if f is not None else 0.0 for f, b in zip(fails, lo, strict=True)]
+    ax.barh(y, gap, left=lo, color="tab:red", alpha=0.3, label="up to the smallest delay that failed")
     ax.scatter([limits[n]["thesis_ms"] for n in names], y, color="k", marker="x", zorder=3, label="thesis Fig. 6.20")
     ax.set_yticks(y, names)
     ax.set_xlabel("delay [ms]")
@@ -413,33 +546,45 @@ def cop_regression_item(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str
     rows = map_items(_cop_job, [(s, duration) for s in seeds], desc="cop-regression")
     series = next((r.pop("_series") for r in rows if "_series" in r), None)
     if series is not None:
-        import matplotlib
+        plot_cop_regression(series, out_dir / "cop_regression.png")
+    return {"duration_s": duration, "push": dataclasses.asdict(ROLLER_PUSH), "rows": rows}, cop_regression_table(rows)
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
 
-        fig, ax = plt.subplots(figsize=(6.5, 2.8))
-        ax.plot(series[0], 1e3 * series[1], lw=0.8, label="plate CoP x − roller x")
-        ax.plot(series[0], 1e3 * (series[1] - series[2]), lw=0.8, label="after the regression")
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel("[mm]")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        save_figure(fig, out_dir / "cop_regression.png")
-    lines = ["seed  balanced  RMS before [mm]  after [mm]  v coef [s]  a coef [s²]"]
+def plot_cop_regression(series: Any, path: Path) -> Path:
+    """One run's (plate CoP x − roller x) before and after the regression: ``series``
+    the ``_series`` of a :func:`_cop_job` row (time, error, fitted error)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t, err, fitted = (np.asarray(s, float) for s in series)
+    fig, ax = plt.subplots(figsize=(6.5, 2.8))
+    ax.plot(t, 1e3 * err, lw=0.8, label="plate CoP x − roller x")
+    ax.plot(t, 1e3 * (err - fitted), lw=0.8, label="after the regression")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("[mm]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def cop_regression_table(rows: list[dict[str, Any]]) -> str:
+    """The CoP-regression rows as text, the thesis's numbers last."""
+    lines = ["seed  balanced  RMS before [µm]  after [µm]  v coef [s]  a coef [s²]"]
     for r in rows:
         lines.append(
-            f"{r['seed']:>4}  {r['balanced']!s:<8}  {1e3 * r['rms_before_m']:>15.3f}  {1e3 * r['rms_after_m']:>10.3f}"
-            f"  {r['coef_velocity_s']:>10.4f}  {r['coef_acceleration_s2']:>11.5f}"
+            f"{r['seed']:>4}  {r['balanced']!s:<8}  {1e6 * r['rms_before_m']:>15.3f}  {1e6 * r['rms_after_m']:>10.3f}"
+            f"  {r['coef_velocity_s']:>10.2e}  {r['coef_acceleration_s2']:>11.2e}"
         )
-    lines.append("thesis (human on the board, motion capture): 4.7 → 1.8 mm")
-    return {"duration_s": duration, "push": dataclasses.asdict(ROLLER_PUSH), "rows": rows}, "\n".join(lines)
+    lines.append("thesis (human on the board, motion capture): 4700 → 1800 µm (4.7 → 1.8 mm)")
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m ipcontrol.experiments.failure_analysis delays|sensing [--seeds ..]
-    [--duration S] [--hi MS] [--tol MS] [--c C ..] --out DIR``: the delay bisection or the
+    [--duration S] [--start MS] [--hi MS] [--tol MS] [--rel-tol R] [--c C ..] --out DIR``: the delay bisection or the
     roller-sensing sweep with other settings than their ``reproduce`` items'
     (``results.json`` and the figure into DIR)."""
     import argparse
@@ -450,8 +595,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--c", type=float, nargs="+", default=list(SENSING_ERRORS_S2), help="sensing: c [s²]")
     parser.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
     parser.add_argument("--duration", type=float, default=6.0)
-    parser.add_argument("--hi", type=float, default=64.0)
-    parser.add_argument("--tol", type=float, default=2.0)
+    d = DelaySearch()
+    parser.add_argument("--start", type=float, default=d.start_ms, help="delays: first delay tried [ms]")
+    parser.add_argument("--hi", type=float, default=d.hi_ms, help="delays: largest delay tried [ms]")
+    parser.add_argument("--tol", type=float, default=d.tol_ms, help="delays: absolute tolerance [ms]")
+    parser.add_argument("--rel-tol", type=float, default=d.rel_tol, help="delays: relative tolerance")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
@@ -460,7 +608,8 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     with execution(ExecutionSettings(workers=args.workers)):
         if args.item == "delays":
-            results, table = delay_limits(args.out, tuple(args.seeds), args.duration, args.hi, args.tol)
+            search = DelaySearch(args.start, args.hi, args.tol, args.rel_tol)
+            results, table = delay_limits(args.out, tuple(args.seeds), args.duration, search)
         else:
             results, table = sensing_sweep(args.out, tuple(args.c), tuple(args.seeds), args.duration)
     (args.out / "results.json").write_text(json.dumps(results, indent=1, default=float) + "\n")
