@@ -38,6 +38,7 @@ def test_table_output(capsys: pytest.CaptureFixture[str]) -> None:
         (["calibrate", "kinematic", "--set", "scale_error=-1"], "out of range"),
         (["calibrate", "all", "--set", "scale_error=0.1"], "PROCEDURE.KEY=VALUE"),
         (["calibrate", "kinematic", "--set", "accelerometers=some"], "accelerometers"),
+        (["run", "stand", "--calibration-from", "no-such-folder"], "'nominal' or a folder"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(

@@ -26,6 +26,10 @@ from ipcontrol.options import OptionGroup, option
 from ipcontrol.sensors.calibration import BRIDGES_PER_FOOT, WRENCH_SCALE, FootBridges, wrench_from_bridges
 from ipcontrol.world.world import World
 
+SIDE_STREAM = 522
+"""The foot-load rig's seed stream; each foot's cell is drawn from ``[seed, 522, i]``
+(:func:`foot_cells_truth`), the recordings from ``[seed, 522]``."""
+
 WRENCH_TOLERANCE = 0.01
 """Bound on the held-out wrench error with the chosen ridge weight, as a fraction of
 full scale (:data:`~ipcontrol.sensors.calibration.WRENCH_SCALE`), held by the tests."""
@@ -46,6 +50,24 @@ class FootLoadOptions(OptionGroup):
     held_out: int = option(500, "held-out loads the fit is judged on", lo=10)
     plate_noise: float = option(1e-3, "force plate noise, fraction of full scale", lo=0)
     ridge: float = option(1e-6, "the ridge weight used for the calibration", lo=0)
+    sensitivity_error: float = option(
+        0.05, "each bridge's sensitivity off the cell's design (norm per bridge)", lo=0, hi=0.5
+    )
+
+
+def foot_cells_truth(sides: tuple[str, ...], opts: FootLoadOptions, seed: int) -> dict[str, FootBridges]:
+    """The true bridges of each foot of the robot of ``seed`` (``sides`` in the world's
+    sole order): what :func:`calibrate_foot_load` calibrates, and what a trial's feet
+    carry (:mod:`ipcontrol.calibration.sensor_loop`)."""
+    return {
+        side: FootBridges.drawn(
+            np.random.default_rng(np.random.SeedSequence([seed, SIDE_STREAM, i])),
+            opts.noise_v,
+            opts.nonlinearity,
+            opts.sensitivity_error,
+        )
+        for i, side in enumerate(sides)
+    }
 
 
 def _loads(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -90,12 +112,13 @@ def ridge_sweep(
 def calibrate_foot_load(world: World, opts: FootLoadOptions | None = None, *, seed: int = 0) -> CalibrationResult:
     """Run §5.2.2 for each foot of ``world``'s robot (its sole sites)."""
     opts = opts or FootLoadOptions()
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 522]))
+    rng = np.random.default_rng(np.random.SeedSequence([seed, SIDE_STREAM]))
+    cells = foot_cells_truth(tuple(world.sole_sites), opts, seed)
     groups = []
     metrics: dict[str, object] = {}
     tables: dict[str, dict[str, np.ndarray]] = {}
     for side in world.sole_sites:
-        bridges = FootBridges.drawn(rng, opts.noise_v, opts.nonlinearity)
+        bridges = cells[side]
         sweep = ridge_sweep(bridges, opts, rng)
         chosen = ridge_sweep(bridges, opts, np.random.default_rng(rng.integers(2**31)), (opts.ridge,))
         err_ridge, err_ols = float(chosen["held_out_rms"][1]), float(chosen["held_out_rms"][0])

@@ -68,6 +68,20 @@ class _HoldController:
         return self.gravity + self.kp * err - self.kd * data.qvel + self.ki * self.integral
 
 
+def _stream(seed: int) -> np.random.Generator:
+    """The joint-load rig's draws for the robot of ``seed``: the cells' truth first
+    (:func:`joint_cells_truth`), then the pulls."""
+    return np.random.default_rng(np.random.SeedSequence([seed, 521]))
+
+
+def joint_cells_truth(n: int, opts: JointLoadOptions, seed: int) -> LinearCalibration:
+    """The true calibration of the ``n`` leg load cells of the robot of ``seed`` (in the
+    legs' chain order, :func:`~ipcontrol.calibration.rig.leg_chains`): what
+    :func:`calibrate_joint_load` recovers, and what a trial's cells carry
+    (:mod:`ipcontrol.calibration.sensor_loop`)."""
+    return LinearCalibration.drawn(n, opts.scale_error, opts.offset_error_nm, _stream(seed))
+
+
 def hold_pose(rig: Rig) -> np.ndarray:
     """The pose held on the stand: hips and knees a little bent (half-way to the middle
     of their range), the rest at the middle of their ranges' overlap with zero."""
@@ -87,11 +101,11 @@ def calibrate_joint_load(
     opts = opts or JointLoadOptions()
     rig = rig or stand_rig(world)
     m = rig.model
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 521]))
+    rng = _stream(seed)
     joints = [j for c in rig.chains.values() for j in c.joints]
     dofs = np.concatenate([c.dofs for c in rig.chains.values()])
     feet = [c.foot_body for c in rig.chains.values() for _ in c.joints]
-    truth = LinearCalibration.drawn(len(joints), opts.scale_error, opts.offset_error_nm, rng)
+    truth = LinearCalibration.drawn(len(joints), opts.scale_error, opts.offset_error_nm, rng)  # = joint_cells_truth
     q_hold = hold_pose(rig)
     dt = float(m.opt.timestep)
     steps = round(opts.hold_s / dt)

@@ -254,6 +254,13 @@ def build_parser() -> argparse.ArgumentParser:
         "('ipcontrol calibrate inertial --out DIR') instead of the true or perturbed ones",
     )
     run.add_argument(
+        "--calibration-from",
+        metavar="DIR|nominal",
+        help="the leg and foot load cells carry the seed's drawn errors (§5.2) and the controller reads them "
+        "through the fits in DIR ('ipcontrol calibrate joint-load|foot-load --out DIR'), or uncalibrated "
+        "('nominal'); default: readings in calibrated units",
+    )
+    run.add_argument(
         "--delay",
         metavar="SIGNAL=MS",
         type=_delay,

@@ -77,6 +77,7 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
         ("--mass-error", "mass_error", args.mass_error),
         ("--com-offset", "com_offset_m", args.com_offset),
         ("--model-from", "model_from", getattr(args, "model_from", None)),
+        ("--calibration-from", "calibration_from", getattr(args, "calibration_from", None)),
         ("--initial-board-angle", "initial_board_angle_rad", args.initial_board_angle),
         ("--roller-sensing-error", "roller_sensing_error_s2", getattr(args, "roller_sensing_error", None)),
         ("--robot", "robot", _robot_key(getattr(args, "robot", None))),

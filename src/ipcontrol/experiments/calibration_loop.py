@@ -8,7 +8,16 @@ an identified model; the ``rhc`` bongo trial then runs twice, once with the pert
 model and once with ``model_from`` the identified one, in the same mass-error scope.
 
 ``ipcontrol reproduce calibration-loop`` runs it in the ``controller`` scope
-(:data:`REPRODUCE_SCOPES`; ``--quick``: 2 seeds, 3 s trials).
+(:data:`REPRODUCE_SCOPES`; ``--quick``: 2 seeds, 3 s trials).  The 20 seeds take a
+few minutes of CPU each; to spread them over processes::
+
+    nice -n 10 python -m ipcontrol.experiments.calibration_loop --seeds 100-106 --out D/a &
+    nice -n 10 python -m ipcontrol.experiments.calibration_loop --seeds 107-113 --out D/b &
+    nice -n 10 python -m ipcontrol.experiments.calibration_loop --seeds 114-119 --out D/c &
+    python -m ipcontrol.experiments.calibration_loop --merge D/a D/b D/c --out D
+
+(each writes ``rows.jsonl``; the merge writes ``calibration_loop.json`` with the
+summary :func:`summarize` computes, the file ``benchmarks/results/`` keeps).
 """
 
 from __future__ import annotations
@@ -94,6 +103,50 @@ def closed_loop(
     return {"seeds": list(seeds), "plant": plant, "duration_s": duration_s, "summary": summary, "rows": rows}
 
 
+def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The summary over one scope's rows (one row per seed): trials balanced with either
+    model, the failing seeds, and the means of the identification's and the trials'
+    numbers."""
+    ok_p = [x["seed"] for x in rows if not x["perturbed_balanced"]]
+    ok_i = [x["seed"] for x in rows if not x["identified_balanced"]]
+    mean = lambda key: float(np.mean([x[key] for x in rows]))  # noqa: E731
+    umb = [x["umbilical_recovered_n"][0] for x in rows]
+    return {
+        "trials": len(rows),
+        "balanced_perturbed": len(rows) - len(ok_p),
+        "balanced_identified": len(rows) - len(ok_i),
+        "failed_perturbed_seeds": ok_p,
+        "failed_identified_seeds": ok_i,
+        "mass_error_prior_mean_abs_rel_mean": mean("mass_error_prior_mean_abs_rel"),
+        "mass_error_identified_mean_abs_rel_mean": mean("mass_error_identified_mean_abs_rel"),
+        "total_mass_error_prior_kg_mean": mean("total_mass_error_prior_kg"),
+        "total_mass_error_identified_kg_mean": mean("total_mass_error_identified_kg"),
+        "com_error_prior_m_mean": mean("com_error_prior_m"),
+        "com_error_identified_m_mean": mean("com_error_identified_m"),
+        "perturbed_max_roller_mm_mean": mean("perturbed_max_roller_mm"),
+        "identified_max_roller_mm_mean": mean("identified_max_roller_mm"),
+        "umbilical_x_n_range": [float(min(umb)), float(max(umb))],
+    }
+
+
+def merge(parts: list[Path], duration_s: float = 10.0, plant: str = "ideal") -> dict[str, Any]:
+    """The benchmark record from the ``rows.jsonl`` of seed-subset runs (``__main__``)."""
+    rows = [json.loads(line) for p in parts for line in (p / "rows.jsonl").read_text().splitlines() if line.strip()]
+    rows = sorted({x["seed"]: x for x in rows if x["scope"] == "controller"}.values(), key=lambda x: x["seed"])
+    return {
+        "experiment": "calibration-loop",
+        "thesis": "§5.3 + §6.3 (c)",
+        "scope": "controller",
+        "plant": plant,
+        "duration_s": duration_s,
+        "design": "defaults (rhc)",
+        "mass_error": 0.25,
+        "command": "ipcontrol reproduce calibration-loop",
+        "summary": summarize(rows),
+        "rows": rows,
+    }
+
+
 def table(result: dict[str, Any]) -> str:
     s = result["summary"]
     lines = ["scope        balanced (perturbed model)  balanced (identified model)"]
@@ -124,3 +177,23 @@ def _calibration_loop(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
     result = closed_loop(out_dir, seeds, REPRODUCE_SCOPES, duration_s=3.0 if quick else 10.0)
     (out_dir / "calibration_loop.json").write_text(json.dumps(result, indent=2) + "\n")
     return result, table(result)
+
+
+def _seed_list(text: str) -> tuple[int, ...]:
+    lo, _, hi = text.partition("-")
+    return tuple(range(int(lo), int(hi or lo) + 1))
+
+
+if __name__ == "__main__":
+    import argparse
+
+    ap = argparse.ArgumentParser(description="calibration-loop over a subset of the seeds, or merge subsets")
+    ap.add_argument("--seeds", type=_seed_list, help="A-B, inclusive")
+    ap.add_argument("--merge", nargs="+", type=Path, help="folders holding rows.jsonl")
+    ap.add_argument("--out", type=Path, required=True)
+    ns = ap.parse_args()
+    ns.out.mkdir(parents=True, exist_ok=True)
+    if ns.merge:
+        (ns.out / "calibration_loop.json").write_text(json.dumps(merge(ns.merge), indent=2) + "\n")
+    else:
+        closed_loop(ns.out, ns.seeds, REPRODUCE_SCOPES)

@@ -9,8 +9,8 @@
   fitted 6×8 calibration matrix ``C`` turns them back into a wrench, ``w ≈ C e``.
 
 The trial's :class:`ipcontrol.sim.sensors.SensorSuite` reads calibrated units; these
-models are used by the calibration rigs (:mod:`ipcontrol.calibration`) and by
-whoever reads a raw signal through an identified calibration.
+models are used by the calibration rigs (:mod:`ipcontrol.calibration`) and, in a trial
+with ``calibration_from``, by :class:`ipcontrol.sensors.load_cells.LoadCellStage`.
 """
 
 from __future__ import annotations
@@ -26,6 +26,16 @@ BRIDGES_PER_FOOT = 8
 WRENCH_SCALE = np.array([1000.0, 1000.0, 1000.0, 50.0, 50.0, 50.0])
 """Nominal full scale of a foot wrench (force [N], moment [N·m]): the bridges'
 sensitivities are drawn per unit of full scale."""
+DESIGN_SEED = 5220
+"""Seed of :func:`bridge_design`: every foot cell is built to one design."""
+
+
+def bridge_design() -> np.ndarray:
+    """The foot cell's design sensitivity (8, 6): each bridge senses a fixed mix of the
+    six wrench axes (unit rows; the cell is over-determined by two bridges).  Its
+    pseudo-inverse is the cell's nominal calibration."""
+    p = np.random.default_rng(DESIGN_SEED).standard_normal((BRIDGES_PER_FOOT, 6))
+    return np.asarray(p / np.linalg.norm(p, axis=1, keepdims=True))
 
 
 @dataclass(frozen=True)
@@ -83,11 +93,17 @@ class FootBridges:
     crosstalk: np.ndarray
 
     @classmethod
-    def drawn(cls, rng: np.random.Generator, noise_std: float = 1e-3, nonlinearity: float = 0.005) -> FootBridges:
-        """A cell whose eight bridges each sense a random mix of the six wrench axes
-        (unit-norm rows: the cell is over-determined by two bridges)."""
-        p = rng.standard_normal((BRIDGES_PER_FOOT, 6))
-        p /= np.linalg.norm(p, axis=1, keepdims=True)
+    def drawn(
+        cls,
+        rng: np.random.Generator,
+        noise_std: float = 1e-3,
+        nonlinearity: float = 0.005,
+        sensitivity_error: float = 0.05,
+    ) -> FootBridges:
+        """A cell built to :func:`bridge_design` whose sensitivities are off it by
+        ``sensitivity_error`` (each row moved by a random vector of about that norm:
+        the gauges' bonding and gauge factors), with its cross-talk directions."""
+        p = bridge_design() + sensitivity_error / np.sqrt(6.0) * rng.standard_normal((BRIDGES_PER_FOOT, 6))
         return cls(p, float(noise_std), float(nonlinearity), rng.standard_normal((BRIDGES_PER_FOOT, 6)))
 
     def excitations(self, wrench: np.ndarray, rng: np.random.Generator) -> np.ndarray:

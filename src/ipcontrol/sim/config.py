@@ -275,6 +275,11 @@ class TrialConfig:
             the controller's model, seen as ``mass_error_scope`` says) and/or identified
             zero offsets (``calibrate recalibrate --out DIR``: subtracted from the joint
             angles the controller reads); empty: none.
+        calibration_from: the load cells' calibration (§5.2): ``"nominal"`` -- the leg
+            joints' and the feet's load cells carry the seed's drawn errors and are read
+            uncalibrated; a folder (``ipcontrol calibrate joint-load|foot-load --out
+            DIR``) -- read through the fits in it; empty (default): the suite's
+            readings in calibrated units (:mod:`ipcontrol.calibration.sensor_loop`).
         joint_zero_offset_std_rad: per-joint encoder zero-offset error ~ N(0, std) [rad].
         joint_zero_offsets_rad: deterministic encoder zero offsets by joint name
             [rad], added to the random ones (e.g. the 0.02 rad ankle error of §6.1.3).
@@ -316,6 +321,7 @@ class TrialConfig:
     mass_error_scope: str = "models"
     com_offset_m: float = 0.0
     model_from: str = ""
+    calibration_from: str = ""
     joint_zero_offset_std_rad: float = 0.0
     joint_zero_offsets_rad: dict[str, float] = field(default_factory=dict)
     initial_board_angle_rad: float = 0.0
@@ -359,6 +365,14 @@ class TrialConfig:
             from ipcontrol.world.model_errors import load_model_from
 
             load_model_from(self.model_from)
+        if not isinstance(self.calibration_from, str):
+            raise InvalidValue(
+                f"calibration_from must be 'nominal' or a path (a string), got {self.calibration_from!r}"
+            )
+        if self.calibration_from:
+            from ipcontrol.calibration.sensor_loop import load_calibration
+
+            load_calibration(self.calibration_from, self.seed)
         if self.mass_error_scope not in MASS_ERROR_SCOPES:
             raise InvalidChoice("mass error scope", self.mass_error_scope, MASS_ERROR_SCOPES)
         _finite("joint_zero_offset_std_rad", self.joint_zero_offset_std_rad, 0.0, 0.2)

@@ -290,6 +290,11 @@ def simulate(
         leave=False,
         delay=2,
     )
+    load_cells = None
+    if config.calibration_from:
+        from ipcontrol.calibration.sensor_loop import load_cell_stage
+
+        load_cells = load_cell_stage(plant_world, config.seed, config.calibration_from)
     offsets = context.model_errors.joint_offsets
     offset_correction = None
     if offsets:
@@ -301,6 +306,8 @@ def simulate(
     for k in range(n_ticks + 1):
         plant.refresh()
         meas = sensors.read(d)
+        if load_cells is not None:  # the load cells read through a calibration (``calibration_from``)
+            meas = load_cells.read(meas)
         if offset_correction is not None:  # identified zero offsets (``model_from``)
             meas = dataclasses.replace(meas, joint_pos=meas.joint_pos - offset_correction)
         if injecting:
@@ -384,6 +391,8 @@ def simulate(
         "models": model_provenance(controller),
         "faults": {**loop_faults, **fault_counts(controller)},
     }
+    if load_cells is not None:
+        summary["load_cells"] = load_cells.report()
     if config.faults or config.torque_scale_error:
         summary["injected_faults"] = injector.report()
         if injector.torque_scale is not None:
