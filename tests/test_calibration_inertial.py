@@ -30,7 +30,13 @@ def identified(tmp_path_factory: pytest.TempPathFactory) -> tuple[object, Path]:
 
 def test_identification_recovers_what_the_data_determine(identified: tuple[object, Path]) -> None:
     result, _ = identified
-    for name in ("stand_subspace_error", "standing_subspace_error", "umbilical_force", "total_mass"):
+    for name in (
+        "stand_subspace_error",
+        "stand_torque_scale",
+        "standing_subspace_error",
+        "umbilical_force",
+        "total_mass",
+    ):
         g = result.group(name)  # type: ignore[attr-defined]
         assert g.error <= g.tolerance, (name, g.error)
     assert abs(result.group("umbilical_force").recovered[0] - 40.0) < 2.0  # type: ignore[attr-defined]
@@ -46,6 +52,12 @@ def test_another_seed_identifies_too() -> None:
     result = identify_inertia(World.load("stand"), InertialOptions(**FAST), seed=7)
     assert result.group("umbilical_force").error <= result.group("umbilical_force").tolerance
     assert result.group("total_mass").error <= result.group("total_mass").tolerance
+    # the fit with the load cells' scales as unknowns: the load fixes the scales of the
+    # joints it loads, near the true ones; the lightly loaded ones are reported as such
+    g = result.group("stand_torque_scale")
+    assert g.error <= g.tolerance < g.prior_error
+    assert {"left_knee", "right_knee", "left_hip_pitch"} <= set(result.metrics["loaded_joints"])
+    assert {"left_hip_yaw", "left_ankle_roll"} <= set(g.unobservable())
 
 
 def test_the_prior_is_the_trials_perturbed_model(identified: tuple[object, Path]) -> None:

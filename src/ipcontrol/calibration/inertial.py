@@ -10,9 +10,10 @@ and leaves the rest at the prior.
 1. **Stand** (fixed pelvis): both legs follow the §5.1 coprime sinusoids, once bare and
    once with a :data:`LOAD_KG` mass bolted at a known place on each foot.  The load
    cells read ``raw = (τ − offset) / scale``.  Fitted twice: with the scales and
-   offsets as unknowns (``k = 1/scale``, ``b``: ``Y φ − diag(raw) k − b = −Y_load φ_load``,
-   linear; the known load fixes the scale that ``φ`` alone would trade against), and
-   with them fixed to the per-joint calibration of §5.2.1.
+   offsets as unknowns (``τ = scale · raw + offset``:
+   ``Y φ − diag(raw) scale − offset = −Y_load φ_load``, linear in ``φ``, the scales and
+   the offsets; the known load fixes the scale that ``φ`` alone would trade against),
+   and with them fixed to the per-joint calibration of §5.2.1.
 2. **Standing**: the robot free on its feet moves through static postures, the joint
    load cells and the feet's wrenches recorded, with a constant umbilical force at the
    pelvis as three more unknowns.  Static data determine masses and first moments
@@ -66,6 +67,17 @@ UMBILICAL_TOLERANCE_N = 2.0
 LOADED_RMS_NM = 5.0
 """Joints whose RMS torque on the stand exceeds this [N·m] are the ones whose load-cell
 scale the fit with scales can see (the others carry little more than noise)."""
+PRIOR_SPREAD = 0.25
+"""The link parameters' columns are scaled by their prior sizes (:func:`_col_scale`),
+which the §6.3 (c) mass error spreads by this fraction; the load cells' scale and offset
+columns of the fit with scales are scaled alike, by their prior spread over this
+fraction, so that the truncation asks every parameter for the same precision relative
+to its prior uncertainty."""
+SCALES_TOLERANCE = 0.03
+"""Bound held by the tests on the fit with scales: the recovered scale error of the
+loaded joints (:data:`LOADED_RMS_NM`; the others are reported as not determined).
+Their offsets are reported (``fitted_offsets_error_nm_loaded_joints``), not bounded:
+they trade against the link parameters the truncation leaves at the prior."""
 COM_TOLERANCE_M = 0.005
 """Bound held by the tests on the whole-body CoM's horizontal error at the stance [m]
 (its height is weakly determined by static postures: they tilt the body little)."""
@@ -185,7 +197,7 @@ def identify_inertia(
     n_samples = len(rows_raw)
     nphi = len(phi_true)
     scale = _col_scale(phi_prior)
-    # fit A: load-cell scales and offsets unknown: Y φ − diag(raw) k − b = −known
+    # fit A: load-cell scales and offsets unknown: Y φ − diag(raw) scale − offset = −known
     Ks = np.zeros((n_samples * nj, nj))
     Bs = np.zeros((n_samples * nj, nj))
     for s in range(n_samples):
@@ -193,11 +205,11 @@ def identify_inertia(
         Bs[s * nj : (s + 1) * nj] = -np.eye(nj)
     A = np.hstack([Ys, Ks, Bs])
     x0 = np.concatenate([phi_prior, np.ones(nj), np.zeros(nj)])
+    cells_scale = np.concatenate([np.full(nj, opts.torque_scale_error), np.full(nj, opts.torque_offset_nm)])
     xa, _basis_a = _truncated_update(
-        A, -known, x0, np.concatenate([scale, np.full(nj, 0.05), np.full(nj, 3.0)]), opts.torque_noise_nm
+        A, -known, x0, np.concatenate([scale, cells_scale / PRIOR_SPREAD]), opts.torque_noise_nm
     )
-    phi_a, k_a, b_a = xa[:nphi], xa[nphi : nphi + nj], xa[nphi + nj :]
-    scale_a, offset_a = 1.0 / k_a, -b_a / k_a
+    phi_a, scale_a, offset_a = xa[:nphi], xa[nphi : nphi + nj], xa[nphi + nj :]
     loaded_joints = np.sqrt(np.mean(np.array(rows_tau) ** 2, axis=0)) > LOADED_RMS_NM
     # fit B: scales fixed to the per-joint calibration
     tau_meas = torque_calibration.value(raws).ravel()
@@ -244,6 +256,16 @@ def identify_inertia(
             np.ones(1, dtype=bool),
             SUBSPACE_TOLERANCE,
         ),
+        ParameterGroup(
+            "stand_torque_scale",
+            "1",
+            joint_names,
+            sensors.scale,
+            scale_a,
+            np.ones(nj),
+            loaded_joints,
+            SCALES_TOLERANCE,
+        ),
         *stand["groups"],
     )
     metrics = {
@@ -267,6 +289,8 @@ def identify_inertia(
             np.sqrt(np.mean(((Ys @ phi_prior + known).reshape(n_samples, nj) - meas) ** 2))
         ),
         "fitted_offsets_error_nm": float(np.max(np.abs(offset_a - sensors.offset))),
+        "fitted_offsets_error_nm_loaded_joints": float(np.max(np.abs(offset_a - sensors.offset)[loaded_joints])),
+        "offsets_error_nm_prior_loaded_joints": float(np.max(np.abs(sensors.offset)[loaded_joints])),
         "fitted_scales_error": float(np.max(np.abs(scale_a - sensors.scale))),
         "fitted_scales_error_loaded_joints": float(np.max(np.abs(scale_a - sensors.scale)[loaded_joints])),
         "loaded_joints": [j for j, on in zip(joint_names, loaded_joints, strict=True) if on],
