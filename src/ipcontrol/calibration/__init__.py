@@ -7,6 +7,8 @@ whose truth is known.
   (§5.1.2), :mod:`~ipcontrol.calibration.joint_load` (§5.2.1),
   :mod:`~ipcontrol.calibration.foot_load` (§5.2.2), :mod:`~ipcontrol.calibration.inertial`
   (§5.3, with :mod:`~ipcontrol.calibration.regressor`).
+* :mod:`~ipcontrol.calibration.sensor_loop`: the load cells of §5.2 in a trial, read
+  through the fits (``TrialConfig.calibration_from``).
 
 Each procedure returns a :class:`~ipcontrol.calibration.result.CalibrationResult`:
 recovered vs true per parameter group, each with its tolerance.

@@ -257,7 +257,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--calibration-from",
         metavar="DIR|nominal",
         help="the leg and foot load cells carry the seed's drawn errors (§5.2) and the controller reads them "
-        "through the fits in DIR ('ipcontrol calibrate joint-load|foot-load --out DIR'), or uncalibrated "
+        "through the fits in DIR ('ipcontrol calibrate joint-load|foot-load --seed N --out DIR', N the trial's "
+        "--seed), or uncalibrated "
         "('nominal'); default: readings in calibrated units",
     )
     run.add_argument(

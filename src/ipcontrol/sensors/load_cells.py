@@ -53,8 +53,10 @@ class LoadCellStage:
     foot_read: tuple[np.ndarray, ...]
     rng: np.random.Generator
     labels: dict[str, str] = field(default_factory=dict)
-    _sq: dict[str, float] = field(default_factory=lambda: {"joint_torque": 0.0, "foot_force": 0.0, "foot_moment": 0.0})
-    _n: int = 0
+    _sq: dict[str, float] = field(
+        init=False, default_factory=lambda: {"joint_torque": 0.0, "foot_force": 0.0, "foot_moment": 0.0}
+    )
+    _n: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
         if len(self.bridges) != len(self.foot_read):
