@@ -8,8 +8,9 @@ an identified model; the ``rhc`` bongo trial then runs twice, once with the pert
 model and once with ``model_from`` the identified one, in the same mass-error scope.
 
 ``ipcontrol reproduce calibration-loop`` runs it in the ``controller`` scope
-(:data:`REPRODUCE_SCOPES`; ``--quick``: 2 seeds, 3 s trials).  The 20 seeds take a
-few minutes of CPU each; to spread them over processes::
+(:data:`REPRODUCE_SCOPES`; ``--quick``: 2 seeds, 3 s trials).  A seed takes under a
+minute of CPU (each row records its ``wall_s`` and ``cpu_s``); to spread the 20 seeds
+over processes::
 
     nice -n 10 python -m ipcontrol.experiments.calibration_loop --seeds 100-106 --out D/a &
     nice -n 10 python -m ipcontrol.experiments.calibration_loop --seeds 107-113 --out D/b &
@@ -17,17 +18,21 @@ few minutes of CPU each; to spread them over processes::
     python -m ipcontrol.experiments.calibration_loop --merge D/a D/b D/c --out D
 
 (each writes ``rows.jsonl``; the merge writes ``calibration_loop.json`` with the
-summary :func:`summarize` computes, the file ``benchmarks/results/`` keeps).
+summary :func:`summarize` computes and the machine it ran on, the file
+``benchmarks/results/`` keeps).
 """
 
 from __future__ import annotations
 
 import json
+import os
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ipcontrol.experiments.machine import machine_info
 from ipcontrol.experiments.reproduce import experiment
 
 SCOPES: tuple[str, ...] = ("models", "controller")
@@ -71,6 +76,7 @@ def closed_loop(
 
     rows = []
     for s in seeds:
+        wall0, cpu0 = time.perf_counter(), time.process_time()
         model_dir = out_dir / f"seed_{s}"
         ident = identify_for_seed(s, model_dir)
         for scope in scopes:
@@ -80,6 +86,8 @@ def closed_loop(
                 res = run_trial(cfg)
                 out[f"{label}_balanced"] = bool(res.summary["balanced"])
                 out[f"{label}_max_roller_mm"] = float(1e3 * np.max(np.abs(res.trace["roller.x"])))
+            out["wall_s"] = time.perf_counter() - wall0  # the identification and the trials so far
+            out["cpu_s"] = time.process_time() - cpu0
             rows.append(out)
             with (out_dir / "rows.jsonl").open("a") as f:  # progress, one trial pair a line
                 f.write(json.dumps(out) + "\n")
@@ -144,6 +152,7 @@ def merge(parts: list[Path], duration_s: float = 10.0, plant: str = "ideal") -> 
         "command": "ipcontrol reproduce calibration-loop",
         "summary": summarize(rows),
         "rows": rows,
+        "machine": {**machine_info(), "load_average_at_merge": list(os.getloadavg())},
     }
 
 
