@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -21,6 +22,15 @@ from ipcontrol.world import ACTUATED_JOINTS, World
 
 ENTRY_POINT = Path(sys.executable).with_name("ipcontrol")
 TIMING_KEYS = {"control_tick_us_median", "control_tick_us_p99", "control_tick_overruns", "realtime_factor", "wall_s"}
+
+
+def _untimed(summary: dict[str, Any]) -> dict[str, Any]:
+    """The summary without what the wall clock decides (the timings, the deadline overruns)."""
+    out = {k: v for k, v in summary.items() if k not in TIMING_KEYS}
+    out["faults"] = {k: v for k, v in out["faults"].items() if k != "deadline_overrun"}
+    return out
+
+
 EXPECTED_COLUMNS = [
     "time",
     "board.angle",
@@ -77,9 +87,7 @@ def test_config_reruns_the_trial_exactly(tmp_path: Path) -> None:
     assert read_config(a) == read_config(b)
     assert read_trace(a / "trace.parquet").equals(read_trace(b / "trace.parquet"))
     sa, sb = read_summary(a / "summary.json"), read_summary(b / "summary.json")
-    assert {k: v for k, v in sa.items() if k not in TIMING_KEYS} == {
-        k: v for k, v in sb.items() if k not in TIMING_KEYS
-    }
+    assert _untimed(sa) == _untimed(sb)
 
 
 def test_written_config_is_the_resolved_config(tmp_path: Path) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+from typing import Any
 
 import numpy as np
 import pytest
@@ -17,7 +18,8 @@ from ipcontrol.faults import RUNNER_FAULTS, FaultLog, fault_counts, merge_counts
 from ipcontrol.policies.rhc import NodeModel
 from ipcontrol.policies.rhc.observer import BiasObserver, ObserverNoise
 from ipcontrol.sim import simulate
-from ipcontrol.sim.config import Fault, config_from_dict, default_config
+from ipcontrol.sim.config import Fault, SignalNoise, config_from_dict, default_config
+from ipcontrol.sim.faults import StaleDetector
 
 # ---------------------------------------------------------------------- the log
 
@@ -139,9 +141,11 @@ class _Hold:
         self.tau = np.zeros(nu)
         self.nan_at = nan_at
         self.seen: list[np.ndarray] = []
+        self.held: list[tuple[tuple[str, ...], bool]] = []
 
     def compute(self, state) -> np.ndarray:  # type: ignore[no-untyped-def]
         self.seen.append(state.measurement.joint_pos.copy())
+        self.held.append((state.measurement.held, state.held))
         return np.full_like(self.tau, np.nan) if state.time >= self.nan_at else self.tau
 
     def internals(self) -> dict[str, float]:
@@ -166,6 +170,8 @@ def test_every_fault_kind_is_injected_counted_and_never_reaches_the_estimator_as
     s, t = res.summary, res.trace
     assert set(RUNNER_FAULTS) <= set(s["faults"])
     assert s["faults"]["non_finite_input"] == 10
+    # stale: the 20 frozen IMU ticks, and the load cells' zeros from their second tick (4)
+    assert s["faults"]["stale_input"] == 24
     assert s["faults"]["non_finite_torque"] == 0
     assert s["faults"]["base.torques_held"] == 0  # no NaN reached the base policy's state
     ticks = {f["signal"]: f["ticks"] for f in s["injected_faults"]}
@@ -202,7 +208,8 @@ def test_a_non_finite_torque_never_reaches_the_plant() -> None:
 
 
 def test_a_nominal_trial_has_zero_fault_counts_and_a_plain_summary_line() -> None:
-    cfg = default_config("stand", controller="hold", duration_s=0.05)
+    # a deadline no tick misses: the counts do not depend on the machine's load
+    cfg = default_config("stand", controller="hold", duration_s=0.05, control_deadline_s=3600.0)
     s = simulate(cfg, _Hold(34)).summary
     assert {k: s["faults"][k] for k in RUNNER_FAULTS} == dict.fromkeys(RUNNER_FAULTS, 0)
     assert isinstance(s["control_tick_overruns"], int)
@@ -241,3 +248,93 @@ def test_quick_fault_survival_runs_both_controllers(tmp_path) -> None:
             assert r["faults"]["non_finite_input"] == 30
             assert not any(k.endswith("_held") and k.startswith("rhc") for k in r["faults"]), r
     assert "fault-survival" not in table and "NaN bursts" in table
+
+
+# ---------------------------------------------------------------------- stale readings
+
+
+def test_the_stale_rule_flags_an_exact_repeat_of_a_noisy_channel_once_it_has_changed() -> None:
+    """Column by column against the rule written out: checked (noise > 0) and armed
+    (changed once between two non-NaN values) columns that repeat are hits."""
+    cfg = default_config("stand", signals={"joint_pos": SignalNoise(noise_std=1e-4)})
+    det = StaleDetector(cfg, 2)  # two joints: joint_pos is columns 0, 1; the rest noiseless
+    width = det.groups[-1][2].stop
+    assert width == 2 * 3 + 6 + 6 + 4 + 3 + 3 + 4 + 3 + 1 + 2
+    rows = np.zeros((6, width))
+    rows[:, 0] = [0.1, 0.1, 0.2, 0.2, np.nan, np.nan]  # repeat before any change: no hit
+    rows[:, 1] = [0.5, 0.6, 0.7, 0.8, 0.8, 0.9]  # a repeat at tick 4
+    rows[:, 2:] = 7.0  # noiseless columns repeat forever: never checked
+    hits = [det.check(r) for r in rows]
+    assert hits == [False, False, False, True, True, False]
+    # tick 3: column 0 repeats 0.2 after its change 0.1 -> 0.2; tick 4: column 1
+    assert det.stale_fields() == ()  # tick 5 hit nothing (NaN is never equal)
+    det2 = StaleDetector(cfg, 2)
+    for r in rows[:4]:
+        det2.check(r)
+    assert det2.stale_fields() == ("joint_pos",)
+    assert not StaleDetector(default_config("stand", signals={}), 2).active
+
+
+def _stand(faults: tuple[Fault, ...], **kw: Any) -> tuple[dict[str, Any], _Hold]:
+    cfg = default_config("stand", controller="hold", duration_s=0.2, faults=faults, **kw)
+    ctrl = _Hold(34)
+    return simulate(cfg, ctrl).summary, ctrl
+
+
+def test_a_frozen_reading_is_detected_held_and_skips_the_correction() -> None:
+    """A 20 ms encoder freeze on one joint: exactly its 20 ticks are stale (no false
+    alarm on the 181 others), the joint group is named held and the estimate is marked
+    held (the estimator reads joint angles); a dropout of a group the estimator does
+    not read (foot load cells) is held but leaves the estimate unmarked."""
+    s, ctrl = _stand(
+        (Fault("joint_pos", "freeze", 0.05, 0.02, "left_knee"), Fault("foot_force", "dropout", 0.12, 0.01))
+    )
+    assert s["faults"]["stale_input"] == 20 + 9 and s["faults"]["non_finite_input"] == 0
+    held = [k for k, (names, _) in enumerate(ctrl.held) if names]
+    assert held == list(range(50, 70)) + list(range(121, 130))
+    assert all(ctrl.held[k] == (("joint_pos",), True) for k in range(50, 70))
+    assert all(ctrl.held[k] == (("foot_force",), False) for k in range(121, 130))
+    # the held group is the last good reading: the frozen value, the tick before the fault
+    assert all(np.array_equal(ctrl.seen[k], ctrl.seen[49]) for k in range(50, 70))
+
+
+def test_a_freeze_is_not_stale_without_noise_and_a_delay_line_raises_no_false_alarm() -> None:
+    quiet = {k: SignalNoise() for k in ("joint_pos",)}
+    s, _ = _stand((Fault("joint_pos", "freeze", 0.05, 0.02),), signals=quiet)
+    assert s["faults"]["stale_input"] == 0  # a noiseless reading may repeat: never checked
+    delayed = {"joint_pos": SignalNoise(noise_std=1e-4, delay_ms=8.0), "imu_gyro": SignalNoise(noise_std=2e-3)}
+    s, ctrl = _stand((), signals=delayed)
+    assert s["faults"]["stale_input"] == 0  # the delay line's first 8 equal readings
+    assert np.array_equal(ctrl.seen[0], ctrl.seen[8])
+
+
+def test_a_held_input_makes_the_observer_predict_only() -> None:
+    """``predict`` is the model's prediction ``F_a z + G_a u + g_a``, counted apart."""
+    ob = _observer()
+    y, u = np.array([0.01, 0.0]), np.array([0.02])
+    for _ in range(30):
+        ob.update(y, u)
+    z0 = ob.internal_state()
+    s = ob.predict(u)
+    np.testing.assert_allclose(ob.internal_state(), ob._Fa @ z0 + ob._Ga @ u + ob._ga, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(s.x, ob.x_ref + ob.internal_state()[:2], rtol=1e-12, atol=1e-15)
+    ob.predict(u)
+    assert ob.faults() == {
+        "observer.non_finite_skipped": 0,
+        "observer.non_finite_command": 0,
+        "observer.held_input_skipped": 2,
+    }
+
+
+# ---------------------------------------------------------------------- deadlines
+
+
+def test_control_ticks_past_the_deadline_are_counted() -> None:
+    """A deadline of 0 s: every tick overruns (201 of 201); an hour: none does."""
+    s, _ = _stand((), control_deadline_s=0.0)
+    assert s["faults"]["deadline_overrun"] == 201 == s["control_tick_overruns"]
+    s, _ = _stand((), control_deadline_s=3600.0)
+    assert s["faults"]["deadline_overrun"] == 0
+    assert default_config("stand").deadline_s == pytest.approx(1e-3)
+    with pytest.raises(InvalidValue, match="control_deadline_s"):
+        default_config("stand", control_deadline_s=-1.0).validate()

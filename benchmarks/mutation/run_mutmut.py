@@ -18,13 +18,21 @@ triage in ``benchmarks/results/mutation/REPORT.md``)::
     python benchmarks/mutation/run_mutmut.py                     # every module (hours)
     python benchmarks/mutation/run_mutmut.py rhc_observer        # one module
     python benchmarks/mutation/run_mutmut.py --max-children 2 mixing_solve
+    python benchmarks/mutation/run_mutmut.py --sample 40 --seed 0 reduce   # a random sample
+
+With ``--sample N`` the mutants are generated and the tests' coverage collected first
+(``mutmut print-time-estimates``), then N mutants drawn uniformly (``--seed``) from those
+some selected test covers are run: the score is an estimate, reported with its 95 %
+Wilson interval; the mutants no selected test covers are counted over the whole module.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+import random
 import re
 import shutil
 import subprocess
@@ -93,12 +101,56 @@ def _statuses(work: Path) -> dict[str, str]:
     return found
 
 
+_GENERATE = (
+    "from mutmut.__main__ import copy_src_dir, copy_also_copy_files, setup_source_paths, create_mutants\n"
+    "from mutmut.mutation.trampoline import set_mutant_under_test\n"
+    "from pathlib import Path\n"
+    "set_mutant_under_test('mutant_generation')\n"
+    "Path('mutants').mkdir(exist_ok=True)\n"
+    "copy_src_dir(); copy_also_copy_files(); setup_source_paths(); create_mutants(1)\n"
+)
+
+
+def _sample(work: Path, env: dict[str, str], n: int, seed: int) -> tuple[list[str], int, int]:
+    """Generate the mutants, collect coverage, and draw ``n`` of the covered ones.
+
+    Returns (the drawn names, how many mutants some test covers, how many none covers)."""
+    subprocess.run([sys.executable, "-c", _GENERATE], cwd=work, env=env, check=True, capture_output=True)
+    est = subprocess.run(
+        [sys.executable, "-m", "mutmut", "print-time-estimates"], cwd=work, env=env, capture_output=True, text=True
+    )
+    covered, uncovered = [], 0
+    for line in est.stdout.splitlines():
+        parts = line.split()
+        if len(parts) == 2 and "__mutmut_" in parts[1]:
+            if parts[0] == "<no":
+                uncovered += 1
+            else:
+                covered.append(parts[1])
+        elif len(parts) == 3 and parts[0] == "<no" and "__mutmut_" in parts[2]:
+            uncovered += 1
+    if not covered:
+        raise SystemExit(f"no covered mutants; mutmut said:\n{est.stdout[-2000:]}{est.stderr[-2000:]}")
+    drawn = sorted(random.Random(seed).sample(sorted(covered), min(n, len(covered))))
+    return drawn, len(covered), uncovered
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The 95 % Wilson score interval of a proportion ``k / n``."""
+    if n == 0:
+        return 0.0, 1.0
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
 def _show(work: Path, name: str) -> str:
     out = subprocess.run([sys.executable, "-m", "mutmut", "show", name], cwd=work, capture_output=True, text=True)
     return out.stdout
 
 
-def run_module(name: str, max_children: int, keep: bool) -> dict[str, object]:
+def run_module(name: str, max_children: int, keep: bool, sample: int = 0, seed: int = 0) -> dict[str, object]:
     module, tests = MODULES[name]
     work = Path(tempfile.mkdtemp(prefix=f"ipcontrol-mutmut-{name}-"))
     for part in ("src", "tests"):
@@ -112,8 +164,13 @@ def run_module(name: str, max_children: int, keep: bool) -> dict[str, object]:
     )
     env = {**os.environ, "PYTHONPATH": str(work / "mutants" / "src")}
     t0 = time.perf_counter()
+    names: list[str] = []
+    population: dict[str, int] = {}
+    if sample:
+        names, n_covered, n_uncovered = _sample(work, env, sample, seed)
+        population = {"covered": n_covered, "no tests": n_uncovered, "drawn": len(names), "seed": seed}
     run = subprocess.run(
-        [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children)],
+        [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children), *names],
         cwd=work,
         env=env,
         capture_output=True,
@@ -121,6 +178,8 @@ def run_module(name: str, max_children: int, keep: bool) -> dict[str, object]:
     )
     wall = time.perf_counter() - t0
     statuses = _statuses(work)
+    if names:
+        statuses = {k: v for k, v in statuses.items() if k in set(names)}
     counts: dict[str, int] = {}
     for status in statuses.values():
         counts[status] = counts.get(status, 0) + 1
@@ -132,6 +191,8 @@ def run_module(name: str, max_children: int, keep: bool) -> dict[str, object]:
         "wall_s": round(wall, 1),
         "counts": counts,
         "score": counts.get("killed", 0) / scored if scored else None,
+        "score_95ci": wilson(counts.get("killed", 0), scored) if sample else None,
+        "sample": population or None,
         "survivors": {k: _show(work, k) for k, v in sorted(statuses.items()) if v == "survived"},
         "statuses": dict(sorted(statuses.items())),
         "log_tail": (run.stdout + run.stderr)[-3000:],
@@ -147,6 +208,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("modules", nargs="*", help=f"a subset of: {', '.join(MODULES)}")
     parser.add_argument("--max-children", type=int, default=max(1, (os.cpu_count() or 2) - 1))
+    parser.add_argument("--sample", type=int, default=0, help="run N mutants drawn at random (0: all)")
+    parser.add_argument("--seed", type=int, default=0, help="the draw's seed (with --sample)")
     parser.add_argument("--keep", action="store_true", help="keep the scratch copy (mutmut show, browse)")
     args = parser.parse_args(argv)
     unknown = [m for m in args.modules if m not in MODULES]
@@ -154,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unknown module(s) {', '.join(unknown)}; valid: {', '.join(MODULES)}")
     OUT.mkdir(parents=True, exist_ok=True)
     for name in args.modules or list(MODULES):
-        result = run_module(name, args.max_children, args.keep)
+        result = run_module(name, args.max_children, args.keep, args.sample, args.seed)
         (OUT / f"{name}.json").write_text(json.dumps(result, indent=2) + "\n")
         score = result["score"]
         print(

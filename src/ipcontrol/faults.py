@@ -7,8 +7,8 @@ the receding-horizon policy held, a torque clipped to its limit, a non-finite se
 reading that was skipped, a control tick past its deadline.  The policy is the same
 everywhere:
 
-- a non-finite (or stale) input skips the correction it would feed: an observer
-  predicts only, an estimator keeps the last finite reading;
+- a non-finite or stale input skips the correction it would feed: an observer
+  predicts only, an estimator keeps the last good reading;
 - a controller that cannot compute its command holds its last good one or degrades
   gracefully (a soft constraint instead of a dropped one), never sends a non-finite
   torque;
@@ -29,16 +29,21 @@ log = logging.getLogger("ipcontrol.faults")
 
 RUNNER_FAULTS: tuple[str, ...] = (
     "non_finite_input",
+    "stale_input",
     "non_finite_torque",
     "saturated_torque",
+    "deadline_overrun",
 )
 """The kinds the trial loop counts itself, in every summary (0 when none happened):
-ticks with a non-finite sensor reading (the estimator kept the group's last finite
-value), ticks whose controller returned a non-finite torque (never sent: the trial
-fails), ticks with at least one torque beyond its actuator limit (clipped by the plant).
-Every count of ``faults`` is repeatable bit for bit (the same config gives the same
-counts); the control ticks that took longer than the control period depend on the
-wall clock and are the summary's ``control_tick_overruns``, beside the tick timings."""
+ticks with a non-finite sensor reading and ticks with a stale one (a noisy channel
+that repeated its reading bit for bit, ``ipcontrol.sim.faults.StaleDetector``): the
+estimator got the group's last good reading, the measurement names it in ``held``;
+ticks whose controller returned a non-finite torque (never sent: the trial fails);
+ticks with at least one torque beyond its actuator limit (clipped by the plant);
+control ticks past their deadline (``TrialConfig.deadline_s``, default the control
+period, on the monotonic clock).  Every count but ``deadline_overrun`` is repeatable
+bit for bit (the same config gives the same counts); ``deadline_overrun`` depends on
+the machine and its load."""
 
 
 class FaultLog:

@@ -174,6 +174,13 @@ def build_parser() -> argparse.ArgumentParser:
         "e.g. plate_force:dropout:2:0.05, imu_orientation:freeze:2:0.02, joint_pos:nan:2:0.01:left_knee",
     )
     run.add_argument(
+        "--control-deadline",
+        metavar="SECONDS",
+        type=_number("a time in seconds"),
+        help="the control tick's deadline (estimate + controller, monotonic clock): ticks past it are counted "
+        "as faults deadline_overrun; in [0, 3600] (default: the control period)",
+    )
+    run.add_argument(
         "--torque-scale-error",
         metavar="FRACTION",
         type=_number("a fraction"),

@@ -81,6 +81,7 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
         ("--roller-sensing-error", "roller_sensing_error_s2", getattr(args, "roller_sensing_error", None)),
         ("--robot", "robot", _robot_key(getattr(args, "robot", None))),
         ("--torque-scale-error", "torque_scale_error", getattr(args, "torque_scale_error", None)),
+        ("--control-deadline", "control_deadline_s", getattr(args, "control_deadline", None)),
     )
     for option, field, value in simple:
         if value is not None:

@@ -49,6 +49,10 @@ class EstimatedState:
             :meth:`StateKinematics.matches` (e.g. :meth:`FeatureMap.at
             <ipcontrol.models.features.FeatureMap.at>`), which checks that they
             describe exactly ``(qpos, qvel)``.
+        held: the estimate rests on a held reading: a sensor group the estimator
+            reads was stale or not finite and holds its last good reading
+            (``Measurement.held``); an observer predicts only on such a tick (the
+            fault policy, :mod:`ipcontrol.faults`).
     """
 
     time: float
@@ -56,6 +60,7 @@ class EstimatedState:
     qvel: np.ndarray
     measurement: Measurement | None
     kinematics: StateKinematics | None = None
+    held: bool = False
 
 
 def _root_position_loops(qpos: Any, r0: int, hp: Any, hm: Any, p_support: Any, site_xpos: Any, sites: Any) -> None:
@@ -151,6 +156,11 @@ class KinematicEstimator:
     """
 
     _use_compiled = True
+    READS: frozenset[str] = frozenset(
+        ("joint_pos", "joint_vel", "imu_orientation", "imu_gyro", "board_orientation", "board_gyro", "plate_cop")
+    )
+    """The signal groups (``ipcontrol.sim.config.SIGNALS`` names) the estimate is built
+    from: a held one makes the estimate ``held``."""
 
     def __init__(self, world: World, roller_velocity_cutoff_hz: float = 10.0) -> None:
         self.world = world
@@ -369,6 +379,7 @@ class KinematicEstimator:
         out.time = meas.time
         out.measurement = meas
         out.kinematics = self.kinematics.finish(qvel)
+        out.held = bool(meas.held) and not self.READS.isdisjoint(meas.held)
         return out
 
 

@@ -5,7 +5,8 @@ Each fault of :data:`FAULTS` is injected at :data:`FAULT_AT_S` into a trial of e
 controller -- ``rhc`` on the bongo board (the default trial, 6 s), ``mixing`` on the
 seesaw (scenario S4's settings: the CoM held on the plank's stop, 6 s) -- on both
 plants; the table reports whether each trial balanced or the failure it ended in, the
-largest board angle, and the fault counts of its summary.  Thesis §6.3 reports the
+largest board angle, and the fault counts of its summary (all but the deadline
+overruns, which depend on the machine's load: kept apart in the results).  Thesis §6.3 reports the
 controller stable under "constant offsets and scaling in the estimated center of mass
 and joint torque outputs"; the torque scale rows test the second.
 """
@@ -85,7 +86,9 @@ def run(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
                         "failure": s["failure"],
                         "failure_time_s": s["failure_time_s"],
                         "max_abs_board_angle_rad": s["max_abs_board_angle_rad"],
-                        "faults": {k: v for k, v in s["faults"].items() if v},
+                        # the deadline overruns depend on the machine and its load, not the fault
+                        "faults": {k: v for k, v in s["faults"].items() if v and k != "deadline_overrun"},
+                        "deadline_overruns": s["faults"]["deadline_overrun"],
                     }
                 )
     lines = [f"{'controller':<8} {'plant':<7}  {'fault':<46} {'outcome':<28} max|θ| [rad]  fault counts"]

@@ -28,6 +28,11 @@ class Measurement:
         board_gyro: plank angular rate, plank frame [rad/s].
         plate_force_z: vertical force on the force plate [N] (0 without a plate).
         plate_cop: centre of pressure on the plate, world x and y [m].
+        held: the signal groups (``ipcontrol.sim.config.SIGNALS`` names) that hold
+            their last good reading this tick because the reading was not finite or
+            stale (the trial loop's input guard, ``ipcontrol.sim.faults``); an
+            observer predicts only on such a tick (the fault policy,
+            ``ipcontrol.faults``).  Empty: every reading is this tick's.
     """
 
     time: float
@@ -43,3 +48,4 @@ class Measurement:
     board_gyro: np.ndarray
     plate_force_z: float
     plate_cop: np.ndarray
+    held: tuple[str, ...] = ()

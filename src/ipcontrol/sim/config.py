@@ -301,6 +301,10 @@ class TrialConfig:
             stream; thesis §6.3: "scaling in ... joint torque outputs").
         robot: the robot (a name of :func:`ipcontrol.world.robot.robot_names` or
             the path of a description file); None: the generated humanoid.
+        control_deadline_s: the control tick's deadline [s] (estimate + controller,
+            measured with the monotonic ``time.perf_counter_ns``); a tick past it is
+            counted as ``faults["deadline_overrun"]``.  None: the control period.
+            0: every tick overruns (a deterministic check of the count).
     """
 
     task: str = "bongo"
@@ -329,6 +333,7 @@ class TrialConfig:
     faults: tuple[Fault, ...] = ()
     torque_scale_error: float = 0.0
     robot: str | None = None
+    control_deadline_s: float | None = None
 
     # ------------------------------------------------------------------ checks
     def validate(self, controllers: tuple[str, ...] | None = None) -> TrialConfig:
@@ -343,6 +348,8 @@ class TrialConfig:
             raise InvalidChoice("estimator", self.estimator, ESTIMATORS)
         _positive("duration_s", self.duration_s, upper=3600.0)
         _finite("control_rate_hz", self.control_rate_hz, 10.0, 10000.0)
+        if self.control_deadline_s is not None:
+            _finite("control_deadline_s", self.control_deadline_s, 0.0, 3600.0)
         if self.duration_s * self.control_rate_hz < 1.0 - 1e-9:
             raise InvalidValue(
                 f"duration_s must be at least one control period ({1.0 / self.control_rate_hz:g} s), "
@@ -427,6 +434,11 @@ class TrialConfig:
     def control_dt(self) -> float:
         """Control period [s]."""
         return 1.0 / self.control_rate_hz
+
+    @property
+    def deadline_s(self) -> float:
+        """The control tick's deadline [s]: ``control_deadline_s``, else the control period."""
+        return self.control_dt if self.control_deadline_s is None else float(self.control_deadline_s)
 
     def signal(self, name: str) -> SignalNoise:
         """Imperfections of one signal group (defaults: perfect)."""

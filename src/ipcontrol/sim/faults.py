@@ -17,8 +17,22 @@ factor drawn once per trial, uniformly in [1 - e, 1 + e] per joint, from the tri
 third seeded stream (no other draw uses it, so the other draws are unchanged).
 
 :class:`InputGuard` is the loop's side of the fault policy (``ipcontrol.faults``): a
-sensor group with a non-finite value is replaced by its last finite reading before the
-estimator sees it (the correction it would feed is skipped), and the tick is counted.
+sensor group with a non-finite value, or a stale one (:class:`StaleDetector`), is
+replaced by its last good reading before the estimator sees it, the tick is counted,
+and the measurement names the groups it held (``Measurement.held``: an observer that
+reads it predicts only, the correction it would feed is skipped).
+
+**The stale rule** (:class:`StaleDetector`).  A sensor with white noise of standard
+deviation σ > 0 repeats a reading bit for bit with probability about
+``ulp(x) / (2 √π σ)`` per tick (two independent draws landing on the same double):
+below 1e-11 for the default noise levels (``realistic_signals``; e.g. 6e-13 for a
+1 rad encoder angle with σ = 1e-4 rad).  So one exact repeat of a channel of a noisy
+group is the rule: the group is stale on that tick.  A channel is checked from its
+first change on (a delay line's first readings, a group the robot lacks -- no plank,
+no plate -- repeat before any sample arrived), and channels of a noiseless group
+(σ = 0, where a repeat is plausible) are never checked.  A ``freeze`` fault is
+detected at its first tick; a ``dropout``'s zeros from its second (one zero reading is
+as plausible as any other).
 """
 
 from __future__ import annotations
@@ -197,9 +211,85 @@ class FaultInjector:
         return out
 
 
+def _stale_loops(cur: Any, prev: Any, checked: Any, armed: Any, hit: Any) -> bool:
+    """One tick of the stale rule over the measurement columns ``cur``: a checked,
+    armed column equal to its previous value is a hit; a column that changed between
+    two non-NaN values is armed; ``prev`` takes ``cur``.  Whether any column hit."""
+    stale = False
+    for i in range(cur.shape[0]):
+        same = cur[i] == prev[i]
+        hit[i] = False
+        if checked[i]:
+            if same:
+                if armed[i]:
+                    hit[i] = True
+                    stale = True
+            elif cur[i] == cur[i] and prev[i] == prev[i]:  # neither is NaN
+                armed[i] = True
+        prev[i] = cur[i]
+    return stale
+
+
+_stale_kernel: Any = _compiled.njit(_stale_loops)
+
+MEASUREMENT_COLUMNS: tuple[tuple[str, str, int], ...] = (
+    ("joint_pos", "joint_pos", -1),
+    ("joint_vel", "joint_vel", -1),
+    ("joint_torque", "joint_torque", -1),
+    ("foot_force", "foot_force", 6),
+    ("foot_moment", "foot_moment", 6),
+    ("imu_orientation", "imu_quat", 4),
+    ("imu_gyro", "imu_gyro", 3),
+    ("imu_accel", "imu_accel", 3),
+    ("board_orientation", "board_quat", 4),
+    ("board_gyro", "board_gyro", 3),
+    ("plate_force", "plate_force_z", 1),
+    ("plate_cop", "plate_cop", 2),
+)
+"""The trace row's measurement columns in order: (signal group, Measurement field,
+width; -1: one per actuated joint)."""
+
+
+class StaleDetector:
+    """The stale rule of the module docstring over one tick's measurement columns.
+
+    Args:
+        config: the trial (each signal group's ``noise_std``).
+        n_joints: actuated joints (the width of the joint groups).
+    """
+
+    def __init__(self, config: TrialConfig, n_joints: int) -> None:
+        checked: list[bool] = []
+        self.groups: list[tuple[str, str, slice]] = []
+        """(signal group, Measurement field, its columns)."""
+        n = 0
+        for signal, field, width in MEASUREMENT_COLUMNS:
+            w = n_joints if width < 0 else width
+            self.groups.append((signal, field, slice(n, n + w)))
+            checked += [config.signal(signal).noise_std > 0.0] * w
+            n += w
+        self._checked = np.array(checked, dtype=np.bool_)
+        self.active = bool(self._checked.any())
+        """Whether any column is checked (False: every group noiseless)."""
+        self._prev = np.full(n, np.nan)
+        self._armed = np.zeros(n, dtype=np.bool_)
+        self._hit = np.zeros(n, dtype=np.bool_)
+
+    def check(self, columns: np.ndarray) -> bool:
+        """Whether this tick's readings (the measurement columns, as sent) hold a stale
+        channel; call once per tick."""
+        return bool(_stale_kernel(columns, self._prev, self._checked, self._armed, self._hit))
+
+    def stale_fields(self) -> tuple[str, ...]:
+        """The Measurement fields of the groups the last :meth:`check` found stale."""
+        return tuple(field for _, field, sl in self.groups if self._hit[sl].any())
+
+
 class InputGuard:
-    """Replaces each sensor group holding a non-finite value by its last finite reading
-    (zero before the first; orientations: identity), and counts the ticks it did."""
+    """Replaces each sensor group holding a non-finite value, and each group named
+    stale, by its last good reading (zero before the first; orientations: identity),
+    and counts the ticks it did; the cleaned measurement's ``held`` names the groups
+    (signal names) it replaced."""
 
     def __init__(self) -> None:
         self._last: dict[str, object] = {}
@@ -211,18 +301,19 @@ class InputGuard:
         sensors' own for the tick and are not changed afterwards)."""
         self._last["tick"] = meas
 
-    def clean(self, meas: Measurement) -> Measurement:
-        """``meas`` with every non-finite group replaced (call when a value is not finite)."""
+    def clean(self, meas: Measurement, stale: tuple[str, ...] = ()) -> Measurement:
+        """``meas`` with every non-finite group and every group in ``stale`` (Measurement
+        field names) replaced (call when a value is not finite or a group is stale)."""
         self.skipped += 1
         last = self._last.get("tick")
         changed: dict[str, object] = {}
         for name in FIELDS.values():
             value = getattr(meas, name)
             if name == "plate_force_z":
-                if not math.isfinite(value):
+                if name in stale or not math.isfinite(value):
                     changed[name] = float(last.plate_force_z) if isinstance(last, Measurement) else 0.0
                 continue
-            if np.isfinite(value).all():
+            if name not in stale and np.isfinite(value).all():
                 continue
             if isinstance(last, Measurement):
                 changed[name] = getattr(last, name)
@@ -230,6 +321,7 @@ class InputGuard:
                 changed[name] = np.array([1.0, 0.0, 0.0, 0.0])
             else:
                 changed[name] = np.zeros_like(value)
-        cleaned = dataclasses.replace(meas, **changed)  # type: ignore[arg-type]
+        held = tuple(signal for signal, name in FIELDS.items() if name in changed)
+        cleaned = dataclasses.replace(meas, held=held, **changed)  # type: ignore[arg-type]
         self._last["tick"] = cleaned
         return cleaned

@@ -7,10 +7,13 @@ Per control tick (1 kHz by default):
 
 1. the plant refreshes its derived quantities at the current state;
 2. the sensors are read and corrupted (noise, bias, scale, delay, zero offsets, the
-   injected faults of :mod:`ipcontrol.sim.faults`); a group with a non-finite value is
-   replaced by its last finite reading (:class:`~ipcontrol.sim.faults.InputGuard`);
+   injected faults of :mod:`ipcontrol.sim.faults`); a group with a non-finite value or
+   a stale one (:class:`~ipcontrol.sim.faults.StaleDetector`: a noisy channel that
+   repeats its reading bit for bit) is replaced by its last good reading
+   (:class:`~ipcontrol.sim.faults.InputGuard`) and named in the measurement's ``held``;
 3. the estimator rebuilds the controller's view of the state; the controller
-   returns joint torques (this is the timed "control tick");
+   returns joint torques (this is the timed "control tick", against the deadline
+   ``config.deadline_s`` on the monotonic ``time.perf_counter_ns``);
 4. the failure conditions are checked on the true state and the tick is recorded
    (foot status, sole CoPs, prop state and the failure checks in one compiled call,
    :class:`~ipcontrol.sim._monitor.TickMonitor`, written straight into the trace row;
@@ -21,7 +24,8 @@ Per control tick (1 kHz by default):
 The summary's ``faults`` counts the fault events of the trial (the fault policy of
 :mod:`ipcontrol.faults`): the loop's own (:data:`~ipcontrol.faults.RUNNER_FAULTS`,
 always present) and the controller's (its optional ``faults()``); the control ticks
-longer than the control period are ``control_tick_overruns`` (wall clock).
+past their deadline are ``deadline_overrun`` (the one count that depends on the wall
+clock, also the summary's ``control_tick_overruns``).
 
 Everything random is drawn from generators seeded by ``config.seed`` (one stream per
 purpose), so the same config gives the same trace bit for bit.
@@ -46,7 +50,7 @@ from ipcontrol.sim._row import _measurement_kernel, write_state_row
 from ipcontrol.sim.config import TrialConfig
 from ipcontrol.sim.context import controller_context, plant_world_for
 from ipcontrol.sim.failures import FailureDetector
-from ipcontrol.sim.faults import FaultInjector, InputGuard, all_finite, beyond_limits
+from ipcontrol.sim.faults import FaultInjector, InputGuard, StaleDetector, all_finite, beyond_limits
 from ipcontrol.sim.plant import Plant
 from ipcontrol.sim.result import TrialResult
 from ipcontrol.sim.sensors import Measurement, SensorSuite
@@ -254,7 +258,9 @@ def simulate(
     injector = FaultInjector(plant_world, config, np.random.default_rng(seeds[2]))
     guard = InputGuard()
     loop_faults = dict.fromkeys(RUNNER_FAULTS, 0)
-    deadline_ns = 1e9 * config.control_dt
+    deadline_ns = 1e9 * config.deadline_s
+    stale = StaleDetector(config, len(plant_world.actuated_joints))
+    checking_stale = stale.active
     estimator = KinematicEstimator(ctrl_world) if config.estimator == "sensors" else None
     controller = _build(controller, context)
     detector = FailureDetector(plant_world, config.failure)
@@ -307,11 +313,17 @@ def simulate(
             meas = injector.measurement(meas)
         row = recorder.next_row()
         layout.write_measurement(row, meas)  # the readings as sent, faults included
-        if all_finite(row[sl_meas]):
+        columns = row[sl_meas]
+        finite = all_finite(columns)
+        repeated = checking_stale and stale.check(columns)
+        if finite and not repeated:
             guard.remember(meas)
         else:
-            meas = guard.clean(meas)
-            loop_faults["non_finite_input"] += 1
+            if not finite:
+                loop_faults["non_finite_input"] += 1
+            if repeated:
+                loop_faults["stale_input"] += 1
+            meas = guard.clean(meas, stale.stale_fields() if repeated else ())
         t0 = _time.perf_counter_ns()
         if estimator is not None:
             estimator.estimate(meas, state)
@@ -319,7 +331,9 @@ def simulate(
             state.time, state.measurement = float(d.time), meas
             state.qpos[:], state.qvel[:] = d.qpos, d.qvel
         tau = np.asarray(controller.compute(state), dtype=float)
-        tick_ns[k] = _time.perf_counter_ns() - t0
+        tick_ns[k] = dt_ns = _time.perf_counter_ns() - t0
+        if dt_ns > deadline_ns:
+            loop_faults["deadline_overrun"] += 1
         if tau.shape != tau_shape:
             raise SimulationError(f"controller {config.controller!r} returned torques of shape {tau.shape}")
         truth = sensors.last_truth
@@ -376,7 +390,7 @@ def simulate(
         "min_cop_margin_m": float(min(np.min(trace["cop_margin.left"]), np.min(trace["cop_margin.right"]))),
         "control_tick_us_median": float(np.median(ticks_us)),
         "control_tick_us_p99": float(np.percentile(ticks_us, 99)),
-        "control_tick_overruns": int(np.count_nonzero(tick_ns[: k + 1] > deadline_ns)),
+        "control_tick_overruns": loop_faults["deadline_overrun"],
         "realtime_factor": sim_time / wall if wall > 0 else float("inf"),
         "wall_s": wall,
         "mass_factors_min": float(context.model_errors.mass_factors.min()),

@@ -281,6 +281,8 @@ class BiasObserver:
         """Updates whose measurement was not finite (predicted only)."""
         self.bad_commands = 0
         """Updates whose command was not finite (taken as zero)."""
+        self.held = 0
+        """Ticks predicted only because the input was held (:meth:`predict`)."""
         self.compiled = True
         """Run the steady-state update as one compiled call (numba; equal to the NumPy
         mat-vecs to round-off, ``tests/test_rhc_observer.py``); False: NumPy."""
@@ -304,6 +306,7 @@ class BiasObserver:
         y = np.asarray(y, dtype=float)
         dy = y - self.x_ref
         if not math.isfinite(float(dy @ dy)):
+            self.skipped += 1
             return self._predict_only(u_prev)
         if not all(map(math.isfinite, u_prev)):
             self.bad_commands += 1
@@ -331,8 +334,15 @@ class BiasObserver:
         self._z = z
         return self._step(z)
 
+    def predict(self, u_prev: FloatArray) -> ObserverStep:
+        """One tick predicted only, the correction skipped: the tick's measurement is
+        held (a stale or non-finite reading replaced by the last good one, the fault
+        policy of :mod:`ipcontrol.faults`), so correcting with it would count the same
+        reading twice.  Counted in :attr:`held`; a non-finite command counts as zero."""
+        self.held += 1
+        return self._predict_only(u_prev)
+
     def _predict_only(self, u_prev: FloatArray) -> ObserverStep:
-        self.skipped += 1
         if self._z is None:
             return self._step(np.zeros(self._H.shape[1]))
         u = np.asarray(u_prev, dtype=float)
@@ -342,9 +352,14 @@ class BiasObserver:
         return self._step(self._z)
 
     def faults(self) -> dict[str, int]:
-        """Fault counts (:mod:`ipcontrol.faults`): the skipped corrections and the
-        non-finite commands taken as zero."""
-        return {"observer.non_finite_skipped": self.skipped, "observer.non_finite_command": self.bad_commands}
+        """Fault counts (:mod:`ipcontrol.faults`): the corrections skipped for a
+        non-finite measurement and for a held input, and the non-finite commands taken
+        as zero."""
+        return {
+            "observer.non_finite_skipped": self.skipped,
+            "observer.non_finite_command": self.bad_commands,
+            "observer.held_input_skipped": self.held,
+        }
 
     def _step(self, z: FloatArray) -> ObserverStep:
         n, b = self.n, self.n_bias

@@ -159,7 +159,15 @@ class TaskPolicy:
     def compute(self, state: EstimatedState) -> np.ndarray:
         raw = self.features(state)
         observer = self.observer
-        if observer is None and not math.isfinite(float(raw @ raw)):
+        if state.held and self._started:  # a held (stale or non-finite) reading: no correction
+            if observer is not None:
+                est = observer.predict(self.command)
+                self.x_hat, self.bias = est.x, float(est.d[0])
+                if est.d_u.size:
+                    self.input_disturbance = est.d_u
+            else:
+                self.fault_log.record("rhc.held_input_skipped", "the low-pass keeps its estimate")
+        elif observer is None and not math.isfinite(float(raw @ raw)):
             self.fault_log.record("rhc.non_finite_features_skipped", "the low-pass keeps its estimate")
         elif observer is not None:
             est = observer.update(raw, self.command)  # the command applied since the last tick
