@@ -200,3 +200,44 @@ def test_closed_loop_with_the_kkt_path_follows_the_householder_qr(monkeypatch: p
     assert len(tau_ref) > 90
     assert np.max(np.abs(tau_fast - tau_ref)) <= 1e-6 * np.max(np.abs(tau_ref))
     assert np.asarray(fast.trace["ctrl.fallbacks"])[-1] == 0
+
+
+@pytest.mark.parametrize("posture_mode", ["acceleration", "torque"])
+def test_householder_with_torques_substituted_equals_the_svd_reference(posture_mode: str) -> None:
+    """``solve_qr(eliminate_torques=True)``: the actuated dynamics rows exact, the QR over
+    [q̈, λ]; the optimum of the weighted problem to KKT_RTOL (the substituted rows' weight
+    is infinite instead of 1e4: measured 1e-10 and, with ``posture.mode=torque``, where a
+    sub-policy acts on τ through the substitution, 9e-9 relative); its dynamics residual
+    (the unactuated rows' O(policy / w_d²), 1e-7 and 2e-6-6e-6) within 1e-3 of the
+    stacked QR's (measured equal to 1e-7 relative).  Every QR path reports 0 iterations."""
+    for problem in seeded_problems("stand", 0.0, mixing_options({"posture.mode": posture_mode}), 0.01, (0, 1)):
+        sub = solve_qr(problem, eliminate_torques=True)
+        full = solve_qr(problem, method="householder")
+        _assert_blocks_close(sub.x, _svd_reference(problem), problem.layout, KKT_RTOL)
+        assert sub.dynamics_residual == pytest.approx(full.dynamics_residual, rel=1e-3)
+        for out in (sub, solve_qr(problem), full):
+            assert out.mode == "qr" and out.iterations == 0 and type(out.iterations) is int
+
+
+def test_qp_paths_equality_first_daqp_and_sticky() -> None:
+    """The default QP solver returns the equality-constrained optimum when no inequality
+    binds (``last_path`` "equality", 0 iterations) and DAQP's when one does (iterations
+    > 0); after a binding solve it stays on DAQP (sticky) until DAQP's optimum is
+    interior.  ``method="daqp"`` runs DAQP every time, to the same optimum."""
+    opts = mixing_options({"solve.mode": "qp"})
+    free = seeded_problems("stand", 0.0, opts, 0.0, (0,))[0]
+    bound = seeded_problems("stand", 0.0, opts, 0.5, (0,))[0]
+    solver, ref = QPSolver(), QPSolver(method="daqp")
+    a = solver.solve(free)
+    assert solver.last_path == "equality" and a.iterations == 0 and a.mode == "qp"
+    b = ref.solve(free)
+    assert ref.last_path == "daqp" and b.iterations > 0
+    _assert_blocks_close(a.x, b.x, free.layout, 1e-6)
+    c = solver.solve(bound)
+    assert solver.last_path == "daqp" and c.iterations > 0
+    solver.solve(free)
+    assert solver.last_path == "daqp"  # sticky: the last DAQP optimum was binding
+    solver.solve(free)
+    assert solver.last_path == "equality"  # DAQP's optimum of `free` was interior
+    with pytest.raises(InvalidChoice, match="equality_first"):
+        QPSolver(method="active_set")

@@ -59,6 +59,8 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
         (
             "tests/test_rhc_observer.py",
             "tests/test_faults.py::test_a_non_finite_measurement_skips_the_observer_correction",
+            "tests/test_faults.py::test_a_skipped_update_is_exactly_the_models_prediction",
+            "tests/test_faults.py::test_a_held_input_makes_the_observer_predict_only",
         ),
     ),
     "base_gravity": (
