@@ -19,6 +19,7 @@ triage in ``benchmarks/results/mutation/REPORT.md``)::
     python benchmarks/mutation/run_mutmut.py rhc_observer        # one module
     python benchmarks/mutation/run_mutmut.py --max-children 2 mixing_solve
     python benchmarks/mutation/run_mutmut.py --sample 40 --seed 0 reduce   # a random sample
+    python benchmarks/mutation/run_mutmut.py --recheck /tmp/ipcontrol-mutmut-reduce-XXXX reduce
 
 With ``--sample N`` the mutants are generated and the tests' coverage collected first
 (``mutmut print-time-estimates``), then N mutants drawn uniformly (``--seed``) from those
@@ -206,18 +207,50 @@ def run_module(name: str, max_children: int, keep: bool, sample: int = 0, seed: 
     return result
 
 
+def recheck(name: str, workdir: Path) -> dict[str, object]:
+    """Run the survivors of ``<name>.json`` again in ``workdir`` (a ``--keep`` scratch
+    copy, its coverage already collected) with the working tree's tests copied in
+    (the tests added for them); the statuses go under ``"recheck"`` in the JSON."""
+    path = OUT / f"{name}.json"
+    result = json.loads(path.read_text())
+    survivors = sorted(result["survivors"])
+    shutil.rmtree(workdir / "tests")
+    shutil.copytree(ROOT / "tests", workdir / "tests", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    env = {**os.environ, "PYTHONPATH": str(workdir / "mutants" / "src")}
+    run = subprocess.run(
+        [sys.executable, "-m", "mutmut", "run", "--max-children", "1", *survivors],
+        cwd=workdir,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    statuses = {k: v for k, v in _statuses(workdir).items() if k in set(survivors)}
+    result["recheck"] = {"mutmut_exit_status": run.returncode, "statuses": statuses}
+    path.write_text(json.dumps(result, indent=2) + "\n")
+    return result
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("modules", nargs="*", help=f"a subset of: {', '.join(MODULES)}")
     parser.add_argument("--max-children", type=int, default=max(1, (os.cpu_count() or 2) - 1))
     parser.add_argument("--sample", type=int, default=0, help="run N mutants drawn at random (0: all)")
     parser.add_argument("--seed", type=int, default=0, help="the draw's seed (with --sample)")
+    parser.add_argument(
+        "--recheck", metavar="WORKDIR", type=Path, help="rerun one module's survivors in its kept scratch copy"
+    )
     parser.add_argument("--keep", action="store_true", help="keep the scratch copy (mutmut show, browse)")
     args = parser.parse_args(argv)
     unknown = [m for m in args.modules if m not in MODULES]
     if unknown:
         parser.error(f"unknown module(s) {', '.join(unknown)}; valid: {', '.join(MODULES)}")
     OUT.mkdir(parents=True, exist_ok=True)
+    if args.recheck is not None:
+        if len(args.modules) != 1:
+            parser.error("--recheck takes one module")
+        done = recheck(args.modules[0], args.recheck)
+        print(args.modules[0], done["recheck"])
+        return 0
     for name in args.modules or list(MODULES):
         result = run_module(name, args.max_children, args.keep, args.sample, args.seed)
         (OUT / f"{name}.json").write_text(json.dumps(result, indent=2) + "\n")
