@@ -114,3 +114,67 @@ def test_bad_references_are_rejected() -> None:
         linearize(plant, x, np.zeros(3), interval=0.01)
     with pytest.raises(InvalidValue, match="eps"):
         linearize(plant, x, interval=0.01, eps=-1.0)
+
+
+def _fd_constraints(
+    plant: PlantSystem, x: SystemState, u: np.ndarray, eps: float, cols: list[int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Centred differences of ``plant.constraints`` along the inputs and the given
+    state directions, written out independently of ``_constraints_fd``."""
+    du = []
+    for j in range(len(u)):
+        e = np.zeros(len(u))
+        e[j] = eps
+        cp, cm = plant.constraints(x, u + e), plant.constraints(x, u - e)
+        du.append((np.r_[cp.eq, cp.ineq] - np.r_[cm.eq, cm.ineq]) / (2 * eps))
+    dx = []
+    for i in cols:
+        e = np.zeros(plant.tangent_size)
+        e[i] = eps
+        cp, cm = plant.constraints(plant.displace(x, e), u), plant.constraints(plant.displace(x, -e), u)
+        dx.append((np.r_[cp.eq, cp.ineq] - np.r_[cm.eq, cm.ineq]) / (2 * eps))
+    return np.column_stack(du), np.column_stack(dx)
+
+
+def test_constraint_jacobians_equal_their_centred_differences_and_the_model_is_read_only() -> None:
+    """The linearized constraints (equalities and inequalities, state and input
+    columns) equal centred differences of ``constraints`` taken here (bit for bit: the
+    same arithmetic), and every array of the model is read-only."""
+    plant = PlantSystem(World.load("bongo", "ideal"))
+    x, u = plant.reference_state(), plant.reference_input()
+    lm = linearize(plant, x, u, interval=0.005, eps=1e-5)
+    ne, ni = len(lm.eq_names), len(lm.ineq_names)
+    assert ni > 0 and lm.C_in_u.shape == (ni, len(u)) and lm.C_eq_u.shape == (ne, len(u))
+    cols = [0, 7, plant.tangent_size - 1]
+    du, dx = _fd_constraints(plant, x, u, 1e-5, cols)
+    np.testing.assert_allclose(np.r_[lm.C_eq_u, lm.C_in_u], du, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.r_[lm.C_eq_x, lm.C_in_x][:, cols], dx, rtol=0, atol=1e-12)
+    c0 = plant.constraints(x, u)
+    np.testing.assert_array_equal(lm.eq_ref, c0.eq)
+    np.testing.assert_array_equal(lm.ineq_ref, c0.ineq)
+    for name in ("A", "B", "u_ref", "C_eq_x", "C_eq_u", "eq_ref", "C_in_x", "C_in_u", "ineq_ref"):
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(lm, name)[...] = 0.0
+
+
+def test_without_constraints_the_rows_are_empty_and_modes_follow_the_time_base(free_humanoid) -> None:
+    """``constraints=False``: every constraint array has zero rows of the right width;
+    the continuous model's ``xdot_ref`` is ``F(x_ref, u_ref)``; a mode is stable by
+    Re λ < 0 (continuous) or |λ| < 1 (discrete), from the eigenvalues taken here."""
+    plant, x, u = free_humanoid
+    n, m = plant.tangent_size, plant.input_size
+    lc = linearize_continuous(plant, x, u, constraints=False)
+    ld = linearize(plant, x, u, interval=float(plant.model.opt.timestep), eps=1e-6, constraints=False)
+    for lm in (lc, ld):
+        assert lm.C_eq_x.shape == lm.C_in_x.shape == (0, n)
+        assert lm.C_eq_u.shape == lm.C_in_u.shape == (0, m)
+        assert lm.eq_ref.shape == lm.ineq_ref.shape == (0,)
+        assert lm.eq_names == lm.ineq_names == ()
+    np.testing.assert_array_equal(lc.xdot_ref, plant.derivative(x, u))
+    assert ld.xdot_ref is None
+    lam_c, lam_d = np.linalg.eigvals(lc.A), np.linalg.eigvals(ld.A)
+    assert sorted(mo.stable for mo in lc.modes()) == sorted(bool(v) for v in lam_c.real < 0)
+    assert sorted(mo.stable for mo in ld.modes()) == sorted(bool(v) for v in np.abs(lam_d) < 1)
+    # the discrete rule applied to the continuous model gives other flags: the check
+    # above can tell which rule was used
+    assert sum(mo.stable for mo in lc.modes()) != sum(bool(v) for v in np.abs(lam_c) < 1)
