@@ -60,7 +60,11 @@ def test_a_non_finite_measurement_skips_the_observer_correction() -> None:
         b = faulty.update(np.array([np.nan, 0.0]) if k == 500 else y, np.full(1, np.nan) if k == 501 else u)
         assert np.all(np.isfinite(b.x)) and np.all(np.isfinite(b.d)), k
     assert faulty.skipped == 1 and good.skipped == 0
-    assert faulty.faults() == {"observer.non_finite_skipped": 1, "observer.non_finite_command": 1}
+    assert faulty.faults() == {
+        "observer.non_finite_skipped": 1,
+        "observer.non_finite_command": 1,
+        "observer.held_input_skipped": 0,
+    }
     np.testing.assert_allclose(b.d, a.d, atol=1e-6)
     np.testing.assert_allclose(b.x, a.x, atol=1e-6)
 
