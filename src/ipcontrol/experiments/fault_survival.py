@@ -62,35 +62,38 @@ def trial_config(controller: str, plant: str, fault: str, duration_s: float = DU
     return base.replace(**FAULTS[fault])
 
 
-@experiment(
-    "fault-survival",
-    "§6.3 (and issue 21)",
-    "faults injected into the loop (dropout, freeze, NaN, spike, torque limit, torque scale): rhc and mixing",
-)
-def run(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
+def row(controller: str, plant: str, fault: str, duration_s: float = DURATION_S) -> dict[str, Any]:
+    """Run one table row's trial; its outcome, largest board angle and fault counts."""
     from ipcontrol.experiments.trial import run_trial
 
-    rows = []
+    s = run_trial(trial_config(controller, plant, fault, duration_s=duration_s)).summary
+    return {
+        "controller": controller,
+        "plant": plant,
+        "fault": fault,
+        "balanced": s["balanced"],
+        "failure": s["failure"],
+        "failure_time_s": s["failure_time_s"],
+        "max_abs_board_angle_rad": s["max_abs_board_angle_rad"],
+        # the deadline overruns depend on the machine and its load, not the fault
+        "faults": {k: v for k, v in s["faults"].items() if v and k != "deadline_overrun"},
+        "deadline_overruns": s["faults"]["deadline_overrun"],
+    }
+
+
+def rows_of(quick: bool) -> list[tuple[str, str, str]]:
+    """The (controller, plant, fault) of every row, in the table's order."""
     plants = ("ideal",) if quick else ("ideal", "contact")
-    for controller in ("rhc", "mixing"):
-        for plant in plants:
-            for fault in QUICK if quick else tuple(FAULTS):
-                cfg = trial_config(controller, plant, fault, duration_s=2.5 if quick else DURATION_S)
-                s = run_trial(cfg).summary
-                rows.append(
-                    {
-                        "controller": controller,
-                        "plant": plant,
-                        "fault": fault,
-                        "balanced": s["balanced"],
-                        "failure": s["failure"],
-                        "failure_time_s": s["failure_time_s"],
-                        "max_abs_board_angle_rad": s["max_abs_board_angle_rad"],
-                        # the deadline overruns depend on the machine and its load, not the fault
-                        "faults": {k: v for k, v in s["faults"].items() if v and k != "deadline_overrun"},
-                        "deadline_overruns": s["faults"]["deadline_overrun"],
-                    }
-                )
+    return [
+        (controller, plant, fault)
+        for controller in ("rhc", "mixing")
+        for plant in plants
+        for fault in (QUICK if quick else tuple(FAULTS))
+    ]
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    """The rows as a fixed-width text table."""
     lines = [f"{'controller':<8} {'plant':<7}  {'fault':<46} {'outcome':<28} max|θ| [rad]  fault counts"]
     for r in rows:
         outcome = "balanced" if r["balanced"] else f"{r['failure']} at {r['failure_time_s']:.3f} s"
@@ -99,4 +102,15 @@ def run(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
             f"{r['controller']:<8} {r['plant']:<7}  {r['fault']:<46} {outcome:<28} "
             f"{r['max_abs_board_angle_rad']:>11.4f}  {counts}"
         )
-    return {"fault_at_s": FAULT_AT_S, "duration_s": DURATION_S, "rows": rows}, "\n".join(lines)
+    return "\n".join(lines)
+
+
+@experiment(
+    "fault-survival",
+    "§6.3 (and issue 21)",
+    "faults injected into the loop (dropout, freeze, NaN, spike, torque limit, torque scale): rhc and mixing",
+)
+def run(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
+    duration_s = 2.5 if quick else DURATION_S
+    rows = [row(c, p, f, duration_s=duration_s) for c, p, f in rows_of(quick)]
+    return {"fault_at_s": FAULT_AT_S, "duration_s": duration_s, "rows": rows}, table(rows)
