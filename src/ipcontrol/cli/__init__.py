@@ -290,7 +290,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--estimator",
         metavar="NAME",
-        help=f"state estimator: {', '.join(ESTIMATORS)} (default: {d.estimator})",
+        help=f"state estimator: {', '.join(ESTIMATORS)} (default: {d.estimator}); learned: the plate's roller "
+        "reading through a learned observation model (--observation-model), no-roller-sensor: the roller from "
+        "the foot loads and the plank's inertia (§6.4.1)",
+    )
+    run.add_argument(
+        "--observation-model",
+        metavar="DIR",
+        help="the observation model folder of --estimator learned ('ipcontrol observation-model --out DIR')",
     )
     run.add_argument(
         "--out",
@@ -425,6 +432,7 @@ def build_parser() -> argparse.ArgumentParser:
     importlib.import_module("ipcontrol.cli.sweep").add_parser(sub)
     importlib.import_module("ipcontrol.cli.robots").add_parser(sub)
     importlib.import_module("ipcontrol.cli.calibrate").add_parser(sub)
+    importlib.import_module("ipcontrol.cli.observation").add_parser(sub)
     return parser
 
 

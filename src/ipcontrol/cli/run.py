@@ -70,7 +70,6 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
     simple = (
         ("--plant", "plant", args.plant),
         ("--controller", "controller", args.controller),
-        ("--estimator", "estimator", args.estimator),
         ("--duration", "duration_s", args.duration),
         ("--seed", "seed", args.seed),
         ("--umbilical", "umbilical_n", args.umbilical),
@@ -85,6 +84,20 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
     for option, field, value in simple:
         if value is not None:
             config = _override(config, option, **{field: value})
+    # the estimator and its observation model together (each alone may be refused)
+    estimator = {
+        field: value
+        for field, value in (
+            ("estimator", args.estimator),
+            ("observation_model", getattr(args, "observation_model", None)),
+        )
+        if value is not None
+    }
+    if estimator:
+        option = " ".join(
+            o for o, f in (("--estimator", "estimator"), ("--observation-model", "observation_model")) if f in estimator
+        )
+        config = _override(config, option, **estimator)
     if args.push:
         config = _override(config, "--push", pushes=tuple(args.push))
     if getattr(args, "fault", None):

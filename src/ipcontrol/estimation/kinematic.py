@@ -255,7 +255,7 @@ class KinematicEstimator:
         rate = float((mat @ meas.board_gyro)[1])
         if not self._has_roller:
             return 0.0, 0.0, angle, rate
-        x = float(meas.plate_cop[0])
+        x = self._roller_position(meas, angle, rate)
         if self._roller_prev is not None:
             t0, x0 = self._roller_prev
             dt = meas.time - t0
@@ -267,6 +267,13 @@ class KinematicEstimator:
         else:
             self._roller_prev = (meas.time, x)
         return x, self._roller_xdot, angle, rate
+
+    def _roller_position(self, meas: Measurement, angle: float, rate: float) -> float:
+        """The roller's lateral position this tick [m]: the force plate's CoP x (§6.2).
+        Subclasses read it otherwise (:mod:`ipcontrol.estimation.roller`); ``angle``,
+        ``rate``: the plank's tilt and rate this tick (the plank IMU's rotation matrix
+        is in ``self._flat``)."""
+        return float(meas.plate_cop[0])
 
     def estimate(self, meas: Measurement, out: EstimatedState) -> EstimatedState:
         """Fill ``out`` with the state reconstructed from ``meas`` (and

@@ -30,6 +30,7 @@ EXPERIMENT_MODULES: tuple[str, ...] = (
     "ipcontrol.experiments.seesaw_reproduce",
     "ipcontrol.experiments.failure_analysis",
     "ipcontrol.experiments.push_envelope",
+    "ipcontrol.experiments.observation_model",
 )
 """Modules whose import registers experiments."""
 

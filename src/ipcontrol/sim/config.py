@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.estimation.factory import ESTIMATORS as ESTIMATORS
 from ipcontrol.options import OptionGroup, from_dict, option
 from ipcontrol.world.model_errors import MASS_ERROR_SCOPES as MASS_ERROR_SCOPES
 from ipcontrol.world.robot import load_robot
@@ -44,10 +45,6 @@ MAX_SEED: int = 2**63 - 1
 
 PUSH_AXES: tuple[str, ...] = ("x", "y", "z")
 """World axes a push can act along."""
-
-ESTIMATORS: tuple[str, ...] = ("sensors", "truth")
-"""``sensors``: the state is reconstructed from the (imperfect) sensors;
-``truth``: the controller sees the simulator's state (through the same delays)."""
 
 
 @dataclass(frozen=True)
@@ -288,7 +285,11 @@ class TrialConfig:
             plate at 200 Hz (bongo only; 0: none).
         signals: imperfections per sensor signal group (:data:`SIGNALS`); groups
             not listed are perfect.  Default: :func:`realistic_signals`.
-        estimator: state estimator (:data:`ESTIMATORS`).
+        estimator: state estimator (:data:`ESTIMATORS`): ``learned`` and
+            ``no-roller-sensor`` are the §6.4.1 estimators of the roller
+            (:mod:`ipcontrol.estimation.roller`).
+        observation_model: the folder of the observation model estimator
+            ``learned`` reads (``ipcontrol observation-model --out DIR``); empty: none.
         physics: numerical settings of the plant.
         failure: failure thresholds.
         controller_options: the controller's options as nested plain data (TOML
@@ -323,6 +324,7 @@ class TrialConfig:
     roller_sensing_error_s2: float = 0.0
     signals: dict[str, SignalNoise] = field(default_factory=realistic_signals)
     estimator: str = "sensors"
+    observation_model: str = ""
     physics: PhysicsOptions = field(default_factory=PhysicsOptions)
     failure: FailureThresholds = field(default_factory=FailureThresholds)
     controller_options: dict[str, Any] = field(default_factory=dict)
@@ -339,8 +341,9 @@ class TrialConfig:
             raise InvalidChoice("plant", self.plant, PLANTS)
         if controllers is not None and self.controller not in controllers:
             raise InvalidChoice("controller", self.controller, controllers)
-        if self.estimator not in ESTIMATORS:
-            raise InvalidChoice("estimator", self.estimator, ESTIMATORS)
+        from ipcontrol.estimation.factory import check_estimator
+
+        check_estimator(self.estimator, self.observation_model, self.task)
         _positive("duration_s", self.duration_s, upper=3600.0)
         _finite("control_rate_hz", self.control_rate_hz, 10.0, 10000.0)
         if self.duration_s * self.control_rate_hz < 1.0 - 1e-9:

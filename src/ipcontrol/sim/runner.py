@@ -38,7 +38,8 @@ import numpy as np
 from tqdm import tqdm
 
 from ipcontrol.errors import InvalidValue, SimulationError
-from ipcontrol.estimation.kinematic import EstimatedState, KinematicEstimator
+from ipcontrol.estimation.factory import make_estimator
+from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.faults import RUNNER_FAULTS, fault_counts
 from ipcontrol.policies.base import Controller, ControllerFactory
 from ipcontrol.sim._monitor import TickMonitor
@@ -255,7 +256,7 @@ def simulate(
     guard = InputGuard()
     loop_faults = dict.fromkeys(RUNNER_FAULTS, 0)
     deadline_ns = 1e9 * config.control_dt
-    estimator = KinematicEstimator(ctrl_world) if config.estimator == "sensors" else None
+    estimator = make_estimator(config.estimator, ctrl_world, config.observation_model)
     controller = _build(controller, context)
     detector = FailureDetector(plant_world, config.failure)
     state = EstimatedState(0.0, np.zeros(ctrl_world.nq), np.zeros(ctrl_world.nv), None)
