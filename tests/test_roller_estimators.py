@@ -238,3 +238,32 @@ def test_cli_refuses_bad_estimators(
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     assert fragment in err, err
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize(
+    ("argv", "fragment"),
+    [
+        (["--out", "afile"], "is not a folder"),
+        (["--out", "m", "--roller-sensing-error", "3"], "roller_sensing_error_s2"),
+        (["--out", "m", "--duration", "0.1"], "--duration"),
+        (["--roller-sensing-error", "0.001"], "--out"),
+    ],
+)
+def test_observation_model_command_refuses_bad_values(
+    argv: list[str], fragment: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("")
+    rc = cli.main(["observation-model", *argv])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert fragment in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+def test_items_are_registered() -> None:
+    from ipcontrol.experiments.reproduce import experiments
+
+    names = experiments()
+    assert "learned-observation" in names and "no-roller-sensor" in names
