@@ -16,7 +16,7 @@
 ``no-roller-sensor`` (``ipcontrol reproduce``)  ``--estimator no-roller-sensor``
     (:class:`~ipcontrol.estimation.roller.ForceRollerEstimator`) nominal and after the
     thesis's roller push (50 N, 0.2 s), 3 seeds: balance and the roller estimate's
-    error.
+    error; the nominal case with the force plate (the ordinary estimator) beside them.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ipcontrol.errors import InvalidValue
 from ipcontrol.estimation.observation import (
     ObservationModel,
     board_tilt,
@@ -196,6 +197,7 @@ def _trial_job(job: tuple[dict[str, Any], int, float]) -> dict[str, Any]:
         "failure": s["failure"],
         "failure_time_s": s["failure_time_s"],
         "roller_error": roller_error(result.trace),
+        "max_abs_roller_x_m": float(s["max_abs_roller_x_m"]),
     }
     if seed == SEEDS[0]:
         tr, every = result.trace, 10
@@ -233,7 +235,11 @@ def largest_c(
         changes: dict[str, Any] = {"roller_sensing_error_s2": c}
         if estimator == "learned":
             folder = models_dir / f"c{c:.6f}"
-            record_observation_model(c, folder, duration_s=record_duration_s)
+            try:
+                record_observation_model(c, folder, duration_s=record_duration_s)
+            except InvalidValue as err:  # the recording trials fell too soon to fit
+                runs.append({"c_s2": c, "balanced": False, "record_failed": str(err), "rows": []})
+                return False
             changes.update(estimator="learned", observation_model=str(folder))
         good, rows = balances(changes, seeds, duration_s)
         runs.append({"c_s2": c, "balanced": good, "rows": rows})
@@ -254,7 +260,8 @@ def largest_c(
 def learned_observation(
     out_dir: Path, seeds: tuple[int, ...], duration_s: float, hi: float, steps: int, record_duration_s: float
 ) -> tuple[dict[str, Any], str]:
-    """The ``learned-observation`` item (module docstring) with these settings."""
+    """The ``learned-observation`` item (module docstring) with these settings
+    (``steps`` < 0: no bisection, the comparison at the thesis's c alone)."""
     models = out_dir / "models"
     at_thesis = {}
     model = record_observation_model(THESIS_C_S2, models / "thesis_c", duration_s=record_duration_s)
@@ -272,7 +279,8 @@ def learned_observation(
                 traces.append((est, tr))
         at_thesis[est] = rows
     limits = {
-        est: largest_c(est, seeds, duration_s, hi, steps, models, record_duration_s) for est in ("sensors", "learned")
+        est: largest_c(est, seeds, duration_s, hi, steps, models, record_duration_s)
+        for est in (("sensors", "learned") if steps >= 0 else ())
     }
     _plot_learned(traces, out_dir / "learned_observation.png")
     lines = [
@@ -365,12 +373,14 @@ def no_roller_sensor(out_dir: Path, seeds: tuple[int, ...], duration_s: float) -
     axes[-1, 0].set_xlabel("time [s]")
     fig.tight_layout()
     save_figure(fig, fig_path)
-    lines = ["case                        seed  balanced  failure        roller error RMS [mm]  max [mm]"]
+    lines = [
+        "case                            seed  balanced  failure        roller error RMS [mm]  max [mm]  max |x| [mm]"
+    ]
     for r in rows:
         e = r["roller_error"]
         lines.append(
-            f"{r['case']:<27} {r['seed']:>4}  {r['balanced']!s:<8}  {r['failure'] or '-':<13}  "
-            f"{1e3 * e['rms_m']:>21.2f}  {1e3 * e['max_abs_m']:>8.2f}"
+            f"{r['case']:<31} {r['seed']:>4}  {r['balanced']!s:<8}  {r['failure'] or '-':<13}  "
+            f"{1e3 * e['rms_m']:>21.2f}  {1e3 * e['max_abs_m']:>8.2f}  {1e3 * r['max_abs_roller_x_m']:>12.1f}"
         )
     return {
         "duration_s": duration_s,
@@ -393,19 +403,21 @@ def no_roller_sensor_item(out_dir: Path, quick: bool) -> tuple[dict[str, Any], s
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m ipcontrol.experiments.observation_model learned|no-roller [--seeds ..]
-    [--duration S] [--hi C] [--steps N] [--record-duration S] --out DIR``: an item with
-    other settings than its ``reproduce`` version's (``results.json`` and the figure
-    into DIR)."""
+    """``python -m ipcontrol.experiments.observation_model learned|limits|no-roller
+    [--seeds ..] [--duration S] [--hi C] [--steps N] [--record-duration S]
+    [--estimators ..] --out DIR``: an item with other settings than its ``reproduce``
+    version's (``results.json`` and the figure into DIR); ``learned --steps -1`` the
+    comparison at the thesis's c without the bisection, ``limits`` the bisection alone."""
     import argparse
 
     parser = argparse.ArgumentParser(description="§6.4.1 roller estimators with chosen settings")
-    parser.add_argument("item", choices=("learned", "no-roller"))
+    parser.add_argument("item", choices=("learned", "limits", "no-roller"))
     parser.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
     parser.add_argument("--duration", type=float, default=3.0)
     parser.add_argument("--hi", type=float, default=0.04)
     parser.add_argument("--steps", type=int, default=4)
     parser.add_argument("--record-duration", type=float, default=3.0)
+    parser.add_argument("--estimators", nargs="+", choices=("sensors", "learned"), default=["sensors", "learned"])
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
@@ -416,6 +428,31 @@ def main(argv: list[str] | None = None) -> int:
         if args.item == "learned":
             results, table = learned_observation(
                 args.out, tuple(args.seeds), args.duration, args.hi, args.steps, args.record_duration
+            )
+        elif args.item == "limits":
+            limits = {
+                est: largest_c(
+                    est,
+                    tuple(args.seeds),
+                    args.duration,
+                    args.hi,
+                    args.steps,
+                    args.out / "models",
+                    args.record_duration,
+                )
+                for est in args.estimators
+            }
+            results = {
+                "duration_s": args.duration,
+                "seeds": list(args.seeds),
+                "record_duration_s": args.record_duration,
+                "record_seeds": list(RECORD_SEEDS),
+                "bisection": {"hi_s2": args.hi, "steps": args.steps},
+                "largest_c": limits,
+            }
+            table = "\n".join(
+                f"largest c balanced, {est}: {lim['balances_s2']:g} s² (fails at {lim['fails_s2']})"
+                for est, lim in limits.items()
             )
         else:
             results, table = no_roller_sensor(args.out, tuple(args.seeds), args.duration)
