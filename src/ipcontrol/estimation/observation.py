@@ -198,6 +198,8 @@ def fit_observation_model(
     """
     if not (len(reading) == len(truth) == len(phi)) or not reading:
         raise InvalidValue(f"need the same number (≥ 1) of reading, truth and regressor trials, got {len(reading)}")
+    if any(np.asarray(r).size == 0 for r in reading):
+        raise InvalidValue("a trial has no readings to fit")
     ys = [np.asarray(r, dtype=float).ravel() for r in reading]
     ts = [np.asarray(t, dtype=float).ravel() for t in truth]
     ps = [np.asarray(p, dtype=float).reshape(len(y), -1) for p, y in zip(phi, ys, strict=True)]

@@ -38,6 +38,7 @@ from ipcontrol.estimation.observation import (
     regressor_names,
     save_observation_model,
 )
+from ipcontrol.experiments.failure_analysis import classify
 from ipcontrol.experiments.io import save_figure
 from ipcontrol.experiments.reproduce import experiment
 from ipcontrol.experiments.sweep_backends import map_items
@@ -148,6 +149,9 @@ def record_observation_model(
     from ipcontrol.world.props import FORCE_PLATE_RATE_HZ
 
     rows = map_items(_record_job, [(c, s, duration_s) for s in seeds], desc="observation-model")
+    rows = [r for r in rows if r["reading"].size >= 100]  # a trial that fell at once has nothing to fit
+    if not rows:
+        raise InvalidValue(f"every recording trial at c = {c:g} s² fell before it could be recorded")
     model = fit_observation_model(
         [r["reading"] for r in rows],
         [r["truth"] for r in rows],
@@ -198,6 +202,7 @@ def _trial_job(job: tuple[dict[str, Any], int, float]) -> dict[str, Any]:
         "failure_time_s": s["failure_time_s"],
         "roller_error": roller_error(result.trace),
         "max_abs_roller_x_m": float(s["max_abs_roller_x_m"]),
+        **classify(result),
     }
     if seed == SEEDS[0]:
         tr, every = result.trace, 10
@@ -286,13 +291,14 @@ def learned_observation(
     lines = [
         f"observation model at c = {THESIS_C_S2:g} s²: plate error RMS {1e3 * model.fit['rms_error_m']:.2f} mm, "
         f"residual {1e3 * model.fit['rms_residual_held_out_m']:.2f} mm held out, a = {model.coef_truth:.3f}",
-        "estimator  seed  balanced  roller error RMS [mm]  max [mm]   (c = 0.0025 s²)",
+        "estimator  seed  balanced  roller error RMS [mm]  max [mm]  patterns (limit share, switch Hz)",
     ]
     for est, rows in at_thesis.items():
         for r in rows:
-            e = r["roller_error"]
+            e, ev = r["roller_error"], r["evidence"]
             lines.append(
                 f"{est:<10} {r['seed']:>4}  {r['balanced']!s:<8}  {1e3 * e['rms_m']:>21.2f}  {1e3 * e['max_abs_m']:>8.2f}"
+                f"  {'+'.join(r['patterns']) or r['mode']} ({ev['limit_share']:.2f}, {ev['limit_switch_hz']:.1f})"
             )
     for est, lim in limits.items():
         lines.append(f"largest c balanced, {est}: {lim['balances_s2']:g} s² (fails at {lim['fails_s2']})")
@@ -337,7 +343,7 @@ def learned_observation_item(out_dir: Path, quick: bool) -> tuple[dict[str, Any]
     """The learned observation model experiment (module docstring)."""
     if quick:
         return learned_observation(out_dir, SEEDS[:1], 1.5, 0.02, 1, 1.5)
-    return learned_observation(out_dir, SEEDS, 3.0, 0.04, 4, 3.0)
+    return learned_observation(out_dir, SEEDS, 2.0, 0.04, 2, 2.0)
 
 
 def no_roller_sensor(out_dir: Path, seeds: tuple[int, ...], duration_s: float) -> tuple[dict[str, Any], str]:
@@ -399,7 +405,7 @@ def no_roller_sensor_item(out_dir: Path, quick: bool) -> tuple[dict[str, Any], s
     """The no-roller-sensor experiment (module docstring)."""
     if quick:
         return no_roller_sensor(out_dir, SEEDS[:1], 1.5)
-    return no_roller_sensor(out_dir, SEEDS, 4.0)
+    return no_roller_sensor(out_dir, SEEDS, 3.0)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -430,8 +436,9 @@ def main(argv: list[str] | None = None) -> int:
                 args.out, tuple(args.seeds), args.duration, args.hi, args.steps, args.record_duration
             )
         elif args.item == "limits":
-            limits = {
-                est: largest_c(
+            limits = {}
+            for est in args.estimators:  # each estimator's result written as it ends
+                limits[est] = largest_c(
                     est,
                     tuple(args.seeds),
                     args.duration,
@@ -440,8 +447,7 @@ def main(argv: list[str] | None = None) -> int:
                     args.out / "models",
                     args.record_duration,
                 )
-                for est in args.estimators
-            }
+                (args.out / f"results_{est}.json").write_text(json.dumps(limits[est], indent=1, default=float) + "\n")
             results = {
                 "duration_s": args.duration,
                 "seeds": list(args.seeds),
