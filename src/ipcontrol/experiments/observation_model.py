@@ -222,6 +222,32 @@ def balances(changes: dict[str, Any], seeds: tuple[int, ...], duration_s: float)
     return all(r["balanced"] for r in rows), rows
 
 
+def _balances_at(
+    estimator: str,
+    c: float,
+    seeds: tuple[int, ...],
+    duration_s: float,
+    models_dir: Path,
+    record_duration_s: float,
+    runs: list[dict[str, Any]],
+) -> bool:
+    """Whether ``estimator`` balances at roller-sensing error ``c`` on every seed
+    (``learned``: with a model recorded at ``c`` into ``models_dir``; a recording that
+    cannot be fitted counts as a failure); the run is appended to ``runs``."""
+    changes: dict[str, Any] = {"roller_sensing_error_s2": c}
+    if estimator == "learned":
+        folder = models_dir / f"c{c:.6f}"
+        try:
+            record_observation_model(c, folder, duration_s=record_duration_s)
+        except InvalidValue as err:  # the recording trials fell too soon to fit
+            runs.append({"c_s2": c, "balanced": False, "record_failed": str(err), "rows": []})
+            return False
+        changes.update(estimator="learned", observation_model=str(folder))
+    good, rows = balances(changes, seeds, duration_s)
+    runs.append({"c_s2": c, "balanced": good, "rows": rows})
+    return good
+
+
 def largest_c(
     estimator: str,
     seeds: tuple[int, ...],
@@ -237,18 +263,7 @@ def largest_c(
     runs: list[dict[str, Any]] = []
 
     def ok(c: float) -> bool:
-        changes: dict[str, Any] = {"roller_sensing_error_s2": c}
-        if estimator == "learned":
-            folder = models_dir / f"c{c:.6f}"
-            try:
-                record_observation_model(c, folder, duration_s=record_duration_s)
-            except InvalidValue as err:  # the recording trials fell too soon to fit
-                runs.append({"c_s2": c, "balanced": False, "record_failed": str(err), "rows": []})
-                return False
-            changes.update(estimator="learned", observation_model=str(folder))
-        good, rows = balances(changes, seeds, duration_s)
-        runs.append({"c_s2": c, "balanced": good, "rows": rows})
-        return good
+        return _balances_at(estimator, c, seeds, duration_s, models_dir, record_duration_s, runs)
 
     lo, top = 0.0, hi
     if ok(hi):
@@ -260,6 +275,24 @@ def largest_c(
         else:
             top = mid
     return {"estimator": estimator, "balances_s2": lo, "fails_s2": top, "runs": runs}
+
+
+def check_levels(
+    estimator: str,
+    levels: tuple[float, ...],
+    seeds: tuple[int, ...],
+    duration_s: float,
+    models_dir: Path,
+    record_duration_s: float,
+) -> dict[str, Any]:
+    """``estimator`` at each roller-sensing error of ``levels`` (ascending) on every
+    seed (a bisection's bracket checked on more seeds): the largest level below the
+    first that fails, and that one."""
+    runs: list[dict[str, Any]] = []
+    good = [_balances_at(estimator, c, seeds, duration_s, models_dir, record_duration_s, runs) for c in levels]
+    first_fail = next((c for c, g in zip(levels, good, strict=True) if not g), None)
+    below = [c for c, g in zip(levels, good, strict=True) if g and (first_fail is None or c < first_fail)]
+    return {"estimator": estimator, "balances_s2": max(below, default=None), "fails_s2": first_fail, "runs": runs}
 
 
 def learned_observation(
@@ -301,7 +334,7 @@ def learned_observation(
                 f"  {'+'.join(r['patterns']) or r['mode']} ({ev['limit_share']:.2f}, {ev['limit_switch_hz']:.1f})"
             )
     for est, lim in limits.items():
-        lines.append(f"largest c balanced, {est}: {lim['balances_s2']:g} s² (fails at {lim['fails_s2']})")
+        lines.append(f"largest c balanced, {est}: {lim['balances_s2']} s² (fails at {lim['fails_s2']})")
     results = {
         "duration_s": duration_s,
         "seeds": list(seeds),
@@ -411,9 +444,10 @@ def no_roller_sensor_item(out_dir: Path, quick: bool) -> tuple[dict[str, Any], s
 def main(argv: list[str] | None = None) -> int:
     """``python -m ipcontrol.experiments.observation_model learned|limits|no-roller
     [--seeds ..] [--duration S] [--hi C] [--steps N] [--record-duration S]
-    [--estimators ..] --out DIR``: an item with other settings than its ``reproduce``
-    version's (``results.json`` and the figure into DIR); ``learned --steps -1`` the
-    comparison at the thesis's c without the bisection, ``limits`` the bisection alone."""
+    [--at C ..] [--estimators ..] --out DIR``: an item with other settings than its
+    ``reproduce`` version's (``results.json`` and the figure into DIR); ``learned --steps
+    -1`` the comparison at the thesis's c without the bisection, ``limits`` the
+    bisection alone (``--at``: the given levels instead, e.g. a bracket on more seeds)."""
     import argparse
 
     parser = argparse.ArgumentParser(description="§6.4.1 roller estimators with chosen settings")
@@ -423,6 +457,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--hi", type=float, default=0.04)
     parser.add_argument("--steps", type=int, default=4)
     parser.add_argument("--record-duration", type=float, default=3.0)
+    parser.add_argument("--at", type=float, nargs="+", help="limits: these c [s²] instead of the bisection")
     parser.add_argument("--estimators", nargs="+", choices=("sensors", "learned"), default=["sensors", "learned"])
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--out", type=Path, required=True)
@@ -437,27 +472,28 @@ def main(argv: list[str] | None = None) -> int:
             )
         elif args.item == "limits":
             limits = {}
+            models = args.out / "models"
             for est in args.estimators:  # each estimator's result written as it ends
-                limits[est] = largest_c(
-                    est,
-                    tuple(args.seeds),
-                    args.duration,
-                    args.hi,
-                    args.steps,
-                    args.out / "models",
-                    args.record_duration,
-                )
+                if args.at:
+                    limits[est] = check_levels(
+                        est, tuple(sorted(args.at)), tuple(args.seeds), args.duration, models, args.record_duration
+                    )
+                else:
+                    limits[est] = largest_c(
+                        est, tuple(args.seeds), args.duration, args.hi, args.steps, models, args.record_duration
+                    )
                 (args.out / f"results_{est}.json").write_text(json.dumps(limits[est], indent=1, default=float) + "\n")
             results = {
                 "duration_s": args.duration,
                 "seeds": list(args.seeds),
                 "record_duration_s": args.record_duration,
                 "record_seeds": list(RECORD_SEEDS),
-                "bisection": {"hi_s2": args.hi, "steps": args.steps},
+                "bisection": {"hi_s2": args.hi, "steps": args.steps} if not args.at else None,
+                "levels_s2": sorted(args.at) if args.at else None,
                 "largest_c": limits,
             }
             table = "\n".join(
-                f"largest c balanced, {est}: {lim['balances_s2']:g} s² (fails at {lim['fails_s2']})"
+                f"largest c balanced, {est}: {lim['balances_s2']} s² (fails at {lim['fails_s2']})"
                 for est, lim in limits.items()
             )
         else:
