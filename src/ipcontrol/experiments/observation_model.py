@@ -5,7 +5,7 @@
     roller-sensing error ``c`` (``--roller-sensing-error``) and the ordinary estimator,
     a simulated motion-capture record of the roller (its own latency, 10 ms, and
     noise, 0.3 mm), and the least-squares fit of the plate's reading on the roller's
-    position and the joint angles, rates and torques and the plank's tilt and rate.
+    position, the foot load cells' forces and moments and the plank's tilt and rate.
     Off line, as §6.4.1 proposes: the motion-capture series is shifted back by its
     latency and smoothed (a centred moving average) before the fit.  ``ipcontrol
     observation-model --out DIR`` writes it.
