@@ -9,10 +9,11 @@
     Off line, as §6.4.1 proposes: the motion-capture series is shifted back by its
     latency and smoothed (a centred moving average) before the fit.  ``ipcontrol
     observation-model --out DIR`` writes it.
-``learned-observation`` (``ipcontrol reproduce``)  the largest ``c`` that still balances,
-    by bisection on 3 seeds, with the ordinary estimator and with ``--estimator
-    learned`` (each ``c`` its own model, recorded on other seeds), and the two
-    estimators' roller errors at the thesis's bang-bang level c = 0.0025 s².
+``learned-observation`` (``ipcontrol reproduce``)  the largest ``c`` that still balances
+    (2 s, 3 seeds; at each of :data:`LIMIT_LEVELS_S2`, with every level below it),
+    with the ordinary estimator and with ``--estimator learned`` (each ``c`` its own
+    model, recorded on other seeds), and the two estimators' roller errors at the
+    thesis's bang-bang level c = 0.0025 s².
 ``no-roller-sensor`` (``ipcontrol reproduce``)  ``--estimator no-roller-sensor``
     (:class:`~ipcontrol.estimation.roller.ForceRollerEstimator`) nominal and after the
     thesis's roller push (50 N, 0.2 s), 3 seeds: balance and the roller estimate's
@@ -59,6 +60,10 @@ THESIS_C_S2 = 0.0025
 """The roller-sensing coefficient of the thesis's bang-bang failure [s²]."""
 ROLLER_PUSH = Push("roller", 50.0, 1.0, 0.2)
 """The thesis's roller push (50 N, 0.2 s), here at 1 s."""
+LIMIT_LEVELS_S2: tuple[float, ...] = (0.01, 0.015, 0.02, 0.03)
+"""The roller-sensing errors at which the ``learned-observation`` item tries both
+estimators [s²] (a bisection from 0.04 s² visits 0.02 and 0.01 or 0.03 only, and the
+learned loop's balance is not monotone in c there)."""
 
 
 def trial_config(seed: int, duration_s: float, **changes: Any) -> TrialConfig:
@@ -296,10 +301,18 @@ def check_levels(
 
 
 def learned_observation(
-    out_dir: Path, seeds: tuple[int, ...], duration_s: float, hi: float, steps: int, record_duration_s: float
+    out_dir: Path,
+    seeds: tuple[int, ...],
+    duration_s: float,
+    hi: float,
+    steps: int,
+    record_duration_s: float,
+    levels: tuple[float, ...] = (),
 ) -> tuple[dict[str, Any], str]:
-    """The ``learned-observation`` item (module docstring) with these settings
-    (``steps`` < 0: no bisection, the comparison at the thesis's c alone)."""
+    """The ``learned-observation`` item (module docstring) with these settings: the
+    largest c by ``steps`` bisection steps in [0, ``hi``], or, with ``levels``, at
+    those c (:func:`check_levels`); ``steps`` < 0 and no ``levels``: the comparison at
+    the thesis's c alone."""
     models = out_dir / "models"
     at_thesis = {}
     model = record_observation_model(THESIS_C_S2, models / "thesis_c", duration_s=record_duration_s)
@@ -317,8 +330,10 @@ def learned_observation(
                 traces.append((est, tr))
         at_thesis[est] = rows
     limits = {
-        est: largest_c(est, seeds, duration_s, hi, steps, models, record_duration_s)
-        for est in (("sensors", "learned") if steps >= 0 else ())
+        est: check_levels(est, tuple(sorted(levels)), seeds, duration_s, models, record_duration_s)
+        if levels
+        else largest_c(est, seeds, duration_s, hi, steps, models, record_duration_s)
+        for est in (("sensors", "learned") if levels or steps >= 0 else ())
     }
     _plot_learned(traces, out_dir / "learned_observation.png")
     lines = [
@@ -343,7 +358,8 @@ def learned_observation(
         "model_at_thesis_c": model.fit,
         "at_thesis_c": at_thesis,
         "largest_c": limits,
-        "bisection": {"hi_s2": hi, "steps": steps},
+        "bisection": None if levels else {"hi_s2": hi, "steps": steps},
+        "levels_s2": sorted(levels) if levels else None,
     }
     return results, "\n".join(lines)
 
@@ -375,8 +391,8 @@ def _plot_learned(traces: list[tuple[str, dict[str, Any]]], path: Path) -> Path:
 def learned_observation_item(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
     """The learned observation model experiment (module docstring)."""
     if quick:
-        return learned_observation(out_dir, SEEDS[:1], 1.5, 0.02, 1, 1.5)
-    return learned_observation(out_dir, SEEDS, 2.0, 0.04, 2, 2.0)
+        return learned_observation(out_dir, SEEDS[:1], 1.5, 0.0, -1, 1.5, levels=(0.01, 0.02))
+    return learned_observation(out_dir, SEEDS, 2.0, 0.0, -1, 2.0, levels=LIMIT_LEVELS_S2)
 
 
 def no_roller_sensor(out_dir: Path, seeds: tuple[int, ...], duration_s: float) -> tuple[dict[str, Any], str]:
@@ -447,7 +463,7 @@ def main(argv: list[str] | None = None) -> int:
     [--at C ..] [--estimators ..] --out DIR``: an item with other settings than its
     ``reproduce`` version's (``results.json`` and the figure into DIR); ``learned --steps
     -1`` the comparison at the thesis's c without the bisection, ``limits`` the
-    bisection alone (``--at``: the given levels instead, e.g. a bracket on more seeds)."""
+    bisection alone (``--at``, both: the given levels instead of the bisection)."""
     import argparse
 
     parser = argparse.ArgumentParser(description="§6.4.1 roller estimators with chosen settings")
@@ -457,7 +473,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--hi", type=float, default=0.04)
     parser.add_argument("--steps", type=int, default=4)
     parser.add_argument("--record-duration", type=float, default=3.0)
-    parser.add_argument("--at", type=float, nargs="+", help="limits: these c [s²] instead of the bisection")
+    parser.add_argument("--at", type=float, nargs="+", help="learned, limits: these c [s²] instead of the bisection")
     parser.add_argument("--estimators", nargs="+", choices=("sensors", "learned"), default=["sensors", "learned"])
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--out", type=Path, required=True)
@@ -468,7 +484,13 @@ def main(argv: list[str] | None = None) -> int:
     with execution(ExecutionSettings(workers=args.workers)):
         if args.item == "learned":
             results, table = learned_observation(
-                args.out, tuple(args.seeds), args.duration, args.hi, args.steps, args.record_duration
+                args.out,
+                tuple(args.seeds),
+                args.duration,
+                args.hi,
+                args.steps,
+                args.record_duration,
+                levels=tuple(args.at or ()),
             )
         elif args.item == "limits":
             limits = {}
