@@ -31,6 +31,7 @@ EXPERIMENT_MODULES: tuple[str, ...] = (
     "ipcontrol.experiments.failure_analysis",
     "ipcontrol.experiments.action_transient",
     "ipcontrol.experiments.push_envelope",
+    "ipcontrol.experiments.observation_model",
 )
 """Modules whose import registers experiments."""
 
