@@ -131,6 +131,36 @@ def test_the_schedule_switches_n_times_and_waits_until_settled() -> None:
     assert [abs(x[i]) for i in creep] == pytest.approx([0.003] * 3, abs=1e-4)
 
 
+def _landed_after_one_switch(rock: RockOptions) -> RockingTarget:
+    """A target whose first switch (left to right) has tipped the plank."""
+    target = RockingTarget(rock, CrossingOptions(speed_m_s=0.01), 0.0, LIMIT, -0.12, start_s=0.0, omega=3.5)
+    target.update(0.0, -LIMIT, -1, -0.12, 0.0)
+    target.update(0.1, 0.6 * LIMIT, 0, -0.01, 0.0)  # past half way: the switch is made
+    assert target.switches == 1 and target.phase == "settle" and target.direction == 1
+    return target
+
+
+def test_a_landing_under_a_com_the_stop_cannot_hold_rocks_back() -> None:
+    # landed on the right stop with the CoM at the pivot, moving left at 2 cm/s: its
+    # capture point (0 - 0.02 / 3.5 = -5.7 mm) is short of the CoP's edge (+5 mm)
+    rock = RockOptions(switches=2, rock_back=True)
+    target = _landed_after_one_switch(rock)
+    x = target.update(0.2, LIMIT, 1, 0.0, -0.02)
+    assert target.rock_backs == 1 and target.direction == -1 and target.phase == "settle"
+    # the desired CoM heads back to the left rest point (the start's distance + hysteresis)
+    for k in range(1, 30):
+        x = target.update(0.2 + 0.1 * k, LIMIT, 1, -0.05, 0.0)
+    assert x == pytest.approx(-0.14) and target.rock_backs == 1
+    # a CoM whose capture point is 1 mm past the edge is held: no rock-back
+    target = _landed_after_one_switch(rock)
+    target.update(0.2, LIMIT, 1, 0.006, 0.0)
+    assert target.rock_backs == 0 and target.direction == 1
+    # without the option the target keeps the new side
+    target = _landed_after_one_switch(RockOptions(switches=2))
+    target.update(0.2, LIMIT, 1, 0.0, -0.02)
+    assert target.rock_backs == 0 and target.direction == 1
+
+
 def test_no_switches_holds_the_start() -> None:
     target = RockingTarget(RockOptions(switches=0), CrossingOptions(), 0.0, LIMIT, -0.12)
     assert target.update(5.0, -LIMIT, -1, -0.12, 0.0) == -0.12 and target.phase == "done"

@@ -103,6 +103,8 @@ class PlankHandling:
                     float(c0[0]),
                     o.com.shift_start_s,
                     self.dt,
+                    omega=math.sqrt(float(np.linalg.norm(tick.state.gravity)) / max(tick.com_height, 1e-6)),
+                    pivot_margin=o.seesaw.transit.pivot_margin_m,
                 )
             x = self._rocking.update(
                 tick.time, tick.board_angle, tick.board_side, float(tick.com_xy[0]), float(tick.com_vel_xy[0])

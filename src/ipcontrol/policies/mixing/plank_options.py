@@ -171,6 +171,11 @@ class RockOptions(OptionGroup):
         0.015, "... and only once the CoM estimate is this close to the desired CoM", unit="m", gt=0
     )
     settle_m_s: float = option(0.03, "... and moves slower than this", unit="m/s", gt=0)
+    rock_back: bool = option(
+        False,
+        "once the plank has landed, a CoM capture point short of the CoP's pivot edge (transit.pivot_margin_m "
+        "on the stop's side of the pivot) takes the desired CoM back over the pivot: the plank rocks back (§6.1.2)",
+    )
 
 
 @dataclass(frozen=True)

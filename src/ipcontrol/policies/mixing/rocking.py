@@ -13,6 +13,16 @@ starts only once the robot has settled: the plank has rested on the stop the des
 CoM is over for ``rock.dwell_s``, the desired CoM has reached its rest point, and the
 CoM estimate is within ``rock.settle_m`` of it, moving slower than
 ``rock.settle_m_s``.  After the last switch the desired CoM stays at its rest point.
+
+With ``rock.rock_back``, once the plank has landed the CoM must be capturable on the
+new stop: the balance policy keeps the CoP ``pivot_margin`` on the stop's side of the
+pivot, and a linear-inverted-pendulum CoM whose capture point ξ = x + ẋ/ω lies beyond
+that edge cannot be stopped by any CoP the rule allows (ξ̇ = ω (ξ − p) moves ξ away
+from the CoP).  Then the desired CoM goes back to the rest point on the side it came
+from, the pivot rule lets the CoP cross the pivot, and the plank rocks back, as the
+thesis's robot's did ("as the robot compensated for the board's unexpected rotation,
+it caused the board to move back to the left", §6.1.2); the switch is made again
+from there.  ``rock_backs`` counts them.
 """
 
 from __future__ import annotations
@@ -46,9 +56,12 @@ class RockingTarget:
         start_s: when the first switch starts [s].
         dt: the control period [s] (the creep across the pivot advances by one tick's
             travel per call).
+        omega: the CoM's pendulum rate sqrt(g / h) for the capture point [rad/s].
+        pivot_margin: the balance policy's CoP margin on a stop's side of the pivot [m].
 
     Attributes:
         switches: how many switches have been made (the plank past half way).
+        rock_backs: how many times the desired CoM was taken back after a landing.
         phase: the current phase (:data:`ROCK_PHASES`).
         direction: +1 / -1, the side the plank is being taken to (or rests on, after
             a switch).
@@ -61,7 +74,10 @@ class RockingTarget:
     start_x: float
     start_s: float = 1.0
     dt: float = 0.001
+    omega: float = 3.5
+    pivot_margin: float = 0.005
     switches: int = 0
+    rock_backs: int = 0
     phase: str = "wait"
     direction: int = 0
     _x: float = math.nan
@@ -140,6 +156,16 @@ class RockingTarget:
                 self._landed_at = time
         else:
             self._landed_at = None
+        if self.rock.rock_back and board_side == d and self.phase in ("settle", "rest", "done") and self.switches:
+            edge = self.pivot_x + d * self.pivot_margin
+            if d * (com_x + com_vx / self.omega - edge) < 0:
+                # not capturable on this stop: back over the pivot (module docstring)
+                self.rock_backs += 1
+                self.direction = -d
+                self.phase = "settle"
+                self._t0, self._x0, self._duration = time, self._x, c.settle_s
+                self._landed_at = None
+                return self._x
         if self.phase == "rest" and self.settled(time, com_x, com_vx):
             if self.switches >= self.rock.switches:
                 self.phase = "done"

@@ -94,11 +94,17 @@ stop by S1's transit plan, plus the held-plank logic."""
 ROCK: dict[str, Any] = {
     **PLANK,
     "com.target": "rock",
-    # each switch is S1's crossing (3 mm short of the pivot, then 1 cm/s across it) to
-    # S1's end point (the start mirrored, + the 2 cm hysteresis); rest points 6 cm + 2 cm
-    # from the pivot let the CoM, still moving when the plank lands, swing back over it
+    # each switch is S1's crossing (3 mm short of the pivot, then 1 cm/s across it) to a
+    # rest point 4 cm + the 2 cm hysteresis from the pivot: after a landing the CoM
+    # estimate swings out past the desired CoM and back by about 2 cm, which leaves it
+    # well on the stop's side; S1's end point (the start mirrored, 11.6 cm + 2 cm) makes
+    # every approach 13.3 cm long, 5 s at 4 cm/s, and a switch 7.4-10.3 s
     "seesaw.crossing.speed_m_s": 0.01,
+    "seesaw.rock.rest_m": 0.04,
     "seesaw.rock.switches": 1,
+    # a plank that lands under a CoM it cannot hold (the capture point short of the
+    # pivot rule's edge) is rocked back, and the switch made again
+    "seesaw.rock.rock_back": True,
     # S2/S3's dynamic-CoP correction of the Kalman filter: without it the CoM oscillates
     # about its target after each landing (±6 cm, 0.6 Hz) and a switch waits ≈ 3.5 s
     # for it to settle (on the contact plant a foot rolls after the first landing)
