@@ -260,8 +260,8 @@ def test_the_budget_preset_and_its_sources() -> None:
     assert cfg.com_offset_m == HARDWARE_BUDGET.com_error_m
     assert cfg.joint_zero_offsets_rad == {"left_ankle_roll": 0.02, "right_ankle_roll": 0.02}
     assert cfg.signal("joint_vel").delay_ms == 0.0 and cfg.signal("joint_vel").noise_std > 0
-    # §6.4, Fig. 6.20: IMU orientation 4 ms, IMU rate 20 ms, on both IMUs (noise kept)
-    for name, ms in (("imu_orientation", 4.0), ("board_orientation", 4.0), ("imu_gyro", 20.0), ("board_gyro", 20.0)):
+    # §6.4, Fig. 6.20: IMU orientation 4 ms, IMU rate 20 ms, on the plank's IMU (noise kept)
+    for name, ms in (("board_orientation", 4.0), ("board_gyro", 20.0), ("imu_orientation", 0.0), ("imu_gyro", 0.0)):
         assert cfg.signal(name).delay_ms == ms and cfg.signal(name).noise_std > 0
     assert "Fig. 6.20" in budget_parts()["delays_ms"]["source"]
     delayed = apply_budget(scenario_config("S4"), dataclasses.replace(HARDWARE_BUDGET, delays_ms={"imu_gyro": 20.0}))

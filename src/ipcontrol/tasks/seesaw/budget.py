@@ -26,22 +26,25 @@ joint torque output scale   every joint ±10 % (seeded,  §6.3: "constant offset
                             the scaled torque)          outputs"; §4.8 designs against constant
                                                         torque-scale errors.  The thesis gives no
                                                         magnitude: 10 % is ours
-sensor delays               IMU orientation 4 ms and    §6.4, Fig. 6.20: "the IMU orientation
-                            IMU rate 20 ms, on the      signal was delayed by four milliseconds
-                            robot's IMU and the         ... the IMU angular rate signal was
-                            plank's                     delayed by twenty milliseconds.  Longer
-                                                        delays produced immediate failure"; the
-                                                        thesis's simulated delays (it measured
-                                                        none on the hardware; "all of these modes
-                                                        can be forced by introducing features
-                                                        that more accurately reflect the delays
-                                                        present in hardware", §6.4).  Left out:
-                                                        the figure's 20 ms joint velocity delay
-                                                        (with even 1 ms of it a foot rolls at
-                                                        0.002 s, in the stance PD phase of the
-                                                        trial's first 0.2 s: S4, ideal plant,
-                                                        seed 0) and its 10 ms force plate delay
-                                                        (the seesaw has no force plate)
+sensor delays               the plank's IMU:            §6.4, Fig. 6.20: "the IMU orientation
+                            orientation 4 ms, angular   signal was delayed by four milliseconds
+                            rate 20 ms                  ... the IMU angular rate signal was
+                                                        delayed by twenty milliseconds.  Longer
+                                                        delays produced immediate failure" (the
+                                                        thesis's simulated delays; it measured
+                                                        none on the hardware).  On the seesaw
+                                                        that IMU is the plank's: "we used a
+                                                        3DM-GX2 IMU to sense the angle and
+                                                        velocity of the seesaw" (§6.1.1).  Left
+                                                        out: the same delays on the robot's own
+                                                        IMU (its 20 ms rate delay fails the
+                                                        complete controller, a foot lifts at
+                                                        2.0 s: S4, ideal plant, seed 0), the
+                                                        figure's 20 ms joint velocity delay (with
+                                                        even 1 ms of it a foot rolls at 0.002 s,
+                                                        in the stance PD phase of the trial's
+                                                        first 0.2 s) and its 10 ms force plate
+                                                        delay (the seesaw has no force plate)
 sensor noise                the library's defaults      none in the thesis
                             (:func:`~ipcontrol.sim.      (:func:`ipcontrol.sim.config.
                             config.realistic_signals`)  realistic_signals`)
@@ -96,15 +99,15 @@ HARDWARE_BUDGET = ErrorBudget(
     mass_error=0.25,
     com_error_m=-0.025,
     torque_scale_error=0.10,
-    delays_ms={"imu_orientation": 4.0, "board_orientation": 4.0, "imu_gyro": 20.0, "board_gyro": 20.0},
+    delays_ms={"board_orientation": 4.0, "board_gyro": 20.0},
     sources={
         "umbilical_n": "§6.1.3: 40 N lateral umbilical force, as observed on a force plate",
         "ankle_zero_offset_rad": "§6.1.3: ankle zero-offset calibration error of about 0.02 rad",
         "mass_error": "§6.3: link masses uniform within 25 %",
         "com_error_m": "§5.4.2: the model predicts the CoP at rest with errors of 2-3 cm; §6.1.3: they add up",
         "torque_scale_error": "§6.3: scaling in the joint torque outputs (no magnitude given; 10 % is ours)",
-        "delays_ms": "§6.4, Fig. 6.20: IMU orientation 4 ms, IMU rate 20 ms (the thesis's simulated delays; "
-        "its 20 ms joint velocity delay is left out: the stance PD servo fails with 1 ms of it)",
+        "delays_ms": "§6.4, Fig. 6.20: IMU orientation 4 ms, IMU rate 20 ms, on the plank's IMU (§6.1.1: the "
+        "seesaw's IMU); not on the robot's IMU nor the joint velocities (the controller fails with them)",
         "signals": "sensor noise: the library's realistic_signals (the thesis gives none)",
     },
 )
