@@ -161,6 +161,33 @@ def test_a_landing_under_a_com_the_stop_cannot_hold_rocks_back() -> None:
     assert target.rock_backs == 0 and target.direction == 1
 
 
+def test_leg_starts_finds_switches_with_and_without_a_rest_between() -> None:
+    from ipcontrol.experiments.seesaw_rock import leg_starts
+
+    # the desired CoM: held until 1 s, in to 3 mm short of the pivot, over it to the
+    # right rest point (6 cm), straight back at 5 s (no rest: the pace rule started the
+    # next switch the tick it arrived), to the left rest point by 8 s, 1 s at rest, again
+    t, x = _synthetic(
+        [
+            (0.0, -0.12),
+            (1.0, -0.12),
+            (3.0, -0.003),
+            (3.5, 0.006),
+            (5.0, 0.06),
+            (6.5, -0.003),
+            (7.0, -0.01),
+            (8.0, -0.06),
+            (9.0, -0.06),
+            (10.0, 0.01),
+            (12.0, 0.01),
+        ]
+    )
+    phase = (t >= 0.2).astype(float)
+    x = np.where(phase > 0, x, np.nan)  # the desired CoM is not recorded before the mixer
+    starts = leg_starts({"time": t, "ctrl.com_des.x": x, "ctrl.phase": phase})
+    assert starts == pytest.approx([1.0, 5.0, 9.0], abs=2e-3)
+
+
 def test_no_switches_holds_the_start() -> None:
     target = RockingTarget(RockOptions(switches=0), CrossingOptions(), 0.0, LIMIT, -0.12)
     assert target.update(5.0, -LIMIT, -1, -0.12, 0.0) == -0.12 and target.phase == "done"

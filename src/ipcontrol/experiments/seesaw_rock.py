@@ -151,24 +151,34 @@ def run_rock(config: TrialConfig) -> tuple[RockOutcome, Any]:
     return outcome_of(r.config, r.summary, r.trace), r.trace
 
 
-def leg_starts(trace: Any, tol_m: float = 1e-4) -> list[float]:
-    """When each switch started [s]: the desired CoM leaves its rest (the first one at
-    the start of the shift), read off ``ctrl.com_des.x``."""
+def leg_starts(trace: Any, tol_m: float = 1e-4, pivot_x: float = 0.0) -> list[float]:
+    """When each switch started [s], read off ``ctrl.com_des.x``: the desired CoM's
+    first move after the mixer took over, and every later time it turns from moving
+    away from the pivot (``pivot_x``, world x [m]) to moving towards it, or moves
+    again after 0.2 s at rest.  The pace rule may start a switch the tick the desired
+    CoM reaches its rest point, so a start need not follow a rest; a rock-back's
+    return over the pivot counts as a start."""
     t = np.asarray(trace["time"])
     x = np.asarray(trace["ctrl.com_des.x"])
     phase = np.asarray(trace["ctrl.phase"]) > 0
-    v = np.zeros_like(x)
-    v[1:] = np.abs(np.diff(x))
-    v[1:][~phase[:-1]] = 0.0  # the mixer's first tick: the desired CoM appears in the record
-    moving = phase & (v > tol_m * 1e-3)
+    r = np.abs(x - pivot_x)
+    dr = np.zeros_like(r)
+    dr[1:] = np.diff(r)
+    dr[1:][~phase[:-1]] = 0.0  # the mixer's first tick: the desired CoM appears in the record
+    eps = tol_m * 1e-3
     starts: list[float] = []
     still = 0
+    outward = False  # the last move was away from the pivot
     for i in range(1, len(t)):
-        if moving[i]:
-            if still >= 200 or not starts:  # at rest for 0.2 s before it moved
+        if not phase[i]:
+            continue
+        if abs(dr[i]) > eps:
+            inward = dr[i] < 0
+            if not starts or still >= 200 or (inward and outward):
                 starts.append(float(t[i]))
+            outward = not inward
             still = 0
-        elif phase[i]:
+        else:
             still += 1
     return starts
 
