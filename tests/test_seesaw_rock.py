@@ -131,6 +131,63 @@ def test_the_schedule_switches_n_times_and_waits_until_settled() -> None:
     assert [abs(x[i]) for i in creep] == pytest.approx([0.003] * 3, abs=1e-4)
 
 
+def _landed_after_one_switch(rock: RockOptions) -> RockingTarget:
+    """A target whose first switch (left to right) has tipped the plank."""
+    target = RockingTarget(rock, CrossingOptions(speed_m_s=0.01), 0.0, LIMIT, -0.12, start_s=0.0, omega=3.5)
+    target.update(0.0, -LIMIT, -1, -0.12, 0.0)
+    target.update(0.1, 0.6 * LIMIT, 0, -0.01, 0.0)  # past half way: the switch is made
+    assert target.switches == 1 and target.phase == "settle" and target.direction == 1
+    return target
+
+
+def test_a_landing_under_a_com_the_stop_cannot_hold_rocks_back() -> None:
+    # landed on the right stop with the CoM at the pivot, moving left at 2 cm/s: its
+    # capture point (0 - 0.02 / 3.5 = -5.7 mm) is short of the CoP's edge (+5 mm)
+    rock = RockOptions(switches=2, rock_back=True)
+    target = _landed_after_one_switch(rock)
+    x = target.update(0.2, LIMIT, 1, 0.0, -0.02)
+    assert target.rock_backs == 1 and target.direction == -1 and target.phase == "settle"
+    # the desired CoM heads back to the left rest point (the start's distance + hysteresis)
+    for k in range(1, 30):
+        x = target.update(0.2 + 0.1 * k, LIMIT, 1, -0.05, 0.0)
+    assert x == pytest.approx(-0.14) and target.rock_backs == 1
+    # a CoM whose capture point is 1 mm past the edge is held: no rock-back
+    target = _landed_after_one_switch(rock)
+    target.update(0.2, LIMIT, 1, 0.006, 0.0)
+    assert target.rock_backs == 0 and target.direction == 1
+    # without the option the target keeps the new side
+    target = _landed_after_one_switch(RockOptions(switches=2))
+    target.update(0.2, LIMIT, 1, 0.0, -0.02)
+    assert target.rock_backs == 0 and target.direction == 1
+
+
+def test_leg_starts_finds_switches_with_and_without_a_rest_between() -> None:
+    from ipcontrol.experiments.seesaw_rock import leg_starts
+
+    # the desired CoM: held until 1 s, in to 3 mm short of the pivot, over it to the
+    # right rest point (6 cm), straight back at 5 s (no rest: the pace rule started the
+    # next switch the tick it arrived), to the left rest point by 8 s, 1 s at rest, again
+    t, x = _synthetic(
+        [
+            (0.0, -0.12),
+            (1.0, -0.12),
+            (3.0, -0.003),
+            (3.5, 0.006),
+            (5.0, 0.06),
+            (6.5, -0.003),
+            (7.0, -0.01),
+            (8.0, -0.06),
+            (9.0, -0.06),
+            (10.0, 0.01),
+            (12.0, 0.01),
+        ]
+    )
+    phase = (t >= 0.2).astype(float)
+    x = np.where(phase > 0, x, np.nan)  # the desired CoM is not recorded before the mixer
+    starts = leg_starts({"time": t, "ctrl.com_des.x": x, "ctrl.phase": phase})
+    assert starts == pytest.approx([1.0, 5.0, 9.0], abs=2e-3)
+
+
 def test_no_switches_holds_the_start() -> None:
     target = RockingTarget(RockOptions(switches=0), CrossingOptions(), 0.0, LIMIT, -0.12)
     assert target.update(5.0, -LIMIT, -1, -0.12, 0.0) == -0.12 and target.phase == "done"
@@ -230,6 +287,10 @@ def test_the_budget_preset_and_its_sources() -> None:
     assert cfg.com_offset_m == HARDWARE_BUDGET.com_error_m
     assert cfg.joint_zero_offsets_rad == {"left_ankle_roll": 0.02, "right_ankle_roll": 0.02}
     assert cfg.signal("joint_vel").delay_ms == 0.0 and cfg.signal("joint_vel").noise_std > 0
+    # §6.4, Fig. 6.20: IMU orientation 4 ms, IMU rate 20 ms, on the plank's IMU (noise kept)
+    for name, ms in (("board_orientation", 4.0), ("board_gyro", 20.0), ("imu_orientation", 0.0), ("imu_gyro", 0.0)):
+        assert cfg.signal(name).delay_ms == ms and cfg.signal(name).noise_std > 0
+    assert "Fig. 6.20" in budget_parts()["delays_ms"]["source"]
     delayed = apply_budget(scenario_config("S4"), dataclasses.replace(HARDWARE_BUDGET, delays_ms={"imu_gyro": 20.0}))
     assert delayed.signal("imu_gyro").delay_ms == 20.0 and delayed.signal("imu_gyro").noise_std > 0
     parts = budget_parts()
