@@ -570,11 +570,11 @@ def test_validation_messages() -> None:
 
 
 def test_cross3_is_numpy_cross_bit_for_bit() -> None:
-    """The centre of pressure's 3-vector cross product gives ``np.cross``'s values bit
+    """The dynamics layer's 3-vector cross product gives ``np.cross``'s values bit
     for bit (signed zeros and infinities included) over random and special vectors."""
     import itertools
 
-    from ipcontrol.dynamics.state import _cross3
+    from ipcontrol.dynamics.constraints import cross3
 
     rng = np.random.default_rng(7)
     vecs = list(rng.standard_normal((200, 3)) * 10.0 ** rng.integers(-8, 8, (200, 1)))
@@ -582,5 +582,5 @@ def test_cross3_is_numpy_cross_bit_for_bit() -> None:
     for a, b in itertools.pairwise(vecs):
         with np.errstate(all="ignore"):
             want = np.cross(a, b)
-            got = _cross3(a, b)
+            got = cross3(a, b)
         assert got.dtype == want.dtype and got.tobytes() == want.tobytes()

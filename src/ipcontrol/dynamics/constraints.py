@@ -64,9 +64,13 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product of two 3-vectors (``np.cross`` is slow for single vectors)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross(a, b)`` of two float 3-vectors: the same products and differences in
+    the same order (so the same values bit for bit) without ``np.cross``'s axis
+    handling (≈ 10 µs a call for single vectors)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def _rotvec(mat: np.ndarray) -> np.ndarray:
@@ -301,7 +305,7 @@ class ConstraintSet:
         ap, ar = dp @ v, dr @ v
         if point_vel is not None:
             # jacp(p) v = v_o + ω × (p - o): moving p by δ adds ω × δ.
-            ap = ap + _cross(jr @ v, point_vel - jp @ v)
+            ap = ap + cross3(jr @ v, point_vel - jp @ v)
         return jp, jr, ap, ar
 
     def _foot(
@@ -370,18 +374,18 @@ class ConstraintSet:
         _, jr_b, _, _ = self._point_rows(model, data, v, board, b_pos, None)
         w_b = jr_b @ v
         p = c + R * n
-        p_dot = c_dot + R * _cross(w_b, n)
+        p_dot = c_dot + R * cross3(w_b, n)
         jp1, jr1, ap1, ar1 = self._point_rows(model, data, v, roller, p, p_dot)
         jp2, jr2, ap2, ar2 = self._point_rows(model, data, v, board, p, p_dot)
         jrel = jp1 - jp2
         w_rel_p = jrel @ v
         J[5:8] = b_mat.T @ jrel
-        a[5:8] = b_mat.T @ (ap1 - ap2 - _cross(w_b, w_rel_p))
+        a[5:8] = b_mat.T @ (ap1 - ap2 - cross3(w_b, w_rel_p))
         w_rel = w_r - w_b
         for k, col in ((8, 0), (9, 2)):
             e = b_mat[:, col]
             J[k] = e @ (jr1 - jr2)
-            a[k] = e @ (ar1 - ar2) + _cross(w_b, e) @ w_rel
+            a[k] = e @ (ar1 - ar2) + cross3(w_b, e) @ w_rel
         axis_b = b_mat.T @ axis
         r[7] = n @ (c - b_pos) + R
         r[8] = axis_b[2]

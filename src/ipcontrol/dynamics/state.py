@@ -46,7 +46,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from ipcontrol.dynamics.constraints import SIDES, ConstraintValues
+from ipcontrol.dynamics.constraints import SIDES, ConstraintValues, cross3
 from ipcontrol.dynamics.records import (
     Baumgarte,
     FootWrench,
@@ -81,15 +81,6 @@ def _frozen(a: FloatArray) -> FloatArray:
     """``a`` itself, made read-only (a fresh array the state owns)."""
     a.setflags(write=False)
     return a
-
-
-def _cross3(a: FloatArray, b: FloatArray) -> FloatArray:
-    """``np.cross(a, b)`` of two float 3-vectors, the same products and differences in
-    the same order (so the same values bit for bit) without ``np.cross``'s axis
-    handling (≈ 10 µs a call for single vectors)."""
-    a0, a1, a2 = a.tolist()
-    b0, b1, b2 = b.tolist()
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def _ro(a: np.ndarray) -> FloatArray:
@@ -590,11 +581,11 @@ class DynamicsState:
             w = lam[rows[side]]
             f = w[:3]
             total_f += f
-            total_m += w[3:6] + _cross3(sole_pos[i] - o, f)
+            total_m += w[3:6] + cross3(sole_pos[i] - o, f)
         fn = float(total_f @ n)
         if fn <= 0:
             return np.full(3, np.nan)
-        return o + _cross3(n, total_m) / fn
+        return o + cross3(n, total_m) / fn
 
     def momentum_rate(self, lam: FloatArray) -> FloatArray:
         """Rate of change of the humanoid's centroidal momentum (6,) [N, N·m] caused by
