@@ -66,11 +66,11 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     ),
     "base_gravity": (
         "src/ipcontrol/policies/base_pose/gravity.py",
-        ("tests/test_gravity_min_variance.py", "tests/test_base_fast.py"),
+        ("tests/test_gravity_min_variance.py", "tests/test_base_fast.py", "tests/test_mutation_base_pose.py"),
     ),
     "base_output_qp": (
         "src/ipcontrol/policies/base_pose/output_qp.py",
-        ("tests/test_base_policy.py", "tests/test_base_fast.py"),
+        ("tests/test_base_policy.py", "tests/test_base_fast.py", "tests/test_mutation_base_pose.py"),
     ),
     "mixing_solve": ("src/ipcontrol/policies/mixing/solve.py", ("tests/test_mixing_solve.py",)),
 }
@@ -210,10 +210,12 @@ def run_module(name: str, max_children: int, keep: bool, sample: int = 0, seed: 
 def recheck(name: str, workdir: Path) -> dict[str, object]:
     """Run the survivors of ``<name>.json`` again in ``workdir`` (a ``--keep`` scratch
     copy, its coverage already collected) with the working tree's tests copied in
-    (the tests added for them); the statuses go under ``"recheck"`` in the JSON."""
+    (the tests added for them) and the module's test files as ``MODULES`` lists them
+    now (a new file is selected too); the statuses go under ``"recheck"`` in the JSON."""
     path = OUT / f"{name}.json"
     result = json.loads(path.read_text())
     survivors = sorted(result["survivors"])
+    (workdir / "setup.cfg").write_text(_setup_cfg(*MODULES[name]))  # the test files added since the run
     shutil.rmtree(workdir / "tests")
     shutil.copytree(ROOT / "tests", workdir / "tests", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     env = {**os.environ, "PYTHONPATH": str(workdir / "mutants" / "src")}
