@@ -8,6 +8,7 @@ answer, with a tolerance near the measured agreement (the margin is stated)."""
 
 from __future__ import annotations
 
+import sys
 from types import SimpleNamespace
 
 import numpy as np
@@ -15,8 +16,23 @@ import pytest
 
 from ipcontrol.dynamics import DynamicsModel, DynamicsState
 from ipcontrol.errors import InvalidChoice, InvalidValue
-from ipcontrol.policies.base_pose import GravityCompensator, TorqueErrorModel, solve_gravity_qp
-from ipcontrol.policies.base_pose.output_qp import cop_wrench_rows, sole_wrench_selector
+from ipcontrol.policies.base_pose import (
+    CopConstraints,
+    GravityCompensator,
+    OutputQP,
+    TorqueErrorModel,
+    _kernels,
+    cop_constraints,
+    output_qp,
+    solve_gravity_qp,
+)
+from ipcontrol.policies.base_pose.output_qp import (
+    WrenchRows,
+    cop_row_names,
+    cop_wrench_rows,
+    sole_wrench_selector,
+    wrench_map,
+)
 from ipcontrol.world import World
 
 ROW_VIOLATION_N = 1e-7
@@ -131,3 +147,116 @@ def test_torque_error_fit_rejects_one_dimensional_samples() -> None:
         TorqueErrorModel.fit(np.zeros(3), np.zeros((3, 2)), np.zeros(1), np.arange(1))
     with pytest.raises(InvalidValue, match=r"got \(3, 2\) and \(3,\)"):
         TorqueErrorModel.fit(np.zeros((3, 2)), np.zeros(3), np.zeros(2), np.arange(2))
+
+
+# ---------------------------------------------------------------------- output QP
+def _wrench_rows(st: DynamicsState, world: World) -> WrenchRows:
+    omega, w0 = wrench_map(st, sole_wrench_selector(st), world.actuated_dofs)
+    C, d = cop_wrench_rows(world.sole_half_size[0] - 0.02, world.sole_half_size[1] - 0.02, 100.0)
+    return WrenchRows(omega, w0, C, d, cop_row_names())
+
+
+def test_cop_row_names_are_the_rows_of_cop_constraints(stand) -> None:
+    world, _dyn, st, _un = stand
+    assert cop_row_names() == cop_constraints(st, world.sole_half_size).names
+    assert cop_row_names()[4] == "left.normal_force_min" and cop_row_names()[9] == "right.normal_force_min"
+
+
+def test_sole_wrench_selector_gives_each_soles_wrench(stand, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Against :meth:`DynamicsState.foot_wrench` (the sole-frame moment and force of the
+    foot's rows), for the contact forces of a torque and for an arbitrary λ; the column
+    cache is emptied first so the selector is built here."""
+    _world, _dyn, st, un = stand
+    monkeypatch.setattr(output_qp, "_SEL_COLS", {})
+    sel = sole_wrench_selector(st)
+    rng = np.random.default_rng(1)
+    for lam in (st.forward(GravityCompensator(st, un, "min_norm")(st)).lam, rng.standard_normal(st.nc)):
+        expected = []
+        for side in ("left", "right"):
+            fw = st.foot_wrench(lam, side)
+            expected += [fw.moment_sole[0], fw.moment_sole[1], fw.force_sole[2]]
+        np.testing.assert_allclose(sel @ lam, expected, rtol=1e-12, atol=1e-9)  # measured: round-off
+
+
+def test_output_qp_needs_only_its_own_solver(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each solver is imported at configuration time, and only that one."""
+    lim = np.full(2, 10.0)
+    with pytest.raises(InvalidChoice, match=r"unknown QP solver 'osqp'; valid choices: daqp, proxsuite"):
+        OutputQP(lim, "osqp")
+    with monkeypatch.context() as m:
+        m.setitem(sys.modules, "proxsuite", None)
+        assert OutputQP(lim, "daqp").solver == "daqp"
+        with pytest.raises(ImportError):
+            OutputQP(lim, "proxsuite")
+    with monkeypatch.context() as m:
+        m.setitem(sys.modules, "daqp", None)
+        assert OutputQP(lim, "proxsuite").solver == "proxsuite"
+        with pytest.raises(ImportError):
+            OutputQP(lim, "daqp")
+
+
+def test_soft_and_fallback_results_report_their_correction_and_rows() -> None:
+    """The soft QP of the two contradictory rows (test_base_policy.py) reports
+    ``|τ − τ_d|``; a non-finite τ_d falls back and keeps the rows it was given."""
+    qp = OutputQP(np.full(2, 10.0))
+    cons = CopConstraints(np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([-1.0, -1.0]), ("a", "b"))
+    td = np.array([20.0, -3.0])
+    res = qp.solve(td, cons)
+    assert res.status == "soft"
+    assert res.correction_norm == pytest.approx(float(np.linalg.norm(res.tau - td)), rel=1e-12)
+    assert res.correction_norm == pytest.approx(20.0 - 20.0 / (1.0 + 2e4), rel=1e-6)
+    bad = qp.solve(np.array([np.nan, 1.0]), cons)
+    assert bad.status == "fallback" and bad.constraints is cons
+
+
+def test_wrench_form_falls_back_on_non_finite_torques_and_returns_floats(stand) -> None:
+    world, _dyn, st, un = stand
+    rows = _wrench_rows(st, world)
+    qp = OutputQP(world.torque_limits)
+    td = GravityCompensator(st, un, "min_norm")(st)
+    bad = td.copy()
+    bad[[0, 5]] = [np.nan, 1e6]
+    res, _w = qp.solve_wrench(bad, rows)
+    assert res.status == "fallback"
+    expected = np.clip(np.where(np.isfinite(bad), bad, 0.0), -world.torque_limits, world.torque_limits)
+    np.testing.assert_array_equal(res.tau, expected)
+    whole = np.round(td).astype(int)  # integer torques that keep every row: returned as floats
+    res, w = qp.solve_wrench(whole, rows)
+    assert res.status == "unconstrained" and res.tau.dtype == np.float64
+    np.testing.assert_array_equal(res.tau, whole)
+    np.testing.assert_allclose(w, rows.wrench(whole.astype(float)), rtol=1e-12)
+
+
+@pytest.mark.parametrize("use_kernels", [False, True])
+def test_six_variable_path_counts_a_torque_at_its_bound_as_active(stand, use_kernels: bool) -> None:
+    """A τ_d that violates one CoP row slightly and whose solution puts a wrist torque
+    (a column of Ω of norm 0.002) half the activity tolerance inside its bound: the
+    six-variable path (NumPy or compiled) counts that bound as active, as the full QP
+    (:meth:`OutputQP.solve`) does."""
+    if use_kernels and not _kernels.AVAILABLE:
+        pytest.skip("needs numba")
+    world, _dyn, st, un = stand
+    rows = _wrench_rows(st, world)
+    lim = world.torque_limits
+    qp = OutputQP(lim)
+    qp.use_kernels = use_kernels
+    k = int(np.argmin(np.linalg.norm(rows.omega, axis=0)))
+    td = GravityCompensator(st, un, "min_norm")(st)
+    j = int(np.argmax(np.linalg.norm(rows.omega, axis=0)))
+    tol = 1e-9 * max(float(lim.max()), float(np.abs(rows.bound - rows.rows @ rows.w0).max()))
+    td[k] = lim[k] - 0.5 * tol
+    # push joint j until the most-violated row is 1e-3 N over its bound (the rows are affine in τ)
+    g0 = rows.rows @ rows.wrench(td) - rows.bound
+    slope = rows.rows @ rows.omega[:, j]
+    r = int(np.argmin(np.where(slope > 0, -g0 / np.where(slope > 0, slope, 1.0), np.inf)))  # the first row reached
+    td[j] += (1e-3 - g0[r]) / slope[r]
+    for _ in range(4):  # move τ_d[k] so that the solution's x[k] = lim[k] − tol/2
+        res, _w = qp.solve_wrench(td, rows)
+        td[k] += lim[k] - 0.5 * tol - res.tau[k]
+    res, _w = qp.solve_wrench(td, rows)
+    assert np.all(np.abs(td) <= lim) and res.status == "solved"
+    assert lim[k] - tol <= abs(res.tau[k]) <= lim[k]
+    full = OutputQP(lim, hessian=qp._H).solve(td, rows.as_cop_constraints())
+    n_rows = int(np.count_nonzero(rows.rows @ rows.wrench(res.tau) >= rows.bound - tol))
+    assert n_rows >= 1
+    assert res.n_active == full.n_active == n_rows + 1
