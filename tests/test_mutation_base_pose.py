@@ -164,12 +164,18 @@ def test_cop_row_names_are_the_rows_of_cop_constraints(stand) -> None:
 
 def test_sole_wrench_selector_gives_each_soles_wrench(stand, monkeypatch: pytest.MonkeyPatch) -> None:
     """Against :meth:`DynamicsState.foot_wrench` (the sole-frame moment and force of the
-    foot's rows), for the contact forces of a torque and for an arbitrary λ; the column
-    cache is emptied first so the selector is built here."""
-    _world, _dyn, st, un = stand
+    foot's rows), for the contact forces of a torque and for an arbitrary λ, at a pose
+    whose sole frames are turned off the stance's (there an entry of each frame is 0,
+    which hides a wrong column); the column cache is emptied first so the selector is
+    built here."""
+    world, dyn, _ref, un = stand
+    rng = np.random.default_rng(1)
+    q = world.stance_qpos()
+    q[world.actuated_qpos] += 0.05 * rng.standard_normal(world.nu)
+    st = dyn.state(q, np.zeros(world.nv))
+    assert np.min(np.abs(st.sole_frames)) > 1e-3
     monkeypatch.setattr(output_qp, "_SEL_COLS", {})
     sel = sole_wrench_selector(st)
-    rng = np.random.default_rng(1)
     for lam in (st.forward(GravityCompensator(st, un, "min_norm")(st)).lam, rng.standard_normal(st.nc)):
         expected = []
         for side in ("left", "right"):
