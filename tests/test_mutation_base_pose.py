@@ -142,6 +142,17 @@ def test_gravity_compensator_errors_name_the_bad_value(stand) -> None:
         GravityCompensator(ref, un[:-1], "min_norm")
 
 
+def test_compiled_gravity_needs_contiguous_actuated_dofs() -> None:
+    """Three coordinates, the middle one unactuated: the actuated dofs are no slice, so
+    the compiled kernel refuses them with a message naming the fallback."""
+    arm = _fixed_base_arm()
+    arm.actuation = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
+    arm.nu = 2
+    comp = GravityCompensator(arm, np.array([1]), "min_norm")  # type: ignore[arg-type]
+    with pytest.raises(InvalidValue, match=r"needs contiguous actuated dofs; use solve_lean"):
+        comp.compiled_slice()
+
+
 def test_torque_error_fit_rejects_one_dimensional_samples() -> None:
     with pytest.raises(InvalidValue, match=r"matching sample arrays \(N x n\), got \(3,\) and \(3, 2\)"):
         TorqueErrorModel.fit(np.zeros(3), np.zeros((3, 2)), np.zeros(1), np.arange(1))
