@@ -277,3 +277,34 @@ def test_six_variable_path_counts_a_torque_at_its_bound_as_active(stand, use_ker
     n_rows = int(np.count_nonzero(rows.rows @ rows.wrench(res.tau) >= rows.bound - tol))
     assert n_rows >= 1
     assert res.n_active == full.n_active == n_rows + 1
+
+
+def test_min_margin_is_the_smallest_row_margin_over_the_row_norm(stand) -> None:
+    """:attr:`OutputQPResult.min_margin` against its definition (each row's ``h − G τ``
+    divided by that row's norm), and NaN for non-finite rows."""
+    world, _dyn, st, un = stand
+    cons = cop_constraints(st, world.sole_half_size, 0.02, 100.0)
+    qp = OutputQP(world.torque_limits)
+    tau = GravityCompensator(st, un, "min_norm")(st)
+    res = qp.solve(tau, cons)
+    expected = np.min((cons.h - cons.G @ res.tau) / np.linalg.norm(cons.G, axis=1))
+    assert res.min_margin == pytest.approx(float(expected), rel=1e-12)
+    bad = CopConstraints(cons.G, np.where(np.arange(cons.h.size) == 3, np.nan, cons.h), cons.names)
+    res = qp.solve(tau, bad)
+    assert res.status == "fallback" and np.isnan(res.min_margin)
+
+
+def test_daqp_keeps_the_active_set_for_the_next_solve(stand) -> None:
+    """The warm start: after a solved QP its active rows and bounds (as many as the
+    result counts) are kept to start the next solve from; the answers equal a cold
+    QP's (test_base_policy.py checks the same on 20 solves)."""
+    world, _dyn, st, _un = stand
+    cons = cop_constraints(st, world.sole_half_size, 0.02, 100.0)
+    rng = np.random.default_rng(3)
+    warm, cold = OutputQP(world.torque_limits), OutputQP(world.torque_limits, warm_start=False)
+    for _ in range(5):
+        td = 40.0 * rng.standard_normal(world.nu)
+        a, b = warm.solve(td, cons), cold.solve(td, cons)
+        assert a.status == b.status == "solved"
+        np.testing.assert_allclose(a.tau, b.tau, atol=1e-8)
+        assert warm._sense is not None and int(warm._sense.sum()) == a.n_active > 0
