@@ -1,0 +1,310 @@
+"""Tests for lines of the base policy's gravity compensation and output QP that mutation
+testing found unchecked (benchmarks/results/mutation/REPORT.md): the CoP rows of the
+reference gravity QP when they bind, a fixed-base plant (no unactuated coordinates),
+the error messages of the constructors and of the torque-error fit.
+
+Each numerical check is against an independent computation or a property of the
+answer, with a tolerance near the measured agreement (the margin is stated)."""
+
+from __future__ import annotations
+
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from ipcontrol.dynamics import DynamicsModel, DynamicsState
+from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.policies.base_pose import (
+    CopConstraints,
+    GravityCompensator,
+    OutputQP,
+    TorqueErrorModel,
+    _kernels,
+    cop_constraints,
+    output_qp,
+    solve_gravity_qp,
+)
+from ipcontrol.policies.base_pose.output_qp import (
+    WrenchRows,
+    cop_row_names,
+    cop_wrench_rows,
+    sole_wrench_selector,
+    wrench_map,
+)
+from ipcontrol.world import World
+
+ROW_VIOLATION_N = 1e-7
+"""[N, N·m] Largest violation of a CoP row by the reference gravity QP's answer:
+measured ≤ 6e-11 over the cases below (margin > 1000)."""
+
+LEAN_AGREEMENT_NM = 1e-2
+"""[N·m] The reference gravity QP (:meth:`GravityCompensator.solve`, regularised KKT and
+daqp) against the per-tick null-space path (:meth:`GravityCompensator.solve_lean`) with
+binding CoP rows: measured ≤ 1.4e-3 N·m (margin 7); a CoP row built wrong moves the
+torques by 5 to 4000 N·m."""
+
+
+# ---------------------------------------------------------------------- gravity: CoP rows
+@pytest.fixture(scope="module")
+def stand() -> tuple[World, DynamicsModel, DynamicsState, np.ndarray]:
+    world = World.load("stand", "ideal")
+    dyn = DynamicsModel(world)
+    ref = dyn.state(world.stance_qpos(), np.zeros(world.nv))
+    return world, dyn, ref, np.setdiff1d(np.arange(world.nv), world.actuated_dofs)
+
+
+def test_reference_gravity_qp_keeps_every_cop_row_when_it_binds(stand) -> None:
+    """Narrow support rectangles and a high least normal force make each of the ten
+    rows (both feet: CoP x max/min, y max/min, normal force) bind in some case; the
+    answer of :meth:`GravityCompensator.solve` keeps all of them (checked on the
+    soles' wrench from the KKT forward dynamics at its torques) and equals the
+    null-space path, whose rows are built independently (:func:`cop_wrench_rows`)."""
+    world, dyn, ref, un = stand
+    rng = np.random.default_rng(3)
+    active: set[int] = set()
+    weight = dyn.humanoid_mass * float(np.linalg.norm(dyn.gravity))
+    for _ in range(4):
+        q = world.stance_qpos()
+        q[world.actuated_qpos] += 0.05 * rng.standard_normal(world.nu)
+        st = dyn.state(q, np.zeros(world.nv))
+        for half, fmin in (((0.01, 0.005), 50.0), ((0.02, 0.02), 0.4 * weight), ((0.12, 0.05), 0.48 * weight)):
+            comp = GravityCompensator(ref, un, "min_variance", support=(half, 0.0, fmin))
+            tau = comp.solve(st).tau
+            lean, _ = comp.solve_lean(dyn.state(q, np.zeros(world.nv)))
+            assert comp.support_failures == 0
+            C, d = cop_wrench_rows(half[0], half[1], fmin)
+            w = sole_wrench_selector(st) @ st.forward(tau).lam
+            assert np.max(C @ w - d) <= ROW_VIOLATION_N
+            np.testing.assert_allclose(tau, lean, atol=LEAN_AGREEMENT_NM)
+            active |= set(np.flatnonzero(C @ w >= d - 1e-6 * max(1.0, fmin)).tolist())
+    assert active == set(range(10)), sorted(active)
+
+
+# ---------------------------------------------------------------------- gravity: fixed base
+def _fixed_base_arm() -> SimpleNamespace:
+    """A three-joint fixed-base arm whose tip touches a surface (one constraint row):
+    every coordinate actuated (S = I), none unactuated.  It carries the attributes of
+    a :class:`~ipcontrol.dynamics.DynamicsState` that the compensator reads."""
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((3, 3))
+    return SimpleNamespace(
+        actuation=np.eye(3),
+        nu=3,
+        nc=1,
+        jc=rng.standard_normal((1, 3)),
+        mass_matrix=A @ A.T + 3.0 * np.eye(3),
+        bias=rng.standard_normal(3),
+        jdot_v=np.array([0.1]),
+        time=0.0,
+        foot_rows={"left": slice(0, 1), "right": slice(0, 1)},
+    )
+
+
+def test_fixed_base_gravity_leaves_the_contact_force_internal() -> None:
+    """With no unactuated coordinate the whole contact force is internal: the least
+    torque is ``c`` with its component along ``Jcᵀ`` carried by the contact,
+    ``τ = (I − Jcᵀ (Jc Jcᵀ)⁻¹ Jc) c``, and ``τ + Jcᵀ λ = c``; the compiled path's
+    workspace has one internal-wrench variable per constraint row (k = nc)."""
+    arm = _fixed_base_arm()
+    J, c = arm.jc, arm.bias
+    expected = c - J.T @ np.linalg.solve(J @ J.T, J @ c)
+    comp = GravityCompensator(arm, np.zeros(0, dtype=int), "min_norm")  # type: ignore[arg-type]
+    tau, lam = comp.solve_lean(arm)  # type: ignore[arg-type]
+    np.testing.assert_allclose(tau, expected, atol=1e-12)  # measured 0 (round-off)
+    np.testing.assert_allclose(tau + J.T @ lam, c, atol=1e-12)
+    np.testing.assert_allclose(comp.solve(arm).tau, expected, atol=1e-8)  # type: ignore[arg-type]
+    general = solve_gravity_qp(arm.mass_matrix, c, arm.actuation, np.ones(3), J, arm.jdot_v)
+    np.testing.assert_allclose(general.tau, expected, atol=1e-8)
+    _starts, H, g, A, *_ = comp.compiled_workspace(arm)  # type: ignore[arg-type]
+    assert H.shape == (1, 1) and g.shape == (1,) and A.shape == (10, 1)
+
+
+def test_general_gravity_qp_takes_integer_valued_index_arrays(stand) -> None:
+    """``unactuated`` is converted to integer indices: a float array of whole numbers
+    gives the same answer as the integer one."""
+    _world, _dyn, st, un = stand
+    w = np.ones(st.nu)
+    ints = solve_gravity_qp(st.mass_matrix, st.bias, st.actuation, w, st.jc, st.jdot_v, un)
+    floats = solve_gravity_qp(st.mass_matrix, st.bias, st.actuation, w, st.jc, st.jdot_v, un.astype(float))
+    np.testing.assert_array_equal(floats.tau, ints.tau)
+
+
+# ---------------------------------------------------------------------- gravity: errors
+def test_gravity_compensator_errors_name_the_bad_value(stand) -> None:
+    _world, _dyn, ref, un = stand
+    with pytest.raises(InvalidChoice, match=r"unknown gravity compensation method 'least'; valid choices: min_var"):
+        GravityCompensator(ref, un, "least")
+    with pytest.raises(InvalidChoice, match=r"unknown variance_rows 'feet'; valid choices: joints, all"):
+        GravityCompensator(ref, un, variance_rows="feet")
+    with pytest.raises(InvalidValue, match=r"^GravityCompensator needs one actuator per actuated coordinate"):
+        GravityCompensator(ref, un[:-1], "min_norm")
+
+
+def test_compiled_gravity_needs_contiguous_actuated_dofs() -> None:
+    """Three coordinates, the middle one unactuated: the actuated dofs are no slice, so
+    the compiled kernel refuses them with a message naming the fallback."""
+    arm = _fixed_base_arm()
+    arm.actuation = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
+    arm.nu = 2
+    comp = GravityCompensator(arm, np.array([1]), "min_norm")  # type: ignore[arg-type]
+    with pytest.raises(InvalidValue, match=r"needs contiguous actuated dofs; use solve_lean"):
+        comp.compiled_slice()
+
+
+def test_torque_error_fit_rejects_one_dimensional_samples() -> None:
+    with pytest.raises(InvalidValue, match=r"matching sample arrays \(N x n\), got \(3,\) and \(3, 2\)"):
+        TorqueErrorModel.fit(np.zeros(3), np.zeros((3, 2)), np.zeros(1), np.arange(1))
+    with pytest.raises(InvalidValue, match=r"got \(3, 2\) and \(3,\)"):
+        TorqueErrorModel.fit(np.zeros((3, 2)), np.zeros(3), np.zeros(2), np.arange(2))
+
+
+# ---------------------------------------------------------------------- output QP
+def _wrench_rows(st: DynamicsState, world: World) -> WrenchRows:
+    omega, w0 = wrench_map(st, sole_wrench_selector(st), world.actuated_dofs)
+    C, d = cop_wrench_rows(world.sole_half_size[0] - 0.02, world.sole_half_size[1] - 0.02, 100.0)
+    return WrenchRows(omega, w0, C, d, cop_row_names())
+
+
+def test_cop_row_names_are_the_rows_of_cop_constraints(stand) -> None:
+    world, _dyn, st, _un = stand
+    assert cop_row_names() == cop_constraints(st, world.sole_half_size).names
+    assert cop_row_names()[4] == "left.normal_force_min" and cop_row_names()[9] == "right.normal_force_min"
+
+
+def test_sole_wrench_selector_gives_each_soles_wrench(stand, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Against :meth:`DynamicsState.foot_wrench` (the sole-frame moment and force of the
+    foot's rows), for the contact forces of a torque and for an arbitrary λ, at a pose
+    whose sole frames are turned off the stance's (there an entry of each frame is 0,
+    which hides a wrong column); the column cache is emptied first so the selector is
+    built here."""
+    world, dyn, _ref, un = stand
+    rng = np.random.default_rng(1)
+    q = world.stance_qpos()
+    q[world.actuated_qpos] += 0.05 * rng.standard_normal(world.nu)
+    st = dyn.state(q, np.zeros(world.nv))
+    assert np.min(np.abs(st.sole_frames)) > 1e-3
+    monkeypatch.setattr(output_qp, "_SEL_COLS", {})
+    sel = sole_wrench_selector(st)
+    for lam in (st.forward(GravityCompensator(st, un, "min_norm")(st)).lam, rng.standard_normal(st.nc)):
+        expected = []
+        for side in ("left", "right"):
+            fw = st.foot_wrench(lam, side)
+            expected += [fw.moment_sole[0], fw.moment_sole[1], fw.force_sole[2]]
+        np.testing.assert_allclose(sel @ lam, expected, rtol=1e-12, atol=1e-9)  # measured: round-off
+
+
+def test_output_qp_needs_only_its_own_solver(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each solver is imported at configuration time, and only that one."""
+    lim = np.full(2, 10.0)
+    with pytest.raises(InvalidChoice, match=r"unknown QP solver 'osqp'; valid choices: daqp, proxsuite"):
+        OutputQP(lim, "osqp")
+    with monkeypatch.context() as m:
+        m.setitem(sys.modules, "proxsuite", None)
+        assert OutputQP(lim, "daqp").solver == "daqp"
+        with pytest.raises(ImportError):
+            OutputQP(lim, "proxsuite")
+    with monkeypatch.context() as m:
+        m.setitem(sys.modules, "daqp", None)
+        assert OutputQP(lim, "proxsuite").solver == "proxsuite"
+        with pytest.raises(ImportError):
+            OutputQP(lim, "daqp")
+
+
+def test_soft_and_fallback_results_report_their_correction_and_rows() -> None:
+    """The soft QP of the two contradictory rows (test_base_policy.py) reports
+    ``|τ − τ_d|``; a non-finite τ_d falls back and keeps the rows it was given."""
+    qp = OutputQP(np.full(2, 10.0))
+    cons = CopConstraints(np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([-1.0, -1.0]), ("a", "b"))
+    td = np.array([20.0, -3.0])
+    res = qp.solve(td, cons)
+    assert res.status == "soft"
+    assert res.correction_norm == pytest.approx(float(np.linalg.norm(res.tau - td)), rel=1e-12)
+    assert res.correction_norm == pytest.approx(20.0 - 20.0 / (1.0 + 2e4), rel=1e-6)
+    bad = qp.solve(np.array([np.nan, 1.0]), cons)
+    assert bad.status == "fallback" and bad.constraints is cons
+
+
+def test_wrench_form_falls_back_on_non_finite_torques_and_returns_floats(stand) -> None:
+    world, _dyn, st, un = stand
+    rows = _wrench_rows(st, world)
+    qp = OutputQP(world.torque_limits)
+    td = GravityCompensator(st, un, "min_norm")(st)
+    bad = td.copy()
+    bad[[0, 5]] = [np.nan, 1e6]
+    res, _w = qp.solve_wrench(bad, rows)
+    assert res.status == "fallback"
+    expected = np.clip(np.where(np.isfinite(bad), bad, 0.0), -world.torque_limits, world.torque_limits)
+    np.testing.assert_array_equal(res.tau, expected)
+    whole = np.round(td).astype(int)  # integer torques that keep every row: returned as floats
+    res, w = qp.solve_wrench(whole, rows)
+    assert res.status == "unconstrained" and res.tau.dtype == np.float64
+    np.testing.assert_array_equal(res.tau, whole)
+    np.testing.assert_allclose(w, rows.wrench(whole.astype(float)), rtol=1e-12)
+
+
+@pytest.mark.parametrize("use_kernels", [False, True])
+def test_six_variable_path_counts_a_torque_at_its_bound_as_active(stand, use_kernels: bool) -> None:
+    """A τ_d that violates one CoP row slightly and whose solution puts a wrist torque
+    (a column of Ω of norm 0.002) half the activity tolerance inside its bound: the
+    six-variable path (NumPy or compiled) counts that bound as active, as the full QP
+    (:meth:`OutputQP.solve`) does."""
+    if use_kernels and not _kernels.AVAILABLE:
+        pytest.skip("needs numba")
+    world, _dyn, st, un = stand
+    rows = _wrench_rows(st, world)
+    lim = world.torque_limits
+    qp = OutputQP(lim)
+    qp.use_kernels = use_kernels
+    k = int(np.argmin(np.linalg.norm(rows.omega, axis=0)))
+    td = GravityCompensator(st, un, "min_norm")(st)
+    j = int(np.argmax(np.linalg.norm(rows.omega, axis=0)))
+    tol = 1e-9 * max(float(lim.max()), float(np.abs(rows.bound - rows.rows @ rows.w0).max()))
+    td[k] = lim[k] - 0.5 * tol
+    # push joint j until the most-violated row is 1e-3 N over its bound (the rows are affine in τ)
+    g0 = rows.rows @ rows.wrench(td) - rows.bound
+    slope = rows.rows @ rows.omega[:, j]
+    r = int(np.argmin(np.where(slope > 0, -g0 / np.where(slope > 0, slope, 1.0), np.inf)))  # the first row reached
+    td[j] += (1e-3 - g0[r]) / slope[r]
+    for _ in range(4):  # move τ_d[k] so that the solution's x[k] = lim[k] − tol/2
+        res, _w = qp.solve_wrench(td, rows)
+        td[k] += lim[k] - 0.5 * tol - res.tau[k]
+    res, _w = qp.solve_wrench(td, rows)
+    assert np.all(np.abs(td) <= lim) and res.status == "solved"
+    assert lim[k] - tol <= abs(res.tau[k]) <= lim[k]
+    full = OutputQP(lim, hessian=qp._H).solve(td, rows.as_cop_constraints())
+    n_rows = int(np.count_nonzero(rows.rows @ rows.wrench(res.tau) >= rows.bound - tol))
+    assert n_rows >= 1
+    assert res.n_active == full.n_active == n_rows + 1
+
+
+def test_min_margin_is_the_smallest_row_margin_over_the_row_norm(stand) -> None:
+    """:attr:`OutputQPResult.min_margin` against its definition (each row's ``h − G τ``
+    divided by that row's norm), and NaN for non-finite rows."""
+    world, _dyn, st, un = stand
+    cons = cop_constraints(st, world.sole_half_size, 0.02, 100.0)
+    qp = OutputQP(world.torque_limits)
+    tau = GravityCompensator(st, un, "min_norm")(st)
+    res = qp.solve(tau, cons)
+    expected = np.min((cons.h - cons.G @ res.tau) / np.linalg.norm(cons.G, axis=1))
+    assert res.min_margin == pytest.approx(float(expected), rel=1e-12)
+    bad = CopConstraints(cons.G, np.where(np.arange(cons.h.size) == 3, np.nan, cons.h), cons.names)
+    res = qp.solve(tau, bad)
+    assert res.status == "fallback" and np.isnan(res.min_margin)
+
+
+def test_daqp_keeps_the_active_set_for_the_next_solve(stand) -> None:
+    """The warm start: after a solved QP its active rows and bounds (as many as the
+    result counts) are kept to start the next solve from; the answers equal a cold
+    QP's (test_base_policy.py checks the same on 20 solves)."""
+    world, _dyn, st, _un = stand
+    cons = cop_constraints(st, world.sole_half_size, 0.02, 100.0)
+    rng = np.random.default_rng(3)
+    warm, cold = OutputQP(world.torque_limits), OutputQP(world.torque_limits, warm_start=False)
+    for _ in range(5):
+        td = 40.0 * rng.standard_normal(world.nu)
+        a, b = warm.solve(td, cons), cold.solve(td, cons)
+        assert a.status == b.status == "solved"
+        np.testing.assert_allclose(a.tau, b.tau, atol=1e-8)
+        assert warm._sense is not None and int(warm._sense.sum()) == a.n_active > 0
