@@ -240,6 +240,11 @@ experiment(
     "§6.3, §6.3.1",
     "switch on the bongo-board: nominal, push, items a–c, contact, pose-loop variants",
 )(_delegate("ipcontrol.experiments.switching", []))
+experiment(
+    "switch-plane-search",
+    "§6.3.1, Table 6.1",
+    "switch: direct search of the decision plane and start fraction on the plant (trial survival)",
+)(_delegate("ipcontrol.experiments.switching_search", []))
 
 _SEESAW = {
     "S1": ("§6.1.2", "mixing on the seesaw: the desired CoM crosses the pivot, the plank tips over"),

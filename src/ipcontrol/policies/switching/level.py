@@ -51,6 +51,8 @@ class SwitchingPolicy:
         control_dt: the control period [s].
         filter_s: a first-order low-pass on the features (0: none).
         start_side: the side the level starts on (its command ramps from 0 to it).
+        start_fraction: κ: the start ramps onto ``κ·a`` on ``start_side`` (the first
+            switch then moves from ``κ·a`` to the other side's full ``a``).
     """
 
     name = "switch"
@@ -67,7 +69,10 @@ class SwitchingPolicy:
         control_dt: float = 0.001,
         filter_s: float = 0.0,
         start_side: float = 1.0,
+        start_fraction: float = 1.0,
     ) -> None:
+        if not 0.0 < start_fraction <= 1.0:
+            raise InvalidValue(f"switching level: start_fraction must be in (0, 1], got {start_fraction}")
         if not (amplitude > 0 and ramp_s > 0 and transition_s >= ramp_s):
             raise InvalidValue(
                 f"switching level: need amplitude > 0 and 0 < ramp_s <= transition_s, got {amplitude}, {ramp_s}, "
@@ -80,6 +85,7 @@ class SwitchingPolicy:
         self.dt = float(control_dt)
         self._alpha = 1.0 if filter_s <= 0 else 1.0 - math.exp(-self.dt / filter_s)
         self.side = float(start_side)
+        self.start_fraction = float(start_fraction)
         self.from_side = 0.0  # the start: a ramp from the reference onto start_side
         self.tau = 0.0
         self.switches = 0
@@ -110,10 +116,14 @@ class SwitchingPolicy:
             self.x_hat = self.x_hat + self._alpha * (raw - self.x_hat)
         self.z = self.x_hat if self.side > 0 else self.mirror @ self.x_hat
         if not self.in_transition and self.decide(self.z):
-            self.from_side, self.side, self.tau = self.side, -self.side, 0.0
+            start = self.side * (self.start_fraction if self.switches == 0 else 1.0)
+            self.from_side, self.side, self.tau = start, -self.side, 0.0
             self.switches += 1
         self.tau += self.dt
-        u = transition_command(self.amplitude, self.from_side, self.side, self.tau, self.ramp_s)
+        if self.switches == 0:  # the start: from the reference onto κ·a
+            u = self.start_fraction * transition_command(self.amplitude, 0.0, self.side, self.tau, self.ramp_s)
+        else:
+            u = transition_command(self.amplitude, self.from_side, self.side, self.tau, self.ramp_s)
         self.command = np.array([u])
         return self.command
 

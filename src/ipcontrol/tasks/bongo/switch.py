@@ -18,6 +18,7 @@ it, so a change of the base policy (:meth:`SwitchController.set_options`,
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -31,6 +32,8 @@ from ipcontrol.options import from_dict
 from ipcontrol.policies.base import ControllerContext
 from ipcontrol.policies.base_pose.policy import BasePosePolicy
 from ipcontrol.policies.switching.level import SwitchingPolicy
+from ipcontrol.policies.switching.plane import DecisionPlane
+from ipcontrol.systems.base import FloatArray
 from ipcontrol.tasks.bongo.reference import balanced_reference
 from ipcontrol.tasks.bongo.switch_model import SwitchingModel, switching_model
 from ipcontrol.tasks.bongo.switch_options import SwitchOptions
@@ -72,6 +75,7 @@ class SwitchController:
         self.com_offset_x = float(com_offset_x)
         self.reference_qpos = balanced_reference(world)
         self.model_reference_qpos = balanced_reference(self.model_world)
+        self.plane: DecisionPlane | None = None  # the running level's (switch.plane)
         self.cascade = Cascade(
             world, self._levels(self.options, running_level), model_world=self.model_world, cache=cache or ModelCache()
         )
@@ -103,7 +107,8 @@ class SwitchController:
         return [Level("base", make_base), Level("switch", lambda w, m: self._switch_level(opt, w, m), spec)]
 
     def _switch_level(self, opt: SwitchOptions, w: World, model: SwitchingModel) -> SwitchingPolicy:
-        plane = model.plane
+        plane = decision_plane(opt, model)
+        self.plane = plane
         if plane is None:
             raise InvalidValue(
                 f"the switching model has no decision plane: its DP labelled {int(np.isfinite(model.dp.V).sum())} "
@@ -121,6 +126,7 @@ class SwitchController:
             model.hybrid.mirror,
             offset=offset,
             filter_s=sw.feature_filter_s,
+            start_fraction=sw.start_fraction,
         )
 
     # ------------------------------------------------------------------ re-tuning
@@ -164,11 +170,27 @@ class SwitchController:
             side=float(t.side),
             transition_s=float(min(t.tau, t.transition_s)),
             switches=float(t.switches),
-            plane_value=float(self.switching.plane.value(t.z)) if self.switching.plane is not None else 0.0,
+            plane_value=float(self.plane.value(t.z)) if self.plane is not None else 0.0,
             base_qp_status=float(base.internal("qp_status")),
             base_fallbacks=float(base.internal("fallbacks")),
         )
         return out
+
+
+def given_plane(coef: Sequence[float], rho: float, scale: FloatArray) -> DecisionPlane:
+    """The plane "switch where ``Σ coef_i x_i / s_i ≤ rho``" (``switch.plane_coef``,
+    ``switch.plane_rho``; the sign convention of docs/switching.md's Table 6.1 rows) as
+    a :class:`DecisionPlane` (which switches where ``w · x / s ≥ rho``)."""
+    return DecisionPlane(-np.asarray(coef, dtype=float), -float(rho), np.asarray(scale, dtype=float))
+
+
+def decision_plane(opt: SwitchOptions, model: SwitchingModel) -> DecisionPlane | None:
+    """The plane the level switches on (``switch.plane``): the DP's SVM plane, or the
+    given one in the DP grid's scaled coordinates."""
+    sw = opt.switch
+    if sw.plane == "given":
+        return given_plane(sw.plane_coef, sw.plane_rho, model.half_widths)
+    return model.plane
 
 
 def build_switching_model(world: World, options: SwitchOptions | None = None) -> SwitchingModel:

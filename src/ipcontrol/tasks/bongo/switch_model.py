@@ -59,7 +59,7 @@ from ipcontrol.policies.switching.plane import DecisionPlane, SetExtent, fit_pla
 from ipcontrol.systems import ClosedLoop
 from ipcontrol.systems.base import FloatArray, SystemState
 from ipcontrol.systems.fingerprint import combine
-from ipcontrol.tasks.bongo.switch_options import SwitchOptions
+from ipcontrol.tasks.bongo.switch_options import LEVEL_ONLY, SwitchOptions
 
 LOG = logging.getLogger("ipcontrol.tasks.bongo")
 
@@ -410,6 +410,7 @@ def orbit_grid(hybrid: HybridModel, orbit: dict[str, Any], opt: SwitchOptions) -
 def switching_key(loop: LoopBeneath, opt: SwitchOptions) -> str:
     """The content hash of a switching model: the loop's and the options that shape it."""
     data = {k: to_dict(getattr(opt, k)) for k in ("switch", "hybrid", "dp")}
+    data["switch"] = {k: v for k, v in data["switch"].items() if k not in LEVEL_ONLY}
     return combine("switching/1", loop.fingerprint(), repr(sorted(_flat(data))))
 
 

@@ -17,6 +17,13 @@ import numpy as np
 from ipcontrol.options import InvalidOption, OptionGroup, option
 from ipcontrol.policies.base_pose.policy import BasePolicyOptions
 
+PLANES: tuple[str, ...] = ("dp", "given")
+"""``switch.plane``: the decision plane the level switches on: the SVM plane fitted to the
+DP's labels, or the one given by ``switch.plane_coef`` and ``switch.plane_rho``."""
+LEVEL_ONLY: tuple[str, ...] = ("plane", "plane_coef", "plane_rho", "start_fraction")
+"""The ``switch`` options that shape the running level only, not the switching model
+(left out of its content hash: changing them does not rebuild the model)."""
+
 UNCERTAINTIES: tuple[str, ...] = ("vertices", "centre")
 """``dp.labels``: the DP whose switch / wait labels the plane is fitted to: the thesis's
 pessimistic one (a cell is judged by its 16 vertices), or the cell centre alone."""
@@ -32,6 +39,17 @@ class PoseSwitchOptions(OptionGroup):
     ramp_s: float = option(0.1, "the command's smooth shift from P± to P∓", unit="s", gt=0)
     transition_s: float = option(0.3, "the transition: the ramp, then settling; no switch during it", unit="s", gt=0)
     feature_filter_s: float = option(0.0, "low-pass on the measured features (0: none)", unit="s", lo=0)
+    plane: str = option("dp", "the decision plane: the DP's SVM plane, or plane_coef / plane_rho", choices=PLANES)
+    plane_coef: tuple[float, ...] = option(
+        (0.6, 1.0, 0.0, 0.17),
+        "given plane: switch where sum(coef_i x_i / s_i) <= plane_rho; x: the mirrored fixed-body features "
+        "(roller.x, com_rel_roller.x, roller.x_rate, com_rel_roller.x_rate), s: the DP grid's half-widths "
+        "(default: Table 6.1's hand-tuned X, Y, Z read as roller.x, com_rel_roller.x, com_rel_roller.x_rate)",
+    )
+    plane_rho: float = option(0.30, "given plane: its offset rho (Table 6.1's hand-tuned 0.30)")
+    start_fraction: float = option(
+        1.0, "kappa: the start ramps onto kappa·a on P+ (then full switches between ±a)", gt=0, hi=1
+    )
 
     def check(self) -> None:
         if self.transition_s < self.ramp_s:
@@ -88,6 +106,10 @@ class SwitchOptions(OptionGroup):
                 "base.command.action_basis",
                 f"the switch controller's base policy uses the board_tilt basis; got {basis!r} (leave it none)",
                 basis,
+            )
+        if len(self.switch.plane_coef) != 4:
+            raise InvalidOption(
+                "switch.plane_coef", "needs 4 numbers (the fixed-body features)", self.switch.plane_coef
             )
         if len(self.hybrid.spread) != 4:
             raise InvalidOption("hybrid.spread", "needs 4 numbers (the fixed-body features)", self.hybrid.spread)
