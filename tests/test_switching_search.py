@@ -105,8 +105,13 @@ def test_search_points_round_trip(controller: SwitchController) -> None:
     sets = ss.set_recipe(point).split("--set ")[1:]
     via_cli = apply_overrides(SwitchOptions(), [s.strip().strip("'") for s in sets])
     assert via_cli == from_dict(SwitchOptions, ss.switch_options(point))
-    starts = ss.starts((X, W, Z, rho))
-    assert len(starts) == 4 and starts["thesis hand-tuned, kappa 1"] == (*ss.THESIS_HAND_TUNED, 1.0)
+    unstable = ss.unstable_plane_params(controller.switching)
+    starts = ss.starts((X, W, Z, rho), unstable)
+    assert len(starts) == 6 and starts["thesis hand-tuned, kappa 1"] == (*ss.THESIS_HAND_TUNED, 1.0)
+    # the unstable-mode plane passes through the orbit's switch point
+    orbit_switch = np.asarray(controller.switching.orbit["switch"])
+    plane = given_plane((unstable[0], 1.0, unstable[1], unstable[2]), unstable[3], dp.scale)
+    assert plane.value(orbit_switch) == pytest.approx(0.0, abs=1e-9)
     cfg = ss.trial_config(point, 2, push=True)
     assert cfg.controller == "switch" and cfg.seed == 2 and len(cfg.pushes) == 1 and cfg.duration_s == 10.0
 

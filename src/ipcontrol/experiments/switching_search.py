@@ -10,8 +10,9 @@ com_rel_roller.x_rate; Y = 1 as Table 6.1) -- together with the start ramp's fra
 
 The objective is the mean survival time of closed-loop trials (ideal plant, realistic
 sensors, nominal, seeds :data:`SEARCH_SEEDS`, up to 10 s), one trial at a time.  The
-search starts from the best of :data:`STARTS` (the thesis's hand-tuned plane read in our
-coordinates, the DP's SVM plane, each from a full start and from κ = 0.3).  The best
+search starts from the best of :func:`starts` (the thesis's hand-tuned plane read in our
+coordinates, the DP's SVM plane, and a threshold on the flow's unstable mode at the
+orbit's switch point; each from a full start and from κ = 0.3).  The best
 point found is then tested on held-out trials (:data:`HELD_OUT`: seed 2 nominal, and
 the 50 N, 0.2 s roller push at 2 s on seeds 0-2).
 
@@ -50,11 +51,17 @@ STEP: tuple[float, ...] = (0.3, 0.3, 1.0, 0.3, -0.2)
 """The initial simplex's step per parameter (κ steps down from the start)."""
 
 
-def starts(dp_plane: Sequence[float]) -> dict[str, tuple[float, ...]]:
-    """The search's candidate starts: the thesis's hand-tuned plane and the DP's SVM plane
-    (``dp_plane``: its X, W, Z, ρ), each with κ = 1 and κ = 0.3."""
+def starts(dp_plane: Sequence[float], unstable_plane: Sequence[float]) -> dict[str, tuple[float, ...]]:
+    """The search's candidate starts: the thesis's hand-tuned plane, the DP's SVM plane
+    (``dp_plane``: its X, W, Z, ρ) and the unstable-mode plane (``unstable_plane``,
+    :func:`unstable_plane_params`), each with κ = 1 and κ = 0.3."""
     out: dict[str, tuple[float, ...]] = {}
-    for name, plane in (("thesis hand-tuned", THESIS_HAND_TUNED), ("DP plane", tuple(dp_plane))):
+    named = (
+        ("thesis hand-tuned", THESIS_HAND_TUNED),
+        ("DP plane", tuple(dp_plane)),
+        ("unstable mode", tuple(unstable_plane)),
+    )
+    for name, plane in named:
         for kappa in (1.0, 0.3):
             out[f"{name}, kappa {kappa:g}"] = (*plane, kappa)
     return out
@@ -69,6 +76,23 @@ def dp_plane_params(plane: Any) -> tuple[float, ...]:
         raise ValueError(f"the DP plane's com_rel_roller.x coefficient is {w[1]} (not negative): Y = 1 is not its sign")
     c = -w / s
     return float(c[0]), float(c[2]), float(c[3]), -rho / s
+
+
+def unstable_plane_params(model: Any) -> tuple[float, ...]:
+    """The plane "switch where ``u = lᵀx ≤ u_s``" (l: the flow's left unstable
+    eigenvector, oriented so that the point of no return ``u*`` is positive; ``u_s``: u
+    at the switch of the grid's periodic orbit) as X, W, Z, ρ in scaled coordinates."""
+    ah = model.hybrid.affine()
+    ev, vecs = np.linalg.eig(ah.F.T)
+    i = int(np.argmax(ev.real))
+    left = np.real(vecs[:, i])
+    if -(left @ ah.f) < 0:  # u* = -lᵀf / (dt λ) > 0
+        left = -left
+    ls = left * model.half_widths
+    if ls[1] <= 0:
+        raise ValueError(f"the unstable mode's com_rel_roller.x coefficient is {ls[1]} (not positive)")
+    u_s = float(left @ np.asarray(model.orbit["switch"], dtype=float))
+    return float(ls[0] / ls[1]), float(ls[2] / ls[1]), float(ls[3] / ls[1]), u_s / float(ls[1])
 
 
 def clip(p: Sequence[float]) -> tuple[float, ...]:
@@ -194,7 +218,8 @@ def run_search(
     if model.plane is None:
         raise RuntimeError("the default switching model has no DP plane")
     dp = dp_plane_params(model.plane)
-    cands = starts(dp)
+    unstable = unstable_plane_params(model)
+    cands = starts(dp, unstable)
     header = {
         "machine": machine_info(),
         "plant": "ideal",
@@ -206,6 +231,7 @@ def run_search(
         "features": list(model.hybrid.features),
         "scale": model.half_widths.tolist(),
         "dp_plane": dict(zip(PARAMS[:4], dp, strict=True)),
+        "unstable_plane": dict(zip(PARAMS[:4], unstable, strict=True)),
         "starts": {k: list(v) for k, v in cands.items()},
         "method": f"Nelder-Mead from the best start, initial steps {list(STEP)}, at most {max_evals} points",
     }
