@@ -127,3 +127,25 @@ def test_search_cli_bad_evals(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exc:
         ss.main(["--evals", "0"])
     assert exc.value.code == 2 and "--evals must be >= 1, got 0" in capsys.readouterr().err
+
+
+def test_evolution_strategy_climbs_and_stops_at_the_budget() -> None:
+    target = np.array([0.7, 0.2, 0.5, 0.4, 0.3])
+
+    class Quadratic(ss.Search):
+        def evaluate(self, p: Any, phase: str, name: str = "") -> float:
+            if len(self.evals) >= self.max_evals:
+                raise ss.Budget
+            q = ss.clip(p)
+            v = -float(np.sum((np.array(q) - target) ** 2))
+            self.evals.append({"phase": phase, "point": dict(zip(ss.PARAMS, q, strict=True)), "mean_survival_s": v})
+            return v
+
+    search = Quadratic(None, max_evals=64, budget_s=1e9, header={})
+    x0 = np.array([0.6, 0.0, 0.17, 0.3, 1.0])
+    start = search.evaluate(x0, "start")
+    with pytest.raises(ss.Budget):
+        ss.evolve(search, x0)
+    assert len(search.evals) == 64
+    assert search.best()["mean_survival_s"] > 0.5 * start  # closer to the target than the start
+    assert all(ss.KAPPA_RANGE[0] <= e["point"]["kappa"] <= ss.KAPPA_RANGE[1] for e in search.evals)

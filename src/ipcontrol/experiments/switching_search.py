@@ -16,9 +16,11 @@ orbit's switch point; each from a full start and from κ = 0.3).  The best
 point found is then tested on held-out trials (:data:`HELD_OUT`: seed 2 nominal, and
 the 50 N, 0.2 s roller push at 2 s on seeds 0-2).
 
-Run ``python -m ipcontrol.experiments.switching_search [--evals N] [--budget-s S]``
-(``ipcontrol reproduce switch-plane-search``); the result, every evaluation included,
-goes to ``benchmarks/results/switch_plane_search.json`` (written after each evaluation).
+Run ``python -m ipcontrol.experiments.switching_search [--evals N] [--budget-s S]
+[--method nelder-mead|es]`` (``ipcontrol reproduce switch-plane-search``); the result,
+every evaluation included, goes to ``benchmarks/results/switch_plane_search.json``
+(``switch_plane_search_es.json`` for the evolution strategy), written after each
+evaluation.
 """
 
 from __future__ import annotations
@@ -204,8 +206,34 @@ class Search:
             self.path.write_text(json.dumps(self.result(), indent=1, default=float))
 
 
+METHODS: tuple[str, ...] = ("nelder-mead", "es")
+"""``--method``: Nelder-Mead (scipy), or a seeded (μ, λ) evolution strategy (:func:`evolve`)."""
+ES_LAMBDA, ES_MU, ES_SHRINK = 8, 3, 0.8
+"""The evolution strategy: points per generation, parents kept, step shrink per generation."""
+
+
+def evolve(search: Search, x0: np.ndarray, seed: int = 0) -> None:
+    """A (μ, λ) evolution strategy from ``x0``: each generation draws :data:`ES_LAMBDA`
+    points about the mean with per-parameter steps :data:`STEP` (shrunk by
+    :data:`ES_SHRINK` per generation), the mean moves to the average of the
+    :data:`ES_MU` best of the generation; it runs until the search's budget is spent."""
+    rng = np.random.default_rng(seed)
+    mean, step = np.array(x0, dtype=float), np.abs(np.array(STEP, dtype=float))
+    gen = 0
+    while True:
+        pts = [clip(mean + step * rng.standard_normal(len(PARAMS))) for _ in range(ES_LAMBDA)]
+        vals = [search.evaluate(p, f"es generation {gen}") for p in pts]
+        order = np.argsort(vals)[::-1][:ES_MU]
+        mean = np.mean([pts[i] for i in order], axis=0)
+        step, gen = step * ES_SHRINK, gen + 1
+
+
 def run_search(
-    path: Path | None, max_evals: int = 40, budget_s: float = 3000.0, held_out: bool = True
+    path: Path | None,
+    max_evals: int = 40,
+    budget_s: float = 3000.0,
+    held_out: bool = True,
+    method: str = "nelder-mead",
 ) -> dict[str, Any]:
     """The search (module docstring); the JSON-ready result."""
     from scipy.optimize import minimize
@@ -233,13 +261,20 @@ def run_search(
         "dp_plane": dict(zip(PARAMS[:4], dp, strict=True)),
         "unstable_plane": dict(zip(PARAMS[:4], unstable, strict=True)),
         "starts": {k: list(v) for k, v in cands.items()},
-        "method": f"Nelder-Mead from the best start, initial steps {list(STEP)}, at most {max_evals} points",
+        "method": (
+            f"Nelder-Mead from the best start, initial steps {list(STEP)}, at most {max_evals} points"
+            if method == "nelder-mead"
+            else f"(mu={ES_MU}, lambda={ES_LAMBDA}) evolution strategy from the best start, steps {list(STEP)} "
+            f"shrunk by {ES_SHRINK} per generation, seed 0, at most {max_evals} points"
+        ),
     }
     search = Search(path, max_evals, budget_s, header)
     try:
         for name, p in cands.items():
             search.evaluate(p, "start", name)
         x0 = np.array([search.best()["point"][k] for k in PARAMS])
+        if method == "es":
+            evolve(search, x0)
         simplex = np.array([x0] + [x0 + np.eye(len(PARAMS))[i] * STEP[i] for i in range(len(PARAMS))])
         minimize(
             lambda p: -search.evaluate(p, "nelder-mead"),
@@ -267,12 +302,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--evals", type=int, default=40, help="points evaluated at most (2 trials each)")
     parser.add_argument("--budget-s", type=float, default=3000.0, help="wall-time budget of the search [s]")
     parser.add_argument("--no-held-out", action="store_true", help="skip the held-out trials of the best point")
+    parser.add_argument("--method", default="nelder-mead", choices=METHODS, help="the search method")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     args = parser.parse_args(argv)
     if args.evals < 1:
         parser.error(f"--evals must be >= 1, got {args.evals}")
     args.out.mkdir(parents=True, exist_ok=True)
-    res = run_search(args.out / "switch_plane_search.json", args.evals, args.budget_s, not args.no_held_out)
+    name = "switch_plane_search.json" if args.method == "nelder-mead" else f"switch_plane_search_{args.method}.json"
+    res = run_search(args.out / name, args.evals, args.budget_s, not args.no_held_out, args.method)
     b = res.get("best")
     if b:
         print(f"best {b['point']}: mean survival {b['mean_survival_s']:.2f} s; {b['set']}", flush=True)
