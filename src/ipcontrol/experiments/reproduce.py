@@ -245,6 +245,11 @@ experiment(
     "§6.3.1, Table 6.1",
     "switch: direct search of the decision plane and start fraction on the plant (trial survival)",
 )(_delegate("ipcontrol.experiments.switching_search", []))
+experiment(
+    "switch-plane-search-es",
+    "§6.3.1, Table 6.1",
+    "switch: the same search by a seeded evolution strategy, 80 points",
+)(_delegate("ipcontrol.experiments.switching_search", ["--method", "es", "--evals", "80"]))
 
 _SEESAW = {
     "S1": ("§6.1.2", "mixing on the seesaw: the desired CoM crosses the pivot, the plank tips over"),

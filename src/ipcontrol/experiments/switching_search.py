@@ -17,7 +17,8 @@ point found is then tested on held-out trials (:data:`HELD_OUT`: seed 2 nominal,
 the 50 N, 0.2 s roller push at 2 s on seeds 0-2).
 
 Run ``python -m ipcontrol.experiments.switching_search [--evals N] [--budget-s S]
-[--method nelder-mead|es]`` (``ipcontrol reproduce switch-plane-search``); the result,
+[--method nelder-mead|es]`` (100 points by default; the committed evolution strategy's
+run: ``--method es --evals 80``) (``ipcontrol reproduce switch-plane-search``); the result,
 every evaluation included, goes to ``benchmarks/results/switch_plane_search.json``
 (``switch_plane_search_es.json`` for the evolution strategy), written after each
 evaluation.
@@ -230,8 +231,8 @@ def evolve(search: Search, x0: np.ndarray, seed: int = 0) -> None:
 
 def run_search(
     path: Path | None,
-    max_evals: int = 40,
-    budget_s: float = 3000.0,
+    max_evals: int = 100,
+    budget_s: float = 7200.0,
     held_out: bool = True,
     method: str = "nelder-mead",
 ) -> dict[str, Any]:
@@ -299,8 +300,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m ipcontrol.experiments.switching_search", description=__doc__.split("\n")[0]
     )
-    parser.add_argument("--evals", type=int, default=40, help="points evaluated at most (2 trials each)")
-    parser.add_argument("--budget-s", type=float, default=3000.0, help="wall-time budget of the search [s]")
+    parser.add_argument("--evals", type=int, default=100, help="points evaluated at most (2 trials each)")
+    parser.add_argument(
+        "--budget-s", type=float, default=7200.0, help="wall-time budget of the search [s] (a safety stop)"
+    )
     parser.add_argument("--no-held-out", action="store_true", help="skip the held-out trials of the best point")
     parser.add_argument("--method", default="nelder-mead", choices=METHODS, help="the search method")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
