@@ -112,6 +112,14 @@ def test_search_points_round_trip(controller: SwitchController) -> None:
     orbit_switch = np.asarray(controller.switching.orbit["switch"])
     plane = given_plane((unstable[0], 1.0, unstable[1], unstable[2]), unstable[3], dp.scale)
     assert plane.value(orbit_switch) == pytest.approx(0.0, abs=1e-9)
+    ge = from_dict(SwitchOptions, ss.switch_options(point, "ge"))  # switch where the sum >= rho
+    le = from_dict(SwitchOptions, ss.switch_options(point))
+    assert ge.switch.plane_coef == tuple(-c for c in le.switch.plane_coef)
+    assert ge.switch.plane_rho == -le.switch.plane_rho
+    sets = ss.set_recipe(point, "ge").split("--set ")[1:]
+    assert apply_overrides(SwitchOptions(), [s.strip().strip("'") for s in sets]) == ge
+    with pytest.raises(ValueError, match="unknown switch side 'lt'"):
+        ss.switch_options(point, "lt")
     cfg = ss.trial_config(point, 2, push=True)
     assert cfg.controller == "switch" and cfg.seed == 2 and len(cfg.pushes) == 1 and cfg.duration_s == 10.0
 

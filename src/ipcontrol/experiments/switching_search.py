@@ -105,30 +105,46 @@ def clip(p: Sequence[float]) -> tuple[float, ...]:
     return tuple(q)
 
 
-def switch_options(p: Sequence[float]) -> dict[str, Any]:
-    """The controller options of point ``p`` (X, W, Z, ρ, κ)."""
+SIDES: tuple[str, ...] = ("le", "ge")
+"""``--side``: switch where ``X x₁ + x₂ + W x₃ + Z x₄ ≤ ρ`` (the SVM plane's side) or ``≥ ρ``."""
+
+
+def _sign(side: str) -> float:
+    if side not in SIDES:
+        raise ValueError(f"unknown switch side {side!r} (valid: {', '.join(SIDES)})")
+    return 1.0 if side == "le" else -1.0
+
+
+def switch_options(p: Sequence[float], side: str = "le") -> dict[str, Any]:
+    """The controller options of point ``p`` (X, W, Z, ρ, κ) on switch side ``side``
+    (``ge``: the plane's coefficients and ρ negated)."""
     X, W, Z, rho, kappa = clip(p)
-    return {"switch": {"plane": "given", "plane_coef": [X, 1.0, W, Z], "plane_rho": rho, "start_fraction": kappa}}
+    g = _sign(side)
+    coef = [g * X, g * 1.0, g * W, g * Z]
+    return {"switch": {"plane": "given", "plane_coef": coef, "plane_rho": g * rho, "start_fraction": kappa}}
 
 
-def set_recipe(p: Sequence[float]) -> str:
+def set_recipe(p: Sequence[float], side: str = "le") -> str:
     """``--set`` arguments of point ``p`` for ``ipcontrol run bongo --controller switch``."""
-    X, W, Z, rho, kappa = clip(p)
+    sw = switch_options(p, side)["switch"]
+    c = ", ".join(f"{v:g}" for v in sw["plane_coef"])
     return (
-        f"--set switch.plane=given --set 'switch.plane_coef=[{X:g}, 1, {W:g}, {Z:g}]' "
-        f"--set switch.plane_rho={rho:g} --set switch.start_fraction={kappa:g}"
+        f"--set switch.plane=given --set 'switch.plane_coef=[{c}]' "
+        f"--set switch.plane_rho={sw['plane_rho']:g} --set switch.start_fraction={sw['start_fraction']:g}"
     )
 
 
-def trial_config(p: Sequence[float], seed: int, push: bool = False, plant: str = "ideal") -> TrialConfig:
+def trial_config(
+    p: Sequence[float], seed: int, push: bool = False, plant: str = "ideal", side: str = "le"
+) -> TrialConfig:
     cfg = bongo.config(plant, seed, DURATION_S, pushes=(bongo.PUSH,) if push else ())
-    return cfg.replace(controller="switch", controller_options=switch_options(p))
+    return cfg.replace(controller="switch", controller_options=switch_options(p, side))
 
 
-def run_one(p: Sequence[float], seed: int, push: bool = False) -> dict[str, Any]:
+def run_one(p: Sequence[float], seed: int, push: bool = False, side: str = "le") -> dict[str, Any]:
     """One trial of point ``p``: survival time, failure, switch times (no series)."""
     label = f"{'push 50 N' if push else 'nominal'}, seed {seed}"
-    r = bongo._run((label, trial_config(p, seed, push)))
+    r = bongo._run((label, trial_config(p, seed, push, side=side)))
     if "error" in r:
         raise RuntimeError(f"trial {label} of {clip(p)} failed to run: {r['error']}")
     s = r["summary"]
@@ -153,8 +169,11 @@ class Search:
     """The objective with its record: every evaluated point, in order, and the result
     file rewritten after each (:meth:`save`)."""
 
-    def __init__(self, path: Path | None, max_evals: int, budget_s: float, header: dict[str, Any]) -> None:
+    def __init__(
+        self, path: Path | None, max_evals: int, budget_s: float, header: dict[str, Any], side: str = "le"
+    ) -> None:
         self.path, self.max_evals, self.budget_s = path, int(max_evals), float(budget_s)
+        self.side = side
         self.t0 = time.perf_counter()
         self.header = header
         self.evals: list[dict[str, Any]] = []
@@ -167,7 +186,7 @@ class Search:
             return self._seen[q]
         if len(self.evals) >= self.max_evals or time.perf_counter() - self.t0 > self.budget_s:
             raise Budget
-        runs = [run_one(q, s) for s in SEARCH_SEEDS]
+        runs = [run_one(q, s, side=self.side) for s in SEARCH_SEEDS]
         mean = float(np.mean([r["survival_s"] for r in runs]))
         self._seen[q] = mean
         self.evals.append(
@@ -196,7 +215,7 @@ class Search:
         if self.evals:
             b = self.best()
             point = tuple(b["point"][k] for k in PARAMS)
-            out["best"] = {**b, "set": set_recipe(point)}
+            out["best"] = {**b, "set": set_recipe(point, self.side)}
         out["held_out"] = self.held_out
         out["held_out_balanced"] = sum(r["balanced"] for r in self.held_out)
         out["evals"] = self.evals
@@ -235,6 +254,7 @@ def run_search(
     budget_s: float = 7200.0,
     held_out: bool = True,
     method: str = "nelder-mead",
+    side: str = "le",
 ) -> dict[str, Any]:
     """The search (module docstring); the JSON-ready result."""
     from scipy.optimize import minimize
@@ -256,7 +276,9 @@ def run_search(
         "duration_s": DURATION_S,
         "search_seeds": list(SEARCH_SEEDS),
         "params": list(PARAMS),
-        "plane": "switch where X x1 + x2 + W x3 + Z x4 <= rho; x = mirrored fixed-body features / grid half-widths",
+        "plane": f"switch where X x1 + x2 + W x3 + Z x4 {'<=' if side == 'le' else '>='} rho; "
+        "x = mirrored fixed-body features / grid half-widths",
+        "switch_side": side,
         "features": list(model.hybrid.features),
         "scale": model.half_widths.tolist(),
         "dp_plane": dict(zip(PARAMS[:4], dp, strict=True)),
@@ -269,7 +291,7 @@ def run_search(
             f"shrunk by {ES_SHRINK} per generation, seed 0, at most {max_evals} points"
         ),
     }
-    search = Search(path, max_evals, budget_s, header)
+    search = Search(path, max_evals, budget_s, header, side)
     try:
         for name, p in cands.items():
             search.evaluate(p, "start", name)
@@ -289,7 +311,7 @@ def run_search(
         b = search.best()
         point = tuple(b["point"][k] for k in PARAMS)
         for seed, push in ((2, False), (0, True), (1, True), (2, True)):
-            r = run_one(point, seed, push)
+            r = run_one(point, seed, push, side)
             search.held_out.append(r)
             print(f"held out {r['label']}: survival {r['survival_s']:.2f} s, balanced {r['balanced']}", flush=True)
             search.save()
@@ -306,13 +328,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--no-held-out", action="store_true", help="skip the held-out trials of the best point")
     parser.add_argument("--method", default="nelder-mead", choices=METHODS, help="the search method")
+    parser.add_argument("--side", default="le", choices=SIDES, help="switch where the sum is <= rho or >= rho")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     args = parser.parse_args(argv)
     if args.evals < 1:
         parser.error(f"--evals must be >= 1, got {args.evals}")
     args.out.mkdir(parents=True, exist_ok=True)
-    name = "switch_plane_search.json" if args.method == "nelder-mead" else f"switch_plane_search_{args.method}.json"
-    res = run_search(args.out / name, args.evals, args.budget_s, not args.no_held_out, args.method)
+    stem = "switch_plane_search" + ("" if args.method == "nelder-mead" else f"_{args.method}")
+    stem += "" if args.side == "le" else f"_{args.side}"
+    res = run_search(args.out / f"{stem}.json", args.evals, args.budget_s, not args.no_held_out, args.method, args.side)
     b = res.get("best")
     if b:
         print(f"best {b['point']}: mean survival {b['mean_survival_s']:.2f} s; {b['set']}", flush=True)
