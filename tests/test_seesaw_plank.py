@@ -5,6 +5,8 @@ each against an independent reference, and a short piece of S1 around the releas
 
 from __future__ import annotations
 
+import dataclasses
+
 import mujoco
 import numpy as np
 import pytest
@@ -234,3 +236,67 @@ def test_held_plank_is_seen_and_let_go() -> None:
     assert out.balanced, out
     assert out.board_excursion_rad > 0.06
     assert out.final_board_angle_rad == pytest.approx(START, abs=0.005)
+
+
+def _tick_at(
+    ctrl: MixingController, q: np.ndarray, time: float, com_x: float, side: int, angle: float, rate: float
+) -> MixingTick:
+    return dataclasses.replace(_tick(ctrl, q, com_x, side, angle, rate), time=time)
+
+
+@pytest.mark.parametrize("min_free", [0.0, 0.05])
+def test_a_blip_off_the_stop_is_no_landing_with_land_blend_min_free(seesaw: World, min_free: float) -> None:
+    ctrl, q = _controller(
+        seesaw,
+        {"seesaw.transit.kp": 64.0, "seesaw.transit.kd": 16.0, "seesaw.transit.land_blend_min_free_s": min_free},
+    )
+    bal = ctrl.balance
+    assert bal.land_blend == pytest.approx(0.3)
+    bal.target = lambda tick: np.array([-0.05, 0.0])
+    # on the left stop, a CoM estimate 5 cm past the desired CoM: the LIPM CoP far out
+    bal.rows(_tick_at(ctrl, q, 1.000, -0.10, -1, START, 0.0))
+    held = float(bal.last_cop_des[0])
+    assert held < -0.1
+    # one tick off the stop (the contact plant's chatter), then back on it
+    bal.rows(_tick_at(ctrl, q, 1.001, -0.10, 0, START, 0.025))
+    free = float(bal.last_cop_des[0])
+    assert abs(free - bal.pivot_x) < abs(held - bal.pivot_x) - 0.05
+    bal.rows(_tick_at(ctrl, q, 1.002, -0.10, -1, START, 0.0))
+    back = float(bal.last_cop_des[0])
+    if min_free > 0:
+        assert back == pytest.approx(held, abs=1e-9)  # a blip: no hand-back from the transit CoP
+    else:
+        # the hand-back starts from the transit CoP (kept on the stop's side of the pivot)
+        assert back == pytest.approx(min(free, bal.pivot_x - bal.pivot_margin), abs=1e-9)
+    # a real flight (0.2 s off the stops) is handed back over land_blend_s either way
+    for k in range(200):
+        bal.rows(_tick_at(ctrl, q, 1.1 + 0.001 * k, -0.10, 0, START, 0.025))
+    bal.rows(_tick_at(ctrl, q, 1.3, -0.10, -1, START, 0.0))
+    assert abs(float(bal.last_cop_des[0]) - held) > 0.05
+
+
+@pytest.mark.parametrize("hold", [False, True])
+def test_stop_engage_hold_keeps_a_resting_plank_on_its_stop(seesaw: World, hold: bool) -> None:
+    ctrl, q = _controller(seesaw, {"seesaw.plank.stop_engage_rate_rad_s": 0.03, "seesaw.plank.stop_engage_hold": hold})
+
+    def stop_after(rate: float, angle: float = START) -> float:
+        v = np.zeros(seesaw.nv)
+        v[ctrl.board_dof] = rate
+        qq = q.copy()
+        qq[ctrl.board_qadr] = angle
+        ctrl.build_problem(
+            ctrl.dynamics.state(qq, v), EstimatedState(1.0, qq, v, None), np.zeros(2), np.zeros(2), angle
+        )
+        return ctrl._stop
+
+    # coming onto the stop faster than the engage rate: not on it, with or without hold
+    ctrl._stop = 0.0
+    assert stop_after(-0.05) == 0.0
+    assert stop_after(-0.01) == 1.0  # slow enough: on it
+    # resting, the stop's chatter pushes the plank into it faster than the engage rate
+    assert stop_after(-0.05) == (1.0 if hold else 0.0)
+    # moving off the stop releases it either way, and so does leaving the 4 mrad window
+    ctrl._stop = 1.0
+    assert stop_after(0.03) == 0.0
+    ctrl._stop = 1.0
+    assert stop_after(0.0, START + 0.01) == 0.0

@@ -172,6 +172,7 @@ class MixingController(PlankHandling):
             transit_overshoot=o.seesaw.transit.overshoot_rad,
             plank_limit=self.board_limit if self.board_dof >= 0 else 0.0,
             land_blend=o.seesaw.transit.land_blend_s,
+            land_blend_min_free=o.seesaw.transit.land_blend_min_free_s,
             land_rate=o.seesaw.transit.land_rate_rad_s,
             capture_gain=o.seesaw.transit.capture_gain,
             capture_margin=o.seesaw.transit.capture_margin_m,
@@ -560,7 +561,10 @@ class MixingController(PlankHandling):
             at_stop = (
                 abs(board) >= self.board_limit - 0.004
                 and rate * math.copysign(1.0, board) > -0.02
-                and abs(rate) < o.seesaw.plank.stop_engage_rate_rad_s
+                and (
+                    abs(rate) < o.seesaw.plank.stop_engage_rate_rad_s
+                    or (o.seesaw.plank.stop_engage_hold and self._stop > 0)
+                )
             )
             if stop is not None:
                 at_stop = at_stop and stop

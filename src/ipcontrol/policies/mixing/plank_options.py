@@ -71,6 +71,11 @@ class PlankOptions(OptionGroup):
     stop_engage_rate_rad_s: float = option(
         math.inf, "the plank rests on a stop only while slower than this", unit="rad/s", gt=0, finite=False
     )
+    stop_engage_hold: bool = option(
+        False,
+        "stop_engage_rate_rad_s applies only to coming onto a stop: a plank already resting there stays on it "
+        "while it does not move off it (a stop's chatter into it does not release it)",
+    )
 
 
 @dataclass(frozen=True)
@@ -103,6 +108,13 @@ class TransitOptions(OptionGroup):
     )
     land_blend_s: float = option(
         0.3, "after the plank lands, the CoP is handed back to the CoM policy over this time", unit="s", lo=0
+    )
+    land_blend_min_free_s: float = option(
+        0.0,
+        "the hand-back follows only a flight off the stops at least this long (a plank that leaves its stop "
+        "for a few ticks and comes straight back keeps the CoM policy's CoP)",
+        unit="s",
+        lo=0,
     )
     land_rate_rad_s: float = option(
         0.0, "the plank is brought down on a stop at this rate over its last 0.03 rad (0: off)", unit="rad/s", lo=0

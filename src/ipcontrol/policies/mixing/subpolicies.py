@@ -211,6 +211,7 @@ class LumpedMassBalance:
     transit_cop_max: float = 0.01
     plank_limit: float = 0.1745
     land_blend: float = 0.0
+    land_blend_min_free: float = 0.0
     land_rate: float = 0.0
     land_zone: float = 0.03
     capture_gain: float = 0.0
@@ -227,6 +228,8 @@ class LumpedMassBalance:
     last_pivot_rule: int = 0
     _free_cop: float | None = None
     _landed_at: float | None = None
+    _free_since: float | None = None
+    _blend_before: tuple[float | None, float | None] | None = None
 
     def __post_init__(self) -> None:
         check_weight(self.name, self.weight)
@@ -327,11 +330,22 @@ class LumpedMassBalance:
             # after the plank lands on a stop, hand the lateral CoP back from the transit
             # plan to the CoM policy over land_blend seconds (no step in the load split)
             if tick.board_side == 0:
+                if self._free_since is None:
+                    # the hand-back under way when the plank left (kept if this is a blip)
+                    self._free_since = tick.time
+                    self._blend_before = (self._free_cop, self._landed_at) if self._landed_at is not None else None
                 self._free_cop = cop0
                 self._landed_at = None
             elif self._free_cop is not None:
                 if self._landed_at is None:
                     self._landed_at = tick.time
+                    free_s = tick.time - self._free_since if self._free_since is not None else math.inf
+                    if free_s < self.land_blend_min_free:
+                        # a blip off the stop, not a flight: no new hand-back (the one under
+                        # way, if any, goes on)
+                        self._free_cop, self._landed_at = self._blend_before or (None, None)
+                self._free_since = None
+            if self._free_cop is not None and self._landed_at is not None:
                 beta = (tick.time - self._landed_at) / self.land_blend
                 if beta >= 1.0:
                     self._free_cop = None
