@@ -109,6 +109,20 @@ ROCK: dict[str, Any] = {
     # about its target after each landing (±6 cm, 0.6 Hz) and a switch waits ≈ 3.5 s
     # for it to settle (on the contact plant a foot rolls after the first landing)
     "adaptation.kalman_dynamic_cop_s": 2.0,
+    # land on the stop, do not be put on it early: the plank rests on a stop only once
+    # slower than 0.03 rad/s (else the stop rule's CoP, applied within 4 mrad of the
+    # stop while the plank still comes down at 0.06 rad/s, slams it onto the ideal
+    # plant's hinge limit at 0.1 rad/s and the impulse rolls the raised foot); a plank
+    # resting there stays on it while it does not move off it (the contact plant's
+    # stop chatters into it at up to 0.06 rad/s), and a blip off the stop shorter than
+    # 50 ms does not restart the CoP's hand-back from the transit plan
+    "seesaw.plank.stop_engage_rate_rad_s": 0.03,
+    "seesaw.plank.stop_engage_hold": True,
+    "seesaw.transit.land_blend_min_free_s": 0.05,
+    # the feet share the balance moment in proportion to their loads: after a landing
+    # the CoP goes out to 25 cm to catch the CoM, the raised foot is unloaded to
+    # ≈ 100 N and a pitch moment it kept from the posture rows put its CoP on its toe
+    "contact.share": "load",
 }
 """Rocking: the desired CoM over the pivot and back, ``seesaw.rock.switches`` times
 (the S1 settings with ``com.target = rock``)."""
