@@ -300,3 +300,15 @@ def test_stop_engage_hold_keeps_a_resting_plank_on_its_stop(seesaw: World, hold:
     assert stop_after(0.03) == 0.0
     ctrl._stop = 1.0
     assert stop_after(0.0, START + 0.01) == 0.0
+
+
+@pytest.mark.parametrize("share", ["none", "load", "load_on_stop"])
+def test_load_on_stop_shares_the_feet_only_while_the_plank_rests(seesaw: World, share: str) -> None:
+    ctrl, q = _controller(seesaw, {"contact.share": share})
+    on_stop = ctrl.contact.rows(_tick(ctrl, q, 0.0, -1, START, 0.0))
+    free = ctrl.contact.rows(_tick(ctrl, q, 0.0, 0, START + 0.1, 0.5))
+    # plain: one moment row per foot; shared: + each foot's moment about the desired CoP
+    # along the other sole axis, + the two shear-ratio rows
+    shared_rows = 6
+    assert on_stop.jacobian.shape[0] == (2 if share == "none" else shared_rows)
+    assert free.jacobian.shape[0] == (shared_rows if share == "load" else 2)

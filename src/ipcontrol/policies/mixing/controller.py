@@ -205,6 +205,7 @@ class MixingController(PlankHandling):
             share=o.contact.share,
             cop=lambda: self.balance.last_cop_des,
             loads=self._foot_loads,
+            plank=self.board_dof >= 0,
         )
         self.board = BoardMotion(
             w["board"],
