@@ -119,12 +119,6 @@ ROCK: dict[str, Any] = {
     "seesaw.plank.stop_engage_rate_rad_s": 0.03,
     "seesaw.plank.stop_engage_hold": True,
     "seesaw.transit.land_blend_min_free_s": 0.05,
-    # on a stop the feet share the balance moment in proportion to their loads: after a
-    # landing the CoP goes out to 25 cm to catch the CoM, the raised foot is unloaded to
-    # ≈ 100 N and a pitch moment it kept from the posture rows put its CoP on its toe;
-    # not while the plank is free (on the contact plant the feet's CoPs then chatter
-    # against the soles' edges and a foot rolls in the first transit)
-    "contact.share": "load_on_stop",
 }
 """Rocking: the desired CoM over the pivot and back, ``seesaw.rock.switches`` times
 (the S1 settings with ``com.target = rock``)."""
