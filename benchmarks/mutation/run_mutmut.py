@@ -25,6 +25,16 @@ With ``--sample N`` the mutants are generated and the tests' coverage collected 
 (``mutmut print-time-estimates``), then N mutants drawn uniformly (``--seed``) from those
 some selected test covers are run: the score is an estimate, reported with its 95 %
 Wilson interval; the mutants no selected test covers are counted over the whole module.
+
+mutmut runs, for each mutant, only the tests its stats pass saw call the mutated
+function, and it credits a call to the test during whose setup, call or teardown it
+happened.  A module-scoped fixture is built in the setup of the first test of its file
+that uses it, so every test that reads the fixture's model later was never run on the
+mutants of the code that built it (a mutant zeroing B survived though the file's B test
+fails on it).  So after the stats pass this script widens each function's tests to
+every selected test of each test file that calls it (:func:`widen_stats`), in both the
+run and ``--recheck``; the score measures the selected test files, not the first test
+of each.
 """
 
 from __future__ import annotations
@@ -104,6 +114,42 @@ def _statuses(work: Path) -> dict[str, str]:
     return found
 
 
+def widen_stats(work: Path) -> int:
+    """Give every function the selected tests of each test file that calls it.
+
+    Rewrites ``mutants/mutmut-stats.json`` in ``work`` (after a stats pass): the tests of
+    a function become every test the stats pass ran (the selection) whose file holds one
+    of the function's tests, so a model a module-scoped fixture builds in its file's first
+    test is checked by all of that file's tests.  Returns how many (function, test)
+    pairs were added."""
+    path = work / "mutants" / "mutmut-stats.json"
+    data = json.loads(path.read_text())
+    selected = sorted(data["duration_by_test"])
+    by_file: dict[str, list[str]] = {}
+    for test in selected:
+        by_file.setdefault(test.split("::", 1)[0], []).append(test)
+    added = 0
+    tests_of = data["tests_by_mangled_function_name"]
+    for function, tests in tests_of.items():
+        wide = set(tests)
+        for test in tests:
+            wide.update(by_file.get(test.split("::", 1)[0], ()))
+        added += len(wide) - len(set(tests))
+        tests_of[function] = sorted(wide)
+    path.write_text(json.dumps(data, indent=4))
+    return added
+
+
+def _collect_stats(work: Path, env: dict[str, str]) -> str:
+    """The stats pass (``mutmut print-time-estimates``, which collects the coverage of
+    tests it has not seen), then :func:`widen_stats`; returns mutmut's output."""
+    est = subprocess.run(
+        [sys.executable, "-m", "mutmut", "print-time-estimates"], cwd=work, env=env, capture_output=True, text=True
+    )
+    widen_stats(work)
+    return est.stdout + est.stderr
+
+
 _GENERATE = (
     "from mutmut.__main__ import copy_src_dir, copy_also_copy_files, setup_source_paths, create_mutants\n"
     "from mutmut.mutation.trampoline import set_mutant_under_test\n"
@@ -114,16 +160,14 @@ _GENERATE = (
 )
 
 
-def _sample(work: Path, env: dict[str, str], n: int, seed: int) -> tuple[list[str], int, int]:
-    """Generate the mutants, collect coverage, and draw ``n`` of the covered ones.
+def _prepare(work: Path, env: dict[str, str]) -> tuple[list[str], int]:
+    """Generate the mutants and collect (and widen) the tests' coverage.
 
-    Returns (the drawn names, how many mutants some test covers, how many none covers)."""
+    Returns (the mutants some selected test covers, how many none covers)."""
     subprocess.run([sys.executable, "-c", _GENERATE], cwd=work, env=env, check=True, capture_output=True)
-    est = subprocess.run(
-        [sys.executable, "-m", "mutmut", "print-time-estimates"], cwd=work, env=env, capture_output=True, text=True
-    )
+    est = _collect_stats(work, env)
     covered, uncovered = [], 0
-    for line in est.stdout.splitlines():
+    for line in est.splitlines():
         parts = line.split()
         if len(parts) == 2 and "__mutmut_" in parts[1]:
             if parts[0] == "<no":
@@ -133,9 +177,13 @@ def _sample(work: Path, env: dict[str, str], n: int, seed: int) -> tuple[list[st
         elif len(parts) == 3 and parts[0] == "<no" and "__mutmut_" in parts[2]:
             uncovered += 1
     if not covered:
-        raise SystemExit(f"no covered mutants; mutmut said:\n{est.stdout[-2000:]}{est.stderr[-2000:]}")
-    drawn = sorted(random.Random(seed).sample(sorted(covered), min(n, len(covered))))
-    return drawn, len(covered), uncovered
+        raise SystemExit(f"no covered mutants; mutmut said:\n{est[-4000:]}")
+    return covered, uncovered
+
+
+def _sample(covered: list[str], n: int, seed: int) -> list[str]:
+    """``n`` of the covered mutants drawn uniformly with ``seed``."""
+    return sorted(random.Random(seed).sample(sorted(covered), min(n, len(covered))))
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -169,9 +217,10 @@ def run_module(name: str, max_children: int, keep: bool, sample: int = 0, seed: 
     t0 = time.perf_counter()
     names: list[str] = []
     population: dict[str, int] = {}
+    covered, n_uncovered = _prepare(work, env)
     if sample:
-        names, n_covered, n_uncovered = _sample(work, env, sample, seed)
-        population = {"covered": n_covered, "no tests": n_uncovered, "drawn": len(names), "seed": seed}
+        names = _sample(covered, sample, seed)
+        population = {"covered": len(covered), "no tests": n_uncovered, "drawn": len(names), "seed": seed}
     run = subprocess.run(
         [sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children), *names],
         cwd=work,
@@ -217,6 +266,7 @@ def recheck(name: str, workdir: Path) -> dict[str, object]:
     shutil.rmtree(workdir / "tests")
     shutil.copytree(ROOT / "tests", workdir / "tests", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     env = {**os.environ, "PYTHONPATH": str(workdir / "mutants" / "src")}
+    _collect_stats(workdir, env)  # the new tests' coverage, widened to their files
     run = subprocess.run(
         [sys.executable, "-m", "mutmut", "run", "--max-children", "1", *survivors],
         cwd=workdir,
