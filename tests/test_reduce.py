@@ -13,7 +13,7 @@ from ipcontrol.models.cache import ModelCache
 from ipcontrol.models.eigen import BOARD_TILT_MAX_FRACTION, board_tilt_mode, eigen_analysis
 from ipcontrol.models.features import FEATURE_SETS, Feature, FeatureMap, resolve_features
 from ipcontrol.models.linearize import LinearModel
-from ipcontrol.models.reduce import _LINEAR_FIELDS, Inflation, ReducedModel, reduce
+from ipcontrol.models.reduce import _LINEAR_FIELDS, Inflation, ReducedModel, reduce, reduction_key
 from ipcontrol.policies.pd import pd_closed_loop
 from ipcontrol.systems import ClosedLoop, PlantSystem, SystemState
 from ipcontrol.world import World
@@ -77,6 +77,8 @@ def test_model_records_its_provenance_and_is_immutable(fixed_body: ReducedModel,
     # the action basis costs joint torque through the PD's stiffness
     assert fixed_body.R_torque_hat[0, 0] > fixed_body.R_hat[0, 0]
     assert fixed_body.inflation_residual < 1e-8
+    assert fixed_body.omega == 1e-9 and np.array_equal(fixed_body.eps, [1e-3] * 4)  # the defaults it was built with
+    assert np.array_equal(fixed_body.eps_action, [1e-3])
 
 
 def test_the_reduced_model_holds_its_linear_model(fixed_body: ReducedModel, loop: ClosedLoop) -> None:
@@ -274,6 +276,34 @@ def test_cache_serves_unchanged_models_and_rebuilds_on_changes(bongo: World) -> 
     assert m4.fingerprint not in (m1.fingerprint, m2.fingerprint, m3.fingerprint)
     assert cache.builds == 4 and all(r.build_s > 0 for r in cache.log if r.event == "build")
     assert cache.get(loop, feats, acts, interval=0.1) is m4
+
+
+def test_the_cache_key_covers_every_input_of_reduce(bongo: World, loop: ClosedLoop) -> None:
+    """Each input of :func:`reduce` changes the key: a cache keyed on it never serves a
+    model built for another interval, offset, ω, Q or R."""
+    fmap = FeatureMap(bongo, resolve_features(bongo, ["fixed_body"]))
+    acts = resolve_actions(bongo, ["board_tilt"], "pose")
+    x_ref, u_ref = loop.reference_state(), loop.reference_input()
+    nt, m = loop.tangent_size, loop.input_size
+    base = dict(
+        system=loop, fmap=fmap, actions=acts, x_ref=x_ref, u_ref=u_ref, interval=0.2,
+        eps=np.full(4, 1e-3), eps_action=np.full(1, 1e-3), omega=1e-9, Q=None, R=None,
+    )  # fmt: skip
+    changes: dict[str, object] = {
+        "u_ref": u_ref + 1e-3,
+        "interval": 0.1,
+        "eps": np.full(4, 2e-3),
+        "eps_action": np.full(1, 2e-3),
+        "omega": 2e-9,
+        "Q": np.eye(nt),
+        "R": np.eye(m),
+    }
+    key = reduction_key(**base)  # type: ignore[arg-type]
+    assert reduction_key(**base) == key  # type: ignore[arg-type]
+    keys = {name: reduction_key(**{**base, name: value}) for name, value in changes.items()}  # type: ignore[arg-type]
+    keys["Q and R scaled"] = reduction_key(**{**base, "Q": 2 * np.eye(nt), "R": 2 * np.eye(m)})  # type: ignore[arg-type]
+    keys["Q scaled"] = reduction_key(**{**base, "Q": 2 * np.eye(nt), "R": np.eye(m)})  # type: ignore[arg-type]
+    assert len(set(keys.values()) | {key}) == len(keys) + 1, keys
 
 
 def test_exports(fixed_body: ReducedModel) -> None:

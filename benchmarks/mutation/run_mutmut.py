@@ -181,6 +181,15 @@ def _prepare(work: Path, env: dict[str, str]) -> tuple[list[str], int]:
     return covered, uncovered
 
 
+_RESTATS = _GENERATE + (
+    "from mutmut.__main__ import collect_or_load_stats\n"
+    "from mutmut.workers.isolation import get_mutant_runner\n"
+    "collect_or_load_stats(get_mutant_runner())\n"
+)
+"""Generate the mutants and, in the same process, collect the stats (all of them, when
+there are none)."""
+
+
 def _sample(covered: list[str], n: int, seed: int) -> list[str]:
     """``n`` of the covered mutants drawn uniformly with ``seed``."""
     return sorted(random.Random(seed).sample(sorted(covered), min(n, len(covered))))
@@ -266,7 +275,12 @@ def recheck(name: str, workdir: Path) -> dict[str, object]:
     shutil.rmtree(workdir / "tests")
     shutil.copytree(ROOT / "tests", workdir / "tests", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     env = {**os.environ, "PYTHONPATH": str(workdir / "mutants" / "src")}
-    _collect_stats(workdir, env)  # the new tests' coverage, widened to their files
+    # the tests' coverage collected afresh (tests edited in place call other functions
+    # too), widened to their files, in the process that generates the mutants (a stats
+    # pass that has not generated them takes every recorded function for a stale one)
+    (workdir / "mutants" / "mutmut-stats.json").unlink(missing_ok=True)
+    subprocess.run([sys.executable, "-c", _RESTATS], cwd=workdir, env=env, check=True, capture_output=True)
+    widen_stats(workdir)
     run = subprocess.run(
         [sys.executable, "-m", "mutmut", "run", "--max-children", "1", *survivors],
         cwd=workdir,
