@@ -272,6 +272,10 @@ def recheck(name: str, workdir: Path) -> dict[str, object]:
     path = OUT / f"{name}.json"
     result = json.loads(path.read_text())
     survivors = sorted(result["survivors"])
+    if not survivors:  # nothing to rerun (``mutmut run`` without names runs every mutant)
+        result["recheck"] = {"mutmut_exit_status": None, "statuses": {}}
+        path.write_text(json.dumps(result, indent=2) + "\n")
+        return result
     shutil.rmtree(workdir / "tests")
     shutil.copytree(ROOT / "tests", workdir / "tests", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     env = {**os.environ, "PYTHONPATH": str(workdir / "mutants" / "src")}
