@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import pickle
 
 import numpy as np
@@ -13,7 +15,14 @@ from ipcontrol.models.cache import ModelCache
 from ipcontrol.models.eigen import BOARD_TILT_MAX_FRACTION, board_tilt_mode, eigen_analysis
 from ipcontrol.models.features import FEATURE_SETS, Feature, FeatureMap, resolve_features
 from ipcontrol.models.linearize import LinearModel
-from ipcontrol.models.reduce import _LINEAR_FIELDS, Inflation, ReducedModel, reduce, reduction_key
+from ipcontrol.models.reduce import (
+    _LINEAR_FIELDS,
+    Inflation,
+    ReducedModel,
+    project_linear_model,
+    reduce,
+    reduction_key,
+)
 from ipcontrol.policies.pd import pd_closed_loop
 from ipcontrol.systems import ClosedLoop, PlantSystem, SystemState
 from ipcontrol.world import World
@@ -304,6 +313,67 @@ def test_the_cache_key_covers_every_input_of_reduce(bongo: World, loop: ClosedLo
     keys["Q and R scaled"] = reduction_key(**{**base, "Q": 2 * np.eye(nt), "R": 2 * np.eye(m)})  # type: ignore[arg-type]
     keys["Q scaled"] = reduction_key(**{**base, "Q": 2 * np.eye(nt), "R": np.eye(m)})  # type: ignore[arg-type]
     assert len(set(keys.values()) | {key}) == len(keys) + 1, keys
+
+
+PROJECTION_ABS_ERROR = 1e-9
+"""Bound on |Â − Â₀|, |B̂ − B̂₀| of :func:`project_linear_model` on a full model built from
+chosen reduced ones (the test's feature Jacobian, step 1e-5, against the function's,
+1e-6; measured: 7e-12 on A, 1e-12 on B; a margin of over 100)."""
+
+
+def test_projection_of_a_full_model_recovers_the_reduced_one(
+    bongo: World, loop: ClosedLoop, fixed_body: ReducedModel
+) -> None:
+    """``Â = J A J⁺``, ``B̂ = J B U``: a full model ``A = J⁺ Â₀ J``, ``B = J⁺ B̂₀ U⁺`` (J⁺ the
+    minimum-norm right inverse on the constraint manifold) projects back to ``Â₀, B̂₀``;
+    its ``x_next`` maps to the features of that state."""
+    feats = resolve_features(bongo, ["fixed_body"])
+    fmap = FeatureMap(bongo, feats)
+    x_ref = fixed_body.x_ref
+    nt = loop.tangent_size
+    h = 1e-5
+    J = np.zeros((4, nt))
+    for c in range(nt):
+        e = np.zeros(nt)
+        e[c] = h
+        J[:, c] = (fmap(loop.displace(x_ref, e)) - fmap(loop.displace(x_ref, -e))) / (2 * h)
+    N = loop.constraint_tangent_basis(x_ref)
+    J_plus = N @ np.linalg.pinv(J @ N)
+    rng = np.random.default_rng(3)
+    A0, B0 = rng.normal(size=(4, 4)), rng.normal(size=(4, 1))
+    U = fixed_body.actions.vectors
+    x_next = loop.project(loop.displace(x_ref, N @ rng.normal(scale=0.01, size=N.shape[1])))
+    full = dataclasses.replace(fixed_body.linear, A=J_plus @ A0 @ J, B=J_plus @ B0 @ np.linalg.pinv(U), x_next=x_next)
+    A, B, xh_next = project_linear_model(loop, full, feats, fixed_body.actions)
+    assert A.shape == (4, 4) and B.shape == (4, 1)
+    np.testing.assert_allclose(A, A0, rtol=0, atol=PROJECTION_ABS_ERROR)
+    np.testing.assert_allclose(B, B0, rtol=0, atol=PROJECTION_ABS_ERROR)
+    np.testing.assert_array_equal(xh_next, fmap(x_next))
+    with pytest.raises(InvalidValue, match="discrete-time"):
+        project_linear_model(loop, dataclasses.replace(full, x_next=None), feats, fixed_body.actions)
+
+
+def test_summary_describes_the_model(fixed_body: ReducedModel, loop: ClosedLoop) -> None:
+    s = fixed_body.summary()
+    assert s["features"] == list(FEATURE_SETS["fixed_body"]) and s["feature_units"] == list(fixed_body.feature_units)
+    assert s["actions"] == ["board_tilt"] and s["action_kind"] == "pose" and s["interval_s"] == 0.2
+    assert s["A"] == fixed_body.A.tolist() and s["B"] == fixed_body.B.tolist()
+    assert s["x_hat_ref"] == fixed_body.x_hat_ref.tolist() and s["x_hat_next"] == fixed_body.x_hat_next.tolist()
+    modes = fixed_body.modes()
+    assert s["eigenvalues"] == [[m.eigenvalue.real, m.eigenvalue.imag] for m in modes]
+    assert s["eigenvectors"] == [[[c.real, c.imag] for c in m.vector] for m in modes]
+    assert sorted(s["mode_kinds"]) == ["stable oscillating", "stable oscillating", "stable real", "unstable real"]
+    assert s["mode_kinds"] == [("unstable " if not m.stable else "stable ") + m.kind for m in modes]
+    assert s["system"] == loop.name and s["fingerprint"] == fixed_body.fingerprint
+    assert s["build_s"] == fixed_body.build_s > 0 and s["rollouts"] == 11
+    assert s["inflation_residual"] == fixed_body.inflation_residual
+    assert s["inflation_method"] == fixed_body.inflation_method and "Gauss-Newton" in s["inflation_method"]
+    assert set(s) == {
+        "features", "feature_units", "actions", "action_kind", "interval_s", "A", "B", "x_hat_ref", "x_hat_next",
+        "eigenvalues", "eigenvectors", "mode_kinds", "system", "fingerprint", "build_s", "rollouts",
+        "inflation_residual", "inflation_method",
+    }  # fmt: skip
+    json.dumps(s)  # JSON-ready
 
 
 def test_exports(fixed_body: ReducedModel) -> None:
