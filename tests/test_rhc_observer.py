@@ -290,3 +290,64 @@ def test_compiled_steady_update_equals_the_numpy_matvecs(input_disturbance: bool
         steady += int(fast._k >= len(fast.gains))
         x = 0.999 * x + 0.001 * rng.standard_normal(6)
     assert steady > 900  # the compiled branch ran
+
+
+@pytest.mark.filterwarnings("ignore:logm result may be inaccurate:RuntimeWarning")
+def test_a_complex_pair_on_the_negative_axis_has_no_continuous_model() -> None:
+    """Eigenvalues −0.5 ± 1e-11 i: a pair on the negative real axis up to round-off,
+    past the real-eigenvalue test; its matrix logarithm comes out with an imaginary part
+    of 2e-5 (measured; scipy warns it may be inaccurate), 2000 times the 1e-8 at which
+    the model is refused."""
+    V = np.array([[1.0, 0.3], [0.2, 1.0]])
+    A = V @ np.array([[-0.5, -1e-11], [1e-11, -0.5]]) @ np.linalg.inv(V)
+    assert np.all(np.abs(np.linalg.eigvals(A).imag) > 1e-12)  # not taken for real eigenvalues
+    with pytest.raises(InvalidValue, match="logarithm is not real"):
+        continuous_from_node(NodeModel(A, np.array([[0.1], [0.2]]), np.zeros(2), np.zeros(2)), 0.2)
+
+
+def test_a_per_action_input_noise_equals_the_scalar_one() -> None:
+    """``ObserverNoise.input`` as one value per action sets the same random walk (and so
+    the same gain) as the scalar; its value matters, and a tuple of the wrong length is
+    refused."""
+
+    def gain(value: float | tuple[float, ...]) -> np.ndarray:
+        noise = ObserverNoise(MEAS, PROC, 0.001, input=value)
+        return BiasObserver(_model(), 0.2, 0.001, [COM], noise, input_disturbance=True).K
+
+    scalar, per_action, other = gain(0.01), gain((0.01,)), gain((0.03,))
+    np.testing.assert_array_equal(per_action, scalar)
+    assert np.max(np.abs(other - per_action)) > 1e-3 * np.max(np.abs(scalar))
+    with pytest.raises(InvalidValue, match="needs 1 values"):
+        gain((0.01, 0.01))
+
+
+def test_without_a_prior_the_first_update_starts_at_the_measurement() -> None:
+    """No ``initial_std``: the first update returns ``x̂ = y``, ``d̂ = 0`` and, with an
+    input disturbance, ``d̂_u = 0`` (one per action)."""
+    noise = ObserverNoise(MEAS, PROC, 0.001, input=0.01)
+    for input_disturbance in (False, True):
+        ob = BiasObserver(_model(), 0.2, 0.001, [COM], noise, input_disturbance=input_disturbance)
+        y = np.array([0.01, -0.002, 0.03, 0.0, 0.004, -0.05])
+        s = ob.update(y, np.zeros(1))
+        np.testing.assert_array_equal(s.x, y)
+        np.testing.assert_array_equal(s.d, np.zeros(1))
+        np.testing.assert_array_equal(s.d_u, np.zeros(1 if input_disturbance else 0))
+        assert ob.internal_state().shape == (6 + 1 + int(input_disturbance),)
+
+
+def test_an_observer_restored_from_an_internal_state_continues_from_it() -> None:
+    """A new observer given another's internal state makes the same steady-state update
+    as the one it came from, bit for bit."""
+    rng = np.random.default_rng(2)
+    noise = ObserverNoise(MEAS, PROC, 0.001)
+    ob = BiasObserver(_model(), 0.2, 0.001, [COM], noise)
+    for _ in range(20):
+        ob.update(rng.standard_normal(6) * MEAS, 0.01 * rng.standard_normal(1))
+    restored = BiasObserver(_model(), 0.2, 0.001, [COM], noise)
+    restored.set_internal_state(ob.internal_state())
+    assert restored.started
+    for _ in range(5):
+        y, u = rng.standard_normal(6) * MEAS, 0.01 * rng.standard_normal(1)
+        a, b = ob.update(y, u), restored.update(y, u)
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.d, b.d)
