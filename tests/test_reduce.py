@@ -222,6 +222,39 @@ def test_user_feature_and_torque_actions_on_the_plant(bongo: World) -> None:
     assert fmap(y)[1] == pytest.approx(float(jacp[0] @ y.qvel), rel=1e-5, abs=1e-8)
 
 
+INFLATION_JACOBIAN_ERROR = 2e-6
+"""Bound on |J_R J_inf − I| (J_R: the features' Jacobian in tangent coordinates, taken in
+the test; J_inf from the inflated offsets ±1e-3; measured: 1.8e-7, a margin of 10)."""
+
+
+def test_the_costs_and_the_inflation_jacobian(bongo: World) -> None:
+    """``Q̂ = J_infᵀ Q J_inf``, ``R̂ = Uᵀ R U`` for the Q and R given; J_inf is a right
+    inverse of the features' Jacobian; R is part of the model's fingerprint."""
+    plant = PlantSystem(bongo)
+    feats = resolve_features(bongo, ["fixed_body"])
+    acts = resolve_actions(bongo, ["board_tilt"], "torque")
+    nt, m = plant.tangent_size, plant.input_size
+    rng = np.random.default_rng(8)
+    Q, R = np.diag(rng.uniform(0.5, 2.0, nt)), np.diag(rng.uniform(0.5, 2.0, m))
+    model = reduce(plant, feats, acts, interval=0.05, Q=Q, R=R)
+    J_inf = model.inflation_jacobian
+    assert J_inf.shape == (nt, 4)
+    np.testing.assert_array_equal(model.Q_hat, J_inf.T @ Q @ J_inf)
+    U = acts.vectors
+    np.testing.assert_array_equal(model.R_hat, U.T @ R @ U)
+    fmap = FeatureMap(bongo, feats)
+    x_ref, h = model.x_ref, 1e-6
+    J_R = np.zeros((4, nt))
+    for c in range(nt):
+        e = np.zeros(nt)
+        e[c] = h
+        J_R[:, c] = (fmap(plant.displace(x_ref, e)) - fmap(plant.displace(x_ref, -e))) / (2 * h)
+    np.testing.assert_allclose(J_R @ J_inf, np.eye(4), rtol=0, atol=INFLATION_JACOBIAN_ERROR)
+    other = reduce(plant, feats, acts, interval=0.05, Q=Q, R=2 * R)
+    assert other.fingerprint != model.fingerprint
+    np.testing.assert_array_equal(other.R_hat, U.T @ (2 * R) @ U)
+
+
 def test_bad_inputs_give_clear_errors(bongo: World, loop: ClosedLoop) -> None:
     with pytest.raises(InvalidChoice, match=r"unknown feature .*'com.q'.*valid choices: fixed_body, .*roller.x"):
         resolve_features(bongo, ["com.q"])
