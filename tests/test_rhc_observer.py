@@ -335,6 +335,31 @@ def test_without_a_prior_the_first_update_starts_at_the_measurement() -> None:
         assert ob.internal_state().shape == (6 + 1 + int(input_disturbance),)
 
 
+def test_a_reset_observer_starts_again_like_a_new_one() -> None:
+    """After ``reset`` the observer is not started; fed the same measurements it gives a
+    new observer's estimates (the prior, then the start transient's gains), also when
+    an internal state is restored into it, bit for bit."""
+    rng = np.random.default_rng(6)
+    ob = _observer()
+    for _ in range(30):
+        ob.update(rng.standard_normal(6) * MEAS, 0.01 * rng.standard_normal(1))
+    z = ob.internal_state()
+    ob.reset()
+    assert not ob.started
+    new = _observer()
+    for _ in range(3):
+        y, u = rng.standard_normal(6) * MEAS, 0.01 * rng.standard_normal(1)
+        a, b = ob.update(y, u), new.update(y, u)
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.d, b.d)
+    ob.reset()
+    new = _observer()
+    ob.set_internal_state(z)
+    new.set_internal_state(z)
+    y, u = rng.standard_normal(6) * MEAS, 0.01 * rng.standard_normal(1)
+    np.testing.assert_array_equal(ob.update(y, u).x, new.update(y, u).x)
+
+
 def test_an_observer_restored_from_an_internal_state_continues_from_it() -> None:
     """A new observer given another's internal state makes the same steady-state update
     as the one it came from, bit for bit."""
