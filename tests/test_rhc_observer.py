@@ -81,6 +81,13 @@ def test_continuous_model_samples_back_to_the_node_model() -> None:
     # physically meaningful: the position rows are the rates
     np.testing.assert_allclose(Ac[0, 2], 1.0, atol=0.02)
     np.testing.assert_allclose(Ac[1, 3], 1.0, atol=0.02)
+    # the observer's per-tick model is this one sampled at its tick dt (scipy's
+    # zero-order hold: equal, measured 0; bound 1e-12, round-off of another expm path)
+    ob = BiasObserver(nm, 0.2, 0.001, [COM], ObserverNoise(MEAS, PROC, 0.001))
+    assert ob.dt == 0.001
+    Fd, Gd, *_ = scipy.signal.cont2discrete((Ac, np.hstack([Bc, gc[:, None]]), np.eye(6), np.zeros((6, 2))), ob.dt)
+    np.testing.assert_allclose(ob.F, Fd, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.column_stack([ob.G, ob.g]), Gd, rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -162,7 +169,7 @@ def test_a_mode_that_dies_within_one_node_is_clamped() -> None:
 
 
 def test_bad_arguments_name_the_value() -> None:
-    with pytest.raises(InvalidValue, match="bias_features"):
+    with pytest.raises(InvalidValue, match=r"bias_features must be distinct feature indices in \[0, 5\], got \[7\]"):
         BiasObserver(_model(), 0.2, 0.001, [7], ObserverNoise(MEAS, PROC, 0.001))
     with pytest.raises(InvalidValue, match="measurement needs 6"):
         BiasObserver(_model(), 0.2, 0.001, [1], ObserverNoise(MEAS[:3], PROC, 0.001))
@@ -283,7 +290,11 @@ def test_compiled_steady_update_equals_the_numpy_matvecs(input_disturbance: bool
     steady = 0
     for _ in range(3000):
         y, u = x + rng.standard_normal(6) * MEAS, 0.01 * rng.standard_normal(1)
+        z, in_steady = ref.internal_state(), ref._k >= len(ref.gains)
         a, b = fast.update(y, u), ref.update(y, u)
+        if in_steady:  # compiled=False: exactly the NumPy mat-vecs
+            numpy_z = ref._M @ z + ref._N @ u + ref.K @ (y - ref.x_ref) + ref._c
+            np.testing.assert_array_equal(ref.internal_state(), numpy_z)
         np.testing.assert_allclose(a.x, b.x, rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(a.d, b.d, rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(a.d_u, b.d_u, rtol=1e-12, atol=1e-15)
