@@ -63,3 +63,15 @@ def test_wilson_interval(driver: ModuleType) -> None:
     assert driver.wilson(0, 0) == (0.0, 1.0)
     lo, hi = driver.wilson(30, 30)
     assert hi == 1.0 and 0.88 < lo < 0.89
+
+
+def test_bad_arguments_exit_2_naming_the_value(driver: ModuleType, capsys: pytest.CaptureFixture[str]) -> None:
+    for argv, expected in (
+        (["no_such_module"], "unknown module(s) no_such_module; valid: linearize, reduce,"),
+        (["--suffix", "../x", "reduce"], "--suffix '../x'"),
+        (["--recheck", "/tmp/x", "reduce", "linearize"], "--recheck takes one module"),
+    ):
+        with pytest.raises(SystemExit) as exc:
+            driver.main(argv)
+        assert exc.value.code == 2
+        assert expected in capsys.readouterr().err

@@ -20,6 +20,7 @@ triage in ``benchmarks/results/mutation/REPORT.md``)::
     python benchmarks/mutation/run_mutmut.py --max-children 2 mixing_solve
     python benchmarks/mutation/run_mutmut.py --sample 40 --seed 0 reduce   # a random sample
     python benchmarks/mutation/run_mutmut.py --recheck /tmp/ipcontrol-mutmut-reduce-XXXX reduce
+    python benchmarks/mutation/run_mutmut.py --sample 30 --seed 1 --suffix _seed1 reduce   # another draw
 
 With ``--sample N`` the mutants are generated and the tests' coverage collected first
 (``mutmut print-time-estimates``), then N mutants drawn uniformly (``--seed``) from those
@@ -265,11 +266,11 @@ def run_module(name: str, max_children: int, keep: bool, sample: int = 0, seed: 
     return result
 
 
-def recheck(name: str, workdir: Path) -> dict[str, object]:
+def recheck(name: str, workdir: Path, suffix: str = "") -> dict[str, object]:
     """Run the survivors of ``<name>.json`` again in ``workdir`` (a ``--keep`` scratch
     copy, its coverage already collected) with the working tree's tests copied in
     (the tests added for them); the statuses go under ``"recheck"`` in the JSON."""
-    path = OUT / f"{name}.json"
+    path = OUT / f"{name}{suffix}.json"
     result = json.loads(path.read_text())
     survivors = sorted(result["survivors"])
     if not survivors:  # nothing to rerun (``mutmut run`` without names runs every mutant)
@@ -308,20 +309,25 @@ def main(argv: list[str] | None = None) -> int:
         "--recheck", metavar="WORKDIR", type=Path, help="rerun one module's survivors in its kept scratch copy"
     )
     parser.add_argument("--keep", action="store_true", help="keep the scratch copy (mutmut show, browse)")
+    parser.add_argument(
+        "--suffix", default="", help="write <module><SUFFIX>.json (e.g. _seed1 for a second draw; --recheck reads it)"
+    )
     args = parser.parse_args(argv)
     unknown = [m for m in args.modules if m not in MODULES]
     if unknown:
         parser.error(f"unknown module(s) {', '.join(unknown)}; valid: {', '.join(MODULES)}")
+    if not re.fullmatch(r"[\w.-]*", args.suffix):
+        parser.error(f"--suffix {args.suffix!r}: letters, digits, '_', '-' and '.' only")
     OUT.mkdir(parents=True, exist_ok=True)
     if args.recheck is not None:
         if len(args.modules) != 1:
             parser.error("--recheck takes one module")
-        done = recheck(args.modules[0], args.recheck)
+        done = recheck(args.modules[0], args.recheck, args.suffix)
         print(args.modules[0], done["recheck"])
         return 0
     for name in args.modules or list(MODULES):
         result = run_module(name, args.max_children, args.keep, args.sample, args.seed)
-        (OUT / f"{name}.json").write_text(json.dumps(result, indent=2) + "\n")
+        (OUT / f"{name}{args.suffix}.json").write_text(json.dumps(result, indent=2) + "\n")
         score = result["score"]
         print(
             f"{name:<16} {result['counts']}  score {score if score is None else f'{score:.1%}'}  {result['wall_s']} s"
