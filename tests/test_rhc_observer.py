@@ -387,3 +387,33 @@ def test_an_observer_restored_from_an_internal_state_continues_from_it() -> None
         a, b = ob.update(y, u), restored.update(y, u)
         np.testing.assert_array_equal(a.x, b.x)
         np.testing.assert_array_equal(a.d, b.d)
+
+
+def test_the_start_transient_is_the_kalman_recursion_with_the_affine_term() -> None:
+    """With a prior (``initial_std``) the updates of the start transient are
+    ``z⁻ = F_a z + G_a u + g_a``, ``z = z⁻ + K_k (Δy − H z⁻)`` with the k-th precomputed gain,
+    on a node model with an affine term (``x_next ≠ x_ref``: g ≠ 0); ``transient_s`` sets
+    the number of gains, one at least."""
+    rng = np.random.default_rng(9)
+    nm = NodeModel(TASK_A, TASK_B, np.zeros(6), rng.normal(scale=0.01, size=6))
+    ob = BiasObserver(nm, 0.2, 0.001, [COM], ObserverNoise(MEAS, PROC, 0.001), initial_std=INITIAL)
+    assert len(ob.gains) == 2000 and np.max(np.abs(ob.g)) > 1e-5
+    ob.update(rng.standard_normal(6) * MEAS, np.zeros(1))
+    for k in (1, 2, 3):
+        z, y, u = ob.internal_state(), rng.standard_normal(6) * MEAS, 0.01 * rng.standard_normal(1)
+        prior = ob._Fa @ z + ob._Ga @ u + ob._ga
+        expected = prior + ob.gains[k] @ (y - ob.x_ref - ob._H @ prior)
+        ob.update(y, u)
+        np.testing.assert_array_equal(ob.internal_state(), expected)  # the same operations
+    for transient_s, count in ((0.0, 1), (0.002, 2)):
+        short = BiasObserver(
+            _model(), 0.2, 0.001, [COM], ObserverNoise(MEAS, PROC, 0.001), INITIAL, transient_s=transient_s
+        )
+        assert len(short.gains) == count
+
+
+def test_an_observer_that_cannot_converge_is_refused() -> None:
+    """A bias random walk of 1e-20 per √s: the bias is never learnt, the estimation error's
+    spectral radius rounds to 1, and the observer is refused with it in the message."""
+    with pytest.raises(InvalidValue, match=r"the observer is not stable \(error spectral radius 1\.000000\)"):
+        BiasObserver(_model(), 0.2, 0.001, [COM], ObserverNoise(MEAS, PROC, 1e-20))
