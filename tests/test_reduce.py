@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import pickle
+import re
 
 import numpy as np
 import pytest
@@ -125,6 +126,8 @@ def test_inflation_hits_the_features_on_the_constraints(bongo: World, loop: Clos
         np.testing.assert_allclose(fmap(x), target, atol=1e-7)
         assert loop.constraint_violation(x) < 1e-9
     assert max(inf.iterations) <= 8
+    np.testing.assert_allclose(inf.singular_values, np.linalg.svd(inf.J, compute_uv=False), rtol=1e-12)
+    assert inf.J.shape == (4, inf.N.shape[1]) and inf.singular_values[-1] > 1e-3 * inf.singular_values[0]
 
 
 def test_one_interval_prediction_from_inflated_states(bongo: World, loop: ClosedLoop, fixed_body: ReducedModel) -> None:
@@ -227,6 +230,33 @@ INFLATION_JACOBIAN_ERROR = 2e-6
 the test; J_inf from the inflated offsets ±1e-3; measured: 1.8e-7, a margin of 10)."""
 
 
+TORQUE_COST_REL_ERROR = 1e-12
+"""Bound on the relative difference of ``R_torque_hat`` from the torques per unit action
+taken in the test with a 10x larger offset (the PD's torque is linear in the command;
+measured: 2e-15)."""
+
+
+def test_the_torque_cost_is_the_first_tick_torque_per_unit_action(bongo: World, fixed_body: ReducedModel) -> None:
+    """``R_torque_hat = Tᵀ T``, T the actuator torque per unit reduced action at x_ref
+    (through the PD loop's ``torque_for``), on a fresh loop with a 1e-2 offset."""
+    loop = pd_closed_loop(bongo)
+    x, u0, U, h = fixed_body.x_ref, fixed_body.u_ref, fixed_body.actions.vectors, 1e-2
+    T = (loop.torque_for(x, u0 + h * U[:, 0]) - loop.torque_for(x, u0 - h * U[:, 0]))[:, None] / (2 * h)
+    np.testing.assert_allclose(fixed_body.R_torque_hat, T.T @ T, rtol=TORQUE_COST_REL_ERROR)
+
+
+def test_an_integer_offset_builds_the_model_of_the_float_one(bongo: World) -> None:
+    """``eps_action=1`` and ``eps_action=1.0`` are the same input: the same model and
+    fingerprint."""
+    plant = PlantSystem(bongo)
+    feats = resolve_features(bongo, ["roller.x", "roller.x_rate"])
+    acts = resolve_actions(bongo, ["board_tilt"], "torque")
+    a = reduce(plant, feats, acts, interval=0.02, eps_action=1)
+    b = reduce(plant, feats, acts, interval=0.02, eps_action=1.0)
+    assert a.fingerprint == b.fingerprint and a.eps_action.dtype == float
+    np.testing.assert_array_equal(a.B, b.B)
+
+
 def test_the_costs_and_the_inflation_jacobian(bongo: World) -> None:
     """``Q̂ = J_infᵀ Q J_inf``, ``R̂ = Uᵀ R U`` for the Q and R given; J_inf is a right
     inverse of the features' Jacobian; R is part of the model's fingerprint."""
@@ -265,8 +295,12 @@ def test_bad_inputs_give_clear_errors(bongo: World, loop: ClosedLoop) -> None:
     acts = resolve_actions(bongo, ["board_tilt"], "pose")
     # com_rel_roller.x = com.x − roller.x: three features, rank two
     feats = resolve_features(bongo, ["com.x", "roller.x", "com_rel_roller.x"])
-    with pytest.raises(InvalidValue, match=r"rank deficient.*com.x, roller.x, com_rel_roller.x"):
+    with pytest.raises(InvalidValue, match=r"rank deficient.*com.x, roller.x, com_rel_roller.x") as err:
         reduce(loop, feats, acts)
+    shown = re.search(r"singular values \[([^\]]*)\]", str(err.value))
+    assert shown is not None
+    values = shown.group(1).split()  # three, each to 3 digits (8.285e-01 9.144e-02 7.088e-17)
+    assert len(values) == 3 and all(re.fullmatch(r"\d\.\d{1,3}(e[+-]\d\d)?", v) for v in values), values
     ok = resolve_features(bongo, ["fixed_body"])
     with pytest.raises(InvalidValue, match=r"torque actions but .* takes pose input"):
         reduce(loop, ok, resolve_actions(bongo, ["board_tilt"], "torque"))
@@ -345,6 +379,8 @@ def test_the_cache_key_covers_every_input_of_reduce(bongo: World, loop: ClosedLo
     keys = {name: reduction_key(**{**base, name: value}) for name, value in changes.items()}  # type: ignore[arg-type]
     keys["Q and R scaled"] = reduction_key(**{**base, "Q": 2 * np.eye(nt), "R": 2 * np.eye(m)})  # type: ignore[arg-type]
     keys["Q scaled"] = reduction_key(**{**base, "Q": 2 * np.eye(nt), "R": np.eye(m)})  # type: ignore[arg-type]
+    other_features = FeatureMap(bongo, resolve_features(bongo, ["com.x", "com.x_rate", "roller.x", "roller.x_rate"]))
+    keys["features"] = reduction_key(**{**base, "fmap": other_features})  # type: ignore[arg-type]
     assert len(set(keys.values()) | {key}) == len(keys) + 1, keys
 
 
