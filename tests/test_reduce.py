@@ -109,6 +109,9 @@ def test_the_reduced_model_holds_its_linear_model(fixed_body: ReducedModel, loop
     assert changed.A is A and changed.omega == 2e-9
     assert changed.B is fixed_body.B and changed.fingerprint == fixed_body.fingerprint
     assert np.array_equal(fixed_body.A, before)  # the original is unchanged
+    other = dataclasses.replace(lin, interval=0.5)  # a linear part given with a linear attribute
+    both = fixed_body.replace(linear=other, A=A)
+    assert both.interval == 0.5 and both.A is A and both.linear.B is lin.B
     assert [m.eigenvalue for m in fixed_body.modes()] == [m.eigenvalue for m in lin.modes()]
     copy = pickle.loads(pickle.dumps(fixed_body))  # e.g. to a rollout worker, inside a policy
     assert np.array_equal(copy.A, fixed_body.A) and copy.fingerprint == fixed_body.fingerprint
@@ -243,6 +246,30 @@ def test_the_torque_cost_is_the_first_tick_torque_per_unit_action(bongo: World, 
     x, u0, U, h = fixed_body.x_ref, fixed_body.u_ref, fixed_body.actions.vectors, 1e-2
     T = (loop.torque_for(x, u0 + h * U[:, 0]) - loop.torque_for(x, u0 - h * U[:, 0]))[:, None] / (2 * h)
     np.testing.assert_allclose(fixed_body.R_torque_hat, T.T @ T, rtol=TORQUE_COST_REL_ERROR)
+
+
+def test_the_inflation_residual_is_the_worst_over_every_offset(
+    bongo: World, loop: ClosedLoop, fixed_body: ReducedModel
+) -> None:
+    """``inflation_residual`` is the largest feature residual of the 2 n̂ inflated offsets
+    (the inflation is deterministic: recomputed exactly); offsets too large to inflate
+    are refused naming the feature, the offset and the residual."""
+    fmap = FeatureMap(bongo, resolve_features(bongo, ["fixed_body"]))
+    inf = Inflation(loop, fmap, fixed_body.x_ref)
+    residuals = []
+    for i, e in enumerate(fixed_body.eps):
+        off = np.zeros(4)
+        off[i] = e
+        residuals += [inf(inf.x_hat_ref + off)[1], inf(inf.x_hat_ref - off)[1]]
+    assert fixed_body.inflation_residual == max(residuals) > 0
+    assert max(residuals) > max(residuals[-2:])  # the worst is not the last feature's
+    plant = PlantSystem(bongo)
+    acts = resolve_actions(bongo, ["board_tilt"], "torque")
+    with pytest.raises(
+        InvalidValue,
+        match=r"inflation of feature 'roller.x' ± 0.5 did not converge \(residual \S+\); try a smaller eps",
+    ):
+        reduce(plant, resolve_features(bongo, ["fixed_body"]), acts, interval=0.02, eps=0.5)
 
 
 def test_an_integer_offset_builds_the_model_of_the_float_one(bongo: World) -> None:

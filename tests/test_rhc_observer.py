@@ -417,3 +417,23 @@ def test_an_observer_that_cannot_converge_is_refused() -> None:
     spectral radius rounds to 1, and the observer is refused with it in the message."""
     with pytest.raises(InvalidValue, match=r"the observer is not stable \(error spectral radius 1\.000000\)"):
         BiasObserver(_model(), 0.2, 0.001, [COM], ObserverNoise(MEAS, PROC, 1e-20))
+
+
+def test_two_actions_without_an_input_disturbance_and_the_bias_time() -> None:
+    """A node model with two actions and no input disturbance: the augmented model has no
+    input-disturbance columns and the commands act through both columns of G; the bias
+    time is the slowest estimation-error mode's time constant, ``−dt / ln ρ`` > 0."""
+    B2 = np.hstack([TASK_B, 0.5 * TASK_B[::-1]])
+    ob = BiasObserver(
+        NodeModel(TASK_A, B2, np.zeros(6), np.zeros(6)), 0.2, 0.001, [COM], ObserverNoise(MEAS, PROC, 0.001)
+    )
+    assert ob.G.shape == (6, 2) and ob._Fa.shape == (7, 7) and ob.n_input == 0
+    np.testing.assert_array_equal(ob._Fa[:6, :6], ob.F)
+    np.testing.assert_array_equal(ob._Fa[:6, 6:], np.zeros((6, 1)))
+    ob.update(np.zeros(6), np.zeros(2))
+    z = ob.internal_state()
+    u = np.array([0.01, -0.02])
+    s = ob.predict(u)
+    np.testing.assert_allclose(s.x, ob.F @ z[:6] + ob.G @ u + ob.g, rtol=1e-12, atol=1e-15)
+    rho = np.max(np.abs(np.linalg.eigvals((np.eye(7) - ob.K @ ob._H) @ ob._Fa)))
+    assert ob.bias_time_s == pytest.approx(-0.001 / np.log(rho), rel=1e-9) and ob.bias_time_s > 0
