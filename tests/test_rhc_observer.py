@@ -173,6 +173,12 @@ def test_bad_arguments_name_the_value() -> None:
         BiasObserver(_model(), 0.2, 0.001, [7], ObserverNoise(MEAS, PROC, 0.001))
     with pytest.raises(InvalidValue, match="measurement needs 6"):
         BiasObserver(_model(), 0.2, 0.001, [1], ObserverNoise(MEAS[:3], PROC, 0.001))
+    with pytest.raises(InvalidValue, match="measurement needs 6 positive numbers"):  # zero is not positive
+        ObserverNoise((0.0, *MEAS[1:]), PROC, 0.001).validate(6)
+    with pytest.raises(InvalidValue, match="process needs 6 positive numbers"):
+        ObserverNoise(MEAS, (*PROC[:5], 0.0), 0.001).validate(6)
+    with pytest.raises(InvalidValue, match=r"input_disturbance=True needs ObserverNoise\.input"):
+        BiasObserver(_model(), 0.2, 0.001, [1], ObserverNoise(MEAS, PROC, 0.001), input_disturbance=True)
     with pytest.raises(InvalidValue, match="initial_std needs 7"):
         BiasObserver(_model(), 0.2, 0.001, [1], ObserverNoise(MEAS, PROC, 0.001), initial_std=(1.0,))
     flip = NodeModel(-np.eye(2), np.ones((2, 1)), np.zeros(2), np.zeros(2))
@@ -437,3 +443,13 @@ def test_two_actions_without_an_input_disturbance_and_the_bias_time() -> None:
     np.testing.assert_allclose(s.x, ob.F @ z[:6] + ob.G @ u + ob.g, rtol=1e-12, atol=1e-15)
     rho = np.max(np.abs(np.linalg.eigvals((np.eye(7) - ob.K @ ob._H) @ ob._Fa)))
     assert ob.bias_time_s == pytest.approx(-0.001 / np.log(rho), rel=1e-9) and ob.bias_time_s > 0
+
+
+def test_every_non_finite_command_is_counted_and_taken_as_zero() -> None:
+    """Two non-finite commands: both counted (``faults()``), each update the one a zero
+    command gives."""
+    ob, ref = (BiasObserver(_model(), 0.2, 0.001, [COM], ObserverNoise(MEAS, PROC, 0.001)) for _ in range(2))
+    y = np.array([0.01, 0.0, 0.0, 0.0, 0.0, 0.0])
+    for bad in (np.array([np.nan]), np.array([np.inf])):
+        np.testing.assert_array_equal(ob.update(y, bad).x, ref.update(y, np.zeros(1)).x)
+    assert ob.bad_commands == 2 and ob.faults()["observer.non_finite_command"] == 2 and ref.bad_commands == 0
