@@ -272,14 +272,33 @@ def test_the_inflation_residual_is_the_worst_over_every_offset(
         reduce(plant, resolve_features(bongo, ["fixed_body"]), acts, interval=0.02, eps=0.5)
 
 
+def test_the_reduced_constraints(loop: ClosedLoop, fixed_body: ReducedModel) -> None:
+    """The reduced linear constraints: the equalities do not move along the inflated
+    offsets (they stay on the constraints: measured 5e-13, bound 1e-10) nor with the
+    action (the equalities are kinematic: exactly 0); the inequalities' action column
+    is their centred difference taken in the test with a 10x larger offset (the PD's
+    torque is linear in the command: measured 1.3e-14 relative, bound 1e-9)."""
+    ne, ni = len(fixed_body.eq_names), len(fixed_body.ineq_names)
+    assert fixed_body.C_eq_x.shape == (ne, 4) and fixed_body.C_in_x.shape == (ni, 4) and ne > 0 and ni > 0
+    assert np.max(np.abs(fixed_body.C_eq_x)) < 1e-10
+    np.testing.assert_array_equal(fixed_body.C_eq_u, np.zeros((ne, 1)))
+    x, u0, U, h = fixed_body.x_ref, fixed_body.u_ref, fixed_body.actions.vectors[:, 0], 1e-2
+    c0 = loop.constraints(x, u0)
+    np.testing.assert_array_equal(fixed_body.eq_ref, c0.eq)
+    np.testing.assert_array_equal(fixed_body.ineq_ref, c0.ineq)
+    column = (loop.constraints(x, u0 + h * U).ineq - loop.constraints(x, u0 - h * U).ineq) / (2 * h)
+    np.testing.assert_allclose(fixed_body.C_in_u[:, 0], column, rtol=0, atol=1e-9 * np.max(np.abs(column)))
+
+
 def test_an_integer_offset_builds_the_model_of_the_float_one(bongo: World) -> None:
-    """``eps_action=1`` and ``eps_action=1.0`` are the same input: the same model and
-    fingerprint."""
+    """``eps_action=1`` and ``1.0``, an integer and a float identity Q, are the same
+    inputs: the same model and fingerprint."""
     plant = PlantSystem(bongo)
     feats = resolve_features(bongo, ["roller.x", "roller.x_rate"])
     acts = resolve_actions(bongo, ["board_tilt"], "torque")
-    a = reduce(plant, feats, acts, interval=0.02, eps_action=1)
-    b = reduce(plant, feats, acts, interval=0.02, eps_action=1.0)
+    nt = plant.tangent_size
+    a = reduce(plant, feats, acts, interval=0.02, eps_action=1, Q=np.eye(nt, dtype=int))
+    b = reduce(plant, feats, acts, interval=0.02, eps_action=1.0, Q=np.eye(nt))
     assert a.fingerprint == b.fingerprint and a.eps_action.dtype == float
     np.testing.assert_array_equal(a.B, b.B)
 
