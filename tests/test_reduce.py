@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import pickle
+import re
 
 import numpy as np
 import pytest
@@ -13,7 +16,14 @@ from ipcontrol.models.cache import ModelCache
 from ipcontrol.models.eigen import BOARD_TILT_MAX_FRACTION, board_tilt_mode, eigen_analysis
 from ipcontrol.models.features import FEATURE_SETS, Feature, FeatureMap, resolve_features
 from ipcontrol.models.linearize import LinearModel
-from ipcontrol.models.reduce import _LINEAR_FIELDS, Inflation, ReducedModel, reduce
+from ipcontrol.models.reduce import (
+    _LINEAR_FIELDS,
+    Inflation,
+    ReducedModel,
+    project_linear_model,
+    reduce,
+    reduction_key,
+)
 from ipcontrol.policies.pd import pd_closed_loop
 from ipcontrol.systems import ClosedLoop, PlantSystem, SystemState
 from ipcontrol.world import World
@@ -77,6 +87,8 @@ def test_model_records_its_provenance_and_is_immutable(fixed_body: ReducedModel,
     # the action basis costs joint torque through the PD's stiffness
     assert fixed_body.R_torque_hat[0, 0] > fixed_body.R_hat[0, 0]
     assert fixed_body.inflation_residual < 1e-8
+    assert fixed_body.omega == 1e-9 and np.array_equal(fixed_body.eps, [1e-3] * 4)  # the defaults it was built with
+    assert np.array_equal(fixed_body.eps_action, [1e-3])
 
 
 def test_the_reduced_model_holds_its_linear_model(fixed_body: ReducedModel, loop: ClosedLoop) -> None:
@@ -97,6 +109,9 @@ def test_the_reduced_model_holds_its_linear_model(fixed_body: ReducedModel, loop
     assert changed.A is A and changed.omega == 2e-9
     assert changed.B is fixed_body.B and changed.fingerprint == fixed_body.fingerprint
     assert np.array_equal(fixed_body.A, before)  # the original is unchanged
+    other = dataclasses.replace(lin, interval=0.5)  # a linear part given with a linear attribute
+    both = fixed_body.replace(linear=other, A=A)
+    assert both.interval == 0.5 and both.A is A and both.linear.B is lin.B
     assert [m.eigenvalue for m in fixed_body.modes()] == [m.eigenvalue for m in lin.modes()]
     copy = pickle.loads(pickle.dumps(fixed_body))  # e.g. to a rollout worker, inside a policy
     assert np.array_equal(copy.A, fixed_body.A) and copy.fingerprint == fixed_body.fingerprint
@@ -114,6 +129,8 @@ def test_inflation_hits_the_features_on_the_constraints(bongo: World, loop: Clos
         np.testing.assert_allclose(fmap(x), target, atol=1e-7)
         assert loop.constraint_violation(x) < 1e-9
     assert max(inf.iterations) <= 8
+    np.testing.assert_allclose(inf.singular_values, np.linalg.svd(inf.J, compute_uv=False), rtol=1e-12)
+    assert inf.J.shape == (4, inf.N.shape[1]) and inf.singular_values[-1] > 1e-3 * inf.singular_values[0]
 
 
 def test_one_interval_prediction_from_inflated_states(bongo: World, loop: ClosedLoop, fixed_body: ReducedModel) -> None:
@@ -211,6 +228,109 @@ def test_user_feature_and_torque_actions_on_the_plant(bongo: World) -> None:
     assert fmap(y)[1] == pytest.approx(float(jacp[0] @ y.qvel), rel=1e-5, abs=1e-8)
 
 
+INFLATION_JACOBIAN_ERROR = 2e-6
+"""Bound on |J_R J_inf − I| (J_R: the features' Jacobian in tangent coordinates, taken in
+the test; J_inf from the inflated offsets ±1e-3; measured: 1.8e-7, a margin of 10)."""
+
+
+TORQUE_COST_REL_ERROR = 1e-12
+"""Bound on the relative difference of ``R_torque_hat`` from the torques per unit action
+taken in the test with a 10x larger offset (the PD's torque is linear in the command;
+measured: 2e-15)."""
+
+
+def test_the_torque_cost_is_the_first_tick_torque_per_unit_action(bongo: World, fixed_body: ReducedModel) -> None:
+    """``R_torque_hat = Tᵀ T``, T the actuator torque per unit reduced action at x_ref
+    (through the PD loop's ``torque_for``), on a fresh loop with a 1e-2 offset."""
+    loop = pd_closed_loop(bongo)
+    x, u0, U, h = fixed_body.x_ref, fixed_body.u_ref, fixed_body.actions.vectors, 1e-2
+    T = (loop.torque_for(x, u0 + h * U[:, 0]) - loop.torque_for(x, u0 - h * U[:, 0]))[:, None] / (2 * h)
+    np.testing.assert_allclose(fixed_body.R_torque_hat, T.T @ T, rtol=TORQUE_COST_REL_ERROR)
+
+
+def test_the_inflation_residual_is_the_worst_over_every_offset(
+    bongo: World, loop: ClosedLoop, fixed_body: ReducedModel
+) -> None:
+    """``inflation_residual`` is the largest feature residual of the 2 n̂ inflated offsets
+    (the inflation is deterministic: recomputed exactly); offsets too large to inflate
+    are refused naming the feature, the offset and the residual."""
+    fmap = FeatureMap(bongo, resolve_features(bongo, ["fixed_body"]))
+    inf = Inflation(loop, fmap, fixed_body.x_ref)
+    residuals = []
+    for i, e in enumerate(fixed_body.eps):
+        off = np.zeros(4)
+        off[i] = e
+        residuals += [inf(inf.x_hat_ref + off)[1], inf(inf.x_hat_ref - off)[1]]
+    assert fixed_body.inflation_residual == max(residuals) > 0
+    assert max(residuals) > max(residuals[-2:])  # the worst is not the last feature's
+    plant = PlantSystem(bongo)
+    acts = resolve_actions(bongo, ["board_tilt"], "torque")
+    with pytest.raises(
+        InvalidValue,
+        match=r"inflation of feature 'roller.x' ± 0.5 did not converge \(residual \S+\); try a smaller eps",
+    ):
+        reduce(plant, resolve_features(bongo, ["fixed_body"]), acts, interval=0.02, eps=0.5)
+
+
+def test_the_reduced_constraints(loop: ClosedLoop, fixed_body: ReducedModel) -> None:
+    """The reduced linear constraints: the equalities do not move along the inflated
+    offsets (they stay on the constraints: measured 5e-13, bound 1e-10) nor with the
+    action (the equalities are kinematic: exactly 0); the inequalities' action column
+    is their centred difference taken in the test with a 10x larger offset (the PD's
+    torque is linear in the command: measured 1.3e-14 relative, bound 1e-9)."""
+    ne, ni = len(fixed_body.eq_names), len(fixed_body.ineq_names)
+    assert fixed_body.C_eq_x.shape == (ne, 4) and fixed_body.C_in_x.shape == (ni, 4) and ne > 0 and ni > 0
+    assert np.max(np.abs(fixed_body.C_eq_x)) < 1e-10
+    np.testing.assert_array_equal(fixed_body.C_eq_u, np.zeros((ne, 1)))
+    x, u0, U, h = fixed_body.x_ref, fixed_body.u_ref, fixed_body.actions.vectors[:, 0], 1e-2
+    c0 = loop.constraints(x, u0)
+    np.testing.assert_array_equal(fixed_body.eq_ref, c0.eq)
+    np.testing.assert_array_equal(fixed_body.ineq_ref, c0.ineq)
+    column = (loop.constraints(x, u0 + h * U).ineq - loop.constraints(x, u0 - h * U).ineq) / (2 * h)
+    np.testing.assert_allclose(fixed_body.C_in_u[:, 0], column, rtol=0, atol=1e-9 * np.max(np.abs(column)))
+
+
+def test_an_integer_offset_builds_the_model_of_the_float_one(bongo: World) -> None:
+    """``eps_action=1`` and ``1.0``, an integer and a float identity Q, are the same
+    inputs: the same model and fingerprint."""
+    plant = PlantSystem(bongo)
+    feats = resolve_features(bongo, ["roller.x", "roller.x_rate"])
+    acts = resolve_actions(bongo, ["board_tilt"], "torque")
+    nt = plant.tangent_size
+    a = reduce(plant, feats, acts, interval=0.02, eps_action=1, Q=np.eye(nt, dtype=int))
+    b = reduce(plant, feats, acts, interval=0.02, eps_action=1.0, Q=np.eye(nt))
+    assert a.fingerprint == b.fingerprint and a.eps_action.dtype == float
+    np.testing.assert_array_equal(a.B, b.B)
+
+
+def test_the_costs_and_the_inflation_jacobian(bongo: World) -> None:
+    """``Q̂ = J_infᵀ Q J_inf``, ``R̂ = Uᵀ R U`` for the Q and R given; J_inf is a right
+    inverse of the features' Jacobian; R is part of the model's fingerprint."""
+    plant = PlantSystem(bongo)
+    feats = resolve_features(bongo, ["fixed_body"])
+    acts = resolve_actions(bongo, ["board_tilt"], "torque")
+    nt, m = plant.tangent_size, plant.input_size
+    rng = np.random.default_rng(8)
+    Q, R = np.diag(rng.uniform(0.5, 2.0, nt)), np.diag(rng.uniform(0.5, 2.0, m))
+    model = reduce(plant, feats, acts, interval=0.05, Q=Q, R=R)
+    J_inf = model.inflation_jacobian
+    assert J_inf.shape == (nt, 4)
+    np.testing.assert_array_equal(model.Q_hat, J_inf.T @ Q @ J_inf)
+    U = acts.vectors
+    np.testing.assert_array_equal(model.R_hat, U.T @ R @ U)
+    fmap = FeatureMap(bongo, feats)
+    x_ref, h = model.x_ref, 1e-6
+    J_R = np.zeros((4, nt))
+    for c in range(nt):
+        e = np.zeros(nt)
+        e[c] = h
+        J_R[:, c] = (fmap(plant.displace(x_ref, e)) - fmap(plant.displace(x_ref, -e))) / (2 * h)
+    np.testing.assert_allclose(J_R @ J_inf, np.eye(4), rtol=0, atol=INFLATION_JACOBIAN_ERROR)
+    other = reduce(plant, feats, acts, interval=0.05, Q=Q, R=2 * R)
+    assert other.fingerprint != model.fingerprint
+    np.testing.assert_array_equal(other.R_hat, U.T @ (2 * R) @ U)
+
+
 def test_bad_inputs_give_clear_errors(bongo: World, loop: ClosedLoop) -> None:
     with pytest.raises(InvalidChoice, match=r"unknown feature .*'com.q'.*valid choices: fixed_body, .*roller.x"):
         resolve_features(bongo, ["com.q"])
@@ -221,8 +341,12 @@ def test_bad_inputs_give_clear_errors(bongo: World, loop: ClosedLoop) -> None:
     acts = resolve_actions(bongo, ["board_tilt"], "pose")
     # com_rel_roller.x = com.x − roller.x: three features, rank two
     feats = resolve_features(bongo, ["com.x", "roller.x", "com_rel_roller.x"])
-    with pytest.raises(InvalidValue, match=r"rank deficient.*com.x, roller.x, com_rel_roller.x"):
+    with pytest.raises(InvalidValue, match=r"rank deficient.*com.x, roller.x, com_rel_roller.x") as err:
         reduce(loop, feats, acts)
+    shown = re.search(r"singular values \[([^\]]*)\]", str(err.value))
+    assert shown is not None
+    values = shown.group(1).split()  # three, each to 3 digits (8.285e-01 9.144e-02 7.088e-17)
+    assert len(values) == 3 and all(re.fullmatch(r"\d\.\d{1,3}(e[+-]\d\d)?", v) for v in values), values
     ok = resolve_features(bongo, ["fixed_body"])
     with pytest.raises(InvalidValue, match=r"torque actions but .* takes pose input"):
         reduce(loop, ok, resolve_actions(bongo, ["board_tilt"], "torque"))
@@ -274,6 +398,97 @@ def test_cache_serves_unchanged_models_and_rebuilds_on_changes(bongo: World) -> 
     assert m4.fingerprint not in (m1.fingerprint, m2.fingerprint, m3.fingerprint)
     assert cache.builds == 4 and all(r.build_s > 0 for r in cache.log if r.event == "build")
     assert cache.get(loop, feats, acts, interval=0.1) is m4
+
+
+def test_the_cache_key_covers_every_input_of_reduce(bongo: World, loop: ClosedLoop) -> None:
+    """Each input of :func:`reduce` changes the key: a cache keyed on it never serves a
+    model built for another interval, offset, ω, Q or R."""
+    fmap = FeatureMap(bongo, resolve_features(bongo, ["fixed_body"]))
+    acts = resolve_actions(bongo, ["board_tilt"], "pose")
+    x_ref, u_ref = loop.reference_state(), loop.reference_input()
+    nt, m = loop.tangent_size, loop.input_size
+    base = dict(
+        system=loop, fmap=fmap, actions=acts, x_ref=x_ref, u_ref=u_ref, interval=0.2,
+        eps=np.full(4, 1e-3), eps_action=np.full(1, 1e-3), omega=1e-9, Q=None, R=None,
+    )  # fmt: skip
+    changes: dict[str, object] = {
+        "u_ref": u_ref + 1e-3,
+        "interval": 0.1,
+        "eps": np.full(4, 2e-3),
+        "eps_action": np.full(1, 2e-3),
+        "omega": 2e-9,
+        "Q": np.eye(nt),
+        "R": np.eye(m),
+    }
+    key = reduction_key(**base)  # type: ignore[arg-type]
+    assert reduction_key(**base) == key  # type: ignore[arg-type]
+    keys = {name: reduction_key(**{**base, name: value}) for name, value in changes.items()}  # type: ignore[arg-type]
+    keys["Q and R scaled"] = reduction_key(**{**base, "Q": 2 * np.eye(nt), "R": 2 * np.eye(m)})  # type: ignore[arg-type]
+    keys["Q scaled"] = reduction_key(**{**base, "Q": 2 * np.eye(nt), "R": np.eye(m)})  # type: ignore[arg-type]
+    other_features = FeatureMap(bongo, resolve_features(bongo, ["com.x", "com.x_rate", "roller.x", "roller.x_rate"]))
+    keys["features"] = reduction_key(**{**base, "fmap": other_features})  # type: ignore[arg-type]
+    assert len(set(keys.values()) | {key}) == len(keys) + 1, keys
+
+
+PROJECTION_ABS_ERROR = 1e-9
+"""Bound on |Â − Â₀|, |B̂ − B̂₀| of :func:`project_linear_model` on a full model built from
+chosen reduced ones (the test's feature Jacobian, step 1e-5, against the function's,
+1e-6; measured: 7e-12 on A, 1e-12 on B; a margin of over 100)."""
+
+
+def test_projection_of_a_full_model_recovers_the_reduced_one(
+    bongo: World, loop: ClosedLoop, fixed_body: ReducedModel
+) -> None:
+    """``Â = J A J⁺``, ``B̂ = J B U``: a full model ``A = J⁺ Â₀ J``, ``B = J⁺ B̂₀ U⁺`` (J⁺ the
+    minimum-norm right inverse on the constraint manifold) projects back to ``Â₀, B̂₀``;
+    its ``x_next`` maps to the features of that state."""
+    feats = resolve_features(bongo, ["fixed_body"])
+    fmap = FeatureMap(bongo, feats)
+    x_ref = fixed_body.x_ref
+    nt = loop.tangent_size
+    h = 1e-5
+    J = np.zeros((4, nt))
+    for c in range(nt):
+        e = np.zeros(nt)
+        e[c] = h
+        J[:, c] = (fmap(loop.displace(x_ref, e)) - fmap(loop.displace(x_ref, -e))) / (2 * h)
+    N = loop.constraint_tangent_basis(x_ref)
+    J_plus = N @ np.linalg.pinv(J @ N)
+    rng = np.random.default_rng(3)
+    A0, B0 = rng.normal(size=(4, 4)), rng.normal(size=(4, 1))
+    U = fixed_body.actions.vectors
+    x_next = loop.project(loop.displace(x_ref, N @ rng.normal(scale=0.01, size=N.shape[1])))
+    full = dataclasses.replace(fixed_body.linear, A=J_plus @ A0 @ J, B=J_plus @ B0 @ np.linalg.pinv(U), x_next=x_next)
+    A, B, xh_next = project_linear_model(loop, full, feats, fixed_body.actions)
+    assert A.shape == (4, 4) and B.shape == (4, 1)
+    np.testing.assert_allclose(A, A0, rtol=0, atol=PROJECTION_ABS_ERROR)
+    np.testing.assert_allclose(B, B0, rtol=0, atol=PROJECTION_ABS_ERROR)
+    np.testing.assert_array_equal(xh_next, fmap(x_next))
+    with pytest.raises(InvalidValue, match="discrete-time"):
+        project_linear_model(loop, dataclasses.replace(full, x_next=None), feats, fixed_body.actions)
+
+
+def test_summary_describes_the_model(fixed_body: ReducedModel, loop: ClosedLoop) -> None:
+    s = fixed_body.summary()
+    assert s["features"] == list(FEATURE_SETS["fixed_body"]) and s["feature_units"] == list(fixed_body.feature_units)
+    assert s["actions"] == ["board_tilt"] and s["action_kind"] == "pose" and s["interval_s"] == 0.2
+    assert s["A"] == fixed_body.A.tolist() and s["B"] == fixed_body.B.tolist()
+    assert s["x_hat_ref"] == fixed_body.x_hat_ref.tolist() and s["x_hat_next"] == fixed_body.x_hat_next.tolist()
+    modes = fixed_body.modes()
+    assert s["eigenvalues"] == [[m.eigenvalue.real, m.eigenvalue.imag] for m in modes]
+    assert s["eigenvectors"] == [[[c.real, c.imag] for c in m.vector] for m in modes]
+    assert sorted(s["mode_kinds"]) == ["stable oscillating", "stable oscillating", "stable real", "unstable real"]
+    assert s["mode_kinds"] == [("unstable " if not m.stable else "stable ") + m.kind for m in modes]
+    assert s["system"] == loop.name and s["fingerprint"] == fixed_body.fingerprint
+    assert s["build_s"] == fixed_body.build_s > 0 and s["rollouts"] == 11
+    assert s["inflation_residual"] == fixed_body.inflation_residual
+    assert s["inflation_method"] == fixed_body.inflation_method and "Gauss-Newton" in s["inflation_method"]
+    assert set(s) == {
+        "features", "feature_units", "actions", "action_kind", "interval_s", "A", "B", "x_hat_ref", "x_hat_next",
+        "eigenvalues", "eigenvectors", "mode_kinds", "system", "fingerprint", "build_s", "rollouts",
+        "inflation_residual", "inflation_method",
+    }  # fmt: skip
+    json.dumps(s)  # JSON-ready
 
 
 def test_exports(fixed_body: ReducedModel) -> None:

@@ -81,6 +81,13 @@ def test_continuous_model_samples_back_to_the_node_model() -> None:
     # physically meaningful: the position rows are the rates
     np.testing.assert_allclose(Ac[0, 2], 1.0, atol=0.02)
     np.testing.assert_allclose(Ac[1, 3], 1.0, atol=0.02)
+    # the observer's per-tick model is this one sampled at its tick dt (scipy's
+    # zero-order hold: equal, measured 0; bound 1e-12, round-off of another expm path)
+    ob = BiasObserver(nm, 0.2, 0.001, [COM], ObserverNoise(MEAS, PROC, 0.001))
+    assert ob.dt == 0.001
+    Fd, Gd, *_ = scipy.signal.cont2discrete((Ac, np.hstack([Bc, gc[:, None]]), np.eye(6), np.zeros((6, 2))), ob.dt)
+    np.testing.assert_allclose(ob.F, Fd, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.column_stack([ob.G, ob.g]), Gd, rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -162,10 +169,16 @@ def test_a_mode_that_dies_within_one_node_is_clamped() -> None:
 
 
 def test_bad_arguments_name_the_value() -> None:
-    with pytest.raises(InvalidValue, match="bias_features"):
+    with pytest.raises(InvalidValue, match=r"bias_features must be distinct feature indices in \[0, 5\], got \[7\]"):
         BiasObserver(_model(), 0.2, 0.001, [7], ObserverNoise(MEAS, PROC, 0.001))
     with pytest.raises(InvalidValue, match="measurement needs 6"):
         BiasObserver(_model(), 0.2, 0.001, [1], ObserverNoise(MEAS[:3], PROC, 0.001))
+    with pytest.raises(InvalidValue, match="measurement needs 6 positive numbers"):  # zero is not positive
+        ObserverNoise((0.0, *MEAS[1:]), PROC, 0.001).validate(6)
+    with pytest.raises(InvalidValue, match="process needs 6 positive numbers"):
+        ObserverNoise(MEAS, (*PROC[:5], 0.0), 0.001).validate(6)
+    with pytest.raises(InvalidValue, match=r"input_disturbance=True needs ObserverNoise\.input"):
+        BiasObserver(_model(), 0.2, 0.001, [1], ObserverNoise(MEAS, PROC, 0.001), input_disturbance=True)
     with pytest.raises(InvalidValue, match="initial_std needs 7"):
         BiasObserver(_model(), 0.2, 0.001, [1], ObserverNoise(MEAS, PROC, 0.001), initial_std=(1.0,))
     flip = NodeModel(-np.eye(2), np.ones((2, 1)), np.zeros(2), np.zeros(2))
@@ -283,10 +296,160 @@ def test_compiled_steady_update_equals_the_numpy_matvecs(input_disturbance: bool
     steady = 0
     for _ in range(3000):
         y, u = x + rng.standard_normal(6) * MEAS, 0.01 * rng.standard_normal(1)
+        z, in_steady = ref.internal_state(), ref._k >= len(ref.gains)
         a, b = fast.update(y, u), ref.update(y, u)
+        if in_steady:  # compiled=False: exactly the NumPy mat-vecs
+            numpy_z = ref._M @ z + ref._N @ u + ref.K @ (y - ref.x_ref) + ref._c
+            np.testing.assert_array_equal(ref.internal_state(), numpy_z)
         np.testing.assert_allclose(a.x, b.x, rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(a.d, b.d, rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(a.d_u, b.d_u, rtol=1e-12, atol=1e-15)
         steady += int(fast._k >= len(fast.gains))
         x = 0.999 * x + 0.001 * rng.standard_normal(6)
     assert steady > 900  # the compiled branch ran
+
+
+@pytest.mark.filterwarnings("ignore:logm result may be inaccurate:RuntimeWarning")
+def test_a_complex_pair_on_the_negative_axis_has_no_continuous_model() -> None:
+    """Eigenvalues −0.5 ± 1e-11 i: a pair on the negative real axis up to round-off,
+    past the real-eigenvalue test; its matrix logarithm comes out with an imaginary part
+    of 2e-5 (measured; scipy warns it may be inaccurate), 2000 times the 1e-8 at which
+    the model is refused."""
+    V = np.array([[1.0, 0.3], [0.2, 1.0]])
+    A = V @ np.array([[-0.5, -1e-11], [1e-11, -0.5]]) @ np.linalg.inv(V)
+    assert np.all(np.abs(np.linalg.eigvals(A).imag) > 1e-12)  # not taken for real eigenvalues
+    with pytest.raises(InvalidValue, match="logarithm is not real"):
+        continuous_from_node(NodeModel(A, np.array([[0.1], [0.2]]), np.zeros(2), np.zeros(2)), 0.2)
+
+
+def test_a_per_action_input_noise_equals_the_scalar_one() -> None:
+    """``ObserverNoise.input`` as one value per action sets the same random walk (and so
+    the same gain) as the scalar; its value matters, and a tuple of the wrong length is
+    refused."""
+
+    def gain(value: float | tuple[float, ...]) -> np.ndarray:
+        noise = ObserverNoise(MEAS, PROC, 0.001, input=value)
+        return BiasObserver(_model(), 0.2, 0.001, [COM], noise, input_disturbance=True).K
+
+    scalar, per_action, other = gain(0.01), gain((0.01,)), gain((0.03,))
+    np.testing.assert_array_equal(per_action, scalar)
+    assert np.max(np.abs(other - per_action)) > 1e-3 * np.max(np.abs(scalar))
+    with pytest.raises(InvalidValue, match="needs 1 values"):
+        gain((0.01, 0.01))
+
+
+def test_without_a_prior_the_first_update_starts_at_the_measurement() -> None:
+    """No ``initial_std``: the first update returns ``x̂ = y``, ``d̂ = 0`` and, with an
+    input disturbance, ``d̂_u = 0`` (one per action)."""
+    noise = ObserverNoise(MEAS, PROC, 0.001, input=0.01)
+    for input_disturbance in (False, True):
+        ob = BiasObserver(_model(), 0.2, 0.001, [COM], noise, input_disturbance=input_disturbance)
+        y = np.array([0.01, -0.002, 0.03, 0.0, 0.004, -0.05])
+        s = ob.update(y, np.zeros(1))
+        np.testing.assert_array_equal(s.x, y)
+        np.testing.assert_array_equal(s.d, np.zeros(1))
+        np.testing.assert_array_equal(s.d_u, np.zeros(1 if input_disturbance else 0))
+        assert ob.internal_state().shape == (6 + 1 + int(input_disturbance),)
+
+
+def test_a_reset_observer_starts_again_like_a_new_one() -> None:
+    """After ``reset`` the observer is not started; fed the same measurements it gives a
+    new observer's estimates (the prior, then the start transient's gains), also when
+    an internal state is restored into it, bit for bit."""
+    rng = np.random.default_rng(6)
+    ob = _observer()
+    for _ in range(30):
+        ob.update(rng.standard_normal(6) * MEAS, 0.01 * rng.standard_normal(1))
+    z = ob.internal_state()
+    ob.reset()
+    assert not ob.started
+    new = _observer()
+    for _ in range(3):
+        y, u = rng.standard_normal(6) * MEAS, 0.01 * rng.standard_normal(1)
+        a, b = ob.update(y, u), new.update(y, u)
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.d, b.d)
+    ob.reset()
+    new = _observer()
+    ob.set_internal_state(z)
+    new.set_internal_state(z)
+    y, u = rng.standard_normal(6) * MEAS, 0.01 * rng.standard_normal(1)
+    np.testing.assert_array_equal(ob.update(y, u).x, new.update(y, u).x)
+
+
+def test_an_observer_restored_from_an_internal_state_continues_from_it() -> None:
+    """A new observer given another's internal state makes the same steady-state update
+    as the one it came from, bit for bit."""
+    rng = np.random.default_rng(2)
+    noise = ObserverNoise(MEAS, PROC, 0.001)
+    ob = BiasObserver(_model(), 0.2, 0.001, [COM], noise)
+    for _ in range(20):
+        ob.update(rng.standard_normal(6) * MEAS, 0.01 * rng.standard_normal(1))
+    restored = BiasObserver(_model(), 0.2, 0.001, [COM], noise)
+    restored.set_internal_state(ob.internal_state())
+    assert restored.started
+    for _ in range(5):
+        y, u = rng.standard_normal(6) * MEAS, 0.01 * rng.standard_normal(1)
+        a, b = ob.update(y, u), restored.update(y, u)
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.d, b.d)
+
+
+def test_the_start_transient_is_the_kalman_recursion_with_the_affine_term() -> None:
+    """With a prior (``initial_std``) the updates of the start transient are
+    ``z⁻ = F_a z + G_a u + g_a``, ``z = z⁻ + K_k (Δy − H z⁻)`` with the k-th precomputed gain,
+    on a node model with an affine term (``x_next ≠ x_ref``: g ≠ 0); ``transient_s`` sets
+    the number of gains, one at least."""
+    rng = np.random.default_rng(9)
+    nm = NodeModel(TASK_A, TASK_B, np.zeros(6), rng.normal(scale=0.01, size=6))
+    ob = BiasObserver(nm, 0.2, 0.001, [COM], ObserverNoise(MEAS, PROC, 0.001), initial_std=INITIAL)
+    assert len(ob.gains) == 2000 and np.max(np.abs(ob.g)) > 1e-5
+    ob.update(rng.standard_normal(6) * MEAS, np.zeros(1))
+    for k in (1, 2, 3):
+        z, y, u = ob.internal_state(), rng.standard_normal(6) * MEAS, 0.01 * rng.standard_normal(1)
+        prior = ob._Fa @ z + ob._Ga @ u + ob._ga
+        expected = prior + ob.gains[k] @ (y - ob.x_ref - ob._H @ prior)
+        ob.update(y, u)
+        np.testing.assert_array_equal(ob.internal_state(), expected)  # the same operations
+    for transient_s, count in ((0.0, 1), (0.002, 2)):
+        short = BiasObserver(
+            _model(), 0.2, 0.001, [COM], ObserverNoise(MEAS, PROC, 0.001), INITIAL, transient_s=transient_s
+        )
+        assert len(short.gains) == count
+
+
+def test_an_observer_that_cannot_converge_is_refused() -> None:
+    """A bias random walk of 1e-20 per √s: the bias is never learnt, the estimation error's
+    spectral radius rounds to 1, and the observer is refused with it in the message."""
+    with pytest.raises(InvalidValue, match=r"the observer is not stable \(error spectral radius 1\.000000\)"):
+        BiasObserver(_model(), 0.2, 0.001, [COM], ObserverNoise(MEAS, PROC, 1e-20))
+
+
+def test_two_actions_without_an_input_disturbance_and_the_bias_time() -> None:
+    """A node model with two actions and no input disturbance: the augmented model has no
+    input-disturbance columns and the commands act through both columns of G; the bias
+    time is the slowest estimation-error mode's time constant, ``−dt / ln ρ`` > 0."""
+    B2 = np.hstack([TASK_B, 0.5 * TASK_B[::-1]])
+    ob = BiasObserver(
+        NodeModel(TASK_A, B2, np.zeros(6), np.zeros(6)), 0.2, 0.001, [COM], ObserverNoise(MEAS, PROC, 0.001)
+    )
+    assert ob.G.shape == (6, 2) and ob._Fa.shape == (7, 7) and ob.n_input == 0
+    np.testing.assert_array_equal(ob._Fa[:6, :6], ob.F)
+    np.testing.assert_array_equal(ob._Fa[:6, 6:], np.zeros((6, 1)))
+    ob.update(np.zeros(6), np.zeros(2))
+    z = ob.internal_state()
+    u = np.array([0.01, -0.02])
+    s = ob.predict(u)
+    np.testing.assert_allclose(s.x, ob.F @ z[:6] + ob.G @ u + ob.g, rtol=1e-12, atol=1e-15)
+    rho = np.max(np.abs(np.linalg.eigvals((np.eye(7) - ob.K @ ob._H) @ ob._Fa)))
+    assert ob.bias_time_s == pytest.approx(-0.001 / np.log(rho), rel=1e-9) and ob.bias_time_s > 0
+
+
+def test_every_non_finite_command_is_counted_and_taken_as_zero() -> None:
+    """Two non-finite commands: both counted (``faults()``), each update the one a zero
+    command gives."""
+    ob, ref = (BiasObserver(_model(), 0.2, 0.001, [COM], ObserverNoise(MEAS, PROC, 0.001)) for _ in range(2))
+    y = np.array([0.01, 0.0, 0.0, 0.0, 0.0, 0.0])
+    for bad in (np.array([np.nan]), np.array([np.inf])):
+        np.testing.assert_array_equal(ob.update(y, bad).x, ref.update(y, np.zeros(1)).x)
+    assert ob.bad_commands == 2 and ob.faults()["observer.non_finite_command"] == 2 and ref.bad_commands == 0
