@@ -47,7 +47,10 @@ Items (data-producing functions; plots are separate):
 
 Run ``python -m ipcontrol.experiments.bongo a|b|c|d|e|f|g|r|w [--plant ideal] [--jobs 2]``;
 results go to ``benchmarks/results/bongo_<item>_<plant>.json`` and figures to
-``docs/figures/bongo_<item>_<plant>.png``.  (One module of about 630 lines: the items share
+``docs/figures/bongo_<item>_<plant>.png``.  ``--set KEY=VALUE`` (repeatable, ``ipcontrol
+run --set`` keys) runs the trial items ``a``, ``b``, ``d``, ``f`` with another design of the
+controller on top of each trial's own options; ``--name NAME`` (required with ``--set``)
+names its files ``bongo_<item>_<plant>_<NAME>``.  (One module of about 630 lines: the items share
 their configurations, runner and figures.)
 """
 
@@ -58,6 +61,7 @@ import json
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -69,6 +73,8 @@ from ipcontrol.experiments.sweep_backends import ExecutionSettings, map_items
 from ipcontrol.sim.config import Push, TrialConfig
 
 ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e", "f", "g", "r", "w")
+SET_ITEMS: tuple[str, ...] = ("a", "b", "d", "f")
+"""The items ``--set`` applies to (their trials differ from the defaults in options only)."""
 MODEL_KINDS: tuple[str, ...] = ("linear", "relinearize", "library")
 PUSH = Push("roller", 50.0, 2.0, 0.2)
 GAIN_SCALES: tuple[tuple[str, float, float], ...] = (
@@ -90,12 +96,15 @@ DESIGNS: dict[str, dict[str, Any]] = {"default": {}, "two_level": TWO_LEVEL}
 A_SEEDS: tuple[int, ...] = (0, 1, 2)
 
 
-def gain_scale_options(kp: float, kd: float) -> dict[str, Any]:
+def gain_scale_options(kp: float, kd: float, design: dict[str, Any] | None = None) -> dict[str, Any]:
     """The ``rhc`` options with the base policy's stiffness ×kp and damping ×kd
-    (:meth:`~ipcontrol.policies.base_pose.GainOptions.scaled`)."""
+    (:meth:`~ipcontrol.policies.base_pose.GainOptions.scaled`) of the default gains, or
+    of those of the controller options ``design`` (nested plain data)."""
+    from ipcontrol.options import from_dict
     from ipcontrol.policies.base_pose import GainOptions
 
-    g = GainOptions().scaled(kp, kd)
+    gains = ((design or {}).get("base") or {}).get("gains") or {}
+    g = from_dict(GainOptions, gains).scaled(kp, kd)
     return {"base": {"gains": {"Kp": g.Kp, "Ks": g.Ks}}}
 
 
@@ -148,8 +157,28 @@ def design_configs(
     ]
 
 
-def item_configs(item: str, plant: str = "ideal") -> list[tuple[str, TrialConfig]]:
-    """The labelled trials of one item."""
+def item_configs(
+    item: str, plant: str = "ideal", design: dict[str, Any] | None = None
+) -> list[tuple[str, TrialConfig]]:
+    """The labelled trials of one item; with ``design`` (controller options, ``--set``)
+    the trials of the items in :data:`SET_ITEMS` run on it, each trial's own options on
+    top (item ``b``'s gain scales multiply the design's gains).
+
+    Raises:
+        InvalidChoice: ``design`` for an item not in :data:`SET_ITEMS`."""
+    if design:
+        if item not in SET_ITEMS:
+            raise InvalidChoice("item with --set", item, SET_ITEMS)
+        if item == "b":
+            out = [("nominal", config(plant, 0, controller_options=dict(design)))]
+            for label, kp, kd in GAIN_SCALES:
+                opts = merge_options(design, gain_scale_options(kp, kd, design))
+                out.append((label, config(plant, 0, controller_options=opts)))
+            return out
+        return [
+            (label, replace(cfg, controller_options=merge_options(design, dict(cfg.controller_options or {}))))
+            for label, cfg in item_configs(item, plant)
+        ]
     if item == "a":
         out = []
         for s in A_SEEDS:
@@ -465,6 +494,28 @@ def _run(job: tuple[str, TrialConfig]) -> dict[str, Any]:
     }
 
 
+def set_options(texts: Sequence[str]) -> dict[str, Any]:
+    """Nested controller options from ``KEY=VALUE`` texts (``ipcontrol run --set``),
+    each checked against the ``rhc`` controller's options.
+
+    Raises:
+        InvalidOption: a text without ``=``, an unknown key or a bad value (named, with
+            the valid keys or values)."""
+    from ipcontrol.options import apply_overrides, parse_assignment
+    from ipcontrol.tasks.bongo.options import BongoOptions
+
+    apply_overrides(BongoOptions(), list(texts))  # raises on a bad key or value
+    out: dict[str, Any] = {}
+    for text in texts:
+        key, value = parse_assignment(text)
+        node = out
+        parts = key.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    return out
+
+
 def run_item(
     item: str,
     plant: str = "ideal",
@@ -472,6 +523,7 @@ def run_item(
     design: str | None = None,
     seed_set: str = "trials",
     scopes: Sequence[str] = ("models", "controller"),
+    options: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Run one item; returns its JSON-ready result (item ``c`` with ``design``: that
     design on ``seed_set``, :func:`design_configs`).  The trials run on ``jobs`` local
@@ -482,12 +534,16 @@ def run_item(
         return {f"{sub}": run_item(sub, "contact", jobs) for sub in ("a", "b", "c", "d")}
     if design is not None and item != "c":
         raise InvalidChoice("item with --design", item, ("c",))
-    runs = design_configs(design, seed_set, plant, scopes) if design is not None else item_configs(item, plant)
+    if options and item not in SET_ITEMS:
+        raise InvalidChoice("item with --set", item, SET_ITEMS)
+    runs = design_configs(design, seed_set, plant, scopes) if design is not None else item_configs(item, plant, options)
     settings = None if jobs is None else ExecutionSettings(workers=max(1, jobs))
     results = map_items(_run, runs, settings, desc=f"bongo {item}", default_workers=2)
     out: dict[str, Any] = {"item": item, "plant": plant, "runs": results}
     if design is not None:
         out.update(design=design, options=DESIGNS[design], seed_set=seed_set)
+    if options:
+        out["options"] = options
     out["balanced"] = sum(r["balanced"] for r in results)
     out["trials"] = len(results)
     if item == "c":
@@ -589,9 +645,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--scope", choices=("models", "controller"), help="item c --design: one scope only")
     parser.add_argument("--seeds", default="trials", choices=tuple(C_SEED_SETS), help="item c --design: seed set")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="items a, b, d, f: a controller option"
+    )
+    parser.add_argument("--name", help="with --set: file-name suffix, bongo_<item>_<plant>_<NAME>")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     parser.add_argument("--figures", type=Path, default=Path("docs/figures"))
     args = parser.parse_args(argv)
+    if args.set and args.item not in SET_ITEMS:
+        parser.error(f"--set applies to items {', '.join(SET_ITEMS)}, not to item {args.item}")
+    if bool(args.set) != bool(args.name):
+        parser.error("--set and --name go together (the name keeps the default results' files)")
+    if args.name and not args.name.replace("_", "").replace("-", "").isalnum():
+        parser.error(f"--name: letters, digits, '_' and '-' only, got {args.name!r}")
+    try:
+        options = set_options(args.set)
+    except ValueError as exc:
+        parser.error(str(exc))
     if args.design and args.item != "c":
         parser.error(f"--design applies to item c, not to item {args.item}")
     if (args.seeds != "trials" or args.scope) and not (args.item == "c" and args.design):
@@ -623,7 +693,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(name, {g: (v["unstable"], round(v["max_growth_per_s"], 3)) for g, v in groups.items()})
         return 0
     scopes = (args.scope,) if args.scope else ("models", "controller")
-    result = run_item(args.item, args.plant, args.jobs, args.design, args.seeds, scopes)
+    result = run_item(args.item, args.plant, args.jobs, args.design, args.seeds, scopes, options or None)
     subs = result.items() if args.item == "e" else [(args.item, result)]
     for sub, res in subs:
         plant = res["plant"]
@@ -633,6 +703,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             stem = f"bongo_{sub}_{plant}"
         stem += f"_{args.scope}" if args.design and args.scope else ""
+        stem += f"_{args.name}" if args.name else ""
         (args.out / f"{stem}.json").write_text(json.dumps(res, indent=1, default=float))
         plot_item(res, args.figures / f"{stem}.png")
         extra = ""

@@ -280,6 +280,18 @@ def _table(results: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
+BODY_PUSH_RECIPE: tuple[str, ...] = (
+    "rhc.action_bound=0.2",
+    "base.gains.Kp=25",
+    "task_model.second_action=com_shift",
+    "rhc.second_action_bound=0.03",
+)
+"""The ``--set`` recipe of the ``rhc`` design that survives 10 N·s body pushes
+(docs/body_pushes.md): the board-tilt bound doubled, the base policy 2.5 × stiffer
+(the thesis's Kp 10 → 25) and the second action, the lateral CoM shift, within ±3 cm.
+Not the default: it changes every trial of the controller."""
+
+
 QUICK = EnvelopeSetup(bodies=("torso",), signs=(1,), seeds=(0,), hi_ns=8.0, rounds=0, duration_s=1.5, push_start_s=0.5)
 """The ``--quick`` envelope: one cell, one trial."""
 
