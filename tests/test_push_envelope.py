@@ -90,3 +90,46 @@ def test_set_values_are_toml_or_strings() -> None:
     assert _set_value("task_model.second_action=com_shift") == (["task_model", "second_action"], "com_shift")
     with pytest.raises(InvalidValue):
         _set_value("rhc.action_bound")
+
+
+def test_run_envelope_keeps_each_trials_summary(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``run_envelope`` over a fake sweep (no trials run): every probe of every round
+    is in ``results["trials"]`` with its cell, impulse and summary columns."""
+    import pyarrow as pa
+
+    from ipcontrol.experiments import push_envelope
+
+    limit = {0: 6.0, 1: 3.0}  # by seed: the largest impulse that balances
+    swept: dict[Path, list[object]] = {}
+
+    def fake_sweep(runs, folder, **kwargs):  # type: ignore[no-untyped-def]
+        swept[Path(folder)] = list(runs)
+
+    def fake_table(folder):  # type: ignore[no-untyped-def]
+        runs = swept[Path(folder)]
+        ok = [r.params["impulse_ns"] <= limit[r.config.seed] for r in runs]  # type: ignore[attr-defined]
+        return pa.table(
+            {
+                "run": [r.run_id for r in runs],  # type: ignore[attr-defined]
+                "status": ["ok"] * len(runs),
+                "balanced": ok,
+                "failure": [None if b else "board_touched_floor" for b in ok],
+                "max_abs_roller_x_m": [0.01 * r.params["impulse_ns"] for r in runs],  # type: ignore[attr-defined]
+            }
+        )
+
+    monkeypatch.setattr(push_envelope, "run_sweep", fake_sweep)
+    monkeypatch.setattr(push_envelope, "read_table", fake_table)
+    setup = EnvelopeSetup(bodies=("torso",), signs=(1,), seeds=(0, 1), hi_ns=8.0, rounds=2)
+    res = push_envelope.run_envelope(tmp_path, setup)
+    assert [t["impulse_ns"] for t in res["trials"] if "-s0-" in t["run"]] == [8.0, 4.0, 6.0]
+    assert [t["impulse_ns"] for t in res["trials"] if "-s1-" in t["run"]] == [8.0, 4.0, 2.0]
+    assert [t["round"] for t in res["trials"] if "-s1-" in t["run"]] == [0, 1, 2]
+    for t in res["trials"]:
+        assert t["body"] == "torso" and t["sign"] == 1
+        assert t["balanced"] == (t["failure"] is None) and t["max_abs_roller_x_m"] == pytest.approx(
+            0.01 * t["impulse_ns"]
+        )
+        assert "min_cop_margin_m" not in t  # only the columns the table has
+    cells = {c["seed"]: (c["survived_ns"], c["fell_ns"]) for c in res["cells"]}
+    assert cells == {0: (6.0, 8.0), 1: (2.0, 4.0)}

@@ -170,6 +170,7 @@ def run_envelope(out_dir: Path, setup: EnvelopeSetup, settings: ExecutionSetting
     per-body-and-direction minimum over seeds, the setup)."""
     s = settings if settings is not None else execution_settings(default_workers=2)
     brackets = [Bracket(body, sign, seed) for body in setup.bodies for sign in setup.signs for seed in setup.seeds]
+    trials: list[dict[str, Any]] = []
     for k in range(setup.rounds + 1):
         runs = envelope_runs(setup, brackets, k)
         if not runs:
@@ -180,8 +181,34 @@ def run_envelope(out_dir: Path, setup: EnvelopeSetup, settings: ExecutionSetting
             runs, folder, settings=s, resume=resume, options=SweepOptions(trace=False), plot_axes=("impulse_ns", "sign")
         )
         balanced = _round_outcomes(folder, runs)
+        trials += _round_trials(folder, runs, k)
         brackets = bisect_round(brackets, setup, k, _outcome_of(balanced))
-    return _results(setup, brackets)
+    return {**_results(setup, brackets), "trials": trials}
+
+
+TRIAL_COLUMNS: tuple[str, ...] = (
+    "balanced",
+    "failure",
+    "failure_time_s",
+    "max_abs_roller_x_m",
+    "max_abs_board_angle_rad",
+    "max_abs_com_x_m",
+    "min_cop_margin_m",
+)
+"""The summary columns :func:`run_envelope` keeps per trial (``results["trials"]``)."""
+
+
+def _round_trials(folder: Path, runs: Sequence[SweepRun], round_index: int) -> list[dict[str, Any]]:
+    """Each run of a round's sweep: its cell, impulse and :data:`TRIAL_COLUMNS`."""
+    table = read_table(folder)
+    names = [c for c in TRIAL_COLUMNS if c in table.column_names]
+    rows = {r: i for i, r in enumerate(table.column("run").to_pylist())}
+    cols = {c: table.column(c).to_pylist() for c in names}
+    out = []
+    for r in runs:
+        i = rows[r.run_id]
+        out.append({"run": r.run_id, "round": round_index, **r.params, **{c: cols[c][i] for c in names}})
+    return out
 
 
 def _outcome_of(balanced: Mapping[str, bool]) -> Callable[[Bracket, float], bool]:
