@@ -16,32 +16,32 @@ from ipcontrol.tasks.bongo.options import BongoOptions
 
 def test_the_recipe_is_valid_and_differs_from_the_defaults() -> None:
     opts = apply_overrides(BongoOptions(), list(BODY_PUSH_RECIPE))
-    assert opts.rhc.action_bound == 0.2 and opts.base.gains.Kp == 25.0
-    assert opts.action_bounds == (0.2, 0.03) and opts.n_actions == 2
+    assert opts.rhc.action_bound == 0.2 and opts.base.gains.Kp == 20.0
+    assert opts.action_bounds == (0.2, 0.04) and opts.n_actions == 2
     assert BongoOptions().rhc.action_bound == 0.1 and BongoOptions().n_actions == 1  # defaults unchanged
 
 
 def test_set_options_nest_and_reach_every_trial_of_an_item() -> None:
     options = bongo.set_options(BODY_PUSH_RECIPE)
     assert options == {
-        "rhc": {"action_bound": 0.2, "second_action_bound": 0.03},
-        "base": {"gains": {"Kp": 25}},
+        "rhc": {"action_bound": 0.2, "second_action_bound": 0.04},
+        "base": {"gains": {"Kp": 20}},
         "task_model": {"second_action": "com_shift"},
     }
     a = dict(bongo.item_configs("a", design=options))
     assert len(a) == len(bongo.item_configs("a"))
     for label, cfg in a.items():
         assert cfg.controller_options["rhc"] == options["rhc"], label
-        assert cfg.controller_options["base"]["gains"]["Kp"] == 25, label
+        assert cfg.controller_options["base"]["gains"]["Kp"] == 20, label
     assert a["push 50 N + 1 cm, no observer, seed 0"].controller_options["observer"] == {"kind": "none"}
     b = dict(bongo.item_configs("b", design=options))
     assert b["nominal"].controller_options == options
-    # item b's gain scales multiply the design's gains (Kp 25, Ks 1), not the defaults'
+    # item b's gain scales multiply the design's gains (Kp 20, Ks 1), not the defaults'
     gains = {label: b[label].controller_options["base"]["gains"] for label in ("kp x2", "kp x0.5", "kd x2", "kd x0.5")}
-    assert gains["kp x2"] == pytest.approx({"Kp": 50.0, "Ks": 2**-0.5})
-    assert gains["kp x0.5"] == pytest.approx({"Kp": 12.5, "Ks": 2**0.5})
-    assert gains["kd x2"] == pytest.approx({"Kp": 25.0, "Ks": 2.0})
-    assert gains["kd x0.5"] == pytest.approx({"Kp": 25.0, "Ks": 0.5})
+    assert gains["kp x2"] == pytest.approx({"Kp": 40.0, "Ks": 2**-0.5})
+    assert gains["kp x0.5"] == pytest.approx({"Kp": 10.0, "Ks": 2**0.5})
+    assert gains["kd x2"] == pytest.approx({"Kp": 20.0, "Ks": 2.0})
+    assert gains["kd x0.5"] == pytest.approx({"Kp": 20.0, "Ks": 0.5})
     assert all(b[label].controller_options["task_model"] == options["task_model"] for label in gains)
 
 
@@ -81,20 +81,20 @@ def test_cli_rejects_bad_set_with_exit_2(argv: list[str], match: str, capsys: py
 
 @pytest.mark.slow
 def test_the_recipe_survives_a_10_newton_second_torso_push_the_defaults_do_not() -> None:
-    """Seed 0, ideal plant: a 66.7 N, 0.15 s torso push at 1 s (10 N·s), 4 s trial.  The
+    """Seed 0, ideal plant: a 66.7 N, 0.15 s torso push at 1 s (10 N·s), 8 s trial.  The
     defaults lose the board (``board_touched_floor`` at 2.09 s, docs/body_pushes.md);
-    the recipe balances with the roller back within 5 cm of the centre at the end."""
+    the recipe balances, the roller back within 2 cm of the centre at the end."""
     import numpy as np
 
     from ipcontrol.experiments import run_trial
     from ipcontrol.sim.config import Push
 
     push = (Push("torso", 66.7, 1.0, 0.15),)
-    default = run_trial(bongo.config("ideal", 0, 4.0, pushes=push)).summary
+    default = run_trial(bongo.config("ideal", 0, 4.0, pushes=push)).summary  # falls at 2.09 s
     assert not default["balanced"] and default["failure"] == "board_touched_floor", default
     result = run_trial(
-        bongo.config("ideal", 0, 4.0, pushes=push, controller_options=bongo.set_options(BODY_PUSH_RECIPE))
+        bongo.config("ideal", 0, 8.0, pushes=push, controller_options=bongo.set_options(BODY_PUSH_RECIPE))
     )
     assert result.summary["balanced"], result.summary
     roller = np.asarray(result.trace["roller.x"])
-    assert abs(roller[-1]) < 0.05 and np.max(np.abs(roller)) < 0.2
+    assert abs(roller[-1]) < 0.02 and np.max(np.abs(roller)) < 0.2

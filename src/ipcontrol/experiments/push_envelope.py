@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import textwrap
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -287,8 +288,9 @@ def plot_envelope(results: Mapping[str, Any], path: Path, title: str = "") -> Pa
     )
     ax.set_xticks(range(len(rows)), labels)
     ax.set_ylabel("largest impulse survived [N·s]")
-    ax.set_title(title or "push envelope (bar: worst seed; red: bracket to the first fall)", fontsize=9)
-    ax.legend(fontsize=8, loc="upper right")
+    text = title or "push envelope (bar: worst seed; red: bracket to the first fall)"
+    ax.set_title("\n".join(textwrap.wrap(text, 80)), fontsize=9)
+    ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
@@ -309,14 +311,15 @@ def _table(results: Mapping[str, Any]) -> str:
 
 BODY_PUSH_RECIPE: tuple[str, ...] = (
     "rhc.action_bound=0.2",
-    "base.gains.Kp=25",
+    "base.gains.Kp=20",
     "task_model.second_action=com_shift",
-    "rhc.second_action_bound=0.03",
+    "rhc.second_action_bound=0.04",
 )
 """The ``--set`` recipe of the ``rhc`` design that survives 10 N·s body pushes
-(docs/body_pushes.md): the board-tilt bound doubled, the base policy 2.5 × stiffer
-(the thesis's Kp 10 → 25) and the second action, the lateral CoM shift, within ±3 cm.
-Not the default: it changes every trial of the controller."""
+(docs/body_pushes.md): the board-tilt bound doubled (0.1 → 0.2), the base policy
+twice as stiff (the thesis's Kp 10 → 20, item b's kp ×2) and the second action, the
+lateral CoM shift, within ±4 cm.  Not the default: it changes every trial of the
+controller."""
 
 
 QUICK = EnvelopeSetup(bodies=("torso",), signs=(1,), seeds=(0,), hi_ns=8.0, rounds=0, duration_s=1.5, push_start_s=0.5)
