@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import textwrap
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -170,6 +171,7 @@ def run_envelope(out_dir: Path, setup: EnvelopeSetup, settings: ExecutionSetting
     per-body-and-direction minimum over seeds, the setup)."""
     s = settings if settings is not None else execution_settings(default_workers=2)
     brackets = [Bracket(body, sign, seed) for body in setup.bodies for sign in setup.signs for seed in setup.seeds]
+    trials: list[dict[str, Any]] = []
     for k in range(setup.rounds + 1):
         runs = envelope_runs(setup, brackets, k)
         if not runs:
@@ -180,8 +182,34 @@ def run_envelope(out_dir: Path, setup: EnvelopeSetup, settings: ExecutionSetting
             runs, folder, settings=s, resume=resume, options=SweepOptions(trace=False), plot_axes=("impulse_ns", "sign")
         )
         balanced = _round_outcomes(folder, runs)
+        trials += _round_trials(folder, runs, k)
         brackets = bisect_round(brackets, setup, k, _outcome_of(balanced))
-    return _results(setup, brackets)
+    return {**_results(setup, brackets), "trials": trials}
+
+
+TRIAL_COLUMNS: tuple[str, ...] = (
+    "balanced",
+    "failure",
+    "failure_time_s",
+    "max_abs_roller_x_m",
+    "max_abs_board_angle_rad",
+    "max_abs_com_x_m",
+    "min_cop_margin_m",
+)
+"""The summary columns :func:`run_envelope` keeps per trial (``results["trials"]``)."""
+
+
+def _round_trials(folder: Path, runs: Sequence[SweepRun], round_index: int) -> list[dict[str, Any]]:
+    """Each run of a round's sweep: its cell, impulse and :data:`TRIAL_COLUMNS`."""
+    table = read_table(folder)
+    names = [c for c in TRIAL_COLUMNS if c in table.column_names]
+    rows = {r: i for i, r in enumerate(table.column("run").to_pylist())}
+    cols = {c: table.column(c).to_pylist() for c in names}
+    out = []
+    for r in runs:
+        i = rows[r.run_id]
+        out.append({"run": r.run_id, "round": round_index, **r.params, **{c: cols[c][i] for c in names}})
+    return out
 
 
 def _outcome_of(balanced: Mapping[str, bool]) -> Callable[[Bracket, float], bool]:
@@ -260,8 +288,9 @@ def plot_envelope(results: Mapping[str, Any], path: Path, title: str = "") -> Pa
     )
     ax.set_xticks(range(len(rows)), labels)
     ax.set_ylabel("largest impulse survived [N·s]")
-    ax.set_title(title or "push envelope (bar: worst seed; red: bracket to the first fall)", fontsize=9)
-    ax.legend(fontsize=8, loc="upper right")
+    text = title or "push envelope (bar: worst seed; red: bracket to the first fall)"
+    ax.set_title("\n".join(textwrap.wrap(text, 80)), fontsize=9)
+    ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
@@ -278,6 +307,19 @@ def _table(results: Mapping[str, Any]) -> str:
             f"                      {fell:>8}  {r['meets_target']}"
         )
     return "\n".join(lines)
+
+
+BODY_PUSH_RECIPE: tuple[str, ...] = (
+    "rhc.action_bound=0.2",
+    "base.gains.Kp=20",
+    "task_model.second_action=com_shift",
+    "rhc.second_action_bound=0.04",
+)
+"""The ``--set`` recipe of the ``rhc`` design that survives 10 N·s body pushes
+(docs/body_pushes.md): the board-tilt bound doubled (0.1 → 0.2), the base policy
+twice as stiff (the thesis's Kp 10 → 20, item b's kp ×2) and the second action, the
+lateral CoM shift, within ±4 cm.  Not the default: it changes every trial of the
+controller."""
 
 
 QUICK = EnvelopeSetup(bodies=("torso",), signs=(1,), seeds=(0,), hi_ns=8.0, rounds=0, duration_s=1.5, push_start_s=0.5)
