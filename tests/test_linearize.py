@@ -178,3 +178,11 @@ def test_without_constraints_the_rows_are_empty_and_modes_follow_the_time_base(f
     # the discrete rule applied to the continuous model gives other flags: the check
     # above can tell which rule was used
     assert sum(mo.stable for mo in lc.modes()) != sum(bool(v) for v in np.abs(lam_c) < 1)
+
+
+def test_the_default_interval_is_the_thesis_node_spacing() -> None:
+    """``linearize``'s default interval is 0.2 s, the collocation spacing of the
+    thesis's receding-horizon controller (§6.2.1) and of the default reduced models."""
+    import inspect
+
+    assert inspect.signature(linearize).parameters["interval"].default == 0.2

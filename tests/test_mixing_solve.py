@@ -241,3 +241,38 @@ def test_qp_paths_equality_first_daqp_and_sticky() -> None:
     assert solver.last_path == "equality"  # DAQP's optimum of `free` was interior
     with pytest.raises(InvalidChoice, match="equality_first"):
         QPSolver(method="active_set")
+
+
+def test_the_full_qp_reports_daqps_iterations_and_a_finish_without_equalities_has_no_residual() -> None:
+    """The QP over the full x (``eliminate_torques=False``) reports DAQP's iteration
+    count (a binding solve: > 0, an int) and the optimum of the τ-eliminated QP (to
+    1e-6 of each block's largest entry; measured ≤ 1e-8); a solution of a problem
+    with no equality rows reports a dynamics residual of exactly 0."""
+    import dataclasses
+
+    from ipcontrol.policies.mixing.solve import _finish
+
+    opts = mixing_options({"solve.mode": "qp"})
+    bound = seeded_problems("stand", 0.0, opts, 0.5, (0,))[0]
+    full = QPSolver(eliminate_torques=False).solve(bound)
+    assert isinstance(full.iterations, int) and full.iterations > 0
+    _assert_blocks_close(full.x, QPSolver(method="daqp").solve(bound).x, bound.layout, 1e-6)
+    n = bound.layout.n
+    free = dataclasses.replace(bound, equality=(np.zeros((0, n)), np.zeros(0)), equality_names=())
+    assert _finish(free, full.x, "qp", 0).dynamics_residual == 0.0
+
+
+def test_the_pure_python_violation_equals_the_compiled_kernel(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``_max_violation`` without numba (the NumPy fallback) returns the compiled
+    kernel's ``max(Gx − h)`` to round-off (1e-12; both sum the same products) and NaN
+    for a non-finite x."""
+    from ipcontrol.policies.mixing import _kernels, solve
+
+    rng = np.random.default_rng(0)
+    G, x, h = rng.normal(size=(40, 12)), rng.normal(size=12), rng.normal(size=40)
+    compiled = solve._max_violation(G, x, h)
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    assert solve._max_violation(G, x, h) == pytest.approx(float(np.max(G @ x - h)), abs=1e-12)
+    assert solve._max_violation(G, x, h) == pytest.approx(compiled, abs=1e-12)
+    x[3] = np.nan
+    assert np.isnan(solve._max_violation(G, x, h))
