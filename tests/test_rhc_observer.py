@@ -453,3 +453,13 @@ def test_every_non_finite_command_is_counted_and_taken_as_zero() -> None:
     for bad in (np.array([np.nan]), np.array([np.inf])):
         np.testing.assert_array_equal(ob.update(y, bad).x, ref.update(y, np.zeros(1)).x)
     assert ob.bad_commands == 2 and ob.faults()["observer.non_finite_command"] == 2 and ref.bad_commands == 0
+
+
+def test_a_bias_noise_too_small_for_a_steady_state_filter_is_a_clear_error() -> None:
+    """A bias noise of 1e-16 leaves the Riccati equation without a stabilising
+    solution (scipy's symplectic pencil has eigenvalues on the unit circle): the
+    observer refuses it with an :class:`InvalidValue` naming the noise, not scipy's
+    ``LinAlgError``; 1e-14 still builds."""
+    with pytest.raises(InvalidValue, match="bias 1e-16"):
+        _observer(1e-16)
+    _observer(1e-14)

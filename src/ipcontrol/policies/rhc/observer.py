@@ -247,7 +247,13 @@ class BiasObserver:
             walk.append(np.full(mu, float(noise.input) ** 2 * dt))  # type: ignore[arg-type]
         Qw = np.diag(np.concatenate(walk))
         Rv = np.diag(np.square(noise.measurement))
-        P = sl.solve_discrete_are(Fa.T, H.T, Qw, Rv)
+        try:
+            P = sl.solve_discrete_are(Fa.T, H.T, Qw, Rv)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise InvalidValue(
+                f"no steady-state bias observer for these noise levels (bias {noise.bias!r}, "
+                f"input {noise.input!r}): {exc}; use a larger bias (or input) noise"
+            ) from exc
         self.K = P @ H.T @ np.linalg.inv(H @ P @ H.T + Rv)
         self._H = H
         self._Fa = Fa
