@@ -352,7 +352,9 @@ class OutputQP:
 
     def solve_wrench(self, tau_des: FloatArray, rows: WrenchRows) -> tuple[OutputQPResult, FloatArray]:
         """The same QP as :meth:`solve` with the CoP rows in wrench form (the fast path);
-        returns the result and the soles' wrench ``w = Ω τ + w₀`` at its torques.
+        returns the result and the soles' wrench ``w = Ω τ + w₀`` at its torques (on
+        non-finite data: the fallback's clipped torques and ``w₀``, the wrench at zero
+        torque, since ``Ω`` cannot be trusted).
 
         The CoP rows see ``τ`` only through the six wrench components ``w``, so the QP
         without the torque bounds is solved exactly in six variables: a correction
