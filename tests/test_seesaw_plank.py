@@ -302,6 +302,62 @@ def test_stop_engage_hold_keeps_a_resting_plank_on_its_stop(seesaw: World, hold:
     assert stop_after(0.0, START + 0.01) == 0.0
 
 
+def test_stop_engage_window_puts_the_plank_on_its_stop_only_close_to_it(seesaw: World) -> None:
+    ctrl, q = _controller(
+        seesaw,
+        {
+            "seesaw.plank.stop_engage_rate_rad_s": 0.03,
+            "seesaw.plank.stop_engage_hold": True,
+            "seesaw.plank.stop_engage_window_rad": 0.001,
+        },
+    )
+    limit = -ctrl.board_limit
+
+    def stop_after(angle: float, rate: float = -0.01) -> float:
+        v = np.zeros(seesaw.nv)
+        v[ctrl.board_dof] = rate
+        qq = q.copy()
+        qq[ctrl.board_qadr] = angle
+        ctrl.build_problem(
+            ctrl.dynamics.state(qq, v), EstimatedState(1.0, qq, v, None), np.zeros(2), np.zeros(2), angle
+        )
+        return ctrl._stop
+
+    # coming down slowly 2.5 mrad short of the stop: not on it (the 4 mrad default would be)
+    ctrl._stop = 0.0
+    assert stop_after(limit + 0.0025) == 0.0
+    assert stop_after(limit + 0.0005) == 1.0  # within the 1 mrad window: on it
+    # resting there, it stays on it while within 4 mrad, and leaves it beyond
+    assert stop_after(limit + 0.0025, 0.0) == 1.0
+    assert stop_after(limit + 0.005, 0.0) == 0.0
+
+
+def test_stop_engage_dwell_waits_for_the_rule_to_hold_unbroken(seesaw: World) -> None:
+    ctrl, q = _controller(
+        seesaw,
+        {
+            "seesaw.plank.stop_engage_rate_rad_s": 0.03,
+            "seesaw.plank.stop_engage_hold": True,
+            "seesaw.plank.stop_engage_dwell_s": 0.01,
+        },
+    )
+
+    def stop_at(time: float, rate: float = -0.01) -> float:
+        v = np.zeros(seesaw.nv)
+        v[ctrl.board_dof] = rate
+        ctrl.build_problem(ctrl.dynamics.state(q, v), EstimatedState(time, q, v, None), np.zeros(2), np.zeros(2), START)
+        return ctrl._stop
+
+    ctrl._stop = 0.0
+    assert stop_at(1.000) == 0.0  # the rule holds from now: not on the stop yet
+    assert stop_at(1.005) == 0.0
+    assert stop_at(1.006, -0.05) == 0.0  # too fast for a tick: the wait starts again
+    assert stop_at(1.007) == 0.0
+    assert stop_at(1.016) == 0.0
+    assert stop_at(1.017) == 1.0  # 10 ms unbroken: on it
+    assert stop_at(1.018, -0.05) == 1.0  # and held there
+
+
 @pytest.mark.parametrize("share", ["none", "load", "load_on_stop"])
 def test_load_on_stop_shares_the_feet_only_while_the_plank_rests(seesaw: World, share: str) -> None:
     ctrl, q = _controller(seesaw, {"contact.share": share})

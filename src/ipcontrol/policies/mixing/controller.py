@@ -249,6 +249,7 @@ class MixingController(PlankHandling):
         self.fault_log = FaultLog("mixing controller")
         """Held torques and clipped ticks (:meth:`faults`; QP fallbacks: ``_fallbacks``)."""
         self._stop = 0.0
+        self._engage_since: float | None = None  # since when the plank meets the stop's engage rule [s]
         self._internals = dict.fromkeys(INTERNAL_KEYS, 0.0)
         names = list(world.actuated_joints)
         left = world.robot.legs["left"]  # reported by role: left_ankle_pitch, left_ankle_roll
@@ -559,14 +560,20 @@ class MixingController(PlankHandling):
             A, b = dynamics_rows(L, M, self.adapted_bias(dyn), dyn.passive, dyn.actuation, jc, jdot)
         if self.board_dof >= 0:
             rate = float(state.qvel[self.board_dof])
+            resting = o.seesaw.plank.stop_engage_hold and self._stop > 0
+            window = 0.004 if resting else o.seesaw.plank.stop_engage_window_rad
             at_stop = (
-                abs(board) >= self.board_limit - 0.004
+                abs(board) >= self.board_limit - window
                 and rate * math.copysign(1.0, board) > -0.02
-                and (
-                    abs(rate) < o.seesaw.plank.stop_engage_rate_rad_s
-                    or (o.seesaw.plank.stop_engage_hold and self._stop > 0)
-                )
+                and (abs(rate) < o.seesaw.plank.stop_engage_rate_rad_s or resting)
             )
+            if at_stop and not resting and o.seesaw.plank.stop_engage_dwell_s > 0:
+                # coming onto the stop: only once the engage condition has held a while
+                if self._engage_since is None:
+                    self._engage_since = state.time
+                at_stop = state.time - self._engage_since >= o.seesaw.plank.stop_engage_dwell_s - 1e-9
+            elif not at_stop:
+                self._engage_since = None
             if stop is not None:
                 at_stop = at_stop and stop
             at_stop = at_stop or self._held

@@ -71,6 +71,20 @@ class PlankOptions(OptionGroup):
     stop_engage_rate_rad_s: float = option(
         math.inf, "the plank rests on a stop only while slower than this", unit="rad/s", gt=0, finite=False
     )
+    stop_engage_window_rad: float = option(
+        0.004,
+        "the plank comes onto a stop only within this of it (with stop_engage_hold, one resting there stays on it "
+        "within 4 mrad)",
+        unit="rad",
+        gt=0,
+    )
+    stop_engage_dwell_s: float = option(
+        0.0,
+        "the plank comes onto a stop only once stop_engage_window_rad and stop_engage_rate_rad_s have held this "
+        "long without a break (the plank IMU's noise puts a plank 2 mrad short inside a 1 mrad window for a tick)",
+        unit="s",
+        lo=0,
+    )
     stop_engage_hold: bool = option(
         False,
         "stop_engage_rate_rad_s applies only to coming onto a stop: a plank already resting there stays on it "
