@@ -119,6 +119,17 @@ ROCK: dict[str, Any] = {
     "seesaw.plank.stop_engage_rate_rad_s": 0.03,
     "seesaw.plank.stop_engage_hold": True,
     "seesaw.transit.land_blend_min_free_s": 0.05,
+    # ... and only on the stop: within 1 mrad of it for 10 ms without a break (a plank
+    # that slows below 0.03 rad/s 2-3 mrad short of the stop is not put on it early,
+    # and the plank IMU's 1 mrad noise does not put it there for a tick)
+    "seesaw.plank.stop_engage_window_rad": 0.001,
+    "seesaw.plank.stop_engage_dwell_s": 0.01,
+    # a faster transit (ω = 16 rad/s, ζ = 1, aimed 2 mrad past the stop: it lands at
+    # ≈ 0.03 rad/s): the CoM, left to drift while the plank is free, drifts 1.2 cm
+    # instead of 2.7 cm and does not land running out
+    "seesaw.transit.kp": 256.0,
+    "seesaw.transit.kd": 32.0,
+    "seesaw.transit.overshoot_rad": 0.002,
 }
 """Rocking: the desired CoM over the pivot and back, ``seesaw.rock.switches`` times
 (the S1 settings with ``com.target = rock``)."""
