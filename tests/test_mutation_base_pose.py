@@ -8,6 +8,7 @@ answer, with a tolerance near the measured agreement (the margin is stated)."""
 
 from __future__ import annotations
 
+import logging
 import sys
 from types import SimpleNamespace
 
@@ -129,6 +130,37 @@ def test_general_gravity_qp_takes_integer_valued_index_arrays(stand) -> None:
     ints = solve_gravity_qp(st.mass_matrix, st.bias, st.actuation, w, st.jc, st.jdot_v, un)
     floats = solve_gravity_qp(st.mass_matrix, st.bias, st.actuation, w, st.jc, st.jdot_v, un.astype(float))
     np.testing.assert_array_equal(floats.tau, ints.tau)
+
+
+def test_general_gravity_qp_reports_the_residual_of_its_equality_rows(stand) -> None:
+    """``residual`` is the largest violation of ``S τ + Jcᵀ λ − M[:, u] q̈_u = c`` and
+    ``Jc[:, u] q̈_u = −J̇c v``, recomputed here from the answer (measured 1.1e-7, the KKT's regularisation; a
+    residual of the wrong sign is about twice the largest right-hand side, 1.8e3)."""
+    _world, _dyn, st, un = stand
+    sol = solve_gravity_qp(st.mass_matrix, st.bias, st.actuation, np.ones(st.nu), st.jc, st.jdot_v, un)
+    M, J = st.mass_matrix, st.jc
+    rows = np.concatenate(
+        [
+            st.actuation @ sol.tau + J.T @ sol.lam - M[:, un] @ sol.qacc_unactuated - st.bias,
+            J[:, un] @ sol.qacc_unactuated + st.jdot_v,
+        ]
+    )
+    assert sol.residual == pytest.approx(float(np.max(np.abs(rows))), abs=1e-12)
+    assert sol.residual < 1e-6
+
+
+def test_variance_over_all_coordinates_weights_by_every_acceleration(stand) -> None:
+    """``variance_rows="all"``: the weights are the §4.8 weights of the torques' effect
+    on every coordinate's acceleration (columns ``q̈(e_i) − q̈(0)``), normalised to mean
+    1, and differ from the joints-only weights."""
+    _world, _dyn, ref, un = stand
+    comp = GravityCompensator(ref, un, variance_rows="all")
+    q0 = ref.forward(np.zeros(ref.nu)).qacc
+    A = np.column_stack([ref.forward(e).qacc - q0 for e in np.eye(ref.nu)])
+    w = (A * A).sum(axis=0)
+    w = np.maximum(w, 1e-12 * w.max())
+    np.testing.assert_allclose(comp.weights, w / w.mean(), rtol=1e-9)
+    assert not np.allclose(comp.weights, GravityCompensator(ref, un).weights, rtol=1e-3)
 
 
 # ---------------------------------------------------------------------- gravity: errors
@@ -308,3 +340,74 @@ def test_daqp_keeps_the_active_set_for_the_next_solve(stand) -> None:
         assert a.status == b.status == "solved"
         np.testing.assert_allclose(a.tau, b.tau, atol=1e-8)
         assert warm._sense is not None and int(warm._sense.sum()) == a.n_active > 0
+
+
+def test_fallbacks_are_logged_ten_times_then_every_thousandth(stand, caplog: pytest.LogCaptureFixture) -> None:
+    """Each fallback names its cause in the log; after the tenth only every thousandth
+    is logged (1000 non-finite τ_d: 11 warnings), in the torque and the wrench form."""
+    qp = OutputQP(np.full(2, 10.0))
+    cons = CopConstraints(np.array([[1.0, 0.0]]), np.array([1.0]), ("a",))
+    with caplog.at_level(logging.WARNING, logger="ipcontrol.policies.base_pose"):
+        for _ in range(1000):
+            assert qp.solve(np.array([np.nan, 1.0]), cons).status == "fallback"
+    msgs = [r.getMessage() for r in caplog.records if r.name == "ipcontrol.policies.base_pose"]
+    assert len(msgs) == 11 and msgs[-1].startswith("output QP fallback #1000 (non-finite QP data)")
+    world, _dyn, st, un = stand
+    caplog.clear()
+    td = GravityCompensator(st, un, "min_norm")(st)
+    td[0] = np.nan
+    with caplog.at_level(logging.WARNING, logger="ipcontrol.policies.base_pose"):
+        res, _w = OutputQP(world.torque_limits).solve_wrench(td, _wrench_rows(st, world))
+    assert res.status == "fallback"
+    assert "output QP fallback #1 (non-finite QP data)" in caplog.text
+
+
+def test_soft_result_counts_no_active_rows() -> None:
+    """The soft QP's result reports ``n_active`` 0 (its rows are not enforced)."""
+    qp = OutputQP(np.full(2, 10.0))
+    cons = CopConstraints(np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([-1.0, -1.0]), ("a", "b"))
+    res = qp.solve(np.array([20.0, -3.0]), cons)
+    assert res.status == "soft" and res.n_active == 0
+
+
+def test_a_solver_overshoot_within_the_tolerance_is_clipped_to_the_limits(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A solver answer a hair outside a torque bound (1e-7 N·m, inside the feasibility
+    tolerance) is accepted and clipped: no torque above its limit leaves the QP."""
+    qp = OutputQP(np.full(2, 10.0))
+    cons = CopConstraints(np.array([[0.0, 1.0]]), np.array([100.0]), ("a",))
+    monkeypatch.setattr(qp, "_daqp", lambda td, G, h: (np.array([10.0 + 1e-7, -10.0 - 1e-7]), 2, True))
+    res = qp.solve(np.array([20.0, -20.0]), cons)
+    assert res.status == "solved"
+    np.testing.assert_array_equal(res.tau, [10.0, -10.0])
+
+
+@pytest.mark.parametrize("use_kernels", [False, True])
+def test_six_variable_answer_within_the_bounds_skips_the_full_qp(
+    stand, use_kernels: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A τ_d 1e-3 N over one CoP row, far inside every torque bound: the six-variable
+    QP's answer is within the bounds, so it is returned without the full QP, and it
+    equals the full QP's answer (measured 9e-16 N·m, bound 1e-8)."""
+    if use_kernels and not _kernels.AVAILABLE:
+        pytest.skip("needs numba")
+    world, _dyn, st, un = stand
+    rows = _wrench_rows(st, world)
+    lim = world.torque_limits
+    td = GravityCompensator(st, un, "min_norm")(st)
+    j = int(np.argmax(np.linalg.norm(rows.omega, axis=0)))
+    g0 = rows.rows @ rows.wrench(td) - rows.bound
+    slope = rows.rows @ rows.omega[:, j]
+    r = int(np.argmin(np.where(slope > 0, -g0 / np.where(slope > 0, slope, 1.0), np.inf)))
+    td[j] += (1e-3 - g0[r]) / slope[r]
+    assert np.all(np.abs(td) < 0.9 * lim)
+    full = OutputQP(lim).solve(td, rows.as_cop_constraints())
+    qp = OutputQP(lim)
+    qp.use_kernels = use_kernels
+
+    def no_full_qp(*_a: object) -> None:
+        raise AssertionError("the full QP ran")
+
+    monkeypatch.setattr(qp, "solve", no_full_qp)
+    res, _w = qp.solve_wrench(td, rows)
+    assert res.status == full.status == "solved"
+    np.testing.assert_allclose(res.tau, full.tau, atol=1e-8)
