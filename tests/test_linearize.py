@@ -180,9 +180,23 @@ def test_without_constraints_the_rows_are_empty_and_modes_follow_the_time_base(f
     assert sum(mo.stable for mo in lc.modes()) != sum(bool(v) for v in np.abs(lam_c) < 1)
 
 
-def test_the_default_interval_is_the_thesis_node_spacing() -> None:
+def test_the_default_interval_is_the_thesis_node_spacing(free_humanoid, monkeypatch: pytest.MonkeyPatch) -> None:
     """``linearize``'s default interval is 0.2 s, the collocation spacing of the
-    thesis's receding-horizon controller (§6.2.1) and of the default reduced models."""
+    thesis's receding-horizon controller (§6.2.1) and of the default reduced models:
+    called without one, its first rollout steps the system by 0.2 s (the rollout is
+    stopped there; the signature alone does not show the default a call uses)."""
     import inspect
 
     assert inspect.signature(linearize).parameters["interval"].default == 0.2
+    plant, x, u = free_humanoid
+
+    class _Stepped(Exception):
+        pass
+
+    def step(_x: object, _u: object, interval: float) -> None:
+        raise _Stepped(interval)
+
+    monkeypatch.setattr(plant, "step", step)
+    with pytest.raises(_Stepped) as stepped:
+        linearize(plant, x, u, constraints=False)
+    assert stepped.value.args == (0.2,)
