@@ -29,6 +29,7 @@ from ipcontrol.policies.base_pose import (
 )
 from ipcontrol.policies.base_pose.output_qp import (
     WrenchRows,
+    acceleration_metric,
     cop_row_names,
     cop_wrench_rows,
     sole_wrench_selector,
@@ -271,7 +272,7 @@ def test_wrench_form_falls_back_on_non_finite_torques_and_returns_floats(stand) 
     np.testing.assert_array_equal(res.tau, expected)
     whole = np.round(td).astype(int)  # integer torques that keep every row: returned as floats
     res, w = qp.solve_wrench(whole, rows)
-    assert res.status == "unconstrained" and res.tau.dtype == np.float64
+    assert res.status == "unconstrained" and res.tau.dtype == np.float64 and res.n_active == 0
     np.testing.assert_array_equal(res.tau, whole)
     np.testing.assert_allclose(w, rows.wrench(whole.astype(float)), rtol=1e-12)
 
@@ -411,3 +412,74 @@ def test_six_variable_answer_within_the_bounds_skips_the_full_qp(
     res, _w = qp.solve_wrench(td, rows)
     assert res.status == full.status == "solved"
     np.testing.assert_allclose(res.tau, full.tau, atol=1e-8)
+
+
+def test_the_acceleration_metric_is_normalised_to_a_unit_spectral_norm() -> None:
+    """``FᵀF/‖FᵀF‖₂ + ε I``: without ε its largest eigenvalue is 1 (to round-off)."""
+    F = np.random.default_rng(2).standard_normal((7, 4)) * 30.0
+    eps = 1e-3
+    H = acceleration_metric(F, eps)
+    assert float(np.max(np.linalg.eigvalsh(H - eps * np.eye(4)))) == pytest.approx(1.0, rel=1e-12)
+
+
+def test_daqp_starts_from_the_kept_active_set_only_with_warm_start(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The second of two binding solves hands daqp the first one's active set as its
+    starting ``sense`` with ``warm_start=True``, and zeros with ``warm_start=False``."""
+    import daqp
+
+    senses: list[np.ndarray] = []
+    solve = daqp.solve
+
+    def spy(*args: object, **kw: object) -> object:
+        senses.append(np.array(args[5]))
+        return solve(*args, **kw)
+
+    monkeypatch.setattr(daqp, "solve", spy)
+    cons = CopConstraints(np.array([[1.0, 1.0]]), np.array([1.0]), ("a",))
+    for warm in (True, False):
+        senses.clear()
+        qp = OutputQP(np.full(2, 10.0), warm_start=warm)
+        first = qp.solve(np.array([3.0, 2.0]), cons)
+        kept = qp._sense.copy() if qp._sense is not None else None
+        qp.solve(np.array([2.0, 3.0]), cons)
+        assert first.status == "solved" and first.n_active == 1 and kept is not None
+        np.testing.assert_array_equal(senses[1], kept if warm else np.zeros_like(kept))
+
+
+def test_an_infeasible_solver_answer_goes_soft_naming_the_violation(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A solver that reports success with a point 1 N·m outside a row: the soft QP
+    answers and the log names the violation."""
+    qp = OutputQP(np.full(2, 10.0))
+    cons = CopConstraints(np.array([[1.0, 0.0]]), np.array([1.0]), ("a",))
+    monkeypatch.setattr(qp, "_daqp", lambda td, G, h: (np.array([2.0, 0.0]), 1, True))
+    with caplog.at_level(logging.WARNING, logger="ipcontrol.policies.base_pose"):
+        res = qp.solve(np.array([3.0, 0.0]), cons)
+    assert res.status == "soft"
+    assert "daqp returned an infeasible point (violation 1)" in caplog.text
+
+
+def test_the_wrench_form_recomputes_every_product_when_one_is_missing(stand) -> None:
+    """``solve_prepared`` given ``OH`` and ``P`` but not ``A`` (or ``A`` but not ``P``)
+    computes all three itself: the answer is :meth:`OutputQP.solve_wrench`'s."""
+    world, _dyn, st, un = stand
+    rows = _wrench_rows(st, world)
+    lim = world.torque_limits
+    td = GravityCompensator(st, un, "min_norm")(st)
+    j = int(np.argmax(np.linalg.norm(rows.omega, axis=0)))
+    g0 = rows.rows @ rows.wrench(td) - rows.bound
+    slope = rows.rows @ rows.omega[:, j]
+    r = int(np.argmin(np.where(slope > 0, -g0 / np.where(slope > 0, slope, 1.0), np.inf)))
+    td[j] += (1e-3 - g0[r]) / slope[r]  # one CoP row 1e-3 N over its bound
+    qp = OutputQP(lim)
+    ref, _w = qp.solve_wrench(td, rows)
+    w_d = rows.omega @ td + rows.w0
+    viol = rows.rows @ w_d - rows.bound
+    excess = float((np.abs(td) - lim).max())
+    assert ref.status == "solved" and float(viol.max()) > 0.0 and excess <= 0.0
+    OH = rows.omega @ qp._Hinv
+    P = OH @ rows.omega.T
+    for kw in ({"OH": OH, "P": P}, {"OH": OH, "A": rows.rows @ P}):
+        res, _w = OutputQP(lim).solve_prepared(td, rows, w_d, viol, excess, **kw)  # type: ignore[arg-type]
+        np.testing.assert_allclose(res.tau, ref.tau, rtol=0, atol=1e-12)
