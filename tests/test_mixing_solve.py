@@ -276,3 +276,53 @@ def test_the_pure_python_violation_equals_the_compiled_kernel(monkeypatch: pytes
     assert solve._max_violation(G, x, h) == pytest.approx(compiled, abs=1e-12)
     x[3] = np.nan
     assert np.isnan(solve._max_violation(G, x, h))
+
+
+def test_daqp_warm_starts_only_from_a_kept_active_set_with_warm_start(monkeypatch: pytest.MonkeyPatch) -> None:
+    """DAQP's starting ``sense``: the equality rows 5, the inequality rows 0 on a first
+    solve and with ``warm_start=False``; after a binding solve with ``warm_start`` the
+    kept active rows start at 1 (and nothing else does)."""
+    import daqp
+
+    senses: list[np.ndarray] = []
+    solve = daqp.solve
+
+    def spy(*args: object, **kw: object) -> object:
+        senses.append(np.array(args[5]))
+        return solve(*args, **kw)
+
+    monkeypatch.setattr(daqp, "solve", spy)
+    opts = mixing_options({"solve.mode": "qp"})
+    bound = seeded_problems("stand", 0.0, opts, 0.5, (0,))[0]
+    for warm in (True, False):
+        senses.clear()
+        solver = QPSolver(method="daqp", warm_start=warm)
+        solver.solve(bound)
+        kept = solver._active.copy() if solver._active is not None else None
+        solver.solve(bound)
+        assert kept is not None and kept.any() and len(senses) == 2
+        first, second = senses[0], senses[1]
+        n_eq = int(np.count_nonzero(first == 5))  # the reduced problem's equality rows
+        assert n_eq > 0 and np.all(first[:n_eq] == 5) and np.all(first[n_eq:] == 0)
+        assert np.all(second[:n_eq] == 5) and len(kept) == len(first) - n_eq
+        expected = kept.astype(first.dtype) if warm else np.zeros_like(first[n_eq:])
+        np.testing.assert_array_equal(second[n_eq:], expected)
+
+
+def test_after_a_failed_daqp_solve_the_equality_path_is_tried_again() -> None:
+    """A DAQP solve that fails (one iteration allowed) raises ``NoSolutionFound`` and
+    leaves the solver not sticky: the next interior problem takes the equality path;
+    an unknown method's message names it."""
+    from ipcontrol.policies.mixing.solve import NoSolutionFound
+
+    opts = mixing_options({"solve.mode": "qp"})
+    free = seeded_problems("stand", 0.0, opts, 0.0, (0,))[0]
+    bound = seeded_problems("stand", 0.0, opts, 0.5, (0,))[0]
+    solver = QPSolver(max_iter=1)
+    with pytest.raises(NoSolutionFound):
+        solver.solve(bound)
+    solver.max_iter = 1000
+    solver.solve(free)
+    assert solver.last_path == "equality"
+    with pytest.raises(InvalidChoice, match=r"^unknown QP solve method 'active_set'; valid choices: "):
+        QPSolver(method="active_set")
