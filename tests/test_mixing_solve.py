@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _daqp_spy import spy_daqp_senses
 from _mixing_cases import mixing_options, seeded_problems
 from ipcontrol.errors import InvalidChoice
 from ipcontrol.policies.mixing import MixingOptions, MixingProblem, QPSolver, solve_qr
@@ -282,16 +283,7 @@ def test_daqp_warm_starts_only_from_a_kept_active_set_with_warm_start(monkeypatc
     """DAQP's starting ``sense``: the equality rows 5, the inequality rows 0 on a first
     solve and with ``warm_start=False``; after a binding solve with ``warm_start`` the
     kept active rows start at 1 (and nothing else does)."""
-    import daqp
-
-    senses: list[np.ndarray] = []
-    solve = daqp.solve
-
-    def spy(*args: object, **kw: object) -> object:
-        senses.append(np.array(args[5]))
-        return solve(*args, **kw)
-
-    monkeypatch.setattr(daqp, "solve", spy)
+    senses = spy_daqp_senses(monkeypatch)
     opts = mixing_options({"solve.mode": "qp"})
     bound = seeded_problems("stand", 0.0, opts, 0.5, (0,))[0]
     for warm in (True, False):

@@ -15,6 +15,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from _daqp_spy import spy_daqp_senses
 from ipcontrol.dynamics import DynamicsModel, DynamicsState
 from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.policies.base_pose import (
@@ -382,6 +383,18 @@ def test_a_solver_overshoot_within_the_tolerance_is_clipped_to_the_limits(monkey
     np.testing.assert_array_equal(res.tau, [10.0, -10.0])
 
 
+def _one_cop_row_over(rows, td: np.ndarray, by: float) -> np.ndarray:
+    """τ_d moved along its most effective joint until one CoP row is ``by`` N over its
+    bound (the first row the move reaches)."""
+    td = td.copy()
+    j = int(np.argmax(np.linalg.norm(rows.omega, axis=0)))
+    g0 = rows.rows @ rows.wrench(td) - rows.bound
+    slope = rows.rows @ rows.omega[:, j]
+    r = int(np.argmin(np.where(slope > 0, -g0 / np.where(slope > 0, slope, 1.0), np.inf)))
+    td[j] += (by - g0[r]) / slope[r]
+    return td
+
+
 @pytest.mark.parametrize("use_kernels", [False, True])
 def test_six_variable_answer_within_the_bounds_skips_the_full_qp(
     stand, use_kernels: bool, monkeypatch: pytest.MonkeyPatch
@@ -395,11 +408,7 @@ def test_six_variable_answer_within_the_bounds_skips_the_full_qp(
     rows = _wrench_rows(st, world)
     lim = world.torque_limits
     td = GravityCompensator(st, un, "min_norm")(st)
-    j = int(np.argmax(np.linalg.norm(rows.omega, axis=0)))
-    g0 = rows.rows @ rows.wrench(td) - rows.bound
-    slope = rows.rows @ rows.omega[:, j]
-    r = int(np.argmin(np.where(slope > 0, -g0 / np.where(slope > 0, slope, 1.0), np.inf)))
-    td[j] += (1e-3 - g0[r]) / slope[r]
+    td = _one_cop_row_over(rows, td, 1e-3)
     assert np.all(np.abs(td) < 0.9 * lim)
     full = OutputQP(lim).solve(td, rows.as_cop_constraints())
     qp = OutputQP(lim)
@@ -425,16 +434,7 @@ def test_the_acceleration_metric_is_normalised_to_a_unit_spectral_norm() -> None
 def test_daqp_starts_from_the_kept_active_set_only_with_warm_start(monkeypatch: pytest.MonkeyPatch) -> None:
     """The second of two binding solves hands daqp the first one's active set as its
     starting ``sense`` with ``warm_start=True``, and zeros with ``warm_start=False``."""
-    import daqp
-
-    senses: list[np.ndarray] = []
-    solve = daqp.solve
-
-    def spy(*args: object, **kw: object) -> object:
-        senses.append(np.array(args[5]))
-        return solve(*args, **kw)
-
-    monkeypatch.setattr(daqp, "solve", spy)
+    senses = spy_daqp_senses(monkeypatch)
     cons = CopConstraints(np.array([[1.0, 1.0]]), np.array([1.0]), ("a",))
     for warm in (True, False):
         senses.clear()
@@ -467,11 +467,7 @@ def test_the_wrench_form_recomputes_every_product_when_one_is_missing(stand) -> 
     rows = _wrench_rows(st, world)
     lim = world.torque_limits
     td = GravityCompensator(st, un, "min_norm")(st)
-    j = int(np.argmax(np.linalg.norm(rows.omega, axis=0)))
-    g0 = rows.rows @ rows.wrench(td) - rows.bound
-    slope = rows.rows @ rows.omega[:, j]
-    r = int(np.argmin(np.where(slope > 0, -g0 / np.where(slope > 0, slope, 1.0), np.inf)))
-    td[j] += (1e-3 - g0[r]) / slope[r]  # one CoP row 1e-3 N over its bound
+    td = _one_cop_row_over(rows, td, 1e-3)  # one CoP row 1e-3 N over its bound
     qp = OutputQP(lim)
     ref, _w = qp.solve_wrench(td, rows)
     w_d = rows.omega @ td + rows.w0

@@ -275,19 +275,22 @@ def test_a_blip_off_the_stop_is_no_landing_with_land_blend_min_free(seesaw: Worl
     assert abs(float(bal.last_cop_des[0]) - held) > 0.05
 
 
+def _stop_after(ctrl: MixingController, world: World, q: np.ndarray, angle: float, rate: float) -> float:
+    """The controller's stop state after it builds one problem at this plank angle and rate."""
+    v = np.zeros(world.nv)
+    v[ctrl.board_dof] = rate
+    qq = q.copy()
+    qq[ctrl.board_qadr] = angle
+    ctrl.build_problem(ctrl.dynamics.state(qq, v), EstimatedState(1.0, qq, v, None), np.zeros(2), np.zeros(2), angle)
+    return ctrl._stop
+
+
 @pytest.mark.parametrize("hold", [False, True])
 def test_stop_engage_hold_keeps_a_resting_plank_on_its_stop(seesaw: World, hold: bool) -> None:
     ctrl, q = _controller(seesaw, {"seesaw.plank.stop_engage_rate_rad_s": 0.03, "seesaw.plank.stop_engage_hold": hold})
 
     def stop_after(rate: float, angle: float = START) -> float:
-        v = np.zeros(seesaw.nv)
-        v[ctrl.board_dof] = rate
-        qq = q.copy()
-        qq[ctrl.board_qadr] = angle
-        ctrl.build_problem(
-            ctrl.dynamics.state(qq, v), EstimatedState(1.0, qq, v, None), np.zeros(2), np.zeros(2), angle
-        )
-        return ctrl._stop
+        return _stop_after(ctrl, seesaw, q, angle, rate)
 
     # coming onto the stop faster than the engage rate: not on it, with or without hold
     ctrl._stop = 0.0
@@ -314,14 +317,7 @@ def test_stop_engage_window_puts_the_plank_on_its_stop_only_close_to_it(seesaw: 
     limit = -ctrl.board_limit
 
     def stop_after(angle: float, rate: float = -0.01) -> float:
-        v = np.zeros(seesaw.nv)
-        v[ctrl.board_dof] = rate
-        qq = q.copy()
-        qq[ctrl.board_qadr] = angle
-        ctrl.build_problem(
-            ctrl.dynamics.state(qq, v), EstimatedState(1.0, qq, v, None), np.zeros(2), np.zeros(2), angle
-        )
-        return ctrl._stop
+        return _stop_after(ctrl, seesaw, q, angle, rate)
 
     # coming down slowly 2.5 mrad short of the stop: not on it (the 4 mrad default would be)
     ctrl._stop = 0.0
