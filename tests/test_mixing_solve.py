@@ -318,3 +318,36 @@ def test_after_a_failed_daqp_solve_the_equality_path_is_tried_again() -> None:
     assert solver.last_path == "equality"
     with pytest.raises(InvalidChoice, match=r"^unknown QP solve method 'active_set'; valid choices: "):
         QPSolver(method="active_set")
+
+
+def test_the_default_qr_method_is_the_kkt_path() -> None:
+    """Without ``method`` or ``eliminate_torques`` ``solve_qr`` takes the KKT path: the
+    same bits as ``method="kkt"``, while the householder QR differs from it at rounding
+    level (≈ 1e-8 relative, test_kkt_path_equals_the_householder_qr_and_svd)."""
+    problem = _problems("stand", 0.0, MixingOptions())[0]
+    default = solve_qr(problem)
+    np.testing.assert_array_equal(default.x, solve_qr(problem, method="kkt").x)
+    assert not np.array_equal(default.x, solve_qr(problem, method="householder").x)
+
+
+def test_daqp_warm_start_is_off_by_default_and_needs_the_same_problem_shape(monkeypatch: pytest.MonkeyPatch) -> None:
+    """By default DAQP starts cold even after a binding solve; with ``warm_start`` a
+    problem of another shape (the full QP, with more equality rows than the reduced one)
+    starts cold too: no inequality row starts at 1."""
+    senses = spy_daqp_senses(monkeypatch)
+    opts = mixing_options({"solve.mode": "qp"})
+    bound = seeded_problems("stand", 0.0, opts, 0.5, (0,))[0]
+    solver = QPSolver(method="daqp")
+    solver.solve(bound)
+    assert solver._active is not None and solver._active.any()
+    solver.solve(bound)
+    assert len(senses) == 2 and not np.any(senses[1] == 1)
+    senses.clear()
+    solver = QPSolver(method="daqp", warm_start=True)
+    solver.solve(bound)  # the reduced QP over [q̈, λ]
+    assert solver._active is not None and solver._active.any()
+    solver.eliminate_torques = False
+    solver.solve(bound)  # the full QP over [q̈, λ, τ]
+    n_eq = [int(np.count_nonzero(s == 5)) for s in senses]
+    assert len(senses) == 2 and n_eq[0] != n_eq[1] and len(senses[0]) - n_eq[0] == len(senses[1]) - n_eq[1]
+    assert not np.any(senses[1] == 1)

@@ -479,3 +479,49 @@ def test_the_wrench_form_recomputes_every_product_when_one_is_missing(stand) -> 
     for kw in ({"OH": OH, "P": P}, {"OH": OH, "A": rows.rows @ P}):
         res, _w = OutputQP(lim).solve_prepared(td, rows, w_d, viol, excess, **kw)  # type: ignore[arg-type]
         np.testing.assert_allclose(res.tau, ref.tau, rtol=0, atol=1e-12)
+
+
+def test_output_qp_refuses_a_singular_hessian() -> None:
+    """A positive semi-definite Hessian with a zero eigenvalue is not positive definite."""
+    with pytest.raises(InvalidValue, match=r"^QP hessian must be positive definite$"):
+        OutputQP(np.full(2, 10.0), hessian=np.diag([1.0, 0.0]))
+
+
+def test_proxsuite_counts_the_active_rows_as_daqp_does(stand) -> None:
+    """On binding solves proxsuite's ``n_active`` (duals above 1e-9) equals daqp's."""
+    world, _dyn, st, _un = stand
+    cons = cop_constraints(st, world.sole_half_size, 0.02, 100.0)
+    rng = np.random.default_rng(3)
+    daqp_qp, prox_qp = OutputQP(world.torque_limits), OutputQP(world.torque_limits, "proxsuite")
+    for _ in range(5):
+        td = 40.0 * rng.standard_normal(world.nu)
+        a, b = daqp_qp.solve(td, cons), prox_qp.solve(td, cons)
+        assert a.status == b.status == "solved"
+        assert b.n_active == a.n_active > 0
+
+
+def test_a_soft_qp_that_raises_falls_back_to_the_clipped_torques(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The solver fails, then the soft QP raises: the result is the fallback, τ_d
+    clipped to the limits."""
+    import daqp
+
+    qp = OutputQP(np.full(2, 10.0))
+    cons = CopConstraints(np.array([[1.0, 0.0]]), np.array([-1.0]), ("a",))
+    monkeypatch.setattr(qp, "_daqp", lambda td, G, h: (np.zeros(2), 0, False))
+
+    def boom(*args: object, **kw: object) -> object:
+        raise RuntimeError("daqp internal")
+
+    monkeypatch.setattr(daqp, "solve", boom)
+    res = qp.solve(np.array([20.0, -3.0]), cons)
+    assert res.status == "fallback"
+    np.testing.assert_array_equal(res.tau, [10.0, -3.0])
+
+
+def test_integer_desired_torques_come_back_as_floats() -> None:
+    """An integer τ_d inside every bound is returned unconstrained, as floats."""
+    qp = OutputQP(np.full(2, 10.0))
+    cons = CopConstraints(np.array([[1.0, 0.0]]), np.array([100.0]), ("a",))
+    res = qp.solve(np.array([1, -2]), cons)
+    assert res.status == "unconstrained" and res.tau.dtype == np.float64
+    np.testing.assert_array_equal(res.tau, [1.0, -2.0])
