@@ -354,8 +354,8 @@ def test_stop_engage_dwell_waits_for_the_rule_to_hold_unbroken(seesaw: World) ->
     assert stop_at(1.018, -0.05) == 1.0  # and held there
 
 
-@pytest.mark.parametrize("share", ["none", "load", "load_on_stop"])
-def test_load_on_stop_shares_the_feet_only_while_the_plank_rests(seesaw: World, share: str) -> None:
+@pytest.mark.parametrize("share", ["none", "load"])
+def test_the_load_share_adds_its_rows_on_and_off_the_stop(seesaw: World, share: str) -> None:
     ctrl, q = _controller(seesaw, {"contact.share": share})
     on_stop = ctrl.contact.rows(_tick(ctrl, q, 0.0, -1, START, 0.0))
     free = ctrl.contact.rows(_tick(ctrl, q, 0.0, 0, START + 0.1, 0.5))

@@ -63,6 +63,10 @@ from ipcontrol.world.world import World
 FloatArray = NDArray[np.float64]
 
 
+STOP_REST_WINDOW_RAD = 0.004
+"""A plank resting on a stop stays on it within this of the stop [rad] (``stop_engage_hold``)."""
+
+
 class MixingController(PlankHandling):
     """Policy Mixing control (§4.3–4.4) with model adaptation (§5.4).
 
@@ -205,7 +209,6 @@ class MixingController(PlankHandling):
             share=o.contact.share,
             cop=lambda: self.balance.last_cop_des,
             loads=self._foot_loads,
-            plank=self.board_dof >= 0,
         )
         self.board = BoardMotion(
             w["board"],
@@ -561,7 +564,7 @@ class MixingController(PlankHandling):
         if self.board_dof >= 0:
             rate = float(state.qvel[self.board_dof])
             resting = o.seesaw.plank.stop_engage_hold and self._stop > 0
-            window = 0.004 if resting else o.seesaw.plank.stop_engage_window_rad
+            window = STOP_REST_WINDOW_RAD if resting else o.seesaw.plank.stop_engage_window_rad
             at_stop = (
                 abs(board) >= self.board_limit - window
                 and rate * math.copysign(1.0, board) > -0.02

@@ -135,8 +135,7 @@ class ContactOptions(OptionGroup):
         "none",
         "load: more rows share the balance moment and the tangential force between the feet in proportion "
         "to their loads (each foot's CoP at the desired CoP's along the sole, the same shear-to-load ratio); "
-        "load_on_stop: the same, except while a seesaw plank is off its stops; none: the split is left to the "
-        "posture rows",
+        "none: the split is left to the posture rows",
         choices=CONTACT_SHARES,
     )
 

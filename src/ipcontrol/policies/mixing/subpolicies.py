@@ -386,7 +386,7 @@ class LumpedMassBalance:
         return ActionRows(self.name, J, U, self.weight, "N·m" if self.mode == "cop" else "N, N·m", False)
 
 
-CONTACT_SHARES: tuple[str, ...] = ("none", "load", "load_on_stop")
+CONTACT_SHARES: tuple[str, ...] = ("none", "load")
 """How the static contact load policy shares the feet's loads (:class:`StaticContactLoad`)."""
 
 
@@ -411,10 +411,6 @@ class StaticContactLoad:
       share of the load (1 at equal loads): the lightly loaded foot's rows are held
       first, so that the residual goes to the foot whose load can carry it.
 
-    ``share="load_on_stop"``: the same, except while a seesaw plank (``plank``) is off
-    its stops (on the contact plant the rows make the feet's CoPs chatter against
-    the soles' edges while the plank is free).
-
     Without them the split is left to the low-weight posture rows, and a lightly
     loaded foot can be left a moment that tips it over its sole's edge or a shear
     that slides it (§4.4.3: "the PD servo policies can produce undesirable contact
@@ -435,7 +431,6 @@ class StaticContactLoad:
     share: str = "none"
     cop: Callable[[], FloatArray] | None = None
     loads: Callable[[], tuple[float, float]] | None = None
-    plank: bool = False
 
     def __post_init__(self) -> None:
         check_weight(self.name, self.weight)
@@ -447,7 +442,7 @@ class StaticContactLoad:
             raise InvalidValue(f"contact-load value must be finite, got {self.value!r}")
         if self.share not in CONTACT_SHARES:
             raise InvalidChoice("contact-load share", self.share, CONTACT_SHARES)
-        if self.share != "none" and (self.cop is None or self.loads is None):
+        if self.share == "load" and (self.cop is None or self.loads is None):
             raise InvalidValue("contact-load share 'load' needs the desired CoP (cop) and the feet's loads (loads)")
 
     def rows(self, tick: MixingTick) -> ActionRows:
@@ -457,9 +452,7 @@ class StaticContactLoad:
         for i, side in enumerate(SIDES):
             c = L.nv + tick.foot_cols[side].start + 3
             J[i, c : c + 3] = tick.state.sole_mat[side][:, k]
-        if self.share == "load" or (
-            self.share == "load_on_stop" and (not self.plank or tick.board_side != 0 or tick.board_held)
-        ):
+        if self.share == "load":
             return self._shared(tick, J)
         if self.mode == "each":
             return ActionRows(self.name, J, np.full(2, self.value), self.weight, "N·m", False)
