@@ -98,7 +98,7 @@ def test_kkt_falls_back_when_torques_are_not_a_selection() -> None:
 
 def test_unknown_qr_method_names_the_choices() -> None:
     problem = _problems("stand", 0.0, MixingOptions())[0]
-    with pytest.raises(InvalidChoice, match="householder"):
+    with pytest.raises(InvalidChoice, match=r"^unknown QR solve method 'cholesky'; valid choices: .*householder"):
         solve_qr(problem, method="cholesky")
 
 
@@ -351,3 +351,31 @@ def test_daqp_warm_start_is_off_by_default_and_needs_the_same_problem_shape(monk
     n_eq = [int(np.count_nonzero(s == 5)) for s in senses]
     assert len(senses) == 2 and n_eq[0] != n_eq[1] and len(senses[0]) - n_eq[0] == len(senses[1]) - n_eq[1]
     assert not np.any(senses[1] == 1)
+
+
+def test_a_solution_names_its_blocks_and_mode_and_a_failure_carries_its_problem() -> None:
+    """Every path's solution holds ``x``'s blocks (q̈, λ, τ: the layout's slices of the
+    same vector) and the mode it was solved in; ``eliminate_torques`` without a method
+    selects the householder QR (its bits, not the KKT path's); a failed DAQP solve of
+    the reduced QP raises ``NoSolutionFound`` carrying the problem it failed on."""
+    from ipcontrol.policies.mixing.solve import NoSolutionFound
+
+    problem = _problems("stand", 0.0, MixingOptions())[0]
+    opts = mixing_options({"solve.mode": "qp"})
+    bound = seeded_problems("stand", 0.0, opts, 0.5, (0,))[0]
+    solutions = [
+        (problem, solve_qr(problem), "qr"),
+        (bound, QPSolver().solve(bound), "qp"),
+        (bound, QPSolver(eliminate_torques=False).solve(bound), "qp"),
+    ]
+    for prob, sol, mode in solutions:
+        L = prob.layout
+        assert sol.mode == mode
+        for block, sl in ((sol.qacc, L.qacc), (sol.lam, L.lam), (sol.tau, L.tau)):
+            np.testing.assert_array_equal(block, sol.x[sl])
+    substituted = solve_qr(problem, eliminate_torques=True)
+    np.testing.assert_array_equal(substituted.x, solve_qr(problem, eliminate_torques=True, method="householder").x)
+    assert not np.array_equal(substituted.x, solve_qr(problem, method="kkt").x)
+    with pytest.raises(NoSolutionFound) as failed:
+        QPSolver(method="daqp", max_iter=1).solve(bound)
+    assert failed.value.problem is bound

@@ -378,9 +378,3 @@ def _max_violation(G: FloatArray, x: FloatArray, h: FloatArray) -> float:
         return float(_kernels.max_violation(G, x, h))
     r = G @ x - h
     return float("nan") if not np.all(np.isfinite(x)) or np.isnan(r).any() else float(np.max(r))
-
-
-def check_mode(mode: str) -> str:
-    if mode not in SOLVE_MODES:
-        raise InvalidChoice("mixing solve mode", mode, SOLVE_MODES)
-    return mode
