@@ -200,3 +200,20 @@ def test_the_default_interval_is_the_thesis_node_spacing(free_humanoid, monkeypa
     with pytest.raises(_Stepped) as stepped:
         linearize(plant, x, u, constraints=False)
     assert stepped.value.args == (0.2,)
+
+
+def test_the_model_records_its_system_and_the_defaults_linearize_the_constraints() -> None:
+    """A model carries its system's fingerprint (what a cascade compares to decide a
+    rebuild); ``linearize_continuous`` linearizes the constraints by default, as
+    ``linearize`` does; a reference that is not a SystemState is named in the error;
+    ``workers`` reaches the rollouts (0 is rejected there)."""
+    plant = PlantSystem(World.load("bongo", "ideal"))
+    x, u = plant.reference_state(), plant.reference_input()
+    lc = linearize_continuous(plant, x, u)
+    assert lc.system_fingerprint == plant.fingerprint() and lc.system_fingerprint
+    assert len(lc.eq_names) > 0 and len(lc.ineq_names) > 0
+    assert lc.C_eq_x.shape == (len(lc.eq_names), plant.tangent_size)
+    with pytest.raises(InvalidValue, match=r"^x_ref must be a SystemState, got tuple$"):
+        linearize(plant, (x.qpos, x.qvel), interval=0.01)  # type: ignore[arg-type]
+    with pytest.raises(InvalidValue, match=r"workers must be a positive integer \(1: serial\), got 0"):
+        linearize(plant, x, u, interval=0.005, workers=0)

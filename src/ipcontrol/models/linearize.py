@@ -160,15 +160,13 @@ def _centred_jacobians(
     u: FloatArray,
     eps: float,
     project: bool,
-    response: Callable[[SystemState, FloatArray], FloatArray],
-    batch: Callable[[list[tuple[SystemState, FloatArray]]], list[FloatArray]] | None = None,
+    batch: Callable[[list[tuple[SystemState, FloatArray]]], list[FloatArray]],
 ) -> tuple[FloatArray, FloatArray]:
-    """Centred differences of ``response(x, u)`` in the tangent coordinates of x
+    """Centred differences of a response of (x, u) in the tangent coordinates of x
     (offsets projected onto the constraints when ``project``) and in u.
 
-    ``batch`` evaluates the responses of many (state, input) pairs at once (e.g. the
-    rollouts in parallel, :func:`~ipcontrol.systems.parallel.step_many`); the
-    default evaluates ``response`` on each in turn.
+    ``batch`` evaluates the responses of all the offset (state, input) pairs at once
+    (e.g. the rollouts in parallel, :func:`~ipcontrol.systems.parallel.step_many`).
 
     For a projected offset the column is the change per unit of the *requested*
     offset: dividing by the actual offset's norm would be wrong."""
@@ -188,7 +186,7 @@ def _centred_jacobians(
         e = np.zeros(m)
         e[j] = eps
         jobs += [(x_ref, u + e), (x_ref, u - e)]
-    out = batch(jobs) if batch is not None else [response(x, uu) for x, uu in jobs]
+    out = batch(jobs)
     for i in range(n):
         A[:, i] = (out[2 * i] - out[2 * i + 1]) / (2 * eps)
     for j in range(m):
@@ -270,13 +268,10 @@ def linearize(
     u = check_reference(system, x_ref, system.reference_input() if u_ref is None else u_ref, tol)
     x_next = system.step(x_ref, u, interval)
 
-    def response(x: SystemState, uu: FloatArray) -> FloatArray:
-        return system.difference(system.step(x, uu, interval), x_next)
-
     def batch(jobs: list[tuple[SystemState, FloatArray]]) -> list[FloatArray]:
         return [system.difference(s, x_next) for s in step_many(system, jobs, interval, workers)]
 
-    A, B = _centred_jacobians(system, x_ref, u, eps, project, response, batch)
+    A, B = _centred_jacobians(system, x_ref, u, eps, project, batch)
     return _linear_model(
         system,
         A,
@@ -315,7 +310,10 @@ def linearize_continuous(
     t0 = time.perf_counter()
     x_ref = system.reference_state() if x_ref is None else x_ref
     u = check_reference(system, x_ref, system.reference_input() if u_ref is None else u_ref, tol)
-    A, B = _centred_jacobians(system, x_ref, u, eps, project, system.derivative)
+    def batch(jobs: list[tuple[SystemState, FloatArray]]) -> list[FloatArray]:
+        return [system.derivative(x, uu) for x, uu in jobs]
+
+    A, B = _centred_jacobians(system, x_ref, u, eps, project, batch)
     return _linear_model(
         system,
         A,
