@@ -502,7 +502,7 @@ def test_proxsuite_counts_the_active_rows_as_daqp_does(stand) -> None:
 
 def test_a_soft_qp_that_raises_falls_back_to_the_clipped_torques(monkeypatch: pytest.MonkeyPatch) -> None:
     """The solver fails, then the soft QP raises: the result is the fallback, τ_d
-    clipped to the limits."""
+    clipped to the limits, checked against the rows it was given."""
     import daqp
 
     qp = OutputQP(np.full(2, 10.0))
@@ -514,8 +514,9 @@ def test_a_soft_qp_that_raises_falls_back_to_the_clipped_torques(monkeypatch: py
 
     monkeypatch.setattr(daqp, "solve", boom)
     res = qp.solve(np.array([20.0, -3.0]), cons)
-    assert res.status == "fallback"
+    assert res.status == "fallback" and res.constraints is cons
     np.testing.assert_array_equal(res.tau, [10.0, -3.0])
+    assert res.min_margin == pytest.approx(-11.0, rel=1e-12)  # h − G τ = −1 − 10, row norm 1
 
 
 def test_integer_desired_torques_come_back_as_floats() -> None:
@@ -525,3 +526,67 @@ def test_integer_desired_torques_come_back_as_floats() -> None:
     res = qp.solve(np.array([1, -2]), cons)
     assert res.status == "unconstrained" and res.tau.dtype == np.float64
     np.testing.assert_array_equal(res.tau, [1.0, -2.0])
+
+
+def test_soft_results_are_logged_ten_times_then_every_thousandth(caplog: pytest.LogCaptureFixture) -> None:
+    """Each soft answer names its cause in the log; after the tenth only every
+    thousandth is logged (1000 solves of two contradictory rows: 11 warnings)."""
+    qp = OutputQP(np.full(2, 10.0))
+    cons = CopConstraints(np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([-1.0, -1.0]), ("a", "b"))
+    with caplog.at_level(logging.WARNING, logger="ipcontrol.policies.base_pose"):
+        for _ in range(1000):
+            assert qp.solve(np.array([20.0, -3.0]), cons).status == "soft"
+    msgs = [r.getMessage() for r in caplog.records if r.name == "ipcontrol.policies.base_pose"]
+    assert len(msgs) == 11
+    assert msgs[0] == "output QP #1 (daqp reported failure): the CoP rows made soft"
+    assert msgs[-1] == "output QP #1000 (daqp reported failure): the CoP rows made soft"
+
+
+def test_unsigned_integer_limits_give_the_answers_of_float_limits() -> None:
+    """Torque limits given as unsigned integers (``-lim`` of a ``uint16`` array would wrap
+    to 65526) bound the torques as the same limits in floats do: a binding row (the
+    projection of (3, 2) on x + y ≤ 1 is (1, 0)), two contradictory rows (soft) and a
+    non-finite τ_d (fallback)."""
+    binding = CopConstraints(np.array([[1.0, 1.0]]), np.array([1.0]), ("a",))
+    contradictory = CopConstraints(np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([-1.0, -1.0]), ("a", "b"))
+    cases = (
+        (np.array([3.0, 2.0]), binding, "solved", [1.0, 0.0]),
+        (np.array([20.0, -3.0]), contradictory, "soft", None),
+        (np.array([np.nan, 20.0]), binding, "fallback", [0.0, 10.0]),
+    )
+    for td, cons, status, expected in cases:
+        ref = OutputQP(np.full(2, 10.0)).solve(td, cons)
+        res = OutputQP(np.full(2, 10, dtype=np.uint16)).solve(td, cons)
+        assert res.status == ref.status == status
+        np.testing.assert_array_equal(res.tau, ref.tau)
+        if expected is not None:
+            np.testing.assert_allclose(res.tau, expected, rtol=0, atol=1e-9)  # daqp's answer: round-off
+        assert np.all(np.abs(res.tau) <= 10.0)
+
+
+def test_a_desired_wrench_on_a_row_boundary_is_returned_unconstrained(stand, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The wrench form, with the least normal force set to the lighter foot's load at
+    the gravity torques, so that its row holds with equality (``C w_d − d`` is exactly
+    0 there, negative elsewhere): τ_d keeps every row, so it is its own answer, as the
+    module docstring says, without a QP solve."""
+    import daqp
+
+    world, _dyn, st, un = stand
+    omega, w0 = wrench_map(st, sole_wrench_selector(st), world.actuated_dofs)
+    td = GravityCompensator(st, un, "min_norm")(st)
+    w_d = omega @ td + w0
+    fmin = float(min(w_d[2], w_d[5]))
+    C, d = cop_wrench_rows(world.sole_half_size[0] - 0.02, world.sole_half_size[1] - 0.02, fmin)
+    rows = WrenchRows(omega, w0, C, d, cop_row_names())
+    viol = C @ w_d - d
+    assert float(viol.max()) == 0.0 and int(np.count_nonzero(viol == 0.0)) >= 1
+    assert float((np.abs(td) - world.torque_limits).max()) < 0.0
+
+    def no_qp(*_a: object) -> None:
+        raise AssertionError("a QP ran")
+
+    monkeypatch.setattr(daqp, "solve", no_qp)
+    res, w = OutputQP(world.torque_limits).solve_wrench(td, rows)
+    assert res.status == "unconstrained" and res.n_active == 0 and res.correction_norm == 0.0
+    np.testing.assert_array_equal(res.tau, td)
+    np.testing.assert_array_equal(w, w_d)
