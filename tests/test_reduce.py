@@ -133,6 +133,26 @@ def test_inflation_hits_the_features_on_the_constraints(bongo: World, loop: Clos
     assert inf.J.shape == (4, inf.N.shape[1]) and inf.singular_values[-1] > 1e-3 * inf.singular_values[0]
 
 
+INFLATION_FAR_RESIDUAL = 1e-8
+"""Bound on the feature residual of inflated targets near a reference far from zero (com.z
+lowered by up to 3 mm from its 1.06 m at the stance; measured: 1.4e-9, a margin of 7)."""
+
+
+def test_inflation_hits_features_far_from_zero(bongo: World, loop: ClosedLoop) -> None:
+    """The search starts from the residual ``x̂ − R(x_ref)``: with a feature of the
+    reference far from zero (the CoM height) it reaches targets near it, on the
+    constraints."""
+    fmap = FeatureMap(bongo, resolve_features(bongo, ["com.z", "roller.x"]))
+    inf = Inflation(loop, fmap, loop.reference_state())
+    assert inf.x_hat_ref[0] > 1.0  # the CoM height [m]
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        target = inf.x_hat_ref + rng.uniform(-0.003, 0.0, 2)
+        x, res = inf(target)
+        assert res == np.max(np.abs(fmap(x) - target)) < INFLATION_FAR_RESIDUAL
+        assert loop.constraint_violation(x) < 1e-9
+
+
 def test_one_interval_prediction_from_inflated_states(bongo: World, loop: ClosedLoop, fixed_body: ReducedModel) -> None:
     fmap = FeatureMap(bongo, resolve_features(bongo, ["fixed_body"]))
     inf = Inflation(loop, fmap, fixed_body.x_ref)
@@ -170,6 +190,31 @@ def test_the_action_moves_the_features_as_b_predicts(bongo: World, loop: ClosedL
     # measured: 2e-4 .. 6e-4 relative per feature (the response's nonlinearity: 1.4e-4 at
     # half the tilt); bound 3e-3, a 5x margin
     np.testing.assert_allclose(fmap(y) - fixed_body.x_hat_next, fixed_body.B[:, 0] * a, rtol=3e-3, atol=1e-8)
+
+
+TWO_ACTION_REL_ERROR = 3e-3
+"""Bound on |B[:, j] − the centred difference of the 0.2 s response taken in the test with
+a 10x larger offset (1e-2)|, relative to the column's largest entry (the response's
+nonlinearity: measured 6e-4 for board_tilt, 2e-4 for com_shift.x; a margin of 5)."""
+
+
+def test_each_action_column_is_the_response_to_that_action(
+    bongo: World, loop: ClosedLoop, fixed_body: ReducedModel
+) -> None:
+    """With two actions, each column of B is the features' response to its own action
+    (the centred difference of the simulation, taken in the test); the first column is
+    the one-action model's."""
+    feats = resolve_features(bongo, ["fixed_body"])
+    fmap = FeatureMap(bongo, feats)
+    acts = resolve_actions(bongo, ["board_tilt", "com_shift.x"], "pose")
+    model = reduce(loop, feats, acts, interval=0.2)
+    assert model.B.shape == (4, 2) and model.rollouts == 2 * (4 + 2) + 1
+    x, u0, U, h = model.x_ref, model.u_ref, acts.vectors, 1e-2
+    for j in range(2):
+        column = (fmap(loop.step(x, u0 + h * U[:, j], 0.2)) - fmap(loop.step(x, u0 - h * U[:, j], 0.2))) / (2 * h)
+        scale = np.max(np.abs(column))
+        np.testing.assert_allclose(model.B[:, j], column, rtol=0, atol=TWO_ACTION_REL_ERROR * scale)
+    np.testing.assert_array_equal(model.B[:, 0], fixed_body.B[:, 0])
 
 
 def test_board_tilt_mode_rotates_the_board_without_moving_com_or_roller(bongo: World) -> None:
@@ -265,6 +310,17 @@ def test_the_inflation_residual_is_the_worst_over_every_offset(
     assert max(residuals) > max(residuals[-2:])  # the worst is not the last feature's
     plant = PlantSystem(bongo)
     acts = resolve_actions(bongo, ["board_tilt"], "torque")
+    # raising the CoM is harder than lowering it: the worst residual is a + offset's
+    feats = resolve_features(bongo, ["com.z", "roller.x"])
+    model = reduce(plant, feats, acts, interval=0.02)
+    inf = Inflation(plant, FeatureMap(bongo, feats), model.x_ref)
+    plus, minus = [], []
+    for i, e in enumerate(model.eps):
+        off = np.zeros(2)
+        off[i] = e
+        plus.append(inf(inf.x_hat_ref + off)[1])
+        minus.append(inf(inf.x_hat_ref - off)[1])
+    assert model.inflation_residual == max(plus) > max(minus)
     with pytest.raises(
         InvalidValue,
         match=r"inflation of feature 'roller.x' ± 0.5 did not converge \(residual \S+\); try a smaller eps",
@@ -347,6 +403,9 @@ def test_bad_inputs_give_clear_errors(bongo: World, loop: ClosedLoop) -> None:
     assert shown is not None
     values = shown.group(1).split()  # three, each to 3 digits (8.285e-01 9.144e-02 7.088e-17)
     assert len(values) == 3 and all(re.fullmatch(r"\d\.\d{1,3}(e[+-]\d\d)?", v) for v in values), values
+    # no features: a Jacobian with no singular values, refused (not a crash)
+    with pytest.raises(InvalidValue, match=r"rank deficient at x_ref \(singular values \[\]\)"):
+        reduce(loop, [], acts)
     ok = resolve_features(bongo, ["fixed_body"])
     with pytest.raises(InvalidValue, match=r"torque actions but .* takes pose input"):
         reduce(loop, ok, resolve_actions(bongo, ["board_tilt"], "torque"))
