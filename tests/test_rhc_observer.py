@@ -6,6 +6,8 @@ which the same RHC without the observer does not survive."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -177,10 +179,26 @@ def test_bad_arguments_name_the_value() -> None:
         ObserverNoise((0.0, *MEAS[1:]), PROC, 0.001).validate(6)
     with pytest.raises(InvalidValue, match="process needs 6 positive numbers"):
         ObserverNoise(MEAS, (*PROC[:5], 0.0), 0.001).validate(6)
-    with pytest.raises(InvalidValue, match=r"input_disturbance=True needs ObserverNoise\.input"):
+    with pytest.raises(InvalidValue, match=r"bias must be a positive number, got 0\.0$"):  # zero is not positive
+        ObserverNoise(MEAS, PROC, 0.0).validate(6)
+    with pytest.raises(
+        InvalidValue, match=r"^input_disturbance=True needs ObserverNoise\.input \(the disturbance random walk\)$"
+    ):
         BiasObserver(_model(), 0.2, 0.001, [1], ObserverNoise(MEAS, PROC, 0.001), input_disturbance=True)
-    with pytest.raises(InvalidValue, match="initial_std needs 7"):
+    # the prior's message lists the input disturbances only for an observer that has them
+    with pytest.raises(InvalidValue, match=r"^initial_std needs 7 positive numbers \(features, then biases\), got"):
         BiasObserver(_model(), 0.2, 0.001, [1], ObserverNoise(MEAS, PROC, 0.001), initial_std=(1.0,))
+    noise = ObserverNoise(MEAS, PROC, 0.001, input=0.01)
+    with pytest.raises(
+        InvalidValue,
+        match=r"^initial_std needs 8 positive numbers \(features, then biases, then input disturbances\), got",
+    ):
+        BiasObserver(_model(), 0.2, 0.001, [1], noise, initial_std=(1.0,), input_disturbance=True)
+    # a tick or a node interval that is not positive, either one alone
+    for interval, dt in ((0.2, 0.0), (0.0, 0.001), (0.2, -0.001)):
+        got = re.escape(f"{dt!r}, {interval!r}")
+        with pytest.raises(InvalidValue, match=rf"dt and interval must be > 0 \[s\], got {got}$"):
+            BiasObserver(_model(), interval, dt, [1], ObserverNoise(MEAS, PROC, 0.001))
     flip = NodeModel(-np.eye(2), np.ones((2, 1)), np.zeros(2), np.zeros(2))
     with pytest.raises(InvalidValue, match="no continuous model"):
         continuous_from_node(flip, 0.2)
@@ -209,7 +227,9 @@ def test_augmented_pair_is_observable_and_a_degenerate_one_is_refused() -> None:
     A = np.diag([0.5, 1.2])
     B = ((A - np.eye(2)) @ np.array([[0.0], [1.0]])).reshape(2, 1)
     flat = NodeModel(A, B, np.zeros(2), np.zeros(2))
-    with pytest.raises(InvalidValue, match="not observable: rank 3 < 4"):
+    with pytest.raises(
+        InvalidValue, match=r"not observable: rank 3 < 4 \(bias features \(1,\), input disturbance True\)$"
+    ):
         BiasObserver(
             flat, 0.2, 0.2, [1], ObserverNoise((1e-3,) * 2, (1e-3,) * 2, 1e-3, input=0.01), input_disturbance=True
         )
@@ -307,6 +327,36 @@ def test_compiled_steady_update_equals_the_numpy_matvecs(input_disturbance: bool
         steady += int(fast._k >= len(fast.gains))
         x = 0.999 * x + 0.001 * rng.standard_normal(6)
     assert steady > 900  # the compiled branch ran
+
+
+def test_by_default_every_steady_update_is_one_compiled_call(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A new observer has ``compiled`` set: each steady-state update (every update after
+    the first, without a prior) is one call of the compiled kernel; with
+    ``compiled=False`` none is, and the estimates agree to round-off (measured 4.6e-13
+    relative; bound 1e-12)."""
+    from ipcontrol.policies.rhc import observer as obs
+
+    if obs._steady_kernel is None:
+        pytest.skip("numba not installed")
+    kernel, calls = obs._steady_kernel, [0]
+
+    def counted(*args: np.ndarray) -> np.ndarray:
+        calls[0] += 1
+        return kernel(*args)
+
+    monkeypatch.setattr(obs, "_steady_kernel", counted)
+    fast, ref = (BiasObserver(_model(), 0.2, 0.001, [COM], ObserverNoise(MEAS, PROC, 0.001)) for _ in range(2))
+    assert fast.compiled and not fast.gains
+    ref.compiled = False
+    rng = np.random.default_rng(8)
+    for k in range(50):
+        y, u = rng.standard_normal(6) * MEAS, 0.01 * rng.standard_normal(1)
+        a = fast.update(y, u)
+        assert calls[0] == k
+        b = ref.update(y, u)
+        assert calls[0] == k  # the NumPy path
+        np.testing.assert_allclose(a.x, b.x, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(a.d, b.d, rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.filterwarnings("ignore:logm result may be inaccurate:RuntimeWarning")
