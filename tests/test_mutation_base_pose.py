@@ -194,6 +194,128 @@ def test_torque_error_fit_rejects_one_dimensional_samples() -> None:
         TorqueErrorModel.fit(np.zeros((3, 2)), np.zeros(3), np.zeros(2), np.arange(2))
 
 
+def test_torque_error_fit_with_two_samples_is_the_line_through_them() -> None:
+    """Two samples are enough for one feature and its offset: with no ridge the fit
+    is the line through both points (slope and offset by hand; measured to round-off,
+    bound 1e-12), for each of two torques."""
+    q = np.array([[0.3], [0.7]])
+    e = np.array([[1.0, -2.0], [3.0, 0.5]])
+    model = TorqueErrorModel.fit(q, e, np.array([0.1]), np.arange(1), ridge=0.0)
+    slope = (e[1] - e[0]) / (q[1, 0] - q[0, 0])
+    offset = e[0] - slope * (q[0, 0] - 0.1)
+    np.testing.assert_allclose(model.coefficients, np.column_stack([slope, offset]), atol=1e-12)
+    np.testing.assert_allclose(model.predict(np.array([1.1])), offset + slope * 1.0, atol=1e-12)
+
+
+def test_general_gravity_qp_refuses_weights_that_are_not_positive(stand) -> None:
+    """The cost ``τᵀ diag(w) τ`` needs every weight positive and finite: a zero, a
+    negative, a NaN weight or one of the wrong count is refused, naming the weights."""
+    _world, _dyn, st, un = stand
+    w = np.ones(st.nu)
+    for bad in (0.0, -1.0, np.nan):
+        weights = w.copy()
+        weights[3] = bad
+        with pytest.raises(InvalidValue, match=rf"^weights must be {st.nu} positive finite numbers, got array"):
+            solve_gravity_qp(st.mass_matrix, st.bias, st.actuation, weights, st.jc, st.jdot_v, un)
+    with pytest.raises(InvalidValue, match=r"positive finite numbers"):
+        solve_gravity_qp(st.mass_matrix, st.bias, st.actuation, w[:-1], st.jc, st.jdot_v, un)
+
+
+def test_reduced_gravity_qp_inverts_a_non_identity_actuator_map() -> None:
+    """Actuators with gear ratios and a permuted order (``S_a`` not the identity):
+    the reduced QP's least torque equals the closed form ``τ = S⁻¹ (c − Jcᵀ λ)`` with
+    ``λ`` the least-squares minimiser of ``|S⁻¹ c − S⁻¹ Jcᵀ λ|``, and the general QP's
+    (measured 1.6e-10 N·m, the KKT's regularisation; bound 1e-8, margin 60)."""
+    arm = _fixed_base_arm()
+    arm.actuation = np.array([[0.0, 2.0, 0.0], [-0.5, 0.0, 0.0], [0.0, 0.0, 1.5]])
+    S, J, c = arm.actuation, arm.jc, arm.bias
+    Si = np.linalg.inv(S)
+    lam = np.linalg.lstsq(Si @ J.T, Si @ c, rcond=None)[0]
+    expected = Si @ (c - J.T @ lam)
+    comp = GravityCompensator(arm, np.zeros(0, dtype=int), "min_norm")  # type: ignore[arg-type]
+    sol = comp.solve(arm)  # type: ignore[arg-type]
+    np.testing.assert_allclose(sol.tau, expected, atol=1e-8)
+    np.testing.assert_allclose(S @ sol.tau + J.T @ sol.lam, c, atol=1e-8)
+    np.testing.assert_allclose(comp(arm), expected, atol=1e-8)  # type: ignore[arg-type]
+    general = solve_gravity_qp(arm.mass_matrix, c, S, np.ones(3), J, arm.jdot_v)
+    np.testing.assert_allclose(general.tau, expected, atol=1e-8)
+
+
+def test_an_infeasible_cop_qp_is_counted_and_falls_back_to_the_unconstrained_torques(
+    stand, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Each foot's least normal force set to the whole weight (the two cannot both
+    carry it: daqp reports infeasible, flag −1, with a finite iterate): every path
+    (reference KKT, NumPy null space, compiled kernel) counts the failure in
+    ``support_failures``, logs the first, and returns the torques of the same
+    compensator without CoP rows (measured: identical on the NumPy paths, 2e-14 N·m on
+    the compiled one; bound 1e-10; daqp's infeasible iterate would move them by 45 N·m on
+    the reference path, 6.6 N·m on the compiled one)."""
+    world, dyn, ref, un = stand
+    weight = dyn.humanoid_mass * float(np.linalg.norm(dyn.gravity))
+    comp = GravityCompensator(ref, un, "min_variance", support=(world.sole_half_size, 0.0, weight))
+    free = GravityCompensator(ref, un, "min_variance")
+    q, v = world.stance_qpos(), np.zeros(world.nv)
+    with caplog.at_level(logging.WARNING):
+        tau = comp.solve(dyn.state(q, v)).tau
+        np.testing.assert_allclose(tau, free.solve(dyn.state(q, v)).tau, atol=1e-10)
+        assert comp.support_failures == 1
+        lean, _ = comp.solve_lean(dyn.state(q, v))
+        np.testing.assert_allclose(lean, free.solve_lean(dyn.state(q, v))[0], atol=1e-10)
+        assert comp.support_failures == 2
+        if _kernels.AVAILABLE:
+            tau_p, P, z, _sel = comp.solve_lean_compiled(dyn.state(q, v))
+            np.testing.assert_allclose(tau_p - P @ z, lean, atol=1e-10)
+            assert comp.support_failures == 3
+    logged = [r for r in caplog.records if "CoP-constrained internal-wrench QP failed" in r.getMessage()]
+    assert len(logged) == 1
+
+
+def _count_support_qp(comp: GravityCompensator) -> list[int]:
+    """Wrap ``comp.support_qp`` to append to the returned list on each call."""
+    calls: list[int] = []
+    solve = comp.support_qp
+
+    def counted(ws: tuple[object, ...]) -> np.ndarray:
+        calls.append(1)
+        return solve(ws)
+
+    comp.support_qp = counted  # type: ignore[method-assign]
+    return calls
+
+
+@pytest.mark.skipif(not _kernels.AVAILABLE, reason="needs numba")
+def test_the_compiled_gravity_solves_the_cop_qp_only_when_the_free_minimiser_violates_it(stand) -> None:
+    """:meth:`GravityCompensator.needs_support_qp`: the compiled path solves the
+    internal-wrench QP (daqp) exactly when the unconstrained minimiser breaks a CoP
+    row.  The reference is computed here: the soles' wrench from the KKT forward
+    dynamics at the torques of a compensator without rows, against
+    :func:`cop_wrench_rows` (cases at least 1 N from a row's bound).  Either way the
+    torques equal the NumPy path's (measured ≤ 4e-10 N·m; bound 1e-8)."""
+    world, dyn, ref, un = stand
+    free = GravityCompensator(ref, un, "min_variance")
+    seen = set()
+    for half in ((0.12, 0.05), (0.01, 0.005)):
+        comp = GravityCompensator(ref, un, "min_variance", support=(half, 0.0, 50.0))
+        calls = _count_support_qp(comp)
+        C, d = cop_wrench_rows(half[0], half[1], 50.0)
+        for seed in (1, 2):
+            q = world.stance_qpos()
+            q[world.actuated_qpos] += 0.05 * np.random.default_rng(seed).standard_normal(world.nu)
+            st = dyn.state(q, np.zeros(world.nv))
+            lam = st.forward(free.solve_lean(dyn.state(q, np.zeros(world.nv)))[0]).lam
+            excess = float(np.max(C @ (sole_wrench_selector(st) @ lam) - d))
+            assert abs(excess) > 1.0, excess
+            n = len(calls)
+            tau_p, P, z, _sel = comp.solve_lean_compiled(dyn.state(q, np.zeros(world.nv)))
+            assert len(calls) - n == int(excess > 0), (half, seed, excess)
+            lean, _ = comp.solve_lean(dyn.state(q, np.zeros(world.nv)))
+            np.testing.assert_allclose(tau_p - P @ z, lean, atol=1e-8)
+            seen.add(excess > 0)
+        assert comp.support_failures == 0
+    assert seen == {True, False}
+
+
 # ---------------------------------------------------------------------- output QP
 def _wrench_rows(st: DynamicsState, world: World) -> WrenchRows:
     omega, w0 = wrench_map(st, sole_wrench_selector(st), world.actuated_dofs)
