@@ -217,3 +217,58 @@ def test_the_model_records_its_system_and_the_defaults_linearize_the_constraints
         linearize(plant, (x.qpos, x.qvel), interval=0.01)  # type: ignore[arg-type]
     with pytest.raises(InvalidValue, match=r"workers must be a positive integer \(1: serial\), got 0"):
         linearize(plant, x, u, interval=0.005, workers=0)
+
+
+class _InputCoupledEqualities:
+    """A plant whose equality constraints also depend on the input,
+    ``eq(x, u) = eq_plant(x) + G (u − u_ref)``: no library system has such rows, so
+    without it the input columns of the equality Jacobian are always zero."""
+
+    def __init__(self, plant: PlantSystem, G: np.ndarray) -> None:
+        self._plant, self._G, self._u0 = plant, G, plant.reference_input()
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._plant, name)
+
+    def constraints(self, x: SystemState, u: np.ndarray):  # type: ignore[no-untyped-def]
+        import dataclasses
+
+        c = self._plant.constraints(x, u)
+        return dataclasses.replace(c, eq=c.eq + self._G @ (u - self._u0))
+
+
+def test_the_model_records_what_it_was_built_from() -> None:
+    """The equality rows' input columns are the centred difference of an
+    input-dependent equality (G, to 1e-9: linear, so only round-off); the model keeps
+    its input, build time and a fingerprint that changes with the reference state and
+    with the settings; ``linearize_continuous`` defaults to the system's reference
+    (state and input) and projects its offsets, as ``linearize``; a constraint
+    violation's message says how to fix it."""
+    from ipcontrol.models.linearize import _ro
+
+    plant = PlantSystem(World.load("bongo", "ideal"))
+    x, u = plant.reference_state(), plant.reference_input()
+    ne = len(plant.constraints(x, u).eq)
+    G = np.random.default_rng(3).normal(size=(ne, len(u)))
+    coupled = linearize(_InputCoupledEqualities(plant, G), x, u, interval=0.005, eps=1e-5)  # type: ignore[arg-type]
+    np.testing.assert_allclose(coupled.C_eq_u, G, rtol=0, atol=1e-9)
+    assert isinstance(coupled.build_s, float) and coupled.build_s > 0
+    np.testing.assert_array_equal(coupled.u_ref, u)
+    lc = linearize_continuous(plant)
+    ref = linearize_continuous(plant, x, u)
+    np.testing.assert_array_equal(lc.A, ref.A)
+    np.testing.assert_array_equal(lc.B, ref.B)
+    assert isinstance(lc.fingerprint, str) and lc.fingerprint == ref.fingerprint
+    unprojected = linearize_continuous(plant, x, u, project=False)
+    assert not np.array_equal(unprojected.A, ref.A)
+    assert unprojected.fingerprint != ref.fingerprint
+    assert linearize_continuous(plant, x, u, eps=2e-6).fingerprint != ref.fingerprint
+    moved = plant.step(x, u, 0.01)
+    assert linearize_continuous(plant, moved, u, tol=1e-3).fingerprint != ref.fingerprint
+    off = plant.displace(x, np.r_[np.full(plant.world.nv, 0.01), np.zeros(plant.world.nv)])
+    with pytest.raises(
+        InvalidValue, match=r"; move it onto the constraint manifold first with system\.project\(x_ref\)$"
+    ):
+        linearize_continuous(plant, off)
+    ro = _ro([1, 2])
+    assert ro.dtype == np.float64 and not ro.flags.writeable

@@ -403,9 +403,27 @@ def test_bad_inputs_give_clear_errors(bongo: World, loop: ClosedLoop) -> None:
     assert shown is not None
     values = shown.group(1).split()  # three, each to 3 digits (8.285e-01 9.144e-02 7.088e-17)
     assert len(values) == 3 and all(re.fullmatch(r"\d\.\d{1,3}(e[+-]\d\d)?", v) for v in values), values
-    # no features: a Jacobian with no singular values, refused (not a crash)
-    with pytest.raises(InvalidValue, match=r"rank deficient at x_ref \(singular values \[\]\)"):
+    with pytest.raises(InvalidValue, match=r"^a reduced model needs at least one feature, got none$"):
         reduce(loop, [], acts)
+    # no free direction on the constraint manifold: a Jacobian with no singular
+    # values, refused naming every feature (not a crash)
+    from ipcontrol.models.reduce import Inflation
+
+    class _Pinned:
+        def __init__(self, system: object) -> None:
+            self._system = system
+
+        def __getattr__(self, name: str) -> object:
+            return getattr(self._system, name)
+
+        def constraint_tangent_basis(self, state: object) -> np.ndarray:
+            return np.zeros((loop.tangent_size, 0))
+
+    fmap = FeatureMap(loop.world, resolve_features(bongo, ["fixed_body"]))
+    with pytest.raises(
+        InvalidValue, match=r"singular values \[\]\); features involved: " + ", ".join(fmap.names) + " --"
+    ):
+        Inflation(_Pinned(loop), fmap, loop.reference_state())  # type: ignore[arg-type]
     ok = resolve_features(bongo, ["fixed_body"])
     with pytest.raises(InvalidValue, match=r"torque actions but .* takes pose input"):
         reduce(loop, ok, resolve_actions(bongo, ["board_tilt"], "torque"))

@@ -310,6 +310,7 @@ def linearize_continuous(
     t0 = time.perf_counter()
     x_ref = system.reference_state() if x_ref is None else x_ref
     u = check_reference(system, x_ref, system.reference_input() if u_ref is None else u_ref, tol)
+
     def batch(jobs: list[tuple[SystemState, FloatArray]]) -> list[FloatArray]:
         return [system.derivative(x, uu) for x, uu in jobs]
 

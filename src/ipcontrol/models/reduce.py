@@ -79,6 +79,8 @@ class Inflation:
     ) -> None:
         if not (np.isfinite(omega) and omega > 0):
             raise InvalidValue(f"omega must be a positive number, got {omega!r}")
+        if len(fmap) == 0:
+            raise InvalidValue("a reduced model needs at least one feature, got none")
         self.system, self.fmap, self.x_ref = system, fmap, x_ref
         self.omega, self.tol, self.max_iter = float(omega), float(tol), int(max_iter)
         self.x_hat_ref = fmap(x_ref)
