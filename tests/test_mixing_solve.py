@@ -379,3 +379,31 @@ def test_a_solution_names_its_blocks_and_mode_and_a_failure_carries_its_problem(
     with pytest.raises(NoSolutionFound) as failed:
         QPSolver(method="daqp", max_iter=1).solve(bound)
     assert failed.value.problem is bound
+
+
+def test_the_default_dynamics_weight_is_1e4_and_a_failure_forgets_the_warm_start(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``solve_qr``'s default dynamics weight is 1e4 (§4.3.3's heavily weighted rows):
+    the default's bits are those of ``dynamics_weight=1e4``, and a weight one larger
+    changes them; after a failed DAQP solve a warm-starting solver starts the next
+    solve cold (no inequality row at 1) and solves it."""
+    from ipcontrol.policies.mixing.solve import NoSolutionFound
+
+    problem = _problems("stand", 0.0, MixingOptions())[0]
+    default = solve_qr(problem).x
+    np.testing.assert_array_equal(default, solve_qr(problem, dynamics_weight=1e4).x)
+    assert not np.array_equal(default, solve_qr(problem, dynamics_weight=1e4 + 1).x)
+    senses = spy_daqp_senses(monkeypatch)
+    opts = mixing_options({"solve.mode": "qp"})
+    bound = seeded_problems("stand", 0.0, opts, 0.5, (0,))[0]
+    solver = QPSolver(method="daqp", warm_start=True)
+    solver.solve(bound)
+    assert solver._active is not None and solver._active.any()
+    solver.max_iter = 1
+    with pytest.raises(NoSolutionFound):
+        solver.solve(bound)
+    solver.max_iter = 1000
+    senses.clear()
+    out = solver.solve(bound)
+    assert len(senses) == 1 and not np.any(senses[0] == 1) and out.iterations > 0
