@@ -272,3 +272,51 @@ def test_the_model_records_what_it_was_built_from() -> None:
         linearize_continuous(plant, off)
     ro = _ro([1, 2])
     assert ro.dtype == np.float64 and not ro.flags.writeable
+
+
+def test_the_fingerprint_follows_every_input_and_bad_references_are_named() -> None:
+    """The model's fingerprint changes with the system, the input and the interval
+    (what a cache keyed on it must tell apart) and not with an input given as integers;
+    the model keeps its reference state, system name, a build time inside the call and
+    the continuous B (``B = ∂ẋ/∂u`` by a centred difference taken here, 1e-6
+    relative: the same differences, round-off only); each bad reference gets its own
+    whole message, and a violation exactly at the tolerance is accepted."""
+    import time
+
+    plant = PlantSystem(World.load("bongo", "ideal"))
+    x, u = plant.reference_state(), plant.reference_input()
+    t0 = time.perf_counter()
+    lm = linearize(plant, x, u, interval=0.005, constraints=False)
+    wall = time.perf_counter() - t0
+    assert lm.x_ref is x and lm.system_name == plant.name
+    assert 0 < lm.build_s <= wall
+    assert linearize(plant, x, u, interval=0.01, constraints=False).fingerprint != lm.fingerprint
+    coarser = PlantSystem(World.load("bongo", "ideal"), control_dt=0.005)
+    assert coarser.fingerprint() != plant.fingerprint()
+    assert linearize(coarser, x, u, interval=0.005, constraints=False).fingerprint != lm.fingerprint
+    pushed = u.copy()
+    pushed[0] += 0.5
+    assert linearize(plant, x, pushed, interval=0.005, constraints=False).fingerprint != lm.fingerprint
+    whole = np.round(u) + 0.0  # (no −0.0: its bytes differ from 0.0)
+    as_int = linearize(plant, x, whole.astype(int), interval=0.005, constraints=False)
+    assert as_int.fingerprint == linearize(plant, x, whole, interval=0.005, constraints=False).fingerprint
+    lc = linearize_continuous(plant, x, u, constraints=False)
+    e = np.zeros(len(u))
+    e[3] = 1e-6
+    col = (plant.derivative(x, u + e) - plant.derivative(x, u - e)) / 2e-6
+    assert lc.B.shape == (plant.tangent_size, len(u))
+    np.testing.assert_allclose(lc.B[:, 3], col, rtol=0, atol=1e-6 * np.max(np.abs(col)))
+    with pytest.raises(InvalidValue, match=r"^eps must be a positive number, got 0\.0$"):
+        linearize(plant, x, u, interval=0.005, eps=0.0)
+    nq, nv = plant.world.nq, plant.world.nv
+    short = SystemState(x.qpos[:-1], x.qvel)
+    with pytest.raises(InvalidValue, match=rf"^x_ref must have qpos \({nq},\) and qvel \({nv},\), got \({nq - 1},\), "):
+        linearize(plant, short, u, interval=0.005)
+    with pytest.raises(InvalidValue, match=r"^x_ref has non-finite entries$"):
+        linearize(plant, SystemState(np.full(nq, np.nan), x.qvel), u, interval=0.005)
+    with pytest.raises(InvalidValue, match=r"^u_ref has non-finite entries$"):
+        linearize(plant, x, np.full(len(u), np.inf), interval=0.005)
+    off = plant.displace(x, np.r_[np.full(nv, 1e-3), np.zeros(nv)])
+    viol = plant.constraint_violation(off)
+    assert viol > 1e-6
+    linearize_continuous(plant, off, u, tol=viol, constraints=False)  # accepted: not above the tolerance
