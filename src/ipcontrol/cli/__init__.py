@@ -255,6 +255,13 @@ def build_parser() -> argparse.ArgumentParser:
         f"(bongo; §6.4: the plate's CoP x reads x + C·ẍ, sampled at 200 Hz) (default: {d.roller_sensing_error_s2:g})",
     )
     run.add_argument(
+        "--joint-velocity-cutoff",
+        metavar="HZ",
+        type=_number("a frequency in Hz"),
+        help="first-order low-pass on the measured joint velocities in the estimator, its cutoff [Hz], "
+        f"in (0, 10000]; 0: off (default: {d.joint_velocity_cutoff_hz:g})",
+    )
+    run.add_argument(
         "--model-from",
         metavar="DIR",
         help="the controller's model takes the link inertias identified in DIR "

@@ -79,6 +79,7 @@ def resolve_config(args: argparse.Namespace) -> TrialConfig:
         ("--calibration-from", "calibration_from", getattr(args, "calibration_from", None)),
         ("--initial-board-angle", "initial_board_angle_rad", args.initial_board_angle),
         ("--roller-sensing-error", "roller_sensing_error_s2", getattr(args, "roller_sensing_error", None)),
+        ("--joint-velocity-cutoff", "joint_velocity_cutoff_hz", getattr(args, "joint_velocity_cutoff", None)),
         ("--robot", "robot", _robot_key(getattr(args, "robot", None))),
         ("--torque-scale-error", "torque_scale_error", getattr(args, "torque_scale_error", None)),
         ("--control-deadline", "control_deadline_s", getattr(args, "control_deadline", None)),

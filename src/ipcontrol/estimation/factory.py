@@ -46,8 +46,11 @@ def check_estimator(kind: str, observation_model: str, task: str) -> None:
         )
 
 
-def make_estimator(kind: str, world: World, observation_model: str = "") -> KinematicEstimator | None:
-    """The estimator ``kind`` on the controller's ``world`` (None for ``truth``)."""
+def make_estimator(
+    kind: str, world: World, observation_model: str = "", joint_velocity_cutoff_hz: float = 0.0
+) -> KinematicEstimator | None:
+    """The estimator ``kind`` on the controller's ``world`` (None for ``truth``, which
+    reads no sensor: ``joint_velocity_cutoff_hz`` does not apply to it)."""
     if kind not in ESTIMATORS:
         raise InvalidChoice("estimator", kind, ESTIMATORS)
     if kind == "truth":
@@ -56,9 +59,11 @@ def make_estimator(kind: str, world: World, observation_model: str = "") -> Kine
         from ipcontrol.estimation.observation import load_observation_model
         from ipcontrol.estimation.roller import LearnedObservationEstimator
 
-        return LearnedObservationEstimator(world, load_observation_model(observation_model))
+        return LearnedObservationEstimator(
+            world, load_observation_model(observation_model), joint_velocity_cutoff_hz=joint_velocity_cutoff_hz
+        )
     if kind == "no-roller-sensor":
         from ipcontrol.estimation.roller import ForceRollerEstimator
 
-        return ForceRollerEstimator(world)
-    return KinematicEstimator(world)
+        return ForceRollerEstimator(world, joint_velocity_cutoff_hz=joint_velocity_cutoff_hz)
+    return KinematicEstimator(world, joint_velocity_cutoff_hz=joint_velocity_cutoff_hz)

@@ -31,6 +31,7 @@ import numpy as np
 
 from ipcontrol import _compiled
 from ipcontrol.dynamics.kinematics import StateKinematics
+from ipcontrol.errors import InvalidValue
 from ipcontrol.sensors.measurement import Measurement
 from ipcontrol.world.world import World
 
@@ -140,6 +141,25 @@ def _as_slice(index: np.ndarray) -> slice | np.ndarray:
     return idx
 
 
+JOINT_VELOCITY_CUTOFF_MAX_HZ = 10000.0
+"""The largest joint-velocity cutoff accepted [Hz]."""
+
+
+def check_joint_velocity_cutoff(hz: float) -> None:
+    """Refuse a joint-velocity cutoff that is not 0 (off) or a finite frequency in
+    (0, :data:`JOINT_VELOCITY_CUTOFF_MAX_HZ`] Hz.
+
+    Raises:
+        InvalidValue: naming the value and the valid range.
+    """
+    ok = isinstance(hz, (int, float)) and not isinstance(hz, bool) and np.isfinite(hz)
+    if not ok or not 0.0 <= hz <= JOINT_VELOCITY_CUTOFF_MAX_HZ:
+        raise InvalidValue(
+            f"joint_velocity_cutoff_hz must be 0 (off) or a cutoff frequency in (0, "
+            f"{JOINT_VELOCITY_CUTOFF_MAX_HZ:g}] Hz, got {hz!r}"
+        )
+
+
 class KinematicEstimator:
     """Reconstructs (q, v) from sensors; see the module docstring.
 
@@ -147,6 +167,10 @@ class KinematicEstimator:
         world: the controller's model instance (its MjData is private to this object).
         roller_velocity_cutoff_hz: first-order low-pass cutoff on the differentiated
             force-plate CoP [Hz].
+        joint_velocity_cutoff_hz: first-order low-pass cutoff on the measured joint
+            velocities [Hz] (``v̂ += α (v_meas − v̂)``, ``α = 1 − exp(−2π f_c Δt)``
+            with Δt the time since the last measurement; the first measurement
+            starts the filter); 0 (default): the encoder rates pass unfiltered.
 
     With the closed form, the reset, the root position and the root velocity steps run
     in three compiled calls (numba; the same operations in the same order, the
@@ -162,7 +186,10 @@ class KinematicEstimator:
     """The signal groups (``ipcontrol.sim.config.SIGNALS`` names) the estimate is built
     from: a held one makes the estimate ``held``."""
 
-    def __init__(self, world: World, roller_velocity_cutoff_hz: float = 10.0) -> None:
+    def __init__(
+        self, world: World, roller_velocity_cutoff_hz: float = 10.0, *, joint_velocity_cutoff_hz: float = 0.0
+    ) -> None:
+        check_joint_velocity_cutoff(joint_velocity_cutoff_hz)
         self.world = world
         self.kinematics = StateKinematics(world)
         self.data = self.kinematics.data
@@ -209,6 +236,10 @@ class KinematicEstimator:
         self._qpos_root_quat = self._qpos[self._root_quat]
         self._has_board, self._has_roller = bool(world.has_board), bool(world.has_roller)
         self._alpha_rate = 2 * np.pi * self._cutoff
+        self.joint_velocity_cutoff_hz = float(joint_velocity_cutoff_hz)
+        self._jv_rate = 2 * np.pi * self.joint_velocity_cutoff_hz
+        self._jv: np.ndarray | None = None  # the filtered joint velocities (None: not started)
+        self._jv_time = 0.0
         # the compiled steps' operands: the sole sites, their stance positions on the
         # support and one Jacobian buffer per sole and term
         self.compiled = self._use_compiled and _position_kernel is not None and self._closed_form
@@ -254,6 +285,22 @@ class KinematicEstimator:
     def reset(self) -> None:
         self._roller_prev = None
         self._roller_xdot = 0.0
+        self._jv = None
+
+    def _joint_velocities(self, meas: Measurement) -> np.ndarray:
+        """The joint velocities low-passed at ``joint_velocity_cutoff_hz`` (the class
+        docstring); a measurement at or before the last one leaves the filter as it is."""
+        raw = np.asarray(meas.joint_vel, dtype=float)
+        if self._jv is None or self._jv.shape != raw.shape:
+            self._jv = raw.copy()
+        else:
+            dt = meas.time - self._jv_time
+            if dt > 0:
+                self._jv += (1.0 - np.exp(-self._jv_rate * dt)) * (raw - self._jv)
+            else:
+                return self._jv
+        self._jv_time = meas.time
+        return self._jv
 
     def _prop(self, meas: Measurement) -> tuple[float, float, float, float]:
         if not self._has_board:
@@ -305,6 +352,8 @@ class KinematicEstimator:
             qvel[:] = 0.0
             qpos[self._aq] = meas.joint_pos
             qvel[self._av] = meas.joint_vel
+        if self._jv_rate > 0:
+            qvel[self._av] = self._joint_velocities(meas)
         x, xd, th, thd = self._prop(meas)
         w.set_prop_coordinates(qpos, qvel, x, xd, th, thd)
         # 1) orientation: torso orientation = pelvis orientation * trunk rotation

@@ -59,14 +59,22 @@ class LearnedObservationEstimator(KinematicEstimator):
         model: the observation model of the plate's CoP x
             (:func:`~ipcontrol.estimation.observation.load_observation_model`).
         roller_velocity_cutoff_hz: as for :class:`KinematicEstimator`.
+        joint_velocity_cutoff_hz: as for :class:`KinematicEstimator`.
 
     Raises:
         InvalidValue: the model's regressors are not this robot's
             (:func:`~ipcontrol.estimation.observation.regressor_names`).
     """
 
-    def __init__(self, world: World, model: ObservationModel, roller_velocity_cutoff_hz: float = 10.0) -> None:
-        super().__init__(world, roller_velocity_cutoff_hz)
+    def __init__(
+        self,
+        world: World,
+        model: ObservationModel,
+        roller_velocity_cutoff_hz: float = 10.0,
+        *,
+        joint_velocity_cutoff_hz: float = 0.0,
+    ) -> None:
+        super().__init__(world, roller_velocity_cutoff_hz, joint_velocity_cutoff_hz=joint_velocity_cutoff_hz)
         expected = regressor_names()
         if tuple(model.regressors) != expected or not world.has_roller:
             raise InvalidValue(
@@ -101,6 +109,7 @@ class ForceRollerEstimator(KinematicEstimator):
     Args:
         world: the controller's model instance (the bongo-board).
         roller_velocity_cutoff_hz: as for :class:`KinematicEstimator`.
+        joint_velocity_cutoff_hz: as for :class:`KinematicEstimator`.
         position_cutoff_hz: low-pass cutoff of the position estimate [Hz].
     """
 
@@ -109,8 +118,10 @@ class ForceRollerEstimator(KinematicEstimator):
         world: World,
         roller_velocity_cutoff_hz: float = 10.0,
         position_cutoff_hz: float = FORCE_POSITION_CUTOFF_HZ,
+        *,
+        joint_velocity_cutoff_hz: float = 0.0,
     ) -> None:
-        super().__init__(world, roller_velocity_cutoff_hz)
+        super().__init__(world, roller_velocity_cutoff_hz, joint_velocity_cutoff_hz=joint_velocity_cutoff_hz)
         if not world.has_roller:
             raise InvalidValue(f"estimator 'no-roller-sensor' needs the bongo task (a roller), not {world.task!r}")
         m = world.model

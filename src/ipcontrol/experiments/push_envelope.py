@@ -35,6 +35,7 @@ from ipcontrol.experiments.reproduce import experiment
 from ipcontrol.experiments.sweep import SweepRun, read_table, run_sweep
 from ipcontrol.experiments.sweep_backends import ExecutionSettings, execution_settings
 from ipcontrol.experiments.sweep_spec import SweepOptions
+from ipcontrol.estimation.kinematic import check_joint_velocity_cutoff
 from ipcontrol.sim.config import Push, TrialConfig
 
 __all__ = [
@@ -69,6 +70,9 @@ class EnvelopeSetup:
         controller: the registered controller.
         controller_options: its options (nested plain data, as ``run --set``).
         plant: plant fidelity.
+        joint_velocity_cutoff_hz: the estimator's joint-velocity low-pass cutoff
+            [Hz] (:attr:`~ipcontrol.sim.config.TrialConfig.joint_velocity_cutoff_hz`;
+            0: off).
     """
 
     bodies: tuple[str, ...] = BODIES
@@ -82,6 +86,7 @@ class EnvelopeSetup:
     controller: str = "rhc"
     controller_options: Mapping[str, Any] = field(default_factory=dict)
     plant: str = "ideal"
+    joint_velocity_cutoff_hz: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.bodies or not self.seeds or not self.signs:
@@ -92,6 +97,7 @@ class EnvelopeSetup:
             raise InvalidValue("push envelope: hi_ns and push_duration_s must be > 0, rounds >= 0")
         if self.push_start_s + self.push_duration_s >= self.duration_s:
             raise InvalidValue("push envelope: the push must end before the trial does")
+        check_joint_velocity_cutoff(self.joint_velocity_cutoff_hz)
 
 
 @dataclass(frozen=True)
@@ -151,6 +157,7 @@ def _config(setup: EnvelopeSetup, b: Bracket, impulse: float) -> TrialConfig:
         seed=b.seed,
         pushes=(Push(b.body, force, setup.push_start_s, setup.push_duration_s),),
         controller_options=dict(setup.controller_options),
+        joint_velocity_cutoff_hz=setup.joint_velocity_cutoff_hz,
     )
 
 
@@ -359,6 +366,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--rounds", type=int, default=EnvelopeSetup.rounds, help="bisection rounds after the first")
     p.add_argument("--duration", type=float, default=EnvelopeSetup.duration_s, help="trial length [s]")
     p.add_argument("--workers", type=int, default=2, help="local worker processes")
+    p.add_argument(
+        "--joint-velocity-cutoff",
+        type=float,
+        default=0.0,
+        metavar="HZ",
+        help="the estimator's joint-velocity low-pass cutoff [Hz] (ipcontrol run --joint-velocity-cutoff; 0: off)",
+    )
     a = p.parse_args(argv)
     options: dict[str, Any] = {}
     for text in a.set:
@@ -375,6 +389,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         rounds=a.rounds,
         duration_s=a.duration,
         controller_options=options,
+        joint_velocity_cutoff_hz=a.joint_velocity_cutoff,
     )
     results = run_envelope(a.out, setup, ExecutionSettings(workers=a.workers))
     a.out.mkdir(parents=True, exist_ok=True)

@@ -295,6 +295,10 @@ class TrialConfig:
             (:mod:`ipcontrol.estimation.roller`).
         observation_model: the folder of the observation model estimator
             ``learned`` reads (``ipcontrol observation-model --out DIR``); empty: none.
+        joint_velocity_cutoff_hz: a first-order low-pass on the measured joint
+            velocities in the estimator, its cutoff [Hz]
+            (:class:`~ipcontrol.estimation.kinematic.KinematicEstimator`); 0
+            (default): off, the encoder rates pass unfiltered.
         physics: numerical settings of the plant.
         failure: failure thresholds.
         controller_options: the controller's options as nested plain data (TOML
@@ -335,6 +339,7 @@ class TrialConfig:
     signals: dict[str, SignalNoise] = field(default_factory=realistic_signals)
     estimator: str = "sensors"
     observation_model: str = ""
+    joint_velocity_cutoff_hz: float = 0.0
     physics: PhysicsOptions = field(default_factory=PhysicsOptions)
     failure: FailureThresholds = field(default_factory=FailureThresholds)
     controller_options: dict[str, Any] = field(default_factory=dict)
@@ -355,6 +360,9 @@ class TrialConfig:
         from ipcontrol.estimation.factory import check_estimator
 
         check_estimator(self.estimator, self.observation_model, self.task)
+        from ipcontrol.estimation.kinematic import check_joint_velocity_cutoff
+
+        check_joint_velocity_cutoff(self.joint_velocity_cutoff_hz)
         _positive("duration_s", self.duration_s, upper=3600.0)
         _finite("control_rate_hz", self.control_rate_hz, 10.0, 10000.0)
         if self.control_deadline_s is not None:

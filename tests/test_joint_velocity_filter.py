@@ -1,0 +1,152 @@
+"""The estimator's optional low-pass on the measured joint velocities
+(``TrialConfig.joint_velocity_cutoff_hz``, ``run --joint-velocity-cutoff``): its output
+against a hand computation of the first-order filter on a step sequence, off (0, the
+default) leaves every estimate and the trial's trace bit for bit unchanged, and bad
+values are rejected (CLI: exit 2, one line)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ipcontrol import cli
+from ipcontrol.errors import InvalidValue
+from ipcontrol.estimation import EstimatedState, KinematicEstimator
+from ipcontrol.experiments.push_envelope import EnvelopeSetup, envelope_runs, Bracket
+from ipcontrol.experiments.trial import run_trial
+from ipcontrol.sim.config import SignalNoise, TrialConfig
+from ipcontrol.sim.sensors import SensorSuite
+from ipcontrol.world import World
+
+FC = 50.0  # Hz
+
+
+def _stance_measurement(world: World, signals: dict[str, SignalNoise], seed: int = 0):  # type: ignore[no-untyped-def]
+    sensors = SensorSuite(world, TrialConfig(task="stand", signals=signals), np.random.default_rng(seed))
+    data = world.new_data()
+    import mujoco
+
+    mujoco.mj_forward(world.model, data)
+    return sensors, data
+
+
+def _state(world: World) -> EstimatedState:
+    return EstimatedState(0.0, np.zeros(world.nq), np.zeros(world.nv), None)
+
+
+def test_filter_matches_a_hand_computed_first_order_lowpass() -> None:
+    world = World.load("stand", "ideal")
+    sensors, data = _stance_measurement(world, {})
+    base = sensors.read(data)
+    n = len(base.joint_vel)
+    est = KinematicEstimator(world.instance(), joint_velocity_cutoff_hz=FC)
+    out = _state(world)
+    ones = np.ones(n)
+    # (time [s], measured rate of every joint [rad/s])
+    sequence = [(0.0, 0.0), (0.001, 1.0), (0.002, 1.0), (0.004, -1.0), (0.004, 5.0), (0.005, -1.0)]
+    a1 = 1.0 - math.exp(-2 * math.pi * FC * 0.001)
+    a2 = 1.0 - math.exp(-2 * math.pi * FC * 0.002)
+    y0 = 0.0  # the first measurement starts the filter
+    y1 = y0 + a1 * (1.0 - y0)
+    y2 = y1 + a1 * (1.0 - y1)
+    y3 = y2 + a2 * (-1.0 - y2)
+    y4 = y3  # a measurement at the same time leaves the filter as it is
+    y5 = y4 + a1 * (-1.0 - y4)
+    expected = [y0, y1, y2, y3, y4, y5]
+    dofs = world.actuated_dofs
+    for (t, v), y in zip(sequence, expected, strict=True):
+        est.estimate(dataclasses.replace(base, time=t, joint_vel=v * ones), out)
+        np.testing.assert_allclose(out.qvel[dofs], y, rtol=0, atol=1e-15)
+    assert 0.2 < y1 < 0.3  # 50 Hz at 1 kHz: α ≈ 0.27
+    est.reset()  # the next measurement starts the filter again
+    est.estimate(dataclasses.replace(base, time=0.006, joint_vel=3.0 * ones), out)
+    np.testing.assert_allclose(out.qvel[dofs], 3.0, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("task", ["stand", "bongo"])
+def test_off_leaves_the_estimates_bit_for_bit(task: str) -> None:
+    world = World.load(task, "ideal")
+    from ipcontrol.sim.config import realistic_signals
+
+    sensors = SensorSuite(world, TrialConfig(task=task, signals=realistic_signals()), np.random.default_rng(3))
+    import mujoco
+
+    data = world.new_data()
+    plain, off = KinematicEstimator(world.instance()), KinematicEstimator(world.instance(), joint_velocity_cutoff_hz=0.0)
+    on = KinematicEstimator(world.instance(), joint_velocity_cutoff_hz=FC)
+    a, b, c = _state(world), _state(world), _state(world)
+    differs = False
+    for _ in range(20):
+        mujoco.mj_step(world.model, data)
+        meas = sensors.read(data)
+        plain.estimate(meas, a)
+        off.estimate(meas, b)
+        on.estimate(meas, c)
+        np.testing.assert_array_equal(a.qpos, b.qpos)
+        np.testing.assert_array_equal(a.qvel, b.qvel)
+        np.testing.assert_array_equal(a.qvel[world.actuated_dofs], meas.joint_vel)
+        differs = differs or not np.array_equal(c.qvel, a.qvel)
+    assert differs  # the filter on acts on the noisy rates
+
+
+def test_off_leaves_the_trial_trace_unchanged_and_on_changes_it() -> None:
+    config = TrialConfig(task="stand", controller="pd", duration_s=0.05, seed=1)
+    default = run_trial(config).trace
+    off = run_trial(config.replace(joint_velocity_cutoff_hz=0.0)).trace
+    on = run_trial(config.replace(joint_velocity_cutoff_hz=FC)).trace
+    assert default.names == off.names
+    for name in default.names:
+        np.testing.assert_array_equal(default[name], off[name], err_msg=name)
+    assert any(not np.array_equal(default[n], on[n]) for n in default.names if n.startswith("tau"))
+
+
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), float("inf"), 1e5, "50", True])
+def test_bad_cutoffs_are_rejected(bad: object) -> None:
+    with pytest.raises(InvalidValue, match="joint_velocity_cutoff_hz"):
+        TrialConfig(joint_velocity_cutoff_hz=bad).validate()  # type: ignore[arg-type]
+    with pytest.raises(InvalidValue, match="joint_velocity_cutoff_hz"):
+        KinematicEstimator(World.load("stand", "ideal").instance(), joint_velocity_cutoff_hz=bad)  # type: ignore[arg-type]
+    with pytest.raises(InvalidValue, match="joint_velocity_cutoff_hz"):
+        EnvelopeSetup(joint_velocity_cutoff_hz=bad)  # type: ignore[arg-type]
+
+
+def test_push_envelope_passes_the_cutoff_to_its_trials() -> None:
+    setup = EnvelopeSetup(joint_velocity_cutoff_hz=FC)
+    (run,) = envelope_runs(setup, [Bracket("torso", -1, 2)], 0)
+    assert run.config.joint_velocity_cutoff_hz == FC
+    assert envelope_runs(EnvelopeSetup(), [Bracket("torso", -1, 2)], 0)[0].config.joint_velocity_cutoff_hz == 0.0
+
+
+def _never_run(*args: object, **kwargs: object) -> None:  # pragma: no cover - must not be reached
+    raise AssertionError("a rejected command ran a trial")
+
+
+@pytest.mark.parametrize(
+    ("value", "fragment"),
+    [("-1", "joint_velocity_cutoff_hz"), ("nan", "joint_velocity_cutoff_hz"), ("abc", "joint-velocity-cutoff")],
+)
+def test_cli_rejects_bad_values(
+    value: str, fragment: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    rc = cli.main(
+        ["run", "bongo", "--duration", "0.01", f"--joint-velocity-cutoff={value}"], run_trial=_never_run
+    )
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert fragment in err and "10000" in err or fragment in err, err
+    assert not list(tmp_path.iterdir())
+
+
+def test_cli_sets_the_cutoff() -> None:
+    from ipcontrol.cli.run import resolve_config
+
+    args = cli.build_parser().parse_args(["run", "bongo", "--joint-velocity-cutoff", "80"])
+    assert resolve_config(args).joint_velocity_cutoff_hz == 80.0
+    args = cli.build_parser().parse_args(["run", "bongo"])
+    assert resolve_config(args).joint_velocity_cutoff_hz == 0.0
