@@ -9,27 +9,28 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
+from typing import NoReturn
 
+import mujoco
 import numpy as np
 import pytest
 
 from ipcontrol import cli
+from ipcontrol.cli.run import resolve_config
 from ipcontrol.errors import InvalidValue
 from ipcontrol.estimation import EstimatedState, KinematicEstimator
-from ipcontrol.experiments.push_envelope import EnvelopeSetup, envelope_runs, Bracket
+from ipcontrol.experiments.push_envelope import Bracket, EnvelopeSetup, envelope_runs
 from ipcontrol.experiments.trial import run_trial
-from ipcontrol.sim.config import SignalNoise, TrialConfig
+from ipcontrol.sim.config import SignalNoise, TrialConfig, realistic_signals
 from ipcontrol.sim.sensors import SensorSuite
 from ipcontrol.world import World
 
 FC = 50.0  # Hz
 
 
-def _stance_measurement(world: World, signals: dict[str, SignalNoise], seed: int = 0):  # type: ignore[no-untyped-def]
-    sensors = SensorSuite(world, TrialConfig(task="stand", signals=signals), np.random.default_rng(seed))
+def _stance(world: World, signals: dict[str, SignalNoise]) -> tuple[SensorSuite, mujoco.MjData]:
+    sensors = SensorSuite(world, TrialConfig(task=world.task, signals=signals), np.random.default_rng(3))
     data = world.new_data()
-    import mujoco
-
     mujoco.mj_forward(world.model, data)
     return sensors, data
 
@@ -40,7 +41,7 @@ def _state(world: World) -> EstimatedState:
 
 def test_filter_matches_a_hand_computed_first_order_lowpass() -> None:
     world = World.load("stand", "ideal")
-    sensors, data = _stance_measurement(world, {})
+    sensors, data = _stance(world, {})
     base = sensors.read(data)
     n = len(base.joint_vel)
     est = KinematicEstimator(world.instance(), joint_velocity_cutoff_hz=FC)
@@ -70,13 +71,11 @@ def test_filter_matches_a_hand_computed_first_order_lowpass() -> None:
 @pytest.mark.parametrize("task", ["stand", "bongo"])
 def test_off_leaves_the_estimates_bit_for_bit(task: str) -> None:
     world = World.load(task, "ideal")
-    from ipcontrol.sim.config import realistic_signals
-
-    sensors = SensorSuite(world, TrialConfig(task=task, signals=realistic_signals()), np.random.default_rng(3))
-    import mujoco
-
-    data = world.new_data()
-    plain, off = KinematicEstimator(world.instance()), KinematicEstimator(world.instance(), joint_velocity_cutoff_hz=0.0)
+    sensors, data = _stance(world, realistic_signals())
+    plain, off = (
+        KinematicEstimator(world.instance()),
+        KinematicEstimator(world.instance(), joint_velocity_cutoff_hz=0.0),
+    )
     on = KinematicEstimator(world.instance(), joint_velocity_cutoff_hz=FC)
     a, b, c = _state(world), _state(world), _state(world)
     differs = False
@@ -121,7 +120,7 @@ def test_push_envelope_passes_the_cutoff_to_its_trials() -> None:
     assert envelope_runs(EnvelopeSetup(), [Bracket("torso", -1, 2)], 0)[0].config.joint_velocity_cutoff_hz == 0.0
 
 
-def _never_run(*args: object, **kwargs: object) -> None:  # pragma: no cover - must not be reached
+def _never_run(*args: object, **kwargs: object) -> NoReturn:  # pragma: no cover - must not be reached
     raise AssertionError("a rejected command ran a trial")
 
 
@@ -133,20 +132,51 @@ def test_cli_rejects_bad_values(
     value: str, fragment: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     monkeypatch.chdir(tmp_path)
-    rc = cli.main(
-        ["run", "bongo", "--duration", "0.01", f"--joint-velocity-cutoff={value}"], run_trial=_never_run
-    )
+    rc = cli.main(["run", "bongo", "--duration", "0.01", f"--joint-velocity-cutoff={value}"], run_trial=_never_run)
     err = capsys.readouterr().err
     assert rc == 2, err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
-    assert fragment in err and "10000" in err or fragment in err, err
+    assert fragment in err, err
     assert not list(tmp_path.iterdir())
 
 
 def test_cli_sets_the_cutoff() -> None:
-    from ipcontrol.cli.run import resolve_config
-
     args = cli.build_parser().parse_args(["run", "bongo", "--joint-velocity-cutoff", "80"])
     assert resolve_config(args).joint_velocity_cutoff_hz == 80.0
     args = cli.build_parser().parse_args(["run", "bongo"])
     assert resolve_config(args).joint_velocity_cutoff_hz == 0.0
+
+
+def test_bongo_items_pass_the_cutoff_to_every_trial(monkeypatch: pytest.MonkeyPatch) -> None:
+    from ipcontrol.experiments import bongo
+
+    seen: list[TrialConfig] = []
+
+    def fake_map(fn: object, runs: list[tuple[str, TrialConfig]], *args: object, **kwargs: object) -> list:
+        seen.extend(cfg for _, cfg in runs)
+        return [{"label": label, "seed": cfg.seed, "balanced": True} for label, cfg in runs]
+
+    monkeypatch.setattr(bongo, "map_items", fake_map)
+    out = bongo.run_item("d", joint_velocity_cutoff_hz=FC)
+    assert seen and all(cfg.joint_velocity_cutoff_hz == FC for cfg in seen)
+    assert out["joint_velocity_cutoff_hz"] == FC
+    seen.clear()
+    assert "joint_velocity_cutoff_hz" not in bongo.run_item("d")
+    assert seen and all(cfg.joint_velocity_cutoff_hz == 0.0 for cfg in seen)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["d", "--joint-velocity-cutoff", "-5", "--name", "x"],
+        ["d", "--joint-velocity-cutoff", "30"],  # without --name
+        ["g", "--joint-velocity-cutoff", "30", "--name", "x"],  # not an item that takes it
+    ],
+)
+def test_bongo_rejects_bad_cutoff_use(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    from ipcontrol.experiments import bongo
+
+    with pytest.raises(SystemExit) as exc:
+        bongo.main(argv)
+    assert exc.value.code == 2
+    assert "Traceback" not in capsys.readouterr().err

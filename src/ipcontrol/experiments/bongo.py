@@ -67,7 +67,8 @@ from typing import Any
 
 import numpy as np
 
-from ipcontrol.errors import InvalidChoice
+from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.estimation.kinematic import check_joint_velocity_cutoff
 from ipcontrol.experiments.io import save_figure
 from ipcontrol.experiments.sweep_backends import ExecutionSettings, map_items
 from ipcontrol.sim.config import Push, TrialConfig
@@ -524,9 +525,12 @@ def run_item(
     seed_set: str = "trials",
     scopes: Sequence[str] = ("models", "controller"),
     options: dict[str, Any] | None = None,
+    joint_velocity_cutoff_hz: float = 0.0,
 ) -> dict[str, Any]:
     """Run one item; returns its JSON-ready result (item ``c`` with ``design``: that
-    design on ``seed_set``, :func:`design_configs`).  The trials run on ``jobs`` local
+    design on ``seed_set``, :func:`design_configs`); ``joint_velocity_cutoff_hz``
+    (> 0) sets every trial's estimator low-pass
+    (:attr:`~ipcontrol.sim.config.TrialConfig.joint_velocity_cutoff_hz`).  The trials run on ``jobs`` local
     workers, or (None) on the settings of the enclosing
     :func:`ipcontrol.experiments.sweep_backends.execution` block (``ipcontrol reproduce
     --workers``), else on 2 (:func:`~ipcontrol.experiments.sweep_backends.map_items`)."""
@@ -537,6 +541,8 @@ def run_item(
     if options and item not in SET_ITEMS:
         raise InvalidChoice("item with --set", item, SET_ITEMS)
     runs = design_configs(design, seed_set, plant, scopes) if design is not None else item_configs(item, plant, options)
+    if joint_velocity_cutoff_hz:
+        runs = [(label, cfg.replace(joint_velocity_cutoff_hz=joint_velocity_cutoff_hz)) for label, cfg in runs]
     settings = None if jobs is None else ExecutionSettings(workers=max(1, jobs))
     results = map_items(_run, runs, settings, desc=f"bongo {item}", default_workers=2)
     out: dict[str, Any] = {"item": item, "plant": plant, "runs": results}
@@ -544,6 +550,8 @@ def run_item(
         out.update(design=design, options=DESIGNS[design], seed_set=seed_set)
     if options:
         out["options"] = options
+    if joint_velocity_cutoff_hz:
+        out["joint_velocity_cutoff_hz"] = joint_velocity_cutoff_hz
     out["balanced"] = sum(r["balanced"] for r in results)
     out["trials"] = len(results)
     if item == "c":
@@ -648,13 +656,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="items a, b, d, f: a controller option"
     )
+    parser.add_argument(
+        "--joint-velocity-cutoff",
+        type=float,
+        default=0.0,
+        metavar="HZ",
+        help="items a, b, d, f: the estimator's joint-velocity low-pass cutoff [Hz] (0: off; needs --name)",
+    )
     parser.add_argument("--name", help="with --set: file-name suffix, bongo_<item>_<plant>_<NAME>")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     parser.add_argument("--figures", type=Path, default=Path("docs/figures"))
     args = parser.parse_args(argv)
     if args.set and args.item not in SET_ITEMS:
         parser.error(f"--set applies to items {', '.join(SET_ITEMS)}, not to item {args.item}")
-    if bool(args.set) != bool(args.name):
+    if args.joint_velocity_cutoff and args.item not in SET_ITEMS:
+        parser.error(f"--joint-velocity-cutoff applies to items {', '.join(SET_ITEMS)}, not to item {args.item}")
+    try:
+        check_joint_velocity_cutoff(args.joint_velocity_cutoff)
+    except InvalidValue as exc:
+        parser.error(str(exc))
+    if bool(args.set or args.joint_velocity_cutoff) != bool(args.name):
         parser.error("--set and --name go together (the name keeps the default results' files)")
     if args.name and not args.name.replace("_", "").replace("-", "").isalnum():
         parser.error(f"--name: letters, digits, '_' and '-' only, got {args.name!r}")
@@ -693,7 +714,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(name, {g: (v["unstable"], round(v["max_growth_per_s"], 3)) for g, v in groups.items()})
         return 0
     scopes = (args.scope,) if args.scope else ("models", "controller")
-    result = run_item(args.item, args.plant, args.jobs, args.design, args.seeds, scopes, options or None)
+    result = run_item(
+        args.item, args.plant, args.jobs, args.design, args.seeds, scopes, options or None, args.joint_velocity_cutoff
+    )
     subs = result.items() if args.item == "e" else [(args.item, result)]
     for sub, res in subs:
         plant = res["plant"]

@@ -31,11 +31,11 @@ from pathlib import Path
 from typing import Any
 
 from ipcontrol.errors import InvalidValue
+from ipcontrol.estimation.kinematic import check_joint_velocity_cutoff
 from ipcontrol.experiments.reproduce import experiment
 from ipcontrol.experiments.sweep import SweepRun, read_table, run_sweep
 from ipcontrol.experiments.sweep_backends import ExecutionSettings, execution_settings
 from ipcontrol.experiments.sweep_spec import SweepOptions
-from ipcontrol.estimation.kinematic import check_joint_velocity_cutoff
 from ipcontrol.sim.config import Push, TrialConfig
 
 __all__ = [

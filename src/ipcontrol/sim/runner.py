@@ -262,9 +262,7 @@ def simulate(
     deadline_ns = 1e9 * config.deadline_s
     stale = StaleDetector(config, len(plant_world.actuated_joints))
     checking_stale = stale.active
-    estimator = make_estimator(
-        config.estimator, ctrl_world, config.observation_model, config.joint_velocity_cutoff_hz
-    )
+    estimator = make_estimator(config.estimator, ctrl_world, config.observation_model, config.joint_velocity_cutoff_hz)
     controller = _build(controller, context)
     detector = FailureDetector(plant_world, config.failure)
     state = EstimatedState(0.0, np.zeros(ctrl_world.nq), np.zeros(ctrl_world.nv), None)
