@@ -180,3 +180,21 @@ def test_bongo_rejects_bad_cutoff_use(argv: list[str], capsys: pytest.CaptureFix
         bongo.main(argv)
     assert exc.value.code == 2
     assert "Traceback" not in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_40_hz_lowpass_keeps_the_recipes_failing_torso_cell() -> None:
+    """docs/body_pushes.md: the body-push recipe rolls a foot in the torso −x 10 N·s push
+    on seed 2 (``foot_rolled`` at 2.19 s); with the 40 Hz joint-velocity low-pass the
+    same trial balances its 8 s with the CoP at least 3 mm (5.7 mm measured) inside the
+    soles."""
+    from ipcontrol.experiments import bongo
+    from ipcontrol.experiments.push_envelope import BODY_PUSH_RECIPE
+    from ipcontrol.sim.config import Push
+
+    push = (Push("torso", -10.0 / 0.15, 1.0, 0.15),)
+    cfg = bongo.config("ideal", 2, 8.0, pushes=push, controller_options=bongo.set_options(BODY_PUSH_RECIPE))
+    plain = run_trial(cfg.replace(duration_s=3.0)).summary
+    assert plain["failure"] == "foot_rolled", plain
+    filtered = run_trial(cfg.replace(joint_velocity_cutoff_hz=40.0)).summary
+    assert filtered["balanced"] and filtered["min_cop_margin_m"] > 0.003, filtered
