@@ -56,15 +56,15 @@ def test_set_options_name_the_bad_key_or_value(text: str, match: str) -> None:
 
 def test_set_is_refused_for_items_that_are_not_option_changes() -> None:
     with pytest.raises(InvalidChoice, match="item with --set"):
-        bongo.run_item("c", options={"rhc": {"action_bound": 0.2}})
+        bongo.run_item("g", options={"rhc": {"action_bound": 0.2}})
     with pytest.raises(InvalidChoice, match="item with --set"):
-        bongo.item_configs("c", design={"rhc": {"action_bound": 0.2}})
+        bongo.item_configs("g", design={"rhc": {"action_bound": 0.2}})
 
 
 @pytest.mark.parametrize(
     ("argv", "match"),
     [
-        (["c", "--set", "rhc.action_bound=0.2", "--name", "x"], "applies to items a, b, d, f"),
+        (["g", "--set", "rhc.action_bound=0.2", "--name", "x"], "applies to items a, b, c, d, f"),
         (["a", "--set", "rhc.action_bound=0.2"], "go together"),
         (["a", "--set", "rhc.bogus=1", "--name", "x"], r"rhc\.bogus"),
         (["a", "--set", "rhc.action_bound=0.2", "--name", "a/b"], "--name"),

@@ -133,3 +133,31 @@ def test_run_envelope_keeps_each_trials_summary(tmp_path: Path, monkeypatch: pyt
         assert "min_cop_margin_m" not in t  # only the columns the table has
     cells = {c["seed"]: (c["survived_ns"], c["fell_ns"]) for c in res["cells"]}
     assert cells == {0: (6.0, 8.0), 1: (2.0, 4.0)}
+
+
+def test_the_body_push_item_runs_the_recipe_with_the_low_pass(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``ipcontrol reproduce push-envelope-body-push`` is the recipe's envelope at the
+    documented cutoff: 12 cells, one 10 N·s trial each (no bisection), 8 s, every trial
+    with the recipe's options and the estimator's 40 Hz joint-rate low-pass (the sweep
+    is faked: no trial runs)."""
+    from ipcontrol.experiments import push_envelope
+
+    seen: list[object] = []
+
+    def fake_run_envelope(out_dir, setup, *args, **kwargs):  # type: ignore[no-untyped-def]
+        seen.append(setup)
+        return {"envelope": [], "trials": []}
+
+    monkeypatch.setattr(push_envelope, "run_envelope", fake_run_envelope)
+    monkeypatch.setattr(push_envelope, "plot_envelope", lambda *a, **k: None)
+    assert "push-envelope-body-push" in experiments()
+    experiments()["push-envelope-body-push"].run(tmp_path, False)
+    (setup,) = seen
+    assert isinstance(setup, EnvelopeSetup)
+    assert setup.rounds == 0 and setup.hi_ns == 10.0 and setup.duration_s == 8.0 and len(setup.seeds) == 3
+    assert setup.joint_velocity_cutoff_hz == push_envelope.BODY_PUSH_CUTOFF_HZ == 40.0
+    assert setup.controller_options == {
+        "rhc": {"action_bound": 0.2, "second_action_bound": 0.04},
+        "base": {"gains": {"Kp": 20}},
+        "task_model": {"second_action": "com_shift"},
+    }

@@ -48,7 +48,7 @@ Items (data-producing functions; plots are separate):
 Run ``python -m ipcontrol.experiments.bongo a|b|c|d|e|f|g|r|w [--plant ideal] [--jobs 2]``;
 results go to ``benchmarks/results/bongo_<item>_<plant>.json`` and figures to
 ``docs/figures/bongo_<item>_<plant>.png``.  ``--set KEY=VALUE`` (repeatable, ``ipcontrol
-run --set`` keys) runs the trial items ``a``, ``b``, ``d``, ``f`` with another design of the
+run --set`` keys) runs the trial items ``a``, ``b``, ``c``, ``d``, ``f`` with another design of the
 controller on top of each trial's own options; ``--name NAME`` (required with ``--set``)
 names its files ``bongo_<item>_<plant>_<NAME>``.  (One module of about 630 lines: the items share
 their configurations, runner and figures.)
@@ -74,7 +74,7 @@ from ipcontrol.experiments.sweep_backends import ExecutionSettings, map_items
 from ipcontrol.sim.config import Push, TrialConfig
 
 ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e", "f", "g", "r", "w")
-SET_ITEMS: tuple[str, ...] = ("a", "b", "d", "f")
+SET_ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "f")
 """The items ``--set`` applies to (their trials differ from the defaults in options only)."""
 MODEL_KINDS: tuple[str, ...] = ("linear", "relinearize", "library")
 PUSH = Push("roller", 50.0, 2.0, 0.2)
@@ -654,14 +654,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--scope", choices=("models", "controller"), help="item c --design: one scope only")
     parser.add_argument("--seeds", default="trials", choices=tuple(C_SEED_SETS), help="item c --design: seed set")
     parser.add_argument(
-        "--set", action="append", default=[], metavar="KEY=VALUE", help="items a, b, d, f: a controller option"
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="items a, b, c, d, f: a controller option"
     )
     parser.add_argument(
         "--joint-velocity-cutoff",
         type=float,
         default=0.0,
         metavar="HZ",
-        help="items a, b, d, f: the estimator's joint-velocity low-pass cutoff [Hz] (0: off; needs --name)",
+        help="items a, b, c, d, f: the estimator's joint-velocity low-pass cutoff [Hz] (0: off; needs --name)",
     )
     parser.add_argument("--name", help="with --set: file-name suffix, bongo_<item>_<plant>_<NAME>")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))

@@ -329,6 +329,23 @@ lateral CoM shift, within ±4 cm.  Not the default: it changes every trial of th
 controller."""
 
 
+BODY_PUSH_CUTOFF_HZ = 40.0
+"""The estimator's joint-velocity low-pass cutoff [Hz] with which the recipe survives
+10 N·s in every cell (docs/body_pushes.md: 35–45 Hz do; 30 and 50 Hz lose a torso
+cell)."""
+
+
+def _recipe_options() -> dict[str, Any]:
+    options: dict[str, Any] = {}
+    for text in BODY_PUSH_RECIPE:
+        path, value = _set_value(text)
+        node = options
+        for part in path[:-1]:
+            node = node.setdefault(part, {})
+        node[path[-1]] = value
+    return options
+
+
 QUICK = EnvelopeSetup(bodies=("torso",), signs=(1,), seeds=(0,), hi_ns=8.0, rounds=0, duration_s=1.5, push_start_s=0.5)
 """The ``--quick`` envelope: one cell, one trial."""
 
@@ -338,6 +355,28 @@ def _push_envelope(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
     setup = QUICK if quick else EnvelopeSetup()
     results = run_envelope(out_dir, setup)
     plot_envelope(results, out_dir / "push_envelope.png")
+    return results, _table(results)
+
+
+@experiment(
+    "push-envelope-body-push",
+    "§6.3 (beyond)",
+    "rhc with the body-push recipe and the 40 Hz joint-rate low-pass: 10 N·s per cell, 3 seeds, 8 s",
+)
+def _push_envelope_body_push(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
+    options = _recipe_options()
+    if quick:
+        setup = replace(QUICK, controller_options=options, joint_velocity_cutoff_hz=BODY_PUSH_CUTOFF_HZ)
+    else:
+        setup = EnvelopeSetup(
+            rounds=0, duration_s=8.0, controller_options=options, joint_velocity_cutoff_hz=BODY_PUSH_CUTOFF_HZ
+        )
+    results = run_envelope(out_dir, setup)
+    plot_envelope(
+        results,
+        out_dir / "push_envelope.png",
+        title=f"body-push recipe, {BODY_PUSH_CUTOFF_HZ:g} Hz joint-rate low-pass",
+    )
     return results, _table(results)
 
 
