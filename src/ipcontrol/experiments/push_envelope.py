@@ -335,9 +335,10 @@ BODY_PUSH_CUTOFF_HZ = 40.0
 cell)."""
 
 
-def _recipe_options() -> dict[str, Any]:
+def _options(sets: Sequence[str]) -> dict[str, Any]:
+    """Nested controller options from ``--set KEY=VALUE`` texts."""
     options: dict[str, Any] = {}
-    for text in BODY_PUSH_RECIPE:
+    for text in sets:
         path, value = _set_value(text)
         node = options
         for part in path[:-1]:
@@ -364,7 +365,7 @@ def _push_envelope(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
     "rhc with the body-push recipe and the 40 Hz joint-rate low-pass: 10 N·s per cell, 3 seeds, 8 s",
 )
 def _push_envelope_body_push(out_dir: Path, quick: bool) -> tuple[dict[str, Any], str]:
-    options = _recipe_options()
+    options = _options(BODY_PUSH_RECIPE)
     if quick:
         setup = replace(QUICK, controller_options=options, joint_velocity_cutoff_hz=BODY_PUSH_CUTOFF_HZ)
     else:
@@ -413,13 +414,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="the estimator's joint-velocity low-pass cutoff [Hz] (ipcontrol run --joint-velocity-cutoff; 0: off)",
     )
     a = p.parse_args(argv)
-    options: dict[str, Any] = {}
-    for text in a.set:
-        path, value = _set_value(text)
-        node = options
-        for part in path[:-1]:
-            node = node.setdefault(part, {})
-        node[path[-1]] = value
+    options = _options(a.set)
     setup = EnvelopeSetup(
         bodies=tuple(a.bodies.split(",")),
         signs=tuple(int(s) for s in a.signs.split(",")),
