@@ -368,7 +368,7 @@ def test_a_complex_pair_on_the_negative_axis_has_no_continuous_model() -> None:
     V = np.array([[1.0, 0.3], [0.2, 1.0]])
     A = V @ np.array([[-0.5, -1e-11], [1e-11, -0.5]]) @ np.linalg.inv(V)
     assert np.all(np.abs(np.linalg.eigvals(A).imag) > 1e-12)  # not taken for real eigenvalues
-    with pytest.raises(InvalidValue, match="logarithm is not real"):
+    with pytest.raises(InvalidValue, match=r"^the node model's matrix logarithm is not real; no continuous model$"):
         continuous_from_node(NodeModel(A, np.array([[0.1], [0.2]]), np.zeros(2), np.zeros(2)), 0.2)
 
 
@@ -513,3 +513,123 @@ def test_a_bias_noise_too_small_for_a_steady_state_filter_is_a_clear_error() -> 
     with pytest.raises(InvalidValue, match="bias 1e-16"):
         _observer(1e-16)
     _observer(1e-14)
+
+
+def test_bad_features_priors_and_input_noises_name_the_value() -> None:
+    """Empty, repeated or out-of-range bias features (index 6 of 6 features), a prior
+    with a zero, negative or non-finite spread, and an input noise that is not a
+    positive finite number (or a tuple of them) are refused with the whole message."""
+    noise = ObserverNoise(MEAS, PROC, 0.001)
+    for features in ([], [1, 1], [6]):
+        with pytest.raises(
+            InvalidValue,
+            match=r"^bias_features must be distinct feature indices in \[0, 5\], got "
+            + re.escape(repr(features))
+            + "$",
+        ):
+            BiasObserver(_model(), 0.2, 0.001, features, noise)
+    for bad in (0.0, -0.01, np.nan, np.inf):
+        prior = (*INITIAL[:3], bad, *INITIAL[4:])
+        with pytest.raises(InvalidValue, match=r"^initial_std needs 7 positive numbers \(features, then biases\), got"):
+            BiasObserver(_model(), 0.2, 0.001, [COM], noise, initial_std=prior)
+    for value in (0.0, -0.01, np.inf, np.nan, (), (0.01, 0.0)):
+        with pytest.raises(
+            InvalidValue,
+            match=r"^ObserverNoise\.input must be a positive number \(or one per action\) or None, got "
+            + re.escape(repr(value))
+            + "$",
+        ):
+            ObserverNoise(MEAS, PROC, 0.001, input=value).validate(6)  # type: ignore[arg-type]
+    assert ObserverNoise(MEAS, PROC, 0.001, input=(0.01, 0.02)).validate(6).input == (0.01, 0.02)
+
+
+def test_a_real_eigenvalue_at_minus_the_least_is_refused_and_one_inside_is_clamped() -> None:
+    """``continuous_from_node`` refuses a real eigenvalue ``<= −min_eigenvalue``: −1e-3
+    itself is refused; −0.999e-3 (inside the band) is clamped to 1e-3, a continuous rate
+    of ``ln(1e-3)/0.2``."""
+    B = np.ones((2, 1))
+    with pytest.raises(
+        InvalidValue, match=r"^the node model has a real eigenvalue <= 0 \(-0\.001\); no continuous model$"
+    ):
+        continuous_from_node(NodeModel(np.diag([-1e-3, 0.5]), B, np.zeros(2), np.zeros(2)), 0.2)
+    Ac, _, _ = continuous_from_node(NodeModel(np.diag([-0.999e-3, 0.5]), B, np.zeros(2), np.zeros(2)), 0.2)
+    np.testing.assert_allclose(np.diag(Ac), np.log([1e-3, 0.5]) / 0.2, rtol=1e-12)
+
+
+def test_the_bias_of_an_integrated_feature_cannot_be_told_from_it() -> None:
+    """``F = diag(1, 0.5)``: feature 0 is a pure integrator, so a constant bias on it and
+    its own value enter the measurement only as their sum.  The rank test finds it
+    (rank 2 < 3) and the bias on feature 1 observable (3 of 3), as the Kalman
+    observability matrix of the augmented pair does (independent check); without an
+    input disturbance the test has no input-disturbance columns."""
+    F, G = np.diag([1.0, 0.5]), np.array([[0.1], [0.2]])
+    for feature, expected in ((0, (2, 3)), (1, (3, 3))):
+        E = np.zeros((2, 1))
+        E[feature, 0] = 1.0
+        assert disturbance_observability_rank(F, G, E, False) == expected
+        Fa = np.eye(3)
+        Fa[:2, :2] = F
+        H = np.hstack([np.eye(2), E])
+        O = np.vstack([H @ np.linalg.matrix_power(Fa, k) for k in range(3)])
+        assert np.linalg.matrix_rank(O) == expected[0]
+
+
+def test_the_steady_update_with_two_actions_and_an_affine_term_is_the_kalman_step() -> None:
+    """Two actions and ``x_next ≠ x_ref`` (g ≠ 0), no prior: every steady-state update,
+    compiled or on the NumPy path, is the Kalman step ``z⁻ = F_a z + G_a u + g_a``,
+    ``z = z⁻ + K (Δy − H z⁻)`` computed here in that form (not from the update's
+    ``M, N, c``): equal to 4.3e-16 relative (measured), bound 1e-12."""
+    rng = np.random.default_rng(3)
+    B2 = np.hstack([TASK_B, 0.5 * TASK_B[::-1]])
+    nm = NodeModel(TASK_A, B2, np.zeros(6), rng.normal(scale=0.01, size=6))
+    for compiled in (True, False):
+        ob = BiasObserver(nm, 0.2, 0.001, [COM], ObserverNoise(MEAS, PROC, 0.001))
+        assert np.max(np.abs(ob.g)) > 1e-4
+        ob.compiled = compiled
+        ob.update(rng.standard_normal(6) * MEAS, np.zeros(2))
+        for _ in range(20):
+            z, y, u = ob.internal_state(), rng.standard_normal(6) * MEAS, 0.01 * rng.standard_normal(2)
+            prior = ob._Fa @ z + ob._Ga @ u + ob._ga
+            expected = prior + ob.K @ (y - ob.x_ref - ob._H @ prior)
+            ob.update(y, u)
+            np.testing.assert_allclose(ob.internal_state(), expected, rtol=0, atol=1e-12 * np.max(np.abs(expected)))
+
+
+def test_the_estimates_move_with_the_reference_point() -> None:
+    """The same node model about ``x_ref = r`` (and ``x_next = r``) fed the measurements
+    shifted by r: the state estimates are shifted by r and the biases unchanged, through
+    the start transient and the steady state (measured 5.6e-17; bound 1e-14)."""
+    r = np.array([0.1, -0.02, 0.3, 0.05, -0.2, 0.4])
+    noise = ObserverNoise(MEAS, PROC, 0.001)
+    a, b = (
+        BiasObserver(nm, 0.2, 0.001, [COM], noise, initial_std=INITIAL, transient_s=0.005)
+        for nm in (_model(), NodeModel(TASK_A, TASK_B, r, r))
+    )
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        y, u = rng.standard_normal(6) * MEAS, 0.01 * rng.standard_normal(1)
+        sa, sb = a.update(y, u), b.update(y + r, u)
+        np.testing.assert_allclose(sb.x, sa.x + r, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(sb.d, sa.d, rtol=0, atol=1e-14)
+
+
+def test_the_first_update_with_a_prior_is_the_posterior_mean() -> None:
+    """With a prior (mean 0, spreads ``initial_std``) the first update is the Gaussian
+    posterior mean, here in information form ``(P₀⁻¹ + Hᵀ R⁻¹ H)⁻¹ Hᵀ R⁻¹ Δy``: equal to
+    5e-17 (measured, on estimates of 0.06), bound 1e-14."""
+    ob = _observer()
+    y = np.random.default_rng(7).standard_normal(6) * MEAS + 0.01
+    s = ob.update(y, np.zeros(1))
+    H, Rinv = ob._H, np.diag(1 / np.square(MEAS))
+    post = np.linalg.solve(np.diag(1 / np.square(INITIAL)) + H.T @ Rinv @ H, H.T @ Rinv @ y)
+    np.testing.assert_allclose(np.concatenate([s.x, s.d]), post, rtol=0, atol=1e-14)
+
+
+def test_a_new_observers_internal_state_is_the_prior_mean_of_every_state() -> None:
+    """Not started: the internal state is zeros, one per feature, bias and input
+    disturbance (6 + 2 + 1), the length of a started observer's state."""
+    noise = ObserverNoise(MEAS, PROC, 0.001, input=0.01)
+    ob = BiasObserver(_model(), 0.2, 0.001, [0, COM], noise, input_disturbance=True)
+    np.testing.assert_array_equal(ob.internal_state(), np.zeros(9))
+    ob.update(np.full(6, 0.01), np.zeros(1))
+    assert ob.internal_state().shape == (9,)
