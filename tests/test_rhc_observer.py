@@ -633,3 +633,18 @@ def test_a_new_observers_internal_state_is_the_prior_mean_of_every_state() -> No
     np.testing.assert_array_equal(ob.internal_state(), np.zeros(9))
     ob.update(np.full(6, 0.01), np.zeros(1))
     assert ob.internal_state().shape == (9,)
+
+
+def test_an_internal_state_restored_from_integers_is_held_as_floats() -> None:
+    """A state read back from a file may come as integers (JSON ``[0, 0, ...]``): it is
+    held as floats and as a copy, so the caller's array is not aliased."""
+    ob = _observer()
+    z = [0, 0, 0, 0, 0, 0, 0]
+    ob.set_internal_state(z)
+    held = ob.internal_state()
+    assert held.dtype == np.float64
+    np.testing.assert_array_equal(held, np.zeros(7))
+    src = np.zeros(7)
+    ob.set_internal_state(src)
+    src[0] = 1.0
+    assert ob.internal_state()[0] == 0.0
