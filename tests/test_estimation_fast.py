@@ -169,6 +169,30 @@ def test_estimate_is_bit_identical_to_the_reference(task: str, plant: str) -> No
     assert new._roller_xdot == ref._roller_xdot
 
 
+def test_filter_factor_kept_for_a_repeated_dt_equals_the_reference_at_irregular_times() -> None:
+    """The roller filter's factor, computed once per distinct dt, gives the
+    reference's estimates bit for bit when the readings come at irregular times (dt
+    repeating, changing, changing by one ulp)."""
+    import dataclasses
+
+    _, readings = _readings("bongo", "ideal", 300)
+    rng = np.random.default_rng(8)
+    steps = rng.choice([1e-3, 1e-3, 1.5e-3, np.nextafter(1e-3, 1.0), 2e-4], size=len(readings))
+    times = np.cumsum(steps)
+    new, ref = KinematicEstimator(World.load("bongo", "ideal")), _ReferenceEstimator(World.load("bongo", "ideal"))
+    nq, nv = new.world.model.nq, new.world.model.nv
+    a = EstimatedState(0.0, np.zeros(nq), np.zeros(nv), None)
+    b = EstimatedState(0.0, np.zeros(nq), np.zeros(nv), None)
+    moved = 0
+    for k, (meas, t) in enumerate(zip(readings, times, strict=True)):
+        m = dataclasses.replace(meas, time=float(t))
+        new.estimate(m, a)
+        ref.estimate(m, b)
+        assert a.qvel.tobytes() == b.qvel.tobytes(), k
+        moved += new._roller_xdot != 0.0
+    assert new._roller_xdot == ref._roller_xdot and moved > 100
+
+
 def test_reference_comparison_can_fail() -> None:
     """A perturbed filter state shows up in the estimate (the comparison is live)."""
     _, readings = _readings("bongo", "ideal", 40)

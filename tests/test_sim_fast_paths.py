@@ -303,6 +303,50 @@ def test_measurement_row_write_equals_group_by_group() -> None:
         assert np.isfinite(fast[layout.measurement]).all()
 
 
+def test_checked_measurement_write_equals_the_write_and_its_checks() -> None:
+    """``write_measurement_checked`` (one compiled call) writes the columns
+    ``write_measurement`` writes and returns what ``all_finite`` and a second stale
+    detector's ``check`` give on them, tick by tick: fresh readings, an exact repeat
+    (stale), a NaN, and without a detector."""
+    import dataclasses
+
+    from ipcontrol.errors import SimulationError
+    from ipcontrol.sim.faults import StaleDetector, all_finite
+    from ipcontrol.sim.runner import _RowLayout
+
+    world = World.load("bongo", "ideal")
+    config = TrialConfig(task="bongo")
+    sensors = SensorSuite(world, config, np.random.default_rng(6))
+    layout = _RowLayout(world, 3)
+    nj = len(world.actuated_joints)
+    fused, ref = StaleDetector(config, nj), StaleDetector(config, nj)
+    assert fused.active
+    data = world.new_data()
+    readings = []
+    for q, v, t in _states(world, 5, 11):
+        data.qpos[:], data.qvel[:], data.time = q, v, t
+        mujoco.mj_forward(world.model, data)
+        readings.append(sensors.read(data))
+    bad = readings[2].joint_vel.copy()
+    bad[3] = np.nan
+    readings += [readings[-1], dataclasses.replace(readings[-1], joint_vel=bad), readings[0]]
+    seen = set()
+    for meas in readings:
+        for stale in (fused, None):
+            row, expected_row = np.full(layout.width, -1.0), np.full(layout.width, -1.0)
+            got = layout.write_measurement_checked(row, meas, stale)
+            layout.write_measurement(expected_row, meas)
+            columns = expected_row[layout.measurement]
+            repeated = ref.check(columns) if stale is not None else False
+            assert got == (all_finite(columns), repeated)
+            np.testing.assert_array_equal(row, expected_row)
+            seen.add(got)
+    assert {(True, False), (True, True)} <= seen and any(not finite for finite, _ in seen)
+    short = dataclasses.replace(readings[0], joint_vel=readings[0].joint_vel[:-1])
+    with pytest.raises(SimulationError, match="does not fit its trace columns"):
+        layout.write_measurement_checked(np.zeros(layout.width), short, fused)
+
+
 def test_noise_blocks_continue_the_stream_across_blocks() -> None:
     """Readings drawn from blocks equal one ``standard_normal`` call per tick, also
     across a block boundary (a small block forces several)."""

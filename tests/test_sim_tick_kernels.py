@@ -254,6 +254,43 @@ def test_state_row_writer_equals_numpy() -> None:
         ROW.write_state_row(np.zeros(5), 0.0, qpos, qvel, aq, av, tau, -lim, lim, com, 0.0, 0.0, 0.0, at)
 
 
+def test_checked_state_row_writer_equals_the_writer_and_the_limit_check() -> None:
+    """``write_state_row_checked`` (one compiled call) writes what ``write_state_row``
+    writes and flags what ``beyond_limits`` flags: torques within, at, beyond their
+    limits and not finite."""
+    from ipcontrol.sim.faults import _beyond_numpy
+
+    world = World.load("bongo", "ideal")
+    rng = np.random.default_rng(5)
+    nu, nq, nv = world.nu, world.nq, world.nv
+    aq, av = np.asarray(world.actuated_qpos), np.asarray(world.actuated_dofs)
+    lim = world.torque_limits
+    at = np.array([1, 1 + nu, 1 + 2 * nu, 1 + 3 * nu, 1 + 3 * nu + nq, 4 + 3 * nu + nq], dtype=np.int64)
+    width = int(at[-1]) + 3 + 5
+    seen = set()
+    for case in range(12):
+        tau = (0.5 if case % 2 else 2.0) * lim * rng.uniform(-1.0, 1.0, nu)
+        if case == 1:
+            tau[:3] = (np.nan, np.inf, -np.inf)
+        if case == 2:
+            tau[:4] = (lim[0], -lim[1], -0.0, 0.0)  # at the limits: not beyond
+        if case == 3:
+            tau[5] = np.nan  # NaN alone: not finite, not beyond
+        qpos, qvel, com = rng.standard_normal(nq), rng.standard_normal(nv), rng.standard_normal(3)
+        ref = np.full(width, -9.0)
+        finite = ROW.write_state_row(ref, 0.25, qpos, qvel, aq, av, tau, -lim, lim, com, 50.0, 300.0, 0.01, at)
+        expected = (finite, _beyond_numpy(tau, lim))
+        for compiled in (True, False):
+            row = np.full(width, -9.0)
+            got = ROW.write_state_row_checked(
+                row, 0.25, qpos, qvel, aq, av, tau, -lim, lim, com, 50.0, 300.0, 0.01, at, compiled=compiled
+            )
+            assert got == expected, (case, compiled)
+            assert _bits(row) == _bits(ref)
+        seen.add(expected)
+    assert seen == {(True, True), (True, False), (False, True), (False, False)}
+
+
 # ---------------------------------------------------------------------- estimator
 @pytest.mark.parametrize(("task", "plant"), [("bongo", "ideal"), ("bongo", "contact"), ("stand", "contact")])
 def test_compiled_estimator_steps_equal_numpy(task: str, plant: str) -> None:

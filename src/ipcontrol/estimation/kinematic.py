@@ -236,6 +236,10 @@ class KinematicEstimator:
         self._qpos_root_quat = self._qpos[self._root_quat]
         self._has_board, self._has_roller = bool(world.has_board), bool(world.has_roller)
         self._alpha_rate = 2 * np.pi * self._cutoff
+        # the filters' factors ``1 − exp(−rate·dt)`` of the last dt (the same dt every
+        # control tick: computed once, the same value bit for bit)
+        self._alpha_dt, self._alpha = float("nan"), 0.0
+        self._jv_dt, self._jv_alpha = float("nan"), 0.0
         self.joint_velocity_cutoff_hz = float(joint_velocity_cutoff_hz)
         self._jv_rate = 2 * np.pi * self.joint_velocity_cutoff_hz
         self._jv: np.ndarray | None = None  # the filtered joint velocities (None: not started)
@@ -296,7 +300,9 @@ class KinematicEstimator:
         else:
             dt = meas.time - self._jv_time
             if dt > 0:
-                self._jv += (1.0 - np.exp(-self._jv_rate * dt)) * (raw - self._jv)
+                if dt != self._jv_dt:  # the factor of the last step again for the same dt
+                    self._jv_dt, self._jv_alpha = dt, 1.0 - np.exp(-self._jv_rate * dt)
+                self._jv += self._jv_alpha * (raw - self._jv)
             else:
                 return self._jv
         self._jv_time = meas.time
@@ -318,7 +324,9 @@ class KinematicEstimator:
             dt = meas.time - t0
             if dt > 0 and x != x0:
                 raw = (x - x0) / dt
-                alpha = 1.0 - np.exp(-self._alpha_rate * dt)
+                if dt != self._alpha_dt:  # the factor of the last step again for the same dt
+                    self._alpha_dt, self._alpha = dt, 1.0 - np.exp(-self._alpha_rate * dt)
+                alpha = self._alpha
                 self._roller_xdot += alpha * (raw - self._roller_xdot)
                 self._roller_prev = (meas.time, x)
         else:

@@ -1,7 +1,15 @@
 """The trace row's per-tick state columns and the measurement's columns, each in one
 compiled call (numba; copies and comparisons only, so bit for bit the NumPy code,
 which the tests compare them with); without numba :func:`write_state_row` takes
-NumPy and :data:`_measurement_kernel` is None (the runner then concatenates)."""
+NumPy and :data:`_measurement_kernel` is None (the runner then concatenates).
+
+Each write also runs the tick's checks on what it wrote in the same call
+(:func:`write_state_row_checked`: the torques' finiteness and limits;
+:data:`_measurement_checked_kernel`: the readings' finiteness and the stale rule), the
+loops of :func:`~ipcontrol.sim.faults.beyond_limits`,
+:func:`~ipcontrol._compiled.all_finite` and :meth:`StaleDetector.check
+<ipcontrol.sim.faults.StaleDetector.check>` -- one compiled call per group instead of
+three."""
 
 from __future__ import annotations
 
@@ -10,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ipcontrol import _compiled
+from ipcontrol.sim.faults import _stale_kernel, beyond_limits
 
 _numba: Any = _compiled._numba
 
@@ -108,6 +117,70 @@ def write_state_row(
     return bool(np.isfinite(tau).all())
 
 
+ROW_FINITE = 1
+"""Flag of :func:`write_state_row_checked` and :data:`_measurement_checked_kernel`:
+every value checked is finite."""
+ROW_FLAGGED = 2
+"""Flag of :func:`write_state_row_checked`: a torque beyond its limit; of
+:data:`_measurement_checked_kernel`: a stale channel."""
+
+
+def _state_row_checked_loops(
+    row: Any,
+    now: float,
+    qpos: Any,
+    qvel: Any,
+    aq: Any,
+    av: Any,
+    tau: Any,
+    lo: Any,
+    hi: Any,
+    com: Any,
+    push: float,
+    plate_fz: float,
+    plate_cop_x: float,
+    at: Any,
+) -> int:
+    """:func:`_state_row_loops` and then :func:`~ipcontrol.sim.faults.beyond_limits`'s
+    loop (``|tau| > hi``); returns :data:`ROW_FINITE` | :data:`ROW_FLAGGED` bits."""
+    finite = _row_kernel(row, now, qpos, qvel, aq, av, tau, lo, hi, com, push, plate_fz, plate_cop_x, at)
+    code = ROW_FINITE if finite else 0
+    if beyond_limits(tau, hi):
+        code |= ROW_FLAGGED
+    return code
+
+
+def write_state_row_checked(
+    row: np.ndarray,
+    now: float,
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    aq: np.ndarray,
+    av: np.ndarray,
+    tau: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    com: np.ndarray,
+    push: float,
+    plate_fz: float,
+    plate_cop_x: float,
+    at: np.ndarray,
+    compiled: bool = True,
+) -> tuple[bool, bool]:
+    """:func:`write_state_row` and :func:`~ipcontrol.sim.faults.beyond_limits` ``(tau,
+    hi)`` in one compiled call (numba; without it, the two functions): returns
+    ``(every torque finite, a torque beyond its limit)``."""
+    if compiled and _state_row_checked_kernel is not None:
+        code = int(
+            _state_row_checked_kernel(row, now, qpos, qvel, aq, av, tau, lo, hi, com, push, plate_fz, plate_cop_x, at)
+        )
+        return bool(code & ROW_FINITE), bool(code & ROW_FLAGGED)
+    finite = write_state_row(
+        row, now, qpos, qvel, aq, av, tau, lo, hi, com, push, plate_fz, plate_cop_x, at, compiled=compiled
+    )
+    return finite, bool(beyond_limits(tau, hi))
+
+
 def _copy_into(row: Any, n: int, a: Any) -> int:
     """``row[n : n + a.size] = a.ravel()`` (C order); returns the next column."""
     for i in range(a.shape[0]):
@@ -168,3 +241,65 @@ if _numba is not None:
     _copy_into = _compiled.njit(_copy_into)
     _copy2_into = _compiled.njit(_copy2_into)
 _measurement_kernel: Any = _compiled.njit(_measurement_loops) if _numba is not None else None
+
+
+def _measurement_checked_loops(
+    row: Any,
+    n: int,
+    stop: int,
+    joint_pos: Any,
+    joint_vel: Any,
+    joint_torque: Any,
+    foot_force: Any,
+    foot_moment: Any,
+    imu_quat: Any,
+    imu_gyro: Any,
+    imu_accel: Any,
+    board_quat: Any,
+    board_gyro: Any,
+    plate_fz: float,
+    plate_cop: Any,
+    check_stale: bool,
+    prev: Any,
+    checked: Any,
+    armed: Any,
+    hit: Any,
+) -> int:
+    """:func:`_measurement_loops`, then over the columns written ``row[n:stop]`` the
+    finiteness check (:func:`~ipcontrol._compiled.all_finite`) and, with
+    ``check_stale``, the stale rule (``ipcontrol.sim.faults._stale_loops`` on
+    the detector's ``prev, checked, armed, hit``); returns -1 (nothing written or
+    checked) when the readings do not fill those columns, else :data:`ROW_FINITE` |
+    :data:`ROW_FLAGGED` (stale) bits."""
+    end = _measurement_kernel(
+        row,
+        n,
+        stop,
+        joint_pos,
+        joint_vel,
+        joint_torque,
+        foot_force,
+        foot_moment,
+        imu_quat,
+        imu_gyro,
+        imu_accel,
+        board_quat,
+        board_gyro,
+        plate_fz,
+        plate_cop,
+    )
+    if end != stop:
+        return -1
+    columns = row[n:stop]
+    code = ROW_FINITE
+    for i in range(columns.shape[0]):
+        if not np.isfinite(columns[i]):
+            code = 0
+            break
+    if check_stale and _stale_kernel(columns, prev, checked, armed, hit):
+        code |= ROW_FLAGGED
+    return code
+
+
+_state_row_checked_kernel: Any = _compiled.njit(_state_row_checked_loops) if _numba is not None else None
+_measurement_checked_kernel: Any = _compiled.njit(_measurement_checked_loops) if _numba is not None else None

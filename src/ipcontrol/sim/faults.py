@@ -275,6 +275,12 @@ class StaleDetector:
         self._armed = np.zeros(n, dtype=np.bool_)
         self._hit = np.zeros(n, dtype=np.bool_)
 
+    @property
+    def buffers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The rule's state ``(prev, checked, armed, hit)``, as :func:`_stale_loops`
+        takes it (for a compiled caller that runs the rule in its own call)."""
+        return self._prev, self._checked, self._armed, self._hit
+
     def check(self, columns: np.ndarray) -> bool:
         """Whether this tick's readings (the measurement columns, as sent) hold a stale
         channel; call once per tick."""

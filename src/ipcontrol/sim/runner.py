@@ -47,11 +47,17 @@ from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.faults import RUNNER_FAULTS, fault_counts
 from ipcontrol.policies.base import Controller, ControllerFactory
 from ipcontrol.sim._monitor import TickMonitor
-from ipcontrol.sim._row import _measurement_kernel, write_state_row
+from ipcontrol.sim._row import (
+    ROW_FINITE,
+    ROW_FLAGGED,
+    _measurement_checked_kernel,
+    _measurement_kernel,
+    write_state_row_checked,
+)
 from ipcontrol.sim.config import TrialConfig
 from ipcontrol.sim.context import controller_context, plant_world_for
 from ipcontrol.sim.failures import FailureDetector
-from ipcontrol.sim.faults import FaultInjector, InputGuard, StaleDetector, all_finite, beyond_limits
+from ipcontrol.sim.faults import FaultInjector, InputGuard, StaleDetector, all_finite
 from ipcontrol.sim.plant import Plant
 from ipcontrol.sim.result import TrialResult
 from ipcontrol.sim.sensors import Measurement, SensorSuite
@@ -128,6 +134,12 @@ class _RowLayout:
 
         self.measurement = slice(self.slices["joint_pos"].start, self.slices["plate"].stop)
         """The measurement's columns (:meth:`write_measurement`), contiguous."""
+        self._no_stale = (
+            np.zeros(0),
+            np.zeros(0, dtype=np.bool_),
+            np.zeros(0, dtype=np.bool_),
+            np.zeros(0, dtype=np.bool_),
+        )
 
     def write_measurement(self, row: np.ndarray, meas: Measurement) -> None:
         """The tick's sensor readings into their columns: one compiled call of copies
@@ -173,6 +185,47 @@ class _RowLayout:
             ),
             out=row[self.measurement],
         )
+
+    def write_measurement_checked(
+        self, row: np.ndarray, meas: Measurement, stale: StaleDetector | None
+    ) -> tuple[bool, bool]:
+        """:meth:`write_measurement`, then whether the columns written are all finite
+        (:func:`~ipcontrol.sim.faults.all_finite`) and, with ``stale``, whether they
+        hold a stale channel (``stale.check``): one compiled call (numba), else the
+        three calls.  Returns ``(finite, repeated)``."""
+        sl = self.measurement
+        if _measurement_checked_kernel is None:
+            self.write_measurement(row, meas)
+            columns = row[sl]
+            return bool(all_finite(columns)), stale is not None and stale.check(columns)
+        prev, checked, armed, hit = stale.buffers if stale is not None else self._no_stale
+        code = _measurement_checked_kernel(
+            row,
+            sl.start,
+            sl.stop,
+            meas.joint_pos,
+            meas.joint_vel,
+            meas.joint_torque,
+            meas.foot_force,
+            meas.foot_moment,
+            meas.imu_quat,
+            meas.imu_gyro,
+            meas.imu_accel,
+            meas.board_quat,
+            meas.board_gyro,
+            float(meas.plate_force_z),
+            meas.plate_cop,
+            stale is not None,
+            prev,
+            checked,
+            armed,
+            hit,
+        )
+        if code < 0:
+            raise SimulationError(
+                f"the measurement does not fit its trace columns {sl.start}..{sl.stop} (sensor arrays of other sizes)"
+            )
+        return bool(code & ROW_FINITE), bool(code & ROW_FLAGGED)
 
     def write_measurement_by_group(self, row: np.ndarray, meas: Measurement) -> None:
         """:meth:`write_measurement` group by group (the reference it is tested against)."""
@@ -261,7 +314,7 @@ def simulate(
     loop_faults = dict.fromkeys(RUNNER_FAULTS, 0)
     deadline_ns = 1e9 * config.deadline_s
     stale = StaleDetector(config, len(plant_world.actuated_joints))
-    checking_stale = stale.active
+    stale_check = stale if stale.active else None
     estimator = make_estimator(config.estimator, ctrl_world, config.observation_model, config.joint_velocity_cutoff_hz)
     controller = _build(controller, context)
     detector = FailureDetector(plant_world, config.failure)
@@ -308,7 +361,6 @@ def simulate(
         offset_correction = np.array([offsets.get(j, 0.0) for j in plant_world.actuated_joints])
     wall0 = _time.perf_counter()
     k = 0
-    sl_meas = layout.measurement
     injecting = bool(config.faults)
     for k in range(n_ticks + 1):
         plant.refresh()
@@ -320,10 +372,9 @@ def simulate(
         if injecting:
             meas = injector.measurement(meas)
         row = recorder.next_row()
-        layout.write_measurement(row, meas)  # the readings as sent, faults included
-        columns = row[sl_meas]
-        finite = all_finite(columns)
-        repeated = checking_stale and stale.check(columns)
+        # the readings as sent (faults included) into the row, checked for non-finite
+        # and stale values in the same call
+        finite, repeated = layout.write_measurement_checked(row, meas, stale_check)
         if finite and not repeated:
             guard.remember(meas)
         else:
@@ -356,7 +407,9 @@ def simulate(
         now = float(d.time)
         push = plant.disturbances.lateral_force(now, push_body)
         # time, joints, clipped torques, qpos, CoM and the push columns in one call
-        finite = write_state_row(row, now, qpos, qvel, aq, av, tau, lo, hi, com, push, plate_fz, plate_cop[0], at)
+        finite, beyond = write_state_row_checked(
+            row, now, qpos, qvel, aq, av, tau, lo, hi, com, push, plate_fz, plate_cop[0], at
+        )
         if write_internals is not None:
             write_internals(row[sl_int])
         else:
@@ -366,7 +419,7 @@ def simulate(
             loop_faults["non_finite_torque"] += 1
             if failure is None:
                 failure = "non_finite_torque"
-        elif beyond_limits(tau, hi):
+        elif beyond:
             loop_faults["saturated_torque"] += 1
         if failure is not None:
             failure_time = now
