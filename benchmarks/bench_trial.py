@@ -71,6 +71,12 @@ _PARTS = (
     ("ipcontrol.sim._monitor", "PropMonitor.state", "prop state (trace, failures)"),
     ("ipcontrol.sim.failures", "FailureDetector.check", "failure checks"),
     ("ipcontrol.sim._monitor", "TickMonitor.check", "foot status + prop state + failure checks (one call)"),
+    ("ipcontrol.sim.runner", "_RowLayout.write_measurement_checked", "trace row: readings + finite + stale (one call)"),
+    ("ipcontrol.sim.runner", "write_state_row_checked", "trace row: state + torque checks (one call)"),
+    ("ipcontrol.sim.faults", "InputGuard.remember", "input guard (remember)"),
+    ("ipcontrol.sim.plant", "Plant.unstable", "plant warnings"),
+    ("ipcontrol.sim.plant", "Disturbances.lateral_force", "push column"),
+    ("ipcontrol.sim.trace", "TraceRecorder.next_row", "trace row (next)"),
 )
 
 _PURE = (
