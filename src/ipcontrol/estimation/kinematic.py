@@ -238,7 +238,7 @@ class KinematicEstimator:
         self._alpha_rate = 2 * np.pi * self._cutoff
         # the filters' factors ``1 − exp(−rate·dt)`` of the last dt (the same dt every
         # control tick: computed once, the same value bit for bit)
-        self._alpha_dt, self._alpha = float("nan"), 0.0
+        self._xdot_dt, self._xdot_alpha = float("nan"), 0.0
         self._jv_dt, self._jv_alpha = float("nan"), 0.0
         self.joint_velocity_cutoff_hz = float(joint_velocity_cutoff_hz)
         self._jv_rate = 2 * np.pi * self.joint_velocity_cutoff_hz
@@ -324,9 +324,9 @@ class KinematicEstimator:
             dt = meas.time - t0
             if dt > 0 and x != x0:
                 raw = (x - x0) / dt
-                if dt != self._alpha_dt:  # the factor of the last step again for the same dt
-                    self._alpha_dt, self._alpha = dt, 1.0 - np.exp(-self._alpha_rate * dt)
-                alpha = self._alpha
+                if dt != self._xdot_dt:  # the factor of the last step again for the same dt
+                    self._xdot_dt, self._xdot_alpha = dt, 1.0 - np.exp(-self._alpha_rate * dt)
+                alpha = self._xdot_alpha
                 self._roller_xdot += alpha * (raw - self._roller_xdot)
                 self._roller_prev = (meas.time, x)
         else:
