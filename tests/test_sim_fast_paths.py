@@ -303,16 +303,23 @@ def test_measurement_row_write_equals_group_by_group() -> None:
         assert np.isfinite(fast[layout.measurement]).all()
 
 
-def test_checked_measurement_write_equals_the_write_and_its_checks() -> None:
-    """``write_measurement_checked`` (one compiled call) writes the columns
-    ``write_measurement`` writes and returns what ``all_finite`` and a second stale
-    detector's ``check`` give on them, tick by tick: fresh readings, an exact repeat
-    (stale), a NaN, and without a detector."""
+@pytest.mark.parametrize("compiled", [True, False])
+def test_checked_measurement_write_equals_the_write_and_its_checks(
+    compiled: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``write_measurement_checked`` (one compiled call, or without numba the three
+    calls) writes the columns ``write_measurement`` writes and returns what
+    ``all_finite`` and a second stale detector's ``check`` give on them, tick by tick:
+    fresh readings, an exact repeat (stale), a NaN, and without a detector."""
     import dataclasses
 
     from ipcontrol.errors import SimulationError
+    from ipcontrol.sim import runner
     from ipcontrol.sim.faults import StaleDetector, all_finite
     from ipcontrol.sim.runner import _RowLayout
+
+    if not compiled:  # the path without numba: the three calls
+        monkeypatch.setattr(runner, "_measurement_checked_kernel", None)
 
     world = World.load("bongo", "ideal")
     config = TrialConfig(task="bongo")
