@@ -3,6 +3,9 @@ models as serial, a clean serial fallback, errors that reach the caller."""
 
 from __future__ import annotations
 
+import os
+import time
+
 import numpy as np
 import pytest
 
@@ -14,7 +17,8 @@ from ipcontrol.models.reduce import ReducedModel, reduce
 from ipcontrol.policies.base_pose.inflation import board_tilt_basis
 from ipcontrol.policies.base_pose.policy import BasePosePolicy
 from ipcontrol.policies.pd import pd_closed_loop
-from ipcontrol.systems import ClosedLoop, PlantSystem, parallel, step_many
+from ipcontrol.systems import ClosedLoop, PlantSystem, SystemState, parallel, step_many
+from ipcontrol.systems.parallel import start_rollouts
 from ipcontrol.tasks.bongo import BongoOptions
 from ipcontrol.world import World
 
@@ -126,3 +130,68 @@ def test_an_error_in_a_worker_reaches_the_caller(bongo: World) -> None:
     jobs = [(x0, np.zeros(plant.input_size)), (x0, np.zeros(plant.input_size + 1))]
     with pytest.raises(InvalidValue, match="expected an input of shape"):
         step_many(plant, jobs, 0.01, workers=2)
+
+
+@needs_fork
+def test_started_rollouts_fork_one_worker_fewer_and_ignore_the_callers_work_meanwhile(bongo: World) -> None:
+    """The caller is one of the processes; what it does to the system between the start
+    and ``finish`` (here: other steps of the same loop, other commands) does not reach
+    the workers' results or its own share."""
+    loop = pd_closed_loop(bongo)
+    x0 = loop.reference_state()
+    rng = np.random.default_rng(1)
+    jobs = [(x0, 0.01 * rng.standard_normal(loop.input_size)) for _ in range(6)]
+    serial = [loop.step(x, u, 0.02) for x, u in jobs]
+    started = start_rollouts(loop, jobs, 0.02, workers=3)
+    assert len(started) == 2
+    loop.step(x0, np.full(loop.input_size, 0.05), 0.01)  # the caller's own work
+    loop.policy.set_command(np.full(loop.input_size, 0.02))
+    loop.policy.set_command(np.zeros(loop.input_size))
+    par = started.finish()
+    for a, b in zip(serial, par, strict=True):
+        np.testing.assert_array_equal(a.qpos, b.qpos)
+        np.testing.assert_array_equal(a.qvel, b.qvel)
+        assert a.time == b.time
+    with pytest.raises(RuntimeError, match="finished already"):
+        started.finish()
+    assert len(started) == 0
+
+
+class _DiesInWorker:
+    """A plant whose step exits the process in a forked worker and is slow in the caller
+    (so the worker takes a job)."""
+
+    def __init__(self, plant: PlantSystem) -> None:
+        self.plant, self.parent = plant, os.getpid()
+
+    def step(self, state: SystemState, u: np.ndarray, interval: float) -> SystemState:
+        if os.getpid() != self.parent:
+            os._exit(3)
+        time.sleep(1.0)
+        return self.plant.step(state, u, interval)
+
+
+@needs_fork
+def test_a_worker_that_dies_is_reported(bongo: World) -> None:
+    plant = PlantSystem(bongo)
+    x0 = plant.reference_state()
+    jobs = [(x0, np.zeros(plant.input_size))] * 2
+    with pytest.raises(RuntimeError, match=r"exited .* without its results"):
+        step_many(_DiesInWorker(plant), jobs, 0.001, workers=2)  # type: ignore[arg-type]
+
+
+@needs_fork
+def test_closing_unfinished_rollouts_reaps_the_workers(bongo: World) -> None:
+    plant = PlantSystem(bongo)
+    x0 = plant.reference_state()
+    started = start_rollouts(plant, [(x0, np.zeros(plant.input_size))] * 4, 0.01, workers=2)
+    pids = [pid for pid, _ in started._children]
+    assert len(pids) == 1
+    started.close()
+    assert len(started) == 0
+    for pid in pids:
+        with pytest.raises(ChildProcessError):
+            os.waitpid(pid, os.WNOHANG)
+    started.close()  # idempotent
+    with pytest.raises(RuntimeError, match="finished already"):
+        started.finish()

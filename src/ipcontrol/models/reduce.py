@@ -39,7 +39,7 @@ from ipcontrol.models.features import Feature, FeatureMap
 from ipcontrol.models.linearize import LinearModel, check_reference
 from ipcontrol.systems.base import FloatArray, System, SystemState
 from ipcontrol.systems.fingerprint import combine
-from ipcontrol.systems.parallel import step_many
+from ipcontrol.systems.parallel import start_rollouts
 
 
 def _ro(a: object) -> FloatArray:
@@ -383,8 +383,9 @@ def reduce(
         Q: full-model state cost (tangent_size square; default identity).
         R: full-model input cost (input_size square; default identity).
         workers: processes for the ``2 (n̂ + k) + 1`` independent rollouts
-            (:func:`~ipcontrol.systems.parallel.step_many`; default: one per CPU,
-            ``IPCONTROL_WORKERS``; 1: serial).  The model does not depend on it.
+            (:func:`~ipcontrol.systems.parallel.start_rollouts`, the caller included;
+            default: one per idle CPU, ``IPCONTROL_WORKERS``; 1: serial).  The model
+            does not depend on it.
 
     Raises:
         InvalidValue: non-finite or mis-shaped inputs, a reference off the
@@ -420,8 +421,10 @@ def reduce(
     Cex, Cix, Ceu, Ciu = np.zeros((ne, n)), np.zeros((ni, n)), np.zeros((ne, k)), np.zeros((ni, k))
     worst = 0.0
     # the start states and inputs of every rollout: the reference, each feature offset
-    # inflated (±), each action offset (±) -- independent, so run together (step_many)
+    # inflated (±), each action offset (±) -- independent, so started together on the
+    # workers (start_rollouts) before the constraints' differences, computed meanwhile
     jobs: list[tuple[SystemState, FloatArray]] = [(x_ref, u0)]
+    inflated: list[tuple[SystemState, SystemState]] = []
     for i in range(n):
         off = np.zeros(n)
         off[i] = e_x[i]
@@ -434,26 +437,34 @@ def reduce(
                 f"(residual {max(rp, rm):.3g}); try a smaller eps"
             )
         jobs += [(xp, u0), (xm, u0)]
-        J_inf[:, i] = (system.difference(xp, x_ref) - system.difference(xm, x_ref)) / (2 * e_x[i])
-        cp, cm = system.constraints(xp, u0), system.constraints(xm, u0)
-        Cex[:, i] = (cp.eq - cm.eq) / (2 * e_x[i])
-        Cix[:, i] = (cp.ineq - cm.ineq) / (2 * e_x[i])
-    T = np.zeros((system.world.nu, k))
+        inflated.append((xp, xm))
+    U = actions.vectors
     for j in range(k):
-        du = actions.vectors[:, j] * e_u[j]
+        du = U[:, j] * e_u[j]
         jobs += [(x_ref, u0 + du), (x_ref, u0 - du)]
-        cp, cm = system.constraints(x_ref, u0 + du), system.constraints(x_ref, u0 - du)
-        Ceu[:, j] = (cp.eq - cm.eq) / (2 * e_u[j])
-        Ciu[:, j] = (cp.ineq - cm.ineq) / (2 * e_u[j])
-        T[:, j] = (_torque_of(system, x_ref, u0 + du) - _torque_of(system, x_ref, u0 - du)) / (2 * e_u[j])
-    finals = step_many(system, jobs, interval, workers)
+    rollouts = start_rollouts(system, jobs, interval, workers)
+    try:
+        for i, (xp, xm) in enumerate(inflated):
+            J_inf[:, i] = (system.difference(xp, x_ref) - system.difference(xm, x_ref)) / (2 * e_x[i])
+            cp, cm = system.constraints(xp, u0), system.constraints(xm, u0)
+            Cex[:, i] = (cp.eq - cm.eq) / (2 * e_x[i])
+            Cix[:, i] = (cp.ineq - cm.ineq) / (2 * e_x[i])
+        T = np.zeros((system.world.nu, k))
+        for j in range(k):
+            up, um = jobs[1 + 2 * n + 2 * j][1], jobs[2 + 2 * n + 2 * j][1]
+            cp, cm = system.constraints(x_ref, up), system.constraints(x_ref, um)
+            Ceu[:, j] = (cp.eq - cm.eq) / (2 * e_u[j])
+            Ciu[:, j] = (cp.ineq - cm.ineq) / (2 * e_u[j])
+            T[:, j] = (_torque_of(system, x_ref, up) - _torque_of(system, x_ref, um)) / (2 * e_u[j])
+        finals = rollouts.finish()
+    finally:
+        rollouts.close()
     ends = [fmap(s) for s in finals]
     xh_next = ends[0]
     for i in range(n):
         A[:, i] = (ends[1 + 2 * i] - ends[2 + 2 * i]) / (2 * e_x[i])
     for j in range(k):
         B[:, j] = (ends[1 + 2 * n + 2 * j] - ends[2 + 2 * n + 2 * j]) / (2 * e_u[j])
-    U = actions.vectors
     units = tuple(f.unit for f in fmap.features)
     linear = LinearModel(
         A=_ro(A),

@@ -106,10 +106,14 @@ class ClosedLoop:
     def torque_for(self, state: SystemState, u: FloatArray) -> FloatArray:
         """Actuator torques the cascade down from here produces at ``state`` for
         command ``u`` (runs every policy once; internal states advance)."""
+        return self._torque_at(EstimatedState(state.time, state.qpos, state.qvel, None), u)
+
+    def _torque_at(self, est: EstimatedState, u: FloatArray) -> FloatArray:
+        """:meth:`torque_for` of the policies' view of the state (one for every level)."""
         self.policy.set_command(u)
-        lower = np.asarray(self.policy.compute(EstimatedState(state.time, state.qpos, state.qvel, None)), dtype=float)
+        lower = np.asarray(self.policy.compute(est), dtype=float)
         if isinstance(self.inner, ClosedLoop):
-            return self.inner.torque_for(state, lower)
+            return self.inner._torque_at(est, lower)
         return lower
 
     # ------------------------------------------------------------------ System
@@ -136,11 +140,12 @@ class ClosedLoop:
         try:
             self._set_internal(state.internal)
             plant.load(state)
-            s = state
+            t, q, v = state.time, state.qpos, state.qvel
+            substeps, advance, read, torque_at = plant.substeps, plant.advance, plant.read_arrays, self._torque_at
             for _ in range(ticks):
-                plant.advance(self.torque_for(s, u), plant.substeps)
-                s = plant.read()
-            return SystemState(s.qpos, s.qvel, self._read_internal(), s.time)
+                advance(torque_at(EstimatedState(t, q, v, None), u), substeps)
+                t, q, v = read()
+            return SystemState(q, v, self._read_internal(), t)
         finally:
             self.policy.set_command(saved)
 

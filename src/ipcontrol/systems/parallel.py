@@ -3,17 +3,22 @@
 Model building (:func:`ipcontrol.models.reduce.reduce`,
 :func:`ipcontrol.models.linearize.linearize`) simulates many intervals from different
 start states; each is an independent ``system.step``.  :func:`step_many` runs them on
-worker processes, each a *fork* of the calling process -- so every worker holds an
+the calling process and ``workers - 1`` *forks* of it -- so every worker holds an
 exact copy of the system as it is (the world with any mass errors, the policies with
-their gains, reference and scratch state), nothing is pickled but states and inputs,
-and a worker starts in milliseconds instead of re-importing the library.
+their gains, reference and scratch state), nothing is pickled but the end states,
+and a worker starts in milliseconds (one ``os.fork``, no pool, no re-import of the
+library).  Every process takes the next job not yet taken, so a process other load
+slows takes fewer.  :func:`start_rollouts` forks the workers and returns at once: the
+caller does other work of the build (``reduce`` its finite-difference constraints)
+while they run, then steps its own share in :meth:`Rollouts.finish`.
 
-Serial fallback (the same ``system.step`` calls in the caller's process): where fork
-is unavailable (not POSIX), inside a daemonic worker (which may not have children),
-with one idle CPU (:func:`available_workers`: on a machine other jobs keep busy,
-workers only add their start-up cost) or one rollout, with ``workers=1`` or
-``IPCONTROL_WORKERS=1``, or when the pool fails to start (logged).  A rollout that raises in a worker re-raises in the
-caller, as in serial.
+Serial fallback (the same ``system.step`` calls, in order, in the caller's process):
+where fork is unavailable (not POSIX), inside a daemonic process (which may not have
+children), with one idle CPU (:func:`available_workers`: on a machine other jobs keep
+busy, workers only add their start-up cost) or one rollout, with ``workers=1`` or
+``IPCONTROL_WORKERS=1``; a worker that cannot be forked is left out (logged).  A
+rollout that raises in a worker re-raises in the caller, as in serial (the
+lowest-numbered job's exception when several raise).
 
 Every rollout must depend only on its start state and input: ``System.step`` loads
 the state (and any policy internal state) afresh, so a worker's result is the serial
@@ -27,7 +32,9 @@ import logging
 import math
 import multiprocessing
 import os
+import pickle
 from collections.abc import Sequence
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -39,9 +46,6 @@ LOG = logging.getLogger("ipcontrol.systems.parallel")
 WORKERS_ENV = "IPCONTROL_WORKERS"
 """Environment variable: the number of rollout workers (``1``: serial; unset: one per
 idle CPU, :func:`available_workers`)."""
-
-_SYSTEM: System | None = None
-"""The system a forked worker steps (set in the parent just before the fork)."""
 
 
 def available_workers() -> int:
@@ -86,11 +90,168 @@ def can_fork() -> bool:
     )
 
 
-def _step_job(job: tuple[int, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, float]) -> tuple[int, tuple]:
-    i, qpos, qvel, internal, time, u, interval = job
-    assert _SYSTEM is not None, "rollout worker started without a system"
-    s = _SYSTEM.step(SystemState(qpos, qvel, internal, time), u, interval)
-    return i, (np.array(s.qpos), np.array(s.qvel), np.array(s.internal), float(s.time))
+_Result = tuple[np.ndarray, np.ndarray, np.ndarray, float]
+
+
+class Rollouts:
+    """Rollouts under way (:func:`start_rollouts`); :meth:`finish` returns their end states.
+
+    With ``n`` processes, ``n - 1`` forked workers start on the jobs at once; the caller
+    joins them in :meth:`finish`, after whatever it does meanwhile.  Every process takes
+    the next job not yet taken (a shared counter), so a process slowed by other load
+    takes fewer.  With one process nothing runs before :meth:`finish`, which then steps
+    the jobs in order in the caller (serial).
+    """
+
+    def __init__(self, system: System, jobs: Sequence[tuple[SystemState, FloatArray]], interval: float, n: int) -> None:
+        self._system, self._jobs, self._interval = system, list(jobs), interval
+        self._children: list[tuple[int, int]] = []  # (pid, read end of its result pipe)
+        self._next: Any = None
+        self._done = False
+        if n <= 1:
+            return
+        self._next = multiprocessing.get_context("fork").Value("q", 0)
+        for _ in range(n - 1):
+            r, w = os.pipe()
+            try:
+                pid = os.fork()
+            except OSError as exc:  # pragma: no cover - out of processes or memory
+                os.close(r)
+                os.close(w)
+                LOG.warning("could not fork a rollout worker (%s); %d process(es) run the rollouts", exc, 1 + len(self))
+                break
+            if pid == 0:  # the worker: its share of the jobs, the results down the pipe, exit
+                os.close(r)
+                for _, other in self._children:
+                    os.close(other)
+                self._serve(w)
+            os.close(w)
+            self._children.append((pid, r))
+
+    def __len__(self) -> int:
+        """The forked workers."""
+        return len(self._children)
+
+    def _take(self) -> int:
+        with self._next.get_lock():
+            i = int(self._next.value)
+            self._next.value = i + 1
+        return i
+
+    def _share(self) -> tuple[list[tuple[int, _Result]], tuple[int, BaseException] | None]:
+        """Step the jobs this process takes until none is left or one raises."""
+        out: list[tuple[int, _Result]] = []
+        jobs, system, interval = self._jobs, self._system, self._interval
+        while (i := self._take()) < len(jobs):
+            x, u = jobs[i]
+            try:
+                s = system.step(x, u, interval)
+            except Exception as exc:
+                return out, (i, exc)
+            out.append((i, (np.asarray(s.qpos), np.asarray(s.qvel), np.asarray(s.internal), float(s.time))))
+        return out, None
+
+    def _serve(self, w: int) -> NoReturn:  # pragma: no cover - runs in the forked worker
+        try:
+            done, err = self._share()
+            try:
+                payload = pickle.dumps((done, err))
+            except Exception:  # an unpicklable exception: its text
+                assert err is not None
+                payload = pickle.dumps((done, (err[0], RuntimeError(f"{type(err[1]).__name__}: {err[1]}"))))
+            with os.fdopen(w, "wb") as f:
+                f.write(payload)
+        finally:
+            os._exit(0)
+
+    def _stop(self) -> None:
+        if self._next is not None:
+            with self._next.get_lock():
+                self._next.value = len(self._jobs)
+
+    def finish(self) -> list[SystemState]:
+        """The end states, in the order of the jobs (the caller steps its share first).
+
+        Raises:
+            the exception of the lowest-numbered job that raised, in whichever process
+            it ran; RuntimeError when a worker exits without its results.
+        """
+        if self._done:
+            raise RuntimeError("these rollouts are finished already")
+        self._done = True
+        system, interval = self._system, self._interval
+        if not self._children:
+            return [system.step(x, u, interval) for x, u in self._jobs]
+        results: dict[int, _Result] = {}
+        errors: list[tuple[int, BaseException]] = []
+        try:
+            done, err = self._share()
+        except BaseException:  # interrupted: stop and reap the workers, then re-raise
+            self._stop()
+            self._join(results, errors)
+            raise
+        results.update(done)
+        if err is not None:
+            self._stop()
+            errors.append(err)
+        lost = self._join(results, errors)
+        if errors:
+            raise min(errors, key=lambda e: e[0])[1]
+        if lost:
+            raise RuntimeError(lost)
+        return [SystemState(*results[i]) for i in range(len(self._jobs))]
+
+    def close(self) -> None:
+        """Stop and reap the workers of rollouts that will not be finished (an error
+        in the caller between the start and :meth:`finish`); nothing once finished."""
+        if not self._done:
+            self._done = True
+            self._stop()
+            self._join({}, [])
+
+    def _join(self, results: dict[int, _Result], errors: list[tuple[int, BaseException]]) -> str:
+        """Read every worker's results and reap it; a message if one came back without them."""
+        lost = ""
+        for pid, r in self._children:
+            with os.fdopen(r, "rb") as f:
+                payload = f.read()
+            _, status = os.waitpid(pid, 0)
+            if not payload:
+                lost = f"rollout worker {pid} exited (status {status}) without its results"
+                continue
+            done, err = pickle.loads(payload)
+            results.update(done)
+            if err is not None:
+                errors.append(err)
+        self._children = []
+        return lost
+
+
+def start_rollouts(
+    system: System,
+    jobs: Sequence[tuple[SystemState, FloatArray]],
+    interval: float,
+    workers: int | None = None,
+) -> Rollouts:
+    """Start ``[system.step(x, u, interval) for x, u in jobs]`` on forked workers and
+    return at once; :meth:`Rollouts.finish` has the caller step its share and returns
+    the end states.  The workers are forks of the system as it is now: what the caller
+    does to it before :meth:`~Rollouts.finish` does not reach them (nor, since every
+    rollout depends only on its start state and input, their results).
+
+    Args:
+        system: any System whose ``step`` depends only on its arguments.
+        jobs: (start state, input) pairs.
+        interval: the interval of every rollout [s].
+        workers: processes stepping the jobs, the caller included (default
+            :func:`available_workers`: one per idle CPU; 1: serial, all in
+            :meth:`~Rollouts.finish`).
+    """
+    n = available_workers() if workers is None else int(workers)
+    if n < 1:
+        raise InvalidValue(f"workers must be a positive integer (1: serial), got {workers!r}")
+    n = min(n, len(jobs))
+    return Rollouts(system, jobs, interval, n if n > 1 and can_fork() else 1)
 
 
 def step_many(
@@ -99,42 +260,17 @@ def step_many(
     interval: float,
     workers: int | None = None,
 ) -> list[SystemState]:
-    """``[system.step(x, u, interval) for x, u in jobs]``, in parallel where possible.
+    """``[system.step(x, u, interval) for x, u in jobs]``, in parallel where possible
+    (:func:`start_rollouts`, then :meth:`Rollouts.finish`).
 
     Args:
         system: any System whose ``step`` depends only on its arguments.
         jobs: (start state, input) pairs.
         interval: the interval of every rollout [s].
-        workers: worker processes (default :func:`available_workers`: one per idle
-            CPU; 1: serial).
+        workers: processes stepping the jobs, the caller included (default
+            :func:`available_workers`: one per idle CPU; 1: serial).
 
     Returns:
         The end states, in the order of ``jobs``.
     """
-    n = available_workers() if workers is None else int(workers)
-    if n < 1:
-        raise InvalidValue(f"workers must be a positive integer (1: serial), got {workers!r}")
-    n = min(n, len(jobs))
-    if n <= 1 or not can_fork():
-        return [system.step(x, u, interval) for x, u in jobs]
-    global _SYSTEM
-    payload = [
-        (i, np.asarray(x.qpos), np.asarray(x.qvel), np.asarray(x.internal), float(x.time), np.asarray(u), interval)
-        for i, (x, u) in enumerate(jobs)
-    ]
-    _SYSTEM = system
-    try:
-        ctx = multiprocessing.get_context("fork")
-        try:
-            pool = ctx.Pool(processes=n)
-        except OSError as exc:  # pragma: no cover - out of processes or memory
-            LOG.warning("could not start %d rollout workers (%s); running the rollouts serially", n, exc)
-            return [system.step(x, u, interval) for x, u in jobs]
-        with pool:
-            done = pool.map(_step_job, payload, chunksize=1)
-    finally:
-        _SYSTEM = None
-    out: list[SystemState | None] = [None] * len(jobs)
-    for i, (q, v, internal, t) in done:
-        out[i] = SystemState(q, v, internal, t)
-    return [s for s in out if s is not None]
+    return start_rollouts(system, jobs, interval, workers).finish()

@@ -13,6 +13,7 @@ state onto them by the minimum-norm change in the mass metric
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import mujoco
@@ -97,16 +98,26 @@ class PlantSystem:
     def advance(self, torque: FloatArray, physics_steps: int) -> None:
         """Apply ``torque`` (clipped) for ``physics_steps`` steps from the loaded state."""
         d = self.data
-        np.clip(torque, self._lo, self._hi, out=d.ctrl)
-        for _ in range(physics_steps):
-            mujoco.mj_step(self.model, d)
+        ctrl = d.ctrl
+        np.maximum(torque, self._lo, out=ctrl)  # np.clip's arithmetic, without its dispatch
+        np.minimum(ctrl, self._hi, out=ctrl)
+        if physics_steps > 0:
+            mujoco.mj_step(self.model, d, physics_steps)  # the same steps, repeated in C
 
     def read(self, internal: FloatArray | None = None) -> SystemState:
         """The loaded data's current state."""
+        t, q, v = self.read_arrays()
+        return SystemState(q, v, np.zeros(0) if internal is None else internal, t)
+
+    def read_arrays(self) -> tuple[float, FloatArray, FloatArray]:
+        """``(time, qpos, qvel)`` of the loaded data: copies, checked finite (what
+        :meth:`read` returns, without building a state; the closed loop's tick)."""
         d = self.data
-        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+        q, v = d.qpos.copy(), d.qvel.copy()
+        # a sum is non-finite iff an entry is (or |entries| near 1e308 overflow it)
+        if not math.isfinite(q.sum() + v.sum()):
             raise SimulationError(f"the plant's state became non-finite at t={d.time:.6g} s")
-        return SystemState(d.qpos, d.qvel, np.zeros(0) if internal is None else internal, float(d.time))
+        return float(d.time), q, v
 
     def _check_input(self, u: FloatArray) -> FloatArray:
         u = np.asarray(u, dtype=float)
