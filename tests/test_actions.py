@@ -16,9 +16,11 @@ import pytest
 
 from ipcontrol.dynamics import DynamicsModel
 from ipcontrol.errors import InvalidChoice, InvalidValue
+from ipcontrol.models import actions as actions_module
 from ipcontrol.models.actions import (
     action_choices,
     builtin_action,
+    complete_displacement,
     condition_choices,
     design_world,
     min_inertia_basis,
@@ -150,6 +152,28 @@ def test_design_basis_completes_a_locked_board(bongo_worlds: dict[str, World]) -
     U = design_basis(locked, {"com.x": 1.0}, ("board_tilt", "roller_x"))
     st = DynamicsModel(locked).state(locked.stance_qpos(), np.zeros(locked.nv))
     assert np.max(np.abs(st.jc @ U[:, 0])) < 1e-8
+
+
+def test_design_basis_is_solved_once_and_equals_the_direct_solution(
+    bongo_worlds: dict[str, World], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The remembered design-model solution is the design model solved afresh, bit for
+    bit; the caller gets its own copy; another world, target or hold is solved anew."""
+    monkeypatch.setattr(actions_module, "_DESIGN_BASES", {})
+    free, locked = bongo_worlds["free"], bongo_worlds["locked"]
+    targets = {"board_tilt": 1.0, "com.x": 0.0}
+    direct = min_inertia_basis(design_world(free), targets, ("roller_x",))
+    first = design_basis(free, targets)
+    assert np.array_equal(first, direct) and first.flags.writeable
+    first[:] = 0.0  # the caller's copy
+    assert np.array_equal(design_basis(free, targets), direct)
+    assert len(actions_module._DESIGN_BASES) == 1
+    # a locked board: the design model's solution, completed for its size
+    completed = complete_displacement(locked, locked.stance_qpos(), direct[design_world(free).actuated_dofs, 0])
+    assert np.array_equal(design_basis(locked, targets)[:, 0], completed)
+    held = design_basis(free, {"com.x": 1.0}, ("board_tilt", "roller_x"))
+    assert np.array_equal(held, min_inertia_basis(design_world(free), {"com.x": 1.0}, ("board_tilt", "roller_x")))
+    assert len(actions_module._DESIGN_BASES) == 3
 
 
 def test_com_shift_is_a_builtin_pose_action_on_every_task() -> None:

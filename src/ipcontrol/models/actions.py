@@ -38,6 +38,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -236,14 +237,36 @@ def design_basis(world: World, targets: Mapping[str, float], hold: Iterable[str]
     of another size (a locked board, the contact plant) gets the joint part, the
     unactuated coordinates completed by :func:`complete_displacement`, so every variant
     of a task shares one action."""
-    free = design_world(world)
-    if hold is None:
-        hold = tuple(j for j in prop_coordinates(free) if j not in targets)
-    dq = min_inertia_basis(free, targets, hold)
-    if world.nv == free.nv:
-        return dq
-    joint_part = dq[free.actuated_dofs, 0]
+    goal = tuple((str(k), float(v)) for k, v in targets.items())
+    held = None if hold is None else tuple(str(j) for j in hold)
+    d = world.description
+    key = (d.task, d.robot, d.xml, repr(d.physics), goal, held)
+    found = _DESIGN_BASES.get(key)
+    if found is None:
+        free = design_world(world)
+        h = tuple(j for j in prop_coordinates(free) if j not in targets) if held is None else held
+        found = (_frozen(min_inertia_basis(free, dict(goal), h)), int(free.nv), free.actuated_dofs)
+        while len(_DESIGN_BASES) >= _DESIGN_BASES_MAX:
+            _DESIGN_BASES.pop(next(iter(_DESIGN_BASES)))
+        _DESIGN_BASES[key] = found
+    dq, nv_free, actuated_free = found
+    if world.nv == nv_free:
+        return dq.copy()
+    joint_part = dq[actuated_free, 0]
     return complete_displacement(world, world.stance_qpos(), joint_part)[:, None]
+
+
+_DESIGN_BASES: dict[tuple[object, ...], tuple[FloatArray, int, Any]] = {}
+""":func:`design_basis`'s design-model solutions, by what determines them (the world's
+task, robot, MJCF and physics options; the targets and held coordinates): the design
+model is compiled and solved once per process, not once per policy built."""
+_DESIGN_BASES_MAX = 64
+
+
+def _frozen(a: FloatArray) -> FloatArray:
+    out = np.array(a, dtype=float)
+    out.setflags(write=False)
+    return out
 
 
 def action_choices(world: World) -> tuple[str, ...]:
