@@ -205,7 +205,12 @@ def main(argv: list[str] | None = None) -> int:
             "control_tick_us_median": rt.summary["control_tick_us_median"],
         },
         "rebuild": {"parallel": par, "serial": ser},
-        "goals": {"rhc_solve_median_us": 200, "controller_tick_median_us": 300, "realtime_factor": 3, "rebuild_s": 1.0},
+        "goals": {
+            "rhc_solve_median_us": 200,
+            "controller_tick_median_us": 300,
+            "realtime_factor": 3,
+            "rebuild_s": 0.25,
+        },
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=1) + "\n")

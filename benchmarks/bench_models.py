@@ -4,7 +4,7 @@
    joint PD closed loop, 0.2 s interval): cold (a fresh cache, the system already
    constructed), cold including constructing the system and the action basis (what
    ``ipcontrol model bongo`` does after loading the world), and from the cache.
-   Goal: under 1 s cold.
+   Goal (issue 20): at most 0.5 s cold with the system constructed.
 2. §3.6.1, last part: the same closed-loop system reduced directly (rollouts
    proportional to the reduced size) against a full linearization (rollouts
    proportional to the full state size, 2·88 + 2·34 + 1) projected through the
@@ -86,8 +86,10 @@ def build_times(repeats: int) -> dict[str, Any]:
         "cold": _stats(cold),
         "cold_with_system": _stats(cold_system),
         "cache_hit": _stats(hit),
-        "goal_cold_s": 1.0,
-        "goal_met": bool(np.median(cold_system) < 1.0),
+        "cold_s": cold,
+        "cold_with_system_s": cold_system,
+        "goal_cold_s": 0.5,
+        "goal_met": bool(np.median(cold_system) <= 0.5),
     }
 
 

@@ -6,6 +6,7 @@ import dataclasses
 import json
 import pickle
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -589,3 +590,59 @@ def test_eigen_analysis_classifies_modes() -> None:
         np.testing.assert_allclose(A @ m.vector, m.eigenvalue * m.vector, atol=1e-12)
     with pytest.raises(InvalidValue, match="square"):
         eigen_analysis(np.ones((2, 3)))
+
+
+RECORDED = Path(__file__).parent / "data" / "bongo_fixed_body_model_27c4409.npz"
+"""The default bongo model (``ipcontrol model bongo``: fixed_body, board_tilt, joint PD
+loop, 0.2 s) as commit 27c4409 built it, serially, on a 2-core AMD EPYC."""
+RECORDED_FIELDS = (
+    "A",
+    "B",
+    "x_hat_ref",
+    "x_hat_next",
+    "C_eq_x",
+    "C_eq_u",
+    "eq_ref",
+    "C_in_x",
+    "C_in_u",
+    "ineq_ref",
+    "Q_hat",
+    "R_hat",
+    "R_torque_hat",
+    "inflation_jacobian",
+)
+RECORDED_RTOL, RECORDED_ATOL = 1e-9, 1e-12
+"""Where the CPU or the library versions differ from the recording's: relative and
+absolute round-off allowed (another CPU's libm and SIMD paths round differently; the
+rollouts carry it over 200 ticks)."""
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_the_default_model_is_the_recorded_one(fixed_body: ReducedModel, loop: ClosedLoop, workers: int) -> None:
+    """Every array of the default model and its fingerprint are the recorded ones: bit
+    for bit on the recording's CPU and library versions, within round-off elsewhere;
+    serially (the fixture) and on two processes."""
+    import mujoco
+
+    from ipcontrol.experiments.machine import machine_info
+
+    rec = np.load(RECORDED)
+    same_machine = (str(rec["cpu"]), str(rec["numpy"]), str(rec["mujoco"])) == (
+        machine_info()["cpu"],
+        np.__version__,
+        mujoco.__version__,
+    )
+    model = fixed_body
+    if workers > 1:
+        world = loop.world
+        feats = resolve_features(world, ["fixed_body"])
+        model = reduce(loop, feats, resolve_actions(world, ["board_tilt"], "pose"), interval=0.2, workers=workers)
+    for f in RECORDED_FIELDS:
+        got, want = np.asarray(getattr(model, f)), rec[f]
+        assert got.shape == want.shape, f
+        if same_machine:
+            assert got.tobytes() == want.tobytes(), f"{f}: max difference {np.max(np.abs(got - want)):.3g}"
+        else:
+            np.testing.assert_allclose(got, want, rtol=RECORDED_RTOL, atol=RECORDED_ATOL, err_msg=f)
+    if same_machine:
+        assert model.fingerprint == str(rec["fingerprint"])
