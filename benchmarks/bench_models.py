@@ -86,8 +86,6 @@ def build_times(repeats: int) -> dict[str, Any]:
         "cold": _stats(cold),
         "cold_with_system": _stats(cold_system),
         "cache_hit": _stats(hit),
-        "cold_s": cold,
-        "cold_with_system_s": cold_system,
         "goal_cold_s": 0.5,
         "goal_met": bool(np.median(cold_system) <= 0.5),
     }

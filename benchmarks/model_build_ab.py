@@ -9,7 +9,6 @@ machine's load falls on both sides alike:
   rebuilt after a base-gain change (``benchmarks/bench_ipc.py``'s ``rebuilds``: one
   warm-up change, then distinct changes, each a cache miss), wall time of
   ``set_gain_scale`` with two rollout processes and with one (``IPCONTROL_WORKERS``);
-  the serial case also the process CPU time of each change;
 - ``cold_build``: ``benchmarks/bench_models.py``'s cold build with the system
   constructed (``pd_closed_loop`` + ``board_tilt`` + a fresh cache: what ``ipcontrol
   model bongo`` does after loading the world), in a warm process, serial;
@@ -17,7 +16,10 @@ machine's load falls on both sides alike:
   start, imports, world compile, numba cache loads, the build, the output), wall,
   ``IPCONTROL_WORKERS`` unset (the library's default: one process per idle CPU).
 
-Every run of every side is kept (``runs``); per side the median and p99 over all its
+Each figure also as CPU seconds (``<figure>_cpu``: user + system of the process and of
+its reaped children -- the forked rollout workers, the CLI subprocess): on a machine
+shared with jobs of a higher priority the wall times measure the scheduler as much as
+the code, the CPU times less so.  Every run of every side is kept (``runs``); per side the median and p99 over all its
 samples of a figure, and per round the ratio B / A of the medians.  The 1-minute load
 average before and after each run is recorded.  BLAS is pinned to one thread.
 
@@ -42,41 +44,74 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "model_build_ab.json"
-FIGURES = ("rebuild_parallel", "rebuild_serial", "rebuild_serial_cpu", "cold_build", "cli_process")
+FIGURES = tuple(
+    f"{f}{k}" for f in ("rebuild_parallel", "rebuild_serial", "cold_build", "cli_process") for k in ("", "_cpu")
+)
 CLI = "import sys; from ipcontrol.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and of its reaped children (forked rollout workers,
+    subprocesses), user + system."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def _timed(fn: Any) -> tuple[float, float]:
+    """Wall and CPU (:func:`_cpu`) seconds of ``fn()``."""
+    w0, c0 = time.perf_counter(), _cpu()
+    fn()
+    return time.perf_counter() - w0, _cpu() - c0
+
+
 def _one_side(rebuilds: int, repeats: int, cli_runs: int) -> dict[str, list[float]]:
-    """The figures of the tree on ``sys.path`` (runs in the subprocess)."""
+    """The figures of the tree on ``sys.path`` (runs in the subprocess): per figure the
+    wall seconds of every sample, and under ``<figure>_cpu`` their CPU seconds."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
     import bench_ipc
-    import bench_models
+    from ipcontrol.models.actions import resolve_actions
+    from ipcontrol.models.cache import ModelCache
+    from ipcontrol.models.features import resolve_features
+    from ipcontrol.policies.pd import pd_closed_loop
     from ipcontrol.systems.parallel import WORKERS_ENV
     from ipcontrol.tasks.bongo import BongoController
     from ipcontrol.world import World
 
-    out: dict[str, list[float]] = {}
-    par = bench_ipc.rebuilds(rebuilds, 2)
-    out["rebuild_parallel"] = [r["wall_s"] for r in par["runs"]]
+    out: dict[str, list[float]] = {f: [] for f in FIGURES}
+
+    def rebuild(figure: str, workers: int) -> None:
+        os.environ[WORKERS_ENV] = str(workers)
+        ctrl = BongoController(World.load("bongo", "ideal"))
+        ctrl.set_gain_scale(1.5, 1.5)  # warm-up
+        for kp, kd in bench_ipc.GAIN_CHANGES[:rebuilds]:
+            events: list[Any] = []
+            w, c = _timed(lambda kp=kp, kd=kd, ev=events: ev.extend(ctrl.set_gain_scale(kp, kd)))
+            if sum(e.event == "build" for e in events) != 1:
+                raise RuntimeError(f"gain change {kp}, {kd}: expected one model build, got {events}")
+            out[figure].append(w)
+            out[f"{figure}_cpu"].append(c)
+
+    rebuild("rebuild_parallel", 2)
+    rebuild("rebuild_serial", 1)
     os.environ[WORKERS_ENV] = "1"
-    ctrl = BongoController(World.load("bongo", "ideal"))
-    ctrl.set_gain_scale(1.5, 1.5)
-    walls, cpus = [], []
-    for kp, kd in bench_ipc.GAIN_CHANGES[:rebuilds]:
-        w0, c0 = time.perf_counter(), time.process_time()
-        ctrl.set_gain_scale(kp, kd)
-        walls.append(time.perf_counter() - w0)
-        cpus.append(time.process_time() - c0)
-    out["rebuild_serial"], out["rebuild_serial_cpu"] = walls, cpus
-    build = bench_models.build_times(repeats)
-    out["cold_build"] = build["cold_with_system_s"]
+    world = World.load("bongo", "ideal")
+    feats = resolve_features(world, ["fixed_body"])
+
+    def cold() -> None:
+        loop = pd_closed_loop(world)
+        ModelCache().get(loop, feats, resolve_actions(world, ["board_tilt"], "pose"), interval=0.2)
+
+    cold()  # warm-up
+    for _ in range(repeats):
+        w, c = _timed(cold)
+        out["cold_build"].append(w)
+        out["cold_build_cpu"].append(c)
     del os.environ[WORKERS_ENV]
-    cli = []
+    cmd = [sys.executable, "-c", CLI, "model", "bongo", "--json"]
     for _ in range(cli_runs):
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-c", CLI, "model", "bongo", "--json"], check=True, capture_output=True)
-        cli.append(time.perf_counter() - t0)
-    out["cli_process"] = cli
+        w, c = _timed(lambda: subprocess.run(cmd, check=True, capture_output=True))
+        out["cli_process"].append(w)
+        out["cli_process_cpu"].append(c)
     return out
 
 
