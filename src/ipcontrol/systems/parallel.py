@@ -44,13 +44,14 @@ from ipcontrol.systems.base import FloatArray, System, SystemState
 LOG = logging.getLogger("ipcontrol.systems.parallel")
 
 WORKERS_ENV = "IPCONTROL_WORKERS"
-"""Environment variable: the number of rollout workers (``1``: serial; unset: one per
-idle CPU, :func:`available_workers`)."""
+"""Environment variable: the number of processes stepping rollouts, the caller included
+(``1``: serial; unset: one per idle CPU, :func:`available_workers`)."""
 
 
 def available_workers() -> int:
-    """Rollout workers to use by default: ``IPCONTROL_WORKERS``, else one per CPU this
-    process may run on that is not already busy.
+    """Processes to step rollouts on by default, the caller included:
+    ``IPCONTROL_WORKERS``, else one per CPU this process may run on that is not already
+    busy.
 
     "Busy" comes from the 1-minute load average, which counts this process itself:
     ``max(1, min(cpus, floor(cpus - load + 1.5)))``.  On an idle 2-core machine
