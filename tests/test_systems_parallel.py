@@ -195,3 +195,44 @@ def test_closing_unfinished_rollouts_reaps_the_workers(bongo: World) -> None:
     started.close()  # idempotent
     with pytest.raises(RuntimeError, match="finished already"):
         started.finish()
+
+
+class _ConstraintsFailAfterStart:
+    """A closed loop whose constraints raise from their second evaluation on: after the
+    reduction has started its rollouts."""
+
+    def __init__(self, loop: ClosedLoop) -> None:
+        self._loop, self._calls = loop, 0
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._loop, name)
+
+    def constraints(self, state: SystemState, u: np.ndarray) -> object:
+        self._calls += 1
+        if self._calls > 1:
+            raise InvalidValue("constraints failed on purpose")
+        return self._loop.constraints(state, u)
+
+
+@needs_fork
+def test_an_error_between_the_start_and_the_finish_reaps_the_workers(
+    bongo: World, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    forked: list[int] = []
+    real_fork = os.fork
+
+    def fork() -> int:
+        pid = real_fork()
+        if pid:
+            forked.append(pid)
+        return pid
+
+    monkeypatch.setattr(parallel.os, "fork", fork)
+    loop = _ConstraintsFailAfterStart(pd_closed_loop(bongo))
+    feats = resolve_features(bongo, ["fixed_body"])
+    acts = resolve_actions(bongo, ["board_tilt"], "pose")
+    with pytest.raises(InvalidValue, match="constraints failed on purpose"):
+        reduce(loop, feats, acts, interval=0.02, workers=2)  # type: ignore[arg-type]
+    assert len(forked) == 1
+    with pytest.raises(ChildProcessError):
+        os.waitpid(forked[0], os.WNOHANG)
