@@ -173,3 +173,24 @@ def test_fingerprint_tracks_gains_and_masses_but_not_scratch_values(bongo: World
     assert f1 != f0
     world.model.body_mass[world.body_id("torso")] *= 1.05
     assert loop.fingerprint() not in (f0, f1)
+
+
+@pytest.mark.parametrize("where", ["qpos", "qvel"])
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_reading_a_non_finite_plant_state_raises(where: str, bad: float) -> None:
+    """The closed loop's tick reads the plant through ``read_arrays``: one non-finite
+    entry anywhere raises; a finite state comes back as copies of the data."""
+    from ipcontrol.errors import SimulationError
+
+    plant = PlantSystem(World.load("stand", "ideal"))
+    x = plant.reference_state()
+    plant.load(x)
+    t, q, v = plant.read_arrays()
+    assert t == x.time and np.array_equal(q, x.qpos) and np.array_equal(v, x.qvel)
+    q[0] += 1.0  # a copy: the data keeps its value
+    assert plant.data.qpos[0] == x.qpos[0]
+    getattr(plant.data, where)[3] = bad
+    with pytest.raises(SimulationError, match="non-finite"):
+        plant.read_arrays()
+    with pytest.raises(SimulationError, match="non-finite"):
+        plant.read()
