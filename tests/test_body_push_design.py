@@ -64,7 +64,8 @@ def test_set_is_refused_for_items_that_are_not_option_changes() -> None:
 @pytest.mark.parametrize(
     ("argv", "match"),
     [
-        (["g", "--set", "rhc.action_bound=0.2", "--name", "x"], "applies to items a, b, c, d, f"),
+        (["g", "--set", "rhc.action_bound=0.2", "--name", "x"], "applies to items a, b, c, d, f, s"),
+        (["s", "--joint-velocity-cutoff", "40", "--name", "x"], "applies to items a, b, c, d, f, not to item s"),
         (["a", "--set", "rhc.action_bound=0.2"], "go together"),
         (["a", "--set", "rhc.bogus=1", "--name", "x"], r"rhc\.bogus"),
         (["a", "--set", "rhc.action_bound=0.2", "--name", "a/b"], "--name"),
@@ -101,3 +102,14 @@ def test_the_recipe_survives_a_10_newton_second_torso_push_the_defaults_do_not()
     time = np.asarray(result.trace["time"])
     at5 = float(np.interp(5.0, time, roller))
     assert abs(roller[-1]) < 0.05 and abs(roller[-1]) < 0.6 * abs(at5) and np.max(np.abs(roller)) < 0.2
+
+
+def test_the_rest_screen_sees_kp20_blow_up_the_contact_base_loop() -> None:
+    """Item ``s`` on the contact plant, mass draws 100 and 104: the base loop at rest stays
+    calm with the defaults (peaks 2.35, 0.60 rad/s measured) and blows up with Kp 20 at
+    the defaults' damping ratio (153, 159 rad/s; the bound is 50)."""
+    res = bongo.rest_screen("contact", {"base": {"gains": {"Kp": 20}}}, seeds=(100, 104))
+    assert res["defaults"]["blew_up"] == []
+    assert all(0.1 < v < 5 for v in res["defaults"]["peak_joint_speed"].values())
+    assert res["design"]["blew_up"], res["design"]["peak_joint_speed"]
+    assert res["options"] == {"base": {"gains": {"Kp": 20}}} and res["duration_s"] == 0.3

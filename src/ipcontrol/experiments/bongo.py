@@ -38,6 +38,13 @@ Items (data-producing functions; plots are separate):
        model (:func:`ipcontrol.policies.rhc.robustness.closed_loop_spectrum`): the growth
        rate of the dominant mode per seed (``bongo_r_<plant>.json``).
 
+``s``  the base loop at rest under mass errors (no task policy): for each mass-error
+       draw of the trial seeds 100-119 and the independent seeds 200-219, the plant
+       and the base policy built on the perturbed world, started at rest at its
+       balanced reference, for 0.3 s; the peak joint speed, with the defaults' base
+       gains and with ``--set``'s (``bongo_s_<plant>[_<NAME>].json``).  A loop that
+       blows up here gives the task policy a model built on diverging rollouts.
+
 ``w``  the roller-column window of the linear screen (no simulation): the nominal task
        model's ``roller.x`` entries in the CoM-relative rows scaled by ``f`` (0.80-1.20),
        the RHC and observer designed on it, closed around the nominal model; per design
@@ -45,12 +52,12 @@ Items (data-producing functions; plots are separate):
        defaults), the range of ``f`` with a decaying loop (growth < 0 and < −0.1/s)
        (``bongo_w_<plant>.json``, ``docs/figures/bongo_w_<plant>.png``).
 
-Run ``python -m ipcontrol.experiments.bongo a|b|c|d|e|f|g|r|w [--plant ideal] [--jobs 2]``;
+Run ``python -m ipcontrol.experiments.bongo a|b|c|d|e|f|g|r|s|w [--plant ideal] [--jobs 2]``;
 results go to ``benchmarks/results/bongo_<item>_<plant>.json`` and figures to
 ``docs/figures/bongo_<item>_<plant>.png``.  ``--set KEY=VALUE`` (repeatable, ``ipcontrol
-run --set`` keys) runs the trial items ``a``, ``b``, ``c``, ``d``, ``f`` with another design of the
+run --set`` keys) runs the trial items ``a``, ``b``, ``c``, ``d``, ``f`` (and the screen ``s``) with another design of the
 controller on top of each trial's own options; ``--name NAME`` (required with ``--set``)
-names its files ``bongo_<item>_<plant>_<NAME>``.  (One module of about 630 lines: the items share
+names its files ``bongo_<item>_<plant>_<NAME>``.  (One module of about 800 lines: the items share
 their configurations, runner and figures.)
 """
 
@@ -73,9 +80,11 @@ from ipcontrol.experiments.io import save_figure
 from ipcontrol.experiments.sweep_backends import ExecutionSettings, map_items
 from ipcontrol.sim.config import Push, TrialConfig
 
-ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e", "f", "g", "r", "w")
-SET_ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "f")
-"""The items ``--set`` applies to (their trials differ from the defaults in options only)."""
+ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "e", "f", "g", "r", "s", "w")
+TRIAL_SET_ITEMS: tuple[str, ...] = ("a", "b", "c", "d", "f")
+"""The trial items ``--set`` applies to (their trials differ from the defaults in options only)."""
+SET_ITEMS: tuple[str, ...] = (*TRIAL_SET_ITEMS, "s")
+"""The items ``--set`` applies to: the trial items and the base-loop screen."""
 MODEL_KINDS: tuple[str, ...] = ("linear", "relinearize", "library")
 PUSH = Push("roller", 50.0, 2.0, 0.2)
 GAIN_SCALES: tuple[tuple[str, float, float], ...] = (
@@ -162,14 +171,14 @@ def item_configs(
     item: str, plant: str = "ideal", design: dict[str, Any] | None = None
 ) -> list[tuple[str, TrialConfig]]:
     """The labelled trials of one item; with ``design`` (controller options, ``--set``)
-    the trials of the items in :data:`SET_ITEMS` run on it, each trial's own options on
+    the trials of the items in :data:`TRIAL_SET_ITEMS` run on it, each trial's own options on
     top (item ``b``'s gain scales multiply the design's gains).
 
     Raises:
-        InvalidChoice: ``design`` for an item not in :data:`SET_ITEMS`."""
+        InvalidChoice: ``design`` for an item not in :data:`TRIAL_SET_ITEMS`."""
     if design:
-        if item not in SET_ITEMS:
-            raise InvalidChoice("item with --set", item, SET_ITEMS)
+        if item not in TRIAL_SET_ITEMS:
+            raise InvalidChoice("item with --set", item, TRIAL_SET_ITEMS)
         if item == "b":
             out = [("nominal", config(plant, 0, controller_options=dict(design)))]
             for label, kp, kd in GAIN_SCALES:
@@ -327,6 +336,47 @@ def rollout_check(plant: str = "ideal", eps: float = 1e-3) -> dict[str, Any]:
                 runs.append({"sign": sign, "peak_speed": peak, "fallbacks": int(policy.internals()["fallbacks"])})
             rows["features"][name] = runs
         out["cases"][label] = rows
+    return out
+
+
+REST_SCREEN_SEEDS: tuple[int, ...] = MC_SEEDS + TUNE_SEEDS
+"""Item ``s``'s mass-error draws: the §6.3 trial seeds and the independent ones."""
+BLOW_UP_SPEED = 50.0
+"""Item ``s``: a peak joint speed above this [rad/s] counts as a loop that blew up (a
+loop at rest peaks at 0.5-5 rad/s in its start transient)."""
+
+
+def rest_screen(
+    plant: str = "ideal",
+    options: dict[str, Any] | None = None,
+    seeds: Sequence[int] = REST_SCREEN_SEEDS,
+    duration_s: float = 0.3,
+) -> dict[str, Any]:
+    """Item ``s`` (module docstring): peak joint speed [rad/s] of the base loop at rest on
+    each mass-perturbed world, with the defaults' base options and with ``options``'."""
+    from ipcontrol.policies.base_pose.policy import BasePosePolicy
+    from ipcontrol.systems import ClosedLoop, PlantSystem
+    from ipcontrol.systems.base import SystemState
+    from ipcontrol.tasks.bongo import balanced_reference
+    from ipcontrol.world import World
+
+    world = World.load("bongo", plant)
+    designs = {"defaults": _options(), "design": _options(options)}
+    out: dict[str, Any] = {"item": "s", "plant": plant, "duration_s": duration_s, "options": options or {}}
+    for name, opts in designs.items():
+        peaks: dict[str, float] = {}
+        for seed in seeds:
+            mw = _mass_world(world, seed, "models")
+            ref = balanced_reference(mw)
+            system = ClosedLoop(PlantSystem(mw, 0.001), BasePosePolicy(mw, opts.base_options(ref)))
+            x = system.project(SystemState(np.array(ref), np.zeros(world.nv), system.reference_state().internal))
+            u, peak = system.reference_input(), 0.0
+            for _ in range(round(duration_s / 0.001)):
+                x = system.step(x, u, 0.001)
+                peak = max(peak, float(np.abs(x.qvel).max()))
+            peaks[str(seed)] = peak
+        blown = [int(s) for s, v in peaks.items() if not v <= BLOW_UP_SPEED]
+        out[name] = {"peak_joint_speed": peaks, "blew_up": blown, "median_peak": float(np.median(list(peaks.values())))}
     return out
 
 
@@ -538,8 +588,8 @@ def run_item(
         return {f"{sub}": run_item(sub, "contact", jobs) for sub in ("a", "b", "c", "d")}
     if design is not None and item != "c":
         raise InvalidChoice("item with --design", item, ("c",))
-    if options and item not in SET_ITEMS:
-        raise InvalidChoice("item with --set", item, SET_ITEMS)
+    if options and item not in TRIAL_SET_ITEMS:
+        raise InvalidChoice("item with --set", item, TRIAL_SET_ITEMS)
     runs = design_configs(design, seed_set, plant, scopes) if design is not None else item_configs(item, plant, options)
     if joint_velocity_cutoff_hz:
         runs = [(label, cfg.replace(joint_velocity_cutoff_hz=joint_velocity_cutoff_hz)) for label, cfg in runs]
@@ -669,8 +719,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.set and args.item not in SET_ITEMS:
         parser.error(f"--set applies to items {', '.join(SET_ITEMS)}, not to item {args.item}")
-    if args.joint_velocity_cutoff and args.item not in SET_ITEMS:
-        parser.error(f"--joint-velocity-cutoff applies to items {', '.join(SET_ITEMS)}, not to item {args.item}")
+    if args.joint_velocity_cutoff and args.item not in TRIAL_SET_ITEMS:
+        parser.error(f"--joint-velocity-cutoff applies to items {', '.join(TRIAL_SET_ITEMS)}, not to item {args.item}")
     try:
         check_joint_velocity_cutoff(args.joint_velocity_cutoff)
     except InvalidValue as exc:
@@ -698,6 +748,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(
                 f"{label}: spectral radius {rows['spectral_radius']:.3g}; "
                 f"peak speed {peak:.3g} ({worst[0]}); fallbacks {falls}"
+            )
+        return 0
+    if args.item == "s":
+        res = rest_screen(args.plant, options or None)
+        _write_json(args.out / f"bongo_s_{args.plant}{'_' + args.name if args.name else ''}.json", res)
+        for name in ("defaults", "design"):
+            row = res[name]
+            print(
+                f"{name}: {len(row['blew_up'])} of {len(row['peak_joint_speed'])} draws blew up {row['blew_up']}; median peak {row['median_peak']:.3g} rad/s"
             )
         return 0
     if args.item == "w":
