@@ -113,3 +113,17 @@ def test_the_rest_screen_sees_kp20_blow_up_the_contact_base_loop() -> None:
     assert all(0.1 < v < 5 for v in res["defaults"]["peak_joint_speed"].values())
     assert res["design"]["blew_up"], res["design"]["peak_joint_speed"]
     assert res["options"] == {"base": {"gains": {"Kp": 20}}} and res["duration_s"] == 0.3
+
+
+def test_item_c_designs_take_set_options_under_their_own() -> None:
+    """``c --design NAME --set ...``: every trial carries the --set options, the design's
+    own (the two-level cascade's damper off) on top, with the trial's mass errors."""
+    options = bongo.set_options(BODY_PUSH_RECIPE)
+    runs = bongo.design_configs("two_level", "tune", "contact", ("controller",), {**options, "damper": {"gain": 0.5}})
+    assert [label for label, _ in runs] == [f"controller seed {s}" for s in bongo.TUNE_SEEDS]
+    for _, cfg in runs:
+        assert cfg.controller_options["rhc"] == options["rhc"]
+        assert cfg.controller_options["base"] == {"gains": {"Kp": 20}}
+        assert cfg.controller_options["damper"] == {"gain": 0.0}  # the design's own wins
+        assert cfg.mass_error == 0.25 and cfg.mass_error_scope == "controller"
+    assert bongo.design_configs("default")[0][1].controller_options == {}

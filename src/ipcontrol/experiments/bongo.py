@@ -151,15 +151,20 @@ def with_options(cfg: TrialConfig, options: dict[str, Any]) -> TrialConfig:
 
 
 def design_configs(
-    design: str, seed_set: str = "trials", plant: str = "ideal", scopes: Sequence[str] = ("models", "controller")
+    design: str,
+    seed_set: str = "trials",
+    plant: str = "ideal",
+    scopes: Sequence[str] = ("models", "controller"),
+    options: dict[str, Any] | None = None,
 ) -> list[tuple[str, TrialConfig]]:
     """Item ``c`` for one design (:data:`DESIGNS`) on one seed set
-    (:data:`C_SEED_SETS`): both scopes (or ``scopes``), 20 seeds each."""
+    (:data:`C_SEED_SETS`): both scopes (or ``scopes``), 20 seeds each; ``options``
+    (``--set``) under the design's own."""
     if design not in DESIGNS:
         raise InvalidChoice("item c design", design, tuple(DESIGNS))
     if seed_set not in C_SEED_SETS:
         raise InvalidChoice("item c seed set", seed_set, tuple(C_SEED_SETS))
-    opts = DESIGNS[design]
+    opts = merge_options(dict(options or {}), DESIGNS[design])
     return [
         (f"{scope} seed {s}", config(plant, s, mass_error=0.25, mass_error_scope=scope, controller_options=dict(opts)))
         for scope in scopes
@@ -590,7 +595,10 @@ def run_item(
         raise InvalidChoice("item with --design", item, ("c",))
     if options and item not in TRIAL_SET_ITEMS:
         raise InvalidChoice("item with --set", item, TRIAL_SET_ITEMS)
-    runs = design_configs(design, seed_set, plant, scopes) if design is not None else item_configs(item, plant, options)
+    if design is not None:
+        runs = design_configs(design, seed_set, plant, scopes, options)
+    else:
+        runs = item_configs(item, plant, options)
     if joint_velocity_cutoff_hz:
         runs = [(label, cfg.replace(joint_velocity_cutoff_hz=joint_velocity_cutoff_hz)) for label, cfg in runs]
     settings = None if jobs is None else ExecutionSettings(workers=max(1, jobs))
