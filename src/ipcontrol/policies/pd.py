@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ipcontrol.dynamics import DynamicsModel
+from ipcontrol.dynamics.gravity import ConstrainedGravityCompensation
 from ipcontrol.dynamics.gravity import gravity_compensation as gravity_compensation
 from ipcontrol.errors import InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
@@ -58,6 +59,7 @@ class JointPDController:
         self._hold_first = g.reference == "initial"
         self.dynamics = DynamicsModel(world)
         self.unactuated = np.setdiff1d(np.arange(world.nv), world.actuated_dofs)
+        self._gravity = ConstrainedGravityCompensation(self.dynamics.actuation, self.unactuated)
         self.q_ref = world.stance_joint_angles()
         self.kp = g.kp_per_limit * world.torque_limits
         stance = self.dynamics.state(world.stance_qpos(), np.zeros(world.nv))
@@ -102,7 +104,7 @@ class JointPDController:
         tau = self.kp * err - self.kd * v
         if self.options.gravity_compensation:
             dyn = self.dynamics.state(state.qpos, state.qvel, state.time)
-            tau_g = gravity_compensation(dyn, self.unactuated)
+            tau_g = self._gravity(dyn)
             tau = tau + tau_g
             self._last_gravity_norm = float(np.linalg.norm(tau_g))
         self._last_error_norm = float(np.linalg.norm(err))
