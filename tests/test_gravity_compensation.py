@@ -15,7 +15,9 @@ import pytest
 from ipcontrol.dynamics import DynamicsModel
 from ipcontrol.dynamics.gravity import ConstrainedGravityCompensation, _solve, gravity_compensation
 from ipcontrol.errors import InvalidValue
+from ipcontrol.estimation.kinematic import EstimatedState
 from ipcontrol.experiments.machine import machine_info
+from ipcontrol.policies.pd import JointPDController, PDOptions
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import record_gravity_compensation as rgc
@@ -23,10 +25,12 @@ import record_gravity_compensation as rgc
 RECORDED = Path(__file__).parent / "data" / "gravity_compensation_fbbb828.npz"
 """The torques of commit fbbb828's ``gravity_compensation`` on the recording script's
 states, on a 2-core AMD EPYC."""
-RTOL, ATOL = 1e-9, 1e-9
+RTOL, ATOL = 0.0, 2e-6
 """Where the CPU or the library versions differ from the recording's [N·m]: another
-BLAS kernel rounds the products and the solve differently (the normal equations carry
-the unactuated weight 1e6, so the torques' round-off is ≈ 1e-10 N·m)."""
+BLAS kernel rounds the products and the solve differently, and the normal equations
+(the unactuated weight 1e6) have a condition number of 5e7-2e8 on these states, so the
+torques carry ≈ 1e-7 N·m of round-off (measured against exact rational arithmetic:
+0.3-4.6e-7 N·m), against torques up to 57 N·m."""
 
 
 @pytest.fixture(scope="module")
@@ -127,3 +131,25 @@ def test_a_singular_or_non_finite_system_is_numpys_solve() -> None:
     np.testing.assert_array_equal(_solve(a, np.ones(2)), np.linalg.solve(a, np.ones(2)))
     a = np.array([[4.0, 1.0], [1.0, 3.0]])
     assert _solve(a, np.array([1.0, 2.0])).tobytes() == np.linalg.solve(a, np.array([1.0, 2.0])).tobytes()
+
+
+def test_the_pd_servo_adds_the_prepared_compensation_and_reports_its_norms() -> None:
+    """The PD's torques are its PD terms plus the one-call compensation, bit for bit,
+    and its internals are ``np.linalg.norm``'s values; a non-finite pose command is
+    refused."""
+    world = rgc.world_of("bongo")
+    pd = JointPDController(world, PDOptions(reference="stance"))
+    q, v, _ = rgc.states(world, np.random.default_rng(3))[2]
+    tau = pd.compute(EstimatedState(0.0, q, v, None))
+    st = DynamicsModel(world).state(q, v)
+    tau_g = gravity_compensation(st, pd.unactuated)
+    err = pd.q_ref - q[world.actuated_qpos]
+    assert tau.tobytes() == (pd.kp * err - pd.kd * v[world.actuated_dofs] + tau_g).tobytes()
+    assert pd.internals() == {
+        "pose_error_norm": float(np.linalg.norm(err)),
+        "gravity_torque_norm": float(np.linalg.norm(tau_g)),
+    }
+    bad = np.zeros(len(pd.q_ref))
+    bad[3] = np.nan
+    with pytest.raises(InvalidValue, match=f"{len(pd.q_ref)} finite numbers"):
+        pd.set_command(bad)

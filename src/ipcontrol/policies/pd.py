@@ -11,10 +11,12 @@ Kd_i = 2 ζ sqrt(Kp_i M_ii) from the inertia matrix at the stance.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from ipcontrol import _compiled
 from ipcontrol.dynamics import DynamicsModel
 from ipcontrol.dynamics.gravity import ConstrainedGravityCompensation
 from ipcontrol.dynamics.gravity import gravity_compensation as gravity_compensation
@@ -80,7 +82,7 @@ class JointPDController:
     def set_command(self, delta_q: np.ndarray) -> None:
         """Set the pose command: the servo tracks ``q_ref + delta_q`` [rad] (actuated-joint order)."""
         delta = np.asarray(delta_q, dtype=float)
-        if delta.shape != self._command.shape or not np.all(np.isfinite(delta)):
+        if delta.shape != self._command.shape or not _compiled.all_finite(delta):
             raise InvalidValue(f"pose command must be {self._command.shape[0]} finite numbers [rad], got {delta.shape}")
         self._command = delta.copy()
 
@@ -106,8 +108,9 @@ class JointPDController:
             dyn = self.dynamics.state(state.qpos, state.qvel, state.time)
             tau_g = self._gravity(dyn)
             tau = tau + tau_g
-            self._last_gravity_norm = float(np.linalg.norm(tau_g))
-        self._last_error_norm = float(np.linalg.norm(err))
+            # |x| as np.linalg.norm computes it (sqrt of x·x), without its wrapper
+            self._last_gravity_norm = math.sqrt(float(tau_g.dot(tau_g)))
+        self._last_error_norm = math.sqrt(float(err.dot(err)))
         return tau
 
     def internals(self) -> dict[str, float]:
