@@ -11,11 +11,14 @@ Kd_i = 2 ζ sqrt(Kp_i M_ii) from the inertia matrix at the stance.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from ipcontrol import _compiled
 from ipcontrol.dynamics import DynamicsModel
+from ipcontrol.dynamics.gravity import ConstrainedGravityCompensation
 from ipcontrol.dynamics.gravity import gravity_compensation as gravity_compensation
 from ipcontrol.errors import InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
@@ -58,6 +61,7 @@ class JointPDController:
         self._hold_first = g.reference == "initial"
         self.dynamics = DynamicsModel(world)
         self.unactuated = np.setdiff1d(np.arange(world.nv), world.actuated_dofs)
+        self._gravity = ConstrainedGravityCompensation(self.dynamics.actuation, self.unactuated)
         self.q_ref = world.stance_joint_angles()
         self.kp = g.kp_per_limit * world.torque_limits
         stance = self.dynamics.state(world.stance_qpos(), np.zeros(world.nv))
@@ -78,7 +82,7 @@ class JointPDController:
     def set_command(self, delta_q: np.ndarray) -> None:
         """Set the pose command: the servo tracks ``q_ref + delta_q`` [rad] (actuated-joint order)."""
         delta = np.asarray(delta_q, dtype=float)
-        if delta.shape != self._command.shape or not np.all(np.isfinite(delta)):
+        if delta.shape != self._command.shape or not _compiled.all_finite(delta):
             raise InvalidValue(f"pose command must be {self._command.shape[0]} finite numbers [rad], got {delta.shape}")
         self._command = delta.copy()
 
@@ -102,10 +106,11 @@ class JointPDController:
         tau = self.kp * err - self.kd * v
         if self.options.gravity_compensation:
             dyn = self.dynamics.state(state.qpos, state.qvel, state.time)
-            tau_g = gravity_compensation(dyn, self.unactuated)
+            tau_g = self._gravity(dyn)
             tau = tau + tau_g
-            self._last_gravity_norm = float(np.linalg.norm(tau_g))
-        self._last_error_norm = float(np.linalg.norm(err))
+            # |x| as np.linalg.norm computes it (sqrt of x·x), without its wrapper
+            self._last_gravity_norm = math.sqrt(float(tau_g.dot(tau_g)))
+        self._last_error_norm = math.sqrt(float(err.dot(err)))
         return tau
 
     def internals(self) -> dict[str, float]:
