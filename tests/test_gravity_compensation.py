@@ -6,14 +6,13 @@ from __future__ import annotations
 
 import sys
 import warnings
-from fractions import Fraction
 from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
 
-from ipcontrol.dynamics import DynamicsModel, gravity
+from ipcontrol.dynamics import DynamicsModel
 from ipcontrol.dynamics.gravity import ConstrainedGravityCompensation, _solve, gravity_compensation
 from ipcontrol.errors import InvalidValue
 from ipcontrol.estimation.kinematic import EstimatedState
@@ -47,90 +46,24 @@ def _same_machine(rec: dict[str, np.ndarray]) -> bool:
     )
 
 
-PATHS = ["numpy", "compiled"]
-
-
-def _path(monkeypatch: pytest.MonkeyPatch, path: str) -> None:
-    """Select the NumPy path or the compiled kernel (skip without numba)."""
-    if path == "numpy":
-        monkeypatch.setattr(gravity, "_kernel", None)
-    elif gravity._kernel is None:
-        pytest.skip("numba is not installed")
-
-
-@pytest.mark.parametrize("path", PATHS)
 @pytest.mark.parametrize("name", list(rgc.WORLDS))
-def test_the_torques_are_the_recorded_ones(
-    recorded: dict[str, np.ndarray], name: str, path: str, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """The NumPy path: bit for bit on the recording's CPU and library versions, within
-    round-off elsewhere; the compiled kernel: within its stated bound
-    (:data:`~ipcontrol.dynamics.gravity.COMPILED_BOUND_NM`); the one-call function and
-    the prepared form alike."""
-    _path(monkeypatch, path)
+def test_the_torques_are_the_recorded_ones(recorded: dict[str, np.ndarray], name: str) -> None:
+    """Bit for bit on the recording's CPU and library versions, within round-off
+    elsewhere: the one-call function and the prepared form alike."""
     world = rgc.world_of(name)
     dyn = DynamicsModel(world)
     unact = np.setdiff1d(np.arange(world.nv), world.actuated_dofs)
     prepared = ConstrainedGravityCompensation(dyn.actuation, unact)
     qs, vs, fs, has_f, want = (recorded[f"{name}_{k}"] for k in ("qpos", "qvel", "force", "has_force", "tau"))
     assert len(qs) == rgc.DRAWS + 1
-    worst = 0.0
     for q, v, f, hf, tau in zip(qs, vs, fs, has_f, want, strict=True):
         st = dyn.state(q, v)
         bias = st.bias - f if hf else None
         for got in (gravity_compensation(st, unact, bias=bias), prepared(st, bias)):
-            worst = max(worst, float(np.max(np.abs(got - tau))))
-            if path == "numpy" and _same_machine(recorded):
+            if _same_machine(recorded):
                 assert got.tobytes() == tau.tobytes(), f"max difference {np.max(np.abs(got - tau)):.3g}"
-    assert worst <= (ATOL if path == "numpy" else gravity.COMPILED_BOUND_NM), worst
-    if path == "compiled":
-        assert worst > 0.0  # the kernel does run: its round-off is not LAPACK's
-
-
-def _exact_torques(Jc: np.ndarray, c: np.ndarray, act: np.ndarray, unact: np.ndarray) -> np.ndarray:
-    """τ of the regularised normal equations solved in exact rational arithmetic (the
-    float inputs, 1e6 and 1e-9 taken as the binary numbers they are)."""
-    nc = Jc.shape[0]
-    J = [[Fraction(x) for x in row] for row in Jc]
-    cc = [Fraction(x) for x in c]
-    w, ridge = Fraction(1e6), Fraction(gravity.RIDGE)
-    A = [
-        [
-            sum((J[i][k] * J[j][k] for k in act), Fraction(0))
-            + w * sum((J[i][k] * J[j][k] for k in unact), Fraction(0))
-            + (ridge if i == j else 0)
-            for j in range(nc)
-        ]
-        for i in range(nc)
-    ]
-    b = [
-        sum((J[i][k] * cc[k] for k in act), Fraction(0)) + w * sum((J[i][k] * cc[k] for k in unact), Fraction(0))
-        for i in range(nc)
-    ]
-    for p in range(nc):  # Gauss-Jordan, exact (the matrix is positive definite: no pivoting)
-        for r in range(nc):
-            if r != p and A[r][p]:
-                f = A[r][p] / A[p][p]
-                A[r] = [x - f * y for x, y in zip(A[r], A[p], strict=True)]
-                b[r] -= f * b[p]
-    lam = [b[i] / A[i][i] for i in range(nc)]
-    return np.array([float(cc[k] - sum((J[i][k] * lam[i] for i in range(nc)), Fraction(0))) for k in act])
-
-
-@pytest.mark.parametrize("path", PATHS)
-def test_both_paths_are_within_round_off_of_the_exact_torques(path: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Against exact rational arithmetic, on one drawn state per world: each path's
-    torques within 1e-6 N·m (measured: 0.5-5.5e-7 N·m, condition numbers 5e7-2e8)."""
-    _path(monkeypatch, path)
-    for name in rgc.WORLDS:
-        world = rgc.world_of(name)
-        dyn = DynamicsModel(world)
-        unact = np.setdiff1d(np.arange(world.nv), world.actuated_dofs)
-        q, v, _ = rgc.states(world, np.random.default_rng(11))[1]
-        st = dyn.state(q, v)
-        exact = _exact_torques(st.jc, st.bias, np.asarray(world.actuated_dofs), unact)
-        err = np.max(np.abs(gravity_compensation(st, unact) - exact))
-        assert err < 1e-6, (name, err)
+            else:
+                np.testing.assert_allclose(got, tau, rtol=RTOL, atol=ATOL)
 
 
 @pytest.mark.parametrize("name", list(rgc.WORLDS))

@@ -617,36 +617,26 @@ absolute round-off allowed (another CPU's libm and SIMD paths round differently;
 rollouts carry it over 200 ticks)."""
 
 
-COMPILED_GRAVITY_RTOL, COMPILED_GRAVITY_ATOL = 5e-6, 1e-10
-"""With the PD's gravity compensation compiled (``dynamics/gravity.py``'s kernel, whose
-torques differ from the recording's LAPACK path by ≤ 7e-7 N·m): each field within
-``rtol`` × its largest entry + ``atol`` of the recording (measured: 6.4e-7 × the largest
-entry of ``C_in_x``, the torque rows' finite differences; 6.4e-9 for ``A``; x̂_next, an
-equilibrium's ≈ 1e-11, 2.9e-12 absolute)."""
-
-
 @pytest.mark.parametrize("workers", [1, 2])
-def test_the_default_model_is_the_recorded_one(bongo: World, workers: int, monkeypatch: pytest.MonkeyPatch) -> None:
-    """With the NumPy path of the PD's gravity compensation (the recording's code),
-    every array of the default model and its fingerprint are the recorded ones: bit
+def test_the_default_model_is_the_recorded_one(fixed_body: ReducedModel, loop: ClosedLoop, workers: int) -> None:
+    """Every array of the default model and its fingerprint are the recorded ones: bit
     for bit on the recording's CPU and library versions, within round-off elsewhere;
-    serially and on two processes."""
+    serially (the fixture) and on two processes."""
     import mujoco
 
-    from ipcontrol.dynamics import gravity
     from ipcontrol.experiments.machine import machine_info
 
-    monkeypatch.setattr(gravity, "_kernel", None)
     rec = np.load(RECORDED)
     same_machine = (str(rec["cpu"]), str(rec["numpy"]), str(rec["mujoco"])) == (
         machine_info()["cpu"],
         np.__version__,
         mujoco.__version__,
     )
-    feats = resolve_features(bongo, ["fixed_body"])
-    model = reduce(
-        pd_closed_loop(bongo), feats, resolve_actions(bongo, ["board_tilt"], "pose"), interval=0.2, workers=workers
-    )
+    model = fixed_body
+    if workers > 1:
+        world = loop.world
+        feats = resolve_features(world, ["fixed_body"])
+        model = reduce(loop, feats, resolve_actions(world, ["board_tilt"], "pose"), interval=0.2, workers=workers)
     for f in RECORDED_FIELDS:
         got, want = np.asarray(getattr(model, f)), rec[f]
         assert got.shape == want.shape, f
@@ -656,18 +646,3 @@ def test_the_default_model_is_the_recorded_one(bongo: World, workers: int, monke
             np.testing.assert_allclose(got, want, rtol=RECORDED_RTOL, atol=RECORDED_ATOL, err_msg=f)
     if same_machine:
         assert model.fingerprint == str(rec["fingerprint"])
-
-
-def test_the_default_model_with_the_compiled_gravity_is_the_recorded_one_to_round_off(
-    fixed_body: ReducedModel,
-) -> None:
-    """The default build (the compiled gravity compensation where numba is installed):
-    every field within the stated bound of the recording, the fingerprint the same (it
-    hashes the configuration, not the arrays)."""
-    rec = np.load(RECORDED)
-    for f in RECORDED_FIELDS:
-        got, want = np.asarray(getattr(fixed_body, f)), rec[f]
-        assert got.shape == want.shape, f
-        bound = COMPILED_GRAVITY_RTOL * float(np.max(np.abs(want), initial=0.0)) + COMPILED_GRAVITY_ATOL
-        assert float(np.max(np.abs(got - want), initial=0.0)) <= bound, f
-    assert fixed_body.fingerprint == str(rec["fingerprint"])

@@ -5,24 +5,15 @@ against the bias forces with the contact constraints carrying the unactuated row
 :class:`ConstrainedGravityCompensation` prepares what does not change between ticks
 (the actuated rows, the map from joint torques to actuator inputs, the regularisation
 matrix) once, for a controller that calls it every tick; :func:`gravity_compensation`
-prepares it on its first call for a model's actuation and applies it.
-
-With numba a tick is one compiled call (:func:`_gravity_loops`: the normal equations
-written out and solved by Cholesky); without it, or where that Cholesky fails, the
-NumPy path: the products and LAPACK's LU solve of commit fbbb828's code, the same
-values bit for bit (NumPy's ``solve`` kernel called directly where the inputs are
-finite; where the actuation is a unit selection, the actuator inputs are the joint
-torques reordered, which is what LAPACK's solve with that permutation matrix returns).
-The two paths differ by round-off only: the normal equations (the unactuated weight
-1e6) have a condition number of 5e7-2e8 on the stand and bongo states, so each path's
-torques are within ≈ 5e-7 N·m of the exact solution (``tests/test_gravity_compensation.py``
-checks both against exact rational arithmetic and the compiled one against the
-recorded NumPy torques within :data:`COMPILED_BOUND_NM`).
+prepares it on its first call for a model's actuation and applies it.  Both give the same values bit for bit: the same
+NumPy products on arrays of the same memory layout, the same LAPACK solve (NumPy's
+``solve`` kernel called directly where the inputs are finite), and where the actuation is a unit selection the actuator inputs are the joint
+torques reordered, which is what LAPACK's solve with that permutation matrix returns
+(its LU factors are the identity).
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -56,75 +47,6 @@ def _solve(lhs: FloatArray, rhs: FloatArray) -> FloatArray:
             pass
     out: FloatArray = np.linalg.solve(lhs, rhs).astype(np.float64, copy=False)
     return out
-
-
-RIDGE = 1e-9
-"""The regularisation added to the normal equations' diagonal."""
-COMPILED_BOUND_NM = 2e-6
-"""The bound on the compiled path's difference from the NumPy path [N·m] (measured on
-the recorded states: ≤ 7e-7 N·m; both are round-off of the same normal equations)."""
-
-
-def _gravity_loops(Jc: Any, c: Any, act: Any, unact: Any, w: float, ridge: float, tau: Any) -> bool:
-    """The joint torques ``τ = c_a − Jc_aᵀλ`` into ``tau``, ``λ`` from the normal
-    equations ``(Jc_a Jc_aᵀ + w Jc_u Jc_uᵀ + ridge I) λ = Jc_a c_a + w Jc_u c_u``
-    (lower triangle only, solved by Cholesky): written out for numba, one call instead
-    of ≈ 15 NumPy and LAPACK calls.  False (``tau`` unset) where the matrix is not
-    positive definite to rounding or holds a NaN."""
-    nc = Jc.shape[0]
-    L = np.empty((nc, nc))
-    lam = np.empty(nc)
-    for i in range(nc):
-        for j in range(i + 1):
-            sa = 0.0
-            for k in act:
-                sa += Jc[i, k] * Jc[j, k]
-            su = 0.0
-            for k in unact:
-                su += Jc[i, k] * Jc[j, k]
-            L[i, j] = sa + w * su
-        L[i, i] += ridge
-        ra = 0.0
-        for k in act:
-            ra += Jc[i, k] * c[k]
-        ru = 0.0
-        for k in unact:
-            ru += Jc[i, k] * c[k]
-        lam[i] = ra + w * ru
-    for j in range(nc):  # Cholesky in place: L Lᵀ
-        s = L[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not s > 0.0:
-            return False
-        d = math.sqrt(s)
-        L[j, j] = d
-        for i in range(j + 1, nc):
-            t = L[i, j]
-            for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = t / d
-    for i in range(nc):  # L y = rhs
-        t = lam[i]
-        for k in range(i):
-            t -= L[i, k] * lam[k]
-        lam[i] = t / L[i, i]
-    for i in range(nc - 1, -1, -1):  # Lᵀ λ = y
-        t = lam[i]
-        for k in range(i + 1, nc):
-            t -= L[k, i] * lam[k]
-        lam[i] = t / L[i, i]
-    for a in range(act.shape[0]):
-        k = act[a]
-        t = c[k]
-        for i in range(nc):
-            t -= Jc[i, k] * lam[i]
-        tau[a] = t
-    return True
-
-
-_kernel: Any = _compiled.njit_or_none(_gravity_loops)
-"""The compiled :func:`_gravity_loops` (None without numba: the NumPy path)."""
 
 
 class ConstrainedGravityCompensation:
@@ -179,7 +101,6 @@ class ConstrainedGravityCompensation:
             self._identity = bool(np.array_equal(order, np.arange(order.size)))
             self._order = order
         self._ridge: FloatArray = np.zeros((0, 0))
-        self._unact = np.ascontiguousarray(unact, dtype=np.intp)
 
     def __call__(self, state: DynamicsState, bias: FloatArray | None = None) -> FloatArray:
         """The actuator inputs that hold ``state`` [N·m] (nu,).
@@ -192,30 +113,13 @@ class ConstrainedGravityCompensation:
         """
         if state.actuation is not self.actuation and not np.array_equal(state.actuation, self.actuation):
             raise InvalidValue("the state's actuation is not the one this gravity compensation was prepared for")
-        Jc = state.jc
-        c = state.bias if bias is None else np.asarray(bias, dtype=float)
-        tau_joint = None
-        if _kernel is not None and Jc.dtype == np.float64:
-            tau_joint = np.empty(self._act.shape[0])
-            if not _kernel(Jc, c, self._act, self._unact, self.weight, RIDGE, tau_joint):
-                tau_joint = None
-        if tau_joint is None:
-            tau_joint = self._numpy_joint_torques(Jc, c)
-        # map joint-space torques to actuator inputs (S restricted to the actuated rows)
-        if self._identity:
-            return tau_joint
-        if self._order is not None:
-            return tau_joint[self._order]
-        return np.linalg.solve(self._S_a, tau_joint)
-
-    def _numpy_joint_torques(self, Jc: FloatArray, c: FloatArray) -> FloatArray:
-        """The joint torques with NumPy's products and LAPACK's LU solve (the path
-        without numba, and where the kernel's Cholesky fails)."""
         act, unact, w = self._act, self.unactuated, self.weight
+        Jc = state.jc
         nc = Jc.shape[0]
         if self._ridge.shape[0] != nc:
-            self._ridge = RIDGE * np.eye(nc)
+            self._ridge = 1e-9 * np.eye(nc)
         Ja, Ju = Jc[:, act], Jc[:, unact]
+        c = state.bias if bias is None else bias
         ga, gu = c[act], c[unact]
         lhs = Ja @ Ja.T
         lhs += w * (Ju @ Ju.T)
@@ -224,7 +128,12 @@ class ConstrainedGravityCompensation:
         rhs += w * (Ju @ gu)
         lam = _solve(lhs, rhs)
         tau_joint: FloatArray = ga - Ja.T @ lam
-        return tau_joint
+        # map joint-space torques to actuator inputs (S restricted to the actuated rows)
+        if self._identity:
+            return tau_joint
+        if self._order is not None:
+            return tau_joint[self._order]
+        return np.linalg.solve(self._S_a, tau_joint)
 
 
 _PREPARED: dict[tuple[int, bytes, float], ConstrainedGravityCompensation] = {}
