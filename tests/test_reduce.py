@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _model_fields import REDUCED_MODEL_ARRAYS
 from ipcontrol.errors import InvalidChoice, InvalidValue
 from ipcontrol.models.actions import ActionBasis, resolve_actions
 from ipcontrol.models.cache import ModelCache
@@ -595,22 +596,7 @@ def test_eigen_analysis_classifies_modes() -> None:
 RECORDED = Path(__file__).parent / "data" / "bongo_fixed_body_model_27c4409.npz"
 """The default bongo model (``ipcontrol model bongo``: fixed_body, board_tilt, joint PD
 loop, 0.2 s) as commit 27c4409 built it, serially, on a 2-core AMD EPYC."""
-RECORDED_FIELDS = (
-    "A",
-    "B",
-    "x_hat_ref",
-    "x_hat_next",
-    "C_eq_x",
-    "C_eq_u",
-    "eq_ref",
-    "C_in_x",
-    "C_in_u",
-    "ineq_ref",
-    "Q_hat",
-    "R_hat",
-    "R_torque_hat",
-    "inflation_jacobian",
-)
+RECORDED_FIELDS = REDUCED_MODEL_ARRAYS
 RECORDED_RTOL, RECORDED_ATOL = 1e-9, 1e-12
 """Where the CPU or the library versions differ from the recording's: relative and
 absolute round-off allowed (another CPU's libm and SIMD paths round differently; the

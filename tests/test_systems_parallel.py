@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 
+from _model_fields import REDUCED_MODEL_ARRAYS as _FIELDS
 from ipcontrol.errors import InvalidValue
 from ipcontrol.models.actions import resolve_actions
 from ipcontrol.models.features import pose_features, resolve_features
@@ -21,23 +22,6 @@ from ipcontrol.systems import ClosedLoop, PlantSystem, SystemState, parallel, st
 from ipcontrol.systems.parallel import start_rollouts
 from ipcontrol.tasks.bongo import BongoOptions
 from ipcontrol.world import World
-
-_FIELDS = (
-    "A",
-    "B",
-    "x_hat_ref",
-    "x_hat_next",
-    "C_eq_x",
-    "C_eq_u",
-    "eq_ref",
-    "C_in_x",
-    "C_in_u",
-    "ineq_ref",
-    "Q_hat",
-    "R_hat",
-    "R_torque_hat",
-    "inflation_jacobian",
-)
 
 needs_fork = pytest.mark.skipif(not parallel.can_fork(), reason="no fork on this platform: always serial")
 

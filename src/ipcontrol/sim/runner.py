@@ -95,6 +95,24 @@ def _columns(world: World, internals: list[str]) -> list[str]:
     return names
 
 
+def _measurement_arrays(meas: Measurement) -> tuple[Any, ...]:
+    """A measurement's groups in the trace's column order, as the row kernels take them."""
+    return (
+        meas.joint_pos,
+        meas.joint_vel,
+        meas.joint_torque,
+        meas.foot_force,
+        meas.foot_moment,
+        meas.imu_quat,
+        meas.imu_gyro,
+        meas.imu_accel,
+        meas.board_quat,
+        meas.board_gyro,
+        float(meas.plate_force_z),
+        meas.plate_cop,
+    )
+
+
 class _RowLayout:
     """Where each group of a tick's values goes in the trace row (the order of
     :func:`_columns`); the loop writes straight into the recorder's preallocated row
@@ -151,18 +169,7 @@ class _RowLayout:
                 row,
                 sl.start,
                 sl.stop,
-                meas.joint_pos,
-                meas.joint_vel,
-                meas.joint_torque,
-                meas.foot_force,
-                meas.foot_moment,
-                meas.imu_quat,
-                meas.imu_gyro,
-                meas.imu_accel,
-                meas.board_quat,
-                meas.board_gyro,
-                float(meas.plate_force_z),
-                meas.plate_cop,
+                *_measurement_arrays(meas),
             )
             if end != sl.stop:
                 raise SimulationError(
@@ -203,18 +210,7 @@ class _RowLayout:
             row,
             sl.start,
             sl.stop,
-            meas.joint_pos,
-            meas.joint_vel,
-            meas.joint_torque,
-            meas.foot_force,
-            meas.foot_moment,
-            meas.imu_quat,
-            meas.imu_gyro,
-            meas.imu_accel,
-            meas.board_quat,
-            meas.board_gyro,
-            float(meas.plate_force_z),
-            meas.plate_cop,
+            *_measurement_arrays(meas),
             stale is not None,
             prev,
             checked,
